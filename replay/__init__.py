@@ -1,0 +1,1 @@
+"""Replay of recorded MCAP sessions through the service pipeline."""

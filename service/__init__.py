@@ -1,0 +1,1 @@
+"""FlutterWatch service: wire format, live identification, alarms, sinks, CLI."""

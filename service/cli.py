@@ -1,0 +1,56 @@
+"""The ``flutterwatch`` command: a thin dispatcher.
+
+Each subcommand lives in ``service/commands/<name>.py`` and exposes ``help`` (one line),
+``add_arguments(parser)`` and ``run(args) -> int``. Modules are imported only when their
+subcommand runs, so ``flutterwatch predict`` does not pay for zenoh or rerun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from predictor.errors import FlutterWatchError
+
+# subcommand name -> module under service.commands, with its one-line help
+COMMANDS: dict[str, str] = {
+    "predict": "Rodden-Stahl transient strip (or p-k) loci of a model file",
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="flutterwatch",
+        description="Flight-flutter-test monitoring: predict, simulate, monitor, replay.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, help_text in COMMANDS.items():
+        sp = sub.add_parser(name, help=help_text, description=help_text)
+        sp.set_defaults(_module=name)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = _parser()
+    # two passes: find the subcommand, then let its module add its own arguments
+    name = next((a for a in argv if a in COMMANDS), None)
+    if name is not None:
+        module = importlib.import_module(f"service.commands.{name}")
+        sub_action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        module.add_arguments(sub_action.choices[name])
+    args = parser.parse_args(argv)
+    module = importlib.import_module(f"service.commands.{args._module}")
+    try:
+        return int(module.run(args) or 0)
+    except FlutterWatchError as exc:
+        print(f"flutterwatch {args._module}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"flutterwatch {args._module}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
