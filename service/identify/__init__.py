@@ -1,0 +1,1 @@
+"""Output-only modal identification (streaming covariance SSI), uncertainty, free decay/ERA."""
