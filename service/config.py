@@ -20,9 +20,10 @@ import math
 import tomllib
 import types
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 from service.errors import ConfigError
 
@@ -172,9 +173,8 @@ class FlutterMarginConfig:
     scale_by_chi2: bool = True
 
     def __post_init__(self) -> None:
-        if self.pair is not None:
-            if len(self.pair) != 2 or self.pair[0] == self.pair[1]:
-                raise ConfigError(f"pair must be two different mode numbers, got {self.pair!r}")
+        if self.pair is not None and (len(self.pair) != 2 or self.pair[0] == self.pair[1]):
+            raise ConfigError(f"pair must be two different mode numbers, got {self.pair!r}")
         _range("min_points", self.min_points, 2)
         _range("quadratic_min_points", self.quadratic_min_points, 3)
         if self.window_points != 0 and self.window_points < self.min_points:
@@ -249,7 +249,7 @@ class StepsConfig:
 def _convert(value: Any, tp: Any, key: str) -> Any:
     """Check ``value`` against the annotation ``tp`` (the few kinds used above) and convert it."""
     origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ConfigError(f"{key} must be a table/object, got {value!r}")
         return _build(tp, value, key)

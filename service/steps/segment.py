@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Hashable
 from dataclasses import dataclass
-from typing import Hashable, Literal, Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 
@@ -167,8 +168,19 @@ class _Sample:
 class _Accumulator:
     """Running sums over the samples of one test point."""
 
-    __slots__ = ("n", "s_eas", "s_eas2", "s_tas", "s_rho", "s_mach", "s_alt", "t0", "t1",
-                 "lo", "hi")
+    __slots__ = (
+        "hi",
+        "lo",
+        "n",
+        "s_alt",
+        "s_eas",
+        "s_eas2",
+        "s_mach",
+        "s_rho",
+        "s_tas",
+        "t0",
+        "t1",
+    )
 
     def __init__(self) -> None:
         self.n = 0
@@ -220,14 +232,20 @@ class Segmenter:
 
     def __init__(self, config: SegmentConfig | None = None) -> None:
         self.config = config if config is not None else SegmentConfig()
-        self._dwell_ns = int(round(self.config.min_dwell_s * 1e9))
-        self._exit_ns = int(round(self.config.exit_time_s * 1e9))
-        self._gap_ns = int(round(self.config.max_gap_s * 1e9))
+        self._dwell_ns = round(self.config.min_dwell_s * 1e9)
+        self._exit_ns = round(self.config.exit_time_s * 1e9)
+        self._gap_ns = round(self.config.max_gap_s * 1e9)
         self._counts = SegmenterCounts()
         self._index = 0
         self._run: Hashable | None = None
         self._has_run = False
-        self._reset_stream()
+        self._last_t: int | None = None
+        self._smooth: float | None = None
+        self._smooth_t = 0
+        self._window: deque[_Sample] = deque()
+        self._acc: _Accumulator | None = None
+        self._label: Hashable | None = None
+        self._pending: list[_Sample] = []  # samples of an excursion not yet long enough to end
 
     # ------------------------------------------------------------------ public
     @property
@@ -305,14 +323,13 @@ class Segmenter:
                                           for k in SegmenterCounts.__dataclass_fields__})
 
     def _reset_stream(self) -> None:
-        self._last_t: int | None = None
-        self._smooth: float | None = None
+        self._last_t = None
+        self._smooth = None
         self._smooth_t = 0
-        self._window: deque[_Sample] = deque()
-        self._acc: _Accumulator | None = None
-        self._label: Hashable | None = None
-        self._pending: list[_Sample] = []  # samples of an excursion not yet long enough to end
-        self._tp_start: int = 0
+        self._window = deque()
+        self._acc = None
+        self._label = None
+        self._pending = []
 
     def _sample(self, state: FlightStateLike, t: int, eas: float) -> _Sample:
         tau = self.config.smoothing_s
@@ -432,9 +449,9 @@ class WindowSchedule:
         for name, v in (("length_s", length_s), ("hop_s", hop_s), ("max_gap_s", max_gap_s)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
-        self._len = int(round(length_s * 1e9))
-        self._hop = int(round(hop_s * 1e9))
-        self._gap = int(round(max_gap_s * 1e9))
+        self._len = round(length_s * 1e9)
+        self._hop = round(hop_s * 1e9)
+        self._gap = round(max_gap_s * 1e9)
         if self._len <= 0 or self._hop <= 0:
             raise ConfigError("length_s and hop_s must be at least 1 ns")
         self._run: Hashable | None = None

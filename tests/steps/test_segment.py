@@ -57,12 +57,12 @@ def profile(plateaus, dwell_s=30.0, ramp_s=10.0, rate_hz=20.0, noise=0.5, seed=1
     states, seq = [], 0
     alt, rho = 3000.0, 0.909  # ISA at 3 km
     for a, b, v0, v1, lab in segs:
-        n = int(round((b - a) * rate_hz))
+        n = round((b - a) * rate_hz)
         for k in range(n):
             tt = a + k / rate_hz
             eas = v0 + (v1 - v0) * (tt - a) / (b - a) + noise * rng.standard_normal()
             tas = eas * math.sqrt(RHO0_KG_M3 / rho)
-            states.append(FS(run_id, seq, int(round(tt * NS)), tas, eas, rho, tas / 328.6, alt,
+            states.append(FS(run_id, seq, round(tt * NS), tas, eas, rho, tas / 328.6, alt,
                              lab))
             seq += 1
     return states, truth
@@ -115,7 +115,7 @@ def test_steady_detection_finds_the_plateaus_with_noise():
 
 
 def test_isolated_spikes_do_not_split_a_test_point():
-    states, truth = profile([100.0], dwell_s=60.0, noise=0.3)
+    states, _truth = profile([100.0], dwell_s=60.0, noise=0.3)
     # a +15 m/s spike every 10 s: smoothed (tau 0.5 s at 20 Hz, alpha = 0.095) it moves the
     # steadiness signal by 1.4 m/s < 3 m/s, so neither the start nor the end test sees it
     spiked = [replace(s, airspeed_eas_m_s=s.airspeed_eas_m_s + 15.0) if i % 200 == 100 else s
@@ -153,8 +153,8 @@ def test_source_labels_are_trusted():
     assert [e.test_point_id for e in found] == ["TP0", "TP1", "TP2"]
     for e, (a, b, v) in zip(found, truth):
         # a labelled point spans exactly its labelled samples (20 Hz: last sample 0.05 s early)
-        assert e.start_ns == int(round(a * NS))
-        assert e.end_ns == int(round((b - 0.05) * NS))
+        assert e.start_ns == round(a * NS)
+        assert e.end_ns == round((b - 0.05) * NS)
         assert e.n_samples == 600
         assert e.airspeed_eas_m_s == pytest.approx(v, abs=4 * 0.5 / math.sqrt(600))
     assert [e.reason for e in found] == ["id_changed", "id_changed", "finished"]
@@ -247,7 +247,7 @@ def test_windows_are_aligned_to_hop_multiples_and_complete():
 def test_window_schedule_skips_across_a_gap_and_a_restart():
     ws = WindowSchedule(length_s=1.0, hop_s=0.5, max_gap_s=0.2)
     out = []
-    for k in range(0, 301):  # 0 .. 3 s at 100 Hz
+    for k in range(301):  # 0 .. 3 s at 100 Hz
         out += ws.update(k * NS // 100, "r")
     assert [w.start_ns / NS for w in out] == pytest.approx([0.0, 0.5, 1.0, 1.5, 2.0])
     # windows [2.5, 3.5) has begun, [3.0, 4.0) too (3.0 <= last): both skipped at the gap
