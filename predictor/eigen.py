@@ -1,0 +1,137 @@
+"""Eigenvalues of Eq. (56), (gamma A + B) X = 0, per airspeed.
+
+Two solvers, chosen automatically by size:
+
+- dense: all eigenvalues of the explicit state matrix X' = S X (LAPACK geev), batched over
+  speeds; the generalized form (scipy.linalg.eig(-B, A)) when M' is singular;
+- shift-invert (Eqs. 68-75): lambda X = (B + gamma_0 A)^-1 A X, whose largest |lambda| are the
+  gamma nearest the shift gamma_0 = gamma_1 + i omega_0 (Eq. 71), solved with ARPACK on a sparse LU
+  (scipy.sparse.linalg), with gamma = gamma_0 - 1/lambda (Eq. 68).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.linalg as sl
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
+
+from predictor.errors import ComputationError
+from predictor.statespace import AeroelasticMatrices, first_order, state_matrix
+
+DENSE_MAX_STATES = 200  # above this the shift-invert solver is used by default
+
+Method = Literal["auto", "dense", "shift-invert"]
+
+
+@dataclass(frozen=True, slots=True)
+class Eigensolution:
+    """Poles at one speed and the displacement partition q of their eigenvectors.
+
+    poles (m,) complex; vectors (n_q, m) complex, unit 2-norm columns.
+    """
+
+    speed: float
+    poles: np.ndarray
+    vectors: np.ndarray
+
+
+def _normalise(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=0)
+    n[n == 0] = 1.0
+    return v / n
+
+
+def solve_dense(m: AeroelasticMatrices) -> Eigensolution:
+    nq = m.n_q
+    try:
+        s = state_matrix(m)
+        if not np.all(np.isfinite(s)):
+            raise ComputationError("non-finite state matrix")
+        w, v = np.linalg.eig(s)
+    except (ComputationError, np.linalg.LinAlgError):
+        a, b = first_order(m)
+        w, v = sl.eig(-b, a)
+        ok = np.isfinite(w)
+        w, v = w[ok], v[:, ok]
+    return Eigensolution(m.speed, w, _normalise(v[nq : 2 * nq]))
+
+
+def solve_dense_batch(mats: list[AeroelasticMatrices]) -> list[Eigensolution]:
+    """Dense solutions for many speeds in one batched LAPACK call."""
+    if not mats:
+        return []
+    try:
+        stack = np.stack([state_matrix(m) for m in mats])
+    except ComputationError:
+        return [solve_dense(m) for m in mats]
+    w, v = np.linalg.eig(stack)
+    nq = mats[0].n_q
+    return [Eigensolution(m.speed, w[i], _normalise(v[i, nq : 2 * nq])) for i, m in enumerate(mats)]
+
+
+def solve_shift_invert(m: AeroelasticMatrices, shift: complex, k: int) -> Eigensolution:
+    """The ``k`` poles nearest ``shift`` by Eqs. (68-69) (ARPACK on a sparse LU of B + gamma_0 A)."""
+    a, b = first_order(m)
+    n = a.shape[0]
+    k = int(min(k, n - 2))
+    if k < 1:
+        raise ComputationError(f"shift-invert needs at least 1 pole of {n} states")
+    a_sp = sp.csc_matrix(a).astype(complex)
+    lu = spl.splu(sp.csc_matrix(b + shift * a).astype(complex))
+    op = spl.LinearOperator((n, n), matvec=lambda x: lu.solve(a_sp @ x), dtype=complex)
+    try:
+        lam, vec = spl.eigs(op, k=k, which="LM", ncv=min(n, max(2 * k + 1, 20)), tol=1e-10)
+    except spl.ArpackNoConvergence as exc:
+        raise ComputationError(
+            f"shift-invert at V={m.speed:g}, shift={shift:g} did not converge "
+            f"({len(exc.eigenvalues)} of {k} poles)"
+        ) from None
+    gamma = shift - 1.0 / lam  # Eq. (68)
+    nq = m.n_q
+    return Eigensolution(m.speed, gamma, _normalise(vec[nq : 2 * nq]))
+
+
+def frequency_decay_from_lambda(lam: complex, shift: complex) -> tuple[float, float]:
+    """Eqs. (72-74): frequency omega and decay coefficient gamma_s from lambda and gamma_0."""
+    g1, w0 = shift.real, shift.imag
+    d = lam.real**2 + lam.imag**2
+    omega = w0 + lam.imag / d  # Eq. (73)
+    gamma_s = (g1 - lam.real / d) / omega  # Eq. (74)
+    return omega, gamma_s
+
+
+class Solver:
+    """Chooses and runs the eigen-solver for a sweep (dense or shift-invert, Eqs. 68-75)."""
+
+    def __init__(self, n_states: int, method: Method = "auto", shift: complex | None = None,
+                 k: int | None = None):
+        if method not in ("auto", "dense", "shift-invert"):
+            raise ComputationError(f"unknown eigen method {method!r}")
+        self.method: Method = (
+            ("dense" if n_states <= DENSE_MAX_STATES else "shift-invert") if method == "auto" else method
+        )
+        self.shift = shift
+        self.k = k
+
+    def configure(self, frequencies: np.ndarray) -> None:
+        """Eq. (70): gamma_0 = i (omega_1 + omega_m) / 2 from the frequencies of interest."""
+        if self.shift is None and frequencies.size:
+            self.shift = 0.5j * (frequencies.min() + frequencies.max())
+        if self.k is None:
+            self.k = int(frequencies.size) + 6
+
+    def solve(self, m: AeroelasticMatrices) -> Eigensolution:
+        if self.method == "dense":
+            return solve_dense(m)
+        if self.shift is None or self.k is None:
+            raise ComputationError("shift-invert needs the frequencies of interest (configure())")
+        return solve_shift_invert(m, self.shift, self.k)
+
+    def solve_many(self, mats: list[AeroelasticMatrices]) -> list[Eigensolution]:
+        if self.method == "dense":
+            return solve_dense_batch(mats)
+        return [self.solve(m) for m in mats]
