@@ -1,0 +1,1 @@
+"""Sources of wire values: zenoh (live) and MCAP (replay), with per-stream sequence checks."""

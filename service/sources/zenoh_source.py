@@ -1,0 +1,244 @@
+"""The live source: zenoh subscribers whose callbacks only decode and enqueue.
+
+zenoh runs subscriber callbacks on its own threads, and a slow callback backpressures the link,
+so the callback here does the least possible: take the receive time, decode and validate the
+payload, and put the value on a bounded queue. A payload that fails validation is counted by
+error kind and dropped (never fatal). A full queue either drops the value and counts it
+(``on_full="drop"``, the default: zenoh's thread never waits on the pipeline) or waits for room
+(``on_full="block"``: backpressure reaches the publisher, which blocks too).
+
+Another thread iterates the source; sequence checks (:mod:`service.sources.sequence`) run there,
+on exactly the values the pipeline gets, so a queue drop shows up as a gap as well.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal, Self
+
+import zenoh
+
+from service import wire
+from service.errors import ConfigError, TransportError, WireError
+from service.sources.sequence import SeqCheck, SequenceStats, SequenceTracker
+
+OnFull = Literal["drop", "block"]
+_DECODERS: dict[str, Callable[[bytes], wire.WireValue]] = {
+    "accel": wire.decode_accel,
+    "flight": wire.decode_flight,
+    "estimate": wire.decode_estimate,
+    "alarm": wire.decode_alarm,
+    "status": wire.decode_status,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    """One value as received.
+
+    Attributes
+    ----------
+    stream : ``"accel"``, ``"flight"``, ...
+    key : the concrete key expression it arrived on
+    value : the decoded, validated wire value
+    log_time_ns : receive time on the source's clock [ns] (MCAP ``log_time``)
+    payload : the bytes as received (logged to MCAP without re-encoding)
+    check : the sequence verdict of this value within its stream
+    """
+
+    stream: wire.Stream
+    key: str
+    value: wire.WireValue
+    log_time_ns: int
+    payload: bytes = field(repr=False)
+    check: SeqCheck
+
+
+@dataclass(frozen=True, slots=True)
+class SourceStats:
+    """Counters of a source: per stream, and decode failures per ``(stream, kind)``."""
+
+    received: Mapping[str, int]
+    queue_drops: Mapping[str, int]
+    decode_errors: Mapping[tuple[str, str], int]
+    sequence: Mapping[str, SequenceStats]
+    zenoh_missed: int
+    last_decode_error: str
+    queue_depth: int
+
+    @property
+    def decode_error_total(self) -> int:
+        return sum(self.decode_errors.values())
+
+
+class ZenohSource:
+    """Subscribe to some streams of one aircraft and iterate :class:`Received` values.
+
+    Parameters
+    ----------
+    session : an open zenoh session
+    keys : the aircraft's key expressions
+    streams : which streams to subscribe to
+    maxsize : queue capacity [values]; 4096 accel blocks of 64 samples is 8 min at 512 Hz
+    on_full : ``"drop"`` (count and drop the new value) or ``"block"`` (wait for room)
+    history : subscribe with ``zenoh.ext`` advanced subscribers that fetch the cache of advanced
+        publishers (late join) and report zenoh-level misses; requires publishers with a cache
+    clock : receive-time clock [ns]; default ``time.time_ns``
+    drop_disordered : drop duplicate, late and stale values (counted) instead of delivering them
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: wire.Keys,
+        streams: tuple[wire.Stream, ...] = ("accel", "flight"),
+        *,
+        maxsize: int = 4096,
+        on_full: OnFull = "drop",
+        history: bool = False,
+        history_samples: int = 1024,
+        clock: Callable[[], int] = time.time_ns,
+        drop_disordered: bool = True,
+    ) -> None:
+        if on_full not in ("drop", "block"):
+            raise ConfigError(f"on_full = {on_full!r} must be 'drop' or 'block'")
+        if isinstance(maxsize, bool) or not isinstance(maxsize, int) or maxsize < 1:
+            raise ConfigError(f"queue maxsize = {maxsize!r} must be a positive integer")
+        bad = [s for s in streams if s not in _DECODERS]
+        if bad or not streams:
+            raise ConfigError(
+                f"streams {list(streams)} must be a non-empty subset of {wire.STREAMS}"
+            )
+        self.keys = keys
+        self._clock = clock
+        self._block = on_full == "block"
+        self._drop_disordered = drop_disordered
+        self._q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize)
+        self._lock = threading.Lock()
+        self._received: Counter[str] = Counter()
+        self._drops: Counter[str] = Counter()
+        self._errors: Counter[tuple[str, str]] = Counter()
+        self._last_error = ""
+        self._missed = 0
+        self._trackers = {s: SequenceTracker() for s in streams}
+        self._closed = threading.Event()
+        self._subs: list[Any] = []
+        self._listeners: list[Any] = []
+        try:
+            for stream in streams:
+                key = keys.key(stream)
+                cb = self._callback(stream)
+                if history:
+                    from zenoh import ext
+
+                    sub = ext.declare_advanced_subscriber(
+                        session,
+                        key,
+                        cb,
+                        history=ext.HistoryConfig(
+                            detect_late_publishers=True, max_samples=history_samples
+                        ),
+                        recovery=ext.RecoveryConfig(periodic_queries=None, heartbeat=True),
+                        subscriber_detection=True,
+                    )
+                    self._listeners.append(sub.sample_miss_listener(self._on_miss))
+                else:
+                    sub = session.declare_subscriber(key, cb)
+                self._subs.append(sub)
+        except zenoh.ZError as exc:
+            self.close()
+            raise TransportError(f"cannot subscribe to {keys.all!r}: {exc}") from None
+
+    # --- zenoh's threads -------------------------------------------------------------------
+    def _callback(self, stream: str) -> Callable[[zenoh.Sample], None]:
+        decoder = _DECODERS[stream]
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            t = self._clock()
+            payload = sample.payload.to_bytes()
+            try:
+                value = decoder(payload)
+            except WireError as exc:
+                with self._lock:
+                    self._errors[(stream, exc.kind)] += 1  # type: ignore[attr-defined]
+                    self._last_error = f"{stream}: {exc}"
+                return
+            item = (stream, str(sample.key_expr), value, t, payload)
+            with self._lock:
+                self._received[stream] += 1
+            if self._block:
+                while not self._closed.is_set():
+                    try:
+                        self._q.put(item, timeout=0.1)
+                        return
+                    except queue.Full:
+                        continue
+                return
+            try:
+                self._q.put_nowait(item)
+            except queue.Full:
+                with self._lock:
+                    self._drops[stream] += 1
+
+        return on_sample
+
+    def _on_miss(self, miss: Any) -> None:
+        with self._lock:
+            self._missed += int(miss.nb)
+
+    # --- the consumer thread ---------------------------------------------------------------
+    def get(self, timeout: float | None = None) -> Received | None:
+        """The next delivered value, or None after ``timeout`` seconds (None: wait forever)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+            try:
+                stream, key, value, t, payload = self._q.get(timeout=remaining)
+            except queue.Empty:
+                return None
+            check = self._trackers[stream].check(value.run_id, value.seq)
+            if check.delivered or not self._drop_disordered:
+                return Received(stream, key, value, t, payload, check)
+
+    def __iter__(self) -> Iterator[Received]:
+        """Values until :meth:`close` is called and the queue is drained."""
+        while True:
+            item = self.get(timeout=0.05)
+            if item is not None:
+                yield item
+            elif self._closed.is_set() and self._q.empty():
+                return
+
+    def stats(self) -> SourceStats:
+        with self._lock:
+            return SourceStats(
+                received=dict(self._received),
+                queue_drops=dict(self._drops),
+                decode_errors=dict(self._errors),
+                sequence={s: t.stats() for s, t in self._trackers.items()},
+                zenoh_missed=self._missed,
+                last_decode_error=self._last_error,
+                queue_depth=self._q.qsize(),
+            )
+
+    def close(self) -> None:
+        """Undeclare the subscribers; iteration ends once the queue is drained."""
+        self._closed.set()
+        for obj in self._listeners + self._subs:
+            try:
+                obj.undeclare()
+            except zenoh.ZError:
+                pass  # session already closed
+        self._listeners.clear()
+        self._subs.clear()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
