@@ -33,8 +33,8 @@ period_s, on_fraction, seed, n_bursts), ``none``.  Unknown keys are errors (they
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
-from typing import Any, Literal
+from dataclasses import MISSING, dataclass, field, fields
+from typing import Any
 
 from predictor.errors import ConfigError, FlutterWatchError
 from predictor.excitation import BurstRandom, Exciter, SineDwell, SineSweep, StickRap
@@ -139,6 +139,12 @@ class Schedule:
             raise ConfigError(
                 f"schedule.transition_steps must be an integer >= 1, got {self.transition_steps!r}"
             )
+        given = [p.density is not None for p in self.points]
+        if any(given) and not all(given) and self.acceleration_s > 0:
+            raise ConfigError(
+                "schedule.points: give density on every test point or on none (the acceleration "
+                "between points interpolates density and cannot reach the model's reference value)"
+            )
 
     @property
     def duration_s(self) -> float:
@@ -155,14 +161,8 @@ class Schedule:
                 for j in range(n):
                     f = (j + 0.5) / n
                     v = prev.airspeed + f * (p.airspeed - prev.airspeed)
-                    if prev.density is None and p.density is None:
-                        rho = None
-                    elif prev.density is None or p.density is None:
-                        raise ConfigError(
-                            f"test points {k} and {k + 1}: give density on both or neither "
-                            "(cannot interpolate to the model's reference density)"
-                        )
-                    else:
+                    rho = None
+                    if prev.density is not None and p.density is not None:
                         rho = prev.density + f * (p.density - prev.density)
                     out.append(Segment(k, False, v, rho, self.acceleration_s / n))
             out.append(Segment(k, True, p.airspeed, p.density, p.dwell_s, p.exciters))
@@ -228,8 +228,7 @@ def _exciter(spec: Any, where: str) -> Exciter | None:
             f"{where}.kind must be one of {sorted([*_SIGNAL_KEYS, 'none'])}, got {kind!r}"
         )
     cls, keys = _SIGNAL_KEYS[kind]
-    defaults = {f.name for f in fields(cls) if f.default is not f.default_factory
-                and not (f.default.__class__.__name__ == "_MISSING_TYPE")}
+    defaults = {f.name for f in fields(cls) if f.default is not MISSING}
     required = {k for k, f in keys.items() if f not in defaults}
     _mapping(spec, where, {"kind", "at", "gains", *keys}, {"kind", "at", *required})
     kwargs: dict[str, Any] = {}
@@ -357,5 +356,3 @@ def schedule_to_dict(schedule: Schedule) -> dict[str, Any]:
         out["points"].append(d)
     return out
 
-
-Quantity = Literal["acceleration", "velocity", "deflection"]
