@@ -1,0 +1,93 @@
+"""The immutable result of an identification and its assembly from selected poles."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from service.identify.estimate import ModalEstimate
+from service.identify.realization import OrderPoles
+from service.identify.shapes import mpc, normalise_shape
+from service.identify.stabilisation import ModeMembers, StabilisationDiagram
+from service.identify.uncertainty import stds
+
+#: fewer independent sub-blocks than this makes the standard deviations themselves uncertain
+MIN_GROUPS = 8
+#: shapes with modal phase collinearity below this are flagged (informative: flutter modes are
+#: genuinely complex)
+COMPLEX_MPC = 0.8
+
+
+@dataclass(frozen=True, slots=True)
+class Identification:
+    """What one ``estimate()`` returns.
+
+    Attributes
+    ----------
+    modes : identified modes, sorted by frequency
+    diagram : the stabilisation diagram (all poles, flags, mode membership)
+    rate_hz : sample rate after decimation [Hz]
+    n_samples : samples used, at ``rate_hz``
+    duration_s : record length used [s]
+    n_groups : independent sub-blocks behind the standard deviations
+    quality : record-level flags (e.g. ``"clipped:ch3"``), also copied into every mode
+    """
+
+    modes: tuple[ModalEstimate, ...]
+    diagram: StabilisationDiagram
+    rate_hz: float
+    n_samples: int
+    duration_s: float
+    n_groups: int
+    quality: tuple[str, ...] = ()
+
+
+def assemble(realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
+             diagram: StabilisationDiagram, df: NDArray, dz: NDArray, weights: NDArray,
+             channels: tuple[str, ...], rate_hz: float, n_samples: int,
+             record_quality: tuple[str, ...] = (), extra_mode_quality: tuple[str, ...] = ()
+             ) -> Identification:
+    """ModalEstimates with standard deviations and quality flags, wrapped in an Identification."""
+    n_groups = df.shape[1] if df.ndim == 2 else 0
+    if n_groups:
+        f_std, f_failed = stds(df, weights)
+        z_std, _ = stds(dz, weights)
+    else:
+        f_std = z_std = np.full(len(modes), np.nan)
+        f_failed = np.zeros(len(modes), dtype=int)
+    lo, hi = diagram.band_hz
+    n_orders = len(realised)
+    out = []
+    for m, mode in enumerate(modes):
+        i, k = mode.representative
+        shape = normalise_shape(realised[i].shapes[:, k])
+        shape.flags.writeable = False
+        q = list(extra_mode_quality)
+        if len(mode.members) < 0.5 * n_orders:
+            q.append("few_orders")
+        if n_groups < MIN_GROUPS:
+            q.append("few_blocks")
+        if not (np.isfinite(f_std[m]) and np.isfinite(z_std[m])):
+            q.append("no_uncertainty")
+        elif f_failed[m] > 0:
+            q.append("uncertainty_partial")
+        if float(mpc(shape)) < COMPLEX_MPC:
+            q.append("complex_shape")
+        if (lo > 0 and mode.frequency_hz < 1.05 * lo) or mode.frequency_hz > 0.95 * hi:
+            q.append("near_band_edge")
+        out.append(ModalEstimate(
+            frequency_hz=mode.frequency_hz,
+            frequency_hz_std=float(f_std[m]),
+            damping_ratio=mode.damping_ratio,
+            damping_ratio_std=float(z_std[m]),
+            shape=shape,
+            channels=channels,
+            quality=tuple(q) + tuple(record_quality),
+        ))
+    return Identification(
+        modes=tuple(out), diagram=diagram, rate_hz=rate_hz, n_samples=n_samples,
+        duration_s=n_samples / rate_hz, n_groups=n_groups, quality=tuple(record_quality),
+    )

@@ -1,0 +1,89 @@
+"""Mode-shape measures: MAC, modal phase collinearity, mean phase deviation, normalisation.
+
+References
+----------
+[5] Allemang & Brown (1982), "A correlation coefficient for modal vector analysis" (MAC).
+[6] Pappa, Elliott & Schenk (1993), "Consistent-mode indicator for the eigensystem realization
+    algorithm", J. Guid. Control Dyn. 16(5) (MPC); written here in the equivalent form
+    |phi^T phi|^2 / (phi^H phi)^2.
+[7] Reynders, Houbrechts & De Roeck (2012), "Fully automated (operational) modal analysis",
+    Mech. Syst. Signal Process. 29 (MPD).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+def mac_matrix(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """Modal assurance criterion between every column of ``a`` and every column of ``b``. [5]
+
+    Parameters
+    ----------
+    a : complex array, shape (n_points, k1) or (n_points,)
+    b : complex array, shape (n_points, k2) or (n_points,)
+
+    Returns
+    -------
+    mac : shape (k1, k2), values in [0, 1]; ``|a^H b|^2 / ((a^H a)(b^H b))``
+    """
+    a2 = np.asarray(a, dtype=complex).reshape(len(np.asarray(a)), -1)
+    b2 = np.asarray(b, dtype=complex).reshape(len(np.asarray(b)), -1)
+    num = np.abs(a2.conj().T @ b2) ** 2
+    den = np.outer(np.sum(np.abs(a2) ** 2, axis=0), np.sum(np.abs(b2) ** 2, axis=0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+    return np.clip(out, 0.0, 1.0)
+
+
+def mac(a: ArrayLike, b: ArrayLike) -> float:
+    """MAC of two shape vectors of shape (n_points,). [5]"""
+    return float(mac_matrix(a, b)[0, 0])
+
+
+def mpc(phi: ArrayLike) -> NDArray[np.float64]:
+    """Modal phase collinearity of shapes, 1 for a real (mono-phase) shape, 0 for circular. [6]
+
+    Parameters
+    ----------
+    phi : complex array, shape (n_points,) or (n_points, k)
+
+    Returns
+    -------
+    mpc : shape () or (k,)
+    """
+    p = np.asarray(phi, dtype=complex)
+    num = np.abs(np.sum(p * p, axis=0)) ** 2
+    den = np.sum(np.abs(p) ** 2, axis=0) ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+
+
+def mpd(phi: ArrayLike) -> float:
+    """Mean phase deviation [deg] of one shape from its best straight line in the complex plane. [7]
+
+    The line is the first right singular vector of ``[Re phi, Im phi]`` (n_points, 2); each
+    component's angle to it is weighted by the component's modulus. 0 for a real shape.
+    """
+    p = np.asarray(phi, dtype=complex).ravel()
+    w = np.abs(p)
+    if not np.any(w > 0):
+        return 0.0
+    _, _, vt = np.linalg.svd(np.column_stack([p.real, p.imag]), full_matrices=False)
+    v12, v22 = vt[1, 0], vt[1, 1]  # second right singular vector = normal to the line
+    # angle between component and the line: arcsin(|component along the normal| / |phi_i|)
+    along_normal = np.abs(p.real * v12 + p.imag * v22)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ang = np.arcsin(np.clip(np.where(w > 0, along_normal / np.where(w > 0, w, 1.0), 0.0), 0, 1))
+    return float(np.degrees(np.sum(w * ang) / np.sum(w)))
+
+
+def normalise_shape(phi: ArrayLike) -> NDArray[np.complex128]:
+    """Unit 2-norm shape rotated so that its largest-modulus entry is real and positive."""
+    p = np.asarray(phi, dtype=complex).ravel()
+    n = np.linalg.norm(p)
+    if n == 0:
+        return p.copy()
+    k = int(np.argmax(np.abs(p)))
+    return p / n * np.exp(-1j * np.angle(p[k]))

@@ -1,0 +1,253 @@
+"""Streaming reference-based covariance-driven SSI (SSI-COV) [1] with uncertainty [2, 3].
+
+Usage::
+
+    est = SSICov(rate_hz=2000.0, band=(1.0, 40.0), channels=names, references=(0, 5, 9))
+    for block in blocks:                # shape (n_samples, n_channels), any size
+        est.partial_fit(block)
+    ident = est.estimate()              # Identification: modes (ModalEstimate, ...) + diagram
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from service.errors import ConfigError, DataError
+from service.identify.covariance import CovarianceAccumulator, CovarianceGroups
+from service.identify.preprocess import (
+    ClipTracker,
+    StreamFilter,
+    as_block,
+    check_band,
+    choose_decimation,
+)
+from service.identify.realization import OrderPoles, block_hankel, realize_ssi, svd
+from service.identify.result import Identification, assemble
+from service.identify.stabilisation import StabilityCriteria, keep_modes, select_modes
+from service.identify.uncertainty import mode_deltas, stds
+
+#: the lags of the Hankel matrix should span this many periods of the lowest band frequency ...
+LAG_PERIODS = 0.5
+#: ... but no more block rows than this by default
+MAX_DEFAULT_BLOCK_ROWS = 60
+#: a record must hold at least this many cycles of the lowest band frequency ...
+MIN_CYCLES = 20
+#: ... and at least this many times the largest lag
+MIN_LAG_MULTIPLE = 10
+#: default initial sub-block length in cycles of the lowest band frequency
+BLOCK_CYCLES = 20
+
+
+class SSICov:
+    """Reference-based covariance-driven stochastic subspace identification, streaming.
+
+    Parameters
+    ----------
+    rate_hz : sample rate of the blocks fed to ``partial_fit`` [Hz]
+    band : (lo, hi) frequency band of interest [Hz]; default ``(0, 0.4 rate_hz)``. It sets the
+        decimation (decimated rate >= 4 hi), the detrending (a 2nd-order high-pass at lo/2 when
+        lo > 0, otherwise mean removal only) and which poles may be selected.
+    channels : channel names (fixes the channel count), default ``ch0 .. ch{p-1}``
+    references : indices of the reference channels, default all channels [1]
+    decimation : "auto" (from the band) or an integer factor >= 1
+    max_order : largest model order (even); orders ``2, 4, .. max_order`` are realised
+    block_rows : block rows ``i`` of the Hankel matrix (lags 1 .. 2i - 1); default from the band
+        and ``max_order``
+    n_blocks : number of sub-blocks for the uncertainty (growing mode: between n_blocks and
+        2 n_blocks of equal length; sliding mode: the window is n_blocks sub-blocks)
+    block_duration_s : initial sub-block length [s]; default ``BLOCK_CYCLES / f_low``. It should be
+        several correlation times ``1 / (2 pi zeta f)`` of the modes for the sub-blocks to be
+        nearly independent.
+    window_s : if given, a sliding window of about this length [s] (bounded memory and cost)
+        instead of accumulating the whole test point
+    criteria : pole-selection tolerances
+    uncertainty : "jackknife" (delete-one-sub-block first-order variance [2, 3]) or "none"
+    max_frequency_cv : a selected mode whose frequency standard deviation exceeds this fraction of
+        its frequency is dropped as not identifiable (its frequency is not even determined to the
+        stabilisation tolerance); spurious noise clusters have 3-5 %, physical modes ~0.1 %
+
+    Attributes (learned, after the first ``partial_fit``)
+    ----------
+    n_channels_ : p
+    n_samples_seen_ : samples seen at the input rate
+    rate_out_hz_ : decimated rate [Hz]
+    covariances_ : the accumulator (sub-block sums)
+    """
+
+    def __init__(self, rate_hz: float, *, band: tuple[float, float] | None = None,
+                 channels: Sequence[str] | None = None, references: Sequence[int] | None = None,
+                 decimation: int | Literal["auto"] = "auto", max_order: int = 40,
+                 block_rows: int | None = None, n_blocks: int = 16,
+                 block_duration_s: float | None = None, window_s: float | None = None,
+                 criteria: StabilityCriteria | None = None,
+                 uncertainty: Literal["jackknife", "none"] = "jackknife",
+                 max_frequency_cv: float = 0.02):
+        self.band = check_band(rate_hz, band)
+        self.rate_hz = float(rate_hz)
+        if decimation == "auto":
+            self.decimation = choose_decimation(self.rate_hz, self.band)
+        elif isinstance(decimation, (int, np.integer)) and not isinstance(decimation, bool) \
+                and decimation >= 1:
+            self.decimation = int(decimation)
+            if self.band[1] > 0.4 * self.rate_hz / self.decimation:
+                raise ConfigError(f"decimation {decimation} puts the band top {self.band[1]} Hz above"
+                                  f" 0.4 x the decimated rate {self.rate_hz / decimation} Hz")
+        else:
+            raise ConfigError(f"decimation must be 'auto' or an integer >= 1, got {decimation!r}")
+        self.channels = None if channels is None else tuple(str(c) for c in channels)
+        if self.channels is not None and (len(self.channels) < 1
+                                          or len(set(self.channels)) != len(self.channels)):
+            raise ConfigError(f"channels must be distinct names, at least one, got {channels!r}")
+        self.references = None if references is None else tuple(int(r) for r in references)
+        if self.references is not None:
+            if not self.references or len(set(self.references)) != len(self.references) \
+                    or min(self.references) < 0:
+                raise ConfigError(f"references must be distinct indices >= 0, got {references!r}")
+            if self.channels is not None and max(self.references) >= len(self.channels):
+                raise ConfigError(f"references {references!r} exceed the {len(self.channels)} "
+                                  "channels")
+        if not (isinstance(max_order, int) and max_order >= 4 and max_order % 2 == 0):
+            raise ConfigError(f"max_order must be an even integer >= 4, got {max_order!r}")
+        self.max_order = max_order
+        if block_rows is not None and not (isinstance(block_rows, int) and block_rows >= 2):
+            raise ConfigError(f"block_rows must be an integer >= 2, got {block_rows!r}")
+        self.block_rows = block_rows
+        if not (isinstance(n_blocks, int) and n_blocks >= 2):
+            raise ConfigError(f"n_blocks must be an integer >= 2, got {n_blocks!r}")
+        self.n_blocks = n_blocks
+        for name, v in (("block_duration_s", block_duration_s), ("window_s", window_s)):
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
+        self.block_duration_s = block_duration_s
+        self.window_s = window_s
+        self.criteria = StabilityCriteria() if criteria is None else criteria
+        if uncertainty not in ("jackknife", "none"):
+            raise ConfigError(f"uncertainty must be 'jackknife' or 'none', got {uncertainty!r}")
+        self.uncertainty = uncertainty
+        if not (isinstance(max_frequency_cv, (int, float)) and max_frequency_cv > 0):
+            raise ConfigError(f"max_frequency_cv must be > 0, got {max_frequency_cv!r}")
+        self.max_frequency_cv = float(max_frequency_cv)
+        self.rate_out_hz_ = self.rate_hz / self.decimation
+        lo, hi = self.band
+        self.f_low_ = lo if lo > 0 else hi / 20  # lowest frequency the defaults are sized for
+
+    # ------------------------------------------------------------------ streaming
+    def _start(self, p: int) -> None:
+        refs = tuple(range(p)) if self.references is None else self.references
+        if max(refs) >= p:
+            raise DataError(f"references {refs} exceed the {p} channels of the data")
+        r = len(refs)
+        rows_order = max(math.ceil(self.max_order / r), math.ceil(self.max_order / p) + 1) + 1
+        if self.block_rows is None:
+            rows_band = math.ceil(LAG_PERIODS * self.rate_out_hz_ / self.f_low_)
+            self.block_rows_ = max(rows_order, min(rows_band, MAX_DEFAULT_BLOCK_ROWS))
+        else:
+            if self.block_rows < rows_order:
+                raise ConfigError(f"block_rows {self.block_rows} too small for max_order "
+                                  f"{self.max_order} with {r} references and {p} channels: "
+                                  f"need >= {rows_order}")
+            self.block_rows_ = self.block_rows
+        n_lags = 2 * self.block_rows_ - 1
+        dur = self.block_duration_s or BLOCK_CYCLES / self.f_low_
+        block_len = max(4 * n_lags, round(dur * self.rate_out_hz_))
+        n_b = self.n_blocks
+        if self.window_s is not None:
+            n_b = max(2, round(self.window_s * self.rate_out_hz_ / block_len))
+        self.n_channels_ = p
+        self.references_ = refs
+        self.channels_ = self.channels or tuple(f"ch{k}" for k in range(p))
+        self.filter_ = StreamFilter(self.rate_hz, self.decimation,
+                                    self.band[0] / 2 if self.band[0] > 0 else None, p)
+        self.covariances_ = CovarianceAccumulator(p, n_lags, refs, block_len, n_b,
+                                                  sliding=self.window_s is not None)
+        self.clip_ = ClipTracker(p)
+        self.n_samples_seen_ = 0
+
+    def partial_fit(self, block: ArrayLike) -> SSICov:
+        """Accumulate one block of samples, shape (n_samples, n_channels) [any unit].
+
+        Raises DataError for a wrong shape, a channel-count change or non-finite values (the
+        block is then not used).
+        """
+        p = None if not hasattr(self, "n_channels_") else self.n_channels_
+        if p is None and self.channels is not None:
+            p = len(self.channels)
+        x = as_block(block, p)
+        if not hasattr(self, "n_channels_"):
+            self._start(x.shape[1])
+        self.clip_.update(x)
+        self.n_samples_seen_ += len(x)
+        self.covariances_.update(self.filter_(x))
+        return self
+
+    # ------------------------------------------------------------------ estimation
+    def _check(self) -> tuple[CovarianceGroups, tuple[str, ...]]:
+        if not hasattr(self, "n_channels_"):
+            raise DataError("no data: call partial_fit before estimate")
+        const = np.flatnonzero(self.clip_.max_ == self.clip_.min_)
+        if const.size:
+            names = ", ".join(self.channels_[k] for k in const)
+            raise DataError(f"constant channel(s): {names} (no dynamic content)")
+        groups = self.covariances_.snapshot()
+        n = groups.n_samples
+        need = max(MIN_LAG_MULTIPLE * self.covariances_.n_lags,
+                   math.ceil(MIN_CYCLES * self.rate_out_hz_ / self.f_low_))
+        if n < need:
+            raise DataError(
+                f"record too short: {n / self.rate_out_hz_:.2f} s ({n} samples at "
+                f"{self.rate_out_hz_:g} Hz) but the band {self.band} Hz with {self.block_rows_} "
+                f"block rows needs at least {need / self.rate_out_hz_:.2f} s ({need} samples)")
+        clipped = np.flatnonzero(self.clip_.clipped())
+        quality = tuple(f"clipped:{self.channels_[k]}" for k in clipped)
+        return groups, quality
+
+    def _realise(self, groups: CovarianceGroups, exclude: int | None,
+                 orders: tuple[int, ...]) -> list[OrderPoles]:
+        h = block_hankel(groups.covariances(exclude), self.block_rows_)  # [1]
+        u, s, _ = svd(h)
+        return realize_ssi(u, s, self.n_channels_, orders, 1.0 / self.rate_out_hz_)
+
+    def model_orders(self) -> tuple[int, ...]:
+        """Model orders realised: 2, 4, ..., max_order (limited by the Hankel size)."""
+        r = len(self.references_)
+        top = min(self.max_order, r * self.block_rows_, self.n_channels_ * (self.block_rows_ - 1))
+        return tuple(range(2, top + 1, 2))
+
+    def estimate(self) -> Identification:
+        """Identify the modes from all data so far (or the sliding window).
+
+        Raises DataError if the record is too short for the band, a channel is constant, or no
+        data were fed. Returns an Identification (possibly with no modes: nothing is invented).
+        """
+        groups, quality = self._check()
+        orders = self.model_orders()
+        realised = self._realise(groups, None, orders)
+        modes, diagram = select_modes(realised, self.criteria, self.band)
+        n_g = groups.n_groups
+        if self.uncertainty == "jackknife" and n_g >= 2 and modes:
+            def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
+                return {op.order: op for op in self._realise(groups, j, need)}
+            df, dz = mode_deltas(realised, modes, replicate, n_g)
+            weights = groups.n / groups.n.sum()
+            f_std, _ = stds(df, weights)
+            f0 = np.array([m.frequency_hz for m in modes])
+            keep = [k for k in range(len(modes)) if not f_std[k] > self.max_frequency_cv * f0[k]]
+            if len(keep) < len(modes):
+                quality = quality + (f"rejected_uncertain:{len(modes) - len(keep)}",)
+                modes, diagram = keep_modes(modes, diagram, keep)
+                df, dz = df[keep], dz[keep]
+        else:
+            df = dz = np.full((len(modes), 0), np.nan)
+            weights = np.zeros(0)
+        return assemble(realised, modes, diagram, df, dz, weights, self.channels_,
+                        self.rate_out_hz_, groups.n_samples, record_quality=quality)
+
+
+def identify(data: ArrayLike, rate_hz: float, **options: object) -> Identification:
+    """One-shot SSI-COV of a record of shape (n_samples, n_channels); options as ``SSICov``."""
+    return SSICov(rate_hz, **options).partial_fit(data).estimate()  # type: ignore[arg-type]
