@@ -1,0 +1,43 @@
+"""Alarms on identified damping: threshold, trend, Zimmerman-Weissenburger margin, deviation.
+
+Pure functions of the test-point history (no I/O); :class:`AlarmMonitor` adds the history and
+the de-duplicating :class:`AlarmLatch`. Formulas, defaults and sources: docs/alarms.md.
+"""
+
+from service.steps.alarms.deviation import check_deviation
+from service.steps.alarms.evaluate import AlarmMonitor, MonitorUpdate, evaluate_alarms
+from service.steps.alarms.fit import PolyFit, weighted_polyfit
+from service.steps.alarms.latch import AlarmLatch, LatchUpdate
+from service.steps.alarms.threshold import check_threshold
+from service.steps.alarms.trend import check_trend, fit_damping_trend
+from service.steps.alarms.types import (
+    LEVEL_RANK,
+    Alarm,
+    AlarmKind,
+    AlarmLevel,
+    Assessment,
+    Condition,
+    ConditionLike,
+    EstimateLike,
+    ModePoint,
+    PredictedLocus,
+    mode_points,
+)
+from service.steps.alarms.zw_margin import (
+    check_flutter_margin,
+    choose_pair,
+    flutter_margin,
+    flutter_margin_of_modes,
+    flutter_margin_routh,
+    flutter_margin_std,
+    pole_parameters,
+)
+
+__all__ = [
+    "LEVEL_RANK", "Alarm", "AlarmKind", "AlarmLatch", "AlarmLevel", "AlarmMonitor", "Assessment",
+    "Condition", "ConditionLike", "EstimateLike", "LatchUpdate", "ModePoint", "MonitorUpdate",
+    "PolyFit", "PredictedLocus", "check_deviation", "check_flutter_margin", "check_threshold",
+    "check_trend", "choose_pair", "evaluate_alarms", "fit_damping_trend", "flutter_margin",
+    "flutter_margin_of_modes", "flutter_margin_routh", "flutter_margin_std", "mode_points",
+    "pole_parameters", "weighted_polyfit",
+]

@@ -1,0 +1,131 @@
+"""Damping trend: weighted extrapolation of measured damping vs EAS beyond the next test point.
+
+For one mode, the damping ratios measured at the latest test points are fitted against EAS by
+weighted least squares (weights ``1/sigma^2``; linear, or quadratic from
+``quadratic_min_points`` points on) [1]. The fit is extrapolated to the check speed
+
+    ``V_check = (1 + margin) * V_next``
+
+with ``V_next`` the next planned test point's EAS (the last measured EAS if none is planned) and
+``margin`` = 0.15 by default: the 15 % EAS margin beyond V_D of 14 CFR 25.629(b) / CS 25.629 [2].
+Then, between the last measured EAS and ``V_check``:
+
+- warning: the fitted damping reaches 0 (predicted flutter before the check speed);
+- caution: the fitted damping reaches ``zeta_min`` (the threshold alarm's minimum), or its lower
+  confidence bound ``mean - z * std`` reaches 0.
+
+The evidence reports the fit (degree, coefficients in powers of EAS [m/s], their covariance,
+chi^2), the predicted zero-crossing EAS with its delta-method standard deviation, and the
+threshold-crossing EAS.
+
+[1] W. H. Press et al., Numerical Recipes, 3rd ed., 2007, Sec. 15.4 (general linear least squares).
+[2] 14 CFR 25.629(b)(1), Aeroelastic stability requirements; EASA CS-25, CS 25.629.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from service.config import QualityConfig, ThresholdConfig, TrendConfig
+from service.steps.alarms.fit import PolyFit, choose_degree, weighted_polyfit
+from service.steps.alarms.threshold import point_quality
+from service.steps.alarms.types import Alarm, AlarmLevel, Assessment, ModePoint, fnum
+
+
+def fit_damping_trend(points: Sequence[ModePoint], config: TrendConfig) -> PolyFit | None:
+    """The weighted fit of damping vs EAS over the configured window, or None if too few points.
+
+    Points at the same EAS count once each (repeated test points add weight, not degrees).
+    """
+    pts = list(points)[-config.window_points:] if config.window_points else list(points)
+    if len(pts) < config.min_points:
+        return None
+    v = np.array([p.airspeed_eas_m_s for p in pts])
+    n_distinct = np.unique(v).size
+    if n_distinct < 2:
+        return None
+    degree = min(choose_degree(n_distinct, config.fit, config.quadratic_min_points),
+                 n_distinct - 1)
+    z = np.array([p.damping_ratio for p in pts])
+    s = np.array([p.damping_ratio_std for p in pts])
+    return weighted_polyfit(v, z, s, degree, scale_by_chi2=config.scale_by_chi2)
+
+
+def check_trend(points: Sequence[ModePoint], next_eas_m_s: float | None, config: TrendConfig,
+                threshold: ThresholdConfig, quality: QualityConfig) -> Assessment | None:
+    """Assess one mode's damping trend; None when there are too few test points to fit.
+
+    Parameters
+    ----------
+    points : the mode's estimates, one per test point, in test order (latest last)
+    next_eas_m_s : EAS of the next planned test point [m/s], or None (use the latest EAS)
+    """
+    if not points:
+        return None
+    fit = fit_damping_trend(points, config)
+    if fit is None:
+        return None
+    pts = list(points)[-config.window_points:] if config.window_points else list(points)
+    last = pts[-1]
+    mode = last.mode
+    v_last = max(p.airspeed_eas_m_s for p in pts)
+    v_next = v_last if next_eas_m_s is None else float(next_eas_m_s)
+    v_check = (1.0 + config.margin_fraction) * max(v_next, v_last)
+    zmin = threshold.damping_ratio_min
+
+    v0 = fit.first_crossing(0.0, v_last)
+    v0_std = fit.crossing_std(v0) if v0 is not None else None
+    vt = fit.first_crossing(zmin, v_last)
+    vb = fit.first_band_crossing(0.0, config.z, v_last, v_check)
+    z_check, z_check_std = (float(a) for a in fit.predict(v_check))
+
+    level: AlarmLevel | None = None
+    reasons = []
+    if v0 is not None and v0 <= v_check:
+        level = "warning"
+        reasons.append(f"fitted damping reaches 0 at {v0:.1f} m/s")
+    else:
+        if vt is not None and vt <= v_check:
+            level = "caution"
+            reasons.append(f"fitted damping reaches {zmin:.4f} at {vt:.1f} m/s")
+        if vb is not None:
+            level = "caution"
+            reasons.append(f"its {config.z:g}-sigma lower bound reaches 0 at {vb:.1f} m/s")
+
+    flags = [f for p in pts for f in point_quality(p, quality)]
+    if len(pts) < quality.few_points:
+        flags.append("few_points")
+    span = v_last - min(p.airspeed_eas_m_s for p in pts)
+    if v_check - v_last > span:
+        flags.append("long_extrapolation")
+    if fit.dof > 0 and fit.reduced_chi2 > 4.0:
+        flags.append("poor_fit")
+
+    evidence: dict[str, object] = {
+        "fit": "quadratic" if fit.degree == 2 else "linear",
+        "coefficients": [float(c) for c in fit.coefficients],
+        "coefficients_covariance": fit.covariance.tolist(),
+        "chi2": fit.chi2, "dof": fit.dof, "covariance_scale": fit.scale,
+        "n_points": len(pts),
+        "airspeeds_eas_m_s": [p.airspeed_eas_m_s for p in pts],
+        "damping_ratios": [p.damping_ratio for p in pts],
+        "damping_ratio_stds": [p.damping_ratio_std for p in pts],
+        "last_eas_m_s": v_last, "next_eas_m_s": v_next, "check_eas_m_s": v_check,
+        "margin_fraction": config.margin_fraction,
+        "damping_at_check": z_check, "damping_at_check_std": z_check_std,
+        "zero_crossing_eas_m_s": fnum(v0), "zero_crossing_eas_std_m_s": fnum(v0_std),
+        "threshold_crossing_eas_m_s": fnum(vt), "lower_bound_zero_crossing_eas_m_s": fnum(vb),
+        "z": config.z,
+    }
+    alarm = None
+    if level is not None:
+        alarm = Alarm(
+            level=level, kind="trend", mode=mode, airspeed_eas_m_s=last.airspeed_eas_m_s,
+            time_ns=last.time_ns,
+            message=(f"mode {mode}: {evidence['fit']} damping trend over {len(pts)} test points: "
+                     + "; ".join(reasons) + f" (check speed {v_check:.1f} m/s EAS = "
+                     f"{1 + config.margin_fraction:g} x {v_next:.1f})"),
+            evidence=evidence, quality=tuple(dict.fromkeys(flags)))
+    return Assessment("trend", mode, alarm, evidence)

@@ -1,0 +1,271 @@
+"""Zimmerman-Weissenburger flutter margin of a coupled mode pair, extrapolated in dynamic pressure.
+
+For two modes with poles ``-beta_i +/- i omega_i`` (``beta = zeta omega_n`` the decay rate [1/s],
+``omega`` the damped frequency [rad/s]) the flutter margin is [1]
+
+    F = [ (w2^2 - w1^2)/2 + (b2^2 - b1^2)/2 ]^2
+        + 4 b1 b2 [ (w2^2 + w1^2)/2 + 2 ((b2 + b1)/2)^2 ]
+        - [ ((b2 - b1)/(b2 + b1)) (w2^2 - w1^2)/2 + 2 ((b2 + b1)/2)^2 ]^2        [(rad/s)^4]
+
+which equals the Routh-Hurwitz stability function ``Delta_3 / A_3^2 = A_2 A_1/A_3 - (A_1/A_3)^2 - A_0``
+of the monic quartic ``s^4 + A_3 s^3 + A_2 s^2 + A_1 s + A_0`` with those four roots (derivation in
+docs/alarms.md): F > 0 while the pair is stable and F = 0 at flutter. For a binary flutter model
+whose structural terms are constant and whose aerodynamic stiffness grows with q, F is a quadratic
+function of the dynamic pressure [1, 2], so F measured at subcritical test points is fitted in q
+(weighted by 1/sigma_F^2, sigma_F propagated from the estimates' sigmas) and extrapolated to F = 0:
+the predicted flutter dynamic pressure q_F and its EAS ``sqrt(2 q_F / rho_0)``.
+
+Alarm, with ``q_check = rho_0 ((1 + margin) V_next)^2 / 2`` (the 15 % EAS margin, as for the trend):
+
+- warning: the latest measured F <= 0, or the fitted F reaches 0 at q <= q_check;
+- caution: the lower confidence bound ``F - z sigma`` reaches 0 at q <= q_check.
+
+[1] N. H. Zimmerman, J. T. Weissenburger, "Prediction of flutter onset speed based on flight testing
+    at subcritical speeds", J. Aircraft 1(4), 1964, 190-202.
+[2] S. J. Price, B. H. K. Lee, "Evaluation and extension of the flutter-margin method for flight
+    flutter prediction", J. Aircraft 30(3), 1993, 395-402.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from predictor.poles import poles_from_modal
+from service.config import FlutterMarginConfig, QualityConfig
+from service.steps.alarms.fit import choose_degree, weighted_polyfit
+from service.steps.alarms.threshold import point_quality
+from service.steps.alarms.types import (
+    Alarm,
+    AlarmLevel,
+    Assessment,
+    ModePoint,
+    PredictedLocus,
+    fnum,
+)
+from service.steps.segment import RHO0_KG_M3, dynamic_pressure_pa, eas_from_dynamic_pressure
+
+
+def flutter_margin(omega1_rad_s: ArrayLike, beta1_1_s: ArrayLike, omega2_rad_s: ArrayLike,
+                   beta2_1_s: ArrayLike) -> NDArray[np.float64]:
+    """Zimmerman-Weissenburger F from damped frequencies [rad/s] and decay rates [1/s].
+
+    NaN where ``beta1 + beta2 == 0`` (the formula's denominator). Broadcasts its arguments.
+    """
+    w1, b1, w2, b2 = (np.asarray(a, dtype=float) for a in
+                      (omega1_rad_s, beta1_1_s, omega2_rad_s, beta2_1_s))
+    bsum = b1 + b2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(bsum != 0, (b2 - b1) / np.where(bsum != 0, bsum, 1.0), np.nan)
+    half_sum = 0.5 * bsum
+    dw = 0.5 * (w2**2 - w1**2)
+    f = ((dw + 0.5 * (b2**2 - b1**2)) ** 2
+         + 4.0 * b1 * b2 * (0.5 * (w2**2 + w1**2) + 2.0 * half_sum**2)
+         - (ratio * dw + 2.0 * half_sum**2) ** 2)
+    return np.asarray(f, dtype=float)
+
+
+def flutter_margin_routh(a3: ArrayLike, a2: ArrayLike, a1: ArrayLike,
+                         a0: ArrayLike) -> NDArray[np.float64]:
+    """``A_2 A_1/A_3 - (A_1/A_3)^2 - A_0`` of the monic quartic ``s^4 + A_3 s^3 + ... + A_0``."""
+    a3_, a2_, a1_, a0_ = (np.asarray(a, dtype=float) for a in (a3, a2, a1, a0))
+    r = a1_ / a3_
+    return np.asarray(a2_ * r - r * r - a0_, dtype=float)
+
+
+def pole_parameters(frequency_hz: ArrayLike, damping_ratio: ArrayLike
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(damped frequency omega [rad/s], decay rate beta [1/s]) of damped frequency [Hz] and zeta.
+
+    ``omega_n = omega / sqrt(1 - zeta^2)``; the pole is :func:`predictor.poles.poles_from_modal`'s,
+    so ``beta = -Re(pole) = zeta omega_n``.
+    """
+    w = 2.0 * np.pi * np.asarray(frequency_hz, dtype=float)
+    z = np.asarray(damping_ratio, dtype=float)
+    pole = poles_from_modal(w / np.sqrt(1.0 - z**2), z)
+    return np.asarray(pole.imag, dtype=float), np.asarray(-pole.real, dtype=float)
+
+
+def flutter_margin_of_modes(f1_hz: float, zeta1: float, f2_hz: float, zeta2: float) -> float:
+    """F [(rad/s)^4] of two modes given by damped frequency [Hz] and damping ratio."""
+    w1, b1 = pole_parameters(f1_hz, zeta1)
+    w2, b2 = pole_parameters(f2_hz, zeta2)
+    return float(flutter_margin(w1, b1, w2, b2))
+
+
+def flutter_margin_std(p1: ModePoint, p2: ModePoint) -> float:
+    """First-order (central-difference) sigma of F from the two estimates' independent sigmas."""
+    x = np.array([p1.frequency_hz, p1.damping_ratio, p2.frequency_hz, p2.damping_ratio])
+    s = np.array([p1.frequency_hz_std, p1.damping_ratio_std, p2.frequency_hz_std,
+                  p2.damping_ratio_std])
+    var = 0.0
+    for i in range(4):
+        if s[i] <= 0:
+            continue
+        h = 1e-6 * max(abs(x[i]), 1e-3)
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h
+        xm[i] -= h
+        d = (flutter_margin_of_modes(*xp) - flutter_margin_of_modes(*xm)) / (2 * h)
+        var += (d * s[i]) ** 2
+    return math.sqrt(var)
+
+
+def _pairs_by_test_point(history: Sequence[Sequence[ModePoint]], a: int, b: int
+                         ) -> list[tuple[ModePoint, ModePoint]]:
+    out = []
+    for tp in history:
+        pa = next((p for p in tp if p.mode == a), None)
+        pb = next((p for p in tp if p.mode == b), None)
+        if pa is not None and pb is not None:
+            out.append((pa, pb))
+    return out
+
+
+def choose_pair(history: Sequence[Sequence[ModePoint]], min_points: int = 2,
+                loci: Mapping[int, PredictedLocus] | None = None) -> tuple[int, int] | None:
+    """The coupled pair to watch: the two modes whose frequencies approach each other.
+
+    Among mode pairs measured together at >= ``min_points`` test points: with predicted loci, the
+    pair whose predicted frequencies come closest (relative separation) at or above the latest
+    EAS; without, the pair whose measured relative separation ``|f2 - f1| / mean`` falls fastest
+    with dynamic pressure (a least-squares slope < 0). None when no pair qualifies.
+    """
+    modes = sorted({p.mode for tp in history for p in tp if p.mode is not None})
+    v_last = max((p.airspeed_eas_m_s for tp in history for p in tp), default=0.0)
+    best: tuple[float, tuple[int, int]] | None = None
+    for a, b in itertools.combinations(modes, 2):
+        common = _pairs_by_test_point(history, a, b)
+        if len(common) < min_points:
+            continue
+        if loci is not None:
+            if a not in loci or b not in loci:
+                continue
+            la, lb = loci[a], loci[b]
+            lo = max(la.airspeed_eas_m_s[0], lb.airspeed_eas_m_s[0], v_last)
+            hi = min(la.airspeed_eas_m_s[-1], lb.airspeed_eas_m_s[-1])
+            if hi < lo:
+                continue
+            v = np.linspace(lo, hi, 200)
+            fa = np.interp(v, la.airspeed_eas_m_s, la.frequency_rad_s)
+            fb = np.interp(v, lb.airspeed_eas_m_s, lb.frequency_rad_s)
+            score = float(np.min(np.abs(fb - fa) / (0.5 * (fa + fb))))
+        else:
+            q = np.array([pa.dynamic_pressure_pa for pa, _ in common])
+            sep = np.array([abs(pb.frequency_hz - pa.frequency_hz)
+                            / (0.5 * (pa.frequency_hz + pb.frequency_hz)) for pa, pb in common])
+            if np.ptp(q) <= 0:
+                continue
+            score = float(np.polyfit(q / np.ptp(q), sep, 1)[0])  # per range of q
+            if score >= 0:
+                continue
+        if best is None or score < best[0]:
+            best = (score, (a, b))
+    return None if best is None else best[1]
+
+
+def check_flutter_margin(history: Sequence[Sequence[ModePoint]], pair: tuple[int, int] | None,
+                         next_eas_m_s: float | None, config: FlutterMarginConfig,
+                         quality: QualityConfig,
+                         loci: Mapping[int, PredictedLocus] | None = None) -> Assessment | None:
+    """Assess the ZW flutter margin of ``pair`` (or of :func:`choose_pair`'s pair if None).
+
+    Parameters
+    ----------
+    history : per test point (oldest first), that test point's mode points
+    next_eas_m_s : EAS of the next planned test point [m/s], or None (use the latest EAS)
+
+    Returns None when no pair qualifies or it was measured together at too few test points.
+    """
+    hist = list(history)[-config.window_points:] if config.window_points else list(history)
+    how = "configured"
+    if pair is None:
+        pair = choose_pair(hist, config.min_points, loci)
+        how = "predicted_coalescence" if loci is not None else "measured_approach"
+        if pair is None:
+            return None
+    a, b = pair
+    common = _pairs_by_test_point(hist, a, b)
+    if len(common) < config.min_points:
+        return None
+    q = np.array([pa.dynamic_pressure_pa for pa, _ in common])
+    n_distinct = np.unique(q).size
+    if n_distinct < 2:
+        return None
+    f = np.array([flutter_margin_of_modes(pa.frequency_hz, pa.damping_ratio, pb.frequency_hz,
+                                          pb.damping_ratio) for pa, pb in common])
+    fs = np.array([flutter_margin_std(pa, pb) for pa, pb in common])
+    flags: list[str] = [fl for pa, pb in common for fl in (*point_quality(pa, quality),
+                                                           *point_quality(pb, quality))]
+    if not np.all(np.isfinite(f)):
+        flags.append("undefined_margin")
+        keep = np.isfinite(f)
+        common = [c for c, k in zip(common, keep) if k]
+        q, f, fs = q[keep], f[keep], fs[keep]
+        if len(common) < config.min_points or np.unique(q).size < 2:
+            return None
+        n_distinct = np.unique(q).size
+    # a sigma of 0 (no sigmas reported) would make the fit singular: floor at 1e-6 of |F|
+    fs = np.maximum(fs, 1e-6 * np.max(np.abs(f)) + 1e-300)
+    degree = min(choose_degree(n_distinct, config.fit, config.quadratic_min_points),
+                 n_distinct - 1)
+    fit = weighted_polyfit(q, f, fs, degree, scale_by_chi2=config.scale_by_chi2)
+
+    last_a, last_b = common[-1]
+    q_last = float(np.max(q))
+    v_last = eas_from_dynamic_pressure(q_last)
+    v_next = v_last if next_eas_m_s is None else max(float(next_eas_m_s), v_last)
+    v_check = (1.0 + config.margin_fraction) * v_next
+    q_check = dynamic_pressure_pa(v_check)
+
+    q_f = fit.first_crossing(0.0, q_last)
+    q_f_std = fit.crossing_std(q_f) if q_f is not None else None
+    v_f = eas_from_dynamic_pressure(q_f) if q_f is not None else None
+    v_f_std = (q_f_std / (RHO0_KG_M3 * v_f) if (q_f_std is not None and v_f) else None)
+    q_b = fit.first_band_crossing(0.0, config.z, q_last, q_check)
+
+    level: AlarmLevel | None = None
+    reasons = []
+    if f[-1] <= 0:
+        level = "warning"
+        reasons.append(f"measured margin F = {f[-1]:.4g} <= 0")
+    elif q_f is not None and q_f <= q_check:
+        level = "warning"
+        reasons.append(f"extrapolated F reaches 0 at q = {q_f:.0f} Pa ({v_f:.1f} m/s EAS)")
+    elif q_b is not None:
+        level = "caution"
+        reasons.append(f"the {config.z:g}-sigma lower bound of F reaches 0 at q = {q_b:.0f} Pa "
+                       f"({eas_from_dynamic_pressure(q_b):.1f} m/s EAS)")
+    if len(common) < quality.few_points:
+        flags.append("few_points")
+    if fit.dof > 0 and fit.reduced_chi2 > 4.0:
+        flags.append("poor_fit")
+
+    evidence: dict[str, object] = {
+        "pair": [a, b], "pair_choice": how,
+        "fit": "quadratic" if fit.degree == 2 else "linear",
+        "coefficients": [float(c) for c in fit.coefficients],
+        "coefficients_covariance": fit.covariance.tolist(),
+        "chi2": fit.chi2, "dof": fit.dof, "covariance_scale": fit.scale,
+        "n_points": len(common),
+        "dynamic_pressures_pa": q.tolist(), "margins": f.tolist(), "margin_stds": fs.tolist(),
+        "last_eas_m_s": v_last, "next_eas_m_s": v_next, "check_eas_m_s": v_check,
+        "check_dynamic_pressure_pa": q_check, "margin_fraction": config.margin_fraction,
+        "flutter_dynamic_pressure_pa": fnum(q_f), "flutter_dynamic_pressure_std_pa": fnum(q_f_std),
+        "flutter_eas_m_s": fnum(v_f), "flutter_eas_std_m_s": fnum(v_f_std),
+        "lower_bound_zero_dynamic_pressure_pa": fnum(q_b), "z": config.z,
+    }
+    alarm = None
+    if level is not None:
+        alarm = Alarm(
+            level=level, kind="flutter_margin", mode=(a, b),
+            airspeed_eas_m_s=last_a.airspeed_eas_m_s, time_ns=max(last_a.time_ns, last_b.time_ns),
+            message=(f"modes {a}-{b}: Zimmerman-Weissenburger margin ({evidence['fit']} in q, "
+                     f"{len(common)} test points): " + "; ".join(reasons)
+                     + f" (check speed {v_check:.1f} m/s EAS)"),
+            evidence=evidence, quality=tuple(dict.fromkeys(flags)))
+    return Assessment("flutter_margin", (a, b), alarm, evidence)
