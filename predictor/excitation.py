@@ -91,7 +91,7 @@ def log_sweep(
 
 def dwell_cycles(frequency_hz: float, dwell_s: float) -> int:
     """Whole number of cycles of a sine dwell: ``max(1, round(frequency_hz * dwell_s))``."""
-    return max(1, int(round(_pos("frequency_hz", frequency_hz) * _pos("dwell_s", dwell_s))))
+    return max(1, round(_pos("frequency_hz", frequency_hz) * _pos("dwell_s", dwell_s)))
 
 
 def sine_dwell(
@@ -132,7 +132,7 @@ def burst_lines(f_low_hz: float, f_high_hz: float, on_time_s: float) -> NDArray[
             f"burst random band {lo}..{hi} Hz holds no line of spacing 1/on-time = {df:g} Hz; "
             "widen the band or lengthen the burst"
         )
-    return lines
+    return np.asarray(lines, dtype=np.float64)
 
 
 def burst_random(

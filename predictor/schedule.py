@@ -317,7 +317,7 @@ def schedule_from_dict(spec: Any) -> Schedule:
     tr = spec.get("truth", {})
     allowed = {f.name for f in fields(TruthDeviation)}
     _mapping(tr, f"{where}.truth", allowed, set())
-    truth = TruthDeviation(**{k: _number(v, f"{where}.truth.{k}") for k, v in tr.items()})
+    truth = TruthDeviation(**{k: float(_number(v, f"{where}.truth.{k}")) for k, v in tr.items()})  # type: ignore[arg-type]
     names = [p.name for p in points if p.name]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:

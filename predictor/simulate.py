@@ -36,9 +36,9 @@ References
 from __future__ import annotations
 
 import math
-from fractions import Fraction
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
+from fractions import Fraction
 from typing import Literal, Protocol
 
 import numpy as np
@@ -57,19 +57,40 @@ _ABBR: dict[str, str] = {"acceleration": "acc", "velocity": "vel", "deflection":
 
 
 class ResponseSystemLike(Protocol):
-    """The fields of :class:`predictor.statespace.ResponseSystem` used here."""
+    """The fields of :class:`predictor.statespace.ResponseSystem` used here (read-only)."""
 
-    a: NDArray[np.float64]
-    b_gust: NDArray[np.float64]
-    b_force: NDArray[np.float64]
-    c_disp: NDArray[np.float64]
-    c_vel: NDArray[np.float64]
-    c_acc: NDArray[np.float64]
-    d_acc_gust: NDArray[np.float64]
-    d_acc_force: NDArray[np.float64]
-    labels: tuple[str, ...]
-    speed: float
-    density: float
+    @property
+    def a(self) -> NDArray[np.float64]: ...
+
+    @property
+    def b_gust(self) -> NDArray[np.float64]: ...
+
+    @property
+    def b_force(self) -> NDArray[np.float64]: ...
+
+    @property
+    def c_disp(self) -> NDArray[np.float64]: ...
+
+    @property
+    def c_vel(self) -> NDArray[np.float64]: ...
+
+    @property
+    def c_acc(self) -> NDArray[np.float64]: ...
+
+    @property
+    def d_acc_gust(self) -> NDArray[np.float64]: ...
+
+    @property
+    def d_acc_force(self) -> NDArray[np.float64]: ...
+
+    @property
+    def labels(self) -> tuple[str, ...]: ...
+
+    @property
+    def speed(self) -> float: ...
+
+    @property
+    def density(self) -> float: ...
 
 
 SystemFactory = Callable[[float, "float | None"], ResponseSystemLike]
@@ -258,7 +279,7 @@ def propagate(
     return y, z
 
 
-_LIFT = 32  # steps per lifted step in _recursion
+_GEMM_SIZE = 2.0e5  # target m*n*k of the lifted products (see _recursion)
 
 
 def _recursion(
@@ -266,13 +287,17 @@ def _recursion(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """States ``z_k`` (k = 0 .. m-1) of ``z_{k+1} = phi z_k + drive_k`` and ``z_m``.
 
-    Lifted by ``L = _LIFT`` steps to keep the Python loop short: the states ``z_{jL}`` follow
+    Lifted by ``L`` steps to keep the Python loop short: the states ``z_{jL}`` follow
     ``z_{(j+1)L} = phi^L z_{jL} + sum_i phi^(L-1-i) drive_{jL+i}`` (a loop of m/L steps), and the
     states in between follow from them by L - 1 matrix products over all j at once.  The same
     recursion in a different order: it agrees with the step-by-step loop to rounding.
+    ``L ~ sqrt(m / 2)`` minimises the loop count m/L + 2L; it is raised so that each product
+    (m/L, N) @ (N, N) stays below ~2e5 multiply-adds, where OpenBLAS runs single-threaded (a
+    threaded product this small is slower, badly so on a busy machine).
     """
     m, big_n = drive.shape
-    lift = _LIFT if m >= 4 * _LIFT else 1
+    lift = max(math.isqrt(m // 2), math.ceil(m * big_n * big_n / _GEMM_SIZE))
+    lift = min(lift, m) if m >= 16 else 1
     nb = -(-m // lift)
     vb = np.zeros((nb * lift, big_n))
     vb[:m] = drive
@@ -535,7 +560,7 @@ def _segment_bounds(schedule: Schedule, fs_int: float) -> list[int]:
     t = 0.0
     for seg in schedule.segments():
         t += seg.duration_s
-        bounds.append(int(round(t * fs_int)))
+        bounds.append(round(t * fs_int))
     return bounds
 
 
@@ -543,7 +568,7 @@ def simulate_schedule(
     system_at: SystemFactory,
     schedule: Schedule,
     chans: Sequence[Channel],
-    sensors: SensorConfig = SensorConfig(),
+    sensors: SensorConfig | None = None,
     *,
     seed: int = 0,
     block_size: int = 512,
@@ -557,7 +582,7 @@ def simulate_schedule(
     system_at : ``(airspeed, density | None) -> ResponseSystem`` (e.g. :func:`model_system_factory`)
     schedule : the test points; ``schedule.turbulence`` drives the gust
     chans : output channels
-    sensors : sample rate, oversampling, anti-alias, noise, clipping
+    sensors : sample rate, oversampling, anti-alias, noise, clipping (default SensorConfig())
     seed : seeds the turbulence and the sensor noise (``numpy.random.SeedSequence(seed).spawn``)
     block_size : output samples per block (the last block may be shorter); any value gives the
         same samples
@@ -579,9 +604,9 @@ def simulate_schedule(
     names = tuple(c.name for c in chans)
     if len(set(names)) != len(names):
         raise ConfigError(f"duplicate output channels in {list(names)}")
+    sensors = SensorConfig() if sensors is None else sensors
     fs_int = sensors.internal_fs_hz
     dt = 1.0 / fs_int
-    r = int(sensors.oversample)
     ss_turb, ss_sensor = np.random.SeedSequence(int(seed)).spawn(2)
     rng_turb = np.random.default_rng(ss_turb)
     chain = SensorChain(sensors, len(chans), np.random.default_rng(ss_sensor))
@@ -650,7 +675,9 @@ def _stationary_draw(disc: Discretisation, rng: np.random.Generator) -> NDArray[
             f"airspeed {disc.airspeed:g} is {rho:.6f} >= 1 (pass stationary_start=False)"
         )
     s = disc.noise_factor
-    p = scipy.linalg.solve_discrete_lyapunov(disc.phi, s @ s.T)  # type: ignore[operator]
+    if s is None:
+        return np.zeros(disc.n_states)
+    p = scipy.linalg.solve_discrete_lyapunov(disc.phi, s @ s.T)
     return covariance_factor(p) @ rng.standard_normal(disc.n_states)
 
 
