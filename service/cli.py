@@ -16,6 +16,7 @@ from predictor.errors import FlutterWatchError
 # subcommand name -> module under service.commands, with its one-line help
 COMMANDS: dict[str, str] = {
     "predict": "Rodden-Stahl transient strip (or p-k) loci of a model file",
+    "recover": "rewrite a damaged or unfinished session MCAP as a finished, indexed file",
 }
 
 

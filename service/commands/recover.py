@@ -1,0 +1,27 @@
+"""``flutterwatch recover IN.mcap OUT.mcap``: rewrite a damaged session as a readable, indexed one."""
+
+from __future__ import annotations
+
+import argparse
+
+help = "rewrite a damaged or unfinished session MCAP as a finished, indexed file"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("input", help="damaged or unfinished session file (.mcap)")
+    parser.add_argument("output", help="file to write (must differ from the input)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from replay.recover import recover
+
+    report = recover(args.input, args.output)
+    print(report.describe())
+    lost = report.messages_lost
+    if report.losses:
+        what = "an unknown number of" if lost is None else str(lost)
+        print(f"recovered {report.messages} messages; lost {report.bytes_lost} bytes ({what} msgs)")
+    else:
+        print(f"recovered {report.messages} messages; nothing lost")
+    print(f"wrote {args.output}")
+    return 0

@@ -1,0 +1,1 @@
+"""Sinks of the service pipeline (MCAP session log, rerun, zenoh, report)."""
