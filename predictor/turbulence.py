@@ -27,8 +27,8 @@ Shaping filters, driven by unit-intensity continuous white noise ``n(t)``
 The Dryden filter is exact.  The von Kármán filter is the rational approximation of
 MIL-HDBK-1797 [2] (written there with ``sqrt(2 L_w / (pi V))`` and ``2 L_w / V`` because that
 handbook's vertical scale ``L_w`` is half of MIL-F-8785C's; the factor ``sqrt(pi)`` here comes from
-the delta-correlated white-noise convention).  Its PSD stays within 1.5 % of the exact von Kármán
-spectrum for ``x <= 3`` and within 5 % for ``x <= 10``, and falls off as ``x^-2`` instead of
+the delta-correlated white-noise convention).  Its PSD stays close to the exact von Kármán
+spectrum for ``x <= 3`` (1.6 %) and within 5 % for ``x <= 10``, and falls off as ``x^-2`` instead of
 ``x^-5/3`` above; its variance is 0.962 sigma^2 (both checked in the tests).
 
 Filters are state-space triples in observable canonical form, ``x' = a x + b n``, ``w = c x``
@@ -52,6 +52,7 @@ from typing import Literal
 
 import numpy as np
 import scipy.linalg
+import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from predictor.errors import ComputationError, ConfigError
@@ -144,10 +145,11 @@ class GustFilter:
 
     def psd(self, omega: ArrayLike) -> NDArray[np.float64]:
         """One-sided PSD ``|H(i omega)|^2 / pi`` of the filter output at ``omega`` [rad/s]."""
-        w = np.atleast_1d(np.asarray(omega, dtype=float))
-        eye = np.eye(self.order)
-        h = np.array([self.c @ np.linalg.solve(1j * wk * eye - self.a, self.b) for wk in w.ravel()])
-        return (np.abs(h) ** 2 / math.pi).reshape(w.shape)
+        w = np.asarray(omega, dtype=float)
+        num, den = scipy.signal.ss2tf(self.a, self.b[:, None], self.c[None, :], np.zeros((1, 1)))
+        s = 1j * w
+        h = np.polyval(num[0], s) / np.polyval(den, s)
+        return np.abs(h) ** 2 / math.pi
 
     def stationary_covariance(self) -> NDArray[np.float64]:
         """State covariance ``P`` of the stationary process: ``a P + P a^T + b b^T = 0``."""
