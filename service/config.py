@@ -124,7 +124,10 @@ class ThresholdConfig:
 class TrendConfig:
     """Weighted least-squares extrapolation of damping vs EAS to (1 + margin) x next test point.
 
-    fit : "linear", "quadratic", or "auto" (quadratic from ``quadratic_min_points`` points on)
+    fit : "linear", "quadratic", or "auto": quadratic from ``quadratic_min_points`` test points on,
+        if its curvature is significant (``|c_2| > quadratic_significance * sigma(c_2)``), else
+        linear (a quadratic through noise extrapolates wildly)
+    quadratic_significance : the significance the curvature needs in "auto" (0: always quadratic)
     min_points : fewest test points for a fit (>= 2)
     window_points : fit only the latest this many test points (0: all)
     margin_fraction : speed margin on the next planned test point (14 CFR 25.629: 1.15 V_D)
@@ -137,6 +140,7 @@ class TrendConfig:
     fit: FitKind = "auto"
     min_points: int = 3
     quadratic_min_points: int = 4
+    quadratic_significance: float = 2.0
     window_points: int = 8
     margin_fraction: float = 0.15
     z: float = 2.0
@@ -145,6 +149,7 @@ class TrendConfig:
     def __post_init__(self) -> None:
         _range("min_points", self.min_points, 2)
         _range("quadratic_min_points", self.quadratic_min_points, 3)
+        _range("quadratic_significance", self.quadratic_significance, 0.0)
         if self.window_points != 0 and self.window_points < self.min_points:
             raise ConfigError(
                 f"window_points must be 0 (all) or >= min_points ({self.min_points}), "
@@ -159,7 +164,9 @@ class FlutterMarginConfig:
 
     pair : the two predicted mode numbers, or None to choose the pair whose frequencies approach
     fit : "linear", "quadratic" (F is quadratic in q for a binary model), or "auto" (quadratic from
-        ``quadratic_min_points`` points on)
+        ``quadratic_min_points`` points on, if its curvature is significant; see TrendConfig)
+    quadratic_significance : default 0: always quadratic from ``quadratic_min_points`` on (the
+        binary model's F is quadratic in q)
     """
 
     enabled: bool = True
@@ -167,6 +174,7 @@ class FlutterMarginConfig:
     fit: FitKind = "auto"
     min_points: int = 2
     quadratic_min_points: int = 3
+    quadratic_significance: float = 0.0
     window_points: int = 8
     margin_fraction: float = 0.15
     z: float = 2.0
@@ -177,6 +185,7 @@ class FlutterMarginConfig:
             raise ConfigError(f"pair must be two different mode numbers, got {self.pair!r}")
         _range("min_points", self.min_points, 2)
         _range("quadratic_min_points", self.quadratic_min_points, 3)
+        _range("quadratic_significance", self.quadratic_significance, 0.0)
         if self.window_points != 0 and self.window_points < self.min_points:
             raise ConfigError(
                 f"window_points must be 0 (all) or >= min_points ({self.min_points}), "

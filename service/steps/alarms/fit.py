@@ -171,10 +171,23 @@ def weighted_polyfit(x: ArrayLike, y: ArrayLike, sigma: ArrayLike, degree: int,
                    u_covariance=cov_u)
 
 
-def choose_degree(n_points: int, fit: str, quadratic_min_points: int) -> int:
-    """1 or 2 from the configured fit kind and the number of points."""
-    if fit == "linear":
-        return 1
+def fit_auto(x: ArrayLike, y: ArrayLike, sigma: ArrayLike, fit: str, quadratic_min_points: int,
+             quadratic_significance: float, scale_by_chi2: bool = True) -> PolyFit:
+    """Linear or quadratic fit as configured (``fit`` = "linear", "quadratic" or "auto").
+
+    "auto": quadratic from ``quadratic_min_points`` distinct x on, kept only if its curvature is
+    significant, ``|c_2| > quadratic_significance * sigma(c_2)`` (a Wald test on the quadratic
+    coefficient); otherwise linear. A quadratic needs 3 distinct x: with 2, the fit is linear.
+    """
+    n_distinct = int(np.unique(np.asarray(x, dtype=float)).size)
+    if fit == "linear" or n_distinct < 3:
+        return weighted_polyfit(x, y, sigma, 1, scale_by_chi2)
     if fit == "quadratic":
-        return 2
-    return 2 if n_points >= quadratic_min_points else 1
+        return weighted_polyfit(x, y, sigma, 2, scale_by_chi2)
+    if n_distinct < quadratic_min_points:
+        return weighted_polyfit(x, y, sigma, 1, scale_by_chi2)
+    quad = weighted_polyfit(x, y, sigma, 2, scale_by_chi2)
+    c2, sd2 = abs(float(quad.u_coefficients[2])), math.sqrt(float(quad.u_covariance[2, 2]))
+    if c2 > quadratic_significance * sd2:
+        return quad
+    return weighted_polyfit(x, y, sigma, 1, scale_by_chi2)

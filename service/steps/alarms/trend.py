@@ -2,7 +2,8 @@
 
 For one mode, the damping ratios measured at the latest test points are fitted against EAS by
 weighted least squares (weights ``1/sigma^2``; linear, or quadratic from
-``quadratic_min_points`` points on) [1]. The fit is extrapolated to the check speed
+``quadratic_min_points`` points on when its curvature is significant at
+``quadratic_significance`` sigma) [1]. The fit is extrapolated to the check speed
 
     ``V_check = (1 + margin) * V_next``
 
@@ -29,7 +30,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from service.config import QualityConfig, ThresholdConfig, TrendConfig
-from service.steps.alarms.fit import PolyFit, choose_degree, weighted_polyfit
+from service.steps.alarms.fit import PolyFit, fit_auto
 from service.steps.alarms.threshold import point_quality
 from service.steps.alarms.types import Alarm, AlarmLevel, Assessment, ModePoint, fnum
 
@@ -43,15 +44,12 @@ def fit_damping_trend(points: Sequence[ModePoint], config: TrendConfig) -> PolyF
     if len(pts) < config.min_points:
         return None
     v = np.array([p.airspeed_eas_m_s for p in pts])
-    n_distinct = np.unique(v).size
-    if n_distinct < 2:
+    if np.unique(v).size < 2:
         return None
-    degree = min(choose_degree(n_distinct, config.fit, config.quadratic_min_points),
-                 n_distinct - 1)
     z = np.array([p.damping_ratio for p in pts])
     s = np.array([p.damping_ratio_std for p in pts])
-    return weighted_polyfit(v, z, s, degree, scale_by_chi2=config.scale_by_chi2)
-
+    return fit_auto(v, z, s, config.fit, config.quadratic_min_points,
+                    config.quadratic_significance, config.scale_by_chi2)
 
 def check_trend(points: Sequence[ModePoint], next_eas_m_s: float | None, config: TrendConfig,
                 threshold: ThresholdConfig, quality: QualityConfig) -> Assessment | None:

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from predictor.poles import poles_from_modal
 from service.config import FlutterMarginConfig, QualityConfig
-from service.steps.alarms.fit import choose_degree, weighted_polyfit
+from service.steps.alarms.fit import fit_auto
 from service.steps.alarms.threshold import point_quality
 from service.steps.alarms.types import (
     Alarm,
@@ -193,8 +193,7 @@ def check_flutter_margin(history: Sequence[Sequence[ModePoint]], pair: tuple[int
     if len(common) < config.min_points:
         return None
     q = np.array([pa.dynamic_pressure_pa for pa, _ in common])
-    n_distinct = np.unique(q).size
-    if n_distinct < 2:
+    if np.unique(q).size < 2:
         return None
     f = np.array([flutter_margin_of_modes(pa.frequency_hz, pa.damping_ratio, pb.frequency_hz,
                                           pb.damping_ratio) for pa, pb in common])
@@ -208,12 +207,10 @@ def check_flutter_margin(history: Sequence[Sequence[ModePoint]], pair: tuple[int
         q, f, fs = q[keep], f[keep], fs[keep]
         if len(common) < config.min_points or np.unique(q).size < 2:
             return None
-        n_distinct = np.unique(q).size
     # a sigma of 0 (no sigmas reported) would make the fit singular: floor at 1e-6 of |F|
     fs = np.maximum(fs, 1e-6 * np.max(np.abs(f)) + 1e-300)
-    degree = min(choose_degree(n_distinct, config.fit, config.quadratic_min_points),
-                 n_distinct - 1)
-    fit = weighted_polyfit(q, f, fs, degree, scale_by_chi2=config.scale_by_chi2)
+    fit = fit_auto(q, f, fs, config.fit, config.quadratic_min_points,
+                   config.quadratic_significance, config.scale_by_chi2)
 
     last_a, last_b = common[-1]
     q_last = float(np.max(q))
