@@ -27,6 +27,7 @@ import re
 import uuid
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any, Literal, TypeAlias
 
 import numpy as np
@@ -113,6 +114,20 @@ def _text(name: str, value: Any, *, max_len: int = MAX_NAME_LEN, empty: bool = F
 
 
 def _texts(name: str, values: Any, *, max_count: int = MAX_CHANNELS) -> tuple[str, ...]:
+    if type(values) is tuple:
+        try:
+            return _texts_cached(name, values, max_count)  # channel sets repeat every block
+        except TypeError:  # unhashable entries: validate below (and fail there)
+            pass
+    return _texts_uncached(name, values, max_count)
+
+
+@lru_cache(maxsize=256)
+def _texts_cached(name: str, values: tuple[Any, ...], max_count: int) -> tuple[str, ...]:
+    return _texts_uncached(name, values, max_count)
+
+
+def _texts_uncached(name: str, values: Any, max_count: int) -> tuple[str, ...]:
     if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
         raise WireValueError(f"{name} must be a sequence of strings, got {type(values).__name__}")
     out = tuple(values)

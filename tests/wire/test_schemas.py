@@ -1,5 +1,6 @@
 """The schema declaration, the committed .proto text and the MCAP schema data agree."""
 
+import pytest
 from google.protobuf import descriptor_pb2
 
 from service import schemas
@@ -35,3 +36,13 @@ def test_proto3_optional_field_has_presence():
     assert not mode.HasField("mac")
     mode.mac = 0.0  # an explicit zero is distinguishable from "no MAC"
     assert mode.HasField("mac")
+
+
+def test_protoc_compiles_the_proto_to_the_same_descriptor(tmp_path):
+    # runs where grpcio-tools is installed (not a project dependency; see docs/wire.md)
+    protoc = pytest.importorskip("grpc_tools.protoc")
+    out = tmp_path / "fds.bin"
+    args = ["protoc", f"-I{schemas.PROTO_PATH.parent}", f"--descriptor_set_out={out}"]
+    assert protoc.main([*args, str(schemas.PROTO_PATH)]) == 0
+    (compiled,) = descriptor_pb2.FileDescriptorSet.FromString(out.read_bytes()).file
+    assert compiled == schemas.file_descriptor_proto()
