@@ -17,6 +17,7 @@ from predictor.errors import FlutterWatchError
 COMMANDS: dict[str, str] = {
     "predict": "Rodden-Stahl transient strip (or p-k) loci of a model file",
     "recover": "rewrite a damaged or unfinished session MCAP as a finished, indexed file",
+    "identify": "output-only modal identification (SSI-COV) of a CSV/.npy record",
 }
 
 

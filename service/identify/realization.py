@@ -32,6 +32,7 @@ class OrderPoles:
     frequency_hz : damped frequency |Im lambda| / 2 pi, shape (k,) [Hz]
     damping_ratio : -Re lambda / |lambda|, shape (k,) [-]
     shapes : mode shapes ``C psi`` at the output channels, shape (p, k), unnormalised
+    energy : ERA only: each mode's share of the energy of ``H(0)``, shape (k,), else None
     """
 
     order: int
@@ -39,6 +40,7 @@ class OrderPoles:
     frequency_hz: NDArray[np.float64]
     damping_ratio: NDArray[np.float64]
     shapes: NDArray[np.complex128]
+    energy: NDArray[np.float64] | None = None
 
 
 def block_hankel(r: NDArray, rows: int, first_lag: int = 1) -> NDArray[np.float64]:
@@ -70,18 +72,33 @@ def svd(h: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
         return scipy.linalg.svd(h, full_matrices=False, lapack_driver="gesvd")
 
 
-def _poles(order: int, a: NDArray, c: NDArray, dt: float) -> OrderPoles:
+def _poles(order: int, a: NDArray, c: NDArray, dt: float, obs: NDArray | None = None,
+           ctrb: NDArray | None = None) -> OrderPoles:
     mu, psi = scipy.linalg.eig(a)
     keep = mu.imag > 0  # one of each conjugate pair; real poles do not oscillate
     lam = continuous_from_discrete(mu[keep], dt)
     mp = modal_parameters(lam)
+    energy = None
+    if obs is not None and ctrb is not None:
+        # H(0) = O Q = sum_k (O psi_k)(psi^-1 Q)_k: the rank-one term of each mode   [4]
+        amp = np.linalg.solve(psi, ctrb)
+        e = np.sum(np.abs(obs @ psi) ** 2, axis=0) * np.sum(np.abs(amp) ** 2, axis=1)
+        energy = e[keep] / max(e.sum(), np.finfo(float).tiny) * 2  # a pair counts twice
     return OrderPoles(
         order=order,
         poles=lam,
         frequency_hz=mp.frequency_rad_s / (2 * np.pi),
         damping_ratio=mp.damping_ratio,
         shapes=c @ psi[:, keep],
+        energy=energy,
     )
+
+
+def numerical_rank(s: NDArray, shape: tuple[int, int]) -> int:
+    """Singular values above ``max(shape) * eps * s[0]`` (as ``numpy.linalg.matrix_rank``)."""
+    if len(s) == 0 or s[0] == 0:
+        return 0
+    return int(np.sum(s > max(shape) * np.finfo(float).eps * s[0]))
 
 
 def realize_ssi(u: NDArray, s: NDArray, p: int, orders: tuple[int, ...], dt: float
@@ -110,6 +127,7 @@ def realize_era(u: NDArray, s: NDArray, vt: NDArray, h1: NDArray, p: int,
     for n in orders:
         isq = 1.0 / np.sqrt(s[:n])
         a = (isq[:, None] * (u[:, :n].T @ h1 @ vt[:n].T)) * isq[None, :]  # [4]
-        c = u[:p, :n] * np.sqrt(s[:n])
-        out.append(_poles(n, a, c, dt))
+        sq = np.sqrt(s[:n])
+        obs = u[:, :n] * sq
+        out.append(_poles(n, a, obs[:p], dt, obs, sq[:, None] * vt[:n]))
     return out

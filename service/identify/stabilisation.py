@@ -129,7 +129,8 @@ def _stability(cur: OrderPoles, prev: OrderPoles | None, c: StabilityCriteria
 
 
 def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
-                 band: tuple[float, float]) -> tuple[list[ModeMembers], StabilisationDiagram]:
+                 band: tuple[float, float], eligible: list[NDArray[np.bool_]] | None = None
+                 ) -> tuple[list[ModeMembers], StabilisationDiagram]:
     """Stable poles clustered into physical modes, and the stabilisation diagram.
 
     Parameters
@@ -137,6 +138,8 @@ def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
     realised : poles per order, in increasing order
     criteria : tolerances
     band : (lo, hi) [Hz]; poles outside are never selected
+    eligible : optional extra mask per order (e.g. an energy criterion); False poles are shown in
+        the diagram but never selected
 
     Returns
     -------
@@ -151,6 +154,8 @@ def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
         flags.append((sf, sd, sm, pc))
         ok = (sf & sd & sm & (op.frequency_hz >= band[0]) & (op.frequency_hz <= band[1])
               & (op.damping_ratio > lo_z) & (op.damping_ratio < hi_z) & (pc >= criteria.min_mpc))
+        if eligible is not None:
+            ok &= eligible[i]
         cand.extend((i, j) for j in np.flatnonzero(ok))
 
     modes = _cluster(realised, cand, criteria)

@@ -1,0 +1,164 @@
+"""``flutterwatch identify``: modal identification of a recorded file (CSV or .npy)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from service.errors import ConfigError, DataError
+
+help = "output-only modal identification (SSI-COV) of a CSV/.npy record, with uncertainty"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data", help="CSV (header row of channel names, one column per channel) or .npy"
+                                " (n_samples, n_channels)")
+    p.add_argument("--rate", type=float, required=True, help="sample rate [Hz]")
+    p.add_argument("--channels", nargs="+", help="channels to use, by name (default all)")
+    p.add_argument("--names", nargs="+", help=".npy only: names of the columns (default ch0 ..)")
+    p.add_argument("--band", help="LO:HI band of interest [Hz] (default 0:0.4*rate)")
+    p.add_argument("--references", nargs="+", help="reference channels by name (default all)")
+    p.add_argument("--max-order", type=int, default=40, help="largest model order (even)")
+    p.add_argument("--block-rows", type=int, help="Hankel block rows (default from the band)")
+    p.add_argument("--loci", help="loci JSON of `flutterwatch predict` to match modes against")
+    p.add_argument("--speed", type=float, help="test-point speed in the loci's speed unit")
+    p.add_argument("--out", required=True, help="output JSON file")
+
+
+def _band(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise ConfigError(f"--band must be LO:HI in Hz, got {text!r}") from None
+    return lo, hi
+
+
+def read_record(path: str, names: list[str] | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Samples (n_samples, n_channels) and channel names from a .csv or .npy file."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix == ".mcap":
+        raise DataError("MCAP input not supported yet (use CSV or .npy)")
+    if not p.is_file():
+        raise DataError(f"{p}: no such file")
+    if suffix == ".npy":
+        try:
+            x = np.load(p, allow_pickle=False)
+        except ValueError as exc:
+            raise DataError(f"{p}: not a numeric .npy array ({exc})") from None
+        if x.ndim == 1:
+            x = x[:, None]
+        if x.ndim != 2 or not np.issubdtype(x.dtype, np.number):
+            raise DataError(f"{p}: need a numeric array (n_samples, n_channels), got {x.shape} "
+                            f"{x.dtype}")
+        cols = tuple(names) if names else tuple(f"ch{k}" for k in range(x.shape[1]))
+        if len(cols) != x.shape[1]:
+            raise ConfigError(f"--names gives {len(cols)} names for {x.shape[1]} columns")
+        return x.astype(float), cols
+    if suffix == ".csv":
+        with p.open() as f:
+            header = f.readline().strip()
+        cols = tuple(c.strip() for c in header.split(","))
+        if not header or any(not c for c in cols):
+            raise DataError(f"{p}: first line must be a header of channel names, got {header!r}")
+        try:
+            x = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
+        except ValueError as exc:
+            raise DataError(f"{p}: non-numeric data ({exc})") from None
+        if x.shape[1] != len(cols):
+            raise DataError(f"{p}: {x.shape[1]} data columns but {len(cols)} header names")
+        return x, cols
+    raise DataError(f"{p}: unknown data format {suffix!r} (expected .csv, .npy or .mcap)")
+
+
+def _finite(v: float | None) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def main(data: np.ndarray, names: tuple[str, ...], rate_hz: float,
+         band: tuple[float, float] | None, references: list[str] | None, max_order: int,
+         block_rows: int | None, loci_path: str | None, speed: float | None) -> dict:
+    """The identification behind the command: returns the JSON-able result."""
+    from service.identify.matching import match_modes, predictions_at
+    from service.identify.ssi import SSICov
+
+    bad = np.argwhere(~np.isfinite(data))
+    if bad.size:
+        r, c = bad[0]
+        raise DataError(f"channel {names[c]!r} has a non-finite value at sample {r}")
+    refs = None
+    if references:
+        missing = [r for r in references if r not in names]
+        if missing:
+            raise ConfigError(f"reference channel(s) {missing} not among {list(names)}")
+        refs = [names.index(r) for r in references]
+    est = SSICov(rate_hz, band=band, channels=names, references=refs, max_order=max_order,
+                 block_rows=block_rows)
+    ident = est.partial_fit(data).estimate()
+    modes = ident.modes
+    loci_info = None
+    if loci_path is not None:
+        from predictor.locifile import read_loci
+
+        if speed is None:
+            raise ConfigError("--loci needs --speed (the test point's speed, loci units)")
+        loci = read_loci(loci_path)
+        modes = match_modes(modes, predictions_at(loci, speed), names)
+        loci_info = {"file": str(loci_path), "speed": speed,
+                     "speed_unit": loci.raw.get("units", {}).get("speed")}
+    return {
+        "modes": [{
+            "frequency_hz": m.frequency_hz,
+            "frequency_hz_std": _finite(m.frequency_hz_std),
+            "damping_ratio": m.damping_ratio,
+            "damping_ratio_std": _finite(m.damping_ratio_std),
+            "predicted_mode": m.predicted_mode,
+            "mac": m.mac,
+            "quality": list(m.quality),
+            "shape_real": [float(v) for v in m.shape.real],
+            "shape_imag": [float(v) for v in m.shape.imag],
+        } for m in modes],
+        "channels": list(names),
+        "units": {"frequency_hz": "Hz", "frequency_hz_std": "Hz", "damping_ratio": "1",
+                  "damping_ratio_std": "1", "mac": "1"},
+        "method": "ssi-cov",
+        "rate_hz": rate_hz,
+        "decimated_rate_hz": ident.rate_hz,
+        "duration_s": ident.duration_s,
+        "band_hz": list(est.band),
+        "n_blocks": ident.n_groups,
+        "quality": list(ident.quality),
+        "loci": loci_info,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.speed is not None and args.loci is None:
+        raise ConfigError("--speed needs --loci")
+    data, names = read_record(args.data, args.names)
+    if args.channels:
+        missing = [c for c in args.channels if c not in names]
+        if missing:
+            raise ConfigError(f"channel(s) {missing} not in the data; available: {list(names)}")
+        data = data[:, [names.index(c) for c in args.channels]]
+        names = tuple(args.channels)
+    result = main(data, names, args.rate, _band(args.band), args.references, args.max_order,
+                  args.block_rows, args.loci, args.speed)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(out.suffix + ".tmp")
+    tmp.write_text(json.dumps(result, indent=1, allow_nan=False))
+    tmp.replace(out)
+    for m in result["modes"]:
+        std = m["damping_ratio_std"]
+        print(f"{m['frequency_hz']:9.4f} Hz  zeta {m['damping_ratio']:.4f}"
+              + (f" +/- {std:.4f}" if std is not None else "")
+              + (f"  mode {m['predicted_mode']} (MAC {m['mac']:.2f})"
+                 if m["predicted_mode"] is not None and m["mac"] is not None else ""))
+    return 0
