@@ -25,8 +25,9 @@ def series(speeds, zetas, sigma, mode=1):
             for i, (v, z, s) in enumerate(zip(speeds, zetas, np.broadcast_to(sigma, len(speeds))))]
 
 
-def first_alarm(zetas, sigma, cfg=TrendConfig(), level="warning"):
+def first_alarm(zetas, sigma, cfg=None, level="warning"):
     """Index of the first test point after which the trend alarm of ``level`` (or worse) fires."""
+    cfg = TrendConfig() if cfg is None else cfg
     for k in range(1, len(SPEEDS)):
         pts = series(SPEEDS[: k + 1], zetas[: k + 1], sigma)
         a = check_trend(pts, SPEEDS[k] + 10.0, cfg, ThresholdConfig(), QualityConfig())
@@ -45,7 +46,7 @@ def test_weighted_fit_recovers_an_exact_polynomial_and_textbook_covariance():
     lin = weighted_polyfit(x, 1.0 + 2.0 * x, np.full(5, 0.1), 1, scale_by_chi2=False)
     sxx = np.sum((x - x.mean()) ** 2)
     assert lin.covariance[1, 1] == pytest.approx(0.01 / sxx, rel=1e-12)
-    m, s = lin.predict(x.mean())
+    _m, s = lin.predict(x.mean())
     assert float(s) == pytest.approx(0.1 / np.sqrt(5), rel=1e-12)  # sigma / sqrt(n) at the mean
     assert lin.first_crossing(-1.0, 0.0) is None  # 1 + 2x never falls to -1 beyond x = 0
     assert lin.first_crossing(-1.0, -5.0) == -5.0  # already below at x_from
