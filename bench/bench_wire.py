@@ -169,7 +169,7 @@ def main():
         print(
             f"MCAP write (zstd, 1 MiB chunks, pre-encoded): {m / el:.0f} msgs/s, "
             f"{m * len(data) / el / 1e6:.1f} MB/s raw, file {size / m:.0f} B/msg "
-            f"({size / (m * len(data)):.2f} of raw: white-noise float32 barely compresses)"
+            f"({size / (m * len(data)):.2f} of raw: white-noise float32 compresses little)"
         )
         from replay.reader import read_session
 

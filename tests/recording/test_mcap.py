@@ -309,3 +309,34 @@ def test_sigkilled_writer_is_recovered_up_to_its_last_flush(tmp_path):
     assert len(written) - len(got) <= 1.5 * rate_hz + 1
     assert warned and not r.report.complete
     assert r.metadata == {"config": {"rate_hz": "100.0"}}  # written at start, survives
+
+
+# --- the replay source -------------------------------------------------------------------------
+
+
+def test_mcap_source_yields_what_the_live_source_would(session_file):
+    from service.sources.mcap_source import McapSource
+
+    path, values = session_file
+    src = McapSource(path, ("accel", "flight"))
+    got = list(src)
+    want = [(t, v, lt) for t, v, lt in values if t in (KEYS.accel, KEYS.flight)]
+    first_flight = next(i for i, w in enumerate(want) if w[0] == KEYS.flight)
+    want = [w for i, w in enumerate(want) if w[0] == KEYS.accel or i == first_flight]
+    assert [(r.key, r.value, r.log_time_ns) for r in got] == want
+    assert [r.payload for r in got] == [wire.encode(v) for _, v, _ in want]
+    st = src.stats()
+    # 300 consecutive accel blocks; the same flight value logged 6 times -> 5 duplicates dropped
+    assert st.sequence["accel"].seen == 300 and st.sequence["accel"].gaps == 0
+    assert st.received == {"accel": 300, "flight": 6}
+    assert [r.check.verdict for r in got if r.stream == "accel"][:2] == ["first", "ok"]
+    assert st.decode_error_total == 0 and src.report.complete
+
+
+def test_mcap_source_time_range(session_file):
+    from service.sources.mcap_source import McapSource
+
+    path, _ = session_file
+    got = list(McapSource(path, ("accel",), start_ns=10**9 + 10, end_ns=10**9 + 20))
+    assert [r.value.seq for r in got] == list(range(10, 20))
+    assert got[0].check.verdict == "first"  # a range starts a fresh sequence check

@@ -1,0 +1,94 @@
+"""The replay source: a recorded session as the same stream of :class:`Received` values.
+
+Messages come in log-time order from :class:`replay.reader.SessionReader` (complete or
+recovered files), are decoded and validated exactly as the live source does, and get the same
+per-stream sequence checks, so the pipeline cannot tell a replay from a live session except by
+its clock. Damage to the file is in :attr:`McapSource.report` (and warned about at open).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterator
+from pathlib import Path
+
+from replay.reader import ReadReport, SessionReader
+from service import schemas, wire
+from service.errors import ConfigError, WireError
+from service.sources.sequence import SequenceTracker
+from service.sources.zenoh_source import Received, SourceStats
+
+STREAM_OF_SCHEMA: dict[str, wire.Stream] = {
+    schemas.full_name("AccelBlock"): "accel",
+    schemas.full_name("FlightState"): "flight",
+    schemas.full_name("Estimate"): "estimate",
+    schemas.full_name("Alarm"): "alarm",
+    schemas.full_name("Status"): "status",
+}
+
+
+class McapSource:
+    """Iterate :class:`Received` values of some streams of a session file.
+
+    Parameters
+    ----------
+    session : a path or an open :class:`SessionReader`
+    streams : which streams to deliver (by schema, whatever the recorded topic prefix)
+    start_ns, end_ns : log-time range ``start <= t < end`` [ns]; None for unbounded
+    drop_disordered : drop duplicate, late and stale values (counted), as the live source does
+    """
+
+    def __init__(
+        self,
+        session: str | Path | SessionReader,
+        streams: tuple[wire.Stream, ...] = ("accel", "flight"),
+        *,
+        start_ns: int | None = None,
+        end_ns: int | None = None,
+        drop_disordered: bool = True,
+    ) -> None:
+        bad = [s for s in streams if s not in wire.STREAMS]
+        if bad or not streams:
+            raise ConfigError(
+                f"streams {list(streams)} must be a non-empty subset of {wire.STREAMS}"
+            )
+        self.reader = session if isinstance(session, SessionReader) else SessionReader(session)
+        self.streams = tuple(streams)
+        self._range = (start_ns, end_ns)
+        self._drop = drop_disordered
+        self._trackers = {s: SequenceTracker() for s in streams}
+        self._received: Counter[str] = Counter()
+        self._errors: Counter[tuple[str, str]] = Counter()
+        self._last_error = ""
+
+    @property
+    def report(self) -> ReadReport:
+        return self.reader.report
+
+    def __iter__(self) -> Iterator[Received]:
+        topics = [
+            t for t, s in self.reader.topics.items() if STREAM_OF_SCHEMA.get(s) in self.streams
+        ]
+        for m in self.reader.messages(topics, *self._range):
+            stream = STREAM_OF_SCHEMA[m.schema]
+            try:
+                value = m.decode()
+            except WireError as exc:
+                self._errors[(stream, exc.kind)] += 1  # type: ignore[attr-defined]
+                self._last_error = f"{stream} at log time {m.log_time_ns} ns: {exc}"
+                continue
+            self._received[stream] += 1
+            check = self._trackers[stream].check(value.run_id, value.seq)
+            if check.delivered or not self._drop:
+                yield Received(stream, m.topic, value, m.log_time_ns, m.data, check)
+
+    def stats(self) -> SourceStats:
+        return SourceStats(
+            received=dict(self._received),
+            queue_drops={},
+            decode_errors=dict(self._errors),
+            sequence={s: t.stats() for s, t in self._trackers.items()},
+            zenoh_missed=0,
+            last_decode_error=self._last_error,
+            queue_depth=0,
+        )
