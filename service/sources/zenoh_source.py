@@ -136,7 +136,7 @@ class ZenohSource:
                 if history:
                     from zenoh import ext
 
-                    sub = ext.declare_advanced_subscriber(
+                    sub: Any = ext.declare_advanced_subscriber(
                         session,
                         key,
                         cb,
