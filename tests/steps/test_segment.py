@@ -260,3 +260,17 @@ def test_window_schedule_skips_across_a_gap_and_a_restart():
     # had begun by the last time 7.0 s and are skipped
     out3 = ws.update(int(6.05 * NS), "r2")
     assert out3 == [] and ws.skipped == 4
+
+
+def test_real_wire_flight_states_with_empty_labels():
+    from service.wire import FlightState
+
+    states, _truth = profile([100.0, 130.0], noise=0.3)
+    real = [FlightState(run_id=s.run_id, seq=s.seq, time_ns=s.time_ns,
+                        airspeed_true_m_s=s.airspeed_true_m_s, airspeed_eas_m_s=s.airspeed_eas_m_s,
+                        density_kg_m3=s.density_kg_m3, mach=s.mach, altitude_m=s.altitude_m,
+                        test_point_id="") for s in states]
+    found = ends(run(Segmenter(), real))
+    # "" means "between points": detection by steadiness, as for the stand-in
+    assert found == ends(run(Segmenter(), states))
+    assert len(found) == 2 and found[0].test_point_id is None
