@@ -272,10 +272,11 @@ def propagate(
         drive += forces @ disc.gamma.T
     if noise is not None and disc.noise_factor is not None:
         drive += noise @ disc.noise_factor.T
-    states, z = _recursion(disc.phi, np.asarray(z0, dtype=float), drive)
-    y = states @ disc.c.T
-    if forces is not None:
-        y += forces @ disc.d.T
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverging run is reported by callers
+        states, z = _recursion(disc.phi, np.asarray(z0, dtype=float), drive)
+        y = states @ disc.c.T
+        if forces is not None:
+            y += forces @ disc.d.T
     return y, z
 
 
