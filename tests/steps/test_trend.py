@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -86,6 +88,7 @@ def test_trend_warning_fires_exactly_when_next_point_times_1_15_passes_vf(cfg, s
     assert ev["zero_crossing_eas_std_m_s"] == pytest.approx(sd / (2 * ZETA0 / VF), rel=1e-6)
     assert a.alarm.mode == 1 and a.alarm.kind == "trend"
     assert a.alarm.airspeed_eas_m_s == 170.0
+    json.dumps(a.evidence)  # published on zenoh / logged to MCAP as JSON
 
 
 def test_trend_caution_fires_when_threshold_is_within_the_check_speed():

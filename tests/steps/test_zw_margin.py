@@ -9,6 +9,7 @@ is exactly the q at which a root pair crosses the imaginary axis.
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -157,6 +158,7 @@ def test_alarm_fires_when_the_check_speed_passes_the_flutter_speed():
     assert above.alarm.level == "warning" and above.alarm.kind == "flutter_margin"
     assert above.alarm.mode == (1, 2)
     assert above.evidence["pair_choice"] == "configured"
+    json.dumps(above.alarm.evidence)  # JSON-serialisable for the sinks
 
 
 def test_margin_sigma_propagation_matches_monte_carlo():
@@ -191,3 +193,20 @@ def test_choose_pair_prefers_the_approaching_pair():
 def test_too_few_points_is_not_evaluated():
     assert check_flutter_margin(_points([2000.0]), (1, 2), None, FlutterMarginConfig(),
                                 QualityConfig()) is None
+
+
+def test_choose_pair_from_predicted_loci():
+    from service.steps.alarms import PredictedLocus
+
+    hist = _points([2000.0, 6000.0])
+    hist = [(*tp, ModePoint(3, tp[0].airspeed_eas_m_s, tp[0].dynamic_pressure_pa, tp[0].time_ns,
+                            20.0, 0.0, 0.03, 1e-3)) for tp in hist]
+    v = np.linspace(40.0, 250.0, 50)
+    # predicted: modes 2 and 3 coalesce (frequencies meet at 250 m/s), mode 1 stays apart
+    loci = {1: PredictedLocus.from_arrays(1, v, np.full(50, 10.0), np.full(50, 0.02)),
+            2: PredictedLocus.from_arrays(2, v, np.linspace(60.0, 100.0, 50), np.full(50, 0.02)),
+            3: PredictedLocus.from_arrays(3, v, np.linspace(125.0, 101.0, 50), np.full(50, 0.02))}
+    assert choose_pair(hist, loci=loci) == (2, 3)
+    a = check_flutter_margin(hist, None, None, FlutterMarginConfig(), QualityConfig(), loci)
+    assert a is not None and a.evidence["pair"] == [2, 3]
+    assert a.evidence["pair_choice"] == "predicted_coalescence"
