@@ -161,7 +161,7 @@ class CovarianceAccumulator:
         g.sum_y2 += np.einsum("ij,ij->j", seg, seg)
         g.n += len(seg)
         self.n_seen += len(seg)
-        self._tail = z[len(z) - L :].copy() if L else z[:0]
+        self._tail = z[max(0, len(z) - L) :].copy() if L else z[:0]
 
     def _close(self) -> None:
         self._groups.append(self._current)

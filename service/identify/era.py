@@ -24,6 +24,7 @@ from service.errors import ConfigError, DataError
 from service.identify.preprocess import ClipTracker, as_block, check_band
 from service.identify.realization import OrderPoles, numerical_rank, realize_era, svd
 from service.identify.result import Identification, assemble
+from service.identify.ssi import blas_limits
 from service.identify.stabilisation import StabilityCriteria, select_modes
 from service.identify.uncertainty import mode_deltas
 
@@ -44,8 +45,8 @@ def _hankel_pair(y: NDArray, rows: int) -> tuple[NDArray, NDArray]:
 def era(records: ArrayLike | Sequence[ArrayLike], rate_hz: float, *,
         channels: Sequence[str] | None = None, band: tuple[float, float] | None = None,
         max_order: int = 40, block_rows: int | None = None,
-        criteria: StabilityCriteria | None = None, min_energy: float = 1e-3
-        ) -> Identification:
+        criteria: StabilityCriteria | None = None, min_energy: float = 1e-3,
+        blas_threads: int | None = 1) -> Identification:
     """Modes of one or several free-decay records by ERA. [4]
 
     Parameters
@@ -62,11 +63,18 @@ def era(records: ArrayLike | Sequence[ArrayLike], rate_hz: float, *,
     criteria : pole-selection tolerances
     min_energy : a pole whose share of the energy of ``H(0)`` is below this is never selected
         (noise modes fit the residual with tiny amplitude; cf. the modal amplitude coherence of [4])
+    blas_threads : BLAS threads (see ``SSICov``)
 
     Raises
     ------
     DataError : non-finite samples, constant channels, records too short for the Hankel size
     """
+    with blas_limits(blas_threads):
+        return _era(records, rate_hz, channels, band, max_order, block_rows, criteria, min_energy)
+
+
+def _era(records, rate_hz, channels, band, max_order, block_rows, criteria,  # type: ignore[no-untyped-def]
+         min_energy) -> Identification:
     lo_hi = check_band(rate_hz, band)
     if not (isinstance(max_order, int) and max_order >= 4 and max_order % 2 == 0):
         raise ConfigError(f"max_order must be an even integer >= 4, got {max_order!r}")

@@ -33,7 +33,8 @@ class Identification:
     n_samples : samples used, at ``rate_hz``
     duration_s : record length used [s]
     n_groups : independent sub-blocks behind the standard deviations
-    quality : record-level flags (e.g. ``"clipped:ch3"``), also copied into every mode
+    quality : record-level flags (e.g. ``"clipped:ch3"``, also copied into every mode) and notes
+        (``"rejected_uncertain:N"``: N stable clusters dropped as not identifiable)
     """
 
     modes: tuple[ModalEstimate, ...]
@@ -48,9 +49,13 @@ class Identification:
 def assemble(realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
              diagram: StabilisationDiagram, df: NDArray, dz: NDArray, weights: NDArray,
              channels: tuple[str, ...], rate_hz: float, n_samples: int,
-             record_quality: tuple[str, ...] = (), extra_mode_quality: tuple[str, ...] = ()
-             ) -> Identification:
-    """ModalEstimates with standard deviations and quality flags, wrapped in an Identification."""
+             record_quality: tuple[str, ...] = (), extra_mode_quality: tuple[str, ...] = (),
+             notes: tuple[str, ...] = ()) -> Identification:
+    """ModalEstimates with standard deviations and quality flags, wrapped in an Identification.
+
+    ``record_quality`` flags go to the Identification and every mode; ``notes`` (e.g. how many
+    candidate modes were rejected) to the Identification only.
+    """
     n_groups = df.shape[1] if df.ndim == 2 else 0
     if n_groups:
         f_std, f_failed = stds(df, weights)
@@ -89,5 +94,6 @@ def assemble(realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
         ))
     return Identification(
         modes=tuple(out), diagram=diagram, rate_hz=rate_hz, n_samples=n_samples,
-        duration_s=n_samples / rate_hz, n_groups=n_groups, quality=tuple(record_quality),
+        duration_s=n_samples / rate_hz, n_groups=n_groups,
+        quality=tuple(record_quality) + tuple(notes),
     )

@@ -10,12 +10,14 @@ Usage::
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
+from threadpoolctl import threadpool_limits
 
 from service.errors import ConfigError, DataError
 from service.identify.covariance import CovarianceAccumulator, CovarianceGroups
@@ -41,6 +43,15 @@ MIN_CYCLES = 20
 MIN_LAG_MULTIPLE = 10
 #: default initial sub-block length in cycles of the lowest band frequency
 BLOCK_CYCLES = 20
+#: floor of the damping ratio in the half-bandwidth test of ``max_frequency_cv``
+BANDWIDTH_FLOOR = 0.005
+
+
+def blas_limits(threads: int | None) -> contextlib.AbstractContextManager:
+    """Context limiting BLAS threads (threadpoolctl), or a no-op for None."""
+    if threads is None:
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=threads, user_api="blas")
 
 
 class SSICov:
@@ -67,9 +78,14 @@ class SSICov:
         instead of accumulating the whole test point
     criteria : pole-selection tolerances
     uncertainty : "jackknife" (delete-one-sub-block first-order variance [2, 3]) or "none"
-    max_frequency_cv : a selected mode whose frequency standard deviation exceeds this fraction of
-        its frequency is dropped as not identifiable (its frequency is not even determined to the
-        stabilisation tolerance); spurious noise clusters have 3-5 %, physical modes ~0.1 %
+    max_frequency_cv : a selected mode is dropped as not identifiable when its frequency standard
+        deviation exceeds this fraction of its frequency, or exceeds its half-power half-bandwidth
+        ``max(|zeta|, BANDWIDTH_FLOOR) f`` (a peak not located within its own width is not a
+        measured mode; physical modes have ``sigma_f / (zeta f) ~ 1 / sqrt(2 pi zeta f T) << 1``,
+        spurious noise clusters > 1)
+    blas_threads : BLAS threads during ``partial_fit`` / ``estimate`` (threadpoolctl), None to
+        leave the process setting; 1 by default: the matrices are small and multi-threaded
+        OpenBLAS was measured 15x slower on a loaded 2-core machine
 
     Attributes (learned, after the first ``partial_fit``)
     ----------
@@ -86,7 +102,7 @@ class SSICov:
                  block_duration_s: float | None = None, window_s: float | None = None,
                  criteria: StabilityCriteria | None = None,
                  uncertainty: Literal["jackknife", "none"] = "jackknife",
-                 max_frequency_cv: float = 0.02):
+                 max_frequency_cv: float = 0.02, blas_threads: int | None = 1):
         self.band = check_band(rate_hz, band)
         self.rate_hz = float(rate_hz)
         if decimation == "auto":
@@ -132,6 +148,9 @@ class SSICov:
         if not (isinstance(max_frequency_cv, (int, float)) and max_frequency_cv > 0):
             raise ConfigError(f"max_frequency_cv must be > 0, got {max_frequency_cv!r}")
         self.max_frequency_cv = float(max_frequency_cv)
+        if blas_threads is not None and not (isinstance(blas_threads, int) and blas_threads >= 1):
+            raise ConfigError(f"blas_threads must be None or an integer >= 1, got {blas_threads!r}")
+        self.blas_threads = blas_threads
         self.rate_out_hz_ = self.rate_hz / self.decimation
         lo, hi = self.band
         self.f_low_ = lo if lo > 0 else hi / 20  # lowest frequency the defaults are sized for
@@ -182,7 +201,8 @@ class SSICov:
             self._start(x.shape[1])
         self.clip_.update(x)
         self.n_samples_seen_ += len(x)
-        self.covariances_.update(self.filter_(x))
+        with blas_limits(self.blas_threads):
+            self.covariances_.update(self.filter_(x))
         return self
 
     # ------------------------------------------------------------------ estimation
@@ -224,11 +244,16 @@ class SSICov:
         Raises DataError if the record is too short for the band, a channel is constant, or no
         data were fed. Returns an Identification (possibly with no modes: nothing is invented).
         """
+        with blas_limits(self.blas_threads):
+            return self._estimate()
+
+    def _estimate(self) -> Identification:
         groups, quality = self._check()
         orders = self.model_orders()
         realised = self._realise(groups, None, orders)
         modes, diagram = select_modes(realised, self.criteria, self.band)
         n_g = groups.n_groups
+        notes: tuple[str, ...] = ()
         if self.uncertainty == "jackknife" and n_g >= 2 and modes:
             def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
                 return {op.order: op for op in self._realise(groups, j, need)}
@@ -236,16 +261,18 @@ class SSICov:
             weights = groups.n / groups.n.sum()
             f_std, _ = stds(df, weights)
             f0 = np.array([m.frequency_hz for m in modes])
-            keep = [k for k in range(len(modes)) if not f_std[k] > self.max_frequency_cv * f0[k]]
+            z0 = np.maximum(np.abs([m.damping_ratio for m in modes]), BANDWIDTH_FLOOR)
+            limit = np.minimum(self.max_frequency_cv, z0) * f0
+            keep = [k for k in range(len(modes)) if not f_std[k] > limit[k]]
             if len(keep) < len(modes):
-                quality = quality + (f"rejected_uncertain:{len(modes) - len(keep)}",)
+                notes = (f"rejected_uncertain:{len(modes) - len(keep)}",)
                 modes, diagram = keep_modes(modes, diagram, keep)
                 df, dz = df[keep], dz[keep]
         else:
             df = dz = np.full((len(modes), 0), np.nan)
             weights = np.zeros(0)
         return assemble(realised, modes, diagram, df, dz, weights, self.channels_,
-                        self.rate_out_hz_, groups.n_samples, record_quality=quality)
+                        self.rate_out_hz_, groups.n_samples, record_quality=quality, notes=notes)
 
 
 def identify(data: ArrayLike, rate_hz: float, **options: object) -> Identification:

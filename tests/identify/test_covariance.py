@@ -1,0 +1,111 @@
+"""Streaming covariances: exact against the definition, block-size invariant, bounded windows."""
+
+import numpy as np
+import pytest
+
+from service.identify.covariance import CovarianceAccumulator
+from service.identify.ssi import SSICov
+from tests.identify.synthetic import simulate_modal
+
+
+def direct(y, refs, n_lags, lead_from=0):
+    """R_l = 1/N_l sum_{k+l >= lead_from} y_{k+l} y_k^ref^T - m m^ref^T (the definition)."""
+    p, out = y.shape[1], []
+    lead = y[lead_from:]
+    m = lead.mean(0)
+    for lag in range(n_lags + 1):
+        start = max(lead_from, lag)
+        a, b = y[start:], y[start - lag : len(y) - lag][:, refs]
+        out.append(a.T @ b / len(a) - np.outer(m, m[refs]))
+    return np.array(out).reshape(n_lags + 1, p, len(refs))
+
+
+def random_split(n, rng):
+    cuts = np.sort(rng.choice(np.arange(1, n), size=min(n - 1, 60), replace=False))
+    return np.split(np.arange(n), cuts)
+
+
+def test_matches_definition_and_any_block_sizes():
+    rng = np.random.default_rng(0)
+    y = rng.standard_normal((3000, 4)) + 0.3  # with an offset: the mean term matters
+    refs = (1, 3)
+    batch = CovarianceAccumulator(4, 15, refs, block_length=700, n_blocks=3)
+    batch.update(y)
+    want = direct(y, list(refs), 15)
+    got = batch.snapshot().covariances()
+    # same sums in another order: rounding only, ~1e-16 relative per term
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(want).max())
+
+    for trial in range(3):
+        acc = CovarianceAccumulator(4, 15, refs, block_length=700, n_blocks=3)
+        # start with blocks shorter than the lag count (the tail is then shorter than n_lags)
+        head = np.cumsum(rng.integers(1, 4, size=20))
+        for idx in np.split(np.arange(head[-1]), head[:-1]):
+            acc.update(y[idx])
+        for idx in random_split(len(y) - head[-1], rng):
+            acc.update(y[head[-1] + idx])
+        acc.update(y[:0])  # an empty block is harmless
+        s1, s2 = acc.snapshot(), batch.snapshot()
+        np.testing.assert_array_equal(s1.n, s2.n)  # same sub-block boundaries
+        np.testing.assert_array_equal(s1.pairs, s2.pairs)
+        np.testing.assert_allclose(s1.sums, s2.sums, rtol=1e-12, atol=1e-12 * np.abs(s2.sums).max())
+
+
+def test_growing_mode_merges_and_keeps_the_total():
+    rng = np.random.default_rng(1)
+    y = rng.standard_normal((10_000, 2))
+    acc = CovarianceAccumulator(2, 5, (0, 1), block_length=100, n_blocks=4)
+    for idx in random_split(len(y), rng):
+        acc.update(y[idx])
+        assert len(acc._groups) < 2 * 4  # bounded memory: never 2 n_blocks complete groups kept
+    snap = acc.snapshot()
+    # 10000 = 100 * 2^k doubling: 8 groups of 100 -> 4 of 200 ... complete groups are equal
+    assert len(set(snap.n[:-1].tolist())) == 1 and 4 <= snap.n_groups <= 8
+    np.testing.assert_allclose(snap.covariances(), direct(y, [0, 1], 5), atol=1e-13)
+
+
+def test_sliding_window_covers_exactly_the_last_sub_blocks():
+    rng = np.random.default_rng(2)
+    y = rng.standard_normal((5_050, 3))
+    acc = CovarianceAccumulator(3, 7, (0,), block_length=500, n_blocks=4, sliding=True)
+    for idx in random_split(len(y), rng):
+        acc.update(y[idx])
+    snap = acc.snapshot()
+    # 10 complete blocks of 500 seen; the last 4 kept, the 50-sample partial one merged in
+    assert snap.n_samples == 4 * 500 + 50
+    want = direct(y, [0], 7, lead_from=len(y) - snap.n_samples)
+    np.testing.assert_allclose(snap.covariances(), want, atol=1e-13)
+
+
+def test_leave_one_out_equals_the_record_without_that_block():
+    rng = np.random.default_rng(3)
+    y = rng.standard_normal((2_000, 2))
+    acc = CovarianceAccumulator(2, 3, (0, 1), block_length=500, n_blocks=8)
+    acc.update(y)
+    snap = acc.snapshot()
+    # deleting the first block: pairs whose leading sample lies in 500..1999
+    np.testing.assert_allclose(snap.covariances(exclude=0), direct(y, [0, 1], 3, lead_from=500),
+                               atol=1e-13)
+
+
+@pytest.mark.parametrize("band", [(1.0, 20.0), (0.0, 5.0)])
+def test_estimator_blocks_equal_batch(band):
+    """Decimation and high-pass carry state: any block sizes give the batch covariances and modes."""
+    y, _ = simulate_modal([3.0, 4.1], [0.02, 0.03], [[1, 0.4], [0.5, -1], [-0.7, 0.6]], 200.0,
+                          200.0, seed=4)
+    batch = SSICov(200.0, band=band).partial_fit(y)
+    streamed = SSICov(200.0, band=band)
+    rng = np.random.default_rng(5)
+    for idx in random_split(len(y), rng):
+        streamed.partial_fit(y[idx])
+    assert batch.decimation == (10 if band[1] == 5.0 else 2)
+    cb = batch.covariances_.snapshot().covariances()
+    cs = streamed.covariances_.snapshot().covariances()
+    np.testing.assert_allclose(cs, cb, rtol=0, atol=1e-12 * np.abs(cb).max())
+    eb, es = batch.estimate(), streamed.estimate()
+    assert len(eb.modes) == len(es.modes) >= 1
+    for a, b in zip(eb.modes, es.modes):
+        # covariances equal to ~1e-15 propagate to the poles amplified by at most ~1e4
+        assert a.frequency_hz == pytest.approx(b.frequency_hz, rel=1e-9)
+        assert a.damping_ratio == pytest.approx(b.damping_ratio, rel=1e-7)
+        assert a.damping_ratio_std == pytest.approx(b.damping_ratio_std, rel=1e-5)
