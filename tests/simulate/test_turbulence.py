@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -34,7 +35,7 @@ def test_von_karman_constant_is_mil_f_8785c_value():
 @pytest.mark.parametrize("psd", [dryden_psd, von_karman_psd])
 def test_spectra_integrate_to_variance(psd):
     # one-sided in omega: integral_0^inf Phi d omega = sigma^2 (quadrature error << 1e-7)
-    val, err = scipy.integrate.quad(lambda w: psd(w, SIGMA, L, V), 0, np.inf, limit=200)
+    val, _ = scipy.integrate.quad(lambda w: psd(w, SIGMA, L, V), 0, np.inf, limit=200)
     assert val == pytest.approx(SIGMA**2, rel=1e-7)
 
 
@@ -100,7 +101,7 @@ def _welch_check(series, fs, nperseg, reference_one_sided_hz, f_max):
     hi = scipy.stats.chi2.ppf(1 - 0.5e-4 / m, 2 * k_avg) / (2 * k_avg)
     assert np.all((ratio > lo) & (ratio < hi)), (ratio.min(), ratio.max(), lo, hi)
     edges = np.geomspace(fb[0], fb[-1] * 1.0001, 5)
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in itertools.pairwise(edges):
         r = ratio[(fb >= a) & (fb < b)]
         sd = math.sqrt((1 + 8 / 9 + 1 / 18) / (k_avg * r.size))
         assert abs(r.mean() - 1) < 4 * sd, (a, b, r.mean(), sd)
