@@ -162,10 +162,13 @@ class Discretisation:
     airspeed, density : flight condition (model units)
     phi : (N, N) state transition, N = n_aircraft + n_gust
     gamma : (N, n_cp) ZOH force input [per force]
-    noise_factor : (N, N) factor S of the discrete noise covariance (S S^T = Q), or None
+    noise_factor : (N, r) factor S of the discrete noise covariance (S S^T = Q), or None; only
+        the r eigen-directions of Q with variance > 1e-18 of the largest are kept (the others
+        change no standard deviation by more than 1e-9 of the largest)
     c : (n_ch, N), d : (n_ch, n_cp) output matrices
     n_aircraft, n_gust : state partition
     labels : control-point labels (force input order)
+    lift : steps per lifted step of the recursion; phi_lift = phi^lift
     """
 
     dt: float
@@ -179,10 +182,17 @@ class Discretisation:
     n_aircraft: int
     n_gust: int
     labels: tuple[str, ...]
+    lift: int
+    phi_lift: NDArray[np.float64]
 
     @property
     def n_states(self) -> int:
         return self.n_aircraft + self.n_gust
+
+    @property
+    def n_noise(self) -> int:
+        """Number of independent standard normal draws per step (0 without turbulence)."""
+        return 0 if self.noise_factor is None else int(self.noise_factor.shape[1])
 
 
 def _channel_rows(system: ResponseSystemLike, chans: Sequence[Channel]) -> list[int]:
@@ -237,11 +247,14 @@ def discretise(
         g = np.zeros(big_n)
         g[n:] = gust_filter.b
         _, q = discrete_noise(f, g, dt)
-        noise_factor = covariance_factor(q)
+        sfull = covariance_factor(q)
+        var = np.sum(sfull**2, axis=0)
+        noise_factor = sfull[:, var > 1e-18 * var.max()]
     phi, gamma = zoh(f, b, dt)
+    lift = _lift(big_n)
     return Discretisation(
         float(dt), float(system.speed), float(system.density), phi, gamma, noise_factor,
-        c, d, n, ng, tuple(system.labels),
+        c, d, n, ng, tuple(system.labels), lift, np.linalg.matrix_power(phi, lift),
     )
 
 
@@ -259,7 +272,8 @@ def propagate(
     disc : the discrete model
     z0 : (N,) state at the first sample
     forces : (n_steps, n_cp) held forces, or None for zero
-    noise : (n_steps, N) standard normal draws (scaled by ``disc.noise_factor``), or None
+    noise : (n_steps, disc.n_noise) standard normal draws (scaled by ``disc.noise_factor``),
+        or None
 
     Returns
     -------
@@ -269,36 +283,69 @@ def propagate(
     big_n = disc.n_states
     drive = np.zeros((n_steps, big_n))
     if forces is not None:
-        drive += forces @ disc.gamma.T
+        drive += _small_products(forces, disc.gamma.T)
     if noise is not None and disc.noise_factor is not None:
-        drive += noise @ disc.noise_factor.T
+        drive += _small_products(noise, disc.noise_factor.T)
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging run is reported by callers
-        states, z = _recursion(disc.phi, np.asarray(z0, dtype=float), drive)
-        y = states @ disc.c.T
+        states, z = _recursion(disc.phi, disc.phi_lift, disc.lift,
+                               np.asarray(z0, dtype=float), drive)
+        y = _small_products(states, disc.c.T)
         if forces is not None:
-            y += forces @ disc.d.T
+            y += _small_products(forces, disc.d.T)
     return y, z
 
 
-_GEMM_SIZE = 2.0e5  # target m*n*k of the lifted products (see _recursion)
+def _small_products(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``a @ b`` computed by row blocks of at most ~_GEMM_SIZE multiply-adds each.
+
+    Keeps every product single-threaded in OpenBLAS: on a busy machine a threaded product of this
+    size is several times slower than a single-threaded one (measured: 5x on 2 shared cores).
+    """
+    m, k = a.shape
+    rows = max(1, int(_GEMM_SIZE // max(1, k * b.shape[1])))
+    if m <= rows:
+        return a @ b
+    out = np.empty((m, b.shape[1]))
+    for i in range(0, m, rows):
+        np.matmul(a[i:i + rows], b, out=out[i:i + rows])
+    return out
+
+
+_GEMM_SIZE = 2.0e5  # target m*n*k of the lifted products (see _lift)
+CHUNK = 4096  # default internal samples per unit of work
+
+
+def _lift(n_states: int, chunk: int = CHUNK) -> int:
+    """Steps per lifted step for chunks of ``chunk`` steps of an ``n_states`` system.
+
+    ``L ~ sqrt(chunk / 2)`` minimises the Python loop count chunk/L + 2L of :func:`_recursion`;
+    it is raised so that each product (chunk/L, N) @ (N, N) stays below ~2e5 multiply-adds,
+    where OpenBLAS runs single-threaded (a threaded product this small is slower, badly so on a
+    busy machine).
+    """
+    return max(8, math.isqrt(chunk // 2), math.ceil(chunk * n_states * n_states / _GEMM_SIZE))
 
 
 def _recursion(
-    phi: NDArray[np.float64], z0: NDArray[np.float64], drive: NDArray[np.float64]
+    phi: NDArray[np.float64], phi_lift: NDArray[np.float64], lift: int,
+    z0: NDArray[np.float64], drive: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """States ``z_k`` (k = 0 .. m-1) of ``z_{k+1} = phi z_k + drive_k`` and ``z_m``.
 
-    Lifted by ``L`` steps to keep the Python loop short: the states ``z_{jL}`` follow
-    ``z_{(j+1)L} = phi^L z_{jL} + sum_i phi^(L-1-i) drive_{jL+i}`` (a loop of m/L steps), and the
-    states in between follow from them by L - 1 matrix products over all j at once.  The same
-    recursion in a different order: it agrees with the step-by-step loop to rounding.
-    ``L ~ sqrt(m / 2)`` minimises the loop count m/L + 2L; it is raised so that each product
-    (m/L, N) @ (N, N) stays below ~2e5 multiply-adds, where OpenBLAS runs single-threaded (a
-    threaded product this small is slower, badly so on a busy machine).
+    Lifted by ``L = lift`` steps (``phi_lift = phi^L``) to keep the Python loop short: the
+    states ``z_{jL}`` follow ``z_{(j+1)L} = phi^L z_{jL} + sum_i phi^(L-1-i) drive_{jL+i}``
+    (a loop of m/L steps), and the states in between follow from them by L - 1 matrix products
+    over all j at once.  The same recursion in a different order: it agrees with the
+    step-by-step loop to rounding.  Fewer than 2 L steps run step by step.
     """
     m, big_n = drive.shape
-    lift = max(math.isqrt(m // 2), math.ceil(m * big_n * big_n / _GEMM_SIZE))
-    lift = min(lift, m) if m >= 16 else 1
+    if m < 2 * lift:
+        states = np.empty((m, big_n))
+        z = z0
+        for k in range(m):
+            states[k] = z
+            z = phi @ z + drive[k]
+        return states, z
     nb = -(-m // lift)
     vb = np.zeros((nb * lift, big_n))
     vb[:m] = drive
@@ -308,7 +355,7 @@ def _recursion(
     w = vb[:, 0].copy()
     for i in range(1, lift):
         w = w @ phi_t + vb[:, i]
-    phi_l_t = np.linalg.matrix_power(phi, lift).T
+    phi_l_t = phi_lift.T
     zb = np.empty((nb + 1, big_n))
     zb[0] = z0
     for j in range(nb):
@@ -372,7 +419,7 @@ def simulate_response(
     disc = discretise(system, 1.0 / fs_hz, chans, gf)
     t = np.arange(n_samples) / fs_hz
     forces = force_matrix(tuple(exciters), tuple(system.labels), t) if exciters else None
-    noise = None if gf is None else rng.standard_normal((n_samples, disc.n_states))  # type: ignore[union-attr]
+    noise = None if gf is None else rng.standard_normal((n_samples, disc.n_noise))  # type: ignore[union-attr]
     z = np.zeros(disc.n_states) if z0 is None else np.asarray(z0, dtype=float)
     if z.shape != (disc.n_states,):
         raise ConfigError(f"z0 must have shape ({disc.n_states},), got {z.shape}")
@@ -573,7 +620,7 @@ def simulate_schedule(
     *,
     seed: int = 0,
     block_size: int = 512,
-    chunk_size: int = 4096,
+    chunk_size: int = CHUNK,
     stationary_start: bool = True,
 ) -> Iterator[SimBlock]:
     """Simulate a whole schedule, yielding blocks of ``block_size`` output samples.
@@ -647,7 +694,7 @@ def simulate_schedule(
             if seg.exciters:
                 t_rel = (np.arange(c0, c0 + m) - i0) * dt - seg.excitation_origin_s
                 forces = force_matrix(seg.exciters, disc.labels, t_rel)
-            noise = rng_turb.standard_normal((m, big_n)) if disc.noise_factor is not None else None
+            noise = rng_turb.standard_normal((m, disc.n_noise)) if disc.n_noise else None
             y, z = propagate(disc, z, forces, noise, m)
             _check_finite(y, f"response at airspeed {seg.airspeed:g}")
             samples = chain.process(y)

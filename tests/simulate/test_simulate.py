@@ -75,8 +75,9 @@ def test_zoh_of_integrator_chain():
     np.testing.assert_allclose(gam[:, 0], [0.005, 0.1], atol=1e-15)
 
 
-@pytest.mark.parametrize("m", [1, 15, 16, 17, 100, 4096, 5000])
-def test_lifted_recursion_equals_step_by_step(m):
+@pytest.mark.parametrize("m, lift", [(1, 8), (15, 8), (16, 8), (17, 8), (100, 8), (4096, 45),
+                                     (5000, 45), (5000, 4999)])
+def test_lifted_recursion_equals_step_by_step(m, lift):
     rng = np.random.default_rng(m)
     n = 12
     phi = rng.standard_normal((n, n))
@@ -88,7 +89,7 @@ def test_lifted_recursion_equals_step_by_step(m):
     for k in range(m):
         ref[k] = z
         z = phi @ z + drive[k]
-    states, z_end = _recursion(phi, z0, drive)
+    states, z_end = _recursion(phi, np.linalg.matrix_power(phi, lift), lift, z0, drive)
     # same sums in another order: rounding only (states are O(10))
     np.testing.assert_allclose(states, ref, rtol=0, atol=1e-11)
     np.testing.assert_allclose(z_end, z, rtol=0, atol=1e-11)
@@ -390,3 +391,29 @@ def test_truth_deviation_scales_the_structure(bah):
     mp = modal_parameters(poles)
     np.testing.assert_allclose(mp.damping_ratio, 0.02, rtol=1e-6)
     np.testing.assert_allclose(mp.natural_frequency_rad_s, w0, rtol=1e-6)
+
+
+def test_truth_deviation_of_a_modal_structure():
+    from predictor.model import parse_model
+    raw = {
+        "units": {"length": "ft", "mass": "slug", "force": "lbf", "time": "s"},
+        "structure": {"kind": "modal", "frequencies_rad_s": [10.0, 30.0],
+                      "generalized_mass": [2.0, 3.0], "damping_ratio": [0.02, 0.01],
+                      "shapes": [[1.0, 0.5], [0.8, -0.6], [0.3, 1.0], [0.1, 0.2]]},
+        "strips": [{"semichord": 3.0, "width": 4.0, "y": 2.0},
+                   {"semichord": 2.5, "width": 4.0, "y": 6.0}],
+        "reference": {"area": 44.0, "semichord": 2.75, "density": 0.002378},
+    }
+    m = parse_model(raw)
+    d = deviate_model(m, TruthDeviation(stiffness_scale=1.21, mass_scale=1.44, damping_scale=2.0,
+                                        added_damping_ratio=0.005))
+    s = d.structure
+    # omega sqrt(K/M scale) = omega * 1.1 / 1.2; physical C scaled by 2: zeta 2/sqrt(1.21 1.44)
+    np.testing.assert_allclose(s.frequencies_rad_s, np.array([10.0, 30.0]) * 1.1 / 1.2)
+    np.testing.assert_allclose(s.generalized_mass, [2.88, 4.32])
+    np.testing.assert_allclose(s.damping_ratio,
+                               np.array([0.02, 0.01]) * 2 / (1.1 * 1.2) + 0.005)
+    # and the simulated aircraft's in-vacuo poles follow
+    sys = model_system_factory(m, TruthDeviation(stiffness_scale=1.21))(50.0, 1e-12)
+    _, poles = oscillatory_poles(sys.a)
+    np.testing.assert_allclose(np.abs(poles), [11.0, 33.0], rtol=1e-9)
