@@ -112,7 +112,8 @@ def main(argv=None):
     p.add_argument("--rate", type=float, default=512.0, help="output sample rate [Hz]")
     p.add_argument("--repeat", type=int, default=3)
     a = p.parse_args(argv)
-    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo")
+    text = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+    cpu = next((ln.split(":", 1)[1].strip() for ln in text.splitlines()
                 if ln.startswith("model name")), platform.processor())
     print(f"nproc {os.cpu_count()}, CPU {cpu}, load average {os.getloadavg()[0]:.2f}, "
           f"numpy {np.__version__}")
