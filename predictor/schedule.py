@@ -106,9 +106,7 @@ class Segment:
     point : index of the test point (for a transition: of the point being approached)
     steady : True during a dwell, False during an acceleration
     airspeed [length/time], density (None: reference), duration_s [s]
-    exciters : active exciters (empty in transitions)
-    excitation_origin_s : time of the dwell start relative to the start of this segment [s]
-        (0 for a dwell segment)
+    exciters : active exciters (empty in transitions), timed from the start of the segment
     """
 
     point: int
@@ -117,7 +115,6 @@ class Segment:
     density: float | None
     duration_s: float
     exciters: tuple[Exciter, ...] = ()
-    excitation_origin_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

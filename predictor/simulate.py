@@ -47,6 +47,7 @@ from numpy.typing import NDArray
 
 from predictor.errors import ComputationError, ConfigError
 from predictor.excitation import Exciter, force_matrix
+from predictor.model import Model
 from predictor.poles import ModalParameters, modal_parameters
 from predictor.schedule import Schedule, TruthDeviation
 from predictor.sensors import SensorChain, SensorConfig
@@ -492,7 +493,7 @@ def schedule_truth(system_at: SystemFactory, schedule: Schedule) -> tuple[TestPo
 # --------------------------------------------------------------------------- the model side
 
 
-def deviate_model(model, deviation: TruthDeviation):  # -> Model
+def deviate_model(model: Model, deviation: TruthDeviation) -> Model:
     """The model with the "truth differs from prediction" scale factors applied.
 
     Physical matrices are scaled (``K -> s_K K`` i.e. flexibility ``a -> a / s_K``,
@@ -509,36 +510,42 @@ def deviate_model(model, deviation: TruthDeviation):  # -> Model
     sk, sm, sc, za = (deviation.stiffness_scale, deviation.mass_scale, deviation.damping_scale,
                       deviation.added_damping_ratio)
     if s.kind == "modal":
-        w = s.frequencies_rad_s * math.sqrt(sk / sm)
-        z = s.damping_ratio * sc / math.sqrt(sk * sm) + za
+        w = _arr(s.frequencies_rad_s) * math.sqrt(sk / sm)
+        z = _arr(s.damping_ratio) * sc / math.sqrt(sk * sm) + za
         if np.any(z >= 1):
             raise ConfigError(f"truth deviation makes a modal damping ratio >= 1 ({z.max():.3g})")
-        new = replace(s, frequencies_rad_s=_ro(w), generalized_mass=_ro(s.generalized_mass * sm),
-                      damping_ratio=_ro(z))
+        new = replace(s, frequencies_rad_s=_ro(w),
+                      generalized_mass=_ro(_arr(s.generalized_mass) * sm), damping_ratio=_ro(z))
         return replace(model, structure=new)
-    mass = s.mass * sm
-    damping = None if s.damping is None else s.damping * sc
+    mass = _arr(s.mass) * sm
+    damping = None if s.damping is None else _arr(s.damping) * sc
+    stiff: NDArray[np.float64] | None = None
     if s.kind == "stiffness":
-        stiff = s.stiffness * sk
-        kw = {"stiffness": _ro(stiff)}
-    elif s.rigid_body_modes is None:
-        stiff = np.linalg.inv(s.flexibility / sk)
-        kw = {"flexibility": _ro(s.flexibility / sk)}
+        stiff = _arr(s.stiffness) * sk
+        new = replace(s, stiffness=_ro(stiff))
     else:
-        if za > 0:
+        flex = _arr(s.flexibility) / sk
+        if s.rigid_body_modes is None:
+            stiff = np.asarray(np.linalg.inv(flex), dtype=np.float64)
+        elif za > 0:
             raise ConfigError(
                 "truth.added_damping_ratio is not available for a free-free flexibility structure"
             )
-        stiff = None
-        kw = {"flexibility": _ro(s.flexibility / sk)}
-    if za > 0:
+        new = replace(s, flexibility=_ro(flex))
+    if za > 0 and stiff is not None:
         lam, v = scipy.linalg.eigh(0.5 * (stiff + stiff.T), 0.5 * (mass + mass.T))
         omega = np.sqrt(np.clip(lam, 0.0, None))
         mv = mass @ v
         add = mv @ np.diag(2.0 * za * omega) @ mv.T
         damping = add if damping is None else damping + add
-    new = replace(s, mass=_ro(mass), damping=None if damping is None else _ro(damping), **kw)
+    new = replace(new, mass=_ro(mass), damping=None if damping is None else _ro(damping))
     return replace(model, structure=new)
+
+
+def _arr(a: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    if a is None:  # the model loader guarantees the fields of each structure kind
+        raise ConfigError("the model structure lacks a matrix its kind requires")
+    return np.asarray(a, dtype=float)
 
 
 def _ro(a: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -547,7 +554,7 @@ def _ro(a: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
-def model_system_factory(model, deviation: TruthDeviation | None = None) -> SystemFactory:
+def model_system_factory(model: Model, deviation: TruthDeviation | None = None) -> SystemFactory:
     """``(airspeed, density) -> ResponseSystem`` of ``model`` (after ``deviation``)."""
     from predictor.statespace import Aeroelastic, response_system
 
@@ -692,7 +699,7 @@ def simulate_schedule(
             m = min(int(chunk_size), i1 - c0)
             forces = None
             if seg.exciters:
-                t_rel = (np.arange(c0, c0 + m) - i0) * dt - seg.excitation_origin_s
+                t_rel = (np.arange(c0, c0 + m) - i0) * dt
                 forces = force_matrix(seg.exciters, disc.labels, t_rel)
             noise = rng_turb.standard_normal((m, disc.n_noise)) if disc.n_noise else None
             y, z = propagate(disc, z, forces, noise, m)

@@ -417,3 +417,11 @@ def test_truth_deviation_of_a_modal_structure():
     sys = model_system_factory(m, TruthDeviation(stiffness_scale=1.21))(50.0, 1e-12)
     _, poles = oscillatory_poles(sys.a)
     np.testing.assert_allclose(np.abs(poles), [11.0, 33.0], rtol=1e-9)
+
+
+def test_block_times_in_integer_nanoseconds():
+    sch = Schedule((TestPoint(100.0, 3.0),))
+    blocks = list(simulate_schedule(_standin_factory(), sch, channels(["p1"]),
+                                    SensorConfig(fs_hz=300.0), block_size=256))
+    assert [b.start_time_ns for b in blocks] == [round(b.start_index * 1e9 / 300) for b in blocks]
+    assert blocks[3].start_time_ns == 2_560_000_000  # 768 / 300 s exactly
