@@ -490,6 +490,32 @@ def schedule_truth(system_at: SystemFactory, schedule: Schedule) -> tuple[TestPo
     return tuple(out)
 
 
+def truth_to_dict(truth: Sequence[TestPointTruth]) -> list[dict[str, object]]:
+    """JSON-able ground truth: per test point its condition and modes (ascending frequency).
+
+    Keys: ``index, name, airspeed, density`` (model units), ``modes``: list of
+    ``{frequency_rad_s, frequency_hz, natural_frequency_rad_s, damping_ratio,
+    decay_coefficient, pole_re, pole_im}``, and ``real_poles`` (non-oscillatory eigenvalues).
+    """
+    out: list[dict[str, object]] = []
+    for t in truth:
+        m = t.modal
+        modes = [
+            {"frequency_rad_s": float(m.frequency_rad_s[i]),
+             "frequency_hz": float(m.frequency_rad_s[i] / (2 * math.pi)),
+             "natural_frequency_rad_s": float(m.natural_frequency_rad_s[i]),
+             "damping_ratio": float(m.damping_ratio[i]),
+             "decay_coefficient": float(m.decay_coefficient[i]),
+             "pole_re": float(t.poles[i].real), "pole_im": float(t.poles[i].imag)}
+            for i in range(t.poles.size)
+        ]
+        tol = 1e-9 * np.maximum(np.abs(t.eigenvalues), 1e-300)
+        real = np.sort(t.eigenvalues[np.abs(t.eigenvalues.imag) <= tol].real)
+        out.append({"index": t.index, "name": t.name, "airspeed": t.airspeed,
+                    "density": t.density, "modes": modes, "real_poles": real.tolist()})
+    return out
+
+
 # --------------------------------------------------------------------------- the model side
 
 
@@ -555,9 +581,16 @@ def _ro(a: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def model_system_factory(model: Model, deviation: TruthDeviation | None = None) -> SystemFactory:
-    """``(airspeed, density) -> ResponseSystem`` of ``model`` (after ``deviation``)."""
+    """``(airspeed, density) -> ResponseSystem`` of ``model`` (after ``deviation``).
+
+    The simulator's clock is in seconds, so the model's time unit must be the second.
+    """
     from predictor.statespace import Aeroelastic, response_system
 
+    if model.units.time_s != 1.0:
+        raise ConfigError(
+            f"the simulator runs in seconds; the model's time unit is {model.units.time!r}"
+        )
     m = model if deviation is None else deviate_model(model, deviation)
     ae = Aeroelastic(m)
 

@@ -425,3 +425,17 @@ def test_block_times_in_integer_nanoseconds():
                                     SensorConfig(fs_hz=300.0), block_size=256))
     assert [b.start_time_ns for b in blocks] == [round(b.start_index * 1e9 / 300) for b in blocks]
     assert blocks[3].start_time_ns == 2_560_000_000  # 768 / 300 s exactly
+
+
+def test_truth_to_dict_is_json_and_exact():
+    import json
+
+    from predictor.simulate import truth_to_dict
+    d = json.loads(json.dumps(truth_to_dict(schedule_truth(_standin_factory(), _schedule()))))
+    assert [p["airspeed"] for p in d] == [100.0, 150.0]
+    modes = d[0]["modes"]
+    np.testing.assert_allclose([m["frequency_hz"] for m in modes],
+                               np.array([2.0, 5.0, 11.0]) * np.sqrt(1 - np.array([1, 2, 3])**2 * 1e-4),
+                               rtol=1e-12)
+    np.testing.assert_allclose([m["damping_ratio"] for m in modes], [0.01, 0.02, 0.03], rtol=1e-10)
+    assert d[0]["real_poles"] == []
