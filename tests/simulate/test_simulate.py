@@ -439,3 +439,29 @@ def test_truth_to_dict_is_json_and_exact():
                                rtol=1e-12)
     np.testing.assert_allclose([m["damping_ratio"] for m in modes], [0.01, 0.02, 0.03], rtol=1e-10)
     assert d[0]["real_poles"] == []
+
+
+def test_free_decay_through_schedule_and_sensor_chain_bah_wing(bah):
+    # end to end: a schedule, the default sensor chain (x4 oversampling, 6th-order anti-alias at
+    # 205 Hz, float32 output): the decay of the 2nd mode (3.4 Hz) is untouched by the chain
+    factory = model_system_factory(bah)
+    sys = factory(600.0, None)
+    _, poles = oscillatory_poles(sys.a)
+    pole = poles[1]
+    fd = pole.imag / (2 * np.pi)
+    zeta_true = float(modal_parameters(pole).damping_ratio)
+    dwell = SineDwell(fd, 10.0, 1000.0)
+    sch = Schedule((TestPoint(600.0, dwell.cutoff_s + 12.0, (Exciter(dwell, ("s5_h3",)),)),))
+    fs = 512.0
+    _, cat = _collect(simulate_schedule(factory, sch, channels(["s5_h3"]), SensorConfig(fs)))
+    y = cat["samples"][:, 0].astype(float)
+    t = np.arange(y.size) / fs
+    sos = scipy.signal.butter(3, [0.8 * fd, 1.25 * fd], btype="band", fs=fs, output="sos")
+    yb = scipy.signal.sosfiltfilt(sos, y)
+    settle = 10.0 / fd
+    cycles = math.ceil(1.5 / (2 * np.pi * zeta_true))
+    sel = (t > dwell.cutoff_s + settle) & (t < dwell.cutoff_s + settle + cycles / fd)
+    _, vp = _peaks(yb[sel], fs)
+    delta = -np.polyfit(np.arange(vp.size), np.log(vp), 1)[0]
+    zeta = delta / math.sqrt(4 * np.pi**2 + delta**2)
+    assert zeta == pytest.approx(zeta_true, rel=0.01)
