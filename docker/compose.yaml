@@ -1,0 +1,118 @@
+# FlutterWatch ground station on one host: a zenoh router, the predicted loci (one-shot), the
+# monitor and a simulated flight test, all connecting to the router in client mode.
+#
+#   docker compose -f docker/compose.yaml up --build          # run; Ctrl-C stops
+#   docker compose -f docker/compose.yaml --profile viewer up  # plus a rerun web viewer
+#
+# Sessions land in the named volume `sessions` (/data in the containers): loci.json,
+# session.mcap, session.rrd. Multi-machine set-up (router, sources and monitors on different
+# hosts) and TLS/access control: docs/deploy.md and zenoh/router-secure.json5.
+#
+# tests/deploy/test_docker_files.py parses this file: every flutterwatch command line must
+# parse with the real CLI, every endpoint must be a listen endpoint of the router's mounted
+# configuration, and volumes/depends_on must be consistent.
+
+name: flutterwatch
+
+x-flutterwatch:
+  # the monitor's rerun sink: a .rrd file by default; with the viewer profile, stream to it:
+  #   FLUTTERWATCH_RERUN=--viewer=rerun+http://viewer:9876/proxy docker compose --profile viewer up
+  viewer_sink: "--viewer=rerun+http://viewer:9876/proxy"
+  rrd_sink: "--rrd=/data/session.rrd"
+
+x-service: &service
+  image: flutterwatch:0.1.0
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+  volumes:
+    - sessions:/data
+  networks:
+    - telemetry
+  security_opt:
+    - no-new-privileges:true
+  cap_drop:
+    - ALL
+
+services:
+  router:
+    # zenohd of the same release line as the eclipse-zenoh 1.10 Python wheel
+    image: eclipse/zenoh:1.10.2
+    command: ["-c", "/etc/zenoh/router.json5"]
+    volumes:
+      - ./zenoh/router.json5:/etc/zenoh/router.json5:ro
+    ports:
+      # published so that sources and monitors on other machines can connect
+      - "7447:7447/tcp"
+    networks:
+      - telemetry
+    environment:
+      RUST_LOG: info
+    restart: unless-stopped
+
+  predict:
+    <<: *service
+    # loci of the BAH wing, written once before the monitor starts
+    command: ["predict", "/app/models/bah_wing.json", "--speeds", "100:1400:10",
+              "--out", "/data/loci.json"]
+    restart: "no"
+
+  monitor:
+    <<: *service
+    command: ["monitor", "--loci", "/data/loci.json", "--aircraft", "bah",
+              "--connect", "tcp/router:7447",
+              "--mcap", "/data/session.mcap",
+              "${FLUTTERWATCH_RERUN:---rrd=/data/session.rrd}"]
+    depends_on:
+      predict:
+        condition: service_completed_successfully
+      router:
+        condition: service_started
+    healthcheck:
+      test: ["CMD", "python", "/app/docker/healthcheck.py", "--connect", "tcp/router:7447",
+             "--key", "flutterwatch/bah/status"]
+      interval: 10s
+      timeout: 8s
+      start_period: 20s
+      retries: 3
+    # SIGTERM first: the monitor closes its MCAP file (finished, indexed); at worst a kill
+    # loses the last second, and `flutterwatch recover` restores the rest
+    stop_grace_period: 20s
+    # a client fails at start while the router is not yet listening: try again
+    restart: on-failure
+
+  source:
+    <<: *service
+    # the simulated aircraft; on a real test this is the telemetry receiver's publisher
+    command: ["simulate", "/app/models/bah_wing.json",
+              "--schedule", "/app/docker/schedule.json",
+              "--rate", "512",
+              "--sensors", "s1_h1,s1_h3,s2_h1,s2_h3,s3_h1,s3_h3,s4_h1,s4_h3,s5_h1,s5_h3",
+              "--speedup", "4",
+              "--aircraft", "bah",
+              "--connect", "tcp/router:7447"]
+    depends_on:
+      router:
+        condition: service_started
+      monitor:
+        condition: service_healthy
+    restart: on-failure
+
+  viewer:
+    <<: *service
+    profiles: ["viewer"]
+    # rerun's web viewer and gRPC proxy (the binary shipped in the rerun-sdk wheel); open
+    # http://localhost:9090 and the monitor streams to rerun+http://viewer:9876/proxy
+    entrypoint: ["rerun"]
+    command: ["--serve-web", "--bind", "0.0.0.0", "--port", "9876",
+              "--web-viewer-port", "9090", "--server-memory-limit", "2GB"]
+    ports:
+      - "127.0.0.1:9090:9090/tcp"
+      - "127.0.0.1:9876:9876/tcp"
+    restart: unless-stopped
+
+networks:
+  telemetry: {}
+
+volumes:
+  sessions: {}
