@@ -1,0 +1,704 @@
+"""The monitoring pipeline: received values in, estimates, alarms and health out to sinks.
+
+One chain of small steps, run on one thread (the caller's)::
+
+    Received ──► validate (steps/decode) ──► buffer + segment (steps/segment) ──► identify
+    (steps/identify_step) ──► match (steps/match) ──► alarms (steps/alarms) ──► sinks
+
+Sources (:mod:`service.sources`: zenoh live, MCAP replay) deliver :class:`Received` values; the
+pipeline turns them into :data:`Event` values handed to every :class:`Sink` (MCAP log, rerun,
+zenoh publishers, report, console). The live monitor and the replay differ only in their source
+and their clock.
+
+**Deterministic.** Every decision uses data times only: which samples a test point or a window
+holds, when it is identified (once the accelerometer data pass its end and, for a window, the air
+data too), and the ``time_ns`` of estimates and alarms (the end of their data). The injected clock
+only stamps the log time of what the pipeline produces. Replaying the received values therefore
+reproduces the estimates and alarms, whatever the interleaving of the accelerometer and
+flight-state streams.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+from service import wire
+from service.clock import Clock, VirtualClock, WallClock
+from service.config import StepsConfig, config_from_dict, config_to_dict
+from service.errors import ConfigError, FlutterWatchError
+from service.sources.zenoh_source import Received, SourceStats
+from service.steps.alarms import LEVEL_RANK, Alarm, AlarmMonitor, Condition, MonitorUpdate
+from service.steps.decode import IngestValidator
+from service.steps.identify_step import (
+    IdentifyConfig,
+    IdentResult,
+    SampleBuffer,
+    Spectrum,
+    TestPointAccumulator,
+    _band,
+    identify_window,
+    window_spectrum,
+)
+from service.steps.match import MatchConfig, MatchedMode, Matcher
+from service.steps.segment import (
+    Segmenter,
+    TestPointEnd,
+    TestPointStart,
+    Window,
+    WindowSchedule,
+    dynamic_pressure_pa,
+)
+
+WindowAlarmLevel = Literal["off", "caution", "warning"]
+MAX_QUALITY = 64  # wire limit on quality flags per message
+
+
+# --------------------------------------------------------------------------- configuration
+@dataclass(frozen=True, slots=True)
+class MonitorOptions:
+    """Pipeline options beyond segmentation, alarms, identification and matching.
+
+    Attributes
+    ----------
+    sliding : identify sliding windows as well as test points
+    window_alarm_level : the least level of an alarm raised from a sliding window that is
+        reported ("off": windows raise none). Default "warning": a short window's damping is
+        noisy, so only a confident violation (e.g. ``zeta + 2 sigma < zeta_min``) is reported;
+        test points report every level
+    status_interval_s : data time between status events [s]
+    buffer_s : data kept for windows and late test-point starts [s]; default
+        ``max(window_length_s, min_dwell_s) + 10``
+    """
+
+    sliding: bool = True
+    window_alarm_level: WindowAlarmLevel = "warning"
+    status_interval_s: float = 5.0
+    buffer_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.window_alarm_level not in ("off", "caution", "warning"):
+            raise ConfigError(f"monitor.window_alarm_level must be 'off', 'caution' or "
+                              f"'warning', got {self.window_alarm_level!r}")
+        if not (math.isfinite(self.status_interval_s) and self.status_interval_s > 0):
+            raise ConfigError(f"monitor.status_interval_s must be > 0, got "
+                              f"{self.status_interval_s!r}")
+        if self.buffer_s is not None and not (math.isfinite(self.buffer_s) and self.buffer_s > 0):
+            raise ConfigError(f"monitor.buffer_s must be > 0, got {self.buffer_s!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class PlanConfig:
+    """The planned test points, for the alarms' "next test point" [m/s EAS], ascending."""
+
+    airspeeds_eas_m_s: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        v = tuple(float(x) for x in self.airspeeds_eas_m_s)
+        if any(not (math.isfinite(x) and x >= 0) for x in v):
+            raise ConfigError(f"plan.airspeeds_eas_m_s must be finite and >= 0, got {v!r}")
+        object.__setattr__(self, "airspeeds_eas_m_s", tuple(sorted(v)))
+
+
+@dataclass(frozen=True, slots=True)
+class PipelineConfig:
+    """Everything the pipeline is configured by (the ``--alarm-config`` file's sections)."""
+
+    steps: StepsConfig = field(default_factory=StepsConfig)
+    identify: IdentifyConfig = field(default_factory=IdentifyConfig)
+    match: MatchConfig = field(default_factory=MatchConfig)
+    plan: PlanConfig = field(default_factory=PlanConfig)
+    monitor: MonitorOptions = field(default_factory=MonitorOptions)
+
+
+_SECTIONS = {"identify": IdentifyConfig, "match": MatchConfig, "plan": PlanConfig,
+             "monitor": MonitorOptions}
+
+
+def pipeline_config_from_dict(data: Mapping[str, Any]) -> PipelineConfig:
+    """A validated configuration from a mapping shaped like the file.
+
+    ``segment`` and ``alarms`` are read by :func:`service.config.config_from_dict`; ``identify``,
+    ``match``, ``plan`` and ``monitor`` here, with the same rules (unknown keys and bad values are
+    :class:`ConfigError` naming the dotted key).
+    """
+    from service.config import _build  # the one validating dataclass builder
+
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"configuration root must be a table/object, got {data!r}")
+    rest = {k: v for k, v in data.items() if k not in _SECTIONS}
+    parts: dict[str, Any] = {"steps": config_from_dict(rest)}
+    for name, cls in _SECTIONS.items():
+        section = data.get(name, {})
+        if not isinstance(section, Mapping):
+            raise ConfigError(f"{name} must be a table/object, got {section!r}")
+        parts[name] = _plan(section) if cls is PlanConfig else _build(cls, section, name)
+    return PipelineConfig(**parts)
+
+
+def _plan(section: Mapping[str, Any]) -> PlanConfig:
+    unknown = sorted(set(section) - {"airspeeds_eas_m_s"})
+    if unknown:
+        raise ConfigError(f"unknown key plan.{unknown[0]} (allowed under plan: airspeeds_eas_m_s)")
+    v = section.get("airspeeds_eas_m_s", [])
+    if not isinstance(v, (list, tuple)) or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise ConfigError(f"plan.airspeeds_eas_m_s must be a list of numbers [m/s], got {v!r}")
+    return PlanConfig(tuple(float(x) for x in v))
+
+
+def load_pipeline_config(path: str | Path) -> PipelineConfig:
+    """Read a JSON (or, by suffix ``.toml``, TOML) configuration file (see docs/monitor.md)."""
+    import tomllib
+
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"cannot read configuration file {str(p)!r}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(raw.decode()) if p.suffix.lower() == ".toml" else json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"configuration file {str(p)!r} is not valid: {exc}") from None
+    return pipeline_config_from_dict(data)
+
+
+def pipeline_config_to_dict(config: PipelineConfig) -> dict[str, Any]:
+    """Plain-data form (the file's shape; JSON-serialisable)."""
+    import dataclasses
+
+    def plain(obj: Any) -> Any:
+        if dataclasses.is_dataclass(obj):
+            return {f.name: plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        if isinstance(obj, tuple):
+            return [plain(x) for x in obj]
+        return obj
+
+    out = config_to_dict(config.steps)
+    for name in _SECTIONS:
+        out[name] = plain(getattr(config, name))
+    return out
+
+
+# --------------------------------------------------------------------------- events and sinks
+@dataclass(frozen=True, slots=True)
+class TestPointEvent:
+    """A test point started or ended (``segment`` is the segmenter's value)."""
+
+    __test__ = False
+
+    kind: Literal["start", "end"]
+    test_point_id: str
+    segment: TestPointStart | TestPointEnd
+
+
+@dataclass(frozen=True, slots=True)
+class EstimateEvent:
+    """An identification: the wire message and what produced it.
+
+    Attributes
+    ----------
+    estimate : the message published and logged
+    modes : the matched modes, with the predictions at the same EAS
+    result : the identification step's result (stabilisation diagram ...)
+    spectrum : the window's spectrum, when spectra are wanted (sliding windows only)
+    test_point : the segmenter's test point (test-point estimates only)
+    """
+
+    estimate: wire.EstimateMsg
+    modes: tuple[MatchedMode, ...]
+    result: IdentResult
+    spectrum: Spectrum | None = None
+    test_point: TestPointEnd | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class AlarmEvent:
+    """An alarm raised (or escalated) or cleared, from a test point or a sliding window."""
+
+    alarm: wire.AlarmMsg
+    action: Literal["raised", "cleared"]
+    window: wire.WindowKind
+
+
+@dataclass(frozen=True, slots=True)
+class StatusEvent:
+    """A health snapshot (every ``status_interval_s`` of data, and a final one)."""
+
+    time_ns: int
+    status: Mapping[str, Any]
+    final: bool = False
+
+
+Event = Received | TestPointEvent | EstimateEvent | AlarmEvent | StatusEvent
+
+
+class Sink(Protocol):
+    """Where events go. ``handle`` runs on the pipeline thread: keep it quick."""
+
+    def handle(self, event: Event) -> None: ...
+
+    def close(self) -> None: ...
+
+
+# --------------------------------------------------------------------------- helpers
+def json_safe(value: Any) -> Any:
+    """Plain JSON data: non-finite floats -> None, numpy scalars -> Python, tuples -> lists."""
+    if isinstance(value, Mapping):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, int):
+        return value
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    if hasattr(value, "dtype") and getattr(value.dtype, "kind", "") in "iu":
+        return int(value)
+    return x if math.isfinite(x) else None
+
+
+def _finite_or(x: float, default: float) -> float:
+    return float(x) if math.isfinite(x) else default
+
+
+def mode_msg(m: MatchedMode) -> wire.ModeMsg:
+    """The wire form of a matched mode; an unknown sigma goes out as 0 flagged "no_uncertainty"."""
+    e = m.estimate
+    q = tuple(e.quality)
+    if not (math.isfinite(e.frequency_hz_std) and math.isfinite(e.damping_ratio_std)) \
+            and "no_uncertainty" not in q:
+        q = (*q, "no_uncertainty")
+    return wire.ModeMsg(e.frequency_hz, _finite_or(e.frequency_hz_std, 0.0),
+                        min(max(e.damping_ratio, -1.0), 1.0), _finite_or(e.damping_ratio_std, 0.0),
+                        e.predicted_mode, e.mac, q[:MAX_QUALITY])
+
+
+def estimate_to_dict(e: wire.EstimateMsg) -> dict[str, Any]:
+    return {"time_ns": e.time_ns, "test_point_id": e.test_point_id,
+            "airspeed_eas_m_s": e.airspeed_eas_m_s, "window": e.window,
+            "window_start_ns": e.window_start_ns, "window_end_ns": e.window_end_ns,
+            "modes": [{"frequency_hz": m.frequency_hz, "frequency_hz_std": m.frequency_hz_std,
+                       "damping_ratio": m.damping_ratio, "damping_ratio_std": m.damping_ratio_std,
+                       "predicted_mode": m.predicted_mode, "mac": m.mac,
+                       "quality": list(m.quality)} for m in e.modes],
+            "quality": list(e.quality)}
+
+
+def alarm_to_dict(a: wire.AlarmMsg) -> dict[str, Any]:
+    return {"level": a.level, "kind": a.kind, "mode": a.mode,
+            "airspeed_eas_m_s": a.airspeed_eas_m_s, "time_ns": a.time_ns, "message": a.message,
+            "quality": list(a.quality)}
+
+
+def source_counters(stats: SourceStats) -> dict[str, Any]:
+    """A source's counters as plain JSON data."""
+    malformed: dict[str, dict[str, int]] = {}
+    for (stream, kind), n in stats.decode_errors.items():
+        malformed.setdefault(stream, {})[kind] = n
+    return {
+        "received": dict(stats.received),
+        "queue_drops": dict(stats.queue_drops),
+        "malformed": malformed,
+        "malformed_total": stats.decode_error_total,
+        "last_malformed": stats.last_decode_error,
+        "sequence": {s: {k: getattr(q, k) for k in ("seen", "gaps", "missing", "duplicates",
+                                                     "late", "restarts", "stale")}
+                     for s, q in stats.sequence.items()},
+        "zenoh_missed": stats.zenoh_missed,
+        "queue_depth": stats.queue_depth,
+    }
+
+
+# --------------------------------------------------------------------------- the pipeline
+class Pipeline:
+    """The chain of steps (see the module docstring).
+
+    Parameters
+    ----------
+    config : segmentation, alarms, identification, matching, plan, options
+    loci : a :class:`predictor.locifile.LociFile` to match against (None: no matching, no
+        deviation alarm)
+    sinks : where events go
+    clock : stamps the log times of what the pipeline produces; a :class:`VirtualClock` in
+        replay (advanced by :func:`run_pipeline`)
+    run_id : the monitor's run id for its messages (default: a new one)
+    source_stats : the source's counters, merged into the health report
+    want_spectrum : compute the spectrum of every sliding window (for display sinks)
+    """
+
+    def __init__(self, config: PipelineConfig | None = None, loci: object | None = None, *,
+                 sinks: Iterable[Sink] = (), clock: Clock | None = None,
+                 run_id: str | None = None,
+                 source_stats: Callable[[], SourceStats] | None = None,
+                 want_spectrum: bool = False) -> None:
+        self.config = config if config is not None else PipelineConfig()
+        self.loci = loci
+        self.sinks = list(sinks)
+        self.clock = clock if clock is not None else WallClock()
+        self.run_id = run_id if run_id is not None else wire.new_run_id()
+        self.source_stats = source_stats
+        self.want_spectrum = want_spectrum
+        seg = self.config.steps.segment
+        opts = self.config.monitor
+        self.validator = IngestValidator()
+        self.segmenter = Segmenter(seg)
+        self.schedule = WindowSchedule.from_config(seg)
+        keep = opts.buffer_s or max(seg.window_length_s, seg.min_dwell_s) + 10.0
+        self.buffer = SampleBuffer(keep)
+        self._keep_ns = round(keep * 1e9)
+        self._gap_ns = round(seg.max_gap_s * 1e9)
+        self.matcher = Matcher(loci, self.config.match)
+        alarm_loci = self.matcher.alarm_loci() or None
+        self.tp_alarms = AlarmMonitor(self.config.steps.alarms, alarm_loci)
+        self.window_alarms = AlarmMonitor(self.config.steps.alarms, alarm_loci)
+        self._open: list[tuple[TestPointStart, TestPointAccumulator]] = []
+        self._ending: list[tuple[TestPointEnd, TestPointAccumulator]] = []
+        self._windows: deque[Window] = deque()
+        self._flight: deque[tuple[int, float]] = deque()
+        self._accel_end: int | None = None
+        self._flight_t: int | None = None
+        self._seq = {"estimate": 0, "alarm": 0, "status": 0}
+        self._reported: dict[tuple[str, object], wire.AlarmMsg] = {}
+        self._latest: dict[str, wire.EstimateMsg] = {}
+        self._current_tp: dict[str, Any] | None = None
+        self._next_status: int | None = None
+        self.counts = {"test_points": 0, "estimates": 0, "alarms_raised": 0,
+                       "alarms_cleared": 0, "identification_failures": 0, "sink_errors": 0}
+        self.last_error = ""
+        self.end_of_stream = False
+        self._status_cache: dict[str, Any] = {}
+        self._refresh_status()
+
+    # ------------------------------------------------------------------ entry points
+    def process(self, r: Received) -> None:
+        """One received value through the chain."""
+        self._emit(r)
+        if r.stream == "accel":
+            self._on_accel(r.value, r.check.verdict)  # type: ignore[arg-type]
+        elif r.stream == "flight":
+            self._on_flight(r.value, r.check.verdict)  # type: ignore[arg-type]
+        elif r.stream == "status" and is_end_of_stream(r.value):
+            self.end_of_stream = True
+        self._drain()
+        self._maybe_status()
+
+    def finish(self) -> None:
+        """End of the data: close the open test point, identify everything pending."""
+        for ev in self.segmenter.finish():
+            self._on_segment(ev)
+        self._drain(force=True)
+        snap = self._refresh_status()
+        self._emit(StatusEvent(self.clock.now_ns(), snap, final=True))
+
+    def close(self) -> None:
+        """Close every sink (each is closed even if another fails; the first error is raised)."""
+        first: BaseException | None = None
+        for s in self.sinks:
+            try:
+                s.close()
+            except Exception as exc:  # noqa: BLE001 - close the others, then re-raise
+                first = first or exc
+        if first is not None:
+            raise first
+
+    def status(self) -> dict[str, Any]:
+        """The latest status snapshot with the source's live counters (thread-safe)."""
+        snap = self._status_cache  # replaced whole by the pipeline thread, never mutated
+        if self.source_stats is None:
+            return snap
+        return {**snap, "ingest": {**snap["ingest"], "source": source_counters(self.source_stats())}}
+
+    def health(self) -> dict[str, Any]:
+        """Ingest health counters (JSON data)."""
+        c = self.segmenter.counts
+        out: dict[str, Any] = self.validator.counters()
+        out["flight_segmenter"] = {"accepted": c.accepted, "out_of_order": c.out_of_order,
+                                   "invalid": c.invalid, "gaps": c.gaps, "restarts": c.restarts}
+        out["windows_skipped"] = self.schedule.skipped
+        out["identification_failures"] = self.counts["identification_failures"]
+        out["sink_errors"] = self.counts["sink_errors"]
+        out["last_error"] = self.last_error
+        if self.source_stats is not None:
+            out["source"] = source_counters(self.source_stats())
+        return out
+
+    @property
+    def active_alarms(self) -> tuple[wire.AlarmMsg, ...]:
+        return tuple(self._reported.values())
+
+    # ------------------------------------------------------------------ streams
+    def _on_accel(self, b: wire.AccelBlock, verdict: str) -> None:
+        chk = self.validator.accel(b, verdict)
+        if chk.reset and chk.reset != "first":
+            self._drain(force=True)  # what the old run's data allow, before they go
+            for _, acc in self._open:
+                acc.freeze("accel_restarted" if chk.reset == "restart" else "channels_changed")
+            self.buffer.reset()
+        self.buffer.append(b)
+        times = b.times_ns()
+        for _, acc in (*self._open, *self._ending):
+            acc.feed(times, b.samples, b.fs_hz, b.channels, gap=chk.discontinuity_ns != 0)
+        self._accel_end = b.end_ns if self._accel_end is None else max(self._accel_end, b.end_ns)
+        for ev in self.segmenter.advance(b.end_ns):
+            self._on_segment(ev)
+        if self.config.monitor.sliding:
+            self._windows.extend(self.schedule.update(b.end_ns, b.run_id))
+
+    def _on_flight(self, s: wire.FlightState, verdict: str) -> None:
+        self.validator.flight(s, verdict)
+        self._flight.append((s.time_ns, s.airspeed_eas_m_s))
+        while self._flight and self._flight[0][0] < s.time_ns - self._keep_ns:
+            self._flight.popleft()
+        self._flight_t = s.time_ns if self._flight_t is None else max(self._flight_t, s.time_ns)
+        for ev in self.segmenter.update(s):
+            self._on_segment(ev)
+
+    def _on_segment(self, ev: TestPointStart | TestPointEnd) -> None:
+        label = _label(ev)
+        if isinstance(ev, TestPointStart):
+            acc = TestPointAccumulator(ev.start_ns, self.config.identify, self.loci)
+            end = self.buffer.end_ns
+            if end is not None and self.buffer.fs_hz:
+                t, x, gap = self.buffer.slice(ev.start_ns, end)
+                acc.feed(t, x, self.buffer.fs_hz, self.buffer.channels, gap=gap)
+            self._open.append((ev, acc))
+            self._current_tp = {"id": label, "start_ns": ev.start_ns,
+                                "airspeed_eas_m_s": ev.airspeed_eas_m_s}
+            self._emit(TestPointEvent("start", label, ev))
+        else:
+            for i, (st, acc) in enumerate(self._open):
+                if st.index == ev.index and st.run_id == ev.run_id:
+                    del self._open[i]
+                    acc.close(ev.end_ns)
+                    self._ending.append((ev, acc))
+                    break
+            self._current_tp = None
+            self.counts["test_points"] += 1
+            self._emit(TestPointEvent("end", label, ev))
+        self._refresh_status()
+
+    # ------------------------------------------------------------------ identification
+    def _window_ready(self, w: Window) -> bool:
+        if self._accel_end is None or self._accel_end < w.end_ns:
+            return False
+        if self._flight_t is not None and self._flight_t >= w.end_ns:
+            return True
+        return self._accel_end - (self._flight_t if self._flight_t is not None
+                                  else w.start_ns) > self._gap_ns
+
+    def _drain(self, force: bool = False) -> None:
+        todo: list[tuple[int, int, object]] = []
+        for item in self._ending:
+            if force or item[1].ready(self._accel_end):
+                todo.append((item[0].end_ns, 0, item))
+        for w in self._windows:
+            if force or self._window_ready(w):
+                todo.append((w.end_ns, 1, w))
+        if not todo:
+            return
+        todo.sort(key=lambda x: (x[0], x[1]))  # data-time order, test point first on a tie
+        for _, kind, item in todo:
+            if kind == 0:
+                self._ending.remove(item)  # type: ignore[arg-type]
+                self._finish_test_point(*item)  # type: ignore[misc]
+            else:
+                self._windows.remove(item)  # type: ignore[arg-type]
+                self._finish_window(item)  # type: ignore[arg-type]
+
+    def _finish_test_point(self, ev: TestPointEnd, acc: TestPointAccumulator) -> None:
+        res = acc.result()
+        label = _label(ev)
+        eas = ev.airspeed_eas_m_s
+        modes, flags = self.matcher.match(res.modes, eas, res.channels)
+        quality = (*res.quality, *flags, *ev.quality, f"end:{ev.reason}")
+        msg = self._estimate_msg(ev.end_ns, label, eas, "test_point", ev.start_ns,
+                                 max(ev.end_ns, ev.start_ns + 1), modes, quality)
+        self._note_failure(res)
+        self._emit(EstimateEvent(msg, modes, res, None, ev))
+        if modes:
+            up = self.tp_alarms.add_test_point(ev, [m.estimate for m in modes],
+                                               next_eas_m_s=self._next_planned(eas))
+            self._alarm_updates(up, "test_point", label, "caution")
+        self._refresh_status()
+
+    def _finish_window(self, w: Window) -> None:
+        fs = self.buffer.fs_hz
+        if fs is None:
+            return
+        t, x, gap = self.buffer.slice(w.start_ns, w.end_ns)
+        if len(t) == 0:
+            return
+        res = identify_window(t, x, fs, self.buffer.channels, self.config.identify, self.loci,
+                              gap=gap)
+        eas = self._mean_eas(w.start_ns, w.end_ns)
+        flags: tuple[str, ...] = ()
+        if eas is None:
+            modes = tuple(MatchedMode(e) for e in res.modes)
+            flags = ("no_air_data",)
+        else:
+            modes, flags = self.matcher.match(res.modes, eas, res.channels)
+        label = self._current_tp["id"] if self._current_tp else ""
+        msg = self._estimate_msg(w.end_ns, label, eas or 0.0, "sliding", w.start_ns, w.end_ns,
+                                 modes, (*res.quality, *flags))
+        spectrum = None
+        if self.want_spectrum:
+            try:
+                band = _band(self.config.identify, self.loci, fs)
+            except ConfigError:
+                band = None
+            spectrum = window_spectrum(w.end_ns, x, fs, self.buffer.channels,
+                                       self.config.identify, band)
+        self._note_failure(res)
+        self._emit(EstimateEvent(msg, modes, res, spectrum, None))
+        level = self.config.monitor.window_alarm_level
+        if level != "off" and eas is not None:
+            usable = [m.estimate for m in modes
+                      if math.isfinite(m.estimate.damping_ratio_std)
+                      and m.estimate.damping_ratio_std > 0]
+            cond = Condition(eas, dynamic_pressure_pa(eas), w.end_ns)
+            self._alarm_updates(self.window_alarms.add_window(cond, usable), "sliding", label,
+                                level)
+
+    def _note_failure(self, res: IdentResult) -> None:
+        if res.error:
+            self.counts["identification_failures"] += 1
+            self.last_error = res.error
+
+    def _mean_eas(self, start_ns: int, end_ns: int) -> float | None:
+        vals = [v for t, v in self._flight if start_ns <= t < end_ns]
+        if vals:
+            return sum(vals) / len(vals)
+        before = [v for t, v in self._flight if t < start_ns]
+        if before and self._flight_t is not None and start_ns - self._flight_t <= self._gap_ns:
+            return before[-1]  # sparse air data: the last value before the window
+        return None
+
+    def _next_planned(self, eas: float) -> float | None:
+        tol = self.config.steps.segment.tolerance(eas)
+        for v in self.config.plan.airspeeds_eas_m_s:
+            if v > eas + tol:
+                return v
+        return None
+
+    # ------------------------------------------------------------------ messages
+    def _next_seq(self, what: str) -> int:
+        n = self._seq[what]
+        self._seq[what] = n + 1
+        return n
+
+    def _estimate_msg(self, time_ns: int, label: str, eas: float, window: wire.WindowKind,
+                      start: int, end: int, modes: tuple[MatchedMode, ...],
+                      quality: tuple[str, ...]) -> wire.EstimateMsg:
+        msg = wire.EstimateMsg(self.run_id, self._next_seq("estimate"), time_ns, label,
+                               max(eas, 0.0), window, start, end,
+                               tuple(mode_msg(m) for m in modes), _dedupe(quality))
+        self._latest[window] = msg
+        self.counts["estimates"] += 1
+        return msg
+
+    def _alarm_updates(self, up: MonitorUpdate, window: wire.WindowKind, label: str,
+                       min_level: str) -> None:
+        for a in up.raised:
+            if LEVEL_RANK[a.level] < LEVEL_RANK.get(min_level, 0):
+                continue
+            msg = self._alarm_msg(a, window, label)
+            self._reported[(window, a.key)] = msg
+            self.counts["alarms_raised"] += 1
+            self._emit(AlarmEvent(msg, "raised", window))
+        for a in up.cleared:
+            msg = self._reported.pop((window, a.key), None)
+            if msg is not None:
+                self.counts["alarms_cleared"] += 1
+                self._emit(AlarmEvent(msg, "cleared", window))
+
+    def _alarm_msg(self, a: Alarm, window: wire.WindowKind, label: str) -> wire.AlarmMsg:
+        evidence = dict(a.evidence)
+        mode: int | None
+        if isinstance(a.mode, tuple):
+            evidence["pair"] = list(a.mode)
+            mode = int(a.mode[0])
+        else:
+            mode = a.mode
+        evidence.update(window=window, test_point_id=label)
+        quality = (*a.quality, *(("sliding_window",) if window == "sliding" else ()))
+        return wire.AlarmMsg(self.run_id, self._next_seq("alarm"), a.time_ns, a.level, a.kind,
+                             mode, max(a.airspeed_eas_m_s, 0.0), a.message,
+                             json.dumps(json_safe(evidence), allow_nan=False),
+                             _dedupe(quality))
+
+    # ------------------------------------------------------------------ status and sinks
+    def _maybe_status(self) -> None:
+        t = self._accel_end
+        if t is None:
+            return
+        if self._next_status is None:
+            self._next_status = t + round(self.config.monitor.status_interval_s * 1e9)
+            return
+        if t >= self._next_status:
+            self._next_status = t + round(self.config.monitor.status_interval_s * 1e9)
+            snap = self._refresh_status()
+            self._emit(StatusEvent(self.clock.now_ns(), snap))
+
+    def _refresh_status(self) -> dict[str, Any]:
+        snap = {
+            "run_id": self.run_id,
+            "time_ns": self.clock.now_ns(),
+            "data_time_ns": self._accel_end,
+            "test_point": self._current_tp,
+            "estimates": {k: estimate_to_dict(v) for k, v in self._latest.items()},
+            "active_alarms": [alarm_to_dict(a) for a in self._reported.values()],
+            "counts": dict(self.counts),
+            "ingest": self.health(),
+        }
+        self._status_cache = snap
+        return snap
+
+    def _emit(self, event: Event) -> None:
+        for s in self.sinks:
+            try:
+                s.handle(event)
+            except FlutterWatchError as exc:  # a sink's failure is counted, never fatal
+                self.counts["sink_errors"] += 1
+                self.last_error = f"{type(s).__name__}: {exc}"
+
+
+def is_end_of_stream(value: wire.WireValue) -> bool:
+    """Whether a value is a source's end-of-stream notice: a StatusMsg whose payload has
+    ``"end_of_stream": true`` (published on the aircraft's ``status`` key by a finished source)."""
+    return isinstance(value, wire.StatusMsg) and value.payload().get("end_of_stream") is True
+
+
+def _label(ev: TestPointStart | TestPointEnd) -> str:
+    tp = ev.test_point_id
+    return str(tp) if tp not in (None, "") else f"auto{ev.index + 1}"
+
+
+def _dedupe(flags: Iterable[str]) -> tuple[str, ...]:
+    return tuple(dict.fromkeys(f[: wire.MAX_NAME_LEN] for f in flags))[:MAX_QUALITY]
+
+
+def run_pipeline(source: Iterable[Received], pipeline: Pipeline, *,
+                 stop: Callable[[], bool] | None = None) -> None:
+    """Feed every value of ``source`` through ``pipeline``, then :meth:`Pipeline.finish`.
+
+    With a :class:`VirtualClock` the clock is moved to each value's log time first (replay).
+    Stops early at an end-of-stream status message or when ``stop()`` returns True.
+    """
+    clock = pipeline.clock
+    virtual = isinstance(clock, VirtualClock)
+    for r in source:
+        if virtual:
+            clock.advance_to(r.log_time_ns)  # type: ignore[union-attr]
+        pipeline.process(r)
+        if pipeline.end_of_stream or (stop is not None and stop()):
+            break
+    pipeline.finish()
