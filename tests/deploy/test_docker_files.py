@@ -255,7 +255,7 @@ def test_no_secret_and_nothing_from_shared_goes_into_the_image():
     instr = dockerfile_instructions()
     for w, rest in instr:
         if w in ("ENV", "ARG"):
-            assert not re.search(r"(PASSWORD|SECRET|TOKEN|PRIVATE|_KEY)\w*\s*=", rest, re.I), rest
+            assert not re.search(r"(PASSWORD|SECRET|TOKEN|PRIVATE|_KEY)\w*\s*=", rest, re.IGNORECASE), rest
     for sources, _dest in copies(instr):
         for s in sources:
             assert not s.startswith(("..", "/")), f"COPY {s} leaves the build context"
@@ -417,7 +417,7 @@ def test_every_flutterwatch_command_parses_with_the_real_cli():
     doc = compose()
     services = flutterwatch_services(doc)
     assert set(services) == {"predict", "monitor", "source"}
-    for name, svc in services.items():
+    for svc in services.values():
         for argv in command_variants(doc, svc):
             cli_parse(argv)
 
@@ -563,9 +563,9 @@ def test_viewer_profile_runs_rerun_with_flags_it_has():
     env = {"HOME": "/nonexistent", "XDG_CONFIG_HOME": "/tmp", "XDG_DATA_HOME": "/tmp",
            "PATH": "/usr/bin:/bin"}
     help_text = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60,
-                               env=env).stdout
+                               env=env, check=True).stdout
     for f in flags:
-        assert re.search(rf"^\s+{re.escape(f)}\b", help_text, re.M), f"rerun has no {f}"
+        assert re.search(rf"^\s+{re.escape(f)}\b", help_text, re.MULTILINE), f"rerun has no {f}"
     cmd = viewer["command"]
     port = cmd[cmd.index("--port") + 1]
     sink = doc["x-flutterwatch"]["viewer_sink"]

@@ -74,7 +74,7 @@ def test_secure_configs_demand_tls_mtls_and_deny_by_default():
     acl = zc.get(router, "access_control")
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
-    assert sorted(sum(subjects.values(), [])) == sorted(ROLES[:3])
+    assert sorted(cn for cns in subjects.values() for cn in cns) == sorted(ROLES[:3])
     client = zc.load("client-secure.json5")
     assert all(e.startswith("tls/") for e in zc.get(client, "connect/endpoints"))
     assert zc.get(client, "transport/link/tls/verify_name_on_connect") is True

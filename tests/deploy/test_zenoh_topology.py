@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +23,7 @@ from service.sources.zenoh_source import ZenohSource
 from tests.deploy import zenoh_configs as zc
 
 sys.path.insert(0, str(zc.DOCKER))
-import healthcheck  # noqa: E402  (docker/healthcheck.py, the monitor's container health check)
+import healthcheck
 
 
 def accel(run_id: str, seq: int, n: int = 64, c: int = 10) -> wire.AccelBlock:
@@ -96,17 +95,17 @@ def test_source_and_monitor_clients_through_the_router_lose_nothing(router):
     _, ep = router
     keys = wire.Keys("flutterwatch", "bah")
     count = 400
-    with client(ep) as mon_s, client(ep) as src_s:
-        with ZenohSource(mon_s, keys, ("accel", "flight"), on_full="block") as source:
-            run_id = wire.new_run_id()
-            pub = transport.Publisher(src_s, keys.accel, wire.AccelBlock)
-            assert pub.wait_matching(10.0), "the monitor's subscriber is seen through the router"
-            sent = [accel(run_id, s) for s in range(count)]
-            for b in sent:
-                pub.put(b)
-            got = collect(source, count)
-            pub.close()
-            stats = source.stats()
+    with (client(ep) as mon_s, client(ep) as src_s,
+          ZenohSource(mon_s, keys, ("accel", "flight"), on_full="block") as source):
+        run_id = wire.new_run_id()
+        pub = transport.Publisher(src_s, keys.accel, wire.AccelBlock)
+        assert pub.wait_matching(10.0), "the monitor's subscriber is seen through the router"
+        sent = [accel(run_id, s) for s in range(count)]
+        for b in sent:
+            pub.put(b)
+        got = collect(source, count)
+        pub.close()
+        stats = source.stats()
     assert [r.value.seq for r in got] == list(range(count)), "every block, in order"
     assert all(r.value == b for r, b in zip(got, sent)), "bit-identical"
     assert {r.key for r in got} == {"flutterwatch/bah/accel"}
@@ -135,17 +134,17 @@ def test_two_monitors_on_two_machines_both_receive_everything(router):
     _, ep = router
     keys = wire.Keys("flutterwatch", "bah")
     count = 200
-    with client(ep) as m1, client(ep) as m2, client(ep) as src_s:
-        with ZenohSource(m1, keys, ("accel",), on_full="block") as s1, \
-                ZenohSource(m2, keys, ("accel",), on_full="block") as s2:
-            pub = transport.Publisher(src_s, keys.accel, wire.AccelBlock)
-            assert pub.wait_matching(10.0)
-            time.sleep(0.3)  # both subscriptions propagated to the router
-            run_id = wire.new_run_id()
-            for s in range(count):
-                pub.put(accel(run_id, s))
-            got1, got2 = collect(s1, count), collect(s2, count)
-            pub.close()
+    with (client(ep) as m1, client(ep) as m2, client(ep) as src_s,
+          ZenohSource(m1, keys, ("accel",), on_full="block") as s1,
+          ZenohSource(m2, keys, ("accel",), on_full="block") as s2):
+        pub = transport.Publisher(src_s, keys.accel, wire.AccelBlock)
+        assert pub.wait_matching(10.0)
+        time.sleep(0.3)  # both subscriptions propagated to the router
+        run_id = wire.new_run_id()
+        for s in range(count):
+            pub.put(accel(run_id, s))
+        got1, got2 = collect(s1, count), collect(s2, count)
+        pub.close()
     assert [r.value.seq for r in got1] == list(range(count))
     assert [r.value.seq for r in got2] == list(range(count))
 
