@@ -144,7 +144,7 @@ def command_variants(doc: dict, service: dict) -> list[list[str]]:
     """The command with every variable at its default, and with the documented viewer sink."""
     cmd = service["command"]
     assert isinstance(cmd, list), "commands are written in exec (list) form"
-    env_sets = [{}]
+    env_sets: list[dict[str, str]] = [{}]
     if any("FLUTTERWATCH_RERUN" in a for a in cmd):
         env_sets.append({"FLUTTERWATCH_RERUN": doc["x-flutterwatch"]["viewer_sink"]})
     return [[interpolate(a, env) for a in cmd] for env in env_sets]

@@ -34,7 +34,7 @@ def accel(run_id: str, seq: int, n: int = 64, c: int = 10) -> wire.AccelBlock:
 
 
 def collect(source: ZenohSource, count: int, timeout_s: float = 30.0) -> list:
-    got = []
+    got: list = []
     deadline = time.monotonic() + timeout_s
     while len(got) < count and time.monotonic() < deadline:
         item = source.get(timeout=0.5)
