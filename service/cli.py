@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "predict": "Rodden-Stahl transient strip (or p-k) loci of a model file",
     "recover": "rewrite a damaged or unfinished session MCAP as a finished, indexed file",
     "identify": "output-only modal identification (SSI-COV) of a CSV/.npy record",
+    "monitor": "live monitoring: zenoh ingest, estimates vs predictions, alarms, MCAP session log",
     "screenshot": "headless PNG screenshot of a .rrd recording in rerun's viewer (needs mesa-vulkan-drivers)",
 }
 

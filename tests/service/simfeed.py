@@ -40,11 +40,13 @@ def write_bah_loci(path: Path, top_ft_s: float = 1400.0) -> Path:
 
 
 def schedule_dict(speeds_ft_s: list[float], dwell_s: float, *, stiffness_scale: float = 1.0,
-                  sigma_w: float = 3.0, acceleration_s: float = 10.0) -> dict[str, Any]:
+                  added_damping_ratio: float = 0.0, sigma_w: float = 3.0,
+                  acceleration_s: float = 10.0) -> dict[str, Any]:
     """Test points at ``speeds_ft_s`` with Dryden turbulence (the only excitation)."""
     return {"acceleration_s": acceleration_s,
             "turbulence": {"kind": "dryden", "sigma_w": sigma_w, "scale_length": 1750.0},
-            "truth": {"stiffness_scale": stiffness_scale},
+            "truth": {"stiffness_scale": stiffness_scale,
+                      "added_damping_ratio": added_damping_ratio},
             "points": [{"airspeed": v, "dwell_s": dwell_s, "name": f"TP{k + 1}"}
                        for k, v in enumerate(speeds_ft_s)]}
 

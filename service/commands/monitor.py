@@ -1,0 +1,99 @@
+"""``flutterwatch monitor``: live estimates against predictions, alarms, and the session log."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+from typing import TYPE_CHECKING
+
+from service.errors import ConfigError
+
+if TYPE_CHECKING:
+    from service.monitor import MonitorConfig
+
+help = "live monitoring: zenoh ingest, identification vs predictions, alarms, MCAP session log"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--loci", required=True, help="loci JSON of `flutterwatch predict`")
+    p.add_argument("--aircraft", default="default", help="aircraft key chunk (default: default)")
+    p.add_argument("--prefix", default="flutterwatch", help="key prefix (default: flutterwatch)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--listen", metavar="ENDPOINT",
+                       help="listen on ENDPOINT, e.g. tcp/127.0.0.1:7447 (the default)")
+    where.add_argument("--connect", metavar="ENDPOINT",
+                       help="connect to ENDPOINT (a peer or a router)")
+    p.add_argument("--mode", choices=("peer", "client"), default="peer",
+                   help="zenoh mode (client: through a router, needs --connect)")
+    p.add_argument("--mcap", help="session log to write (MCAP)")
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("--rrd", help="rerun recording to write (.rrd)")
+    out.add_argument("--viewer", help="stream to a running rerun viewer, e.g. "
+                                      "rerun+http://127.0.0.1:9876/proxy")
+    p.add_argument("--alarm-config", help="configuration file (JSON or TOML): segment, alarms, "
+                                          "identify, match, plan, monitor sections")
+    p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the file)")
+    p.add_argument("--report", help="session report to write at exit (JSON)")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--ignore-end-of-stream", action="store_true",
+                   help="keep running after a source's end-of-stream message")
+    p.add_argument("--no-history", action="store_true",
+                   help="plain subscribers (no late join from the publishers' caches)")
+    p.add_argument("--on-full", choices=("drop", "block"), default="drop",
+                   help="full ingest queue: drop and count (default) or block zenoh")
+    p.add_argument("--print-windows", action="store_true", help="print sliding-window estimates")
+
+
+def _band(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise ConfigError(f"--band must be LO:HI in Hz, got {text!r}") from None
+    return lo, hi
+
+
+def config_from_args(args: argparse.Namespace) -> MonitorConfig:
+    import dataclasses
+
+    from service import wire
+    from service.monitor import MonitorConfig
+    from service.pipeline import PipelineConfig, load_pipeline_config
+    from service.transport import DEFAULT_ENDPOINT, ZenohConfig
+
+    if args.mode == "client":
+        if not args.connect:
+            raise ConfigError("--mode client needs --connect ENDPOINT (the router)")
+        zcfg = ZenohConfig(mode="client", connect=(args.connect,))
+    elif args.connect:
+        zcfg = ZenohConfig(mode="peer", connect=(args.connect,))
+    else:
+        zcfg = ZenohConfig(mode="peer", listen=(args.listen or DEFAULT_ENDPOINT,))
+    pcfg = load_pipeline_config(args.alarm_config) if args.alarm_config else PipelineConfig()
+    if args.band:
+        pcfg = dataclasses.replace(
+            pcfg, identify=dataclasses.replace(pcfg.identify, band=_band(args.band)))
+    return MonitorConfig(
+        loci_path=args.loci, keys=wire.Keys(args.prefix, args.aircraft), zenoh=zcfg,
+        pipeline=pcfg, mcap_path=args.mcap, rrd_path=args.rrd, viewer_url=args.viewer,
+        report_path=args.report, config_path=args.alarm_config, duration_s=args.duration,
+        exit_on_end_of_stream=not args.ignore_end_of_stream, history=not args.no_history,
+        on_full=args.on_full, print_windows=args.print_windows)
+
+
+def run(args: argparse.Namespace) -> int:
+    from service.monitor import main
+
+    config = config_from_args(args)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        main(config, stop)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 0

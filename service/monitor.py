@@ -1,0 +1,182 @@
+"""The live monitor: zenoh in, the pipeline, and its sinks (MCAP, rerun, zenoh, report, console).
+
+``main(config)`` is everything ``flutterwatch monitor`` does after parsing its arguments
+(``service/commands/monitor.py``). It runs the pipeline on the calling thread; zenoh's threads only
+decode and enqueue (:class:`~service.sources.zenoh_source.ZenohSource`). It stops on ``stop`` (the
+command sets it on SIGINT/SIGTERM), after ``duration_s``, or at a source's end-of-stream status
+message; then it identifies what is pending, finishes the MCAP file (summary and index) and
+writes the report.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, TextIO
+
+from service import wire
+from service.clock import WallClock
+from service.errors import ConfigError
+from service.pipeline import Pipeline, PipelineConfig, pipeline_config_to_dict
+from service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
+from service.sinks.report import ReportSink
+from service.transport import ZenohConfig, open_session
+
+StopReason = Literal["stopped", "duration", "end_of_stream"]
+
+
+@dataclass(frozen=True, slots=True)
+class MonitorConfig:
+    """What the monitor does (the command line, validated).
+
+    Attributes
+    ----------
+    loci_path : loci file of ``flutterwatch predict`` (None: no matching, no deviation alarm)
+    keys : the aircraft's key expressions
+    zenoh : the session (mode, listen/connect endpoints)
+    pipeline : segmentation, alarms, identification, matching, plan
+    mcap_path, rrd_path, viewer_url, report_path : outputs (None: not written)
+    config_path : the configuration file read (recorded in the MCAP metadata)
+    duration_s : stop after this long [s, wall clock], None: until stopped
+    exit_on_end_of_stream : stop at a source's end-of-stream status message
+    history : late join: advanced subscribers fetching the publishers' caches
+    queue_size, on_full : the ingest queue (see ZenohSource)
+    print_windows : print sliding-window estimates too
+    """
+
+    loci_path: str | None
+    keys: wire.Keys = field(default_factory=wire.Keys)
+    zenoh: ZenohConfig = field(default_factory=lambda: ZenohConfig(listen=("tcp/127.0.0.1:7447",)))
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    mcap_path: str | None = None
+    rrd_path: str | None = None
+    viewer_url: str | None = None
+    report_path: str | None = None
+    config_path: str | None = None
+    duration_s: float | None = None
+    exit_on_end_of_stream: bool = True
+    history: bool = True
+    queue_size: int = 4096
+    on_full: Literal["drop", "block"] = "drop"
+    print_windows: bool = False
+
+    def __post_init__(self) -> None:
+        if self.rrd_path is not None and self.viewer_url is not None:
+            raise ConfigError("give --rrd or --viewer, not both")
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise ConfigError(f"duration must be > 0 s, got {self.duration_s!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class MonitorResult:
+    """How a monitor run ended, and what it produced."""
+
+    reason: StopReason
+    run_id: str
+    counts: dict[str, int]
+    report: dict[str, Any]
+
+
+def open_mcap(path: str, config: MonitorConfig, run_id: str, loci_bytes: bytes | None) -> Any:
+    """The session MCAP file, with the configuration as metadata and the loci as attachment."""
+    from service.sinks.mcap_sink import McapSink
+
+    meta = {"flutterwatch.config": {
+        "run_id": run_id,
+        "prefix": config.keys.prefix,
+        "aircraft": config.keys.aircraft,
+        "loci_file": config.loci_path or "",
+        "config_file": config.config_path or "",
+        "pipeline_json": json.dumps(pipeline_config_to_dict(config.pipeline)),
+        "zenoh_json": json.dumps(config.zenoh.json5()),
+    }}
+    attachments = {"loci.json": ("application/json", loci_bytes)} if loci_bytes else None
+    return McapSink(path, metadata=meta, attachments=attachments)
+
+
+def main(config: MonitorConfig, stop: threading.Event | None = None,
+         out: TextIO | None = None) -> MonitorResult:
+    """Run the monitor until stopped (see the module docstring)."""
+    from service.sinks.zenoh_sink import StatusService, ZenohSink
+    from service.sources.zenoh_source import ZenohSource
+
+    stop = stop if stop is not None else threading.Event()
+    loci = None
+    loci_bytes = None
+    if config.loci_path is not None:
+        from predictor.locifile import read_loci
+
+        loci = read_loci(config.loci_path)
+        loci_bytes = Path(config.loci_path).read_bytes()
+    run_id = wire.new_run_id()
+    clock = WallClock()
+    report = ReportSink(config.report_path, run_id=run_id,
+                        loci=None if loci is None else {"file": config.loci_path,
+                                                        "model": loci.model})
+    console = ConsoleSink(out, sliding=config.print_windows)
+    sinks: list[Any] = [console]
+    closers: list[Any] = []
+    session = open_session(config.zenoh)
+    source = None
+    pipeline = None
+    status = None
+    reason: StopReason = "stopped"
+    try:
+        source = ZenohSource(session, config.keys, ("accel", "flight", "status"),
+                             maxsize=config.queue_size, on_full=config.on_full,
+                             history=config.history, clock=time.time_ns)
+        if config.mcap_path is not None:
+            sinks.append(McapLogSink(open_mcap(config.mcap_path, config, run_id, loci_bytes),
+                                     config.keys, clock.now_ns))
+        want_spectrum = False
+        if config.rrd_path is not None or config.viewer_url is not None:
+            from service.sinks.rerun_sink import RerunSink
+
+            rr_sink = RerunSink(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
+                                app_id="flutterwatch", recording_id=run_id)
+            sinks.append(RerunLogSink(rr_sink, loci,
+                                      config.pipeline.steps.alarms.threshold.damping_ratio_min))
+            want_spectrum = True
+        sinks.append(ZenohSink(session, config.keys))
+        sinks.append(report)
+        pipeline = Pipeline(config.pipeline, loci, sinks=sinks, clock=clock, run_id=run_id,
+                            source_stats=source.stats, want_spectrum=want_spectrum)
+        status = StatusService(session, config.keys, pipeline.status)
+        console._print(f"flutterwatch monitor {run_id}: listening on {config.keys.all} "
+                       f"({config.zenoh.mode}, listen={list(config.zenoh.listen)}, "
+                       f"connect={list(config.zenoh.connect)})")
+        deadline = None if config.duration_s is None else time.monotonic() + config.duration_s
+        while not stop.is_set():
+            r = source.get(timeout=0.1)
+            if r is not None:
+                pipeline.process(r)
+                if pipeline.end_of_stream and config.exit_on_end_of_stream:
+                    reason = "end_of_stream"
+                    break
+            if deadline is not None and time.monotonic() >= deadline:
+                reason = "duration"
+                break
+        source.close()
+        pipeline.finish()
+    finally:
+        for obj in (status, source):
+            if obj is not None:
+                obj.close()
+        try:
+            if pipeline is not None:
+                pipeline.close()
+            else:
+                for s in sinks + closers:
+                    s.close()
+        finally:
+            session.close()
+    counts = dict(pipeline.counts) if pipeline is not None else {}
+    console._print(f"flutterwatch monitor {run_id}: {reason}; {counts.get('test_points', 0)} test "
+                   f"points, {counts.get('estimates', 0)} estimates, "
+                   f"{counts.get('alarms_raised', 0)} alarms"
+                   + (f"; report {config.report_path}" if config.report_path else "")
+                   + (f"; session {config.mcap_path}" if config.mcap_path else ""))
+    return MonitorResult(reason, run_id, counts, report.report())

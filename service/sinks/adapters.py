@@ -1,0 +1,186 @@
+"""Pipeline sinks around the MCAP writer, the rerun sink and the console.
+
+* :class:`McapLogSink`: every received value as received (the payload bytes, its receive log
+  time), every estimate and raised alarm (log time: the pipeline clock), on the aircraft's keys
+  as topics; the loci as an attachment and the configuration as metadata are written at open by
+  the caller (:func:`service.monitor.open_mcap`), the final ingest health as metadata at close.
+* :class:`RerunLogSink`: the overlay through :class:`service.sinks.rerun_sink.RerunSink`'s
+  contract (predictions once, raw signals, estimates, spectrum, stabilisation, alarms, health).
+* :class:`ConsoleSink`: one line per test point, test-point estimate and alarm, and a health
+  line every status interval.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from typing import Any, TextIO
+
+import numpy as np
+
+from service import wire
+from service.pipeline import AlarmEvent, EstimateEvent, Event, StatusEvent, TestPointEvent
+from service.sinks.mcap_sink import McapSink, publish_time_of
+from service.sources.zenoh_source import Received
+
+
+class McapLogSink:
+    """Log the session into an open :class:`McapSink` (closed, i.e. finished, at :meth:`close`).
+
+    Parameters
+    ----------
+    sink : the MCAP writer
+    keys : topics for the monitor's own messages (estimate, alarm)
+    clock : log time of the monitor's messages [ns]
+    """
+
+    def __init__(self, sink: McapSink, keys: wire.Keys, clock: Callable[[], int]) -> None:
+        self.sink, self.keys, self._clock = sink, keys, clock
+        self._health: dict[str, Any] | None = None
+
+    def handle(self, event: Event) -> None:
+        if isinstance(event, Received):
+            v = event.value
+            self.sink.write_encoded(event.key, wire.schema_name(v), event.payload,
+                                    max(event.log_time_ns, 0), max(publish_time_of(v), 0))
+        elif isinstance(event, EstimateEvent):
+            self.sink.write(self.keys.estimate, event.estimate, self._clock(),
+                            max(event.estimate.time_ns, 0))
+        elif isinstance(event, AlarmEvent) and event.action == "raised":
+            self.sink.write(self.keys.alarm, event.alarm, self._clock(),
+                            max(event.alarm.time_ns, 0))
+        elif isinstance(event, StatusEvent) and event.final:
+            self._health = dict(event.status.get("ingest", {}))
+
+    def close(self) -> None:
+        if self._health is not None:
+            self.sink.add_metadata("flutterwatch.ingest",
+                                   {"json": json.dumps(self._health, allow_nan=False)})
+        self.sink.close()
+
+
+def _flat_counters(ingest: dict[str, Any]) -> dict[str, float]:
+    """The numeric leaves of the health dict, dotted names (for rerun's status plots)."""
+    out: dict[str, float] = {}
+
+    def walk(prefix: str, v: Any) -> None:
+        if isinstance(v, dict):
+            for k, x in v.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), x)
+        elif isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v):
+            out[prefix] = float(v)
+
+    walk("", ingest)
+    return out
+
+
+class RerunLogSink:
+    """Drive a ``RerunSink`` (``log_*`` contract) from pipeline events.
+
+    Parameters
+    ----------
+    rerun : a :class:`service.sinks.rerun_sink.RerunSink` (or anything with its methods)
+    loci : logged once as the predicted lines, or None
+    damping_threshold : the threshold alarm's minimum damping ratio, drawn as a line
+    """
+
+    def __init__(self, rerun: Any, loci: object | None = None,
+                 damping_threshold: float | None = None) -> None:
+        self.rerun = rerun
+        if loci is not None:
+            rerun.log_predictions(loci)
+            if damping_threshold is not None and hasattr(rerun, "log_damping_threshold"):
+                rerun.log_damping_threshold(damping_threshold)
+
+    def handle(self, event: Event) -> None:
+        r = self.rerun
+        if isinstance(event, Received):
+            if event.stream == "accel":
+                r.log_accel(event.value)
+            elif event.stream == "flight":
+                r.log_flight(event.value)
+        elif isinstance(event, EstimateEvent):
+            r.log_estimate(event.estimate)
+            if event.spectrum is not None and len(event.spectrum.frequency_hz) >= 2:
+                s = event.spectrum
+                r.log_spectrum(s.time_ns, s.frequency_hz, s.psd, s.channels)
+            ident = event.result.identification
+            if ident is not None:
+                orders, freqs, stable = [], [], []
+                for row in ident.diagram.rows:
+                    orders.append(np.full(len(row.frequency_hz), row.order))
+                    freqs.append(row.frequency_hz)
+                    stable.append(row.stable_frequency & row.stable_damping & row.stable_shape)
+                if orders and sum(len(o) for o in orders):
+                    r.log_stabilisation(event.estimate.time_ns, np.concatenate(orders),
+                                        np.concatenate(freqs), np.concatenate(stable))
+        elif isinstance(event, AlarmEvent):
+            if event.action == "raised":
+                r.log_alarm(event.alarm)
+            elif hasattr(r, "clear_alarm"):
+                r.clear_alarm(event.alarm.time_ns, event.alarm.mode, event.alarm.airspeed_eas_m_s)
+        elif isinstance(event, StatusEvent):
+            t = event.status.get("data_time_ns") or event.time_ns
+            r.log_status(int(t), _flat_counters(dict(event.status.get("ingest", {}))))
+
+    def close(self) -> None:
+        self.rerun.close()
+
+
+class ConsoleSink:
+    """Progress for the test engineer: test points, estimates, alarms, health."""
+
+    def __init__(self, stream: TextIO | None = None, *, sliding: bool = False) -> None:
+        self.stream = stream if stream is not None else sys.stdout
+        self.sliding = sliding
+        self._t0: int | None = None
+
+    def _t(self, t_ns: int) -> str:
+        if self._t0 is None:
+            self._t0 = t_ns
+        return f"{(t_ns - self._t0) * 1e-9:9.1f} s"
+
+    def _print(self, text: str) -> None:
+        print(text, file=self.stream, flush=True)
+
+    def handle(self, event: Event) -> None:
+        if isinstance(event, TestPointEvent):
+            seg = event.segment
+            t = seg.start_ns if event.kind == "start" else seg.end_ns  # type: ignore[union-attr]
+            self._print(f"{self._t(t)}  test point {event.test_point_id} {event.kind}s at "
+                        f"{seg.airspeed_eas_m_s:.1f} m/s EAS")
+        elif isinstance(event, EstimateEvent):
+            e = event.estimate
+            if e.window == "sliding" and not self.sliding:
+                return
+            modes = "; ".join(
+                f"{m.estimate.frequency_hz:.2f} Hz ζ {m.estimate.damping_ratio:.4f}"
+                f"±{m.estimate.damping_ratio_std:.4f}"
+                + (f" (mode {m.estimate.predicted_mode}, pred. ζ {m.predicted_damping_ratio:.4f})"
+                   if m.estimate.predicted_mode is not None
+                   and m.predicted_damping_ratio is not None else "")
+                for m in event.modes) or "no modes identified"
+            what = f"test point {e.test_point_id}" if e.window == "test_point" else "window"
+            self._print(f"{self._t(e.time_ns)}  estimate {what} {e.airspeed_eas_m_s:.1f} m/s: "
+                        f"{modes}")
+        elif isinstance(event, AlarmEvent):
+            a = event.alarm
+            verb = "ALARM" if event.action == "raised" else "cleared"
+            self._print(f"{self._t(a.time_ns)}  {verb} {a.level.upper()} {a.kind} "
+                        f"[{event.window}] {a.message}")
+        elif isinstance(event, StatusEvent):
+            ing = event.status.get("ingest", {})
+            src = ing.get("source", {})
+            seq = src.get("sequence", {}).get("accel", {})
+            self._print(
+                f"{'':>11}  health: blocks {ing.get('accel_blocks', 0)}, gaps {seq.get('gaps', 0)}"
+                f" ({seq.get('missing', 0)} missing), dup {seq.get('duplicates', 0)}, late "
+                f"{seq.get('late', 0)}, restarts {seq.get('restarts', 0)}, malformed "
+                f"{src.get('malformed_total', 0)}, queue drops "
+                f"{sum(src.get('queue_drops', {}).values())}, dropouts "
+                f"{sum(ing.get('dropouts', {}).values())}, channel changes "
+                f"{ing.get('channel_set_changes', 0)}")
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,141 @@
+"""The session report (JSON), shared by the live monitor, the replay and the demo.
+
+Format (units stated in the file; times in ns, speeds EAS in m/s)::
+
+    {"format": "flutterwatch-report", "version": 1,
+     "units": {"airspeed_eas_m_s": "m/s (EAS)", "frequency_hz": "Hz", ...},
+     "run_id": "...", "loci": {"file": ..., "model": ...} | null,
+     "test_points": [{"id": "TP1", "airspeed_eas_m_s": 182.9, "start_ns": ..., "end_ns": ...,
+                      "dynamic_pressure_pa": ..., "quality": [...],
+                      "modes": [{"frequency_hz", "frequency_hz_std", "damping_ratio",
+                                 "damping_ratio_std", "predicted_mode", "predicted_frequency_hz",
+                                 "predicted_damping_ratio", "mac", "quality"}]}],
+     "alarms": [{"level", "kind", "mode", "airspeed_eas_m_s", "time_ns", "message", "window",
+                 "test_point_id", "quality"}],
+     "ingest": {health counters, see docs/monitor.md}}
+
+A standard deviation that is unknown is ``null``; so is ``predicted_mode`` (and the predicted
+values) of an unmatched mode. Test points are in the order they ended, alarms in the order raised.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from service.errors import RecordingError
+from service.pipeline import AlarmEvent, EstimateEvent, Event, StatusEvent, json_safe
+
+FORMAT = "flutterwatch-report"
+VERSION = 1
+UNITS = {
+    "airspeed_eas_m_s": "m/s (equivalent airspeed)",
+    "frequency_hz": "Hz", "frequency_hz_std": "Hz",
+    "damping_ratio": "1 (fraction of critical)", "damping_ratio_std": "1",
+    "predicted_frequency_hz": "Hz", "predicted_damping_ratio": "1",
+    "mac": "1", "dynamic_pressure_pa": "Pa",
+    "start_ns": "ns", "end_ns": "ns", "time_ns": "ns (data time)",
+}
+
+
+def _num(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def report_test_point(event: EstimateEvent) -> dict[str, Any]:
+    """The report entry of a test-point estimate."""
+    e = event.estimate
+    tp = event.test_point
+    modes = []
+    for m in event.modes:
+        x = m.estimate
+        modes.append({
+            "frequency_hz": float(x.frequency_hz),
+            "frequency_hz_std": _num(x.frequency_hz_std),
+            "damping_ratio": float(x.damping_ratio),
+            "damping_ratio_std": _num(x.damping_ratio_std),
+            "predicted_mode": x.predicted_mode,
+            "predicted_frequency_hz": _num(m.predicted_frequency_hz),
+            "predicted_damping_ratio": _num(m.predicted_damping_ratio),
+            "mac": _num(x.mac),
+            "quality": list(x.quality),
+        })
+    return {"id": e.test_point_id, "airspeed_eas_m_s": e.airspeed_eas_m_s,
+            "start_ns": e.window_start_ns, "end_ns": e.window_end_ns,
+            "dynamic_pressure_pa": tp.dynamic_pressure_pa if tp is not None else None,
+            "quality": list(e.quality), "modes": modes}
+
+
+def report_alarm(event: AlarmEvent) -> dict[str, Any]:
+    a = event.alarm
+    ev = a.evidence()
+    return {"level": a.level, "kind": a.kind, "mode": a.mode,
+            "airspeed_eas_m_s": a.airspeed_eas_m_s, "time_ns": a.time_ns, "message": a.message,
+            "window": event.window, "test_point_id": ev.get("test_point_id", ""),
+            "quality": list(a.quality)}
+
+
+class ReportSink:
+    """Collect test points and alarms; write the report at :meth:`close` (or :meth:`write`).
+
+    Parameters
+    ----------
+    path : where to write (atomically); None to only collect (:meth:`report`)
+    run_id : the monitor's run id
+    loci : description of the loci used (file, model), or None
+    """
+
+    __test__ = False
+
+    def __init__(self, path: str | Path | None, *, run_id: str = "",
+                 loci: dict[str, Any] | None = None) -> None:
+        self.path = None if path is None else Path(path)
+        self.run_id = run_id
+        self.loci = loci
+        self.test_points: list[dict[str, Any]] = []
+        self.alarms: list[dict[str, Any]] = []
+        self.ingest: dict[str, Any] = {}
+        self._written = False
+
+    def handle(self, event: Event) -> None:
+        if isinstance(event, EstimateEvent) and event.estimate.window == "test_point":
+            self.test_points.append(report_test_point(event))
+        elif isinstance(event, AlarmEvent) and event.action == "raised":
+            self.alarms.append(report_alarm(event))
+        elif isinstance(event, StatusEvent):
+            self.ingest = dict(event.status.get("ingest", {}))
+
+    def report(self) -> dict[str, Any]:
+        return json_safe({"format": FORMAT, "version": VERSION, "units": UNITS,
+                          "run_id": self.run_id, "loci": self.loci,
+                          "test_points": self.test_points, "alarms": self.alarms,
+                          "ingest": self.ingest})
+
+    def write(self) -> None:
+        if self.path is None:
+            return
+        tmp = self.path.with_suffix(self.path.suffix + ".tmp")
+        try:
+            tmp.write_text(json.dumps(self.report(), indent=1, allow_nan=False))
+            tmp.replace(self.path)
+        except OSError as exc:
+            raise RecordingError(f"cannot write report {self.path}: {exc.strerror}") from None
+        self._written = True
+
+    def close(self) -> None:
+        if not self._written:
+            self.write()
+
+
+def read_report(path: str | Path) -> dict[str, Any]:
+    """Read a report back, checking its format tag."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RecordingError(f"cannot read report {p}: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise RecordingError(f"{p} is not a FlutterWatch report (format != {FORMAT!r})")
+    return data
