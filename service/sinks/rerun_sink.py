@@ -52,6 +52,7 @@ from service.sinks.rerun_loci import airspeed_index, log_loci, mode_color
 AIRSPEED = "airspeed"
 TIME = "time"
 SIGMA_BAND = 2.0  # error bars are +-2 sigma
+ACCEL_WINDOW_S = 10.0  # the signals tab shows this much raw acceleration before the cursor
 VIEWER_SCHEMES = ("rerun+http://", "rerun+https://", "rerun://")
 
 ALARM_STATES = ("ok", "advisory", "caution", "warning")
@@ -501,12 +502,22 @@ def blueprint(damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
         column_shares=[1.45, 1],
         name="Overlay vs EAS (timeline: airspeed)",
     )
+    def last(seconds: float | None) -> rrb.VisibleTimeRange:  # the last ``seconds`` up to the cursor
+        start = (rrb.TimeRangeBoundary.infinite() if seconds is None
+                 else rrb.TimeRangeBoundary.cursor_relative(seconds=-seconds))
+        return rrb.VisibleTimeRange(TIME, start=start, end=rrb.TimeRangeBoundary.cursor_relative())
+
+    whole = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                                                    end=rrb.TimeRangeBoundary.cursor_relative()))
     signals = rrb.Horizontal(
         rrb.Vertical(
-            rrb.TimeSeriesView(origin="/accel", name="accelerations vs time [s]"),
-            rrb.TimeSeriesView(name="flight: EAS, TAS [m/s]", contents=["/flight/eas_m_s", "/flight/tas_m_s"]),
-            rrb.TimeSeriesView(name="flight: Mach", contents=["/flight/mach"]),
-            rrb.StateTimelineView(origin="/alarms/state", name="alarm state per mode vs time"),
+            rrb.TimeSeriesView(origin="/accel", name=f"accelerations, last {ACCEL_WINDOW_S:g} s",
+                               time_ranges=last(ACCEL_WINDOW_S)),
+            rrb.TimeSeriesView(name="flight: EAS, TAS [m/s]", contents=["/flight/eas_m_s", "/flight/tas_m_s"],
+                               time_ranges=last(None), axis_x=whole),
+            rrb.TimeSeriesView(name="flight: Mach", contents=["/flight/mach"], time_ranges=last(None), axis_x=whole),
+            rrb.StateTimelineView(origin="/alarms/state", name="alarm state per mode vs time",
+                                  time_ranges=last(None), time_view=whole),
             row_shares=[3, 1.4, 0.8, 1.4],
         ),
         rrb.Vertical(
@@ -514,7 +525,8 @@ def blueprint(damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
             plot2d("/stabilisation", "stabilisation diagram (latest): order vs frequency [Hz]"),
             rrb.Horizontal(
                 rrb.TimeSeriesView(origin="/status", name="ingest health (counts)",
-                                   contents=["/status/**", "- /status/summary"]),
+                                   contents=["/status/**", "- /status/summary"], time_ranges=last(None),
+                                   axis_x=whole),
                 rrb.TextDocumentView(origin="/status/summary", name="ingest health"),
                 column_shares=[1.6, 1],
             ),

@@ -385,3 +385,23 @@ def test_save_loci_rrd_keeps_model_units(tmp_path):
     assert rec.column("/predicted/damping_pct/mode1", "airspeed") == list(loci.speeds.astype(int))
     np.testing.assert_allclose(rec.scalars("/predicted/damping_pct/mode1").ravel(), 100 * loci.modes[0].damping_ratio,
                                rtol=1e-15)
+
+
+# ---------------------------------------------------------------------------------------------
+# flutterwatch screenshot: argument checks only (taking a picture starts a viewer: not in tests)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"size": "wide"}, "size = 'wide' must be WIDTHxHEIGHT"),
+    ({"size": "100x900"}, "each >= 200"),
+    ({"scale": 2.0}, r"scale = 2.0 must be in \(0, 1\]"),
+])
+def test_screenshot_rejects_bad_arguments_before_starting_a_viewer(tmp_path, kwargs, match):
+    from service.commands.screenshot import screenshot
+
+    rrd = tmp_path / "x.rrd"
+    rrd.write_bytes(b"")
+    with pytest.raises(ConfigError, match=match):
+        screenshot(str(rrd), str(tmp_path / "out.png"), **kwargs)
+    with pytest.raises(ConfigError, match="no such recording"):
+        screenshot(str(tmp_path / "missing.rrd"), str(tmp_path / "out.png"))
