@@ -356,6 +356,7 @@ class Pipeline:
         self.buffer = SampleBuffer(keep)
         self._keep_ns = round(keep * 1e9)
         self._gap_ns = round(seg.max_gap_s * 1e9)
+        self._hold_ns = round((seg.exit_time_s + 0.5) * 1e9)
         self.matcher = Matcher(loci, self.config.match)
         alarm_loci = self.matcher.alarm_loci() or None
         self.tp_alarms = AlarmMonitor(self.config.steps.alarms, alarm_loci)
@@ -363,7 +364,7 @@ class Pipeline:
         self._open: list[tuple[TestPointStart, TestPointAccumulator]] = []
         self._ending: list[tuple[TestPointEnd, TestPointAccumulator]] = []
         self._windows: deque[Window] = deque()
-        self._flight: deque[tuple[int, float]] = deque()
+        self._flight: deque[tuple[int, float, str]] = deque()
         self._accel_end: int | None = None
         self._flight_t: int | None = None
         self._seq = {"estimate": 0, "alarm": 0, "status": 0}
@@ -444,9 +445,6 @@ class Pipeline:
                 acc.freeze("accel_restarted" if chk.reset == "restart" else "channels_changed")
             self.buffer.reset()
         self.buffer.append(b)
-        times = b.times_ns()
-        for _, acc in (*self._open, *self._ending):
-            acc.feed(times, b.samples, b.fs_hz, b.channels, gap=chk.discontinuity_ns != 0)
         self._accel_end = b.end_ns if self._accel_end is None else max(self._accel_end, b.end_ns)
         for ev in self.segmenter.advance(b.end_ns):
             self._on_segment(ev)
@@ -455,7 +453,7 @@ class Pipeline:
 
     def _on_flight(self, s: wire.FlightState, verdict: str) -> None:
         self.validator.flight(s, verdict)
-        self._flight.append((s.time_ns, s.airspeed_eas_m_s))
+        self._flight.append((s.time_ns, s.airspeed_eas_m_s, s.test_point_id))
         while self._flight and self._flight[0][0] < s.time_ns - self._keep_ns:
             self._flight.popleft()
         self._flight_t = s.time_ns if self._flight_t is None else max(self._flight_t, s.time_ns)
@@ -466,10 +464,6 @@ class Pipeline:
         label = _label(ev)
         if isinstance(ev, TestPointStart):
             acc = TestPointAccumulator(ev.start_ns, self.config.identify, self.loci)
-            end = self.buffer.end_ns
-            if end is not None and self.buffer.fs_hz:
-                t, x, gap = self.buffer.slice(ev.start_ns, end)
-                acc.feed(t, x, self.buffer.fs_hz, self.buffer.channels, gap=gap)
             self._open.append((ev, acc))
             self._current_tp = {"id": label, "start_ns": ev.start_ns,
                                 "airspeed_eas_m_s": ev.airspeed_eas_m_s}
@@ -495,7 +489,36 @@ class Pipeline:
         return self._accel_end - (self._flight_t if self._flight_t is not None
                                   else w.start_ns) > self._gap_ns
 
+    def _catch_up(self) -> None:
+        """Feed the test points the buffered samples that certainly belong to them.
+
+        An open test point may still end at any time up to ``hold`` before the latest flight
+        state (the segmenter ends a steady point at its last sample within tolerance, up to
+        ``exit_time_s`` back), so it is fed up to there; a closed one up to its end. Which samples
+        a test point gets therefore depends on the data times only.
+        """
+        fs = self.buffer.fs_hz
+        end = self.buffer.end_ns
+        if fs is None or end is None:
+            return
+        for _, acc in (*self._open, *self._ending):
+            if acc.frozen:
+                continue
+            if acc.end_ns is not None:
+                limit = acc.end_ns
+            elif self._flight_t is not None:
+                limit = self._flight_t - self._hold_ns
+            else:
+                continue
+            lo = acc.start_ns if acc.fed_until is None else acc.fed_until + 1
+            if limit < lo:
+                continue
+            t, x, gap = self.buffer.slice(lo, limit, inclusive=True)
+            if len(t):
+                acc.feed(t, x, fs, self.buffer.channels, gap=gap)
+
     def _drain(self, force: bool = False) -> None:
+        self._catch_up()
         todo: list[tuple[int, int, object]] = []
         for item in self._ending:
             if force or item[1].ready(self._accel_end):
@@ -546,7 +569,7 @@ class Pipeline:
             flags = ("no_air_data",)
         else:
             modes, flags = self.matcher.match(res.modes, eas, res.channels)
-        label = self._current_tp["id"] if self._current_tp else ""
+        label = self._window_label(w.start_ns, w.end_ns)
         msg = self._estimate_msg(w.end_ns, label, eas or 0.0, "sliding", w.start_ns, w.end_ns,
                                  modes, (*res.quality, *flags))
         spectrum = None
@@ -573,11 +596,16 @@ class Pipeline:
             self.counts["identification_failures"] += 1
             self.last_error = res.error
 
+    def _window_label(self, start_ns: int, end_ns: int) -> str:
+        """The test-point id of a window whose air data all carry the same one, else ""."""
+        labels = {tp for t, _, tp in self._flight if start_ns <= t < end_ns}
+        return labels.pop() if len(labels) == 1 else ""
+
     def _mean_eas(self, start_ns: int, end_ns: int) -> float | None:
-        vals = [v for t, v in self._flight if start_ns <= t < end_ns]
+        vals = [v for t, v, _ in self._flight if start_ns <= t < end_ns]
         if vals:
             return sum(vals) / len(vals)
-        before = [v for t, v in self._flight if t < start_ns]
+        before = [v for t, v, _ in self._flight if t < start_ns]
         if before and self._flight_t is not None and start_ns - self._flight_t <= self._gap_ns:
             return before[-1]  # sparse air data: the last value before the window
         return None

@@ -33,6 +33,8 @@ from service.identify.ssi import SSICov
 
 #: test-point samples are handed to the estimator in chunks of about this much data [s]
 FEED_CHUNK_S = 1.0
+#: a test point's estimator starts once this many samples tell which channels are alive
+MIN_START_SAMPLES = 32
 
 
 @dataclass(frozen=True, slots=True)
@@ -296,6 +298,11 @@ class TestPointAccumulator:
         self._min = self._max = None  # per-channel extremes of the samples fed
         self.frozen = False  # channel set or rate changed: nothing more is fed
 
+    @property
+    def fed_until(self) -> int | None:
+        """Time of the last sample fed [ns], None before the first."""
+        return self._fed_until
+
     def close(self, end_ns: int) -> None:
         self.end_ns = int(end_ns)
 
@@ -323,6 +330,8 @@ class TestPointAccumulator:
         if not sel.any():
             return
         x, t = samples[sel], times[sel]
+        if self._est is None and len(t) < MIN_START_SAMPLES and self.end_ns is None:
+            return  # too few to tell dead channels: wait for more (they are offered again)
         if self._est is None:
             live, dead = _live_columns(x, channels)
             self._flags += [f"dropout:{c}" for c in dead]
@@ -345,6 +354,8 @@ class TestPointAccumulator:
         elif fs_hz != self._fs or tuple(channels) != self._in_channels:
             self.freeze("channels_changed")
             return
+        if self._fed_until is not None and (t[0] - self._fed_until) * fs_hz > 1.5e9:
+            gap = True  # a hole between this feed and the previous one
         if gap and "data_gap" not in self._flags:
             self._flags.append("data_gap")
         xs = x[:, self._live]
