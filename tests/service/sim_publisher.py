@@ -27,8 +27,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from service import transport, wire  # noqa: E402
-from tests.service.simfeed import flight_state, schedule_dict, simulated_messages  # noqa: E402
+from service import transport, wire
+from tests.service.simfeed import flight_state, schedule_dict, simulated_messages
 
 
 def synthetic_messages(seconds: float, seed: int, run_id: str, fs: float = 512.0, n: int = 64

@@ -125,7 +125,7 @@ def test_estimates_do_not_depend_on_the_interleaving_of_the_streams():
     _, b = run(received(late))
     ea = [e.estimate for e in a.of(EstimateEvent)]
     eb = [e.estimate for e in b.of(EstimateEvent)]
-    key = lambda e: (e.window, e.window_start_ns)  # noqa: E731
+    key = lambda e: (e.window, e.window_start_ns)
     assert sorted(ea, key=key) == sorted(eb, key=key)  # bit-identical values
     assert len(ea) == 5  # windows ending at 6, 8, 10, 12 s and TP1
 
@@ -207,11 +207,11 @@ def test_alarm_messages_carry_data_time_mode_and_evidence():
                                 "trend": {"enabled": False}, "deviation": {"enabled": False},
                                 "flutter_margin": {"enabled": False}}}
     msgs = received(labelled(10.0, [(1.0, "TP1"), (9.5, "")]))
-    p, sink = run(msgs, cfg)
+    _p, sink = run(msgs, cfg)
     alarms = [e for e in sink.of(AlarmEvent) if e.action == "raised"]
     assert alarms, "the 15 Hz mode (zeta = 0.02 < 0.025) must raise the threshold alarm"
     a = alarms[0].alarm
-    end = [e.segment for e in sink.of(TestPointEvent) if e.kind == "end"][0]
+    end = next(e.segment for e in sink.of(TestPointEvent) if e.kind == "end")
     assert (a.kind, a.mode, a.time_ns) == ("threshold", None, end.end_ns)  # no loci: unmatched
     assert a.evidence()["test_point_id"] == "TP1" and a.evidence()["window"] == "test_point"
     # (both unmatched modes share the latch key (threshold, None): the 24 Hz mode's clear
@@ -231,7 +231,7 @@ def test_report_format(tmp_path):
     (tp,) = r["test_points"]
     assert set(tp) >= {"id", "airspeed_eas_m_s", "start_ns", "end_ns", "modes"}
     assert tp["id"] == "TP1" and tp["airspeed_eas_m_s"] == pytest.approx(100.0)
-    est = [e.estimate for e in sink.of(EstimateEvent) if e.estimate.window == "test_point"][0]
+    est = next(e.estimate for e in sink.of(EstimateEvent) if e.estimate.window == "test_point")
     for m, w in zip(tp["modes"], est.modes):
         assert set(m) >= {"frequency_hz", "frequency_hz_std", "damping_ratio",
                           "damping_ratio_std", "predicted_mode", "predicted_frequency_hz",
