@@ -86,6 +86,9 @@ def solve_shift_invert(m: AeroelasticMatrices, shift: complex, k: int) -> Eigens
     try:
         lam, vec = spl.eigs(op, k=k, which="LM", ncv=min(n, max(2 * k + 1, 20)), tol=1e-10)
     except spl.ArpackNoConvergence as exc:
+        if len(exc.eigenvalues) >= max(1, k // 2):  # keep what converged; tracking checks the rest
+            lam, vec = exc.eigenvalues, exc.eigenvectors
+            return Eigensolution(m.speed, shift - 1.0 / lam, _normalise(vec[m.n_q : 2 * m.n_q]))
         raise ComputationError(
             f"shift-invert at V={m.speed:g}, shift={shift:g} did not converge "
             f"({len(exc.eigenvalues)} of {k} poles)"
@@ -105,31 +108,48 @@ def frequency_decay_from_lambda(lam: complex, shift: complex) -> tuple[float, fl
 
 
 class Solver:
-    """Chooses and runs the eigen-solver for a sweep (dense or shift-invert, Eqs. 68-75)."""
+    """Chooses and runs the eigen-solver for a sweep (dense or shift-invert, Eqs. 68-75).
+
+    Shift-invert covers the frequencies of interest with a few shifts gamma_0 = i omega_0 (Eq. 70),
+    one per group of at most ``group`` modes, and merges what they find.
+    """
 
     def __init__(self, n_states: int, method: Method = "auto", shift: complex | None = None,
-                 k: int | None = None):
+                 k: int | None = None, group: int = 8):
         if method not in ("auto", "dense", "shift-invert"):
             raise ComputationError(f"unknown eigen method {method!r}")
         self.method: Method = (
             ("dense" if n_states <= DENSE_MAX_STATES else "shift-invert") if method == "auto" else method
         )
-        self.shift = shift
+        self.shifts: list[complex] = [] if shift is None else [shift]
         self.k = k
+        self.group = group
 
     def configure(self, frequencies: np.ndarray) -> None:
-        """Eq. (70): gamma_0 = i (omega_1 + omega_m) / 2 from the frequencies of interest."""
-        if self.shift is None and frequencies.size:
-            self.shift = 0.5j * (frequencies.min() + frequencies.max())
+        """Shifts from the frequencies of interest: Eq. (70) per group of neighbouring modes."""
+        f = np.sort(np.asarray(frequencies, float))
+        if not self.shifts and f.size:
+            for i in range(0, f.size, self.group):
+                g = f[i : i + self.group]
+                self.shifts.append(0.5j * (g.min() + g.max()))
         if self.k is None:
-            self.k = int(frequencies.size) + 6
+            self.k = min(self.group, max(f.size, 1)) + 6
 
     def solve(self, m: AeroelasticMatrices) -> Eigensolution:
         if self.method == "dense":
             return solve_dense(m)
-        if self.shift is None or self.k is None:
+        if not self.shifts or self.k is None:
             raise ComputationError("shift-invert needs the frequencies of interest (configure())")
-        return solve_shift_invert(m, self.shift, self.k)
+        parts = [solve_shift_invert(m, s, self.k) for s in self.shifts]
+        poles = np.concatenate([p.poles for p in parts])
+        vecs = np.concatenate([p.vectors for p in parts], axis=1)
+        # the same pole found from two shifts: keep one
+        keep = np.ones(poles.size, bool)
+        for i in range(poles.size):
+            if keep[i]:
+                dup = np.abs(poles[i + 1 :] - poles[i]) <= 1e-8 * max(abs(poles[i]), 1.0)
+                keep[i + 1 :][dup] = False
+        return Eigensolution(m.speed, poles[keep], vecs[:, keep])
 
     def solve_many(self, mats: list[AeroelasticMatrices]) -> list[Eigensolution]:
         if self.method == "dense":

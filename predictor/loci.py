@@ -125,13 +125,16 @@ def compute_loci(
     def solve_at(v: float) -> Eigensolution:
         return solver.solve(ae.matrices(v, rho))
 
-    sols: list[Eigensolution] = []
-    chunk = 250
-    for i in range(0, speeds.size, chunk):
-        sols += solver.solve_many([ae.matrices(v, rho) for v in speeds[i : i + chunk]])
-        if progress:
-            progress(min(i + chunk, speeds.size), speeds.size)
-    tr = track(sols, solve_at, n_modes=n_modes, options=options)
+    if solver.method == "shift-invert":
+        tr = _continued(ae, rho, speeds, n_modes, options, progress)
+    else:
+        sols: list[Eigensolution] = []
+        chunk = 250
+        for i in range(0, speeds.size, chunk):
+            sols += solver.solve_many([ae.matrices(v, rho) for v in speeds[i : i + chunk]])
+            if progress:
+                progress(min(i + chunk, speeds.size), speeds.size)
+        tr = track(sols, solve_at, n_modes=n_modes, options=options)
     mp = modal_parameters(tr.poles)
     flutter = _flutter(tr, mp.damping_ratio, solve_at)
     zero = _zero_frequency(tr, solve_at)
@@ -156,6 +159,35 @@ def compute_loci(
         vibration_frequencies_rad_s=wv,
         refined_speeds=tr.refined,
     )
+
+
+def _continued(ae: Aeroelastic, rho: float, speeds: np.ndarray, n_modes: int | None,
+               options: TrackingOptions | None, progress) -> Tracked:
+    """Large systems: modes from one dense solution at the first speed, then per-mode shifted
+    inverse iteration (predictor.continuation) through the speeds."""
+    from predictor.continuation import continue_modes
+    from predictor.eigen import solve_dense
+    from predictor.tracking import candidates
+
+    first = solve_dense(ae.matrices(speeds[0], rho))
+    g0, v0 = candidates(first)
+    osc = np.flatnonzero(~_is_real(g0))
+    osc = osc[np.argsort(g0[osc].imag)][: n_modes or None]
+    done = [0]
+
+    def mats(v: float):
+        done[0] += 1
+        if progress and done[0] % 25 == 0:
+            progress(min(done[0], speeds.size), speeds.size)
+        return ae.matrices(v, rho)
+
+    c = continue_modes(mats, speeds, g0[osc], v0[:, osc], options)
+    if progress:
+        progress(speeds.size, speeds.size)
+    # real roots are not computed along the way (only the modes are continued): divergence
+    # comes from the static problem and is confirmed by real-shift solves (Eq. 75) below
+    return Tracked(c.speeds, c.poles, c.vectors_first, c.confidence,
+                   tuple(np.zeros(0) for _ in c.speeds), c.refined)
 
 
 def _flutter(tr: Tracked, zeta: np.ndarray, solve_at: Callable[[float], Eigensolution]) -> tuple[Crossing, ...]:

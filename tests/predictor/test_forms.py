@@ -105,3 +105,27 @@ def test_shift_invert_and_eqs_73_74(bah):
         if g.imag > 0:
             assert w73 == pytest.approx(w, rel=1e-12)
             assert gs74 == pytest.approx(gs, rel=1e-10)
+
+
+def test_continuation_equals_dense_on_a_large_modal_model():
+    # Per-mode shifted inverse iteration (the large-system path) must give the dense poles.
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_predict import synthetic
+
+    from predictor.continuation import reduced
+    from predictor.loci import compute_loci
+
+    model = synthetic(30, 12)
+    v = np.linspace(5, 150, 25)
+    a = compute_loci(model, v, method="shift-invert")
+    b = compute_loci(model, v, method="dense")
+    common = np.isin(a.speeds, b.speeds)
+    np.testing.assert_allclose(a.poles[:, common], b.poles, rtol=1e-8)  # convergence tol 1e-10
+    # and each continued pole makes the reduced matrix of Eq. (77) singular
+    m = Aeroelastic(model).matrices(v[-1])
+    for g in a.poles[:, -1]:
+        sv = np.linalg.svd(reduced(m, g)[0], compute_uv=False)
+        assert sv[-1] / sv[0] < 1e-8
