@@ -440,9 +440,14 @@ class Pipeline:
     def _on_accel(self, b: wire.AccelBlock, verdict: str) -> None:
         chk = self.validator.accel(b, verdict)
         if chk.reset and chk.reset != "first":
-            self._drain(force=True)  # what the old run's data allow, before they go
+            # the old run's data end here: the open test points get all of them up to the last
+            # air data (they cannot extend past it), then what can be identified is
+            self._catch_up(final=True)
+            self._drain(force=True)
             for _, acc in self._open:
-                acc.freeze("accel_restarted" if chk.reset == "restart" else "channels_changed")
+                if acc.start_ns < b.t0_ns:  # not one the new run's air data already began
+                    acc.freeze("accel_restarted" if chk.reset == "restart"
+                               else "channels_changed")
             self.buffer.reset()
         self.buffer.append(b)
         self._accel_end = b.end_ns if self._accel_end is None else max(self._accel_end, b.end_ns)
@@ -489,7 +494,7 @@ class Pipeline:
         return self._accel_end - (self._flight_t if self._flight_t is not None
                                   else w.start_ns) > self._gap_ns
 
-    def _catch_up(self) -> None:
+    def _catch_up(self, final: bool = False) -> None:
         """Feed the test points the buffered samples that certainly belong to them.
 
         An open test point may still end at any time up to ``hold`` before the latest flight
@@ -507,7 +512,7 @@ class Pipeline:
             if acc.end_ns is not None:
                 limit = acc.end_ns
             elif self._flight_t is not None:
-                limit = self._flight_t - self._hold_ns
+                limit = self._flight_t - (0 if final else self._hold_ns)
             else:
                 continue
             lo = acc.start_ns if acc.fed_until is None else acc.fed_until + 1
