@@ -39,6 +39,14 @@ def _band(text: str | None) -> tuple[float, float] | None:
     return lo, hi
 
 
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def read_record(path: str, names: list[str] | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
     """Samples (n_samples, n_channels) and channel names from a .csv or .npy file."""
     p = Path(path)
@@ -65,8 +73,9 @@ def read_record(path: str, names: list[str] | None = None) -> tuple[np.ndarray, 
         with p.open() as f:
             header = f.readline().strip()
         cols = tuple(c.strip() for c in header.split(","))
-        if not header or any(not c for c in cols):
-            raise DataError(f"{p}: first line must be a header of channel names, got {header!r}")
+        if not header or any(not c for c in cols) or all(_is_number(c) for c in cols):
+            raise DataError(f"{p}: first line must be a header of channel names, got "
+                            f"{header[:60]!r}")
         try:
             x = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
         except ValueError as exc:

@@ -30,6 +30,8 @@ from service.identify.uncertainty import mode_deltas
 
 #: ERA replicates need this many records for a standard deviation
 MIN_RECORDS_FOR_STD = 3
+#: default limit of the Hankel matrix's row count (block rows x channels)
+MAX_HANKEL_ROWS = 300
 
 
 def _hankel_pair(y: NDArray, rows: int) -> tuple[NDArray, NDArray]:
@@ -59,7 +61,7 @@ def era(records: ArrayLike | Sequence[ArrayLike], rate_hz: float, *,
         is applied (a filter's transient would be a second free decay).
     max_order : largest model order (even)
     block_rows : block rows of ``H(0)``; default ``max(ceil(max_order / p) + 2, n_min // 3)``
-        capped at 200
+        capped at ``MAX_HANKEL_ROWS / p`` (cost of the SVDs)
     criteria : pole-selection tolerances
     min_energy : a pole whose share of the energy of ``H(0)`` is below this is never selected
         (noise modes fit the residual with tiny amplitude; cf. the modal amplitude coherence of [4])
@@ -96,7 +98,8 @@ def _era(records, rate_hz, channels, band, max_order, block_rows, criteria,  # t
         raise DataError(f"constant channel(s): {', '.join(names[k] for k in const)}")
     n_min = min(len(r) for r in recs)
     rows_order = math.ceil(max_order / p) + 2
-    rows = block_rows if block_rows is not None else max(rows_order, min(n_min // 3, 200))
+    rows = block_rows if block_rows is not None else max(rows_order,
+                                                          min(n_min // 3, MAX_HANKEL_ROWS // p))
     if rows < rows_order:
         raise ConfigError(f"block_rows {rows} too small for max_order {max_order} with {p} "
                           f"channels: need >= {rows_order}")

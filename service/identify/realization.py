@@ -124,9 +124,11 @@ def realize_era(u: NDArray, s: NDArray, vt: NDArray, h1: NDArray, p: int,
                 orders: tuple[int, ...], dt: float) -> list[OrderPoles]:
     """Poles at each order by ERA from ``H(0) = U S Vt`` and the shifted ``H(1)``. [4]"""
     out = []
+    top = max(orders) if orders else 0
+    core = u[:, :top].T @ (h1 @ vt[:top].T)  # U^T H(1) V, once for all orders
     for n in orders:
         isq = 1.0 / np.sqrt(s[:n])
-        a = (isq[:, None] * (u[:, :n].T @ h1 @ vt[:n].T)) * isq[None, :]  # [4]
+        a = (isq[:, None] * core[:n, :n]) * isq[None, :]  # [4]
         sq = np.sqrt(s[:n])
         obs = u[:, :n] * sq
         out.append(_poles(n, a, obs[:p], dt, obs, sq[:, None] * vt[:n]))

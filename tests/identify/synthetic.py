@@ -36,8 +36,8 @@ def simulate_modal(natural_frequency_hz, damping_ratio, shapes, rate_hz: float,
     dt = 1.0 / rate_hz
     if burn_in_s is None:
         burn_in_s = float(np.max(10.0 / (2 * np.pi * fn * z)))  # ten time constants
-    n_burn = int(round(burn_in_s * rate_hz))
-    n = int(round(duration_s * rate_hz))
+    n_burn = round(burn_in_s * rate_hz)
+    n = round(duration_s * rate_hz)
     q = np.empty((n, len(fn)))
     for m, (f, zeta) in enumerate(zip(fn, z)):
         w = 2 * np.pi * f

@@ -74,7 +74,7 @@ def test_sliding_window_bounded_and_tracks_the_recent_data():
     """Damping changes half-way; the sliding window sees only the new system."""
     rate, T = 50.0, 400.0
     y1, _ = simulate_modal([4.0], [0.04], [[1.0], [0.5]], rate, T, seed=1)
-    y2, t2 = simulate_modal([4.0], [0.01], [[1.0], [0.5]], rate, T, seed=2)
+    y2, _t2 = simulate_modal([4.0], [0.01], [[1.0], [0.5]], rate, T, seed=2)
     est = SSICov(rate, band=(0.5, 12.0), window_s=200.0, block_duration_s=20.0)
     for y in (y1, y2):
         for blk in np.array_split(y, 40):
@@ -115,14 +115,14 @@ def test_clipped_channel_is_flagged_not_hidden():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(band=(5.0, 2.0)), "band"),
-    (dict(band=(1.0, 30.0)), "0.4"),
-    (dict(max_order=7), "max_order"),
-    (dict(references=(0, 0)), "references"),
-    (dict(channels=("a", "a")), "channels"),
-    (dict(decimation=0), "decimation"),
-    (dict(window_s=-1.0), "window_s"),
-    (dict(uncertainty="bootstrap"), "uncertainty"),
+    ({"band": (5.0, 2.0)}, "band"),
+    ({"band": (1.0, 30.0)}, "0.4"),
+    ({"max_order": 7}, "max_order"),
+    ({"references": (0, 0)}, "references"),
+    ({"channels": ("a", "a")}, "channels"),
+    ({"decimation": 0}, "decimation"),
+    ({"window_s": -1.0}, "window_s"),
+    ({"uncertainty": "bootstrap"}, "uncertainty"),
 ])
 def test_config_validated_in_constructor(kwargs, match):
     with pytest.raises(ConfigError, match=match):

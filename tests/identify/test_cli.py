@@ -1,0 +1,79 @@
+"""`flutterwatch identify` end to end on files written here."""
+
+import json
+
+import numpy as np
+import pytest
+
+from service.cli import main
+from tests.identify.synthetic import simulate_modal
+from tests.identify.test_matching import BEND, CPS, TORS, write_loci
+
+
+@pytest.fixture(scope="module")
+def record():
+    # modes at 9.5 Hz (bending) and 19 Hz (torsion): the loci's predictions at speed 25
+    shapes = np.column_stack([BEND, TORS])
+    y, truth = simulate_modal([9.5, 19.0], [0.02, 0.015], shapes, 100.0, 200.0, seed=21)
+    return y, truth
+
+
+def test_csv_with_loci(tmp_path, record, capsys):
+    y, truth = record
+    csv = tmp_path / "run.csv"
+    np.savetxt(csv, y, delimiter=",", header=",".join(CPS), comments="")
+    out = tmp_path / "modes.json"
+    rc = main(["identify", str(csv), "--rate", "100", "--band", "2:30",
+               "--loci", str(write_loci(tmp_path / "loci.json")), "--speed", "25",
+               "--out", str(out)])
+    assert rc == 0
+    res = json.loads(out.read_text())
+    modes = res["modes"]
+    assert [m["predicted_mode"] for m in modes] == [1, 2]
+    for m, f in zip(modes, truth.frequency_hz):
+        assert m["mac"] > 0.95
+        # 200 s, zeta 0.02 at 9.5 Hz: sigma_f/f ~ 0.1 %; 1 % is a loose, certain bound
+        assert m["frequency_hz"] == pytest.approx(f, rel=0.01)
+        assert m["frequency_hz_std"] > 0 and m["damping_ratio_std"] > 0
+    assert res["units"]["frequency_hz"] == "Hz" and res["channels"] == list(CPS)
+    assert "Hz" in capsys.readouterr().out
+
+
+def test_npy_with_names_and_channel_subset(tmp_path, record):
+    y, _ = record
+    npy = tmp_path / "run.npy"
+    np.save(npy, y)
+    out = tmp_path / "m.json"
+    rc = main(["identify", str(npy), "--rate", "100", "--names", *CPS, "--channels", "s1_h1",
+               "s2_h3", "--band", "2:30", "--out", str(out)])
+    assert rc == 0
+    res = json.loads(out.read_text())
+    assert res["channels"] == ["s1_h1", "s2_h3"]
+    assert len(res["modes"]) == 2 and all(m["predicted_mode"] is None for m in res["modes"])
+
+
+@pytest.mark.parametrize("case, message", [
+    ("nan", "non-finite"), ("constant", "constant channel"), ("short", "too short"),
+    ("mcap", "MCAP input not supported yet"), ("header", "header"),
+])
+def test_bad_data_is_a_one_line_error(tmp_path, record, capsys, case, message):
+    y = record[0][:, :2].copy()
+    path = tmp_path / "bad.csv"
+    if case == "nan":
+        y[5, 1] = np.nan
+    elif case == "constant":
+        y[:, 0] = 0.25
+    elif case == "short":
+        y = y[:300]
+    if case == "mcap":
+        path = tmp_path / "x.mcap"
+        path.write_bytes(b"")
+    elif case == "header":
+        np.savetxt(path, y, delimiter=",")
+    else:
+        np.savetxt(path, y, delimiter=",", header="a,b", comments="")
+    rc = main(["identify", str(path), "--rate", "100", "--band", "2:30",
+               "--out", str(tmp_path / "o.json")])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and "Traceback" not in err
+    assert not (tmp_path / "o.json").exists()  # nothing made up
