@@ -72,13 +72,19 @@ class MonitorOptions:
         noisy, so only a confident violation (e.g. ``zeta + 2 sigma < zeta_min``) is reported;
         test points report every level
     status_interval_s : data time between status events [s]
+    flight_lag_s : how far (data time) the flight-state stream may lag the accelerometer stream
+        before it counts as silent [s]: a silence ends the open test point (at its last flight
+        state, whenever it is noticed) and lets windows go without air data. Streams on
+        different keys arrive with some jitter, multiplied by the speed-up of a replay or a
+        fast simulation, so this is generous; it delays only the *noticing*, never the result
     buffer_s : data kept for windows and late test-point starts [s]; default
-        ``max(window_length_s, min_dwell_s) + 10``
+        ``max(window_length_s, min_dwell_s) + flight_lag_s + 10``
     """
 
     sliding: bool = True
     window_alarm_level: WindowAlarmLevel = "warning"
     status_interval_s: float = 5.0
+    flight_lag_s: float = 10.0
     buffer_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -88,6 +94,8 @@ class MonitorOptions:
         if not (math.isfinite(self.status_interval_s) and self.status_interval_s > 0):
             raise ConfigError(f"monitor.status_interval_s must be > 0, got "
                               f"{self.status_interval_s!r}")
+        if not (math.isfinite(self.flight_lag_s) and self.flight_lag_s >= 0):
+            raise ConfigError(f"monitor.flight_lag_s must be >= 0, got {self.flight_lag_s!r}")
         if self.buffer_s is not None and not (math.isfinite(self.buffer_s) and self.buffer_s > 0):
             raise ConfigError(f"monitor.buffer_s must be > 0, got {self.buffer_s!r}")
 
@@ -352,11 +360,13 @@ class Pipeline:
         self.validator = IngestValidator()
         self.segmenter = Segmenter(seg)
         self.schedule = WindowSchedule.from_config(seg)
-        keep = opts.buffer_s or max(seg.window_length_s, seg.min_dwell_s) + 10.0
+        keep = opts.buffer_s or (max(seg.window_length_s, seg.min_dwell_s) + opts.flight_lag_s
+                                 + 10.0)
         self.buffer = SampleBuffer(keep)
         self._keep_ns = round(keep * 1e9)
         self._gap_ns = round(seg.max_gap_s * 1e9)
         self._hold_ns = round((seg.exit_time_s + 0.5) * 1e9)
+        self._stale_ns = self._gap_ns + round(opts.flight_lag_s * 1e9)
         self.matcher = Matcher(loci, self.config.match)
         alarm_loci = self.matcher.alarm_loci() or None
         self.tp_alarms = AlarmMonitor(self.config.steps.alarms, alarm_loci)
@@ -451,7 +461,8 @@ class Pipeline:
             self.buffer.reset()
         self.buffer.append(b)
         self._accel_end = b.end_ns if self._accel_end is None else max(self._accel_end, b.end_ns)
-        for ev in self.segmenter.advance(b.end_ns):
+        # a silent flight-state stream ends the test point; "silent" allows for its lag
+        for ev in self.segmenter.advance(b.end_ns - round(self.config.monitor.flight_lag_s * 1e9)):
             self._on_segment(ev)
         if self.config.monitor.sliding:
             self._windows.extend(self.schedule.update(b.end_ns, b.run_id))
@@ -492,7 +503,7 @@ class Pipeline:
         if self._flight_t is not None and self._flight_t >= w.end_ns:
             return True
         return self._accel_end - (self._flight_t if self._flight_t is not None
-                                  else w.start_ns) > self._gap_ns
+                                  else w.start_ns) > self._stale_ns
 
     def _catch_up(self, final: bool = False) -> None:
         """Feed the test points the buffered samples that certainly belong to them.
