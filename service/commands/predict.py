@@ -19,6 +19,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eigen", choices=("auto", "dense", "shift-invert"), default="auto",
                    help="eigen-solver (transient method); auto picks by size")
     p.add_argument("--plot", help="PNG of frequency, damping and 2γs vs k-method g")
+    p.add_argument("--plot-modes", type=int, default=6, help="modes drawn in the PNG (default 6)")
     p.add_argument("--rrd", help="rerun recording of the loci")
 
 
@@ -75,7 +76,8 @@ def run(args: argparse.Namespace) -> int:
         from predictor.pk import k_method
         from predictor.plot import plot_loci
 
-        plot_loci(args.plot, loci, unit, vg=k_method(model, density=args.density, n_modes=loci.poles.shape[0]))
+        n_plot = min(args.plot_modes, loci.poles.shape[0])
+        plot_loci(args.plot, loci, unit, vg=k_method(model, density=args.density, n_modes=n_plot), n_modes=n_plot)
         print(f"  wrote {args.plot}")
     if args.rrd:
         from predictor.locifile import read_loci
