@@ -22,7 +22,7 @@ import numpy as np
 
 from predictor.errors import ComputationError
 from predictor.statespace import AeroelasticMatrices
-from predictor.tracking import TrackingOptions, mac
+from predictor.tracking import TrackingOptions
 
 
 def reduced(m: AeroelasticMatrices, gamma: complex) -> tuple[np.ndarray, np.ndarray]:

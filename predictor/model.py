@@ -82,6 +82,13 @@ class Structure:
     damping_ratio: np.ndarray | None = None
     shapes: np.ndarray | None = None
 
+    def require(self, name: str) -> np.ndarray:
+        """The array ``name``, which this structure's kind must have (the loader guarantees it)."""
+        value = getattr(self, name)
+        if value is None:
+            raise ModelError(f"structure.{name}: required for kind {self.kind!r}")
+        return value
+
 
 @dataclass(frozen=True, slots=True)
 class Model:
@@ -159,7 +166,7 @@ def _square(raw: Any, where: str, n: int, *, definite: Literal["pd", "psd", None
     return a
 
 
-def _check_keys(raw: dict, where: str, allowed: set[str], required: set[str] = frozenset()) -> None:
+def _check_keys(raw: dict, where: str, allowed: set[str], required: frozenset[str] | set[str] = frozenset()) -> None:
     unknown = set(raw) - allowed
     if unknown:
         raise ModelError(f"{where}: unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}")

@@ -86,7 +86,7 @@ def _pk_root(ae: Aeroelastic, v: float, rho: float, ref: complex, ref_vec: np.nd
         # so that a heavily damped mode does not jump onto a neighbour's root
         cost = np.abs(p - ref) / max(abs(ref), 1e-9)
         if ref_vec is not None:
-            cost = cost + (1.0 - mac(ref_vec[:, None], vn)[0])
+            cost = cost + (1.0 - mac(np.asarray(ref_vec)[:, None], vn)[0])
         k = int(np.argmin(cost))
         p_sel, v_sel = p[k], vn[:, k]
         if abs(p_sel.imag - w) <= tol * w or p_sel.imag <= 1e-6:
@@ -127,9 +127,10 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     flutter = []
     for j in range(nm):
         z = mp.damping_ratio[j]
-        for i in np.flatnonzero((z[:-1] > 0) & (z[1:] <= 0) & (mp.frequency_rad_s[j, 1:] > 0)):
-            lo, hi, zl, zh = speeds[i], speeds[i + 1], z[i], z[i + 1]
-            g, vec = poles[j, i], None
+        for ic in np.flatnonzero((z[:-1] > 0) & (z[1:] <= 0) & (mp.frequency_rad_s[j, 1:] > 0)):
+            lo, hi, zl, zh = speeds[ic], speeds[ic + 1], z[ic], z[ic + 1]
+            g: complex = complex(poles[j, ic])
+            vec: np.ndarray | None = None
             for _ in range(40):  # regula falsi on zeta(V) = 0 (exact harmonic aerodynamics at zeta = 0)
                 v = lo - zl * (hi - lo) / (zh - zl)
                 g, vec = _pk_root(ae, v, rho, g, vec, tol, max_iter, j + 1)
@@ -158,9 +159,10 @@ def k_method(model: Model, k: np.ndarray | None = None, density: float | None = 
     br = a.b_ref
     k = np.geomspace(3.0, 0.01, 300) if k is None else np.asarray(k, float)
     wv = vibration_frequencies(model)
-    nm = (wv > 0).sum() if n_modes is None else n_modes
+    nm = int((wv > 0).sum()) if n_modes is None else n_modes
     sp, fr, gg = (np.full((nm, k.size), np.nan) for _ in range(3))
-    prev_z = prev_v = None
+    prev_z: np.ndarray | None = None
+    prev_v: np.ndarray | None = None
     for i, kk in enumerate(k):
         # A(k) = G F(i w) Phi / w^2, evaluated at w = 1 with V = b_r / k
         amat = harmonic_aero(ae, br / kk, rho, 1.0)
@@ -168,7 +170,7 @@ def k_method(model: Model, k: np.ndarray | None = None, density: float | None = 
         ok = np.isfinite(z) & (z.real > 0)
         z, vec = z[ok], vec[:, ok]
         vec = vec / np.linalg.norm(vec, axis=0)
-        if prev_z is None:
+        if prev_z is None or prev_v is None:
             order = np.argsort(-z.real)[:nm]  # largest Z = lowest frequency
         else:
             cost = np.abs(z[None, :] - prev_z[:, None]) / np.abs(prev_z[:, None]) + (1 - mac(prev_v, vec))

@@ -45,12 +45,13 @@ def structural_form(model: Model) -> StructuralForm:
     labels = model.labels
     if s.kind == "stiffness":
         c = s.damping if s.damping is not None else np.zeros((n, n))
-        return StructuralForm("stiffness", np.eye(n), np.eye(n), s.mass, c, s.stiffness, labels)
+        return StructuralForm("stiffness", np.eye(n), np.eye(n), s.require("mass"), c, s.require("stiffness"),
+                              labels)
     if s.kind == "flexibility":
-        a = s.flexibility
+        a, mass = s.require("flexibility"), s.require("mass")
         c = s.damping if s.damping is not None else np.zeros((n, n))
         if s.rigid_body_modes is None:
-            return StructuralForm("flexibility", np.eye(n), a, a @ s.mass, a @ c, np.eye(n), labels)
+            return StructuralForm("flexibility", np.eye(n), a, a @ mass, a @ c, np.eye(n), labels)
         hr = s.rigid_body_modes
         nr = hr.shape[1]
         phi = np.hstack([np.eye(n), hr])
@@ -60,9 +61,11 @@ def structural_form(model: Model) -> StructuralForm:
         cs = g @ c @ phi
         cs[n:, :] = 0.0  # Eq. (59): no structural damping on the rigid-body balance
         rb = tuple(f"rigid{i + 1}" for i in range(nr))
-        return StructuralForm("flexibility-free", phi, g, g @ s.mass @ phi, cs, ks, labels + rb)
+        return StructuralForm("flexibility-free", phi, g, g @ mass @ phi, cs, ks, labels + rb)
     # modal
-    w, m, z, phi = s.frequencies_rad_s, s.generalized_mass, s.damping_ratio, s.shapes
+    w, m = s.require("frequencies_rad_s"), s.require("generalized_mass")
+    phi = s.require("shapes")
+    z = s.damping_ratio if s.damping_ratio is not None else np.zeros(w.size)
     labels_q = tuple(f"mode{i + 1}" for i in range(w.size))
     return StructuralForm("modal", phi, phi.T, np.diag(m), np.diag(2 * z * w * m), np.diag(w**2 * m), labels_q)
 

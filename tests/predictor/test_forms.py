@@ -7,7 +7,7 @@ import pytest
 import scipy.linalg as sl
 from scipy.optimize import linear_sum_assignment
 
-from predictor.eigen import solve_dense, solve_shift_invert, frequency_decay_from_lambda
+from predictor.eigen import frequency_decay_from_lambda, solve_dense, solve_shift_invert
 from predictor.model import Structure
 from predictor.poles import modal_parameters
 from predictor.statespace import Aeroelastic, first_order, response_system
@@ -68,7 +68,7 @@ def test_free_free_sic_form_equals_unrestrained_stiffness(bah):
     for v in (200.0, 800.0):
         pa = solve_dense(Aeroelastic(free_sic).matrices(v)).poles
         pb = solve_dense(Aeroelastic(unrestrained).matrices(v)).poles
-        big = lambda p: p[np.abs(p) > 1e-6 * np.abs(p).max()]  # noqa: E731
+        big = lambda p: p[np.abs(p) > 1e-6 * np.abs(p).max()]
         same_poles(big(pa), big(pb), 1e-6)
 
 
@@ -84,7 +84,7 @@ def test_eq53_generalized_equals_explicit_and_response_form(bah, v):
         same_poles(w, ref, 1e-7)
         same_poles(np.linalg.eigvals(response_system(bah, v, system=ae).a), ref, 1e-7)
     else:
-        osc = lambda p: p[np.abs(p.imag) > 1]  # noqa: E731
+        osc = lambda p: p[np.abs(p.imag) > 1]
         same_poles(osc(w), osc(ref), 1e-9)
 
 

@@ -28,7 +28,7 @@ def test_jones_c_of_k_is_the_fourier_transform_of_phi():
     # Eq. (4): F{Phi(V t / b)} = C(k) / (i omega). Check Eq. (11) numerically for Jones' Phi:
     # C(k) = i k int_0^inf Phi(s) exp(-i k s) ds (s = V t / b), via Phi = 1 - sum alpha e^{-beta s}.
     for k in (0.05, 0.3, 1.2):
-        f = lambda s, part: (np.real if part == 0 else np.imag)(  # noqa: E731
+        f = lambda s, part: (np.real if part == 0 else np.imag)(
             1j * k * (wagner_phi(s, JONES_ALPHA, JONES_BETA) - 1.0) * np.exp(-1j * k * s))
         re = integrate.quad(f, 0, 2000, args=(0,), limit=4000)[0]
         im = integrate.quad(f, 0, 2000, args=(1,), limit=4000)[0]
