@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "identify": "output-only modal identification (SSI-COV) of a CSV/.npy record",
     "monitor": "live monitoring: zenoh ingest, estimates vs predictions, alarms, MCAP session log",
     "screenshot": "headless PNG screenshot of a .rrd recording in rerun's viewer (needs mesa-vulkan-drivers)",
+    "simulate": "simulated flight flutter test: accelerometer blocks and flight state over zenoh / MCAP",
 }
 
 
