@@ -72,6 +72,17 @@ class CovarianceGroups:
         m = sy / n
         return s / c[:, None, None] - np.outer(m, m[list(self.references)])[None]
 
+    def merged_pairs(self) -> CovarianceGroups:
+        """Neighbouring sub-blocks summed pairwise (an odd last one kept): half as many, twice as long."""
+        k = self.n_groups
+
+        def pair(a: NDArray) -> NDArray:
+            out = a[: k - k % 2].reshape(k // 2, 2, *a.shape[1:]).sum(1)
+            return np.concatenate([out, a[k - 1 :]]) if k % 2 else out
+
+        return CovarianceGroups(pair(self.sums), pair(self.pairs), pair(self.sum_y),
+                                pair(self.sum_y2), pair(self.n), self.references)
+
     def variances(self) -> NDArray[np.float64]:
         """Per-channel variance over all sub-blocks, shape (p,)."""
         n = self.n.sum()

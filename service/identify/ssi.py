@@ -42,7 +42,12 @@ MIN_CYCLES = 20
 #: ... and at least this many times the largest lag
 MIN_LAG_MULTIPLE = 10
 #: default initial sub-block length in cycles of the lowest band frequency
-BLOCK_CYCLES = 20
+BLOCK_CYCLES = 5
+#: for the uncertainty, sub-blocks are merged pairwise until they span this many correlation
+#: times 1 / (2 pi zeta f) of the slowest-decaying selected mode (nearly independent blocks) ...
+BLOCK_CORRELATION_TIMES = 5.0
+#: ... as long as at least this many remain
+MIN_UNCERTAINTY_GROUPS = 8
 #: floor of the damping ratio in the half-bandwidth test of ``max_frequency_cv``
 BANDWIDTH_FLOOR = 0.005
 
@@ -71,9 +76,10 @@ class SSICov:
         and ``max_order``
     n_blocks : number of sub-blocks for the uncertainty (growing mode: between n_blocks and
         2 n_blocks of equal length; sliding mode: the window is n_blocks sub-blocks)
-    block_duration_s : initial sub-block length [s]; default ``BLOCK_CYCLES / f_low``. It should be
-        several correlation times ``1 / (2 pi zeta f)`` of the modes for the sub-blocks to be
-        nearly independent.
+    block_duration_s : initial sub-block length [s]; default ``BLOCK_CYCLES / f_low``. For the
+        uncertainty, sub-blocks are merged pairwise at estimate time until they span
+        ``BLOCK_CORRELATION_TIMES`` correlation times ``1 / (2 pi zeta f)`` of the selected modes
+        (so that they are nearly independent) while at least ``MIN_UNCERTAINTY_GROUPS`` remain.
     window_s : if given, a sliding window of about this length [s] (bounded memory and cost)
         instead of accumulating the whole test point
     criteria : pole-selection tolerances
@@ -252,8 +258,15 @@ class SSICov:
         orders = self.model_orders()
         realised = self._realise(groups, None, orders)
         modes, diagram = select_modes(realised, self.criteria, self.band)
-        n_g = groups.n_groups
         notes: tuple[str, ...] = ()
+        if modes:
+            tau = max(1 / (2 * np.pi * max(m.damping_ratio, BANDWIDTH_FLOOR) * m.frequency_hz)
+                      for m in modes)
+            target = BLOCK_CORRELATION_TIMES * tau * self.rate_out_hz_
+            while (groups.n_groups >= 2 * MIN_UNCERTAINTY_GROUPS
+                   and np.median(groups.n) < target):
+                groups = groups.merged_pairs()  # same total: the estimate does not change
+        n_g = groups.n_groups
         if self.uncertainty == "jackknife" and n_g >= 2 and modes:
             def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
                 return {op.order: op for op in self._realise(groups, j, need)}
