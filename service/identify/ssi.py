@@ -35,8 +35,10 @@ from service.identify.uncertainty import mode_deltas, stds
 
 #: the lags of the Hankel matrix should span this many periods of the lowest band frequency ...
 LAG_PERIODS = 0.5
-#: ... but no more block rows than this by default
+#: ... but no more block rows than this by default ...
 MAX_DEFAULT_BLOCK_ROWS = 60
+#: ... nor a Hankel matrix taller than this (block rows x channels): SVD cost, once per sub-block
+MAX_DEFAULT_HANKEL_ROWS = 400
 #: a record must hold at least this many cycles of the lowest band frequency ...
 MIN_CYCLES = 20
 #: ... and at least this many times the largest lag
@@ -170,7 +172,8 @@ class SSICov:
         rows_order = max(math.ceil(self.max_order / r), math.ceil(self.max_order / p) + 1) + 1
         if self.block_rows is None:
             rows_band = math.ceil(LAG_PERIODS * self.rate_out_hz_ / self.f_low_)
-            self.block_rows_ = max(rows_order, min(rows_band, MAX_DEFAULT_BLOCK_ROWS))
+            self.block_rows_ = max(rows_order, min(rows_band, MAX_DEFAULT_BLOCK_ROWS,
+                                                   MAX_DEFAULT_HANKEL_ROWS // p))
         else:
             if self.block_rows < rows_order:
                 raise ConfigError(f"block_rows {self.block_rows} too small for max_order "
