@@ -22,7 +22,7 @@ import scipy.sparse.linalg as spl
 from predictor.errors import ComputationError
 from predictor.statespace import AeroelasticMatrices, first_order, state_matrix
 
-DENSE_MAX_STATES = 200  # above this the shift-invert solver is used by default
+DENSE_MAX_STATES = 64  # above this the per-mode shifted inverse iteration is used by default
 
 Method = Literal["auto", "dense", "shift-invert"]
 
