@@ -146,7 +146,8 @@ def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
     modes : selected modes sorted by frequency
     diagram : every pole with its flags and mode index
     """
-    flags, cand = [], []
+    flags = []
+    cand: list[tuple[int, int]] = []
     lo_z, hi_z = criteria.damping_range
     for i, op in enumerate(realised):
         sf, sd, sm = _stability(op, realised[i - 1] if i else None, criteria)
@@ -156,7 +157,7 @@ def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
               & (op.damping_ratio > lo_z) & (op.damping_ratio < hi_z) & (pc >= criteria.min_mpc))
         if eligible is not None:
             ok &= eligible[i]
-        cand.extend((i, j) for j in np.flatnonzero(ok))
+        cand.extend((i, int(j)) for j in np.flatnonzero(ok))
 
     modes = _cluster(realised, cand, criteria)
     labels = [np.full(len(op.frequency_hz), -1, dtype=np.int64) for op in realised]
@@ -194,7 +195,7 @@ def _cluster(realised: list[OrderPoles], cand: list[tuple[int, int]], c: Stabili
         idx = np.flatnonzero(labels == lab)
         med = np.median(f[idx])
         per_order: dict[int, int] = {}
-        for k in idx:  # one pole per order: the one nearest the median frequency
+        for k in map(int, idx):  # one pole per order: the one nearest the median frequency
             o = cand[k][0]
             if o not in per_order or abs(f[k] - med) < abs(f[per_order[o]] - med):
                 per_order[o] = k
