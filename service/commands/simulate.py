@@ -22,7 +22,7 @@ from service.errors import ConfigError
 if TYPE_CHECKING:
     from service.sources.simulator import FlightPlan
     from service.transport import ZenohConfig
-    from service.wire import Keys
+    from service.wire import Keys, Stream
 
 help = "simulated flight flutter test: accelerometer blocks and flight state over zenoh / MCAP"
 
@@ -199,7 +199,7 @@ class _Outputs:
         self.session: Any = None
         self.pubs: dict[str, Any] = {}
         self.mcap: Any = None
-        types = {"accel": wire.AccelBlock, "flight": wire.FlightState, "status": wire.StatusMsg}
+        types: dict[wire.Stream, type] = {"accel": wire.AccelBlock, "flight": wire.FlightState, "status": wire.StatusMsg}
         try:
             if config.zenoh is not None:
                 from service.transport import Publisher, open_session
@@ -235,7 +235,7 @@ class _Outputs:
                 ok = pub.wait_matching(max(0.0, deadline - time.monotonic())) and ok
         return ok
 
-    def send(self, stream: str, value: Any, log_time_ns: int) -> None:
+    def send(self, stream: Stream, value: Any, log_time_ns: int) -> None:
         from service import wire
         from service.sinks.mcap_sink import publish_time_of
 
@@ -324,9 +324,11 @@ def _main(config: SourceConfig, stop: threading.Event, out: TextIO) -> SourceRes
             + "; ".join(targets))
         # the sample clock: first sample at t0 (wall time at start unless given), and the
         # monotonic instant it corresponds to; value k is due at start + due_k / speedup
+        flight = SimulatedFlight(plan, run_id, 0)
+        flight.prime()  # start-up work before the clock starts: the first block is not late
         start_mono = time.monotonic_ns()
         t0 = config.start_ns if config.start_ns is not None else time.time_ns()
-        flight = SimulatedFlight(plan, run_id, t0)
+        flight.t0_ns = t0
         last_tp = ""
         for item in flight:
             if config.speedup is not None:
@@ -338,8 +340,8 @@ def _main(config: SourceConfig, stop: threading.Event, out: TextIO) -> SourceRes
                 break
             outputs.send(item.stream, item.value, t0 + item.due_ns)
             last_due = item.due_ns
-            if item.stream == "flight":
-                fs = item.value
+            fs = item.value
+            if isinstance(fs, wire.FlightState):
                 if fs.test_point_id and fs.test_point_id != last_tp:
                     p = plan.schedule.points[item.point] if item.steady else None
                     dwell = f", dwell {p.dwell_s:g} s" if p is not None else ""

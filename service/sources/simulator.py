@@ -238,7 +238,9 @@ class SimulatedFlight:
     plan : what to fly
     run_id : the run identifier put in every value (a fresh :func:`wire.new_run_id` per start)
     t0_ns : time of the first sample [ns since the Unix epoch]; sample ``j`` is at
-        ``t0_ns + j / fs``
+        ``t0_ns + j / fs`` (an attribute: may be set after :meth:`prime`, before iterating)
+
+    One run per instance: a second iteration continues where the first stopped.
 
     After iteration, ``counts`` holds the values produced per stream and ``samples`` the sample
     rows; :meth:`end_of_stream` gives the final status value.
@@ -257,6 +259,8 @@ class SimulatedFlight:
         self.counts = {"accel": 0, "flight": 0, "status": 0}
         self.samples = 0
         self.fs_hz = float(plan.sensors.fs_hz)
+        self._blocks: Iterator[SimBlock] | None = None
+        self._first: SimBlock | None = None
 
     def _time_ns(self, index: int) -> int:
         return self.t0_ns + round(index * 1e9 / self.fs_hz)
@@ -294,11 +298,22 @@ class SimulatedFlight:
         self.samples += n
         yield Outgoing("accel", block, due, point0, steady0)
 
+    def prime(self) -> None:
+        """Do the start-up work now (state spaces, discretisation, the first chunk), so that a
+        paced publisher can start its clock afterwards; ``t0_ns`` may still be set after this."""
+        if self._blocks is None:
+            p = self.plan
+            system_at = model_system_factory(p.model, p.schedule.truth)
+            self._blocks = simulate_schedule(system_at, p.schedule, p.channels, p.sensors,
+                                             seed=p.seed, block_size=p.block_size)
+            self._first = next(self._blocks)
+
     def __iter__(self) -> Iterator[Outgoing]:
-        p = self.plan
-        system_at = model_system_factory(p.model, p.schedule.truth)
-        for b in simulate_schedule(system_at, p.schedule, p.channels, p.sensors, seed=p.seed,
-                                   block_size=p.block_size):
+        self.prime()
+        first, self._first = self._first, None
+        if first is not None:
+            yield from self._values(first)
+        for b in self._blocks or ():
             yield from self._values(b)
 
     def end_of_stream(self, time_ns: int, *, complete: bool = True,

@@ -61,7 +61,7 @@ def simulate_argv(schedule: Path, *extra: str) -> list[str]:
 def run_simulate(tmp: Path, schedule: Path, *extra: str, timeout: float = 120.0
                  ) -> subprocess.CompletedProcess[str]:
     return subprocess.run(simulate_argv(schedule, *extra), cwd=ROOT, env=env(tmp),
-                          capture_output=True, text=True, timeout=timeout)
+                          check=False, capture_output=True, text=True, timeout=timeout)
 
 
 def spawn_simulate(tmp: Path, schedule: Path, *extra: str) -> subprocess.Popen[str]:

@@ -109,7 +109,7 @@ def test_zenoh_frames_all_arrive_in_order_bit_identical_to_mcap(tmp_path, schedu
         proc = spawn_simulate(tmp_path, schedule_file, "--speedup", "50", "--connect", ep,
                               "--aircraft", "t1", "--seed", "3", "--mcap", str(both))
         got = collect_until_end(source, proc)
-        out, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     stats = source.stats()
     assert stats.decode_error_total == 0
@@ -373,6 +373,6 @@ def test_bad_model_in_a_child_process_has_no_traceback(tmp_path, schedule_file):
     for model in (tmp_path / "absent.json", bad_model):
         p = subprocess.run([sys.executable, "-m", "service.cli", "simulate", str(model), *argv],
                            cwd=ROOT, env=env(tmp_path), capture_output=True, text=True,
-                           timeout=60)
+                           timeout=60, check=False)
         assert p.returncode == 2 and "Traceback" not in p.stderr
         assert p.stderr.count("\n") == 1 and p.stderr.startswith("flutterwatch simulate: error:")
