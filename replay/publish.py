@@ -1,0 +1,117 @@
+"""``--publish``: the recorded accelerometer, flight-state and status streams back onto zenoh.
+
+A pipeline sink (it sees every replayed :class:`Received` value, in replay order and at the
+replay's pace) that republishes each value on the target aircraft's keys with blocking
+congestion control (:class:`service.transport.Publisher`): nothing is dropped on the way; a slow
+subscriber slows the replay down instead.
+
+**Run ids.** By default the recorded payload bytes go out verbatim: the recorded publishers' run
+ids and sequence numbers, so a monitor exercised with them sees bit for bit what the recording
+monitor saw (gaps, restarts and all) and computes the same estimates. With ``new_run_id`` every
+recorded run id is mapped to a fresh one (the same recorded run always to the same new id, so a
+recorded publisher restart stays a restart), for a long-running monitor that has already seen the
+recorded runs and would otherwise count the replayed values as stale or duplicate.
+
+**End of stream.** The recorded status messages are republished too; if none of them was an
+end-of-stream notice, one is published at :meth:`PublishSink.close` (``{"end_of_stream": true,
+"source": "flutterwatch replay"}``), so a monitor run with its default exit-on-end-of-stream
+stops when the replay ends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from typing import Any
+
+import zenoh
+
+from service import wire
+from service.errors import TransportError
+from service.pipeline import Event, is_end_of_stream
+from service.sources.zenoh_source import Received
+from service.transport import Publisher
+
+TYPES: dict[str, type] = {"accel": wire.AccelBlock, "flight": wire.FlightState,
+                          "status": wire.StatusMsg}
+
+
+class PublishSink:
+    """Republish replayed values on ``keys`` (see the module docstring).
+
+    Parameters
+    ----------
+    session : an open zenoh session
+    keys : the aircraft's key expressions to publish on
+    new_run_id : map the recorded run ids to fresh ones (re-encoding), else send the recorded bytes
+    linger_s : wait this long after the last value before the publishers close [s] (zenoh sends
+        asynchronously; closing at once can cut the tail)
+    """
+
+    def __init__(self, session: zenoh.Session, keys: wire.Keys, *, new_run_id: bool = False,
+                 linger_s: float = 0.3) -> None:
+        self.keys = keys
+        self.new_run_id = new_run_id
+        self.linger_s = linger_s
+        self._pubs = {s: Publisher(session, keys.key(s), t) for s, t in TYPES.items()}  # type: ignore[arg-type]
+        self._run_map: dict[str, str] = {}
+        self.published: dict[str, int] = {s: 0 for s in TYPES}
+        self._eos_sent = False
+        self._last_run = ""
+        self._closed = False
+
+    def wait_subscribers(self, timeout_s: float) -> None:
+        """Wait until a subscriber matches the accel and flight keys.
+
+        Raises
+        ------
+        TransportError
+            If none matched within ``timeout_s`` [s] (values put before are lost).
+        """
+        deadline = time.monotonic() + timeout_s
+        for s in ("accel", "flight"):
+            if not self._pubs[s].wait_matching(max(deadline - time.monotonic(), 0.0)):
+                raise TransportError(f"--publish: no subscriber matched {self.keys.key(s)!r} "
+                                     f"within {timeout_s:g} s (is the monitor running, on the "
+                                     "same endpoint and aircraft?)")
+        time.sleep(0.2)  # the monitor's other subscribers are declared at the same time
+
+    def _run(self, recorded: str) -> str:
+        if not self.new_run_id:
+            return recorded
+        out = self._run_map.get(recorded)
+        if out is None:
+            out = self._run_map[recorded] = wire.new_run_id()
+        return out
+
+    def handle(self, event: Event) -> None:
+        if not isinstance(event, Received) or event.stream not in self._pubs:
+            return
+        v: Any = event.value
+        self._last_run = self._run(v.run_id)
+        if self.new_run_id:
+            payload = wire.encode(dataclasses.replace(v, run_id=self._last_run))
+        else:
+            payload = event.payload
+        self._pubs[event.stream].put_encoded(payload)
+        self.published[event.stream] += 1
+        if event.stream == "status" and is_end_of_stream(v):
+            self._eos_sent = True
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if not self._eos_sent:
+                msg = wire.StatusMsg(self._last_run or wire.new_run_id(), 0, time.time_ns(),
+                                     json.dumps({"end_of_stream": True,
+                                                 "source": "flutterwatch replay"}))
+                self._pubs["status"].put(msg)
+                self.published["status"] += 1
+                self._eos_sent = True
+            time.sleep(self.linger_s)
+        finally:
+            for p in self._pubs.values():
+                p.close()

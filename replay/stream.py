@@ -1,0 +1,108 @@
+"""The replayed stream: a data-time range of the recorded values, paced on the recorded log times.
+
+Both are plain iterator stages between :class:`~service.sources.mcap_source.McapSource` and
+:func:`service.pipeline.run_pipeline`, so the pipeline is the live one, unchanged:
+
+* :class:`DataRange` keeps the values whose *data* time lies in ``[start, end)`` (an accel block
+  when it overlaps the range). Data time, not log time: a recording sped up 50x has a log-time
+  axis 50x shorter than its data. Status messages (end-of-stream notices) are kept only when no
+  range is given. What is left out is counted, never dropped silently.
+* :class:`Pacer` holds each value back until the wall clock has advanced ``(log_time - first
+  log_time) / speed`` since the first one: ``speed=1`` is real time, ``None`` as fast as possible.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
+
+from service import wire
+from service.errors import ConfigError
+from service.sources.zenoh_source import Received
+
+
+class DataRange:
+    """Keep the values in a data-time range ``[start_ns, end_ns)``.
+
+    Parameters
+    ----------
+    source : the recorded values in log-time order
+    start_ns, end_ns : bounds [ns] (None: unbounded)
+    stop_after_ns : stop reading once both the accel and flight streams are this far past
+        ``end_ns`` [ns] (their values interleave with some jitter; later ones cannot be in range)
+    """
+
+    def __init__(self, source: Iterable[Received], start_ns: int | None = None,
+                 end_ns: int | None = None, *, stop_after_ns: int = 60_000_000_000) -> None:
+        if start_ns is not None and end_ns is not None and end_ns <= start_ns:
+            raise ConfigError(f"the replay range must end after it starts, got "
+                              f"[{start_ns}, {end_ns}) ns")
+        self.source = source
+        self.start_ns, self.end_ns = start_ns, end_ns
+        self.stop_after_ns = stop_after_ns
+        self.skipped: Counter[str] = Counter()
+        self.passed: Counter[str] = Counter()
+        self.stopped_early = False
+
+    @property
+    def bounded(self) -> bool:
+        return self.start_ns is not None or self.end_ns is not None
+
+    def _inside(self, r: Received) -> bool:
+        v = r.value
+        lo = -math.inf if self.start_ns is None else self.start_ns
+        hi = math.inf if self.end_ns is None else self.end_ns
+        if isinstance(v, wire.AccelBlock):
+            return v.end_ns > lo and v.t0_ns < hi
+        if isinstance(v, wire.FlightState):
+            return lo <= v.time_ns < hi
+        return not self.bounded
+
+    def __iter__(self) -> Iterator[Received]:
+        beyond: set[str] = set()
+        for r in self.source:
+            if self._inside(r):
+                self.passed[r.stream] += 1
+                yield r
+                continue
+            self.skipped[r.stream] += 1
+            if self.end_ns is not None and r.stream in ("accel", "flight"):
+                t = r.value.t0_ns if isinstance(r.value, wire.AccelBlock) else r.value.time_ns  # type: ignore[union-attr]
+                if t >= self.end_ns + self.stop_after_ns:
+                    beyond.add(r.stream)
+                    if beyond == {"accel", "flight"}:
+                        self.stopped_early = True
+                        return
+
+
+class Pacer:
+    """Release values at ``speed`` x the recorded log-time rate (None: as fast as possible).
+
+    ``now`` and ``sleep`` are injectable (monotonic seconds) for tests.
+    """
+
+    def __init__(self, source: Iterable[Received], speed: float | None, *,
+                 now: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        if speed is not None and not (math.isfinite(speed) and speed > 0):
+            raise ConfigError(f"--speed must be a number > 0 (x real time), got {speed!r}")
+        self.source, self.speed = source, speed
+        self._now, self._sleep = now, sleep
+        self.slept_s = 0.0
+
+    def __iter__(self) -> Iterator[Received]:
+        if self.speed is None:
+            yield from self.source
+            return
+        t0: int | None = None
+        w0 = 0.0
+        for r in self.source:
+            if t0 is None:
+                t0, w0 = r.log_time_ns, self._now()
+            ahead = w0 + (r.log_time_ns - t0) * 1e-9 / self.speed - self._now()
+            if ahead > 0:
+                self._sleep(ahead)
+                self.slept_s += ahead
+            yield r
