@@ -19,6 +19,7 @@ COMMANDS: dict[str, str] = {
     "recover": "rewrite a damaged or unfinished session MCAP as a finished, indexed file",
     "identify": "output-only modal identification (SSI-COV) of a CSV/.npy record",
     "monitor": "live monitoring: zenoh ingest, estimates vs predictions, alarms, MCAP session log",
+    "replay": "replay a session MCAP through the monitor's pipeline: report, table, plot, rerun, zenoh",
     "screenshot": "headless PNG screenshot of a .rrd recording in rerun's viewer (needs mesa-vulkan-drivers)",
     "simulate": "simulated flight flutter test: accelerometer blocks and flight state over zenoh / MCAP",
 }
