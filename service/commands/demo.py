@@ -1,0 +1,45 @@
+"""``flutterwatch demo``: the whole story on one machine, with no set-up (``docs/demo.md``)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+from pathlib import Path
+from typing import Any
+
+help = "one-command demo: predict the BAH wing, fly a simulated flutter test, monitor it live"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from service.demo import DEFAULT_MODEL, DEFAULT_OUT, DEFAULT_SPEEDUP
+
+    p.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
+                   help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, metavar="N",
+                   help=f"fly N x faster than real time (default {DEFAULT_SPEEDUP:g})")
+    p.add_argument("--port", type=int, metavar="P",
+                   help="zenoh port on 127.0.0.1 (default: a free one)")
+    p.add_argument("--seed", type=int, default=1, help="turbulence and noise seed (default 1)")
+    p.add_argument("--model", default=str(DEFAULT_MODEL), help=argparse.SUPPRESS)
+
+
+def run(args: argparse.Namespace) -> int:
+    from service.demo import DemoConfig, main
+
+    config = DemoConfig(out_dir=Path(args.out), speedup=args.speedup, port=args.port,
+                        seed=args.seed, model_path=Path(args.model))
+    stop = threading.Event()
+    old: dict[int, Any] = {}
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()  # main() stops the children in order and returns
+
+    if threading.current_thread() is threading.main_thread():
+        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        result = main(config, stop)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 0 if result.complete else 130
