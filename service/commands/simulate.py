@@ -45,6 +45,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="turbulence and noise seed (default 0)")
     p.add_argument("--block", type=int, metavar="N",
                    help="samples per accel block (default rate/8)")
+    p.add_argument("--start-at-rest", action="store_true",
+                   help="start at rest instead of in stationary turbulence (start-up transient)")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speedup", type=float, default=1.0, metavar="N",
                       help="publish N x faster than real time (default 1: real time)")
@@ -158,7 +160,8 @@ def config_from_args(args: argparse.Namespace) -> SourceConfig:
     sensors = SensorConfig(fs_hz=args.rate, noise_percent_rms=args.noise)
     block = args.block if args.block is not None else max(1, round(args.rate / 8))
     chans = parse_sensors(args.sensors, model, QUANTITIES[args.quantity])
-    plan = FlightPlan(model, schedule, chans, sensors, seed=args.seed, block_size=block)
+    plan = FlightPlan(model, schedule, chans, sensors, seed=args.seed, block_size=block,
+                      stationary_start=not args.start_at_rest)
     zcfg: ZenohConfig | None
     if args.mode == "client":
         if not args.connect:

@@ -171,6 +171,8 @@ class FlightPlan:
     sensors : sample rate, oversampling, anti-alias filter, noise
     seed : seeds turbulence and sensor noise; same seed, same samples
     block_size : samples per accel block
+    stationary_start : with turbulence, start from the stationary state distribution of the
+        first test point (no start-up transient); False: start at rest
     """
 
     model: Model
@@ -179,6 +181,7 @@ class FlightPlan:
     sensors: SensorConfig = field(default_factory=SensorConfig)
     seed: int = 0
     block_size: int = 64
+    stationary_start: bool = True
 
     def __post_init__(self) -> None:
         chans = tuple(self.channels)
@@ -305,7 +308,8 @@ class SimulatedFlight:
             p = self.plan
             system_at = model_system_factory(p.model, p.schedule.truth)
             self._blocks = simulate_schedule(system_at, p.schedule, p.channels, p.sensors,
-                                             seed=p.seed, block_size=p.block_size)
+                                             seed=p.seed, block_size=p.block_size,
+                                             stationary_start=p.stationary_start)
             self._first = next(self._blocks)
 
     def __iter__(self) -> Iterator[Outgoing]:
