@@ -37,13 +37,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from bench_predict import synthetic  # noqa: E402
+from bench_predict import synthetic
 
-from predictor.model import load_model  # noqa: E402
-from predictor.schedule import schedule_from_dict  # noqa: E402
-from predictor.sensors import SensorConfig  # noqa: E402
-from service import wire  # noqa: E402
-from service.sources.simulator import FlightPlan, SimulatedFlight, parse_sensors  # noqa: E402
+from predictor.model import load_model
+from predictor.schedule import schedule_from_dict
+from predictor.sensors import SensorConfig
+from service import wire
+from service.sources.simulator import FlightPlan, SimulatedFlight, parse_sensors
 
 FS = 512.0
 BLOCK = 64
