@@ -23,8 +23,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from service.identify.ssi import SSICov, identify  # noqa: E402
-from tests.identify.synthetic import simulate_modal  # noqa: E402
+from service.identify.ssi import SSICov, identify
+from tests.identify.synthetic import simulate_modal
 
 
 def cpu() -> str:

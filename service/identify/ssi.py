@@ -266,8 +266,9 @@ class SSICov:
             tau = max(1 / (2 * np.pi * max(m.damping_ratio, BANDWIDTH_FLOOR) * m.frequency_hz)
                       for m in modes)
             target = BLOCK_CORRELATION_TIMES * tau * self.rate_out_hz_
-            while (groups.n_groups >= 2 * MIN_UNCERTAINTY_GROUPS
-                   and np.median(groups.n) < target):
+            # also at most n_blocks groups, so the cost per estimate stays flat
+            while groups.n_groups >= 2 * MIN_UNCERTAINTY_GROUPS and (
+                    np.median(groups.n) < target or groups.n_groups > self.n_blocks):
                 groups = groups.merged_pairs()  # same total: the estimate does not change
         n_g = groups.n_groups
         if self.uncertainty == "jackknife" and n_g >= 2 and modes:
