@@ -8,6 +8,7 @@ congestion control) and/or straight into an MCAP file. See ``docs/source.md``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import sys
@@ -284,6 +285,8 @@ def main(config: SourceConfig, stop: threading.Event | None = None,
 
 
 def _main(config: SourceConfig, stop: threading.Event, out: TextIO) -> SourceResult:
+    import numpy as np
+
     from service import wire
     from service.sources.simulator import SimulatedFlight
 
@@ -292,9 +295,15 @@ def _main(config: SourceConfig, stop: threading.Event, out: TextIO) -> SourceRes
 
     plan = config.plan
     truth = plan.truth_document()
-    for line in _unstable_points(truth):
+    unstable = _unstable_points(truth)
+    first = plan.schedule.point_names()[0]
+    if (plan.stationary_start and plan.schedule.turbulence is not None and unstable
+            and unstable[0].startswith(f"{first} (")):
+        raise ConfigError(f"the first test point {unstable[0]} is unstable: there is no "
+                          "stationary turbulence response to start from; use --start-at-rest")
+    for line in unstable:
         say(f"warning: test point {line}: the simulated aircraft is unstable there, its "
-            "response grows until the run stops")
+            "response to any disturbance grows exponentially")
     if config.truth_path is not None:
         try:
             Path(config.truth_path).write_text(json.dumps(truth, indent=1) + "\n")
@@ -310,6 +319,7 @@ def _main(config: SourceConfig, stop: threading.Event, out: TextIO) -> SourceRes
     t_start = time.monotonic()
     flight: SimulatedFlight | None = None
     t0 = last_due = 0
+    stack = contextlib.ExitStack()
     try:
         targets = []
         if config.zenoh is not None:
@@ -327,6 +337,8 @@ def _main(config: SourceConfig, stop: threading.Event, out: TextIO) -> SourceRes
             + "; ".join(targets))
         # the sample clock: first sample at t0 (wall time at start unless given), and the
         # monotonic instant it corresponds to; value k is due at start + due_k / speedup
+        # an unstable point overflows float32 in the sensor chain: reported once, below
+        stack.enter_context(np.errstate(over="ignore", invalid="ignore"))
         flight = SimulatedFlight(plan, run_id, 0)
         flight.prime()  # start-up work before the clock starts: the first block is not late
         start_mono = time.monotonic_ns()
@@ -369,6 +381,7 @@ def _main(config: SourceConfig, stop: threading.Event, out: TextIO) -> SourceRes
                 if outputs.pubs:
                     time.sleep(LINGER_S)
         finally:
+            stack.close()
             outputs.close()
     wall = time.monotonic() - t_start
     sim_s = (flight.samples if flight is not None else 0) / plan.sensors.fs_hz

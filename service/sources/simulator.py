@@ -56,7 +56,7 @@ from predictor.simulate import (
     truth_to_dict,
 )
 from service import wire
-from service.errors import ConfigError
+from service.errors import ComputationError, ConfigError
 from service.sources.sequence import SequenceTracker
 from service.sources.zenoh_source import Received
 
@@ -294,7 +294,15 @@ class SimulatedFlight:
             fs = self.flight_state(self._time_ns(b.start_index + i), float(b.airspeed[i]),
                                    float(b.density[i]), int(b.test_point[i]), bool(b.steady[i]))
             yield Outgoing("flight", fs, due, point0, steady0)
-        samples = (b.samples.astype(np.float64) * self.factors).astype(np.float32)
+        with np.errstate(over="ignore", invalid="ignore"):
+            samples = (b.samples.astype(np.float64) * self.factors).astype(np.float32)
+        if not np.isfinite(samples).all():
+            row = int(np.flatnonzero(~np.isfinite(samples).all(axis=1))[0])
+            raise ComputationError(
+                f"the simulated response overflowed at t = {(b.start_index + row) / self.fs_hz:.3f} "
+                f"s (test point {self.names[int(b.test_point[row])]}, airspeed "
+                f"{float(b.airspeed[row]):g}): the aircraft is unstable there"
+            )
         block = wire.AccelBlock(self.run_id, self.counts["accel"], self._time_ns(b.start_index),
                                 self.fs_hz, b.channels, self.units, samples)
         self.counts["accel"] += 1

@@ -317,6 +317,27 @@ def test_unstable_test_point_is_announced(tmp_path):
     assert "warning: test point BEYOND (1500): damping ratio -" in r.stdout
 
 
+def test_unstable_point_in_turbulence_overflows_with_one_clear_error(tmp_path):
+    spec = {"turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
+            "points": [{"airspeed": 1500.0, "dwell_s": 200.0, "name": "BEYOND"}]}
+    sch = tmp_path / "beyond.json"
+    sch.write_text(json.dumps(spec))
+    out = tmp_path / "u.mcap"
+    r = run_simulate(tmp_path, sch, "--mcap", str(out), "--as-fast-as-possible")
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "use --start-at-rest" in r.stderr, r.stderr
+    assert not out.exists()
+    r = run_simulate(tmp_path, sch, "--mcap", str(out), "--as-fast-as-possible",
+                     "--start-at-rest")
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1, r.stderr  # no numpy overflow warnings either
+    assert "overflowed at t = " in r.stderr and "test point BEYOND" in r.stderr
+    values = session_values(out)  # finished despite the error
+    stream, last, _ = values[-1]
+    assert stream == "status" and last.payload()["complete"] is False
+    assert "ComputationError" in last.payload()["reason"]
+
+
 BAD_CASES = [
     # (arguments after the model, text expected in the one-line error)
     (["--schedule", "{missing}"], "cannot read schedule file"),
