@@ -536,9 +536,9 @@ class Pipeline:
     def _drain(self, force: bool = False) -> None:
         self._catch_up()
         todo: list[tuple[int, int, object]] = []
-        for item in self._ending:
-            if force or item[1].ready(self._accel_end):
-                todo.append((item[0].end_ns, 0, item))
+        for tp in self._ending:
+            if force or tp[1].ready(self._accel_end):
+                todo.append((tp[0].end_ns, 0, tp))
         for w in self._windows:
             if force or self._window_ready(w):
                 todo.append((w.end_ns, 1, w))
@@ -659,10 +659,10 @@ class Pipeline:
             self.counts["alarms_raised"] += 1
             self._emit(AlarmEvent(msg, "raised", window))
         for a in up.cleared:
-            msg = self._reported.pop((window, a.key), None)
-            if msg is not None:
+            gone = self._reported.pop((window, a.key), None)
+            if gone is not None:
                 self.counts["alarms_cleared"] += 1
-                self._emit(AlarmEvent(msg, "cleared", window))
+                self._emit(AlarmEvent(gone, "cleared", window))
 
     def _alarm_msg(self, a: Alarm, window: wire.WindowKind, label: str) -> wire.AlarmMsg:
         evidence = dict(a.evidence)
@@ -741,7 +741,7 @@ def run_pipeline(source: Iterable[Received], pipeline: Pipeline, *,
     virtual = isinstance(clock, VirtualClock)
     for r in source:
         if virtual:
-            clock.advance_to(r.log_time_ns)  # type: ignore[union-attr]
+            clock.advance_to(r.log_time_ns)  # type: ignore[attr-defined]
         pipeline.process(r)
         if pipeline.end_of_stream or (stop is not None and stop()):
             break
