@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -63,6 +64,7 @@ SAMPLE_RATE_HZ = 512.0
 READY_TIMEOUT_S = 90.0  # monitor start-up (imports rerun, opens zenoh) on a loaded machine
 EXIT_TIMEOUT_S = 120.0  # monitor: last identification and file finishing after end-of-stream
 GRACE_S = 10.0  # SIGTERM -> SIGKILL
+MONITOR_READY = r"flutterwatch monitor \w+: listening on "  # its subscribers are declared
 
 
 class DemoError(FlutterWatchError, RuntimeError):
@@ -239,14 +241,15 @@ class Child:
             with self._cond:
                 self._cond.notify_all()
 
-    def wait_line(self, prefix: str, timeout_s: float, stop: threading.Event) -> bool:
-        """Wait until a line starts with ``prefix`` (True), or the child exits, ``stop`` is set
-        or ``timeout_s`` passes (False)."""
+    def wait_line(self, pattern: str, timeout_s: float, stop: threading.Event) -> bool:
+        """Wait until a line matches the regular expression ``pattern`` from its start (True),
+        or the child exits, ``stop`` is set or ``timeout_s`` passes (False)."""
+        rx = re.compile(pattern)
         deadline = time.monotonic() + timeout_s
         seen = 0
         with self._cond:
             while True:
-                if any(x.startswith(prefix) for x in self.lines[seen:]):
+                if any(rx.match(x) for x in self.lines[seen:]):
                     return True
                 seen = len(self.lines)
                 left = deadline - time.monotonic()
@@ -443,8 +446,8 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
                 "--mcap", str(paths["mcap"]), "--rrd", str(paths["rrd"]),
                 "--report", str(paths["report"])], paths["monitor_log"], say, _keep_monitor, env)
             children.append(monitor)
-            say(f"flutterwatch demo: monitor started (pid {monitor.pid}), listening on {endpoint}")
-            if monitor.wait_line("flutterwatch monitor", READY_TIMEOUT_S, stop):
+            say(f"flutterwatch demo: monitor started (pid {monitor.pid}) to listen on {endpoint}")
+            if monitor.wait_line(MONITOR_READY, READY_TIMEOUT_S, stop):
                 break
             if stop.is_set():
                 return _interrupted(children, paths, flutter, t_start, say)
