@@ -163,3 +163,29 @@ def test_argument_errors_are_one_line(live, tmp_path, capsys):
         assert cli.main(["replay", str(live.mcap), "--quiet", *argv]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0], (argv, err)
+
+
+def test_pacer_releases_values_at_speed_times_the_log_rate():
+    from replay.stream import Pacer
+    from service.sources.sequence import SeqCheck  # noqa: F401 - only for the Received type
+    from service.sources.zenoh_source import Received
+
+    class Fake:  # a monotonic clock that only moves when slept on
+        t = 100.0
+
+        def now(self):
+            return self.t
+
+        def sleep(self, s):
+            assert s > 0
+            self.t += s
+
+    clock = Fake()
+    rs = [Received("flight", "k", None, 5 * 10**9 + k * 250_000_000, b"", None)  # type: ignore[arg-type]
+          for k in range(9)]  # 2 s of log time
+    released = []
+    for r in Pacer(rs, 4.0, now=clock.now, sleep=clock.sleep):
+        released.append(clock.t)
+    # at 4x, value k is due (k * 0.25 s) / 4 after the first: exactly, the clock is exact
+    assert released == pytest.approx([100.0 + k * 0.0625 for k in range(9)], abs=1e-12)
+    assert list(Pacer(rs, None)) == rs  # as fast as possible: no clock at all
