@@ -52,8 +52,8 @@ def test_real_time_sample_clock_drifts_less_than_one_frame_in_60_s(tmp_path):
     print(f"lag min {lag.min() / 1e6:.2f} ms, median {np.median(lag) / 1e6:.2f} ms, max "
           f"{lag.max() / 1e6:.2f} ms; drift {drift / 1e6:.3f} ms")
     # less than one frame between the first and the last 10 s (medians: a scheduling hiccup
-    # of the shared machine delays single frames, it is not drift); measured 0.03 ms,
-    # lag 125.8-126.1 ms (min-median), single frames up to 209 ms late
+    # of the shared machine delays single frames, it is not drift); measured 0.03-0.13 ms,
+    # lag 125.6-126.3 ms (min-median), single frames up to 0.21-0.28 s late (machine load)
     assert abs(drift) < FRAME_NS, f"drift {drift / 1e6:.1f} ms"
     # never published before its last sample exists: lag >= one frame, less 40 ms for the
     # wall clock (receive stamps) slewing against the monotonic clock (pacing) by up to
