@@ -260,11 +260,14 @@ def covariance_factor(q: NDArray[np.float64]) -> NDArray[np.float64]:
     """A factor ``s`` with ``s s^T = q`` of a symmetric positive semi-definite ``q``.
 
     Uses the symmetric eigendecomposition (``q`` is often numerically rank deficient, which a
-    Cholesky factorisation rejects); eigenvalues below ``-1e-9 max|eig|`` raise ComputationError.
+    Cholesky factorisation rejects); eigenvalues below ``-1e-6 max|eig|`` raise ComputationError.
+    The bound allows for the rounding of a Lyapunov or Van Loan solution of a stiff system
+    (relative errors ~ cond * eps: -1e-8 seen on a 122-state aeroelastic model) while still
+    catching a covariance that is really indefinite.
     """
     lam, v = np.linalg.eigh(0.5 * (q + q.T))
     top = float(np.max(np.abs(lam))) if lam.size else 0.0
-    if lam.size and lam.min() < -1e-9 * max(top, np.finfo(float).tiny):
+    if lam.size and lam.min() < -1e-6 * max(top, np.finfo(float).tiny):
         raise ComputationError(
             f"covariance is not positive semi-definite: smallest eigenvalue {lam.min():.3e} "
             f"against largest {top:.3e}"
