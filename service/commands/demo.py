@@ -33,7 +33,9 @@ def run(args: argparse.Namespace) -> int:
     old: dict[int, Any] = {}
 
     def on_signal(signum: int, frame: object) -> None:
-        stop.set()  # main() stops the children in order and returns
+        stop.set()  # main() stops the children in order (SIGTERM, then SIGKILL) and returns
+        for s, h in old.items():  # a second Ctrl-C interrupts at once (the children still get
+            signal.signal(s, h)  # SIGTERM from the kernel when the demo exits: PDEATHSIG)
 
     if threading.current_thread() is threading.main_thread():
         old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}

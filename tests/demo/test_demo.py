@@ -194,7 +194,8 @@ def test_readme_demo_session_reads_back(readme_demo):
     assert counts["accel"] == N_BLOCKS  # every block of the flight, exactly once
     assert counts["flight"] >= N_BLOCKS  # one per block, more at test-point changes
     assert samples == N_BLOCKS * BLOCK
-    assert counts["estimates"] >= 7 and counts["alarms"] >= 1, counts
+    assert counts["estimate"] >= 7 and counts["alarm"] >= 1, counts  # the monitor's outputs
+    assert counts["status"] >= 1  # the source's end-of-stream
 
 
 @pytest.mark.slow
