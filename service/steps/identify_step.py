@@ -51,6 +51,9 @@ class IdentifyConfig:
         (20 cycles of the band's lowest frequency)
     window_blocks : a sliding window is cut into this many sub-blocks for its uncertainty
     spectrum_segment_s : Welch segment length of the window spectrum [s]
+    max_references : at most this many reference channels (evenly spread over the live ones;
+        None: all). The cost of reference-based SSI grows with channels x references; a few
+        well-spread references see every mode [1 in service/identify/ssi.py]
     """
 
     band: tuple[float, float] | None = None
@@ -59,6 +62,7 @@ class IdentifyConfig:
     block_duration_s: float | None = None
     window_blocks: int = 6
     spectrum_segment_s: float = 4.0
+    max_references: int | None = 8
 
     def __post_init__(self) -> None:
         if self.band is not None:
@@ -73,6 +77,11 @@ class IdentifyConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 2:
                 raise ConfigError(f"identify.{name} must be an integer >= 2, got {v!r}")
+        if self.max_references is not None and (isinstance(self.max_references, bool) or not
+                                                isinstance(self.max_references, int)
+                                                or self.max_references < 1):
+            raise ConfigError(f"identify.max_references must be None or an integer >= 1, got "
+                              f"{self.max_references!r}")
         for name in ("block_duration_s", "spectrum_segment_s"):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -211,6 +220,14 @@ class SampleBuffer:
         return np.concatenate(times), np.concatenate(parts), gap
 
 
+def references(n_channels: int, max_references: int | None) -> tuple[int, ...] | None:
+    """Evenly spread reference indices, or None (all) when there are few enough channels."""
+    if max_references is None or n_channels <= max_references:
+        return None
+    return tuple(sorted({round(k * (n_channels - 1) / (max_references - 1))
+                         for k in range(max_references)})) if max_references > 1 else (0,)
+
+
 def _live_columns(samples: NDArray[np.float32], channels: Sequence[str]
                   ) -> tuple[NDArray[np.int64], tuple[str, ...]]:
     if len(samples) == 0:
@@ -235,6 +252,7 @@ def identify_window(times: NDArray[np.int64], samples: NDArray[np.float32], fs_h
     duration = len(times) / fs_hz
     try:
         est = SSICov(fs_hz, band=_band(config, loci, fs_hz), channels=used,
+                     references=references(len(used), config.max_references),
                      max_order=config.max_order, n_blocks=config.window_blocks,
                      block_duration_s=duration / config.window_blocks)
         ident = est.partial_fit(samples[:, live]).estimate()
@@ -343,6 +361,8 @@ class TestPointAccumulator:
             try:
                 self._est = SSICov(fs_hz, band=_band(self.config, self._loci, fs_hz),
                                    channels=self.channels, max_order=self.config.max_order,
+                                   references=references(len(self.channels),
+                                                         self.config.max_references),
                                    n_blocks=self.config.n_blocks,
                                    block_duration_s=self.config.block_duration_s)
             except FlutterWatchError as exc:
