@@ -33,9 +33,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from service import wire  # noqa: E402
-from service.pipeline import pipeline_config_from_dict, pipeline_config_to_dict  # noqa: E402
-from service.sinks.mcap_sink import McapSink  # noqa: E402
+from service import wire
+from service.pipeline import pipeline_config_from_dict, pipeline_config_to_dict
+from service.sinks.mcap_sink import McapSink
 
 MODES = ((4.0, 0.05, -0.0002), (7.0, 0.04, -0.0001), (11.0, 0.03, 0.0))  # f [Hz], zeta@100, d/dV
 SPEEDS = tuple(100.0 + 10.0 * k for k in range(8))
@@ -132,7 +132,8 @@ def main() -> None:
     ap.add_argument("--only", choices=("full", "test points", "ingest"), action="append")
     a = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from replay.run import ReplayConfig, main as replay
+    from replay.run import ReplayConfig
+    from replay.run import main as replay
 
     print(f"machine: {os.cpu_count()} CPUs ({cpu_model()}), Python {platform.python_version()}")
     with tempfile.TemporaryDirectory() as tmp:

@@ -70,7 +70,6 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: Any | None = 
     else:
         xlim = (0.0, 1.0)
     f_meas = [m["frequency_hz"] for _, m in pts]
-    z_meas = [100 * m["damping_ratio"] for _, m in pts]
     z_hi = [100 * (m["damping_ratio"] + 2 * (m["damping_ratio_std"] or 0)) for _, m in pts]
     z_lo = [100 * (m["damping_ratio"] - 2 * (m["damping_ratio_std"] or 0)) for _, m in pts]
 
@@ -82,8 +81,8 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: Any | None = 
             f = np.asarray(pm.frequency_rad_s, float) / (2 * np.pi)
             z = 100 * np.asarray(pm.damping_ratio, float)
             main = pm.mode in measured_modes or not measured_modes
-            kw = dict(color=_color(pm.mode), lw=2.0 if main else 0.8, alpha=1.0 if main else 0.35,
-                      zorder=2)
+            kw: dict[str, Any] = {"color": _color(pm.mode), "lw": 2.0 if main else 0.8,
+                                  "alpha": 1.0 if main else 0.35, "zorder": 2}
             ax_f.plot(v[inside], f[inside], label=f"mode {pm.mode} predicted" if main else None,
                       **kw)
             ax_z.plot(v[inside], z[inside], **kw)
@@ -115,8 +114,8 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: Any | None = 
             label = f"mode {mode} measured ±2σ" if mode is not None else "unmatched ±2σ"
         sf = 2 * (m["frequency_hz_std"] or 0.0)
         sz = 2 * 100 * (m["damping_ratio_std"] or 0.0)
-        kw = dict(fmt="o", ms=6, color=c, mec="black", mew=0.6, ecolor=c, elinewidth=1.4,
-                  capsize=4, zorder=4)
+        kw = {"fmt": "o", "ms": 6, "color": c, "mec": "black", "mew": 0.6, "ecolor": c,
+              "elinewidth": 1.4, "capsize": 4, "zorder": 4}
         ax_f.errorbar(v_tp, m["frequency_hz"], yerr=sf, label=label, **kw)
         ax_z.errorbar(v_tp, 100 * m["damping_ratio"], yerr=sz, **kw)
 
@@ -135,18 +134,18 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: Any | None = 
 
     # alarms, as markers along the bottom of the damping axis: test-point alarms large and
     # labelled with their kinds, sliding-window alarms small
-    alarms = report.get("alarms", [])
+    alarms: list[dict[str, Any]] = list(report.get("alarms", []))
     y0, y1 = ax_z.get_ylim()
     ya = y0 + 0.05 * (y1 - y0)
     for level, color in (("caution", "#e6a800"), ("warning", "#d62728")):
         for window, marker, ms in (("test_point", "^", 12), ("sliding", "v", 7)):
-            sel = [a for a in alarms if a["level"] == level and a.get("window") == window]
-            if not sel:
+            hits = [a for a in alarms if a["level"] == level and a.get("window") == window]
+            if not hits:
                 continue
             what = "test point" if window == "test_point" else "sliding window"
-            ax_z.plot([a["airspeed_eas_m_s"] for a in sel], [ya] * len(sel), marker, ms=ms,
+            ax_z.plot([a["airspeed_eas_m_s"] for a in hits], [ya] * len(hits), marker, ms=ms,
                       mfc=color, mec="black", mew=0.8, ls="none", zorder=5,
-                      label=f"{level} alarm, {what} ({len(sel)})")
+                      label=f"{level} alarm, {what} ({len(hits)})")
     by_speed: dict[float, list[str]] = {}
     for a in alarms:
         if a.get("window") == "test_point":

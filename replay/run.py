@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -51,6 +52,7 @@ from service.pipeline import (
 from service.sinks.adapters import ConsoleSink, RerunLogSink
 from service.sinks.report import ReportSink
 from service.sources.mcap_source import McapSource
+from service.sources.zenoh_source import Received
 from service.transport import ZenohConfig
 
 NS = 1_000_000_000
@@ -117,12 +119,12 @@ class ReplayConfig:
             raise ConfigError("give --test-point or --from/--to, not both")
         for name in ("start_s", "end_s"):
             v = getattr(self, name)
-            if v is not None and not (v == v and abs(v) != float("inf")):
+            if v is not None and not math.isfinite(v):
                 raise ConfigError(f"--{'from' if name == 'start_s' else 'to'} must be a finite "
                                   f"number of seconds, got {v!r}")
         if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
             raise ConfigError(f"--to ({self.end_s:g} s) must be after --from ({self.start_s:g} s)")
-        if self.speed is not None and not (self.speed > 0 and self.speed != float("inf")):
+        if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
             raise ConfigError(f"--speed must be a number > 0 (x real time), got {self.speed!r}")
 
 
@@ -185,8 +187,8 @@ class _Collect:
             self.estimates.append(event.estimate)
         elif isinstance(event, AlarmEvent) and event.action == "raised":
             self.alarms.append(event.alarm)
-        elif getattr(event, "stream", None) == "accel":
-            b = event.value  # type: ignore[union-attr]
+        elif isinstance(event, Received) and isinstance(event.value, wire.AccelBlock):
+            b = event.value
             self.samples += b.n_samples * b.n_channels
             self.first_ns = b.t0_ns if self.first_ns is None else min(self.first_ns, b.t0_ns)
             self.last_ns = b.end_ns if self.last_ns is None else max(self.last_ns, b.end_ns)

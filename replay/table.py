@@ -63,15 +63,15 @@ def format_table(report: dict[str, Any], *, origin_ns: int | None = None) -> str
                 _pm(m["damping_ratio"], m["damping_ratio_std"], ".2f", 100.0),
                 _opt(m["predicted_damping_ratio"], ".2f", 100.0),
                 _opt(m["mac"], ".2f"), tags if first else ""))
-    lines = [f"Test points ({len(tps)}): EAS = equivalent airspeed, t = end of the test point "
-             "(data time from the start of the replay); mode '?' = not matched to a prediction"]
+    lines = [(f"Test points ({len(tps)}): EAS = equivalent airspeed, t = end of the test point "
+              "(data time from the first block); mode '?' = not matched to a prediction")]
     lines += _grid(header, rows)
     lines.append("")
     lines.append(f"Alarms raised ({len(alarms)})" + ("" if alarms else ": none"))
     if alarms:
         aheader = ("level", "kind", "mode", "EAS [m/s]", "t [s]", "window", "test point",
                    "message")
-        arows = [(a["level"], a["kind"], "" if a["mode"] is None else str(a["mode"]),
+        arows: list[tuple[str, ...]] = [(a["level"], a["kind"], "" if a["mode"] is None else str(a["mode"]),
                   f"{a['airspeed_eas_m_s']:.1f}", f"{(a['time_ns'] - origin_ns) / NS:.1f}",
                   a.get("window", ""), a.get("test_point_id", ""), a["message"])
                  for a in alarms]

@@ -62,7 +62,7 @@ def messages(seed: int, run_id: str, t0_ns: int = 0
     rng = np.random.default_rng(seed)
     k = 0
     for dur, v0, v1, label in segments():
-        n = int(round(dur * FS)) // BLOCK * BLOCK
+        n = round(dur * FS) // BLOCK * BLOCK
         x = np.zeros((n, len(CHANNELS)))
         for (f, z), shape in zip(mode_truth(0.5 * (v0 + v1)), SHAPES):
             w = 2 * np.pi * f

@@ -94,7 +94,7 @@ def test_command_prints_the_table_and_writes_report_plot_and_rrd(live, tmp_path,
     for tp in rep["test_points"]:
         (row,) = [ln for ln in lines if ln.startswith(tp["id"] + " ")]
         assert f"{tp['airspeed_eas_m_s']:.1f}" in row
-        m = sorted(tp["modes"], key=lambda m: m["predicted_mode"] or 0)[0]
+        m = min(tp["modes"], key=lambda m: m["predicted_mode"] or 0)
         assert f"{m['frequency_hz']:.3f}±{m['frequency_hz_std']:.3f}" in row
         assert f"{100 * m['damping_ratio']:.2f}±{100 * m['damping_ratio_std']:.2f}" in row
     tp_alarms = [a for a in rep["alarms"] if a["window"] == "test_point"]
