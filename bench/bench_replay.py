@@ -4,7 +4,8 @@ The session is generated synthetically straight to MCAP with :class:`service.sin
 McapSink` (as the monitor would have recorded it: the configuration as metadata, the loci as an
 attachment): three modes (4, 7 and 11 Hz, damping falling with airspeed) driven by white noise,
 mixed into 16 channels with 5 % sensor noise; 100-sample blocks (0.1 s) and a flight state per
-block; eight 120 s test points from 100 to 170 m/s EAS with accelerations between them.
+block; eight 120 s test points from 100 to 170 m/s EAS with slow (~0.1 m/s^2) accelerations
+between them, which the segmenter's steadiness test also finds as ``autoN`` test points.
 
 Figures (samples/s = accelerometer samples x channels per second of wall clock; x real time =
 data time / wall time) for:
