@@ -133,7 +133,10 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                                      config.keys, clock.now_ns))
         want_spectrum = False
         if config.rrd_path is not None or config.viewer_url is not None:
-            from service.sinks.rerun_sink import RerunSink
+            try:
+                from service.sinks.rerun_sink import RerunSink
+            except ImportError as exc:
+                raise ConfigError(f"--rrd/--viewer: the rerun sink is unavailable ({exc})") from None
 
             rr_sink = RerunSink(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
                                 app_id="flutterwatch", recording_id=run_id)
