@@ -9,7 +9,9 @@
    configuration (``DIR/monitor-config.json``, :func:`monitor_config`);
 3. start ``flutterwatch monitor`` as a child process, listening on ``tcp/127.0.0.1:PORT`` (zenoh
    peer mode, no router, scouting off), writing ``DIR/session.mcap``, ``DIR/session.rrd`` and
-   ``DIR/report.json``; wait for its "listening" line;
+   ``DIR/report.json``; wait for its "listening" line. Its ingest queue *blocks* when full
+   (``--on-full block``): on a loaded machine the source then falls behind its pacing instead of
+   the monitor dropping samples, so the demo's result does not depend on the machine's load;
 4. start ``flutterwatch simulate`` as a second child process connecting to it, paced at
    ``speedup`` x real time; it ends with an end-of-stream status message, on which the monitor
    identifies what is pending, finishes its files and exits;
@@ -58,6 +60,7 @@ ACCELERATION_S = 10.0
 TURBULENCE = {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0}  # ft/s, ft: light
 EXCITER = {"kind": "sweep", "at": ["s5_h3"], "f0_hz": 1.0, "f1_hz": 15.0, "duration_s": 30.0,
            "amplitude": 50.0, "spacing": "log"}  # lbf at the tip's 3/4-chord point
+WINDOW_HOP_S = 30.0  # the monitor's sliding windows: 30 s long, every 30 s
 NOISE_PERCENT = 5.0
 SAMPLE_RATE_HZ = 512.0
 
@@ -150,7 +153,7 @@ def monitor_config(plan_eas_m_s: list[float]) -> dict[str, Any]:
     unidentifiable mode 1; the plan lets the trend alarm look 15 % beyond the *next* test point.
     """
     return {"identify": {"band": [2.5, 16.0]},
-            "segment": {"window_length_s": 30.0, "window_hop_s": 30.0},
+            "segment": {"window_length_s": 30.0, "window_hop_s": WINDOW_HOP_S},
             "alarms": {"flutter_margin": {"enabled": False}},
             "plan": {"airspeeds_eas_m_s": [round(v, 3) for v in plan_eas_m_s]}}
 
@@ -444,7 +447,8 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
                 "monitor", "--loci", str(paths["loci"]), "--aircraft", AIRCRAFT,
                 "--listen", endpoint, "--alarm-config", str(paths["config"]),
                 "--mcap", str(paths["mcap"]), "--rrd", str(paths["rrd"]),
-                "--report", str(paths["report"])], paths["monitor_log"], say, _keep_monitor, env)
+                "--report", str(paths["report"]), "--on-full", "block"],
+                paths["monitor_log"], say, _keep_monitor, env)
             children.append(monitor)
             say(f"flutterwatch demo: monitor started (pid {monitor.pid}) to listen on {endpoint}")
             if monitor.wait_line(MONITOR_READY, READY_TIMEOUT_S, stop):
@@ -467,6 +471,7 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
             "--rate", f"{SAMPLE_RATE_HZ:g}", "--noise", f"{NOISE_PERCENT:g}",
             "--seed", str(config.seed), "--speedup", f"{config.speedup:g}",
             "--connect", endpoint, "--aircraft", AIRCRAFT, "--wait", "30",
+            "--start-ns", str(_start_ns()),
             "--truth", str(paths["truth"])], paths["source_log"], say, _keep_source, env)
         children.append(source)
         say(f"flutterwatch demo: simulated flight test started (pid {source.pid})")
@@ -520,6 +525,17 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
     say(f"  view: rerun {paths['rrd']}")
     return DemoResult(complete, paths, None if flutter is None else flutter[1],
                       _first_trend(report), table, wall)
+
+
+def _start_ns() -> int:
+    """The flight's first sample time [ns]: now, rounded down to a whole sliding-window hop.
+
+    The monitor cuts its sliding windows at multiples of the hop in absolute data time; starting
+    the flight on such a multiple puts them at the same place in every run, so a run is
+    reproducible from its seed (same estimates and alarms), not only its test points.
+    """
+    hop_ns = int(WINDOW_HOP_S * 1e9)
+    return time.time_ns() // hop_ns * hop_ns
 
 
 def _first_trend(report: dict[str, Any]) -> float | None:
