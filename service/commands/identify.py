@@ -1,4 +1,4 @@
-"""``flutterwatch identify``: modal identification of a recorded file (CSV or .npy)."""
+"""``flutterwatch identify``: modal identification of a recorded file (CSV, .npy or MCAP)."""
 
 from __future__ import annotations
 
@@ -11,13 +11,14 @@ import numpy as np
 
 from service.errors import ConfigError, DataError
 
-help = "output-only modal identification (SSI-COV) of a CSV/.npy record, with uncertainty"
+help = "output-only modal identification (SSI-COV) of a CSV/.npy/MCAP record, with uncertainty"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("data", help="CSV (header row of channel names, one column per channel) or .npy"
-                                " (n_samples, n_channels)")
-    p.add_argument("--rate", type=float, required=True, help="sample rate [Hz]")
+    p.add_argument("data", help="CSV (header row of channel names, one column per channel), .npy"
+                                " (n_samples, n_channels) or an MCAP session (.mcap)")
+    p.add_argument("--rate", type=float, help="sample rate [Hz] (required for CSV/.npy; for MCAP "
+                                              "optional, and it must equal the recorded fs_hz)")
     p.add_argument("--channels", nargs="+", help="channels to use, by name (default all)")
     p.add_argument("--names", nargs="+", help=".npy only: names of the columns (default ch0 ..)")
     p.add_argument("--band", help="LO:HI band of interest [Hz] (default 0:0.4*rate)")
@@ -27,6 +28,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loci", help="loci JSON of `flutterwatch predict` to match modes against")
     p.add_argument("--speed", type=float, help="test-point speed in the loci's speed unit")
     p.add_argument("--out", required=True, help="output JSON file")
+    mc = p.add_argument_group("MCAP input (a gap, restart or change of rate/channels in the "
+                              "selection is an error)")
+    mc.add_argument("--from", dest="start_s", type=float, metavar="T",
+                    help="start of the record [s of data time from the first accel sample]")
+    mc.add_argument("--to", dest="end_s", type=float, metavar="T",
+                    help="end of the record [s of data time from the first accel sample]")
+    mc.add_argument("--test-point", metavar="ID",
+                    help="only the samples of test point ID (FlightState test_point_id)")
+    mc.add_argument("--topic", help="accel topic (default: the session's only one)")
 
 
 def _band(text: str | None) -> tuple[float, float] | None:
@@ -51,8 +61,6 @@ def read_record(path: str, names: list[str] | None = None) -> tuple[np.ndarray, 
     """Samples (n_samples, n_channels) and channel names from a .csv or .npy file."""
     p = Path(path)
     suffix = p.suffix.lower()
-    if suffix == ".mcap":
-        raise DataError("MCAP input not supported yet (use CSV or .npy)")
     if not p.is_file():
         raise DataError(f"{p}: no such file")
     if suffix == ".npy":
@@ -147,18 +155,49 @@ def main(data: np.ndarray, names: tuple[str, ...], rate_hz: float,
     }
 
 
+def _read(args: argparse.Namespace) -> tuple[np.ndarray, tuple[str, ...], float, dict | None]:
+    """Samples, channel names, sample rate and (MCAP) source description from the arguments."""
+    mcap_only = [f for f, v in (("--from", args.start_s), ("--to", args.end_s),
+                                ("--test-point", args.test_point), ("--topic", args.topic))
+                 if v is not None]
+    if Path(args.data).suffix.lower() != ".mcap":
+        if mcap_only:
+            raise ConfigError(f"{', '.join(mcap_only)}: only for MCAP input")
+        if args.rate is None:
+            raise ConfigError("--rate is required for CSV/.npy input (the sample rate [Hz])")
+        data, names = read_record(args.data, args.names)
+        return data, names, args.rate, None
+    from service.identify.mcap_input import read_mcap_record
+
+    if args.names:
+        raise ConfigError("--names: only for .npy input (an MCAP session names its channels)")
+    if not Path(args.data).is_file():
+        raise DataError(f"{args.data}: no such file")
+    rec = read_mcap_record(args.data, topic=args.topic, start_s=args.start_s, end_s=args.end_s,
+                           test_point=args.test_point)
+    if args.rate is not None and not math.isclose(args.rate, rec.fs_hz, rel_tol=1e-9):
+        raise ConfigError(f"--rate {args.rate:g} Hz differs from the recorded fs_hz "
+                          f"{rec.fs_hz:g} Hz (omit --rate for MCAP input)")
+    return rec.samples, rec.channels, rec.fs_hz, rec.info()
+
+
 def run(args: argparse.Namespace) -> int:
     if args.speed is not None and args.loci is None:
         raise ConfigError("--speed needs --loci")
-    data, names = read_record(args.data, args.names)
+    data, names, rate, source = _read(args)
     if args.channels:
         missing = [c for c in args.channels if c not in names]
         if missing:
             raise ConfigError(f"channel(s) {missing} not in the data; available: {list(names)}")
         data = data[:, [names.index(c) for c in args.channels]]
-        names = tuple(args.channels)
-    result = main(data, names, args.rate, _band(args.band), args.references, args.max_order,
+    source_names, names = names, tuple(args.channels) if args.channels else names
+    result = main(data, names, rate, _band(args.band), args.references, args.max_order,
                   args.block_rows, args.loci, args.speed)
+    if source is not None:
+        if args.channels:
+            source["channel_units"] = [source["channel_units"][list(source_names).index(c)]
+                                       for c in args.channels]
+        result["source"] = source
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(out.suffix + ".tmp")

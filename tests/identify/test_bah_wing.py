@@ -37,6 +37,7 @@ error within 3 reported sigma and the frequency within 1 %.
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -160,7 +161,7 @@ def test_flutter_mode_far_from_flutter(bah, loci, speed, seed):
 def test_flutter_mode_damping_falls_toward_zero(bah):
     # the truth behind the tests: mode 2's damping falls with speed (the approach to flutter)
     z = [_truth(bah, v)[1] for v in (600.0, 900.0, 1000.0, 1100.0, 1130.0, 1150.0)]
-    assert all(a > b > 0 for a, b in zip(z, z[1:]))
+    assert all(a > b > 0 for a, b in itertools.pairwise(z))
     assert z[-1] < 0.001
 
 

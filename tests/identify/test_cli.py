@@ -54,7 +54,7 @@ def test_npy_with_names_and_channel_subset(tmp_path, record):
 
 @pytest.mark.parametrize("case, message", [
     ("nan", "non-finite"), ("constant", "constant channel"), ("short", "too short"),
-    ("mcap", "MCAP input not supported yet"), ("header", "header"),
+    ("mcap", "not an MCAP file"), ("header", "header"),
 ])
 def test_bad_data_is_a_one_line_error(tmp_path, record, capsys, case, message):
     y = record[0][:, :2].copy()
