@@ -29,7 +29,7 @@ zeta <~ 0.4 % (2 pi zeta f T <~ 25): the approach to flutter, where it matters:
     1130           0.0019       11                     0.0006               4.3
     1150           0.0004        2                     0.0003               ~9
 
-At 600-1000 ft/s no estimator meets 0.25 pp reliably from 300 s (measured: 25-88 % of 16 seeds
+At 600-1000 ft/s no estimator meets 0.25 pp reliably from 300 s (measured: 50-88 % of 8-16 seeds
 did); the test there uses the record the scaling demands, T = zeta (3 / 0.0025)^2 / (2 pi f)
 (0.0025 = 2.5 sigma for c = 1.2), and checks at 300 s only what must hold at any length: the
 error within 3 reported sigma and the frequency within 1 %.
