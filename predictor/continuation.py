@@ -115,7 +115,7 @@ def refine_poles_batch(m: AeroelasticMatrices, shift: np.ndarray, x: np.ndarray,
 class Continued:
     speeds: np.ndarray
     poles: np.ndarray  # (n_modes, n_v)
-    vectors_first: np.ndarray  # (n_modes, n_q)
+    vectors: np.ndarray  # (n_modes, n_v, n_q)
     confidence: np.ndarray  # (n_modes, n_v): MAC between consecutive eigenvectors
     refined: np.ndarray
 
@@ -134,6 +134,7 @@ def continue_modes(matrices, speeds: np.ndarray, poles0: np.ndarray, vectors0: n
     v_prev: float | None = None
     v_cur = float(speeds[0])
     out_v, out_g, out_c, refined = [v_cur], [g.copy()], [np.ones(nm)], []
+    out_x = [x / np.linalg.norm(x, axis=1, keepdims=True)]
 
     def step_to(v: float, depth: int) -> None:
         nonlocal g, x, g_prev, v_prev, v_cur
@@ -164,9 +165,10 @@ def continue_modes(matrices, speeds: np.ndarray, poles0: np.ndarray, vectors0: n
         g, x, v_cur = new_g, new_x, v
         out_v.append(v)
         out_g.append(g.copy())
+        out_x.append(x.copy())
         out_c.append(conf)
 
     for v in speeds[1:]:
         step_to(float(v), 0)
-    return Continued(np.array(out_v), np.array(out_g).T, np.array(vectors0).T, np.array(out_c).T,
+    return Continued(np.array(out_v), np.array(out_g).T, np.array(out_x).transpose(1, 0, 2), np.array(out_c).T,
                      np.array(sorted(refined)))

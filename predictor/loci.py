@@ -55,6 +55,7 @@ class Loci:
     decay_coefficient: np.ndarray
     confidence: np.ndarray
     shapes: np.ndarray  # (n_modes, n_cp) complex control-point shapes at the lowest speed
+    shapes_by_speed: np.ndarray  # (n_modes, n_speeds, n_cp) complex control-point shapes
     labels: tuple[str, ...]
     flutter: tuple[Crossing, ...]
     divergence: tuple[Divergence, ...]
@@ -139,7 +140,8 @@ def compute_loci(
     flutter = _flutter(tr, mp.damping_ratio, solve_at)
     zero = _zero_frequency(tr, solve_at)
     div = _divergence(ae, rho, tr)
-    shapes = np.array([_shape_at_points(ae, q) for q in tr.vectors])
+    by_speed = np.array([[_shape_at_points(ae, q) for q in tr.vectors[j]] for j in range(tr.vectors.shape[0])])
+    by_speed = by_speed.reshape(tr.vectors.shape[0], tr.speeds.size, ae.form.phi.shape[0])
     return Loci(
         model_name=model.name,
         method="transient",
@@ -150,7 +152,8 @@ def compute_loci(
         damping_ratio=mp.damping_ratio,
         decay_coefficient=mp.decay_coefficient,
         confidence=tr.confidence,
-        shapes=shapes,
+        shapes=by_speed[:, 0],
+        shapes_by_speed=by_speed,
         labels=model.labels,
         flutter=flutter,
         divergence=div,
@@ -186,7 +189,7 @@ def _continued(ae: Aeroelastic, rho: float, speeds: np.ndarray, n_modes: int | N
         progress(speeds.size, speeds.size)
     # real roots are not computed along the way (only the modes are continued): divergence
     # comes from the static problem and is confirmed by real-shift solves (Eq. 75) below
-    return Tracked(c.speeds, c.poles, c.vectors_first, c.confidence,
+    return Tracked(c.speeds, c.poles, c.vectors, c.confidence,
                    tuple(np.zeros(0) for _ in c.speeds), c.refined)
 
 
@@ -199,7 +202,7 @@ def _flutter(tr: Tracked, zeta: np.ndarray, solve_at: Callable[[float], Eigensol
                 continue  # a real pole going unstable is divergence-like, not flutter
             v_lo, v_hi = tr.speeds[i], tr.speeds[i + 1]
             z_lo, z_hi = zeta[j, i], zeta[j, i + 1]
-            vec = tr.vectors[j]
+            vec = tr.vectors[j, i]
             # regula falsi on zeta(V) = 0, following the mode from its lower bracket
             v = v_lo - z_lo * (v_hi - v_lo) / (z_hi - z_lo)
             g = g_lo + (g_hi - g_lo) * (v - v_lo) / (v_hi - v_lo)
@@ -225,7 +228,7 @@ def _zero_frequency(tr: Tracked, solve_at: Callable[[float], Eigensolution]) -> 
         start: float | None = None
         for i in edges:
             lo, hi = tr.speeds[i], tr.speeds[i + 1]
-            g_ref, vec = tr.poles[j, i], tr.vectors[j]
+            g_ref, vec = tr.poles[j, i], tr.vectors[j, i]
             becomes_real = bool(real[i + 1])
 
             def is_real_at(v: float, g_ref=g_ref, vec=vec, want=becomes_real) -> bool:

@@ -9,7 +9,9 @@ decay coefficient of a real pole, are written as null)::
      "control_points": ["s1_h1", ...], "vibration_frequencies_rad_s": [...],
      "modes": [{"mode": 1, "frequency_rad_s": [...], "damping_ratio": [...],
                 "decay_coefficient": [...], "pole_real": [...], "pole_imag": [...],
-                "confidence": [...], "shape": [...], "shape_imag": [...]}],
+                "confidence": [...], "shape": [...], "shape_imag": [...],
+                "shapes_real": [[...], ...], "shapes_imag": [[...], ...]}],
+     "shape_speeds": [...],
      "flutter": [{"mode": 2, "speed": ..., "frequency_rad_s": ...}],
      "divergence": [{"speed": ..., "dynamic_pressure": ..., "root_crossing_confirmed": true}],
      "zero_frequency": [{"mode": 1, "start_speed": ..., "end_speed": ...}],
@@ -31,6 +33,7 @@ from predictor.units import Units
 
 FORMAT = "flutterwatch-loci"
 VERSION = 1
+MAX_SHAPE_SPEEDS = 200  # shapes are stored at up to this many speeds (a subset of ``speeds``)
 
 
 def _list(a: Any) -> list:
@@ -39,6 +42,8 @@ def _list(a: Any) -> list:
 
 def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
     """JSON-able dict of a :class:`predictor.loci.Loci` (or p-k loci with the same fields)."""
+    n_v = loci.speeds.size
+    pick = np.unique(np.linspace(0, n_v - 1, min(n_v, MAX_SHAPE_SPEEDS)).round().astype(int))
     modes = []
     for j in range(loci.poles.shape[0]):
         shape = loci.shapes[j]
@@ -52,6 +57,8 @@ def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
             "confidence": _list(loci.confidence[j]),
             "shape": _list(shape.real),
             "shape_imag": _list(shape.imag),
+            "shapes_real": [_list(s.real) for s in loci.shapes_by_speed[j, pick]],
+            "shapes_imag": [_list(s.imag) for s in loci.shapes_by_speed[j, pick]],
         })
     out = {
         "format": FORMAT,
@@ -62,6 +69,7 @@ def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
         "density": loci.density,
         "method": loci.method,
         "speeds": _list(loci.speeds),
+        "shape_speeds": _list(loci.speeds[pick]),
         "control_points": list(loci.labels),
         "vibration_frequencies_rad_s": _list(loci.vibration_frequencies_rad_s),
         "modes": modes,
@@ -95,7 +103,24 @@ class PredictedMode:
     mode: int
     frequency_rad_s: np.ndarray
     damping_ratio: np.ndarray
-    shape: np.ndarray  # complex, at control_points
+    shape: np.ndarray  # complex, at control_points, lowest speed
+    shapes: np.ndarray | None = None  # (n_shape_speeds, n_cp) complex, at LociFile.shape_speeds
+
+    def shape_at(self, speed: float, shape_speeds: np.ndarray | None) -> np.ndarray:
+        """Complex shape at ``speed``: linear between the two nearest stored speeds after
+        aligning their phase; largest entry real and 1. The lowest-speed shape without a table."""
+        if self.shapes is None or shape_speeds is None or shape_speeds.size == 0:
+            return self.shape
+        i = int(np.clip(np.searchsorted(shape_speeds, speed), 1, max(shape_speeds.size - 1, 1)))
+        if shape_speeds.size == 1:
+            return self.shapes[0]
+        a, b = self.shapes[i - 1], self.shapes[i]
+        t = float(np.clip((speed - shape_speeds[i - 1]) / (shape_speeds[i] - shape_speeds[i - 1]), 0.0, 1.0))
+        ab = np.vdot(a, b)
+        b = b * (np.conj(ab) / abs(ab)) if abs(ab) > 0 else b
+        h = (1 - t) * a + t * b
+        k = int(np.argmax(np.abs(h)))
+        return h * np.conj(h[k]) / abs(h[k]) ** 2 if abs(h[k]) > 0 else h
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,9 +137,11 @@ class LociFile:
     flutter: tuple[dict, ...]
     divergence: tuple[dict, ...]
     raw: dict
+    shape_speeds: np.ndarray | None = None
 
     def at_speed(self, speed: float) -> list[tuple[int, float, float, np.ndarray]]:
-        """(mode, frequency [rad/s], damping ratio, shape) at ``speed`` (model units), linear in speed.
+        """(mode, frequency [rad/s], damping ratio, shape) at ``speed`` (model units), linear in speed
+        (the shape too, between the stored shape speeds: aeroelastic shapes change with speed).
 
         Outside the computed range a ModelError is raised (no extrapolation of predictions).
         """
@@ -124,7 +151,7 @@ class LociFile:
             )
         return [
             (m.mode, float(np.interp(speed, self.speeds, m.frequency_rad_s)),
-             float(np.interp(speed, self.speeds, m.damping_ratio)), m.shape)
+             float(np.interp(speed, self.speeds, m.damping_ratio)), m.shape_at(speed, self.shape_speeds))
             for m in self.modes
         ]
 
@@ -159,13 +186,22 @@ def read_loci(path: str | Path) -> LociFile:
     if speeds.size < 2 or np.any(np.diff(speeds) <= 0):
         raise ModelError(f"{p}: speeds must be strictly ascending, at least two")
     cps = tuple(str(c) for c in raw["control_points"])
+    shape_speeds = _arr(raw["shape_speeds"], "shape_speeds") if "shape_speeds" in raw else None
     modes = []
     for i, m in enumerate(raw["modes"]):
         where = f"modes[{i}]"
         shape = _arr(m["shape"], f"{where}.shape", len(cps)) + 1j * _arr(
             m.get("shape_imag", [0.0] * len(cps)), f"{where}.shape_imag", len(cps))
+        table = None
+        if "shapes_real" in m and shape_speeds is not None:
+            try:
+                table = np.array(m["shapes_real"], float) + 1j * np.array(m["shapes_imag"], float)
+            except (TypeError, ValueError, KeyError):
+                raise ModelError(f"loci file: {where}.shapes_real/shapes_imag must be numeric tables") from None
+            if table.shape != (shape_speeds.size, len(cps)):
+                raise ModelError(f"loci file: {where}.shapes_real must be {shape_speeds.size} x {len(cps)}")
         modes.append(PredictedMode(int(m["mode"]), _arr(m["frequency_rad_s"], f"{where}.frequency_rad_s", speeds.size),
-                                   _arr(m["damping_ratio"], f"{where}.damping_ratio", speeds.size), shape))
+                                   _arr(m["damping_ratio"], f"{where}.damping_ratio", speeds.size), shape, table))
     return LociFile(str(raw.get("model", "")), str(raw["method"]), float(raw["density"]),
                     float(raw["speed_m_s"]), speeds, cps, tuple(modes), tuple(raw.get("flutter", [])),
-                    tuple(raw.get("divergence", [])), raw)
+                    tuple(raw.get("divergence", [])), raw, shape_speeds)

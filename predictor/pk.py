@@ -113,16 +113,16 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     all_v = np.concatenate([runup, speeds])
     poles = np.zeros((nm, all_v.size), complex)
     vecs: list[np.ndarray | None] = [None] * nm
-    shapes = np.zeros((nm, f.phi.shape[0]), complex)
+    by_speed = np.zeros((nm, all_v.size, f.phi.shape[0]), complex)
     for i, v in enumerate(all_v):
         for j in range(nm):
             ref = poles[j, i - 1] if i > 0 else 1j * w_modes[j]
             poles[j, i], vecs[j] = _pk_root(ae, v, rho, ref, vecs[j], tol, max_iter, j + 1)
-            if i == runup.size:
-                h = f.phi @ vecs[j]
-                m = int(np.argmax(np.abs(h)))
-                shapes[j] = h * np.conj(h[m]) / abs(h[m]) ** 2
+            h = f.phi @ vecs[j]
+            m = int(np.argmax(np.abs(h)))
+            by_speed[j, i] = h * np.conj(h[m]) / abs(h[m]) ** 2
     poles = poles[:, runup.size :]
+    by_speed = by_speed[:, runup.size :]
     mp = modal_parameters(poles)
     flutter = []
     for j in range(nm):
@@ -142,10 +142,10 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     from predictor.loci import _divergence  # the same static divergence as the transient method
     from predictor.tracking import Tracked
 
-    tr = Tracked(speeds, poles, np.zeros((nm, f.n_q)), np.ones((nm, speeds.size)),
+    tr = Tracked(speeds, poles, np.zeros((nm, speeds.size, f.n_q), complex), np.ones((nm, speeds.size)),
                  tuple(np.zeros(0) for _ in speeds), np.zeros(0))
     return Loci(model.name, "pk", rho, speeds, poles, mp.frequency_rad_s, mp.damping_ratio,
-                mp.decay_coefficient, np.ones((nm, speeds.size)), shapes, model.labels,
+                mp.decay_coefficient, np.ones((nm, speeds.size)), by_speed[:, 0], by_speed, model.labels,
                 tuple(sorted(flutter, key=lambda c: c.speed)), _divergence(ae, rho, tr), (), tr.real_roots,
                 wv, np.zeros(0))
 

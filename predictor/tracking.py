@@ -39,7 +39,7 @@ class Tracked:
     """Tracked modes over the speeds (requested grid plus refinement points, ascending).
 
     poles (n_modes, n_v) complex, upper half plane (real for a zero-frequency mode);
-    vectors (n_modes, n_q) complex: eigenvector displacement partition at the lowest speed;
+    vectors (n_modes, n_v, n_q) complex: eigenvector displacement partitions (unit norm);
     confidence (n_modes, n_v): 1 - cost/second-best cost of each step (1 at the first speed);
     real_roots: per speed, the real poles not assigned to a mode (aerodynamic lag roots and the
     divergence root); refined: speeds inserted by refinement.
@@ -163,6 +163,7 @@ def track(
     state = _State(np.full(nm, first.speed), g0[osc], None, None, v0[:, osc])
     speeds = [first.speed]
     poles = [g0[osc]]
+    vecs = [v0[:, osc].T]
     confs = [np.ones(nm)]
     assigned0 = np.zeros(g0.size, bool)
     assigned0[osc] = True
@@ -178,6 +179,7 @@ def track(
             state.gamma, state.vec = g, vec
             speeds.append(v)
             poles.append(g)
+            vecs.append(vec.T)
             confs.append(conf)
             reals.append(real_left)
             return
@@ -191,7 +193,7 @@ def track(
     return Tracked(
         speeds=np.array(speeds),
         poles=np.array(poles).T if nm else np.zeros((0, len(speeds)), complex),
-        vectors=v0[:, osc].T,
+        vectors=np.array(vecs).transpose(1, 0, 2) if nm else np.zeros((0, len(speeds), v0.shape[0]), complex),
         confidence=np.array(confs).T if nm else np.zeros((0, len(speeds))),
         real_roots=tuple(reals),
         refined=np.array(sorted(refined)),

@@ -78,3 +78,21 @@ def test_transient_and_k_method_agree_on_second_mode_flutter(bah, loci):
     i = np.flatnonzero((g[:-1] < 0) & (g[1:] >= 0) | (g[:-1] >= 0) & (g[1:] < 0))
     v_k = v[i[np.argmin(np.abs(v[i] - loci.flutter[0].speed))]]
     assert loci.flutter[0].speed == pytest.approx(v_k, rel=1.5e-2)
+
+
+def test_loci_file_carries_speed_dependent_shapes(bah, loci, tmp_path):
+    # Mode 2's shape changes with speed (bending-torsion coupling toward flutter): the loci file
+    # must give the shape at the speed asked, not only at the lowest speed, for MAC matching.
+    from predictor.locifile import read_loci, write_loci
+    from predictor.tracking import mac
+
+    write_loci(tmp_path / "l.json", loci, bah.units)
+    lf = read_loci(tmp_path / "l.json")
+    j = 1  # mode 2
+    i = int(np.searchsorted(loci.speeds, 1100.0))
+    exact = loci.shapes_by_speed[j, i]
+    got = lf.at_speed(float(loci.speeds[i]))[j][3]
+    # interpolated between stored speeds (at most 200 of the grid): MAC > 0.999
+    assert mac(exact[:, None] / np.linalg.norm(exact), got[:, None] / np.linalg.norm(got))[0, 0] > 0.999
+    low = lf.modes[j].shape
+    assert mac(low[:, None] / np.linalg.norm(low), got[:, None] / np.linalg.norm(got))[0, 0] < 0.9
