@@ -60,7 +60,7 @@ services:
   monitor:
     <<: *service
     command: ["monitor", "--loci", "/data/loci.json", "--aircraft", "bah",
-              "--connect", "tcp/router:7447",
+              "--mode", "client", "--connect", "tcp/router:7447",
               "--mcap", "/data/session.mcap",
               "${FLUTTERWATCH_RERUN:---rrd=/data/session.rrd}"]
     depends_on:
@@ -90,7 +90,7 @@ services:
               "--sensors", "s1_h1,s1_h3,s2_h1,s2_h3,s3_h1,s3_h3,s4_h1,s4_h3,s5_h1,s5_h3",
               "--speedup", "4",
               "--aircraft", "bah",
-              "--connect", "tcp/router:7447"]
+              "--mode", "client", "--connect", "tcp/router:7447"]
     depends_on:
       router:
         condition: service_started
