@@ -76,7 +76,8 @@ class MonitorOptions:
         before it counts as silent [s]: a silence ends the open test point (at its last flight
         state, whenever it is noticed) and lets windows go without air data. Streams on
         different keys arrive with some jitter, multiplied by the speed-up of a replay or a
-        fast simulation, so this is generous; it delays only the *noticing*, never the result
+        fast simulation (at 50x, 0.2 s of wall-clock jitter is 10 s of data), so this is
+        generous; it delays only the *noticing*, never the result
     buffer_s : data kept for windows and late test-point starts [s]; default
         ``max(window_length_s, min_dwell_s) + flight_lag_s + 10``
     """
@@ -84,7 +85,7 @@ class MonitorOptions:
     sliding: bool = True
     window_alarm_level: WindowAlarmLevel = "warning"
     status_interval_s: float = 5.0
-    flight_lag_s: float = 10.0
+    flight_lag_s: float = 30.0
     buffer_s: float | None = None
 
     def __post_init__(self) -> None:
