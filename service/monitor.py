@@ -26,6 +26,8 @@ from service.sinks.report import ReportSink
 from service.transport import ZenohConfig, open_session
 
 StopReason = Literal["stopped", "duration", "end_of_stream"]
+EOS_QUIET_S = 1.0  # after an end-of-stream message: stop once no value came for this long [s]
+EOS_MAX_WAIT_S = 10.0  # ... or this long after the end-of-stream message at the latest [s]
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,14 +154,26 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                        f"({config.zenoh.mode}, listen={list(config.zenoh.listen)}, "
                        f"connect={list(config.zenoh.connect)})")
         deadline = None if config.duration_s is None else time.monotonic() + config.duration_s
+        eos_at: float | None = None
+        last_value = time.monotonic()
         while not stop.is_set():
             r = source.get(timeout=0.1)
+            now = time.monotonic()
             if r is not None:
                 pipeline.process(r)
-                if pipeline.end_of_stream and config.exit_on_end_of_stream:
-                    reason = "end_of_stream"
-                    break
-            if deadline is not None and time.monotonic() >= deadline:
+                last_value = now
+                if pipeline.end_of_stream and config.exit_on_end_of_stream and eos_at is None:
+                    eos_at = now
+            elif eos_at is not None and now - last_value >= EOS_QUIET_S:
+                reason = "end_of_stream"
+                break
+            # the end-of-stream status travels on another key than the accelerometer blocks and
+            # may overtake the last of them: keep taking values until the source has been quiet
+            # for EOS_QUIET_S (at most EOS_MAX_WAIT_S after the end-of-stream message)
+            if eos_at is not None and now - eos_at >= EOS_MAX_WAIT_S:
+                reason = "end_of_stream"
+                break
+            if deadline is not None and now >= deadline:
                 reason = "duration"
                 break
         source.close()

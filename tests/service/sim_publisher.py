@@ -100,6 +100,8 @@ def main() -> None:
     ap.add_argument("--malformed-at", type=int, default=-1)
     ap.add_argument("--malformed-count", type=int, default=0)
     ap.add_argument("--eos", action="store_true")
+    ap.add_argument("--eos-early", action="store_true",
+                    help="publish the end-of-stream message 0.3 s BEFORE the last accel block")
     ap.add_argument("--linger", action="store_true")
     a = ap.parse_args()
 
@@ -127,7 +129,13 @@ def main() -> None:
         counts = {"accel": 0, "flight": 0, "malformed": 0}
         next_report = 1e9
         first_t = None
-        for stream, v in msgs:
+        msgs = list(msgs)
+        last_accel = max(i for i, (st, _) in enumerate(msgs) if st == "accel")
+        for i_msg, (stream, v) in enumerate(msgs):
+            if a.eos_early and i_msg == last_accel:
+                pubs["status"].put(wire.StatusMsg(run_id, 0, time.time_ns(),
+                                                  json.dumps({"end_of_stream": True})))
+                time.sleep(0.3)
             t = v.t0_ns if stream == "accel" else v.time_ns
             first_t = t if first_t is None else first_t
             lag = (t - first_t) * 1e-9 / a.speedup - (time.monotonic() - start)

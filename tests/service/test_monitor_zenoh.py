@@ -129,3 +129,19 @@ def test_mcap_of_a_monitor_killed_with_sigkill_is_recovered_up_to_its_last_flush
     assert [b.seq for b in blocks] == list(range(len(blocks)))
     assert all(np.array_equal(a.samples, b.samples) for a, b in zip(blocks, expected))
     assert reader.attachments and reader.attachments[0].name == "loci.json"
+
+
+def test_end_of_stream_overtaking_the_last_block_loses_nothing(procs, tmp_path, bah_loci):
+    # The end-of-stream status travels on another key than the accel blocks and can arrive before
+    # the last of them: here it is sent 0.3 s BEFORE the last block; the monitor must still count
+    # every block the publisher sent (it waits for 1 s of quiet after end-of-stream).
+    port = free_port()
+    report = tmp_path / "report.json"
+    mon = start_monitor(procs, tmp_path, port, bah_loci, "--report", str(report), "--no-history",
+                        config=CONFIG)
+    pub = start_publisher(procs, tmp_path, port, "--synthetic", "2", "--seed", "5", "--eos-early")
+    pub.wait_line("done", timeout=30)
+    sent = [int(x) for x in pub.lines[-2].split()[1:3]]
+    assert mon.wait(60) == 0, mon.stderr()[-3000:]
+    src = json.loads(report.read_text())["ingest"]["source"]
+    assert src["received"]["accel"] == sent[0]
