@@ -18,7 +18,7 @@ from predictor.model import Model, Reference, Strip, Structure, Wagner, load_mod
 from predictor.pk import pk_loci
 from predictor.units import Units
 
-BAH = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "bah_wing.json"
+BAH = Path(__file__).resolve().parents[1] / "models" / "bah_wing.json"
 
 
 def synthetic(n_strips: int, n_modes: int, seed: int = 0) -> Model:

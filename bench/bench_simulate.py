@@ -31,7 +31,7 @@ from predictor.schedule import schedule_from_dict
 from predictor.sensors import SensorConfig
 from predictor.simulate import channels, model_system_factory, simulate_schedule
 
-BAH = Path("/work/shared/data/bah_wing.json")
+BAH = Path(__file__).resolve().parents[1] / "models" / "bah_wing.json"
 
 
 def synthetic_40_mode_model():

@@ -16,7 +16,7 @@ import numpy as np
 
 from service import wire
 
-BAH = Path(__file__).resolve().parents[3] / "shared" / "data" / "bah_wing.json"
+BAH = Path(__file__).resolve().parents[2] / "models" / "bah_wing.json"
 FT_M = 0.3048
 SLUG_FT3 = 515.3788184
 SPEED_OF_SOUND_M_S = 340.294  # ISA sea level, for a plausible Mach number

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -35,7 +36,7 @@ from predictor.turbulence import Turbulence
 from .standin import modal_standin, three_mode
 from .test_turbulence import _folded, _welch_check
 
-BAH = "/work/shared/data/bah_wing.json"
+BAH = str(Path(__file__).resolve().parents[2] / "models" / "bah_wing.json")
 
 
 @pytest.fixture(scope="module")
