@@ -102,7 +102,8 @@ def test_shift_invert_and_eqs_73_74(bah):
     for g, w, gs in zip(si.poles, mp.frequency_rad_s, mp.decay_coefficient):
         lam = 1.0 / (shift - g)  # Eq. (68)
         w73, gs74 = frequency_decay_from_lambda(lam, shift)
-        if g.imag > 0:
+        if g.imag > 1e-6 * abs(g):  # oscillatory: a real root's gamma_s is +-inf (its tiny
+            # ARPACK imaginary part makes it arbitrary), so Eq. (74) is compared on the others
             assert w73 == pytest.approx(w, rel=1e-12)
             assert gs74 == pytest.approx(gs, rel=1e-10)
 
