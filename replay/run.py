@@ -284,7 +284,8 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
 
         rr = RerunSink(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
                        app_id="flutterwatch", recording_id=run_id)
-        sinks.append(RerunLogSink(rr, loci, pcfg.steps.alarms.threshold.damping_ratio_min))
+        sinks.append(RerunLogSink(rr, loci, pcfg.steps.alarms.threshold.damping_ratio_min,
+                                  band_hz=pcfg.identify.band))
         want_spectrum = True
     zsession = None
     publish = None

@@ -143,7 +143,8 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
             rr_sink = RerunSink(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
                                 app_id="flutterwatch", recording_id=run_id)
             sinks.append(RerunLogSink(rr_sink, loci,
-                                      config.pipeline.steps.alarms.threshold.damping_ratio_min))
+                                      config.pipeline.steps.alarms.threshold.damping_ratio_min,
+                                      band_hz=config.pipeline.identify.band))
             want_spectrum = True
         sinks.append(ZenohSink(session, config.keys))
         sinks.append(report)

@@ -83,13 +83,24 @@ class RerunLogSink:
     rerun : a :class:`service.sinks.rerun_sink.RerunSink` (or anything with its methods)
     loci : logged once as the predicted lines, or None
     damping_threshold : the threshold alarm's minimum damping ratio, drawn as a line
+    band_hz : the identification band [Hz]: only predicted modes inside it are drawn (all if None)
     """
 
     def __init__(self, rerun: Any, loci: object | None = None,
-                 damping_threshold: float | None = None) -> None:
+                 damping_threshold: float | None = None,
+                 band_hz: tuple[float, float] | None = None) -> None:
         self.rerun = rerun
         if loci is not None:
-            rerun.log_predictions(loci)
+            modes = None
+            if band_hz is not None:  # only the predicted modes the identification can see
+                lo, hi = band_hz
+                modes = [m.mode for m in loci.modes  # type: ignore[attr-defined]
+                         if np.any((m.frequency_rad_s / (2 * np.pi) >= lo)
+                                   & (m.frequency_rad_s / (2 * np.pi) <= hi))] or None
+            if modes:
+                rerun.log_predictions(loci, modes=modes)
+            else:
+                rerun.log_predictions(loci)
             if damping_threshold is not None and hasattr(rerun, "log_damping_threshold"):
                 rerun.log_damping_threshold(damping_threshold)
 
