@@ -62,6 +62,11 @@ def assert_same(a, b, path="") -> None:
         assert isinstance(b, list) and len(a) == len(b), path
         for i, (x, y) in enumerate(zip(a, b)):
             assert_same(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and path.endswith(".mac"):
+        # the MAC compares the identified *shape*, whose direction amplifies the summation-order
+        # differences of the covariances far more than the poles do (observed up to 2e-5 between
+        # the two monitors, with frequencies and dampings equal to 1e-13): 1e-4 absolute
+        assert b == pytest.approx(a, abs=1e-4), path
     elif isinstance(a, float):
         assert b == pytest.approx(a, rel=1e-9, abs=1e-15), path
     else:
