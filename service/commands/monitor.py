@@ -7,8 +7,6 @@ import signal
 import threading
 from typing import TYPE_CHECKING
 
-from service.errors import ConfigError
-
 if TYPE_CHECKING:
     from service.monitor import MonitorConfig
 
@@ -45,34 +43,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--print-windows", action="store_true", help="print sliding-window estimates")
 
 
-def _band(text: str) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in text.split(":"))
-    except ValueError:
-        raise ConfigError(f"--band must be LO:HI in Hz, got {text!r}") from None
-    return lo, hi
-
-
 def config_from_args(args: argparse.Namespace) -> MonitorConfig:
     import dataclasses
 
     from service import wire
+    from service.commands._common import parse_band, zenoh_config
     from service.monitor import MonitorConfig
     from service.pipeline import PipelineConfig, load_pipeline_config
-    from service.transport import DEFAULT_ENDPOINT, ZenohConfig
 
-    if args.mode == "client":
-        if not args.connect:
-            raise ConfigError("--mode client needs --connect ENDPOINT (the router)")
-        zcfg = ZenohConfig(mode="client", connect=(args.connect,))
-    elif args.connect:
-        zcfg = ZenohConfig(mode="peer", connect=(args.connect,))
-    else:
-        zcfg = ZenohConfig(mode="peer", listen=(args.listen or DEFAULT_ENDPOINT,))
+    zcfg = zenoh_config(args.mode, args.connect, args.listen, default="listen")
     pcfg = load_pipeline_config(args.alarm_config) if args.alarm_config else PipelineConfig()
     if args.band:
         pcfg = dataclasses.replace(
-            pcfg, identify=dataclasses.replace(pcfg.identify, band=_band(args.band)))
+            pcfg, identify=dataclasses.replace(pcfg.identify, band=parse_band(args.band)))
     return MonitorConfig(
         loci_path=args.loci, keys=wire.Keys(args.prefix, args.aircraft), zenoh=zcfg,
         pipeline=pcfg, mcap_path=args.mcap, rrd_path=args.rrd, viewer_url=args.viewer,

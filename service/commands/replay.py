@@ -62,33 +62,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--print-windows", action="store_true", help="print sliding-window estimates")
 
 
-def _band(text: str) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in text.split(":"))
-    except ValueError:
-        raise ConfigError(f"--band must be LO:HI in Hz, got {text!r}") from None
-    return lo, hi
-
-
 def config_from_args(args: argparse.Namespace) -> ReplayConfig:
     from replay.run import PublishConfig, ReplayConfig
     from service import wire
+    from service.commands._common import parse_band, zenoh_config
     from service.pipeline import load_pipeline_config
-    from service.transport import DEFAULT_ENDPOINT, ZenohConfig
 
     publish = None
     zenoh_args = [n for n in ("connect", "listen", "aircraft", "prefix") if getattr(args, n)]
     if args.new_run_id:
         zenoh_args.append("new_run_id")
     if args.publish:
-        if args.mode == "client":
-            if not args.connect:
-                raise ConfigError("--mode client needs --connect ENDPOINT (the router)")
-            zcfg = ZenohConfig(mode="client", connect=(args.connect,))
-        elif args.listen:
-            zcfg = ZenohConfig(mode="peer", listen=(args.listen,))
-        else:
-            zcfg = ZenohConfig(mode="peer", connect=(args.connect or DEFAULT_ENDPOINT,))
+        zcfg = zenoh_config(args.mode, args.connect, args.listen, default="connect")
         keys = None
         if args.aircraft or args.prefix:
             keys = wire.Keys(args.prefix or "flutterwatch", args.aircraft or "default")
@@ -101,7 +86,7 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
         session_path=args.session, speed=args.speed, start_s=args.start_s, end_s=args.end_s,
         test_point=args.test_point, loci_path=args.loci,
         pipeline=load_pipeline_config(args.alarm_config) if args.alarm_config else None,
-        config_path=args.alarm_config, band=_band(args.band) if args.band else None,
+        config_path=args.alarm_config, band=parse_band(args.band) if args.band else None,
         rrd_path=args.rrd, viewer_url=args.viewer, report_path=args.report,
         plot_path=args.plot, table=args.table, publish=publish, strict=args.strict,
         quiet=args.quiet, print_windows=args.print_windows)

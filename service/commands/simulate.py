@@ -145,8 +145,8 @@ def config_from_args(args: argparse.Namespace) -> SourceConfig:
     from predictor.schedule import TruthDeviation
     from predictor.sensors import SensorConfig
     from service import wire
+    from service.commands._common import zenoh_config
     from service.sources.simulator import FlightPlan, parse_sensors
-    from service.transport import DEFAULT_ENDPOINT, ZenohConfig
 
     model = load_model(args.model)
     schedule = load_schedule(args.schedule)
@@ -163,17 +163,9 @@ def config_from_args(args: argparse.Namespace) -> SourceConfig:
     chans = parse_sensors(args.sensors, model, QUANTITIES[args.quantity])
     plan = FlightPlan(model, schedule, chans, sensors, seed=args.seed, block_size=block,
                       stationary_start=not args.start_at_rest)
-    zcfg: ZenohConfig | None
-    if args.mode == "client":
-        if not args.connect:
-            raise ConfigError("--mode client needs --connect ENDPOINT (the router)")
-        zcfg = ZenohConfig(mode="client", connect=(args.connect,))
-    elif args.listen:
-        zcfg = ZenohConfig(mode="peer", listen=(args.listen,))
-    elif args.connect or not args.mcap:
-        zcfg = ZenohConfig(mode="peer", connect=(args.connect or DEFAULT_ENDPOINT,))
-    else:
-        zcfg = None
+    zcfg: ZenohConfig | None = None
+    if args.mode == "client" or args.listen or args.connect or not args.mcap:
+        zcfg = zenoh_config(args.mode, args.connect, args.listen, default="connect")
     return SourceConfig(
         plan, wire.Keys(args.prefix, args.aircraft), zcfg,
         speedup=None if args.as_fast_as_possible else args.speedup, start_ns=args.start_ns,
