@@ -42,10 +42,16 @@ def test_nominal_rate_malformed_burst_and_publisher_restart(procs, tmp_path, bah
     p2.wait_line("sent", timeout=30)  # one second of the new run is out
     with transport.open_session(transport.ZenohConfig(
             connect=(f"tcp/127.0.0.1:{port}",))) as s:
-        deadline = time.monotonic() + 10
+        # poll until the new run has produced its first sliding-window estimate (how soon
+        # depends on the machine's load, not on the monitor)
+        deadline = time.monotonic() + 30
         status: list[dict] = []
-        while time.monotonic() < deadline and not status:
-            status = transport.query_status(s, wire.Keys("flutterwatch", "test").status)
+        while time.monotonic() < deadline:
+            got = transport.query_status(s, wire.Keys("flutterwatch", "test").status)
+            status = got or status
+            if status and "sliding" in status[0].get("estimates", {}):
+                break
+            time.sleep(0.1)
     assert status, "the monitor's status queryable did not answer"
     st = status[0]
     assert set(st) >= {"estimates", "active_alarms", "ingest", "test_point", "run_id"}
