@@ -63,6 +63,9 @@ class ZenohConfig:
     exit_on_failure : for ``connect``: fail at open if an endpoint is unreachable; default False
         for peers (they wait for the listener) and True for clients (no router is an error)
     multicast_scouting, gossip_scouting : off unless asked for
+    base_file : a zenoh configuration file (json5) to start from, e.g. with TLS certificates and
+        access control for a real deployment; mode, endpoints, scouting and retry are then set on
+        top of it as above (so a file cannot switch scouting back on by accident)
     """
 
     mode: Mode = "peer"
@@ -74,6 +77,7 @@ class ZenohConfig:
     exit_on_failure: bool | None = None
     multicast_scouting: bool = False
     gossip_scouting: bool = False
+    base_file: str | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -125,7 +129,13 @@ class ZenohConfig:
 
     def to_zenoh(self) -> zenoh.Config:
         """A fresh ``zenoh.Config`` (never the default one, which scouts and listens widely)."""
-        conf = zenoh.Config()
+        if self.base_file is None:
+            conf = zenoh.Config()
+        else:
+            try:
+                conf = zenoh.Config.from_file(self.base_file)
+            except (zenoh.ZError, OSError, ValueError) as exc:
+                raise ConfigError(f"zenoh configuration file {self.base_file}: {exc}") from None
         for key, value in self.json5().items():
             conf.insert_json5(key, json.dumps(value))
         return conf

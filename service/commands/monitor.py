@@ -7,6 +7,8 @@ import signal
 import threading
 from typing import TYPE_CHECKING
 
+from service.commands._common import add_zenoh_config_argument
+
 if TYPE_CHECKING:
     from service.monitor import MonitorConfig
 
@@ -24,6 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                        help="connect to ENDPOINT (a peer or a router)")
     p.add_argument("--mode", choices=("peer", "client"), default="peer",
                    help="zenoh mode (client: through a router, needs --connect)")
+    add_zenoh_config_argument(p)
     p.add_argument("--mcap", help="session log to write (MCAP)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--rrd", help="rerun recording to write (.rrd)")
@@ -51,7 +54,8 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
     from service.monitor import MonitorConfig
     from service.pipeline import PipelineConfig, load_pipeline_config
 
-    zcfg = zenoh_config(args.mode, args.connect, args.listen, default="listen")
+    zcfg = zenoh_config(args.mode, args.connect, args.listen, default="listen",
+                        base_file=args.zenoh_config)
     pcfg = load_pipeline_config(args.alarm_config) if args.alarm_config else PipelineConfig()
     if args.band:
         pcfg = dataclasses.replace(

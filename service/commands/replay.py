@@ -10,6 +10,7 @@ import argparse
 import signal
 from typing import TYPE_CHECKING
 
+from service.commands._common import add_zenoh_config_argument
 from service.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -47,6 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     where.add_argument("--listen", metavar="ENDPOINT", help="--publish: listen on ENDPOINT")
     p.add_argument("--mode", choices=("peer", "client"), default="peer",
                    help="--publish: zenoh mode (client: through a router, needs --connect)")
+    add_zenoh_config_argument(p)
     p.add_argument("--aircraft", help="--publish: aircraft key chunk (default: the recorded one)")
     p.add_argument("--prefix", help="--publish: key prefix (default: the recorded one)")
     p.add_argument("--new-run-id", action="store_true",
@@ -73,7 +75,8 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
     if args.new_run_id:
         zenoh_args.append("new_run_id")
     if args.publish:
-        zcfg = zenoh_config(args.mode, args.connect, args.listen, default="connect")
+        zcfg = zenoh_config(args.mode, args.connect, args.listen, default="connect",
+                        base_file=args.zenoh_config)
         keys = None
         if args.aircraft or args.prefix:
             keys = wire.Keys(args.prefix or "flutterwatch", args.aircraft or "default")

@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
+from service.commands._common import add_zenoh_config_argument
 from service.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -64,6 +65,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     where.add_argument("--listen", metavar="ENDPOINT", help="listen on ENDPOINT")
     p.add_argument("--mode", choices=("peer", "client"), default="peer",
                    help="zenoh mode (client: through a router, needs --connect)")
+    add_zenoh_config_argument(p)
     p.add_argument("--wait", type=float, default=10.0, metavar="S",
                    help="wait up to S seconds for a subscriber before the first value "
                         "(default 10; 0: do not wait)")
@@ -165,7 +167,8 @@ def config_from_args(args: argparse.Namespace) -> SourceConfig:
                       stationary_start=not args.start_at_rest)
     zcfg: ZenohConfig | None = None
     if args.mode == "client" or args.listen or args.connect or not args.mcap:
-        zcfg = zenoh_config(args.mode, args.connect, args.listen, default="connect")
+        zcfg = zenoh_config(args.mode, args.connect, args.listen, default="connect",
+                        base_file=args.zenoh_config)
     return SourceConfig(
         plan, wire.Keys(args.prefix, args.aircraft), zcfg,
         speedup=None if args.as_fast_as_possible else args.speedup, start_ns=args.start_ns,

@@ -156,3 +156,26 @@ def test_clients_without_a_certificate_or_tls_cannot_connect(pki, secure_router,
         zc.rewrite_endpoints(conf, "connect", "127.0.0.1", int(ep.rsplit(":", 1)[1]))
         with pytest.raises(zenoh.ZError, match="Unable to connect"):
             zenoh.open(conf)
+
+
+def test_zenoh_config_file_option_starts_from_the_secure_client_config(tmp_path):
+    # --zenoh-config FILE: the session starts from the json5 file (TLS certificates, here the
+    # committed client-secure.json5) and mode/endpoints/scouting come from the options.
+    import json
+
+    from service.commands._common import zenoh_config
+    from service.errors import ConfigError
+
+    from pathlib import Path
+
+    base = str(Path(__file__).resolve().parents[2] / "docker" / "zenoh" / "client-secure.json5")
+    cfg = zenoh_config("client", "tls/127.0.0.1:7447", None, default="connect", base_file=base)
+    conf = cfg.to_zenoh()
+    tls = json.loads(conf.get_json("transport/link/tls"))
+    assert tls["root_ca_certificate"] == "/etc/flutterwatch/tls/ca.pem" and tls["enable_mtls"] is True
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tls/127.0.0.1:7447"]
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: 'peer', nonsense_key: {")
+    with pytest.raises(ConfigError, match="zenoh configuration file"):
+        zenoh_config("peer", None, None, default="listen", base_file=str(bad))
