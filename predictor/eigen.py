@@ -1,12 +1,13 @@
 """Eigenvalues of Eq. (56), (gamma A + B) X = 0, per airspeed.
 
-Two solvers, chosen automatically by size:
-
 - dense: all eigenvalues of the explicit state matrix X' = S X (LAPACK geev), batched over
   speeds; the generalized form (scipy.linalg.eig(-B, A)) when M' is singular;
 - shift-invert (Eqs. 68-75): lambda X = (B + gamma_0 A)^-1 A X, whose largest |lambda| are the
   gamma nearest the shift gamma_0 = gamma_1 + i omega_0 (Eq. 71), solved with ARPACK on a sparse LU
   (scipy.sparse.linalg), with gamma = gamma_0 - 1/lambda (Eq. 68).
+
+:func:`choose_method` picks dense or, for large systems, the per-mode shifted inverse iteration
+of :mod:`predictor.continuation` (one shift per mode at its predicted pole).
 """
 
 from __future__ import annotations
@@ -107,51 +108,11 @@ def frequency_decay_from_lambda(lam: complex, shift: complex) -> tuple[float, fl
     return omega, gamma_s
 
 
-class Solver:
-    """Chooses and runs the eigen-solver for a sweep (dense or shift-invert, Eqs. 68-75).
-
-    Shift-invert covers the frequencies of interest with a few shifts gamma_0 = i omega_0 (Eq. 70),
-    one per group of at most ``group`` modes, and merges what they find.
-    """
-
-    def __init__(self, n_states: int, method: Method = "auto", shift: complex | None = None,
-                 k: int | None = None, group: int = 8):
-        if method not in ("auto", "dense", "shift-invert"):
-            raise ComputationError(f"unknown eigen method {method!r}")
-        self.method: Method = (
-            ("dense" if n_states <= DENSE_MAX_STATES else "shift-invert") if method == "auto" else method
-        )
-        self.shifts: list[complex] = [] if shift is None else [shift]
-        self.k = k
-        self.group = group
-
-    def configure(self, frequencies: np.ndarray) -> None:
-        """Shifts from the frequencies of interest: Eq. (70) per group of neighbouring modes."""
-        f = np.sort(np.asarray(frequencies, float))
-        if not self.shifts and f.size:
-            for i in range(0, f.size, self.group):
-                g = f[i : i + self.group]
-                self.shifts.append(0.5j * (g.min() + g.max()))
-        if self.k is None:
-            self.k = min(self.group, max(f.size, 1)) + 6
-
-    def solve(self, m: AeroelasticMatrices) -> Eigensolution:
-        if self.method == "dense":
-            return solve_dense(m)
-        if not self.shifts or self.k is None:
-            raise ComputationError("shift-invert needs the frequencies of interest (configure())")
-        parts = [solve_shift_invert(m, s, self.k) for s in self.shifts]
-        poles = np.concatenate([p.poles for p in parts])
-        vecs = np.concatenate([p.vectors for p in parts], axis=1)
-        # the same pole found from two shifts: keep one
-        keep = np.ones(poles.size, bool)
-        for i in range(poles.size):
-            if keep[i]:
-                dup = np.abs(poles[i + 1 :] - poles[i]) <= 1e-8 * max(abs(poles[i]), 1.0)
-                keep[i + 1 :][dup] = False
-        return Eigensolution(m.speed, poles[keep], vecs[:, keep])
-
-    def solve_many(self, mats: list[AeroelasticMatrices]) -> list[Eigensolution]:
-        if self.method == "dense":
-            return solve_dense_batch(mats)
-        return [self.solve(m) for m in mats]
+def choose_method(n_states: int, method: Method = "auto") -> Literal["dense", "shift-invert"]:
+    """The solver for a sweep: dense up to DENSE_MAX_STATES states, else the per-mode shifted
+    inverse iteration of predictor.continuation (Eqs. 68-69, one shift per mode)."""
+    if method == "auto":
+        return "dense" if n_states <= DENSE_MAX_STATES else "shift-invert"
+    if method not in ("dense", "shift-invert"):
+        raise ComputationError(f"unknown eigen method {method!r}")
+    return method

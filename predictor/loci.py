@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from predictor.eigen import Eigensolution, Method, Solver
+from predictor.eigen import Eigensolution, Method, choose_method, solve_dense, solve_dense_batch
 from predictor.errors import ConfigError
 from predictor.model import Model
 from predictor.poles import modal_parameters
@@ -119,20 +119,19 @@ def compute_loci(
     if not rho > 0:
         raise ConfigError(f"density must be > 0, got {rho}")
     wv = vibration_frequencies(model)
-    solver = Solver(2 * ae.n_q + ae.alpha.size * ae.n_strips, method)
-    wanted = wv[wv > 0][: n_modes or None]
-    solver.configure(wanted)
 
     def solve_at(v: float) -> Eigensolution:
-        return solver.solve(ae.matrices(v, rho))
+        # single solves (refinement, flutter and zero-frequency bisection) are dense at any size:
+        # a few per event, and every pole is a candidate for the mode being followed
+        return solve_dense(ae.matrices(v, rho))
 
-    if solver.method == "shift-invert":
+    if choose_method(2 * ae.n_q + ae.alpha.size * ae.n_strips, method) == "shift-invert":
         tr = _continued(ae, rho, speeds, n_modes, options, progress)
     else:
         sols: list[Eigensolution] = []
         chunk = 250
         for i in range(0, speeds.size, chunk):
-            sols += solver.solve_many([ae.matrices(v, rho) for v in speeds[i : i + chunk]])
+            sols += solve_dense_batch([ae.matrices(v, rho) for v in speeds[i : i + chunk]])
             if progress:
                 progress(min(i + chunk, speeds.size), speeds.size)
         tr = track(sols, solve_at, n_modes=n_modes, options=options)
@@ -169,7 +168,6 @@ def _continued(ae: Aeroelastic, rho: float, speeds: np.ndarray, n_modes: int | N
     """Large systems: modes from one dense solution at the first speed, then per-mode shifted
     inverse iteration (predictor.continuation) through the speeds."""
     from predictor.continuation import continue_modes
-    from predictor.eigen import solve_dense
     from predictor.tracking import candidates
 
     first = solve_dense(ae.matrices(speeds[0], rho))
