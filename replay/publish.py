@@ -12,10 +12,11 @@ recorded run id is mapped to a fresh one (the same recorded run always to the sa
 recorded publisher restart stays a restart), for a long-running monitor that has already seen the
 recorded runs and would otherwise count the replayed values as stale or duplicate.
 
-**End of stream.** The recorded status messages are republished too; if none of them was an
-end-of-stream notice, one is published at :meth:`PublishSink.close` (``{"end_of_stream": true,
-"source": "flutterwatch replay"}``), so a monitor run with its default exit-on-end-of-stream
-stops when the replay ends.
+**End of stream.** The recorded status messages are republished too (with ``new_run_id``, the
+run ids an end-of-stream notice names are mapped like the values'); if none of them was an
+end-of-stream notice, one is published at :meth:`PublishSink.close` naming the last sequence
+number published on each stream (:mod:`service.steps.end_of_stream`), so a monitor run with its
+default exit-on-end-of-stream stops once it has received everything the replay sent.
 """
 
 from __future__ import annotations
@@ -29,8 +30,9 @@ import zenoh
 
 from service import wire
 from service.errors import TransportError
-from service.pipeline import Event, is_end_of_stream
+from service.pipeline import Event
 from service.sources.zenoh_source import Received
+from service.steps.end_of_stream import StreamEnd, end_of_stream_payload, is_end_of_stream
 from service.transport import Publisher
 
 TYPES: dict[str, type] = {"accel": wire.AccelBlock, "flight": wire.FlightState,
@@ -59,6 +61,7 @@ class PublishSink:
         self.published: dict[str, int] = {s: 0 for s in TYPES}
         self._eos_sent = False
         self._last_run = ""
+        self._last: dict[str, StreamEnd] = {}  # stream -> (run id, seq) of the last value sent
         self._closed = False
 
     def wait_subscribers(self, timeout_s: float) -> None:
@@ -90,14 +93,31 @@ class PublishSink:
             return
         v: Any = event.value
         self._last_run = self._run(v.run_id)
-        if self.new_run_id:
+        if event.stream == "status" and is_end_of_stream(v) and self.new_run_id:
+            payload = wire.encode(dataclasses.replace(
+                v, run_id=self._last_run, payload_json=self._mapped_eos(v)))
+        elif self.new_run_id:
             payload = wire.encode(dataclasses.replace(v, run_id=self._last_run))
         else:
             payload = event.payload
+        if event.stream != "status":
+            self._last[event.stream] = StreamEnd(self._last_run, v.seq)
         self._pubs[event.stream].put_encoded(payload)
         self.published[event.stream] += 1
         if event.stream == "status" and is_end_of_stream(v):
             self._eos_sent = True
+
+    def _mapped_eos(self, v: wire.StatusMsg) -> str:
+        """A recorded end-of-stream notice's payload with its run ids mapped like the values'."""
+        p = v.payload()
+        if isinstance(p.get("run_id"), str):
+            p["run_id"] = self._run(p["run_id"])
+        table = p.get("streams")
+        if isinstance(table, dict):
+            for entry in table.values():
+                if isinstance(entry, dict) and isinstance(entry.get("run_id"), str):
+                    entry["run_id"] = self._run(entry["run_id"])
+        return json.dumps(p)
 
     def close(self) -> None:
         if self._closed:
@@ -106,8 +126,8 @@ class PublishSink:
         try:
             if not self._eos_sent:
                 msg = wire.StatusMsg(self._last_run or wire.new_run_id(), 0, time.time_ns(),
-                                     json.dumps({"end_of_stream": True,
-                                                 "source": "flutterwatch replay"}))
+                                     end_of_stream_payload(self._last,
+                                                           source="flutterwatch replay"))
                 self._pubs["status"].put(msg)
                 self.published["status"] += 1
                 self._eos_sent = True

@@ -11,7 +11,9 @@ Two ways in, chosen at open:
   record that fails; every complete chunk before it is recovered and the rest of the file (from
   the end of the last good record) is reported as a :class:`Loss`.
 
-Messages come out in log-time order (ties in file order). Damage never passes silently: it is in
+Messages come out in log-time order (ties in file order), or in file order: the order they were
+written, which for a monitor's session is the order its pipeline received them (replay uses it,
+so that it sees the values exactly as the live pipeline did). Damage never passes silently: it is in
 :attr:`SessionReader.report`, and opening a damaged file emits a :class:`RecordingWarning` that
 quotes :meth:`ReadReport.describe`. ``on_damage="raise"`` turns it into a ``RecordingError``.
 """
@@ -210,7 +212,8 @@ class SessionReader:
         self.attachments: list[AttachmentRecord] = []
         self._losses: list[Loss] = []
         self._chunks: list[ChunkIndex] = []  # indexed mode: the good chunks
-        self._messages: list[SessionMessage] | None = None  # stream mode: all, sorted
+        self._messages: list[SessionMessage] | None = None  # stream mode: all, file order
+        self._by_time: list[SessionMessage] | None = None  # ... and sorted by log time
         self._undecodable = 0
         if not self._open_indexed():
             self._open_stream()
@@ -326,7 +329,6 @@ class SessionReader:
             sm = self._session_message(m)
             if sm is not None:
                 messages.append(sm)
-        messages.sort(key=lambda m: m.log_time_ns)  # stable: ties keep file order
         self._messages = messages
 
     def _take(self, r: object, pending: list[Message]) -> None:
@@ -351,7 +353,7 @@ class SessionReader:
 
     def _last_time(self) -> int | None:
         if self._messages is not None:
-            return self._messages[-1].log_time_ns if self._messages else None
+            return max((m.log_time_ns for m in self._messages), default=None)
         return max((c.message_end_time for c in self._chunks), default=None)
 
     # --- reading -------------------------------------------------------------------------------
@@ -385,8 +387,12 @@ class SessionReader:
         topics: Iterable[str] | None = None,
         start_ns: int | None = None,
         end_ns: int | None = None,
+        order: Literal["log_time", "file"] = "log_time",
     ) -> Iterator[SessionMessage]:
-        """Raw messages in log-time order, optionally only ``topics`` and ``start <= t < end``."""
+        """Raw messages, optionally only ``topics`` and ``start <= log time < end``, in log-time
+        order (ties in file order) or in ``order="file"``: the order they were written."""
+        if order not in ("log_time", "file"):
+            raise ValueError(f"order must be 'log_time' or 'file', got {order!r}")
         wanted = None if topics is None else set(topics)
 
         def keep(m: SessionMessage) -> bool:
@@ -397,9 +403,33 @@ class SessionReader:
             )
 
         if self._messages is not None:
-            yield from (m for m in self._messages if keep(m))
+            if order == "file":
+                yield from (m for m in self._messages if keep(m))
+                return
+            if self._by_time is None:  # stable: ties keep file order
+                self._by_time = sorted(self._messages, key=lambda m: m.log_time_ns)
+            yield from (m for m in self._by_time if keep(m))
+            return
+        if order == "file":
+            yield from (m for m in self._file_chunks(start_ns, end_ns) if keep(m))
             return
         yield from (m for m in self._merge_chunks(start_ns, end_ns) if keep(m))
+
+    def _chunk_messages(self, f: io.BufferedReader, ci: ChunkIndex) -> Iterator[SessionMessage]:
+        for r in breakup_chunk(self._read_chunk(f, ci), validate_crc=True):
+            if isinstance(r, Message):
+                sm = self._session_message(r)
+                if sm is not None:
+                    yield sm
+
+    def _file_chunks(self, start_ns: int | None, end_ns: int | None) -> Iterator[SessionMessage]:
+        with open(self.path, "rb") as f:
+            for ci in sorted(self._chunks, key=lambda c: c.chunk_start_offset):
+                if end_ns is not None and ci.message_start_time >= end_ns:
+                    continue
+                if start_ns is not None and ci.message_end_time < start_ns:
+                    continue
+                yield from self._chunk_messages(f, ci)
 
     def _merge_chunks(self, start_ns: int | None, end_ns: int | None) -> Iterator[SessionMessage]:
         # chunks sorted by start time; a message is emitted once no later chunk can precede it
@@ -413,12 +443,9 @@ class SessionReader:
                     continue
                 while heap and heap[0][0] < ci.message_start_time:
                     yield heapq.heappop(heap)[2]
-                for r in breakup_chunk(self._read_chunk(f, ci), validate_crc=True):
-                    if isinstance(r, Message):
-                        sm = self._session_message(r)
-                        if sm is not None:
-                            heapq.heappush(heap, (sm.log_time_ns, counter, sm))
-                            counter += 1
+                for sm in self._chunk_messages(f, ci):
+                    heapq.heappush(heap, (sm.log_time_ns, counter, sm))
+                    counter += 1
             while heap:
                 yield heapq.heappop(heap)[2]
 

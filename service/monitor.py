@@ -4,7 +4,8 @@
 (``service/commands/monitor.py``). It runs the pipeline on the calling thread; zenoh's threads only
 decode and enqueue (:class:`~service.sources.zenoh_source.ZenohSource`). It stops on ``stop`` (the
 command sets it on SIGINT/SIGTERM), after ``duration_s``, or at a source's end-of-stream status
-message; then it identifies what is pending, finishes the MCAP file (summary and index) and
+message (once every value it names has arrived: :mod:`service.steps.end_of_stream`); then it
+identifies what is pending, finishes the MCAP file (summary and index) and
 writes the report.
 """
 
@@ -26,8 +27,7 @@ from service.sinks.report import ReportSink
 from service.transport import ZenohConfig, open_session
 
 StopReason = Literal["stopped", "duration", "end_of_stream"]
-EOS_QUIET_S = 1.0  # after an end-of-stream message: stop once no value came for this long [s]
-EOS_MAX_WAIT_S = 10.0  # ... or this long after the end-of-stream message at the latest [s]
+EOS_MAX_WAIT_S = 10.0  # after an end-of-stream notice: wait this long for the values it names [s]
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,24 +156,25 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                        f"connect={list(config.zenoh.connect)})")
         deadline = None if config.duration_s is None else time.monotonic() + config.duration_s
         eos_at: float | None = None
-        last_value = time.monotonic()
         while not stop.is_set():
             r = source.get(timeout=0.1)
             now = time.monotonic()
             if r is not None:
                 pipeline.process(r)
-                last_value = now
-                if pipeline.end_of_stream and config.exit_on_end_of_stream and eos_at is None:
+            if config.exit_on_end_of_stream:
+                # the notice names each stream's last sequence number: stop once those arrived
+                # (it may overtake them: it travels on another key), or EOS_MAX_WAIT_S after it
+                # at the latest (what never came is reported as pending in the health report)
+                if pipeline.end_of_stream:
+                    reason = "end_of_stream"
+                    break
+                if pipeline.end_of_stream_pending and eos_at is None:
                     eos_at = now
-            elif eos_at is not None and now - last_value >= EOS_QUIET_S:
-                reason = "end_of_stream"
-                break
-            # the end-of-stream status travels on another key than the accelerometer blocks and
-            # may overtake the last of them: keep taking values until the source has been quiet
-            # for EOS_QUIET_S (at most EOS_MAX_WAIT_S after the end-of-stream message)
-            if eos_at is not None and now - eos_at >= EOS_MAX_WAIT_S:
-                reason = "end_of_stream"
-                break
+                if eos_at is not None and now - eos_at >= EOS_MAX_WAIT_S:
+                    reason = "end_of_stream"
+                    console._print(f"flutterwatch monitor {run_id}: end of stream without the "
+                                   f"last values: {pipeline.end_of_stream_pending}")
+                    break
             if deadline is not None and now >= deadline:
                 reason = "duration"
                 break

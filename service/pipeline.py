@@ -10,12 +10,16 @@ pipeline turns them into :data:`Event` values handed to every :class:`Sink` (MCA
 zenoh publishers, report, console). The live monitor and the replay differ only in their source
 and their clock.
 
-**Deterministic.** Every decision uses data times only: which samples a test point or a window
-holds, when it is identified (once the accelerometer data pass its end and, for a window, the air
-data too), and the ``time_ns`` of estimates and alarms (the end of their data). The injected clock
-only stamps the log time of what the pipeline produces. Replaying the received values therefore
-reproduces the estimates and alarms, whatever the interleaving of the accelerometer and
-flight-state streams.
+**Deterministic.** Accelerometer blocks and flight states are first put in one canonical order
+by their data times (:mod:`service.steps.order`: a block is held until the flight state covers
+its span), and every later decision uses data times only: which samples a test point or a window
+holds, when it is identified, and the ``time_ns`` of estimates and alarms (the end of their
+data). The injected clock only stamps the log time of what the pipeline produces. The same
+received values therefore give the same estimates and alarms, whatever the interleaving of the
+accelerometer and flight-state streams on the wire or in the file; only a stream silent for more
+than ``monitor.flight_lag_s`` of data time is no longer waited for (counted in the health report
+under ``order``). A source's end-of-stream notice ends its streams by sequence number
+(:mod:`service.steps.end_of_stream`), not where it happens to arrive.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from service.errors import ConfigError, FlutterWatchError
 from service.sources.zenoh_source import Received, SourceStats
 from service.steps.alarms import LEVEL_RANK, Alarm, AlarmMonitor, Condition, MonitorUpdate
 from service.steps.decode import IngestValidator
+from service.steps.end_of_stream import StreamEnd, is_end_of_stream, stream_ends
 from service.steps.identify_step import (
     IdentifyConfig,
     IdentResult,
@@ -46,6 +51,7 @@ from service.steps.identify_step import (
     window_spectrum,
 )
 from service.steps.match import MatchConfig, MatchedMode, Matcher
+from service.steps.order import DataTimeOrder
 from service.steps.segment import (
     Segmenter,
     TestPointEnd,
@@ -57,6 +63,7 @@ from service.steps.segment import (
 
 WindowAlarmLevel = Literal["off", "caution", "warning"]
 MAX_QUALITY = 64  # wire limit on quality flags per message
+ORDERED: tuple[wire.Stream, ...] = ("accel", "flight")  # the streams put in data-time order
 
 
 # --------------------------------------------------------------------------- configuration
@@ -72,12 +79,11 @@ class MonitorOptions:
         noisy, so only a confident violation (e.g. ``zeta + 2 sigma < zeta_min``) is reported;
         test points report every level
     status_interval_s : data time between status events [s]
-    flight_lag_s : how far (data time) the flight-state stream may lag the accelerometer stream
-        before it counts as silent [s]: a silence ends the open test point (at its last flight
-        state, whenever it is noticed) and lets windows go without air data. Streams on
-        different keys arrive with some jitter, multiplied by the speed-up of a replay or a
-        fast simulation (at 50x, 0.2 s of wall-clock jitter is 10 s of data), so this is
-        generous; it delays only the *noticing*, never the result
+    flight_lag_s : how far (data time) one of the accelerometer and flight-state streams may
+        lag the other before it counts as silent [s]: until then the other's values are held
+        for it (the canonical order, :mod:`service.steps.order`); a silence ends the open test
+        point (at its last flight state) and lets windows go without air data. Only a
+        silence makes processing depend on arrival order (counted under ``order.silences``)
     buffer_s : data kept for windows and late test-point starts [s]; default
         ``max(window_length_s, min_dwell_s) + flight_lag_s + 10``
     """
@@ -368,6 +374,12 @@ class Pipeline:
         self._gap_ns = round(seg.max_gap_s * 1e9)
         self._hold_ns = round((seg.exit_time_s + 0.5) * 1e9)
         self._stale_ns = self._gap_ns + round(opts.flight_lag_s * 1e9)
+        self.order: DataTimeOrder[Received] = DataTimeOrder(
+            ORDERED, round(opts.flight_lag_s * 1e9))
+        self._arrived: dict[str, tuple[str, int]] = {}  # stream -> (run, seq) of its latest value
+        self._eos: dict[str, StreamEnd] = {}  # streams an end-of-stream notice names, not ended
+        self._eos_named: set[str] = set()
+        self.eos_counts = {"notices": 0, "unsequenced": 0, "inconsistent": 0}
         self.matcher = Matcher(loci, self.config.match)
         alarm_loci = self.matcher.alarm_loci() or None
         self.tp_alarms = AlarmMonitor(self.config.steps.alarms, alarm_loci)
@@ -386,25 +398,79 @@ class Pipeline:
         self.counts = {"test_points": 0, "estimates": 0, "alarms_raised": 0,
                        "alarms_cleared": 0, "identification_failures": 0, "sink_errors": 0}
         self.last_error = ""
-        self.end_of_stream = False
         self._status_cache: dict[str, Any] = {}
         self._refresh_status()
 
     # ------------------------------------------------------------------ entry points
     def process(self, r: Received) -> None:
-        """One received value through the chain."""
+        """One received value through the chain (accelerometer blocks and flight states by way
+        of the canonical order, so perhaps later)."""
         self._emit(r)
-        if r.stream == "accel":
-            self._on_accel(r.value, r.check.verdict)  # type: ignore[arg-type]
-        elif r.stream == "flight":
-            self._on_flight(r.value, r.check.verdict)  # type: ignore[arg-type]
+        if r.stream in ORDERED:
+            v: Any = r.value
+            t = v.end_ns if r.stream == "accel" else v.time_ns
+            due = self.order.push(r.stream, t, r)
+            self._arrived[r.stream] = (v.run_id, v.seq)
+            if self.order.ended(r.stream) and r.stream not in self._eos:
+                self.order.reopen(r.stream)  # a stream that ended has started again
+            self._consume(due)
+            self._check_ends()
         elif r.stream == "status" and is_end_of_stream(r.value):
-            self.end_of_stream = True
-        self._drain()
-        self._maybe_status()
+            self._on_end_of_stream(r.value)  # type: ignore[arg-type]
+
+    @property
+    def end_of_stream(self) -> bool:
+        """Whether a source's end-of-stream notice was received and every stream it names has
+        delivered its last value (all of them processed)."""
+        return bool(self._eos_named) and not self._eos and all(
+            self.order.ended(s) for s in self._eos_named)
+
+    @property
+    def end_of_stream_pending(self) -> dict[str, dict[str, Any]]:
+        """Streams an end-of-stream notice names whose last value has not arrived yet: the
+        expected and the latest arrived sequence numbers."""
+        return {s: {"run_id": e.run_id, "last_seq": e.last_seq,
+                    "arrived_seq": self._arrived.get(s, ("", -1))[1]}
+                for s, e in self._eos.items()}
+
+    def _consume(self, due: list[Received]) -> None:
+        for r in due:
+            if r.stream == "accel":
+                self._on_accel(r.value, r.check.verdict)  # type: ignore[arg-type]
+            else:
+                self._on_flight(r.value, r.check.verdict)  # type: ignore[arg-type]
+            self._drain()
+            self._maybe_status()
+
+    def _on_end_of_stream(self, msg: wire.StatusMsg) -> None:
+        self.eos_counts["notices"] += 1
+        ends = stream_ends(msg)
+        if ends is None:  # names no sequence numbers: ends every stream here
+            self.eos_counts["unsequenced"] += 1
+            ends = {s: StreamEnd(*self._arrived.get(s, ("", -1))) for s in ORDERED}
+        for s, end in ends.items():
+            if s not in ORDERED:
+                continue
+            got = self._arrived.get(s)
+            if got is not None and got[0] == end.run_id and got[1] > end.last_seq:
+                self.eos_counts["inconsistent"] += 1  # the stream went on past its "last" value
+                continue
+            self._eos[s] = end
+            self._eos_named.add(s)
+        self._check_ends()
+
+    def _check_ends(self) -> None:
+        for s, end in list(self._eos.items()):
+            got = self._arrived.get(s)
+            if end.last_seq < 0 or (got is not None and got[0] == end.run_id
+                                    and got[1] >= end.last_seq):
+                del self._eos[s]
+                self._consume(self.order.end(s))
 
     def finish(self) -> None:
-        """End of the data: close the open test point, identify everything pending."""
+        """End of the data: everything held, close the open test point, identify everything
+        pending."""
+        self._consume(self.order.flush())
         for ev in self.segmenter.finish():
             self._on_segment(ev)
         self._drain(force=True)
@@ -435,6 +501,9 @@ class Pipeline:
         out: dict[str, Any] = self.validator.counters()
         out["flight_segmenter"] = {"accepted": c.accepted, "out_of_order": c.out_of_order,
                                    "invalid": c.invalid, "gaps": c.gaps, "restarts": c.restarts}
+        oc = self.order.counts
+        out["order"] = {"held": oc.held, "silences": oc.silences, "late": oc.late}
+        out["end_of_stream"] = {**self.eos_counts, "pending": self.end_of_stream_pending}
         out["windows_skipped"] = self.schedule.skipped
         out["identification_failures"] = self.counts["identification_failures"]
         out["sink_errors"] = self.counts["sink_errors"]
@@ -716,12 +785,6 @@ class Pipeline:
                 self.last_error = f"{type(s).__name__}: {exc}"
 
 
-def is_end_of_stream(value: wire.WireValue) -> bool:
-    """Whether a value is a source's end-of-stream notice: a StatusMsg whose payload has
-    ``"end_of_stream": true`` (published on the aircraft's ``status`` key by a finished source)."""
-    return isinstance(value, wire.StatusMsg) and value.payload().get("end_of_stream") is True
-
-
 def _label(ev: TestPointStart | TestPointEnd) -> str:
     tp = ev.test_point_id
     return str(tp) if tp not in (None, "") else f"auto{ev.index + 1}"
@@ -736,7 +799,8 @@ def run_pipeline(source: Iterable[Received], pipeline: Pipeline, *,
     """Feed every value of ``source`` through ``pipeline``, then :meth:`Pipeline.finish`.
 
     With a :class:`VirtualClock` the clock is moved to each value's log time first (replay).
-    Stops early at an end-of-stream status message or when ``stop()`` returns True.
+    Stops early once an end-of-stream notice's streams have all delivered their last values
+    (:attr:`Pipeline.end_of_stream`) or when ``stop()`` returns True.
     """
     clock = pipeline.clock
     virtual = isinstance(clock, VirtualClock)

@@ -1,7 +1,9 @@
 """The replay source: a recorded session as the same stream of :class:`Received` values.
 
-Messages come in log-time order from :class:`replay.reader.SessionReader` (complete or
-recovered files), are decoded and validated exactly as the live source does, and get the same
+Messages come in file order from :class:`replay.reader.SessionReader` (complete or recovered
+files): the order a monitor's pipeline received them, which the live run processed them in
+(log times are receive times stamped per key on zenoh's threads and may go backwards in that
+order). They are decoded and validated exactly as the live source does, and get the same
 per-stream sequence checks, so the pipeline cannot tell a replay from a live session except by
 its clock. Damage to the file is in :attr:`McapSource.report` (and warned about at open).
 """
@@ -11,6 +13,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Literal
 
 from replay.reader import ReadReport, SessionReader
 from service import schemas, wire
@@ -36,6 +39,7 @@ class McapSource:
     streams : which streams to deliver (by schema, whatever the recorded topic prefix)
     start_ns, end_ns : log-time range ``start <= t < end`` [ns]; None for unbounded
     drop_disordered : drop duplicate, late and stale values (counted), as the live source does
+    order : ``"file"`` (the order received live, the default) or ``"log_time"``
     """
 
     def __init__(
@@ -46,6 +50,7 @@ class McapSource:
         start_ns: int | None = None,
         end_ns: int | None = None,
         drop_disordered: bool = True,
+        order: Literal["file", "log_time"] = "file",
     ) -> None:
         bad = [s for s in streams if s not in wire.STREAMS]
         if bad or not streams:
@@ -56,6 +61,9 @@ class McapSource:
         self.streams = tuple(streams)
         self._range = (start_ns, end_ns)
         self._drop = drop_disordered
+        if order not in ("file", "log_time"):
+            raise ConfigError(f"order must be 'file' or 'log_time', got {order!r}")
+        self._order: Literal["file", "log_time"] = order
         self._trackers = {s: SequenceTracker() for s in streams}
         self._received: Counter[str] = Counter()
         self._errors: Counter[tuple[str, str]] = Counter()
@@ -69,7 +77,7 @@ class McapSource:
         topics = [
             t for t, s in self.reader.topics.items() if STREAM_OF_SCHEMA.get(s) in self.streams
         ]
-        for m in self.reader.messages(topics, *self._range):
+        for m in self.reader.messages(topics, *self._range, order=self._order):
             stream = STREAM_OF_SCHEMA[m.schema]
             try:
                 value = m.decode()

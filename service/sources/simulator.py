@@ -10,8 +10,9 @@ SI units (``docs/source.md``):
   point's name while steady and ``""`` during the accelerations between points;
 * one :class:`~service.wire.AccelBlock` per block (float32, ``seq`` consecutive from 0);
 * after the last block, :meth:`SimulatedFlight.end_of_stream`: a
-  :class:`~service.wire.StatusMsg` ``{"event": "end_of_stream", "end_of_stream": true, ...}``
-  (what :func:`service.pipeline.is_end_of_stream` looks for).
+  :class:`~service.wire.StatusMsg` ``{"event": "end_of_stream", "end_of_stream": true,
+  "streams": {...}, ...}`` naming the last sequence number of each stream
+  (:mod:`service.steps.end_of_stream`).
 
 Each value comes as an :class:`Outgoing` with its *due time*: the instant on the sample clock
 when the value exists, i.e. when the block's last sample has been acquired
@@ -36,7 +37,6 @@ References
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -59,6 +59,7 @@ from service import wire
 from service.errors import ComputationError, ConfigError
 from service.sources.sequence import SequenceTracker
 from service.sources.zenoh_source import Received
+from service.steps.end_of_stream import StreamEnd, end_of_stream_payload
 
 # --------------------------------------------------------------------------- standard atmosphere [1]
 ISA_T0_K = 288.15
@@ -335,20 +336,15 @@ class SimulatedFlight:
         ``time_ns`` is its time (the end of the last block on the sample clock, or the wall
         time when interrupted); ``complete`` is False when the schedule was cut short.
         """
-        payload = {
-            "event": "end_of_stream",
-            "end_of_stream": True,
-            "run_id": self.run_id,
-            "complete": bool(complete),
-            "reason": reason,
-            "accel_blocks": self.counts["accel"],
-            "flight_states": self.counts["flight"],
-            "samples": self.samples,
-            "end_ns": self._time_ns(self.samples),
-        }
+        ends = {s: StreamEnd(self.run_id, self.counts[s] - 1) for s in ("accel", "flight")}
+        payload = end_of_stream_payload(
+            ends, event="end_of_stream", run_id=self.run_id, complete=bool(complete),
+            reason=reason, accel_blocks=self.counts["accel"],
+            flight_states=self.counts["flight"], samples=self.samples,
+            end_ns=self._time_ns(self.samples))
         seq = self.counts["status"]
         self.counts["status"] += 1
-        return wire.StatusMsg(self.run_id, seq, int(time_ns), json.dumps(payload))
+        return wire.StatusMsg(self.run_id, seq, int(time_ns), payload)
 
 
 class SimulatorSource:

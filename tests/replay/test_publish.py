@@ -111,5 +111,11 @@ def test_new_run_id_republishes_the_recorded_values_under_a_fresh_run(live):
                for a, b in zip(got["accel"], inside))
     # the recorded status (end of stream) is outside the range: the replay sends its own
     (eos,) = got["status"]
-    assert eos.payload() == {"end_of_stream": True, "source": "flutterwatch replay"}
+    (new_run,) = runs
+    # it names the last value published on each stream (end of stream by sequence number)
+    assert eos.payload() == {"end_of_stream": True, "source": "flutterwatch replay",
+                             "streams": {"accel": {"run_id": new_run,
+                                                   "last_seq": got["accel"][-1].seq},
+                                         "flight": {"run_id": new_run,
+                                                    "last_seq": got["flight"][-1].seq}}}
     assert eos.run_id in runs
