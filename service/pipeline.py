@@ -17,8 +17,8 @@ holds, when it is identified, and the ``time_ns`` of estimates and alarms (the e
 data). The injected clock only stamps the log time of what the pipeline produces. The same
 received values therefore give the same estimates and alarms, whatever the interleaving of the
 accelerometer and flight-state streams on the wire or in the file; only a stream silent for more
-than ``monitor.flight_lag_s`` of data time is no longer waited for (counted in the health report
-under ``order``). A source's end-of-stream notice ends its streams by sequence number
+than ``monitor.order_timeout_s`` of receive time is no longer waited for (counted in the health
+report under ``order``; replay reproduces it from the recorded receive times). A source's end-of-stream notice ends its streams by sequence number
 (:mod:`service.steps.end_of_stream`), not where it happens to arrive.
 """
 
@@ -79,11 +79,15 @@ class MonitorOptions:
         noisy, so only a confident violation (e.g. ``zeta + 2 sigma < zeta_min``) is reported;
         test points report every level
     status_interval_s : data time between status events [s]
-    flight_lag_s : how far (data time) one of the accelerometer and flight-state streams may
-        lag the other before it counts as silent [s]: until then the other's values are held
-        for it (the canonical order, :mod:`service.steps.order`); a silence ends the open test
-        point (at its last flight state) and lets windows go without air data. Only a
-        silence makes processing depend on arrival order (counted under ``order.silences``)
+    flight_lag_s : how far (data time) the flight state may lag the accelerometer data, in the
+        canonical order, before it counts as silent [s]: a silence ends the open test point (at
+        its last flight state) and lets windows go without air data
+    order_timeout_s : receive time one of the accelerometer and flight-state streams may stay
+        silent while the other delivers before its values are no longer waited for [s]: until
+        then values are held for it and processed in the canonical data-time order
+        (:mod:`service.steps.order`), however far one stream runs ahead of the other in data
+        time; only such a timeout makes processing depend on arrival (counted under
+        ``order.silences``, and reproduced by replay from the recorded receive times)
     buffer_s : data kept for windows and late test-point starts [s]; default
         ``max(window_length_s, min_dwell_s) + flight_lag_s + 10``
     """
@@ -92,6 +96,7 @@ class MonitorOptions:
     window_alarm_level: WindowAlarmLevel = "warning"
     status_interval_s: float = 5.0
     flight_lag_s: float = 30.0
+    order_timeout_s: float = 5.0
     buffer_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -103,6 +108,9 @@ class MonitorOptions:
                               f"{self.status_interval_s!r}")
         if not (math.isfinite(self.flight_lag_s) and self.flight_lag_s >= 0):
             raise ConfigError(f"monitor.flight_lag_s must be >= 0, got {self.flight_lag_s!r}")
+        if not (math.isfinite(self.order_timeout_s) and self.order_timeout_s >= 0):
+            raise ConfigError(f"monitor.order_timeout_s must be >= 0, got "
+                              f"{self.order_timeout_s!r}")
         if self.buffer_s is not None and not (math.isfinite(self.buffer_s) and self.buffer_s > 0):
             raise ConfigError(f"monitor.buffer_s must be > 0, got {self.buffer_s!r}")
 
@@ -375,7 +383,7 @@ class Pipeline:
         self._hold_ns = round((seg.exit_time_s + 0.5) * 1e9)
         self._stale_ns = self._gap_ns + round(opts.flight_lag_s * 1e9)
         self.order: DataTimeOrder[Received] = DataTimeOrder(
-            ORDERED, round(opts.flight_lag_s * 1e9))
+            ORDERED, round(opts.order_timeout_s * 1e9))
         self._arrived: dict[str, tuple[str, int]] = {}  # stream -> (run, seq) of its latest value
         self._eos: dict[str, StreamEnd] = {}  # streams an end-of-stream notice names, not ended
         self._eos_named: set[str] = set()
@@ -409,7 +417,7 @@ class Pipeline:
         if r.stream in ORDERED:
             v: Any = r.value
             t = v.end_ns if r.stream == "accel" else v.time_ns
-            due = self.order.push(r.stream, t, r)
+            due = self.order.push(r.stream, t, r.log_time_ns, r)
             self._arrived[r.stream] = (v.run_id, v.seq)
             if self.order.ended(r.stream) and r.stream not in self._eos:
                 self.order.reopen(r.stream)  # a stream that ended has started again

@@ -14,16 +14,19 @@ values back and releases them in one canonical order that depends on the data on
 * a value is **released** once no value still to come can have a smaller key: for every other
   stream, its *watermark* (the largest ``t`` received) has reached ``t`` (strictly, when that
   stream ranks before this one), or the stream has **ended** (:meth:`end`: its end-of-stream
-  sequence number was received), or it is **silent**: its watermark lags the newest data time
-  of all streams by more than ``silence_ns``.
+  sequence number was received), or it is **silent**: nothing arrived from it for more than
+  ``timeout_ns`` of *arrival* time (the values' receive times) while the others delivered.
 
 So an accelerometer block is processed only once the flight state covers its span, and the
-pipeline after this step sees the same sequence of values live and in replay, whatever the
-interleaving on the wire. Only a silence (a stream that stopped, or lags by more than
-``silence_ns`` of data time) makes the order depend on arrival; every silence is counted in
-``silences`` and every value that then arrives behind values already released in ``late``.
+pipeline after this step sees the same sequence of values whatever the interleaving on the wire,
+however far (in data time) one stream runs ahead of the other. Only a silence makes the order
+depend on arrival: it is a wall-clock matter (delivery jitter between keys is a fraction of a
+second at any speed-up, while 0.2 s of jitter at 50x real time is 10 s of data), and it is
+decided on the receive times the values carry, which a session file records with the values in
+arrival order, so a replay takes the same decision. Every silence is counted in ``silences`` and
+every value that arrives behind values already released in ``late``.
 
-Pure: no I/O, no clock; time only from the data.
+Pure: no I/O, no clock; time from the data and the values' receive times.
 """
 
 from __future__ import annotations
@@ -60,18 +63,19 @@ class DataTimeOrder(Generic[T]):
     Parameters
     ----------
     streams : the streams ordered, in tie-break rank order
-    silence_ns : data time a stream may lag the newest data before it is no longer waited for
-        [ns], >= 0
+    timeout_ns : receive time a stream may stay silent while others deliver before it is no
+        longer waited for [ns], >= 0
     """
 
-    def __init__(self, streams: tuple[str, ...], silence_ns: int) -> None:
+    def __init__(self, streams: tuple[str, ...], timeout_ns: int) -> None:
         if len(set(streams)) != len(streams) or not streams:
             raise ConfigError(f"streams {streams!r} must be distinct and not empty")
-        if isinstance(silence_ns, bool) or not isinstance(silence_ns, int) or silence_ns < 0:
-            raise ConfigError(f"silence_ns = {silence_ns!r} must be an integer >= 0")
+        if isinstance(timeout_ns, bool) or not isinstance(timeout_ns, int) or timeout_ns < 0:
+            raise ConfigError(f"timeout_ns = {timeout_ns!r} must be an integer >= 0")
         self.streams = tuple(streams)
         self._rank = {s: i for i, s in enumerate(streams)}
-        self._silence = silence_ns
+        self._timeout = timeout_ns
+        self._arrival: dict[str, int | None] = dict.fromkeys(streams)  # last receive time
         self._heap: list[tuple[int, int, int, T]] = []
         self._wm: dict[str, int | None] = dict.fromkeys(streams)
         self._n = dict.fromkeys(streams, 0)
@@ -81,20 +85,24 @@ class DataTimeOrder(Generic[T]):
         self._silences = dict.fromkeys(streams, 0)
         self._late = dict.fromkeys(streams, 0)
         self._released: tuple[int, int] | None = None  # (t, rank) of the last value released
-        self._origin: int | None = None  # the first data time received
+        self._origin: int | None = None  # the first receive time
+        self._latest: int | None = None  # the latest receive time
 
     # ------------------------------------------------------------------ public
-    def push(self, stream: str, time_ns: int, value: T) -> list[T]:
-        """A value of ``stream`` with data time ``time_ns`` arrived; return the values now due,
-        in order (possibly including this one)."""
+    def push(self, stream: str, time_ns: int, arrival_ns: int, value: T) -> list[T]:
+        """A value of ``stream`` with data time ``time_ns`` arrived at receive time
+        ``arrival_ns``; return the values now due, in order (possibly including this one)."""
         rank = self._rank.get(stream)
         if rank is None:
             raise ConfigError(f"stream {stream!r} is not one of {self.streams}")
         wm = self._wm[stream]
         t = int(time_ns) if wm is None else max(int(time_ns), wm)
         self._wm[stream] = t
+        a = int(arrival_ns)
+        self._arrival[stream] = a
         if self._origin is None:
-            self._origin = t
+            self._origin = a
+        self._latest = a if self._latest is None else max(self._latest, a)
         self._silent[stream] = False
         if self._released is not None and (t, rank) < self._released:
             self._late[stream] += 1
@@ -145,10 +153,6 @@ class DataTimeOrder(Generic[T]):
             self._released = (t, rank)
         return value
 
-    def _newest(self) -> int | None:
-        times = [w for w in self._wm.values() if w is not None]
-        return max(times) if times else None
-
     def _waits_for(self, other: str, t: int, rank: int) -> bool:
         """Whether a value at ``(t, rank)`` must still wait for stream ``other``."""
         if self._ended[other] or self._silent[other]:
@@ -156,9 +160,9 @@ class DataTimeOrder(Generic[T]):
         wm = self._wm[other]
         if wm is not None and (wm > t or (wm == t and self._rank[other] > rank)):
             return False
-        newest = self._newest()
-        start = self._origin if wm is None else wm  # a stream never heard from: since the start
-        if newest is not None and start is not None and newest - start > self._silence:
+        last = self._arrival[other]
+        since = self._origin if last is None else last  # never heard from: since the start
+        if self._latest is not None and since is not None and self._latest - since > self._timeout:
             self._silent[other] = True
             self._silences[other] += 1
             return False

@@ -17,7 +17,6 @@ with ``--linger`` it stays alive (until killed or its stdin closes) instead of e
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Iterator
@@ -28,6 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from service import transport, wire
+from service.steps.end_of_stream import StreamEnd, end_of_stream_payload
 from tests.service.simfeed import flight_state, schedule_dict, simulated_messages
 
 
@@ -131,10 +131,12 @@ def main() -> None:
         first_t = None
         msgs = list(msgs)
         last_accel = max(i for i, (st, _) in enumerate(msgs) if st == "accel")
+        # the end-of-stream notice names the last sequence number of each stream
+        eos = end_of_stream_payload({s: StreamEnd(run_id, max(v.seq for st, v in msgs if st == s))
+                                     for s in ("accel", "flight")})
         for i_msg, (stream, v) in enumerate(msgs):
             if a.eos_early and i_msg == last_accel:
-                pubs["status"].put(wire.StatusMsg(run_id, 0, time.time_ns(),
-                                                  json.dumps({"end_of_stream": True})))
+                pubs["status"].put(wire.StatusMsg(run_id, 0, time.time_ns(), eos))
                 time.sleep(0.3)
             t = v.t0_ns if stream == "accel" else v.time_ns
             first_t = t if first_t is None else first_t
@@ -155,8 +157,7 @@ def main() -> None:
               f"{time.time():.3f}", flush=True)
         if a.eos:
             time.sleep(0.3)
-            pubs["status"].put(wire.StatusMsg(run_id, 0, time.time_ns(),
-                                              json.dumps({"end_of_stream": True})))
+            pubs["status"].put(wire.StatusMsg(run_id, 0, time.time_ns(), eos))
         print("done", flush=True)
         if a.linger:
             sys.stdin.read()

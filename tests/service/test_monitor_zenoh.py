@@ -7,6 +7,7 @@ a monitor killed with SIGKILL.
 
 from __future__ import annotations
 
+import io
 import json
 import time
 import warnings
@@ -136,15 +137,32 @@ def test_mcap_of_a_monitor_killed_with_sigkill_is_recovered_up_to_its_last_flush
 
 def test_end_of_stream_overtaking_the_last_block_loses_nothing(procs, tmp_path, bah_loci):
     # The end-of-stream status travels on another key than the accel blocks and can arrive before
-    # the last of them: here it is sent 0.3 s BEFORE the last block; the monitor must still count
-    # every block the publisher sent (it waits for 1 s of quiet after end-of-stream).
+    # the last of them: here it is sent 0.3 s BEFORE the last block (and so logged before it).
+    # It names the last sequence number of each stream: the monitor stops by itself only once
+    # that block has arrived, and the replay of its session processes every block too.
+    from replay.reader import SessionReader
+    from replay.run import ReplayConfig
+    from replay.run import main as replay_main
+
     port = free_port()
-    report = tmp_path / "report.json"
+    report, session = tmp_path / "report.json", tmp_path / "session.mcap"
     mon = start_monitor(procs, tmp_path, port, bah_loci, "--report", str(report), "--no-history",
-                        config=CONFIG)
+                        "--mcap", str(session), config=CONFIG)
     pub = start_publisher(procs, tmp_path, port, "--synthetic", "2", "--seed", "5", "--eos-early")
     pub.wait_line("done", timeout=30)
     sent = [int(x) for x in pub.lines[-2].split()[1:3]]
     assert mon.wait(60) == 0, mon.stderr()[-3000:]
-    src = json.loads(report.read_text())["ingest"]["source"]
-    assert src["received"]["accel"] == sent[0]
+    live = json.loads(report.read_text())
+    assert live["ingest"]["source"]["received"]["accel"] == sent[0]
+    assert live["ingest"]["accel_blocks"] == sent[0]  # every block processed, not only received
+    assert live["ingest"]["end_of_stream"]["pending"] == {}
+    # in the file the notice precedes the last block, in file order and in log time
+    order = [(m.topic.rsplit("/", 1)[-1], m.log_time_ns)
+             for m in SessionReader(session).messages(order="file")]
+    i_eos = [k for k, (t, _) in enumerate(order) if t == "status"][0]
+    i_last = max(k for k, (t, _) in enumerate(order) if t == "accel")
+    assert i_eos < i_last and order[i_eos][1] < order[i_last][1]
+    res = replay_main(ReplayConfig(str(session), quiet=True), out=io.StringIO(),
+                      err=io.StringIO())
+    assert res.report["ingest"]["accel_blocks"] == sent[0]
+    assert live["test_points"] and res.report["test_points"] == live["test_points"]
