@@ -24,6 +24,10 @@ COMMANDS: dict[str, str] = {
     "simulate": "simulated flight flutter test: accelerometer blocks and flight state over zenoh / MCAP",
     "demo": "one-command demo: predict the BAH wing, fly a simulated flutter test, monitor it live",
 }
+# commands whose results must not depend on the process: one BLAS thread (a multi-threaded BLAS
+# splits sums differently with the thread count, so the same samples could give estimates that
+# differ in the last bits between the live monitor and its replay)
+SINGLE_THREADED_BLAS = frozenset({"identify", "monitor", "replay"})
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -49,6 +53,11 @@ def main(argv: list[str] | None = None) -> int:
         module.add_arguments(sub_action.choices[name])
     args = parser.parse_args(argv)
     module = importlib.import_module(f"service.commands.{args._module}")
+    if args._module in SINGLE_THREADED_BLAS:
+        import numpy  # noqa: F401 - load BLAS first: a limit applies to the libraries loaded
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=1, user_api="blas")
     try:
         return int(module.run(args) or 0)
     except FlutterWatchError as exc:

@@ -11,15 +11,12 @@
    peer mode, no router, scouting off), writing ``DIR/session.mcap``, ``DIR/session.rrd`` and
    ``DIR/report.json``; wait for its "listening" line. Its ingest queue *blocks* when full
    (``--on-full block``): on a loaded machine the source then falls behind its pacing instead of
-   the monitor dropping samples, so the demo's result does not depend on the machine's load.
-   It does not stop by itself at the source's end-of-stream message
-   (``--ignore-end-of-stream``): that message was seen to overtake the last accelerometer block
-   (4 runs in 22), and a monitor stopping on it never logged that block;
+   the monitor dropping samples, so the demo's result does not depend on the machine's load;
 4. start ``flutterwatch simulate`` as a second child process connecting to it, paced at
-   ``speedup`` x real time; when it has exited (having sent every value and its end-of-stream
-   message), ask the monitor's status queryable over zenoh until it has received as many
-   accelerometer blocks as the source says it sent and its queue is empty, then stop it with
-   SIGTERM: it identifies what is pending, finishes its files and exits;
+   ``speedup`` x real time; it ends with an end-of-stream notice naming the last sequence number
+   of each stream, and the monitor stops by itself once it has received those values (the
+   notice may overtake them: :mod:`service.steps.end_of_stream`): it identifies what is
+   pending, finishes its files and exits (SIGTERM if it has not within ``EXIT_TIMEOUT_S``);
 5. read the report and the loci back and print the final table (also ``DIR/summary.txt``).
 
 Each child has its own process group (so a terminal's Ctrl-C reaches only the demo, which then
@@ -70,9 +67,8 @@ NOISE_PERCENT = 5.0
 SAMPLE_RATE_HZ = 512.0
 
 READY_TIMEOUT_S = 90.0  # monitor start-up (imports rerun, opens zenoh) on a loaded machine
-EXIT_TIMEOUT_S = 120.0  # monitor: last identification and file finishing after SIGTERM
+EXIT_TIMEOUT_S = 120.0  # monitor: last identification and file finishing after the flight
 GRACE_S = 10.0  # SIGTERM -> SIGKILL
-DELIVERY_TIMEOUT_S = 10.0  # after the source's exit, for the monitor to receive the rest
 MONITOR_READY = r"flutterwatch monitor \w+: listening on "  # its subscribers are declared
 
 
@@ -453,8 +449,7 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
                 "monitor", "--loci", str(paths["loci"]), "--aircraft", AIRCRAFT,
                 "--listen", endpoint, "--alarm-config", str(paths["config"]),
                 "--mcap", str(paths["mcap"]), "--rrd", str(paths["rrd"]),
-                "--report", str(paths["report"]), "--on-full", "block",
-                "--ignore-end-of-stream"],
+                "--report", str(paths["report"]), "--on-full", "block"],
                 paths["monitor_log"], say, _keep_monitor, env)
             children.append(monitor)
             say(f"flutterwatch demo: monitor started (pid {monitor.pid}) to listen on {endpoint}")
@@ -483,8 +478,9 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
         children.append(source)
         say(f"flutterwatch demo: simulated flight test started (pid {source.pid})")
 
-        # 5. wait for the source to end; then for the monitor to have received all it sent
+        # 5. wait for the source to end; the monitor stops at the end of its stream
         source_deadline = time.monotonic() + 3 * flight_s / config.speedup + 120.0
+        mon_done: float | None = None
         while True:
             if stop.wait(0.2):
                 return _interrupted(children, paths, flutter, t_start, say)
@@ -493,25 +489,30 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
             if rc_src is not None and rc_src != 0:
                 raise DemoError(f"the simulated flight test exited with code {rc_src}: "
                                 f"{source.last_error()} (log: {paths['source_log']})")
-            if rc_mon is not None:
-                raise DemoError(f"the monitor exited with code {rc_mon} before the flight "
-                                f"ended: {monitor.last_error()} (log: {paths['monitor_log']})")
             if rc_src == 0:
                 break
+            if rc_mon == 0 and mon_done is None:
+                mon_done = time.monotonic()  # the end of the stream: the source is closing
+            if rc_mon is not None and (rc_mon != 0 or time.monotonic() - (mon_done or 0.0) > GRACE_S):
+                raise DemoError(f"the monitor exited with code {rc_mon} before the flight "
+                                f"ended: {monitor.last_error()} (log: {paths['monitor_log']})")
             if time.monotonic() > source_deadline:
                 raise DemoError("the simulated flight test did not finish in time; see "
                                 f"{paths['source_log']}")
         sent = _blocks_sent(source)
-        received = _await_delivery(endpoint, sent, stop)
-        if stop.is_set():
-            return _interrupted(children, paths, flutter, t_start, say)
-        if received < sent:
-            say(f"flutterwatch demo: warning: the monitor received {received} of the {sent} "
-                f"accelerometer blocks sent within {DELIVERY_TIMEOUT_S:g} s")
-        rc_mon = monitor.stop(EXIT_TIMEOUT_S)  # SIGTERM: finish the pipeline and the files
+        # the monitor stops by itself at the end of the stream (by sequence number)
+        deadline = time.monotonic() + EXIT_TIMEOUT_S
+        while monitor.proc.poll() is None and time.monotonic() < deadline:
+            if stop.wait(0.1):
+                return _interrupted(children, paths, flutter, t_start, say)
+        rc_mon = monitor.stop(EXIT_TIMEOUT_S)  # joins its output; SIGTERM if still running
         if rc_mon != 0:
             raise DemoError(f"the monitor exited with code {rc_mon} at the end of the flight: "
                             f"{monitor.last_error()} (log: {paths['monitor_log']})")
+        processed = _blocks_processed(paths["report"])
+        if processed != sent:
+            say(f"flutterwatch demo: warning: the monitor processed {processed} of the {sent} "
+                "accelerometer blocks sent")
         complete = True
     finally:
         for c in reversed(children):  # the source first, then the monitor
@@ -548,29 +549,12 @@ def _blocks_sent(source: Child) -> int:
     return -1
 
 
-def _await_delivery(endpoint: str, sent: int, stop: threading.Event) -> int:
-    """Poll the monitor's status queryable until it has received ``sent`` accelerometer blocks
-    and drained its queue (or ``DELIVERY_TIMEOUT_S`` passes); the blocks received.
-
-    Values of different keys may arrive out of order (the end-of-stream status before the last
-    block), so the source's exit alone does not mean that the monitor has everything.
-    """
-    from service import transport, wire
-
-    key = wire.Keys(aircraft=AIRCRAFT).status
-    deadline = time.monotonic() + DELIVERY_TIMEOUT_S
-    received = -1
-    with transport.open_session(transport.ZenohConfig("peer", connect=(endpoint,))) as session:
-        while not stop.is_set():
-            for reply in transport.query_status(session, key, timeout_s=2.0):
-                src = reply.get("ingest", {}).get("source", {})
-                received = int(src.get("received", {}).get("accel", 0))
-                if received >= sent >= 0 and src.get("queue_depth", 1) == 0:
-                    return received
-            if time.monotonic() > deadline:
-                break
-            stop.wait(0.1)
-    return received
+def _blocks_processed(report_path: Path) -> int:
+    """The accelerometer blocks the monitor processed (its report), else -1."""
+    try:
+        return int(json.loads(report_path.read_text())["ingest"]["accel_blocks"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return -1
 
 
 def _start_ns() -> int:

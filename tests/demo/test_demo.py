@@ -224,20 +224,13 @@ def test_replaying_the_demo_session_gives_the_live_report(readme_demo, tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     live = json.loads((d / "report.json").read_text())
     again = json.loads(out.read_text())
-
-    def alarms(rep: dict) -> list:
-        return [(a["level"], a["kind"], a["mode"], a["window"], a["test_point_id"],
-                 round(a["airspeed_eas_m_s"], 6)) for a in rep["alarms"]]
-
-    assert alarms(again) == alarms(live)
-    assert [t["id"] for t in again["test_points"]] == [t["id"] for t in live["test_points"]]
-    for a, b in zip(again["test_points"], live["test_points"], strict=True):
-        assert [m["predicted_mode"] for m in a["modes"]] == [m["predicted_mode"] for m in b["modes"]]
-        for ma, mb in zip(a["modes"], b["modes"], strict=True):
-            # same samples, same pipeline: equal up to floating-point summation order (runs of
-            # the demo differ by ~1e-5 in zeta; 1e-4 is a tenth of the smallest sigma_zeta)
-            assert ma["damping_ratio"] == pytest.approx(mb["damping_ratio"], abs=1e-4)
-            assert ma["frequency_hz"] == pytest.approx(mb["frequency_hz"], abs=1e-4)
+    # every block processed, live and in replay (the end-of-stream notice names the last one)
+    assert live["ingest"]["accel_blocks"] == again["ingest"]["accel_blocks"] == N_BLOCKS
+    # the same values in the same order through the same pipeline: the same test points, modes
+    # and alarms, bit for bit (to the JSON's round trip of the floats, which is exact)
+    assert again["test_points"] == live["test_points"]
+    assert again["alarms"] == live["alarms"]
+    assert any(a["kind"] == "trend" for a in live["alarms"])
 
 
 # ------------------------------------------------------------------------------- interruption

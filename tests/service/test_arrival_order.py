@@ -120,7 +120,7 @@ def outcome(arrivals) -> tuple[list[object], Pipeline]:
 @pytest.fixture(scope="module", params=[False, True], ids=["steady", "labelled"])
 def reference(request):
     msgs = messages(label=request.param)
-    events, p = outcome(msgs + [("status", eos_value(msgs))])
+    events, _p = outcome(msgs + [("status", eos_value(msgs))])
     return msgs, events
 
 

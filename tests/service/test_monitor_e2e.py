@@ -1,9 +1,9 @@
 """End to end, separate processes over zenoh: the simulated BAH wing flown toward flutter.
 
 The publisher simulates the BAH wing (10 accelerometers, 512 Hz, Dryden turbulence sigma_w =
-3 ft/s as the only excitation, 5 % sensor noise, 90 s per test point) at 12x real time (at 25-50x, cross-stream delivery
-jitter times the speed-up exceeded the monitor's 30 s flight-lag allowance now and then and split
-a test point); the monitor
+3 ft/s as the only excitation, 5 % sensor noise, 90 s per test point) at 25x real time (the
+monitor processes the two streams in their data-time order, whatever the delivery jitter between
+keys, so the speed-up does not change the test points); the monitor
 (`flutterwatch monitor`) matches to the loci predicted from the same model and writes its report.
 The predicted (and, with the truth unchanged, the simulated) first flutter is mode 2 at
 1154.8 ft/s = 352.0 m/s EAS (sea-level density: TAS = EAS).
@@ -40,13 +40,16 @@ def fly(procs, tmp_path, loci, speeds: list[float], *extra: str, seed: int = 1) 
     mon = start_monitor(procs, tmp_path, port, loci, "--report", str(report),
                         config=config(speeds))
     pub = start_publisher(procs, tmp_path, port, "--bah", ",".join(map(str, speeds)),
-                          "--dwell", "90", "--speedup", "12", "--seed", str(seed), "--eos", *extra)
+                          "--dwell", "90", "--speedup", "25", "--seed", str(seed), "--eos", *extra)
     pub.wait_line("done", timeout=300)
+    sent = int(next(x for x in reversed(pub.lines) if x.startswith("sent ")).split()[1])
     assert mon.wait(120) == 0, mon.stderr()[-3000:]
     r = json.loads(report.read_text())
-    # nothing lost on the way
+    # nothing lost on the way, everything processed in data-time order (no stream timed out)
     src = r["ingest"]["source"]
     assert src["queue_drops"] == {} and src["sequence"]["accel"]["gaps"] == 0
+    assert r["ingest"]["accel_blocks"] == sent
+    assert r["ingest"]["order"]["silences"] == {"accel": 0, "flight": 0}
     assert [t["id"] for t in r["test_points"]] == [f"TP{k + 1}" for k in range(len(speeds))]
     return r
 

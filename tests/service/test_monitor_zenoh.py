@@ -159,7 +159,7 @@ def test_end_of_stream_overtaking_the_last_block_loses_nothing(procs, tmp_path, 
     # in the file the notice precedes the last block, in file order and in log time
     order = [(m.topic.rsplit("/", 1)[-1], m.log_time_ns)
              for m in SessionReader(session).messages(order="file")]
-    i_eos = [k for k, (t, _) in enumerate(order) if t == "status"][0]
+    i_eos = next(k for k, (t, _) in enumerate(order) if t == "status")
     i_last = max(k for k, (t, _) in enumerate(order) if t == "accel")
     assert i_eos < i_last and order[i_eos][1] < order[i_last][1]
     res = replay_main(ReplayConfig(str(session), quiet=True), out=io.StringIO(),
