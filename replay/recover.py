@@ -16,8 +16,9 @@ from service.sinks.mcap_sink import LIBRARY
 def recover(src: str | Path, dst: str | Path, *, chunk_size: int = 1 << 20) -> ReadReport:
     """Copy every readable record of ``src`` into a new, finished, indexed ``dst``.
 
-    Schemas, channels, metadata, attachments and messages (in log-time order, with their log and
-    publish times and sequence numbers) are kept; what could not be read is in the returned
+    Schemas, channels, metadata, attachments and messages (in file order, the order the monitor
+    received them, which replay follows; with their log and publish times and sequence numbers)
+    are kept; what could not be read is in the returned
     report (also readable from a :class:`~replay.reader.SessionReader` of ``src``).
 
     Raises
@@ -49,7 +50,7 @@ def recover(src: str | Path, dst: str | Path, *, chunk_size: int = 1 << 20) -> R
             w.add_metadata(name, data)
         for a in reader.attachments:
             w.add_attachment(a.log_time_ns, a.log_time_ns, a.name, a.media_type, a.data)
-        for m in reader.messages():
+        for m in reader.messages(order="file"):
             w.add_message(
                 by_topic[m.topic],
                 log_time=m.log_time_ns,

@@ -122,6 +122,28 @@ def test_out_of_order_log_times_come_out_sorted(tmp_path):
     assert [v.seq for _, v, _ in got] == [blocks[times.index(t)].seq for t in sorted(times)]
 
 
+def test_file_order_is_the_order_written_indexed_unfinished_and_recovered(tmp_path):
+    # a monitor logs values as its pipeline takes them; their log times (receive times stamped per
+    # key) may go backwards in that order: replay reads them in file order, not log-time order
+    blocks = [accel(n=4, c=1, seq=i) for i in range(400)]
+    times = [10**9 + ((i * 37) % 400) for i in range(400)]
+    path = write(tmp_path / "o.mcap", [(KEYS.accel, b, t) for b, t in zip(blocks, times)],
+                 chunk_size=2048)  # many chunks, each with times out of order
+    cut = tmp_path / "cut.mcap"  # no summary: read as a stream of records
+    cut.write_bytes(path.read_bytes()[: chunk_offsets(path)[0][-1][0]])  # up to the last chunk
+    fixed = tmp_path / "fixed.mcap"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RecordingWarning)
+        recover(cut, fixed)
+        for f in (path, cut, fixed):
+            r = read_session(f)
+            seqs = [m.decode().seq for m in r.messages(order="file")]
+            assert seqs == list(range(len(seqs))) and len(seqs) >= 300, f
+            by_time = [m.log_time_ns for m in r.messages()]
+            assert by_time == sorted(by_time)
+            assert len(by_time) == len(seqs)
+
+
 def test_timer_flushes_without_writes(tmp_path):
     sink = McapSink(tmp_path / "f.mcap", flush_interval_s=0.2)
     try:
