@@ -179,6 +179,8 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                 reason = "duration"
                 break
         source.close()
+        for r in source.flush():  # held by the stream checks: unconfirmed but uncontradicted
+            pipeline.process(r)
         pipeline.finish()
     finally:
         for obj in (status, source):

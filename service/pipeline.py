@@ -338,6 +338,9 @@ def source_counters(stats: SourceStats) -> dict[str, Any]:
                      for s, q in stats.sequence.items()},
         "zenoh_missed": stats.zenoh_missed,
         "queue_depth": stats.queue_depth,
+        "guard": {s: {k: getattr(g, k) for k in ("held", "confirmed_restarts", "confirmed_jumps",
+                                                  "unconfirmed", "suspect")}
+                  for s, g in stats.guard.items()},
     }
 
 
@@ -417,7 +420,8 @@ class Pipeline:
         if r.stream in ORDERED:
             v: Any = r.value
             t = v.end_ns if r.stream == "accel" else v.time_ns
-            due = self.order.push(r.stream, t, r.log_time_ns, r)
+            due = self.order.push(r.stream, t, r.log_time_ns, r,
+                                  restart=r.check.verdict == "restart")
             self._arrived[r.stream] = (v.run_id, v.seq)
             if self.order.ended(r.stream) and r.stream not in self._eos:
                 self.order.reopen(r.stream)  # a stream that ended has started again

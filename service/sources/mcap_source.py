@@ -4,7 +4,8 @@ Messages come in file order from :class:`replay.reader.SessionReader` (complete 
 files): the order a monitor's pipeline received them, which the live run processed them in
 (log times are receive times stamped per key on zenoh's threads and may go backwards in that
 order). They are decoded and validated exactly as the live source does, and get the same
-per-stream sequence checks, so the pipeline cannot tell a replay from a live session except by
+per-stream sequence checks (a restart or a jump believed only once confirmed: the receive times
+are the recorded log times, so the decisions are the live ones), so the pipeline cannot tell a replay from a live session except by
 its clock. Damage to the file is in :attr:`McapSource.report` (and warned about at open).
 """
 
@@ -18,8 +19,7 @@ from typing import Literal
 from replay.reader import ReadReport, SessionReader
 from service import schemas, wire
 from service.errors import ConfigError, WireError
-from service.sources.sequence import SequenceTracker
-from service.sources.zenoh_source import Received, SourceStats
+from service.sources.zenoh_source import Received, SourceStats, StreamChecks
 
 STREAM_OF_SCHEMA: dict[str, wire.Stream] = {
     schemas.full_name("AccelBlock"): "accel",
@@ -64,7 +64,7 @@ class McapSource:
         if order not in ("file", "log_time"):
             raise ConfigError(f"order must be 'file' or 'log_time', got {order!r}")
         self._order: Literal["file", "log_time"] = order
-        self._trackers = {s: SequenceTracker() for s in streams}
+        self._checks = StreamChecks(self.streams)
         self._received: Counter[str] = Counter()
         self._errors: Counter[tuple[str, str]] = Counter()
         self._last_error = ""
@@ -86,17 +86,21 @@ class McapSource:
                 self._last_error = f"{stream} at log time {m.log_time_ns} ns: {exc}"
                 continue
             self._received[stream] += 1
-            check = self._trackers[stream].check(value.run_id, value.seq)
-            if check.delivered or not self._drop:
-                yield Received(stream, m.topic, value, m.log_time_ns, m.data, check)
+            for r in self._checks.admit(stream, m.topic, value, m.log_time_ns, m.data):
+                if r.check.delivered or not self._drop:
+                    yield r
+        for r in self._checks.flush():  # the end of the file: what nothing contradicted
+            if r.check.delivered or not self._drop:
+                yield r
 
     def stats(self) -> SourceStats:
         return SourceStats(
             received=dict(self._received),
             queue_drops={},
             decode_errors=dict(self._errors),
-            sequence={s: t.stats() for s, t in self._trackers.items()},
+            sequence=self._checks.sequence(),
             zenoh_missed=0,
             last_decode_error=self._last_error,
             queue_depth=0,
+            guard=self._checks.guard(),
         )

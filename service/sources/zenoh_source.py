@@ -8,7 +8,10 @@ error kind and dropped (never fatal). A full queue either drops the value and co
 (``on_full="block"``: backpressure reaches the publisher, which blocks too).
 
 Another thread iterates the source; sequence checks (:mod:`service.sources.sequence`) run there,
-on exactly the values the pipeline gets, so a queue drop shows up as a gap as well.
+on exactly the values the pipeline gets, so a queue drop shows up as a gap as well. The
+accelerometer and flight-state streams go through a :class:`StreamGuard`: a new run id, a
+sequence jump or a time jump is believed only once a consistent stream confirms it, so one
+forged message cannot take a stream over.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, Self
@@ -25,7 +28,13 @@ import zenoh
 
 from service import wire
 from service.errors import ConfigError, TransportError, WireError
-from service.sources.sequence import SeqCheck, SequenceStats, SequenceTracker
+from service.sources.sequence import (
+    GuardStats,
+    SeqCheck,
+    SequenceStats,
+    SequenceTracker,
+    StreamGuard,
+)
 
 OnFull = Literal["drop", "block"]
 _DECODERS: dict[str, Callable[[bytes], wire.WireValue]] = {
@@ -70,10 +79,57 @@ class SourceStats:
     zenoh_missed: int
     last_decode_error: str
     queue_depth: int
+    guard: Mapping[str, GuardStats] = field(default_factory=dict)
 
     @property
     def decode_error_total(self) -> int:
         return sum(self.decode_errors.values())
+
+
+class StreamChecks:
+    """The sequence checks of a source's streams: a :class:`StreamGuard` for the accelerometer
+    and flight-state streams, a plain :class:`SequenceTracker` for the others (status notices,
+    e.g. an end-of-stream, are one per run: there is nothing to confirm them with)."""
+
+    GUARDED = ("accel", "flight")
+
+    def __init__(self, streams: tuple[str, ...]) -> None:
+        self._guards = {s: StreamGuard() for s in streams if s in self.GUARDED}
+        self._trackers = {s: SequenceTracker() for s in streams if s not in self.GUARDED}
+
+    def admit(self, stream: wire.Stream, key: str, value: Any, receive_ns: int,
+              payload: bytes) -> list[Received]:
+        """The values delivered now (this one, held ones, or none)."""
+        guard = self._guards.get(stream)
+        if guard is None:
+            check = self._trackers[stream].check(value.run_id, value.seq)
+            return [Received(stream, key, value, receive_ns, payload, check)]
+        if isinstance(value, wire.AccelBlock):
+            t, span = value.t0_ns, value.end_ns - value.t0_ns
+        else:
+            t, span = value.time_ns, 0
+        out = guard.admit(value.run_id, value.seq, t, receive_ns, (key, value, receive_ns, payload),
+                          span)
+        return [Received(stream, k, v, rx, p, check) for (k, v, rx, p), check in out]
+
+    def poll(self, receive_ns: int) -> list[Received]:
+        """Held values confirmed by the receive clock now (nothing arrived)."""
+        return [Received(stream, k, v, rx, p, check)  # type: ignore[arg-type]
+                for stream, g in self._guards.items()
+                for (k, v, rx, p), check in g.poll(receive_ns)]
+
+    def flush(self) -> list[Received]:
+        """The end of the data: held values that nothing contradicted."""
+        return [Received(stream, k, v, rx, p, check)  # type: ignore[arg-type]
+                for stream, g in self._guards.items() for (k, v, rx, p), check in g.flush()]
+
+    def sequence(self) -> dict[str, SequenceStats]:
+        out = {s: g.tracker.stats() for s, g in self._guards.items()}
+        out.update({s: t.stats() for s, t in self._trackers.items()})
+        return out
+
+    def guard(self) -> dict[str, GuardStats]:
+        return {s: g.stats() for s, g in self._guards.items()}
 
 
 class ZenohSource:
@@ -125,7 +181,8 @@ class ZenohSource:
         self._errors: Counter[tuple[str, str]] = Counter()
         self._last_error = ""
         self._missed = 0
-        self._trackers = {s: SequenceTracker() for s in streams}
+        self._checks = StreamChecks(streams)
+        self._ready: deque[Received] = deque()
         self._closed = threading.Event()
         self._subs: list[Any] = []
         self._listeners: list[Any] = []
@@ -197,13 +254,17 @@ class ZenohSource:
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+            if self._ready:
+                return self._ready.popleft()
             try:
                 stream, key, value, t, payload = self._q.get(timeout=remaining)
             except queue.Empty:
-                return None
-            check = self._trackers[stream].check(value.run_id, value.seq)
-            if check.delivered or not self._drop_disordered:
-                return Received(stream, key, value, t, payload, check)
+                self._ready.extend(r for r in self._checks.poll(self._clock())
+                                   if r.check.delivered or not self._drop_disordered)
+                return self._ready.popleft() if self._ready else None
+            for r in self._checks.admit(stream, key, value, t, payload):
+                if r.check.delivered or not self._drop_disordered:
+                    self._ready.append(r)
 
     def __iter__(self) -> Iterator[Received]:
         """Values until :meth:`close` is called and the queue is drained."""
@@ -214,16 +275,24 @@ class ZenohSource:
             elif self._closed.is_set() and self._q.empty():
                 return
 
+    def flush(self) -> list[Received]:
+        """Values still held by the stream checks (unconfirmed, uncontradicted), at the end."""
+        held = [r for r in self._checks.flush() if r.check.delivered or not self._drop_disordered]
+        out = list(self._ready) + held
+        self._ready.clear()
+        return out
+
     def stats(self) -> SourceStats:
         with self._lock:
             return SourceStats(
                 received=dict(self._received),
                 queue_drops=dict(self._drops),
                 decode_errors=dict(self._errors),
-                sequence={s: t.stats() for s, t in self._trackers.items()},
+                sequence=self._checks.sequence(),
                 zenoh_missed=self._missed,
                 last_decode_error=self._last_error,
                 queue_depth=self._q.qsize(),
+                guard=self._checks.guard(),
             )
 
     def close(self) -> None:

@@ -89,14 +89,17 @@ class DataTimeOrder(Generic[T]):
         self._latest: int | None = None  # the latest receive time
 
     # ------------------------------------------------------------------ public
-    def push(self, stream: str, time_ns: int, arrival_ns: int, value: T) -> list[T]:
+    def push(self, stream: str, time_ns: int, arrival_ns: int, value: T, *,
+             restart: bool = False) -> list[T]:
         """A value of ``stream`` with data time ``time_ns`` arrived at receive time
-        ``arrival_ns``; return the values now due, in order (possibly including this one)."""
+        ``arrival_ns``; return the values now due, in order (possibly including this one).
+        ``restart``: the value begins a new run of its stream, whose time may be earlier than
+        the old run's (it is not made non-decreasing across the restart)."""
         rank = self._rank.get(stream)
         if rank is None:
             raise ConfigError(f"stream {stream!r} is not one of {self.streams}")
         wm = self._wm[stream]
-        t = int(time_ns) if wm is None else max(int(time_ns), wm)
+        t = int(time_ns) if wm is None or restart else max(int(time_ns), wm)
         self._wm[stream] = t
         a = int(arrival_ns)
         self._arrival[stream] = a

@@ -148,10 +148,12 @@ def test_unusable_files_exit_2_with_one_line(tmp_path, capsys, kind):
 def test_report_of_a_damaged_file_records_the_loss(live, tmp_path):
     data = live.mcap.read_bytes()
     bad = tmp_path / "cut.mcap"
-    bad.write_bytes(data[: len(data) // 2])
+    last = chunk_indexes(live.mcap)[-1]  # cut inside the last chunk: the others are readable
+    cut = last.chunk_start_offset + last.chunk_length // 2
+    bad.write_bytes(data[:cut])
     out = tmp_path / "r.json"
     main(ReplayConfig(str(bad), quiet=True, report_path=str(out)))
     f = json.loads(out.read_text())["replay"]["file"]
-    assert not f["complete"] and f["bytes"] == len(data) // 2
+    assert not f["complete"] and f["bytes"] == cut
     assert f["bytes_lost"] > 0 and f["losses"][0]["offset"] + f["bytes_lost"] == f["bytes"]
     assert np.isclose(sum(x["length"] for x in f["losses"]), f["bytes_lost"])

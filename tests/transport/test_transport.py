@@ -225,6 +225,9 @@ def test_full_queue_drops_are_counted_and_show_as_gaps(session):
 
 
 def test_sequence_anomalies_and_restart_over_zenoh(session):
+    # duplicates and late values are dropped; a gap and a restart are believed only once the
+    # stream after them is consistent for 0.5 s of receive time (StreamGuard), then delivered
+    # whole; a value of the retired run is stale
     keys = wire.Keys("fwtest", "seq")
     with ZenohSource(session, keys, ("flight",)) as source:
         pub = transport.Publisher(session, keys.flight, wire.FlightState)
@@ -232,28 +235,31 @@ def test_sequence_anomalies_and_restart_over_zenoh(session):
         def fs(run, seq):
             return wire.FlightState(run, seq, seq, 0.0, 0.0, 1.225, 0.0, 0.0)
 
-        order = [("a", 0), ("a", 1), ("a", 1), ("a", 4), ("a", 2), ("b", 0), ("a", 5), ("b", 1)]
-        for run, seq in order:
+        order = [("a", 0, 0), ("a", 1, 0), ("a", 1, 0), ("a", 0, 0),  # duplicate, late
+                 ("a", 4, 0.3), ("a", 5, 0.3), ("a", 6, 0.3),  # a gap, confirmed at a6
+                 ("b", 0, 0.3), ("b", 1, 0.3), ("b", 2, 0.3),  # a restart, confirmed at b2
+                 ("a", 7, 0)]  # the retired run
+        for run, seq, pause in order:
             pub.put(fs(run, seq))
-        got = collect(source, 5, timeout_s=5)
-        assert source.get(timeout=0.2) is None  # the other three were dropped, not delayed
+            time.sleep(pause)
+        got = collect(source, 8, timeout_s=5)
+        assert source.get(timeout=0.3) is None  # the other three were dropped, not delayed
         st = source.stats().sequence["flight"]
+        guard = source.stats().guard["flight"]
     assert [(r.value.run_id, r.value.seq, r.check.verdict) for r in got] == [
         ("a", 0, "first"),
         ("a", 1, "ok"),
         ("a", 4, "gap"),
+        ("a", 5, "ok"),
+        ("a", 6, "ok"),
         ("b", 0, "restart"),
         ("b", 1, "ok"),
+        ("b", 2, "ok"),
     ]
     assert got[2].check.missing == 2
     assert (st.duplicates, st.late, st.stale, st.restarts, st.gaps, st.missing) == (
-        1,
-        1,
-        1,
-        1,
-        1,
-        2,
-    )
+        1, 1, 1, 1, 1, 2)
+    assert (guard.confirmed_jumps, guard.confirmed_restarts) == (1, 1)
 
 
 def test_publisher_rejects_wrong_type(session):
