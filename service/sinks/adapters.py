@@ -60,6 +60,22 @@ class McapLogSink:
         self.sink.close()
 
 
+def _suspicious(src: dict[str, Any], ing: dict[str, Any]) -> str:
+    """The health line's tail when values were held back or not believed (else "")."""
+    guard = src.get("guard", {})
+    held = sum(g.get("held", 0) for g in guard.values())
+    refused = sum(g.get("unconfirmed", 0) for g in guard.values())
+    suspect = sum(g.get("suspect", 0) for g in guard.values())
+    eos = ing.get("end_of_stream", {})
+    silences = sum(ing.get("order", {}).get("silences", {}).values())
+    parts = [f"{n} {what}" for n, what in ((held, "held unconfirmed"),
+                                           (refused, "not believed"),
+                                           (suspect, "suspect runs"),
+                                           (eos.get("inconsistent", 0), "contradicted ends"),
+                                           (silences, "stream timeouts")) if n]
+    return ("; " + ", ".join(parts)) if parts else ""
+
+
 def _flat_counters(ingest: dict[str, Any]) -> dict[str, float]:
     """The numeric leaves of the health dict, dotted names (for rerun's status plots)."""
     out: dict[str, float] = {}
@@ -191,7 +207,7 @@ class ConsoleSink:
                 f"{src.get('malformed_total', 0)}, queue drops "
                 f"{sum(src.get('queue_drops', {}).values())}, dropouts "
                 f"{sum(ing.get('dropouts', {}).values())}, channel changes "
-                f"{ing.get('channel_set_changes', 0)}")
+                f"{ing.get('channel_set_changes', 0)}" + _suspicious(src, ing))
 
     def close(self) -> None:
         pass

@@ -111,6 +111,7 @@ class _Chain:
     items: list[tuple[int, int, int, object]]  # (seq, time_ns, receive_ns, item)
     since_ns: int  # receive time from which the chain has been uninterrupted
     interrupted: bool = False
+    fresh: int = 1  # values received since then
 
     @property
     def last(self) -> tuple[int, int, int, object]:
@@ -144,10 +145,11 @@ class StreamGuard:
     a data time from the previous value's on to ``max_step_ns`` after its end. Anything else
     that is not a duplicate, late or stale value (see :class:`SequenceTracker`) starts or extends
     a *chain*: values of one run with consecutive sequence numbers and non-decreasing times. A
-    chain is held, not delivered, until it is **confirmed**: at least ``confirm_values`` values,
-    and no value of the current stream received for ``confirm_intervals`` times the current
-    stream's usual interval between values (receive time; ``default_window_ns`` before that is
-    known). Then the current run is retired (a new run: verdict ``restart``) or moved on (a jump
+    chain is held, not delivered, until it is **confirmed**: no value of the current stream
+    received for ``confirm_intervals`` times the current stream's usual interval between values
+    (receive time; ``default_window_ns`` before that is known), and at least ``confirm_values``
+    values of the chain received in that time (values from before an interruption by the
+    current stream do not count). Then the current run is retired (a new run: verdict ``restart``) or moved on (a jump
     in the current run: verdict ``gap``) and the chain is delivered in order. So a forged
     message with a new run id, a sequence number far ahead or an absurd time, or a forged stream
     interleaved with the real one, cuts nothing off: the real values keep coming, the forged
@@ -263,7 +265,7 @@ class StreamGuard:
             if not c.interrupted:
                 c.interrupted = True
                 self._counts["suspect"] += 1
-            c.since_ns = receive_ns
+            c.since_ns, c.fresh = receive_ns, 0
             keep.append(c)
         self._chains = keep
 
@@ -276,6 +278,7 @@ class StreamGuard:
                     self._counts["unconfirmed"] += 1
                     c.items.pop(0)
                 c.items.append((seq, time_ns, receive_ns, (item, span_ns)))
+                c.fresh += 1
                 return
         if len(self._chains) >= self.max_chains:
             old = self._chains.pop(0)
@@ -293,7 +296,7 @@ class StreamGuard:
         while True:
             w = self._window()
             ready = [c for c in self._chains
-                     if len(c.items) >= self.confirm_values and now_ns - c.since_ns >= w]
+                     if c.fresh >= self.confirm_values and now_ns - c.since_ns >= w]
             if not ready:
                 return out
             out += self._deliver(ready[0])
