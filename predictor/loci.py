@@ -63,6 +63,12 @@ class Loci:
     real_roots: tuple[np.ndarray, ...]
     vibration_frequencies_rad_s: np.ndarray
     refined_speeds: np.ndarray
+    converged: np.ndarray  # (n_modes, n_speeds) bool: False where a p-k point did not converge
+
+    @property
+    def n_unconverged(self) -> int:
+        """Points (mode, speed) whose solution did not converge (always 0 for the transient method)."""
+        return int((~self.converged).sum())
 
 
 def parse_speeds(text: str) -> np.ndarray:
@@ -160,6 +166,7 @@ def compute_loci(
         real_roots=tr.real_roots,
         vibration_frequencies_rad_s=wv,
         refined_speeds=tr.refined,
+        converged=np.ones(tr.poles.shape, bool),
     )
 
 

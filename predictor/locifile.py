@@ -9,13 +9,16 @@ decay coefficient of a real pole, are written as null)::
      "control_points": ["s1_h1", ...], "vibration_frequencies_rad_s": [...],
      "modes": [{"mode": 1, "frequency_rad_s": [...], "damping_ratio": [...],
                 "decay_coefficient": [...], "pole_real": [...], "pole_imag": [...],
-                "confidence": [...], "shape": [...], "shape_imag": [...],
+                "confidence": [...], "converged": [true, ...], "shape": [...], "shape_imag": [...],
                 "shapes_real": [[...], ...], "shapes_imag": [[...], ...]}],
      "shape_speeds": [...],
      "flutter": [{"mode": 2, "speed": ..., "frequency_rad_s": ...}],
      "divergence": [{"speed": ..., "dynamic_pressure": ..., "root_crossing_confirmed": true}],
      "zero_frequency": [{"mode": 1, "start_speed": ..., "end_speed": ...}],
-     "real_roots": [[...], ...], "refined_speeds": [...]}
+     "real_roots": [[...], ...], "refined_speeds": [...], "n_unconverged": 0}
+
+``converged`` is false at a (mode, speed) point whose p-k iteration did not converge (the best
+iterate is kept there); ``n_unconverged`` counts them (always 0 for the transient method).
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
             "pole_real": _list(loci.poles[j].real),
             "pole_imag": _list(loci.poles[j].imag),
             "confidence": _list(loci.confidence[j]),
+            "converged": [bool(c) for c in loci.converged[j]],
             "shape": _list(shape.real),
             "shape_imag": _list(shape.imag),
             "shapes_real": [_list(s.real) for s in loci.shapes_by_speed[j, pick]],
@@ -84,6 +88,7 @@ def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
         ],
         "real_roots": [_list(r) for r in loci.real_roots],
         "refined_speeds": _list(loci.refined_speeds),
+        "n_unconverged": loci.n_unconverged,
     }
     if extra:
         out.update(extra)

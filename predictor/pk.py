@@ -25,7 +25,6 @@ import scipy.linalg as sl
 from scipy.optimize import linear_sum_assignment
 
 from predictor.aero.wagner import theodorsen
-from predictor.errors import ComputationError
 from predictor.loci import Crossing, Loci
 from predictor.model import Model
 from predictor.poles import modal_parameters
@@ -69,17 +68,38 @@ class VgCurves:
     g: np.ndarray
 
 
+@dataclass(frozen=True, slots=True)
+class PkRoot:
+    """One p-k solution: the pole, its unit eigenvector (n_q,), whether |Im p - w| met the
+    tolerance, and the number of quadratic eigenproblems solved."""
+
+    pole: complex
+    vector: np.ndarray
+    converged: bool
+    iterations: int
+
+
 def _pk_root(ae: Aeroelastic, v: float, rho: float, ref: complex, ref_vec: np.ndarray | None,
-             tol: float, max_iter: int, mode: int) -> tuple[complex, np.ndarray]:
-    """Converged p-k root continuing the pole ``ref`` (and eigenvector ``ref_vec``) at speed v."""
+             tol: float, max_iter: int, start: float | None = None) -> PkRoot:
+    """The p-k root at speed v continuing the pole ``ref`` (and eigenvector ``ref_vec``).
+
+    The matching condition w = Im p(w) is solved as r(w) = Im p(w) - w = 0: a fixed-point step
+    first, then secant steps on r (superlinear where the fixed point contracts slowly, e.g. a
+    heavily damped mode whose Im p depends strongly on w), each step limited to half of w; a
+    secant step that does not reduce |r| is replaced by a relaxed fixed-point step. Never raises
+    for non-convergence: the best iterate (smallest |r|) is returned with ``converged=False``.
+    """
     f = ae.form
-    w = max(abs(ref.imag), 1e-6)
-    for _ in range(max_iter):
+    w = max(abs(ref.imag) if start is None else start, 1e-6)
+    best: tuple[float, complex, np.ndarray] | None = None
+    w_old = r_old = None
+    relax = 1.0
+    for it in range(1, max_iter + 1):
         qa = harmonic_aero(ae, max(v, 1e-6), rho, w)
         p, vec = _quadratic_poles(f.ms, f.cs - qa.imag / w, f.ks - qa.real)
         up = p.imag >= -1e-9 * np.abs(p)
         if not np.any(up):
-            raise ComputationError(f"p-k: no root in the upper half plane for mode {mode} at V={v:g}")
+            break  # no root in the upper half plane: reported as not converged
         p, vec = p[up], vec[:, up]
         vn = vec / np.linalg.norm(vec, axis=0)
         # continuity with the mode's pole at the previous speed (not only its frequency),
@@ -88,11 +108,26 @@ def _pk_root(ae: Aeroelastic, v: float, rho: float, ref: complex, ref_vec: np.nd
         if ref_vec is not None:
             cost = cost + (1.0 - mac(np.asarray(ref_vec)[:, None], vn)[0])
         k = int(np.argmin(cost))
-        p_sel, v_sel = p[k], vn[:, k]
-        if abs(p_sel.imag - w) <= tol * w or p_sel.imag <= 1e-6:
-            return complex(p_sel), v_sel
-        w = float(p_sel.imag)
-    raise ComputationError(f"p-k: mode {mode} did not converge at V={v:g} in {max_iter} iterations")
+        p_sel, v_sel = complex(p[k]), vn[:, k]
+        r = p_sel.imag - w
+        if p_sel.imag <= 1e-6:  # the pair has become real (zero frequency): no matching condition
+            return PkRoot(p_sel, v_sel, True, it)
+        if abs(r) <= tol * w:
+            return PkRoot(p_sel, v_sel, True, it)
+        if best is None or abs(r) < best[0]:
+            best = (abs(r), p_sel, v_sel)
+        elif r_old is not None and abs(r) >= abs(r_old):
+            relax *= 0.5  # the last step made things worse: damp the next one
+        step = r  # fixed point: w <- Im p
+        if w_old is not None and r_old is not None and r != r_old and relax == 1.0:
+            step = -r * (w - w_old) / (r - r_old)  # secant on r(w)
+        step = relax * float(np.clip(step, -0.5 * w, 0.5 * w))
+        w_old, r_old = w, r
+        w = max(w + step, 1e-6)
+    if best is None:
+        return PkRoot(complex(ref), np.asarray(ref_vec) if ref_vec is not None else np.zeros(f.n_q), False,
+                      max_iter)
+    return PkRoot(best[1], best[2], False, max_iter)
 
 
 def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_modes: int | None = None,
@@ -100,7 +135,11 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     """p-k loci with the exact Theodorsen function, same output as the transient loci.
 
     Each mode is continued from low speed (a coarse run-up below the first requested speed is
-    added when that speed is high), so that its identity is kept by pole and eigenvector continuity.
+    added when that speed is high), so that its identity is kept by pole and eigenvector
+    continuity; each solve starts from the linear extrapolation of the mode's last two converged
+    poles. A point where the matching condition does not converge in ``max_iter`` iterations is
+    kept (its best iterate) and flagged in ``Loci.converged``; the next speed continues from the
+    last converged pole. Nothing is raised for non-convergence.
     """
     ae = Aeroelastic(model)
     rho = model.reference.density if density is None else float(density)
@@ -112,33 +151,30 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     runup = np.linspace(0.0, speeds[0], 25, endpoint=False)[1:] if speeds[0] > 0.05 * speeds[-1] else np.zeros(0)
     all_v = np.concatenate([runup, speeds])
     poles = np.zeros((nm, all_v.size), complex)
-    vecs: list[np.ndarray | None] = [None] * nm
+    conv = np.ones((nm, all_v.size), bool)
     by_speed = np.zeros((nm, all_v.size, f.phi.shape[0]), complex)
-    for i, v in enumerate(all_v):
-        for j in range(nm):
-            ref = poles[j, i - 1] if i > 0 else 1j * w_modes[j]
-            poles[j, i], vecs[j] = _pk_root(ae, v, rho, ref, vecs[j], tol, max_iter, j + 1)
-            h = f.phi @ vecs[j]
-            m = int(np.argmax(np.abs(h)))
-            by_speed[j, i] = h * np.conj(h[m]) / abs(h[m]) ** 2
-    poles = poles[:, runup.size :]
-    by_speed = by_speed[:, runup.size :]
-    mp = modal_parameters(poles)
-    flutter = []
     for j in range(nm):
-        z = mp.damping_ratio[j]
-        for ic in np.flatnonzero((z[:-1] > 0) & (z[1:] <= 0) & (mp.frequency_rad_s[j, 1:] > 0)):
-            lo, hi, zl, zh = speeds[ic], speeds[ic + 1], z[ic], z[ic + 1]
-            g: complex = complex(poles[j, ic])
-            vec: np.ndarray | None = None
-            for _ in range(40):  # regula falsi on zeta(V) = 0 (exact harmonic aerodynamics at zeta = 0)
-                v = lo - zl * (hi - lo) / (zh - zl)
-                g, vec = _pk_root(ae, v, rho, g, vec, tol, max_iter, j + 1)
-                zz = -g.real / abs(g)
-                if abs(zz) < 1e-10:
-                    break
-                lo, zl, hi, zh = (v, zz, hi, zh) if zz > 0 else (lo, zl, v, zz)
-            flutter.append(Crossing(j + 1, float(v), float(g.imag)))
+        hist: list[tuple[float, complex]] = []  # last converged (speed, pole) pairs
+        vec: np.ndarray | None = None
+        for i, v in enumerate(all_v):
+            if not hist:
+                ref = 1j * w_modes[j]
+            elif len(hist) == 1 or hist[-1][0] == hist[-2][0]:
+                ref = hist[-1][1]
+            else:  # secant prediction from the neighbouring converged speeds
+                (v1, g1), (v2, g2) = hist[-2], hist[-1]
+                ref = g2 + (g2 - g1) * (v - v2) / (v2 - v1)
+            root = _pk_root(ae, v, rho, ref, vec, tol, max_iter)
+            poles[j, i], conv[j, i] = root.pole, root.converged
+            if root.converged:
+                vec = root.vector
+                hist = (hist + [(float(v), root.pole)])[-2:]
+            h = f.phi @ root.vector
+            m = int(np.argmax(np.abs(h)))
+            by_speed[j, i] = h * np.conj(h[m]) / abs(h[m]) ** 2 if abs(h[m]) > 0 else h
+    poles, conv, by_speed = poles[:, runup.size :], conv[:, runup.size :], by_speed[:, runup.size :]
+    mp = modal_parameters(poles)
+    flutter = _pk_flutter(ae, rho, speeds, poles, conv, mp, tol, max_iter)
     from predictor.loci import _divergence  # the same static divergence as the transient method
     from predictor.tracking import Tracked
 
@@ -146,8 +182,35 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
                  tuple(np.zeros(0) for _ in speeds), np.zeros(0))
     return Loci(model.name, "pk", rho, speeds, poles, mp.frequency_rad_s, mp.damping_ratio,
                 mp.decay_coefficient, np.ones((nm, speeds.size)), by_speed[:, 0], by_speed, model.labels,
-                tuple(sorted(flutter, key=lambda c: c.speed)), _divergence(ae, rho, tr), (), tr.real_roots,
-                wv, np.zeros(0))
+                flutter, _divergence(ae, rho, tr), (), tr.real_roots, wv, np.zeros(0), conv)
+
+
+def _pk_flutter(ae: Aeroelastic, rho: float, speeds: np.ndarray, poles: np.ndarray, conv: np.ndarray, mp,
+                tol: float, max_iter: int) -> tuple[Crossing, ...]:
+    """Zero-damping crossings refined by regula falsi on re-solved p-k roots (exact harmonic
+    aerodynamics at zeta = 0). A bracket is searched between converged points only: a
+    non-converged point in between is skipped over, not trusted."""
+    out = []
+    for j in range(poles.shape[0]):
+        ok = np.flatnonzero(conv[j])
+        z = mp.damping_ratio[j, ok]
+        wf = mp.frequency_rad_s[j, ok]
+        for ic in np.flatnonzero((z[:-1] > 0) & (z[1:] <= 0) & (wf[1:] > 0)):
+            a, b = ok[ic], ok[ic + 1]
+            lo, hi, zl, zh = speeds[a], speeds[b], z[ic], z[ic + 1]
+            g: complex = complex(poles[j, a])
+            vec: np.ndarray | None = None
+            v = lo
+            for _ in range(40):
+                v = lo - zl * (hi - lo) / (zh - zl)
+                root = _pk_root(ae, v, rho, g, vec, tol, max_iter)
+                g, vec = root.pole, root.vector
+                zz = -g.real / abs(g)
+                if abs(zz) < 1e-10 or hi - lo < 1e-9 * hi:
+                    break
+                lo, zl, hi, zh = (v, zz, hi, zh) if zz > 0 else (lo, zl, v, zz)
+            out.append(Crossing(j + 1, float(v), float(g.imag)))
+    return tuple(sorted(out, key=lambda c: c.speed))
 
 
 def k_method(model: Model, k: np.ndarray | None = None, density: float | None = None,

@@ -49,7 +49,23 @@ def summary_table(loci, speed_unit: str) -> str:
         lines.append(f"  {'frequency -> 0':<22}{z.mode:>5}{z.start_speed:>16.2f}   to {end}")
     if not loci.flutter:
         lines.append("  no flutter in the speed range")
+    if loci.n_unconverged:
+        lines.append(f"  points not converged: {loci.n_unconverged} (flagged in the loci file)")
     return "\n".join(lines)
+
+
+def unconverged_warning(loci, speed_unit: str) -> str | None:
+    """One warning line naming the modes and speed ranges of non-converged points, or None."""
+    if not loci.n_unconverged:
+        return None
+    parts = []
+    for j in range(loci.converged.shape[0]):
+        bad = loci.speeds[~loci.converged[j]]
+        if bad.size:
+            parts.append(f"mode {j + 1}: {bad.size} point{'s' if bad.size > 1 else ''} "
+                         f"{bad[0]:g}-{bad[-1]:g} {speed_unit}")
+    return (f"warning: {loci.method}: {loci.n_unconverged} point(s) did not converge and are flagged "
+            f"(best iterate kept): " + "; ".join(parts))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,7 +86,10 @@ def run(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - t0
     unit = model.units.as_dict()["speed"]
     write_loci(args.out, loci, model.units)
-    print(summary_table(loci, unit))
+    print(summary_table(loci, unit), flush=True)
+    warn = unconverged_warning(loci, unit)
+    if warn:
+        print(warn, file=sys.stderr)
     print(f"  wrote {args.out} ({elapsed:.2f} s)")
     if args.plot:
         from predictor.pk import k_method
