@@ -21,7 +21,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
 from predictor.errors import ComputationError
-from predictor.statespace import AeroelasticMatrices, first_order, state_matrix
+from predictor.statespace import Aeroelastic, AeroelasticMatrices, first_order, state_matrix
 
 DENSE_MAX_STATES = 64  # above this the per-mode shifted inverse iteration is used by default
 
@@ -116,3 +116,46 @@ def choose_method(n_states: int, method: Method = "auto") -> Literal["dense", "s
     if method not in ("dense", "shift-invert"):
         raise ComputationError(f"unknown eigen method {method!r}")
     return method
+
+
+def mode_vectors(ae: Aeroelastic, speeds: np.ndarray, poles: np.ndarray, density: float | None = None,
+                 chunk: int = 2000) -> np.ndarray:
+    """Displacement eigenvectors q (unit 2-norm) of known poles, (n, n_q), without a full solve.
+
+    Eliminating the lag states (Eq. 16 with B_n = e^{gamma t} ...) leaves the n_q x n_q matrix
+    of Eq. (77), T(gamma) = gamma^2 M' + gamma C' + K' + sum_n L_n diag(gamma/(gamma + V beta_n/b))
+    (gamma H_q + W_q), singular at every pole; q is its null vector, found by one inverse
+    iteration step x = T(gamma)^-1 r from a fixed r (gamma is a pole to rounding, so one step
+    suffices). Batched over all (speed, pole) pairs: speeds (n,), poles (n,) complex.
+    """
+    t = ae.speed_terms(density)
+    v_all = np.asarray(speeds, float)
+    g_all = np.asarray(poles, complex)
+    nq = t.m_prime.shape[0]
+    nn, ns = t.decay_1.shape
+    # T is linear in the basis matrices below, so one GEMM forms it for all pairs:
+    # T = g^2 M' + g Cs - g V C1 + Ks - V^2 K2 + sum_ns V f_ns (g L_n1[:, s] H[s] + V L_n1[:, s] W1[s])
+    outer_h = np.einsum("nqs,sp->nsqp", t.lag_1, t.h_q).reshape(nn * ns, nq * nq)
+    outer_w = np.einsum("nqs,sp->nsqp", t.lag_1, t.w_1).reshape(nn * ns, nq * nq)
+    basis = np.vstack([t.m_prime.reshape(1, -1), t.c_s.reshape(1, -1), -t.c_1.reshape(1, -1),
+                       t.k_s.reshape(1, -1), -t.k_2.reshape(1, -1), outer_h, outer_w])
+    rhs = (1.0 + 0.37j) * np.cos(np.arange(nq) + 0.5) + 0.3
+    out = np.zeros((v_all.size, nq), complex)
+    def t_of(v: np.ndarray, g: np.ndarray) -> np.ndarray:
+        f = v * g / (g + v * t.decay_1.reshape(1, -1))  # V f_ns, (n, N*ns)
+        coef = np.hstack([g * g, g, g * v, np.ones_like(g), (v * v) + 0j, f * g, f * v])
+        return (coef.real @ basis + 1j * (coef.imag @ basis)).reshape(-1, nq, nq)  # two real GEMMs
+
+    for a in range(0, v_all.size, chunk):
+        v = v_all[a : a + chunk][:, None]
+        g = g_all[a : a + chunk][:, None]
+        b = np.broadcast_to(rhs, (v.shape[0], nq))[..., None]
+        try:
+            x = np.linalg.solve(t_of(v, g), b)[..., 0]
+        except np.linalg.LinAlgError:
+            # T exactly singular in floating point (it happens for real poles): shift every pole
+            # by 1e-12 of its modulus; the null vector changes by the same order
+            g = g + 1e-12 * np.maximum(np.abs(g), 1.0) * (1 + 1j)
+            x = np.linalg.solve(t_of(v, g), b)[..., 0]
+        out[a : a + chunk] = x / np.linalg.norm(x, axis=1, keepdims=True)
+    return out

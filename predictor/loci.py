@@ -7,13 +7,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from predictor.eigen import Eigensolution, Method, choose_method, solve_dense, solve_dense_batch
-from predictor.errors import ConfigError
+from predictor.eigen import Eigensolution, Method, choose_method, mode_vectors, solve_dense
+from predictor.errors import ComputationError, ConfigError
 from predictor.model import Model
 from predictor.poles import modal_parameters
 from predictor.statespace import Aeroelastic
 from predictor.structure import vibration_frequencies
-from predictor.tracking import Tracked, TrackingOptions, _is_real, follow, track
+from predictor.tracking import Tracked, TrackingOptions, _is_real, follow, track, track_fast
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,7 +55,8 @@ class Loci:
     decay_coefficient: np.ndarray
     confidence: np.ndarray
     shapes: np.ndarray  # (n_modes, n_cp) complex control-point shapes at the lowest speed
-    shapes_by_speed: np.ndarray  # (n_modes, n_speeds, n_cp) complex control-point shapes
+    shapes_by_speed: np.ndarray  # (n_modes, n_shape_speeds, n_cp) complex shapes at shape_speeds
+    shape_speeds: np.ndarray  # up to MAX_SHAPE_SPEEDS of ``speeds``, evenly picked, first and last included
     labels: tuple[str, ...]
     flutter: tuple[Crossing, ...]
     divergence: tuple[Divergence, ...]
@@ -88,10 +89,56 @@ def parse_speeds(text: str) -> np.ndarray:
     return a + h * np.arange(n)
 
 
-def _shape_at_points(ae: Aeroelastic, q: np.ndarray) -> np.ndarray:
-    h = ae.form.phi @ q
-    i = int(np.argmax(np.abs(h)))
-    return h * (np.abs(h[i]) / h[i]) / np.abs(h[i]) if abs(h[i]) > 0 else h
+def _shapes_at_points(ae: Aeroelastic, q: np.ndarray) -> np.ndarray:
+    """Control-point shapes h = Phi q, largest entry real and 1: q (..., n_q) -> (..., n_cp)."""
+    h = q @ ae.form.phi.T
+    big = np.take_along_axis(h, np.argmax(np.abs(h), axis=-1)[..., None], axis=-1)
+    return np.where(np.abs(big) > 0, h / np.where(np.abs(big) > 0, big, 1.0), h)
+
+
+MAX_SHAPE_SPEEDS = 200  # shapes are kept (and written) at up to this many speeds
+
+
+def shape_indices(n_v: int) -> np.ndarray:
+    """Indices of the speeds at which mode shapes are kept: up to MAX_SHAPE_SPEEDS, evenly spread."""
+    return np.unique(np.linspace(0, n_v - 1, min(n_v, MAX_SHAPE_SPEEDS)).round().astype(int))
+
+
+def _fill_vectors(ae: Aeroelastic, rho: float, tr: Tracked, zeta: np.ndarray, pick: np.ndarray) -> None:
+    """Eigenvectors where they are used and the tracker left them out (NaN): at the shape speeds,
+    and at the lower end of every damping-sign change and real-axis transition (the events are
+    refined from there). In place, one batch (predictor.eigen.mode_vectors)."""
+    if not tr.vectors.size:
+        return
+    need = np.zeros(tr.poles.shape, bool)
+    need[:, pick] = True
+    real = _is_real(tr.poles)
+    need[:, :-1] |= ((zeta[:, :-1] > 0) & (zeta[:, 1:] <= 0)) | (real[:, :-1] != real[:, 1:])
+    need &= np.isnan(tr.vectors[..., 0].real)
+    if need.any():
+        j, i = np.nonzero(need)
+        tr.vectors[j, i] = mode_vectors(ae, tr.speeds[i], tr.poles[j, i], rho)
+
+
+def _dense(ae: Aeroelastic, rho: float, speeds: np.ndarray, solve_at: Callable[[float], Eigensolution],
+           n_modes: int | None, options: TrackingOptions | None, progress) -> Tracked:
+    """All poles by LAPACK: eigenvalues only, batched over speeds (the state matrices built at
+    once, Aeroelastic.state_matrices); tracking by eigenvalue distance where that is unambiguous
+    and by eigenvectors (dense solves) where it is not; the tracked modes' eigenvectors are formed
+    where they are used (:func:`_fill_vectors`), from the reduced matrix of Eq. (77)."""
+    chunk = 500
+    poles: list[np.ndarray] = []
+    try:
+        for i in range(0, speeds.size, chunk):
+            poles += list(np.linalg.eigvals(ae.state_matrices(speeds[i : i + chunk], rho)))
+            if progress:
+                progress(min(i + chunk, speeds.size), speeds.size)
+    except ComputationError:  # singular M': generalized eigenproblems with vectors, one by one
+        sols = [solve_at(float(v)) for v in speeds]
+        if progress:
+            progress(speeds.size, speeds.size)
+        return track(sols, solve_at, n_modes=n_modes, options=options)
+    return track_fast(speeds, poles, solve_at, n_modes=n_modes, options=options)
 
 
 def _bisect(pred: Callable[[float], bool], lo: float, hi: float, tol: float) -> float:
@@ -134,19 +181,14 @@ def compute_loci(
     if choose_method(2 * ae.n_q + ae.alpha.size * ae.n_strips, method) == "shift-invert":
         tr = _continued(ae, rho, speeds, n_modes, options, progress)
     else:
-        sols: list[Eigensolution] = []
-        chunk = 250
-        for i in range(0, speeds.size, chunk):
-            sols += solve_dense_batch([ae.matrices(v, rho) for v in speeds[i : i + chunk]])
-            if progress:
-                progress(min(i + chunk, speeds.size), speeds.size)
-        tr = track(sols, solve_at, n_modes=n_modes, options=options)
+        tr = _dense(ae, rho, speeds, solve_at, n_modes, options, progress)
     mp = modal_parameters(tr.poles)
+    pick = shape_indices(tr.speeds.size)
+    _fill_vectors(ae, rho, tr, mp.damping_ratio, pick)
     flutter = _flutter(tr, mp.damping_ratio, solve_at)
     zero = _zero_frequency(tr, solve_at)
     div = _divergence(ae, rho, tr)
-    by_speed = np.array([[_shape_at_points(ae, q) for q in tr.vectors[j]] for j in range(tr.vectors.shape[0])])
-    by_speed = by_speed.reshape(tr.vectors.shape[0], tr.speeds.size, ae.form.phi.shape[0])
+    by_speed = _shapes_at_points(ae, tr.vectors[:, pick])
     return Loci(
         model_name=model.name,
         method="transient",
@@ -159,6 +201,7 @@ def compute_loci(
         confidence=tr.confidence,
         shapes=by_speed[:, 0],
         shapes_by_speed=by_speed,
+        shape_speeds=tr.speeds[pick],
         labels=model.labels,
         flutter=flutter,
         divergence=div,

@@ -36,7 +36,6 @@ from predictor.units import Units
 
 FORMAT = "flutterwatch-loci"
 VERSION = 1
-MAX_SHAPE_SPEEDS = 200  # shapes are stored at up to this many speeds (a subset of ``speeds``)
 
 
 def _list(a: Any) -> list:
@@ -45,8 +44,6 @@ def _list(a: Any) -> list:
 
 def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
     """JSON-able dict of a :class:`predictor.loci.Loci` (or p-k loci with the same fields)."""
-    n_v = loci.speeds.size
-    pick = np.unique(np.linspace(0, n_v - 1, min(n_v, MAX_SHAPE_SPEEDS)).round().astype(int))
     modes = []
     for j in range(loci.poles.shape[0]):
         shape = loci.shapes[j]
@@ -61,8 +58,8 @@ def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
             "converged": [bool(c) for c in loci.converged[j]],
             "shape": _list(shape.real),
             "shape_imag": _list(shape.imag),
-            "shapes_real": [_list(s.real) for s in loci.shapes_by_speed[j, pick]],
-            "shapes_imag": [_list(s.imag) for s in loci.shapes_by_speed[j, pick]],
+            "shapes_real": [_list(s.real) for s in loci.shapes_by_speed[j]],
+            "shapes_imag": [_list(s.imag) for s in loci.shapes_by_speed[j]],
         })
     out = {
         "format": FORMAT,
@@ -73,7 +70,7 @@ def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
         "density": loci.density,
         "method": loci.method,
         "speeds": _list(loci.speeds),
-        "shape_speeds": _list(loci.speeds[pick]),
+        "shape_speeds": _list(loci.shape_speeds),
         "control_points": list(loci.labels),
         "vibration_frequencies_rad_s": _list(loci.vibration_frequencies_rad_s),
         "modes": modes,

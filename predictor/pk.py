@@ -25,7 +25,7 @@ import scipy.linalg as sl
 from scipy.optimize import linear_sum_assignment
 
 from predictor.aero.wagner import theodorsen
-from predictor.loci import Crossing, Loci
+from predictor.loci import Crossing, Loci, shape_indices
 from predictor.model import Model
 from predictor.poles import modal_parameters
 from predictor.statespace import Aeroelastic
@@ -180,8 +180,10 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
 
     tr = Tracked(speeds, poles, np.zeros((nm, speeds.size, f.n_q), complex), np.ones((nm, speeds.size)),
                  tuple(np.zeros(0) for _ in speeds), np.zeros(0))
+    pick = shape_indices(speeds.size)
     return Loci(model.name, "pk", rho, speeds, poles, mp.frequency_rad_s, mp.damping_ratio,
-                mp.decay_coefficient, np.ones((nm, speeds.size)), by_speed[:, 0], by_speed, model.labels,
+                mp.decay_coefficient, np.ones((nm, speeds.size)), by_speed[:, 0], by_speed[:, pick],
+                speeds[pick], model.labels,
                 flutter, _divergence(ae, rho, tr), (), tr.real_roots, wv, np.zeros(0), conv)
 
 

@@ -51,6 +51,22 @@ class AeroelasticMatrices:
         return 2 * self.n_q + self.decay.size
 
 
+@dataclass(frozen=True, slots=True)
+class SpeedTerms:
+    """Eqs. (49-51) split by powers of V at one density: M' = m_prime, C' = c_s - V c_1,
+    K' = k_s - V^2 k_2, L_n = V lag_1[n], W_q = V w_1, lag decay V decay_1 (N, n_strips)."""
+
+    m_prime: np.ndarray
+    c_s: np.ndarray
+    c_1: np.ndarray
+    k_s: np.ndarray
+    k_2: np.ndarray
+    lag_1: np.ndarray  # (N, n_q, n_strips)
+    h_q: np.ndarray
+    w_1: np.ndarray
+    decay_1: np.ndarray
+
+
 class Aeroelastic:
     """A model's speed-independent parts, evaluated at any airspeed (cheap per speed)."""
 
@@ -93,6 +109,59 @@ class Aeroelastic:
             w_q=v * self._w_q,
             decay=v * self.beta[:, None] * self.aic.inv_b[None, :],
         )
+
+    def speed_terms(self, density: float | None = None) -> SpeedTerms:
+        """The V-independent coefficients of Eqs. (49-51) and the lag terms at a density."""
+        rho = self.model.reference.density if density is None else float(density)
+        s, c = self.aic.area, self.aic.b_ref
+        f = self.form
+        return SpeedTerms(
+            m_prime=f.ms - 0.5 * rho * s * c * self._g_hd2h,
+            c_s=f.cs, c_1=0.5 * rho * s * self._g_hdh,
+            k_s=f.ks, k_2=(0.5 * rho * s / c) * self._g_hs,
+            lag_1=np.array([0.5 * rho * s * a * self._g_hb for a in self.alpha]),
+            h_q=self._h_q, w_1=self._w_q,
+            decay_1=self.beta[:, None] * self.aic.inv_b[None, :],
+        )
+
+    def state_matrices(self, speeds: np.ndarray, density: float | None = None) -> np.ndarray:
+        """Explicit state matrices S(V) of Eq. (53) at many speeds, (n_v, n, n), built at once.
+
+        With M' independent of V (Eq. 49), C' = Cs - V C_1, K' = Ks - V^2 K_2, L_n = V L_n1,
+        W_q = V W_1 and the lag decay V beta_n/b, every block of S is a quadratic polynomial in V:
+        S(V) = S_0 + V S_1 + V^2 S_2, whose coefficients are formed term by term (not by
+        differences), so each S(V) equals :func:`state_matrix` of :meth:`matrices` to rounding.
+        Raises ComputationError if M' is singular.
+        """
+        t = self.speed_terms(density)
+        f = self.form
+        nq, nn, ns = self.n_q, self.alpha.size, self.n_strips
+        m_prime, c1, k2, l1 = t.m_prime, t.c_1, t.k_2, list(t.lag_1)
+        zq, zl = np.zeros((nq, nq)), np.zeros((nq, ns))
+        try:
+            r = np.linalg.solve(m_prime, np.hstack([
+                np.hstack([-f.cs, -f.ks] + [zl] * nn),
+                np.hstack([c1, zq] + [-x for x in l1]),
+                np.hstack([zq, k2] + [zl] * nn),
+            ]))
+        except np.linalg.LinAlgError:
+            raise ComputationError("M' (Eq. 49) is singular: use the generalized eigenproblem") from None
+        n = 2 * nq + nn * ns
+        terms = np.zeros((3, n, n))
+        for p in range(3):
+            rp = r[:, p * n : (p + 1) * n]
+            terms[p, :nq] = rp
+            for i in range(nn):
+                sl_ = slice(2 * nq + i * ns, 2 * nq + (i + 1) * ns)
+                terms[p, sl_] = self._h_q @ rp
+        terms[0, nq : 2 * nq, :nq] = np.eye(nq)
+        for i in range(nn):
+            sl_ = slice(2 * nq + i * ns, 2 * nq + (i + 1) * ns)
+            terms[1, sl_, :nq] += self._w_q
+            terms[1, sl_, sl_] -= np.diag(self.beta[i] * self.aic.inv_b)
+        v = np.asarray(speeds, float)
+        powers = np.column_stack([np.ones_like(v), v, v * v])
+        return (powers @ terms.reshape(3, n * n)).reshape(v.size, n, n)  # one GEMM for all speeds
 
     def divergence_dynamic_pressures(self) -> np.ndarray:
         """Dynamic pressures q > 0 where K' = Ks - (qS/c) G C_hs Phi is singular (static divergence).

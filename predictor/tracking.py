@@ -140,6 +140,82 @@ def _rejoin_oscillation(state: _State, g: np.ndarray, cols: np.ndarray, opt: Tra
     return cols
 
 
+class _Tracker:
+    """The sequential tracker: state of the tracked modes and the accepted steps so far."""
+
+    def __init__(self, first: Eigensolution, n_modes: int | None, opt: TrackingOptions):
+        self.opt = opt
+        g0, v0 = candidates(first)
+        osc = np.flatnonzero(~_is_real(g0))
+        osc = osc[np.argsort(g0[osc].imag)]
+        if n_modes is not None:
+            osc = osc[:n_modes]
+        self.nm = osc.size
+        self.n_q = v0.shape[0]
+        self.state = _State(np.full(self.nm, first.speed), g0[osc], None, None, v0[:, osc])
+        self.has_vec = True
+        self.speeds = [first.speed]
+        self.poles = [g0[osc]]
+        self.vecs: list[np.ndarray | None] = [v0[:, osc].T]
+        self.confs = [np.ones(self.nm)]
+        assigned0 = np.zeros(g0.size, bool)
+        assigned0[osc] = True
+        self.reals = [np.sort(g0[~assigned0 & _is_real(g0)].real)]
+        self.refined: list[float] = []
+
+    def _accept(self, v: float, g: np.ndarray, vec: np.ndarray | None, conf: np.ndarray,
+                real_left: np.ndarray) -> None:
+        st = self.state
+        st.prev_speed, st.prev_gamma = st.speed[0], st.gamma
+        st.speed = np.full(self.nm, v)
+        st.gamma = g
+        if vec is not None:
+            st.vec = vec
+        self.has_vec = vec is not None
+        self.speeds.append(v)
+        self.poles.append(g)
+        self.vecs.append(None if vec is None else vec.T)
+        self.confs.append(conf)
+        self.reals.append(real_left)
+
+    def advance(self, v: float, sol: Eigensolution, solve_at: Callable[[float], Eigensolution],
+                depth: int = 0) -> None:
+        """One step to speed v with eigenvectors (joint assignment), bisected while ambiguous."""
+        res = _assign(self.state, v, sol, self.opt)
+        if res is not None and (res[3] or depth >= self.opt.max_bisections):
+            g, vec, conf, _, real_left = res
+            self._accept(v, g, vec, conf, real_left)
+            return
+        vm = 0.5 * (self.state.speed[0] + v)
+        self.refined.append(vm)
+        self.advance(vm, solve_at(vm), solve_at, depth + 1)
+        self.advance(v, sol, solve_at, depth + 1)
+
+    def attach_vectors(self, sol: Eigensolution) -> None:
+        """Eigenvectors of the tracked modes at the last accepted speed, from a solution there."""
+        g, vec = candidates(sol)
+        idx = np.array([int(np.argmin(np.abs(g - x))) for x in self.state.gamma], int)
+        self.state.vec = vec[:, idx]
+        self.vecs[-1] = vec[:, idx].T
+        self.has_vec = True
+
+    def result(self) -> Tracked:
+        nm = self.nm
+        n_v = len(self.speeds)
+        vecs = np.full((n_v, nm, self.n_q), np.nan + 0j)
+        for i, x in enumerate(self.vecs):
+            if x is not None:
+                vecs[i] = x
+        return Tracked(
+            speeds=np.array(self.speeds),
+            poles=np.array(self.poles).T if nm else np.zeros((0, n_v), complex),
+            vectors=vecs.transpose(1, 0, 2),
+            confidence=np.array(self.confs).T if nm else np.zeros((0, n_v)),
+            real_roots=tuple(self.reals),
+            refined=np.array(sorted(self.refined)),
+        )
+
+
 def track(
     solutions: list[Eigensolution],
     solve_at: Callable[[float], Eigensolution],
@@ -152,52 +228,128 @@ def track(
     at any other speed, for refinement. Modes are numbered by ascending frequency at the lowest
     speed; ``n_modes`` keeps only the first ones.
     """
-    opt = options or TrackingOptions()
-    first = solutions[0]
-    g0, v0 = candidates(first)
-    osc = np.flatnonzero(~_is_real(g0))
-    osc = osc[np.argsort(g0[osc].imag)]
-    if n_modes is not None:
-        osc = osc[:n_modes]
-    nm = osc.size
-    state = _State(np.full(nm, first.speed), g0[osc], None, None, v0[:, osc])
-    speeds = [first.speed]
-    poles = [g0[osc]]
-    vecs = [v0[:, osc].T]
-    confs = [np.ones(nm)]
-    assigned0 = np.zeros(g0.size, bool)
-    assigned0[osc] = True
-    reals = [np.sort(g0[~assigned0 & _is_real(g0)].real)]
-    refined: list[float] = []
-
-    def advance(v: float, sol: Eigensolution, depth: int) -> None:
-        res = _assign(state, v, sol, opt)
-        if res is not None and (res[3] or depth >= opt.max_bisections):
-            g, vec, conf, _, real_left = res
-            state.prev_speed, state.prev_gamma = state.speed[0], state.gamma
-            state.speed = np.full(nm, v)
-            state.gamma, state.vec = g, vec
-            speeds.append(v)
-            poles.append(g)
-            vecs.append(vec.T)
-            confs.append(conf)
-            reals.append(real_left)
-            return
-        vm = 0.5 * (state.speed[0] + v)
-        refined.append(vm)
-        advance(vm, solve_at(vm), depth + 1)
-        advance(v, sol, depth + 1)
-
+    tr = _Tracker(solutions[0], n_modes, options or TrackingOptions())
     for sol in solutions[1:]:
-        advance(sol.speed, sol, 0)
-    return Tracked(
-        speeds=np.array(speeds),
-        poles=np.array(poles).T if nm else np.zeros((0, len(speeds)), complex),
-        vectors=np.array(vecs).transpose(1, 0, 2) if nm else np.zeros((0, len(speeds), v0.shape[0]), complex),
-        confidence=np.array(confs).T if nm else np.zeros((0, len(speeds))),
-        real_roots=tuple(reals),
-        refined=np.array(sorted(refined)),
-    )
+        tr.advance(sol.speed, sol, solve_at)
+    return tr.result()
+
+
+# ------------------------------------------------------------------------------------------------
+# fast path: eigenvalues only where the continuation is unambiguous
+
+FAST_RATIO = 0.2  # a step is clear if the nearest new pole is 5x nearer than the second nearest
+FAST_JUMP = 0.05  # ... moved by at most 5 % of its modulus, and its frequency fell by under 25 %
+
+
+def candidate_poles(g: np.ndarray) -> np.ndarray:
+    """The poles :func:`candidates` keeps (closed upper half plane, real ones exactly real)."""
+    real = _is_real(g)
+    keep = real | (g.imag > 0)
+    return np.where(real, g.real + 0j, g)[keep]
+
+
+@dataclass(frozen=True, slots=True)
+class _Links:
+    cand: np.ndarray  # (n_v, n_c) candidate poles per speed, NaN padded
+    nearest: np.ndarray  # (n_v, n_c): index at speed i of the continuation of candidate c at i - 1
+    clear: np.ndarray  # (n_v, n_c): that continuation is unambiguous (row 0: False)
+    conf: np.ndarray  # (n_v, n_c): 1 - d_nearest / d_second
+    reals: tuple[np.ndarray, ...]  # sorted real candidates per speed
+
+
+def _links(poles: list[np.ndarray], rejoin: float, chunk: int = 500) -> _Links:
+    """Nearest-neighbour links between consecutive speeds' poles, for all speeds at once."""
+    cs = [candidate_poles(p) for p in poles]
+    nc = max(2, max(c.size for c in cs))
+    n_v = len(cs)
+    cand = np.full((n_v, nc), np.nan + 0j)
+    for i, c in enumerate(cs):
+        cand[i, : c.size] = c
+    nearest = np.zeros((n_v, nc), int)
+    clear = np.zeros((n_v, nc), bool)
+    conf = np.zeros((n_v, nc))
+    cols = np.arange(nc)
+    for a in range(1, n_v, chunk):
+        b = min(a + chunk, n_v)
+        old, new = cand[a - 1 : b - 1], cand[a:b]
+        d = np.abs(new[:, None, :] - old[:, :, None])  # (steps, old, new)
+        d[np.isnan(d)] = np.inf
+        nn = np.argmin(d, axis=2)
+        part = np.partition(d, 1, axis=2)
+        d1, d2 = part[..., 0], part[..., 1]
+        back = np.argmin(d, axis=1)  # nearest old candidate of every new one
+        mutual = np.take_along_axis(back, nn, axis=1) == cols[None, :]
+        g_new = np.take_along_axis(new, nn, axis=1)
+        with np.errstate(invalid="ignore"):
+            old_real = np.abs(old.imag) <= REAL_TOL * np.maximum(1.0, np.abs(old))
+            new_real = np.abs(new.imag) <= REAL_TOL * np.maximum(1.0, np.abs(new))
+            g_new_real = np.take_along_axis(new_real, nn, axis=1)
+            osc = ~old_real & ~g_new_real & ~np.isnan(old)
+            # a real (zero-frequency) mode stays real unless a complex pair forms next to it,
+            # which the eigenvector tracker handles (it carries the mode onto that pair)
+            pair_near = ((d <= rejoin * np.abs(old)[:, :, None]) & ~new_real[:, None, :]).any(axis=2)
+            stays_real = old_real & g_new_real & ~pair_near
+            ok = (mutual & (osc & (g_new.imag >= 0.75 * old.imag) | stays_real)
+                  & (d1 <= FAST_RATIO * d2) & (d1 <= FAST_JUMP * np.abs(old)))
+        nearest[a:b], clear[a:b] = nn, ok
+        conf[a:b] = np.where(np.isfinite(d2), 1.0 - d1 / np.where(np.isfinite(d2), d2, 1.0), 1.0)
+    reals = tuple(np.sort(c[_is_real(c)].real) for c in cs)
+    return _Links(cand, nearest, clear, conf, reals)
+
+
+def _positions(row: np.ndarray, gamma: np.ndarray) -> np.ndarray | None:
+    """Indices in ``row`` of the poles ``gamma`` (same poles from another solver call), or None."""
+    d = np.abs(row[None, :] - gamma[:, None])
+    d[np.isnan(d)] = np.inf
+    idx = np.argmin(d, axis=1)
+    tol = 1e-8 * np.maximum(1.0, np.abs(gamma))
+    if np.any(d[np.arange(idx.size), idx] > tol) or np.unique(idx).size != idx.size:
+        return None
+    return idx
+
+
+def track_fast(
+    speeds: np.ndarray,
+    poles: list[np.ndarray],
+    solve_at: Callable[[float], Eigensolution],
+    n_modes: int | None = None,
+    options: TrackingOptions | None = None,
+) -> Tracked:
+    """:func:`track` from eigenvalues only (``poles[i]``: all poles at ``speeds[i]``).
+
+    A step where every tracked mode's continuation is unambiguous by eigenvalue distance alone
+    (mutual nearest neighbours, the nearest FAST_RATIO times nearer than the second, a small
+    jump, no dive toward the real axis) is taken without eigenvectors; any other step goes to
+    the eigenvector tracker of :func:`track` (``solve_at`` solves with vectors, bisection as
+    usual). ``Tracked.vectors`` is NaN at the steps taken without vectors: fill them with
+    :func:`predictor.eigen.mode_vectors`. Confidence of a fast step: 1 - d_1/d_2 (>= 0.8).
+    """
+    opt = options or TrackingOptions()
+    links = _links(poles, opt.max_relative_jump)
+    tr = _Tracker(solve_at(float(speeds[0])), n_modes, opt)
+    if tr.nm == 0:
+        for i in range(1, speeds.size):
+            tr._accept(float(speeds[i]), np.zeros(0, complex), None, np.zeros(0), links.reals[i])
+        return tr.result()
+    cols = _positions(links.cand[0], tr.state.gamma)
+    for i in range(1, speeds.size):
+        v = float(speeds[i])
+        if cols is not None and links.clear[i, cols].all():
+            cols = links.nearest[i, cols]
+            g = links.cand[i, cols]
+            real_left = links.reals[i]
+            if _is_real(g).any():  # a tracked zero-frequency mode is not a free real root
+                free = np.ones(links.cand.shape[1], bool)
+                free[cols] = False
+                row = links.cand[i]
+                real_left = np.sort(row[free & ~np.isnan(row) & _is_real(row)].real)
+            tr._accept(v, g, None, links.conf[i, cols], real_left)
+            continue
+        if not tr.has_vec:
+            tr.attach_vectors(solve_at(tr.speeds[-1]))
+        tr.advance(v, solve_at(v), solve_at)
+        cols = _positions(links.cand[i], tr.state.gamma)
+    return tr.result()
 
 
 def follow(sol: Eigensolution, gamma: complex, vec: np.ndarray) -> tuple[complex, np.ndarray]:

@@ -90,7 +90,14 @@ def test_loci_file_carries_speed_dependent_shapes(bah, loci, tmp_path):
     lf = read_loci(tmp_path / "l.json")
     j = 1  # mode 2
     i = int(np.searchsorted(loci.speeds, 1100.0))
-    exact = loci.shapes_by_speed[j, i]
+    # the exact shape at that speed: the eigenvector of a dense solution there (Eq. 53)
+    from predictor.eigen import solve_dense
+    from predictor.statespace import Aeroelastic
+
+    ae = Aeroelastic(bah)
+    sol = solve_dense(ae.matrices(float(loci.speeds[i])))
+    k = int(np.argmin(np.abs(sol.poles - loci.poles[j, i])))
+    exact = ae.form.phi @ sol.vectors[:, k]
     got = lf.at_speed(float(loci.speeds[i]))[j][3]
     # interpolated between stored speeds (at most 200 of the grid): MAC > 0.999
     assert mac(exact[:, None] / np.linalg.norm(exact), got[:, None] / np.linalg.norm(got))[0, 0] > 0.999
