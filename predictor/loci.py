@@ -127,10 +127,10 @@ def _dense(ae: Aeroelastic, rho: float, speeds: np.ndarray, solve_at: Callable[[
     and by eigenvectors (dense solves) where it is not; the tracked modes' eigenvectors are formed
     where they are used (:func:`_fill_vectors`), from the reduced matrix of Eq. (77)."""
     chunk = 500
-    poles: list[np.ndarray] = []
+    poles = np.zeros((speeds.size, ae.n_states), complex)
     try:
         for i in range(0, speeds.size, chunk):
-            poles += list(np.linalg.eigvals(ae.state_matrices(speeds[i : i + chunk], rho)))
+            poles[i : i + chunk] = np.linalg.eigvals(ae.state_matrices(speeds[i : i + chunk], rho))
             if progress:
                 progress(min(i + chunk, speeds.size), speeds.size)
     except ComputationError:  # singular M': generalized eigenproblems with vectors, one by one

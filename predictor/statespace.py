@@ -92,6 +92,11 @@ class Aeroelastic:
     def n_strips(self) -> int:
         return len(self.model.strips)
 
+    @property
+    def n_states(self) -> int:
+        """Size of the first-order system of Eq. (53): 2 n_q + N n_strips."""
+        return 2 * self.n_q + self.alpha.size * self.n_strips
+
     def matrices(self, speed: float, density: float | None = None) -> AeroelasticMatrices:
         rho = self.model.reference.density if density is None else float(density)
         v = float(speed)

@@ -255,16 +255,20 @@ class _Links:
     clear: np.ndarray  # (n_v, n_c): that continuation is unambiguous (row 0: False)
     conf: np.ndarray  # (n_v, n_c): 1 - d_nearest / d_second
     reals: tuple[np.ndarray, ...]  # sorted real candidates per speed
+    real: np.ndarray  # (n_v, n_c): candidate is real
 
 
-def _links(poles: list[np.ndarray], rejoin: float, chunk: int = 500) -> _Links:
-    """Nearest-neighbour links between consecutive speeds' poles, for all speeds at once."""
-    cs = [candidate_poles(p) for p in poles]
-    nc = max(2, max(c.size for c in cs))
-    n_v = len(cs)
-    cand = np.full((n_v, nc), np.nan + 0j)
-    for i, c in enumerate(cs):
-        cand[i, : c.size] = c
+def _links(poles: np.ndarray, rejoin: float, chunk: int = 500) -> _Links:
+    """Nearest-neighbour links between consecutive speeds' poles (n_v, n), for all speeds at once."""
+    poles = np.asarray(poles, complex)
+    real_all = _is_real(poles)
+    keep = real_all | (poles.imag > 0)
+    order = np.argsort(~keep, axis=1, kind="stable")  # the kept poles first, in their order
+    n_keep = keep.sum(axis=1)
+    nc = max(2, int(n_keep.max()))
+    cand = np.take_along_axis(np.where(real_all, poles.real + 0j, poles), order, axis=1)[:, :nc]
+    cand[np.arange(nc)[None, :] >= n_keep[:, None]] = np.nan
+    n_v = cand.shape[0]
     nearest = np.zeros((n_v, nc), int)
     clear = np.zeros((n_v, nc), bool)
     conf = np.zeros((n_v, nc))
@@ -293,8 +297,11 @@ def _links(poles: list[np.ndarray], rejoin: float, chunk: int = 500) -> _Links:
                   & (d1 <= FAST_RATIO * d2) & (d1 <= FAST_JUMP * np.abs(old)))
         nearest[a:b], clear[a:b] = nn, ok
         conf[a:b] = np.where(np.isfinite(d2), 1.0 - d1 / np.where(np.isfinite(d2), d2, 1.0), 1.0)
-    reals = tuple(np.sort(c[_is_real(c)].real) for c in cs)
-    return _Links(cand, nearest, clear, conf, reals)
+    with np.errstate(invalid="ignore"):
+        rv = np.sort(np.where(_is_real(cand), cand.real, np.nan), axis=1)  # NaN sorts last
+    n_real = (~np.isnan(rv)).sum(axis=1)
+    reals = tuple(rv[i, : n_real[i]] for i in range(n_v))
+    return _Links(cand, nearest, clear, conf, reals, _is_real(cand))
 
 
 def _positions(row: np.ndarray, gamma: np.ndarray) -> np.ndarray | None:
@@ -310,12 +317,12 @@ def _positions(row: np.ndarray, gamma: np.ndarray) -> np.ndarray | None:
 
 def track_fast(
     speeds: np.ndarray,
-    poles: list[np.ndarray],
+    poles: np.ndarray,
     solve_at: Callable[[float], Eigensolution],
     n_modes: int | None = None,
     options: TrackingOptions | None = None,
 ) -> Tracked:
-    """:func:`track` from eigenvalues only (``poles[i]``: all poles at ``speeds[i]``).
+    """:func:`track` from eigenvalues only (``poles`` (n_v, n): all poles at each speed).
 
     A step where every tracked mode's continuation is unambiguous by eigenvalue distance alone
     (mutual nearest neighbours, the nearest FAST_RATIO times nearer than the second, a small
@@ -338,11 +345,11 @@ def track_fast(
             cols = links.nearest[i, cols]
             g = links.cand[i, cols]
             real_left = links.reals[i]
-            if _is_real(g).any():  # a tracked zero-frequency mode is not a free real root
+            if links.real[i, cols].any():  # a tracked zero-frequency mode is not a free real root
                 free = np.ones(links.cand.shape[1], bool)
                 free[cols] = False
                 row = links.cand[i]
-                real_left = np.sort(row[free & ~np.isnan(row) & _is_real(row)].real)
+                real_left = np.sort(row[free & links.real[i]].real)
             tr._accept(v, g, None, links.conf[i, cols], real_left)
             continue
         if not tr.has_vec:
