@@ -1,7 +1,9 @@
-"""Predictor benchmark: BAH loci at 3000 speeds; a synthetic large modal model; growth with
-strips and modes; transient vs p-k on the same model. Prints figures; asserts nothing.
+"""Predictor benchmark: BAH loci at 3000 speeds; transient vs p-k on the same model and grid
+(Goland wing, 0.5 ft/s); time per density of a flutter boundary; a synthetic large modal model;
+growth with strips and modes. Prints figures (CPU time of this process and wall time, best of a
+few runs; the machine is shared, so compare the ratios measured in one run); asserts nothing.
 
-    .venv/bin/python bench/bench_predict.py
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/bench_predict.py [--quick]
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from predictor.pk import pk_loci
 from predictor.units import Units
 
 BAH = Path(__file__).resolve().parents[1] / "models" / "bah_wing.json"
+GOLAND = Path(__file__).resolve().parents[1] / "models" / "goland_wing.json"
 
 
 def synthetic(n_strips: int, n_modes: int, seed: int = 0) -> Model:
@@ -52,16 +55,18 @@ def synthetic(n_strips: int, n_modes: int, seed: int = 0) -> Model:
 
 
 def timed(f, repeat=3):
-    best = math.inf
+    """(best CPU time, best wall time, result) over ``repeat`` runs."""
+    best_cpu = best_wall = math.inf
     out = None
     for _ in range(repeat):
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         out = f()
-        best = min(best, time.perf_counter() - t)
-    return best, out
+        best_cpu = min(best_cpu, time.process_time() - c)
+        best_wall = min(best_wall, time.perf_counter() - t)
+    return best_cpu, best_wall, out
 
 
-def main() -> None:
+def main(quick: bool = False) -> None:
     cpu = next(
         (ln.split(":")[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")),
         "?",
@@ -71,20 +76,38 @@ def main() -> None:
     )
     bah = load_model(BAH)
     v = np.linspace(50, 2500, 3000)
-    t_bah, lo = timed(lambda: compute_loci(bah, v))
-    print(
-        f"BAH transient, 3000 speeds: {t_bah:.3f} s  ({len(lo.refined_speeds)} refinement points)"
-    )
+    compute_loci(bah, v[:100])  # warm-up (imports, BLAS)
+    c_bah, w_bah, lo = timed(lambda: compute_loci(bah, v), repeat=5)
+    print(f"BAH transient, 3000 speeds, 10 modes: {c_bah:.3f} s CPU ({w_bah:.3f} s wall), "
+          f"{len(lo.refined_speeds)} refinement points; goal 0.5 s")
+    gol = load_model(GOLAND)
+    vg = np.arange(1.0, 700.0 + 1e-9, 0.5)
+    c_tr, w_tr, lt = timed(lambda: compute_loci(gol, vg), repeat=3)
+    c_pk, w_pk, lp = timed(lambda: pk_loci(gol, vg), repeat=1)
+    print(f"Goland, {vg.size} speeds (0.5 ft/s), 8 modes: transient {c_tr:.3f} s, p-k {c_pk:.2f} s CPU "
+          f"-> p-k/transient = {c_pk / c_tr:.0f}x (wall {w_pk / w_tr:.0f}x); goal >= 10x")
+    print(f"  flutter: transient {lt.flutter[0].speed:.2f} ft/s at {lt.flutter[0].frequency_rad_s:.2f} rad/s, "
+          f"p-k {lp.flutter[0].speed:.2f} ft/s at {lp.flutter[0].frequency_rad_s:.2f} rad/s; "
+          f"p-k points not converged: {lp.n_unconverged}")
     v_pk = np.linspace(50, 2500, 300)
-    t_pk, _ = timed(lambda: pk_loci(bah, v_pk, n_modes=5), repeat=1)
-    t_tr, _ = timed(lambda: compute_loci(bah, v_pk, n_modes=5))
-    print(
-        f"BAH 300 speeds, 5 modes: transient {t_tr:.3f} s, p-k {t_pk:.3f} s, p-k/transient = {t_pk / t_tr:.1f}x"
-    )
+    c_pk, _, _ = timed(lambda: pk_loci(bah, v_pk, n_modes=5), repeat=1)
+    c_tr, _, _ = timed(lambda: compute_loci(bah, v_pk, n_modes=5))
+    print(f"BAH 300 speeds, 5 modes: transient {c_tr:.3f} s, p-k {c_pk:.3f} s, p-k/transient = {c_pk / c_tr:.0f}x")
+    try:
+        from predictor.boundary import flutter_boundary
+    except ImportError:
+        flutter_boundary = None
+    if flutter_boundary is not None:
+        rhos = np.linspace(0.4, 1.0, 7) * bah.reference.density
+        c_b, w_b, _ = timed(lambda: flutter_boundary(bah, np.linspace(50, 2500, 3000), rhos), repeat=1)
+        print(f"BAH flutter boundary, 7 densities x 3000 speeds: {c_b:.2f} s CPU, "
+              f"{c_b / rhos.size:.3f} s per density ({w_b / rhos.size:.3f} s wall)")
+    if quick:
+        return
     big = synthetic(100, 40)
     vv = np.linspace(5, 150, 500)
     for method in ("dense", "shift-invert"):
-        t, lb = timed(lambda: compute_loci(big, vv, method=method), repeat=1)
+        t, _, lb = timed(lambda: compute_loci(big, vv, method=method), repeat=1)
         print(
             f"synthetic 100 strips x 40 modes, 500 speeds, {method}: {t:.2f} s ({len(lb.refined_speeds)} refinements)"
         )
@@ -92,7 +115,7 @@ def main() -> None:
     base = None
     for ns, nm in ((25, 10), (50, 10), (100, 10), (100, 20), (100, 40)):
         m = synthetic(ns, nm)
-        t, _ = timed(lambda: compute_loci(m, np.linspace(5, 150, 100)), repeat=1)
+        t, _, _ = timed(lambda: compute_loci(m, np.linspace(5, 150, 100)), repeat=1)
         base = base or t
         print(
             f"  {ns:4d} strips x {nm:3d} modes ({2 * nm + 2 * ns:4d} states): {t:.3f} s  ({t / base:.1f}x)"
@@ -100,4 +123,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main(quick="--quick" in sys.argv)
