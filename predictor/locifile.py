@@ -27,7 +27,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -92,6 +92,57 @@ def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
     return out
 
 
+def _events(loci, factor: float) -> tuple[list[dict], list[dict]]:
+    fl = [{"mode": c.mode, "speed": c.speed, "speed_eas": c.speed * factor, "frequency_rad_s": c.frequency_rad_s}
+          for c in loci.flutter]
+    dv = [{"speed": d.speed, "speed_eas": d.speed * factor, "dynamic_pressure": d.dynamic_pressure,
+           "root_crossing_confirmed": d.root_crossing_confirmed} for d in loci.divergence]
+    return fl, dv
+
+
+def boundary_to_dict(boundary, units: Units, envelope: dict | None = None) -> dict:
+    """The multi-density part of a loci file (merged into the top level by ``write_loci(extra=)``).
+
+    ``boundary`` is a :class:`predictor.boundary.FlutterBoundary`; ``envelope`` an optional
+    flight envelope ``{"altitude_m": [...], "max_eas": [...]}`` (EAS in the model's speed unit).
+    """
+    sets = []
+    points = []
+    for pt, lo in zip(boundary.points, boundary.loci):
+        fl, dv = _events(lo, pt.eas_factor)
+        alt = pt.altitude_m if math.isfinite(pt.altitude_m) else None
+        sets.append({
+            "density": pt.density, "altitude_m": alt, "speeds": _list(lo.speeds),
+            "modes": [{"mode": j + 1, "frequency_rad_s": _list(lo.frequency_rad_s[j]),
+                       "damping_ratio": _list(lo.damping_ratio[j]),
+                       "converged": [bool(c) for c in lo.converged[j]]} for j in range(lo.poles.shape[0])],
+            "flutter": fl, "divergence": dv, "n_unconverged": lo.n_unconverged,
+        })
+        ff, fd = pt.first_flutter, pt.first_divergence
+        points.append({
+            "density": pt.density, "altitude_m": alt,
+            "flutter_mode": ff.mode if ff else None,
+            "flutter_tas": ff.speed if ff else None,
+            "flutter_eas": ff.speed * pt.eas_factor if ff else None,
+            "flutter_frequency_rad_s": ff.frequency_rad_s if ff else None,
+            "divergence_tas": fd.speed if fd else None,
+            "divergence_eas": fd.speed * pt.eas_factor if fd else None,
+        })
+    out = {
+        "densities": [p.density for p in boundary.points],
+        "density_unit": f"{units.mass}/{units.length}^3",
+        "sea_level_density": boundary.sea_level_density,
+        "loci_by_density": sets,
+        "boundary": {"points": points, "margin": FLUTTER_MARGIN},
+    }
+    if envelope is not None:
+        out["boundary"]["envelope"] = envelope
+    return out
+
+
+FLUTTER_MARGIN = 0.15  # 14 CFR / CS 25.629: free from flutter up to 1.15 V_D (EAS)
+
+
 def write_loci(path: str | Path, loci, units: Units, extra: dict | None = None) -> None:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
@@ -126,6 +177,35 @@ class PredictedMode:
 
 
 @dataclass(frozen=True, slots=True)
+class DensityModes:
+    mode: int
+    frequency_rad_s: np.ndarray
+    damping_ratio: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class DensityLoci:
+    """The loci at one density of a multi-density file (TAS ``speeds`` in model units)."""
+
+    density: float
+    altitude_m: float
+    speeds: np.ndarray
+    modes: tuple[DensityModes, ...]
+    events: dict  # {"flutter": (dict, ...), "divergence": (dict, ...)}, each with speed and speed_eas
+
+
+def _density_factor(raw: dict) -> float:
+    """kg/m^3 of one model density unit, from the file's units."""
+    from predictor.units import LENGTH_M, MASS_KG
+
+    u = raw.get("units", {})
+    try:
+        return MASS_KG[u["mass"]] / LENGTH_M[u["length"]] ** 3
+    except (KeyError, TypeError):
+        raise ModelError("loci file: units.mass and units.length are needed to convert densities") from None
+
+
+@dataclass(frozen=True, slots=True)
 class LociFile:
     """A loci file as read back; speeds in model units, ``speed_m_s`` converts to m/s."""
 
@@ -140,6 +220,110 @@ class LociFile:
     divergence: tuple[dict, ...]
     raw: dict
     shape_speeds: np.ndarray | None = None
+    by_density: tuple[DensityLoci, ...] = ()  # loci per density (multi-density files), ascending
+    sea_level_density: float = math.nan  # ISA sea-level density in model units
+    speed_kind: Literal["tas", "eas"] = "tas"  # what ``speeds`` are (a view from at_density(eas=True))
+
+    @property
+    def densities(self) -> np.ndarray:
+        """The densities the file has loci for (model units, ascending); one for a single-density file."""
+        return np.array([d.density for d in self.by_density]) if self.by_density else np.array([self.density])
+
+    def at_density(self, density: float, eas: bool = False) -> LociFile:
+        """The loci at ``density`` (model units), as a single-density LociFile.
+
+        Between two computed densities the frequency and damping of each mode are interpolated
+        linearly in density at the same equivalent airspeed (the same dynamic pressure: the
+        flutter EAS changes slowly with density, the TAS does not), on the EAS grid of the nearer
+        set, restricted to the EAS range both sets cover; event speeds likewise. At a computed density the
+        set is returned exactly; the lowest flutter (the boundary) is interpolated whichever mode
+        it is in. Shapes are the top-level set's at the same EAS. Outside the
+        computed densities a ModelError is raised (no extrapolation). A single-density file
+        returns itself for any density (the loci at its reference density, as before).
+
+        ``eas=True``: the view's ``speeds`` (and event speeds) are equivalent airspeeds in the
+        model's speed unit (``speed_kind == "eas"``), for code that compares loci at the EAS of
+        the data; otherwise true airspeeds at ``density``.
+        """
+        rho = float(density)
+        if not self.by_density:
+            return self._view_single(eas)
+        if not (math.isfinite(rho) and rho > 0):
+            raise ModelError(f"density {density!r} must be > 0")
+        rs = self.densities
+        tol = 1e-9 * rs.max()
+        if rho < rs[0] - tol or rho > rs[-1] + tol:
+            raise ModelError(f"density {rho:g} outside the loci densities [{rs[0]:g}, {rs[-1]:g}]")
+        rho0 = self.sea_level_density
+        k = int(np.argmin(np.abs(rs - rho)))
+        if abs(rs[k] - rho) <= tol:
+            a = b = self.by_density[k]
+            t = 0.0
+        else:
+            i = int(np.clip(np.searchsorted(rs, rho), 1, rs.size - 1))
+            a, b = self.by_density[i - 1], self.by_density[i]
+            t = (rho - a.density) / (b.density - a.density)
+        near = a if t < 0.5 else b
+        fa, fb = math.sqrt(a.density / rho0), math.sqrt(b.density / rho0)
+        e = near.speeds * math.sqrt(near.density / rho0)
+        lo = max(a.speeds[0] * fa, b.speeds[0] * fb)
+        hi = min(a.speeds[-1] * fa, b.speeds[-1] * fb)
+        e = e[(e >= lo * (1 - 1e-12)) & (e <= hi * (1 + 1e-12))]
+        if e.size < 2:
+            raise ModelError(f"loci at densities {a.density:g} and {b.density:g} share no EAS range")
+        to_view = 1.0 if eas else math.sqrt(rho0 / rho)  # EAS -> the view's speeds
+
+        def mix(xa, xb):
+            return (1 - t) * np.interp(e, a.speeds * fa, xa) + t * np.interp(e, b.speeds * fb, xb)
+
+        top = {m.mode: m for m in self.modes}
+        modes = []
+        for ma, mb in zip(a.modes, b.modes):
+            tm = top.get(ma.mode)
+            modes.append(PredictedMode(ma.mode, mix(ma.frequency_rad_s, mb.frequency_rad_s),
+                                       mix(ma.damping_ratio, mb.damping_ratio),
+                                       tm.shape if tm is not None else np.zeros(len(self.control_points), complex),
+                                       tm.shapes if tm is not None else None))
+        f_top = math.sqrt(self.density / rho0)
+        shape_speeds = None if self.shape_speeds is None else self.shape_speeds * f_top * to_view
+
+        def events(key: str, ident) -> tuple[dict, ...]:
+            # the lowest event is the boundary, continuous in density even where the mode that
+            # flutters first changes: interpolated with the other set's lowest; the others with
+            # the other set's event of the same mode, if any, else the nearer set's
+            src, oth = (a, b) if t < 0.5 else (b, a)
+            s_ev = sorted(src.events[key], key=lambda x: x["speed_eas"])
+            o_ev = sorted(oth.events[key], key=lambda x: x["speed_eas"])
+            out = []
+            for n, ev in enumerate(s_ev):
+                match = o_ev[0] if n == 0 and o_ev else next((x for x in o_ev[1:] if ident(x) == ident(ev)), None)
+                ev_eas = ev["speed_eas"]
+                if match is not None:
+                    t_src = t if src is b else 1.0 - t
+                    ev_eas = t_src * ev["speed_eas"] + (1.0 - t_src) * match["speed_eas"]
+                out.append({**ev, "speed": ev_eas * to_view, "speed_eas": ev_eas})
+            return tuple(out)
+
+        return LociFile(self.model, self.method, rho, self.speed_m_s, e * to_view, self.control_points,
+                        tuple(modes), events("flutter", lambda x: x.get("mode")),
+                        events("divergence", lambda x: 0), self.raw, shape_speeds, (), rho0,
+                        "eas" if eas else "tas")
+
+    def at_density_kg_m3(self, density_kg_m3: float, eas: bool = False) -> LociFile:
+        """:meth:`at_density` with the density in kg/m^3 (e.g. a flight state's ``density_kg_m3``)."""
+        return self.at_density(float(density_kg_m3) / _density_factor(self.raw), eas)
+
+    def _view_single(self, eas: bool) -> LociFile:
+        if not eas or self.speed_kind == "eas":
+            return self
+        rho0 = self.sea_level_density if math.isfinite(self.sea_level_density) else (
+            1.225 / _density_factor(self.raw))
+        f = math.sqrt(self.density / rho0)
+        ss = None if self.shape_speeds is None else self.shape_speeds * f
+        ev = lambda evs: tuple({**x, "speed": x["speed"] * f, "speed_eas": x["speed"] * f} for x in evs)  # noqa: E731
+        return LociFile(self.model, self.method, self.density, self.speed_m_s, self.speeds * f,
+                        self.control_points, self.modes, ev(self.flutter), ev(self.divergence), self.raw, ss,
+                        (), rho0, "eas")
 
     def at_speed(self, speed: float) -> list[tuple[int, float, float, np.ndarray]]:
         """(mode, frequency [rad/s], damping ratio, shape) at ``speed`` (model units), linear in speed
@@ -204,6 +388,41 @@ def read_loci(path: str | Path) -> LociFile:
                 raise ModelError(f"loci file: {where}.shapes_real must be {shape_speeds.size} x {len(cps)}")
         modes.append(PredictedMode(int(m["mode"]), _arr(m["frequency_rad_s"], f"{where}.frequency_rad_s", speeds.size),
                                    _arr(m["damping_ratio"], f"{where}.damping_ratio", speeds.size), shape, table))
+    by_density = _read_by_density(raw, p) if "loci_by_density" in raw else ()
+    rho0 = float(raw["sea_level_density"]) if "sea_level_density" in raw else 1.225 / _density_factor(raw)
     return LociFile(str(raw.get("model", "")), str(raw["method"]), float(raw["density"]),
                     float(raw["speed_m_s"]), speeds, cps, tuple(modes), tuple(raw.get("flutter", [])),
-                    tuple(raw.get("divergence", [])), raw, shape_speeds)
+                    tuple(raw.get("divergence", [])), raw, shape_speeds, by_density, rho0)
+
+
+def _read_by_density(raw: dict, p: Path) -> tuple[DensityLoci, ...]:
+    sets = raw["loci_by_density"]
+    if not isinstance(sets, list) or not sets:
+        raise ModelError(f"{p}: loci_by_density must be a non-empty list")
+    out = []
+    rho0 = float(raw.get("sea_level_density", 1.225 / _density_factor(raw)))
+    for k, d in enumerate(sets):
+        where = f"loci_by_density[{k}]"
+        try:
+            rho = float(d["density"])
+            speeds = _arr(d["speeds"], f"{where}.speeds")
+            modes = tuple(DensityModes(int(m["mode"]),
+                                       _arr(m["frequency_rad_s"], f"{where}.frequency_rad_s", speeds.size),
+                                       _arr(m["damping_ratio"], f"{where}.damping_ratio", speeds.size))
+                          for m in d["modes"])
+        except (KeyError, TypeError, ValueError):
+            raise ModelError(f"{p}: {where} needs density, speeds and modes") from None
+        if not rho > 0 or speeds.size < 2 or np.any(np.diff(speeds) <= 0):
+            raise ModelError(f"{p}: {where}: density must be > 0 and speeds strictly ascending")
+        f = math.sqrt(rho / rho0)
+
+        def ev(items):
+            return tuple({**x, "speed_eas": x.get("speed_eas", x["speed"] * f)} for x in items)
+
+        alt = d.get("altitude_m")
+        out.append(DensityLoci(rho, math.nan if alt is None else float(alt), speeds, modes,
+                               {"flutter": ev(d.get("flutter", [])), "divergence": ev(d.get("divergence", []))}))
+    out.sort(key=lambda x: x.density)
+    if len({x.density for x in out}) != len(out):
+        raise ModelError(f"{p}: loci_by_density has repeated densities")
+    return tuple(out)

@@ -91,6 +91,14 @@ class Structure:
 
 
 @dataclass(frozen=True, slots=True)
+class FlightEnvelope:
+    """Maximum equivalent airspeed (model speed unit) against altitude [m], ascending altitudes."""
+
+    altitude_m: np.ndarray
+    max_eas: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
 class Model:
     name: str
     units: Units
@@ -99,6 +107,7 @@ class Model:
     reference: Reference
     wagner: Wagner
     published_results: dict[str, Any] | None = None
+    flight_envelope: FlightEnvelope | None = None  # optional ``flight_envelope`` of the model file
 
     @property
     def n_points(self) -> int:
@@ -333,7 +342,22 @@ def _damping(raw: dict, n: int) -> np.ndarray | None:
 
 
 TOP_KEYS = {"name", "units", "structure", "strips", "reference", "wagner", "published_results", "source",
-            "geometry_note", "description", "notes"}
+            "geometry_note", "description", "notes", "flight_envelope"}
+
+
+def parse_envelope(raw: Any, where: str = "flight_envelope") -> FlightEnvelope:
+    """``{"altitude_m": [...], "max_eas": [...]}`` (EAS in the model's speed unit) -> FlightEnvelope."""
+    raw = _obj(raw, where)
+    _check_keys(raw, where, {"altitude_m", "max_eas", "note"}, {"altitude_m", "max_eas"})
+    h = _array(raw["altitude_m"], f"{where}.altitude_m", 1)
+    v = _array(raw["max_eas"], f"{where}.max_eas", 1)
+    if h.size != v.size or h.size < 2:
+        raise ModelError(f"{where}: altitude_m and max_eas need equal lengths >= 2, got {h.size} and {v.size}")
+    if np.any(np.diff(h) <= 0):
+        raise ModelError(f"{where}.altitude_m: must be strictly ascending")
+    if np.any(v <= 0):
+        raise ModelError(f"{where}.max_eas: speeds must be > 0")
+    return FlightEnvelope(_frozen(h), _frozen(v))
 
 
 def parse_model(raw: Any) -> Model:
@@ -352,6 +376,7 @@ def parse_model(raw: Any) -> Model:
         reference=_parse_reference(raw["reference"]),
         wagner=_parse_wagner(raw.get("wagner")),
         published_results=raw.get("published_results"),
+        flight_envelope=parse_envelope(raw["flight_envelope"]) if "flight_envelope" in raw else None,
     )
 
 

@@ -1,0 +1,128 @@
+"""Flutter boundary: the loci at several densities (altitudes) and their flutter and divergence
+speeds, as true and equivalent airspeeds.
+
+Each density is an independent loci computation (:func:`predictor.loci.compute_loci` or
+:func:`predictor.pk.pk_loci`) on the same TAS grid. EAS = TAS sqrt(rho / rho_SL), with rho_SL the
+ISA sea-level density in the model's units (predictor.atmosphere). The altitude of a density is
+its ISA altitude.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from predictor import atmosphere
+from predictor.eigen import Method
+from predictor.errors import ConfigError
+from predictor.loci import Crossing, Divergence, Loci, compute_loci
+from predictor.model import Model
+
+
+@dataclass(frozen=True, slots=True)
+class BoundaryPoint:
+    """Flutter and divergence at one density (model units); speeds are TAS in model units."""
+
+    density: float
+    altitude_m: float  # ISA altitude of the density (NaN outside -2 .. 20 km)
+    eas_factor: float  # EAS = TAS * eas_factor = TAS sqrt(density / rho_SL)
+    flutter: tuple[Crossing, ...]
+    divergence: tuple[Divergence, ...]
+
+    @property
+    def first_flutter(self) -> Crossing | None:
+        return min(self.flutter, key=lambda c: c.speed) if self.flutter else None
+
+    @property
+    def first_divergence(self) -> Divergence | None:
+        return min(self.divergence, key=lambda d: d.speed) if self.divergence else None
+
+
+@dataclass(frozen=True, slots=True)
+class FlutterBoundary:
+    """Loci and events per density, in the order the densities were given."""
+
+    points: tuple[BoundaryPoint, ...]
+    loci: tuple[Loci, ...]
+    sea_level_density: float  # ISA sea-level density in model units
+
+    @property
+    def densities(self) -> np.ndarray:
+        return np.array([p.density for p in self.points])
+
+    @property
+    def altitudes_m(self) -> np.ndarray:
+        return np.array([p.altitude_m for p in self.points])
+
+    def flutter_tas(self) -> np.ndarray:
+        """Lowest flutter speed (TAS, model units) per density; NaN where none in the range."""
+        return np.array([p.first_flutter.speed if p.first_flutter else math.nan for p in self.points])
+
+    def flutter_eas(self) -> np.ndarray:
+        return self.flutter_tas() * np.array([p.eas_factor for p in self.points])
+
+    def divergence_tas(self) -> np.ndarray:
+        return np.array([p.first_divergence.speed if p.first_divergence else math.nan for p in self.points])
+
+    def divergence_eas(self) -> np.ndarray:
+        return self.divergence_tas() * np.array([p.eas_factor for p in self.points])
+
+    def nearest_to(self, density: float) -> int:
+        """Index of the point whose density is nearest ``density``."""
+        return int(np.argmin(np.abs(self.densities - density)))
+
+
+def densities_from_altitudes(model: Model, altitudes_m: np.ndarray) -> np.ndarray:
+    """ISA densities of ``altitudes_m`` [m] in the model's density unit."""
+    return np.atleast_1d(atmosphere.density_kg_m3(np.asarray(altitudes_m, float))) / model.units.density_kg_m3
+
+
+def sea_level_density(model: Model) -> float:
+    """ISA sea-level density (1.225 kg/m^3) in the model's density unit."""
+    return atmosphere.RHO0_KG_M3 / model.units.density_kg_m3
+
+
+def _altitude(model: Model, density: float) -> float:
+    try:
+        return float(atmosphere.altitude_from_density(density * model.units.density_kg_m3))
+    except ConfigError:
+        return math.nan
+
+
+def flutter_boundary(
+    model: Model,
+    speeds: np.ndarray,
+    densities: np.ndarray,
+    method: Literal["transient", "pk"] = "transient",
+    n_modes: int | None = None,
+    eigen: Method = "auto",
+    progress: Callable[[int, int], None] | None = None,
+) -> FlutterBoundary:
+    """Loci at every density of ``densities`` (model units, > 0) on the TAS grid ``speeds``.
+
+    ``progress(done, total)`` is called after each density.
+    """
+    rhos = np.atleast_1d(np.asarray(densities, float))
+    if rhos.size < 1 or not np.all(np.isfinite(rhos)) or np.any(rhos <= 0):
+        raise ConfigError(f"densities must be finite and > 0, got {rhos.tolist()}")
+    if np.unique(rhos).size != rhos.size:
+        raise ConfigError(f"densities must be distinct, got {rhos.tolist()}")
+    rho_sl = sea_level_density(model)
+    loci, points = [], []
+    for k, rho in enumerate(rhos):
+        if method == "pk":
+            from predictor.pk import pk_loci
+
+            lo = pk_loci(model, speeds, density=float(rho), n_modes=n_modes)
+        else:
+            lo = compute_loci(model, speeds, density=float(rho), method=eigen, n_modes=n_modes)
+        loci.append(lo)
+        points.append(BoundaryPoint(float(rho), _altitude(model, float(rho)), math.sqrt(rho / rho_sl),
+                                    lo.flutter, lo.divergence))
+        if progress:
+            progress(k + 1, rhos.size)
+    return FlutterBoundary(tuple(points), tuple(loci), rho_sl)
