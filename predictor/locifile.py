@@ -389,7 +389,8 @@ def read_loci(path: str | Path) -> LociFile:
         modes.append(PredictedMode(int(m["mode"]), _arr(m["frequency_rad_s"], f"{where}.frequency_rad_s", speeds.size),
                                    _arr(m["damping_ratio"], f"{where}.damping_ratio", speeds.size), shape, table))
     by_density = _read_by_density(raw, p) if "loci_by_density" in raw else ()
-    rho0 = float(raw["sea_level_density"]) if "sea_level_density" in raw else 1.225 / _density_factor(raw)
+    # a single-density file needs its units only to be viewed as EAS (at_density(eas=True))
+    rho0 = float(raw["sea_level_density"]) if "sea_level_density" in raw else math.nan
     return LociFile(str(raw.get("model", "")), str(raw["method"]), float(raw["density"]),
                     float(raw["speed_m_s"]), speeds, cps, tuple(modes), tuple(raw.get("flutter", [])),
                     tuple(raw.get("divergence", [])), raw, shape_speeds, by_density, rho0)
@@ -400,7 +401,7 @@ def _read_by_density(raw: dict, p: Path) -> tuple[DensityLoci, ...]:
     if not isinstance(sets, list) or not sets:
         raise ModelError(f"{p}: loci_by_density must be a non-empty list")
     out = []
-    rho0 = float(raw.get("sea_level_density", 1.225 / _density_factor(raw)))
+    rho0 = float(raw["sea_level_density"]) if "sea_level_density" in raw else 1.225 / _density_factor(raw)
     for k, d in enumerate(sets):
         where = f"loci_by_density[{k}]"
         try:
