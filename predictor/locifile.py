@@ -320,7 +320,9 @@ class LociFile:
             1.225 / _density_factor(self.raw))
         f = math.sqrt(self.density / rho0)
         ss = None if self.shape_speeds is None else self.shape_speeds * f
-        ev = lambda evs: tuple({**x, "speed": x["speed"] * f, "speed_eas": x["speed"] * f} for x in evs)  # noqa: E731
+        def ev(evs: tuple[dict, ...]) -> tuple[dict, ...]:
+            return tuple({**x, "speed": x["speed"] * f, "speed_eas": x["speed"] * f} for x in evs)
+
         return LociFile(self.model, self.method, self.density, self.speed_m_s, self.speeds * f,
                         self.control_points, self.modes, ev(self.flutter), ev(self.divergence), self.raw, ss,
                         (), rho0, "eas")
@@ -417,7 +419,7 @@ def _read_by_density(raw: dict, p: Path) -> tuple[DensityLoci, ...]:
             raise ModelError(f"{p}: {where}: density must be > 0 and speeds strictly ascending")
         f = math.sqrt(rho / rho0)
 
-        def ev(items):
+        def ev(items, f=f):
             return tuple({**x, "speed_eas": x.get("speed_eas", x["speed"] * f)} for x in items)
 
         alt = d.get("altitude_m")

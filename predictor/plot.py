@@ -7,6 +7,7 @@ Plotting is kept out of the numerical modules; matplotlib is imported only here.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -95,10 +96,24 @@ def plot_boundary(path: str | Path, boundary, units: str = "ft/s", density_unit:
     ax.set_xlabel(f"airspeed [{units}] (EAS solid, TAS dashed)")
     ax.set_ylabel("ISA altitude [m]")
     if speed_m_s:
-        sec = ax.secondary_xaxis("top", functions=(lambda v: v * speed_m_s / KNOT_M_S,
-                                                   lambda kt: kt * KNOT_M_S / speed_m_s))
+        kt = float(speed_m_s) / KNOT_M_S
+
+        def to_kt(v: Any) -> Any:
+            return np.asarray(v, float) * kt
+
+        def from_kt(x: Any) -> Any:
+            return np.asarray(x, float) / kt
+
+        sec = ax.secondary_xaxis("top", functions=(to_kt, from_kt))
         sec.set_xlabel("airspeed [kt]")
-    sec_y = ax.secondary_yaxis("right", functions=(lambda h: h / 0.3048, lambda ft: ft * 0.3048))
+
+    def to_ft(h: Any) -> Any:
+        return np.asarray(h, float) / 0.3048
+
+    def from_ft(x: Any) -> Any:
+        return np.asarray(x, float) * 0.3048
+
+    sec_y = ax.secondary_yaxis("right", functions=(to_ft, from_ft))
     sec_y.set_ylabel("ISA altitude [ft]")
     ax.set_title(f"flutter boundary, densities in {density_unit}".rstrip(", "), fontsize=10, pad=36)
     ax.grid(alpha=0.3)

@@ -80,8 +80,7 @@ def parse_values(text: str, option: str, units: dict[str, float] | None = None) 
 
 
 def parse_envelope_option(text: str):
-    from predictor.errors import ConfigError
-    from predictor.errors import ModelError
+    from predictor.errors import ConfigError, ModelError
     from predictor.model import parse_envelope
 
     try:
@@ -193,7 +192,12 @@ def unconverged_warning(loci, speed_unit: str) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from predictor.boundary import _altitude, densities_from_altitudes, flutter_boundary, sea_level_density
+    from predictor.boundary import (
+        _altitude,
+        densities_from_altitudes,
+        flutter_boundary,
+        sea_level_density,
+    )
     from predictor.errors import ConfigError
     from predictor.loci import compute_loci, parse_speeds
     from predictor.locifile import boundary_to_dict, write_loci

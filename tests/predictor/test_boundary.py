@@ -11,8 +11,8 @@ import pytest
 from predictor import atmosphere
 from predictor.boundary import densities_from_altitudes, flutter_boundary
 from predictor.errors import ConfigError, ModelError
-from predictor.locifile import boundary_to_dict, read_loci, write_loci
 from predictor.loci import compute_loci
+from predictor.locifile import boundary_to_dict, read_loci, write_loci
 from predictor.model import Structure
 
 from .conftest import BAH
@@ -104,7 +104,7 @@ def test_loci_file_carries_the_boundary(multi):
 
 
 def test_at_density_exact_at_computed_densities(multi):
-    sec, b, lf, _ = multi
+    _, b, lf, _ = multi
     for rho, lo in zip(b.densities, b.loci):
         v = lf.at_density(rho)
         assert v.density == rho and v.speed_kind == "tas"

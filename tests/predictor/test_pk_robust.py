@@ -16,8 +16,8 @@ from predictor.locifile import write_loci
 from predictor.pk import _quadratic_poles, harmonic_aero, pk_loci
 from predictor.statespace import Aeroelastic
 
-from .test_model_file import run_cli
 from .conftest import GOLAND
+from .test_model_file import run_cli
 
 
 @pytest.fixture(scope="module")
