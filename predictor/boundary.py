@@ -32,6 +32,8 @@ class BoundaryPoint:
     eas_factor: float  # EAS = TAS * eas_factor = TAS sqrt(density / rho_SL)
     flutter: tuple[Crossing, ...]
     divergence: tuple[Divergence, ...]
+    mach: float = math.nan  # Mach of the tabulated C(k) whose Wagner fit was used (NaN: no tables)
+    flutter_mach: float = math.nan  # Mach number of the lowest flutter point (NaN: no tables or no flutter)
 
     @property
     def first_flutter(self) -> Crossing | None:
@@ -114,15 +116,52 @@ def flutter_boundary(
     rho_sl = sea_level_density(model)
     loci, points = [], []
     for k, rho in enumerate(rhos):
-        if method == "pk":
-            from predictor.pk import pk_loci
-
-            lo = pk_loci(model, speeds, density=float(rho), n_modes=n_modes)
-        else:
-            lo = compute_loci(model, speeds, density=float(rho), method=eigen, n_modes=n_modes)
+        lo, mach, m_f = matched_loci(model, speeds, float(rho), method, n_modes, eigen)
         loci.append(lo)
         points.append(BoundaryPoint(float(rho), _altitude(model, float(rho)), math.sqrt(rho / rho_sl),
-                                    lo.flutter, lo.divergence))
+                                    lo.flutter, lo.divergence, mach, m_f))
         if progress:
             progress(k + 1, rhos.size)
     return FlutterBoundary(tuple(points), tuple(loci), rho_sl)
+
+
+MAX_MATCH_ITERATIONS = 4
+
+
+def matched_loci(model: Model, speeds: np.ndarray, density: float,
+                 method: Literal["transient", "pk"] = "transient", n_modes: int | None = None,
+                 eigen: Method = "auto") -> tuple[Loci, float, float]:
+    """Loci at one density; with per-Mach C(k) tables (``wagner.by_mach``), matched in Mach.
+
+    The Wagner fit is that of the tabulated Mach number nearest the Mach number of the lowest
+    flutter point, M_F = V_F / a(h), a the ISA speed of sound at the density's altitude: start
+    from the lowest tabulated Mach, recompute until the selection repeats (at most
+    MAX_MATCH_ITERATIONS loci; a matched-point analysis). (p-k uses the exact incompressible
+    Theodorsen function: no tables.) Returns (loci, Mach of the fit used, flutter Mach);
+    both Mach numbers are NaN without tables, the flutter Mach also without flutter.
+    """
+    def solve(m: Model) -> Loci:
+        if method == "pk":
+            from predictor.pk import pk_loci
+
+            return pk_loci(m, speeds, density=density, n_modes=n_modes)
+        return compute_loci(m, speeds, density=density, method=eigen, n_modes=n_modes)
+
+    if not model.wagner_by_mach or method == "pk":
+        return solve(model), math.nan, math.nan
+    h = _altitude(model, density)
+    if not math.isfinite(h):
+        raise ConfigError(f"density {density:g} has no standard-atmosphere altitude: cannot select C(k) by Mach")
+    a = float(atmosphere.speed_of_sound_m_s(h)) / model.units.speed_m_s  # model speed units
+    current, mach = model.with_wagner_for_mach(model.wagner_by_mach[0][0])
+    seen: set[float] = set()
+    for i in range(MAX_MATCH_ITERATIONS):
+        lo, used = solve(current), mach
+        seen.add(used)
+        if not lo.flutter:
+            return lo, used, math.nan
+        m_f = min(c.speed for c in lo.flutter) / a
+        current, mach = model.with_wagner_for_mach(m_f)
+        if mach in seen or i == MAX_MATCH_ITERATIONS - 1:  # the selection repeats (or a cycle)
+            return lo, used, m_f
+    raise AssertionError("unreachable")  # the loop always returns

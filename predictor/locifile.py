@@ -127,6 +127,8 @@ def boundary_to_dict(boundary, units: Units, envelope: dict | None = None) -> di
             "flutter_frequency_rad_s": ff.frequency_rad_s if ff else None,
             "divergence_tas": fd.speed if fd else None,
             "divergence_eas": fd.speed * pt.eas_factor if fd else None,
+            "wagner_mach": pt.mach if math.isfinite(pt.mach) else None,
+            "flutter_mach": pt.flutter_mach if math.isfinite(pt.flutter_mach) else None,
         })
     out = {
         "densities": [p.density for p in boundary.points],

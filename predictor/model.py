@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -108,6 +108,16 @@ class Model:
     wagner: Wagner
     published_results: dict[str, Any] | None = None
     flight_envelope: FlightEnvelope | None = None  # optional ``flight_envelope`` of the model file
+    wagner_by_mach: tuple[tuple[float, Wagner], ...] = ()  # (Mach, fit) ascending; wagner = the first
+
+    def with_wagner_for_mach(self, mach: float) -> tuple[Model, float]:
+        """This model with the Wagner fit of the tabulated Mach number nearest ``mach``, and that
+        Mach number (itself, with NaN, when the model has no per-Mach tables)."""
+        if not self.wagner_by_mach:
+            return self, math.nan
+        ms = np.array([m for m, _ in self.wagner_by_mach])
+        k = int(np.argmin(np.abs(ms - mach)))
+        return replace(self, wagner=self.wagner_by_mach[k][1]), float(ms[k])
 
     @property
     def n_points(self) -> int:
@@ -238,6 +248,34 @@ def _parse_reference(raw: Any) -> Reference:
     )
 
 
+def _parse_wagner_by_mach(raw: Any) -> tuple[tuple[float, Wagner], ...]:
+    """``wagner: {"by_mach": [{"mach": M, <a wagner spec: alpha/beta or fit>}, ...]}``."""
+    if raw is None or "by_mach" not in raw:
+        return ()
+    _check_keys(raw, "wagner", {"by_mach", "name"}, {"by_mach"})
+    items = raw["by_mach"]
+    if not isinstance(items, list) or not items:
+        raise ModelError("wagner.by_mach: must be a non-empty list of {mach, fit | alpha, beta}")
+    out = []
+    for i, item in enumerate(items):
+        item = _obj(item, f"wagner.by_mach[{i}]")
+        if "mach" not in item:
+            raise ModelError(f"wagner.by_mach[{i}]: missing required keys ['mach']")
+        mach = _number(item["mach"], f"wagner.by_mach[{i}].mach")
+        if not 0 <= mach < 1:
+            raise ModelError(f"wagner.by_mach[{i}].mach: must be in [0, 1) (subsonic), got {mach!r}")
+        spec = {k: v for k, v in item.items() if k != "mach"}
+        try:
+            w = _parse_wagner(spec)
+        except ModelError as exc:
+            raise ModelError(str(exc).replace("wagner", f"wagner.by_mach[{i}]", 1)) from None
+        out.append((mach, w))
+    out.sort(key=lambda x: x[0])
+    if len({m for m, _ in out}) != len(out):
+        raise ModelError("wagner.by_mach: Mach numbers must be distinct")
+    return tuple(out)
+
+
 def _parse_wagner(raw: Any) -> Wagner:
     if raw is None:
         return Wagner(JONES_ALPHA, JONES_BETA, "W. P. Jones two-term approximation")
@@ -366,6 +404,7 @@ def parse_model(raw: Any) -> Model:
     _check_keys(raw, "model", TOP_KEYS, {"units", "structure", "strips", "reference"})
     units = parse_units(raw["units"])
     strips = _parse_strips(raw["strips"])
+    by_mach = _parse_wagner_by_mach(_obj(raw["wagner"], "wagner") if "wagner" in raw else None)
     n = sum(s.n_points for s in strips)
     structure = _parse_structure(raw["structure"], n)
     return Model(
@@ -374,7 +413,8 @@ def parse_model(raw: Any) -> Model:
         structure=structure,
         strips=strips,
         reference=_parse_reference(raw["reference"]),
-        wagner=_parse_wagner(raw.get("wagner")),
+        wagner=by_mach[0][1] if by_mach else _parse_wagner(raw.get("wagner")),
+        wagner_by_mach=by_mach,
         published_results=raw.get("published_results"),
         flight_envelope=parse_envelope(raw["flight_envelope"]) if "flight_envelope" in raw else None,
     )

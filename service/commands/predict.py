@@ -221,6 +221,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--density must be > 0, got {args.density!r}")
     t0 = time.perf_counter()
     boundary = None
+    mach_note = ""
     if densities is not None:
         boundary = flutter_boundary(model, speeds, densities, method=args.method, n_modes=args.modes,
                                     eigen=args.eigen, progress=_progress)
@@ -230,6 +231,12 @@ def run(args: argparse.Namespace) -> int:
         from predictor.pk import pk_loci
 
         loci = pk_loci(model, speeds, density=args.density, n_modes=args.modes)
+    elif model.wagner_by_mach:
+        from predictor.boundary import matched_loci
+
+        rho = model.reference.density if args.density is None else args.density
+        loci, mach, m_f = matched_loci(model, speeds, rho, "transient", args.modes, args.eigen)
+        mach_note = f"  C(k) table of Mach {mach:g} (flutter Mach {m_f:.3f})"
     else:
         loci = compute_loci(model, speeds, density=args.density, method=args.eigen, n_modes=args.modes,
                             progress=_progress)
@@ -246,6 +253,11 @@ def run(args: argparse.Namespace) -> int:
         extra = boundary_to_dict(boundary, model.units, env)
     write_loci(args.out, loci, model.units, extra)
     print(summary_table(loci, unit, events if boundary is None else None, dunit), flush=True)
+    if mach_note:
+        print(mach_note)
+    if boundary is not None and model.wagner_by_mach and args.method == "transient":
+        for pt in boundary.points:
+            print(f"  density {pt.density:.6g}: C(k) table of Mach {pt.mach:g} (flutter Mach {pt.flutter_mach:.3f})")
     if boundary is not None:
         print(f"  flutter boundary, {len(boundary.points)} densities (every flutter and divergence event per density):")
         print(engineers_table(events, unit, dunit), flush=True)
