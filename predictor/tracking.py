@@ -78,6 +78,7 @@ class _State:
     prev_speed: float | None
     prev_gamma: np.ndarray | None
     vec: np.ndarray  # (n_q, n_modes)
+    n_real: int = 0  # real candidates at the last accepted speed (tracked or not)
 
 
 def _assign(state: _State, v: float, sol: Eigensolution, opt: TrackingOptions):
@@ -111,8 +112,26 @@ def _assign(state: _State, v: float, sol: Eigensolution, opt: TrackingOptions):
     )
     assigned = np.zeros(g.size, bool)
     assigned[cols] = True
+    ok &= ~_pair_forming(state, g, cols, assigned, opt)
     real_left = g[~assigned & _is_real(g)].real
     return g[cols], vec[:, cols], conf, bool(ok.all()), np.sort(real_left)
+
+
+def _pair_forming(state: _State, g: np.ndarray, cols: np.ndarray, assigned: np.ndarray,
+                  opt: TrackingOptions) -> np.ndarray:
+    """Tracked real (zero-frequency) modes next to a complex pair that formed within the step
+    (two real candidates fewer than at the last speed): the step is refined until the pair is
+    caught where it forms, close enough for :func:`_rejoin_oscillation` to carry the mode on it.
+    Without this the outcome depended on the grid (whether a grid speed fell just after the
+    pair formed): the BAH wing's mode 1 rejoined on a 10 ft/s grid but not on a 0.82 ft/s one."""
+    out = np.zeros(cols.size, bool)
+    if state.n_real - int(_is_real(g).sum()) < 2:
+        return out
+    free_osc = np.flatnonzero(~assigned & ~_is_real(g))
+    for j in np.flatnonzero(_is_real(state.gamma) & _is_real(g[cols])):
+        d = np.abs(g[free_osc] - state.gamma[j]) / max(abs(state.gamma[j]), 1e-9)
+        out[j] = bool(np.any(d <= 2 * opt.max_relative_jump))
+    return out
 
 
 def _rejoin_oscillation(state: _State, g: np.ndarray, cols: np.ndarray, opt: TrackingOptions) -> np.ndarray:
@@ -161,14 +180,21 @@ class _Tracker:
         assigned0 = np.zeros(g0.size, bool)
         assigned0[osc] = True
         self.reals = [np.sort(g0[~assigned0 & _is_real(g0)].real)]
+        self.state.n_real = int(_is_real(g0).sum())
         self.refined: list[float] = []
 
     def _accept(self, v: float, g: np.ndarray, vec: np.ndarray | None, conf: np.ndarray,
                 real_left: np.ndarray) -> None:
         st = self.state
         st.prev_speed, st.prev_gamma = st.speed[0], st.gamma
+        switched = _is_real(st.gamma) != _is_real(g)
+        if switched.any():
+            # a mode that left or joined the real axis in this step: no secant through the switch
+            # (the jump onto a newly formed pair is not a rate of change to extrapolate)
+            st.prev_gamma = np.where(switched, g, st.gamma)
         st.speed = np.full(self.nm, v)
         st.gamma = g
+        st.n_real = int(real_left.size + _is_real(g).sum())
         if vec is not None:
             st.vec = vec
         self.has_vec = vec is not None
@@ -291,7 +317,7 @@ def _links(poles: np.ndarray, rejoin: float, chunk: int = 500) -> _Links:
             osc = ~old_real & ~g_new_real & ~np.isnan(old)
             # a real (zero-frequency) mode stays real unless a complex pair forms next to it,
             # which the eigenvector tracker handles (it carries the mode onto that pair)
-            pair_near = ((d <= rejoin * np.abs(old)[:, :, None]) & ~new_real[:, None, :]).any(axis=2)
+            pair_near = ((d <= 2 * rejoin * np.abs(old)[:, :, None]) & ~new_real[:, None, :]).any(axis=2)
             stays_real = old_real & g_new_real & ~pair_near
             ok = (mutual & (osc & (g_new.imag >= 0.75 * old.imag) | stays_real)
                   & (d1 <= FAST_RATIO * d2) & (d1 <= FAST_JUMP * np.abs(old)))

@@ -103,3 +103,16 @@ def test_loci_file_carries_speed_dependent_shapes(bah, loci, tmp_path):
     assert mac(exact[:, None] / np.linalg.norm(exact), got[:, None] / np.linalg.norm(got))[0, 0] > 0.999
     low = lf.modes[j].shape
     assert mac(low[:, None] / np.linalg.norm(low), got[:, None] / np.linalg.norm(got))[0, 0] < 0.9
+
+
+@pytest.mark.parametrize("grid", [np.arange(1400.0, 1500.0 + 1e-9, 2.0), np.linspace(50.0, 2500.0, 3000)])
+def test_first_mode_rejoins_on_any_grid(bah, grid):
+    # Whether mode 1 is carried onto the complex pair that forms from one of its real roots and a
+    # lag root (1432.3 ft/s) must not depend on a grid speed falling just after the pair forms:
+    # the step where a pair forms next to the real mode is refined (it used to stay real to the
+    # end on these grids). Interval within the paper's 1431.0-1432.5 ft/s on every grid.
+    lo = compute_loci(bah, grid, n_modes=2)
+    (zf,) = [z for z in lo.zero_frequency if z.mode == 1]
+    assert 1431.0 <= zf.start_speed < zf.end_speed <= 1432.5
+    i = int(np.searchsorted(lo.speeds, 1450.0))
+    assert lo.frequency_rad_s[0, i] > 15.0
