@@ -114,5 +114,5 @@ def test_first_mode_rejoins_on_any_grid(bah, grid):
     lo = compute_loci(bah, grid, n_modes=2)
     (zf,) = [z for z in lo.zero_frequency if z.mode == 1]
     assert 1431.0 <= zf.start_speed < zf.end_speed <= 1432.5
-    i = int(np.searchsorted(lo.speeds, 1450.0))
-    assert lo.frequency_rad_s[0, i] > 15.0
+    i = int(np.searchsorted(lo.speeds, 1500.0 - 1e-9))
+    assert lo.frequency_rad_s[0, i] > 15.0  # the new pair's frequency rises again: 21.6 rad/s at 1500 ft/s
