@@ -192,6 +192,15 @@ def unconverged_warning(loci, speed_unit: str) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from predictor.errors import ConfigError
+
+    try:
+        return _run(args)
+    except OSError as exc:  # an output path that cannot be written: one line, exit 2
+        raise ConfigError(f"cannot write {exc.filename or 'output'}: {exc.strerror or exc}") from None
+
+
+def _run(args: argparse.Namespace) -> int:
     from predictor.boundary import (
         _altitude,
         densities_from_altitudes,

@@ -178,7 +178,8 @@ def test_predict_altitudes_command(tmp_path):
 
 
 def test_predict_boundary_bad_input_is_one_line(tmp_path):
-    for opt, val in (("--altitudes", "0:90000:1000"), ("--densities", "0.002,-1"), ("--envelope", "0:900")):
+    for opt, val in (("--altitudes", "0:90000:1000"), ("--densities", "0.002,-1"), ("--envelope", "0:900"),
+                     ("--summary", str(tmp_path))):
         args = ["predict", str(BAH), "--speeds", "100:300:10", "--out", str(tmp_path / "x.json"), opt, val]
         if opt == "--envelope":
             args += ["--altitudes", "0,1000"]
