@@ -80,7 +80,7 @@ class PkRoot:
 
 
 def _pk_root(ae: Aeroelastic, v: float, rho: float, ref: complex, ref_vec: np.ndarray | None,
-             tol: float, max_iter: int, start: float | None = None) -> PkRoot:
+             tol: float, max_iter: int) -> PkRoot:
     """The p-k root at speed v continuing the pole ``ref`` (and eigenvector ``ref_vec``).
 
     The matching condition w = Im p(w) is solved as r(w) = Im p(w) - w = 0: a fixed-point step
@@ -90,7 +90,7 @@ def _pk_root(ae: Aeroelastic, v: float, rho: float, ref: complex, ref_vec: np.nd
     for non-convergence: the best iterate (smallest |r|) is returned with ``converged=False``.
     """
     f = ae.form
-    w = max(abs(ref.imag) if start is None else start, 1e-6)
+    w = max(abs(ref.imag), 1e-6)
     best: tuple[float, complex, np.ndarray] | None = None
     w_old = r_old = None
     relax = 1.0

@@ -32,14 +32,17 @@ def test_mode_vectors_are_the_dense_eigenvectors(bah):
         np.testing.assert_allclose(np.diag(mac(sol.vectors[:, keep], x.T)), 1.0, atol=1e-8)
 
 
-def test_fast_tracking_equals_eigenvector_tracking(bah):
+@pytest.mark.parametrize("name, v", [("bah", np.arange(50.0, 2500.0 + 1e-9, 10.0)),
+                                     ("bah", np.linspace(1380.0, 1480.0, 400)),
+                                     ("goland", np.arange(5.0, 700.0 + 1e-9, 5.0))])
+def test_fast_tracking_equals_eigenvector_tracking(name, v, request):
     # Through the BAH wing's hard spots (close modes 4 and 5 near 1200 ft/s, mode 1's pair
-    # meeting on the real axis at 1431.7 ft/s and rejoining a complex pair at 1432.3 ft/s):
-    # the same speeds (refinements included) and the same poles as tracking every step by
-    # eigenvectors; poles agree to rounding (they come from eigvals vs eig: 1e-12).
-    v = np.arange(50.0, 2500.0 + 1e-9, 10.0)
-    fast = compute_loci(bah, v)
-    ae = Aeroelastic(bah)
+    # meeting on the real axis at 1431.7 ft/s and rejoining a complex pair at 1432.3 ft/s) and
+    # the Goland wing's 40 lag roots: the same speeds (refinements included) and the same poles
+    # as tracking every step by eigenvectors; poles agree to rounding (eigvals vs eig: 1e-12).
+    model = request.getfixturevalue(name)
+    fast = compute_loci(model, v)
+    ae = Aeroelastic(model)
 
     def solve_at(x):
         return solve_dense(ae.matrices(x))
@@ -49,7 +52,7 @@ def test_fast_tracking_equals_eigenvector_tracking(bah):
     np.testing.assert_allclose(fast.poles, slow.poles, rtol=1e-9, atol=1e-9)
     assert len(fast.real_roots) == len(slow.real_roots)
     for a, b in zip(fast.real_roots, slow.real_roots):
-        np.testing.assert_allclose(a, b, rtol=1e-9)
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)  # the divergence root passes through 0
     # shapes at the kept shape speeds = the eigenvector tracker's
     i = np.searchsorted(slow.speeds, fast.shape_speeds)
     for j in range(fast.poles.shape[0]):
