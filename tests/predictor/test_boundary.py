@@ -186,3 +186,23 @@ def test_predict_boundary_bad_input_is_one_line(tmp_path):
         r = run_cli(*args, cwd=tmp_path)
         assert r.returncode == 2, (opt, r.stderr)
         assert "Traceback" not in r.stderr and r.stderr.count("\n") == 1, r.stderr
+
+
+def test_monitor_call_at_the_flight_density(bah, tmp_path):
+    # The call the monitor is to make per flight state (docs/predictor.md): the loci at the
+    # state's density, speeds as EAS, then the usual prediction at the data's EAS. At 3000 m
+    # (a computed density) the predicted frequency must be the loci's at the TAS of that EAS.
+    from service.identify.matching import predictions_at
+
+    speeds = np.linspace(100.0, 2000.0, 400)
+    rhos = densities_from_altitudes(bah, np.array([0.0, 3000.0, 6000.0]))
+    b = flutter_boundary(bah, speeds, rhos, n_modes=3)
+    write_loci(tmp_path / "b.json", b.loci[0], bah.units, boundary_to_dict(b, bah.units))
+    lf = read_loci(tmp_path / "b.json")
+    rho_kg_m3 = float(atmosphere.density_kg_m3(3000.0))
+    view = lf.at_density_kg_m3(rho_kg_m3, eas=True)
+    eas_m_s = 250.0
+    pred = predictions_at(view, eas_m_s / view.speed_m_s)
+    tas_ft_s = eas_m_s / 0.3048 * math.sqrt(atmosphere.RHO0_KG_M3 / rho_kg_m3)
+    direct = np.interp(tas_ft_s, b.loci[1].speeds, b.loci[1].frequency_rad_s[0]) / (2 * math.pi)
+    assert pred[0].mode == 1 and pred[0].frequency_hz == pytest.approx(direct, rel=1e-9)
