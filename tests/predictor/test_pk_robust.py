@@ -85,3 +85,30 @@ def test_predict_command_warns_and_writes(tmp_path):
     (line,) = [ln for ln in r.stderr.splitlines() if ln.startswith("warning:")]
     assert "mode 1" in line and "did not converge" in line
     assert json.loads(out.read_text())["n_unconverged"] > 0
+
+
+def test_secant_converges_where_the_fixed_point_crawls(goland):
+    # Just below the vanishing fixed point (555-557.5 ft/s) the plain iteration w <- Im p(w)
+    # contracts by a factor near 1: it needs 38-88 quadratic eigenproblems to meet 1e-9 (the
+    # old p-k's 100-iteration limit, issue 15); the secant on r(w) = Im p(w) - w needs <= 8,
+    # and lands on the same root (|dp| of the fixed point's own tolerance, ~1e-7).
+    from predictor.pk import _pk_root
+
+    ae = Aeroelastic(goland)
+    f = ae.form
+    rho = goland.reference.density
+    g = pk_loci(goland, np.arange(540.0, 555.0 + 1e-9, 0.5), n_modes=1).poles[0, -1]
+    for v in (555.5, 557.0, 557.5):
+        root = _pk_root(ae, v, rho, g, None, 1e-9, 100)
+        w, plain = g.imag, 0
+        for plain in range(1, 500):
+            qa = harmonic_aero(ae, v, rho, w)
+            p, _ = _quadratic_poles(f.ms, f.cs - qa.imag / w, f.ks - qa.real)
+            p = p[p.imag > 0]
+            p_sel = p[np.argmin(np.abs(p - g))]
+            if abs(p_sel.imag - w) <= 1e-9 * w:
+                break
+            w = p_sel.imag
+        assert root.converged and root.iterations <= 8 and plain >= 30
+        assert abs(root.pole - p_sel) < 1e-6 * abs(p_sel)
+        g = root.pole
