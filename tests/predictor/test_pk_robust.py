@@ -63,7 +63,8 @@ def test_flutter_speed_unchanged_by_the_flagged_points(goland, fine):
     assert f_fine.speed == pytest.approx(f_coarse.speed, rel=1e-7)
     # published strip-theory flutter of the Goland wing: 445 ft/s at 70.2 rad/s (Patil, Hodges &
     # Cesnik 2001), Goland's exact solution 450 ft/s at 70.7 rad/s; issue 15 measured 449.46 ft/s at
-    # 70.0 rad/s: within 1.5 % (the beam model's frequencies are ~3 % below the tabulated ones)
+    # 70.0 rad/s: within 1.5 % (the beam model's first frequencies, 48.2, 95.7 rad/s, are a few
+    # per cent below those usually quoted for this wing)
     assert f_fine.speed == pytest.approx(447.5, rel=1.5e-2)
     assert f_fine.frequency_rad_s == pytest.approx(70.2, rel=1.5e-2)
 
