@@ -90,9 +90,29 @@ def test_loci_file_carries_speed_dependent_shapes(bah, loci, tmp_path):
     lf = read_loci(tmp_path / "l.json")
     j = 1  # mode 2
     i = int(np.searchsorted(loci.speeds, 1100.0))
-    exact = loci.shapes_by_speed[j, i]
+    # the exact shape at that speed: the eigenvector of a dense solution there (Eq. 53)
+    from predictor.eigen import solve_dense
+    from predictor.statespace import Aeroelastic
+
+    ae = Aeroelastic(bah)
+    sol = solve_dense(ae.matrices(float(loci.speeds[i])))
+    k = int(np.argmin(np.abs(sol.poles - loci.poles[j, i])))
+    exact = ae.form.phi @ sol.vectors[:, k]
     got = lf.at_speed(float(loci.speeds[i]))[j][3]
     # interpolated between stored speeds (at most 200 of the grid): MAC > 0.999
     assert mac(exact[:, None] / np.linalg.norm(exact), got[:, None] / np.linalg.norm(got))[0, 0] > 0.999
     low = lf.modes[j].shape
     assert mac(low[:, None] / np.linalg.norm(low), got[:, None] / np.linalg.norm(got))[0, 0] < 0.9
+
+
+@pytest.mark.parametrize("grid", [np.arange(1400.0, 1500.0 + 1e-9, 2.0), np.linspace(50.0, 2500.0, 3000)])
+def test_first_mode_rejoins_on_any_grid(bah, grid):
+    # Whether mode 1 is carried onto the complex pair that forms from one of its real roots and a
+    # lag root (1432.3 ft/s) must not depend on a grid speed falling just after the pair forms:
+    # the step where a pair forms next to the real mode is refined (it used to stay real to the
+    # end on these grids). Interval within the paper's 1431.0-1432.5 ft/s on every grid.
+    lo = compute_loci(bah, grid, n_modes=2)
+    (zf,) = [z for z in lo.zero_frequency if z.mode == 1]
+    assert 1431.0 <= zf.start_speed < zf.end_speed <= 1432.5
+    i = int(np.searchsorted(lo.speeds, 1500.0 - 1e-9))
+    assert lo.frequency_rad_s[0, i] > 15.0  # the new pair's frequency rises again: 21.6 rad/s at 1500 ft/s
