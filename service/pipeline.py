@@ -639,7 +639,7 @@ class Pipeline:
         res = acc.result()
         label = _label(ev)
         eas = ev.airspeed_eas_m_s
-        modes, flags = self.matcher.match(res.modes, eas, res.channels)
+        modes, flags = self.matcher.match(res.modes, eas, res.channels, ev.density_kg_m3)
         quality = (*res.quality, *flags, *ev.quality, f"end:{ev.reason}")
         msg = self._estimate_msg(ev.end_ns, label, eas, "test_point", ev.start_ns,
                                  max(ev.end_ns, ev.start_ns + 1), modes, quality)

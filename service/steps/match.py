@@ -89,13 +89,23 @@ class Matcher:
             raise ModelError(f"loci speed_m_s = {self.speed_m_s!r} must be > 0")
 
     def match(self, estimates: tuple[ModalEstimate, ...], airspeed_eas_m_s: float,
-              channels: tuple[str, ...]) -> tuple[tuple[MatchedMode, ...], tuple[str, ...]]:
-        """The estimates matched at an EAS [m/s]; and flags (``outside_loci``) for the record."""
+              channels: tuple[str, ...], density_kg_m3: float | None = None
+              ) -> tuple[tuple[MatchedMode, ...], tuple[str, ...]]:
+        """The estimates matched at an EAS [m/s]; and flags (``outside_loci``) for the record.
+
+        ``density_kg_m3``: the flight's density; a loci file computed at several densities
+        (``predict --densities/--altitudes``) is then viewed at that density
+        (``LociFile.at_density_kg_m3(rho, eas=True)``: interpolated in density at equal EAS);
+        a single-density file is used at its reference density as it is.
+        """
         if self.loci is None or not estimates:
             return tuple(MatchedMode(e) for e in estimates), ()
-        speed = airspeed_eas_m_s / self.speed_m_s
+        loci = self.loci
         try:
-            predictions = predictions_at(self.loci, speed)
+            if density_kg_m3 is not None and getattr(loci, "by_density", None):
+                loci = loci.at_density_kg_m3(density_kg_m3, eas=True)  # type: ignore[attr-defined]
+            speed = airspeed_eas_m_s / float(loci.speed_m_s)  # type: ignore[attr-defined]
+            predictions = predictions_at(loci, speed)
         except ModelError:
             return tuple(MatchedMode(e) for e in estimates), ("outside_loci",)
         matched = match_modes(estimates, predictions, channels,
