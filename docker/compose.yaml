@@ -4,8 +4,11 @@
 #   docker compose -f docker/compose.yaml up --build          # run; Ctrl-C stops
 #   docker compose -f docker/compose.yaml --profile viewer up  # plus a rerun web viewer
 #
-# Sessions land in the named volume `sessions` (/data in the containers): loci.json,
-# session.mcap, session.rrd. Multi-machine set-up (router, sources and monitors on different
+# Sessions land in the named volume `sessions` (/data in the containers): loci.json, and one
+# folder per monitor run, /data/sessions/<UTC start>-<run id>/ with session.mcap, session.rrd
+# and report.json: a crash-restart or the next `compose up` starts a new folder and never
+# overwrites a recorded flight (the monitor refuses an existing file; only the loci, recomputed
+# from the model, are replaced: predict --overwrite). Multi-machine set-up (router, sources and monitors on different
 # hosts) and TLS/access control: docs/deploy.md and zenoh/router-secure.json5.
 #
 # tests/deploy/test_docker_files.py parses this file: every flutterwatch command line must
@@ -18,7 +21,7 @@ x-flutterwatch:
   # the monitor's rerun sink: a .rrd file by default; with the viewer profile, stream to it:
   #   FLUTTERWATCH_RERUN=--viewer=rerun+http://viewer:9876/proxy docker compose --profile viewer up
   viewer_sink: "--viewer=rerun+http://viewer:9876/proxy"
-  rrd_sink: "--rrd=/data/session.rrd"
+  rrd_sink: "--rrd=session.rrd"
 
 x-service: &service
   image: flutterwatch:0.1.0
@@ -54,15 +57,16 @@ services:
     <<: *service
     # loci of the BAH wing, written once before the monitor starts
     command: ["predict", "/app/models/bah_wing.json", "--speeds", "100:1400:10",
-              "--out", "/data/loci.json"]
+              "--out", "/data/loci.json", "--overwrite"]
     restart: "no"
 
   monitor:
     <<: *service
     command: ["monitor", "--loci", "/data/loci.json", "--aircraft", "bah",
               "--mode", "client", "--connect", "tcp/router:7447",
-              "--mcap", "/data/session.mcap",
-              "${FLUTTERWATCH_RERUN:---rrd=/data/session.rrd}"]
+              "--session-dir", "/data/sessions",
+              "--mcap", "session.mcap", "--report", "report.json",
+              "${FLUTTERWATCH_RERUN:---rrd=session.rrd}"]
     depends_on:
       predict:
         condition: service_completed_successfully

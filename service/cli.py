@@ -49,14 +49,48 @@ def main(argv: list[str] | None = None) -> int:
         module.add_arguments(sub_action.choices[name])
     args = parser.parse_args(argv)
     module = importlib.import_module(f"service.commands.{args._module}")
+    name = args._module
     try:
-        return int(module.run(args) or 0)
+        rc = int(module.run(args) or 0)
+        sys.stdout.flush()  # a broken pipe shows here, not in the interpreter's exit
+        return rc
     except FlutterWatchError as exc:
-        print(f"flutterwatch {args._module}: error: {exc}", file=sys.stderr)
-        return 2
+        return _error(name, str(exc))
     except KeyboardInterrupt:
-        print(f"flutterwatch {args._module}: interrupted", file=sys.stderr)
+        print(f"flutterwatch {name}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `flutterwatch ... | head`: the reader left; not an error
+        _silence_stdout()
+        return 0
+    # what the loaders did not turn into a FlutterWatchError is still the input's or the
+    # machine's fault, not a crash: one line, exit 2 (the fuzz test in tests/cli asserts that
+    # none of these paths is taken by the inputs it knows)
+    except UnicodeDecodeError as exc:
+        return _error(name, f"a file is not UTF-8 text ({exc.reason} at byte {exc.start})")
+    except RecursionError:
+        return _error(name, "an input file is nested too deeply")
+    except MemoryError:
+        return _error(name, "out of memory (the input is too large for this machine)")
+    except OSError as exc:
+        where = f" {exc.filename}" if exc.filename else ""
+        return _error(name, f"cannot use{where}: {exc.strerror or exc}")
+
+
+def _error(name: str, message: str) -> int:
+    text = " ".join(message.split())  # one line, whatever the message held
+    print(f"flutterwatch {name}: error: {text}", file=sys.stderr)
+    return 2
+
+
+def _silence_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so that the flush at exit is quiet."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -92,6 +92,7 @@ class DemoConfig:
     seed : turbulence and sensor-noise seed of the simulated flight
     model_path : the model file (default: the repository's BAH wing)
     python : the interpreter that runs the child processes
+    overwrite : replace the outputs of an earlier run in ``out_dir`` (default: refuse)
     """
 
     out_dir: Path = DEFAULT_OUT
@@ -100,6 +101,7 @@ class DemoConfig:
     seed: int = 1
     model_path: Path = DEFAULT_MODEL
     python: str = field(default_factory=lambda: sys.executable)
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speedup) and 0 < self.speedup <= 1000):
@@ -415,8 +417,14 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
              "rrd": d / "session.rrd", "report": d / "report.json", "truth": d / "truth.json",
              "monitor_log": d / "monitor.log", "source_log": d / "source.log",
              "summary": d / "summary.txt"}
-    for key in ("mcap", "rrd", "report", "summary"):  # no stale outputs of an earlier run
-        paths[key].unlink(missing_ok=True)
+    earlier = [p.name for p in paths.values() if p.exists() or p.is_symlink()]
+    if earlier and not config.overwrite:
+        raise ConfigError(f"--out {str(d)!r}: {', '.join(earlier)} already exist(s), the "
+                          "outputs of an earlier run; give --overwrite to replace them")
+    for p in paths.values():  # --overwrite: no stale outputs of an earlier run
+        if p.is_dir():
+            raise ConfigError(f"--out {str(d)!r}: {p.name} is a directory")
+        p.unlink(missing_ok=True)
 
     # 1. prediction
     say(f"flutterwatch demo: predicting the loci of {config.model_path} ({LOCI_SPEEDS} ft/s)")

@@ -47,6 +47,8 @@ class MonitorConfig:
     history : late join: advanced subscribers fetching the publishers' caches
     queue_size, on_full : the ingest queue (see ZenohSource)
     print_windows : print sliding-window estimates too
+    run_id : the monitor's run id (None: a new one; the command draws it first, to name the
+        output files with it)
     """
 
     loci_path: str | None
@@ -64,6 +66,7 @@ class MonitorConfig:
     queue_size: int = 4096
     on_full: Literal["drop", "block"] = "drop"
     print_windows: bool = False
+    run_id: str | None = None
 
     def __post_init__(self) -> None:
         if self.rrd_path is not None and self.viewer_url is not None:
@@ -113,7 +116,7 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
 
         loci = read_loci(config.loci_path)
         loci_bytes = Path(config.loci_path).read_bytes()
-    run_id = wire.new_run_id()
+    run_id = config.run_id or wire.new_run_id()
     clock = WallClock()
     report = ReportSink(config.report_path, run_id=run_id,
                         loci=None if loci is None else {"file": config.loci_path,

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import os
+from collections.abc import Collection, Iterable
+from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 from service.errors import ConfigError
@@ -61,3 +64,61 @@ def _zenoh_config(mode: str, connect: str | None, listen: str | None,
     if default == "listen":
         return ZenohConfig(mode="peer", listen=(DEFAULT_ENDPOINT,))
     return ZenohConfig(mode="peer", connect=(DEFAULT_ENDPOINT,))
+
+
+# --------------------------------------------------------------------------- output files
+def add_overwrite_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace output files that already exist (default: refuse, exit 2)")
+
+
+def check_outputs(outputs: Iterable[tuple[str, str | os.PathLike[str] | None]], overwrite: bool,
+                  *, make_parents: Collection[str] = ()) -> None:
+    """Refuse, before any work starts, an output that exists (unless ``overwrite``) or that
+    cannot be written: a directory, a missing or unwritable parent folder.
+
+    ``outputs`` are (option name, path) pairs, e.g. ``("--mcap", args.mcap)``; a None path is
+    skipped. ``make_parents``: the options whose missing parent folder the command creates, so
+    only its nearest existing ancestor must be a writable folder.
+
+    Raises
+    ------
+    ConfigError
+        Naming the option, the path and what is wrong (one line).
+    """
+    seen: dict[Path, str] = {}
+    for flag, path in outputs:
+        if path is None:
+            continue
+        p = Path(path)
+        where = f"{flag} {str(path)!r}"
+        key = p.resolve() if p.parent.exists() else p
+        if key in seen:
+            raise ConfigError(f"{where}: the same file as {seen[key]}")
+        seen[key] = flag
+        if p.is_dir():
+            raise ConfigError(f"{where} is a directory, not a file")
+        if p.exists() or p.is_symlink():
+            if not overwrite:
+                raise ConfigError(f"{where} already exists; give --overwrite to replace it")
+            if not os.access(p, os.W_OK):
+                raise ConfigError(f"{where} exists and is not writable")
+        parent = p.parent
+        if flag in make_parents:
+            while not parent.exists() and parent != parent.parent:
+                parent = parent.parent
+        if not parent.exists():
+            raise ConfigError(f"{where}: folder {str(parent)!r} does not exist")
+        if not parent.is_dir():
+            raise ConfigError(f"{where}: {str(parent)!r} is not a folder")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise ConfigError(f"{where}: folder {str(parent)!r} is not writable")
+
+
+def session_folder(session_dir: str, run_id: str, start_ns: int) -> Path:
+    """The folder of one run under ``--session-dir``: ``DIR/<UTC start>-<run id>``, e.g.
+    ``/data/sessions/20261215T130205Z-4f2c...``; new for every run (a restart too)."""
+    import datetime
+
+    start = datetime.datetime.fromtimestamp(start_ns / 1e9, datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+    return Path(session_dir) / f"{start}-{run_id}"

@@ -21,6 +21,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, metavar="P",
                    help="zenoh port on 127.0.0.1 (default: a free one)")
     p.add_argument("--seed", type=int, default=1, help="turbulence and noise seed (default 1)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the outputs of an earlier run in DIR (default: refuse, exit 2)")
     p.add_argument("--model", default=str(DEFAULT_MODEL), help=argparse.SUPPRESS)
 
 
@@ -28,7 +30,8 @@ def run(args: argparse.Namespace) -> int:
     from service.demo import DemoConfig, main
 
     config = DemoConfig(out_dir=Path(args.out), speedup=args.speedup, port=args.port,
-                        seed=args.seed, model_path=Path(args.model))
+                        seed=args.seed, model_path=Path(args.model),
+                        overwrite=args.overwrite)
     stop = threading.Event()
     old: dict[int, Any] = {}
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from service.commands._common import add_overwrite_argument, check_outputs
 from service.errors import ConfigError, DataError
 
 help = "output-only modal identification (SSI-COV) of a CSV/.npy/MCAP record, with uncertainty"
@@ -28,6 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loci", help="loci JSON of `flutterwatch predict` to match modes against")
     p.add_argument("--speed", type=float, help="test-point speed in the loci's speed unit")
     p.add_argument("--out", required=True, help="output JSON file")
+    add_overwrite_argument(p)
     mc = p.add_argument_group("MCAP input (a gap, restart or change of rate/channels in the "
                               "selection is an error)")
     mc.add_argument("--from", dest="start_s", type=float, metavar="T",
@@ -182,6 +184,7 @@ def _read(args: argparse.Namespace) -> tuple[np.ndarray, tuple[str, ...], float,
 
 
 def run(args: argparse.Namespace) -> int:
+    check_outputs([("--out", args.out)], args.overwrite, make_parents={"--out"})
     if args.speed is not None and args.loci is None:
         raise ConfigError("--speed needs --loci")
     data, names, rate, source = _read(args)

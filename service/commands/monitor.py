@@ -7,7 +7,8 @@ import signal
 import threading
 from typing import TYPE_CHECKING
 
-from service.commands._common import add_zenoh_config_argument
+from service.commands._common import (add_overwrite_argument, add_zenoh_config_argument,
+                                      check_outputs, session_folder)
 
 if TYPE_CHECKING:
     from service.monitor import MonitorConfig
@@ -28,6 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="zenoh mode (client: through a router, needs --connect)")
     add_zenoh_config_argument(p)
     p.add_argument("--mcap", help="session log to write (MCAP)")
+    p.add_argument("--session-dir", metavar="DIR",
+                   help="a new folder DIR/<UTC start>-<run id> per run for the relative "
+                        "--mcap, --rrd and --report names (a restart never reuses a file)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--rrd", help="rerun recording to write (.rrd)")
     out.add_argument("--viewer", help="stream to a running rerun viewer, e.g. "
@@ -36,6 +40,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                           "identify, match, plan, monitor sections")
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the file)")
     p.add_argument("--report", help="session report to write at exit (JSON)")
+    add_overwrite_argument(p)
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--ignore-end-of-stream", action="store_true",
                    help="keep running after a source's end-of-stream message")
@@ -48,12 +53,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> MonitorConfig:
     import dataclasses
+    import time
 
     from service import wire
     from service.commands._common import parse_band, zenoh_config
+    from service.errors import ConfigError
     from service.monitor import MonitorConfig
     from service.pipeline import PipelineConfig, load_pipeline_config
 
+    run_id = wire.new_run_id()
+    start_ns = time.time_ns()
+    mcap, rrd, report = args.mcap, args.rrd, args.report
+    if args.session_dir is not None:
+        folder = session_folder(args.session_dir, run_id, start_ns)
+        mcap, rrd, report = (None if x is None else str(folder / x) for x in (mcap, rrd, report))
+    if rrd is not None and not rrd.endswith(".rrd"):
+        raise ConfigError(f"--rrd {rrd!r} must end in '.rrd'")
+    check_outputs([("--mcap", mcap), ("--rrd", rrd), ("--report", report)], args.overwrite,
+                  make_parents={"--mcap", "--rrd", "--report"} if args.session_dir else ())
     zcfg = zenoh_config(args.mode, args.connect, args.listen, default="listen",
                         base_file=args.zenoh_config)
     pcfg = load_pipeline_config(args.alarm_config) if args.alarm_config else PipelineConfig()
@@ -62,16 +79,28 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
             pcfg, identify=dataclasses.replace(pcfg.identify, band=parse_band(args.band)))
     return MonitorConfig(
         loci_path=args.loci, keys=wire.Keys(args.prefix, args.aircraft), zenoh=zcfg,
-        pipeline=pcfg, mcap_path=args.mcap, rrd_path=args.rrd, viewer_url=args.viewer,
-        report_path=args.report, config_path=args.alarm_config, duration_s=args.duration,
+        pipeline=pcfg, mcap_path=mcap, rrd_path=rrd, viewer_url=args.viewer,
+        report_path=report, config_path=args.alarm_config, duration_s=args.duration,
         exit_on_end_of_stream=not args.ignore_end_of_stream, history=not args.no_history,
-        on_full=args.on_full, print_windows=args.print_windows)
+        on_full=args.on_full, print_windows=args.print_windows, run_id=run_id)
 
 
 def run(args: argparse.Namespace) -> int:
     from service.monitor import main
 
     config = config_from_args(args)
+    if args.session_dir is not None:  # the run's own folder, made once everything is checked
+        from pathlib import Path
+
+        from service.errors import ConfigError
+
+        for out in (config.mcap_path, config.rrd_path, config.report_path):
+            if out is not None:
+                try:
+                    Path(out).parent.mkdir(parents=True, exist_ok=True)
+                except OSError as exc:
+                    raise ConfigError(f"--session-dir: cannot create {str(Path(out).parent)!r}: "
+                                      f"{exc.strerror}") from None
     stop = threading.Event()
 
     def on_signal(signum: int, frame: object) -> None:

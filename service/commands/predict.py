@@ -6,6 +6,9 @@ import argparse
 import sys
 import time
 
+from service.commands._common import add_overwrite_argument, check_outputs
+from service.errors import ConfigError
+
 help = "Rodden-Stahl transient strip (or p-k) loci of a model file"
 
 
@@ -21,6 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plot", help="PNG of frequency, damping and 2γs vs k-method g")
     p.add_argument("--plot-modes", type=int, default=6, help="modes drawn in the PNG (default 6)")
     p.add_argument("--rrd", help="rerun recording of the loci")
+    add_overwrite_argument(p)
 
 
 def _progress(done: int, total: int) -> None:
@@ -57,6 +61,10 @@ def run(args: argparse.Namespace) -> int:
     from predictor.locifile import write_loci
     from predictor.model import load_model
 
+    if args.rrd is not None and not args.rrd.endswith(".rrd"):
+        raise ConfigError(f"--rrd {args.rrd!r} must end in '.rrd'")
+    check_outputs([("--out", args.out), ("--plot", args.plot), ("--rrd", args.rrd)],
+                  args.overwrite, make_parents={"--out"})
     model = load_model(args.model)
     speeds = parse_speeds(args.speeds)
     t0 = time.perf_counter()

@@ -4,17 +4,21 @@ from __future__ import annotations
 
 import argparse
 
+from service.commands._common import add_overwrite_argument, check_outputs
+
 help = "rewrite a damaged or unfinished session MCAP as a finished, indexed file"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("input", help="damaged or unfinished session file (.mcap)")
     parser.add_argument("output", help="file to write (must differ from the input)")
+    add_overwrite_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from replay.recover import recover
 
+    check_outputs([("OUT", args.output)], args.overwrite)
     report = recover(args.input, args.output)
     print(report.describe())
     lost = report.messages_lost

@@ -10,7 +10,7 @@ import argparse
 import signal
 from typing import TYPE_CHECKING
 
-from service.commands._common import add_zenoh_config_argument
+from service.commands._common import add_overwrite_argument, add_zenoh_config_argument, check_outputs
 from service.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -58,6 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report", help="session report to write (JSON)")
     p.add_argument("--table", action="store_true", help="print the table of test points")
     p.add_argument("--plot", help="measured vs predicted frequency and damping (PNG)")
+    add_overwrite_argument(p)
     p.add_argument("--strict", action="store_true",
                    help="a damaged or unfinished file is an error, not a warning")
     p.add_argument("--quiet", action="store_true", help="no per-event lines")
@@ -70,6 +71,13 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
     from service.commands._common import parse_band, zenoh_config
     from service.pipeline import load_pipeline_config
 
+    if args.rrd is not None and not args.rrd.endswith(".rrd"):
+        raise ConfigError(f"--rrd {args.rrd!r} must end in '.rrd'")
+    check_outputs([("--rrd", args.rrd), ("--report", args.report),
+                   ("--plot", args.plot)], args.overwrite)
+    for flag, path in (("--rrd", args.rrd), ("--report", args.report), ("--plot", args.plot)):
+        if path is not None and _same_file(path, args.session):
+            raise ConfigError(f"{flag} {path!r} is the session file itself")
     publish = None
     zenoh_args = [n for n in ("connect", "listen", "aircraft", "prefix") if getattr(args, n)]
     if args.new_run_id:
@@ -93,6 +101,15 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
         rrd_path=args.rrd, viewer_url=args.viewer, report_path=args.report,
         plot_path=args.plot, table=args.table, publish=publish, strict=args.strict,
         quiet=args.quiet, print_windows=args.print_windows)
+
+
+def _same_file(a: str, b: str) -> bool:
+    import os
+
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def run(args: argparse.Namespace) -> int:

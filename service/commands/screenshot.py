@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from service.commands._common import add_overwrite_argument, check_outputs
 from service.errors import ConfigError
 
 help = "headless PNG screenshot of a .rrd recording in rerun's viewer (needs mesa-vulkan-drivers)"
@@ -41,9 +42,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds to let the views render after loading (default 3)")
     parser.add_argument("--scale", type=float, default=1.0,
                         help="resize the PNG by this factor (the viewer renders at 2x; default 1)")
+    add_overwrite_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    check_outputs([("OUT", args.out)], args.overwrite, make_parents={"OUT"})
     out = screenshot(args.rrd, args.out, tab=args.tab, size=args.size,
                      timeline=args.timeline, at=args.at, settle_s=args.settle, scale=args.scale)
     print(f"wrote {out}")

@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
-from service.commands._common import add_zenoh_config_argument
+from service.commands._common import add_overwrite_argument, add_zenoh_config_argument, check_outputs
 from service.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -75,6 +75,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mcap", help="also write every value to this MCAP file (alone: no zenoh)")
     p.add_argument("--truth", help="write the ground truth (eigenvalues per test point) and the "
                                    "schedule flown to this JSON file")
+    add_overwrite_argument(p)
     dev = p.add_argument_group("truth differs from prediction (override the schedule's truth)")
     dev.add_argument("--stiffness-scale", type=float, help="K -> s K")
     dev.add_argument("--mass-scale", type=float, help="M -> s M")
@@ -143,6 +144,7 @@ def load_schedule(path: str) -> Any:
 
 
 def config_from_args(args: argparse.Namespace) -> SourceConfig:
+    check_outputs([("--mcap", args.mcap), ("--truth", args.truth)], args.overwrite)
     from predictor.model import load_model
     from predictor.schedule import TruthDeviation
     from predictor.sensors import SensorConfig
@@ -198,6 +200,7 @@ class _Outputs:
         self.session: Any = None
         self.pubs: dict[str, Any] = {}
         self.mcap: Any = None
+        self.subscribed = False  # a plain publisher had a subscriber at some point
         types: dict[wire.Stream, type] = {"accel": wire.AccelBlock, "flight": wire.FlightState, "status": wire.StatusMsg}
         try:
             if config.zenoh is not None:
@@ -240,7 +243,10 @@ class _Outputs:
 
         data = wire.encode(value)
         if self.pubs:
-            self.pubs[stream].put_encoded(data)
+            pub = self.pubs[stream]
+            pub.put_encoded(data)
+            if not self.subscribed and stream == "flight" and not pub.advanced:
+                self.subscribed = pub.wait_matching(0.0)
         if self.mcap is not None:
             self.mcap.write_encoded(self.keys.key(stream), wire.schema_name(value), data,
                                     log_time_ns, publish_time_of(value))
@@ -385,6 +391,11 @@ def _main(config: SourceConfig, stop: threading.Event, out: TextIO) -> SourceRes
         f"{wall:.1f} s ({sim_s / max(wall, 1e-9):.1f}x real time)"
         + (f", at most {max_late * 1e3:.1f} ms late" if config.speedup is not None else "")
         + ("; end-of-stream sent" if counts.get("status") else ""))
+    plain = [pub for pub in outputs.pubs.values() if not pub.advanced]
+    if plain and not outputs.subscribed and counts.get("flight", 0):
+        print(f"flutterwatch simulate: warning: nobody subscribed to {config.keys.all}: "
+              f"the {counts.get('accel', 0)} accel blocks went to no one", file=sys.stderr,
+              flush=True)
     return SourceResult(complete, run_id, counts, max_late, wall)
 
 

@@ -434,7 +434,13 @@ def test_commands_name_the_roles_they_play():
     assert monitor.connect == source.connect == "tcp/router:7447"
     assert getattr(monitor, "listen", None) is None and getattr(source, "listen", None) is None
     assert monitor.aircraft == source.aircraft == "bah"
-    assert monitor.mcap == "/data/session.mcap" and monitor.rrd == "/data/session.rrd"
+    # every run (a crash-restart, the next `compose up`) records into a new folder: a recorded
+    # flight is never overwritten (the monitor refuses existing files; no --overwrite here)
+    assert monitor.session_dir == "/data/sessions" and not monitor.overwrite
+    assert (monitor.mcap, monitor.rrd, monitor.report) == ("session.mcap", "session.rrd",
+                                                           "report.json")
+    assert not any(Path(p).is_absolute() for p in (monitor.mcap, monitor.rrd, monitor.report))
+    assert predict.overwrite, "the loci are recomputed from the model at every `compose up`"
     assert getattr(monitor, "viewer", None) is None
     assert viewer_monitor.viewer == "rerun+http://viewer:9876/proxy"
     assert getattr(viewer_monitor, "rrd", None) is None
