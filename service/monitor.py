@@ -195,6 +195,11 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
         finally:
             session.close()
     counts = dict(pipeline.counts) if pipeline is not None else {}
+    if pipeline is not None:  # what a failing sink missed; monitoring itself went on
+        for name, h in pipeline.health()["sinks"].items():
+            console._print(f"flutterwatch monitor {run_id}: warning: sink {name}: {h['errors']} "
+                           f"errors{', disabled' if h['disabled'] else ''}, last: "
+                           f"{h['last_error']}")
     console._print(f"flutterwatch monitor {run_id}: {reason}; {counts.get('test_points', 0)} test "
                    f"points, {counts.get('estimates', 0)} estimates, "
                    f"{counts.get('alarms_raised', 0)} alarms"

@@ -31,7 +31,7 @@ from typing import Any, Literal, Protocol
 from service import wire
 from service.clock import Clock, VirtualClock, WallClock
 from service.config import StepsConfig, config_from_dict, config_to_dict
-from service.errors import ConfigError, FlutterWatchError
+from service.errors import ConfigError
 from service.sources.zenoh_source import Received, SourceStats
 from service.steps.alarms import LEVEL_RANK, Alarm, AlarmMonitor, Condition, MonitorUpdate
 from service.steps.decode import IngestValidator
@@ -327,6 +327,33 @@ def source_counters(stats: SourceStats) -> dict[str, Any]:
     }
 
 
+# --------------------------------------------------------------------------- sink failures
+SINK_MAX_CONSECUTIVE_ERRORS = 3  # a sink failing this many events in a row is disabled
+SINK_MAX_ERRORS = 20  # ... or this many in all
+
+
+@dataclass(slots=True)
+class SinkHealth:
+    """The failures of one sink (the pipeline's bookkeeping; reported in the health counters)."""
+
+    name: str
+    errors: int = 0
+    consecutive: int = 0
+    disabled: bool = False
+    last_error: str = ""
+
+    def failed(self, exc: BaseException) -> None:
+        self.errors += 1
+        self.consecutive += 1
+        text = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        self.last_error = f"{type(exc).__name__}: {' '.join(str(text).split())}"[:200]
+        if self.consecutive >= SINK_MAX_CONSECUTIVE_ERRORS or self.errors >= SINK_MAX_ERRORS:
+            self.disabled = True
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"errors": self.errors, "disabled": self.disabled, "last_error": self.last_error}
+
+
 # --------------------------------------------------------------------------- the pipeline
 class Pipeline:
     """The chain of steps (see the module docstring).
@@ -386,6 +413,7 @@ class Pipeline:
         self.counts = {"test_points": 0, "estimates": 0, "alarms_raised": 0,
                        "alarms_cleared": 0, "identification_failures": 0, "sink_errors": 0}
         self.last_error = ""
+        self._sink_health: dict[int, SinkHealth] = {}  # id(sink) -> its failures, once it failed
         self.end_of_stream = False
         self._status_cache: dict[str, Any] = {}
         self._refresh_status()
@@ -412,15 +440,13 @@ class Pipeline:
         self._emit(StatusEvent(self.clock.now_ns(), snap, final=True))
 
     def close(self) -> None:
-        """Close every sink (each is closed even if another fails; the first error is raised)."""
-        first: BaseException | None = None
+        """Close every sink, a disabled one too (it may still finish its file); a failure is
+        counted and reported (:attr:`sink_health`) like any sink failure, never raised."""
         for s in self.sinks:
             try:
                 s.close()
-            except Exception as exc:  # noqa: BLE001 - close the others, then re-raise
-                first = first or exc
-        if first is not None:
-            raise first
+            except Exception as exc:  # noqa: BLE001 - counted like any sink failure
+                self._sink_failed(s, exc)
 
     def status(self) -> dict[str, Any]:
         """The latest status snapshot with the source's live counters (thread-safe)."""
@@ -438,6 +464,7 @@ class Pipeline:
         out["windows_skipped"] = self.schedule.skipped
         out["identification_failures"] = self.counts["identification_failures"]
         out["sink_errors"] = self.counts["sink_errors"]
+        out["sinks"] = {h.name: h.as_dict() for h in self._sink_health.values()}
         out["last_error"] = self.last_error
         if self.source_stats is not None:
             out["source"] = source_counters(self.source_stats())
@@ -708,12 +735,29 @@ class Pipeline:
         return snap
 
     def _emit(self, event: Event) -> None:
+        # a sink's failure (a full disk, a viewer gone, a zenoh error, a bug: any Exception) is
+        # counted and reported, never fatal: identification and alarms go on, and the other
+        # sinks still get the event; a sink failing again and again is disabled (SinkHealth)
         for s in self.sinks:
+            health = self._sink_health.get(id(s))
+            if health is not None and health.disabled:
+                continue
             try:
                 s.handle(event)
-            except FlutterWatchError as exc:  # a sink's failure is counted, never fatal
-                self.counts["sink_errors"] += 1
-                self.last_error = f"{type(s).__name__}: {exc}"
+            except Exception as exc:  # noqa: BLE001 - see above
+                self._sink_failed(s, exc)
+            else:
+                if health is not None:
+                    health.consecutive = 0
+
+    def _sink_failed(self, s: Sink, exc: BaseException) -> None:
+        name = type(s).__name__
+        health = self._sink_health.setdefault(id(s), SinkHealth(name))
+        health.failed(exc)
+        self.counts["sink_errors"] += 1
+        self.last_error = f"{name}: {health.last_error}"
+        if health.disabled:
+            self.last_error += " (disabled)"
 
 
 def is_end_of_stream(value: wire.WireValue) -> bool:

@@ -20,6 +20,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from service import wire
+from service.errors import RecordingError
 from service.pipeline import AlarmEvent, EstimateEvent, Event, StatusEvent, TestPointEvent
 from service.sinks.mcap_sink import McapSink, publish_time_of
 from service.sources.zenoh_source import Received
@@ -137,6 +138,9 @@ class RerunLogSink:
 
     def close(self) -> None:
         self.rerun.close()
+        problem = getattr(self.rerun, "viewer_error", "")
+        if problem:  # the viewer missed data; the session itself is unharmed
+            raise RecordingError(problem)
 
 
 class ConsoleSink:
@@ -146,6 +150,7 @@ class ConsoleSink:
         self.stream = stream if stream is not None else sys.stdout
         self.sliding = sliding
         self._t0: int | None = None
+        self._disabled: set[str] = set()
 
     def _t(self, t_ns: int) -> str:
         if self._t0 is None:
@@ -191,7 +196,12 @@ class ConsoleSink:
                 f"{src.get('malformed_total', 0)}, queue drops "
                 f"{sum(src.get('queue_drops', {}).values())}, dropouts "
                 f"{sum(ing.get('dropouts', {}).values())}, channel changes "
-                f"{ing.get('channel_set_changes', 0)}")
+                f"{ing.get('channel_set_changes', 0)}, sink errors {ing.get('sink_errors', 0)}")
+            for name, h in ing.get("sinks", {}).items():  # once per sink, when it is disabled
+                if h.get("disabled") and name not in self._disabled:
+                    self._disabled.add(name)
+                    self._print(f"{'':>11}  sink {name} disabled after {h.get('errors')} "
+                                f"errors ({h.get('last_error')}); monitoring goes on")
 
     def close(self) -> None:
         pass

@@ -94,6 +94,7 @@ class McapSink:
         self._last_flush = time.monotonic()
         self.messages_written = 0
         self.flushes = 0
+        self.failure: str | None = None  # why writing failed (e.g. no space left); then refused
         self._closed = False
         for name, data in (metadata or {}).items():
             self.add_metadata(name, data)
@@ -151,20 +152,29 @@ class McapSink:
         with self._lock:
             if self._closed:
                 raise RecordingError(f"MCAP sink {self.path} is closed")
+            self._raise_if_failed()
             channel_id = self._channel(topic, schema)
             seq = self._sequence[channel_id]
             self._sequence[channel_id] = seq + 1
-            self._writer.add_message(
-                channel_id,
-                log_time=log_time_ns,
-                data=bytes(data),
-                publish_time=publish_time_ns,
-                sequence=seq & 0xFFFFFFFF,
-            )
+            try:
+                self._writer.add_message(
+                    channel_id,
+                    log_time=log_time_ns,
+                    data=bytes(data),
+                    publish_time=publish_time_ns,
+                    sequence=seq & 0xFFFFFFFF,
+                )
+            except OSError as exc:  # a full chunk went to a full disk: broken from here on
+                self.failure = exc.strerror or str(exc)
+                raise
             self.messages_written += 1
             self._unflushed += 1
             if time.monotonic() - self._last_flush >= self.flush_interval_s:
                 self._flush_locked()
+
+    def _raise_if_failed(self) -> None:
+        if self.failure is not None:
+            raise RecordingError(f"MCAP file {self.path} failed: {self.failure}")
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """A metadata record: ``name`` and a string -> string map (e.g. the configuration)."""
@@ -190,7 +200,11 @@ class McapSink:
     # --- flushing ------------------------------------------------------------------------------
     def _flush_locked(self) -> None:
         if self._unflushed:
-            self._writer.flush()  # closes the chunk and flushes the file object to the OS
+            try:
+                self._writer.flush()  # closes the chunk and flushes the file object to the OS
+            except OSError as exc:  # e.g. ENOSPC: the file is broken from here on
+                self.failure = exc.strerror or str(exc)
+                raise
             self.flushes += 1
             self._unflushed = 0
         self._last_flush = time.monotonic()
@@ -208,7 +222,10 @@ class McapSink:
                 if self._closed:
                     return
                 if self._unflushed and time.monotonic() - self._last_flush >= self.flush_interval_s:
-                    self._flush_locked()
+                    try:
+                        self._flush_locked()
+                    except OSError:  # recorded in self.failure: the next write raises it
+                        return
 
     def close(self) -> None:
         """Write the summary and index (``finish``) and close the file; idempotent."""
@@ -217,8 +234,11 @@ class McapSink:
             if self._closed:
                 return
             self._closed = True
-            self._writer.finish()
-            self._file.close()
+            try:
+                if self.failure is None:
+                    self._writer.finish()
+            finally:
+                self._file.close()
         if self._timer is not threading.current_thread():
             self._timer.join(timeout=5)
 

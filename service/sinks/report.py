@@ -78,7 +78,8 @@ def report_alarm(event: AlarmEvent) -> dict[str, Any]:
 
 
 class ReportSink:
-    """Collect test points and alarms; write the report at :meth:`close` (or :meth:`write`).
+    """Collect test points and alarms; write the report after every test point and raised
+    alarm, with the final ingest counters at the end of the data and at :meth:`close`.
 
     Parameters
     ----------
@@ -97,15 +98,20 @@ class ReportSink:
         self.test_points: list[dict[str, Any]] = []
         self.alarms: list[dict[str, Any]] = []
         self.ingest: dict[str, Any] = {}
-        self._written = False
+        self._final = False  # the report with the final status was written
 
     def handle(self, event: Event) -> None:
         if isinstance(event, EstimateEvent) and event.estimate.window == "test_point":
             self.test_points.append(report_test_point(event))
+            self.write()  # after every test point: a killed monitor loses at most the next one
         elif isinstance(event, AlarmEvent) and event.action == "raised":
             self.alarms.append(report_alarm(event))
+            self.write()
         elif isinstance(event, StatusEvent):
             self.ingest = dict(event.status.get("ingest", {}))
+            if event.final:
+                self.write()
+                self._final = True
 
     def report(self) -> dict[str, Any]:
         return json_safe({"format": FORMAT, "version": VERSION, "units": UNITS,
@@ -114,18 +120,18 @@ class ReportSink:
                           "ingest": self.ingest})
 
     def write(self) -> None:
+        """Write the report as it stands now (atomically: a temporary file renamed)."""
         if self.path is None:
             return
         tmp = self.path.with_suffix(self.path.suffix + ".tmp")
         try:
             tmp.write_text(json.dumps(self.report(), indent=1, allow_nan=False))
-            tmp.replace(self.path)
+            tmp.replace(self.path)  # atomic: the file is always a complete report
         except OSError as exc:
             raise RecordingError(f"cannot write report {self.path}: {exc.strerror}") from None
-        self._written = True
 
     def close(self) -> None:
-        if not self._written:
+        if not self._final:
             self.write()
 
 

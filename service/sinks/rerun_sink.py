@@ -54,6 +54,9 @@ TIME = "time"
 SIGMA_BAND = 2.0  # error bars are +-2 sigma
 ACCEL_WINDOW_S = 10.0  # the signals tab shows this much raw acceleration before the cursor
 VIEWER_SCHEMES = ("rerun+http://", "rerun+https://", "rerun://")
+# a viewer that is unreachable or hung must never hold up the monitor: the connection is made on
+# a background thread (rerun waits up to 5 s for it), and closing waits at most this long [s]
+VIEWER_CLOSE_TIMEOUT_S = 0.5
 
 ALARM_STATES = ("ok", "advisory", "caution", "warning")
 ALARM_COLORS = ((60, 170, 80), (70, 130, 220), (240, 170, 30), (220, 40, 40))
@@ -127,6 +130,8 @@ class RerunSink:
         self._layouts: dict[tuple[str, ...], str] = {}
         self._styled: set[str] = set()
         self._closed = False
+        self._connecting: threading.Thread | None = None
+        self.viewer_error = ""  # why the viewer connection failed or did not close in time
 
         self.rec = rr.RecordingStream(app_id, recording_id=recording_id)
         self.rec.set_log_time_enabled(False)  # only our two timelines in the time panel
@@ -134,8 +139,12 @@ class RerunSink:
         bp = blueprint(damping_ylim_pct, frequency_ylim_hz)
         if rrd_path is not None:
             self.rec.save(rrd_path, default_blueprint=bp)
-        else:
-            self.rec.connect_grpc(viewer_url, default_blueprint=bp)
+        else:  # rerun buffers what is logged until the connection is up
+            self._connecting = threading.Thread(
+                target=self._background,
+                args=(lambda: self.rec.connect_grpc(viewer_url, default_blueprint=bp),),
+                name="rerun-connect", daemon=True)
+            self._connecting.start()
 
     # --- time -----------------------------------------------------------------------------
 
@@ -452,8 +461,34 @@ class RerunSink:
             if self._closed:
                 return
             self._closed = True
-            self.rec.flush()
+            if self.viewer_url is None:
+                self.rec.flush()
+                self.rec.disconnect()
+                return
+        # a viewer: bounded, whatever state the connection is in (never blocks shutdown)
+        closing = threading.Thread(target=self._background, args=(self._close_viewer,),
+                                   name="rerun-close", daemon=True)
+        closing.start()
+        closing.join(VIEWER_CLOSE_TIMEOUT_S)
+        if closing.is_alive():
+            self.viewer_error = (f"viewer {self.viewer_url} did not take the data within "
+                                 f"{VIEWER_CLOSE_TIMEOUT_S:g} s; not waiting for it")
+            rr.unregister_shutdown()  # rerun's exit handler would wait for it again
+
+    def _close_viewer(self) -> None:
+        if self._connecting is not None:
+            self._connecting.join()
+        try:
+            self.rec.flush(timeout_sec=VIEWER_CLOSE_TIMEOUT_S)
+        finally:
             self.rec.disconnect()
+
+    def _background(self, fn: Any, *args: Any) -> None:
+        """Run ``fn`` on a helper thread: a failure is recorded, never raised on the thread."""
+        try:
+            fn(*args)
+        except Exception as exc:  # noqa: BLE001 - rerun raises RuntimeError, gRPC errors ...
+            self.viewer_error = f"viewer {self.viewer_url}: {' '.join(str(exc).split())}"[:200]
 
     def __enter__(self) -> Self:
         return self
