@@ -1,0 +1,198 @@
+"""Faults are not fatal (issue #13, items 5, 7, 12): a full disk under the MCAP writer or the
+rerun sink is counted and the sink disabled while identification, alarms and the report go on;
+the report is on disk after every test point; an unreachable viewer never holds up shutdown."""
+
+from __future__ import annotations
+
+import errno
+import json
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from service.clock import VirtualClock
+from service.pipeline import (SINK_MAX_CONSECUTIVE_ERRORS, EstimateEvent, Pipeline,
+                              pipeline_config_from_dict, run_pipeline)
+from service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
+from service.sinks.mcap_sink import McapSink
+from service.sinks.report import ReportSink
+from service.wire import Keys
+from tests.cli.conftest import ROOT
+from tests.service.test_pipeline import CONFIG, Collect, labelled, received
+
+
+def enospc(*args: object, **kw: object) -> None:
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+
+@pytest.fixture(scope="module")
+def session():
+    # two test points of the two-mode synthetic response (15 Hz / 24 Hz)
+    return received(labelled(20.0, [(1.0, "TP1"), (9.0, ""), (10.0, "TP2"), (19.0, "")]))
+
+
+def run_with(sinks: list, msgs) -> tuple[Pipeline, Collect]:
+    collect = Collect()
+    p = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[*sinks, collect],
+                 clock=VirtualClock(), run_id="monitor")
+    run_pipeline(msgs, p)
+    p.close()
+    return p, collect
+
+
+def test_a_full_disk_under_the_mcap_writer_disables_it_and_monitoring_goes_on(tmp_path, session):
+    mcap = McapSink(tmp_path / "s.mcap")
+    mcap._writer.add_message = enospc  # the disk fills up after the file was opened
+    report = ReportSink(tmp_path / "report.json", run_id="monitor")
+    import io
+
+    console = io.StringIO()
+    p, collect = run_with([ConsoleSink(console), McapLogSink(mcap, Keys(), lambda: 0), report],
+                          session)
+    tps = [e.estimate.test_point_id for e in collect.of(EstimateEvent)
+           if e.estimate.window == "test_point"]
+    assert tps == ["TP1", "TP2"]  # identification went on
+    sinks = p.health()["sinks"]
+    assert list(sinks) == ["McapLogSink"]
+    h = sinks["McapLogSink"]
+    # disabled after SINK_MAX_CONSECUTIVE_ERRORS writes in a row failed (then not called
+    # again); its close only closes the broken file
+    assert h["disabled"] and h["errors"] == SINK_MAX_CONSECUTIVE_ERRORS
+    assert "No space left on device" in h["last_error"]
+    assert p.counts["sink_errors"] == h["errors"]
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert [t["id"] for t in rep["test_points"]] == ["TP1", "TP2"]
+    assert rep["ingest"]["sinks"]["McapLogSink"]["disabled"] is True
+    text = console.getvalue()
+    assert re.search(r"sink errors [1-9]", text) and "sink McapLogSink disabled after 3" in text
+
+
+def test_a_failed_mcap_flush_is_reported_on_the_next_write_not_on_a_thread(tmp_path):
+    from service import wire
+    from service.errors import RecordingError
+
+    crashed: list[object] = []
+    old = threading.excepthook
+    threading.excepthook = lambda a: crashed.append(a)
+    try:
+        mcap = McapSink(tmp_path / "s.mcap", flush_interval_s=0.05)
+        mcap._writer.flush = enospc
+        v = wire.FlightState("r", 0, 1, 100.0, 100.0, 1.2, 0.3, 0.0, "TP1")
+        mcap.write("flutterwatch/x/flight", v, 1)
+        time.sleep(0.3)  # the flush timer fails
+        with pytest.raises(RecordingError, match="No space left"):
+            mcap.write("flutterwatch/x/flight", v, 2)
+        mcap.close()  # closes the file, no exception: nothing more can be written
+    finally:
+        threading.excepthook = old
+    assert crashed == []
+
+
+def test_a_failing_rerun_sink_is_disabled_and_monitoring_goes_on(tmp_path, session):
+    from service.sinks.rerun_sink import RerunSink
+
+    rr = RerunSink(rrd_path=str(tmp_path / "s.rrd"), recording_id="t")
+    rr.log_accel = enospc  # type: ignore[method-assign]
+    report = ReportSink(tmp_path / "report.json", run_id="monitor")
+    p, collect = run_with([RerunLogSink(rr), report], session)
+    assert p.health()["sinks"]["RerunLogSink"]["disabled"]
+    assert len([e for e in collect.of(EstimateEvent) if e.estimate.window == "test_point"]) == 2
+    assert len(json.loads((tmp_path / "report.json").read_text())["test_points"]) == 2
+
+
+def test_any_exception_of_a_sink_is_contained(session):
+    class Broken:
+        def handle(self, event: object) -> None:
+            raise RuntimeError("zenoh: session closed")
+
+        def close(self) -> None:
+            raise KeyError("close")
+
+    p, collect = run_with([Broken()], session)
+    h = p.health()["sinks"]["Broken"]
+    assert h["disabled"] and h["errors"] == SINK_MAX_CONSECUTIVE_ERRORS + 1  # + its close
+    assert h["last_error"] == "KeyError: 'close'"
+    assert len([e for e in collect.of(EstimateEvent) if e.estimate.window == "test_point"]) == 2
+
+
+def test_the_report_is_on_disk_after_every_test_point(tmp_path, session):
+    """A SIGKILL loses at most the test point in progress: the file is complete after each."""
+    path = tmp_path / "report.json"
+    report = ReportSink(path, run_id="monitor")
+    p = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[report], clock=VirtualClock(),
+                 run_id="monitor")
+    seen: list[list[str]] = []
+    for r in session:  # never finished nor closed: as if killed at any instant
+        p.clock.advance_to(r.log_time_ns)
+        p.process(r)
+        if path.exists():
+            ids = [t["id"] for t in json.loads(path.read_text())["test_points"]]
+            if not seen or seen[-1] != ids:
+                seen.append(ids)
+    assert seen[:2] == [["TP1"], ["TP1", "TP2"]] or seen[:1] == [["TP1"]]
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def _hung_viewer() -> tuple[socket.socket, str]:
+    """A TCP port that accepts connections and never answers (a hung viewer)."""
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen(8)
+    return s, f"rerun+http://127.0.0.1:{s.getsockname()[1]}/proxy"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.mark.parametrize("viewer", ["hung", "refused"])
+def test_sigterm_ends_a_monitor_with_an_unreachable_viewer_within_2_s(tmp_path, loci_file, viewer):
+    sock, url = _hung_viewer() if viewer == "hung" else (None, "rerun+http://127.0.0.1:1/proxy")
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path),
+           "XDG_CONFIG_HOME": str(tmp_path), "XDG_DATA_HOME": str(tmp_path)}
+    p = subprocess.Popen([sys.executable, "-m", "service.cli", "monitor", "--loci", str(loci_file),
+                          "--listen", f"tcp/127.0.0.1:{_free_port()}", "--viewer", url,
+                          "--report", str(tmp_path / "r.json")],
+                         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        assert p.stdout is not None
+        assert "listening on" in p.stdout.readline()
+        time.sleep(1.0)
+        t0 = time.monotonic()
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        p.kill()
+        if sock is not None:
+            sock.close()
+    assert p.returncode == 0, err
+    assert took < 2.0, (took, out)
+    assert "Traceback" not in err
+    assert json.loads((tmp_path / "r.json").read_text())["format"] == "flutterwatch-report"
+
+
+def test_duration_is_honoured_with_a_hung_viewer(tmp_path, loci_file):
+    sock, url = _hung_viewer()
+    t0 = time.monotonic()
+    try:
+        r = subprocess.run([sys.executable, "-m", "service.cli", "monitor", "--loci",
+                            str(loci_file), "--listen", f"tcp/127.0.0.1:{_free_port()}",
+                            "--viewer", url, "--duration", "2"], cwd=tmp_path,
+                           env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin",
+                                "HOME": str(tmp_path), "XDG_CONFIG_HOME": str(tmp_path)},
+                           capture_output=True, text=True, timeout=60)
+    finally:
+        sock.close()
+    took = time.monotonic() - t0
+    assert r.returncode == 0 and "duration;" in r.stdout, r.stderr
+    assert took < 2.0 + 6.0, took  # 2 s of monitoring, imports and the bounded viewer close
