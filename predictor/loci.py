@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -74,10 +75,15 @@ def parse_speeds(text: str) -> np.ndarray:
         a, b, h = (float(p) for p in parts)
     except ValueError:
         raise ConfigError(f"--speeds must be numbers START:STOP:STEP, got {text!r}") from None
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(h)):
+        raise ConfigError(f"--speeds must be finite numbers START:STOP:STEP, got {text!r}")
     if not (a >= 0 and b > a and h > 0):
         raise ConfigError(f"--speeds needs 0 <= START < STOP and STEP > 0, got {text!r}")
-    n = int(np.floor((b - a) / h + 1e-9)) + 1
-    if n < 2 or n > 200_000:
+    count = (b - a) / h
+    if not count < 200_000:
+        raise ConfigError(f"--speeds {text!r} gives {count:.3g} speeds; need 2 to 200000")
+    n = int(np.floor(count + 1e-9)) + 1
+    if n < 2:
         raise ConfigError(f"--speeds gives {n} speeds; need 2 to 200000")
     return a + h * np.arange(n)
 

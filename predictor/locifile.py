@@ -166,15 +166,22 @@ def _arr(raw: Any, where: str, n: int | None = None) -> np.ndarray:
     return a
 
 
-def read_loci(path: str | Path) -> LociFile:
-    """Read and validate a loci file written by :func:`write_loci`."""
-    p = Path(path)
-    try:
-        raw = json.loads(p.read_text())
-    except OSError as exc:
-        raise ModelError(f"{p}: cannot read loci file ({exc.strerror})") from None
-    except json.JSONDecodeError as exc:
-        raise ModelError(f"{p}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+# --------------------------------------------------------------------------- validation on load
+def validate_loci_document(raw: Any, path: str | Path) -> None:
+    """Check a parsed loci file before it is used: format and version, the required keys, at
+    least one mode, consistent shapes (one value per speed, one shape entry per control point,
+    shape tables of shape_speeds x control points) and finite numbers where predictions are read
+    (speeds, frequencies, damping ratios, shapes, density, speed_m_s).
+
+    A NaN in a prediction would silence every alarm that compares against it, so it is an error
+    here, naming the file, the field and the first bad index.
+
+    Raises
+    ------
+    ModelError
+        The first problem found.
+    """
+    p = str(path)
     if not isinstance(raw, dict) or raw.get("format") != FORMAT:
         raise ModelError(f"{p}: not a FlutterWatch loci file (format != {FORMAT!r})")
     if raw.get("version") != VERSION:
@@ -182,6 +189,71 @@ def read_loci(path: str | Path) -> LociFile:
     for key in ("speeds", "modes", "control_points", "speed_m_s", "density", "method"):
         if key not in raw:
             raise ModelError(f"{p}: loci file lacks {key!r}")
+    for key in ("speed_m_s", "density"):
+        v = raw[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise ModelError(f"{p}: {key} = {v!r} must be a finite number > 0")
+    cps = raw["control_points"]
+    if not isinstance(cps, list) or not cps or not all(isinstance(c, str) and c for c in cps):
+        raise ModelError(f"{p}: control_points must be a non-empty list of names")
+    n_cp = len(cps)
+
+    def finite(values: Any, where: str, n: int | None) -> int:
+        if not isinstance(values, list):
+            raise ModelError(f"{p}: {where} must be a list of numbers")
+        if n is not None and len(values) != n:
+            raise ModelError(f"{p}: {where} has {len(values)} values, expected {n}")
+        for i, x in enumerate(values):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                raise ModelError(f"{p}: {where}[{i}] = {x!r} is not a finite number")
+        return len(values)
+
+    n_v = finite(raw["speeds"], "speeds", None)
+    n_s = finite(raw["shape_speeds"], "shape_speeds", None) if "shape_speeds" in raw else None
+    modes = raw["modes"]
+    if not isinstance(modes, list) or not modes:
+        raise ModelError(f"{p}: the loci file has no modes")
+    seen: set[int] = set()
+    for i, m in enumerate(modes):
+        where = f"modes[{i}]"
+        if not isinstance(m, dict):
+            raise ModelError(f"{p}: {where} must be an object")
+        for key in ("mode", "frequency_rad_s", "damping_ratio", "shape"):
+            if key not in m:
+                raise ModelError(f"{p}: {where} lacks {key!r}")
+        k = m["mode"]
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1 or k in seen:
+            raise ModelError(f"{p}: {where}.mode = {k!r} must be a distinct integer >= 1")
+        seen.add(k)
+        finite(m["frequency_rad_s"], f"{where}.frequency_rad_s", n_v)
+        finite(m["damping_ratio"], f"{where}.damping_ratio", n_v)
+        finite(m["shape"], f"{where}.shape", n_cp)
+        if "shape_imag" in m:
+            finite(m["shape_imag"], f"{where}.shape_imag", n_cp)
+        if "shapes_real" in m and n_s is not None:
+            for key in ("shapes_real", "shapes_imag"):
+                table = m.get(key)
+                if not isinstance(table, list) or len(table) != n_s:
+                    raise ModelError(f"{p}: {where}.{key} must be {n_s} rows (one per shape speed)")
+                for j, row in enumerate(table):
+                    finite(row, f"{where}.{key}[{j}]", n_cp)
+    for key in ("flutter", "divergence"):
+        events = raw.get(key, [])
+        if not isinstance(events, list):
+            raise ModelError(f"{p}: {key} must be a list")
+        for i, e in enumerate(events):
+            if not isinstance(e, dict) or "speed" not in e:
+                raise ModelError(f"{p}: {key}[{i}] must be an object with a speed")
+            finite([e["speed"]], f"{key}[{i}].speed", 1)
+
+
+def read_loci(path: str | Path) -> LociFile:
+    """Read and validate a loci file written by :func:`write_loci`."""
+    from predictor.jsonfile import read_json
+
+    p = Path(path)
+    raw = read_json(p, "loci file", ModelError)
+    validate_loci_document(raw, p)
     speeds = _arr(raw["speeds"], "speeds")
     if speeds.size < 2 or np.any(np.diff(speeds) <= 0):
         raise ModelError(f"{p}: speeds must be strictly ascending, at least two")

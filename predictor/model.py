@@ -6,7 +6,6 @@ constraint; nothing is guessed (units must be declared). See the README's "Model
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -118,6 +117,10 @@ class Model:
 # parsing helpers
 
 
+MAX_MAGNITUDE = 1e100  # any model number beyond this (in any consistent unit set) overflows
+                      # once multiplied with another: e.g. a mass of 1e308
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.setflags(write=False)
@@ -130,6 +133,9 @@ def _number(raw: Any, where: str, *, positive: bool = False, finite: bool = True
     v = float(raw)
     if finite and not math.isfinite(v):
         raise ModelError(f"{where}: must be finite, got {raw!r}")
+    if finite and abs(v) > MAX_MAGNITUDE:
+        raise ModelError(f"{where}: |{raw!r}| exceeds {MAX_MAGNITUDE:g} (the matrices built from it "
+                         "would overflow)")
     if positive and not v > 0:
         raise ModelError(f"{where}: must be > 0, got {raw!r}")
     return v
@@ -144,6 +150,9 @@ def _array(raw: Any, where: str, ndim: int) -> np.ndarray:
         raise ModelError(f"{where}: must be {ndim}-D, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ModelError(f"{where}: contains NaN or infinite values")
+    if a.size and float(np.max(np.abs(a))) > MAX_MAGNITUDE:
+        raise ModelError(f"{where}: a value of magnitude {float(np.max(np.abs(a))):.3g} exceeds "
+                         f"{MAX_MAGNITUDE:g} (the matrices built from it would overflow)")
     return a
 
 
@@ -357,13 +366,6 @@ def parse_model(raw: Any) -> Model:
 
 def load_model(path: str | Path) -> Model:
     """Read and validate a model file; every problem is a ModelError naming the field."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ModelError(f"{p}: cannot read model file ({exc.strerror})") from None
-    try:
-        raw = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ModelError(f"{p}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
-    return parse_model(raw)
+    from predictor.jsonfile import read_json
+
+    return parse_model(read_json(path, "model file", ModelError))

@@ -55,6 +55,7 @@ from service.errors import RecordingError, WireError
 
 MAGIC = b"\x89MCAP0\r\n"
 # what a damaged file can raise from the mcap library, struct, zstandard or lz4
+_FOOTER_BYTES = 1 + 8 + 8 + 8 + 4  # opcode, record length, summary start, summary offset start, CRC
 _DAMAGE = (
     McapError,
     ValueError,
@@ -233,6 +234,8 @@ class SessionReader:
 
     # --- opening -------------------------------------------------------------------------------
     def _open_indexed(self) -> bool:
+        if self._size < 2 * len(MAGIC) + _FOOTER_BYTES:  # no room for a footer: not finished
+            return False  # (mcap would seek before the start of the file)
         with open(self.path, "rb") as f:
             try:
                 reader = SeekingReader(f, validate_crcs=True, record_size_limit=self._size)

@@ -23,7 +23,7 @@ def recover(src: str | Path, dst: str | Path, *, chunk_size: int = 1 << 20) -> R
     Raises
     ------
     RecordingError
-        If ``src`` is not an MCAP file, or ``dst`` is ``src``.
+        If ``src`` is not an MCAP file, holds no readable record at all, or ``dst`` is ``src``.
     """
     src, dst = Path(src), Path(dst)
     if dst.exists() and os.path.samefile(src, dst):
@@ -31,6 +31,10 @@ def recover(src: str | Path, dst: str | Path, *, chunk_size: int = 1 << 20) -> R
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RecordingWarning)  # the report says it all
         reader = SessionReader(src)
+    if not (reader.report.messages or reader.schemas or reader.channels or reader.metadata
+            or reader.attachments):
+        raise RecordingError(f"{src}: nothing to recover, no readable record in its "
+                             f"{reader.report.file_bytes} bytes")
     tmp = dst.with_name(dst.name + ".partial")
     with open(tmp, "wb") as f:
         w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)

@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     module = importlib.import_module(f"service.commands.{args._module}")
     name = args._module
+    _one_line_warnings(name)
     try:
         rc = int(module.run(args) or 0)
         sys.stdout.flush()  # a broken pipe shows here, not in the interpreter's exit
@@ -74,6 +75,19 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         where = f" {exc.filename}" if exc.filename else ""
         return _error(name, f"cannot use{where}: {exc.strerror or exc}")
+
+
+def _one_line_warnings(name: str) -> None:
+    """Python warnings (a damaged file, matplotlib, numpy) as ``flutterwatch NAME: warning: ...``
+    lines, without the source line Python would print under each."""
+    import warnings
+
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+             file: object = None, line: str | None = None) -> None:
+        text = " ".join(str(message).split())
+        print(f"flutterwatch {name}: warning: {text}", file=sys.stderr, flush=True)
+
+    warnings.showwarning = show
 
 
 def _error(name: str, message: str) -> int:

@@ -15,7 +15,6 @@ Example (JSON)::
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import tomllib
 import types
@@ -342,11 +341,13 @@ def load_config(path: str | Path) -> StepsConfig:
         raw = p.read_bytes()
     except OSError as exc:
         raise ConfigError(f"cannot read configuration file {str(p)!r}: {exc.strerror}") from None
+    if p.suffix.lower() != ".toml":
+        from predictor.jsonfile import parse_json
+
+        return config_from_dict(parse_json(raw, f"configuration file {str(p)!r}", ConfigError))
     try:
-        if p.suffix.lower() == ".toml":
-            data = tomllib.loads(raw.decode("utf-8"))
-        else:
-            data = json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"configuration file {str(p)!r} is not valid: {exc}") from None
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
+        raise ConfigError(f"configuration file {str(p)!r} is not valid TOML: "
+                          f"{' '.join(str(exc).split()) or 'nested too deeply'}") from None
     return config_from_dict(data)

@@ -172,7 +172,8 @@ def load_pipeline_config(path: str | Path) -> PipelineConfig:
         raise ConfigError(f"cannot read configuration file {str(p)!r}: {exc.strerror}") from None
     try:
         data = tomllib.loads(raw.decode()) if p.suffix.lower() == ".toml" else json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError,
+            RecursionError) as exc:
         raise ConfigError(f"configuration file {str(p)!r} is not valid: {exc}") from None
     return pipeline_config_from_dict(data)
 

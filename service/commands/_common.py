@@ -113,6 +113,19 @@ def check_outputs(outputs: Iterable[tuple[str, str | os.PathLike[str] | None]], 
             raise ConfigError(f"{where}: {str(parent)!r} is not a folder")
         if not os.access(parent, os.W_OK | os.X_OK):
             raise ConfigError(f"{where}: folder {str(parent)!r} is not writable")
+        if parent == p.parent and not p.exists():
+            _probe(p, where)
+
+
+def _probe(p: Path, where: str) -> None:
+    """Create and remove ``p``: the only sure test that it can be written (a read-only file
+    system, /proc, a root-squashed share pass the permission bits)."""
+    try:
+        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    except OSError as exc:
+        raise ConfigError(f"{where}: cannot create the file ({exc.strerror})") from None
+    os.close(fd)
+    p.unlink(missing_ok=True)
 
 
 def session_folder(session_dir: str, run_id: str, start_ns: int) -> Path:

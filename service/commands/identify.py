@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from service.commands._common import add_overwrite_argument, check_outputs
-from service.errors import ConfigError, DataError
+from service.errors import ConfigError, DataError, FlutterWatchError
 
 help = "output-only modal identification (SSI-COV) of a CSV/.npy/MCAP record, with uncertainty"
 
@@ -68,8 +68,11 @@ def read_record(path: str, names: list[str] | None = None) -> tuple[np.ndarray, 
     if suffix == ".npy":
         try:
             x = np.load(p, allow_pickle=False)
-        except ValueError as exc:
+        except (ValueError, EOFError) as exc:
             raise DataError(f"{p}: not a numeric .npy array ({exc})") from None
+        if not isinstance(x, np.ndarray):  # np.load opens an .npz archive whatever its name
+            x.close()
+            raise DataError(f"{p}: an .npz archive named .npy; save one array with np.save")
         if x.ndim == 1:
             x = x[:, None]
         if x.ndim != 2 or not np.issubdtype(x.dtype, np.number):
@@ -80,20 +83,28 @@ def read_record(path: str, names: list[str] | None = None) -> tuple[np.ndarray, 
             raise ConfigError(f"--names gives {len(cols)} names for {x.shape[1]} columns")
         return x.astype(float), cols
     if suffix == ".csv":
-        with p.open() as f:
-            header = f.readline().strip()
-        cols = tuple(c.strip() for c in header.split(","))
-        if not header or any(not c for c in cols) or all(_is_number(c) for c in cols):
-            raise DataError(f"{p}: first line must be a header of channel names, got "
-                            f"{header[:60]!r}")
         try:
-            x = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
-        except ValueError as exc:
-            raise DataError(f"{p}: non-numeric data ({exc})") from None
-        if x.shape[1] != len(cols):
-            raise DataError(f"{p}: {x.shape[1]} data columns but {len(cols)} header names")
-        return x, cols
+            return _read_csv(p)
+        except UnicodeDecodeError as exc:
+            raise DataError(f"{p}: not UTF-8 text (byte offset {exc.start} of a line)") from None
     raise DataError(f"{p}: unknown data format {suffix!r} (expected .csv, .npy or .mcap)")
+
+
+def _read_csv(p: Path) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Samples and channel names of a CSV file: a header row of names, then numbers."""
+    with p.open(encoding="utf-8") as f:
+        header = f.readline().strip()
+    cols = tuple(c.strip() for c in header.split(","))
+    if not header or any(not c for c in cols) or all(_is_number(c) for c in cols):
+        raise DataError(f"{p}: first line must be a header of channel names, got "
+                        f"{header[:60]!r}")
+    try:
+        x = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise DataError(f"{p}: non-numeric data ({exc})") from None
+    if x.shape[1] != len(cols):
+        raise DataError(f"{p}: {x.shape[1]} data columns but {len(cols)} header names")
+    return x, cols
 
 
 def _finite(v: float | None) -> float | None:
@@ -175,8 +186,19 @@ def _read(args: argparse.Namespace) -> tuple[np.ndarray, tuple[str, ...], float,
         raise ConfigError("--names: only for .npy input (an MCAP session names its channels)")
     if not Path(args.data).is_file():
         raise DataError(f"{args.data}: no such file")
-    rec = read_mcap_record(args.data, topic=args.topic, start_s=args.start_s, end_s=args.end_s,
-                           test_point=args.test_point)
+    import warnings
+
+    with warnings.catch_warnings(record=True) as damage:  # a damaged file: said once, below
+        warnings.simplefilter("always")
+        try:
+            rec = read_mcap_record(args.data, topic=args.topic, start_s=args.start_s,
+                                   end_s=args.end_s, test_point=args.test_point)
+        except FlutterWatchError as exc:
+            if not damage:
+                raise
+            raise type(exc)(f"{exc}; the file is damaged or unfinished") from None
+    for w in damage:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if args.rate is not None and not math.isclose(args.rate, rec.fs_hz, rel_tol=1e-9):
         raise ConfigError(f"--rate {args.rate:g} Hz differs from the recorded fs_hz "
                           f"{rec.fs_hz:g} Hz (omit --rate for MCAP input)")

@@ -63,6 +63,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.rrd is not None and not args.rrd.endswith(".rrd"):
         raise ConfigError(f"--rrd {args.rrd!r} must end in '.rrd'")
+    for flag, n in (("--modes", args.modes), ("--plot-modes", args.plot_modes)):
+        if n is not None and n < 1:
+            raise ConfigError(f"{flag} {n} must be >= 1")
     check_outputs([("--out", args.out), ("--plot", args.plot), ("--rrd", args.rrd)],
                   args.overwrite, make_parents={"--out"})
     model = load_model(args.model)
@@ -77,7 +80,10 @@ def run(args: argparse.Namespace) -> int:
                             progress=_progress)
     elapsed = time.perf_counter() - t0
     unit = model.units.as_dict()["speed"]
-    write_loci(args.out, loci, model.units)
+    try:
+        write_loci(args.out, loci, model.units)
+    except OSError as exc:
+        raise ConfigError(f"--out {args.out!r}: cannot write ({exc.strerror})") from None
     print(summary_table(loci, unit))
     print(f"  wrote {args.out} ({elapsed:.2f} s)")
     if args.plot:
@@ -85,12 +91,19 @@ def run(args: argparse.Namespace) -> int:
         from predictor.plot import plot_loci
 
         n_plot = min(args.plot_modes, loci.poles.shape[0])
-        plot_loci(args.plot, loci, unit, vg=k_method(model, density=args.density, n_modes=n_plot), n_modes=n_plot)
+        vg = k_method(model, density=args.density, n_modes=n_plot)
+        try:
+            plot_loci(args.plot, loci, unit, vg=vg, n_modes=n_plot)
+        except OSError as exc:
+            raise ConfigError(f"--plot {args.plot!r}: cannot write ({exc.strerror})") from None
         print(f"  wrote {args.plot}")
     if args.rrd:
         from predictor.locifile import read_loci
         from service.sinks.rerun_loci import save_loci_rrd
 
-        save_loci_rrd(args.rrd, read_loci(args.out))
+        try:
+            save_loci_rrd(args.rrd, read_loci(args.out))
+        except (OSError, RuntimeError) as exc:  # rerun reports a file it cannot create so
+            raise ConfigError(f"--rrd {args.rrd!r}: cannot write ({exc})") from None
         print(f"  wrote {args.rrd}")
     return 0

@@ -130,13 +130,9 @@ def load_schedule(path: str) -> Any:
     """The schedule file as a :class:`predictor.schedule.Schedule` (errors: ConfigError)."""
     from predictor.schedule import schedule_from_dict
 
-    try:
-        raw = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read schedule file ({exc.strerror})") from None
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: "
-                          f"{exc.msg})") from None
+    from predictor.jsonfile import read_json
+
+    raw = read_json(path, "schedule file", ConfigError)
     try:
         return schedule_from_dict(raw)
     except ConfigError as exc:
