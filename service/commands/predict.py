@@ -7,7 +7,7 @@ import sys
 import time
 
 from service.commands._common import add_overwrite_argument, check_outputs
-from service.errors import ConfigError
+from service.errors import ConfigError, FlutterWatchError
 
 help = "Rodden-Stahl transient strip (or p-k) loci of a model file"
 
@@ -56,6 +56,59 @@ def summary_table(loci, speed_unit: str) -> str:
     return "\n".join(lines)
 
 
+# peak memory of a sweep over the state size N and the number of speeds: every speed keeps its
+# N x N complex eigenvectors until tracking (dense), measured ~2.1 x that on synthetic models of
+# N = 120 and 240 (bench/bench_predict.py synthetic); the shifted inverse iteration ~0.5 x
+MEMORY_FACTOR = {"dense": 2.2, "shift-invert": 1.0}
+MEMORY_SHARE = 0.8  # refuse a prediction that needs more than this share of the free memory
+
+
+def available_memory_bytes() -> int | None:
+    """Free memory for this process [bytes]: MemAvailable, or the cgroup's limit if lower
+    (None where neither can be read)."""
+    free: list[int] = []
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    free.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError):
+        pass
+    try:
+        with open("/sys/fs/cgroup/memory.max") as f:
+            limit = f.read().strip()
+        with open("/sys/fs/cgroup/memory.current") as f:
+            used = int(f.read().strip())
+        if limit != "max":
+            free.append(max(int(limit) - used, 0))
+    except (OSError, ValueError):
+        pass
+    return min(free) if free else None
+
+
+def check_memory(model, n_speeds: int, eigen: str, method: str) -> None:
+    """Refuse, with the figures, a prediction that would not fit in the free memory."""
+    from predictor.statespace import Aeroelastic
+
+    if method == "pk":
+        return
+    ae = Aeroelastic(model)
+    n_states = 2 * ae.n_q + ae.alpha.size * ae.n_strips
+    try:
+        from predictor.eigen import choose_method
+
+        solver = choose_method(n_states, eigen)  # type: ignore[arg-type]
+    except (ImportError, FlutterWatchError):
+        solver = "dense"
+    need = MEMORY_FACTOR.get(solver, MEMORY_FACTOR["dense"]) * 16.0 * n_states**2 * n_speeds
+    free = available_memory_bytes()
+    if free is not None and need > MEMORY_SHARE * free:
+        raise ConfigError(
+            f"the model has {n_states} states: {n_speeds} speeds need about {need / 2**30:.2f} GiB "
+            f"({solver} eigenvectors at every speed), {free / 2**30:.2f} GiB are free; use "
+            f"fewer speeds (a larger STEP) or split the range")
+
+
 def run(args: argparse.Namespace) -> int:
     from predictor.loci import compute_loci, parse_speeds
     from predictor.locifile import write_loci
@@ -70,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
                   args.overwrite, make_parents={"--out"})
     model = load_model(args.model)
     speeds = parse_speeds(args.speeds)
+    check_memory(model, speeds.size, args.eigen, args.method)
     t0 = time.perf_counter()
     if args.method == "pk":
         from predictor.pk import pk_loci
