@@ -43,6 +43,10 @@ class RecordedSession:
     monitor_run_id : the recording monitor's run id ("" when not recorded)
     config_json : the recorded pipeline configuration (file shape), or None
     loci_bytes : the recorded loci file, or None
+    config_problem : why the recorded configuration cannot be used (it was recorded, by the
+        metadata or the monitor's messages in the file, but cannot be read), or None
+    loci_problem : why the recorded loci cannot be used (the monitor ran with a loci file but the
+        attachment is missing or unreadable), or None
     """
 
     path: str
@@ -53,9 +57,22 @@ class RecordedSession:
     monitor_run_id: str
     config_json: dict[str, Any] | None
     loci_bytes: bytes | None
+    config_problem: str | None = None
+    loci_problem: str | None = None
 
     def pipeline_config(self) -> PipelineConfig:
-        """The recorded configuration (defaults when the file has none)."""
+        """The recorded configuration (defaults when the file was not written by a monitor).
+
+        Raises
+        ------
+        RecordingError
+            If the monitor's configuration was recorded but cannot be read: the replay stops
+            rather than run with defaults that the live monitor did not use (``--alarm-config``
+            gives one).
+        """
+        if self.config_problem is not None:
+            raise RecordingError(f"{self.path}: {self.config_problem}; give --alarm-config "
+                                 "(the configuration to replay with)")
         if self.config_json is None:
             return PipelineConfig()
         try:
@@ -101,16 +118,39 @@ def open_recorded(path: str | Path, *, on_damage: Literal["recover", "raise"] = 
         raise RecordingError(f"{p}: not a FlutterWatch session, no accelerometer stream "
                              f"(topics: {sorted(reader.topics) or 'none'})")
     meta = reader.metadata.get(CONFIG_METADATA, {})
-    config_json = None
-    if meta.get("pipeline_json"):
-        try:
-            config_json = json.loads(meta["pipeline_json"])
-        except json.JSONDecodeError as exc:
-            raise RecordingError(f"{p}: recorded pipeline_json is not JSON: {exc}") from None
+    config_json, config_problem, loci_problem = _recorded_configuration(reader, meta, topics)
     keys = _keys(meta, topics["accel"], p)
     loci = next((a.data for a in reader.attachments if a.name == LOCI_ATTACHMENT), None)
+    if loci is None and meta.get("loci_file"):
+        loci_problem = (f"the monitor ran with the loci {meta['loci_file']!r} but the session's "
+                        f"{LOCI_ATTACHMENT} attachment is missing or unreadable")
     return RecordedSession(str(p), reader, texts, topics, keys, meta.get("run_id", ""),
-                           config_json, loci)
+                           config_json, loci, config_problem, loci_problem)
+
+
+def _recorded_configuration(reader: SessionReader, meta: dict[str, str], topics: dict[str, str]
+                            ) -> tuple[dict[str, Any] | None, str | None, str | None]:
+    """The recorded pipeline configuration, or why it cannot be used; and whether the loci
+    cannot be known (the configuration record itself is lost)."""
+    by_monitor = bool(meta) or "estimate" in topics or "alarm" in topics
+    if not meta:
+        if not by_monitor:  # e.g. `simulate --mcap`: no monitor ran, the defaults are right
+            return None, None, None
+        lost = ("its metadata is damaged" if any("metadata" in x.reason for x in reader.report.losses)
+                else "its metadata record is missing")
+        what = f"the session was recorded by a monitor but {lost}"
+        return None, f"{what}: the configuration it ran with is unknown", (
+            f"{what}: the loci it ran with are unknown")
+    text = meta.get("pipeline_json")
+    if not text:
+        return None, "the recorded configuration (pipeline_json) is missing", None
+    try:
+        data = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        return None, f"the recorded configuration (pipeline_json) is not JSON ({exc})", None
+    if not isinstance(data, dict):
+        return None, "the recorded configuration (pipeline_json) is not a JSON object", None
+    return data, None, None
 
 
 def _keys(meta: dict[str, str], accel_topic: str, path: Path) -> wire.Keys:
@@ -137,6 +177,9 @@ def load_loci(session: RecordedSession, loci_path: str | None
     if loci_path is not None:
         loci = read_loci(loci_path)
         return loci, {"file": loci_path, "model": loci.model, "source": "--loci"}
+    if session.loci_problem is not None:
+        raise RecordingError(f"{session.path}: {session.loci_problem}; give --loci (the loci to "
+                             "replay with)")
     if session.loci_bytes is None:
         return None, None
     with tempfile.TemporaryDirectory() as d:

@@ -250,10 +250,10 @@ class Publisher:
             raise ConfigError("an advanced publisher has no matching status; rely on its cache")
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if self._pub.matching_status:
+            if self._pub.matching_status.matching:  # (the status object itself is always true)
                 return True
             time.sleep(0.01)
-        return bool(self._pub.matching_status)
+        return bool(self._pub.matching_status.matching)
 
     def close(self) -> None:
         try:
