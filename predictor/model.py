@@ -368,4 +368,11 @@ def load_model(path: str | Path) -> Model:
     """Read and validate a model file; every problem is a ModelError naming the field."""
     from predictor.jsonfile import read_json
 
-    return parse_model(read_json(path, "model file", ModelError))
+    raw = read_json(path, "model file", ModelError)
+    try:
+        return parse_model(raw)
+    except (TypeError, KeyError, IndexError, AttributeError, ValueError, ArithmeticError) as exc:
+        if isinstance(exc, ModelError):
+            raise
+        # a value of an unexpected type or shape that the field checks did not foresee
+        raise ModelError(f"{path}: not a valid model file ({type(exc).__name__}: {exc})") from None

@@ -72,7 +72,7 @@ def parse_units(raw: object, where: str = "units") -> Units:
     for key, table in tables.items():
         if key not in raw:
             raise ModelError(f"{where}.{key}: missing (units must be declared, never guessed)")
-        if raw[key] not in table:
+        if not isinstance(raw[key], str) or raw[key] not in table:
             raise ModelError(f"{where}.{key}: unknown unit {raw[key]!r}; known: {sorted(table)}")
     u = Units(raw["length"], raw["mass"], raw["force"], raw["time"])
     implied = MASS_KG[u.mass] * LENGTH_M[u.length] / TIME_S[u.time] ** 2
