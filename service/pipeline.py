@@ -32,6 +32,7 @@ from service import wire
 from service.clock import Clock, VirtualClock, WallClock
 from service.config import StepsConfig, config_from_dict, config_to_dict
 from service.errors import ConfigError
+from service.sinks.health import SinkHealth
 from service.sources.zenoh_source import Received, SourceStats
 from service.steps.alarms import LEVEL_RANK, Alarm, AlarmMonitor, Condition, MonitorUpdate
 from service.steps.decode import IngestValidator
@@ -328,33 +329,6 @@ def source_counters(stats: SourceStats) -> dict[str, Any]:
     }
 
 
-# --------------------------------------------------------------------------- sink failures
-SINK_MAX_CONSECUTIVE_ERRORS = 3  # a sink failing this many events in a row is disabled
-SINK_MAX_ERRORS = 20  # ... or this many in all
-
-
-@dataclass(slots=True)
-class SinkHealth:
-    """The failures of one sink (the pipeline's bookkeeping; reported in the health counters)."""
-
-    name: str
-    errors: int = 0
-    consecutive: int = 0
-    disabled: bool = False
-    last_error: str = ""
-
-    def failed(self, exc: BaseException) -> None:
-        self.errors += 1
-        self.consecutive += 1
-        text = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        self.last_error = f"{type(exc).__name__}: {' '.join(str(text).split())}"[:200]
-        if self.consecutive >= SINK_MAX_CONSECUTIVE_ERRORS or self.errors >= SINK_MAX_ERRORS:
-            self.disabled = True
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"errors": self.errors, "disabled": self.disabled, "last_error": self.last_error}
-
-
 # --------------------------------------------------------------------------- the pipeline
 class Pipeline:
     """The chain of steps (see the module docstring).
@@ -442,7 +416,7 @@ class Pipeline:
 
     def close(self) -> None:
         """Close every sink, a disabled one too (it may still finish its file); a failure is
-        counted and reported (:attr:`sink_health`) like any sink failure, never raised."""
+        counted and reported (``health()["sinks"]``) like any sink failure, never raised."""
         for s in self.sinks:
             try:
                 s.close()

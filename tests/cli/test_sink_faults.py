@@ -17,9 +17,9 @@ import time
 import pytest
 
 from service.clock import VirtualClock
-from service.pipeline import (SINK_MAX_CONSECUTIVE_ERRORS, EstimateEvent, Pipeline,
-                              pipeline_config_from_dict, run_pipeline)
+from service.pipeline import EstimateEvent, Pipeline, pipeline_config_from_dict, run_pipeline
 from service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
+from service.sinks.health import SINK_MAX_CONSECUTIVE_ERRORS
 from service.sinks.mcap_sink import McapSink
 from service.sinks.report import ReportSink
 from service.wire import Keys
