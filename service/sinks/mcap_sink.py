@@ -15,6 +15,7 @@ recovers the rest. :meth:`McapSink.close` writes the summary and index (``finish
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -96,10 +97,16 @@ class McapSink:
         self.flushes = 0
         self.failure: str | None = None  # why writing failed (e.g. no space left); then refused
         self._closed = False
-        for name, data in (metadata or {}).items():
-            self.add_metadata(name, data)
-        for name, (media_type, blob) in (attachments or {}).items():
-            self.add_attachment(name, blob, media_type)
+        try:
+            for name, data in (metadata or {}).items():
+                self.add_metadata(name, data)
+            for name, (media_type, blob) in (attachments or {}).items():
+                self.add_attachment(name, blob, media_type)
+        except OSError as exc:  # e.g. the disk is full already: nothing to record to
+            with contextlib.suppress(OSError):  # closing flushes, and fails the same way
+                self._file.close()
+            raise RecordingError(f"cannot write MCAP file {self.path}: "
+                                 f"{exc.strerror or exc}") from None
         self._stop = threading.Event()
         self._timer = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
         self._timer.start()

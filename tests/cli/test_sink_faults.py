@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -196,3 +197,60 @@ def test_duration_is_honoured_with_a_hung_viewer(tmp_path, loci_file):
     took = time.monotonic() - t0
     assert r.returncode == 0 and "duration;" in r.stdout, r.stderr
     assert took < 2.0 + 6.0, took  # 2 s of monitoring, imports and the bounded viewer close
+
+
+@pytest.fixture
+def procs():
+    started: list = []
+    yield started
+    for p in started:
+        p.kill()
+        p.err.close()
+
+
+def test_a_live_monitor_whose_session_file_cannot_grow_goes_on_and_writes_its_report(
+        procs, tmp_path, loci_file):
+    """Separate processes over zenoh; the monitor's files may not grow beyond a limit reached
+    during the flight (RLIMIT_FSIZE: writes past it fail with EFBIG, as a full disk fails with
+    ENOSPC, without needing a mount); the report (small) stays below it."""
+    import resource
+
+    from tests.service.conftest import Proc, free_port, start_publisher
+    from tests.service.test_monitor_zenoh import CONFIG as ZCONFIG
+
+    port = free_port()
+    report, session = tmp_path / "report.json", tmp_path / "session.mcap"
+    (tmp_path / "c.json").write_text(json.dumps(ZCONFIG))
+    limit = loci_file.stat().st_size + 20_000  # the loci attachment, then ~2 s of data
+    original = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, original[1]))  # inherited by the child
+    try:
+        mon = Proc([sys.executable, "-m", "service.cli", "monitor", "--loci", str(loci_file),
+                    "--aircraft", "test", "--listen", f"tcp/127.0.0.1:{port}", "--mcap",
+                    str(session), "--report", str(report), "--no-history", "--alarm-config",
+                    str(tmp_path / "c.json")], tmp_path, "monitor")
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, original)
+    procs.append(mon)
+    mon.wait_line("flutterwatch monitor", timeout=30)
+    pub = start_publisher(procs, tmp_path, port, "--synthetic", "6", "--seed", "4", "--eos")
+    pub.wait_line("done", timeout=60)
+    assert mon.wait(60) == 0, mon.stderr()[-3000:]
+    out = "\n".join(mon.lines)
+    assert "sink McapLogSink disabled" in out, out[-3000:]
+    assert "File too large" in out
+    r = json.loads(report.read_text())
+    assert [t["id"] for t in r["test_points"]] == ["TP1"]  # identified all the same
+    assert r["ingest"]["sinks"]["McapLogSink"]["disabled"] is True
+    assert r["ingest"]["source"]["received"]["accel"] == 48  # 6 s at 8 blocks/s: none lost
+    assert session.stat().st_size <= limit
+    assert "Traceback" not in mon.stderr()
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full (ENOSPC on write)")
+def test_a_full_disk_at_start_is_one_line_before_anything_starts(loci_file, capsys):
+    from tests.cli.conftest import assert_one_line_error, run_cli
+
+    rc, _, err = run_cli(["monitor", "--loci", loci_file, "--mcap", "/dev/full", "--overwrite",
+                          "--listen", f"tcp/127.0.0.1:{_free_port()}"], capsys)
+    assert_one_line_error(rc, err, "cannot write MCAP file /dev/full", "No space left")
