@@ -254,3 +254,33 @@ def test_a_full_disk_at_start_is_one_line_before_anything_starts(loci_file, caps
     rc, _, err = run_cli(["monitor", "--loci", loci_file, "--mcap", "/dev/full", "--overwrite",
                           "--listen", f"tcp/127.0.0.1:{_free_port()}"], capsys)
     assert_one_line_error(rc, err, "cannot write MCAP file /dev/full", "No space left")
+
+
+def test_a_sigkilled_monitor_leaves_the_report_of_every_test_point_it_finished(procs, tmp_path):
+    """SIGKILL right after the first test point's estimate: the report on disk is complete JSON
+    and holds that test point (issue #13, item 12)."""
+    from tests.replay.conftest import FEED
+    from tests.replay.feed import CONFIG as FEED_CONFIG
+    from tests.replay.feed import write_loci
+    from tests.service.conftest import Proc, free_port
+
+    port = free_port()
+    loci = write_loci(tmp_path / "loci.json")
+    (tmp_path / "c.json").write_text(json.dumps(FEED_CONFIG))
+    report = tmp_path / "report.json"
+    mon = Proc([sys.executable, "-m", "service.cli", "monitor", "--loci", str(loci),
+                "--aircraft", "test", "--listen", f"tcp/127.0.0.1:{port}", "--alarm-config",
+                str(tmp_path / "c.json"), "--report", str(report)], tmp_path, "monitor")
+    procs.append(mon)
+    mon.wait_line("flutterwatch monitor", timeout=30)
+    procs.append(Proc([sys.executable, str(FEED), "--endpoint", f"tcp/127.0.0.1:{port}",
+                       "--aircraft", "test", "--speedup", "4", "--seed", "1"], tmp_path, "feed"))
+    deadline = time.monotonic() + 60
+    while not any("estimate test point TP1" in ln for ln in mon.lines):
+        assert time.monotonic() < deadline and mon.p.poll() is None, mon.lines[-10:]
+        time.sleep(0.05)
+    mon.kill()  # SIGKILL: no finish, no close
+    r = json.loads(report.read_text())  # complete JSON: written by an atomic rename
+    assert [t["id"] for t in r["test_points"]] == ["TP1"]
+    assert r["test_points"][0]["modes"], "the test point's identified modes"
+    assert not list(tmp_path.glob("report.json.tmp"))
