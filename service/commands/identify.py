@@ -205,8 +205,13 @@ def _read(args: argparse.Namespace) -> tuple[np.ndarray, tuple[str, ...], float,
     return rec.samples, rec.channels, rec.fs_hz, rec.info()
 
 
+MAX_RATE_HZ = 1e6  # no accelerometer record is sampled faster; larger values overflow sizes
+
+
 def run(args: argparse.Namespace) -> int:
     check_outputs([("--out", args.out)], args.overwrite, make_parents={"--out"})
+    if args.rate is not None and not (math.isfinite(args.rate) and 0 < args.rate <= MAX_RATE_HZ):
+        raise ConfigError(f"--rate {args.rate:g} Hz must be in (0, {MAX_RATE_HZ:g}]")
     if args.speed is not None and args.loci is None:
         raise ConfigError("--speed needs --loci")
     data, names, rate, source = _read(args)

@@ -65,12 +65,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--print-windows", action="store_true", help="print sliding-window estimates")
 
 
+MAX_RANGE_S = 1e9  # --from/--to beyond this [s] (31 years) overflow int64 nanoseconds
+
+
 def config_from_args(args: argparse.Namespace) -> ReplayConfig:
     from replay.run import PublishConfig, ReplayConfig
     from service import wire
     from service.commands._common import parse_band, zenoh_config
     from service.pipeline import load_pipeline_config
 
+    for flag, t in (("--from", args.start_s), ("--to", args.end_s)):
+        if t is not None and abs(t) > MAX_RANGE_S:  # (NaN and inf: ReplayConfig's message)
+            raise ConfigError(f"{flag} {t:g} s is beyond {MAX_RANGE_S:g} s of data time")
     if args.rrd is not None and not args.rrd.endswith(".rrd"):
         raise ConfigError(f"--rrd {args.rrd!r} must end in '.rrd'")
     check_outputs([("--rrd", args.rrd), ("--report", args.report),

@@ -223,3 +223,52 @@ def test_monitor_configuration(config, band, loci_file, capsys):
 
 def test_fuzz_inputs_exist():
     assert MODEL.is_file() and (ROOT / "docker" / "schedule.json").is_file()
+
+
+numbers = st.sampled_from(["0", "-1", "nan", "inf", "1e308", "1e-300", "3", "100", "x", ""])
+
+
+def test_identify_arguments(tmp_path, capsys):
+    import numpy as np
+
+    csv = tmp_path / "rec.csv"
+    rng = np.random.default_rng(1)
+    np.savetxt(csv, rng.standard_normal((3000, 3)), delimiter=",", header="a,b,c", comments="")
+
+    @FUZZ
+    @given(rate=numbers, band=st.one_of(st.none(), st.text(max_size=8),
+                                        st.sampled_from(["1:20", "20:1", "0:0", "nan:1", "1:1e9"])),
+           order=st.one_of(st.none(), st.integers(-2, 200)),
+           rows=st.one_of(st.none(), st.integers(-2, 5000)),
+           channels=st.one_of(st.none(), st.lists(st.sampled_from(["a", "b", "c", "z"]),
+                                                  min_size=1, max_size=4)))
+    def check(rate, band, order, rows, channels) -> None:
+        out = tmp_path / "m.json"
+        out.unlink(missing_ok=True)
+        argv = ["identify", csv, "--rate", rate, "--out", out]
+        argv += ["--band", band] if band is not None else []
+        argv += ["--max-order", str(order)] if order is not None else []
+        argv += ["--block-rows", str(rows)] if rows is not None else []
+        argv += ["--channels", *channels] if channels else []
+        run(argv, capsys)
+
+    check()
+
+
+def test_replay_arguments(session_bytes, tmp_path, capsys):
+    p = tmp_path / "s.mcap"
+    p.write_bytes(session_bytes)
+
+    @FUZZ
+    @given(start=st.one_of(st.none(), numbers), end=st.one_of(st.none(), numbers),
+           tp=st.one_of(st.none(), st.sampled_from(["TP1", "", "nope"])),
+           band=st.one_of(st.none(), st.sampled_from(["1:20", "20:1", "a", "nan:2"])))
+    def check(start, end, tp, band) -> None:
+        argv = ["replay", p, "--quiet"]
+        argv += ["--from", start] if start is not None else []
+        argv += ["--to", end] if end is not None else []
+        argv += ["--test-point", tp] if tp is not None else []
+        argv += ["--band", band] if band is not None else []
+        run(argv, capsys)
+
+    check()
