@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
@@ -60,6 +61,7 @@ def summary_table(loci, speed_unit: str) -> str:
 # N x N complex eigenvectors until tracking (dense), measured ~2.1 x that on synthetic models of
 # N = 120 and 240 (bench/bench_predict.py synthetic); the shifted inverse iteration ~0.5 x
 MEMORY_FACTOR = {"dense": 2.2, "shift-invert": 1.0}
+MAX_DENSITY = 1e6  # no air is denser than this in any unit set; larger overflows the AICs
 MEMORY_SHARE = 0.8  # refuse a prediction that needs more than this share of the free memory
 
 
@@ -116,6 +118,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.rrd is not None and not args.rrd.endswith(".rrd"):
         raise ConfigError(f"--rrd {args.rrd!r} must end in '.rrd'")
+    if args.density is not None and not (math.isfinite(args.density)
+                                         and 0 < args.density <= MAX_DENSITY):
+        raise ConfigError(f"--density {args.density:g} must be in (0, {MAX_DENSITY:g}] "
+                          "(model units)")
     for flag, n in (("--modes", args.modes), ("--plot-modes", args.plot_modes)):
         if n is not None and n < 1:
             raise ConfigError(f"{flag} {n} must be >= 1")

@@ -112,13 +112,17 @@ speeds_arg = st.one_of(st.sampled_from(["100:1400:100", "0:inf:1", "nan:1:1", "1
 
 @FUZZ
 @given(model=mutated(VALID_MODEL), speeds=speeds_arg,
-       modes=st.one_of(st.none(), st.integers(-3, 40)), method=st.sampled_from(["transient", "pk"]))
-def test_predict(model, speeds, modes, method, capsys):
+       modes=st.one_of(st.none(), st.integers(-3, 40)), method=st.sampled_from(["transient", "pk"]),
+       extra=st.lists(st.sampled_from([
+           ["--density", "0"], ["--density", "nan"], ["--density", "1e308"], ["--density", "-1"],
+           ["--eigen", "dense"], ["--eigen", "shift-invert"], ["--plot-modes", "0"]]),
+           max_size=2))
+def test_predict(model, speeds, modes, method, extra, capsys):
     with tempfile.TemporaryDirectory() as d:
         (Path(d) / "m.json").write_bytes(model)
         argv = ["predict", f"{d}/m.json", "--speeds", speeds, "--out", f"{d}/l.json",
                 "--method", method] + (["--modes", str(modes)] if modes is not None else [])
-        run(argv, capsys)
+        run(argv + [a for e in extra for a in e], capsys)
 
 
 @pytest.fixture(scope="module")
@@ -162,12 +166,19 @@ def _free_port() -> int:
 @FUZZ
 @given(schedule=mutated(VALID_SCHEDULE),
        rate=st.sampled_from(["512", "0", "-5", "nan", "1e9", "64"]),
-       sensors=st.sampled_from(["s5_h1,s5_h3", "all", "nope", "s5_h1.acc", "", ",,"]))
-def test_simulate(schedule, rate, sensors, capsys):
+       sensors=st.sampled_from(["s5_h1,s5_h3", "all", "nope", "s5_h1.acc", "", ",,"]),
+       extra=st.lists(st.sampled_from([
+           ["--block", "0"], ["--block", "-1"], ["--block", "100000000"], ["--noise", "nan"],
+           ["--noise", "-1"], ["--noise", "1e308"], ["--start-ns", "-5"],
+           ["--start-ns", "9000000000000000000"], ["--seed", "-1"], ["--mass-scale", "0"],
+           ["--stiffness-scale", "nan"], ["--added-damping", "1e308"], ["--quantity", "vel"],
+           ["--start-at-rest"]]), max_size=2))
+def test_simulate(schedule, rate, sensors, extra, capsys):
     with tempfile.TemporaryDirectory() as d:
         (Path(d) / "s.json").write_bytes(schedule)
         run(["simulate", MODEL, "--schedule", f"{d}/s.json", "--rate", rate, "--sensors", sensors,
-             "--as-fast-as-possible", "--mcap", f"{d}/s.mcap"], capsys)
+             "--as-fast-as-possible", "--mcap", f"{d}/s.mcap", *[a for e in extra for a in e]],
+            capsys)
 
 
 @pytest.fixture(scope="module")
@@ -272,3 +283,17 @@ def test_replay_arguments(session_bytes, tmp_path, capsys):
         run(argv, capsys)
 
     check()
+
+
+@FUZZ
+@given(density=st.one_of(st.none(), numbers), modes=st.one_of(st.none(), st.integers(-2, 30)),
+       method=st.sampled_from(["transient", "pk"]),
+       eigen=st.sampled_from(["auto", "dense", "shift-invert"]),
+       speeds=st.sampled_from(["100:1400:100", "0:1400:200", "1399:1400:0.5", "0:10:1"]))
+def test_predict_arguments_on_the_valid_model(density, modes, method, eigen, speeds, capsys):
+    with tempfile.TemporaryDirectory() as d:
+        argv = ["predict", MODEL, "--speeds", speeds, "--out", f"{d}/l.json", "--method", method,
+                "--eigen", eigen]
+        argv += ["--density", density] if density is not None else []
+        argv += ["--modes", str(modes)] if modes is not None else []
+        run(argv, capsys)
