@@ -64,7 +64,8 @@ COPY models/bah_wing.json /app/models/bah_wing.json
 COPY docker/schedule.json /app/docker/schedule.json
 COPY docker/healthcheck.py /app/docker/healthcheck.py
 
-# Sessions (loci.json, session.mcap, session.rrd, report.json). Created and owned by the
+# Sessions (loci.json; sessions/<UTC start>-<run id>/ with session.mcap, session.rrd, report.json,
+# one folder per monitor run: monitor --session-dir). Created and owned by the
 # service user before VOLUME, so a fresh named volume inherits that ownership.
 RUN mkdir -p /data && chown flutterwatch:flutterwatch /data
 
