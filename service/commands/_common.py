@@ -1,4 +1,5 @@
-"""Argument helpers shared by the commands (one parser for a band, one for zenoh endpoints)."""
+"""Argument helpers shared by the commands: a band, zenoh endpoints, and the output files
+(never overwritten unless ``--overwrite``, checked before any work starts)."""
 
 from __future__ import annotations
 
