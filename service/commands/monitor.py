@@ -39,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--alarm-config", help="configuration file (JSON or TOML): segment, alarms, "
                                           "identify, match, plan, monitor sections")
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the file)")
-    p.add_argument("--report", help="session report to write at exit (JSON)")
+    p.add_argument("--report", help="session report (JSON), rewritten after every test point")
     add_overwrite_argument(p)
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--ignore-end-of-stream", action="store_true",
