@@ -118,6 +118,22 @@ def check_outputs(outputs: Iterable[tuple[str, str | os.PathLike[str] | None]], 
             _probe(p, where)
 
 
+def check_not_inputs(outputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
+                     inputs: Iterable[str | os.PathLike[str] | None]) -> None:
+    """Refuse an output that is one of the command's input files (even with ``--overwrite``)."""
+    ins = [i for i in inputs if i is not None]
+    for flag, path in outputs:
+        if path is None:
+            continue
+        for i in ins:
+            try:
+                same = os.path.samefile(path, i)
+            except OSError:  # one of them does not exist: not the same file
+                same = False
+            if same:
+                raise ConfigError(f"{flag} {str(path)!r} is the input file {str(i)!r}")
+
+
 def _probe(p: Path, where: str) -> None:
     """Create and remove ``p``: the only sure test that it can be written (a read-only file
     system, /proc, a root-squashed share pass the permission bits)."""

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.commands._common import add_overwrite_argument, check_outputs
+from service.commands._common import add_overwrite_argument, check_not_inputs, check_outputs
 from service.errors import ConfigError, DataError, FlutterWatchError
 
 help = "output-only modal identification (SSI-COV) of a CSV/.npy/MCAP record, with uncertainty"
@@ -210,6 +210,7 @@ MAX_RATE_HZ = 1e6  # no accelerometer record is sampled faster; larger values ov
 
 def run(args: argparse.Namespace) -> int:
     check_outputs([("--out", args.out)], args.overwrite, make_parents={"--out"})
+    check_not_inputs([("--out", args.out)], [args.data, args.loci])
     if args.rate is not None and not (math.isfinite(args.rate) and 0 < args.rate <= MAX_RATE_HZ):
         raise ConfigError(f"--rate {args.rate:g} Hz must be in (0, {MAX_RATE_HZ:g}]")
     if args.speed is not None and args.loci is None:

@@ -8,7 +8,7 @@ import threading
 from typing import TYPE_CHECKING
 
 from service.commands._common import (add_overwrite_argument, add_zenoh_config_argument,
-                                      check_outputs, session_folder)
+                                      check_not_inputs, check_outputs, session_folder)
 
 if TYPE_CHECKING:
     from service.monitor import MonitorConfig
@@ -71,6 +71,8 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
         raise ConfigError(f"--rrd {rrd!r} must end in '.rrd'")
     check_outputs([("--mcap", mcap), ("--rrd", rrd), ("--report", report)], args.overwrite,
                   make_parents={"--mcap", "--rrd", "--report"} if args.session_dir else ())
+    check_not_inputs([("--mcap", mcap), ("--rrd", rrd), ("--report", report)],
+                     [args.loci, args.alarm_config, args.zenoh_config])
     zcfg = zenoh_config(args.mode, args.connect, args.listen, default="listen",
                         base_file=args.zenoh_config)
     pcfg = load_pipeline_config(args.alarm_config) if args.alarm_config else PipelineConfig()

@@ -7,7 +7,7 @@ import math
 import sys
 import time
 
-from service.commands._common import add_overwrite_argument, check_outputs
+from service.commands._common import add_overwrite_argument, check_not_inputs, check_outputs
 from service.errors import ConfigError, FlutterWatchError
 
 help = "Rodden-Stahl transient strip (or p-k) loci of a model file"
@@ -127,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"{flag} {n} must be >= 1")
     check_outputs([("--out", args.out), ("--plot", args.plot), ("--rrd", args.rrd)],
                   args.overwrite, make_parents={"--out"})
+    check_not_inputs([("--out", args.out), ("--plot", args.plot), ("--rrd", args.rrd)],
+                     [args.model])
     model = load_model(args.model)
     speeds = parse_speeds(args.speeds)
     check_memory(model, speeds.size, args.eigen, args.method)

@@ -10,7 +10,8 @@ import argparse
 import signal
 from typing import TYPE_CHECKING
 
-from service.commands._common import add_overwrite_argument, add_zenoh_config_argument, check_outputs
+from service.commands._common import (add_overwrite_argument, add_zenoh_config_argument,
+                                      check_not_inputs, check_outputs)
 from service.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -81,9 +82,8 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
         raise ConfigError(f"--rrd {args.rrd!r} must end in '.rrd'")
     check_outputs([("--rrd", args.rrd), ("--report", args.report),
                    ("--plot", args.plot)], args.overwrite)
-    for flag, path in (("--rrd", args.rrd), ("--report", args.report), ("--plot", args.plot)):
-        if path is not None and _same_file(path, args.session):
-            raise ConfigError(f"{flag} {path!r} is the session file itself")
+    check_not_inputs([("--rrd", args.rrd), ("--report", args.report), ("--plot", args.plot)],
+                     [args.session, args.loci, args.alarm_config])
     publish = None
     zenoh_args = [n for n in ("connect", "listen", "aircraft", "prefix") if getattr(args, n)]
     if args.new_run_id:
@@ -107,15 +107,6 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
         rrd_path=args.rrd, viewer_url=args.viewer, report_path=args.report,
         plot_path=args.plot, table=args.table, publish=publish, strict=args.strict,
         quiet=args.quiet, print_windows=args.print_windows)
-
-
-def _same_file(a: str, b: str) -> bool:
-    import os
-
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return False
 
 
 def run(args: argparse.Namespace) -> int:

@@ -18,7 +18,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
-from service.commands._common import add_overwrite_argument, add_zenoh_config_argument, check_outputs
+from service.commands._common import (add_overwrite_argument, add_zenoh_config_argument,
+                                      check_not_inputs, check_outputs)
 from service.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -141,6 +142,8 @@ def load_schedule(path: str) -> Any:
 
 def config_from_args(args: argparse.Namespace) -> SourceConfig:
     check_outputs([("--mcap", args.mcap), ("--truth", args.truth)], args.overwrite)
+    check_not_inputs([("--mcap", args.mcap), ("--truth", args.truth)],
+                     [args.model, args.schedule, args.zenoh_config])
     from predictor.model import load_model
     from predictor.schedule import TruthDeviation
     from predictor.sensors import SensorConfig

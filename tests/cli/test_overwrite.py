@@ -122,3 +122,17 @@ def test_session_dir_gives_every_run_a_new_folder(tmp_path, loci_file):
         assert Path(b).parent.parent == tmp_path / "sessions"
         assert second.run_id in Path(b).parent.name
     assert Path(first.mcap_path).read_bytes() == ORIGINAL
+
+
+def test_an_output_that_is_an_input_is_refused_even_with_overwrite(tmp_path, loci_file, capsys):
+    model = tmp_path / "model.json"
+    model.write_bytes(MODEL.read_bytes())
+    loci = tmp_path / "loci.json"
+    loci.write_bytes(loci_file.read_bytes())
+    for argv, flag in (
+            (["predict", model, "--speeds", "100:1400:100", "--out", model], "--out"),
+            (["monitor", "--loci", loci, "--report", loci], "--report"),
+            (["replay", loci, "--report", loci], "--report")):
+        rc, _, err = run_cli([*argv, "--overwrite"], capsys)
+        assert_one_line_error(rc, err, flag, "is the input file")
+    assert model.read_bytes() == MODEL.read_bytes() and loci.read_bytes() == loci_file.read_bytes()
