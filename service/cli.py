@@ -63,9 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # `flutterwatch ... | head`: the reader left; not an error
         _silence_stdout()
         return 0
-    # what the loaders did not turn into a FlutterWatchError is still the input's or the
-    # machine's fault, not a crash: one line, exit 2 (the fuzz test in tests/cli asserts that
-    # none of these paths is taken by the inputs it knows)
+    # the last resort: what the loaders did not turn into a FlutterWatchError naming the file is
+    # still the input's or the machine's fault, not a crash: one line, exit 2 (the fuzz test in
+    # tests/cli fails if any of its inputs ends here: NET_MESSAGES)
     except UnicodeDecodeError as exc:
         return _error(name, f"a file is not UTF-8 text ({exc.reason} at byte {exc.start})")
     except RecursionError:
@@ -75,6 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         where = f" {exc.filename}" if exc.filename else ""
         return _error(name, f"cannot use{where}: {exc.strerror or exc}")
+
+
+NET_MESSAGES = ("a file is not UTF-8 text (", "an input file is nested too deeply",
+                "out of memory (the input", "cannot use")
 
 
 def _one_line_warnings(name: str) -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from service.cli import main
+from service.cli import NET_MESSAGES, main
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "models" / "bah_wing.json"
@@ -42,6 +42,7 @@ def assert_one_line_error(rc: int, err: str, *needles: str) -> None:
     assert lines[0].startswith("flutterwatch "), lines
     for n in needles:
         assert n in lines[0], (n, lines[0])
+    assert not any(m in lines[0] for m in NET_MESSAGES), "the CLI's last resort, not a loader"
 
 
 @pytest.fixture(scope="session")

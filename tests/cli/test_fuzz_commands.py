@@ -21,7 +21,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from service.cli import main
+from service.cli import NET_MESSAGES, main
 from tests.cli.conftest import MODEL, ROOT
 
 FUZZ = settings(max_examples=150, deadline=None, derandomize=True,
@@ -102,6 +102,8 @@ def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     else:
         assert rc == 2, (rc, err)
         assert len(errors) == 1 and errors[0].startswith("flutterwatch "), err
+        # a loader's own message naming the file, not the CLI's last-resort one
+        assert not any(m in errors[0] for m in NET_MESSAGES), err
         assert err.count("\n") <= 1 + sum(": warning: " in ln for ln in err.splitlines()), err
 
 
