@@ -6,7 +6,6 @@ constraint; nothing is guessed (units must be declared). See the README's "Model
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -137,6 +136,10 @@ class Model:
 # parsing helpers
 
 
+MAX_MAGNITUDE = 1e100  # any model number beyond this (in any consistent unit set) overflows
+                      # once multiplied with another: e.g. a mass of 1e308
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.setflags(write=False)
@@ -149,6 +152,9 @@ def _number(raw: Any, where: str, *, positive: bool = False, finite: bool = True
     v = float(raw)
     if finite and not math.isfinite(v):
         raise ModelError(f"{where}: must be finite, got {raw!r}")
+    if finite and abs(v) > MAX_MAGNITUDE:
+        raise ModelError(f"{where}: |{raw!r}| exceeds {MAX_MAGNITUDE:g} (the matrices built from it "
+                         "would overflow)")
     if positive and not v > 0:
         raise ModelError(f"{where}: must be > 0, got {raw!r}")
     return v
@@ -163,6 +169,9 @@ def _array(raw: Any, where: str, ndim: int) -> np.ndarray:
         raise ModelError(f"{where}: must be {ndim}-D, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ModelError(f"{where}: contains NaN or infinite values")
+    if a.size and float(np.max(np.abs(a))) > MAX_MAGNITUDE:
+        raise ModelError(f"{where}: a value of magnitude {float(np.max(np.abs(a))):.3g} exceeds "
+                         f"{MAX_MAGNITUDE:g} (the matrices built from it would overflow)")
     return a
 
 
@@ -422,13 +431,13 @@ def parse_model(raw: Any) -> Model:
 
 def load_model(path: str | Path) -> Model:
     """Read and validate a model file; every problem is a ModelError naming the field."""
-    p = Path(path)
+    from predictor.jsonfile import read_json
+
+    raw = read_json(path, "model file", ModelError)
     try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ModelError(f"{p}: cannot read model file ({exc.strerror})") from None
-    try:
-        raw = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ModelError(f"{p}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
-    return parse_model(raw)
+        return parse_model(raw)
+    except (TypeError, KeyError, IndexError, AttributeError, ValueError, ArithmeticError) as exc:
+        if isinstance(exc, ModelError):
+            raise
+        # a value of an unexpected type or shape that the field checks did not foresee
+        raise ModelError(f"{path}: not a valid model file ({type(exc).__name__}: {exc})") from None

@@ -35,7 +35,8 @@ from typing import Any, Literal, Protocol
 from service import wire
 from service.clock import Clock, VirtualClock, WallClock
 from service.config import StepsConfig, config_from_dict, config_to_dict
-from service.errors import ConfigError, FlutterWatchError
+from service.errors import ConfigError
+from service.sinks.health import SinkHealth
 from service.sources.zenoh_source import Received, SourceStats
 from service.steps.alarms import LEVEL_RANK, Alarm, AlarmMonitor, Condition, MonitorUpdate
 from service.steps.decode import IngestValidator
@@ -186,7 +187,8 @@ def load_pipeline_config(path: str | Path) -> PipelineConfig:
         raise ConfigError(f"cannot read configuration file {str(p)!r}: {exc.strerror}") from None
     try:
         data = tomllib.loads(raw.decode()) if p.suffix.lower() == ".toml" else json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError,
+            RecursionError) as exc:
         raise ConfigError(f"configuration file {str(p)!r} is not valid: {exc}") from None
     return pipeline_config_from_dict(data)
 
@@ -409,6 +411,7 @@ class Pipeline:
         self.counts = {"test_points": 0, "estimates": 0, "alarms_raised": 0,
                        "alarms_cleared": 0, "identification_failures": 0, "sink_errors": 0}
         self.last_error = ""
+        self._sink_health: dict[int, SinkHealth] = {}  # id(sink) -> its failures, once it failed
         self._status_cache: dict[str, Any] = {}
         self._refresh_status()
 
@@ -490,15 +493,13 @@ class Pipeline:
         self._emit(StatusEvent(self.clock.now_ns(), snap, final=True))
 
     def close(self) -> None:
-        """Close every sink (each is closed even if another fails; the first error is raised)."""
-        first: BaseException | None = None
+        """Close every sink, a disabled one too (it may still finish its file); a failure is
+        counted and reported (``health()["sinks"]``) like any sink failure, never raised."""
         for s in self.sinks:
             try:
                 s.close()
-            except Exception as exc:  # noqa: BLE001 - close the others, then re-raise
-                first = first or exc
-        if first is not None:
-            raise first
+            except Exception as exc:  # noqa: BLE001 - counted like any sink failure
+                self._sink_failed(s, exc)
 
     def status(self) -> dict[str, Any]:
         """The latest status snapshot with the source's live counters (thread-safe)."""
@@ -519,6 +520,7 @@ class Pipeline:
         out["windows_skipped"] = self.schedule.skipped
         out["identification_failures"] = self.counts["identification_failures"]
         out["sink_errors"] = self.counts["sink_errors"]
+        out["sinks"] = {h.name: h.as_dict() for h in self._sink_health.values()}
         out["last_error"] = self.last_error
         if self.source_stats is not None:
             out["source"] = source_counters(self.source_stats())
@@ -789,12 +791,29 @@ class Pipeline:
         return snap
 
     def _emit(self, event: Event) -> None:
+        # a sink's failure (a full disk, a viewer gone, a zenoh error, a bug: any Exception) is
+        # counted and reported, never fatal: identification and alarms go on, and the other
+        # sinks still get the event; a sink failing again and again is disabled (SinkHealth)
         for s in self.sinks:
+            health = self._sink_health.get(id(s))
+            if health is not None and health.disabled:
+                continue
             try:
                 s.handle(event)
-            except FlutterWatchError as exc:  # a sink's failure is counted, never fatal
-                self.counts["sink_errors"] += 1
-                self.last_error = f"{type(s).__name__}: {exc}"
+            except Exception as exc:  # noqa: BLE001 - see above
+                self._sink_failed(s, exc)
+            else:
+                if health is not None:
+                    health.consecutive = 0
+
+    def _sink_failed(self, s: Sink, exc: BaseException) -> None:
+        name = type(s).__name__
+        health = self._sink_health.setdefault(id(s), SinkHealth(name))
+        health.failed(exc)
+        self.counts["sink_errors"] += 1
+        self.last_error = f"{name}: {health.last_error}"
+        if health.disabled:
+            self.last_error += " (disabled)"
 
 
 def _label(ev: TestPointStart | TestPointEnd) -> str:

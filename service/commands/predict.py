@@ -13,6 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from service.commands._common import add_overwrite_argument, check_not_inputs, check_outputs
+from service.errors import ConfigError, FlutterWatchError
+
 help = "Rodden-Stahl transient strip (or p-k) loci of a model file"
 
 KNOT_M_S = 1852.0 / 3600.0  # 1 kt = 1852 m/h
@@ -40,6 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plot-modes", type=int, default=6, help="modes drawn in the PNG (default 6)")
     p.add_argument("--summary", help="CSV of the flutter and divergence events (engineers' units)")
     p.add_argument("--rrd", help="rerun recording of the loci")
+    add_overwrite_argument(p)
 
 
 def _progress(done: int, total: int) -> None:
@@ -191,6 +195,60 @@ def unconverged_warning(loci, speed_unit: str) -> str | None:
             f"and are flagged (best iterate kept): " + "; ".join(parts))
 
 
+# peak memory of a sweep over the state size N and the number of speeds: every speed keeps its
+# N x N complex eigenvectors until tracking (dense), measured ~2.1 x that on synthetic models of
+# N = 120 and 240 (bench/bench_predict.py synthetic); the shifted inverse iteration ~0.5 x
+MEMORY_FACTOR = {"dense": 2.2, "shift-invert": 1.0}
+MAX_DENSITY = 1e6  # no air is denser than this in any unit set; larger overflows the AICs
+MEMORY_SHARE = 0.8  # refuse a prediction that needs more than this share of the free memory
+
+
+def available_memory_bytes() -> int | None:
+    """Free memory for this process [bytes]: MemAvailable, or the cgroup's limit if lower
+    (None where neither can be read)."""
+    free: list[int] = []
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    free.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError):
+        pass
+    try:
+        with open("/sys/fs/cgroup/memory.max") as f:
+            limit = f.read().strip()
+        with open("/sys/fs/cgroup/memory.current") as f:
+            used = int(f.read().strip())
+        if limit != "max":
+            free.append(max(int(limit) - used, 0))
+    except (OSError, ValueError):
+        pass
+    return min(free) if free else None
+
+
+def check_memory(model, n_speeds: int, eigen: str, method: str) -> None:
+    """Refuse, with the figures, a prediction that would not fit in the free memory."""
+    from predictor.statespace import Aeroelastic
+
+    if method == "pk":
+        return
+    ae = Aeroelastic(model)
+    n_states = 2 * ae.n_q + ae.alpha.size * ae.n_strips
+    try:
+        from predictor.eigen import choose_method
+
+        solver = choose_method(n_states, eigen)  # type: ignore[arg-type]
+    except (ImportError, FlutterWatchError):
+        solver = "dense"
+    need = MEMORY_FACTOR.get(solver, MEMORY_FACTOR["dense"]) * 16.0 * n_states**2 * n_speeds
+    free = available_memory_bytes()
+    if free is not None and need > MEMORY_SHARE * free:
+        raise ConfigError(
+            f"the model has {n_states} states: {n_speeds} speeds need about {need / 2**30:.2f} GiB "
+            f"({solver} eigenvectors at every speed), {free / 2**30:.2f} GiB are free; use "
+            f"fewer speeds (a larger STEP) or split the range")
+
+
 def run(args: argparse.Namespace) -> int:
     from predictor.errors import ConfigError
 
@@ -212,6 +270,23 @@ def _run(args: argparse.Namespace) -> int:
     from predictor.locifile import boundary_to_dict, write_loci
     from predictor.model import load_model
 
+    if args.rrd is not None and not args.rrd.endswith(".rrd"):
+        raise ConfigError(f"--rrd {args.rrd!r} must end in '.rrd'")
+    if args.density is not None and not (math.isfinite(args.density)
+                                         and 0 < args.density <= MAX_DENSITY):
+        raise ConfigError(f"--density {args.density:g} must be in (0, {MAX_DENSITY:g}] "
+                          "(model units)")
+    for flag, n in (("--modes", args.modes), ("--plot-modes", args.plot_modes)):
+        if n is not None and n < 1:
+            raise ConfigError(f"{flag} {n} must be >= 1")
+    outputs = [("--out", args.out), ("--plot", args.plot), ("--rrd", args.rrd),
+               ("--summary", args.summary)]
+    if args.plot and (args.densities or args.altitudes):  # the boundary plot beside it
+        png = Path(args.plot)
+        outputs.append(("--plot", str(png.with_name(png.stem + "-boundary"
+                                                    + (png.suffix or ".png")))))
+    check_outputs(outputs, args.overwrite, make_parents={"--out", "--summary"})
+    check_not_inputs(outputs, [args.model])
     model = load_model(args.model)
     speeds = parse_speeds(args.speeds)
     envelope = parse_envelope_option(args.envelope) if args.envelope else model.flight_envelope
@@ -228,6 +303,7 @@ def _run(args: argparse.Namespace) -> int:
                                                                  {"m": 1.0, "ft": FT_M}))
     if args.density is not None and not args.density > 0:
         raise ConfigError(f"--density must be > 0, got {args.density!r}")
+    check_memory(model, speeds.size, args.eigen, args.method)
     t0 = time.perf_counter()
     boundary = None
     mach_note = ""
@@ -260,7 +336,10 @@ def _run(args: argparse.Namespace) -> int:
         env = None if envelope is None else {"altitude_m": envelope.altitude_m.tolist(),
                                              "max_eas": envelope.max_eas.tolist()}
         extra = boundary_to_dict(boundary, model.units, env)
-    write_loci(args.out, loci, model.units, extra)
+    try:
+        write_loci(args.out, loci, model.units, extra)
+    except OSError as exc:
+        raise ConfigError(f"--out {args.out!r}: cannot write ({exc.strerror})") from None
     print(summary_table(loci, unit, events if boundary is None else None, dunit), flush=True)
     if mach_note:
         print(mach_note)
@@ -284,8 +363,11 @@ def _run(args: argparse.Namespace) -> int:
         from predictor.plot import plot_boundary, plot_loci
 
         n_plot = min(args.plot_modes, loci.poles.shape[0])
-        plot_loci(args.plot, loci, unit, vg=k_method(model, density=loci.density, n_modes=n_plot), n_modes=n_plot,
-                  density_unit=dunit)
+        try:
+            plot_loci(args.plot, loci, unit, vg=k_method(model, density=loci.density, n_modes=n_plot), n_modes=n_plot,
+                      density_unit=dunit)
+        except OSError as exc:
+            raise ConfigError(f"--plot {args.plot!r}: cannot write ({exc.strerror})") from None
         print(f"  wrote {args.plot}")
         if boundary is not None:
             png = Path(args.plot)
@@ -296,6 +378,9 @@ def _run(args: argparse.Namespace) -> int:
         from predictor.locifile import read_loci
         from service.sinks.rerun_loci import save_loci_rrd
 
-        save_loci_rrd(args.rrd, read_loci(args.out))
+        try:
+            save_loci_rrd(args.rrd, read_loci(args.out))
+        except (OSError, RuntimeError) as exc:  # rerun reports a file it cannot create so
+            raise ConfigError(f"--rrd {args.rrd!r}: cannot write ({exc})") from None
         print(f"  wrote {args.rrd}")
     return 0

@@ -10,7 +10,8 @@ import argparse
 import signal
 from typing import TYPE_CHECKING
 
-from service.commands._common import add_zenoh_config_argument
+from service.commands._common import (add_overwrite_argument, add_zenoh_config_argument,
+                                      check_not_inputs, check_outputs)
 from service.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -58,10 +59,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report", help="session report to write (JSON)")
     p.add_argument("--table", action="store_true", help="print the table of test points")
     p.add_argument("--plot", help="measured vs predicted frequency and damping (PNG)")
+    add_overwrite_argument(p)
     p.add_argument("--strict", action="store_true",
                    help="a damaged or unfinished file is an error, not a warning")
     p.add_argument("--quiet", action="store_true", help="no per-event lines")
     p.add_argument("--print-windows", action="store_true", help="print sliding-window estimates")
+
+
+MAX_RANGE_S = 1e9  # --from/--to beyond this [s] (31 years) overflow int64 nanoseconds
 
 
 def config_from_args(args: argparse.Namespace) -> ReplayConfig:
@@ -70,6 +75,15 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
     from service.commands._common import parse_band, zenoh_config
     from service.pipeline import load_pipeline_config
 
+    for flag, t in (("--from", args.start_s), ("--to", args.end_s)):
+        if t is not None and abs(t) > MAX_RANGE_S:  # (NaN and inf: ReplayConfig's message)
+            raise ConfigError(f"{flag} {t:g} s is beyond {MAX_RANGE_S:g} s of data time")
+    if args.rrd is not None and not args.rrd.endswith(".rrd"):
+        raise ConfigError(f"--rrd {args.rrd!r} must end in '.rrd'")
+    check_outputs([("--rrd", args.rrd), ("--report", args.report),
+                   ("--plot", args.plot)], args.overwrite)
+    check_not_inputs([("--rrd", args.rrd), ("--report", args.report), ("--plot", args.plot)],
+                     [args.session, args.loci, args.alarm_config])
     publish = None
     zenoh_args = [n for n in ("connect", "listen", "aircraft", "prefix") if getattr(args, n)]
     if args.new_run_id:
