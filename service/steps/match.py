@@ -34,7 +34,7 @@ class MatchConfig:
     """
 
     max_frequency_error: float = 0.15
-    min_mac: float = 0.0
+    min_mac: float = 0.5
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_frequency_error, (int, float))

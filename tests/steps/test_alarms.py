@@ -209,3 +209,23 @@ def test_monitor_window_assesses_threshold_only():
     assert [a.kind for a in up.assessments] == ["threshold"]
     assert up.raised[0].level == "warning"
     assert mon.history == ()
+
+
+def test_unmatched_modes_latch_each_on_their_own():
+    # two unmatched modes (5 Hz and 9 Hz) below the threshold at TP1; at TP2 the 5 Hz mode is
+    # damped again (and has drifted 3 %) while the 9 Hz mode is still low: only the 5 Hz alarm
+    # clears, the 9 Hz one stays active; the 9 Hz mode was raised on its own at TP1
+    mon = AlarmMonitor()
+    c = [Condition(v, dynamic_pressure_pa(v), i) for i, v in enumerate((150.0, 160.0, 170.0))]
+    up1 = mon.add_test_point(c[0], [estimate(5.0, 0.005, 0.001, None),
+                                    estimate(9.0, 0.006, 0.001, None)])
+    assert sorted(a.unmatched_hz for a in up1.raised) == [5.0, 9.0]
+    assert len({a.key for a in up1.raised}) == 2
+    up2 = mon.add_test_point(c[1], [estimate(5.15, 0.03, 0.001, None),
+                                    estimate(9.1, 0.006, 0.001, None)])
+    assert up2.raised == () and [a.unmatched_hz for a in up2.cleared] == [5.0]
+    assert [a.unmatched_hz for a in mon.latch.active] == [9.0]
+    # a third unmatched mode far from both is yet another key
+    up3 = mon.add_test_point(c[2], [estimate(14.0, 0.004, 0.001, None)])
+    assert [a.unmatched_hz for a in up3.raised] == [14.0]
+    assert sorted(a.unmatched_hz for a in mon.latch.active) == [9.0, 14.0]

@@ -5,17 +5,31 @@ again, re-raised (escalation); *active* -> (``clear_after`` consecutive assessme
 alarm) -> *clear*, reported as cleared. An alarm of the same or a lower level while active is not
 re-raised (the latched level stays). A key that was not assessed (e.g. the mode was not identified
 at this test point) keeps its state.
+
+Keys are ``(kind, mode)``. Unmatched modes (no predicted mode) are told apart by frequency: an
+unmatched assessment takes the key of the known unmatched mode of its kind within
+``unmatched_tolerance`` (relative frequency; the nearest), else a key of its own named by its
+frequency, so one unmatched mode's clear never cancels another's alarm.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 from service.errors import ConfigError
-from service.steps.alarms.types import LEVEL_RANK, Alarm, AlarmKind, Assessment, ModeRef
+from service.steps.alarms.types import (
+    LEVEL_RANK,
+    Alarm,
+    AlarmKey,
+    AlarmKind,
+    Assessment,
+    ModeRef,
+    alarm_key,
+)
 
-Key = tuple[AlarmKind, ModeRef]
+Key = AlarmKey
 
 
 @dataclass(frozen=True, slots=True)
@@ -32,25 +46,43 @@ class AlarmLatch:
     Parameters
     ----------
     clear_after : consecutive assessments without the alarm that clear it, >= 1
+    unmatched_tolerance : relative frequency within which an unmatched mode is the same one
     """
 
-    def __init__(self, clear_after: int = 1) -> None:
+    def __init__(self, clear_after: int = 1, unmatched_tolerance: float = 0.10) -> None:
         if isinstance(clear_after, bool) or not isinstance(clear_after, int) or clear_after < 1:
             raise ConfigError(f"clear_after must be an integer >= 1, got {clear_after!r}")
         self.clear_after = clear_after
+        self.unmatched_tolerance = unmatched_tolerance
         self._active: dict[Key, Alarm] = {}
         self._quiet: dict[Key, int] = {}
+        self._unmatched: dict[str, list[float]] = {}  # kind -> frequencies naming unmatched modes
 
     @property
     def active(self) -> tuple[Alarm, ...]:
         """The latched alarms, most severe first."""
         return tuple(sorted(self._active.values(), key=lambda a: -LEVEL_RANK[a.level]))
 
+    def _named(self, a: Assessment) -> Assessment:
+        """An unmatched assessment under the frequency of the unmatched mode it is."""
+        if a.mode is not None or a.unmatched_hz is None:
+            return a
+        f = float(a.unmatched_hz)
+        known = self._unmatched.setdefault(a.kind, [])
+        near = [g for g in known if abs(f - g) <= self.unmatched_tolerance * g]
+        if near:
+            name = min(near, key=lambda g: abs(f - g))
+        else:
+            name = f
+            known.append(f)
+        alarm = None if a.alarm is None else dataclasses.replace(a.alarm, unmatched_hz=name)
+        return dataclasses.replace(a, alarm=alarm, unmatched_hz=name)
+
     def update(self, assessments: Iterable[Assessment]) -> LatchUpdate:
         """Apply one evaluation's assessments; return what was raised and cleared."""
         raised: list[Alarm] = []
         cleared: list[Alarm] = []
-        for a in assessments:
+        for a in map(self._named, assessments):
             key = a.key
             current = self._active.get(key)
             if a.alarm is not None:
@@ -66,12 +98,15 @@ class AlarmLatch:
                     del self._quiet[key]
         return LatchUpdate(tuple(raised), tuple(cleared))
 
-    def clear(self, kind: AlarmKind, mode: ModeRef) -> Alarm | None:
+    def clear(self, kind: AlarmKind, mode: ModeRef, unmatched_hz: float | None = None
+              ) -> Alarm | None:
         """Clear one alarm by hand (an engineer's acknowledgement); return it if it was active."""
-        self._quiet.pop((kind, mode), None)
-        return self._active.pop((kind, mode), None)
+        key = alarm_key(kind, mode, unmatched_hz)
+        self._quiet.pop(key, None)
+        return self._active.pop(key, None)
 
     def reset(self) -> None:
         """Forget every alarm (e.g. a new flight)."""
         self._active.clear()
         self._quiet.clear()
+        self._unmatched.clear()

@@ -53,5 +53,7 @@ def check_threshold(point: ModePoint, config: ThresholdConfig,
             airspeed_eas_m_s=point.airspeed_eas_m_s, time_ns=point.time_ns,
             message=(f"{name}: damping {z:.4f} ± {s:.4f} is {bound}below the minimum {zmin:.4f} "
                      f"at {point.airspeed_eas_m_s:.1f} m/s EAS"),
-            evidence=evidence, quality=tuple(dict.fromkeys(point_quality(point, quality))))
-    return Assessment("threshold", point.mode, alarm, evidence)
+            evidence=evidence, quality=tuple(dict.fromkeys(point_quality(point, quality))),
+            unmatched_hz=point.frequency_hz if point.mode is None else None)
+    return Assessment("threshold", point.mode, alarm, evidence,
+                      unmatched_hz=point.frequency_hz if point.mode is None else None)

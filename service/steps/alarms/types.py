@@ -15,6 +15,15 @@ from service.errors import DataError
 AlarmLevel = Literal["caution", "warning"]
 AlarmKind = Literal["threshold", "trend", "flutter_margin", "deviation"]
 ModeRef = int | tuple[int, int] | None  # a predicted mode, a mode pair (flutter margin), unmatched
+AlarmKey = tuple[str, object]  # (kind, mode), or (kind, ("unmatched", frequency [Hz]))
+
+
+def alarm_key(kind: str, mode: ModeRef, unmatched_hz: float | None = None) -> AlarmKey:
+    """The de-duplication key: ``(kind, mode)``; an unmatched mode with a frequency gets its own,
+    ``(kind, ("unmatched", unmatched_hz))``, so two unmatched modes do not share one."""
+    if mode is None and unmatched_hz is not None:
+        return (kind, ("unmatched", float(unmatched_hz)))
+    return (kind, mode)
 
 #: order of severity
 LEVEL_RANK: Mapping[str, int] = {"caution": 1, "warning": 2}
@@ -38,6 +47,8 @@ class Alarm:
     message : one line for a test engineer
     evidence : the numbers behind it (JSON-serialisable: floats, ints, strings, lists, None)
     quality : data-quality flags (e.g. "few_points", "large_sigma", "unmatched_mode")
+    unmatched_hz : for an unmatched mode, the frequency that names it [Hz] (its first estimate's,
+        kept by the latch while the mode stays within 10 %), else None
     """
 
     level: AlarmLevel
@@ -48,11 +59,12 @@ class Alarm:
     message: str
     evidence: dict[str, object] = field(default_factory=dict, hash=False)
     quality: tuple[str, ...] = ()
+    unmatched_hz: float | None = None
 
     @property
-    def key(self) -> tuple[AlarmKind, ModeRef]:
-        """What de-duplication is keyed on: (kind, mode)."""
-        return (self.kind, self.mode)
+    def key(self) -> AlarmKey:
+        """What de-duplication is keyed on: (kind, mode), an unmatched mode by its frequency."""
+        return alarm_key(self.kind, self.mode, self.unmatched_hz)
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,10 +75,11 @@ class Assessment:
     mode: ModeRef
     alarm: Alarm | None
     evidence: dict[str, object] = field(default_factory=dict, hash=False)
+    unmatched_hz: float | None = None
 
     @property
-    def key(self) -> tuple[AlarmKind, ModeRef]:
-        return (self.kind, self.mode)
+    def key(self) -> AlarmKey:
+        return alarm_key(self.kind, self.mode, self.unmatched_hz)
 
 
 class ConditionLike(Protocol):
