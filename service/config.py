@@ -167,6 +167,9 @@ class FlutterMarginConfig:
         ``quadratic_min_points`` points on, if its curvature is significant; see TrendConfig)
     quadratic_significance : default 0: always quadratic from ``quadratic_min_points`` on (the
         binary model's F is quadratic in q)
+    max_partner_damping_ratio : a predicted flutter partner more damped than this at the latest
+        test point cannot be identified (output-only identification resolves damping ratios up to
+        ~0.1-0.15): the margin is then reported not applicable instead of computed on another pair
     """
 
     enabled: bool = True
@@ -179,8 +182,10 @@ class FlutterMarginConfig:
     margin_fraction: float = 0.15
     z: float = 2.0
     scale_by_chi2: bool = True
+    max_partner_damping_ratio: float = 0.15
 
     def __post_init__(self) -> None:
+        _range("max_partner_damping_ratio", self.max_partner_damping_ratio, 0.0, 1.0)
         if self.pair is not None and (len(self.pair) != 2 or self.pair[0] == self.pair[1]):
             raise ConfigError(f"pair must be two different mode numbers, got {self.pair!r}")
         _range("min_points", self.min_points, 2)

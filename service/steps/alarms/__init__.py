@@ -25,19 +25,23 @@ from service.steps.alarms.types import (
 )
 from service.steps.alarms.zw_margin import (
     check_flutter_margin,
+    check_flutter_margins,
     choose_pair,
     flutter_margin,
     flutter_margin_of_modes,
     flutter_margin_routh,
     flutter_margin_std,
+    flutter_partner,
     pole_parameters,
+    predicted_flutter_eas,
 )
 
 __all__ = [
     "LEVEL_RANK", "Alarm", "AlarmKind", "AlarmLatch", "AlarmLevel", "AlarmMonitor", "Assessment",
     "Condition", "ConditionLike", "EstimateLike", "LatchUpdate", "ModePoint", "MonitorUpdate",
-    "PolyFit", "PredictedLocus", "check_deviation", "check_flutter_margin", "check_threshold",
+    "PolyFit", "PredictedLocus", "check_deviation", "check_flutter_margin", "check_flutter_margins",
+    "check_threshold",
     "check_trend", "choose_pair", "evaluate_alarms", "fit_damping_trend", "flutter_margin",
     "flutter_margin_of_modes", "flutter_margin_routh", "flutter_margin_std", "mode_points",
-    "pole_parameters", "weighted_polyfit",
+    "flutter_partner", "pole_parameters", "predicted_flutter_eas", "weighted_polyfit",
 ]

@@ -20,7 +20,7 @@ from service.steps.alarms.types import (
     PredictedLocus,
     mode_points,
 )
-from service.steps.alarms.zw_margin import check_flutter_margin
+from service.steps.alarms.zw_margin import check_flutter_margins
 
 #: test points kept by AlarmMonitor when a fit window is 0 ("all")
 MAX_HISTORY = 256
@@ -28,7 +28,8 @@ MAX_HISTORY = 256
 
 def evaluate_alarms(history: Sequence[Sequence[ModePoint]], config: AlarmConfig,
                     loci: Mapping[int, PredictedLocus] | None = None,
-                    next_eas_m_s: float | None = None) -> tuple[Assessment, ...]:
+                    next_eas_m_s: float | None = None,
+                    band_hz: tuple[float, float] | None = None) -> tuple[Assessment, ...]:
     """Every enabled check on the latest test point of ``history``.
 
     Parameters
@@ -39,6 +40,8 @@ def evaluate_alarms(history: Sequence[Sequence[ModePoint]], config: AlarmConfig,
     loci : predicted locus per mode number, speeds already in EAS [m/s] (deviation; and the pair
         choice of the flutter margin)
     next_eas_m_s : EAS of the next planned test point [m/s], or None
+    band_hz : the identification band [Hz], if fixed (a flutter partner outside it cannot be
+        identified)
 
     Returns
     -------
@@ -68,10 +71,8 @@ def evaluate_alarms(history: Sequence[Sequence[ModePoint]], config: AlarmConfig,
             if a is not None:
                 out.append(a)
     if config.flutter_margin.enabled:
-        a = check_flutter_margin(history, config.flutter_margin.pair, next_eas_m_s,
-                                 config.flutter_margin, q, loci)
-        if a is not None:
-            out.append(a)
+        out += check_flutter_margins(history, next_eas_m_s, config.flutter_margin, q, loci,
+                                     band_hz)
     return tuple(out)
 
 
@@ -95,9 +96,11 @@ class AlarmMonitor:
     """
 
     def __init__(self, config: AlarmConfig | None = None,
-                 loci: Mapping[int, PredictedLocus] | None = None) -> None:
+                 loci: Mapping[int, PredictedLocus] | None = None,
+                 band_hz: tuple[float, float] | None = None) -> None:
         self.config = config if config is not None else AlarmConfig()
         self.loci = dict(loci) if loci is not None else None
+        self.band_hz = band_hz
         windows = [self.config.trend.window_points, self.config.flutter_margin.window_points]
         keep = MAX_HISTORY if 0 in windows else max(windows)
         self._history: deque[tuple[ModePoint, ...]] = deque(maxlen=keep)
@@ -111,7 +114,8 @@ class AlarmMonitor:
                        next_eas_m_s: float | None = None) -> MonitorUpdate:
         """A test point's estimates: append to the history, evaluate every alarm, latch."""
         self._history.append(mode_points(condition, estimates))
-        assessments = evaluate_alarms(self._history, self.config, self.loci, next_eas_m_s)
+        assessments = evaluate_alarms(self._history, self.config, self.loci, next_eas_m_s,
+                                      self.band_hz)
         return self._latch(assessments)
 
     def add_window(self, condition: ConditionLike,

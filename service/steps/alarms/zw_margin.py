@@ -168,10 +168,107 @@ def choose_pair(history: Sequence[Sequence[ModePoint]], min_points: int = 2,
     return None if best is None else best[1]
 
 
+def predicted_flutter_eas(locus: PredictedLocus) -> float | None:
+    """The EAS where a predicted locus's damping first falls from > 0 to <= 0 [m/s], or None."""
+    z, v = locus.damping_ratio, locus.airspeed_eas_m_s
+    down = np.flatnonzero((z[:-1] > 0) & (z[1:] <= 0))
+    if down.size == 0:
+        return None
+    k = int(down[0])
+    return float(v[k] + (v[k + 1] - v[k]) * z[k] / (z[k] - z[k + 1]))
+
+
+def flutter_partner(loci: Mapping[int, PredictedLocus], mode: int
+                    ) -> tuple[int, float] | None:
+    """The predicted flutter partner of ``mode`` and ``mode``'s predicted flutter EAS [m/s].
+
+    The partner is the mode whose predicted frequency approaches ``mode``'s toward its flutter:
+    among the other modes whose relative frequency separation ``|f_j - f| / f`` is smaller at the
+    flutter speed than at the lowest speed of the loci, the one closest at the flutter speed
+    (the coalescing pair of classical bending-torsion flutter). None when ``mode`` has no
+    predicted flutter or no mode approaches it.
+    """
+    la = loci.get(mode)
+    if la is None:
+        return None
+    v_f = predicted_flutter_eas(la)
+    if v_f is None:
+        return None
+    v0 = la.airspeed_eas_m_s[0]
+    best: tuple[float, int] | None = None
+    for j, lj in loci.items():
+        if j == mode or not (lj.airspeed_eas_m_s[0] <= v_f <= lj.airspeed_eas_m_s[-1]):
+            continue
+        lo = max(v0, lj.airspeed_eas_m_s[0])
+
+        def sep(v: float, lj: PredictedLocus = lj) -> float:
+            f = float(np.interp(v, la.airspeed_eas_m_s, la.frequency_rad_s))
+            g = float(np.interp(v, lj.airspeed_eas_m_s, lj.frequency_rad_s))
+            return abs(g - f) / f if f > 0 else math.inf
+
+        s_f = sep(v_f)
+        if s_f < sep(lo) and (best is None or s_f < best[0]):
+            best = (s_f, j)
+    return None if best is None else (best[1], v_f)
+
+
+def _not_applicable(mode: int, partner: int, v_f: float, reason: str) -> Assessment:
+    evidence: dict[str, object] = {"applicable": False, "pair": [mode, partner],
+                                   "pair_choice": "predicted_coalescence",
+                                   "predicted_flutter_eas_m_s": v_f, "reason": reason}
+    return Assessment("flutter_margin", (mode, partner), None, evidence)
+
+
+def check_flutter_margins(history: Sequence[Sequence[ModePoint]], next_eas_m_s: float | None,
+                          config: FlutterMarginConfig, quality: QualityConfig,
+                          loci: Mapping[int, PredictedLocus] | None = None,
+                          band_hz: tuple[float, float] | None = None) -> list[Assessment]:
+    """The flutter-margin assessments: of the configured pair; else, with loci, of each mode with
+    a predicted flutter and its predicted partner (:func:`flutter_partner`) where the assumptions
+    hold, and an assessment ``evidence["applicable"] = False`` (no alarm, with the reason) where
+    the partner cannot be identified: predicted damping above ``max_partner_damping_ratio`` at
+    the latest test point's EAS, or its frequency outside ``band_hz``; without loci, or with no
+    predicted flutter, of :func:`choose_pair`'s pair."""
+    if config.pair is not None:
+        a = check_flutter_margin(history, config.pair, next_eas_m_s, config, quality, loci)
+        return [] if a is None else [a]
+    watched = []
+    if loci:
+        watched = sorted((fp[1], m, fp[0]) for m in loci
+                         if (fp := flutter_partner(loci, m)) is not None)
+    if not watched:
+        a = check_flutter_margin(history, None, next_eas_m_s, config, quality, loci)
+        return [] if a is None else [a]
+    v_last = max((p.airspeed_eas_m_s for tp in history for p in tp), default=None)
+    out: list[Assessment] = []
+    for v_f, mode, partner in watched:
+        lp = loci[partner]  # type: ignore[index]
+        at = lp.at(v_last) if v_last is not None else None
+        if at is not None and at[1] > config.max_partner_damping_ratio:
+            out.append(_not_applicable(mode, partner, v_f, (
+                f"not applicable: partner mode {partner} of mode {mode} is predicted at "
+                f"damping {100 * at[1]:.0f} % at {v_last:.1f} m/s EAS, more than the "
+                f"{100 * config.max_partner_damping_ratio:.0f} % the identification resolves")))
+            continue
+        if at is not None and band_hz is not None and not (
+                band_hz[0] <= at[0] / (2 * math.pi) <= band_hz[1]):
+            out.append(_not_applicable(mode, partner, v_f, (
+                f"not applicable: partner mode {partner} of mode {mode} is predicted at "
+                f"{at[0] / (2 * math.pi):.2f} Hz, outside the identification band "
+                f"{band_hz[0]:g}-{band_hz[1]:g} Hz")))
+            continue
+        a = check_flutter_margin(history, (mode, partner), next_eas_m_s, config, quality, loci,
+                                 how="predicted_coalescence")
+        if a is not None:
+            out.append(a)
+    return out
+
+
 def check_flutter_margin(history: Sequence[Sequence[ModePoint]], pair: tuple[int, int] | None,
                          next_eas_m_s: float | None, config: FlutterMarginConfig,
                          quality: QualityConfig,
-                         loci: Mapping[int, PredictedLocus] | None = None) -> Assessment | None:
+                         loci: Mapping[int, PredictedLocus] | None = None,
+                         how: str = "configured") -> Assessment | None:
     """Assess the ZW flutter margin of ``pair`` (or of :func:`choose_pair`'s pair if None).
 
     Parameters
@@ -182,7 +279,6 @@ def check_flutter_margin(history: Sequence[Sequence[ModePoint]], pair: tuple[int
     Returns None when no pair qualifies or it was measured together at too few test points.
     """
     hist = list(history)[-config.window_points:] if config.window_points else list(history)
-    how = "configured"
     if pair is None:
         pair = choose_pair(hist, config.min_points, loci)
         how = "predicted_coalescence" if loci is not None else "measured_approach"
@@ -255,6 +351,7 @@ def check_flutter_margin(history: Sequence[Sequence[ModePoint]], pair: tuple[int
         "flutter_dynamic_pressure_pa": fnum(q_f), "flutter_dynamic_pressure_std_pa": fnum(q_f_std),
         "flutter_eas_m_s": fnum(v_f), "flutter_eas_std_m_s": fnum(v_f_std),
         "lower_bound_zero_dynamic_pressure_pa": fnum(q_b), "z": config.z,
+        "applicable": True,
     }
     alarm = None
     if level is not None:
