@@ -37,7 +37,15 @@ from service.clock import Clock, VirtualClock, WallClock
 from service.config import StepsConfig, config_from_dict, config_to_dict
 from service.errors import ConfigError, FlutterWatchError
 from service.sources.zenoh_source import Received, SourceStats
-from service.steps.alarms import LEVEL_RANK, Alarm, AlarmMonitor, Condition, MonitorUpdate
+from service.steps.alarms import (
+    LEVEL_RANK,
+    Alarm,
+    AlarmMonitor,
+    Condition,
+    MonitorUpdate,
+    predicted_flutter_eas,
+)
+from service.steps.alarms.decision import NextPointDecision, decide_next_point, decision_to_dict
 from service.steps.decode import IngestValidator
 from service.steps.end_of_stream import StreamEnd, is_end_of_stream, stream_ends
 from service.steps.identify_step import (
@@ -250,6 +258,20 @@ class AlarmEvent:
 
 
 @dataclass(frozen=True, slots=True)
+class DecisionEvent:
+    """After a test point: go / no-go for the next planned point, the flutter-speed estimates of
+    the data and the notes (:mod:`service.steps.alarms.decision`); ``message`` is its wire form
+    (a JSON status message, published on the aircraft's ``decision`` key)."""
+
+    test_point_id: str
+    airspeed_eas_m_s: float
+    time_ns: int
+    decision: NextPointDecision
+    message: wire.StatusMsg
+    new_notes: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
 class StatusEvent:
     """A health snapshot (every ``status_interval_s`` of data, and a final one)."""
 
@@ -258,7 +280,7 @@ class StatusEvent:
     final: bool = False
 
 
-Event = Received | TestPointEvent | EstimateEvent | AlarmEvent | StatusEvent
+Event = Received | TestPointEvent | EstimateEvent | AlarmEvent | DecisionEvent | StatusEvent
 
 
 class Sink(Protocol):
@@ -393,7 +415,18 @@ class Pipeline:
         self.eos_counts = {"notices": 0, "unsequenced": 0, "inconsistent": 0}
         self.matcher = Matcher(loci, self.config.match)
         alarm_loci = self.matcher.alarm_loci() or None
-        self.tp_alarms = AlarmMonitor(self.config.steps.alarms, alarm_loci)
+        band = self.config.identify.band
+        self.tp_alarms = AlarmMonitor(self.config.steps.alarms, alarm_loci,
+                                      band_hz=tuple(band) if band is not None else None)
+        # the modes a go / no-go decides on: those predicted to flutter (without loci, or none
+        # predicted: every mode identified so far)
+        self._watched: set[int] | None = None
+        if alarm_loci:
+            self._watched = {m for m, lo in alarm_loci.items()
+                             if predicted_flutter_eas(lo) is not None} or None
+        self._seen_modes: set[int] = set()
+        self.notes: list[str] = []
+        self._decision: dict[str, Any] | None = None
         self.window_alarms = AlarmMonitor(self.config.steps.alarms, alarm_loci)
         self._open: list[tuple[TestPointStart, TestPointAccumulator]] = []
         self._ending: list[tuple[TestPointEnd, TestPointAccumulator]] = []
@@ -401,7 +434,7 @@ class Pipeline:
         self._flight: deque[tuple[int, float, str]] = deque()
         self._accel_end: int | None = None
         self._flight_t: int | None = None
-        self._seq = {"estimate": 0, "alarm": 0, "status": 0}
+        self._seq = {"estimate": 0, "alarm": 0, "status": 0, "decision": 0}
         self._reported: dict[tuple[str, object], wire.AlarmMsg] = {}
         self._latest: dict[str, wire.EstimateMsg] = {}
         self._current_tp: dict[str, Any] | None = None
@@ -645,11 +678,33 @@ class Pipeline:
                                  max(ev.end_ns, ev.start_ns + 1), modes, quality)
         self._note_failure(res)
         self._emit(EstimateEvent(msg, modes, res, None, ev))
+        up: MonitorUpdate | None = None
         if modes:
             up = self.tp_alarms.add_test_point(ev, [m.estimate for m in modes],
                                                next_eas_m_s=self._next_planned(eas))
             self._alarm_updates(up, "test_point", label, "caution")
+        self._decide(ev, label, modes, up)
         self._refresh_status()
+
+    def _decide(self, ev: TestPointEnd, label: str, modes: tuple[MatchedMode, ...],
+                up: MonitorUpdate | None) -> None:
+        """The go / no-go for the next planned point (see service.steps.alarms.decision)."""
+        eas = ev.airspeed_eas_m_s
+        self._seen_modes |= {m.estimate.predicted_mode for m in modes
+                             if m.estimate.predicted_mode is not None}
+        points = self.tp_alarms.history[-1] if up is not None else ()
+        watched = self._watched if self._watched is not None else self._seen_modes
+        d = decide_next_point(points, up.assessments if up is not None else (),
+                              self.tp_alarms.latch.active, watched, self.config.steps.alarms,
+                              eas, self._next_planned(eas))
+        new = tuple(n for n in d.notes if n not in self.notes)
+        self.notes += new
+        body = {"event": "decision", "test_point_id": label, "airspeed_eas_m_s": eas,
+                "time_ns": ev.end_ns, **decision_to_dict(d)}
+        self._decision = json_safe(body)
+        msg = wire.StatusMsg(self.run_id, self._next_seq("decision"), ev.end_ns,
+                             json.dumps(self._decision, allow_nan=False))
+        self._emit(DecisionEvent(label, eas, ev.end_ns, d, msg, new))
 
     def _finish_window(self, w: Window) -> None:
         fs = self.buffer.fs_hz
@@ -782,6 +837,8 @@ class Pipeline:
             "test_point": self._current_tp,
             "estimates": {k: estimate_to_dict(v) for k, v in self._latest.items()},
             "active_alarms": [alarm_to_dict(a) for a in self._reported.values()],
+            "decision": self._decision,
+            "notes": list(self.notes),
             "counts": dict(self.counts),
             "ingest": self.health(),
         }

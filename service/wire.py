@@ -792,6 +792,11 @@ class Keys:
         return self.key("status")
 
     @property
+    def decision(self) -> str:
+        """The monitor's go / no-go after each test point (a JSON :class:`StatusMsg`)."""
+        return f"{self.prefix}/{self.aircraft}/decision"
+
+    @property
     def all(self) -> str:
         """Key expression matching every stream of this aircraft."""
         return f"{self.prefix}/{self.aircraft}/*"

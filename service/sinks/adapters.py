@@ -20,7 +20,14 @@ from typing import Any, TextIO
 import numpy as np
 
 from service import wire
-from service.pipeline import AlarmEvent, EstimateEvent, Event, StatusEvent, TestPointEvent
+from service.pipeline import (
+    AlarmEvent,
+    DecisionEvent,
+    EstimateEvent,
+    Event,
+    StatusEvent,
+    TestPointEvent,
+)
 from service.sinks.mcap_sink import McapSink, publish_time_of
 from service.sources.zenoh_source import Received
 
@@ -50,6 +57,9 @@ class McapLogSink:
         elif isinstance(event, AlarmEvent) and event.action == "raised":
             self.sink.write(self.keys.alarm, event.alarm, self._clock(),
                             max(event.alarm.time_ns, 0))
+        elif isinstance(event, DecisionEvent):
+            self.sink.write(self.keys.decision, event.message, self._clock(),
+                            max(event.time_ns, 0))
         elif isinstance(event, StatusEvent) and event.final:
             self._health = dict(event.status.get("ingest", {}))
 
@@ -58,6 +68,23 @@ class McapLogSink:
             self.sink.add_metadata("flutterwatch.ingest",
                                    {"json": json.dumps(self._health, allow_nan=False)})
         self.sink.close()
+
+
+def decision_line(event: DecisionEvent) -> str:
+    """One line for a person: the verdict on the next point and each watched mode's evidence."""
+    d = event.decision
+    nxt = "the next point" if d.next_eas_m_s is None else f"{d.next_eas_m_s:.1f} m/s EAS"
+    parts = []
+    for m in d.modes:
+        ev = m.evidence
+        z, lo = ev.get("damping_at_check"), ev.get("damping_at_check_lower")
+        trend = (f", trend ζ {100 * z:.2f} % (2σ low {100 * lo:.2f} %) at {d.check_eas_m_s:.1f}"
+                 if isinstance(z, float) and isinstance(lo, float) else "")
+        why = "" if m.decision == "go" else f": {m.reasons[0]}"
+        parts.append(f"mode {m.mode} {m.decision.upper()}{trend}{why}")
+    return (f"after {event.test_point_id} ({event.airspeed_eas_m_s:.1f} m/s EAS): "
+            f"{d.decision.upper()} for {nxt} (check {d.check_eas_m_s:.1f} m/s)"
+            + (" - " + "; ".join(parts) if parts else " - no watched mode identified"))
 
 
 def _suspicious(src: dict[str, Any], ing: dict[str, Any]) -> str:
@@ -147,6 +174,11 @@ class RerunLogSink:
                 r.log_alarm(event.alarm)
             elif hasattr(r, "clear_alarm"):
                 r.clear_alarm(event.alarm.time_ns, event.alarm.mode, event.alarm.airspeed_eas_m_s)
+        elif isinstance(event, DecisionEvent) and hasattr(r, "log_decision"):
+            r.log_decision(event.time_ns, event.airspeed_eas_m_s, decision_line(event),
+                           event.decision.decision)
+            for note in event.new_notes:
+                r.log_decision(event.time_ns, event.airspeed_eas_m_s, note, "note")
         elif isinstance(event, StatusEvent):
             t = event.status.get("data_time_ns") or event.time_ns
             r.log_status(int(t), _flat_counters(dict(event.status.get("ingest", {}))))
@@ -196,6 +228,10 @@ class ConsoleSink:
             verb = "ALARM" if event.action == "raised" else "cleared"
             self._print(f"{self._t(a.time_ns)}  {verb} {a.level.upper()} {a.kind} "
                         f"[{event.window}] {a.message}")
+        elif isinstance(event, DecisionEvent):
+            for note in event.new_notes:
+                self._print(f"{self._t(event.time_ns)}  note: {note}")
+            self._print(f"{self._t(event.time_ns)}  {decision_line(event)}")
         elif isinstance(event, StatusEvent):
             ing = event.status.get("ingest", {})
             src = ing.get("source", {})

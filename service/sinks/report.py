@@ -12,6 +12,14 @@ Format (units stated in the file; times in ns, speeds EAS in m/s)::
                                  "predicted_damping_ratio", "mac", "quality"}]}],
      "alarms": [{"level", "kind", "mode", "airspeed_eas_m_s", "time_ns", "message", "window",
                  "test_point_id", "quality"}],
+     "decisions": [{"test_point_id", "airspeed_eas_m_s", "time_ns", "decision": "go" | "hold" |
+                    "no-go", "next_eas_m_s", "check_eas_m_s",
+                    "modes": [{"mode", "decision", "reasons", "damping_at_check",
+                               "damping_at_check_lower", ...}]}],
+     "flutter_estimates": [{"test_point", "airspeed_eas_m_s", "mode", "method": "damping_trend"
+                            | "flutter_margin", "flutter_speed_eas_m_s",
+                            "flutter_speed_std_eas_m_s"}],
+     "notes": ["not applicable: ..."],
      "ingest": {health counters, see docs/monitor.md}}
 
 A standard deviation that is unknown is ``null``; so is ``predicted_mode`` (and the predicted
@@ -26,7 +34,14 @@ from pathlib import Path
 from typing import Any
 
 from service.errors import RecordingError
-from service.pipeline import AlarmEvent, EstimateEvent, Event, StatusEvent, json_safe
+from service.pipeline import (
+    AlarmEvent,
+    DecisionEvent,
+    EstimateEvent,
+    Event,
+    StatusEvent,
+    json_safe,
+)
 
 FORMAT = "flutterwatch-report"
 VERSION = 1
@@ -37,6 +52,10 @@ UNITS = {
     "predicted_frequency_hz": "Hz", "predicted_damping_ratio": "1",
     "mac": "1", "dynamic_pressure_pa": "Pa",
     "start_ns": "ns", "end_ns": "ns", "time_ns": "ns (data time)",
+    "next_eas_m_s": "m/s (equivalent airspeed)", "check_eas_m_s": "m/s (equivalent airspeed)",
+    "damping_at_check": "1 (fraction of critical)",
+    "flutter_speed_eas_m_s": "m/s (equivalent airspeed)",
+    "flutter_speed_std_eas_m_s": "m/s (equivalent airspeed)",
 }
 
 
@@ -96,6 +115,9 @@ class ReportSink:
         self.loci = loci
         self.test_points: list[dict[str, Any]] = []
         self.alarms: list[dict[str, Any]] = []
+        self.decisions: list[dict[str, Any]] = []
+        self.flutter_estimates: list[dict[str, Any]] = []
+        self.notes: list[str] = []
         self.ingest: dict[str, Any] = {}
         self._written = False
 
@@ -104,6 +126,14 @@ class ReportSink:
             self.test_points.append(report_test_point(event))
         elif isinstance(event, AlarmEvent) and event.action == "raised":
             self.alarms.append(report_alarm(event))
+        elif isinstance(event, DecisionEvent):
+            body = event.message.payload()
+            self.decisions.append({k: v for k, v in body.items()
+                                   if k not in ("event", "flutter_estimates", "notes")})
+            self.flutter_estimates += [
+                {"test_point": event.test_point_id, "airspeed_eas_m_s": event.airspeed_eas_m_s,
+                 **f} for f in body.get("flutter_estimates", [])]
+            self.notes += list(event.new_notes)
         elif isinstance(event, StatusEvent):
             self.ingest = dict(event.status.get("ingest", {}))
 
@@ -111,6 +141,8 @@ class ReportSink:
         return json_safe({"format": FORMAT, "version": VERSION, "units": UNITS,
                           "run_id": self.run_id, "loci": self.loci,
                           "test_points": self.test_points, "alarms": self.alarms,
+                          "decisions": self.decisions,
+                          "flutter_estimates": self.flutter_estimates, "notes": self.notes,
                           "ingest": self.ingest})
 
     def write(self) -> None:

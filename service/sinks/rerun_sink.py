@@ -403,6 +403,15 @@ class RerunSink:
             self._set_state(mode, alarm.level, alarm.time_ns, alarm.airspeed_eas_m_s)
             self.rec.reset_time()
 
+    def log_decision(self, time_ns: int, eas_m_s: float, text: str, decision: str) -> None:
+        """The go / no-go after a test point (or a note): a line in the alarm log."""
+        level = {"go": "INFO", "hold": "WARN", "no-go": "ERROR"}.get(decision, "DEBUG")
+        with self._lock:
+            self._stamp(time_ns, eas_m_s)
+            rr.log("alarms/log", rr.TextLog(f"{decision.upper()}: {text}", level=level),
+                   recording=self.rec)
+            self.rec.reset_time()
+
     def clear_alarm(self, time_ns: int, mode: int | None, eas_m_s: float | None = None) -> None:
         """Set the alarm state of ``mode`` (None: the all-modes lane) back to ``ok``."""
         with self._lock:

@@ -1,7 +1,8 @@
 """The monitor's zenoh outputs: estimates and alarms published, status answered on query.
 
-Estimates go to ``<prefix>/<aircraft>/estimate`` and raised alarms to ``.../alarm``, as
-protobuf wire messages, through :class:`service.transport.Publisher` (blocking congestion
+Estimates go to ``<prefix>/<aircraft>/estimate``, raised alarms to ``.../alarm`` and the go /
+no-go after each test point to ``.../decision`` (a JSON status message), as protobuf wire
+messages, through :class:`service.transport.Publisher` (blocking congestion
 control: nothing is dropped silently). With ``cache_samples > 0`` the publishers are advanced
 ones that keep the latest values for late-joining advanced subscribers (a display started
 mid-session still gets the alarms). The status queryable (``.../status``) is opened next to them
@@ -17,7 +18,7 @@ from typing import Any
 import zenoh
 
 from service import wire
-from service.pipeline import AlarmEvent, EstimateEvent, Event
+from service.pipeline import AlarmEvent, DecisionEvent, EstimateEvent, Event
 from service.transport import Publisher, StatusQueryable
 
 
@@ -37,20 +38,26 @@ class ZenohSink:
         self._estimates = Publisher(session, keys.estimate, wire.EstimateMsg,
                                     cache_samples=cache_samples)
         self._alarms = Publisher(session, keys.alarm, wire.AlarmMsg, cache_samples=cache_samples)
+        self._decisions = Publisher(session, keys.decision, wire.StatusMsg,
+                                    cache_samples=cache_samples)
 
     @property
     def published(self) -> dict[str, int]:
-        return {"estimate": self._estimates.published, "alarm": self._alarms.published}
+        return {"estimate": self._estimates.published, "alarm": self._alarms.published,
+                "decision": self._decisions.published}
 
     def handle(self, event: Event) -> None:
         if isinstance(event, EstimateEvent):
             self._estimates.put(event.estimate)
         elif isinstance(event, AlarmEvent) and event.action == "raised":
             self._alarms.put(event.alarm)
+        elif isinstance(event, DecisionEvent):
+            self._decisions.put(event.message)
 
     def close(self) -> None:
         self._estimates.close()
         self._alarms.close()
+        self._decisions.close()
 
 
 class StatusService:
