@@ -151,12 +151,12 @@ def monitor_config(plan_eas_m_s: list[float]) -> dict[str, Any]:
 
     The band 2.5-16 Hz holds modes 2-5 (mode 1 is too heavily damped above ~300 ft/s to be
     identified, modes 6+ are above it); whole-test-point identification plus 30 s sliding windows;
-    the Zimmerman-Weissenburger margin is off because mode 2's flutter partner is that
-    unidentifiable mode 1; the plan lets the trend alarm look 15 % beyond the *next* test point.
+    the plan lets the trend alarm look 15 % beyond the *next* test point. (The
+    Zimmerman-Weissenburger margin is on, as by default: mode 2's predicted flutter partner is
+    mode 1, too damped to identify, so the monitor reports it not applicable, once.)
     """
     return {"identify": {"band": [2.5, 16.0]},
             "segment": {"window_length_s": 30.0, "window_hop_s": WINDOW_HOP_S},
-            "alarms": {"flutter_margin": {"enabled": False}},
             "plan": {"airspeeds_eas_m_s": [round(v, 3) for v in plan_eas_m_s]}}
 
 

@@ -10,9 +10,9 @@ The predicted (and, with the truth unchanged, the simulated) first flutter is mo
 
 Configuration (``CONFIG``): the identification band 2.5-16 Hz holds modes 2-5 (mode 1, with zeta
 > 0.2 above 300 ft/s, is not identifiable and modes 6+ are outside the monitored band); the
-Zimmerman-Weissenburger margin is disabled because the flutter partner of mode 2 is that
-unidentifiable mode 1; the planned test points are given so that the trend alarm extrapolates to
-1.15 x the next one.
+Zimmerman-Weissenburger margin is on: the flutter partner of mode 2 is that unidentifiable mode
+1, and the monitor must say so (not applicable) rather than compute it on another pair; the
+planned test points are given so that the trend alarm extrapolates to 1.15 x the next one.
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ pytestmark = pytest.mark.slow
 def config(speeds_ft_s: list[float]) -> dict:
     return {"identify": {"band": [2.5, 16.0]},
             "segment": {"window_length_s": 30.0, "window_hop_s": 30.0},
-            "alarms": {"flutter_margin": {"enabled": False}},
             "plan": {"airspeeds_eas_m_s": [v * FT_M for v in speeds_ft_s]}}
 
 
@@ -70,6 +69,21 @@ def test_trend_alarm_fires_at_least_one_test_point_before_flutter(procs, tmp_pat
     # fired at a test point with at least one more planned point below the flutter speed
     below_flutter = [v * FT_M for v in speeds if v < v_flutter]
     assert first <= below_flutter[-2] + 1.0, (first, below_flutter)
+    # the flutter margin: mode 2's predicted partner, mode 1, is too damped to identify: said
+    # once, no margin computed on another pair
+    assert len(r["notes"]) == 1 and r["notes"][0].startswith(
+        "not applicable: partner mode 1 of mode 2"), r["notes"]
+    assert not any(a["kind"] == "flutter_margin" for a in r["alarms"])
+    # go / no-go: go after every point below 0.7 of the flutter speed; no-go after the first
+    # trend warning
+    v_f = v_flutter * FT_M
+    verdict = {d["test_point_id"]: d["decision"] for d in r["decisions"]}
+    for tp in r["test_points"]:
+        if tp["airspeed_eas_m_s"] < 0.7 * v_f:
+            assert verdict[tp["id"]] == "go", r["decisions"]
+    warn = [a for a in trend if a["level"] == "warning"]
+    if warn:
+        assert verdict[warn[0]["test_point_id"]] == "no-go"
 
 
 def test_no_alarm_well_below_flutter(procs, tmp_path, bah_loci):

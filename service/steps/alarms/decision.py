@@ -158,8 +158,14 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
             if isinstance(a.mode, tuple) and m in a.mode:
                 ev = a.evidence
                 if ev.get("applicable"):
-                    fs = ev.get("margins")
-                    evidence["flutter_margin"] = fs[-1] if isinstance(fs, list) and fs else None
+                    fs, ss, qs = (ev.get(k) for k in ("margins", "margin_stds",
+                                                      "dynamic_pressures_pa"))
+                    if isinstance(fs, list) and fs and isinstance(ss, list) and \
+                            isinstance(qs, list):
+                        # the latest test point at which both modes were measured
+                        evidence["flutter_margin"] = fs[-1]
+                        evidence["flutter_margin_std"] = ss[-1]
+                        evidence["flutter_margin_dynamic_pressure_pa"] = qs[-1]
                     evidence["flutter_margin_pair"] = list(a.mode)
                     evidence["flutter_margin_eas_m_s"] = _fin(ev.get("flutter_eas_m_s"))
                 else:
