@@ -199,6 +199,39 @@ class FlutterMarginConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class DiscreteMarginConfig:
+    """Discrete-time (Matsuzaki-Torii) flutter margin of all modes identified at every test
+    point of the fit, extrapolated in dynamic pressure (as the flutter margin; no pair needed).
+
+    alarm : raise alarms from it (default False: it is evaluated and reported, with its flutter
+        estimate, but with several modes its extrapolation also follows modes far from flutter,
+        e.g. 17 % low on the BAH wing's modes 2-5 from 0.4-0.7 of the flutter speed)
+    """
+
+    enabled: bool = True
+    alarm: bool = False
+    fit: FitKind = "auto"
+    min_points: int = 3
+    quadratic_min_points: int = 3
+    quadratic_significance: float = 0.0
+    window_points: int = 8
+    margin_fraction: float = 0.15
+    z: float = 2.0
+    scale_by_chi2: bool = True
+
+    def __post_init__(self) -> None:
+        _range("min_points", self.min_points, 2)
+        _range("quadratic_min_points", self.quadratic_min_points, 3)
+        _range("quadratic_significance", self.quadratic_significance, 0.0)
+        if self.window_points != 0 and self.window_points < self.min_points:
+            raise ConfigError(
+                f"window_points must be 0 (all) or >= min_points ({self.min_points}), "
+                f"got {self.window_points}")
+        _range("margin_fraction", self.margin_fraction, 0.0, 1.0)
+        _range("z", self.z, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
 class DeviationConfig:
     """Measured damping departing from the prediction at the same EAS by more than k sigma.
 
@@ -242,6 +275,7 @@ class AlarmConfig:
     threshold: ThresholdConfig = field(default_factory=ThresholdConfig)
     trend: TrendConfig = field(default_factory=TrendConfig)
     flutter_margin: FlutterMarginConfig = field(default_factory=FlutterMarginConfig)
+    discrete_margin: DiscreteMarginConfig = field(default_factory=DiscreteMarginConfig)
     deviation: DeviationConfig = field(default_factory=DeviationConfig)
     quality: QualityConfig = field(default_factory=QualityConfig)
     clear_after: int = 1

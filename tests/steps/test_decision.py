@@ -48,8 +48,12 @@ def test_go_far_from_flutter_no_go_once_the_trend_warns():
     assert abs(d170.check_eas_m_s - 207.0) < 1e-9
     assert m.evidence["damping_at_check"] < 0 and m.evidence["damping_at_check_lower"] < 0
     # the data-only flutter estimate of the trend: the quadratic's zero at 200 m/s (exact data)
-    (fe,) = d170.flutter_estimates
-    assert fe.method == "damping_trend" and abs(fe.flutter_speed_eas_m_s - 200.0) < 1e-6
+    by = {f.method: f for f in d170.flutter_estimates}
+    fe = by["damping_trend"]
+    assert fe.mode == 1 and abs(fe.flutter_speed_eas_m_s - 200.0) < 1e-6
+    # and the discrete-time margin of the single mode, 1 - |z|^2 ~ 2 zeta w dt, linear in q
+    # here (zeta is linear in V^2): its zero at 200 m/s too, to the curvature of 1 - exp(-x)
+    assert abs(by["discrete_margin"].flutter_speed_eas_m_s - 200.0) < 0.5
     assert decision_to_dict(d170)["flutter_estimates"][0]["mode"] == 1
 
 

@@ -36,7 +36,7 @@ from service.steps.alarms.types import LEVEL_RANK, Alarm, Assessment, ModePoint
 
 Decision = Literal["go", "hold", "no-go"]
 DECISION_RANK: Mapping[str, int] = {"go": 0, "hold": 1, "no-go": 2}
-FlutterMethod = Literal["damping_trend", "flutter_margin"]
+FlutterMethod = Literal["damping_trend", "flutter_margin", "discrete_margin"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +91,11 @@ def flutter_estimates(assessments: Iterable[Assessment]) -> tuple[FlutterEstimat
             if v is not None:
                 out.append(FlutterEstimate(a.mode, "damping_trend", v,
                                            _fin(ev.get("zero_crossing_eas_std_m_s"))))
+        elif a.kind == "discrete_margin" and isinstance(a.mode, int):
+            v = _fin(ev.get("flutter_eas_m_s"))
+            if v is not None:
+                out.append(FlutterEstimate(a.mode, "discrete_margin", v,
+                                           _fin(ev.get("flutter_eas_std_m_s"))))
         elif a.kind == "flutter_margin" and isinstance(a.mode, tuple) and ev.get("applicable"):
             v = _fin(ev.get("flutter_eas_m_s"))
             if v is not None:
@@ -154,6 +159,13 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
             evidence["damping_at_check_std"] = s
             if z is not None and s is not None:
                 evidence["damping_at_check_lower"] = z - config.trend.z * s
+        for a in assessments:
+            if a.kind == "discrete_margin" and a.mode == m:
+                fs, ss = a.evidence.get("margins"), a.evidence.get("margin_stds")
+                if isinstance(fs, list) and fs and isinstance(ss, list):
+                    evidence["discrete_margin"] = fs[-1]
+                    evidence["discrete_margin_std"] = ss[-1]
+                    evidence["discrete_margin_eas_m_s"] = _fin(a.evidence.get("flutter_eas_m_s"))
         for a in margins:
             if isinstance(a.mode, tuple) and m in a.mode:
                 ev = a.evidence

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 from service.config import AlarmConfig
 from service.steps.alarms.deviation import check_deviation
+from service.steps.alarms.discrete_margin import check_discrete_margin
 from service.steps.alarms.latch import AlarmLatch
 from service.steps.alarms.threshold import check_threshold
 from service.steps.alarms.trend import check_trend
@@ -20,7 +21,7 @@ from service.steps.alarms.types import (
     PredictedLocus,
     mode_points,
 )
-from service.steps.alarms.zw_margin import check_flutter_margins
+from service.steps.alarms.zw_margin import check_flutter_margins, predicted_flutter_eas
 
 #: test points kept by AlarmMonitor when a fit window is 0 ("all")
 MAX_HISTORY = 256
@@ -73,6 +74,11 @@ def evaluate_alarms(history: Sequence[Sequence[ModePoint]], config: AlarmConfig,
     if config.flutter_margin.enabled:
         out += check_flutter_margins(history, next_eas_m_s, config.flutter_margin, q, loci,
                                      band_hz)
+    if config.discrete_margin.enabled:
+        watched = [m for m, lo in (loci or {}).items() if predicted_flutter_eas(lo) is not None]
+        a = check_discrete_margin(history, next_eas_m_s, config.discrete_margin, q, watched)
+        if a is not None:
+            out.append(a)
     return tuple(out)
 
 
@@ -101,7 +107,8 @@ class AlarmMonitor:
         self.config = config if config is not None else AlarmConfig()
         self.loci = dict(loci) if loci is not None else None
         self.band_hz = band_hz
-        windows = [self.config.trend.window_points, self.config.flutter_margin.window_points]
+        windows = [self.config.trend.window_points, self.config.flutter_margin.window_points,
+                   self.config.discrete_margin.window_points]
         keep = MAX_HISTORY if 0 in windows else max(windows)
         self._history: deque[tuple[ModePoint, ...]] = deque(maxlen=keep)
         self.latch = AlarmLatch(self.config.clear_after)
@@ -126,6 +133,7 @@ class AlarmMonitor:
         only = AlarmConfig(threshold=cfg.threshold, deviation=cfg.deviation, quality=cfg.quality,
                            trend=type(cfg.trend)(enabled=False),
                            flutter_margin=type(cfg.flutter_margin)(enabled=False),
+                           discrete_margin=type(cfg.discrete_margin)(enabled=False),
                            clear_after=cfg.clear_after)
         return self._latch(evaluate_alarms([points], only, self.loci, None))
 

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from service.errors import DataError
 
 AlarmLevel = Literal["caution", "warning"]
-AlarmKind = Literal["threshold", "trend", "flutter_margin", "deviation"]
+AlarmKind = Literal["threshold", "trend", "flutter_margin", "discrete_margin", "deviation"]
 ModeRef = int | tuple[int, int] | None  # a predicted mode, a mode pair (flutter margin), unmatched
 AlarmKey = tuple[str, object]  # (kind, mode), or (kind, ("unmatched", frequency [Hz]))
 
