@@ -427,7 +427,8 @@ class Pipeline:
             self._watched = {m for m, lo in alarm_loci.items()
                              if predicted_flutter_eas(lo) is not None} or None
         self._seen_modes: set[int] = set()
-        self.notes: list[str] = []
+        self.notes: list[str] = []  # each said once (the first time), by what it is about
+        self._note_keys: set[str] = set()
         self._decision: dict[str, Any] | None = None
         self.window_alarms = AlarmMonitor(self.config.steps.alarms, alarm_loci)
         self._open: list[tuple[TestPointStart, TestPointAccumulator]] = []
@@ -699,7 +700,8 @@ class Pipeline:
         d = decide_next_point(points, up.assessments if up is not None else (),
                               self.tp_alarms.latch.active, watched, self.config.steps.alarms,
                               eas, self._next_planned(eas))
-        new = tuple(n for n in d.notes if n not in self.notes)
+        new = tuple(n for n, k in zip(d.notes, d.note_keys) if k not in self._note_keys)
+        self._note_keys.update(d.note_keys)
         self.notes += new
         body = {"event": "decision", "test_point_id": label, "airspeed_eas_m_s": eas,
                 "time_ns": ev.end_ns, **decision_to_dict(d)}

@@ -71,3 +71,36 @@ def test_no_watched_mode_is_hold():
     up = mon.add_test_point(Condition(100.0, dynamic_pressure_pa(100.0), 0), [])
     d = decide_next_point((), up.assessments, (), set(), AlarmConfig(), 100.0, None)
     assert d.decision == "hold" and d.modes == () and abs(d.check_eas_m_s - 115.0) < 1e-9
+
+
+def test_a_note_is_said_once_whatever_its_figures(tmp_path):
+    # the BAH wing's flutter margin is not applicable at every test point, with the partner's
+    # damping of that point in the text: the pipeline says it once
+    from service.clock import VirtualClock
+    from service.pipeline import DecisionEvent, Pipeline
+    from tests.steps.test_zw_partner import alarm_loci
+
+    al, lf = alarm_loci("bah_wing.json", np.linspace(0.0, 1400.0, 141), tmp_path)
+    p = Pipeline(loci=lf, clock=VirtualClock())
+    seen = []
+    p.sinks.append(type("S", (), {"handle": lambda self, e: seen.append(e)
+                                  if isinstance(e, DecisionEvent) else None,
+                                  "close": lambda self: None})())
+    from service.identify.estimate import ModalEstimate
+    from service.steps.segment import TestPointEnd
+
+    for k, v in enumerate((182.9, 228.6, 265.2)):
+        w, z = al[2].at(v)
+        est = ModalEstimate(frequency_hz=w / (2 * np.pi), frequency_hz_std=0.01, damping_ratio=z,
+                            damping_ratio_std=0.002, shape=np.ones(2), channels=("a", "b"),
+                            predicted_mode=2, mac=1.0)
+        w4, z4 = al[4].at(v)
+        est4 = ModalEstimate(frequency_hz=w4 / (2 * np.pi), frequency_hz_std=0.01,
+                             damping_ratio=z4, damping_ratio_std=0.002, shape=np.ones(2),
+                             channels=("a", "b"), predicted_mode=4, mac=1.0)
+        ev = TestPointEnd("r", k, f"TP{k + 1}", k * 10**9, k * 10**9 + 9 * 10**8, 10, v, 0.0, v,
+                          1.225, 0.5, 0.0, dynamic_pressure_pa(v), "id_changed")
+        up = p.tp_alarms.add_test_point(ev, [est, est4])
+        p._decide(ev, f"TP{k + 1}", (), up)
+    assert len(p.notes) == 1 and p.notes[0].startswith("not applicable: partner mode 1 of mode 2")
+    assert [len(e.new_notes) for e in seen] == [1, 0, 0]

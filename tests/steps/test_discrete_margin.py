@@ -54,7 +54,7 @@ def test_typical_section_margin_extrapolates_to_the_predicted_flutter(tmp_path):
     a = check_discrete_margin(hist, 0.75 * v_f, DiscreteMarginConfig(), QualityConfig(), [2])
     assert a is not None and a.mode == 2 and a.evidence["modes"] == [1, 2]
     margins = a.evidence["margins"]
-    assert all(x > y > 0 for x, y in zip(margins, margins[1:]))
+    assert all(x > y > 0 for x, y in itertools.pairwise(margins))
     # from the exact predicted poles at 0.4-0.7 of the flutter speed: within 1 % (0.3 % measured;
     # with Wagner lags F_z is not exactly quadratic in q) and inside 2 sigma
     v = a.evidence["flutter_eas_m_s"]

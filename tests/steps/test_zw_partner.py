@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +52,7 @@ def test_typical_section_pair_and_margin_extrapolate_to_the_predicted_flutter(tm
     assert a.mode == (2, 1) and a.evidence["applicable"] is True
     assert a.evidence["pair_choice"] == "predicted_coalescence"
     margins = a.evidence["margins"]
-    assert all(x > y > 0 for x, y in zip(margins, margins[1:]))  # falling with q
+    assert all(x > y > 0 for x, y in itertools.pairwise(margins))  # falling with q
     # F is exactly quadratic in q only with quasi-steady aerodynamics; with the Wagner lags of
     # the transient method it is nearly so: the extrapolation from 0.4-0.7 of the flutter speed
     # lands within 2 % (measured 1.1 % low), inside its 2 sigma (measured sigma 4.1 m/s)

@@ -70,6 +70,8 @@ class NextPointDecision:
     modes: tuple[ModeDecision, ...]
     flutter_estimates: tuple[FlutterEstimate, ...]
     notes: tuple[str, ...]
+    note_keys: tuple[str, ...] = ()  # what each note is about (e.g. "flutter_margin:2-1"), to
+    # say it once however its figures change from one test point to the next
 
 
 def _fin(x: object) -> float | None:
@@ -129,28 +131,22 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
     margins = [a for a in assessments if a.kind == "flutter_margin"]
     out = []
     for m in sorted(modes):
-        decision: Decision = "go"
-        reasons: list[str] = []
+        found: list[tuple[Decision, str]] = []  # (verdict, why) of each finding
         evidence: dict[str, Any] = {}
-
-        def worse(d: Decision, why: str) -> None:
-            nonlocal decision
-            reasons.append(why)
-            if DECISION_RANK[d] > DECISION_RANK[decision]:
-                decision = d
-
         for a in sorted((a for a in active if _concerns(a, m)),
                         key=lambda a: -LEVEL_RANK[a.level]):
-            worse("no-go" if a.level == "warning" else "hold", f"{a.level} {a.kind}: {a.message}")
+            found.append(("no-go" if a.level == "warning" else "hold",
+                          f"{a.level} {a.kind}: {a.message}"))
         p = present.get(m)
         if p is None:
-            worse("hold", f"mode {m} was not identified at this test point")
+            found.append(("hold", f"mode {m} was not identified at this test point"))
         else:
             evidence["damping_ratio"] = p.damping_ratio
             evidence["damping_ratio_std"] = p.damping_ratio_std
             if p.damping_ratio_std > config.quality.large_damping_sigma:
-                worse("hold", f"mode {m}: damping sigma {100 * p.damping_ratio_std:.2f} % is "
-                              f"above {100 * config.quality.large_damping_sigma:.2f} %")
+                why = (f"mode {m}: damping sigma {100 * p.damping_ratio_std:.2f} % is above "
+                       f"{100 * config.quality.large_damping_sigma:.2f} %")
+                found.append(("hold", why))
         t = trend.get(m)
         if t is not None:
             z, s = _fin(t.evidence.get("damping_at_check")), \
@@ -182,15 +178,18 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
                     evidence["flutter_margin_eas_m_s"] = _fin(ev.get("flutter_eas_m_s"))
                 else:
                     evidence["flutter_margin_note"] = ev.get("reason")
-        if decision == "go":
-            reasons.append(f"mode {m}: no alarm, damping identified")
+        decision: Decision = max((d for d, _ in found), key=DECISION_RANK.__getitem__,
+                                 default="go")
+        reasons = [why for _, why in found] or [f"mode {m}: no alarm, damping identified"]
         out.append(ModeDecision(m, decision, tuple(reasons), evidence))
     overall: Decision = max((d.decision for d in out), key=DECISION_RANK.__getitem__,
                             default="hold")
-    notes = tuple(str(a.evidence["reason"]) for a in margins
-                  if a.evidence.get("applicable") is False and a.evidence.get("reason"))
+    na = [a for a in margins if a.evidence.get("applicable") is False and a.evidence.get("reason")]
+    notes = tuple(str(a.evidence["reason"]) for a in na)
+    keys = tuple(f"{a.kind}:{'-'.join(map(str, a.mode))}" if isinstance(a.mode, tuple)
+                 else f"{a.kind}:{a.mode}" for a in na)
     return NextPointDecision(overall, next_eas_m_s, check, tuple(out),
-                             flutter_estimates(assessments), notes)
+                             flutter_estimates(assessments), notes, keys)
 
 
 def decision_to_dict(d: NextPointDecision) -> dict[str, Any]:
