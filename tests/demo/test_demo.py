@@ -156,6 +156,17 @@ def test_readme_demo_command_succeeds_and_the_trend_alarm_fires_before_flutter(r
     # nothing lost between the two processes
     src = report["ingest"]["source"]
     assert src["queue_drops"] == {} and src["sequence"]["accel"]["gaps"] == 0
+    # go / no-go (issue 14): go after every test point below 0.7 of the flutter speed, no-go
+    # after the first trend warning
+    verdict = {d["test_point_id"]: d for d in report["decisions"]}
+    assert list(verdict) == [f"TP{k + 1}" for k in range(7)]
+    for tp in report["test_points"]:
+        if tp["airspeed_eas_m_s"] < 0.7 * v_flutter:
+            assert verdict[tp["id"]]["decision"] == "go", verdict[tp["id"]]
+    first_warning = next(a for a in trend if a["level"] == "warning")
+    assert verdict[first_warning["test_point_id"]]["decision"] == "no-go"
+    # the flutter margin: mode 2's partner (mode 1) cannot be identified, said once
+    assert len(report["notes"]) == 1 and "partner mode 1 of mode 2" in report["notes"][0]
 
     # the printed progress and final table
     stdout = r.stdout
@@ -230,6 +241,8 @@ def test_replaying_the_demo_session_gives_the_live_report(readme_demo, tmp_path)
     # and alarms, bit for bit (to the JSON's round trip of the floats, which is exact)
     assert again["test_points"] == live["test_points"]
     assert again["alarms"] == live["alarms"]
+    assert again["decisions"] == live["decisions"]
+    assert again["flutter_estimates"] == live["flutter_estimates"]
     assert any(a["kind"] == "trend" for a in live["alarms"])
 
 
