@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "replay": "replay a session MCAP through the monitor's pipeline: report, table, plot, rerun, zenoh",
     "screenshot": "headless PNG screenshot of a .rrd recording in rerun's viewer (needs mesa-vulkan-drivers)",
     "simulate": "simulated flight flutter test: accelerometer blocks and flight state over zenoh / MCAP",
+    "campaign": "re-identify many session MCAPs as Dask tasks: campaign.json, campaign.png, campaign.rrd",
     "demo": "one-command demo: predict the BAH wing, fly a simulated flutter test, monitor it live",
 }
 # commands whose results must not depend on the process: one BLAS thread (a multi-threaded BLAS
