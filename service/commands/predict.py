@@ -21,6 +21,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plot", help="PNG of frequency, damping and 2γs vs k-method g")
     p.add_argument("--plot-modes", type=int, default=6, help="modes drawn in the PNG (default 6)")
     p.add_argument("--rrd", help="rerun recording of the loci")
+    # --- Monte-Carlo prediction (campaign/, issue 18): options and dispatch only ---
+    from service.commands import _montecarlo
+
+    _montecarlo.add_arguments(p)
+    # --- end Monte-Carlo ---
 
 
 def _progress(done: int, total: int) -> None:
@@ -53,6 +58,12 @@ def summary_table(loci, speed_unit: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # --- Monte-Carlo prediction (campaign/, issue 18) ---
+    if args.monte_carlo is not None:
+        from service.commands import _montecarlo
+
+        return _montecarlo.run(args)
+    # --- end Monte-Carlo ---
     from predictor.loci import compute_loci, parse_speeds
     from predictor.locifile import write_loci
     from predictor.model import load_model
