@@ -111,6 +111,36 @@ services:
       - "127.0.0.1:9876:9876/tcp"
     restart: unless-stopped
 
+  # --- Dask profile (issue 18): a scheduler and workers for `flutterwatch campaign` and
+  # `flutterwatch predict --monte-carlo`, on the service image (dask's own CLI as entrypoint).
+  #   docker compose -f docker/compose.yaml --profile dask up -d dask-scheduler dask-worker
+  #   docker compose -f docker/compose.yaml --profile dask run --rm predict campaign \
+  #       /data/flight1.mcap /data/flight2.mcap --out /data/campaign --scheduler tcp://dask-scheduler:8786
+  # (docs/deploy.md, "Campaign and Monte-Carlo on Dask"; tests/campaign/test_deploy_dask.py)
+  dask-scheduler:
+    <<: *service
+    profiles: ["dask"]
+    entrypoint: ["dask"]
+    command: ["scheduler", "--host", "0.0.0.0", "--port", "8786", "--no-dashboard"]
+    ports:
+      # for clients on this host only; containers reach it as tcp://dask-scheduler:8786
+      - "127.0.0.1:8786:8786/tcp"
+    restart: unless-stopped
+
+  dask-worker:
+    <<: *service
+    profiles: ["dask"]
+    entrypoint: ["dask"]
+    # one thread per worker process (the identification and the eigen-solutions are
+    # single-threaded BLAS work); scale with `--scale dask-worker=N` or --nworkers
+    command: ["worker", "tcp://dask-scheduler:8786", "--nworkers", "2", "--nthreads", "1",
+              "--local-directory", "/tmp/dask", "--no-dashboard"]
+    depends_on:
+      dask-scheduler:
+        condition: service_started
+    restart: unless-stopped
+  # --- end Dask profile ---
+
 networks:
   telemetry: {}
 
