@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import io
 import json
 import os
@@ -86,14 +87,19 @@ def time_monte_carlo(workers: int, samples: int) -> float:
         cluster=ClusterConfig(workers=workers))
     factors = sample_factors(varies, samples, 1)
     with open_client(cfg.cluster) as client:
-        warm = MonteCarloConfig(**{**{f: getattr(cfg, f) for f in cfg.__slots__},
-                                   "n_samples": 2 * workers})
+        warm = dataclasses.replace(cfg, n_samples=2 * workers)
         run_samples(client, warm, factors, 6, model.reference.density)
         t0 = time.perf_counter()
         res = run_samples(client, cfg, factors, 6, model.reference.density)
         wall = time.perf_counter() - t0
     assert len(res) == samples and all(r.error is None for r in res)
     return wall
+
+
+def load() -> str:
+    """The machine's load (other work shares the 2 cores: a speed-up needs a free core)."""
+    one, five, _ = os.getloadavg()
+    return f"load average {one:.1f} / {five:.1f} over 1 / 5 min"
 
 
 def main() -> None:
@@ -113,11 +119,11 @@ def main() -> None:
         c1 = time_campaign(1, paths, loci)
         c2 = time_campaign(2, paths, loci)
         print(f"campaign, {a.sessions} sessions: 1 worker {c1:.1f} s, 2 workers {c2:.1f} s, "
-              f"speed-up {c1 / c2:.2f}x")
+              f"speed-up {c1 / c2:.2f}x ({load()})")
     m1 = time_monte_carlo(1, a.samples)
     m2 = time_monte_carlo(2, a.samples)
     print(f"monte-carlo, {a.samples} samples: 1 worker {m1:.1f} s, 2 workers {m2:.1f} s, "
-          f"speed-up {m1 / m2:.2f}x")
+          f"speed-up {m1 / m2:.2f}x ({load()})")
 
 
 if __name__ == "__main__":

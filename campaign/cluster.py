@@ -69,6 +69,10 @@ def dashboard_of(client: Any, local: bool) -> str | None:
     return str(client.dashboard_link)
 
 
+def describe_local(workers: int) -> str:
+    return f"LocalCluster ({workers} worker{'s' if workers != 1 else ''})"
+
+
 def n_workers(client: Any) -> int:
     return len(client.scheduler_info().get("workers", {}))
 

@@ -21,7 +21,13 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from campaign.cluster import ClusterConfig, dashboard_of, n_workers, open_client
+from campaign.cluster import (
+    ClusterConfig,
+    dashboard_of,
+    describe_local,
+    n_workers,
+    open_client,
+)
 from campaign.montecarlo import (
     SampleResult,
     Vary,
@@ -132,7 +138,7 @@ def main(config: MonteCarloConfig, nominal: Any, out: TextIO | None = None,
     with open_client(config.cluster) as client:
         workers = n_workers(client)
         if not quiet:
-            where = config.cluster.scheduler or f"LocalCluster ({workers} workers)"
+            where = config.cluster.scheduler or describe_local(workers)
             dash = dashboard_of(client, local=config.cluster.scheduler is None)
             print(f"  monte-carlo: {config.n_samples} samples on {where}; dashboard: "
                   f"{dash or 'none (install bokeh for the Dask dashboard)'}", file=out,

@@ -6,7 +6,7 @@ Pure numerics (numpy, and the predictor), no I/O; the Dask orchestration is in
 Parameters (``--vary PARAM:DIST``), each a *factor* on the model's nominal value:
 
 ==================  =============================================================================
-``stiffness``       K -> s K (a flexibility matrix divided by s), ``predictor.simulate.deviate_model``
+``stiffness``       K -> s K (a flexibility matrix divided by s; ``simulate.deviate_model``)
 ``mass``            M -> s M
 ``damping``         structural damping matrix (or modal damping ratios) -> s C
 ``density``         air density -> s rho (the model's reference density, or ``--density``)

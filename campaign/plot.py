@@ -41,15 +41,25 @@ def plot_campaign(doc: dict[str, Any], path: str | Path, *, loci: Any | None = N
             ax_f.plot(v, np.asarray(m.frequency_rad_s, float) / (2 * np.pi), **kw)
             ax_z.plot(v, 100 * np.asarray(m.damping_ratio, float), **kw)
     groups = [(m["mode"], m["points"]) for m in doc["modes"]] + [(None, doc["unmatched"])]
+    eas = [p["airspeed_eas_m_s"] for _, pts in groups for p in pts]
+    # flights at the same test point drawn side by side (a dodge of 0.5 % of the EAS span)
+    span = (max(eas) - min(eas)) if len(eas) > 1 and max(eas) > min(eas) else 100.0
+    dodge = {f: (i - (len(flights) - 1) / 2) * 0.005 * span for i, f in enumerate(flights)}
+    z_lo, z_hi = -2.0, 10.0
     for mode, pts in groups:
         for p in pts:
             c = GREY if mode is None else _color(mode)
             mk = marker.get(p["flight"], "o")
+            x = p["airspeed_eas_m_s"] + dodge.get(p["flight"], 0.0)
             for ax, y, s, scale in ((ax_f, p["frequency_hz"], p["frequency_hz_std"], 1.0),
                                     (ax_z, p["damping_ratio"], p["damping_ratio_std"], 100.0)):
                 err = None if s is None else 2 * scale * s
-                ax.errorbar(p["airspeed_eas_m_s"], scale * y, yerr=err, fmt=mk, color=c,
-                            ms=5, capsize=2, lw=1)
+                ax.errorbar(x, scale * y, yerr=err, fmt=mk, color=c, ms=5, capsize=2, lw=1)
+            e = 2 * 100 * (p["damping_ratio_std"] or 0.0)
+            z_lo = min(z_lo, 100 * p["damping_ratio"] - e - 1)
+            z_hi = max(z_hi, 100 * p["damping_ratio"] + e + 2)
+    # the measured range (a heavily damped predicted mode would flatten the measurements)
+    ax_z.set_ylim(z_lo, z_hi)
     if damping_threshold is not None:
         ax_z.axhline(100 * damping_threshold, color="#c00000", ls="--", lw=1)
     lo = ax_z.get_ylim()[0]

@@ -22,7 +22,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from campaign.cluster import ClusterConfig, dashboard_of, n_workers, open_client
+from campaign.cluster import (
+    ClusterConfig,
+    dashboard_of,
+    describe_local,
+    n_workers,
+    open_client,
+)
 from campaign.merge import campaign_document
 from campaign.sessions import SessionJob, SessionOutcome, flight_ids, replay_session
 from service.errors import ConfigError, RecordingError
@@ -41,7 +47,8 @@ class CampaignConfig:
     out_dir : where campaign.json, campaign.png and campaign.rrd go (created if missing)
     cluster : where the tasks run
     loci_path : loci overriding every session's recorded loci
-    pipeline : configuration overriding the recorded ones (``--alarm-config``); config_path: its file
+    pipeline : configuration overriding the recorded ones (``--alarm-config``)
+    config_path : that configuration's file (for the report)
     band : identification band override [Hz]
     retries : re-runs of a task that raised (a killed worker is re-run by the scheduler anyway)
     overwrite : replace existing outputs
@@ -163,7 +170,7 @@ def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None =
             for i, (p, f) in enumerate(zip(config.sessions, names))]
     with open_client(config.cluster) as client:
         workers = n_workers(client)
-        where = config.cluster.scheduler or f"LocalCluster ({workers} workers)"
+        where = config.cluster.scheduler or describe_local(workers)
         if not config.quiet:
             dash = dashboard_of(client, local=config.cluster.scheduler is None)
             print(f"flutterwatch campaign: {len(jobs)} sessions on {where}; dashboard: "

@@ -134,7 +134,8 @@ def test_bad_input_is_one_line_and_exit_2(argv, message, flights, tmp_path, caps
     argv = [a.format(tmp=tmp_path, s=flights.sessions[0]) for a in argv]
     assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("flutterwatch campaign: error:") and message in err[0]
+    assert len(err) == 1 and err[0].startswith("flutterwatch campaign: error:")
+    assert message in err[0]
     assert not (tmp_path / "o").exists()
 
 
@@ -188,3 +189,21 @@ def test_a_worker_killed_mid_task_loses_no_session(flights, replays):
     for o in outcomes:
         ref = [e for e in replays[f"{o.job.flight}.mcap"].estimates if e.window == "test_point"]
         assert anon(o.estimates) == anon(ref)
+
+
+def test_the_command_line_runs_a_campaign_on_a_local_process_cluster(flights, replays,
+                                                                       tmp_path, capsys):
+    out = tmp_path / "c"
+    rc = cli.main(["campaign", str(flights.sessions[0]), str(flights.corrupt), "--out", str(out),
+                   "--workers", "1", "--loci", str(flights.loci)])
+    assert rc == 0
+    cap = capsys.readouterr()
+    assert "2 sessions on LocalCluster (1 worker); dashboard:" in cap.out
+    assert "1/2 sessions, 2 test points" in cap.out
+    assert "[2/2]" in cap.err and "warning: skipped" in cap.err
+    doc = json.loads((out / "campaign.json").read_text())
+    ref = replays["flight1.mcap"].report["test_points"]
+    assert [{k: v for k, v in tp.items() if k not in ("flight", "date", "session")}
+            for tp in doc["test_points"]] == ref
+    assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "campaign.png",
+                                                     "campaign.rrd"]
