@@ -15,6 +15,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
+from campaign.blas import main_thread_limit
 from service.errors import ConfigError
 
 SCHEDULER_SCHEMES = ("tcp://", "tls://", "inproc://")
@@ -107,6 +108,8 @@ def open_client(config: ClusterConfig) -> Iterator[Any]:
         # always a free port on 127.0.0.1 (None would still serve HTTP on :8787, all interfaces)
         dashboard_address="127.0.0.1:0",
         silence_logs=logging.ERROR, worker_dashboard_address=None)
+    # worker threads of this process: BLAS limited from this (main) thread, see campaign/blas.py
+    limit = None if config.processes else main_thread_limit()
     try:
         client = Client(cluster)
         try:
@@ -115,3 +118,5 @@ def open_client(config: ClusterConfig) -> Iterator[Any]:
             client.close()
     finally:
         cluster.close()
+        if limit is not None:
+            limit.restore_original_limits()

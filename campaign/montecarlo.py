@@ -233,9 +233,9 @@ def predict_chunk(model: Model, speeds: np.ndarray, varies: Sequence[Vary],
                   method: Any = "auto") -> list[SampleResult]:
     """:func:`predict_sample` for each of ``indices`` (``factors`` row by row), one BLAS
     thread: the same sample gives the same floats on any worker."""
-    from threadpoolctl import threadpool_limits
+    from campaign.blas import single_threaded_blas
 
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_threaded_blas():
         return [predict_sample(model, speeds, varies, int(i), f, density=density,
                                n_modes=n_modes, method=method)
                 for i, f in zip(indices, factors)]

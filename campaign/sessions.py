@@ -102,15 +102,14 @@ def _worker_name() -> str:
 
 def replay_session(job: SessionJob) -> SessionOutcome:
     """Replay ``job.path`` (see the module docstring); never raises a FlutterWatchError."""
-    from threadpoolctl import threadpool_limits
-
+    from campaign.blas import single_threaded_blas
     from replay.run import ReplayConfig, main
 
     t0 = time.monotonic()
     worker = _worker_name()
     sink = io.StringIO()
     try:
-        with threadpool_limits(limits=1, user_api="blas"):
+        with single_threaded_blas():
             res = main(ReplayConfig(job.path, loci_path=job.loci_path, pipeline=job.pipeline,
                                     band=job.band, quiet=True), out=sink, err=sink)
     except FlutterWatchError as exc:
