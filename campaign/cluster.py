@@ -58,7 +58,8 @@ def default_workers() -> int:
 
 
 def dashboard_of(client: Any, local: bool) -> str | None:
-    """The dashboard address, or None when there is none (a local cluster without bokeh)."""
+    """The dashboard address, or None when there is none (a local cluster without bokeh:
+    ``pip install -e '.[dashboard]'``)."""
     if local and importlib.util.find_spec("bokeh") is None:
         return None
     try:

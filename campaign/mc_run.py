@@ -140,9 +140,9 @@ def main(config: MonteCarloConfig, nominal: Any, out: TextIO | None = None,
         if not quiet:
             where = config.cluster.scheduler or describe_local(workers)
             dash = dashboard_of(client, local=config.cluster.scheduler is None)
-            print(f"  monte-carlo: {config.n_samples} samples on {where}; dashboard: "
-                  f"{dash or 'none (install bokeh for the Dask dashboard)'}", file=out,
-                  flush=True)
+            dash = dash or "none (the Dask dashboard needs bokeh: the [dashboard] extra)"
+            print(f"  monte-carlo: {config.n_samples} samples on {where}; dashboard: {dash}",
+                  file=out, flush=True)
         samples = run_samples(client, config, factors, n_modes, density,
                               None if quiet else (lambda d, t: _progress(err, d, t)))
     stats = summarize(samples, envelope)

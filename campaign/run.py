@@ -173,9 +173,9 @@ def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None =
         where = config.cluster.scheduler or describe_local(workers)
         if not config.quiet:
             dash = dashboard_of(client, local=config.cluster.scheduler is None)
-            print(f"flutterwatch campaign: {len(jobs)} sessions on {where}; dashboard: "
-                  f"{dash or 'none (install bokeh for the Dask dashboard)'}", file=out,
-                  flush=True)
+            dash = dash or "none (the Dask dashboard needs bokeh: the [dashboard] extra)"
+            print(f"flutterwatch campaign: {len(jobs)} session{'s' if len(jobs) != 1 else ''} "
+                  f"on {where}; dashboard: {dash}", file=out, flush=True)
         progress = None if config.quiet else (lambda d, t, o: _progress(err, d, t, o))
         outcomes = run_sessions(client, jobs, config.retries, progress)
         cluster = {"scheduler": config.cluster.scheduler or "LocalCluster",

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import signal
 import threading
 import time
@@ -198,7 +199,9 @@ def test_the_command_line_runs_a_campaign_on_a_local_process_cluster(flights, re
                    "--workers", "1", "--loci", str(flights.loci)])
     assert rc == 0
     cap = capsys.readouterr()
-    assert "2 sessions on LocalCluster (1 worker); dashboard:" in cap.out
+    # the dashboard: its address on 127.0.0.1 with bokeh installed, else the reason there is none
+    assert re.search(r"2 sessions on LocalCluster \(1 worker\); dashboard: (http://127\.0\.0\.1:"
+                     r"\d+/status|none \(the Dask dashboard needs bokeh)", cap.out), cap.out
     assert "1/2 sessions, 2 test points" in cap.out
     assert "[2/2]" in cap.err and "warning: skipped" in cap.err
     doc = json.loads((out / "campaign.json").read_text())

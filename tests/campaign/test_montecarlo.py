@@ -169,3 +169,50 @@ def test_predict_command_with_monte_carlo(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("flutterwatch predict: error:"), err
         assert msg in err[0]
+
+
+def modal_bah(model):
+    """The BAH wing in modal form with all 10 modes (Eq. 81: a change of coordinates, the same
+    poles; tests/predictor/test_forms.py)."""
+    import dataclasses
+
+    import scipy.linalg as sl
+
+    from predictor.model import Structure
+
+    s = model.structure
+    w2, phi = sl.eigh(np.linalg.inv(s.flexibility), s.mass)
+    gm = np.diag(phi.T @ s.mass @ phi)
+    return dataclasses.replace(model, structure=Structure(
+        "modal", frequencies_rad_s=np.sqrt(w2), generalized_mass=gm,
+        damping_ratio=np.zeros(10), shapes=phi))
+
+
+def test_modal_frequency_and_wagner_factors_change_exactly_their_fields(bah):
+    from campaign.montecarlo import apply_factors
+
+    model, nominal = bah
+    modal = modal_bah(model)
+    varies = (parse_vary("frequency3:normal(1,0.05)"), parse_vary("wagner_alpha2:normal(1,0.1)"),
+              parse_vary("wagner_beta1:normal(1,0.1)"), parse_vary("density:normal(1,0.1)"))
+    m, rho = apply_factors(modal, varies, [1.1, 0.9, 1.2, 0.95], 0.002)
+    w0, w1 = modal.structure.frequencies_rad_s, m.structure.frequencies_rad_s
+    assert w1[2] == pytest.approx(1.1 * w0[2], rel=1e-15)
+    assert np.array_equal(np.delete(w1, 2), np.delete(w0, 2))
+    assert m.wagner.alpha == (modal.wagner.alpha[0], 0.9 * modal.wagner.alpha[1])
+    assert m.wagner.beta == (1.2 * modal.wagner.beta[0], modal.wagner.beta[1])
+    assert rho == pytest.approx(0.0019, rel=1e-15)
+    assert modal.structure.frequencies_rad_s[2] == w0[2]  # the nominal model is untouched
+
+
+def test_every_modal_frequency_times_s_is_flutter_speed_times_s(bah):
+    # omega_k -> s omega_k for all k is K -> s^2 K (zero structural damping): V -> s V; 1e-6:
+    # the modal form equals the physical one to ~1e-8 (test_forms), the crossing refined to 1e-8
+    model, nominal = bah
+    modal = modal_bah(model)
+    varies = tuple(parse_vary(f"frequency{k}:normal(1,0.05)") for k in range(1, 11))
+    s = np.array([0.95, 1.04])
+    res = predict_chunk(modal, SPEEDS, varies, range(2), np.repeat(s[:, None], 10, axis=1),
+                        density=model.reference.density, n_modes=4)
+    for r, si in zip(res, s):
+        assert r.flutter[1] == pytest.approx(si * nominal.flutter[0].speed, rel=1e-6)
