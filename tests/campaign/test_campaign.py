@@ -16,6 +16,7 @@ import signal
 import threading
 import time
 
+import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
@@ -117,6 +118,17 @@ def test_outputs_json_png_rrd_and_no_overwrite(campaign, flights):
     png, rrd = out / "campaign.png", out / "campaign.rrd"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
     assert rrd.read_bytes()[:4] == b"RRF2" and rrd.stat().st_size > 2_000
+    # the overlay holds every flight's measured points per mode, at their EAS, and the loci
+    from tests.sinks.test_rerun_sink import Recording
+
+    rec = Recording(rrd)
+    (m4,) = [m for m in doc["modes"] if m["mode"] == 4]
+    got = sorted(zip(rec.column("/measured/damping_pct/mode4", "airspeed"),
+                     rec.scalars("/measured/damping_pct/mode4").ravel()))
+    want = sorted((round(p["airspeed_eas_m_s"]), 100 * p["damping_ratio"]) for p in m4["points"])
+    assert len(got) == 6 and [g[0] for g in got] == [w[0] for w in want]
+    np.testing.assert_allclose([g[1] for g in got], [w[1] for w in want], rtol=1e-15)
+    assert len(rec.scalars("/predicted/damping_pct/mode4")) > 100
     # an existing output is never replaced without --overwrite: one line, exit 2
     before = (out / "campaign.json").read_bytes()
     rc = cli.main(["campaign", str(flights.sessions[0]), "--out", str(out), "--workers", "1"])
