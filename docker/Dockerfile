@@ -29,6 +29,7 @@ COPY pyproject.toml README.md ./
 COPY predictor ./predictor
 COPY service ./service
 COPY replay ./replay
+COPY campaign ./campaign
 RUN pip wheel --no-deps --no-build-isolation --wheel-dir /wheels .
 
 # ---- runtime stage ---------------------------------------------------------------------------

@@ -53,3 +53,27 @@ def test_the_documented_campaign_and_predict_lines_parse_against_the_profile():
     assert pred.monte_carlo == 1000 and pred.scheduler == address
     text = COMPOSE.read_text()
     assert f"--scheduler {address}" in text
+
+
+def test_the_image_builds_every_package_of_the_distribution_campaign_included():
+    from tests.deploy.test_docker_files import (
+        DOCKER,
+        PYPROJECT,
+        ROOT,
+        _ignored,
+        copies,
+        dockerfile_instructions,
+    )
+
+    include = PYPROJECT["tool"]["setuptools"]["packages"]["find"]["include"]
+    packages = {p.rstrip("*") for p in include}
+    assert "campaign" in packages
+    copied = {src.rstrip("/") for sources, _ in copies(dockerfile_instructions())
+              for src in sources}
+    patterns = [ln.strip() for ln in (DOCKER / "Dockerfile.dockerignore").read_text().splitlines()
+                if ln.strip() and not ln.strip().startswith("#")]
+    for pkg in packages:
+        assert pkg in copied, f"the Dockerfile does not COPY {pkg}/ into the wheel build"
+        for f in (ROOT / pkg).rglob("*.py"):
+            rel = f.relative_to(ROOT).as_posix()
+            assert not _ignored(rel, patterns), f"{rel} is excluded by the dockerignore"
