@@ -155,7 +155,10 @@ def test_bad_input_is_one_line_and_exit_2(argv, message, flights, tmp_path, caps
 def test_an_existing_scheduler_runs_the_tasks(flights, replays, tmp_path):
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=1, processes=False, dashboard_address="127.0.0.1:0") as lc:
+    # an in-process "existing" cluster: its worker threads get one BLAS thread from the main
+    # thread, as open_client does for its own in-process clusters (campaign/blas.py)
+    with threadpool_limits(limits=1, user_api="blas"), \
+            LocalCluster(n_workers=1, processes=False, dashboard_address="127.0.0.1:0") as lc:
         res = main(CampaignConfig((str(flights.sessions[2]),), str(tmp_path),
                                   cluster=ClusterConfig(scheduler=lc.scheduler_address),
                                   loci_path=str(flights.loci), quiet=True, plot=False,

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from campaign.cluster import ClusterConfig
 from campaign.mc_run import MonteCarloConfig, main
@@ -216,3 +217,22 @@ def test_every_modal_frequency_times_s_is_flutter_speed_times_s(bah):
                         density=model.reference.density, n_modes=4)
     for r, si in zip(res, s):
         assert r.flutter[1] == pytest.approx(si * nominal.flutter[0].speed, rel=1e-6)
+
+
+def test_an_existing_scheduler_gives_the_same_samples(bah, on_1_and_2_workers):
+    from distributed import LocalCluster
+
+    model, nominal = bah
+    ref = on_1_and_2_workers[0]
+    # an in-process "existing" cluster: its worker threads get one BLAS thread from the main
+    # thread, as open_client does for its own in-process clusters (campaign/blas.py)
+    with threadpool_limits(limits=1, user_api="blas"), \
+            LocalCluster(n_workers=2, processes=False, dashboard_address="127.0.0.1:0") as lc:
+        cfg = MonteCarloConfig(model=model, model_path=str(MODEL), speeds=SPEEDS, n_samples=24,
+                               varies=tuple(parse_vary(v) for v in ref.report["vary"]), seed=11,
+                               n_modes=4, envelope=1200.0, chunk=5,
+                               cluster=ClusterConfig(scheduler=lc.scheduler_address))
+        res = main(cfg, nominal, quiet=True)
+    assert res.report["cluster"] == {"scheduler": lc.scheduler_address, "workers": 2}
+    assert res.report["samples_table"] == ref.report["samples_table"]  # chunks of 5: same
+    assert res.report["modes"] == ref.report["modes"]
