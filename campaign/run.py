@@ -15,12 +15,13 @@ FlutterWatch refuses (corrupt, not a session) is reported and skipped; the other
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Literal, TextIO
 
 from campaign.cluster import (
     ClusterConfig,
@@ -30,11 +31,19 @@ from campaign.cluster import (
     open_client,
 )
 from campaign.merge import campaign_document
-from campaign.sessions import SessionJob, SessionOutcome, flight_ids, replay_session
+from campaign.sessions import (
+    SessionJob,
+    SessionOutcome,
+    flight_ids,
+    list_test_points,
+    merge_test_points,
+    replay_session,
+)
 from service.errors import ConfigError, RecordingError
 from service.pipeline import PipelineConfig
 
 OUTPUTS = ("campaign.json", "campaign.png", "campaign.rrd")
+Split = Literal["sessions", "test-points"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,6 +60,7 @@ class CampaignConfig:
     config_path : that configuration's file (for the report)
     band : identification band override [Hz]
     retries : re-runs of a task that raised (a killed worker is re-run by the scheduler anyway)
+    split : one task per session, or per recorded test point (see :func:`run_sessions`)
     overwrite : replace existing outputs
     plot, rrd : write campaign.png / campaign.rrd
     quiet : no progress lines
@@ -64,6 +74,7 @@ class CampaignConfig:
     config_path: str | None = None
     band: tuple[float, float] | None = None
     retries: int = 2
+    split: Split = "sessions"
     overwrite: bool = False
     plot: bool = True
     rrd: bool = True
@@ -72,6 +83,8 @@ class CampaignConfig:
     def __post_init__(self) -> None:
         if not self.sessions:
             raise ConfigError("give at least one session file")
+        if self.split not in ("sessions", "test-points"):
+            raise ConfigError(f"--split must be sessions or test-points, got {self.split!r}")
         if not (isinstance(self.retries, int) and 0 <= self.retries <= 10):
             raise ConfigError(f"--retries must be an integer 0..10, got {self.retries!r}")
 
@@ -112,22 +125,69 @@ def _progress(err: TextIO, done: int, total: int, o: SessionOutcome) -> None:
 
 
 def run_sessions(client: Any, jobs: list[SessionJob], retries: int,
-                 on_done: Any | None = None) -> list[SessionOutcome]:
-    """Submit one task per job and gather the outcomes in the jobs' order."""
+                 on_done: Any | None = None, split: Split = "sessions") -> list[SessionOutcome]:
+    """Submit the tasks and gather one outcome per job, in the jobs' order.
+
+    ``split="sessions"``: one task per session. ``"test-points"``: a task lists each session's
+    recorded test points, then one task per test point (``replay --test-point``), merged back
+    per session (:func:`campaign.sessions.merge_test_points`); a session without recorded test
+    points is one task.
+    """
     from distributed import as_completed
 
-    futures = {client.submit(replay_session, job, retries=retries, pure=False,
-                             key=f"session-{job.index}-{job.flight}"): job for job in jobs}
+    def submit(job: SessionJob) -> Any:
+        key = f"session-{job.index}-{job.flight}"
+        if job.test_point is not None:
+            key += f"-{job.test_point}"
+        return client.submit(replay_session, job, retries=retries, pure=False, key=key)
+
+    def failed(job: SessionJob, exc: Exception) -> SessionOutcome:
+        return SessionOutcome(job, error=f"task failed: {type(exc).__name__}: {exc}")
+
+    pending: dict[Any, tuple[str, SessionJob]] = {}
+    if split == "sessions":
+        pending = {submit(job): ("session", job) for job in jobs}
+    else:
+        pending = {client.submit(list_test_points, job, retries=retries, pure=False,
+                                 key=f"test-points-{job.index}-{job.flight}"): ("list", job)
+                   for job in jobs}
+    parts: dict[int, dict[str, SessionOutcome]] = {}
+    wanted: dict[int, tuple[str, ...]] = {}
     outcomes: dict[int, SessionOutcome] = {}
-    for fut in as_completed(list(futures)):
-        job = futures[fut]
-        try:
-            o = fut.result()
-        except Exception as exc:  # noqa: BLE001 - a task that failed for good is reported
-            o = SessionOutcome(job, error=f"task failed: {type(exc).__name__}: {exc}")
-        outcomes[job.index] = o
+
+    def done(o: SessionOutcome) -> None:
+        outcomes[o.job.index] = o
         if on_done is not None:
             on_done(len(outcomes), len(jobs), o)
+
+    queue = as_completed(list(pending))
+    for fut in queue:
+        kind, job = pending.pop(fut)
+        try:
+            value = fut.result()
+        except Exception as exc:  # noqa: BLE001 - a task that failed for good is reported
+            done(failed(job, exc))
+            continue
+        if kind == "list":
+            if value.error is not None:
+                done(SessionOutcome(job, error=value.error))
+            elif not value.ids:
+                f = submit(job)
+                pending[f] = ("session", job)
+                queue.add(f)
+            else:
+                wanted[job.index] = value.ids
+                for tp in value.ids:
+                    f = submit(dataclasses.replace(job, test_point=tp))
+                    pending[f] = ("part", job)
+                    queue.add(f)
+        elif kind == "part":
+            got = parts.setdefault(job.index, {})
+            got[value.job.test_point] = value
+            if len(got) == len(wanted[job.index]):
+                done(merge_test_points(job, [got[t] for t in wanted[job.index]]))
+        else:
+            done(value)
     return [outcomes[j.index] for j in jobs]
 
 
@@ -177,9 +237,9 @@ def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None =
             print(f"flutterwatch campaign: {len(jobs)} session{'s' if len(jobs) != 1 else ''} "
                   f"on {where}; dashboard: {dash}", file=out, flush=True)
         progress = None if config.quiet else (lambda d, t, o: _progress(err, d, t, o))
-        outcomes = run_sessions(client, jobs, config.retries, progress)
+        outcomes = run_sessions(client, jobs, config.retries, progress, config.split)
         cluster = {"scheduler": config.cluster.scheduler or "LocalCluster",
-                   "workers": workers, "retries": config.retries}
+                   "workers": workers, "retries": config.retries, "split": config.split}
     for o in outcomes:
         if not o.ok:
             print(f"flutterwatch campaign: warning: skipped {o.job.path}: {o.error}", file=err,

@@ -35,6 +35,7 @@ class SessionJob:
     loci_path : loci overriding the recorded ones (``--loci``)
     pipeline : configuration overriding the recorded one (``--alarm-config``)
     band : identification band override [Hz]
+    test_point : replay only this recorded test point (``--split test-points``), None: all
     """
 
     index: int
@@ -43,6 +44,7 @@ class SessionJob:
     loci_path: str | None = None
     pipeline: PipelineConfig | None = None
     band: tuple[float, float] | None = None
+    test_point: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,7 +113,8 @@ def replay_session(job: SessionJob) -> SessionOutcome:
     try:
         with single_threaded_blas():
             res = main(ReplayConfig(job.path, loci_path=job.loci_path, pipeline=job.pipeline,
-                                    band=job.band, quiet=True), out=sink, err=sink)
+                                    band=job.band, test_point=job.test_point, quiet=True),
+                       out=sink, err=sink)
     except FlutterWatchError as exc:
         return SessionOutcome(job, error=str(exc), worker=worker,
                               wall_s=time.monotonic() - t0)
@@ -126,3 +129,67 @@ def replay_session(job: SessionJob) -> SessionOutcome:
     return SessionOutcome(job, report=res.report, estimates=tps, alarms=res.alarms,
                           warnings=res.warnings, date=date, worker=worker,
                           wall_s=time.monotonic() - t0)
+
+
+@dataclass(frozen=True, slots=True)
+class TestPoints:
+    """The recorded test points of a session (``--split test-points``), in time order."""
+
+    __test__ = False
+    job: SessionJob
+    ids: tuple[str, ...] = ()
+    error: str | None = None
+
+
+def list_test_points(job: SessionJob) -> TestPoints:
+    """The test points ``replay --test-point`` can replay in ``job.path``: those of the recording
+    monitor's test-point estimates, else the labels of the flight states (the rule of
+    :func:`replay.session.test_point_range`), ordered by their start."""
+    from replay.session import open_recorded
+    from service.errors import WireError
+
+    try:
+        session = open_recorded(job.path)
+    except FlutterWatchError as exc:
+        return TestPoints(job, error=str(exc))
+    except OSError as exc:
+        return TestPoints(job, error=f"{job.path}: {exc.strerror or exc}")
+    start: dict[str, int] = {}
+    labels: dict[str, int] = {}
+    wanted = [t for s, t in session.topics.items() if s in ("estimate", "flight")]
+    for m in session.reader.messages(wanted):
+        try:
+            v = m.decode()
+        except WireError:
+            continue
+        if isinstance(v, wire.EstimateMsg) and v.window == "test_point":
+            start.setdefault(v.test_point_id, v.window_start_ns)
+        elif isinstance(v, wire.FlightState) and v.test_point_id:
+            labels[v.test_point_id] = min(labels.get(v.test_point_id, v.time_ns), v.time_ns)
+    found = {**labels, **start}
+    return TestPoints(job, tuple(sorted(found, key=lambda k: (found[k], k))))
+
+
+def merge_test_points(job: SessionJob, parts: list[SessionOutcome]) -> SessionOutcome:
+    """One session's outcome from its test points' (``--split test-points``): the test points
+    and their estimates in time order, the alarms each test point's replay raised."""
+    bad = [p for p in parts if not p.ok]
+    wall = sum(p.wall_s for p in parts)
+    workers = ",".join(dict.fromkeys(p.worker for p in parts))
+    if bad:
+        return SessionOutcome(job, error=f"test point {bad[0].job.test_point}: {bad[0].error}",
+                              worker=workers, wall_s=wall)
+    reports = [p.report or {} for p in parts]
+    report = dict(reports[0])
+    report["test_points"] = sorted((t for r in reports for t in r.get("test_points", [])),
+                                   key=lambda t: t["end_ns"])
+    report["alarms"] = [a for r in reports for a in r.get("alarms", [])]
+    report["replay"] = {**report.get("replay", {}), "test_point": None,
+                        "split": [p.job.test_point for p in parts],
+                        "range_ns": [r.get("replay", {}).get("range_ns") for r in reports]}
+    estimates = tuple(sorted((e for p in parts for e in p.estimates),
+                             key=lambda e: e.window_end_ns))
+    warnings = tuple(dict.fromkeys(w for p in parts for w in p.warnings))
+    return SessionOutcome(job, report=report, estimates=estimates,
+                          alarms=tuple(a for p in parts for a in p.alarms), warnings=warnings,
+                          date=parts[0].date, worker=workers, wall_s=wall)

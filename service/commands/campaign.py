@@ -25,6 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loci", help="loci JSON overriding every session's recorded loci")
     p.add_argument("--alarm-config", help="configuration file overriding the recorded ones")
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the configuration)")
+    p.add_argument("--split", choices=("sessions", "test-points"), default="sessions",
+                   help="one task per session (default), or per recorded test point (alarms "
+                        "then see one test point each)")
     p.add_argument("--retries", type=int, default=2,
                    help="re-runs of a task that raised (default 2)")
     p.add_argument("--no-plot", action="store_true", help="no campaign.png")
@@ -62,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         loci_path=args.loci,
         pipeline=load_pipeline_config(args.alarm_config) if args.alarm_config else None,
         config_path=args.alarm_config, band=parse_band(args.band) if args.band else None,
-        retries=args.retries, overwrite=args.overwrite, plot=not args.no_plot,
+        retries=args.retries, split=args.split, overwrite=args.overwrite, plot=not args.no_plot,
         rrd=not args.no_rrd, quiet=args.quiet)
     main(config)
     return 0

@@ -225,3 +225,24 @@ def test_the_command_line_runs_a_campaign_on_a_local_process_cluster(flights, re
             for tp in doc["test_points"]] == ref
     assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "campaign.png",
                                                      "campaign.rrd"]
+
+
+def test_split_by_test_point_gives_the_same_estimates(flights, replays, tmp_path):
+    """--split test-points: one task per recorded test point (replay --test-point), merged per
+    session: the same test-point estimates, exactly (a test point's replay is the live one,
+    docs/replay.md)."""
+    paths = (str(flights.sessions[0]), str(flights.corrupt), str(flights.sessions[1]))
+    res = main(CampaignConfig(paths, str(tmp_path), cluster=IN_PROCESS, split="test-points",
+                              loci_path=str(flights.loci), quiet=True, plot=False, rrd=False))
+    ok = [o for o in res.outcomes if o.ok]
+    assert [o.job.flight for o in ok] == ["flight1", "flight2"]
+    assert res.document["failed"][0]["flight"] == "flight-corrupt"
+    for o in ok:
+        rep = replays[f"{o.job.flight}.mcap"]
+        ref = [e for e in rep.estimates if e.window == "test_point"]
+        # a partial replay renumbers the message counter seq: compare without it
+        assert [dataclasses.replace(e, seq=0) for e in anon(o.estimates)] == \
+            [dataclasses.replace(e, seq=0) for e in anon(ref)]
+        assert o.report["test_points"] == rep.report["test_points"]
+        assert o.report["replay"]["split"] == ["TP1", "TP2"]
+    assert res.document["cluster"]["split"] == "test-points"
