@@ -225,6 +225,10 @@ def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None =
         from predictor.locifile import read_loci
 
         read_loci(config.loci_path)  # a bad --loci is one error, before any task
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot create --out {out_dir}: {exc.strerror}") from None
     names = flight_ids(list(config.sessions))
     jobs = [SessionJob(i, p, f, config.loci_path, config.pipeline, config.band)
             for i, (p, f) in enumerate(zip(config.sessions, names))]
@@ -247,10 +251,9 @@ def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None =
     doc = campaign_document(outcomes, cluster=cluster, wall_s=time.monotonic() - t0)
     doc["configuration"] = {"loci": config.loci_path, "alarm_config": config.config_path,
                             "band_hz": None if config.band is None else list(config.band)}
-    out_dir.mkdir(parents=True, exist_ok=True)
     written = [str(_write_json(out_dir / "campaign.json", doc))]
     loci = _loci(config, outcomes) if (config.plot or config.rrd) else None
-    threshold = _threshold(config, outcomes)
+    threshold = _threshold(config)
     if config.plot:
         from campaign.plot import plot_campaign
 
@@ -270,7 +273,8 @@ def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None =
     return CampaignResult(doc, tuple(outcomes), tuple(written))
 
 
-def _threshold(config: CampaignConfig, outcomes: list[SessionOutcome]) -> float:
+def _threshold(config: CampaignConfig) -> float:
+    """The damping threshold drawn: --alarm-config's, else the default configuration's."""
     if config.pipeline is not None:
         return config.pipeline.steps.alarms.threshold.damping_ratio_min
     return PipelineConfig().steps.alarms.threshold.damping_ratio_min

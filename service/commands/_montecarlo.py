@@ -52,6 +52,9 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--monte-carlo needs at least one --vary PARAM:DIST")
     files = outputs(args)
     check_outputs([Path(f) for f in files], args.overwrite)
+    for f in files:
+        if not Path(f).parent.is_dir():
+            raise ConfigError(f"{f}: directory {Path(f).parent} does not exist")
     model = load_model(args.model)
     speeds = parse_speeds(args.speeds)
     varies = tuple(parse_vary(v) for v in args.vary)

@@ -246,3 +246,12 @@ def test_split_by_test_point_gives_the_same_estimates(flights, replays, tmp_path
         assert o.report["test_points"] == rep.report["test_points"]
         assert o.report["replay"]["split"] == ["TP1", "TP2"]
     assert res.document["cluster"]["split"] == "test-points"
+
+
+def test_an_out_directory_that_cannot_be_made_is_one_line(flights, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    rc = cli.main(["campaign", str(flights.sessions[0]), "--out", str(blocker / "sub"),
+                   "--workers", "1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "cannot create --out" in err[0]
