@@ -8,6 +8,7 @@ Parses the command line into a :class:`campaign.run.CampaignConfig` and calls
 from __future__ import annotations
 
 import argparse
+import signal
 
 help = "re-identify many session MCAPs as Dask tasks: campaign.json, campaign.png, campaign.rrd"
 
@@ -67,5 +68,10 @@ def run(args: argparse.Namespace) -> int:
         config_path=args.alarm_config, band=parse_band(args.band) if args.band else None,
         retries=args.retries, split=args.split, overwrite=args.overwrite, plot=not args.no_plot,
         rrd=not args.no_rrd, quiet=args.quiet)
-    main(config)
+    # SIGTERM as KeyboardInterrupt: the cluster and its worker processes close on the way out
+    old = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        main(config)
+    finally:
+        signal.signal(signal.SIGTERM, old)
     return 0
