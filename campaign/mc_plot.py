@@ -52,7 +52,7 @@ def plot_band(path: str | Path, nominal: Any, samples: Sequence[SampleResult],
                     f"{len(ok)} samples ({', '.join(report['vary'])})", fontsize=9)
     top = min(ax[1].get_ylim()[1], 40.0)  # a heavily damped mode would flatten the rest
     ax[1].set_ylim(min(ax[1].get_ylim()[0], -2.0), top)
-    bins = np.linspace(speeds[0], speeds[-1], 60)
+    bins = np.linspace(speeds[0], speeds[-1], 151)
     drawn = False
     for m in report["modes"]:
         x = np.array([s.flutter[m["mode"] - 1] for s in ok])
