@@ -52,9 +52,12 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--monte-carlo needs at least one --vary PARAM:DIST")
     files = outputs(args)
     check_outputs([Path(f) for f in files], args.overwrite)
-    for f in files:
-        if not Path(f).parent.is_dir():
-            raise ConfigError(f"{f}: directory {Path(f).parent} does not exist")
+    for f in files:  # created as write_loci creates the loci file's directory
+        try:
+            Path(f).parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"{f}: cannot create directory {Path(f).parent}: "
+                              f"{exc.strerror}") from None
     model = load_model(args.model)
     speeds = parse_speeds(args.speeds)
     varies = tuple(parse_vary(v) for v in args.vary)

@@ -166,8 +166,8 @@ def test_predict_command_with_monte_carlo(tmp_path, capsys):
                      (argv[:-6] + ["--vary", "stiff:normal(1,0.1)", "--overwrite"], "--vary"),
                      (argv[:-6] + ["--overwrite", "--monte-carlo", "0"], "--monte-carlo"),
                      (argv + ["--overwrite", "--method", "pk"], "transient"),
-                     (argv + ["--overwrite", "--mc-out", str(tmp_path / "no" / "mc.json")],
-                      "does not exist")]:
+                     (argv + ["--overwrite", "--mc-out", str(png / "sub" / "mc.json")],
+                      "cannot create directory")]:
         assert cli.main(bad) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("flutterwatch predict: error:"), err
