@@ -44,6 +44,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--summary", help="CSV of the flutter and divergence events (engineers' units)")
     p.add_argument("--rrd", help="rerun recording of the loci")
     add_overwrite_argument(p)
+    # --- Monte-Carlo prediction (campaign/, issue 18): options and dispatch only ---
+    from service.commands import _montecarlo
+
+    _montecarlo.add_arguments(p)
+    # --- end Monte-Carlo ---
 
 
 def _progress(done: int, total: int) -> None:
@@ -250,6 +255,12 @@ def check_memory(model, n_speeds: int, eigen: str, method: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # --- Monte-Carlo prediction (campaign/, issue 18) ---
+    if args.monte_carlo is not None:
+        from service.commands import _montecarlo
+
+        return _montecarlo.run(args)
+    # --- end Monte-Carlo ---
     from predictor.errors import ConfigError
 
     try:
