@@ -45,7 +45,8 @@ class MonitorConfig:
     duration_s : stop after this long [s, wall clock], None: until stopped
     exit_on_end_of_stream : stop at a source's end-of-stream status message
     history : late join: advanced subscribers fetching the publishers' caches
-    queue_size, on_full : the ingest queue (see ZenohSource)
+    queue_size, on_full, max_queue_bytes, max_message_bytes : the ingest queue, bounded in values
+        and in bytes, and the largest payload accepted (see ZenohSource)
     print_windows : print sliding-window estimates too
     run_id : the monitor's run id (None: a new one; the command draws it first, to name the
         output files with it)
@@ -65,6 +66,8 @@ class MonitorConfig:
     history: bool = True
     queue_size: int = 4096
     on_full: Literal["drop", "block"] = "drop"
+    max_queue_bytes: int = 512 << 20
+    max_message_bytes: int = 16 << 20
     print_windows: bool = False
     run_id: str | None = None
 
@@ -132,6 +135,8 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
     try:
         source = ZenohSource(session, config.keys, ("accel", "flight", "status"),
                              maxsize=config.queue_size, on_full=config.on_full,
+                             max_queue_bytes=config.max_queue_bytes,
+                             max_message_bytes=config.max_message_bytes,
                              history=config.history, clock=time.time_ns)
         if config.mcap_path is not None:
             sinks.append(McapLogSink(open_mcap(config.mcap_path, config, run_id, loci_bytes),

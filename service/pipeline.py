@@ -362,6 +362,7 @@ def source_counters(stats: SourceStats) -> dict[str, Any]:
                      for s, q in stats.sequence.items()},
         "zenoh_missed": stats.zenoh_missed,
         "queue_depth": stats.queue_depth,
+        "queue_bytes": stats.queue_bytes,
         "guard": {s: {k: getattr(g, k) for k in ("held", "confirmed_restarts", "confirmed_jumps",
                                                   "unconfirmed", "suspect")}
                   for s, g in stats.guard.items()},
@@ -412,6 +413,8 @@ class Pipeline:
         self.order: DataTimeOrder[Received] = DataTimeOrder(
             ORDERED, round(opts.order_timeout_s * 1e9))
         self._arrived: dict[str, tuple[str, int]] = {}  # stream -> (run, seq) of its latest value
+        self._joined: dict[str, int] = {}  # stream -> sequence number of its first value
+        self._first_flight: dict[str, tuple[int, int]] = {}  # run -> (seq, time) of its first
         self._eos: dict[str, StreamEnd] = {}  # streams an end-of-stream notice names, not ended
         self._eos_named: set[str] = set()
         self.eos_counts = {"notices": 0, "unsequenced": 0, "inconsistent": 0}
@@ -460,6 +463,7 @@ class Pipeline:
             due = self.order.push(r.stream, t, r.log_time_ns, r,
                                   restart=r.check.verdict == "restart")
             self._arrived[r.stream] = (v.run_id, v.seq)
+            self._joined.setdefault(r.stream, v.seq)
             if self.order.ended(r.stream) and r.stream not in self._eos:
                 self.order.reopen(r.stream)  # a stream that ended has started again
             self._consume(due)
@@ -551,6 +555,8 @@ class Pipeline:
         oc = self.order.counts
         out["order"] = {"held": oc.held, "silences": oc.silences, "late": oc.late}
         out["end_of_stream"] = {**self.eos_counts, "pending": self.end_of_stream_pending}
+        # values a late-joining monitor never saw: the first sequence number received, per stream
+        out["missed_before_join"] = dict(self._joined)
         out["windows_skipped"] = self.schedule.skipped
         out["identification_failures"] = self.counts["identification_failures"]
         out["sink_errors"] = self.counts["sink_errors"]
@@ -587,6 +593,7 @@ class Pipeline:
 
     def _on_flight(self, s: wire.FlightState, verdict: str) -> None:
         self.validator.flight(s, verdict)
+        self._first_flight.setdefault(s.run_id, (s.seq, s.time_ns))
         self._flight.append((s.time_ns, s.airspeed_eas_m_s, s.test_point_id))
         while self._flight and self._flight[0][0] < s.time_ns - self._keep_ns:
             self._flight.popleft()
@@ -676,7 +683,7 @@ class Pipeline:
         label = _label(ev)
         eas = ev.airspeed_eas_m_s
         modes, flags = self.matcher.match(res.modes, eas, res.channels, ev.density_kg_m3)
-        quality = (*res.quality, *flags, *ev.quality, f"end:{ev.reason}")
+        quality = (*res.quality, *flags, *ev.quality, *self._partial(ev), f"end:{ev.reason}")
         msg = self._estimate_msg(ev.end_ns, label, eas, "test_point", ev.start_ns,
                                  max(ev.end_ns, ev.start_ns + 1), modes, quality)
         self._note_failure(res)
@@ -688,6 +695,14 @@ class Pipeline:
             self._alarm_updates(up, "test_point", label, "caution")
         self._decide(ev, label, modes, up)
         self._refresh_status()
+
+    def _partial(self, ev: TestPointEnd) -> tuple[str, ...]:
+        """``partial_start`` for a test point that begins at the first flight state received of
+        a run that had sent others before (the monitor joined late: it may have begun earlier)."""
+        first = self._first_flight.get(ev.run_id)  # type: ignore[arg-type]
+        if first is not None and first[0] > 0 and ev.start_ns <= first[1]:
+            return ("partial_start",)
+        return ()
 
     def _decide(self, ev: TestPointEnd, label: str, modes: tuple[MatchedMode, ...],
                 up: MonitorUpdate | None) -> None:

@@ -48,6 +48,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="plain subscribers (no late join from the publishers' caches)")
     p.add_argument("--on-full", choices=("drop", "block"), default="drop",
                    help="full ingest queue: drop and count (default) or block zenoh")
+    p.add_argument("--max-queue-mib", type=float, default=512.0, metavar="MIB",
+                   help="bound of the ingest queue in payload bytes [MiB] (default 512)")
+    p.add_argument("--max-message-mib", type=float, default=16.0, metavar="MIB",
+                   help="larger payloads are rejected before decoding [MiB] (default 16)")
     p.add_argument("--print-windows", action="store_true", help="print sliding-window estimates")
 
 
@@ -84,7 +88,17 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
         pipeline=pcfg, mcap_path=mcap, rrd_path=rrd, viewer_url=args.viewer,
         report_path=report, config_path=args.alarm_config, duration_s=args.duration,
         exit_on_end_of_stream=not args.ignore_end_of_stream, history=not args.no_history,
-        on_full=args.on_full, print_windows=args.print_windows, run_id=run_id)
+        on_full=args.on_full, print_windows=args.print_windows, run_id=run_id,
+        max_queue_bytes=_mib(args.max_queue_mib, "--max-queue-mib"),
+        max_message_bytes=_mib(args.max_message_mib, "--max-message-mib"))
+
+
+def _mib(x: float, flag: str) -> int:
+    from service.errors import ConfigError
+
+    if not (isinstance(x, float) and 0 < x <= 1 << 20):
+        raise ConfigError(f"{flag} {x!r} must be in (0, 1048576] MiB")
+    return max(1, round(x * (1 << 20)))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -80,6 +80,7 @@ class SourceStats:
     last_decode_error: str
     queue_depth: int
     guard: Mapping[str, GuardStats] = field(default_factory=dict)
+    queue_bytes: int = 0
 
     @property
     def decode_error_total(self) -> int:
@@ -146,6 +147,12 @@ class ZenohSource:
         publishers (late join) and report zenoh-level misses; requires publishers with a cache
     clock : receive-time clock [ns]; default ``time.time_ns``
     drop_disordered : drop duplicate, late and stale values (counted) instead of delivering them
+    max_message_bytes : a payload larger than this is rejected before it is decoded (counted as
+        ``(stream, "oversize")``) [bytes]; default 16 MiB (a 256-channel, 4 kHz, 1 s block is
+        4 MiB)
+    max_queue_bytes : the ingest queue holds at most this many payload bytes as well as
+        ``maxsize`` values; beyond it a value is dropped or waits like a full queue [bytes];
+        default 512 MiB
     """
 
     def __init__(
@@ -160,6 +167,8 @@ class ZenohSource:
         history_samples: int = 1024,
         clock: Callable[[], int] = time.time_ns,
         drop_disordered: bool = True,
+        max_message_bytes: int = 16 << 20,
+        max_queue_bytes: int = 512 << 20,
     ) -> None:
         if on_full not in ("drop", "block"):
             raise ConfigError(f"on_full = {on_full!r} must be 'drop' or 'block'")
@@ -170,8 +179,15 @@ class ZenohSource:
             raise ConfigError(
                 f"streams {list(streams)} must be a non-empty subset of {wire.STREAMS}"
             )
+        for name, v in (("max_message_bytes", max_message_bytes),
+                        ("max_queue_bytes", max_queue_bytes)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"{name} = {v!r} must be a positive integer [bytes]")
         self.keys = keys
         self._clock = clock
+        self._max_message = max_message_bytes
+        self._max_bytes = max_queue_bytes
+        self._queued_bytes = 0  # payload bytes in the queue (under the lock)
         self._block = on_full == "block"
         self._drop_disordered = drop_disordered
         self._q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize)
@@ -217,6 +233,13 @@ class ZenohSource:
 
         def on_sample(sample: zenoh.Sample) -> None:
             t = self._clock()
+            size = len(sample.payload)
+            if size > self._max_message:  # refused before it is copied or decoded
+                with self._lock:
+                    self._errors[(stream, "oversize")] += 1
+                    self._last_error = (f"{stream}: a {size}-byte payload is over the "
+                                        f"{self._max_message}-byte limit")
+                return
             payload = sample.payload.to_bytes()
             try:
                 value = decoder(payload)
@@ -230,19 +253,39 @@ class ZenohSource:
                 self._received[stream] += 1
             if self._block:
                 while not self._closed.is_set():
-                    try:
-                        self._q.put(item, timeout=0.1)
-                        return
-                    except queue.Full:
-                        continue
+                    if self._reserve(size):
+                        try:
+                            self._q.put(item, timeout=0.1)
+                            return
+                        except queue.Full:
+                            self._release(size)
+                    else:
+                        self._closed.wait(0.01)
+                return
+            if not self._reserve(size):
+                with self._lock:
+                    self._drops[stream] += 1
                 return
             try:
                 self._q.put_nowait(item)
             except queue.Full:
+                self._release(size)
                 with self._lock:
                     self._drops[stream] += 1
 
         return on_sample
+
+    def _reserve(self, size: int) -> bool:
+        """Count ``size`` payload bytes into the queue if they fit the byte bound."""
+        with self._lock:
+            if self._queued_bytes and self._queued_bytes + size > self._max_bytes:
+                return False
+            self._queued_bytes += size
+            return True
+
+    def _release(self, size: int) -> None:
+        with self._lock:
+            self._queued_bytes -= size
 
     def _on_miss(self, miss: Any) -> None:
         with self._lock:
@@ -258,6 +301,7 @@ class ZenohSource:
                 return self._ready.popleft()
             try:
                 stream, key, value, t, payload = self._q.get(timeout=remaining)
+                self._release(len(payload))
             except queue.Empty:
                 self._ready.extend(r for r in self._checks.poll(self._clock())
                                    if r.check.delivered or not self._drop_disordered)
@@ -293,6 +337,7 @@ class ZenohSource:
                 last_decode_error=self._last_error,
                 queue_depth=self._q.qsize(),
                 guard=self._checks.guard(),
+                queue_bytes=self._queued_bytes,
             )
 
     def close(self) -> None:

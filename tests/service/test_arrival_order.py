@@ -186,3 +186,27 @@ def test_a_notice_for_another_run_waits_and_ends_nothing():
     run_pipeline(received([("status", eos)] + msgs), p)
     assert not p.end_of_stream and p.end_of_stream_pending["accel"]["last_seq"] == 9
     assert p.validator.blocks == sum(1 for s, _ in msgs if s == "accel")
+
+
+def test_a_late_join_is_counted_and_its_first_test_point_flagged_partial():
+    # a monitor that joins 30 blocks (3.75 s) into a labelled test point: the values it never
+    # saw are counted from the first sequence numbers, and that test point is flagged
+    msgs = messages(label=True)
+    late = [m for m in msgs if m[1].seq >= 30]
+    sink = Collect()
+    p = Pipeline(pipeline_config_from_dict({**CONFIG, "segment": {
+        **CONFIG["segment"], "source": "id"}}), sinks=[sink], clock=VirtualClock())
+    run_pipeline(received(late), p)
+    assert p.health()["missed_before_join"] == {"flight": 30, "accel": 30}
+    tps = [e.estimate for e in sink.events
+           if isinstance(e, EstimateEvent) and e.estimate.window == "test_point"]
+    assert [e.test_point_id for e in tps] == ["TP1", "TP2"]
+    assert "partial_start" in tps[0].quality and "partial_start" not in tps[1].quality
+    # joined on time: nothing missed, nothing flagged
+    sink = Collect()
+    p = Pipeline(pipeline_config_from_dict({**CONFIG, "segment": {
+        **CONFIG["segment"], "source": "id"}}), sinks=[sink], clock=VirtualClock())
+    run_pipeline(received(msgs), p)
+    assert p.health()["missed_before_join"] == {"flight": 0, "accel": 0}
+    assert not any("partial_start" in e.estimate.quality for e in sink.events
+                   if isinstance(e, EstimateEvent))

@@ -296,3 +296,32 @@ def test_status_provider_errors_are_replied(session):
 def test_samples_survive_block_identity():
     b = block("r", 3, 64, 10)
     assert b.samples.dtype == np.float32 and b.samples[0, 0] == np.float32(3 * 640 * 0.5)
+
+
+def test_oversize_payloads_are_refused_before_decoding_and_the_queue_is_bounded_in_bytes(session):
+    # forty valid 4 MB blocks against a 1 MB message limit: refused, counted, never queued;
+    # then a byte bound of 100 kB on a queue nobody reads: what does not fit is dropped and
+    # counted, the memory held stays under the bound (issue 13: memory bounded by bytes)
+    keys = wire.Keys("fwtest", "bytes")
+    big = block("r1", 0, 65_536, 16)  # 65536 x 16 float32 = 4 MiB
+    with ZenohSource(session, keys, ("accel",), max_message_bytes=1 << 20) as source:
+        pub = transport.Publisher(session, keys.accel, wire.AccelBlock)
+        for _ in range(40):
+            pub.put(big)
+        small = [block("r1", s, 64, 4) for s in range(1, 6)]
+        for b in small:
+            pub.put(b)
+        got = collect(source, 5, timeout_s=10)
+        st = source.stats()
+    assert [r.value.seq for r in got] == [1, 2, 3, 4, 5]  # the real data still flow
+    assert st.decode_errors == {("accel", "oversize"): 40} and "over the" in st.last_decode_error
+    keys = wire.Keys("fwtest", "bytes2")
+    one = len(wire.encode(block("r2", 0, 64, 4)))
+    with ZenohSource(session, keys, ("accel",), max_queue_bytes=100_000) as source:
+        pub = transport.Publisher(session, keys.accel, wire.AccelBlock)
+        for s in range(200):
+            pub.put(block("r2", s, 64, 4))
+        assert wait_for(lambda: source.stats().received.get("accel") == 200)
+        st = source.stats()
+        assert st.queue_bytes <= 100_000 and st.queue_depth == st.queue_bytes // one
+        assert st.queue_drops["accel"] == 200 - st.queue_depth > 0
