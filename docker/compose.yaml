@@ -45,8 +45,10 @@ services:
     volumes:
       - ./zenoh/router.json5:/etc/zenoh/router.json5:ro
     ports:
-      # published so that sources and monitors on other machines can connect
-      - "7447:7447/tcp"
+      # plain TCP without access control: published on this host's loopback only. For sources
+      # and monitors on other machines, mount zenoh/router-secure.json5 (TLS, mutual
+      # authentication, per-aircraft ACL; docs/deploy.md) and publish "7447:7447/tcp"
+      - "127.0.0.1:7447:7447/tcp"
     networks:
       - telemetry
     environment:

@@ -1,7 +1,7 @@
 """docker/zenoh/router-secure.json5 and client-secure.json5, run with zenoh and real certificates.
 
 openssl makes a throw-away CA, a router certificate for 127.0.0.1 and one client certificate
-per role (common names flutterwatch-source, -monitor, -station, and an unknown "intruder").
+per role (common names flutterwatch-source-bah, -monitor, -station, and an unknown "intruder").
 The router is the secure file with only its listen endpoint and certificate paths rewritten;
 the clients are client-secure.json5 with their connect endpoint and certificate paths
 rewritten. Checked: the roles can do their jobs (including the advanced publisher's late join,
@@ -25,7 +25,7 @@ from tests.deploy import zenoh_configs as zc
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None,
                                 reason="openssl is needed to make test certificates")
 
-ROLES = ["flutterwatch-source", "flutterwatch-monitor", "flutterwatch-station", "intruder"]
+ROLES = ["flutterwatch-source-bah", "flutterwatch-monitor", "flutterwatch-station", "intruder"]
 DELIVERY_S = 1.0  # a put through a loopback router arrives in < 1 ms; 1 s is generous
 
 
@@ -84,7 +84,7 @@ def test_roles_are_enforced_by_the_router(pki, secure_router):
     ep = secure_router
     got: dict[str, list[bytes]] = {}
     sessions = {name: secure_client(pki, ep, role) for name, role in [
-        ("source", "flutterwatch-source"), ("monitor", "flutterwatch-monitor"),
+        ("source", "flutterwatch-source-bah"), ("monitor", "flutterwatch-monitor"),
         ("station", "flutterwatch-station"),
         # writers in sessions of their own: a session's own puts reach its own subscribers
         # locally, without the router, so readers and writers are kept apart
@@ -97,6 +97,8 @@ def test_roles_are_enforced_by_the_router(pki, secure_router):
                     s.payload.to_bytes()))
 
         subs = [listen("monitor", "flutterwatch/bah/accel"),
+                listen("monitor", "flutterwatch/bah/status"),
+                listen("monitor", "flutterwatch/other/flight"),
                 listen("station", "flutterwatch/bah/accel"),
                 listen("station", "flutterwatch/bah/alarm"),
                 listen("intruder", "flutterwatch/bah/alarm")]
@@ -105,9 +107,14 @@ def test_roles_are_enforced_by_the_router(pki, secure_router):
             for i in range(3):
                 sessions[who].put("flutterwatch/bah/accel", f"{who}-{i}".encode())
                 sessions[who].put("flutterwatch/bah/alarm", f"{who}-alarm-{i}".encode())
+        # the source publishes its end of stream; it may not publish another aircraft's data
+        sessions["source"].put("flutterwatch/bah/status", b"end-of-stream")
+        sessions["source"].put("flutterwatch/other/flight", b"forged")
         time.sleep(DELIVERY_S)
         good = [f"source-{i}".encode() for i in range(3)]
         assert got.get("monitor:accel") == good, "telemetry only from a source"
+        assert got.get("monitor:status") == [b"end-of-stream"], "a source ends its stream"
+        assert "monitor:flight" not in got, "a source publishes only its own aircraft"
         assert got.get("station:accel") == good
         assert got.get("station:alarm") == [f"monitor-w-alarm-{i}".encode() for i in range(3)], \
             "alarms only from a monitor"
@@ -123,7 +130,7 @@ def test_monitor_late_joins_a_source_through_the_secure_router(pki, secure_route
     ep = secure_router
     keys = wire.Keys("flutterwatch", "bah")
     count = 30
-    with secure_client(pki, ep, "flutterwatch-source") as src_s:
+    with secure_client(pki, ep, "flutterwatch-source-bah") as src_s:
         pub = transport.Publisher(src_s, keys.accel, wire.AccelBlock, cache_samples=count)
         run_id = wire.new_run_id()
         sent = []
