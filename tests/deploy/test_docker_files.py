@@ -410,7 +410,9 @@ def test_router_is_eclipse_zenoh_1x_matching_the_python_wheel_with_its_config_mo
     assert zc.get(conf, "mode") == "router"
     ports = {p.split(":")[-1].split("/")[0] for p in router["ports"]}
     listen_ports = {e.rsplit(":", 1)[1] for e in zc.get(conf, "listen/endpoints")}
-    assert listen_ports <= ports, "the router's listen port is published for other machines"
+    assert listen_ports <= ports, "the router's listen port is published"
+    # plain TCP without access control: published on the host's loopback only (issue 13)
+    assert all(p.startswith("127.0.0.1:") for p in router["ports"]), router["ports"]
 
 
 def test_every_flutterwatch_command_parses_with_the_real_cli():
