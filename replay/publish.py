@@ -52,11 +52,12 @@ class PublishSink:
     """
 
     def __init__(self, session: zenoh.Session, keys: wire.Keys, *, new_run_id: bool = False,
-                 linger_s: float = 0.3) -> None:
+                 linger_s: float = 0.3, auth: Any = None) -> None:
         self.keys = keys
         self.new_run_id = new_run_id
         self.linger_s = linger_s
-        self._pubs = {s: Publisher(session, keys.key(s), t) for s, t in TYPES.items()}  # type: ignore[arg-type]
+        self._pubs = {s: Publisher(session, keys.key(s), t, auth=auth)  # type: ignore[arg-type]
+                      for s, t in TYPES.items()}
         self._run_map: dict[str, str] = {}
         self.published: dict[str, int] = {s: 0 for s in TYPES}
         self._eos_sent = False

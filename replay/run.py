@@ -71,6 +71,7 @@ class PublishConfig:
     keys: wire.Keys | None = None
     new_run_id: bool = False
     wait_subscriber_s: float = 10.0
+    auth: Any = None  # service.auth.MessageAuth: every republished value signed
 
 
 @dataclass(frozen=True, slots=True)
@@ -296,7 +297,8 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
 
             zsession = open_session(config.publish.zenoh)
             publish = PublishSink(zsession, config.publish.keys or session.keys,
-                                  new_run_id=config.publish.new_run_id)
+                                  new_run_id=config.publish.new_run_id,
+                                  auth=config.publish.auth)
             sinks.append(publish)
             publish.wait_subscribers(config.publish.wait_subscriber_s)
         pipeline = Pipeline(pcfg, loci, sinks=sinks, clock=VirtualClock(), run_id=run_id,

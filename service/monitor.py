@@ -68,6 +68,7 @@ class MonitorConfig:
     on_full: Literal["drop", "block"] = "drop"
     max_queue_bytes: int = 512 << 20
     max_message_bytes: int = 16 << 20
+    auth: Any = None  # service.auth.MessageAuth: sign published values, check received ones
     print_windows: bool = False
     run_id: str | None = None
 
@@ -136,7 +137,7 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
         source = ZenohSource(session, config.keys, ("accel", "flight", "status"),
                              maxsize=config.queue_size, on_full=config.on_full,
                              max_queue_bytes=config.max_queue_bytes,
-                             max_message_bytes=config.max_message_bytes,
+                             max_message_bytes=config.max_message_bytes, auth=config.auth,
                              history=config.history, clock=time.time_ns)
         if config.mcap_path is not None:
             sinks.append(McapLogSink(open_mcap(config.mcap_path, config, run_id, loci_bytes),
@@ -154,7 +155,7 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                                       config.pipeline.steps.alarms.threshold.damping_ratio_min,
                                       band_hz=config.pipeline.identify.band))
             want_spectrum = True
-        sinks.append(ZenohSink(session, config.keys))
+        sinks.append(ZenohSink(session, config.keys, auth=config.auth))
         sinks.append(report)
         pipeline = Pipeline(config.pipeline, loci, sinks=sinks, clock=clock, run_id=run_id,
                             source_stats=source.stats, want_spectrum=want_spectrum)

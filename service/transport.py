@@ -167,6 +167,7 @@ class Publisher:
         keeps the last ``cache_samples`` values for late-joining advanced subscribers and sends
         heartbeats for their miss detection; 0 for a plain publisher
     heartbeat_s : heartbeat period of the advanced publisher's miss detection [s]
+    auth : sign every value (its HMAC as the zenoh attachment, :mod:`service.auth`), or None
     """
 
     def __init__(
@@ -177,6 +178,7 @@ class Publisher:
         *,
         cache_samples: int = 0,
         heartbeat_s: float = 0.5,
+        auth: Any = None,
     ) -> None:
         if value_type not in wire.SCHEMA_OF:
             raise ConfigError(f"{value_type!r} is not a wire value type")
@@ -186,6 +188,7 @@ class Publisher:
             raise ConfigError(f"cache_samples = {cache_samples} must be >= 0")
         self.key = key
         self.value_type = value_type
+        self.auth = auth
         self.encoding = encoding_for(value_type)
         self.advanced = cache_samples > 0
         self.published = 0
@@ -230,7 +233,10 @@ class Publisher:
     def put_encoded(self, data: bytes) -> None:
         """Publish already-encoded bytes (e.g. replayed from MCAP) without re-encoding."""
         try:
-            self._pub.put(data)
+            if self.auth is None:
+                self._pub.put(data)
+            else:
+                self._pub.put(data, attachment=self.auth.tag(self.key, bytes(data)))
         except zenoh.ZError as exc:
             raise TransportError(f"publishing on {self.key!r} failed: {exc}") from None
         self.published += 1

@@ -7,7 +7,7 @@ import argparse
 import os
 from collections.abc import Collection, Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from service.errors import ConfigError
 
@@ -48,6 +48,19 @@ def add_zenoh_config_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zenoh-config", metavar="FILE",
                    help="zenoh json5 configuration to start from (TLS, access control; "
                         "mode and endpoints come from the other options)")
+    p.add_argument("--auth-key", metavar="FILE",
+                   help="the aircraft's shared secret (>= 16 bytes): sign every published value "
+                        "and drop received ones without a valid HMAC (secondary to TLS + ACL; "
+                        "docs/deploy.md)")
+
+
+def load_auth(path: str | None) -> Any:
+    """The :class:`service.auth.MessageAuth` of ``--auth-key``, or None (a bad file: one line)."""
+    if path is None:
+        return None
+    from service.auth import MessageAuth
+
+    return MessageAuth.from_file(path)
 
 
 def _zenoh_config(mode: str, connect: str | None, listen: str | None,

@@ -7,8 +7,13 @@ import signal
 import threading
 from typing import TYPE_CHECKING
 
-from service.commands._common import (add_overwrite_argument, add_zenoh_config_argument,
-                                      check_not_inputs, check_outputs, session_folder)
+from service.commands._common import (
+    add_overwrite_argument,
+    add_zenoh_config_argument,
+    check_not_inputs,
+    check_outputs,
+    session_folder,
+)
 
 if TYPE_CHECKING:
     from service.monitor import MonitorConfig
@@ -60,7 +65,7 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
     import time
 
     from service import wire
-    from service.commands._common import parse_band, zenoh_config
+    from service.commands._common import load_auth, parse_band, zenoh_config
     from service.errors import ConfigError
     from service.monitor import MonitorConfig
     from service.pipeline import PipelineConfig, load_pipeline_config
@@ -90,7 +95,8 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
         exit_on_end_of_stream=not args.ignore_end_of_stream, history=not args.no_history,
         on_full=args.on_full, print_windows=args.print_windows, run_id=run_id,
         max_queue_bytes=_mib(args.max_queue_mib, "--max-queue-mib"),
-        max_message_bytes=_mib(args.max_message_mib, "--max-message-mib"))
+        max_message_bytes=_mib(args.max_message_mib, "--max-message-mib"),
+        auth=load_auth(args.auth_key))
 
 
 def _mib(x: float, flag: str) -> int:

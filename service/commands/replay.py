@@ -10,8 +10,13 @@ import argparse
 import signal
 from typing import TYPE_CHECKING
 
-from service.commands._common import (add_overwrite_argument, add_zenoh_config_argument,
-                                      check_not_inputs, check_outputs)
+from service.commands._common import (
+    add_overwrite_argument,
+    add_zenoh_config_argument,
+    check_not_inputs,
+    check_outputs,
+    load_auth,
+)
 from service.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -96,7 +101,8 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
             keys = wire.Keys(args.prefix or "flutterwatch", args.aircraft or "default")
         if not args.wait_subscriber > 0:
             raise ConfigError(f"--wait-subscriber must be > 0 s, got {args.wait_subscriber!r}")
-        publish = PublishConfig(zcfg, keys, args.new_run_id, args.wait_subscriber)
+        publish = PublishConfig(zcfg, keys, args.new_run_id, args.wait_subscriber,
+                                load_auth(args.auth_key))
     elif zenoh_args:
         raise ConfigError(f"--{zenoh_args[0].replace('_', '-')} only applies with --publish")
     return ReplayConfig(

@@ -18,8 +18,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
-from service.commands._common import (add_overwrite_argument, add_zenoh_config_argument,
-                                      check_not_inputs, check_outputs)
+from service.commands._common import (
+    add_overwrite_argument,
+    add_zenoh_config_argument,
+    check_not_inputs,
+    check_outputs,
+    load_auth,
+)
 from service.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -113,6 +118,7 @@ class SourceConfig:
     truth_path: str | None = None
     model_path: str = ""
     schedule_path: str = ""
+    auth: Any = None  # service.auth.MessageAuth: every published value signed
 
     def __post_init__(self) -> None:
         if self.zenoh is None and self.mcap_path is None:
@@ -129,9 +135,8 @@ class SourceConfig:
 
 def load_schedule(path: str) -> Any:
     """The schedule file as a :class:`predictor.schedule.Schedule` (errors: ConfigError)."""
-    from predictor.schedule import schedule_from_dict
-
     from predictor.jsonfile import read_json
+    from predictor.schedule import schedule_from_dict
 
     raw = read_json(path, "schedule file", ConfigError)
     try:
@@ -174,7 +179,8 @@ def config_from_args(args: argparse.Namespace) -> SourceConfig:
         plan, wire.Keys(args.prefix, args.aircraft), zcfg,
         speedup=None if args.as_fast_as_possible else args.speedup, start_ns=args.start_ns,
         wait_s=args.wait, cache_samples=args.cache, mcap_path=args.mcap,
-        truth_path=args.truth, model_path=args.model, schedule_path=args.schedule)
+        truth_path=args.truth, model_path=args.model, schedule_path=args.schedule,
+        auth=load_auth(args.auth_key))
 
 
 @dataclass(frozen=True, slots=True)
@@ -208,7 +214,8 @@ class _Outputs:
                 self.session = open_session(config.zenoh)
                 for stream, t in types.items():
                     self.pubs[stream] = Publisher(self.session, config.keys.key(stream), t,
-                                                  cache_samples=config.cache_samples)
+                                                  cache_samples=config.cache_samples,
+                                                  auth=config.auth)
             if config.mcap_path is not None:
                 from service.sinks.mcap_sink import McapSink
 

@@ -32,14 +32,15 @@ class ZenohSink:
     cache_samples : history kept per stream for late joiners (0: plain publishers)
     """
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys, *, cache_samples: int = 256
-                 ) -> None:
+    def __init__(self, session: zenoh.Session, keys: wire.Keys, *, cache_samples: int = 256,
+                 auth: Any = None) -> None:
         self.keys = keys
         self._estimates = Publisher(session, keys.estimate, wire.EstimateMsg,
-                                    cache_samples=cache_samples)
-        self._alarms = Publisher(session, keys.alarm, wire.AlarmMsg, cache_samples=cache_samples)
+                                    cache_samples=cache_samples, auth=auth)
+        self._alarms = Publisher(session, keys.alarm, wire.AlarmMsg, cache_samples=cache_samples,
+                                 auth=auth)
         self._decisions = Publisher(session, keys.decision, wire.StatusMsg,
-                                    cache_samples=cache_samples)
+                                    cache_samples=cache_samples, auth=auth)
 
     @property
     def published(self) -> dict[str, int]:

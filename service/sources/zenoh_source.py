@@ -150,6 +150,8 @@ class ZenohSource:
     max_message_bytes : a payload larger than this is rejected before it is decoded (counted as
         ``(stream, "oversize")``) [bytes]; default 16 MiB (a 256-channel, 4 kHz, 1 s block is
         4 MiB)
+    auth : a :class:`service.auth.MessageAuth`: values without its valid tag are dropped before
+        decoding (counted as ``(stream, "unauthenticated")``); None: not checked
     max_queue_bytes : the ingest queue holds at most this many payload bytes as well as
         ``maxsize`` values; beyond it a value is dropped or waits like a full queue [bytes];
         default 512 MiB
@@ -169,6 +171,7 @@ class ZenohSource:
         drop_disordered: bool = True,
         max_message_bytes: int = 16 << 20,
         max_queue_bytes: int = 512 << 20,
+        auth: Any = None,
     ) -> None:
         if on_full not in ("drop", "block"):
             raise ConfigError(f"on_full = {on_full!r} must be 'drop' or 'block'")
@@ -186,6 +189,7 @@ class ZenohSource:
         self.keys = keys
         self._clock = clock
         self._max_message = max_message_bytes
+        self._auth = auth
         self._max_bytes = max_queue_bytes
         self._queued_bytes = 0  # payload bytes in the queue (under the lock)
         self._block = on_full == "block"
@@ -241,6 +245,14 @@ class ZenohSource:
                                         f"{self._max_message}-byte limit")
                 return
             payload = sample.payload.to_bytes()
+            if self._auth is not None:
+                att = sample.attachment
+                if not self._auth.verify(str(sample.key_expr), payload,
+                                         None if att is None else att.to_bytes()):
+                    with self._lock:
+                        self._errors[(stream, "unauthenticated")] += 1
+                        self._last_error = f"{stream}: a message without a valid HMAC"
+                    return
             try:
                 value = decoder(payload)
             except WireError as exc:
