@@ -302,7 +302,8 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
             sinks.append(publish)
             publish.wait_subscribers(config.publish.wait_subscriber_s)
         pipeline = Pipeline(pcfg, loci, sinks=sinks, clock=VirtualClock(), run_id=run_id,
-                            source_stats=source.stats, want_spectrum=want_spectrum)
+                            source_stats=source.stats, want_spectrum=want_spectrum,
+                            flag_late_join=start_ns is None)  # a range starts where chosen
         try:
             run_pipeline(paced, pipeline)
         finally:

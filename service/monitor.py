@@ -27,7 +27,8 @@ from service.sinks.report import ReportSink
 from service.transport import ZenohConfig, open_session
 
 StopReason = Literal["stopped", "duration", "end_of_stream"]
-EOS_MAX_WAIT_S = 10.0  # after an end-of-stream notice: wait this long for the values it names [s]
+EOS_MAX_WAIT_S = 10.0  # an end-of-stream notice's values missing: stop after this long quiet [s]
+EOS_CONFIRM_S = 1.0  # ... then this long for a value that contradicts it (a forged notice) [s]
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,26 +165,33 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                        f"({config.zenoh.mode}, listen={list(config.zenoh.listen)}, "
                        f"connect={list(config.zenoh.connect)})")
         deadline = None if config.duration_s is None else time.monotonic() + config.duration_s
-        eos_at: float | None = None
+        ended_at: float | None = None
+        last_value = time.monotonic()
         while not stop.is_set():
             r = source.get(timeout=0.1)
             now = time.monotonic()
             if r is not None:
                 pipeline.process(r)
+                last_value = now
             if config.exit_on_end_of_stream:
                 # the notice names each stream's last sequence number: stop once those arrived
-                # (it may overtake them: it travels on another key), or EOS_MAX_WAIT_S after it
-                # at the latest (what never came is reported as pending in the health report)
+                # (it may overtake them: it travels on another key) and the streams stayed
+                # ended for EOS_CONFIRM_S (a forged notice naming the real run and a number
+                # ahead is contradicted by the values that keep coming); a notice whose values
+                # never come ends the run after EOS_MAX_WAIT_S without any value (what never
+                # came is reported as pending in the health report)
                 if pipeline.end_of_stream:
-                    reason = "end_of_stream"
-                    break
-                if pipeline.end_of_stream_pending and eos_at is None:
-                    eos_at = now
-                if eos_at is not None and now - eos_at >= EOS_MAX_WAIT_S:
-                    reason = "end_of_stream"
-                    console._print(f"flutterwatch monitor {run_id}: end of stream without the "
-                                   f"last values: {pipeline.end_of_stream_pending}")
-                    break
+                    ended_at = now if ended_at is None else ended_at
+                    if now - ended_at >= EOS_CONFIRM_S:
+                        reason = "end_of_stream"
+                        break
+                else:
+                    ended_at = None
+                    if pipeline.end_of_stream_pending and now - last_value >= EOS_MAX_WAIT_S:
+                        reason = "end_of_stream"
+                        console._print(f"flutterwatch monitor {run_id}: end of stream without "
+                                       f"the last values: {pipeline.end_of_stream_pending}")
+                        break
             if deadline is not None and now >= deadline:
                 reason = "duration"
                 break

@@ -384,13 +384,15 @@ class Pipeline:
     run_id : the monitor's run id for its messages (default: a new one)
     source_stats : the source's counters, merged into the health report
     want_spectrum : compute the spectrum of every sliding window (for display sinks)
+    flag_late_join : flag ``partial_start`` the first test point of a run whose first flight
+        state received is not its first (a late join); off for a replay of a chosen range
     """
 
     def __init__(self, config: PipelineConfig | None = None, loci: object | None = None, *,
                  sinks: Iterable[Sink] = (), clock: Clock | None = None,
                  run_id: str | None = None,
                  source_stats: Callable[[], SourceStats] | None = None,
-                 want_spectrum: bool = False) -> None:
+                 want_spectrum: bool = False, flag_late_join: bool = True) -> None:
         self.config = config if config is not None else PipelineConfig()
         self.loci = loci
         self.sinks = list(sinks)
@@ -398,6 +400,7 @@ class Pipeline:
         self.run_id = run_id if run_id is not None else wire.new_run_id()
         self.source_stats = source_stats
         self.want_spectrum = want_spectrum
+        self.flag_late_join = flag_late_join
         seg = self.config.steps.segment
         opts = self.config.monitor
         self.validator = IngestValidator()
@@ -417,7 +420,7 @@ class Pipeline:
         self._first_flight: dict[str, tuple[int, int]] = {}  # run -> (seq, time) of its first
         self._eos: dict[str, StreamEnd] = {}  # streams an end-of-stream notice names, not ended
         self._eos_named: set[str] = set()
-        self.eos_counts = {"notices": 0, "unsequenced": 0, "inconsistent": 0}
+        self.eos_counts = {"notices": 0, "unsequenced": 0, "inconsistent": 0, "contradicted": 0}
         self.matcher = Matcher(loci, self.config.match)
         alarm_loci = self.matcher.alarm_loci() or None
         band = self.config.identify.band
@@ -466,6 +469,7 @@ class Pipeline:
             self._joined.setdefault(r.stream, v.seq)
             if self.order.ended(r.stream) and r.stream not in self._eos:
                 self.order.reopen(r.stream)  # a stream that ended has started again
+                self.eos_counts["contradicted"] += 1  # ... or the notice was false
             self._consume(due)
             self._check_ends()
         elif r.stream == "status" and is_end_of_stream(r.value):
@@ -700,7 +704,7 @@ class Pipeline:
         """``partial_start`` for a test point that begins at the first flight state received of
         a run that had sent others before (the monitor joined late: it may have begun earlier)."""
         first = self._first_flight.get(ev.run_id)  # type: ignore[arg-type]
-        if first is not None and first[0] > 0 and ev.start_ns <= first[1]:
+        if self.flag_late_join and first is not None and first[0] > 0 and ev.start_ns <= first[1]:
             return ("partial_start",)
         return ()
 
@@ -904,8 +908,9 @@ def run_pipeline(source: Iterable[Received], pipeline: Pipeline, *,
     """Feed every value of ``source`` through ``pipeline``, then :meth:`Pipeline.finish`.
 
     With a :class:`VirtualClock` the clock is moved to each value's log time first (replay).
-    Stops early once an end-of-stream notice's streams have all delivered their last values
-    (:attr:`Pipeline.end_of_stream`) or when ``stop()`` returns True.
+    Every value is processed (a session file holds what the live pipeline received, an
+    end-of-stream notice and whatever came after it included, so a replay processes what the
+    live run did); it stops early only when ``stop()`` returns True.
     """
     clock = pipeline.clock
     virtual = isinstance(clock, VirtualClock)
@@ -913,6 +918,6 @@ def run_pipeline(source: Iterable[Received], pipeline: Pipeline, *,
         if virtual:
             clock.advance_to(r.log_time_ns)  # type: ignore[attr-defined]
         pipeline.process(r)
-        if pipeline.end_of_stream or (stop is not None and stop()):
+        if stop is not None and stop():
             break
     pipeline.finish()

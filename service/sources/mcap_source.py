@@ -19,7 +19,7 @@ from typing import Literal
 from replay.reader import ReadReport, SessionReader
 from service import schemas, wire
 from service.errors import ConfigError, WireError
-from service.sources.zenoh_source import Received, SourceStats, StreamChecks
+from service.sources.zenoh_source import Received, SourceStats, StreamChecks, deliverable
 
 STREAM_OF_SCHEMA: dict[str, wire.Stream] = {
     schemas.full_name("AccelBlock"): "accel",
@@ -87,10 +87,10 @@ class McapSource:
                 continue
             self._received[stream] += 1
             for r in self._checks.admit(stream, m.topic, value, m.log_time_ns, m.data):
-                if r.check.delivered or not self._drop:
+                if deliverable(r) or not self._drop:
                     yield r
         for r in self._checks.flush():  # the end of the file: what nothing contradicted
-            if r.check.delivered or not self._drop:
+            if deliverable(r) or not self._drop:
                 yield r
 
     def stats(self) -> SourceStats:

@@ -87,6 +87,14 @@ class SourceStats:
         return sum(self.decode_errors.values())
 
 
+def deliverable(r: Received) -> bool:
+    """Whether a checked value goes on to the pipeline: a delivered verdict, or any status
+    message (a source's notices are judged by their content, the end-of-stream by the sequence
+    numbers it names: a forged notice with the real run id and seq must not make the real one
+    a "duplicate")."""
+    return r.check.delivered or r.stream == "status"
+
+
 class StreamChecks:
     """The sequence checks of a source's streams: a :class:`StreamGuard` for the accelerometer
     and flight-state streams, a plain :class:`SequenceTracker` for the others (status notices,
@@ -316,10 +324,10 @@ class ZenohSource:
                 self._release(len(payload))
             except queue.Empty:
                 self._ready.extend(r for r in self._checks.poll(self._clock())
-                                   if r.check.delivered or not self._drop_disordered)
+                                   if deliverable(r) or not self._drop_disordered)
                 return self._ready.popleft() if self._ready else None
             for r in self._checks.admit(stream, key, value, t, payload):
-                if r.check.delivered or not self._drop_disordered:
+                if deliverable(r) or not self._drop_disordered:
                     self._ready.append(r)
 
     def __iter__(self) -> Iterator[Received]:
@@ -333,7 +341,7 @@ class ZenohSource:
 
     def flush(self) -> list[Received]:
         """Values still held by the stream checks (unconfirmed, uncontradicted), at the end."""
-        held = [r for r in self._checks.flush() if r.check.delivered or not self._drop_disordered]
+        held = [r for r in self._checks.flush() if deliverable(r) or not self._drop_disordered]
         out = list(self._ready) + held
         self._ready.clear()
         return out

@@ -102,6 +102,9 @@ def main() -> None:
     ap.add_argument("--eos", action="store_true")
     ap.add_argument("--eos-early", action="store_true",
                     help="publish the end-of-stream message 0.3 s BEFORE the last accel block")
+    ap.add_argument("--forge-eos-at", type=int, default=-1,
+                    help="at this accel block, an attacker's end-of-stream notice naming the real "
+                         "run and a last sequence number 5 blocks ahead")
     ap.add_argument("--linger", action="store_true")
     a = ap.parse_args()
 
@@ -143,6 +146,10 @@ def main() -> None:
             lag = (t - first_t) * 1e-9 / a.speedup - (time.monotonic() - start)
             if lag > 0:
                 time.sleep(lag)
+            if stream == "accel" and counts["accel"] == a.forge_eos_at:
+                forged = end_of_stream_payload({s: StreamEnd(run_id, v.seq + 5)
+                                                for s in ("accel", "flight")})
+                pubs["status"].put(wire.StatusMsg(run_id, 0, time.time_ns(), forged))
             if stream == "accel" and counts["accel"] == a.malformed_at:
                 for payload in malformed_payloads(a.malformed_count, a.seed, v):
                     pubs["accel"].put_encoded(payload)

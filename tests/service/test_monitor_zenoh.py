@@ -166,3 +166,22 @@ def test_end_of_stream_overtaking_the_last_block_loses_nothing(procs, tmp_path, 
                       err=io.StringIO())
     assert res.report["ingest"]["accel_blocks"] == sent[0]
     assert live["test_points"] and res.report["test_points"] == live["test_points"]
+
+
+def test_a_forged_end_of_stream_does_not_stop_the_monitor(procs, tmp_path, bah_loci):
+    # an attacker who reads the run id sends an end-of-stream notice naming the real run and a
+    # last sequence number 5 blocks ahead, 2 s into a 4 s stream: the streams "end" there, the
+    # next real values contradict it, and the monitor goes on to the real end of the stream
+    port = free_port()
+    report = tmp_path / "report.json"
+    mon = start_monitor(procs, tmp_path, port, bah_loci, "--report", str(report), "--no-history",
+                        config=CONFIG)
+    pub = start_publisher(procs, tmp_path, port, "--synthetic", "4", "--seed", "6",
+                          "--forge-eos-at", "16", "--eos")
+    pub.wait_line("done", timeout=60)
+    sent = [int(x) for x in next(x for x in reversed(pub.lines) if x.startswith("sent ")).split()[1:3]]
+    assert mon.wait(60) == 0, mon.stderr()[-3000:]
+    r = json.loads(report.read_text())
+    assert r["ingest"]["accel_blocks"] == sent[0] == 32  # every block, to the real end
+    eos = r["ingest"]["end_of_stream"]
+    assert eos["notices"] == 2 and eos["contradicted"] >= 1 and eos["pending"] == {}
