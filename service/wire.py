@@ -55,6 +55,7 @@ MAX_NAME_LEN = 128  # run ids, channel names, units, test-point ids, alarm kinds
 MAX_TEXT_LEN = 1 << 16  # alarm message, evidence and status JSON
 MAX_MODES = 256
 INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
+MAX_DATA_TIME_NS = 1 << 62  # data times [ns since the Unix epoch] up to 2116
 UINT64_MAX = (1 << 64) - 1
 SEA_LEVEL_DENSITY_KG_M3 = 1.225  # ISA; EAS = TAS * sqrt(rho / rho0)
 EAS_CONSISTENCY_RTOL = 0.01  # catches knots-vs-m/s or wrong-density mistakes (factor >= 1.9)
@@ -189,8 +190,11 @@ class AccelBlock:
     def __post_init__(self) -> None:
         _set(self, "run_id", _text("run_id", self.run_id))
         _set(self, "seq", _int("seq", self.seq, 0, UINT64_MAX))
-        _set(self, "t0_ns", _int("t0_ns", self.t0_ns, INT64_MIN, INT64_MAX, WireTimeError))
-        _set(self, "fs_hz", _real("fs_hz", self.fs_hz, lo=0.0, hi=1e9, lo_open=True))
+        # data times are ns since the Unix epoch: before it or past 2**62 (year 2116) is no
+        # plausible clock (a forged start time of 9e18 ns, or -5 ns, is refused)
+        _set(self, "t0_ns", _int("t0_ns", self.t0_ns, 0, MAX_DATA_TIME_NS, WireTimeError))
+        # an accelerometer samples at 1 Hz .. 1 MHz (0.001 Hz would stretch one block over days)
+        _set(self, "fs_hz", _real("fs_hz", self.fs_hz, lo=1.0, hi=1e6))
         channels, units = _texts("channels", self.channels), _texts("units", self.units)
         if not channels:
             raise WireEmptyError("an accel block needs at least one channel")
@@ -301,7 +305,7 @@ class FlightState:
     def __post_init__(self) -> None:
         _set(self, "run_id", _text("run_id", self.run_id))
         _set(self, "seq", _int("seq", self.seq, 0, UINT64_MAX))
-        _set(self, "time_ns", _int("time_ns", self.time_ns, INT64_MIN, INT64_MAX, WireTimeError))
+        _set(self, "time_ns", _int("time_ns", self.time_ns, 0, MAX_DATA_TIME_NS, WireTimeError))
         tas = _real("airspeed_true_m_s", self.airspeed_true_m_s, lo=0.0, hi=1e4)
         eas = _real("airspeed_eas_m_s", self.airspeed_eas_m_s, lo=0.0, hi=1e4)
         rho = _real("density_kg_m3", self.density_kg_m3, lo=0.0, hi=100.0, lo_open=True)

@@ -165,11 +165,16 @@ BAD_VALUES = [
     ),
     (lambda: accel(fs_hz=0.0), errors.WireValueError, "fs_hz = 0.0"),
     (lambda: accel(fs_hz=math.inf), errors.WireValueError, "fs_hz = inf must be finite"),
+    (lambda: accel(fs_hz=0.001), errors.WireValueError, "fs_hz = 0.001"),  # 1 Hz .. 1 MHz
+    (lambda: flight(time_ns=-5), errors.WireTimeError, "time_ns"),
     (lambda: accel(seq=-1), errors.WireValueError, "seq = -1"),
     (lambda: accel(seq=1.5), errors.WireValueError, "seq must be an integer"),
     (lambda: accel(run_id=""), errors.WireValueError, "run_id must not be empty"),
     (lambda: accel(run_id="a\nb"), errors.WireValueError, "non-printable"),
-    (lambda: accel(t0_ns=2**63 - 10), errors.WireTimeError, "overflows int64"),
+    (lambda: accel(t0_ns=2**63 - 10), errors.WireTimeError, "t0_ns"),
+    # plausible clocks only (issue 13: -5 ns and 9e18 ns were accepted): ns since the epoch
+    (lambda: accel(t0_ns=-5), errors.WireTimeError, "t0_ns"),
+    (lambda: accel(t0_ns=9 * 10**18), errors.WireTimeError, "t0_ns"),
     (lambda: accel(t0_ns=2**63), errors.WireTimeError, "t0_ns"),
     (lambda: flight(density_kg_m3=0.0), errors.WireValueError, "density_kg_m3 = 0.0"),
     (lambda: flight(mach=math.nan), errors.WireValueError, "mach = nan"),
