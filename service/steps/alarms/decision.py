@@ -155,16 +155,16 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
             evidence["damping_at_check_std"] = s
             if z is not None and s is not None:
                 evidence["damping_at_check_lower"] = z - config.trend.z * s
-        for a in assessments:
-            if a.kind == "discrete_margin" and a.mode == m:
-                fs, ss = a.evidence.get("margins"), a.evidence.get("margin_stds")
+        for dm in assessments:
+            if dm.kind == "discrete_margin" and dm.mode == m:
+                fs, ss = dm.evidence.get("margins"), dm.evidence.get("margin_stds")
                 if isinstance(fs, list) and fs and isinstance(ss, list):
                     evidence["discrete_margin"] = fs[-1]
                     evidence["discrete_margin_std"] = ss[-1]
-                    evidence["discrete_margin_eas_m_s"] = _fin(a.evidence.get("flutter_eas_m_s"))
-        for a in margins:
-            if isinstance(a.mode, tuple) and m in a.mode:
-                ev = a.evidence
+                    evidence["discrete_margin_eas_m_s"] = _fin(dm.evidence.get("flutter_eas_m_s"))
+        for zw in margins:
+            if isinstance(zw.mode, tuple) and m in zw.mode:
+                ev = zw.evidence
                 if ev.get("applicable"):
                     fs, ss, qs = (ev.get(k) for k in ("margins", "margin_stds",
                                                       "dynamic_pressures_pa"))
@@ -174,7 +174,7 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
                         evidence["flutter_margin"] = fs[-1]
                         evidence["flutter_margin_std"] = ss[-1]
                         evidence["flutter_margin_dynamic_pressure_pa"] = qs[-1]
-                    evidence["flutter_margin_pair"] = list(a.mode)
+                    evidence["flutter_margin_pair"] = list(zw.mode)
                     evidence["flutter_margin_eas_m_s"] = _fin(ev.get("flutter_eas_m_s"))
                 else:
                     evidence["flutter_margin_note"] = ev.get("reason")

@@ -41,10 +41,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from service.config import DiscreteMarginConfig, QualityConfig
-from service.steps.alarms.fit import fit_auto
+from service.steps.alarms.margin_fit import extrapolate_margin
 from service.steps.alarms.threshold import point_quality
-from service.steps.alarms.types import Alarm, AlarmLevel, Assessment, ModePoint, fnum
-from service.steps.segment import RHO0_KG_M3, dynamic_pressure_pa, eas_from_dynamic_pressure
+from service.steps.alarms.types import Alarm, Assessment, ModePoint
 
 
 def discrete_poles(frequency_hz: ArrayLike, damping_ratio: ArrayLike, dt_s: float
@@ -133,50 +132,12 @@ def check_discrete_margin(history: Sequence[Sequence[ModePoint]], next_eas_m_s: 
     f = np.array([discrete_margin_of_modes([p.frequency_hz for p in r],
                                            [p.damping_ratio for p in r], dt) for r in rows])
     fs = np.array([_margin_std(r, dt) for r in rows])
-    fs = np.maximum(fs, 1e-6 * np.max(np.abs(f)) + 1e-300)
-    fit = fit_auto(q, f, fs, config.fit, config.quadratic_min_points,
-                   config.quadratic_significance, config.scale_by_chi2)
-    q_last = float(np.max(q))
-    v_last = eas_from_dynamic_pressure(q_last)
-    v_next = v_last if next_eas_m_s is None else max(float(next_eas_m_s), v_last)
-    v_check = (1.0 + config.margin_fraction) * v_next
-    q_check = dynamic_pressure_pa(v_check)
-    q_f = fit.first_crossing(0.0, q_last)
-    q_f_std = fit.crossing_std(q_f) if q_f is not None else None
-    v_f = eas_from_dynamic_pressure(q_f) if q_f is not None else None
-    v_f_std = q_f_std / (RHO0_KG_M3 * v_f) if (q_f_std is not None and v_f) else None
-    q_b = fit.first_band_crossing(0.0, config.z, q_last, q_check)
-    level: AlarmLevel | None = None
-    reasons: list[str] = []
-    if not config.alarm:
-        pass
-    elif f[-1] <= 0:
-        level = "warning"
-        reasons.append(f"measured margin F_z = {f[-1]:.4g} <= 0")
-    elif q_f is not None and q_f <= q_check:
-        level = "warning"
-        reasons.append(f"extrapolated F_z reaches 0 at q = {q_f:.0f} Pa ({v_f:.1f} m/s EAS)")
-    elif q_b is not None:
-        level = "caution"
-        reasons.append(f"the {config.z:g}-sigma lower bound of F_z reaches 0 at q = {q_b:.0f} Pa "
-                       f"({eas_from_dynamic_pressure(q_b):.1f} m/s EAS)")
-    flags = [fl for r in rows for p in r for fl in point_quality(p, quality)]
+    ex = extrapolate_margin(q, f, fs, next_eas_m_s, config, name="F_z")
+    flags = [fl for r in rows for p in r for fl in point_quality(p, quality)] + list(ex.flags)
     if len(rows) < quality.few_points:
         flags.append("few_points")
-    if fit.dof > 0 and fit.reduced_chi2 > 4.0:
-        flags.append("poor_fit")
-    evidence: dict[str, object] = {
-        "modes": modes, "sample_interval_s": dt,
-        "fit": "quadratic" if fit.degree == 2 else "linear",
-        "coefficients": [float(c) for c in fit.coefficients],
-        "coefficients_covariance": fit.covariance.tolist(),
-        "chi2": fit.chi2, "dof": fit.dof, "n_points": len(rows),
-        "dynamic_pressures_pa": q.tolist(), "margins": f.tolist(), "margin_stds": fs.tolist(),
-        "last_eas_m_s": v_last, "next_eas_m_s": v_next, "check_eas_m_s": v_check,
-        "flutter_dynamic_pressure_pa": fnum(q_f), "flutter_dynamic_pressure_std_pa": fnum(q_f_std),
-        "flutter_eas_m_s": fnum(v_f), "flutter_eas_std_m_s": fnum(v_f_std),
-        "lower_bound_zero_dynamic_pressure_pa": fnum(q_b), "z": config.z,
-    }
+    evidence: dict[str, object] = {"modes": modes, "sample_interval_s": dt, **ex.evidence}
+    level = ex.level if config.alarm else None
     # the margin is the mode's that heads for flutter: a mode predicted to flutter (the least
     # damped of them at the latest point), else the least damped mode
     heading = [p for p in rows[-1] if p.mode in watched] or list(rows[-1])
@@ -188,6 +149,7 @@ def check_discrete_margin(history: Sequence[Sequence[ModePoint]], next_eas_m_s: 
                       airspeed_eas_m_s=last.airspeed_eas_m_s, time_ns=last.time_ns,
                       message=(f"modes {'-'.join(map(str, modes))}: discrete-time flutter margin "
                                f"({evidence['fit']} in q, {len(rows)} test points): "
-                               + "; ".join(reasons) + f" (check speed {v_check:.1f} m/s EAS)"),
+                               + "; ".join(ex.reasons)
+                               + f" (check speed {ex.check_eas_m_s:.1f} m/s EAS)"),
                       evidence=evidence, quality=tuple(dict.fromkeys(flags)))
     return Assessment("discrete_margin", last.mode, alarm, evidence)

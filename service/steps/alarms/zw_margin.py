@@ -37,17 +37,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from predictor.poles import poles_from_modal
 from service.config import FlutterMarginConfig, QualityConfig
-from service.steps.alarms.fit import fit_auto
+from service.steps.alarms.margin_fit import extrapolate_margin
 from service.steps.alarms.threshold import point_quality
 from service.steps.alarms.types import (
     Alarm,
-    AlarmLevel,
     Assessment,
     ModePoint,
     PredictedLocus,
-    fnum,
 )
-from service.steps.segment import RHO0_KG_M3, dynamic_pressure_pa, eas_from_dynamic_pressure
 
 
 def flutter_margin(omega1_rad_s: ArrayLike, beta1_1_s: ArrayLike, omega2_rad_s: ArrayLike,
@@ -303,63 +300,20 @@ def check_flutter_margin(history: Sequence[Sequence[ModePoint]], pair: tuple[int
         q, f, fs = q[keep], f[keep], fs[keep]
         if len(common) < config.min_points or np.unique(q).size < 2:
             return None
-    # a sigma of 0 (no sigmas reported) would make the fit singular: floor at 1e-6 of |F|
-    fs = np.maximum(fs, 1e-6 * np.max(np.abs(f)) + 1e-300)
-    fit = fit_auto(q, f, fs, config.fit, config.quadratic_min_points,
-                   config.quadratic_significance, config.scale_by_chi2)
-
+    ex = extrapolate_margin(q, f, fs, next_eas_m_s, config)
     last_a, last_b = common[-1]
-    q_last = float(np.max(q))
-    v_last = eas_from_dynamic_pressure(q_last)
-    v_next = v_last if next_eas_m_s is None else max(float(next_eas_m_s), v_last)
-    v_check = (1.0 + config.margin_fraction) * v_next
-    q_check = dynamic_pressure_pa(v_check)
-
-    q_f = fit.first_crossing(0.0, q_last)
-    q_f_std = fit.crossing_std(q_f) if q_f is not None else None
-    v_f = eas_from_dynamic_pressure(q_f) if q_f is not None else None
-    v_f_std = (q_f_std / (RHO0_KG_M3 * v_f) if (q_f_std is not None and v_f) else None)
-    q_b = fit.first_band_crossing(0.0, config.z, q_last, q_check)
-
-    level: AlarmLevel | None = None
-    reasons = []
-    if f[-1] <= 0:
-        level = "warning"
-        reasons.append(f"measured margin F = {f[-1]:.4g} <= 0")
-    elif q_f is not None and q_f <= q_check:
-        level = "warning"
-        reasons.append(f"extrapolated F reaches 0 at q = {q_f:.0f} Pa ({v_f:.1f} m/s EAS)")
-    elif q_b is not None:
-        level = "caution"
-        reasons.append(f"the {config.z:g}-sigma lower bound of F reaches 0 at q = {q_b:.0f} Pa "
-                       f"({eas_from_dynamic_pressure(q_b):.1f} m/s EAS)")
+    flags += ex.flags
     if len(common) < quality.few_points:
         flags.append("few_points")
-    if fit.dof > 0 and fit.reduced_chi2 > 4.0:
-        flags.append("poor_fit")
-
-    evidence: dict[str, object] = {
-        "pair": [a, b], "pair_choice": how,
-        "fit": "quadratic" if fit.degree == 2 else "linear",
-        "coefficients": [float(c) for c in fit.coefficients],
-        "coefficients_covariance": fit.covariance.tolist(),
-        "chi2": fit.chi2, "dof": fit.dof, "covariance_scale": fit.scale,
-        "n_points": len(common),
-        "dynamic_pressures_pa": q.tolist(), "margins": f.tolist(), "margin_stds": fs.tolist(),
-        "last_eas_m_s": v_last, "next_eas_m_s": v_next, "check_eas_m_s": v_check,
-        "check_dynamic_pressure_pa": q_check, "margin_fraction": config.margin_fraction,
-        "flutter_dynamic_pressure_pa": fnum(q_f), "flutter_dynamic_pressure_std_pa": fnum(q_f_std),
-        "flutter_eas_m_s": fnum(v_f), "flutter_eas_std_m_s": fnum(v_f_std),
-        "lower_bound_zero_dynamic_pressure_pa": fnum(q_b), "z": config.z,
-        "applicable": True,
-    }
+    evidence: dict[str, object] = {"pair": [a, b], "pair_choice": how, **ex.evidence,
+                                   "applicable": True}
     alarm = None
-    if level is not None:
+    if ex.level is not None:
         alarm = Alarm(
-            level=level, kind="flutter_margin", mode=(a, b),
+            level=ex.level, kind="flutter_margin", mode=(a, b),
             airspeed_eas_m_s=last_a.airspeed_eas_m_s, time_ns=max(last_a.time_ns, last_b.time_ns),
             message=(f"modes {a}-{b}: Zimmerman-Weissenburger margin ({evidence['fit']} in q, "
-                     f"{len(common)} test points): " + "; ".join(reasons)
-                     + f" (check speed {v_check:.1f} m/s EAS)"),
+                     f"{len(common)} test points): " + "; ".join(ex.reasons)
+                     + f" (check speed {ex.check_eas_m_s:.1f} m/s EAS)"),
             evidence=evidence, quality=tuple(dict.fromkeys(flags)))
     return Assessment("flutter_margin", (a, b), alarm, evidence)
