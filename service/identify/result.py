@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 from service.identify.estimate import ModalEstimate
 from service.identify.realization import OrderPoles
 from service.identify.shapes import mpc, normalise_shape
+from service.identify.sizing import short_lags
 from service.identify.stabilisation import ModeMembers, StabilisationDiagram
 from service.identify.uncertainty import stds
 
@@ -35,6 +36,9 @@ class Identification:
     n_groups : independent sub-blocks behind the standard deviations
     quality : record-level flags (e.g. ``"clipped:ch3"``, also copied into every mode) and notes
         (``"rejected_uncertain:N"``: N stable clusters dropped as not identifiable)
+    bands : multi-band identification (``multiband.py``): what each sub-band did, in frequency
+        order; empty for a single band. ``rate_hz``/``n_samples``/``n_groups`` are then those of
+        the fastest sub-band, the diagram holds every sub-band's rows (mode indices per band)
     """
 
     modes: tuple[ModalEstimate, ...]
@@ -44,17 +48,45 @@ class Identification:
     duration_s: float
     n_groups: int
     quality: tuple[str, ...] = ()
+    bands: tuple[BandOutcome, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class BandOutcome:
+    """One sub-band of a multi-band identification.
+
+    Attributes
+    ----------
+    lo_hz, hi_hz : the sub-band [Hz]
+    core_lo_hz, core_hi_hz : the frequencies it owns [Hz]
+    rate_hz : its decimated rate [Hz]
+    block_rows : its Hankel block rows
+    lag_span_s : its longest lag [s]
+    n_modes : modes of the merged result that come from it
+    error : why it gave nothing (record too short for it ...), "" otherwise
+    """
+
+    lo_hz: float
+    hi_hz: float
+    core_lo_hz: float
+    core_hi_hz: float
+    rate_hz: float
+    block_rows: int
+    lag_span_s: float
+    n_modes: int
+    error: str = ""
 
 
 def assemble(realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
              diagram: StabilisationDiagram, df: NDArray, dz: NDArray, weights: NDArray,
              channels: tuple[str, ...], rate_hz: float, n_samples: int,
              record_quality: tuple[str, ...] = (), extra_mode_quality: tuple[str, ...] = (),
-             notes: tuple[str, ...] = ()) -> Identification:
+             notes: tuple[str, ...] = (), lag_span_s: float | None = None) -> Identification:
     """ModalEstimates with standard deviations and quality flags, wrapped in an Identification.
 
     ``record_quality`` flags go to the Identification and every mode; ``notes`` (e.g. how many
-    candidate modes were rejected) to the Identification only.
+    candidate modes were rejected) to the Identification only. ``lag_span_s``: the Hankel
+    matrix's longest lag [s]; a mode whose period it spans too few times is ``short_lags``.
     """
     n_groups = df.shape[1] if df.ndim == 2 else 0
     if n_groups:
@@ -83,6 +115,8 @@ def assemble(realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
             q.append("complex_shape")
         if (lo > 0 and mode.frequency_hz < 1.05 * lo) or mode.frequency_hz > 0.95 * hi:
             q.append("near_band_edge")
+        if lag_span_s is not None and short_lags(mode.frequency_hz, lag_span_s):
+            q.append("short_lags")
         out.append(ModalEstimate(
             frequency_hz=mode.frequency_hz,
             frequency_hz_std=float(f_std[m]),

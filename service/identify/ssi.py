@@ -30,15 +30,10 @@ from service.identify.preprocess import (
 )
 from service.identify.realization import OrderPoles, block_hankel, realize_ssi, svd
 from service.identify.result import Identification, assemble
+from service.identify.sizing import default_block_rows, lag_span_s, order_block_rows
 from service.identify.stabilisation import StabilityCriteria, keep_modes, select_modes
 from service.identify.uncertainty import mode_deltas, stds
 
-#: the lags of the Hankel matrix should span this many periods of the lowest band frequency ...
-LAG_PERIODS = 0.5
-#: ... but no more block rows than this by default ...
-MAX_DEFAULT_BLOCK_ROWS = 60
-#: ... nor a Hankel matrix taller than this (block rows x channels): SVD cost, once per sub-block
-MAX_DEFAULT_HANKEL_ROWS = 400
 #: a record must hold at least this many cycles of the lowest band frequency ...
 MIN_CYCLES = 20
 #: ... and at least this many times the largest lag
@@ -169,11 +164,10 @@ class SSICov:
         if max(refs) >= p:
             raise DataError(f"references {refs} exceed the {p} channels of the data")
         r = len(refs)
-        rows_order = max(math.ceil(self.max_order / r), math.ceil(self.max_order / p) + 1) + 1
-        if self.block_rows is None:
-            rows_band = math.ceil(LAG_PERIODS * self.rate_out_hz_ / self.f_low_)
-            self.block_rows_ = max(rows_order, min(rows_band, MAX_DEFAULT_BLOCK_ROWS,
-                                                   MAX_DEFAULT_HANKEL_ROWS // p))
+        rows_order = order_block_rows(self.max_order, p, r)
+        if self.block_rows is None:  # the sizing rule (service/identify/sizing.py)
+            self.block_rows_ = default_block_rows(self.rate_out_hz_, self.f_low_, self.max_order,
+                                                  p, r)
         else:
             if self.block_rows < rows_order:
                 raise ConfigError(f"block_rows {self.block_rows} too small for max_order "
@@ -181,6 +175,7 @@ class SSICov:
                                   f"need >= {rows_order}")
             self.block_rows_ = self.block_rows
         n_lags = 2 * self.block_rows_ - 1
+        self.lag_span_s_ = lag_span_s(self.block_rows_, self.rate_out_hz_)
         dur = self.block_duration_s or BLOCK_CYCLES / self.f_low_
         block_len = max(4 * n_lags, round(dur * self.rate_out_hz_))
         n_b = self.n_blocks
@@ -289,7 +284,8 @@ class SSICov:
             df = dz = np.full((len(modes), 0), np.nan)
             weights = np.zeros(0)
         return assemble(realised, modes, diagram, df, dz, weights, self.channels_,
-                        self.rate_out_hz_, groups.n_samples, record_quality=quality, notes=notes)
+                        self.rate_out_hz_, groups.n_samples, record_quality=quality, notes=notes,
+                        lag_span_s=self.lag_span_s_)
 
 
 def identify(data: ArrayLike, rate_hz: float, **options: object) -> Identification:
