@@ -21,10 +21,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                               "optional, and it must equal the recorded fs_hz)")
     p.add_argument("--channels", nargs="+", help="channels to use, by name (default all)")
     p.add_argument("--names", nargs="+", help=".npy only: names of the columns (default ch0 ..)")
-    p.add_argument("--band", help="LO:HI band of interest [Hz] (default 0:0.4*rate)")
+    p.add_argument("--band", help="LO:HI range of interest [Hz] (default 0.5:0.4*rate), identified "
+                                  "in sub-bands (around the --loci predictions, else octave-wide)")
     p.add_argument("--references", nargs="+", help="reference channels by name (default all)")
     p.add_argument("--max-order", type=int, default=40, help="largest model order (even)")
-    p.add_argument("--block-rows", type=int, help="Hankel block rows (default from the band)")
+    p.add_argument("--block-rows", type=int, help="Hankel block rows: one hand-sized band instead "
+                                                   "of the self-sizing sub-bands")
     p.add_argument("--loci", help="loci JSON of `flutterwatch predict` to match modes against")
     p.add_argument("--speed", type=float, help="test-point speed in the loci's speed unit")
     p.add_argument("--out", required=True, help="output JSON file")
@@ -101,9 +103,14 @@ def _finite(v: float | None) -> float | None:
 def main(data: np.ndarray, names: tuple[str, ...], rate_hz: float,
          band: tuple[float, float] | None, references: list[str] | None, max_order: int,
          block_rows: int | None, loci_path: str | None, speed: float | None) -> dict:
-    """The identification behind the command: returns the JSON-able result."""
+    """The identification behind the command: returns the JSON-able result.
+
+    Without ``block_rows`` the defaults size themselves (docs/identify.md): sub-bands over
+    ``band`` (default 0.5 Hz .. 0.4 x rate) around the loci's predictions at ``speed``, or
+    octave-wide without loci, each decimated and identified on its own, merged.
+    """
     from service.identify.matching import match_modes, predictions_at
-    from service.identify.ssi import SSICov
+    from service.identify.multiband import default_estimator
 
     bad = np.argwhere(~np.isfinite(data))
     if bad.size:
@@ -115,18 +122,23 @@ def main(data: np.ndarray, names: tuple[str, ...], rate_hz: float,
         if missing:
             raise ConfigError(f"reference channel(s) {missing} not among {list(names)}")
         refs = [names.index(r) for r in references]
-    est = SSICov(rate_hz, band=band, channels=names, references=refs, max_order=max_order,
-                 block_rows=block_rows)
-    ident = est.partial_fit(data).estimate()
-    modes = ident.modes
-    loci_info = None
+    loci = predictions = None
     if loci_path is not None:
         from predictor.locifile import read_loci
 
         if speed is None:
             raise ConfigError("--loci needs --speed (the test point's speed, loci units)")
         loci = read_loci(loci_path)
-        modes = match_modes(modes, predictions_at(loci, speed), names)
+        predictions = predictions_at(loci, speed)
+    est = default_estimator(rate_hz, band, None if predictions is None
+                            else [p.frequency_hz for p in predictions],
+                            block_rows=block_rows, channels=names, references=refs,
+                            max_order=max_order)
+    ident = est.partial_fit(data).estimate()
+    modes = ident.modes
+    loci_info = None
+    if loci is not None and predictions is not None:
+        modes = match_modes(modes, predictions, names)
         loci_info = {"file": str(loci_path), "speed": speed,
                      "speed_unit": loci.raw.get("units", {}).get("speed")}
     return {
@@ -149,6 +161,10 @@ def main(data: np.ndarray, names: tuple[str, ...], rate_hz: float,
         "decimated_rate_hz": ident.rate_hz,
         "duration_s": ident.duration_s,
         "band_hz": list(est.band),
+        "bands": [{"lo_hz": b.lo_hz, "hi_hz": b.hi_hz, "core_hz": [b.core_lo_hz, b.core_hi_hz],
+                   "decimated_rate_hz": b.rate_hz, "block_rows": b.block_rows,
+                   "lag_span_s": _finite(b.lag_span_s), "n_modes": b.n_modes,
+                   "error": b.error} for b in ident.bands],
         "n_blocks": ident.n_groups,
         "quality": list(ident.quality),
         "loci": loci_info,
@@ -207,6 +223,7 @@ def run(args: argparse.Namespace) -> int:
         std = m["damping_ratio_std"]
         print(f"{m['frequency_hz']:9.4f} Hz  zeta {m['damping_ratio']:.4f}"
               + (f" +/- {std:.4f}" if std is not None else "")
-              + (f"  mode {m['predicted_mode']} (MAC {m['mac']:.2f})"
-                 if m["predicted_mode"] is not None and m["mac"] is not None else ""))
+              + (f"  mode {m['predicted_mode']}" if m["predicted_mode"] is not None else "")
+              + (f" (MAC {m['mac']:.2f})" if m["mac"] is not None else "")
+              + (f"  [{', '.join(m['quality'])}]" if m["quality"] else ""))
     return 0

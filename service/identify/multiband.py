@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from service.errors import ConfigError, DataError
-from service.identify.bands import SubBand
+from service.identify.bands import SubBand, plan_bands
 from service.identify.estimate import ModalEstimate
 from service.identify.preprocess import as_block
 from service.identify.result import BandOutcome, Identification
@@ -167,3 +167,17 @@ def identify_bands(data: ArrayLike, rate_hz: float, bands: Sequence[SubBand],
     """One-shot multi-band identification of a record (n_samples, n_channels)."""
     return MultiBandSSI(rate_hz, bands, **options).partial_fit(np.asarray(data)).estimate()
 
+
+
+def default_estimator(rate_hz: float, band: tuple[float, float] | None = None,
+                      predicted_hz: Sequence[float] | None = None,
+                      block_rows: int | None = None, **options: object) -> MultiBandSSI | SSICov:
+    """The estimator the defaults choose: multi-band over ``bands.plan_bands``.
+
+    ``band`` is the range of interest (None: from 0.5 Hz to 0.4 x the rate); ``predicted_hz``
+    the predicted frequencies at the test condition (loci), which place the sub-bands. Explicit
+    ``block_rows`` means a hand-sized single band: an ``SSICov`` over ``band``.
+    """
+    if block_rows is not None:
+        return SSICov(rate_hz, band=band, block_rows=block_rows, **options)  # type: ignore[arg-type]
+    return MultiBandSSI(rate_hz, plan_bands(rate_hz, band, predicted_hz), **options)

@@ -9,7 +9,9 @@ For a band of interest ``[lo, hi]`` [Hz] and a lowest frequency of interest ``f_
    the same lag span, so a smaller Hankel matrix and a cheaper, better-conditioned realisation.
 2. **Block rows so the lags span several periods of f_low**: the longest lag ``(2 i - 1) / rate``
    spans at least ``LAG_PERIODS`` periods of ``f_low``; ``i`` is at least what ``max_order``
-   needs, and the Hankel matrix at most ``MAX_DEFAULT_HANKEL_ROWS`` rows tall (SVD cost).
+   needs, at most ``MAX_DEFAULT_BLOCK_ROWS``, and the Hankel matrix at most
+   ``MAX_DEFAULT_HANKEL_ROWS`` rows tall (SVD cost). Multi-band identification (``bands.py``)
+   keeps every sub-band within ~1.5 octaves, where the caps are not reached for p <~ 30.
 
 A mode whose period the lags span fewer than ``LAG_PERIODS`` times (a frequency below ``f_low``,
 or block rows capped by the Hankel size or set by hand) is flagged ``short_lags``: its damping is
@@ -25,7 +27,11 @@ import math
 #: former default) biased a 3 Hz mode's damping by -0.6 pp at 1000 ft/s; 2-3 periods removed the
 #: bias, more block rows only widened the scatter and cost more
 LAG_PERIODS = 2.0
-#: no Hankel matrix taller than this by default (block rows x channels): SVD cost per replicate
+#: no more block rows than this by default (a wide band with a low bottom would ask for
+#: hundreds: the modes high in it then have lags spanning tens of periods, which only widens
+#: their scatter) ...
+MAX_DEFAULT_BLOCK_ROWS = 60
+#: ... nor a Hankel matrix taller than this (block rows x channels): SVD cost per replicate
 MAX_DEFAULT_HANKEL_ROWS = 400
 
 
@@ -39,7 +45,7 @@ def default_block_rows(rate_hz: float, f_low_hz: float, max_order: int, n_channe
     """Block rows ``i`` with ``(2 i - 1) / rate >= LAG_PERIODS / f_low`` (bounded as above)."""
     rows_band = math.ceil((LAG_PERIODS * rate_hz / f_low_hz + 1) / 2)
     return max(order_block_rows(max_order, n_channels, n_references),
-               min(rows_band, MAX_DEFAULT_HANKEL_ROWS // n_channels))
+               min(rows_band, MAX_DEFAULT_BLOCK_ROWS, MAX_DEFAULT_HANKEL_ROWS // n_channels))
 
 
 def lag_span_s(block_rows: int, rate_hz: float) -> float:

@@ -64,6 +64,8 @@ TURBULENCE = Turbulence("dryden", 3.0, 1750.0)
 FLUTTER_MODE = 2
 ZETA_TOL = 0.0025  # issue 4: 0.25 percentage points
 FREQ_TOL = 0.01  # issue 4: 1 %
+#: Hankel block rows of issue 4's set-up (lags to 0.47 s: 1.5 periods of mode 2)
+BLOCK_ROWS = 8
 #: record length of the issue
 T_ISSUE_S = 300.0
 #: sigma multiple the damping tolerance must represent, times the measured c (see module doc)
@@ -100,7 +102,10 @@ def _identify_flutter_mode(bah, loci, speed, duration_s, seed):
     names = tuple(c.name for c in chans)
     sched = Schedule((TestPoint(speed, duration_s),), turbulence=TURBULENCE)
     sensors = SensorConfig(fs_hz=FS_HZ, noise_percent_rms=NOISE_PERCENT)
-    est = SSICov(FS_HZ, band=BAND_HZ, channels=names)
+    # issue 4's hand-sized set-up, pinned at the block rows the defaults gave it then (the
+    # self-sizing defaults of issue 11 would take 17 here; they are tested from the raw
+    # 200/512 Hz records in test_default_path.py)
+    est = SSICov(FS_HZ, band=BAND_HZ, channels=names, block_rows=BLOCK_ROWS)
     for block in simulate_schedule(model_system_factory(bah), sched, chans, sensors, seed=seed,
                                    block_size=4096):
         est.partial_fit(block.samples)

@@ -98,7 +98,7 @@ def test_estimator_blocks_equal_batch(band):
     rng = np.random.default_rng(5)
     for idx in random_split(len(y), rng):
         streamed.partial_fit(y[idx])
-    assert batch.decimation == (10 if band[1] == 5.0 else 2)
+    assert batch.decimation == (13 if band[1] == 5.0 else 3)  # rate >= 3 x band top
     cb = batch.covariances_.snapshot().covariances()
     cs = streamed.covariances_.snapshot().covariances()
     np.testing.assert_allclose(cs, cb, rtol=0, atol=1e-12 * np.abs(cb).max())
