@@ -480,7 +480,8 @@ class Pipeline:
     def _on_segment(self, ev: TestPointStart | TestPointEnd) -> None:
         label = _label(ev)
         if isinstance(ev, TestPointStart):
-            acc = TestPointAccumulator(ev.start_ns, self.config.identify, self.loci)
+            acc = TestPointAccumulator(ev.start_ns, self.config.identify, self.loci,
+                                       eas_m_s=ev.airspeed_eas_m_s)  # sub-bands follow loci
             self._open.append((ev, acc))
             self._current_tp = {"id": label, "start_ns": ev.start_ns,
                                 "airspeed_eas_m_s": ev.airspeed_eas_m_s}
@@ -577,9 +578,9 @@ class Pipeline:
         t, x, gap = self.buffer.slice(w.start_ns, w.end_ns)
         if len(t) == 0:
             return
-        res = identify_window(t, x, fs, self.buffer.channels, self.config.identify, self.loci,
-                              gap=gap)
         eas = self._mean_eas(w.start_ns, w.end_ns)
+        res = identify_window(t, x, fs, self.buffer.channels, self.config.identify, self.loci,
+                              gap=gap, eas_m_s=eas)  # sub-bands follow the loci at this EAS
         flags: tuple[str, ...] = ()
         if eas is None:
             modes = tuple(MatchedMode(e) for e in res.modes)

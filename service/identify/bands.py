@@ -29,11 +29,11 @@ from dataclasses import dataclass
 from service.errors import ConfigError
 
 #: a range up to this many octaves is identified as one band
-SINGLE_BAND_OCTAVES = 1.5
+SINGLE_BAND_OCTAVES = 2.0
 #: width of the sub-bands of the octave plan [octaves] ...
-OCTAVE_WIDTH = 1.0
+OCTAVE_WIDTH = 2.0
 #: ... and the largest step between their lower edges [octaves]
-OCTAVE_STEP = 0.5
+OCTAVE_STEP = 1.0
 #: a sub-band around predicted frequencies reaches this factor below the lowest and above the
 #: highest of them
 HALF_WIDTH = math.sqrt(2.0)

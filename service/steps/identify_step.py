@@ -26,10 +26,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from service import wire
-from service.errors import ConfigError, FlutterWatchError
+from service.errors import ConfigError, FlutterWatchError, ModelError
+from service.identify.bands import SubBand, plan_bands
 from service.identify.estimate import ModalEstimate
+from service.identify.matching import predictions_at
+from service.identify.multiband import MultiBandSSI
 from service.identify.result import Identification
-from service.identify.ssi import SSICov
 
 #: test-point samples are handed to the estimator in chunks of about this much data [s]
 FEED_CHUNK_S = 1.0
@@ -43,8 +45,13 @@ class IdentifyConfig:
 
     Attributes
     ----------
-    band : (lo, hi) frequency band of interest [Hz]; None: from the loci (0.7 x the lowest to
-        1.3 x the highest predicted frequency), capped at 0.4 x the sample rate
+    band : (lo, hi) range of interest [Hz]; None: 0.5 Hz to 0.4 x the sample rate. Identified
+        in sub-bands (``service/identify/bands.py``): with loci, one around each group of
+        modes predicted inside the range at the data's EAS (the test point's, or the window's
+        mean), so the bands follow the loci as the speed changes; without loci (or outside the
+        loci's speeds), octave-wide overlapping ones
+    follow_loci : place the sub-bands around the loci's predictions (True), or always use the
+        octave plan (False)
     max_order : largest model order (even)
     n_blocks : sub-blocks for the uncertainty of test points
     block_duration_s : sub-block length of test points [s]; None: the estimator's default
@@ -57,6 +64,7 @@ class IdentifyConfig:
     """
 
     band: tuple[float, float] | None = None
+    follow_loci: bool = True
     max_order: int = 40
     n_blocks: int = 16
     block_duration_s: float | None = None
@@ -70,6 +78,9 @@ class IdentifyConfig:
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
                 raise ConfigError(f"identify.band must satisfy 0 <= lo < hi, got {self.band!r}")
             object.__setattr__(self, "band", (lo, hi))
+        if not isinstance(self.follow_loci, bool):
+            raise ConfigError(f"identify.follow_loci must be true or false, got "
+                              f"{self.follow_loci!r}")
         if not (isinstance(self.max_order, int) and self.max_order >= 4 and self.max_order % 2 == 0):
             raise ConfigError(f"identify.max_order must be an even integer >= 4, got "
                               f"{self.max_order!r}")
@@ -147,11 +158,30 @@ def default_band(loci: object | None, fs_hz: float) -> tuple[float, float]:
 
 
 def _band(config: IdentifyConfig, loci: object | None, fs_hz: float) -> tuple[float, float]:
+    """The configured band (checked against the rate), else the loci's span (for display)."""
     band = config.band if config.band is not None else default_band(loci, fs_hz)
     if band[1] > 0.4 * fs_hz:
         raise ConfigError(f"identify.band top {band[1]} Hz is above 0.4 x the sample rate "
                           f"{fs_hz} Hz of the data")
     return band
+
+
+def sub_bands(config: IdentifyConfig, loci: object | None, fs_hz: float,
+              eas_m_s: float | None) -> tuple[SubBand, ...]:
+    """The sub-bands to identify at ``eas_m_s`` [m/s] (see ``IdentifyConfig.band``).
+
+    Loci speeds are taken as EAS (``loci.speed_m_s`` converts them, as the match step does).
+    """
+    if config.band is not None:
+        _band(config, loci, fs_hz)
+    predicted = None
+    if loci is not None and config.follow_loci and eas_m_s is not None and math.isfinite(eas_m_s):
+        try:
+            speed = eas_m_s / float(loci.speed_m_s)  # type: ignore[attr-defined]
+            predicted = [p.frequency_hz for p in predictions_at(loci, speed)]
+        except ModelError:
+            predicted = None  # outside the loci's speeds: the octave plan
+    return plan_bands(fs_hz, config.band, predicted)
 
 
 # --------------------------------------------------------------------------- sample buffer
@@ -239,8 +269,8 @@ def _live_columns(samples: NDArray[np.float32], channels: Sequence[str]
 # --------------------------------------------------------------------------- windows
 def identify_window(times: NDArray[np.int64], samples: NDArray[np.float32], fs_hz: float,
                     channels: tuple[str, ...], config: IdentifyConfig, loci: object | None = None,
-                    *, gap: bool = False) -> IdentResult:
-    """One-shot identification of a window's samples, shape (n, n_channels)."""
+                    *, gap: bool = False, eas_m_s: float | None = None) -> IdentResult:
+    """One-shot identification of a window's samples, shape (n, n_channels), at ``eas_m_s``."""
     start = int(times[0]) if len(times) else 0
     end = int(times[-1]) + round(1e9 / fs_hz) if len(times) else 1
     live, dead = _live_columns(samples, channels)
@@ -251,10 +281,10 @@ def identify_window(times: NDArray[np.int64], samples: NDArray[np.float32], fs_h
                            "no live channels" if len(times) else "no data")
     duration = len(times) / fs_hz
     try:
-        est = SSICov(fs_hz, band=_band(config, loci, fs_hz), channels=used,
-                     references=references(len(used), config.max_references),
-                     max_order=config.max_order, n_blocks=config.window_blocks,
-                     block_duration_s=duration / config.window_blocks)
+        est = MultiBandSSI(fs_hz, sub_bands(config, loci, fs_hz, eas_m_s), channels=used,
+                           references=references(len(used), config.max_references),
+                           max_order=config.max_order, n_blocks=config.window_blocks,
+                           block_duration_s=duration / config.window_blocks)
         ident = est.partial_fit(samples[:, live]).estimate()
     except FlutterWatchError as exc:
         return IdentResult((), used, start, end, len(times), None, (*quality, "not_identified"),
@@ -291,17 +321,20 @@ class TestPointAccumulator:
     Parameters
     ----------
     start_ns : first sample time of the test point [ns]
-    config, loci : identification options, and the loci for the default band
+    config, loci : identification options, and the loci for the default sub-bands
+    eas_m_s : the test point's equivalent airspeed [m/s], where the sub-bands follow the loci
     """
 
     __test__ = False
 
-    def __init__(self, start_ns: int, config: IdentifyConfig, loci: object | None = None) -> None:
+    def __init__(self, start_ns: int, config: IdentifyConfig, loci: object | None = None,
+                 eas_m_s: float | None = None) -> None:
         self.start_ns = int(start_ns)
+        self.eas_m_s = eas_m_s
         self.end_ns: int | None = None
         self.config = config
         self._loci = loci
-        self._est: SSICov | None = None
+        self._est: MultiBandSSI | None = None
         self._live: NDArray[np.int64] | None = None
         self.channels: tuple[str, ...] = ()
         self._fs = 0.0
@@ -359,12 +392,11 @@ class TestPointAccumulator:
                 return
             self._live, self.channels = live, tuple(channels[k] for k in live)
             try:
-                self._est = SSICov(fs_hz, band=_band(self.config, self._loci, fs_hz),
-                                   channels=self.channels, max_order=self.config.max_order,
-                                   references=references(len(self.channels),
-                                                         self.config.max_references),
-                                   n_blocks=self.config.n_blocks,
-                                   block_duration_s=self.config.block_duration_s)
+                self._est = MultiBandSSI(
+                    fs_hz, sub_bands(self.config, self._loci, fs_hz, self.eas_m_s),
+                    channels=self.channels, max_order=self.config.max_order,
+                    references=references(len(self.channels), self.config.max_references),
+                    n_blocks=self.config.n_blocks, block_duration_s=self.config.block_duration_s)
             except FlutterWatchError as exc:
                 self._error = str(exc)
                 self.freeze("not_identified")
