@@ -2,19 +2,21 @@
 
 Why sub-bands: the sizing rule (``sizing.py``) decimates to ~3 x the band top and sizes the lags
 from the band bottom, so one band spanning many octaves has either too short lags for its low
-modes or a huge Hankel matrix. Each sub-band is at most ~1.5 octaves, is decimated and identified
+modes or a huge Hankel matrix. Each sub-band is at most ~2 octaves, is decimated and identified
 on its own (``multiband.py``), and the results are merged.
 
 Two plans:
 
-* ``octave_bands(lo, hi)`` (no loci): one-octave sub-bands whose lower edges are evenly spaced in
-  log frequency from ``lo`` to ``hi / 2`` at most half an octave apart, so every frequency is
-  inside two sub-bands (except near the ends) and at least ``2^(1/4)`` (19 %) from the edges of
-  the one whose centre is nearest -- its *core*. A range of <= ``SINGLE_BAND_OCTAVES`` is one band.
+* ``octave_bands(lo, hi)`` (no loci): ``OCTAVE_WIDTH`` (2) octave wide sub-bands whose lower
+  edges are evenly spaced in log frequency from ``lo`` to ``hi / 4`` at most ``OCTAVE_STEP`` (1)
+  octave apart, so every frequency is inside two sub-bands (except near the ends) and at least
+  ``2^(1/2)`` from the edges of the one whose centre is nearest -- its *core*. A range of at most
+  ``SINGLE_BAND_OCTAVES`` (2) is one band. (Measured: one-octave sub-bands half an octave apart
+  gave the same BAH accuracy at twice the cost, and lost a 24 Hz mode from a 6 s record.)
 * ``predicted_bands(freqs, lo, hi)`` (loci): predicted frequencies closer than ``GROUP_RATIO``
   share one sub-band ``[f_first / HALF_WIDTH, f_last x HALF_WIDTH]``; the core of a sub-band runs
-  to the geometric midpoints between neighbouring groups. ``HALF_WIDTH`` (2^(1/2)) leaves room for
-  the prediction's error (the matching admits 15 %) and the mode's own bandwidth.
+  to the geometric midpoints between neighbouring groups. ``HALF_WIDTH`` (2) leaves room for the
+  prediction's error (the matching admits 15 %) and the mode's own bandwidth.
 
 Every sub-band is clipped to ``[lo, hi]``; a mode identified in several sub-bands is kept from the
 one whose core holds it (``multiband.merge``).
@@ -35,10 +37,11 @@ OCTAVE_WIDTH = 2.0
 #: ... and the largest step between their lower edges [octaves]
 OCTAVE_STEP = 1.0
 #: a sub-band around predicted frequencies reaches this factor below the lowest and above the
-#: highest of them
-HALF_WIDTH = math.sqrt(2.0)
+#: highest of them (two octaves, as the octave plan; measured on the demo's BAH session, one
+#: octave lost the heavily damped modes 3 and 5, zeta 6-10 %, at 3 of 7 test points more)
+HALF_WIDTH = 2.0
 #: predicted frequencies closer than this ratio share one sub-band
-GROUP_RATIO = 2.0 ** 0.25
+GROUP_RATIO = 2.0 ** 0.5
 #: with no band given, the range starts here [Hz] (and ends at ``TOP_FRACTION`` x the rate)
 DEFAULT_LOWEST_HZ = 0.5
 #: top of the default range as a fraction of the sample rate (as ``preprocess.check_band``)

@@ -1,0 +1,89 @@
+"""Issue 11's "Must show": the BAH wing identified with the defaults and no band.
+
+Records (``bah_records.py``): the BAH wing at 600, 1000 and 1100 ft/s, 10 accelerometers, 5 %
+sensor noise, 300 s at 200 Hz and 512 Hz, under (a) independent white point forces at every
+control point, no turbulence, and (b) Dryden turbulence only through the simulator's sensor chain.
+Identified through the command's ``main`` (``flutterwatch identify DATA --rate FS``: no band, no
+block rows), without and with ``--loci --speed``. Mode 2 (the flutter mode, 3.0-3.4 Hz) is the
+estimate nearest its true frequency.
+
+Tolerances (the issue's): |df| <= 1 %; |dzeta| <= 3 reported sigma everywhere (a >= 99 % bound for
+a calibrated sigma, test_calibration checks the calibration); at 1000 and 1100 ft/s also
+|dzeta| <= 0.25 pp. The latter is 1.3-2.5 sigma at 1000 ft/s (sigma_zeta 0.10-0.20 pp from
+300 s, zeta 1.37 %): a fixed-seed check, here seed 1 of every case (not chosen: the first seed
+tried). Measured on the former defaults (no band: one band 0..0.4 fs, lags 0.245 s, shorter than
+one period of mode 2): mode 2 not found at 600 ft/s nor at 1000/1100 ft/s at 512 Hz, and
+-0.57 pp (-4.4 sigma) at 1000 ft/s, 200 Hz: these tests fail there.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from predictor.loci import compute_loci
+from predictor.locifile import write_loci
+from service.commands.identify import main as identify_main
+from tests.identify.bah_records import (
+    bah_model,
+    names,
+    point_force_record,
+    truth,
+    turbulence_record,
+)
+
+SPEEDS = (600.0, 1000.0, 1100.0)
+RATES = (200.0, 512.0)
+DURATION_S = 300.0
+FREQ_TOL = 0.01  # issue 11: 1 %
+ZETA_TOL = 0.0025  # issue 11: 0.25 pp at 1000 and 1100 ft/s
+K_SIGMA = 3.0
+SEED = 1
+
+RECORDS = {"point_forces": point_force_record, "turbulence": turbulence_record}
+
+
+@pytest.fixture(scope="module")
+def bah():
+    return bah_model()
+
+
+@pytest.fixture(scope="module")
+def loci_path(bah, tmp_path_factory):
+    path = tmp_path_factory.mktemp("loci") / "bah_loci.json"
+    write_loci(path, compute_loci(bah, np.linspace(0.0, 1200.0, 49)), bah.units)
+    return str(path)
+
+
+def _mode2(result: dict, f_true: float) -> dict:
+    near = [m for m in result["modes"] if abs(m["frequency_hz"] / f_true - 1) < 0.05]
+    assert near, ("mode 2 not found", f_true, [m["frequency_hz"] for m in result["modes"]])
+    return min(near, key=lambda m: abs(m["frequency_hz"] - f_true))
+
+
+def _check(m: dict, f_true: float, z_true: float, speed: float) -> None:
+    f_err = m["frequency_hz"] / f_true - 1
+    z_err = m["damping_ratio"] - z_true
+    assert abs(f_err) <= FREQ_TOL, (m["frequency_hz"], f_true)
+    sz = m["damping_ratio_std"]
+    assert sz is not None and sz > 0 and math.isfinite(sz)
+    assert abs(z_err) <= K_SIGMA * sz, (m["damping_ratio"], sz, z_true)
+    if speed >= 1000.0:
+        assert abs(z_err) <= ZETA_TOL, (m["damping_ratio"], z_true)
+
+
+@pytest.mark.parametrize("rate", RATES)
+@pytest.mark.parametrize("speed", SPEEDS)
+@pytest.mark.parametrize("kind", sorted(RECORDS))
+def test_mode2_with_defaults_and_no_band(bah, loci_path, kind, speed, rate):
+    f_true, z_true = truth(bah, speed)
+    x = RECORDS[kind](bah, speed, rate, DURATION_S, SEED)
+    chans = names(bah)
+    # flutterwatch identify DATA --rate RATE
+    plain = identify_main(x, chans, rate, None, None, 40, None, None, None)
+    _check(_mode2(plain, f_true), f_true, z_true, speed)
+    # flutterwatch identify DATA --rate RATE --loci loci.json --speed SPEED
+    with_loci = identify_main(x, chans, rate, None, None, 40, None, loci_path, speed)
+    _check(_mode2(with_loci, f_true), f_true, z_true, speed)

@@ -1,0 +1,92 @@
+"""Issue 11: the monitor's pipeline with loci and no identification configuration.
+
+Data: the demo's simulated BAH session (``service.demo.demo_schedule``: seven 90 s test points at
+600-1100 ft/s, Dryden turbulence plus a 1-15 Hz sweep at s5_h3, 512 Hz, 10 accelerometers, 5 %
+noise), fed in-process to the pipeline the monitor and the replay run, with the BAH loci and no
+``identify`` section: the sub-bands follow the loci at each test point's EAS. Checked: the trend
+alarm on mode 2 is raised below the predicted flutter speed (1155 ft/s = 352 m/s EAS), as the
+demo does with its hand-set band 2.5-16 Hz; mode 2 (the flutter mode) and mode 4 are identified
+and matched at every test point, modes 2-5 (predicted 3.0-3.4, 7.3, 11.6-12.0, 13-14 Hz) at every
+test point up to 1020 ft/s. Above, modes 3 and 5 are damped 9-12 % and found at some test points
+only -- as with the demo's hand-set band (measured on this session with the former code and
+2.5-16 Hz: mode 5 missing at 4 of 7 test points, mode 3 at 1; here: mode 3 at 2, mode 5 at 1).
+On the former defaults (band from the loci, 1.4-62 Hz, lags 0.3 s) every test point gave "no
+modes identified".
+The plan (the demo's test-point speeds) is the only configuration: it tells the trend alarm the
+next test point.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from predictor.locifile import read_loci
+from service import wire
+from service.clock import VirtualClock
+from service.demo import DWELL_S, SPEEDS_FT_S, demo_schedule, eas_m_s
+from service.pipeline import (
+    AlarmEvent,
+    EstimateEvent,
+    Pipeline,
+    pipeline_config_from_dict,
+    run_pipeline,
+)
+from service.sources.sequence import SequenceTracker
+from service.sources.zenoh_source import Received
+from tests.service.simfeed import SLUG_FT3, simulated_messages, write_bah_loci
+
+FLUTTER_FT_S = 1155.0  # the loci's first flutter (mode 2), tests/identify/test_bah_wing.py
+RHO_SLUG_FT3 = 0.002378
+
+
+def _received(msgs):
+    trackers: dict[str, SequenceTracker] = {}
+    for i, (stream, v) in enumerate(msgs):
+        check = trackers.setdefault(stream, SequenceTracker()).check(v.run_id, v.seq)
+        yield Received(stream, f"flutterwatch/test/{stream}", v, 1_000_000 * (i + 1),
+                       wire.encode(v), check)
+
+
+class _Collect:
+    def __init__(self) -> None:
+        self.events: list[object] = []
+
+    def handle(self, event: object) -> None:
+        self.events.append(event)
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    loci = read_loci(write_bah_loci(tmp_path_factory.mktemp("loci") / "loci.json"))
+    plan = [round(eas_m_s(v, loci.speed_m_s, RHO_SLUG_FT3 * SLUG_FT3), 3) for v in SPEEDS_FT_S]
+    sink = _Collect()
+    p = Pipeline(pipeline_config_from_dict({"plan": {"airspeeds_eas_m_s": plan}}), loci,
+                 sinks=[sink], clock=VirtualClock(), run_id="monitor")
+    run_pipeline(list(_received(simulated_messages(demo_schedule(), seed=1))), p)
+    return sink.events, loci
+
+
+@pytest.mark.slow
+def test_modes_2_to_5_at_every_test_point(session):
+    events, _ = session
+    tps = [e for e in events if isinstance(e, EstimateEvent) and e.estimate.window == "test_point"]
+    assert [e.estimate.test_point_id for e in tps] == [f"TP{k + 1}" for k in range(len(SPEEDS_FT_S))]
+    for e, v in zip(tps, SPEEDS_FT_S, strict=True):
+        assert e.result.n_samples >= 0.9 * DWELL_S * 512
+        found = {m.estimate.predicted_mode for m in e.modes}
+        need = {2, 3, 4, 5} if v <= 1020.0 else {2, 4}
+        assert need <= found, (e.estimate.test_point_id, sorted(
+            (round(m.estimate.frequency_hz, 2), m.estimate.predicted_mode) for m in e.modes))
+
+
+@pytest.mark.slow
+def test_trend_alarm_before_flutter(session):
+    events, loci = session
+    flutter_eas = FLUTTER_FT_S * loci.speed_m_s
+    trend = [e.alarm for e in events if isinstance(e, AlarmEvent) and e.action == "raised"
+             and e.alarm.kind == "trend" and e.alarm.mode == 2]
+    assert trend, "no trend alarm on mode 2"
+    assert trend[0].airspeed_eas_m_s < flutter_eas
