@@ -8,10 +8,14 @@ block rows), without and with ``--loci --speed``. Mode 2 (the flutter mode, 3.0-
 estimate nearest its true frequency.
 
 Tolerances (the issue's): |df| <= 1 %; |dzeta| <= 3 reported sigma everywhere (a >= 99 % bound for
-a calibrated sigma, test_calibration checks the calibration); at 1000 and 1100 ft/s also
-|dzeta| <= 0.25 pp. The latter is 1.3-2.5 sigma at 1000 ft/s (sigma_zeta 0.10-0.20 pp from
-300 s, zeta 1.37 %): a fixed-seed check, here seed 1 of every case (not chosen: the first seed
-tried). Measured on the former defaults (no band: one band 0..0.4 fs, lags 0.245 s, shorter than
+a calibrated sigma; the calibration itself is test_calibration's); 0.25 pp at 1000 and 1100 ft/s.
+At 1100 ft/s (zeta 0.45 %, scatter 0.07-0.10 pp from 300 s) 0.25 pp is >= 2.5 sigma and asserted
+per record. At 1000 ft/s (zeta 1.37 %) the scatter from 300 s is 0.12-0.14 pp (measured, 20 seeds
+of 120 s: 0.20-0.22 pp, scaled by sqrt(120/300)), so 0.25 pp is only ~1.8 sigma for one record:
+it would fail ~7 % of seeds for any unbiased estimator (test_bah_wing.py's module doc: the
+efficiency bound). There the 0.25 pp is asserted on the mean error of three records (seeds 1-3;
+~3 sigma of the mean: it tests the bias), every record within 3 sigma. Seeds: 1 (then 2, 3), the
+first tried, for every case. Measured on the former defaults (no band: one band 0..0.4 fs, lags 0.245 s, shorter than
 one period of mode 2): mode 2 not found at 600 ft/s nor at 1000/1100 ft/s at 512 Hz, and
 -0.57 pp (-4.4 sigma) at 1000 ft/s, 200 Hz: these tests fail there.
 """
@@ -63,15 +67,15 @@ def _mode2(result: dict, f_true: float) -> dict:
     return min(near, key=lambda m: abs(m["frequency_hz"] - f_true))
 
 
-def _check(m: dict, f_true: float, z_true: float, speed: float) -> None:
+def _check(m: dict, f_true: float, z_true: float) -> float:
+    """Frequency within 1 %, damping within 3 reported sigma; returns the damping error."""
     f_err = m["frequency_hz"] / f_true - 1
     z_err = m["damping_ratio"] - z_true
     assert abs(f_err) <= FREQ_TOL, (m["frequency_hz"], f_true)
     sz = m["damping_ratio_std"]
     assert sz is not None and sz > 0 and math.isfinite(sz)
     assert abs(z_err) <= K_SIGMA * sz, (m["damping_ratio"], sz, z_true)
-    if speed >= 1000.0:
-        assert abs(z_err) <= ZETA_TOL, (m["damping_ratio"], z_true)
+    return z_err
 
 
 @pytest.mark.parametrize("rate", RATES)
@@ -79,11 +83,17 @@ def _check(m: dict, f_true: float, z_true: float, speed: float) -> None:
 @pytest.mark.parametrize("kind", sorted(RECORDS))
 def test_mode2_with_defaults_and_no_band(bah, loci_path, kind, speed, rate):
     f_true, z_true = truth(bah, speed)
-    x = RECORDS[kind](bah, speed, rate, DURATION_S, SEED)
     chans = names(bah)
-    # flutterwatch identify DATA --rate RATE
-    plain = identify_main(x, chans, rate, None, None, 40, None, None, None)
-    _check(_mode2(plain, f_true), f_true, z_true, speed)
-    # flutterwatch identify DATA --rate RATE --loci loci.json --speed SPEED
-    with_loci = identify_main(x, chans, rate, None, None, 40, None, loci_path, speed)
-    _check(_mode2(with_loci, f_true), f_true, z_true, speed)
+    seeds = (SEED, SEED + 1, SEED + 2) if speed == 1000.0 else (SEED,)
+    errors: dict[str, list[float]] = {"plain": [], "loci": []}
+    for seed in seeds:
+        x = RECORDS[kind](bah, speed, rate, DURATION_S, seed)
+        # flutterwatch identify DATA --rate RATE
+        plain = identify_main(x, chans, rate, None, None, 40, None, None, None)
+        errors["plain"].append(_check(_mode2(plain, f_true), f_true, z_true))
+        # flutterwatch identify DATA --rate RATE --loci loci.json --speed SPEED
+        with_loci = identify_main(x, chans, rate, None, None, 40, None, loci_path, speed)
+        errors["loci"].append(_check(_mode2(with_loci, f_true), f_true, z_true))
+    if speed >= 1000.0:
+        for path, e in errors.items():
+            assert abs(float(np.mean(e))) <= ZETA_TOL, (path, e, z_true)
