@@ -17,6 +17,10 @@ from service.identify.uncertainty import stds
 
 #: fewer independent sub-blocks than this makes the standard deviations themselves uncertain
 MIN_GROUPS = 8
+#: the flags of issue 11: an estimate sized or placed so that it may be biased (lags spanning
+#: too few of its periods, its sub-band cutting its response, its frequency at a band edge).
+#: Sinks show these with the mode (console, rerun overlay, report)
+SIZING_FLAGS = ("short_lags", "cut_band", "near_band_edge")
 #: shapes with modal phase collinearity below this are flagged (informative: flutter modes are
 #: genuinely complex)
 COMPLEX_MPC = 0.8

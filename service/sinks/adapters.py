@@ -139,6 +139,14 @@ class RerunLogSink:
         self.rerun.close()
 
 
+def _sizing_flags(quality: tuple[str, ...]) -> str:
+    """`` [short_lags, cut_band]``: the identification's sizing flags of a mode, or ""."""
+    from service.identify.result import SIZING_FLAGS
+
+    flags = [q for q in quality if q in SIZING_FLAGS]
+    return f" [{', '.join(flags)}]" if flags else ""
+
+
 class ConsoleSink:
     """Progress for the test engineer: test points, estimates, alarms, health."""
 
@@ -171,6 +179,7 @@ class ConsoleSink:
                 + (f" (mode {m.estimate.predicted_mode}, pred. ζ {m.predicted_damping_ratio:.4f})"
                    if m.estimate.predicted_mode is not None
                    and m.predicted_damping_ratio is not None else "")
+                + _sizing_flags(m.estimate.quality)
                 for m in event.modes) or "no modes identified"
             what = f"test point {e.test_point_id}" if e.window == "test_point" else "window"
             self._print(f"{self._t(e.time_ns)}  estimate {what} {e.airspeed_eas_m_s:.1f} m/s: "

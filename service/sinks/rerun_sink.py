@@ -232,6 +232,22 @@ class RerunSink:
                     self._points(path, v, y, label=f"{label} measured ({est.window})", color=color)
                     band = np.column_stack([y - s, y + s, np.full_like(y, np.nan)]).ravel()
                     self._points(f"{path}/band", v, band, label=f"{label} ±2σ", color=color, line=True)
+            self._log_sizing_flags(est)
+
+    def _log_sizing_flags(self, est: Any) -> None:
+        """A WARN line in ``measured/flags`` for each mode with an identification sizing flag."""
+        from service.identify.result import SIZING_FLAGS
+
+        for m in est.modes:
+            flags = [q for q in m.quality if q in SIZING_FLAGS]
+            if not flags:
+                continue
+            who = "unmatched" if m.predicted_mode is None else f"mode {m.predicted_mode}"
+            text = (f"{who} {m.frequency_hz:.2f} Hz ζ {m.damping_ratio:.4f} at "
+                    f"{est.airspeed_eas_m_s:.1f} m/s EAS ({est.window}): {', '.join(flags)}")
+            self._stamp(est.time_ns, est.airspeed_eas_m_s)
+            rr.log("measured/flags", rr.TextLog(text, level="WARN"), recording=self.rec)
+            self.rec.reset_time()
 
     def _points(self, path: str, v: float, y: np.ndarray, *, label: str, color: tuple[int, int, int],
                 line: bool = False) -> None:

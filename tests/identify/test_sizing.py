@@ -1,0 +1,107 @@
+"""The sizing rule, the sub-band plans, the merge and the sizing flags (issue 11).
+
+Analytic tier: the rule's numbers follow from its definition (decimated rate >= 3 x band top;
+longest lag (2 i - 1) / rate >= 2 periods of the band bottom); the plans cover the range with
+cores that partition it. Synthetic tier: a three-mode record identified in sub-bands gives each
+mode once, within 5 sigma (the tests' scaling bound of test_ssi.py) -- and a mode whose lags
+span less than 2 of its periods is flagged ``short_lags``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from service.errors import ConfigError
+from service.identify.bands import (
+    SubBand,
+    octave_bands,
+    plan_bands,
+    predicted_bands,
+)
+from service.identify.multiband import MultiBandSSI, default_estimator
+from service.identify.ssi import SSICov
+from service.identify.sizing import LAG_PERIODS, default_block_rows, lag_span_s
+from tests.identify.synthetic import simulate_modal
+
+
+@pytest.mark.parametrize("rate, band", [(200.0, (2.0, 8.0)), (512.0, (10.0, 40.0)),
+                                        (2000.0, (1.0, 4.0)), (200.0, (20.0, 80.0))])
+def test_decimation_and_block_rows_follow_the_rule(rate, band):
+    est = SSICov(rate, band=band, max_order=20).partial_fit(np.random.default_rng(0)
+                                                              .standard_normal((4000, 4)))
+    q = est.decimation
+    # as far as the band allows (no decimation when even the input rate is < 3 x the top)
+    assert rate / q >= 3 * band[1] > rate / (q + 1) or (q == 1 and rate < 3 * band[1])
+    span = lag_span_s(est.block_rows_, est.rate_out_hz_)
+    assert span * band[0] >= LAG_PERIODS  # lags span 2 periods of the band bottom ...
+    # ... with the fewest rows that do (or what the order needs: 20 / 4 + 2 = 7)
+    assert est.block_rows_ == max(7, math.ceil((LAG_PERIODS * est.rate_out_hz_ / band[0] + 1) / 2))
+
+
+def test_block_rows_are_capped_and_short_lags_then_flagged():
+    # a band from 0.05 Hz would need 2000 rows at 100 Hz: capped at 60 -> lags 1.19 s
+    assert default_block_rows(100.0, 0.05, 40, 4, 4) == 60
+    assert default_block_rows(100.0, 0.05, 40, 10, 10) == 40  # Hankel <= 400 rows
+    fn, zeta, T = 1.0, 0.02, 600.0
+    y, _ = simulate_modal([fn, 6.0], [zeta, 0.02], [[1.0, 0.5], [0.4, -1.0], [0.8, 0.7]],
+                          40.0, T, seed=3)
+    ident = SSICov(40.0, band=(0.5, 12.0), block_rows=14, max_order=20).partial_fit(y).estimate()
+    by_f = {round(m.frequency_hz): m for m in ident.modes}
+    # lags to 27 / 40 = 0.675 s: 0.68 periods of 1 Hz (flagged), 4 periods of 6 Hz (not)
+    assert "short_lags" in by_f[1].quality
+    assert "short_lags" not in by_f[6].quality
+    ident = SSICov(40.0, band=(0.5, 12.0), max_order=20).partial_fit(y).estimate()
+    assert all("short_lags" not in m.quality for m in ident.modes)
+
+
+def test_octave_plan_cores_partition_the_range():
+    bands = octave_bands(0.5, 80.0)
+    assert bands[0].lo_hz == 0.5 and bands[-1].hi_hz == pytest.approx(80.0)
+    for a, b in zip(bands, bands[1:]):
+        assert a.core_hi_hz == pytest.approx(b.core_lo_hz)
+        assert b.lo_hz / a.lo_hz <= 2.0 + 1e-9  # at most an octave apart
+    for b in bands:
+        assert b.hi_hz / b.lo_hz == pytest.approx(4.0)  # two octaves wide
+        # inner cores are >= 2^(1/2) from their own band's edges
+        if b is not bands[0]:
+            assert b.core_lo_hz / b.lo_hz >= math.sqrt(2) - 1e-9
+        if b is not bands[-1]:
+            assert b.hi_hz / b.core_hi_hz >= math.sqrt(2) - 1e-9
+    assert octave_bands(2.0, 8.0) == (SubBand(2.0, 8.0, 2.0, 8.0),)  # two octaves: one band
+
+
+def test_predicted_plan_groups_close_modes():
+    bands = predicted_bands([3.0, 7.3, 11.8, 13.2, 90.0], 0.5, 80.0)
+    assert [b.predicted for b in bands] == [(3.0,), (7.3,), (11.8, 13.2)]  # 90 Hz out of range
+    assert bands[0].band == (1.5, 6.0)
+    assert bands[2].band == pytest.approx((5.9, 26.4))
+    assert bands[0].core_hi_hz == pytest.approx(math.sqrt(3.0 * 7.3))
+    assert predicted_bands([], 1.0, 10.0) == ()
+    # no prediction inside: the octave plan
+    assert plan_bands(200.0, (1.0, 4.0), [50.0]) == octave_bands(1.0, 4.0)
+    with pytest.raises(ConfigError):
+        plan_bands(200.0, (1.0, 90.0))
+
+
+def test_multiband_finds_each_mode_once_within_its_sigma():
+    fn = [1.2, 4.0, 15.0]
+    zeta = [0.02, 0.015, 0.01]
+    shapes = [[1.0, 0.6, 0.3], [0.5, -0.8, 1.0], [0.2, 1.0, -0.6], [0.9, 0.1, 0.8]]
+    T = 600.0
+    y, truth = simulate_modal(fn, zeta, shapes, 100.0, T, seed=7)
+    est = default_estimator(100.0, channels=("a", "b", "c", "d"))
+    assert isinstance(est, MultiBandSSI) and len(est.bands) > 1
+    ident = est.partial_fit(y).estimate()
+    assert len(ident.bands) == len(est.bands)
+    for k, f in enumerate(truth.frequency_hz):
+        near = [m for m in ident.modes if abs(m.frequency_hz / f - 1) < 0.05]
+        assert len(near) == 1, (f, [m.frequency_hz for m in ident.modes])  # no edge duplicate
+        m = near[0]
+        s = 1 / math.sqrt(2 * math.pi * zeta[k] * fn[k] * T)  # sigma_zeta / zeta, c = 1
+        assert abs(m.damping_ratio - zeta[k]) < 5 * zeta[k] * s
+        assert abs(m.damping_ratio - zeta[k]) < 3 * m.damping_ratio_std
+        assert not set(m.quality) & {"short_lags", "cut_band", "near_band_edge"}
+    assert sum(b.n_modes for b in ident.bands) == len(ident.modes)
