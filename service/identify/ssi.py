@@ -11,12 +11,13 @@ Usage::
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 from threadpoolctl import threadpool_limits
 
 from service.errors import ConfigError, DataError
@@ -31,7 +32,12 @@ from service.identify.preprocess import (
 from service.identify.realization import OrderPoles, block_hankel, realize_ssi, svd
 from service.identify.result import Identification, assemble
 from service.identify.sizing import default_block_rows, lag_span_s, order_block_rows
-from service.identify.stabilisation import StabilityCriteria, keep_modes, select_modes
+from service.identify.stabilisation import (
+    ModeMembers,
+    StabilityCriteria,
+    keep_modes,
+    select_modes,
+)
 from service.identify.uncertainty import mode_deltas, stds
 
 #: a record must hold at least this many cycles of the lowest band frequency ...
@@ -45,6 +51,8 @@ BLOCK_CYCLES = 5
 BLOCK_CORRELATION_TIMES = 5.0
 #: ... as long as at least this many remain
 MIN_UNCERTAINTY_GROUPS = 8
+#: the jackknife re-realises each mode at this many of its orders at most (``_fewer_orders``)
+REPLICATE_ORDERS = 8
 #: floor of the damping ratio in the half-bandwidth test of ``max_frequency_cv``
 BANDWIDTH_FLOOR = 0.005
 
@@ -231,10 +239,20 @@ class SSICov:
         return groups, quality
 
     def _realise(self, groups: CovarianceGroups, exclude: int | None,
-                 orders: tuple[int, ...]) -> list[OrderPoles]:
+                 orders: tuple[int, ...], basis: NDArray | None = None
+                 ) -> tuple[list[OrderPoles], NDArray]:
+        """Poles at ``orders`` (sub-block ``exclude`` left out) and the right singular vectors.
+
+        With ``basis`` (rows: the nominal Hankel matrix's leading right singular vectors, at
+        least ``max(orders)``), the SVD is that of ``H basis^T``: its leading left singular
+        subspaces equal those of ``H`` to first order in ``H - H_nominal`` (the range of
+        ``(H_0 + dH) V_k`` is ``U_k + dH V_k S_k^-1`` + second order, as is the perturbed leading
+        subspace), and the poles depend only on those subspaces -- so a replicate costs a
+        (rows x k) SVD instead of a (rows x cols) one.
+        """
         h = block_hankel(groups.covariances(exclude), self.block_rows_)  # [1]
-        u, s, _ = svd(h)
-        return realize_ssi(u, s, self.n_channels_, orders, 1.0 / self.rate_out_hz_)
+        u, s, vt = svd(h if basis is None else h @ basis.T)
+        return realize_ssi(u, s, self.n_channels_, orders, 1.0 / self.rate_out_hz_), vt
 
     def model_orders(self) -> tuple[int, ...]:
         """Model orders realised: 2, 4, ..., max_order (limited by the Hankel size)."""
@@ -254,7 +272,7 @@ class SSICov:
     def _estimate(self) -> Identification:
         groups, quality = self._check()
         orders = self.model_orders()
-        realised = self._realise(groups, None, orders)
+        realised, vt = self._realise(groups, None, orders)
         modes, diagram = select_modes(realised, self.criteria, self.band)
         notes: tuple[str, ...] = ()
         if modes:
@@ -267,9 +285,11 @@ class SSICov:
                 groups = groups.merged_pairs()  # same total: the estimate does not change
         n_g = groups.n_groups
         if self.uncertainty == "jackknife" and n_g >= 2 and modes:
+            basis = vt[:max(orders)]
+
             def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
-                return {op.order: op for op in self._realise(groups, j, need)}
-            df, dz = mode_deltas(realised, modes, replicate, n_g)
+                return {op.order: op for op in self._realise(groups, j, need, basis)[0]}
+            df, dz = mode_deltas(realised, [_fewer_orders(m) for m in modes], replicate, n_g)
             weights = groups.n / groups.n.sum()
             f_std, _ = stds(df, weights)
             f0 = np.array([m.frequency_hz for m in modes])
@@ -286,6 +306,20 @@ class SSICov:
         return assemble(realised, modes, diagram, df, dz, weights, self.channels_,
                         self.rate_out_hz_, groups.n_samples, record_quality=quality, notes=notes,
                         lag_span_s=self.lag_span_s_)
+
+
+def _fewer_orders(mode: ModeMembers) -> ModeMembers:
+    """The mode with at most ``REPLICATE_ORDERS`` of its poles, evenly spread over its orders.
+
+    A replicate's change is the median over the orders used (``uncertainty.mode_deltas``); the
+    changes at different orders are nearly equal, so a few orders give the same median at a
+    fraction of the cost (one eigenproblem per order and replicate).
+    """
+    k = len(mode.members)
+    if k <= REPLICATE_ORDERS:
+        return mode
+    pick = np.unique(np.round(np.linspace(0, k - 1, REPLICATE_ORDERS)).astype(int))
+    return dataclasses.replace(mode, members=tuple(mode.members[i] for i in pick))
 
 
 def identify(data: ArrayLike, rate_hz: float, **options: object) -> Identification:
