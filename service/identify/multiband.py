@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from functools import partial
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -37,7 +38,7 @@ from service.identify.estimate import ModalEstimate
 from service.identify.preprocess import as_block
 from service.identify.result import BandOutcome, Identification
 from service.identify.shapes import mac
-from service.identify.ssi import SSICov
+from service.identify.ssi import Nominal, SSICov
 from service.identify.stabilisation import StabilisationDiagram
 
 #: two estimates closer than this relative frequency (or their damping ratio, if larger) ...
@@ -97,12 +98,23 @@ class MultiBandSSI:
 
     def estimate(self) -> Identification:
         """Identify every sub-band and merge; DataError only if no sub-band could identify."""
-        results: list[tuple[SubBand, SSICov, Identification | None, str]] = []
+        nominal: list[tuple[SubBand, SSICov, Nominal | None, str]] = []
         for b, est in zip(self.bands, self.estimators_):
             try:
-                results.append((b, est, est.estimate(), ""))
+                nominal.append((b, est, est.nominal(), ""))
             except DataError as exc:
-                results.append((b, est, None, str(exc)))
+                nominal.append((b, est, None, str(exc)))
+        owned = [(b, m.frequency_hz, m.damping_ratio) for b, _, nom, _ in nominal
+                 if nom is not None for m in nom.modes
+                 if b.core_lo_hz <= m.frequency_hz < b.core_hi_hz]
+        results: list[tuple[SubBand, SSICov, Identification | None, str]] = []
+        for b, est, nom, err in nominal:
+            if nom is None:
+                results.append((b, est, None, err))
+                continue
+            # the uncertainty (the costly part) only for the modes the merge may keep: those in
+            # this sub-band's core, and those no other sub-band found in its own core
+            results.append((b, est, est.finish(nom, partial(_wanted, band=b, owned=owned)), ""))
         done = [(b, e, i) for b, e, i, _ in results if i is not None]
         if not done:
             raise DataError(f"no sub-band could be identified: {results[0][3]}")
@@ -126,6 +138,15 @@ class MultiBandSSI:
             rate_hz=fastest.rate_hz, n_samples=fastest.n_samples,
             duration_s=fastest.duration_s, n_groups=min(i.n_groups for _, _, i in done),
             quality=tuple(notes), bands=outcomes)
+
+
+def _wanted(f_hz: float, *, band: SubBand,
+            owned: Sequence[tuple[SubBand, float, float]]) -> bool:
+    """Whether the merge may keep a mode at ``f_hz`` of ``band`` (see ``MultiBandSSI.estimate``)."""
+    if band.core_lo_hz <= f_hz < band.core_hi_hz:
+        return True
+    return not any(o is not band and abs(f - f_hz) / max(f, f_hz) < max(DUPLICATE_FREQUENCY, abs(z))
+                   for o, f, z in owned)
 
 
 def _duplicate(a: ModalEstimate, b: ModalEstimate) -> bool:

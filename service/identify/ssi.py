@@ -13,7 +13,8 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -34,6 +35,7 @@ from service.identify.result import Identification, assemble
 from service.identify.sizing import default_block_rows, lag_span_s, order_block_rows
 from service.identify.stabilisation import (
     ModeMembers,
+    StabilisationDiagram,
     StabilityCriteria,
     keep_modes,
     select_modes,
@@ -260,20 +262,39 @@ class SSICov:
         top = min(self.max_order, r * self.block_rows_, self.n_channels_ * (self.block_rows_ - 1))
         return tuple(range(2, top + 1, 2))
 
-    def estimate(self) -> Identification:
+    def estimate(self, wanted: Callable[[float], bool] | None = None) -> Identification:
         """Identify the modes from all data so far (or the sliding window).
 
-        Raises DataError if the record is too short for the band, a channel is constant, or no
-        data were fed. Returns an Identification (possibly with no modes: nothing is invented).
+        ``wanted`` (frequency [Hz] -> bool), if given, keeps only the selected modes it accepts
+        (before their uncertainty is computed: the multi-band merge uses it to skip modes another
+        sub-band owns). Raises DataError if the record is too short for the band, a channel is
+        constant, or no data were fed. Returns an Identification (possibly with no modes:
+        nothing is invented).
         """
         with blas_limits(self.blas_threads):
-            return self._estimate()
+            return self.finish(self.nominal(), wanted)
 
-    def _estimate(self) -> Identification:
-        groups, quality = self._check()
-        orders = self.model_orders()
-        realised, vt = self._realise(groups, None, orders)
-        modes, diagram = select_modes(realised, self.criteria, self.band)
+    def nominal(self) -> Nominal:
+        """The full-data realisation and pole selection (no uncertainty yet)."""
+        with blas_limits(self.blas_threads):
+            groups, quality = self._check()
+            orders = self.model_orders()
+            realised, vt = self._realise(groups, None, orders)
+            modes, diagram = select_modes(realised, self.criteria, self.band)
+            return Nominal(groups, quality, orders, realised, vt, tuple(modes), diagram)
+
+    def finish(self, nom: Nominal, wanted: Callable[[float], bool] | None = None
+               ) -> Identification:
+        """The estimate from a ``nominal()``: the wanted modes with their uncertainty."""
+        with blas_limits(self.blas_threads):
+            return self._finish(nom, wanted)
+
+    def _finish(self, nom: Nominal, wanted: Callable[[float], bool] | None) -> Identification:
+        groups, quality, orders, realised = nom.groups, nom.quality, nom.orders, nom.realised
+        modes, diagram = list(nom.modes), nom.diagram
+        if wanted is not None:
+            modes, diagram = keep_modes(modes, diagram,
+                                        [k for k, m in enumerate(modes) if wanted(m.frequency_hz)])
         notes: tuple[str, ...] = ()
         if modes:
             tau = max(1 / (2 * np.pi * max(m.damping_ratio, BANDWIDTH_FLOOR) * m.frequency_hz)
@@ -285,7 +306,7 @@ class SSICov:
                 groups = groups.merged_pairs()  # same total: the estimate does not change
         n_g = groups.n_groups
         if self.uncertainty == "jackknife" and n_g >= 2 and modes:
-            basis = vt[:max(orders)]
+            basis = nom.vt[:max(orders)]
 
             def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
                 return {op.order: op for op in self._realise(groups, j, need, basis)[0]}
@@ -306,6 +327,26 @@ class SSICov:
         return assemble(realised, modes, diagram, df, dz, weights, self.channels_,
                         self.rate_out_hz_, groups.n_samples, record_quality=quality, notes=notes,
                         lag_span_s=self.lag_span_s_)
+
+
+@dataclass(frozen=True, slots=True)
+class Nominal:
+    """The full-data part of an estimate (``SSICov.nominal``), before the uncertainty.
+
+    Attributes
+    ----------
+    groups : the sub-block sums used; quality : record flags; orders : the orders realised
+    realised : poles per order; vt : the Hankel matrix's right singular vectors (rows)
+    modes : the selected modes; diagram : the stabilisation diagram
+    """
+
+    groups: CovarianceGroups
+    quality: tuple[str, ...]
+    orders: tuple[int, ...]
+    realised: list[OrderPoles]
+    vt: NDArray
+    modes: tuple[ModeMembers, ...]
+    diagram: StabilisationDiagram
 
 
 def _fewer_orders(mode: ModeMembers) -> ModeMembers:

@@ -45,8 +45,9 @@ MATCH_MAC_MIN = 0.8
 #: delete-one changes further than this many robust standard deviations from their median are
 #: clipped there (``jackknife_std``) ...
 WINSORISE = 2.5
-#: ... when there are at least this many
-MIN_WINSORISE = 6
+#: ... when there are at least this many (the median absolute deviation of fewer is too noisy
+#: to clip by: measured, with 9 sub-blocks it cut a legitimate large change and sigma by 30 %)
+MIN_WINSORISE = 12
 
 
 def jackknife_std(deltas: NDArray[np.float64], weights: NDArray[np.float64]) -> float:
@@ -68,7 +69,7 @@ def jackknife_std(deltas: NDArray[np.float64], weights: NDArray[np.float64]) -> 
 
 
 def winsorised(deltas: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Delete-one changes with outliers clipped, for ``jackknife_std``.
+    """Delete-one changes (scaled to their sub-block size) with outliers clipped.
 
     Delete-one changes of a pole-matching, order-median statistic have occasional outliers
     (a replicate whose pole at some orders jumps to a neighbour): the jackknife, a sum of
@@ -140,5 +141,9 @@ def stds(deltas: NDArray[np.float64], weights: NDArray[np.float64]) -> tuple[NDA
     for m in range(deltas.shape[0]):
         ok = np.isfinite(deltas[m])
         failed[m] = int((~ok).sum())
-        out[m] = jackknife_std(winsorised(deltas[m, ok]), weights[ok])
+        w = weights[ok]
+        # winsorise the terms of the sum, u_j = (1 - w_j) / sqrt(w_j) d_j, which are alike for
+        # sub-blocks of any size (d_j itself scales with w_j)
+        u = winsorised((1 - w) / np.sqrt(w) * deltas[m, ok])
+        out[m] = float(np.sqrt(np.sum(u**2) / (len(u) - 1))) if len(u) >= 2 else float("nan")
     return out, failed
