@@ -53,8 +53,10 @@ BLOCK_CYCLES = 5
 BLOCK_CORRELATION_TIMES = 5.0
 #: ... as long as at least this many remain
 MIN_UNCERTAINTY_GROUPS = 8
-#: the jackknife re-realises each mode at this many of its orders at most (``_fewer_orders``)
-REPLICATE_ORDERS = 8
+#: the jackknife re-realises each mode at this many of its orders at most (``_fewer_orders``;
+#: 20: every order of the default max_order 40. Measured on the BAH wing under turbulence, 8
+#: orders cut the cost of the uncertainty by 25 % but made sigma 5 % more conservative)
+REPLICATE_ORDERS = 20
 #: floor of the damping ratio in the half-bandwidth test of ``max_frequency_cv``
 BANDWIDTH_FLOOR = 0.005
 
@@ -292,11 +294,9 @@ class SSICov:
     def _finish(self, nom: Nominal, wanted: Callable[[float], bool] | None) -> Identification:
         groups, quality, orders, realised = nom.groups, nom.quality, nom.orders, nom.realised
         modes, diagram = list(nom.modes), nom.diagram
-        if wanted is not None:
-            modes, diagram = keep_modes(modes, diagram,
-                                        [k for k, m in enumerate(modes) if wanted(m.frequency_hz)])
-        notes: tuple[str, ...] = ()
         if modes:
+            # sub-blocks sized by every selected mode, wanted or not (the same grouping as
+            # without ``wanted``: the standard deviations do not depend on what else is asked)
             tau = max(1 / (2 * np.pi * max(m.damping_ratio, BANDWIDTH_FLOOR) * m.frequency_hz)
                       for m in modes)
             target = BLOCK_CORRELATION_TIMES * tau * self.rate_out_hz_
@@ -304,6 +304,10 @@ class SSICov:
             while groups.n_groups >= 2 * MIN_UNCERTAINTY_GROUPS and (
                     np.median(groups.n) < target or groups.n_groups > self.n_blocks):
                 groups = groups.merged_pairs()  # same total: the estimate does not change
+        if wanted is not None:
+            modes, diagram = keep_modes(modes, diagram,
+                                        [k for k, m in enumerate(modes) if wanted(m.frequency_hz)])
+        notes: tuple[str, ...] = ()
         n_g = groups.n_groups
         if self.uncertainty == "jackknife" and n_g >= 2 and modes:
             basis = nom.vt[:max(orders)]
