@@ -8,6 +8,15 @@ Run: ``.venv/bin/python bench/bench_identify.py [--quick]`` (prints figures, ass
    coverage.
 2. Throughput: 32 channels at 2 kHz, band 1-40 Hz, 0.1 s blocks, an estimate every 10 s.
 3. Time per estimate at increasing session length (growing test point and sliding window).
+4. The default path (issue 11) on the BAH wing: mode 2 at 600/1000/1100 ft/s from 300 s at
+   200 Hz under white point forces (tests/identify/bah_records.py), identified as
+   ``flutterwatch identify DATA --rate 200`` (no band) and with ``--loci --speed``: mean and
+   spread of the frequency and damping errors, mean sigma, over seeds.
+5. The sizing rule's lag span: the sub-band holding mode 2, identified with the longest lag
+   spanning 0.75 (the former default), 1, 2 (the rule) and 3 periods of the band bottom.
+6. Compute time of the default path on one such record (filtering + covariances, estimate,
+   estimate without sigma), and the monitor pipeline's throughput (test points + sliding
+   windows, loci, no identify configuration) on the demo's simulated BAH session at 512 Hz.
 """
 
 from __future__ import annotations
@@ -123,14 +132,144 @@ def per_update(quick: bool) -> None:
         print("     sub-blocks:  " + " ".join(f"{g:6d}" for *_, g in row))
 
 
+def _bah_loci(path: str) -> str:
+    from predictor.loci import compute_loci
+    from predictor.locifile import write_loci
+    from tests.identify.bah_records import bah_model
+
+    bah = bah_model()
+    write_loci(path, compute_loci(bah, np.linspace(0.0, 1200.0, 49)), bah.units)
+    return path
+
+
+def default_path(quick: bool, loci_path: str) -> None:
+    from service.commands.identify import main as identify_main
+    from tests.identify.bah_records import bah_model, names, point_force_record, truth
+
+    bah = bah_model()
+    seeds = range(1, 4 if quick else 9)
+    print(f"\n4. default path, BAH mode 2, white point forces, 300 s at 200 Hz, {len(seeds)} seeds"
+          " (errors: mean +- sd; sigma: mean reported)")
+    print("   speed  path    df [%]          dzeta [pp]       sigma [pp]  |dz|<=2s  found")
+    for v in (600.0, 1000.0, 1100.0):
+        f0, z0 = truth(bah, v)
+        xs = [point_force_record(bah, v, 200.0, 300.0, s) for s in seeds]
+        for path in ("plain", "loci"):
+            df, dz, sz = [], [], []
+            for x in xs:
+                out = identify_main(x, names(bah), 200.0, None, None, 40, None,
+                                    loci_path if path == "loci" else None,
+                                    v if path == "loci" else None)
+                near = [m for m in out["modes"] if abs(m["frequency_hz"] / f0 - 1) < 0.05]
+                if not near:
+                    continue
+                m = min(near, key=lambda e: abs(e["frequency_hz"] - f0))
+                df.append(100 * (m["frequency_hz"] / f0 - 1))
+                dz.append(100 * (m["damping_ratio"] - z0))
+                sz.append(100 * m["damping_ratio_std"])
+            df, dz, sz = map(np.array, (df, dz, sz))
+            print(f"   {v:5.0f}  {path:6s}  {df.mean():+.2f} +- {df.std():.2f}   "
+                  f"{dz.mean():+.3f} +- {dz.std():.3f}   {sz.mean():.3f}       "
+                  f"{np.mean(np.abs(dz) <= 2 * sz):.2f}     {len(dz)}/{len(xs)}")
+
+
+def lag_span(quick: bool) -> None:
+    import service.identify.sizing as sizing
+    from service.identify.bands import plan_bands
+    from tests.identify.bah_records import bah_model, point_force_record, truth
+
+    bah = bah_model()
+    seeds = range(20, 24 if quick else 30)
+    band = next(b for b in plan_bands(200.0) if b.core_lo_hz <= 3.2 < b.core_hi_hz).band
+    print(f"\n5. lag span of the sizing rule: sub-band {band[0]:.2f}-{band[1]:.2f} Hz, mode 2, "
+          f"white point forces, 300 s at 200 Hz, {len(seeds)} seeds")
+    print("   speed  periods of f_low  rows  longest lag [s]  dzeta mean +- sd [pp]  found")
+    rule = sizing.LAG_PERIODS
+    try:
+        for v in (600.0, 1000.0):
+            f0, z0 = truth(bah, v)
+            xs = [point_force_record(bah, v, 200.0, 300.0, s) for s in seeds]
+            for k in (0.75, 1.0, 2.0, 3.0):
+                sizing.LAG_PERIODS = k
+                dz, rows, span = [], 0, 0.0
+                for x in xs:
+                    est = SSICov(200.0, band=band)
+                    ident = est.partial_fit(x).estimate()
+                    rows, span = est.block_rows_, est.lag_span_s_
+                    near = [m for m in ident.modes if abs(m.frequency_hz / f0 - 1) < 0.05]
+                    if near:
+                        m = min(near, key=lambda e: abs(e.frequency_hz - f0))
+                        dz.append(100 * (m.damping_ratio - z0))
+                dz = np.array(dz)
+                print(f"   {v:5.0f}  {k:4.2f}{' (rule)' if k == rule else '       '}      {rows:4d}"
+                      f"  {span:6.2f}           {dz.mean():+.3f} +- {dz.std():.3f}"
+                      f"        {len(dz)}/{len(xs)}")
+    finally:
+        sizing.LAG_PERIODS = rule
+
+
+def timings(quick: bool, loci_path: str) -> None:
+    from predictor.locifile import read_loci
+    from service.clock import VirtualClock
+    from service.demo import demo_schedule
+    from service.identify.multiband import default_estimator
+    from service.pipeline import Pipeline, pipeline_config_from_dict, run_pipeline
+    from tests.identify.bah_records import bah_model, names, point_force_record
+    from tests.service.simfeed import simulated_messages
+    from tests.steps.test_default_bands_session import _Collect, _received
+
+    bah = bah_model()
+    x = point_force_record(bah, 1000.0, 200.0, 300.0, 1)
+    print("\n6. compute time (process CPU s), BAH 1000 ft/s, 300 s at 200 Hz, 10 channels")
+    for label, kw in (("default path", {}), ("estimate without sigma", {"uncertainty": "none"})):
+        best = {}
+        for _ in range(1 if quick else 3):
+            t0 = time.process_time()
+            est = default_estimator(200.0, channels=names(bah), **kw)
+            est.partial_fit(x)
+            t1 = time.process_time()
+            est.estimate()
+            t2 = time.process_time()
+            best = {"fit": min(best.get("fit", 1e9), t1 - t0), "est": min(best.get("est", 1e9), t2 - t1)}
+        print(f"   {label:24s}: filtering + covariances {best['fit']:.3f} s, estimate "
+              f"{best['est']:.3f} s, total {best['fit'] + best['est']:.3f} s "
+              f"({len(est.bands)} sub-bands)")
+    loci = read_loci(loci_path)
+    sched = demo_schedule()
+    if quick:
+        sched["points"] = sched["points"][:2]
+    msgs = list(_received(simulated_messages(sched, seed=1)))
+    data_s = sum(m.value.samples.shape[0] / m.value.fs_hz for m in msgs if m.stream == "accel")
+    for label, cfg in (("test points + sliding windows", {}),
+                       ("test points only", {"monitor": {"sliding": False}})):
+        sink = _Collect()
+        p = Pipeline(pipeline_config_from_dict(cfg), loci, sinks=[sink], clock=VirtualClock(),
+                     run_id="bench")
+        t0 = time.process_time()
+        run_pipeline(msgs, p)
+        dt = time.process_time() - t0
+        print(f"   demo session, {data_s:.0f} s at 512 Hz, 10 channels, loci, {label}: "
+              f"{dt:.1f} s CPU, {data_s / dt:.1f}x real time")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", choices=["classic", "default"], help="run only these sections")
     args = ap.parse_args()
     print(f"nproc={os.cpu_count()}  CPU: {cpu()}  numpy {np.__version__}")
-    accuracy(args.quick)
-    throughput(args.quick)
-    per_update(args.quick)
+    if args.only != "default":
+        accuracy(args.quick)
+        throughput(args.quick)
+        per_update(args.quick)
+    if args.only != "classic":
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            loci_path = _bah_loci(os.path.join(tmp, "bah_loci.json"))
+            default_path(args.quick, loci_path)
+            lag_span(args.quick)
+            timings(args.quick, loci_path)
 
 
 if __name__ == "__main__":
