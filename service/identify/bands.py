@@ -13,8 +13,8 @@ Two plans:
   ``2^(1/2)`` from the edges of the one whose centre is nearest -- its *core*. A range of at most
   ``SINGLE_BAND_OCTAVES`` (2) is one band. (Measured: one-octave sub-bands half an octave apart
   gave the same BAH accuracy at twice the cost, and lost a 24 Hz mode from a 6 s record.)
-* ``predicted_bands(freqs, lo, hi)`` (loci): predicted frequencies closer than ``GROUP_RATIO``
-  share one sub-band ``[f_first / HALF_WIDTH, f_last x HALF_WIDTH]``; the core of a sub-band runs
+* ``predicted_bands(freqs, lo, hi)`` (loci): predicted frequencies within ``GROUP_RATIO`` of the
+  lowest of their group share one sub-band ``[f_first / HALF_WIDTH, f_last x HALF_WIDTH]``; the core of a sub-band runs
   to the geometric midpoints between neighbouring groups. ``HALF_WIDTH`` (2) leaves room for the
   prediction's error (the matching admits 15 %) and the mode's own bandwidth.
 
@@ -40,7 +40,7 @@ OCTAVE_STEP = 1.0
 #: highest of them (two octaves, as the octave plan; measured on the demo's BAH session, one
 #: octave lost the heavily damped modes 3 and 5, zeta 6-10 %, at 3 of 7 test points more)
 HALF_WIDTH = 2.0
-#: predicted frequencies closer than this ratio share one sub-band
+#: predicted frequencies within this ratio of the lowest of a group share its sub-band
 GROUP_RATIO = 2.0 ** 0.5
 #: with no band given, the range starts here [Hz] (and ends at ``TOP_FRACTION`` x the rate)
 DEFAULT_LOWEST_HZ = 0.5
@@ -111,7 +111,7 @@ def predicted_bands(freqs_hz: Sequence[float], lo: float, hi: float) -> tuple[Su
         return ()
     groups: list[list[float]] = [[fs[0]]]
     for f in fs[1:]:
-        if f / groups[-1][-1] < GROUP_RATIO:
+        if f / groups[-1][0] < GROUP_RATIO:  # a group spans less than GROUP_RATIO (no chains)
             groups[-1].append(f)
         else:
             groups.append([f])
