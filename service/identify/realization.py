@@ -113,9 +113,23 @@ def realize_ssi(u: NDArray, s: NDArray, p: int, orders: tuple[int, ...], dt: flo
     dt : sample interval [s]
     """
     out = []
+    if not orders:
+        return out
+    top = max(orders)
+    full = u[:, :top] * np.sqrt(s[:top])  # O = U1 S1^1/2 of the largest order   [1]
+    # all orders from one QR of the shifted observability matrix [3]: the columns of O_n are
+    # the first n of O_top, so O_up,n = Q_n R_n with Q_n, R_n the leading parts of O_up's QR,
+    # and the least-squares A_n = R_n^-1 (Q^T O_down)[:n, :n]
+    q, r = scipy.linalg.qr(full[:-p], mode="economic")
+    rhs = q.T @ full[p:]
+    diag = np.abs(np.diag(r))
+    tiny = max(full.shape) * np.finfo(float).eps * (diag.max() if diag.size else 0.0)
     for n in orders:
-        obs = u[:, :n] * np.sqrt(s[:n])  # O = U1 S1^1/2   [1]
-        a = scipy.linalg.lstsq(obs[:-p], obs[p:], lapack_driver="gelsy")[0]  # [1]
+        obs = full[:, :n]
+        if np.all(diag[:n] > tiny):
+            a = scipy.linalg.solve_triangular(r[:n, :n], rhs[:n, :n])  # [1, 3]
+        else:  # (numerically) rank-deficient: the minimum-norm least squares
+            a = scipy.linalg.lstsq(obs[:-p], obs[p:], lapack_driver="gelsy")[0]  # [1]
         out.append(_poles(n, a, obs[:p], dt))  # C = first block row   [1]
     return out
 
