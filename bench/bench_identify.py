@@ -230,7 +230,8 @@ def timings(quick: bool, loci_path: str) -> None:
             t1 = time.process_time()
             est.estimate()
             t2 = time.process_time()
-            best = {"fit": min(best.get("fit", 1e9), t1 - t0), "est": min(best.get("est", 1e9), t2 - t1)}
+            best = {"fit": min(best.get("fit", 1e9), t1 - t0),
+                    "est": min(best.get("est", 1e9), t2 - t1)}
         print(f"   {label:24s}: filtering + covariances {best['fit']:.3f} s, estimate "
               f"{best['est']:.3f} s, total {best['fit'] + best['est']:.3f} s "
               f"({len(est.bands)} sub-bands)")

@@ -14,9 +14,10 @@ Two plans:
   ``SINGLE_BAND_OCTAVES`` (2) is one band. (Measured: one-octave sub-bands half an octave apart
   gave the same BAH accuracy at twice the cost, and lost a 24 Hz mode from a 6 s record.)
 * ``predicted_bands(freqs, lo, hi)`` (loci): predicted frequencies within ``GROUP_RATIO`` of the
-  lowest of their group share one sub-band ``[f_first / HALF_WIDTH, f_last x HALF_WIDTH]``; the core of a sub-band runs
-  to the geometric midpoints between neighbouring groups. ``HALF_WIDTH`` (2) leaves room for the
-  prediction's error (the matching admits 15 %) and the mode's own bandwidth.
+  lowest of their group share one sub-band ``[f_first / HALF_WIDTH, f_last x HALF_WIDTH]``; the
+  core of a sub-band runs to the geometric midpoints between neighbouring groups. ``HALF_WIDTH``
+  (2) leaves room for the prediction's error (the matching admits 15 %) and the mode's own
+  bandwidth.
 
 Every sub-band is clipped to ``[lo, hi]``; a mode identified in several sub-bands is kept from the
 one whose core holds it (``multiband.merge``).

@@ -200,5 +200,6 @@ def default_estimator(rate_hz: float, band: tuple[float, float] | None = None,
     ``block_rows`` means a hand-sized single band: an ``SSICov`` over ``band``.
     """
     if block_rows is not None:
-        return SSICov(rate_hz, band=band, block_rows=block_rows, **options)  # type: ignore[arg-type]
+        return SSICov(rate_hz, band=band, block_rows=block_rows,
+                      **options)  # type: ignore[arg-type]
     return MultiBandSSI(rate_hz, plan_bands(rate_hz, band, predicted_hz), **options)

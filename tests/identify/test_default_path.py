@@ -7,17 +7,17 @@ Identified through the command's ``main`` (``flutterwatch identify DATA --rate F
 block rows), without and with ``--loci --speed``. Mode 2 (the flutter mode, 3.0-3.4 Hz) is the
 estimate nearest its true frequency.
 
-Tolerances (the issue's): |df| <= 1 %; |dzeta| <= 3 reported sigma everywhere (a >= 99 % bound for
-a calibrated sigma; the calibration itself is test_calibration's); 0.25 pp at 1000 and 1100 ft/s.
-At 1100 ft/s (zeta 0.45 %, scatter 0.07-0.10 pp from 300 s) 0.25 pp is >= 2.5 sigma and asserted
-per record. At 1000 ft/s (zeta 1.37 %) the scatter from 300 s is 0.12-0.14 pp (measured, 20 seeds
-of 120 s: 0.20-0.22 pp, scaled by sqrt(120/300)), so 0.25 pp is only ~1.8 sigma for one record:
-it would fail ~7 % of seeds for any unbiased estimator (test_bah_wing.py's module doc: the
-efficiency bound). There the 0.25 pp is asserted on the mean error of three records (seeds 1-3;
-~3 sigma of the mean: it tests the bias), every record within 3 sigma. Seeds: 1 (then 2, 3), the
-first tried, for every case. Measured on the former defaults (no band: one band 0..0.4 fs, lags 0.245 s, shorter than
-one period of mode 2): mode 2 not found at 600 ft/s nor at 1000/1100 ft/s at 512 Hz, and
--0.57 pp (-4.4 sigma) at 1000 ft/s, 200 Hz: these tests fail there.
+Tolerances (the issue's): |df| <= 1 %; |dzeta| <= 3 reported sigma everywhere (a >= 99 % bound for a
+calibrated sigma; the calibration itself is test_calibration's); 0.25 pp at 1000 and 1100 ft/s. At
+1100 ft/s (zeta 0.45 %, scatter 0.07-0.10 pp from 300 s) 0.25 pp is >= 2.5 sigma and asserted per
+record. At 1000 ft/s (zeta 1.37 %) the scatter from 300 s is 0.12-0.14 pp (measured, 20 seeds of 120
+s: 0.20-0.22 pp, scaled by sqrt(120/300)), so 0.25 pp is only ~1.8 sigma for one record: it would
+fail ~7 % of seeds for any unbiased estimator (test_bah_wing.py's module doc: the efficiency bound).
+There the 0.25 pp is asserted on the mean error of three records (seeds 1-3; ~3 sigma of the mean:
+it tests the bias), every record within 3 sigma. Seeds: 1 (then 2, 3), the first tried, for every
+case. Measured on the former defaults (no band: one band 0..0.4 fs, lags 0.245 s, shorter than one
+period of mode 2): mode 2 not found at 600 ft/s nor at 1000/1100 ft/s at 512 Hz, and -0.57 pp (-4.4
+sigma) at 1000 ft/s, 200 Hz: these tests fail there.
 """
 
 from __future__ import annotations

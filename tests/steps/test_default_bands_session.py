@@ -73,7 +73,8 @@ def session(tmp_path_factory):
 def test_modes_2_to_5_at_every_test_point(session):
     events, _ = session
     tps = [e for e in events if isinstance(e, EstimateEvent) and e.estimate.window == "test_point"]
-    assert [e.estimate.test_point_id for e in tps] == [f"TP{k + 1}" for k in range(len(SPEEDS_FT_S))]
+    ids = [f"TP{k + 1}" for k in range(len(SPEEDS_FT_S))]
+    assert [e.estimate.test_point_id for e in tps] == ids
     for e, v in zip(tps, SPEEDS_FT_S, strict=True):
         assert e.result.n_samples >= 0.9 * DWELL_S * 512
         found = {m.estimate.predicted_mode for m in e.modes}
