@@ -45,13 +45,14 @@ class IdentifyConfig:
 
     Attributes
     ----------
-    band : (lo, hi) range of interest [Hz]; None: 0.5 Hz to 0.4 x the sample rate. Identified
-        in sub-bands (``service/identify/bands.py``): with loci, one around each group of
-        modes predicted inside the range at the data's EAS (the test point's, or the window's
-        mean), so the bands follow the loci as the speed changes; without loci (or outside the
-        loci's speeds), octave-wide overlapping ones
-    follow_loci : place the sub-bands around the loci's predictions (True), or always use the
-        octave plan (False)
+    band : (lo, hi) hand-set band [Hz] (one band, split into octave-wide sub-bands only if it
+        spans more than two octaves); None (the default): the sub-bands follow the loci
+        (``service/identify/bands.py``): one around each group of modes predicted between
+        0.5 Hz and 0.4 x the sample rate at the data's EAS (the test point's, or the window's
+        mean), so they move with the loci as the speed changes; without loci (or outside the
+        loci's speeds), octave-wide overlapping sub-bands over that range
+    follow_loci : with no band, place the sub-bands around the loci's predictions (True), or
+        always use the octave plan (False)
     max_order : largest model order (even)
     n_blocks : sub-blocks for the uncertainty of test points
     block_duration_s : sub-block length of test points [s]; None: the estimator's default
@@ -168,14 +169,16 @@ def _band(config: IdentifyConfig, loci: object | None, fs_hz: float) -> tuple[fl
 
 def sub_bands(config: IdentifyConfig, loci: object | None, fs_hz: float,
               eas_m_s: float | None) -> tuple[SubBand, ...]:
-    """The sub-bands to identify at ``eas_m_s`` [m/s] (see ``IdentifyConfig.band``).
+    """The sub-bands to identify at ``eas_m_s`` [m/s] (see ``IdentifyConfig.band``): a
+    configured band is the hand-set one, no band follows the loci.
 
     Loci speeds are taken as EAS (``loci.speed_m_s`` converts them, as the match step does).
     """
     if config.band is not None:
         _band(config, loci, fs_hz)
     predicted = None
-    if loci is not None and config.follow_loci and eas_m_s is not None and math.isfinite(eas_m_s):
+    if (config.band is None and loci is not None and config.follow_loci and eas_m_s is not None
+            and math.isfinite(eas_m_s)):
         try:
             speed = eas_m_s / float(loci.speed_m_s)  # type: ignore[attr-defined]
             predicted = [p.frequency_hz for p in predictions_at(loci, speed)]
