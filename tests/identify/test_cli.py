@@ -77,3 +77,30 @@ def test_bad_data_is_a_one_line_error(tmp_path, record, capsys, case, message):
     err = capsys.readouterr().err
     assert rc == 2 and message in err and "Traceback" not in err
     assert not (tmp_path / "o.json").exists()  # nothing made up
+
+
+def test_console_shows_the_sizing_flags_and_the_output_the_sub_bands(tmp_path, record, capsys):
+    y, truth = record
+    npy = tmp_path / "run.npy"
+    np.save(npy, y)
+    # hand-sized: 9 block rows at 100 Hz (band 2:30 is not decimated: 100 < 3 x 30) -> lags
+    # 17 / 100 = 0.17 s, 1.6 periods of 9.5 Hz (flagged) and 3.2 of 19 Hz (not)
+    out = tmp_path / "hand.json"
+    assert main(["identify", str(npy), "--rate", "100", "--band", "2:30", "--max-order", "20",
+                 "--block-rows", "9", "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    by_f = {round(m["frequency_hz"]): m for m in res["modes"]}
+    assert "short_lags" in by_f[9]["quality"] and "short_lags" not in by_f[19]["quality"]
+    lines = capsys.readouterr().out.splitlines()
+    assert any("[short_lags" in ln and ln.strip().startswith("9.") for ln in lines), lines
+    assert res["bands"] == []  # one hand-sized band
+    # the defaults: 0.5 Hz .. 40 Hz in two-octave sub-bands, both modes found once, unflagged;
+    out = tmp_path / "auto.json"
+    assert main(["identify", str(npy), "--rate", "100", "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    # 6.3 octaves: ceil(6.3 - 2) + 1 = 6 sub-bands at most an octave apart
+    assert len(res["bands"]) == 6 and res["band_hz"] == [0.5, 40.0]
+    for f in truth.frequency_hz:
+        near = [m for m in res["modes"] if abs(m["frequency_hz"] / f - 1) < 0.01]
+        assert len(near) == 1
+        assert not set(near[0]["quality"]) & {"short_lags", "cut_band", "near_band_edge"}
