@@ -53,6 +53,10 @@ class IdentifyConfig:
         loci's speeds), octave-wide overlapping sub-bands over that range
     follow_loci : with no band, place the sub-bands around the loci's predictions (True), or
         always use the octave plan (False)
+    modes : with no band, follow only these predicted modes (loci mode numbers; None: every
+        predicted mode in the range). E.g. ``[2, 3, 4, 5]`` leaves out a lightly damped high
+        mode the flight test does not watch (the BAH wing's mode 10, 47.6 Hz at zeta 0.5 %,
+        would otherwise raise threshold alarms from the first test point)
     max_order : largest model order (even)
     n_blocks : sub-blocks for the uncertainty of test points
     block_duration_s : sub-block length of test points [s]; None: the estimator's default
@@ -66,6 +70,7 @@ class IdentifyConfig:
 
     band: tuple[float, float] | None = None
     follow_loci: bool = True
+    modes: tuple[int, ...] | None = None
     max_order: int = 40
     n_blocks: int = 16
     block_duration_s: float | None = None
@@ -79,6 +84,13 @@ class IdentifyConfig:
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
                 raise ConfigError(f"identify.band must satisfy 0 <= lo < hi, got {self.band!r}")
             object.__setattr__(self, "band", (lo, hi))
+        if self.modes is not None:
+            if isinstance(self.modes, (str, bytes)) or not all(
+                    isinstance(k, int) and not isinstance(k, bool) for k in self.modes) \
+                    or not self.modes:
+                raise ConfigError(f"identify.modes must be a non-empty list of loci mode numbers,"
+                                  f" got {self.modes!r}")
+            object.__setattr__(self, "modes", tuple(self.modes))
         if not isinstance(self.follow_loci, bool):
             raise ConfigError(f"identify.follow_loci must be true or false, got "
                               f"{self.follow_loci!r}")
@@ -181,7 +193,8 @@ def sub_bands(config: IdentifyConfig, loci: object | None, fs_hz: float,
             and math.isfinite(eas_m_s)):
         try:
             speed = eas_m_s / float(loci.speed_m_s)  # type: ignore[attr-defined]
-            predicted = [p.frequency_hz for p in predictions_at(loci, speed)]
+            predicted = [p.frequency_hz for p in predictions_at(loci, speed)
+                         if config.modes is None or p.mode in config.modes]
         except ModelError:
             predicted = None  # outside the loci's speeds: the octave plan
     return plan_bands(fs_hz, config.band, predicted)

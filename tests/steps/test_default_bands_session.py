@@ -13,7 +13,9 @@ only -- as with the demo's hand-set band (measured on this session with the form
 On the former defaults (band from the loci, 1.4-62 Hz, lags 0.3 s) every test point gave "no
 modes identified".
 The plan (the demo's test-point speeds) is the only configuration: it tells the trend alarm the
-next test point.
+next test point. (Following every predicted mode also watches mode 10, 47.6 Hz at zeta 0.5 %,
+which raises threshold alarms from the first test point: ``identify.modes`` restricts the
+sub-bands to chosen loci modes.)
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ from predictor.locifile import read_loci
 from service import wire
 from service.clock import VirtualClock
 from service.demo import DWELL_S, SPEEDS_FT_S, demo_schedule, eas_m_s
+from service.identify.bands import HALF_WIDTH
+from service.identify.matching import predictions_at
 from service.pipeline import (
     AlarmEvent,
     EstimateEvent,
@@ -33,6 +37,7 @@ from service.pipeline import (
 )
 from service.sources.sequence import SequenceTracker
 from service.sources.zenoh_source import Received
+from service.steps.identify_step import IdentifyConfig, sub_bands
 from tests.service.simfeed import SLUG_FT3, simulated_messages, write_bah_loci
 
 FLUTTER_FT_S = 1155.0  # the loci's first flutter (mode 2), tests/identify/test_bah_wing.py
@@ -91,3 +96,21 @@ def test_trend_alarm_before_flutter(session):
              and e.alarm.kind == "trend" and e.alarm.mode == 2]
     assert trend, "no trend alarm on mode 2"
     assert trend[0].airspeed_eas_m_s < flutter_eas
+
+
+def test_sub_bands_follow_the_loci_at_the_eas(tmp_path):
+    loci = read_loci(write_bah_loci(tmp_path / "loci.json"))
+    for v_ft_s in (600.0, 1100.0):
+        eas = v_ft_s * loci.speed_m_s
+        f2 = {p.mode: p.frequency_hz for p in predictions_at(loci, v_ft_s)}[2]
+        # only mode 2 followed: one sub-band [f2 / 2, 2 f2] around its prediction at this EAS
+        (band,) = sub_bands(IdentifyConfig(modes=(2,)), loci, 512.0, eas)
+        assert band.band == pytest.approx((f2 / HALF_WIDTH, f2 * HALF_WIDTH))
+        # every predicted mode below 0.4 x 512 Hz: mode 2's group is the second sub-band
+        bands = sub_bands(IdentifyConfig(), loci, 512.0, eas)
+        assert any(b.predicted == (pytest.approx(f2),) for b in bands)
+    # a configured band is the hand-set one (no loci), outside the loci's speeds the octave plan
+    (hand,) = sub_bands(IdentifyConfig(band=(2.5, 9.0)), loci, 512.0, 300.0)
+    assert hand.band == (2.5, 9.0)
+    assert sub_bands(IdentifyConfig(), loci, 512.0, 1e4) == sub_bands(IdentifyConfig(), None,
+                                                                      512.0, None)
