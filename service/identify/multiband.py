@@ -136,7 +136,8 @@ class MultiBandSSI:
         return Identification(
             modes=modes, diagram=StabilisationDiagram(rows, self.band),
             rate_hz=fastest.rate_hz, n_samples=fastest.n_samples,
-            duration_s=fastest.duration_s, n_groups=min(i.n_groups for _, _, i in done),
+            duration_s=fastest.duration_s,
+            n_groups=min((i.n_groups for _, _, i in done if i.modes), default=0),
             quality=tuple(notes), bands=outcomes)
 
 

@@ -41,8 +41,9 @@ class Identification:
     quality : record-level flags (e.g. ``"clipped:ch3"``, also copied into every mode) and notes
         (``"rejected_uncertain:N"``: N stable clusters dropped as not identifiable)
     bands : multi-band identification (``multiband.py``): what each sub-band did, in frequency
-        order; empty for a single band. ``rate_hz``/``n_samples``/``n_groups`` are then those of
-        the fastest sub-band, the diagram holds every sub-band's rows (mode indices per band)
+        order; empty for a single band. ``rate_hz``/``n_samples`` are then those of the fastest
+        sub-band, ``n_groups`` the fewest of a sub-band with modes, the diagram holds every
+        sub-band's rows (mode indices per band)
     """
 
     modes: tuple[ModalEstimate, ...]
