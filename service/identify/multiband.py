@@ -38,7 +38,7 @@ from service.identify.estimate import ModalEstimate
 from service.identify.preprocess import as_block
 from service.identify.result import BandOutcome, Identification
 from service.identify.shapes import mac
-from service.identify.ssi import Nominal, SSICov
+from service.identify.ssi import Nominal, SSICov, blas_limits
 from service.identify.stabilisation import StabilisationDiagram
 
 #: two estimates closer than this relative frequency (or their damping ratio, if larger) ...
@@ -73,7 +73,14 @@ class MultiBandSSI:
             if key in options:
                 raise ConfigError(f"MultiBandSSI sizes {key!r} per sub-band; do not pass it")
         self.rate_hz = float(rate_hz)
-        self.estimators_ = tuple(SSICov(rate_hz, band=b.band, **options)  # type: ignore[arg-type]
+        # BLAS threads limited once around all sub-bands (threadpoolctl costs ~2 ms a call)
+        self.blas_threads = options.pop("blas_threads", 1)
+        if self.blas_threads is not None and not (isinstance(self.blas_threads, int)
+                                                  and self.blas_threads >= 1):
+            raise ConfigError(f"blas_threads must be None or an integer >= 1, got "
+                              f"{self.blas_threads!r}")
+        self.estimators_ = tuple(SSICov(rate_hz, band=b.band, blas_threads=None,
+                                        **options)  # type: ignore[arg-type]
                                  for b in sorted(self.bands, key=lambda b: b.lo_hz))
         self.bands = tuple(sorted(self.bands, key=lambda b: b.lo_hz))
         self.channels = self.estimators_[0].channels
@@ -91,13 +98,18 @@ class MultiBandSSI:
         if p is None and self.channels is not None:
             p = len(self.channels)
         x = as_block(block, p)
-        for est in self.estimators_:
-            est.partial_fit(x)
+        with blas_limits(self.blas_threads):
+            for est in self.estimators_:
+                est.partial_fit(x)
         self.n_samples_seen_ += len(x)
         return self
 
     def estimate(self) -> Identification:
         """Identify every sub-band and merge; DataError only if no sub-band could identify."""
+        with blas_limits(self.blas_threads):
+            return self._estimate()
+
+    def _estimate(self) -> Identification:
         nominal: list[tuple[SubBand, SSICov, Nominal | None, str]] = []
         for b, est in zip(self.bands, self.estimators_):
             try:

@@ -53,10 +53,11 @@ BLOCK_CYCLES = 5
 BLOCK_CORRELATION_TIMES = 5.0
 #: ... as long as at least this many remain
 MIN_UNCERTAINTY_GROUPS = 8
-#: the jackknife re-realises each mode at this many of its orders at most (``_fewer_orders``;
-#: 20: every order of the default max_order 40. Measured on the BAH wing under turbulence, 8
-#: orders cut the cost of the uncertainty by 25 % but made sigma 5 % more conservative)
-REPLICATE_ORDERS = 20
+#: the jackknife re-realises each mode at this many of its orders at most (``_fewer_orders``).
+#: Measured on the BAH wing (20 records of 120 s, 1000 ft/s): against all 20 orders, 8 cut the
+#: cost of the uncertainty by 25-60 % and changed the mean sigma by -3 % (point forces) to +5 %
+#: (turbulence), within the 16 % sampling noise of such a comparison
+REPLICATE_ORDERS = 8
 #: floor of the damping ratio in the half-bandwidth test of ``max_frequency_cv``
 BANDWIDTH_FLOOR = 0.005
 

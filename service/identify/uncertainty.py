@@ -22,9 +22,7 @@ Within a replicate, a mode's poles are found again at each of the orders that fo
 frequency, damping and MAC to the full-data pole); the replicate's value is the mode's value plus
 the median change over the orders found, so a pole missing at one order, or split in two at a high
 order, does not bias the replicate (the changes at different orders are nearly equal, being driven
-by the same perturbation of the Hankel matrix). Before the sum of squares, changes further than
-``WINSORISE`` robust standard deviations from their median are clipped (``winsorised``): one
-replicate whose pole jumped to a neighbour otherwise dominates the variance.
+by the same perturbation of the Hankel matrix).
 """
 
 from __future__ import annotations
@@ -42,12 +40,6 @@ from service.identify.stabilisation import ModeMembers
 MATCH_FREQUENCY_TOL = 0.05
 #: ... and have at least this MAC with it
 MATCH_MAC_MIN = 0.8
-#: delete-one changes further than this many robust standard deviations from their median are
-#: clipped there (``jackknife_std``) ...
-WINSORISE = 2.5
-#: ... when there are at least this many (the median absolute deviation of fewer is too noisy
-#: to clip by: measured, with 9 sub-blocks it cut a legitimate large change and sigma by 30 %)
-MIN_WINSORISE = 12
 
 
 def jackknife_std(deltas: NDArray[np.float64], weights: NDArray[np.float64]) -> float:
@@ -66,27 +58,6 @@ def jackknife_std(deltas: NDArray[np.float64], weights: NDArray[np.float64]) -> 
     if n < 2:
         return float("nan")
     return float(np.sqrt(np.sum((1 - weights) ** 2 / weights * deltas**2) / (n - 1)))
-
-
-def winsorised(deltas: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Delete-one changes (scaled to their sub-block size) with outliers clipped.
-
-    Delete-one changes of a pole-matching, order-median statistic have occasional outliers
-    (a replicate whose pole at some orders jumps to a neighbour): the jackknife, a sum of
-    squares, is dominated by them. Changes beyond WINSORISE (2.5) robust standard
-    deviations (1.4826 MAD) of the median are clipped there (Gaussian changes: ~1 % of them
-    clipped, the standard deviation lowered by ~1 %). Measured on the BAH wing, 20 seeds of
-    120 s at 1000 ft/s: under turbulence sigma was 1.7x the actual scatter without, 1.4x
-    with; under point forces 1.03x and 0.98x.
-    """
-    d = np.asarray(deltas, dtype=float)
-    if len(d) < MIN_WINSORISE:
-        return d
-    med = np.median(d)
-    scale = 1.4826 * np.median(np.abs(d - med))
-    if scale > 0:
-        d = np.clip(d, med - WINSORISE * scale, med + WINSORISE * scale)
-    return d
 
 
 def mode_deltas(realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
@@ -141,9 +112,5 @@ def stds(deltas: NDArray[np.float64], weights: NDArray[np.float64]) -> tuple[NDA
     for m in range(deltas.shape[0]):
         ok = np.isfinite(deltas[m])
         failed[m] = int((~ok).sum())
-        w = weights[ok]
-        # winsorise the terms of the sum, u_j = (1 - w_j) / sqrt(w_j) d_j, which are alike for
-        # sub-blocks of any size (d_j itself scales with w_j)
-        u = winsorised((1 - w) / np.sqrt(w) * deltas[m, ok])
-        out[m] = float(np.sqrt(np.sum(u**2) / (len(u) - 1))) if len(u) >= 2 else float("nan")
+        out[m] = jackknife_std(deltas[m, ok], weights[ok])
     return out, failed

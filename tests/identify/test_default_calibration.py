@@ -7,11 +7,11 @@ with the defaults and no band (``flutterwatch identify DATA --rate 200``) and wi
 the spread of the damping estimates within [0.7, 1.4] x the mean reported sigma -- the upper
 bound (sigma not too small) for both excitations, the lower bound under point forces only.
 
-Measured (20 seeds, this code): point forces, no loci / loci: spread/sigma 1.02 / 0.89, coverage
-95 % / 90 %; turbulence: 0.72 / 0.61, coverage 95 % / 95 %. Under turbulence the delete-one
-jackknife is conservative by 1.4-1.6x (the Efron-Stein bias of the jackknife variance; its
-delete-one changes have outliers, winsorised from 12 sub-blocks on, uncertainty.py): the lower
-bound is not met there, and is reported, not asserted.
+Measured (20 seeds, this code): see docs/identify.md "Uncertainty" (point forces: spread/sigma
+0.9-1.05, coverage 90-95 %; turbulence: 0.6, coverage 95 %). Under turbulence the delete-one
+jackknife is conservative by ~1.6x (the Efron-Stein bias of the jackknife variance, its
+delete-one changes have outliers): the lower bound is not met there, and is reported, not
+asserted.
 """
 
 from __future__ import annotations
