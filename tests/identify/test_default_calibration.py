@@ -8,7 +8,7 @@ the spread of the damping estimates within [0.7, 1.4] x the mean reported sigma 
 bound (sigma not too small) for both excitations, the lower bound under point forces only.
 
 Measured (20 seeds, this code): see docs/identify.md "Uncertainty" (point forces: spread/sigma
-0.9-1.05, coverage 90-95 %; turbulence: 0.6, coverage 95 %). Under turbulence the delete-one
+0.90-0.98, coverage 90-95 %; turbulence: 0.59, coverage 95 %). Under turbulence the delete-one
 jackknife is conservative by ~1.6x (the Efron-Stein bias of the jackknife variance, its
 delete-one changes have outliers): the lower bound is not met there, and is reported, not
 asserted.
