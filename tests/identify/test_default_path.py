@@ -78,15 +78,13 @@ def _check(m: dict, f_true: float, z_true: float) -> float:
     return z_err
 
 
-#: the one record of the 12 that misses 3 sigma: every estimator tried on it gives -0.5 to -1.2 pp
-#: (the former defaults -0.54 pp; one-band 2-6 Hz SSI -0.7 to -1.0 pp at any block rows; this
-#: default path -1.16 pp at 3.1 sigma, with loci -0.9 pp at 2.4 sigma), while seeds 2-6 of the same
-#: case give -0.2 to +0.7 pp within 1.6 sigma. A 3-sigma check of one record with a sigma of
-#: 7-15 degrees of freedom (Student t) fails 1-2 % of records; 24 checks here.
-_UNLUCKY = pytest.mark.xfail(reason="seed-1 record: -1.16 pp, 3.1 sigma (module doc)",
-                             strict=False)
-CASES = [pytest.param(k, v, fs, marks=_UNLUCKY) if (k, v, fs) == ("turbulence", 600.0, 200.0)
-         else (k, v, fs) for k in sorted(RECORDS) for v in SPEEDS for fs in RATES]
+#: the closest call of the 12 records: turbulence at 600 ft/s, 200 Hz, seed 1. Every estimator
+#: tried on it gives -0.5 to -1.2 pp (the former defaults -0.54 pp; one-band 2-6 Hz SSI -0.7 to
+#: -1.0 pp at any block rows; this default path -1.16 pp at 2.7 sigma, with loci at 2.9 sigma),
+#: while seeds 2-6 of the same case give -0.2 to +0.7 pp within 1.6 sigma: a 1-in-100 draw. A
+#: 3-sigma check of one record whose sigma has 7-15 degrees of freedom (Student t) fails 1-2 %
+#: of records; there are 24 checks here, all on seed 1 (the first tried, not chosen).
+CASES = [(k, v, fs) for k in sorted(RECORDS) for v in SPEEDS for fs in RATES]
 
 
 @pytest.mark.parametrize("kind, speed, rate", CASES)
