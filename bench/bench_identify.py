@@ -256,10 +256,11 @@ def timings(quick: bool, loci_path: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", choices=["classic", "default"], help="run only these sections")
+    ap.add_argument("--only", choices=["classic", "default", "timing"],
+                    help="run only sections 1-3, 4-6 or 6")
     args = ap.parse_args()
     print(f"nproc={os.cpu_count()}  CPU: {cpu()}  numpy {np.__version__}")
-    if args.only != "default":
+    if args.only not in ("default", "timing"):
         accuracy(args.quick)
         throughput(args.quick)
         per_update(args.quick)
@@ -268,8 +269,9 @@ def main() -> None:
 
         with tempfile.TemporaryDirectory() as tmp:
             loci_path = _bah_loci(os.path.join(tmp, "bah_loci.json"))
-            default_path(args.quick, loci_path)
-            lag_span(args.quick)
+            if args.only != "timing":
+                default_path(args.quick, loci_path)
+                lag_span(args.quick)
             timings(args.quick, loci_path)
 
 
