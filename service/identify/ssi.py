@@ -58,6 +58,8 @@ MIN_UNCERTAINTY_GROUPS = 8
 #: cost of the uncertainty by 25-60 % and changed the mean sigma by -3 % (point forces) to +5 %
 #: (turbulence), within the 16 % sampling noise of such a comparison
 REPLICATE_ORDERS = 8
+#: ... and at this many at least
+MIN_REPLICATE_ORDERS = 4
 #: floor of the damping ratio in the half-bandwidth test of ``max_frequency_cv``
 BANDWIDTH_FLOOR = 0.005
 
@@ -315,7 +317,7 @@ class SSICov:
 
             def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
                 return {op.order: op for op in self._realise(groups, j, need, basis)[0]}
-            df, dz = mode_deltas(realised, [_fewer_orders(m) for m in modes], replicate, n_g)
+            df, dz = mode_deltas(realised, _fewer_orders(modes), replicate, n_g)
             weights = groups.n / groups.n.sum()
             f_std, _ = stds(df, weights)
             f0 = np.array([m.frequency_hz for m in modes])
@@ -354,18 +356,31 @@ class Nominal:
     diagram: StabilisationDiagram
 
 
-def _fewer_orders(mode: ModeMembers) -> ModeMembers:
-    """The mode with at most ``REPLICATE_ORDERS`` of its poles, evenly spread over its orders.
+def _fewer_orders(modes: Sequence[ModeMembers]) -> list[ModeMembers]:
+    """The modes with their poles at ``REPLICATE_ORDERS`` common orders at most.
 
     A replicate's change is the median over the orders used (``uncertainty.mode_deltas``); the
     changes at different orders are nearly equal, so a few orders give the same median at a
-    fraction of the cost (one eigenproblem per order and replicate).
+    fraction of the cost (one eigenproblem per order and replicate). The orders are shared by
+    all modes (evenly spread over the orders any mode has), so a replicate realises at most
+    ``REPLICATE_ORDERS`` orders whatever the number of modes; a mode left with fewer than
+    ``MIN_REPLICATE_ORDERS`` of them keeps that many of its own, evenly spread.
     """
-    k = len(mode.members)
-    if k <= REPLICATE_ORDERS:
-        return mode
-    pick = np.unique(np.round(np.linspace(0, k - 1, REPLICATE_ORDERS)).astype(int))
-    return dataclasses.replace(mode, members=tuple(mode.members[i] for i in pick))
+    used = sorted({i for m in modes for i, _ in m.members})
+    if len(used) <= REPLICATE_ORDERS:
+        return list(modes)
+    pick = {used[k] for k in np.unique(np.round(np.linspace(0, len(used) - 1,
+                                                            REPLICATE_ORDERS)).astype(int))}
+    out = []
+    for m in modes:
+        mine = tuple(mb for mb in m.members if mb[0] in pick)
+        if len(mine) < min(MIN_REPLICATE_ORDERS, len(m.members)):
+            k = len(m.members)
+            n = min(MIN_REPLICATE_ORDERS, k)
+            own = np.unique(np.round(np.linspace(0, k - 1, n)).astype(int))
+            mine = tuple(m.members[i] for i in own)
+        out.append(dataclasses.replace(m, members=mine))
+    return out
 
 
 def identify(data: ArrayLike, rate_hz: float, **options: object) -> Identification:
