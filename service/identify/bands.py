@@ -11,7 +11,7 @@ Two plans:
   edges are evenly spaced in log frequency from ``lo`` to ``hi / 4`` at most ``OCTAVE_STEP`` (1)
   octave apart, so every frequency is inside two sub-bands (except near the ends) and at least
   ``2^(1/2)`` from the edges of the one whose centre is nearest -- its *core*. A range of at most
-  ``SINGLE_BAND_OCTAVES`` (2) is one band. (Measured: one-octave sub-bands half an octave apart
+  ``SINGLE_BAND_OCTAVES`` (2.5) is one band. (Measured: one-octave sub-bands half an octave apart
   gave the same BAH accuracy at twice the cost, and lost a 24 Hz mode from a 6 s record.)
 * ``predicted_bands(freqs, lo, hi)`` (loci): predicted frequencies within ``GROUP_RATIO`` of the
   lowest of their group share one sub-band ``[f_first / HALF_WIDTH, f_last x HALF_WIDTH]``; the
@@ -31,8 +31,9 @@ from dataclasses import dataclass
 
 from service.errors import ConfigError
 
-#: a range up to this many octaves is identified as one band
-SINGLE_BAND_OCTAVES = 2.0
+#: a range up to this many octaves is identified as one band (a hand-set 8-40 Hz band split in
+#: two lost a 2 %-damped 15 Hz mode's threshold alarm in the replay tests)
+SINGLE_BAND_OCTAVES = 2.5
 #: width of the sub-bands of the octave plan [octaves] ...
 OCTAVE_WIDTH = 2.0
 #: ... and the largest step between their lower edges [octaves]

@@ -46,7 +46,7 @@ class IdentifyConfig:
     Attributes
     ----------
     band : (lo, hi) hand-set band [Hz] (one band, split into octave-wide sub-bands only if it
-        spans more than two octaves); None (the default): the sub-bands follow the loci
+        spans more than 2.5 octaves); None (the default): the sub-bands follow the loci
         (``service/identify/bands.py``): one around each group of modes predicted between
         0.5 Hz and 0.4 x the sample rate at the data's EAS (the test point's, or the window's
         mean), so they move with the loci as the speed changes; without loci (or outside the
