@@ -11,12 +11,14 @@ Usage::
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 from threadpoolctl import threadpool_limits
 
 from service.errors import ConfigError, DataError
@@ -30,15 +32,16 @@ from service.identify.preprocess import (
 )
 from service.identify.realization import OrderPoles, block_hankel, realize_ssi, svd
 from service.identify.result import Identification, assemble
-from service.identify.stabilisation import StabilityCriteria, keep_modes, select_modes
+from service.identify.sizing import default_block_rows, lag_span_s, order_block_rows
+from service.identify.stabilisation import (
+    ModeMembers,
+    StabilisationDiagram,
+    StabilityCriteria,
+    keep_modes,
+    select_modes,
+)
 from service.identify.uncertainty import mode_deltas, stds
 
-#: the lags of the Hankel matrix should span this many periods of the lowest band frequency ...
-LAG_PERIODS = 0.5
-#: ... but no more block rows than this by default ...
-MAX_DEFAULT_BLOCK_ROWS = 60
-#: ... nor a Hankel matrix taller than this (block rows x channels): SVD cost, once per sub-block
-MAX_DEFAULT_HANKEL_ROWS = 400
 #: a record must hold at least this many cycles of the lowest band frequency ...
 MIN_CYCLES = 20
 #: ... and at least this many times the largest lag
@@ -50,6 +53,13 @@ BLOCK_CYCLES = 5
 BLOCK_CORRELATION_TIMES = 5.0
 #: ... as long as at least this many remain
 MIN_UNCERTAINTY_GROUPS = 8
+#: the jackknife re-realises each mode at this many of its orders at most (``_fewer_orders``).
+#: Measured on the BAH wing (20 records of 120 s, 1000 ft/s): against all 20 orders, 8 cut the
+#: cost of the uncertainty by 25-60 % and changed the mean sigma by -3 % (point forces) to +5 %
+#: (turbulence), within the 16 % sampling noise of such a comparison
+REPLICATE_ORDERS = 8
+#: ... and at this many at least
+MIN_REPLICATE_ORDERS = 4
 #: floor of the damping ratio in the half-bandwidth test of ``max_frequency_cv``
 BANDWIDTH_FLOOR = 0.005
 
@@ -169,11 +179,10 @@ class SSICov:
         if max(refs) >= p:
             raise DataError(f"references {refs} exceed the {p} channels of the data")
         r = len(refs)
-        rows_order = max(math.ceil(self.max_order / r), math.ceil(self.max_order / p) + 1) + 1
-        if self.block_rows is None:
-            rows_band = math.ceil(LAG_PERIODS * self.rate_out_hz_ / self.f_low_)
-            self.block_rows_ = max(rows_order, min(rows_band, MAX_DEFAULT_BLOCK_ROWS,
-                                                   MAX_DEFAULT_HANKEL_ROWS // p))
+        rows_order = order_block_rows(self.max_order, p, r)
+        if self.block_rows is None:  # the sizing rule (service/identify/sizing.py)
+            self.block_rows_ = default_block_rows(self.rate_out_hz_, self.f_low_, self.max_order,
+                                                  p, r)
         else:
             if self.block_rows < rows_order:
                 raise ConfigError(f"block_rows {self.block_rows} too small for max_order "
@@ -181,6 +190,7 @@ class SSICov:
                                   f"need >= {rows_order}")
             self.block_rows_ = self.block_rows
         n_lags = 2 * self.block_rows_ - 1
+        self.lag_span_s_ = lag_span_s(self.block_rows_, self.rate_out_hz_)
         dur = self.block_duration_s or BLOCK_CYCLES / self.f_low_
         block_len = max(4 * n_lags, round(dur * self.rate_out_hz_))
         n_b = self.n_blocks
@@ -236,10 +246,20 @@ class SSICov:
         return groups, quality
 
     def _realise(self, groups: CovarianceGroups, exclude: int | None,
-                 orders: tuple[int, ...]) -> list[OrderPoles]:
+                 orders: tuple[int, ...], basis: NDArray | None = None
+                 ) -> tuple[list[OrderPoles], NDArray]:
+        """Poles at ``orders`` (sub-block ``exclude`` left out) and the right singular vectors.
+
+        With ``basis`` (rows: the nominal Hankel matrix's leading right singular vectors, at
+        least ``max(orders)``), the SVD is that of ``H basis^T``: its leading left singular
+        subspaces equal those of ``H`` to first order in ``H - H_nominal`` (the range of
+        ``(H_0 + dH) V_k`` is ``U_k + dH V_k S_k^-1`` + second order, as is the perturbed leading
+        subspace), and the poles depend only on those subspaces -- so a replicate costs a
+        (rows x k) SVD instead of a (rows x cols) one.
+        """
         h = block_hankel(groups.covariances(exclude), self.block_rows_)  # [1]
-        u, s, _ = svd(h)
-        return realize_ssi(u, s, self.n_channels_, orders, 1.0 / self.rate_out_hz_)
+        u, s, vt = svd(h if basis is None else h @ basis.T)
+        return realize_ssi(u, s, self.n_channels_, orders, 1.0 / self.rate_out_hz_), vt
 
     def model_orders(self) -> tuple[int, ...]:
         """Model orders realised: 2, 4, ..., max_order (limited by the Hankel size)."""
@@ -247,22 +267,39 @@ class SSICov:
         top = min(self.max_order, r * self.block_rows_, self.n_channels_ * (self.block_rows_ - 1))
         return tuple(range(2, top + 1, 2))
 
-    def estimate(self) -> Identification:
+    def estimate(self, wanted: Callable[[float], bool] | None = None) -> Identification:
         """Identify the modes from all data so far (or the sliding window).
 
-        Raises DataError if the record is too short for the band, a channel is constant, or no
-        data were fed. Returns an Identification (possibly with no modes: nothing is invented).
+        ``wanted`` (frequency [Hz] -> bool), if given, keeps only the selected modes it accepts
+        (before their uncertainty is computed: the multi-band merge uses it to skip modes another
+        sub-band owns). Raises DataError if the record is too short for the band, a channel is
+        constant, or no data were fed. Returns an Identification (possibly with no modes:
+        nothing is invented).
         """
         with blas_limits(self.blas_threads):
-            return self._estimate()
+            return self.finish(self.nominal(), wanted)
 
-    def _estimate(self) -> Identification:
-        groups, quality = self._check()
-        orders = self.model_orders()
-        realised = self._realise(groups, None, orders)
-        modes, diagram = select_modes(realised, self.criteria, self.band)
-        notes: tuple[str, ...] = ()
+    def nominal(self) -> Nominal:
+        """The full-data realisation and pole selection (no uncertainty yet)."""
+        with blas_limits(self.blas_threads):
+            groups, quality = self._check()
+            orders = self.model_orders()
+            realised, vt = self._realise(groups, None, orders)
+            modes, diagram = select_modes(realised, self.criteria, self.band)
+            return Nominal(groups, quality, orders, realised, vt, tuple(modes), diagram)
+
+    def finish(self, nom: Nominal, wanted: Callable[[float], bool] | None = None
+               ) -> Identification:
+        """The estimate from a ``nominal()``: the wanted modes with their uncertainty."""
+        with blas_limits(self.blas_threads):
+            return self._finish(nom, wanted)
+
+    def _finish(self, nom: Nominal, wanted: Callable[[float], bool] | None) -> Identification:
+        groups, quality, orders, realised = nom.groups, nom.quality, nom.orders, nom.realised
+        modes, diagram = list(nom.modes), nom.diagram
         if modes:
+            # sub-blocks sized by every selected mode, wanted or not (the same grouping as
+            # without ``wanted``: the standard deviations do not depend on what else is asked)
             tau = max(1 / (2 * np.pi * max(m.damping_ratio, BANDWIDTH_FLOOR) * m.frequency_hz)
                       for m in modes)
             target = BLOCK_CORRELATION_TIMES * tau * self.rate_out_hz_
@@ -270,11 +307,17 @@ class SSICov:
             while groups.n_groups >= 2 * MIN_UNCERTAINTY_GROUPS and (
                     np.median(groups.n) < target or groups.n_groups > self.n_blocks):
                 groups = groups.merged_pairs()  # same total: the estimate does not change
+        if wanted is not None:
+            modes, diagram = keep_modes(modes, diagram,
+                                        [k for k, m in enumerate(modes) if wanted(m.frequency_hz)])
+        notes: tuple[str, ...] = ()
         n_g = groups.n_groups
         if self.uncertainty == "jackknife" and n_g >= 2 and modes:
+            basis = nom.vt[:max(orders)]
+
             def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
-                return {op.order: op for op in self._realise(groups, j, need)}
-            df, dz = mode_deltas(realised, modes, replicate, n_g)
+                return {op.order: op for op in self._realise(groups, j, need, basis)[0]}
+            df, dz = mode_deltas(realised, _fewer_orders(modes), replicate, n_g)
             weights = groups.n / groups.n.sum()
             f_std, _ = stds(df, weights)
             f0 = np.array([m.frequency_hz for m in modes])
@@ -289,7 +332,55 @@ class SSICov:
             df = dz = np.full((len(modes), 0), np.nan)
             weights = np.zeros(0)
         return assemble(realised, modes, diagram, df, dz, weights, self.channels_,
-                        self.rate_out_hz_, groups.n_samples, record_quality=quality, notes=notes)
+                        self.rate_out_hz_, groups.n_samples, record_quality=quality, notes=notes,
+                        lag_span_s=self.lag_span_s_)
+
+
+@dataclass(frozen=True, slots=True)
+class Nominal:
+    """The full-data part of an estimate (``SSICov.nominal``), before the uncertainty.
+
+    Attributes
+    ----------
+    groups : the sub-block sums used; quality : record flags; orders : the orders realised
+    realised : poles per order; vt : the Hankel matrix's right singular vectors (rows)
+    modes : the selected modes; diagram : the stabilisation diagram
+    """
+
+    groups: CovarianceGroups
+    quality: tuple[str, ...]
+    orders: tuple[int, ...]
+    realised: list[OrderPoles]
+    vt: NDArray
+    modes: tuple[ModeMembers, ...]
+    diagram: StabilisationDiagram
+
+
+def _fewer_orders(modes: Sequence[ModeMembers]) -> list[ModeMembers]:
+    """The modes with their poles at ``REPLICATE_ORDERS`` common orders at most.
+
+    A replicate's change is the median over the orders used (``uncertainty.mode_deltas``); the
+    changes at different orders are nearly equal, so a few orders give the same median at a
+    fraction of the cost (one eigenproblem per order and replicate). The orders are shared by
+    all modes (evenly spread over the orders any mode has), so a replicate realises at most
+    ``REPLICATE_ORDERS`` orders whatever the number of modes; a mode left with fewer than
+    ``MIN_REPLICATE_ORDERS`` of them keeps that many of its own, evenly spread.
+    """
+    used = sorted({i for m in modes for i, _ in m.members})
+    if len(used) <= REPLICATE_ORDERS:
+        return list(modes)
+    pick = {used[k] for k in np.unique(np.round(np.linspace(0, len(used) - 1,
+                                                            REPLICATE_ORDERS)).astype(int))}
+    out = []
+    for m in modes:
+        mine = tuple(mb for mb in m.members if mb[0] in pick)
+        if len(mine) < min(MIN_REPLICATE_ORDERS, len(m.members)):
+            k = len(m.members)
+            n = min(MIN_REPLICATE_ORDERS, k)
+            own = np.unique(np.round(np.linspace(0, k - 1, n)).astype(int))
+            mine = tuple(m.members[i] for i in own)
+        out.append(dataclasses.replace(m, members=mine))
+    return out
 
 
 def identify(data: ArrayLike, rate_hz: float, **options: object) -> Identification:
