@@ -151,13 +151,15 @@ def eas_m_s(speed: float, speed_m_s: float, density_kg_m3: float) -> float:
 def monitor_config(plan_eas_m_s: list[float]) -> dict[str, Any]:
     """The monitor's configuration (``docs/alarms.md`` 'Configuration file').
 
-    The band 2.5-16 Hz holds modes 2-5 (mode 1 is too heavily damped above ~300 ft/s to be
-    identified, modes 6+ are above it); whole-test-point identification plus 30 s sliding windows;
+    No band: the identification follows the loci, a sub-band around each of the predicted modes
+    2-5 at the current EAS (``identify.modes``: the modes of interest; mode 1 is too heavily
+    damped above ~300 ft/s to be identified, modes 6+ are not watched); whole-test-point
+    identification plus 30 s sliding windows;
     the plan lets the trend alarm look 15 % beyond the *next* test point. (The
     Zimmerman-Weissenburger margin is on, as by default: mode 2's predicted flutter partner is
     mode 1, too damped to identify, so the monitor reports it not applicable, once.)
     """
-    return {"identify": {"band": [2.5, 16.0]},
+    return {"identify": {"modes": [2, 3, 4, 5]},
             "segment": {"window_length_s": 30.0, "window_hop_s": WINDOW_HOP_S},
             "plan": {"airspeeds_eas_m_s": [round(v, 3) for v in plan_eas_m_s]}}
 

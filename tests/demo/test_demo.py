@@ -350,7 +350,7 @@ def test_monitor_config_loads_and_plans_the_test_points(tmp_path):
     path = tmp_path / "c.json"
     path.write_text(json.dumps(monitor_config(plan)))
     cfg = load_pipeline_config(str(path))
-    assert cfg.identify.band == (2.5, 16.0)
+    assert cfg.identify.band is None and cfg.identify.modes == (2, 3, 4, 5)
     assert cfg.plan.airspeeds_eas_m_s == pytest.approx([v * 0.3048 for v in SPEEDS_FT_S],
                                                        abs=1e-3)  # rounded to 1 mm/s
     assert cfg.steps.alarms.flutter_margin.enabled is True

@@ -46,8 +46,8 @@ def test_flutter_margin_alarms_before_flutter_on_an_identifiable_pair(procs, tmp
     (tmp_path / "schedule.json").write_text(json.dumps(sched))
     # the threshold alarm is set below this section's own pitch damping (1.3 % predicted at the
     # first point: the default 1.5 % would hold every point and say nothing about the margin)
-    config = {"identify": {"band": [3.0, 15.0]},
-              "alarms": {"threshold": {"damping_ratio_min": 0.005}},
+    # no identification settings: the monitor follows the loci (sub-bands around both modes)
+    config = {"alarms": {"threshold": {"damping_ratio_min": 0.005}},
               "segment": {"window_length_s": 30.0, "window_hop_s": 30.0},
               "plan": {"airspeeds_eas_m_s": [*speeds, round(0.88 * v_f, 1)]}}
     port = free_port()
@@ -93,7 +93,9 @@ def test_flutter_margin_alarms_before_flutter_on_an_identifiable_pair(procs, tmp
     assert last["test_point"] == "TP5" and last["mode"] == 2
     assert abs(last["flutter_speed_eas_m_s"] - v_f) <= 3 * last["flutter_speed_std_eas_m_s"]
     assert abs(last["flutter_speed_eas_m_s"] / v_f - 1) < 0.2
-    # and the go / no-go follows: go at the first point, no-go once the margin warns
+    # and the go / no-go follows: no no-go before the margin alarms (at the first point a hold
+    # is possible: the pitch mode's 1.3 % damping is not always confidently positive from 60 s),
+    # no-go once it warns
     verdict = {d["test_point_id"]: d["decision"] for d in r["decisions"]}
-    assert verdict["TP1"] == "go"
+    assert verdict["TP1"] in ("go", "hold")
     assert verdict[next(a["test_point_id"] for a in fm if a["level"] == "warning")] == "no-go"

@@ -9,7 +9,9 @@ The predicted (and, with the truth unchanged, the simulated) first flutter is mo
 1154.8 ft/s = 352.0 m/s EAS (sea-level density: TAS = EAS).
 
 Configuration (``CONFIG``): the identification band 2.5-16 Hz holds modes 2-5 (mode 1, with zeta
-> 0.2 above 300 ft/s, is not identifiable and modes 6+ are outside the monitored band); the
+> 0.2 above 300 ft/s, is not identifiable and modes 6+ are outside the monitored band; these
+tests exercise the monitor and its alarms: with the loci-following default sub-bands, mode 2
+is missed at the 700 ft/s point of this turbulence-only flight, see issue 11's note); the
 Zimmerman-Weissenburger margin is on: the flutter partner of mode 2 is that unidentifiable mode
 1, and the monitor must say so (not applicable) rather than compute it on another pair; the
 planned test points are given so that the trend alarm extrapolates to 1.15 x the next one.

@@ -7,7 +7,7 @@ active alarm, and, without loci, every mode identified so far) the decision is
   deviation: e.g. the damping trend reaches zero before the check speed);
 * **hold** (review before going on) when a caution-level alarm on it is active, when the mode was
   not identified at this test point, or when its damping estimate is too uncertain to clear the
-  next point (sigma above ``quality.large_damping_sigma``);
+  next point (its lower 2-sigma bound not above zero: the data cannot tell it is damped);
 * **go** otherwise,
 
 and the test point's decision is the worst of its modes' (no modes watched: hold). The check speed
@@ -143,9 +143,11 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
         else:
             evidence["damping_ratio"] = p.damping_ratio
             evidence["damping_ratio_std"] = p.damping_ratio_std
-            if p.damping_ratio_std > config.quality.large_damping_sigma:
-                why = (f"mode {m}: damping sigma {100 * p.damping_ratio_std:.2f} % is above "
-                       f"{100 * config.quality.large_damping_sigma:.2f} %")
+            z_low = p.damping_ratio - config.trend.z * p.damping_ratio_std
+            if z_low <= 0:
+                why = (f"mode {m}: damping {100 * p.damping_ratio:.2f} % +- "
+                       f"{100 * p.damping_ratio_std:.2f} % is not confidently positive (its "
+                       f"{config.trend.z:g}-sigma lower bound {100 * z_low:.2f} %)")
                 found.append(("hold", why))
         t = trend.get(m)
         if t is not None:
