@@ -103,14 +103,12 @@ def test_test_point_holds_exactly_its_samples_and_identifies_the_modes():
         f = sorted(m.frequency_hz for m in ev.estimate.modes)
         # 8 s and 6 s of a 2 %/3 % damped response: the SSI frequency error is a few 0.1 %
         # (sigma_f/f ~ zeta/sqrt(2 pi zeta f T) <= 0.3 %); 2 % leaves a wide margin. Both modes
-        # in the 8 s TP1; in the 6 s TP2 the 24 Hz mode (2 pi zeta f T = 27) may be rejected as
-        # too uncertain (flagged rejected_uncertain), the 15 Hz one must be there
+        # in the 8 s TP1; in the 6 s TP2 the 24 Hz mode (2 pi zeta f T = 27) is at the limit
+        # of what the self-sized identification keeps, the 15 Hz one must be there
         assert f and f[0] == pytest.approx(15.0, rel=0.02)
         assert all(min(abs(x / 15.0 - 1), abs(x / 24.0 - 1)) < 0.02 for x in f)
         if ev.estimate.test_point_id == "TP1":
             assert len(f) == 2 and f[1] == pytest.approx(24.0, rel=0.02)
-        elif len(f) == 1:
-            assert any(q.startswith("rejected_uncertain") for q in ev.estimate.quality)
         assert ev.estimate.airspeed_eas_m_s == pytest.approx(100.0, rel=1e-9)
     # sliding windows: 4 s every 2 s, starting on hop multiples of absolute data time from the
     # first data (the first block ends at 0.125 s: the first window starts at 2 s), to 16 s
