@@ -30,12 +30,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from campaign.cluster import ClusterConfig, open_client  # noqa: E402
-from campaign.mc_run import MonteCarloConfig, run_samples  # noqa: E402
-from campaign.montecarlo import parse_vary, sample_factors  # noqa: E402
-from campaign.run import run_sessions  # noqa: E402
-from campaign.sessions import SessionJob  # noqa: E402
-from service import cli  # noqa: E402
+from campaign.cluster import ClusterConfig, open_client
+from campaign.mc_run import MonteCarloConfig, run_samples
+from campaign.montecarlo import parse_vary, sample_factors
+from campaign.run import run_sessions
+from campaign.sessions import SessionJob
+from service import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "bah_wing.json"

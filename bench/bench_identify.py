@@ -174,7 +174,7 @@ def default_path(quick: bool, loci_path: str) -> None:
 
 
 def lag_span(quick: bool) -> None:
-    import service.identify.sizing as sizing
+    from service.identify import sizing
     from service.identify.bands import plan_bands
     from tests.identify.bah_records import bah_model, point_force_record, truth
 

@@ -28,11 +28,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from service import wire  # noqa: E402
-from service.clock import VirtualClock  # noqa: E402
-from service.pipeline import Pipeline, pipeline_config_from_dict  # noqa: E402
-from service.sources.sequence import SeqCheck  # noqa: E402
-from service.sources.zenoh_source import Received  # noqa: E402
+from service import wire
+from service.clock import VirtualClock
+from service.pipeline import Pipeline, pipeline_config_from_dict
+from service.sources.sequence import SeqCheck
+from service.sources.zenoh_source import Received
 
 CONFIG = {"identify": {"band": [2.0, 40.0]},
           "segment": {"window_length_s": 30.0, "window_hop_s": 15.0},

@@ -20,9 +20,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from service import transport, wire  # noqa: E402
-from service.sinks.mcap_sink import McapSink  # noqa: E402
-from service.sources.zenoh_source import ZenohSource  # noqa: E402
+from service import transport, wire
+from service.sinks.mcap_sink import McapSink
+from service.sources.zenoh_source import ZenohSource
 
 CHILD = r"""
 import sys, time, numpy as np

@@ -169,11 +169,10 @@ def test_zenoh_config_file_option_starts_from_the_secure_client_config(tmp_path)
     # --zenoh-config FILE: the session starts from the json5 file (TLS certificates, here the
     # committed client-secure.json5) and mode/endpoints/scouting come from the options.
     import json
+    from pathlib import Path
 
     from service.commands._common import zenoh_config
     from service.errors import ConfigError
-
-    from pathlib import Path
 
     base = str(Path(__file__).resolve().parents[2] / "docker" / "zenoh" / "client-secure.json5")
     cfg = zenoh_config("client", "tls/127.0.0.1:7447", None, default="connect", base_file=base)

@@ -22,8 +22,8 @@ from service.identify.bands import (
     predicted_bands,
 )
 from service.identify.multiband import MultiBandSSI, default_estimator
-from service.identify.ssi import SSICov
 from service.identify.sizing import LAG_PERIODS, default_block_rows, lag_span_s
+from service.identify.ssi import SSICov
 from tests.identify.synthetic import simulate_modal
 
 

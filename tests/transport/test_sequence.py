@@ -36,7 +36,7 @@ def test_restart_and_stale_runs():
 
 
 # --------------------------------------------------------------------------- StreamGuard
-from service.sources.sequence import StreamGuard  # noqa: E402
+from service.sources.sequence import StreamGuard
 
 DT = 125_000_000  # a block of 0.125 s [ns]: data time and receive time advance alike
 
