@@ -49,6 +49,24 @@ from service.errors import ConfigError, FlutterWatchError
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL = REPO_ROOT / "models" / "bah_wing.json"
 DEFAULT_OUT = Path("out") / "demo"
+#: what a run writes into its folder
+OUTPUT_NAMES = ("loci.json", "schedule.json", "monitor-config.json", "session.mcap",
+                "session.rrd", "report.json", "truth.json", "monitor.log", "source.log",
+                "summary.txt")
+
+
+def fresh_out_dir(base: Path) -> Path:
+    """``base`` if it holds no earlier run's outputs, else the first of ``base-2``, ``base-3``,
+    ... that holds none: the default output folder never overwrites a recorded session."""
+    def used(d: Path) -> bool:
+        return any((d / n).exists() or (d / n).is_symlink() for n in OUTPUT_NAMES)
+
+    if not used(base):
+        return base
+    k = 2
+    while used(base.with_name(f"{base.name}-{k}")):
+        k += 1
+    return base.with_name(f"{base.name}-{k}")
 DEFAULT_SPEEDUP = 25.0
 LOCI_SPEEDS = "100:1400:10"  # model units (ft/s); the BAH wing's divergence is at 1419.8 ft/s
 AIRCRAFT = "demo"

@@ -14,8 +14,9 @@ help = "one-command demo: predict the BAH wing, fly a simulated flutter test, mo
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from service.demo import DEFAULT_MODEL, DEFAULT_OUT, DEFAULT_SPEEDUP
 
-    p.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
-                   help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--out", metavar="DIR",
+                   help=f"output folder (default {DEFAULT_OUT}, or {DEFAULT_OUT}-2, -3, ... when "
+                        "it holds an earlier run)")
     p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, metavar="N",
                    help=f"fly N x faster than real time (default {DEFAULT_SPEEDUP:g})")
     p.add_argument("--port", type=int, metavar="P",
@@ -27,9 +28,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from service.demo import DemoConfig, main
+    from service.demo import DEFAULT_OUT, DemoConfig, fresh_out_dir, main
 
-    config = DemoConfig(out_dir=Path(args.out), speedup=args.speedup, port=args.port,
+    out = Path(args.out) if args.out is not None else (
+        DEFAULT_OUT if args.overwrite else fresh_out_dir(DEFAULT_OUT))
+    if args.out is None and out != DEFAULT_OUT:
+        print(f"flutterwatch demo: {DEFAULT_OUT} holds an earlier run (kept); writing to {out}",
+              flush=True)
+    config = DemoConfig(out_dir=out, speedup=args.speedup, port=args.port,
                         seed=args.seed, model_path=Path(args.model),
                         overwrite=args.overwrite)
     stop = threading.Event()

@@ -388,3 +388,19 @@ def test_final_table_from_a_known_report():
                for ln in table)
     assert "first trend alarm: caution on mode 2 at 300.0 m/s EAS = 0.85 x the predicted " \
            "flutter speed" in table  # 300 / 352 = 0.852
+
+
+def test_the_default_output_folder_never_overwrites_an_earlier_run(tmp_path):
+    from service.demo import fresh_out_dir
+
+    base = tmp_path / "out" / "demo"
+    assert fresh_out_dir(base) == base  # nothing there yet
+    base.mkdir(parents=True)
+    (base / "notes.txt").write_text("mine")  # not an output of a run: still usable
+    assert fresh_out_dir(base) == base
+    (base / "session.mcap").write_bytes(b"recorded")
+    assert fresh_out_dir(base) == tmp_path / "out" / "demo-2"
+    (tmp_path / "out" / "demo-2").mkdir()
+    (tmp_path / "out" / "demo-2" / "report.json").write_text("{}")
+    assert fresh_out_dir(base) == tmp_path / "out" / "demo-3"
+    assert (base / "session.mcap").read_bytes() == b"recorded"
