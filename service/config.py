@@ -146,15 +146,20 @@ class TrendConfig:
     scale_by_chi2: bool = True
 
     def __post_init__(self) -> None:
-        _range("min_points", self.min_points, 2)
-        _range("quadratic_min_points", self.quadratic_min_points, 3)
-        _range("quadratic_significance", self.quadratic_significance, 0.0)
-        if self.window_points != 0 and self.window_points < self.min_points:
-            raise ConfigError(
-                f"window_points must be 0 (all) or >= min_points ({self.min_points}), "
-                f"got {self.window_points}")
-        _range("margin_fraction", self.margin_fraction, 0.0, 1.0)
-        _range("z", self.z, 0.0)
+        _check_fit(self)
+
+
+def _check_fit(c: TrendConfig | FlutterMarginConfig | DiscreteMarginConfig) -> None:
+    """The fit fields the trend and the margins share: points, window, margin, band width."""
+    _range("min_points", c.min_points, 2)
+    _range("quadratic_min_points", c.quadratic_min_points, 3)
+    _range("quadratic_significance", c.quadratic_significance, 0.0)
+    if c.window_points != 0 and c.window_points < c.min_points:
+        raise ConfigError(
+            f"window_points must be 0 (all) or >= min_points ({c.min_points}), "
+            f"got {c.window_points}")
+    _range("margin_fraction", c.margin_fraction, 0.0, 1.0)
+    _range("z", c.z, 0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -187,15 +192,7 @@ class FlutterMarginConfig:
         _range("max_partner_damping_ratio", self.max_partner_damping_ratio, 0.0, 1.0)
         if self.pair is not None and (len(self.pair) != 2 or self.pair[0] == self.pair[1]):
             raise ConfigError(f"pair must be two different mode numbers, got {self.pair!r}")
-        _range("min_points", self.min_points, 2)
-        _range("quadratic_min_points", self.quadratic_min_points, 3)
-        _range("quadratic_significance", self.quadratic_significance, 0.0)
-        if self.window_points != 0 and self.window_points < self.min_points:
-            raise ConfigError(
-                f"window_points must be 0 (all) or >= min_points ({self.min_points}), "
-                f"got {self.window_points}")
-        _range("margin_fraction", self.margin_fraction, 0.0, 1.0)
-        _range("z", self.z, 0.0)
+        _check_fit(self)
 
 
 @dataclass(frozen=True, slots=True)
@@ -220,15 +217,7 @@ class DiscreteMarginConfig:
     scale_by_chi2: bool = True
 
     def __post_init__(self) -> None:
-        _range("min_points", self.min_points, 2)
-        _range("quadratic_min_points", self.quadratic_min_points, 3)
-        _range("quadratic_significance", self.quadratic_significance, 0.0)
-        if self.window_points != 0 and self.window_points < self.min_points:
-            raise ConfigError(
-                f"window_points must be 0 (all) or >= min_points ({self.min_points}), "
-                f"got {self.window_points}")
-        _range("margin_fraction", self.margin_fraction, 0.0, 1.0)
-        _range("z", self.z, 0.0)
+        _check_fit(self)
 
 
 @dataclass(frozen=True, slots=True)
