@@ -17,9 +17,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from service.config import AlarmConfig
-from service.steps.alarms import AlarmMonitor, Condition, PredictedLocus
-from service.steps.segment import Segmenter, dynamic_pressure_pa
+from flutterwatch.service.config import AlarmConfig
+from flutterwatch.service.steps.alarms import AlarmMonitor, Condition, PredictedLocus
+from flutterwatch.service.steps.segment import Segmenter, dynamic_pressure_pa
 
 
 @dataclass(frozen=True, slots=True)

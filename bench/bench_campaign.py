@@ -30,12 +30,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from campaign.cluster import ClusterConfig, open_client
-from campaign.mc_run import MonteCarloConfig, run_samples
-from campaign.montecarlo import parse_vary, sample_factors
-from campaign.run import run_sessions
-from campaign.sessions import SessionJob
-from service import cli
+from flutterwatch.campaign.cluster import ClusterConfig, open_client
+from flutterwatch.campaign.mc_run import MonteCarloConfig, run_samples
+from flutterwatch.campaign.montecarlo import parse_vary, sample_factors
+from flutterwatch.campaign.run import run_sessions
+from flutterwatch.campaign.sessions import SessionJob
+from flutterwatch.service import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "bah_wing.json"
@@ -76,8 +76,8 @@ def time_campaign(workers: int, paths: list[str], loci: str) -> float:
 
 
 def time_monte_carlo(workers: int, samples: int) -> float:
-    from predictor.loci import parse_speeds
-    from predictor.model import load_model
+    from flutterwatch.predictor.loci import parse_speeds
+    from flutterwatch.predictor.model import load_model
 
     model = load_model(MODEL)
     varies = (parse_vary("stiffness:lognormal(0,0.05)"), parse_vary("density:uniform(0.9,1.1)"),

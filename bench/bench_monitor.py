@@ -28,11 +28,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from service import wire
-from service.clock import VirtualClock
-from service.pipeline import Pipeline, pipeline_config_from_dict
-from service.sources.sequence import SeqCheck
-from service.sources.zenoh_source import Received
+from flutterwatch.service import wire
+from flutterwatch.service.clock import VirtualClock
+from flutterwatch.service.pipeline import Pipeline, pipeline_config_from_dict
+from flutterwatch.service.sources.sequence import SeqCheck
+from flutterwatch.service.sources.zenoh_source import Received
 
 CONFIG = {"identify": {"band": [2.0, 40.0]},
           "segment": {"window_length_s": 30.0, "window_hop_s": 15.0},
@@ -113,7 +113,7 @@ def latency() -> list[float]:
     import subprocess
     import tempfile
 
-    from service import transport
+    from flutterwatch.service import transport
 
     root = Path(__file__).resolve().parents[1]
     with socket.socket() as s:
@@ -129,7 +129,7 @@ def latency() -> list[float]:
                                "segment": {"window_length_s": 4.0, "window_hop_s": 1.0},
                                "monitor": {"window_alarm_level": "off"}}))
     env = {**os.environ, "PYTHONPATH": str(root)}
-    mon = subprocess.Popen([sys.executable, "-m", "service.cli", "monitor", "--loci", str(loci),
+    mon = subprocess.Popen([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci),
                             "--aircraft", "bench", "--listen", f"tcp/127.0.0.1:{port}",
                             "--alarm-config", str(cfg), "--no-history"],
                            stdout=subprocess.DEVNULL, env=env)

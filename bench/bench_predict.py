@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from predictor.loci import compute_loci
-from predictor.model import Model, Reference, Strip, Structure, Wagner, load_model
-from predictor.pk import pk_loci
-from predictor.units import Units
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.model import Model, Reference, Strip, Structure, Wagner, load_model
+from flutterwatch.predictor.pk import pk_loci
+from flutterwatch.predictor.units import Units
 
 BAH = Path(__file__).resolve().parents[1] / "models" / "bah_wing.json"
 GOLAND = Path(__file__).resolve().parents[1] / "models" / "goland_wing.json"
@@ -94,7 +94,7 @@ def main(quick: bool = False) -> None:
     c_tr, _, _ = timed(lambda: compute_loci(bah, v_pk, n_modes=5))
     print(f"BAH 300 speeds, 5 modes: transient {c_tr:.3f} s, p-k {c_pk:.3f} s, p-k/transient = {c_pk / c_tr:.0f}x")
     try:
-        from predictor.boundary import flutter_boundary
+        from flutterwatch.predictor.boundary import flutter_boundary
     except ImportError:
         flutter_boundary = None
     if flutter_boundary is not None:

@@ -1,7 +1,7 @@
 """Replay throughput: a 30-minute, 16-channel, 1 kHz session through ``flutterwatch replay``.
 
-The session is generated synthetically straight to MCAP with :class:`service.sinks.mcap_sink.
-McapSink` (as the monitor would have recorded it: the configuration as metadata, the loci as an
+The session is generated synthetically straight to MCAP with :class:`flutterwatch.service.recording.writer.
+SessionWriter` (as the monitor would have recorded it: the configuration as metadata, the loci as an
 attachment): three modes (4, 7 and 11 Hz, damping falling with airspeed) driven by white noise,
 mixed into 16 channels with 5 % sensor noise; 100-sample blocks (0.1 s) and a flight state per
 block; eight 120 s test points from 100 to 170 m/s EAS with slow (~0.1 m/s^2) accelerations
@@ -34,9 +34,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from service import wire
-from service.pipeline import pipeline_config_from_dict, pipeline_config_to_dict
-from service.sinks.mcap_sink import McapSink
+from flutterwatch.service import wire
+from flutterwatch.service.pipeline import pipeline_config_from_dict, pipeline_config_to_dict
+from flutterwatch.service.recording.writer import SessionWriter
 
 MODES = ((4.0, 0.05, -0.0002), (7.0, 0.04, -0.0001), (11.0, 0.03, 0.0))  # f [Hz], zeta@100, d/dV
 SPEEDS = tuple(100.0 + 10.0 * k for k in range(8))
@@ -91,7 +91,7 @@ def generate(path: Path, minutes: float, n_ch: int, fs: float, block: int, seed:
     t0 = 1_700_000_000 * 10**9
     k = 0
     n_samples = 0
-    with McapSink(path, metadata=meta,
+    with SessionWriter(path, metadata=meta,
                   attachments={"loci.json": ("application/json", loci_json(n_ch, shapes))}) as s:
         for dur, v0, v1, label in plan(minutes * 60.0):
             n = int(dur * fs) // block * block
@@ -133,8 +133,8 @@ def main() -> None:
     ap.add_argument("--only", choices=("full", "test points", "ingest"), action="append")
     a = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from replay.run import ReplayConfig
-    from replay.run import main as replay
+    from flutterwatch.replay.run import ReplayConfig
+    from flutterwatch.replay.run import main as replay
 
     print(f"machine: {os.cpu_count()} CPUs ({cpu_model()}), Python {platform.python_version()}")
     with tempfile.TemporaryDirectory() as tmp:

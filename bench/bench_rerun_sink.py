@@ -1,4 +1,4 @@
-"""RerunSink throughput: log_accel per block (64 samples x 8/64 channels) and the other calls, to a .rrd."""
+"""RerunWriter throughput: log_accel per block (64 samples x 8/64 channels) and the other calls, to a .rrd."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from service.sinks.rerun_sink import RerunSink
-from service.wire import AccelBlock, AlarmMsg, EstimateMsg, FlightState, ModeMsg
+from flutterwatch.service.overlay.writer import RerunWriter
+from flutterwatch.service.wire import AccelBlock, AlarmMsg, EstimateMsg, FlightState, ModeMsg
 
 T0 = 1_700_000_000 * 10**9
 
@@ -29,7 +29,7 @@ def main() -> None:
     print(f"nproc {os.cpu_count()}, {_cpu()}")
     with tempfile.TemporaryDirectory() as d:
         for n_ch, fs in ((8, 512.0), (64, 2048.0)):
-            sink = RerunSink(rrd_path=f"{d}/b{n_ch}.rrd", time_origin_ns=T0)
+            sink = RerunWriter(rrd_path=f"{d}/b{n_ch}.rrd", time_origin_ns=T0)
             rng = np.random.default_rng(0)
             ch = tuple(f"c{i}" for i in range(n_ch))
             blocks = [AccelBlock("r", i, T0 + round(i * 64 * 1e9 / fs), fs, ch, ("m/s^2",) * n_ch,
@@ -42,7 +42,7 @@ def main() -> None:
             rate = fs / 64
             print(f"log_accel 64 x {n_ch:2d}: {dt * 1e3:.3f} ms/block; at {fs:g} Hz ({rate:g} blocks/s) "
                   f"{100 * dt * rate:.1f} % of one core")
-        sink = RerunSink(rrd_path=f"{d}/o.rrd", time_origin_ns=T0)
+        sink = RerunWriter(rrd_path=f"{d}/o.rrd", time_origin_ns=T0)
         est = EstimateMsg("m", 0, T0, "TP", 200.0, "test_point", T0 - 10**9, T0,
                           tuple(ModeMsg(2.0 + i, 0.01, 0.02, 0.002, predicted_mode=i + 1) for i in range(6)))
         fsm = FlightState("r", 0, T0, 200.0, 200.0, 1.225, 0.6, 0.0)

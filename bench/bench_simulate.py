@@ -26,10 +26,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from predictor.model import load_model, parse_model
-from predictor.schedule import schedule_from_dict
-from predictor.sensors import SensorConfig
-from predictor.simulate import channels, model_system_factory, simulate_schedule
+from flutterwatch.predictor.model import load_model, parse_model
+from flutterwatch.simulator.schedule import schedule_from_dict
+from flutterwatch.simulator.sensors import SensorConfig
+from flutterwatch.simulator.simulate import channels, model_system_factory, simulate_schedule
 
 BAH = Path(__file__).resolve().parents[1] / "models" / "bah_wing.json"
 

@@ -39,11 +39,11 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_predict import synthetic
 
-from predictor.model import load_model
-from predictor.schedule import schedule_from_dict
-from predictor.sensors import SensorConfig
-from service import wire
-from service.sources.simulator import FlightPlan, SimulatedFlight, parse_sensors
+from flutterwatch.predictor.model import load_model
+from flutterwatch.simulator.schedule import schedule_from_dict
+from flutterwatch.simulator.sensors import SensorConfig
+from flutterwatch.service import wire
+from flutterwatch.service.sources.simulator import FlightPlan, SimulatedFlight, parse_sensors
 
 FS = 512.0
 BLOCK = 64
@@ -87,11 +87,11 @@ class Sink:
         self._done = threading.Event()
         self._expect = -1
         if stage in ("mcap", "zenoh"):
-            from service.sinks.mcap_sink import McapSink
+            from flutterwatch.service.recording.writer import SessionWriter
 
-            self.mcap = McapSink(tmp / "bench.mcap")
+            self.mcap = SessionWriter(tmp / "bench.mcap")
         if stage == "zenoh":
-            from service.transport import Publisher, ZenohConfig, open_session
+            from flutterwatch.service.transport import Publisher, ZenohConfig, open_session
 
             port = _free_port()
             ep = f"tcp/127.0.0.1:{port}"

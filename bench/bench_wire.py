@@ -20,13 +20,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from service import transport, wire
-from service.sinks.mcap_sink import McapSink
-from service.sources.zenoh_source import ZenohSource
+from flutterwatch.service import transport, wire
+from flutterwatch.service.recording.writer import SessionWriter
+from flutterwatch.service.sources.zenoh_source import ZenohSource
 
 CHILD = r"""
 import sys, time, numpy as np
-from service import transport, wire
+from flutterwatch.service import transport, wire
 ep, count, n, c, paced = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5] == "1"
 keys = wire.Keys("fwbench", "b")
 with transport.open_session(transport.ZenohConfig(connect=(ep,))) as s:
@@ -161,7 +161,7 @@ def main():
             for i in range(256)
         ]
         t = time.perf_counter()
-        with McapSink(path) as sink:
+        with SessionWriter(path) as sink:
             for i in range(m):
                 sink.write_encoded(keys.accel, wire.schema_name(b), pool[i % 256], 10**9 + i, i)
         el = time.perf_counter() - t
@@ -171,7 +171,7 @@ def main():
             f"{m * len(data) / el / 1e6:.1f} MB/s raw, file {size / m:.0f} B/msg "
             f"({size / (m * len(data)):.2f} of raw: white-noise float32 compresses little)"
         )
-        from replay.reader import read_session
+        from flutterwatch.service.recording.reader import read_session
 
         t = time.perf_counter()
         r = read_session(path)

@@ -1,7 +1,7 @@
 """One BLAS thread while any task of this process runs, safely across threads.
 
 A task's numbers must not depend on the worker: a multi-threaded BLAS splits sums differently
-with its thread count (the reason ``replay`` runs with one thread, service/cli.py). Two traps:
+with its thread count (the reason ``replay`` runs with one thread, flutterwatch/cli.py). Two traps:
 
 * a worker of several threads (an in-process cluster, ``dask worker --nthreads 2``) runs tasks
   concurrently in one process, where ``threadpoolctl.threadpool_limits`` as a context manager per
@@ -11,7 +11,7 @@ with its thread count (the reason ``replay`` runs with one thread, service/cli.p
   thread has set one (measured; threads do see the main thread's setting). Worker processes are
   fine (the nanny starts them with ``OPENBLAS_NUM_THREADS=1``, nothing sets a count in their
   main thread), but an in-process cluster must set it from the main thread:
-  :func:`campaign.cluster.open_client` holds :func:`main_thread_limit` for its lifetime.
+  :func:`flutterwatch.campaign.cluster.open_client` holds :func:`main_thread_limit` for its lifetime.
 """
 
 from __future__ import annotations

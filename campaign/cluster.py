@@ -15,8 +15,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
-from campaign.blas import main_thread_limit
-from service.errors import ConfigError
+from flutterwatch.campaign.blas import main_thread_limit
+from flutterwatch.service.errors import ConfigError
 
 SCHEDULER_SCHEMES = ("tcp://", "tls://", "inproc://")
 

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from campaign.montecarlo import SampleResult
+from flutterwatch.campaign.montecarlo import SampleResult
 
 
 def plot_band(path: str | Path, nominal: Any, samples: Sequence[SampleResult],

@@ -1,9 +1,9 @@
 """``flutterwatch predict MODEL --monte-carlo N --vary PARAM:DIST ...``: the samples as Dask
 tasks, their distribution as a report.
 
-:func:`main` draws every sample's factors here (:func:`campaign.montecarlo.sample_factors`),
+:func:`main` draws every sample's factors here (:func:`flutterwatch.campaign.montecarlo.sample_factors`),
 splits the sample indices into chunks, submits one task per chunk
-(:func:`campaign.montecarlo.predict_chunk`, retried if it fails, re-run by the scheduler if its
+(:func:`flutterwatch.campaign.montecarlo.predict_chunk`, retried if it fails, re-run by the scheduler if its
 worker dies), gathers the results in sample order and writes the report (docs/campaign.md,
 "Monte-Carlo report"). The chunking does not change any number: a sample's prediction depends on
 its index and factors only.
@@ -21,14 +21,14 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from campaign.cluster import (
+from flutterwatch.campaign.cluster import (
     ClusterConfig,
     dashboard_of,
     describe_local,
     n_workers,
     open_client,
 )
-from campaign.montecarlo import (
+from flutterwatch.campaign.montecarlo import (
     SampleResult,
     Vary,
     check_varies,
@@ -36,7 +36,7 @@ from campaign.montecarlo import (
     sample_factors,
     summarize,
 )
-from service.errors import ConfigError, RecordingError
+from flutterwatch.service.errors import ConfigError, RecordingError
 
 FORMAT = "flutterwatch-montecarlo"
 VERSION = 1

@@ -11,7 +11,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from campaign.sessions import SessionOutcome
+from flutterwatch.campaign.sessions import SessionOutcome
 
 FORMAT = "flutterwatch-campaign"
 VERSION = 1

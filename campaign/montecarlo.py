@@ -1,7 +1,7 @@
 """Monte-Carlo flutter prediction: model parameters sampled, the predictor run on each sample.
 
 Pure numerics (numpy, and the predictor), no I/O; the Dask orchestration is in
-:mod:`campaign.mc_run`.
+:mod:`flutterwatch.campaign.mc_run`.
 
 Parameters (``--vary PARAM:DIST``), each a *factor* on the model's nominal value:
 
@@ -33,8 +33,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from predictor.errors import ConfigError, FlutterWatchError
-from predictor.model import Model
+from flutterwatch.predictor.errors import ConfigError, FlutterWatchError
+from flutterwatch.predictor.model import Model
 
 DistKind = Literal["normal", "uniform", "lognormal"]
 _PARAM = re.compile(r"^(stiffness|mass|damping|density|frequency(\d+)|wagner_(alpha|beta)(\d+))$")
@@ -149,8 +149,7 @@ def sample_factors(varies: Sequence[Vary], n: int, seed: int) -> np.ndarray:
 def apply_factors(model: Model, varies: Sequence[Vary], factors: Sequence[float],
                   density: float) -> tuple[Model, float]:
     """The sampled model and density (``density`` is the nominal one)."""
-    from predictor.schedule import TruthDeviation
-    from predictor.simulate import deviate_model
+    from flutterwatch.predictor.deviation import TruthDeviation, deviate_model
 
     f = dict(zip((v.param for v in varies), (float(x) for x in factors)))
     dev = TruthDeviation(stiffness_scale=f.get("stiffness", 1.0), mass_scale=f.get("mass", 1.0),
@@ -204,7 +203,7 @@ def predict_sample(model: Model, speeds: np.ndarray, varies: Sequence[Vary], ind
                    factors: Sequence[float], *, density: float, n_modes: int,
                    method: Any = "auto") -> SampleResult:
     """Transient loci of sample ``index`` and its events (see :class:`SampleResult`)."""
-    from predictor.loci import compute_loci
+    from flutterwatch.predictor.loci import compute_loci
 
     nan = np.full(n_modes, np.nan)
     grid = np.full((n_modes, speeds.size), np.nan)
@@ -233,7 +232,7 @@ def predict_chunk(model: Model, speeds: np.ndarray, varies: Sequence[Vary],
                   method: Any = "auto") -> list[SampleResult]:
     """:func:`predict_sample` for each of ``indices`` (``factors`` row by row), one BLAS
     thread: the same sample gives the same floats on any worker."""
-    from campaign.blas import single_threaded_blas
+    from flutterwatch.campaign.blas import single_threaded_blas
 
     with single_threaded_blas():
         return [predict_sample(model, speeds, varies, int(i), f, density=density,

@@ -1,4 +1,4 @@
-"""The campaign overlay as a rerun recording: the monitor's :class:`RerunSink`, fed with every
+"""The campaign overlay as a rerun recording: the monitor's :class:`RerunWriter`, fed with every
 flight's test-point estimates and alarms on the ``airspeed`` timeline (the *Overlay vs EAS* tab),
 over the predicted loci when given."""
 
@@ -7,14 +7,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from campaign.sessions import SessionOutcome
+from flutterwatch.campaign.sessions import SessionOutcome
 
 
 def write_overlay(path: str, outcomes: Sequence[SessionOutcome], *, loci: Any | None = None,
                   damping_threshold: float | None = 0.015) -> None:
-    from service.sinks.rerun_sink import RerunSink
+    from flutterwatch.service.overlay.writer import RerunWriter
 
-    with RerunSink(rrd_path=path, app_id="flutterwatch-campaign") as rr:
+    with RerunWriter(rrd_path=path, app_id="flutterwatch-campaign") as rr:
         if loci is not None:
             rr.log_predictions(loci)
             if damping_threshold is not None:

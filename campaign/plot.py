@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from replay.report_plot import GREY, _color
+from flutterwatch.replay.report_plot import GREY, _color
 
 MARKERS = "osD^v<>pP*XhH"
 LEVEL_COLORS = {"caution": "#f0aa1e", "warning": "#dc2828", "advisory": "#4682dc"}

@@ -4,7 +4,7 @@ tasks, merged into one report.
 :func:`main` is everything the command does after parsing its arguments::
 
     sessions ─► SessionJob per file ─► client.submit(replay_session, retries=R) ─► as_completed
-                                          (replay.run.main, one BLAS thread)        │ progress
+                                          (flutterwatch.replay.run.main, one BLAS thread)        │ progress
     campaign.json ◄─ campaign_document ◄─ outcomes in the list's order ◄────────────┘
     campaign.png, campaign.rrd
 
@@ -23,15 +23,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, TextIO
 
-from campaign.cluster import (
+from flutterwatch.campaign.cluster import (
     ClusterConfig,
     dashboard_of,
     describe_local,
     n_workers,
     open_client,
 )
-from campaign.merge import campaign_document
-from campaign.sessions import (
+from flutterwatch.campaign.merge import campaign_document
+from flutterwatch.campaign.sessions import (
     SessionJob,
     SessionOutcome,
     flight_ids,
@@ -39,8 +39,8 @@ from campaign.sessions import (
     merge_test_points,
     replay_session,
 )
-from service.errors import ConfigError, RecordingError
-from service.pipeline import PipelineConfig
+from flutterwatch.service.errors import ConfigError, RecordingError
+from flutterwatch.service.pipeline import PipelineConfig
 
 OUTPUTS = ("campaign.json", "campaign.png", "campaign.rrd")
 Split = Literal["sessions", "test-points"]
@@ -130,7 +130,7 @@ def run_sessions(client: Any, jobs: list[SessionJob], retries: int,
 
     ``split="sessions"``: one task per session. ``"test-points"``: a task lists each session's
     recorded test points, then one task per test point (``replay --test-point``), merged back
-    per session (:func:`campaign.sessions.merge_test_points`); a session without recorded test
+    per session (:func:`flutterwatch.campaign.sessions.merge_test_points`); a session without recorded test
     points is one task.
     """
     from distributed import as_completed
@@ -193,11 +193,11 @@ def run_sessions(client: Any, jobs: list[SessionJob], retries: int,
 
 def _loci(config: CampaignConfig, outcomes: list[SessionOutcome]) -> Any | None:
     """The loci drawn under the measurements: --loci, else the first session's recorded ones."""
-    from predictor.locifile import read_loci
+    from flutterwatch.predictor.locifile import read_loci
 
     if config.loci_path is not None:
         return read_loci(config.loci_path)
-    from replay.session import load_loci, open_recorded
+    from flutterwatch.replay.session import load_loci, open_recorded
 
     for o in outcomes:
         if o.ok:
@@ -222,7 +222,7 @@ def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None =
     if missing:
         raise ConfigError(f"session file {missing[0]} does not exist")
     if config.loci_path is not None:
-        from predictor.locifile import read_loci
+        from flutterwatch.predictor.locifile import read_loci
 
         read_loci(config.loci_path)  # a bad --loci is one error, before any task
     try:
@@ -255,12 +255,12 @@ def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None =
     loci = _loci(config, outcomes) if (config.plot or config.rrd) else None
     threshold = _threshold(config)
     if config.plot:
-        from campaign.plot import plot_campaign
+        from flutterwatch.campaign.plot import plot_campaign
 
         written.append(str(plot_campaign(doc, out_dir / "campaign.png", loci=loci,
                                          damping_threshold=threshold)))
     if config.rrd:
-        from campaign.overlay import write_overlay
+        from flutterwatch.campaign.overlay import write_overlay
 
         write_overlay(str(out_dir / "campaign.rrd"), outcomes, loci=loci,
                       damping_threshold=threshold)

@@ -1,4 +1,4 @@
-"""The campaign's per-session task: one session file through ``replay.run.main``.
+"""The campaign's per-session task: one session file through ``flutterwatch.replay.run.main``.
 
 The task is the replay itself (same source, same pipeline, same sinks for the report), run quiet
 with one BLAS thread, so its estimates are the ones ``flutterwatch replay`` gives for that file,
@@ -16,9 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from service import wire
-from service.errors import FlutterWatchError
-from service.pipeline import PipelineConfig
+from flutterwatch.service import wire
+from flutterwatch.service.errors import FlutterWatchError
+from flutterwatch.service.pipeline import PipelineConfig
 
 NS = 1_000_000_000
 
@@ -104,8 +104,8 @@ def _worker_name() -> str:
 
 def replay_session(job: SessionJob) -> SessionOutcome:
     """Replay ``job.path`` (see the module docstring); never raises a FlutterWatchError."""
-    from campaign.blas import single_threaded_blas
-    from replay.run import ReplayConfig, main
+    from flutterwatch.campaign.blas import single_threaded_blas
+    from flutterwatch.replay.run import ReplayConfig, main
 
     t0 = time.monotonic()
     worker = _worker_name()
@@ -144,9 +144,9 @@ class TestPoints:
 def list_test_points(job: SessionJob) -> TestPoints:
     """The test points ``replay --test-point`` can replay in ``job.path``: those of the recording
     monitor's test-point estimates, else the labels of the flight states (the rule of
-    :func:`replay.session.test_point_range`), ordered by their start."""
-    from replay.session import open_recorded
-    from service.errors import WireError
+    :func:`flutterwatch.replay.session.test_point_range`), ordered by their start."""
+    from flutterwatch.replay.session import open_recorded
+    from flutterwatch.service.errors import WireError
 
     try:
         session = open_recorded(job.path)

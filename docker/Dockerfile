@@ -26,10 +26,15 @@ WORKDIR /src
 COPY docker/build-requirements.lock /tmp/build-requirements.lock
 RUN pip install --no-deps -r /tmp/build-requirements.lock
 COPY pyproject.toml README.md ./
+COPY LICENSE ./
+COPY flutterwatch ./flutterwatch
 COPY predictor ./predictor
+COPY simulator ./simulator
+COPY identify ./identify
 COPY service ./service
 COPY replay ./replay
 COPY campaign ./campaign
+COPY models ./models
 RUN pip wheel --no-deps --no-build-isolation --wheel-dir /wheels .
 
 # ---- runtime stage ---------------------------------------------------------------------------

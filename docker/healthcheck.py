@@ -21,8 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for a reply")
     args = p.parse_args(argv)
 
-    from service import transport
-    from service.errors import FlutterWatchError
+    from flutterwatch.service import transport
+    from flutterwatch.service.errors import FlutterWatchError
 
     try:
         cfg = transport.ZenohConfig("client", connect=(args.connect,))

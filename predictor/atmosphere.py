@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from predictor.errors import ConfigError
+from flutterwatch.predictor.errors import ConfigError
 
 T0_K = 288.15
 P0_PA = 101_325.0

@@ -1,9 +1,9 @@
 """Flutter boundary: the loci at several densities (altitudes) and their flutter and divergence
 speeds, as true and equivalent airspeeds.
 
-Each density is an independent loci computation (:func:`predictor.loci.compute_loci` or
-:func:`predictor.pk.pk_loci`) on the same TAS grid. EAS = TAS sqrt(rho / rho_SL), with rho_SL the
-ISA sea-level density in the model's units (predictor.atmosphere). The altitude of a density is
+Each density is an independent loci computation (:func:`flutterwatch.predictor.loci.compute_loci` or
+:func:`flutterwatch.predictor.pk.pk_loci`) on the same TAS grid. EAS = TAS sqrt(rho / rho_SL), with rho_SL the
+ISA sea-level density in the model's units (flutterwatch.predictor.atmosphere). The altitude of a density is
 its ISA altitude.
 """
 
@@ -16,11 +16,11 @@ from typing import Literal
 
 import numpy as np
 
-from predictor import atmosphere
-from predictor.eigen import Method
-from predictor.errors import ConfigError
-from predictor.loci import Crossing, Divergence, Loci, compute_loci
-from predictor.model import Model
+from flutterwatch.predictor import atmosphere
+from flutterwatch.predictor.eigen import Method
+from flutterwatch.predictor.errors import ConfigError
+from flutterwatch.predictor.loci import Crossing, Divergence, Loci, compute_loci
+from flutterwatch.predictor.model import Model
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,7 +142,7 @@ def matched_loci(model: Model, speeds: np.ndarray, density: float,
     """
     def solve(m: Model) -> Loci:
         if method == "pk":
-            from predictor.pk import pk_loci
+            from flutterwatch.predictor.pk import pk_loci
 
             return pk_loci(m, speeds, density=density, n_modes=n_modes)
         return compute_loci(m, speeds, density=density, method=eigen, n_modes=n_modes)

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from predictor.errors import ComputationError
-from predictor.statespace import AeroelasticMatrices
-from predictor.tracking import TrackingOptions
+from flutterwatch.predictor.errors import ComputationError
+from flutterwatch.predictor.statespace import AeroelasticMatrices
+from flutterwatch.predictor.tracking import TrackingOptions
 
 
 def reduced(m: AeroelasticMatrices, gamma: complex) -> tuple[np.ndarray, np.ndarray]:

@@ -7,7 +7,7 @@
   (scipy.sparse.linalg), with gamma = gamma_0 - 1/lambda (Eq. 68).
 
 :func:`choose_method` picks dense or, for large systems, the per-mode shifted inverse iteration
-of :mod:`predictor.continuation` (one shift per mode at its predicted pole).
+of :mod:`flutterwatch.predictor.continuation` (one shift per mode at its predicted pole).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import scipy.linalg as sl
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
-from predictor.errors import ComputationError
-from predictor.statespace import Aeroelastic, AeroelasticMatrices, first_order, state_matrix
+from flutterwatch.predictor.errors import ComputationError
+from flutterwatch.predictor.statespace import Aeroelastic, AeroelasticMatrices, first_order, state_matrix
 
 DENSE_MAX_STATES = 64  # above this the per-mode shifted inverse iteration is used by default
 
@@ -110,7 +110,7 @@ def frequency_decay_from_lambda(lam: complex, shift: complex) -> tuple[float, fl
 
 def choose_method(n_states: int, method: Method = "auto") -> Literal["dense", "shift-invert"]:
     """The solver for a sweep: dense up to DENSE_MAX_STATES states, else the per-mode shifted
-    inverse iteration of predictor.continuation (Eqs. 68-69, one shift per mode)."""
+    inverse iteration of flutterwatch.predictor.continuation (Eqs. 68-69, one shift per mode)."""
     if method == "auto":
         return "dense" if n_states <= DENSE_MAX_STATES else "shift-invert"
     if method not in ("dense", "shift-invert"):

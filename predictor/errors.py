@@ -1,4 +1,4 @@
-"""Error classes of the numerical core (service.errors re-exports them)."""
+"""Error classes of the numerical core (flutterwatch.service.errors re-exports them)."""
 
 
 class FlutterWatchError(Exception):

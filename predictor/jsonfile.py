@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from predictor.errors import FlutterWatchError
+from flutterwatch.predictor.errors import FlutterWatchError
 
 MAX_BYTES = 512 * 1024 * 1024  # an input file larger than this is refused before parsing
 

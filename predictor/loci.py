@@ -8,13 +8,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from predictor.eigen import Eigensolution, Method, choose_method, mode_vectors, solve_dense
-from predictor.errors import ComputationError, ConfigError
-from predictor.model import Model
-from predictor.poles import modal_parameters
-from predictor.statespace import Aeroelastic
-from predictor.structure import vibration_frequencies
-from predictor.tracking import Tracked, TrackingOptions, _is_real, follow, track, track_fast
+from flutterwatch.predictor.eigen import Eigensolution, Method, choose_method, mode_vectors, solve_dense
+from flutterwatch.predictor.errors import ComputationError, ConfigError
+from flutterwatch.predictor.model import Model
+from flutterwatch.predictor.poles import modal_parameters
+from flutterwatch.predictor.statespace import Aeroelastic
+from flutterwatch.predictor.structure import vibration_frequencies
+from flutterwatch.predictor.tracking import Tracked, TrackingOptions, _is_real, follow, track, track_fast
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,7 +113,7 @@ def shape_indices(n_v: int) -> np.ndarray:
 def _fill_vectors(ae: Aeroelastic, rho: float, tr: Tracked, zeta: np.ndarray, pick: np.ndarray) -> None:
     """Eigenvectors where they are used and the tracker left them out (NaN): at the shape speeds,
     and at the lower end of every damping-sign change and real-axis transition (the events are
-    refined from there). In place, one batch (predictor.eigen.mode_vectors)."""
+    refined from there). In place, one batch (flutterwatch.predictor.eigen.mode_vectors)."""
     if not tr.vectors.size:
         return
     need = np.zeros(tr.poles.shape, bool)
@@ -222,9 +222,9 @@ def compute_loci(
 def _continued(ae: Aeroelastic, rho: float, speeds: np.ndarray, n_modes: int | None,
                options: TrackingOptions | None, progress) -> Tracked:
     """Large systems: modes from one dense solution at the first speed, then per-mode shifted
-    inverse iteration (predictor.continuation) through the speeds."""
-    from predictor.continuation import continue_modes
-    from predictor.tracking import candidates
+    inverse iteration (flutterwatch.predictor.continuation) through the speeds."""
+    from flutterwatch.predictor.continuation import continue_modes
+    from flutterwatch.predictor.tracking import candidates
 
     first = solve_dense(ae.matrices(speeds[0], rho))
     g0, v0 = candidates(first)

@@ -31,8 +31,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from predictor.errors import ModelError
-from predictor.units import Units
+from flutterwatch.predictor.errors import ModelError
+from flutterwatch.predictor.units import Units
 
 FORMAT = "flutterwatch-loci"
 VERSION = 1
@@ -43,7 +43,7 @@ def _list(a: Any) -> list:
 
 
 def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
-    """JSON-able dict of a :class:`predictor.loci.Loci` (or p-k loci with the same fields)."""
+    """JSON-able dict of a :class:`flutterwatch.predictor.loci.Loci` (or p-k loci with the same fields)."""
     modes = []
     for j in range(loci.poles.shape[0]):
         shape = loci.shapes[j]
@@ -103,7 +103,7 @@ def _events(loci, factor: float) -> tuple[list[dict], list[dict]]:
 def boundary_to_dict(boundary, units: Units, envelope: dict | None = None) -> dict:
     """The multi-density part of a loci file (merged into the top level by ``write_loci(extra=)``).
 
-    ``boundary`` is a :class:`predictor.boundary.FlutterBoundary`; ``envelope`` an optional
+    ``boundary`` is a :class:`flutterwatch.predictor.boundary.FlutterBoundary`; ``envelope`` an optional
     flight envelope ``{"altitude_m": [...], "max_eas": [...]}`` (EAS in the model's speed unit).
     """
     sets = []
@@ -198,7 +198,7 @@ class DensityLoci:
 
 def _density_factor(raw: dict) -> float:
     """kg/m^3 of one model density unit, from the file's units."""
-    from predictor.units import LENGTH_M, MASS_KG
+    from flutterwatch.predictor.units import LENGTH_M, MASS_KG
 
     u = raw.get("units", {})
     try:
@@ -439,7 +439,7 @@ def validate_loci_document(raw: Any, path: str | Path) -> None:
 
 def read_loci(path: str | Path) -> LociFile:
     """Read and validate a loci file written by :func:`write_loci`."""
-    from predictor.jsonfile import read_json
+    from flutterwatch.predictor.jsonfile import read_json
 
     p = Path(path)
     raw = read_json(p, "loci file", ModelError)

@@ -1,6 +1,6 @@
 """Model file (JSON) -> validated, immutable model.
 
-Every problem is reported as a :class:`~predictor.errors.ModelError` naming the field and the
+Every problem is reported as a :class:`~flutterwatch.predictor.errors.ModelError` naming the field and the
 constraint; nothing is guessed (units must be declared). See the README's "Model file" section.
 """
 
@@ -13,8 +13,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from predictor.errors import ModelError
-from predictor.units import Units, parse_units
+from flutterwatch.predictor.errors import ModelError
+from flutterwatch.predictor.units import Units, parse_units
 
 ChordKind = Literal["rigid", "cambered"]
 StructureKind = Literal["flexibility", "stiffness", "modal"]
@@ -291,7 +291,7 @@ def _parse_wagner(raw: Any) -> Wagner:
     raw = _obj(raw, "wagner")
     if "fit" in raw:
         _check_keys(raw, "wagner", {"fit", "name"})
-        from predictor.aero.wagner import fit_wagner  # local: fitting is only needed here
+        from flutterwatch.predictor.aero.wagner import fit_wagner  # local: fitting is only needed here
 
         fit = _obj(raw["fit"], "wagner.fit")
         _check_keys(fit, "wagner.fit", {"terms", "k", "C_real", "C_imag"}, {"terms"})
@@ -431,7 +431,7 @@ def parse_model(raw: Any) -> Model:
 
 def load_model(path: str | Path) -> Model:
     """Read and validate a model file; every problem is a ModelError naming the field."""
-    from predictor.jsonfile import read_json
+    from flutterwatch.predictor.jsonfile import read_json
 
     raw = read_json(path, "model file", ModelError)
     try:

@@ -24,13 +24,13 @@ import numpy as np
 import scipy.linalg as sl
 from scipy.optimize import linear_sum_assignment
 
-from predictor.aero.wagner import theodorsen
-from predictor.loci import Crossing, Loci, shape_indices
-from predictor.model import Model
-from predictor.poles import modal_parameters
-from predictor.statespace import Aeroelastic
-from predictor.structure import vibration_frequencies
-from predictor.tracking import mac
+from flutterwatch.predictor.aero.wagner import theodorsen
+from flutterwatch.predictor.loci import Crossing, Loci, shape_indices
+from flutterwatch.predictor.model import Model
+from flutterwatch.predictor.poles import modal_parameters
+from flutterwatch.predictor.statespace import Aeroelastic
+from flutterwatch.predictor.structure import vibration_frequencies
+from flutterwatch.predictor.tracking import mac
 
 
 def harmonic_aero(ae: Aeroelastic, speed: float, density: float, omega: float,
@@ -175,8 +175,8 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     poles, conv, by_speed = poles[:, runup.size :], conv[:, runup.size :], by_speed[:, runup.size :]
     mp = modal_parameters(poles)
     flutter = _pk_flutter(ae, rho, speeds, poles, conv, mp, tol, max_iter)
-    from predictor.loci import _divergence  # the same static divergence as the transient method
-    from predictor.tracking import Tracked
+    from flutterwatch.predictor.loci import _divergence  # the same static divergence as the transient method
+    from flutterwatch.predictor.tracking import Tracked
 
     tr = Tracked(speeds, poles, np.zeros((nm, speeds.size, f.n_q), complex), np.ones((nm, speeds.size)),
                  tuple(np.zeros(0) for _ in speeds), np.zeros(0))

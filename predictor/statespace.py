@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from predictor.aero.strip import WingAIC, wing_aic
-from predictor.errors import ComputationError
-from predictor.model import Model
-from predictor.structure import StructuralForm, structural_form
+from flutterwatch.predictor.aero.strip import WingAIC, wing_aic
+from flutterwatch.predictor.errors import ComputationError
+from flutterwatch.predictor.model import Model
+from flutterwatch.predictor.structure import StructuralForm, structural_form
 
 
 @dataclass(frozen=True, slots=True)

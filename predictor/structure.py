@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from predictor.model import Model
+from flutterwatch.predictor.model import Model
 
 
 @dataclass(frozen=True, slots=True)

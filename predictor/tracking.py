@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from predictor.eigen import Eigensolution
+from flutterwatch.predictor.eigen import Eigensolution
 
 REAL_TOL = 1e-7  # |Im gamma| <= REAL_TOL * max(1, |gamma|) counts as a real pole
 
@@ -355,7 +355,7 @@ def track_fast(
     jump, no dive toward the real axis) is taken without eigenvectors; any other step goes to
     the eigenvector tracker of :func:`track` (``solve_at`` solves with vectors, bisection as
     usual). ``Tracked.vectors`` is NaN at the steps taken without vectors: fill them with
-    :func:`predictor.eigen.mode_vectors`. Confidence of a fast step: 1 - d_1/d_2 (>= 0.8).
+    :func:`flutterwatch.predictor.eigen.mode_vectors`. Confidence of a fast step: 1 - d_1/d_2 (>= 0.8).
     """
     opt = options or TrackingOptions()
     links = _links(poles, opt.max_relative_jump)

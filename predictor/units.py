@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from predictor.errors import ModelError
+from flutterwatch.predictor.errors import ModelError
 
 LENGTH_M = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "km": 1e3, "ft": 0.3048, "in": 0.0254}
 MASS_KG = {

@@ -9,7 +9,7 @@ apart:
   it; a modal structure's frequencies times ``sqrt(s_K)``): it moves every frequency, in vacuo
   and in the air, by ``sqrt(s_K)`` to first order, so it is determined by the frequencies;
 * ``added_damping_ratio`` ``zeta_a`` >= 0: modal viscous damping added to every in-vacuo mode
-  (``predictor.simulate.deviate_model``); it shifts the measured damping ratios, so it is
+  (``flutterwatch.simulator.simulate.deviate_model``); it shifts the measured damping ratios, so it is
   determined by the dampings.
 
 They are estimated by regularised weighted least squares (Gauss-Newton on the loci of the
@@ -38,8 +38,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from predictor.errors import ConfigError, ModelError
-from predictor.model import Model
+from flutterwatch.predictor.errors import ConfigError, ModelError
+from flutterwatch.predictor.model import Model
 
 PARAMETERS = ("stiffness_scale", "added_damping_ratio")
 #: a parameter whose posterior sigma exceeds this share of its prior sigma is held at the prior
@@ -124,8 +124,7 @@ class UpdateResult:
 
 def corrected_model(model: Model, stiffness_scale: float, added_damping_ratio: float) -> Model:
     """``model`` with the two corrections applied."""
-    from predictor.schedule import TruthDeviation
-    from predictor.simulate import deviate_model
+    from flutterwatch.predictor.deviation import TruthDeviation, deviate_model
 
     return deviate_model(model, TruthDeviation(stiffness_scale=float(stiffness_scale),
                                                added_damping_ratio=max(float(added_damping_ratio),
@@ -135,7 +134,7 @@ def corrected_model(model: Model, stiffness_scale: float, added_damping_ratio: f
 def _predict(model: Model, theta: NDArray[np.float64], obs: Sequence[ModeObservation],
              n_modes: int) -> NDArray[np.float64]:
     """Predicted (frequency, damping) of every observation, stacked: shape (2 n_obs,)."""
-    from predictor.loci import compute_loci
+    from flutterwatch.predictor.loci import compute_loci
 
     speeds = np.unique([o.speed for o in obs])
     if speeds.size == 1:
@@ -161,7 +160,7 @@ def update_model(model: Model, observations: Sequence[ModeObservation], prior: P
     if not obs:
         raise ConfigError("model update: no measured mode to update from")
     n_modes = max(o.mode for o in obs)
-    from predictor.structure import vibration_frequencies
+    from flutterwatch.predictor.structure import vibration_frequencies
 
     if n_modes > len(vibration_frequencies(model)):
         raise ConfigError(f"model update: mode {n_modes} is beyond the model's "
@@ -243,7 +242,7 @@ class FlutterEstimate:
 
 def _flutter_speeds(model: Model, speeds: NDArray[np.float64], n_modes: int | None
                     ) -> dict[int, tuple[float, float]]:
-    from predictor.loci import compute_loci
+    from flutterwatch.predictor.loci import compute_loci
 
     loci = compute_loci(model, speeds, n_modes=n_modes)
     out: dict[int, tuple[float, float]] = {}

@@ -2,7 +2,7 @@
 
 A pipeline sink (it sees every replayed :class:`Received` value, in replay order and at the
 replay's pace) that republishes each value on the target aircraft's keys with blocking
-congestion control (:class:`service.transport.Publisher`): nothing is dropped on the way; a slow
+congestion control (:class:`flutterwatch.service.transport.Publisher`): nothing is dropped on the way; a slow
 subscriber slows the replay down instead.
 
 **Run ids.** By default the recorded payload bytes go out verbatim: the recorded publishers' run
@@ -15,7 +15,7 @@ recorded runs and would otherwise count the replayed values as stale or duplicat
 **End of stream.** The recorded status messages are republished too (with ``new_run_id``, the
 run ids an end-of-stream notice names are mapped like the values'); if none of them was an
 end-of-stream notice, one is published at :meth:`PublishSink.close` naming the last sequence
-number published on each stream (:mod:`service.steps.end_of_stream`), so a monitor run with its
+number published on each stream (:mod:`flutterwatch.service.steps.end_of_stream`), so a monitor run with its
 default exit-on-end-of-stream stops once it has received everything the replay sent.
 """
 
@@ -28,12 +28,12 @@ from typing import Any
 
 import zenoh
 
-from service import wire
-from service.errors import TransportError
-from service.pipeline import Event
-from service.sources.zenoh_source import Received
-from service.steps.end_of_stream import StreamEnd, end_of_stream_payload, is_end_of_stream
-from service.transport import Publisher
+from flutterwatch.service import wire
+from flutterwatch.service.errors import TransportError
+from flutterwatch.service.pipeline import Event
+from flutterwatch.service.sources.zenoh_source import Received
+from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload, is_end_of_stream
+from flutterwatch.service.transport import Publisher
 
 TYPES: dict[str, type] = {"accel": wire.AccelBlock, "flight": wire.FlightState,
                           "status": wire.StatusMsg}

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from service.errors import RecordingError
-from service.sinks.rerun_loci import MODE_COLORS
+from flutterwatch.service.errors import RecordingError
+from flutterwatch.service.overlay.loci import MODE_COLORS
 
 GREY = "#8c8c8c"
 
@@ -45,7 +45,7 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: Any | None = 
     ----------
     report : a session report (``test_points`` with ``modes``, ``alarms``)
     path : output file (.png)
-    loci : a :class:`predictor.locifile.LociFile` for the predicted lines, or None
+    loci : a :class:`flutterwatch.predictor.locifile.LociFile` for the predicted lines, or None
     damping_threshold : the threshold alarm's minimum damping ratio [-] (None: no line)
     title : figure title (default: from the report's replay section or run id)
     """

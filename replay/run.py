@@ -8,10 +8,10 @@ monitor's, with another source and clock::
                                                                           └─► sinks: console,
     report, rerun, --publish (zenoh), and a collector for the result
 
-* the source is :class:`~service.sources.mcap_source.McapSource` (the same decode, validation and
+* the source is :class:`~flutterwatch.service.sources.mcap_source.McapSource` (the same decode, validation and
   sequence checks as the zenoh source) over the accel, flight and status streams; the
   monitor's own estimates and alarms in the file are *not* fed back;
-* the clock is a :class:`~service.clock.VirtualClock` that :func:`~service.pipeline.run_pipeline`
+* the clock is a :class:`~flutterwatch.service.clock.VirtualClock` that :func:`~flutterwatch.service.pipeline.run_pipeline`
   moves to each value's recorded log time; it only stamps log times (the pipeline decides on
   data times), so pacing changes nothing but the wall-clock duration;
 * the configuration and the loci are the recorded ones unless ``--alarm-config`` / ``--loci``
@@ -33,13 +33,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from replay.reader import ReadReport
-from replay.session import RecordedSession, load_loci, open_recorded, test_point_range
-from replay.stream import DataRange, Pacer
-from service import wire
-from service.clock import VirtualClock
-from service.errors import ConfigError, RecordingError
-from service.pipeline import (
+from flutterwatch.service.recording.reader import ReadReport
+from flutterwatch.replay.session import RecordedSession, load_loci, open_recorded, test_point_range
+from flutterwatch.replay.stream import DataRange, Pacer
+from flutterwatch.service import wire
+from flutterwatch.service.clock import VirtualClock
+from flutterwatch.service.errors import ConfigError, RecordingError
+from flutterwatch.service.pipeline import (
     AlarmEvent,
     EstimateEvent,
     Event,
@@ -49,11 +49,11 @@ from service.pipeline import (
     load_pipeline_config,
     run_pipeline,
 )
-from service.sinks.adapters import ConsoleSink, RerunLogSink
-from service.sinks.report import ReportSink
-from service.sources.mcap_source import McapSource
-from service.sources.zenoh_source import Received
-from service.transport import ZenohConfig
+from flutterwatch.service.sinks.adapters import ConsoleSink, RerunLogSink
+from flutterwatch.service.sinks.report import ReportSink
+from flutterwatch.service.sources.mcap_source import McapSource
+from flutterwatch.service.sources.zenoh_source import Received
+from flutterwatch.service.transport import ZenohConfig
 
 NS = 1_000_000_000
 
@@ -71,7 +71,7 @@ class PublishConfig:
     keys: wire.Keys | None = None
     new_run_id: bool = False
     wait_subscriber_s: float = 10.0
-    auth: Any = None  # service.auth.MessageAuth: every republished value signed
+    auth: Any = None  # flutterwatch.service.auth.MessageAuth: every republished value signed
 
 
 @dataclass(frozen=True, slots=True)
@@ -281,9 +281,9 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
     sinks += [collected, report]
     want_spectrum = False
     if config.rrd_path is not None or config.viewer_url is not None:
-        from service.sinks.rerun_sink import RerunSink
+        from flutterwatch.service.overlay.writer import RerunWriter
 
-        rr = RerunSink(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
+        rr = RerunWriter(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
                        app_id="flutterwatch", recording_id=run_id)
         sinks.append(RerunLogSink(rr, loci, pcfg.steps.alarms.threshold.damping_ratio_min,
                                   band_hz=pcfg.identify.band))
@@ -292,8 +292,8 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
     publish = None
     try:
         if config.publish is not None:
-            from replay.publish import PublishSink
-            from service.transport import open_session
+            from flutterwatch.replay.publish import PublishSink
+            from flutterwatch.service.transport import open_session
 
             zsession = open_session(config.publish.zenoh)
             publish = PublishSink(zsession, config.publish.keys or session.keys,
@@ -342,11 +342,11 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
     if config.report_path is not None:
         write_json(config.report_path, rep)
     if config.table:
-        from replay.table import format_table
+        from flutterwatch.replay.table import format_table
 
         print(format_table(rep, origin_ns=origin_ns), file=out, flush=True)
     if config.plot_path is not None:
-        from replay.report_plot import plot_report
+        from flutterwatch.replay.report_plot import plot_report
 
         plot_report(rep, config.plot_path, loci=loci,
                     damping_threshold=pcfg.steps.alarms.threshold.damping_ratio_min)

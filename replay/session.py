@@ -1,12 +1,12 @@
 """What a recorded session holds for a replay: its data, the monitor's settings, its loci.
 
-The live monitor (:func:`service.monitor.open_mcap`) writes the configuration it ran with as the
+The live monitor (:func:`flutterwatch.service.monitor.open_mcap`) writes the configuration it ran with as the
 ``flutterwatch.config`` metadata record (``run_id``, ``prefix``, ``aircraft``, ``pipeline_json``
 ...) and the loci file as the ``loci.json`` attachment. A replay uses both by default, so that it
 takes the same decisions as the live run; ``--alarm-config`` and ``--loci`` override them.
 
 Damage is never silent: :func:`open_recorded` captures the reader's
-:class:`~replay.reader.RecordingWarning` texts into :attr:`RecordedSession.warnings` (the command
+:class:`~flutterwatch.service.recording.reader.RecordingWarning` texts into :attr:`RecordedSession.warnings` (the command
 prints them), and a file with nothing to replay is a :class:`RecordingError`.
 """
 
@@ -19,11 +19,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from replay.reader import RecordingWarning, SessionReader
-from service import wire
-from service.errors import ConfigError, RecordingError, WireError
-from service.pipeline import PipelineConfig, pipeline_config_from_dict
-from service.sources.mcap_source import STREAM_OF_SCHEMA
+from flutterwatch.service.recording.reader import RecordingWarning, SessionReader
+from flutterwatch.service import wire
+from flutterwatch.service.errors import ConfigError, RecordingError, WireError
+from flutterwatch.service.pipeline import PipelineConfig, pipeline_config_from_dict
+from flutterwatch.service.sources.mcap_source import STREAM_OF_SCHEMA
 
 CONFIG_METADATA = "flutterwatch.config"
 LOCI_ATTACHMENT = "loci.json"
@@ -172,7 +172,7 @@ def load_loci(session: RecordedSession, loci_path: str | None
     ``loci_path`` (``--loci``) overrides the loci recorded in the session; with neither, there is
     no matching (and no deviation alarm).
     """
-    from predictor.locifile import read_loci
+    from flutterwatch.predictor.locifile import read_loci
 
     if loci_path is not None:
         loci = read_loci(loci_path)

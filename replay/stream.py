@@ -1,7 +1,7 @@
 """The replayed stream: a data-time range of the recorded values, paced on the recorded log times.
 
-Both are plain iterator stages between :class:`~service.sources.mcap_source.McapSource` and
-:func:`service.pipeline.run_pipeline`, so the pipeline is the live one, unchanged:
+Both are plain iterator stages between :class:`~flutterwatch.service.sources.mcap_source.McapSource` and
+:func:`flutterwatch.service.pipeline.run_pipeline`, so the pipeline is the live one, unchanged:
 
 * :class:`DataRange` keeps the values whose *data* time lies in ``[start, end)`` (an accel block
   when it overlaps the range). Data time, not log time: a recording sped up 50x has a log-time
@@ -18,9 +18,9 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 
-from service import wire
-from service.errors import ConfigError
-from service.sources.zenoh_source import Received
+from flutterwatch.service import wire
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.sources.zenoh_source import Received
 
 
 class DataRange:

@@ -1,1 +1,1 @@
-"""FlutterWatch service: wire format, live identification, alarms, sinks, CLI."""
+"""The live service: stream contract, wire format, pipeline steps, sinks, recording, transport."""

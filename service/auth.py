@@ -19,7 +19,7 @@ import hashlib
 import hmac
 from pathlib import Path
 
-from service.errors import ConfigError
+from flutterwatch.service.errors import ConfigError
 
 PREFIX = b"fw-hmac-sha256:"
 MIN_KEY_BYTES = 16

@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from typing import Protocol, runtime_checkable
 
-from service.errors import ConfigError
+from flutterwatch.service.errors import ConfigError
 
 
 @runtime_checkable

@@ -2,7 +2,7 @@
 
 A file (JSON, or TOML by the ``.toml`` suffix) holds any subset of the sections below; what it omits
 keeps its default. Unknown keys, wrong types and out-of-range values raise
-:class:`~service.errors.ConfigError` naming the dotted key (e.g. ``alarms.trend.margin_fraction``).
+:class:`~flutterwatch.service.errors.ConfigError` naming the dotted key (e.g. ``alarms.trend.margin_fraction``).
 The format and the source of every default are in ``docs/alarms.md``.
 
 Example (JSON)::
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from service.errors import ConfigError
+from flutterwatch.service.errors import ConfigError
 
 FitKind = Literal["auto", "linear", "quadratic"]
 Level = Literal["caution", "warning"]
@@ -374,7 +374,7 @@ def load_config(path: str | Path) -> StepsConfig:
     except OSError as exc:
         raise ConfigError(f"cannot read configuration file {str(p)!r}: {exc.strerror}") from None
     if p.suffix.lower() != ".toml":
-        from predictor.jsonfile import parse_json
+        from flutterwatch.predictor.jsonfile import parse_json
 
         return config_from_dict(parse_json(raw, f"configuration file {str(p)!r}", ConfigError))
     try:

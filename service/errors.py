@@ -1,6 +1,6 @@
 """Error classes of the service; the numerical core's errors are re-exported here."""
 
-from predictor.errors import (  # noqa: F401  (re-exported)
+from flutterwatch.predictor.errors import (  # noqa: F401  (re-exported)
     ComputationError,
     ConfigError,
     DataError,

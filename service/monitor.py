@@ -1,10 +1,10 @@
 """The live monitor: zenoh in, the pipeline, and its sinks (MCAP, rerun, zenoh, report, console).
 
 ``main(config)`` is everything ``flutterwatch monitor`` does after parsing its arguments
-(``service/commands/monitor.py``). It runs the pipeline on the calling thread; zenoh's threads only
-decode and enqueue (:class:`~service.sources.zenoh_source.ZenohSource`). It stops on ``stop`` (the
+(``flutterwatch/commands/monitor.py``). It runs the pipeline on the calling thread; zenoh's threads only
+decode and enqueue (:class:`~flutterwatch.service.sources.zenoh_source.ZenohSource`). It stops on ``stop`` (the
 command sets it on SIGINT/SIGTERM), after ``duration_s``, or at a source's end-of-stream status
-message (once every value it names has arrived: :mod:`service.steps.end_of_stream`); then it
+message (once every value it names has arrived: :mod:`flutterwatch.service.steps.end_of_stream`); then it
 identifies what is pending, finishes the MCAP file (summary and index) and
 writes the report.
 """
@@ -18,13 +18,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TextIO
 
-from service import wire
-from service.clock import WallClock
-from service.errors import ConfigError
-from service.pipeline import Pipeline, PipelineConfig, pipeline_config_to_dict
-from service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
-from service.sinks.report import ReportSink
-from service.transport import ZenohConfig, open_session
+from flutterwatch.service import wire
+from flutterwatch.service.clock import WallClock
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.pipeline import Pipeline, PipelineConfig, pipeline_config_to_dict
+from flutterwatch.service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
+from flutterwatch.service.sinks.report import ReportSink
+from flutterwatch.service.transport import ZenohConfig, open_session
 
 StopReason = Literal["stopped", "duration", "end_of_stream"]
 EOS_MAX_WAIT_S = 10.0  # an end-of-stream notice's values missing: stop after this long quiet [s]
@@ -69,7 +69,7 @@ class MonitorConfig:
     on_full: Literal["drop", "block"] = "drop"
     max_queue_bytes: int = 512 << 20
     max_message_bytes: int = 16 << 20
-    auth: Any = None  # service.auth.MessageAuth: sign published values, check received ones
+    auth: Any = None  # flutterwatch.service.auth.MessageAuth: sign published values, check received ones
     print_windows: bool = False
     run_id: str | None = None
 
@@ -92,7 +92,7 @@ class MonitorResult:
 
 def open_mcap(path: str, config: MonitorConfig, run_id: str, loci_bytes: bytes | None) -> Any:
     """The session MCAP file, with the configuration as metadata and the loci as attachment."""
-    from service.sinks.mcap_sink import McapSink
+    from flutterwatch.service.recording.writer import SessionWriter
 
     meta = {"flutterwatch.config": {
         "run_id": run_id,
@@ -104,20 +104,20 @@ def open_mcap(path: str, config: MonitorConfig, run_id: str, loci_bytes: bytes |
         "zenoh_json": json.dumps(config.zenoh.json5()),
     }}
     attachments = {"loci.json": ("application/json", loci_bytes)} if loci_bytes else None
-    return McapSink(path, metadata=meta, attachments=attachments)
+    return SessionWriter(path, metadata=meta, attachments=attachments)
 
 
 def main(config: MonitorConfig, stop: threading.Event | None = None,
          out: TextIO | None = None) -> MonitorResult:
     """Run the monitor until stopped (see the module docstring)."""
-    from service.sinks.zenoh_sink import StatusService, ZenohSink
-    from service.sources.zenoh_source import ZenohSource
+    from flutterwatch.service.sinks.zenoh_sink import StatusService, ZenohSink
+    from flutterwatch.service.sources.zenoh_source import ZenohSource
 
     stop = stop if stop is not None else threading.Event()
     loci = None
     loci_bytes = None
     if config.loci_path is not None:
-        from predictor.locifile import read_loci
+        from flutterwatch.predictor.locifile import read_loci
 
         loci = read_loci(config.loci_path)
         loci_bytes = Path(config.loci_path).read_bytes()
@@ -146,11 +146,11 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
         want_spectrum = False
         if config.rrd_path is not None or config.viewer_url is not None:
             try:
-                from service.sinks.rerun_sink import RerunSink
+                from flutterwatch.service.overlay.writer import RerunWriter
             except ImportError as exc:
                 raise ConfigError(f"--rrd/--viewer: the rerun sink is unavailable ({exc})") from None
 
-            rr_sink = RerunSink(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
+            rr_sink = RerunWriter(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
                                 app_id="flutterwatch", recording_id=run_id)
             sinks.append(RerunLogSink(rr_sink, loci,
                                       config.pipeline.steps.alarms.threshold.damping_ratio_min,

@@ -5,13 +5,13 @@ One chain of small steps, run on one thread (the caller's)::
     Received ──► validate (steps/decode) ──► buffer + segment (steps/segment) ──► identify
     (steps/identify_step) ──► match (steps/match) ──► alarms (steps/alarms) ──► sinks
 
-Sources (:mod:`service.sources`: zenoh live, MCAP replay) deliver :class:`Received` values; the
+Sources (:mod:`flutterwatch.service.sources`: zenoh live, MCAP replay) deliver :class:`Received` values; the
 pipeline turns them into :data:`Event` values handed to every :class:`Sink` (MCAP log, rerun,
 zenoh publishers, report, console). The live monitor and the replay differ only in their source
 and their clock.
 
 **Deterministic.** Accelerometer blocks and flight states are first put in one canonical order
-by their data times (:mod:`service.steps.order`: a block is held until the flight state covers
+by their data times (:mod:`flutterwatch.service.steps.order`: a block is held until the flight state covers
 its span), and every later decision uses data times only: which samples a test point or a window
 holds, when it is identified, and the ``time_ns`` of estimates and alarms (the end of their
 data). The injected clock only stamps the log time of what the pipeline produces. The same
@@ -19,7 +19,7 @@ received values therefore give the same estimates and alarms, whatever the inter
 accelerometer and flight-state streams on the wire or in the file; only a stream silent for more
 than ``monitor.order_timeout_s`` of receive time is no longer waited for (counted in the health
 report under ``order``; replay reproduces it from the recorded receive times). A source's end-of-stream notice ends its streams by sequence number
-(:mod:`service.steps.end_of_stream`), not where it happens to arrive.
+(:mod:`flutterwatch.service.steps.end_of_stream`), not where it happens to arrive.
 """
 
 from __future__ import annotations
@@ -32,13 +32,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
-from service import wire
-from service.clock import Clock, VirtualClock, WallClock
-from service.config import StepsConfig, config_from_dict, config_to_dict
-from service.errors import ConfigError
-from service.sinks.health import SinkHealth
-from service.sources.zenoh_source import Received, SourceStats
-from service.steps.alarms import (
+from flutterwatch.service import wire
+from flutterwatch.service.clock import Clock, VirtualClock, WallClock
+from flutterwatch.service.config import StepsConfig, config_from_dict, config_to_dict
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.sinks.health import SinkHealth
+from flutterwatch.service.sources.zenoh_source import Received, SourceStats
+from flutterwatch.service.steps.alarms import (
     LEVEL_RANK,
     Alarm,
     AlarmMonitor,
@@ -46,10 +46,10 @@ from service.steps.alarms import (
     MonitorUpdate,
     predicted_flutter_eas,
 )
-from service.steps.alarms.decision import NextPointDecision, decide_next_point, decision_to_dict
-from service.steps.decode import IngestValidator
-from service.steps.end_of_stream import StreamEnd, is_end_of_stream, stream_ends
-from service.steps.identify_step import (
+from flutterwatch.service.steps.alarms.decision import NextPointDecision, decide_next_point, decision_to_dict
+from flutterwatch.service.steps.decode import IngestValidator
+from flutterwatch.service.steps.end_of_stream import StreamEnd, is_end_of_stream, stream_ends
+from flutterwatch.service.steps.identify_step import (
     IdentifyConfig,
     IdentResult,
     SampleBuffer,
@@ -59,9 +59,9 @@ from service.steps.identify_step import (
     identify_window,
     window_spectrum,
 )
-from service.steps.match import MatchConfig, MatchedMode, Matcher
-from service.steps.order import DataTimeOrder
-from service.steps.segment import (
+from flutterwatch.service.steps.match import MatchConfig, MatchedMode, Matcher
+from flutterwatch.service.steps.order import DataTimeOrder
+from flutterwatch.service.steps.segment import (
     Segmenter,
     TestPointEnd,
     TestPointStart,
@@ -94,7 +94,7 @@ class MonitorOptions:
     order_timeout_s : receive time one of the accelerometer and flight-state streams may stay
         silent while the other delivers before its values are no longer waited for [s]: until
         then values are held for it and processed in the canonical data-time order
-        (:mod:`service.steps.order`), however far one stream runs ahead of the other in data
+        (:mod:`flutterwatch.service.steps.order`), however far one stream runs ahead of the other in data
         time; only such a timeout makes processing depend on arrival (counted under
         ``order.silences``, and reproduced by replay from the recorded receive times)
     buffer_s : data kept for windows and late test-point starts [s]; default
@@ -155,11 +155,11 @@ _SECTIONS = {"identify": IdentifyConfig, "match": MatchConfig, "plan": PlanConfi
 def pipeline_config_from_dict(data: Mapping[str, Any]) -> PipelineConfig:
     """A validated configuration from a mapping shaped like the file.
 
-    ``segment`` and ``alarms`` are read by :func:`service.config.config_from_dict`; ``identify``,
+    ``segment`` and ``alarms`` are read by :func:`flutterwatch.service.config.config_from_dict`; ``identify``,
     ``match``, ``plan`` and ``monitor`` here, with the same rules (unknown keys and bad values are
     :class:`ConfigError` naming the dotted key).
     """
-    from service.config import _build  # the one validating dataclass builder
+    from flutterwatch.service.config import _build  # the one validating dataclass builder
 
     if not isinstance(data, Mapping):
         raise ConfigError(f"configuration root must be a table/object, got {data!r}")
@@ -262,7 +262,7 @@ class AlarmEvent:
 @dataclass(frozen=True, slots=True)
 class DecisionEvent:
     """After a test point: go / no-go for the next planned point, the flutter-speed estimates of
-    the data and the notes (:mod:`service.steps.alarms.decision`); ``message`` is its wire form
+    the data and the notes (:mod:`flutterwatch.service.steps.alarms.decision`); ``message`` is its wire form
     (a JSON status message, published on the aircraft's ``decision`` key)."""
 
     test_point_id: str
@@ -376,7 +376,7 @@ class Pipeline:
     Parameters
     ----------
     config : segmentation, alarms, identification, matching, plan, options
-    loci : a :class:`predictor.locifile.LociFile` to match against (None: no matching, no
+    loci : a :class:`flutterwatch.predictor.locifile.LociFile` to match against (None: no matching, no
         deviation alarm)
     sinks : where events go
     clock : stamps the log times of what the pipeline produces; a :class:`VirtualClock` in
@@ -711,7 +711,7 @@ class Pipeline:
 
     def _decide(self, ev: TestPointEnd, label: str, modes: tuple[MatchedMode, ...],
                 up: MonitorUpdate | None) -> None:
-        """The go / no-go for the next planned point (see service.steps.alarms.decision)."""
+        """The go / no-go for the next planned point (see flutterwatch.service.steps.alarms.decision)."""
         eas = ev.airspeed_eas_m_s
         self._seen_modes |= {m.estimate.predicted_mode for m in modes
                              if m.estimate.predicted_mode is not None}

@@ -11,7 +11,7 @@ unless told to. :class:`ZenohConfig` builds the ``zenoh.Config`` for three modes
 
 Publishers use ``CongestionControl.BLOCK``: zenoh's default (DROP) loses frames under load without
 telling anyone; with BLOCK a slow link slows the publisher instead. The subscriber side lives in
-:mod:`service.sources.zenoh_source`.
+:mod:`flutterwatch.service.sources.zenoh_source`.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ from typing import Any, Literal, Self
 
 import zenoh
 
-from service import wire
-from service.errors import ConfigError, TransportError
+from flutterwatch.service import wire
+from flutterwatch.service.errors import ConfigError, TransportError
 
 Mode = Literal["peer", "client", "router"]
 MODES: tuple[Mode, ...] = ("peer", "client", "router")
@@ -167,7 +167,7 @@ class Publisher:
         keeps the last ``cache_samples`` values for late-joining advanced subscribers and sends
         heartbeats for their miss detection; 0 for a plain publisher
     heartbeat_s : heartbeat period of the advanced publisher's miss detection [s]
-    auth : sign every value (its HMAC as the zenoh attachment, :mod:`service.auth`), or None
+    auth : sign every value (its HMAC as the zenoh attachment, :mod:`flutterwatch.service.auth`), or None
     """
 
     def __init__(

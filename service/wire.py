@@ -5,7 +5,7 @@ Every value that crosses a process boundary (zenoh payloads, MCAP messages) is o
 :class:`StatusMsg`. Constructing one validates it, so an invalid value can neither be encoded nor
 decoded; :func:`encode` gives the protobuf bytes (schemas in ``service/schemas``), and the
 ``decode_*`` functions parse and validate bytes. Every failure raises a subclass of
-:class:`~service.errors.WireError` whose ``kind`` names it (``"malformed"``, ``"version"``,
+:class:`~flutterwatch.service.errors.WireError` whose ``kind`` names it (``"malformed"``, ``"version"``,
 ``"size"``, ``"value"``, ``"time"``, ``"channels"``, ``"empty"``), never anything else.
 
 Units are SI and named in the fields; times are integer nanoseconds (int64).
@@ -33,8 +33,8 @@ from typing import Any, Literal, TypeAlias
 import numpy as np
 from google.protobuf.message import DecodeError, Message
 
-from service import schemas
-from service.errors import (
+from flutterwatch.service import schemas
+from flutterwatch.service.errors import (
     WireChannelError,
     WireDecodeError,
     WireEmptyError,
@@ -358,7 +358,7 @@ class ModeMsg:
 
     @classmethod
     def from_estimate(cls, estimate: Any) -> ModeMsg:
-        """From a :class:`service.identify.estimate.ModalEstimate` (drops the shape)."""
+        """From a :class:`flutterwatch.identify.estimate.ModalEstimate` (drops the shape)."""
         return cls(
             estimate.frequency_hz,
             estimate.frequency_hz_std,
@@ -752,7 +752,7 @@ class Keys:
     aircraft: str = "default"
 
     def __post_init__(self) -> None:
-        from service.errors import ConfigError
+        from flutterwatch.service.errors import ConfigError
 
         for what, text, multi in (
             ("prefix", self.prefix, True),
@@ -770,7 +770,7 @@ class Keys:
     def key(self, stream: Stream) -> str:
         """The key expression of ``stream``."""
         if stream not in STREAMS:
-            from service.errors import ConfigError
+            from flutterwatch.service.errors import ConfigError
 
             raise ConfigError(f"stream {stream!r} must be one of {STREAMS}")
         return f"{self.prefix}/{self.aircraft}/{stream}"

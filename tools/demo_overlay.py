@@ -1,4 +1,4 @@
-"""A realistic synthetic monitor session through :class:`RerunSink`, for the README screenshot.
+"""A realistic synthetic monitor session through :class:`RerunWriter`, for the README screenshot.
 
 The BAH wing's predicted loci (``flutterwatch predict ... --out loci.json``) drive everything:
 eight test points at rising EAS toward the predicted flutter speed; at each, 4 accelerometers
@@ -25,9 +25,9 @@ from scipy import signal
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from predictor.locifile import read_loci
-from service.sinks.rerun_sink import RerunSink
-from service.wire import AccelBlock, AlarmMsg, EstimateMsg, FlightState, ModeMsg
+from flutterwatch.predictor.locifile import read_loci
+from flutterwatch.service.overlay.writer import RerunWriter
+from flutterwatch.service.wire import AccelBlock, AlarmMsg, EstimateMsg, FlightState, ModeMsg
 
 T0_NS = 1_750_000_000 * 10**9
 FS_HZ = 128.0
@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     loci = read_loci(a.loci)
     rng = np.random.default_rng(7)
-    sink = RerunSink(rrd_path=a.rrd if a.viewer is None else None, viewer_url=a.viewer,
+    sink = RerunWriter(rrd_path=a.rrd if a.viewer is None else None, viewer_url=a.viewer,
                      time_origin_ns=T0_NS, frequency_ylim_hz=FREQ_YLIM_HZ)
     sink.log_predictions(loci, modes=range(1, N_MODES + 1))
     sink.log_damping_threshold(0.015)

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import optimize, special
 
-from predictor.errors import ComputationError
+from flutterwatch.predictor.errors import ComputationError
 
 
 def theodorsen(k: ArrayLike) -> NDArray[np.complex128]:

@@ -256,7 +256,7 @@ def render_proto() -> str:
     """The ``.proto`` text of :data:`DEFS` (what ``flutterwatch_v1.proto`` must contain)."""
     out = [
         "// FlutterWatch wire schemas, version 1. SI units in field names, integer ns times.",
-        "// GENERATED from service/schemas/__init__.py by `python -m service.schemas`; do not edit.",
+        "// GENERATED from service/schemas/__init__.py by `python -m flutterwatch.service.schemas`; do not edit.",
         'syntax = "proto3";',
         "",
         f"package {PACKAGE};",

@@ -3,8 +3,8 @@
 * :class:`McapLogSink`: every received value as received (the payload bytes, its receive log
   time), every estimate and raised alarm (log time: the pipeline clock), on the aircraft's keys
   as topics; the loci as an attachment and the configuration as metadata are written at open by
-  the caller (:func:`service.monitor.open_mcap`), the final ingest health as metadata at close.
-* :class:`RerunLogSink`: the overlay through :class:`service.sinks.rerun_sink.RerunSink`'s
+  the caller (:func:`flutterwatch.service.monitor.open_mcap`), the final ingest health as metadata at close.
+* :class:`RerunLogSink`: the overlay through :class:`flutterwatch.service.overlay.writer.RerunWriter`'s
   contract (predictions once, raw signals, estimates, spectrum, stabilisation, alarms, health).
 * :class:`ConsoleSink`: one line per test point, test-point estimate and alarm, and a health
   line every status interval.
@@ -19,9 +19,9 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from service import wire
-from service.errors import RecordingError
-from service.pipeline import (
+from flutterwatch.service import wire
+from flutterwatch.service.errors import RecordingError
+from flutterwatch.service.pipeline import (
     AlarmEvent,
     DecisionEvent,
     EstimateEvent,
@@ -29,12 +29,12 @@ from service.pipeline import (
     StatusEvent,
     TestPointEvent,
 )
-from service.sinks.mcap_sink import McapSink, publish_time_of
-from service.sources.zenoh_source import Received
+from flutterwatch.service.recording.writer import SessionWriter, publish_time_of
+from flutterwatch.service.sources.zenoh_source import Received
 
 
 class McapLogSink:
-    """Log the session into an open :class:`McapSink` (closed, i.e. finished, at :meth:`close`).
+    """Log the session into an open :class:`SessionWriter` (closed, i.e. finished, at :meth:`close`).
 
     Parameters
     ----------
@@ -43,7 +43,7 @@ class McapLogSink:
     clock : log time of the monitor's messages [ns]
     """
 
-    def __init__(self, sink: McapSink, keys: wire.Keys, clock: Callable[[], int]) -> None:
+    def __init__(self, sink: SessionWriter, keys: wire.Keys, clock: Callable[[], int]) -> None:
         self.sink, self.keys, self._clock = sink, keys, clock
         self._health: dict[str, Any] | None = None
 
@@ -120,11 +120,11 @@ def _flat_counters(ingest: dict[str, Any]) -> dict[str, float]:
 
 
 class RerunLogSink:
-    """Drive a ``RerunSink`` (``log_*`` contract) from pipeline events.
+    """Drive a ``RerunWriter`` (``log_*`` contract) from pipeline events.
 
     Parameters
     ----------
-    rerun : a :class:`service.sinks.rerun_sink.RerunSink` (or anything with its methods)
+    rerun : a :class:`flutterwatch.service.overlay.writer.RerunWriter` (or anything with its methods)
     loci : logged once as the predicted lines, or None
     damping_threshold : the threshold alarm's minimum damping ratio, drawn as a line
     band_hz : the identification band [Hz]: only predicted modes inside it are drawn (all if None)
@@ -193,7 +193,7 @@ class RerunLogSink:
 
 def _sizing_flags(quality: tuple[str, ...]) -> str:
     """`` [short_lags, cut_band]``: the identification's sizing flags of a mode, or ""."""
-    from service.identify.result import SIZING_FLAGS
+    from flutterwatch.identify.result import SIZING_FLAGS
 
     flags = [q for q in quality if q in SIZING_FLAGS]
     return f" [{', '.join(flags)}]" if flags else ""

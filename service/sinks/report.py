@@ -33,8 +33,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from service.errors import RecordingError
-from service.pipeline import (
+from flutterwatch.service.errors import RecordingError
+from flutterwatch.service.pipeline import (
     AlarmEvent,
     DecisionEvent,
     EstimateEvent,

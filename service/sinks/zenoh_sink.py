@@ -2,7 +2,7 @@
 
 Estimates go to ``<prefix>/<aircraft>/estimate``, raised alarms to ``.../alarm`` and the go /
 no-go after each test point to ``.../decision`` (a JSON status message), as protobuf wire
-messages, through :class:`service.transport.Publisher` (blocking congestion
+messages, through :class:`flutterwatch.service.transport.Publisher` (blocking congestion
 control: nothing is dropped silently). With ``cache_samples > 0`` the publishers are advanced
 ones that keep the latest values for late-joining advanced subscribers (a display started
 mid-session still gets the alarms). The status queryable (``.../status``) is opened next to them
@@ -17,9 +17,9 @@ from typing import Any
 
 import zenoh
 
-from service import wire
-from service.pipeline import AlarmEvent, DecisionEvent, EstimateEvent, Event
-from service.transport import Publisher, StatusQueryable
+from flutterwatch.service import wire
+from flutterwatch.service.pipeline import AlarmEvent, DecisionEvent, EstimateEvent, Event
+from flutterwatch.service.transport import Publisher, StatusQueryable
 
 
 class ZenohSink:

@@ -1,6 +1,6 @@
 """The replay source: a recorded session as the same stream of :class:`Received` values.
 
-Messages come in file order from :class:`replay.reader.SessionReader` (complete or recovered
+Messages come in file order from :class:`flutterwatch.service.recording.reader.SessionReader` (complete or recovered
 files): the order a monitor's pipeline received them, which the live run processed them in
 (log times are receive times stamped per key on zenoh's threads and may go backwards in that
 order). They are decoded and validated exactly as the live source does, and get the same
@@ -16,10 +16,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Literal
 
-from replay.reader import ReadReport, SessionReader
-from service import schemas, wire
-from service.errors import ConfigError, WireError
-from service.sources.zenoh_source import Received, SourceStats, StreamChecks, deliverable
+from flutterwatch.service.recording.reader import ReadReport, SessionReader
+from flutterwatch.service import schemas, wire
+from flutterwatch.service.errors import ConfigError, WireError
+from flutterwatch.service.sources.zenoh_source import Received, SourceStats, StreamChecks, deliverable
 
 STREAM_OF_SCHEMA: dict[str, wire.Stream] = {
     schemas.full_name("AccelBlock"): "accel",

@@ -1,31 +1,31 @@
 """The in-process simulator source: a simulated flight test as a stream of wire values.
 
 :class:`SimulatedFlight` flies a model through a test-point schedule with
-:func:`predictor.simulate.simulate_schedule` and turns every simulated block into wire values in
+:func:`flutterwatch.simulator.simulate.simulate_schedule` and turns every simulated block into wire values in
 SI units (``docs/source.md``):
 
-* one :class:`~service.wire.FlightState` at the first sample of every block, and one more at
+* one :class:`~flutterwatch.service.wire.FlightState` at the first sample of every block, and one more at
   every sample inside a block where the flight condition or the test point changes (so a test
   point starts and ends at the right sample, not at a block boundary); ``test_point_id`` is the
   point's name while steady and ``""`` during the accelerations between points;
-* one :class:`~service.wire.AccelBlock` per block (float32, ``seq`` consecutive from 0);
+* one :class:`~flutterwatch.service.wire.AccelBlock` per block (float32, ``seq`` consecutive from 0);
 * after the last block, :meth:`SimulatedFlight.end_of_stream`: a
-  :class:`~service.wire.StatusMsg` ``{"event": "end_of_stream", "end_of_stream": true,
+  :class:`~flutterwatch.service.wire.StatusMsg` ``{"event": "end_of_stream", "end_of_stream": true,
   "streams": {...}, ...}`` naming the last sequence number of each stream
-  (:mod:`service.steps.end_of_stream`).
+  (:mod:`flutterwatch.service.steps.end_of_stream`).
 
 Each value comes as an :class:`Outgoing` with its *due time*: the instant on the sample clock
 when the value exists, i.e. when the block's last sample has been acquired
 (``(start_index + n_samples) / fs``). A paced publisher sleeps until ``start + due / speedup``
-(``service/commands/simulate.py``); nothing here reads a clock or does I/O.
+(``flutterwatch/commands/simulate.py``); nothing here reads a clock or does I/O.
 
-Units: the model's declared units (``predictor.units``) are converted once, here: samples by
+Units: the model's declared units (``flutterwatch.predictor.units``) are converted once, here: samples by
 the SI factor of their quantity (BAH wing, ft: x 0.3048 for ft/s^2, ft/s and ft), airspeed by
 length/time, density by mass/length^3. Mach number and altitude come from the 1976 US / ISO
 2533 standard atmosphere [1]: the altitude whose standard density is the simulated density, and
 the speed of sound at that altitude (sea level: 340.294 m/s).
 
-:class:`SimulatorSource` gives the same stream as :class:`~service.sources.zenoh_source.Received`
+:class:`SimulatorSource` gives the same stream as :class:`~flutterwatch.service.sources.zenoh_source.Received`
 values, so the pipeline can run on the simulator in process, like on zenoh or on an MCAP file.
 
 References
@@ -44,10 +44,10 @@ from typing import Any
 
 import numpy as np
 
-from predictor.model import Model
-from predictor.schedule import Schedule, schedule_to_dict
-from predictor.sensors import SensorConfig
-from predictor.simulate import (
+from flutterwatch.predictor.model import Model
+from flutterwatch.simulator.schedule import Schedule, schedule_to_dict
+from flutterwatch.simulator.sensors import SensorConfig
+from flutterwatch.simulator.simulate import (
     Channel,
     SimBlock,
     model_system_factory,
@@ -55,11 +55,11 @@ from predictor.simulate import (
     simulate_schedule,
     truth_to_dict,
 )
-from service import wire
-from service.errors import ComputationError, ConfigError
-from service.sources.sequence import SequenceTracker
-from service.sources.zenoh_source import Received
-from service.steps.end_of_stream import StreamEnd, end_of_stream_payload
+from flutterwatch.service import wire
+from flutterwatch.service.errors import ComputationError, ConfigError
+from flutterwatch.service.sources.sequence import SequenceTracker
+from flutterwatch.service.sources.zenoh_source import Received
+from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
 
 # --------------------------------------------------------------------------- standard atmosphere [1]
 ISA_T0_K = 288.15
@@ -378,7 +378,7 @@ def parse_sensors(text: str | Sequence[str], model: Model, quantity: str = "acce
                   ) -> tuple[Channel, ...]:
     """Channels from ``"s1_h1,s1_h3.vel,..."`` (or a list of such strings; ``"all"``: every
     control point); a label without suffix gets ``quantity``."""
-    from predictor.simulate import parse_channel
+    from flutterwatch.simulator.simulate import parse_channel
 
     items = [text] if isinstance(text, str) else list(text)
     parts = [s.strip() for item in items for s in item.split(",") if s.strip()]

@@ -7,7 +7,7 @@ error kind and dropped (never fatal). A full queue either drops the value and co
 (``on_full="drop"``, the default: zenoh's thread never waits on the pipeline) or waits for room
 (``on_full="block"``: backpressure reaches the publisher, which blocks too).
 
-Another thread iterates the source; sequence checks (:mod:`service.sources.sequence`) run there,
+Another thread iterates the source; sequence checks (:mod:`flutterwatch.service.sources.sequence`) run there,
 on exactly the values the pipeline gets, so a queue drop shows up as a gap as well. The
 accelerometer and flight-state streams go through a :class:`StreamGuard`: a new run id, a
 sequence jump or a time jump is believed only once a consistent stream confirms it, so one
@@ -26,9 +26,9 @@ from typing import Any, Literal, Self
 
 import zenoh
 
-from service import wire
-from service.errors import ConfigError, TransportError, WireError
-from service.sources.sequence import (
+from flutterwatch.service import wire
+from flutterwatch.service.errors import ConfigError, TransportError, WireError
+from flutterwatch.service.sources.sequence import (
     GuardStats,
     SeqCheck,
     SequenceStats,
@@ -158,7 +158,7 @@ class ZenohSource:
     max_message_bytes : a payload larger than this is rejected before it is decoded (counted as
         ``(stream, "oversize")``) [bytes]; default 16 MiB (a 256-channel, 4 kHz, 1 s block is
         4 MiB)
-    auth : a :class:`service.auth.MessageAuth`: values without its valid tag are dropped before
+    auth : a :class:`flutterwatch.service.auth.MessageAuth`: values without its valid tag are dropped before
         decoding (counted as ``(stream, "unauthenticated")``); None: not checked
     max_queue_bytes : the ingest queue holds at most this many payload bytes as well as
         ``maxsize`` values; beyond it a value is dropped or waits like a full queue [bytes];

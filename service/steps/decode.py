@@ -1,6 +1,6 @@
 """Validation of the received stream beyond the wire checks: continuity, channel sets, dropouts.
 
-Decoding and field validation happen in the source (:mod:`service.sources`: a malformed payload
+Decoding and field validation happen in the source (:mod:`flutterwatch.service.sources`: a malformed payload
 never becomes a value, it is counted by kind). What a single message cannot tell is checked here,
 on the sequence of accelerometer blocks one run delivers:
 
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service import wire
+from flutterwatch.service import wire
 
 #: a block shorter than this cannot tell a dead channel from a slow signal
 DROPOUT_MIN_SAMPLES = 8

@@ -26,7 +26,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from service import wire
+from flutterwatch.service import wire
 
 _LEGACY_COUNTS = {"accel": "accel_blocks", "flight": "flight_states"}
 

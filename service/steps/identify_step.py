@@ -1,6 +1,6 @@
 """The identification step: samples of a test point or a sliding window -> identified modes.
 
-Two ways in, both through the streaming SSI-COV estimator of :mod:`service.identify.ssi`:
+Two ways in, both through the streaming SSI-COV estimator of :mod:`flutterwatch.identify.ssi`:
 
 * a **test point** is identified from every sample in ``[start_ns, end_ns]``, fed as it arrives
   (:class:`TestPointAccumulator`; memory bounded by the estimator's covariance sums, not by the
@@ -25,13 +25,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from service import wire
-from service.errors import ConfigError, FlutterWatchError, ModelError
-from service.identify.bands import SubBand, plan_bands
-from service.identify.estimate import ModalEstimate
-from service.identify.matching import predictions_at
-from service.identify.multiband import MultiBandSSI
-from service.identify.result import Identification
+from flutterwatch.service import wire
+from flutterwatch.service.errors import ConfigError, FlutterWatchError, ModelError
+from flutterwatch.identify.bands import SubBand, plan_bands
+from flutterwatch.identify.estimate import ModalEstimate
+from flutterwatch.identify.matching import predictions_at
+from flutterwatch.identify.multiband import MultiBandSSI
+from flutterwatch.identify.result import Identification
 
 #: test-point samples are handed to the estimator in chunks of about this much data [s]
 FEED_CHUNK_S = 1.0
@@ -41,13 +41,13 @@ MIN_START_SAMPLES = 32
 
 @dataclass(frozen=True, slots=True)
 class IdentifyConfig:
-    """Options of the identification step (passed on to :class:`~service.identify.ssi.SSICov`).
+    """Options of the identification step (passed on to :class:`~flutterwatch.identify.ssi.SSICov`).
 
     Attributes
     ----------
     band : (lo, hi) hand-set band [Hz] (one band, split into octave-wide sub-bands only if it
         spans more than 2.5 octaves); None (the default): the sub-bands follow the loci
-        (``service/identify/bands.py``): one around each group of modes predicted between
+        (``identify/bands.py``): one around each group of modes predicted between
         0.5 Hz and 0.4 x the sample rate at the data's EAS (the test point's, or the window's
         mean), so they move with the loci as the speed changes; without loci (or outside the
         loci's speeds), octave-wide overlapping sub-bands over that range
@@ -65,7 +65,7 @@ class IdentifyConfig:
     spectrum_segment_s : Welch segment length of the window spectrum [s]
     max_references : at most this many reference channels (evenly spread over the live ones;
         None: all). The cost of reference-based SSI grows with channels x references; a few
-        well-spread references see every mode [1 in service/identify/ssi.py]
+        well-spread references see every mode [1 in identify/ssi.py]
     """
 
     band: tuple[float, float] | None = None

@@ -1,6 +1,6 @@
 """The match step: identified modes -> predicted modes of the loci, at the data's airspeed.
 
-A thin layer over :mod:`service.identify.matching` (frequency proximity and MAC, one prediction
+A thin layer over :mod:`flutterwatch.identify.matching` (frequency proximity and MAC, one prediction
 per estimate) that does the one unit conversion where loci meet measurements: loci speeds are in
 the model's speed unit at the model's reference density; ``loci.speed_m_s`` converts them to m/s,
 and **they are taken as equivalent airspeeds**. That is exact when the reference density is the
@@ -15,10 +15,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from service.errors import ConfigError, DataError, ModelError
-from service.identify.estimate import ModalEstimate
-from service.identify.matching import match_modes, predictions_at
-from service.steps.alarms import PredictedLocus
+from flutterwatch.service.errors import ConfigError, DataError, ModelError
+from flutterwatch.identify.estimate import ModalEstimate
+from flutterwatch.identify.matching import match_modes, predictions_at
+from flutterwatch.service.steps.alarms import PredictedLocus
 
 #: 1 slug/ft^3 in kg/m^3, to tell the loci's reference density in SI
 SLUG_FT3_KG_M3 = 515.3788184
@@ -77,7 +77,7 @@ class Matcher:
 
     Parameters
     ----------
-    loci : a :class:`predictor.locifile.LociFile`, or None (nothing is matched)
+    loci : a :class:`flutterwatch.predictor.locifile.LociFile`, or None (nothing is matched)
     config : admissibility limits
     """
 

@@ -35,7 +35,7 @@ import heapq
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-from service.errors import ConfigError
+from flutterwatch.service.errors import ConfigError
 
 T = TypeVar("T")
 

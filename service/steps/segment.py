@@ -2,7 +2,7 @@
 
 A *test point* is a span of steady equivalent airspeed: EAS stays within a tolerance of the span's
 mean for at least a minimum dwell time. When the source labels its messages with a
-``test_point_id``, the label is trusted instead (configurable, :class:`~service.config.SegmentConfig`).
+``test_point_id``, the label is trusted instead (configurable, :class:`~flutterwatch.service.config.SegmentConfig`).
 
 :class:`Segmenter` is fed flight states one at a time (and, optionally, the data times of
 accelerometer blocks through :meth:`Segmenter.advance`, so a silent flight-state source still ends
@@ -28,8 +28,8 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from service.config import SegmentConfig
-from service.errors import ConfigError
+from flutterwatch.service.config import SegmentConfig
+from flutterwatch.service.errors import ConfigError
 
 #: ISA sea-level density [kg/m^3], [1]
 RHO0_KG_M3 = 1.225
@@ -50,7 +50,7 @@ def eas_from_dynamic_pressure(dynamic_pressure_pa_: float) -> float:
 
 
 class FlightStateLike(Protocol):
-    """The fields of ``service.wire.FlightState`` the segmenter reads."""
+    """The fields of ``flutterwatch.service.wire.FlightState`` the segmenter reads."""
 
     @property
     def run_id(self) -> Hashable: ...

@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np  # noqa: F401 - BLAS loaded, so that threadpoolctl sees it
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from campaign.blas import single_threaded_blas
-from campaign.cluster import ClusterConfig, open_client
+from flutterwatch.campaign.blas import single_threaded_blas
+from flutterwatch.campaign.cluster import ClusterConfig, open_client
 
 
 def blas_threads(_: int = 0) -> list[int]:

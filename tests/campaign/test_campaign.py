@@ -1,6 +1,6 @@
 """``flutterwatch campaign``: the replay's pipeline per session as Dask tasks.
 
-Equality with ``replay`` is exact: the task is ``replay.run.main`` with one BLAS thread, so the
+Equality with ``replay`` is exact: the task is ``flutterwatch.replay.run.main`` with one BLAS thread, so the
 same values through the same code give the same floats (only the run id differs: every replay
 is a new run). The clusters are in-process (``processes=False``, inproc transport) except where
 a worker process is killed.
@@ -20,12 +20,12 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
-from campaign.cluster import ClusterConfig, open_client
-from campaign.run import CampaignConfig, main, run_sessions
-from campaign.sessions import SessionJob
-from replay.run import ReplayConfig
-from replay.run import main as replay_main
-from service import cli
+from flutterwatch.campaign.cluster import ClusterConfig, open_client
+from flutterwatch.campaign.run import CampaignConfig, main, run_sessions
+from flutterwatch.campaign.sessions import SessionJob
+from flutterwatch.replay.run import ReplayConfig
+from flutterwatch.replay.run import main as replay_main
+from flutterwatch.service import cli
 from tests.campaign.conftest import EAS_M_S
 
 IN_PROCESS = ClusterConfig(workers=2, processes=False)

@@ -15,17 +15,17 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
-from campaign.cluster import ClusterConfig
-from campaign.mc_run import MonteCarloConfig, main
-from campaign.montecarlo import (
+from flutterwatch.campaign.cluster import ClusterConfig
+from flutterwatch.campaign.mc_run import MonteCarloConfig, main
+from flutterwatch.campaign.montecarlo import (
     parse_vary,
     predict_chunk,
     sample_factors,
 )
-from predictor.errors import ConfigError
-from predictor.loci import compute_loci, parse_speeds
-from predictor.model import load_model
-from service import cli
+from flutterwatch.predictor.errors import ConfigError
+from flutterwatch.predictor.loci import compute_loci, parse_speeds
+from flutterwatch.predictor.model import load_model
+from flutterwatch.service import cli
 from tests.campaign.conftest import MODEL
 
 SPEEDS = parse_speeds("100:1500:20")  # the BAH wing: flutter (mode 2) 1154.8, divergence 1419.8
@@ -181,7 +181,7 @@ def modal_bah(model):
 
     import scipy.linalg as sl
 
-    from predictor.model import Structure
+    from flutterwatch.predictor.model import Structure
 
     s = model.structure
     w2, phi = sl.eigh(np.linalg.inv(s.flexibility), s.mass)
@@ -192,7 +192,7 @@ def modal_bah(model):
 
 
 def test_modal_frequency_and_wagner_factors_change_exactly_their_fields(bah):
-    from campaign.montecarlo import apply_factors
+    from flutterwatch.campaign.montecarlo import apply_factors
 
     model, nominal = bah
     modal = modal_bah(model)

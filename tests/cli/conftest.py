@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from service.cli import NET_MESSAGES, main
+from flutterwatch.cli import NET_MESSAGES, main
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "models" / "bah_wing.json"
@@ -26,10 +26,10 @@ def run_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, s
 
 
 def run_child(argv: list[str], cwd: Path, timeout: float = 120, **kw) -> subprocess.CompletedProcess:
-    """``python -m service.cli ARGV`` as a child process (real signals, real stdout)."""
+    """``python -m flutterwatch.cli ARGV`` as a child process (real signals, real stdout)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "XDG_CONFIG_HOME": str(cwd / ".xdg"),
            "XDG_DATA_HOME": str(cwd / ".xdg"), "XDG_CACHE_HOME": str(cwd / ".xdg")}
-    return subprocess.run([sys.executable, "-m", "service.cli", *map(str, argv)], cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "flutterwatch.cli", *map(str, argv)], cwd=cwd,
                           env=env, capture_output=True, text=True, timeout=timeout, **kw)
 
 

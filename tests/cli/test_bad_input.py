@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from predictor.errors import ModelError
-from predictor.locifile import read_loci
+from flutterwatch.predictor.errors import ModelError
+from flutterwatch.predictor.locifile import read_loci
 from tests.cli.conftest import MODEL, ROOT, assert_one_line_error, run_cli
 
 HEADER_ONLY_MCAP = b"\x89MCAP0\r\n"  # the 8-byte magic of an MCAP file and nothing else
@@ -104,7 +104,7 @@ def test_each_measured_bad_input_is_one_line_and_exit_2(name, bad, tmp_path, cap
 def test_the_same_from_the_shell(name, bad, tmp_path):
     """As a user runs it: the installed entry point, a real stderr."""
     argv = [str(a).format(d=bad, o=tmp_path) for a in CASES[name][0]]
-    r = subprocess.run([sys.executable, "-m", "service.cli", *argv], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "flutterwatch.cli", *argv], capture_output=True,
                        text=True, timeout=120, cwd=tmp_path, env={"PYTHONPATH": str(ROOT),
                                                                  "PATH": "/usr/bin:/bin"})
     assert_one_line_error(r.returncode, r.stderr, CASES[name][1])
@@ -148,7 +148,7 @@ def test_a_sound_loci_file_loads_with_every_mode(loci_file):
 
 # --------------------------------------------------------------------------- predict memory
 def test_predict_refuses_a_sweep_larger_than_the_free_memory(tmp_path, capsys, monkeypatch):
-    from service.commands import predict
+    from flutterwatch.commands import predict
 
     monkeypatch.setattr(predict, "available_memory_bytes", lambda: 8 * 2**20)  # 8 MiB free
     rc, _, err = run_cli(["predict", MODEL, "--speeds", "100:1400:1", "--out",
@@ -163,13 +163,13 @@ def test_predict_refuses_a_sweep_larger_than_the_free_memory(tmp_path, capsys, m
 # --------------------------------------------------------------------------- replay configuration
 def _session(path: Path, meta: dict | None, *, loci: bytes | None = None) -> Path:
     """The replay feed's first 300 values, with ``meta`` as the recorded metadata."""
-    from service import wire
-    from service.sinks.mcap_sink import McapSink
+    from flutterwatch.service import wire
+    from flutterwatch.service.recording.writer import SessionWriter
     from tests.replay.feed import messages
 
     keys = wire.Keys("flutterwatch", "t")
     att = {"loci.json": ("application/json", loci)} if loci else None
-    with McapSink(path, metadata=meta, attachments=att) as sink:
+    with SessionWriter(path, metadata=meta, attachments=att) as sink:
         for i, (stream, v) in enumerate(messages(2, "pub", 10**10)):
             if i > 300:
                 break
@@ -202,12 +202,12 @@ def test_a_replay_whose_recorded_loci_are_lost_stops_unless_given(tmp_path, caps
 
 
 def test_a_monitor_session_without_its_metadata_stops(tmp_path, capsys):
-    from service import wire
-    from service.sinks.mcap_sink import McapSink
+    from flutterwatch.service import wire
+    from flutterwatch.service.recording.writer import SessionWriter
     from tests.replay.feed import messages
 
     path = tmp_path / "s.mcap"
-    with McapSink(path) as sink:  # a monitor's session whose configuration record is lost
+    with SessionWriter(path) as sink:  # a monitor's session whose configuration record is lost
         for i, (stream, v) in enumerate(messages(2, "pub", 10**10)):
             if i > 300:
                 break
@@ -240,7 +240,7 @@ def test_simulate_warns_when_nobody_subscribed(tmp_path):
 
     sched = tmp_path / "schedule.json"
     sched.write_text(json.dumps(short_schedule(dwell_s=1.0, acceleration_s=0.5)))
-    r = subprocess.run([sys.executable, "-m", "service.cli", "simulate", str(MODEL),
+    r = subprocess.run([sys.executable, "-m", "flutterwatch.cli", "simulate", str(MODEL),
                         "--schedule", str(sched), "--sensors", "s5_h1,s5_h3", "--wait", "0",
                         "--as-fast-as-possible", "--listen", f"tcp/127.0.0.1:{_free_port()}"],
                        capture_output=True, text=True, timeout=120, cwd=tmp_path,
@@ -251,7 +251,7 @@ def test_simulate_warns_when_nobody_subscribed(tmp_path):
 
 
 def test_no_broken_pipe_traceback_into_head(tmp_path):
-    cmd = (f"{sys.executable} -m service.cli predict {MODEL} --speeds 100:1400:10 --out "
+    cmd = (f"{sys.executable} -m flutterwatch.cli predict {MODEL} --speeds 100:1400:10 --out "
            f"{tmp_path}/l.json | head -1")
     r = subprocess.run(["bash", "-o", "pipefail", "-c", cmd], capture_output=True, text=True,
                        timeout=120, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})

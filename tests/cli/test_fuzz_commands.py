@@ -1,7 +1,7 @@
 """Fuzz the commands' inputs (issue #13, item 9): whatever the arguments and the files they name,
 every command ends with exit 0 or a one-line error and exit 2, never a traceback.
 
-Each example runs ``flutterwatch`` in-process (``service.cli.main``, as the entry point does) on
+Each example runs ``flutterwatch`` in-process (``flutterwatch.cli.main``, as the entry point does) on
 files written for it: random bytes, random JSON, a valid model, schedule, loci file, CSV or MCAP
 session with one value replaced by an arbitrary JSON value (NaN, +-inf, 1e308, nesting, wrong
 types) or cut short at a random byte. An exception escaping ``main`` fails the example with its
@@ -21,7 +21,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from service.cli import NET_MESSAGES, main
+from flutterwatch.cli import NET_MESSAGES, main
 from tests.cli.conftest import MODEL, ROOT
 
 FUZZ = settings(max_examples=150, deadline=None, derandomize=True,
@@ -185,12 +185,12 @@ def test_simulate(schedule, rate, sensors, extra, capsys):
 
 @pytest.fixture(scope="module")
 def session_bytes(tmp_path_factory: pytest.TempPathFactory) -> bytes:
-    from service import wire
-    from service.sinks.mcap_sink import McapSink
+    from flutterwatch.service import wire
+    from flutterwatch.service.recording.writer import SessionWriter
     from tests.replay.feed import messages
 
     path = tmp_path_factory.mktemp("fuzz") / "s.mcap"
-    with McapSink(path, chunk_size=4096) as sink:
+    with SessionWriter(path, chunk_size=4096) as sink:
         for i, (stream, v) in enumerate(messages(2, "pub", 10**10)):
             if i > 200:
                 break

@@ -17,13 +17,13 @@ from pathlib import Path
 
 import pytest
 
-from service.clock import VirtualClock
-from service.pipeline import EstimateEvent, Pipeline, pipeline_config_from_dict, run_pipeline
-from service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
-from service.sinks.health import SINK_MAX_CONSECUTIVE_ERRORS
-from service.sinks.mcap_sink import McapSink
-from service.sinks.report import ReportSink
-from service.wire import Keys
+from flutterwatch.service.clock import VirtualClock
+from flutterwatch.service.pipeline import EstimateEvent, Pipeline, pipeline_config_from_dict, run_pipeline
+from flutterwatch.service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
+from flutterwatch.service.sinks.health import SINK_MAX_CONSECUTIVE_ERRORS
+from flutterwatch.service.recording.writer import SessionWriter
+from flutterwatch.service.sinks.report import ReportSink
+from flutterwatch.service.wire import Keys
 from tests.cli.conftest import ROOT
 from tests.service.test_pipeline import CONFIG, Collect, labelled, received
 
@@ -48,7 +48,7 @@ def run_with(sinks: list, msgs) -> tuple[Pipeline, Collect]:
 
 
 def test_a_full_disk_under_the_mcap_writer_disables_it_and_monitoring_goes_on(tmp_path, session):
-    mcap = McapSink(tmp_path / "s.mcap")
+    mcap = SessionWriter(tmp_path / "s.mcap")
     mcap._writer.add_message = enospc  # the disk fills up after the file was opened
     report = ReportSink(tmp_path / "report.json", run_id="monitor")
     import io
@@ -75,14 +75,14 @@ def test_a_full_disk_under_the_mcap_writer_disables_it_and_monitoring_goes_on(tm
 
 
 def test_a_failed_mcap_flush_is_reported_on_the_next_write_not_on_a_thread(tmp_path):
-    from service import wire
-    from service.errors import RecordingError
+    from flutterwatch.service import wire
+    from flutterwatch.service.errors import RecordingError
 
     crashed: list[object] = []
     old = threading.excepthook
     threading.excepthook = lambda a: crashed.append(a)
     try:
-        mcap = McapSink(tmp_path / "s.mcap", flush_interval_s=0.05)
+        mcap = SessionWriter(tmp_path / "s.mcap", flush_interval_s=0.05)
         mcap._writer.flush = enospc
         v = wire.FlightState("r", 0, 1, 100.0, 100.0, 1.2, 0.3, 0.0, "TP1")
         mcap.write("flutterwatch/x/flight", v, 1)
@@ -96,9 +96,9 @@ def test_a_failed_mcap_flush_is_reported_on_the_next_write_not_on_a_thread(tmp_p
 
 
 def test_a_failing_rerun_sink_is_disabled_and_monitoring_goes_on(tmp_path, session):
-    from service.sinks.rerun_sink import RerunSink
+    from flutterwatch.service.overlay.writer import RerunWriter
 
-    rr = RerunSink(rrd_path=str(tmp_path / "s.rrd"), recording_id="t")
+    rr = RerunWriter(rrd_path=str(tmp_path / "s.rrd"), recording_id="t")
     rr.log_accel = enospc  # type: ignore[method-assign]
     report = ReportSink(tmp_path / "report.json", run_id="monitor")
     p, collect = run_with([RerunLogSink(rr), report], session)
@@ -159,7 +159,7 @@ def test_sigterm_ends_a_monitor_with_an_unreachable_viewer_within_2_s(tmp_path, 
     sock, url = _hung_viewer() if viewer == "hung" else (None, "rerun+http://127.0.0.1:1/proxy")
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path),
            "XDG_CONFIG_HOME": str(tmp_path), "XDG_DATA_HOME": str(tmp_path)}
-    p = subprocess.Popen([sys.executable, "-m", "service.cli", "monitor", "--loci", str(loci_file),
+    p = subprocess.Popen([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci_file),
                           "--listen", f"tcp/127.0.0.1:{_free_port()}", "--viewer", url,
                           "--report", str(tmp_path / "r.json")],
                          cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -186,7 +186,7 @@ def test_duration_is_honoured_with_a_hung_viewer(tmp_path, loci_file):
     sock, url = _hung_viewer()
     t0 = time.monotonic()
     try:
-        r = subprocess.run([sys.executable, "-m", "service.cli", "monitor", "--loci",
+        r = subprocess.run([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci",
                             str(loci_file), "--listen", f"tcp/127.0.0.1:{_free_port()}",
                             "--viewer", url, "--duration", "2"], cwd=tmp_path,
                            env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin",
@@ -225,7 +225,7 @@ def test_a_live_monitor_whose_session_file_cannot_grow_goes_on_and_writes_its_re
     original = resource.getrlimit(resource.RLIMIT_FSIZE)
     resource.setrlimit(resource.RLIMIT_FSIZE, (limit, original[1]))  # inherited by the child
     try:
-        mon = Proc([sys.executable, "-m", "service.cli", "monitor", "--loci", str(loci_file),
+        mon = Proc([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci_file),
                     "--aircraft", "test", "--listen", f"tcp/127.0.0.1:{port}", "--mcap",
                     str(session), "--report", str(report), "--no-history", "--alarm-config",
                     str(tmp_path / "c.json")], tmp_path, "monitor")
@@ -268,7 +268,7 @@ def test_a_sigkilled_monitor_leaves_the_report_of_every_test_point_it_finished(p
     loci = write_loci(tmp_path / "loci.json")
     (tmp_path / "c.json").write_text(json.dumps(FEED_CONFIG))
     report = tmp_path / "report.json"
-    mon = Proc([sys.executable, "-m", "service.cli", "monitor", "--loci", str(loci),
+    mon = Proc([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci),
                 "--aircraft", "test", "--listen", f"tcp/127.0.0.1:{port}", "--alarm-config",
                 str(tmp_path / "c.json"), "--report", str(report)], tmp_path, "monitor")
     procs.append(mon)

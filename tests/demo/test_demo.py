@@ -8,7 +8,7 @@ installed console script, and the outputs land in ``TMP/out/demo`` rather than o
 ``out/demo`` in the checkout. (Redirecting ``--out`` would change the command; running it in the
 checkout would clobber earlier results.)
 
-Facts of the demo used below (``service/demo.py``): the BAH wing's predicted first flutter is
+Facts of the demo used below (``flutterwatch/demo.py``): the BAH wing's predicted first flutter is
 mode 2 at 1154.8 ft/s (352.1 m/s EAS at the model's reference density); seven test points,
 600-1100 ft/s, 90 s each with 10 s accelerations: 690 s of flight at 512 Hz in blocks of 64, i.e.
 690 * 512 / 64 = 5520 accelerometer blocks of 10 channels.
@@ -31,8 +31,8 @@ from pathlib import Path
 
 import pytest
 
-from predictor.schedule import schedule_from_dict
-from service.demo import (
+from flutterwatch.simulator.schedule import schedule_from_dict
+from flutterwatch.demo import (
     SPEEDS_FT_S,
     DemoConfig,
     demo_schedule,
@@ -40,9 +40,9 @@ from service.demo import (
     final_table,
     monitor_config,
 )
-from service.errors import ConfigError
-from service.pipeline import load_pipeline_config
-from service.wire import SEA_LEVEL_DENSITY_KG_M3
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.pipeline import load_pipeline_config
+from flutterwatch.service.wire import SEA_LEVEL_DENSITY_KG_M3
 
 ROOT = Path(__file__).resolve().parents[2]
 N_BLOCKS = 5520  # 690 s of flight * 512 Hz / 64 samples per block
@@ -75,7 +75,7 @@ def prepare_cwd(tmp: Path, argv: list[str]) -> None:
         (tmp / top).symlink_to(ROOT / top)
     else:  # e.g. the suite runs from another environment: the same CLI through this interpreter
         (tmp / exe).parent.mkdir(parents=True)
-        (tmp / exe).write_text(f"#!/bin/sh\nexec {shlex.quote(sys.executable)} -m service.cli "
+        (tmp / exe).write_text(f"#!/bin/sh\nexec {shlex.quote(sys.executable)} -m flutterwatch.cli "
                                '"$@"\n')
         (tmp / exe).chmod(0o755)
 
@@ -189,7 +189,7 @@ def test_readme_demo_command_succeeds_and_the_trend_alarm_fires_before_flutter(r
 
 @pytest.mark.slow
 def test_readme_demo_session_reads_back(readme_demo):
-    from replay.reader import read_session
+    from flutterwatch.service.recording.reader import read_session
 
     assert readme_demo["run"].returncode == 0
     d = readme_demo["dir"]
@@ -229,7 +229,7 @@ def test_replaying_the_demo_session_gives_the_live_report(readme_demo, tmp_path)
     assert readme_demo["run"].returncode == 0
     d = readme_demo["dir"]
     out = tmp_path / "replay.json"
-    r = subprocess.run([sys.executable, "-m", "service.cli", "replay", str(d / "session.mcap"),
+    r = subprocess.run([sys.executable, "-m", "flutterwatch.cli", "replay", str(d / "session.mcap"),
                         "--report", str(out), "--quiet"], check=False, cwd=tmp_path,
                        env=child_env(tmp_path), capture_output=True, text=True, timeout=180)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -252,7 +252,7 @@ def test_replaying_the_demo_session_gives_the_live_report(readme_demo, tmp_path)
 def test_sigint_mid_run_stops_every_child(tmp_path):
     out = tmp_path / "out"
     # 2x real time: 345 s of wall clock, so the run is surely interrupted mid-flight
-    argv = [sys.executable, "-m", "service.cli", "demo", "--out", str(out), "--speedup", "2"]
+    argv = [sys.executable, "-m", "flutterwatch.cli", "demo", "--out", str(out), "--speedup", "2"]
     p = subprocess.Popen(argv, cwd=tmp_path, env=child_env(tmp_path), stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT, text=True, start_new_session=True)
     lines: list[str] = []
@@ -278,7 +278,7 @@ def test_sigint_mid_run_stops_every_child(tmp_path):
     assert "interrupted" in text
     assert group_members(pids) == []
     # the monitor was stopped with SIGTERM, so its session file is finished and indexed
-    from replay.reader import read_session
+    from flutterwatch.service.recording.reader import read_session
 
     reader = read_session(out / "session.mcap", on_damage="raise")
     assert reader.report.complete and reader.report.mode == "indexed", reader.report.describe()
@@ -294,7 +294,7 @@ def test_a_failing_child_gives_one_line_error_and_exit_2(tmp_path):
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        r = subprocess.run([sys.executable, "-m", "service.cli", "demo", "--out",
+        r = subprocess.run([sys.executable, "-m", "flutterwatch.cli", "demo", "--out",
                             str(tmp_path / "o"), "--port", str(port)], check=False,
                            cwd=tmp_path,
                            env=child_env(tmp_path), capture_output=True, text=True, timeout=180)
@@ -314,7 +314,7 @@ def test_a_failing_child_gives_one_line_error_and_exit_2(tmp_path):
     (["--model", "/nonexistent/wing.json"], "model file /nonexistent/wing.json not found"),
 ])
 def test_bad_arguments_are_one_line_errors(tmp_path, capsys, args, message):
-    from service import cli
+    from flutterwatch.service import cli
 
     assert cli.main(["demo", "--out", str(tmp_path / "o"), *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -391,7 +391,7 @@ def test_final_table_from_a_known_report():
 
 
 def test_the_default_output_folder_never_overwrites_an_earlier_run(tmp_path):
-    from service.demo import fresh_out_dir
+    from flutterwatch.demo import fresh_out_dir
 
     base = tmp_path / "out" / "demo"
     assert fresh_out_dir(base) == base  # nothing there yet

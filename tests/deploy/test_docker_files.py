@@ -151,15 +151,15 @@ def command_variants(doc: dict, service: dict) -> list[list[str]]:
 
 
 def cli_parse(argv: list[str]) -> argparse.Namespace:
-    """Parse ``flutterwatch ARGV`` exactly as service.cli.main does, without running it."""
-    from service import cli
+    """Parse ``flutterwatch ARGV`` exactly as flutterwatch.cli.main does, without running it."""
+    from flutterwatch.service import cli
 
     name = argv[0]
     if name not in cli.COMMANDS:
-        pytest.fail(f"compose runs `flutterwatch {name}`, but service/cli.py COMMANDS has no "
-                    f"{name!r} (have {sorted(cli.COMMANDS)}): add service/commands/{name}.py")
+        pytest.fail(f"compose runs `flutterwatch {name}`, but flutterwatch/cli.py COMMANDS has no "
+                    f"{name!r} (have {sorted(cli.COMMANDS)}): add flutterwatch/commands/{name}.py")
     try:
-        module = importlib.import_module(f"service.commands.{name}")
+        module = importlib.import_module(f"flutterwatch.commands.{name}")
     except ModuleNotFoundError as exc:
         pytest.fail(f"`flutterwatch {name}` is registered but its module does not import: {exc}")
     parser = cli._parser()
@@ -227,7 +227,7 @@ def test_entrypoint_is_the_flutterwatch_console_script():
     stage = final_stage(dockerfile_instructions())
     entry = [exec_form(rest) for w, rest in stage if w == "ENTRYPOINT"]
     assert entry == [["flutterwatch"]]
-    assert PYPROJECT["project"]["scripts"]["flutterwatch"] == "service.cli:main"
+    assert PYPROJECT["project"]["scripts"]["flutterwatch"] == "flutterwatch.cli:main"
 
 
 def test_sessions_volume_is_data_and_owned_by_the_service_user():
@@ -469,7 +469,7 @@ def test_endpoints_are_router_listen_endpoints():
 
 
 def test_monitor_healthcheck_queries_its_own_status_key_through_the_router():
-    from service import wire
+    from flutterwatch.service import wire
 
     doc = compose()
     monitor = doc["services"]["monitor"]
@@ -523,10 +523,10 @@ def test_depends_on_and_volumes_are_consistent():
 
 
 def test_image_inputs_exist_and_the_demo_flies_toward_the_predicted_flutter_speed(tmp_path):
-    from predictor.locifile import read_loci
-    from predictor.model import load_model
-    from predictor.schedule import schedule_from_dict
-    from service import cli
+    from flutterwatch.predictor.locifile import read_loci
+    from flutterwatch.predictor.model import load_model
+    from flutterwatch.simulator.schedule import schedule_from_dict
+    from flutterwatch.service import cli
 
     doc = compose()
     svc = doc["services"]

@@ -5,7 +5,7 @@ Two excitations of the BAH wing (models/bah_wing.json, ft/slug/s, sea level), 10
 
 * ``point_force_record``: independent Gaussian white forces at every control point, held over
   each sample (zero-order hold), no turbulence; the aircraft discretised exactly at the output
-  rate (``predictor.simulate.discretise`` / ``propagate``), so the record is exact in distribution
+  rate (``flutterwatch.simulator.simulate.discretise`` / ``propagate``), so the record is exact in distribution
   and contains no anti-aliasing filter at all;
 * ``turbulence_record``: Dryden turbulence only (3 ft/s, 1750 ft), through the simulator's whole
   sensor chain (``simulate_schedule``: 4x oversampling, 6th-order anti-alias filter at 0.4 fs).
@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from predictor.model import Model, load_model
-from predictor.schedule import Schedule, TestPoint
-from predictor.sensors import SensorConfig
-from predictor.simulate import (
+from flutterwatch.predictor.model import Model, load_model
+from flutterwatch.simulator.schedule import Schedule, TestPoint
+from flutterwatch.simulator.sensors import SensorConfig
+from flutterwatch.simulator.simulate import (
     channels,
     discretise,
     model_system_factory,
@@ -32,7 +32,7 @@ from predictor.simulate import (
     schedule_truth,
     simulate_schedule,
 )
-from predictor.turbulence import Turbulence
+from flutterwatch.simulator.turbulence import Turbulence
 
 ROOT = Path(__file__).resolve().parents[2]
 BAH = ROOT / "models" / "bah_wing.json"

@@ -4,9 +4,9 @@ Set-up (issue 4): the BAH wing (models/bah_wing.json, ft/slug/s) at sea level, 1
 (every control point), 5 % sensor noise (of each channel's RMS), Dryden turbulence only
 (sigma_w 3 ft/s, L 1750 ft; no exciter), sampled by the simulator's sensor chain at 32 Hz.
 Truth: the eigenvalues of the simulated aircraft at the test speed (``schedule_truth``, i.e.
-``eig(response_system(...).a)`` through ``predictor.poles.modal_parameters``). The flutter-critical
+``eig(response_system(...).a)`` through ``flutterwatch.predictor.poles.modal_parameters``). The flutter-critical
 mode is the loci's mode 2 (~3.0-3.4 Hz; flutter at ~1155 ft/s), picked among the estimates by
-``match_modes`` against the loci of ``predictor.loci.compute_loci``.
+``match_modes`` against the loci of ``flutterwatch.predictor.loci.compute_loci``.
 
 Identifier settings: band 2-6 Hz (mode 2 only, with mode 1 at ~2 Hz and zeta 0.2-0.7 at the lower
 edge, mode 3 at 7.3 Hz outside); 32 Hz is >= 4 x the band top, so no decimation; default block
@@ -44,15 +44,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from predictor.loci import compute_loci
-from predictor.locifile import read_loci, write_loci
-from predictor.model import load_model
-from predictor.schedule import Schedule, TestPoint
-from predictor.sensors import SensorConfig
-from predictor.simulate import channels, model_system_factory, schedule_truth, simulate_schedule
-from predictor.turbulence import Turbulence
-from service.identify.matching import match_modes, predictions_at
-from service.identify.ssi import SSICov
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.locifile import read_loci, write_loci
+from flutterwatch.predictor.model import load_model
+from flutterwatch.simulator.schedule import Schedule, TestPoint
+from flutterwatch.simulator.sensors import SensorConfig
+from flutterwatch.simulator.simulate import channels, model_system_factory, schedule_truth, simulate_schedule
+from flutterwatch.simulator.turbulence import Turbulence
+from flutterwatch.identify.matching import match_modes, predictions_at
+from flutterwatch.identify.ssi import SSICov
 
 ROOT = Path(__file__).resolve().parents[2]
 BAH = ROOT / "models" / "bah_wing.json"

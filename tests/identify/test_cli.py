@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from service.cli import main
+from flutterwatch.cli import main
 from tests.identify.synthetic import simulate_modal
 from tests.identify.test_matching import BEND, CPS, TORS, write_loci
 

@@ -2,7 +2,7 @@
 
 The session is written by the real source, `flutterwatch simulate --mcap` (a child process), so
 the test covers the whole path: simulator -> wire (SI, float32 blocks, flight states) -> MCAP ->
-replay.reader -> identification.
+flutterwatch.service.recording.reader -> identification.
 """
 
 from __future__ import annotations
@@ -16,15 +16,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from predictor.loci import compute_loci
-from predictor.locifile import write_loci
-from predictor.model import load_model
-from replay.reader import read_session
-from service import wire
-from service.cli import main
-from service.errors import ConfigError, DataError
-from service.identify.mcap_input import concatenate, span_of_test_point
-from service.sinks.mcap_sink import McapSink
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.locifile import write_loci
+from flutterwatch.predictor.model import load_model
+from flutterwatch.service.recording.reader import read_session
+from flutterwatch.service import wire
+from flutterwatch.cli import main
+from flutterwatch.service.errors import ConfigError, DataError
+from flutterwatch.service.recording.extract import concatenate, span_of_test_point
+from flutterwatch.service.recording.writer import SessionWriter
 
 ROOT = Path(__file__).resolve().parents[2]
 BAH = ROOT / "models" / "bah_wing.json"
@@ -47,7 +47,7 @@ def session(tmp_path_factory):
     (d / "schedule.json").write_text(json.dumps(SCHEDULE))
     mcap = d / "session.mcap"
     proc = subprocess.run(
-        [sys.executable, "-m", "service.cli", "simulate", str(BAH), "--schedule",
+        [sys.executable, "-m", "flutterwatch.cli", "simulate", str(BAH), "--schedule",
          str(d / "schedule.json"), "--rate", str(FS), "--noise", "5", "--seed", "3",
          "--block", str(BLOCK), "--mcap", str(mcap), "--as-fast-as-possible"],
         cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
@@ -59,7 +59,7 @@ def session(tmp_path_factory):
 
 
 def _all_samples(mcap):
-    """Every recorded sample in block order, read independently of service.identify."""
+    """Every recorded sample in block order, read independently of flutterwatch.identify."""
     r = read_session(mcap)
     blocks = [v for _, v in r.values() if isinstance(v, wire.AccelBlock)]
     assert [b.seq for b in blocks] == list(range(len(blocks)))
@@ -209,7 +209,7 @@ def test_test_point_span_from_flight_states():
 
 def test_session_with_lost_block_is_refused_by_the_command(tmp_path, capsys):
     path = tmp_path / "gap.mcap"
-    sink = McapSink(path)
+    sink = SessionWriter(path)
     for b in _blocks(n=80, size=32, seed=1):
         if b.seq != 50:
             sink.write("flutterwatch/default/accel", b, b.end_ns)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from service.identify.covariance import CovarianceAccumulator
-from service.identify.ssi import SSICov
+from flutterwatch.identify.covariance import CovarianceAccumulator
+from flutterwatch.identify.ssi import SSICov
 from tests.identify.synthetic import simulate_modal
 
 

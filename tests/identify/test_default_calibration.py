@@ -19,9 +19,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from predictor.loci import compute_loci
-from predictor.locifile import write_loci
-from service.commands.identify import main as identify_main
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.locifile import write_loci
+from flutterwatch.commands.identify import main as identify_main
 from tests.identify.bah_records import (
     bah_model,
     names,

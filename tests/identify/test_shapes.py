@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from service.identify.shapes import mac, mac_matrix, mpc, mpd, normalise_shape
+from flutterwatch.identify.shapes import mac, mac_matrix, mpc, mpd, normalise_shape
 
 
 def test_mac_values():

@@ -14,16 +14,16 @@ import math
 import numpy as np
 import pytest
 
-from service.errors import ConfigError
-from service.identify.bands import (
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.identify.bands import (
     SubBand,
     octave_bands,
     plan_bands,
     predicted_bands,
 )
-from service.identify.multiband import MultiBandSSI, default_estimator
-from service.identify.sizing import LAG_PERIODS, default_block_rows, lag_span_s
-from service.identify.ssi import SSICov
+from flutterwatch.identify.multiband import MultiBandSSI, default_estimator
+from flutterwatch.identify.sizing import LAG_PERIODS, default_block_rows, lag_span_s
+from flutterwatch.identify.ssi import SSICov
 from tests.identify.synthetic import simulate_modal
 
 

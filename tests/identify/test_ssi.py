@@ -15,9 +15,9 @@ import math
 import numpy as np
 import pytest
 
-from service.errors import ConfigError, DataError
-from service.identify.shapes import mac
-from service.identify.ssi import SSICov, identify
+from flutterwatch.service.errors import ConfigError, DataError
+from flutterwatch.identify.shapes import mac
+from flutterwatch.identify.ssi import SSICov, identify
 from tests.identify.synthetic import simulate_modal
 
 

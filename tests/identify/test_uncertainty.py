@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from service.identify.ssi import identify
-from service.identify.uncertainty import jackknife_std
+from flutterwatch.identify.ssi import identify
+from flutterwatch.identify.uncertainty import jackknife_std
 from tests.identify.synthetic import simulate_modal
 
 

@@ -15,8 +15,8 @@ import math
 import numpy as np
 import pytest
 
-from predictor.aero.strip import T_CAMBERED, strip_aic
-from predictor.model import Strip
+from flutterwatch.predictor.aero.strip import T_CAMBERED, strip_aic
+from flutterwatch.predictor.model import Strip
 
 CASES = [(2 * math.pi, 0.25, 0.0), (5.3, 0.31, 20.0), (4.1, 0.18, -35.0)]
 B, DY, S, BR = 3.0, 2.0, 50.0, 2.5

@@ -9,8 +9,8 @@ vanishes for 1431.0 < V < 1432.5 ft/s; flutter modes are the 2nd, 3rd and 5th; t
 import numpy as np
 import pytest
 
-from predictor.loci import compute_loci
-from predictor.structure import vibration_frequencies
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.structure import vibration_frequencies
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +71,7 @@ def test_transient_and_k_method_agree_on_second_mode_flutter(bah, loci):
     # approximation's error in C(k): |Delta C| <= 0.021, ~3 % of |C| ~ 0.75 at the flutter
     # k ~ 0.09, which moves the speed by ~1 % (1.1 % here); bound 1.5 %. (Converges with more
     # terms: see test_pk.py.)
-    from predictor.pk import k_method
+    from flutterwatch.predictor.pk import k_method
 
     vg = k_method(bah, k=np.linspace(0.05, 0.12, 400), n_modes=3)
     g, v = vg.g[1], vg.speed[1]
@@ -83,16 +83,16 @@ def test_transient_and_k_method_agree_on_second_mode_flutter(bah, loci):
 def test_loci_file_carries_speed_dependent_shapes(bah, loci, tmp_path):
     # Mode 2's shape changes with speed (bending-torsion coupling toward flutter): the loci file
     # must give the shape at the speed asked, not only at the lowest speed, for MAC matching.
-    from predictor.locifile import read_loci, write_loci
-    from predictor.tracking import mac
+    from flutterwatch.predictor.locifile import read_loci, write_loci
+    from flutterwatch.predictor.tracking import mac
 
     write_loci(tmp_path / "l.json", loci, bah.units)
     lf = read_loci(tmp_path / "l.json")
     j = 1  # mode 2
     i = int(np.searchsorted(loci.speeds, 1100.0))
     # the exact shape at that speed: the eigenvector of a dense solution there (Eq. 53)
-    from predictor.eigen import solve_dense
-    from predictor.statespace import Aeroelastic
+    from flutterwatch.predictor.eigen import solve_dense
+    from flutterwatch.predictor.statespace import Aeroelastic
 
     ae = Aeroelastic(bah)
     sol = solve_dense(ae.matrices(float(loci.speeds[i])))

@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from predictor import atmosphere
-from predictor.boundary import densities_from_altitudes, flutter_boundary
-from predictor.errors import ConfigError, ModelError
-from predictor.loci import compute_loci
-from predictor.locifile import boundary_to_dict, read_loci, write_loci
-from predictor.model import Structure
+from flutterwatch.predictor import atmosphere
+from flutterwatch.predictor.boundary import densities_from_altitudes, flutter_boundary
+from flutterwatch.predictor.errors import ConfigError, ModelError
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.locifile import boundary_to_dict, read_loci, write_loci
+from flutterwatch.predictor.model import Structure
 
 from .conftest import BAH
 from .test_model_file import run_cli
@@ -192,7 +192,7 @@ def test_monitor_call_at_the_flight_density(bah, tmp_path):
     # The call the monitor is to make per flight state (docs/predictor.md): the loci at the
     # state's density, speeds as EAS, then the usual prediction at the data's EAS. At 3000 m
     # (a computed density) the predicted frequency must be the loci's at the TAS of that EAS.
-    from service.identify.matching import predictions_at
+    from flutterwatch.identify.matching import predictions_at
 
     speeds = np.linspace(100.0, 2000.0, 400)
     rhos = densities_from_altitudes(bah, np.array([0.0, 3000.0, 6000.0]))

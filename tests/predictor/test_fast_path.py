@@ -4,10 +4,10 @@ tracking, eigenvectors from Eq. 77) gives the same loci as the eigenvector track
 import numpy as np
 import pytest
 
-from predictor.eigen import mode_vectors, solve_dense, solve_dense_batch
-from predictor.loci import compute_loci
-from predictor.statespace import Aeroelastic, state_matrix
-from predictor.tracking import mac, track
+from flutterwatch.predictor.eigen import mode_vectors, solve_dense, solve_dense_batch
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.statespace import Aeroelastic, state_matrix
+from flutterwatch.predictor.tracking import mac, track
 
 
 @pytest.mark.parametrize("name", ["bah", "goland"])

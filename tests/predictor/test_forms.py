@@ -7,10 +7,10 @@ import pytest
 import scipy.linalg as sl
 from scipy.optimize import linear_sum_assignment
 
-from predictor.eigen import frequency_decay_from_lambda, solve_dense, solve_shift_invert
-from predictor.model import Structure
-from predictor.poles import modal_parameters
-from predictor.statespace import Aeroelastic, first_order, response_system
+from flutterwatch.predictor.eigen import frequency_decay_from_lambda, solve_dense, solve_shift_invert
+from flutterwatch.predictor.model import Structure
+from flutterwatch.predictor.poles import modal_parameters
+from flutterwatch.predictor.statespace import Aeroelastic, first_order, response_system
 
 
 def same_poles(a, b, rtol):
@@ -116,8 +116,8 @@ def test_continuation_equals_dense_on_a_large_modal_model():
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
     from bench_predict import synthetic
 
-    from predictor.continuation import reduced
-    from predictor.loci import compute_loci
+    from flutterwatch.predictor.continuation import reduced
+    from flutterwatch.predictor.loci import compute_loci
 
     model = synthetic(30, 12)
     v = np.linspace(5, 150, 25)

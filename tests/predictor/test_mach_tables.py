@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from predictor import atmosphere
-from predictor.aero.wagner import fit_wagner, theodorsen
-from predictor.boundary import flutter_boundary, matched_loci
-from predictor.errors import ModelError
-from predictor.loci import compute_loci
-from predictor.model import Wagner, parse_model
+from flutterwatch.predictor import atmosphere
+from flutterwatch.predictor.aero.wagner import fit_wagner, theodorsen
+from flutterwatch.predictor.boundary import flutter_boundary, matched_loci
+from flutterwatch.predictor.errors import ModelError
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.model import Wagner, parse_model
 
 from .conftest import BAH
 from .test_pk import typical_section

@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from predictor.errors import ModelError
-from predictor.locifile import read_loci
-from predictor.model import load_model, parse_model
+from flutterwatch.predictor.errors import ModelError
+from flutterwatch.predictor.locifile import read_loci
+from flutterwatch.predictor.model import load_model, parse_model
 
 from .conftest import BAH
 
@@ -94,7 +94,7 @@ def test_unreadable_and_invalid_json(tmp_path):
 
 
 def run_cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "service.cli", *args], cwd=cwd, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "flutterwatch.cli", *args], cwd=cwd, capture_output=True,
                           text=True, timeout=300)
 
 

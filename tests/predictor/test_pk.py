@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from predictor.aero.wagner import fit_wagner
-from predictor.loci import compute_loci
-from predictor.model import Model, Reference, Strip, Structure, Wagner
-from predictor.pk import k_method, pk_loci
-from predictor.units import Units
+from flutterwatch.predictor.aero.wagner import fit_wagner
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.model import Model, Reference, Strip, Structure, Wagner
+from flutterwatch.predictor.pk import k_method, pk_loci
+from flutterwatch.predictor.units import Units
 
 
 def typical_section(b=1.0, mu=20.0, r2=0.25, x_a=0.2, a_h=-0.3, w_ratio=0.5, w_a=50.0, rho=1.225):
@@ -73,8 +73,8 @@ def test_k_method_g_zero_equals_pk_flutter():
 
 def test_pk_flutter_is_exact_harmonic_solution():
     # at the p-k flutter point the harmonic equation is singular: det(-w^2 Ms + Ks - G F(iw) Phi) = 0
-    from predictor.pk import harmonic_aero
-    from predictor.statespace import Aeroelastic
+    from flutterwatch.predictor.pk import harmonic_aero
+    from flutterwatch.predictor.statespace import Aeroelastic
 
     sec = typical_section()
     f = first_flutter(pk_loci(sec, np.linspace(5, 200, 80)))

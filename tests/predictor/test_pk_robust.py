@@ -12,9 +12,9 @@ import json
 import numpy as np
 import pytest
 
-from predictor.locifile import write_loci
-from predictor.pk import _quadratic_poles, harmonic_aero, pk_loci
-from predictor.statespace import Aeroelastic
+from flutterwatch.predictor.locifile import write_loci
+from flutterwatch.predictor.pk import _quadratic_poles, harmonic_aero, pk_loci
+from flutterwatch.predictor.statespace import Aeroelastic
 
 from .conftest import GOLAND
 from .test_model_file import run_cli
@@ -93,7 +93,7 @@ def test_secant_converges_where_the_fixed_point_crawls(goland):
     # contracts by a factor near 1: it needs 38-88 quadratic eigenproblems to meet 1e-9 (the
     # old p-k's 100-iteration limit, issue 15); the secant on r(w) = Im p(w) - w needs <= 8,
     # and lands on the same root (|dp| of the fixed point's own tolerance, ~1e-7).
-    from predictor.pk import _pk_root
+    from flutterwatch.predictor.pk import _pk_root
 
     ae = Aeroelastic(goland)
     f = ae.form

@@ -1,13 +1,13 @@
-"""Model updating from measured modes (predictor.update): known truths recovered, sigma honest."""
+"""Model updating from measured modes (flutterwatch.predictor.update): known truths recovered, sigma honest."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from predictor.loci import compute_loci
-from predictor.model import load_model
-from predictor.update import (
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.model import load_model
+from flutterwatch.predictor.update import (
     ModeObservation,
     corrected_model,
     sampled_flutter_std,

@@ -10,8 +10,8 @@ import time
 
 import numpy as np
 
-from service import wire
-from service.sinks.mcap_sink import McapSink
+from flutterwatch.service import wire
+from flutterwatch.service.recording.writer import SessionWriter
 
 
 def block(seq: int) -> wire.AccelBlock:
@@ -24,7 +24,7 @@ def block(seq: int) -> wire.AccelBlock:
 def main() -> None:
     path, rate = sys.argv[1], float(sys.argv[2])
     keys = wire.Keys("fwtest", "kill")
-    sink = McapSink(path, flush_interval_s=1.0, metadata={"config": {"rate_hz": str(rate)}})
+    sink = SessionWriter(path, flush_interval_s=1.0, metadata={"config": {"rate_hz": str(rate)}})
     seq = 0
     next_t = time.monotonic()
     while True:

@@ -13,11 +13,11 @@ import pytest
 from google.protobuf import descriptor_pb2
 from mcap.reader import make_reader
 
-from replay.reader import RecordingWarning, read_session
-from replay.recover import recover
-from service import cli, wire
-from service.errors import ConfigError, RecordingError
-from service.sinks.mcap_sink import McapSink
+from flutterwatch.service.recording.reader import RecordingWarning, read_session
+from flutterwatch.service.recording.recover import recover
+from flutterwatch.service import cli, wire
+from flutterwatch.service.errors import ConfigError, RecordingError
+from flutterwatch.service.recording.writer import SessionWriter
 
 from ..wire.test_wire import VALUES, accel
 
@@ -46,7 +46,7 @@ def session_values(n_blocks=300):
 
 def write(path, values, **kw):
     kw.setdefault("chunk_size", 16_384)  # several chunks
-    with McapSink(
+    with SessionWriter(
         path,
         metadata={"flutterwatch.config": {"aircraft": "rec", "fs_hz": "512"}},
         attachments={"loci.json": ("application/json", b'{"modes": []}')},
@@ -145,7 +145,7 @@ def test_file_order_is_the_order_written_indexed_unfinished_and_recovered(tmp_pa
 
 
 def test_timer_flushes_without_writes(tmp_path):
-    sink = McapSink(tmp_path / "f.mcap", flush_interval_s=0.2)
+    sink = SessionWriter(tmp_path / "f.mcap", flush_interval_s=0.2)
     try:
         sink.write(KEYS.accel, accel(), 10**9)
         deadline = time.monotonic() + 10
@@ -162,8 +162,8 @@ def test_timer_flushes_without_writes(tmp_path):
 
 def test_sink_rejects_bad_input(tmp_path):
     with pytest.raises(ConfigError, match="flush_interval_s"):
-        McapSink(tmp_path / "x.mcap", flush_interval_s=0)
-    with McapSink(tmp_path / "y.mcap") as sink:
+        SessionWriter(tmp_path / "x.mcap", flush_interval_s=0)
+    with SessionWriter(tmp_path / "y.mcap") as sink:
         with pytest.raises(RecordingError, match="log_time_ns = -1"):
             sink.write(KEYS.accel, accel(), -1)
         sink.write(KEYS.accel, accel(), 1)
@@ -337,7 +337,7 @@ def test_sigkilled_writer_is_recovered_up_to_its_last_flush(tmp_path):
 
 
 def test_mcap_source_yields_what_the_live_source_would(session_file):
-    from service.sources.mcap_source import McapSource
+    from flutterwatch.service.sources.mcap_source import McapSource
 
     path, values = session_file
     src = McapSource(path, ("accel", "flight"))
@@ -356,7 +356,7 @@ def test_mcap_source_yields_what_the_live_source_would(session_file):
 
 
 def test_mcap_source_time_range(session_file):
-    from service.sources.mcap_source import McapSource
+    from flutterwatch.service.sources.mcap_source import McapSource
 
     path, _ = session_file
     got = list(McapSource(path, ("accel",), start_ns=10**9 + 10, end_ns=10**9 + 20))

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service import wire
-from service.sinks.mcap_sink import McapSink
+from flutterwatch.service import wire
+from flutterwatch.service.recording.writer import SessionWriter
 
 
 def rerun_binary() -> Path | None:
@@ -26,7 +26,7 @@ def test_rerun_decodes_the_recorded_fields(tmp_path):
         pytest.skip("rerun-sdk's viewer binary is not installed")
     keys = wire.Keys("flutterwatch", "bah")
     path = tmp_path / "s.mcap"
-    with McapSink(path) as sink:
+    with SessionWriter(path) as sink:
         for i in range(5):
             t = 10**9 + i * 125_000_000
             samples = np.full((64, 2), i, np.float32)

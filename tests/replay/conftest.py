@@ -30,7 +30,7 @@ class LiveSession:
 
 
 def run_monitor(tmp: Path, port: int, loci: Path, config: Path, name: str, *args: str) -> Proc:
-    p = Proc([sys.executable, "-m", "service.cli", "monitor", "--loci", str(loci),
+    p = Proc([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci),
               "--aircraft", "test", "--listen", f"tcp/127.0.0.1:{port}",
               "--alarm-config", str(config), *args], tmp, name)
     p.wait_line("flutterwatch monitor", timeout=30)

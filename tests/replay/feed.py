@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service import wire
+from flutterwatch.service import wire
 
 FS = 512.0
 BLOCK = 64

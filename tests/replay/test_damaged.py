@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from replay.reader import SessionReader
-from replay.run import ReplayConfig, main
-from service import cli, wire
-from service.sinks.mcap_sink import McapSink
+from flutterwatch.service.recording.reader import SessionReader
+from flutterwatch.replay.run import ReplayConfig, main
+from flutterwatch.service import cli, wire
+from flutterwatch.service.recording.writer import SessionWriter
 from tests.replay.test_replay import KEYS, anon, logged
 
 NS = 10**9
@@ -99,7 +99,7 @@ def test_corrupted_chunk_is_reported_and_every_lost_block_is_a_gap(live, tmp_pat
 def small_session(path, garbage_at: int | None = None, streams=("accel", "flight")) -> None:
     from tests.replay.feed import messages
 
-    with McapSink(path) as sink:
+    with SessionWriter(path) as sink:
         for i, (stream, v) in enumerate(messages(2, "pub", 10 * NS)):
             if i > 400:
                 break

@@ -14,8 +14,8 @@ import threading
 import numpy as np
 import pytest
 
-from replay.run import PublishConfig, ReplayConfig, main
-from service import cli, transport, wire
+from flutterwatch.replay.run import PublishConfig, ReplayConfig, main
+from flutterwatch.service import cli, transport, wire
 from tests.replay.conftest import run_monitor
 from tests.replay.test_replay import KEYS
 from tests.service.conftest import free_port
@@ -98,7 +98,7 @@ def test_new_run_id_republishes_the_recorded_values_under_a_fresh_run(live):
         assert done.wait(5.0)
         for sub in subs:
             sub.undeclare()
-    from replay.reader import SessionReader
+    from flutterwatch.service.recording.reader import SessionReader
 
     recorded = [v for _, v in SessionReader(live.mcap).values([KEYS.accel])]
     t0 = recorded[0].t0_ns

@@ -13,9 +13,9 @@ import json
 import numpy as np
 import pytest
 
-from replay.reader import SessionReader
-from replay.run import ReplayConfig, main
-from service import cli, wire
+from flutterwatch.service.recording.reader import SessionReader
+from flutterwatch.replay.run import ReplayConfig, main
+from flutterwatch.service import cli, wire
 from tests.replay.feed import SPEEDS, mode_truth, write_loci
 
 KEYS = wire.Keys("flutterwatch", "test")
@@ -166,9 +166,9 @@ def test_argument_errors_are_one_line(live, tmp_path, capsys):
 
 
 def test_pacer_releases_values_at_speed_times_the_log_rate():
-    from replay.stream import Pacer
-    from service.sources.sequence import SeqCheck  # noqa: F401 - only for the Received type
-    from service.sources.zenoh_source import Received
+    from flutterwatch.replay.stream import Pacer
+    from flutterwatch.service.sources.sequence import SeqCheck  # noqa: F401 - only for the Received type
+    from flutterwatch.service.sources.zenoh_source import Received
 
     class Fake:  # a monotonic clock that only moves when slept on
         t = 100.0

@@ -96,7 +96,7 @@ def bah_loci(tmp_path_factory) -> Path:
 
 def start_monitor(procs: list[Proc], tmp: Path, port: int, loci: Path, *args: str,
                   config: dict | None = None, name: str = "monitor") -> Proc:
-    argv = [sys.executable, "-m", "service.cli", "monitor", "--loci", str(loci),
+    argv = [sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci),
             "--aircraft", "test", "--listen", f"tcp/127.0.0.1:{port}", *args]
     if config is not None:
         path = tmp / f"{name}-config.json"

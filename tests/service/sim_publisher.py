@@ -26,8 +26,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from service import transport, wire
-from service.steps.end_of_stream import StreamEnd, end_of_stream_payload
+from flutterwatch.service import transport, wire
+from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
 from tests.service.simfeed import flight_state, schedule_dict, simulated_messages
 
 
@@ -68,14 +68,14 @@ def malformed_payloads(count: int, seed: int, good: wire.AccelBlock) -> list[byt
         elif kind == 1:
             out.append(enc[: int(rng.integers(1, len(enc) - 8))])
         elif kind == 2:
-            from service import schemas
+            from flutterwatch.service import schemas
 
             m = schemas.message_class("AccelBlock")()
             m.ParseFromString(enc)
             m.samples_f32le = m.samples_f32le[:-4]  # one float short
             out.append(m.SerializeToString())
         else:
-            from service import schemas
+            from flutterwatch.service import schemas
 
             m = schemas.message_class("AccelBlock")()
             m.ParseFromString(enc)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from service import wire
+from flutterwatch.service import wire
 
 BAH = Path(__file__).resolve().parents[2] / "models" / "bah_wing.json"
 FT_M = 0.3048
@@ -23,15 +23,15 @@ SPEED_OF_SOUND_M_S = 340.294  # ISA sea level, for a plausible Mach number
 
 
 def bah_model() -> Any:
-    from predictor.model import load_model
+    from flutterwatch.predictor.model import load_model
 
     return load_model(BAH)
 
 
 def write_bah_loci(path: Path, top_ft_s: float = 1400.0) -> Path:
     """Predict the BAH wing's loci (transient method, reference density) into ``path``."""
-    from predictor.loci import compute_loci
-    from predictor.locifile import write_loci
+    from flutterwatch.predictor.loci import compute_loci
+    from flutterwatch.predictor.locifile import write_loci
 
     model = bah_model()
     loci = compute_loci(model, np.arange(0.0, top_ft_s + 1.0, 10.0))
@@ -66,9 +66,9 @@ def simulated_messages(schedule: dict[str, Any], *, seed: int = 1, fs_hz: float 
                        ) -> Iterator[tuple[str, wire.AccelBlock | wire.FlightState]]:
     """("accel" | "flight", value) in data order: a flight state every ``flight_every`` blocks,
     at the first sample of the block, labelled with the test point's name during its dwell."""
-    from predictor.schedule import schedule_from_dict
-    from predictor.sensors import SensorConfig
-    from predictor.simulate import channels, model_system_factory, simulate_schedule
+    from flutterwatch.simulator.schedule import schedule_from_dict
+    from flutterwatch.simulator.sensors import SensorConfig
+    from flutterwatch.simulator.simulate import channels, model_system_factory, simulate_schedule
 
     model = bah_model()
     sch = schedule_from_dict(schedule)
@@ -92,8 +92,8 @@ def simulated_messages(schedule: dict[str, Any], *, seed: int = 1, fs_hz: float 
 
 def truth_flutter_speed_ft_s(stiffness_scale: float = 1.0) -> float:
     """The simulated aircraft's own first flutter speed [ft/s], by bisection on its eigenvalues."""
-    from predictor.schedule import TruthDeviation
-    from predictor.simulate import model_system_factory
+    from flutterwatch.simulator.schedule import TruthDeviation
+    from flutterwatch.simulator.simulate import model_system_factory
 
     system_at = model_system_factory(bah_model(), TruthDeviation(stiffness_scale=stiffness_scale))
 

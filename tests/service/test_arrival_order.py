@@ -15,9 +15,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from service import wire
-from service.clock import VirtualClock
-from service.pipeline import (
+from flutterwatch.service import wire
+from flutterwatch.service.clock import VirtualClock
+from flutterwatch.service.pipeline import (
     AlarmEvent,
     EstimateEvent,
     Pipeline,
@@ -25,9 +25,9 @@ from service.pipeline import (
     pipeline_config_from_dict,
     run_pipeline,
 )
-from service.sources.sequence import SequenceTracker
-from service.sources.zenoh_source import Received
-from service.steps.end_of_stream import StreamEnd, end_of_stream_payload
+from flutterwatch.service.sources.sequence import SequenceTracker
+from flutterwatch.service.sources.zenoh_source import Received
+from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
 from tests.service.sim_publisher import synthetic_messages
 
 RUN = "run-a"

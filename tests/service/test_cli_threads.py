@@ -10,7 +10,7 @@ import pytest
 PROBE = """
 import sys, types
 from threadpoolctl import threadpool_info
-import service.cli as cli
+import flutterwatch.cli as cli
 mod = types.ModuleType("probe")
 mod.add_arguments = lambda p: None
 def run(args):
@@ -20,7 +20,7 @@ def run(args):
     return 0
 mod.run = run
 real = cli.importlib.import_module
-cli.importlib.import_module = lambda name: mod if name.startswith("service.commands.") else real(name)
+cli.importlib.import_module = lambda name: mod if name.startswith("flutterwatch.commands.") else real(name)
 sys.exit(cli.main([sys.argv[1]]))
 """
 

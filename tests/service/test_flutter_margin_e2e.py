@@ -29,9 +29,9 @@ SEED = 1  # the assertions hold for seeds 1, 2 and 3 (checked when written)
 
 
 def test_flutter_margin_alarms_before_flutter_on_an_identifiable_pair(procs, tmp_path):
-    from predictor.loci import compute_loci
-    from predictor.locifile import read_loci, write_loci
-    from predictor.model import load_model
+    from flutterwatch.predictor.loci import compute_loci
+    from flutterwatch.predictor.locifile import read_loci, write_loci
+    from flutterwatch.predictor.model import load_model
 
     model = load_model(MODEL)
     write_loci(tmp_path / "loci.json", compute_loci(model, np.arange(2.0, 201.0, 1.0)),
@@ -54,7 +54,7 @@ def test_flutter_margin_alarms_before_flutter_on_an_identifiable_pair(procs, tmp
     report = tmp_path / "report.json"
     mon = start_monitor(procs, tmp_path, port, tmp_path / "loci.json", "--report", str(report),
                         config=config)
-    src = Proc([sys.executable, "-m", "service.cli", "simulate", str(MODEL), "--schedule",
+    src = Proc([sys.executable, "-m", "flutterwatch.cli", "simulate", str(MODEL), "--schedule",
                 str(tmp_path / "schedule.json"), "--rate", "128", "--sensors", "all", "--noise",
                 "5", "--seed", str(SEED), "--speedup", "25", "--connect", f"tcp/127.0.0.1:{port}",
                 "--aircraft", "test", "--wait", "20"], tmp_path, "simulate")

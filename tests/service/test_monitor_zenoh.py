@@ -14,7 +14,7 @@ import warnings
 
 import numpy as np
 
-from service import transport, wire
+from flutterwatch.service import transport, wire
 from tests.service.conftest import free_port, start_monitor, start_publisher
 from tests.service.sim_publisher import synthetic_messages
 
@@ -84,7 +84,7 @@ def test_nominal_rate_malformed_burst_and_publisher_restart(procs, tmp_path, bah
         assert any(abs(x - 15.0) < 0.45 for x in f), (f, t["quality"])
 
     # the session log: every block as received, bit for bit, the loci and the configuration
-    from replay.reader import SessionReader
+    from flutterwatch.service.recording.reader import SessionReader
 
     reader = SessionReader(session)
     assert not reader.report.losses
@@ -106,7 +106,7 @@ def test_nominal_rate_malformed_burst_and_publisher_restart(procs, tmp_path, bah
 
 def test_mcap_of_a_monitor_killed_with_sigkill_is_recovered_up_to_its_last_flush(
         procs, tmp_path, bah_loci):
-    from replay.reader import RecordingWarning, SessionReader
+    from flutterwatch.service.recording.reader import RecordingWarning, SessionReader
 
     port = free_port()
     session = tmp_path / "killed.mcap"
@@ -140,9 +140,9 @@ def test_end_of_stream_overtaking_the_last_block_loses_nothing(procs, tmp_path, 
     # the last of them: here it is sent 0.3 s BEFORE the last block (and so logged before it).
     # It names the last sequence number of each stream: the monitor stops by itself only once
     # that block has arrived, and the replay of its session processes every block too.
-    from replay.reader import SessionReader
-    from replay.run import ReplayConfig
-    from replay.run import main as replay_main
+    from flutterwatch.service.recording.reader import SessionReader
+    from flutterwatch.replay.run import ReplayConfig
+    from flutterwatch.replay.run import main as replay_main
 
     port = free_port()
     report, session = tmp_path / "report.json", tmp_path / "session.mcap"

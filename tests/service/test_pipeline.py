@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from service import wire
-from service.clock import VirtualClock
-from service.errors import ConfigError
-from service.pipeline import (
+from flutterwatch.service import wire
+from flutterwatch.service.clock import VirtualClock
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.pipeline import (
     AlarmEvent,
     EstimateEvent,
     Pipeline,
@@ -25,9 +25,9 @@ from service.pipeline import (
     pipeline_config_from_dict,
     run_pipeline,
 )
-from service.sinks.report import UNITS, ReportSink
-from service.sources.sequence import SequenceTracker
-from service.sources.zenoh_source import Received
+from flutterwatch.service.sinks.report import UNITS, ReportSink
+from flutterwatch.service.sources.sequence import SequenceTracker
+from flutterwatch.service.sources.zenoh_source import Received
 from tests.service.sim_publisher import synthetic_messages
 
 RUN = "run-a"
@@ -135,15 +135,15 @@ def test_estimates_do_not_depend_on_the_interleaving_of_the_streams():
 
 
 def test_replaying_the_mcap_log_reproduces_every_estimate(tmp_path):
-    from service.sinks.adapters import McapLogSink
-    from service.sinks.mcap_sink import McapSink
-    from service.sources.mcap_source import McapSource
+    from flutterwatch.service.sinks.adapters import McapLogSink
+    from flutterwatch.service.recording.writer import SessionWriter
+    from flutterwatch.service.sources.mcap_source import McapSource
 
     msgs = received(labelled(12.0, [(1.0, "TP1"), (8.0, "")]))
     keys = wire.Keys("flutterwatch", "test")
     clock = VirtualClock()
     live_sink = Collect()
-    mcap = McapLogSink(McapSink(tmp_path / "s.mcap"), keys, clock.now_ns)
+    mcap = McapLogSink(SessionWriter(tmp_path / "s.mcap"), keys, clock.now_ns)
     live = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[live_sink, mcap], clock=clock,
                     run_id="monitor")
     run_pipeline(msgs, live)
@@ -155,7 +155,7 @@ def test_replaying_the_mcap_log_reproduces_every_estimate(tmp_path):
     live_est = [e.estimate for e in live_sink.of(EstimateEvent)]
     assert [e.estimate for e in replay_sink.of(EstimateEvent)] == live_est
     # and the log holds the live estimates as sent
-    from replay.reader import SessionReader
+    from flutterwatch.service.recording.reader import SessionReader
 
     logged = [v for _, v in SessionReader(tmp_path / "s.mcap").values([keys.estimate])]
     assert logged == live_est
@@ -255,14 +255,14 @@ def test_configuration_errors_name_the_key(tmp_path):
             pipeline_config_from_dict(bad)
     f = tmp_path / "c.toml"
     f.write_text('[identify]\nband = [2.5, 16.0]\n[plan]\nairspeeds_eas_m_s = [200.0, 100.0]\n')
-    from service.pipeline import load_pipeline_config
+    from flutterwatch.service.pipeline import load_pipeline_config
 
     cfg = load_pipeline_config(f)
     assert cfg.identify.band == (2.5, 16.0) and cfg.plan.airspeeds_eas_m_s == (100.0, 200.0)
 
 
 def test_rerun_adapter_drives_the_sink_contract():
-    from service.sinks.adapters import RerunLogSink
+    from flutterwatch.service.sinks.adapters import RerunLogSink
 
     calls: list[str] = []
 

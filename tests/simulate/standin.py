@@ -2,7 +2,7 @@
 
 ``q_i'' + 2 zeta_i omega_i q_i' + omega_i^2 q_i = psi_i^T f + g_i^T u_gust`` (unit modal masses),
 control-point deflections ``h = Psi q`` (positive down), the same fields as
-:class:`predictor.statespace.ResponseSystem`; state ``x = (q', q)``.
+:class:`flutterwatch.predictor.statespace.ResponseSystem`; state ``x = (q', q)``.
 """
 
 from __future__ import annotations

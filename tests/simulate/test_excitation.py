@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from predictor.errors import ConfigError
-from predictor.excitation import (
+from flutterwatch.predictor.errors import ConfigError
+from flutterwatch.simulator.excitation import (
     BurstRandom,
     Exciter,
     SineDwell,

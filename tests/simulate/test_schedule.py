@@ -7,10 +7,10 @@ import json
 
 import pytest
 
-from predictor.errors import ConfigError
-from predictor.excitation import BurstRandom, SineDwell, SineSweep, StickRap
-from predictor.schedule import TruthDeviation, schedule_from_dict, schedule_to_dict
-from predictor.turbulence import Turbulence
+from flutterwatch.predictor.errors import ConfigError
+from flutterwatch.simulator.excitation import BurstRandom, SineDwell, SineSweep, StickRap
+from flutterwatch.simulator.schedule import TruthDeviation, schedule_from_dict, schedule_to_dict
+from flutterwatch.simulator.turbulence import Turbulence
 
 GOOD = {
     "acceleration_s": 6.0,

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from predictor.errors import ConfigError
-from predictor.sensors import SensorChain, SensorConfig
+from flutterwatch.predictor.errors import ConfigError
+from flutterwatch.simulator.sensors import SensorChain, SensorConfig
 
 
 def _gain_db(cfg, f_over_fs):

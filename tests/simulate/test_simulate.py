@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from predictor.errors import ComputationError, ConfigError
-from predictor.excitation import Exciter, SineDwell
-from predictor.model import load_model
-from predictor.poles import modal_parameters
-from predictor.schedule import Schedule, TestPoint, TruthDeviation
-from predictor.sensors import SensorConfig
-from predictor.simulate import (
+from flutterwatch.predictor.errors import ComputationError, ConfigError
+from flutterwatch.simulator.excitation import Exciter, SineDwell
+from flutterwatch.predictor.model import load_model
+from flutterwatch.predictor.poles import modal_parameters
+from flutterwatch.simulator.schedule import Schedule, TestPoint, TruthDeviation
+from flutterwatch.simulator.sensors import SensorConfig
+from flutterwatch.simulator.simulate import (
     Channel,
     _recursion,
     channels,
@@ -30,8 +30,8 @@ from predictor.simulate import (
     simulate_schedule,
     zoh,
 )
-from predictor.structure import vibration_frequencies
-from predictor.turbulence import Turbulence
+from flutterwatch.predictor.structure import vibration_frequencies
+from flutterwatch.simulator.turbulence import Turbulence
 
 from .standin import modal_standin, three_mode
 from .test_turbulence import _folded, _welch_check
@@ -220,7 +220,7 @@ def _standin_factory(calls=None):
 
 
 def _schedule(turbulence=True, acceleration_s=2.0):
-    from predictor.schedule import schedule_from_dict
+    from flutterwatch.simulator.schedule import schedule_from_dict
     return schedule_from_dict({
         "acceleration_s": acceleration_s,
         "transition_steps": 3,
@@ -395,7 +395,7 @@ def test_truth_deviation_scales_the_structure(bah):
 
 
 def test_truth_deviation_of_a_modal_structure():
-    from predictor.model import parse_model
+    from flutterwatch.predictor.model import parse_model
     raw = {
         "units": {"length": "ft", "mass": "slug", "force": "lbf", "time": "s"},
         "structure": {"kind": "modal", "frequencies_rad_s": [10.0, 30.0],
@@ -431,7 +431,7 @@ def test_block_times_in_integer_nanoseconds():
 def test_truth_to_dict_is_json_and_exact():
     import json
 
-    from predictor.simulate import truth_to_dict
+    from flutterwatch.simulator.simulate import truth_to_dict
     d = json.loads(json.dumps(truth_to_dict(schedule_truth(_standin_factory(), _schedule()))))
     assert [p["airspeed"] for p in d] == [100.0, 150.0]
     modes = d[0]["modes"]

@@ -12,8 +12,8 @@ import scipy.linalg
 import scipy.signal
 import scipy.stats
 
-from predictor.errors import ConfigError
-from predictor.turbulence import (
+from flutterwatch.predictor.errors import ConfigError
+from flutterwatch.simulator.turbulence import (
     VON_KARMAN_A,
     Turbulence,
     discrete_noise,

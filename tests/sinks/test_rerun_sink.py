@@ -1,4 +1,4 @@
-"""RerunSink: record to a temporary .rrd, read it back with rerun.chunk.RrdReader, check the values.
+"""RerunWriter: record to a temporary .rrd, read it back with rerun.chunk.RrdReader, check the values.
 
 No viewer is started and no port is bound: the viewer path is checked with connect_grpc patched.
 Values travel as float64 (float32 samples widen exactly), times as int64 ns, so most comparisons
@@ -16,11 +16,11 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from predictor.locifile import LociFile, PredictedMode
-from service.errors import ConfigError, DataError
-from service.sinks.rerun_loci import save_loci_rrd
-from service.sinks.rerun_sink import RerunSink
-from service.wire import AccelBlock, AlarmMsg, EstimateMsg, FlightState, ModeMsg
+from flutterwatch.predictor.locifile import LociFile, PredictedMode
+from flutterwatch.service.errors import ConfigError, DataError
+from flutterwatch.service.overlay.loci import save_loci_rrd
+from flutterwatch.service.overlay.writer import RerunWriter
+from flutterwatch.service.wire import AccelBlock, AlarmMsg, EstimateMsg, FlightState, ModeMsg
 
 T0 = 1_700_000_000_000_000_000  # ns
 ROW_ID = "rerun.controls.RowId"
@@ -85,9 +85,9 @@ def _block(seq: int, t0_ns: int, n: int = 64, channels: tuple[str, ...] = ("a", 
                       rng.standard_normal((n, len(channels))).astype(np.float32))
 
 
-def _sink(tmp_path: Path, **kw) -> tuple[RerunSink, Path]:
+def _sink(tmp_path: Path, **kw) -> tuple[RerunWriter, Path]:
     path = tmp_path / "s.rrd"
-    return RerunSink(rrd_path=str(path), time_origin_ns=kw.pop("time_origin_ns", T0), **kw), path
+    return RerunWriter(rrd_path=str(path), time_origin_ns=kw.pop("time_origin_ns", T0), **kw), path
 
 
 # ---------------------------------------------------------------------------------------------
@@ -107,7 +107,7 @@ def _sink(tmp_path: Path, **kw) -> tuple[RerunSink, Path]:
 def test_constructor_rejects_bad_arguments(tmp_path, monkeypatch, kwargs, match):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(ConfigError, match=match):
-        RerunSink(**kwargs)
+        RerunWriter(**kwargs)
 
 
 def test_viewer_url_streams_with_the_blueprint_and_writes_no_file(tmp_path, monkeypatch):
@@ -116,7 +116,7 @@ def test_viewer_url_streams_with_the_blueprint_and_writes_no_file(tmp_path, monk
                         lambda self, url, default_blueprint=None: calls.append((url, default_blueprint)))
     monkeypatch.setattr(rr.RecordingStream, "save", lambda *a, **k: pytest.fail("save() called"))
     monkeypatch.setattr(rr.RecordingStream, "disconnect", lambda self: None)
-    sink = RerunSink(viewer_url="rerun+http://127.0.0.1:9/proxy", recording_id="r1")
+    sink = RerunWriter(viewer_url="rerun+http://127.0.0.1:9/proxy", recording_id="r1")
     sink.close()
     assert len(calls) == 1
     assert calls[0][0] == "rerun+http://127.0.0.1:9/proxy"
@@ -168,7 +168,7 @@ def test_accel_new_channel_set_gets_its_own_entity(tmp_path):
 
 def test_time_origin_defaults_to_the_first_time_seen(tmp_path):
     path = tmp_path / "o.rrd"
-    sink = RerunSink(rrd_path=str(path))
+    sink = RerunWriter(rrd_path=str(path))
     sink.log_accel(_block(0, T0 + 5 * 10**9))
     sink.log_flight(FlightState("run", 0, T0 + 6 * 10**9, 100.0, 100.0, 1.225, 0.3, 0.0))
     sink.close()
@@ -397,7 +397,7 @@ def test_save_loci_rrd_keeps_model_units(tmp_path):
     ({"scale": 2.0}, r"scale = 2.0 must be in \(0, 1\]"),
 ])
 def test_screenshot_rejects_bad_arguments_before_starting_a_viewer(tmp_path, kwargs, match):
-    from service.commands.screenshot import screenshot
+    from flutterwatch.commands.screenshot import screenshot
 
     rrd = tmp_path / "x.rrd"
     rrd.write_bytes(b"")

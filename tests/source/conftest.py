@@ -54,7 +54,7 @@ def env(tmp: Path) -> dict[str, str]:
 
 
 def simulate_argv(schedule: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "service.cli", "simulate", str(BAH), "--schedule",
+    return [sys.executable, "-m", "flutterwatch.cli", "simulate", str(BAH), "--schedule",
             str(schedule), "--sensors", SENSORS, *extra]
 
 

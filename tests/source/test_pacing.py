@@ -14,9 +14,9 @@ import json
 import numpy as np
 import pytest
 
-from service import wire
-from service.sources.zenoh_source import ZenohSource
-from service.transport import ZenohConfig, open_session
+from flutterwatch.service import wire
+from flutterwatch.service.sources.zenoh_source import ZenohSource
+from flutterwatch.service.transport import ZenohConfig, open_session
 from tests.source.conftest import free_port, spawn_simulate
 from tests.source.test_simulate_command import collect_until_end
 

@@ -1,7 +1,7 @@
 """`flutterwatch simulate` end to end: a publisher process, a subscriber here, MCAP, truth, errors.
 
-The publisher is the real command in a child process (``python -m service.cli simulate``); the
-subscriber is :class:`service.sources.zenoh_source.ZenohSource` on 127.0.0.1 (peer mode, no
+The publisher is the real command in a child process (``python -m flutterwatch.cli simulate``); the
+subscriber is :class:`flutterwatch.service.sources.zenoh_source.ZenohSource` on 127.0.0.1 (peer mode, no
 scouting). Exact comparisons (bit for bit) are between encodings of the same samples; the unit
 conversion is checked against the simulator's float64 output to float32 rounding.
 """
@@ -18,22 +18,22 @@ from typing import Any
 import numpy as np
 import pytest
 
-from predictor.model import load_model
-from predictor.schedule import TruthDeviation, schedule_from_dict, schedule_to_dict
-from predictor.sensors import SensorConfig
-from predictor.simulate import (
+from flutterwatch.predictor.model import load_model
+from flutterwatch.simulator.schedule import TruthDeviation, schedule_from_dict, schedule_to_dict
+from flutterwatch.simulator.sensors import SensorConfig
+from flutterwatch.simulator.simulate import (
     channels,
     model_system_factory,
     schedule_truth,
     simulate_schedule,
     truth_to_dict,
 )
-from replay.reader import read_session
-from service import cli, wire
-from service.pipeline import is_end_of_stream
-from service.sources.simulator import FlightPlan, SimulatorSource, parse_sensors
-from service.sources.zenoh_source import ZenohSource
-from service.transport import ZenohConfig, open_session
+from flutterwatch.service.recording.reader import read_session
+from flutterwatch.service import cli, wire
+from flutterwatch.service.pipeline import is_end_of_stream
+from flutterwatch.service.sources.simulator import FlightPlan, SimulatorSource, parse_sensors
+from flutterwatch.service.sources.zenoh_source import ZenohSource
+from flutterwatch.service.transport import ZenohConfig, open_session
 from tests.source.conftest import (
     BAH,
     FT_M,
@@ -392,7 +392,7 @@ def test_bad_model_in_a_child_process_has_no_traceback(tmp_path, schedule_file):
     bad_model = tmp_path / "model.json"
     bad_model.write_text(json.dumps({"units": {"length": "ft"}}))
     for model in (tmp_path / "absent.json", bad_model):
-        p = subprocess.run([sys.executable, "-m", "service.cli", "simulate", str(model), *argv],
+        p = subprocess.run([sys.executable, "-m", "flutterwatch.cli", "simulate", str(model), *argv],
                            cwd=ROOT, env=env(tmp_path), capture_output=True, text=True,
                            timeout=60, check=False)
         assert p.returncode == 2 and "Traceback" not in p.stderr

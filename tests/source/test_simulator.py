@@ -6,11 +6,11 @@ import json
 
 import pytest
 
-from predictor.model import load_model
-from predictor.schedule import schedule_from_dict
-from predictor.simulate import Channel
-from service.errors import ConfigError
-from service.sources.simulator import (
+from flutterwatch.predictor.model import load_model
+from flutterwatch.simulator.schedule import schedule_from_dict
+from flutterwatch.simulator.simulate import Channel
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.sources.simulator import (
     FlightPlan,
     SimulatedFlight,
     SiUnits,

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from service.config import AlarmConfig, DeviationConfig, QualityConfig, ThresholdConfig
-from service.errors import DataError
-from service.identify.estimate import ModalEstimate
-from service.steps.alarms import (
+from flutterwatch.service.config import AlarmConfig, DeviationConfig, QualityConfig, ThresholdConfig
+from flutterwatch.service.errors import DataError
+from flutterwatch.identify.estimate import ModalEstimate
+from flutterwatch.service.steps.alarms import (
     Alarm,
     AlarmLatch,
     AlarmMonitor,
@@ -22,7 +22,7 @@ from service.steps.alarms import (
     check_threshold,
     mode_points,
 )
-from service.steps.segment import dynamic_pressure_pa
+from flutterwatch.service.steps.segment import dynamic_pressure_pa
 
 Q = QualityConfig()
 

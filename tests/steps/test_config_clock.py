@@ -7,15 +7,15 @@ import time
 
 import pytest
 
-from service.clock import Clock, VirtualClock, WallClock
-from service.config import (
+from flutterwatch.service.clock import Clock, VirtualClock, WallClock
+from flutterwatch.service.config import (
     StepsConfig,
     TrendConfig,
     config_from_dict,
     config_to_dict,
     load_config,
 )
-from service.errors import ConfigError
+from flutterwatch.service.errors import ConfigError
 
 
 def test_defaults_and_their_sources():

@@ -1,13 +1,13 @@
-"""The go / no-go for the next test point (service.steps.alarms.decision)."""
+"""The go / no-go for the next test point (flutterwatch.service.steps.alarms.decision)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from service.config import AlarmConfig
-from service.steps.alarms import AlarmMonitor, Condition, PredictedLocus
-from service.steps.alarms.decision import decide_next_point, decision_to_dict
-from service.steps.segment import dynamic_pressure_pa
+from flutterwatch.service.config import AlarmConfig
+from flutterwatch.service.steps.alarms import AlarmMonitor, Condition, PredictedLocus
+from flutterwatch.service.steps.alarms.decision import decide_next_point, decision_to_dict
+from flutterwatch.service.steps.segment import dynamic_pressure_pa
 from tests.steps.test_alarms import estimate
 
 
@@ -76,8 +76,8 @@ def test_no_watched_mode_is_hold():
 def test_a_note_is_said_once_whatever_its_figures(tmp_path):
     # the BAH wing's flutter margin is not applicable at every test point, with the partner's
     # damping of that point in the text: the pipeline says it once
-    from service.clock import VirtualClock
-    from service.pipeline import DecisionEvent, Pipeline
+    from flutterwatch.service.clock import VirtualClock
+    from flutterwatch.service.pipeline import DecisionEvent, Pipeline
     from tests.steps.test_zw_partner import alarm_loci
 
     al, lf = alarm_loci("bah_wing.json", np.linspace(0.0, 1400.0, 141), tmp_path)
@@ -86,8 +86,8 @@ def test_a_note_is_said_once_whatever_its_figures(tmp_path):
     p.sinks.append(type("S", (), {"handle": lambda self, e: seen.append(e)
                                   if isinstance(e, DecisionEvent) else None,
                                   "close": lambda self: None})())
-    from service.identify.estimate import ModalEstimate
-    from service.steps.segment import TestPointEnd
+    from flutterwatch.identify.estimate import ModalEstimate
+    from flutterwatch.service.steps.segment import TestPointEnd
 
     for k, v in enumerate((182.9, 228.6, 265.2)):
         w, z = al[2].at(v)

@@ -1,6 +1,6 @@
 """Issue 11: the monitor's pipeline with loci and no identification configuration.
 
-Data: the demo's simulated BAH session (``service.demo.demo_schedule``: seven 90 s test points at
+Data: the demo's simulated BAH session (``flutterwatch.demo.demo_schedule``: seven 90 s test points at
 600-1100 ft/s, Dryden turbulence plus a 1-15 Hz sweep at s5_h3, 512 Hz, 10 accelerometers, 5 %
 noise), fed in-process to the pipeline the monitor and the replay run, with the BAH loci and no
 ``identify`` section: the sub-bands follow the loci at each test point's EAS. Checked: the trend
@@ -22,22 +22,22 @@ from __future__ import annotations
 
 import pytest
 
-from predictor.locifile import read_loci
-from service import wire
-from service.clock import VirtualClock
-from service.demo import DWELL_S, SPEEDS_FT_S, demo_schedule, eas_m_s
-from service.identify.bands import HALF_WIDTH
-from service.identify.matching import predictions_at
-from service.pipeline import (
+from flutterwatch.predictor.locifile import read_loci
+from flutterwatch.service import wire
+from flutterwatch.service.clock import VirtualClock
+from flutterwatch.demo import DWELL_S, SPEEDS_FT_S, demo_schedule, eas_m_s
+from flutterwatch.identify.bands import HALF_WIDTH
+from flutterwatch.identify.matching import predictions_at
+from flutterwatch.service.pipeline import (
     AlarmEvent,
     EstimateEvent,
     Pipeline,
     pipeline_config_from_dict,
     run_pipeline,
 )
-from service.sources.sequence import SequenceTracker
-from service.sources.zenoh_source import Received
-from service.steps.identify_step import IdentifyConfig, sub_bands
+from flutterwatch.service.sources.sequence import SequenceTracker
+from flutterwatch.service.sources.zenoh_source import Received
+from flutterwatch.service.steps.identify_step import IdentifyConfig, sub_bands
 from tests.service.simfeed import SLUG_FT3, simulated_messages, write_bah_loci
 
 FLUTTER_FT_S = 1155.0  # the loci's first flutter (mode 2), tests/identify/test_bah_wing.py

@@ -8,9 +8,9 @@ import itertools
 import numpy as np
 import pytest
 
-from service.config import DiscreteMarginConfig, QualityConfig
-from service.steps.alarms import flutter_partner
-from service.steps.alarms.discrete_margin import (
+from flutterwatch.service.config import DiscreteMarginConfig, QualityConfig
+from flutterwatch.service.steps.alarms import flutter_partner
+from flutterwatch.service.steps.alarms.discrete_margin import (
     check_discrete_margin,
     discrete_margin_of_modes,
     discrete_margin_of_poles,

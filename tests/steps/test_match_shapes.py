@@ -23,17 +23,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from predictor.loci import compute_loci
-from predictor.locifile import read_loci, write_loci
-from predictor.model import load_model
-from predictor.schedule import Schedule, TestPoint
-from predictor.sensors import SensorConfig
-from predictor.simulate import channels, model_system_factory, simulate_schedule
-from predictor.turbulence import Turbulence
-from service.identify.matching import predictions_at
-from service.identify.shapes import mac
-from service.identify.ssi import SSICov
-from service.steps.match import MatchConfig, Matcher
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.locifile import read_loci, write_loci
+from flutterwatch.predictor.model import load_model
+from flutterwatch.simulator.schedule import Schedule, TestPoint
+from flutterwatch.simulator.sensors import SensorConfig
+from flutterwatch.simulator.simulate import channels, model_system_factory, simulate_schedule
+from flutterwatch.simulator.turbulence import Turbulence
+from flutterwatch.identify.matching import predictions_at
+from flutterwatch.identify.shapes import mac
+from flutterwatch.identify.ssi import SSICov
+from flutterwatch.service.steps.match import MatchConfig, Matcher
 
 ROOT = Path(__file__).resolve().parents[2]
 FS_HZ = 64.0
@@ -118,7 +118,7 @@ def test_close_modes_4_and_5_are_told_apart_by_shape(loci):
     speed = 1100.0
     preds = {p.mode: p for p in predictions_at(loci, speed)}
     names = tuple(f"{c}.acc" for c in loci.control_points)
-    from service.identify.estimate import ModalEstimate
+    from flutterwatch.identify.estimate import ModalEstimate
 
     def est(f_hz, shape):
         return ModalEstimate(frequency_hz=f_hz, frequency_hz_std=0.01, damping_ratio=0.04,

@@ -1,12 +1,12 @@
-"""The canonical data-time order (service.steps.order): exact, whatever the interleaving."""
+"""The canonical data-time order (flutterwatch.service.steps.order): exact, whatever the interleaving."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from service.errors import ConfigError
-from service.steps.order import DataTimeOrder
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.steps.order import DataTimeOrder
 
 BLOCK = 125_000_000  # an accelerometer block of 0.125 s [ns]
 FLIGHT = 100_000_000  # a flight state every 0.1 s [ns]

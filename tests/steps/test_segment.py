@@ -8,9 +8,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from service.config import SegmentConfig
-from service.errors import ConfigError
-from service.steps.segment import (
+from flutterwatch.service.config import SegmentConfig
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.steps.segment import (
     RHO0_KG_M3,
     Segmenter,
     TestPointEnd,
@@ -26,7 +26,7 @@ NS = 1_000_000_000
 
 @dataclass(frozen=True, slots=True)
 class FS:
-    """Stand-in for service.wire.FlightState (same fields)."""
+    """Stand-in for flutterwatch.service.wire.FlightState (same fields)."""
 
     run_id: str
     seq: int
@@ -263,7 +263,7 @@ def test_window_schedule_skips_across_a_gap_and_a_restart():
 
 
 def test_real_wire_flight_states_with_empty_labels():
-    from service.wire import FlightState
+    from flutterwatch.service.wire import FlightState
 
     states, _truth = profile([100.0, 130.0], noise=0.3)
     real = [FlightState(run_id=s.run_id, seq=s.seq, time_ns=s.time_ns,

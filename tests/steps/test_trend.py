@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from service.config import QualityConfig, ThresholdConfig, TrendConfig
-from service.errors import DataError
-from service.steps.alarms import ModePoint, check_trend, weighted_polyfit
-from service.steps.segment import dynamic_pressure_pa
+from flutterwatch.service.config import QualityConfig, ThresholdConfig, TrendConfig
+from flutterwatch.service.errors import DataError
+from flutterwatch.service.steps.alarms import ModePoint, check_trend, weighted_polyfit
+from flutterwatch.service.steps.segment import dynamic_pressure_pa
 
 ZETA0, VF = 0.04, 200.0  # zeta(V) = zeta0 (1 - (V / Vf)^2): zero damping at exactly 200 m/s
 SPEEDS = np.arange(100.0, 200.0, 10.0)  # planned test points 100, 110, ..., 190 m/s EAS

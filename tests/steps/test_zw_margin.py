@@ -17,9 +17,9 @@ import pytest
 from numpy.polynomial import polynomial as P
 from scipy.optimize import brentq
 
-from predictor.poles import modal_parameters
-from service.config import FlutterMarginConfig, QualityConfig
-from service.steps.alarms import (
+from flutterwatch.predictor.poles import modal_parameters
+from flutterwatch.service.config import FlutterMarginConfig, QualityConfig
+from flutterwatch.service.steps.alarms import (
     ModePoint,
     check_flutter_margin,
     choose_pair,
@@ -29,7 +29,7 @@ from service.steps.alarms import (
     flutter_margin_std,
     pole_parameters,
 )
-from service.steps.segment import RHO0_KG_M3, eas_from_dynamic_pressure
+from flutterwatch.service.steps.segment import RHO0_KG_M3, eas_from_dynamic_pressure
 
 M = np.array([[1.0, 0.1], [0.1, 0.25]])
 D = np.array([[0.4, 0.0], [0.0, 0.25]])  # ~2 % structural damping in each mode
@@ -103,7 +103,7 @@ def test_margin_from_roots_matches_polynomial_and_is_quadratic_in_q():
 
 
 def test_pole_parameters_use_the_shared_conversion():
-    # a pole -beta + i omega: its damped frequency [Hz] and zeta (predictor.poles) map back exactly
+    # a pole -beta + i omega: its damped frequency [Hz] and zeta (flutterwatch.predictor.poles) map back exactly
     pole = -0.7 + 13.0j
     mp = modal_parameters([pole])
     f_hz = mp.frequency_rad_s[0] / (2 * math.pi)
@@ -196,7 +196,7 @@ def test_too_few_points_is_not_evaluated():
 
 
 def test_choose_pair_from_predicted_loci():
-    from service.steps.alarms import PredictedLocus
+    from flutterwatch.service.steps.alarms import PredictedLocus
 
     hist = _points([2000.0, 6000.0])
     hist = [(*tp, ModePoint(3, tp[0].airspeed_eas_m_s, tp[0].dynamic_pressure_pa, tp[0].time_ns,

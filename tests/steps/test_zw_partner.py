@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from predictor.loci import compute_loci
-from predictor.locifile import read_loci, write_loci
-from predictor.model import load_model
-from service.config import FlutterMarginConfig, QualityConfig
-from service.steps.alarms import ModePoint, check_flutter_margins, flutter_partner
-from service.steps.match import Matcher
-from service.steps.segment import dynamic_pressure_pa
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.locifile import read_loci, write_loci
+from flutterwatch.predictor.model import load_model
+from flutterwatch.service.config import FlutterMarginConfig, QualityConfig
+from flutterwatch.service.steps.alarms import ModePoint, check_flutter_margins, flutter_partner
+from flutterwatch.service.steps.match import Matcher
+from flutterwatch.service.steps.segment import dynamic_pressure_pa
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
 

@@ -1,4 +1,4 @@
-"""Optional message authentication (service.auth): an HMAC per value, keyed per aircraft."""
+"""Optional message authentication (flutterwatch.service.auth): an HMAC per value, keyed per aircraft."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import time
 
 import pytest
 
-from service import transport, wire
-from service.auth import MessageAuth
-from service.errors import ConfigError
-from service.sources.zenoh_source import ZenohSource
+from flutterwatch.service import transport, wire
+from flutterwatch.service.auth import MessageAuth
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.sources.zenoh_source import ZenohSource
 from tests.transport.test_transport import collect, endpoint, wait_for
 from tests.transport.zenoh_peer import block
 
@@ -65,7 +65,7 @@ def test_a_monitor_with_the_key_takes_only_signed_values():
 
 def test_a_bad_key_file_is_a_one_line_error(tmp_path):
     (tmp_path / "k").write_text("short\n")
-    r = subprocess.run([sys.executable, "-m", "service.cli", "monitor", "--loci",
+    r = subprocess.run([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci",
                         str(tmp_path / "none.json"), "--auth-key", str(tmp_path / "k")],
                        capture_output=True, text=True, timeout=60, check=False)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr

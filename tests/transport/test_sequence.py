@@ -1,6 +1,6 @@
 """The sequence tracker's verdicts and counters, case by case."""
 
-from service.sources.sequence import SequenceTracker
+from flutterwatch.service.sources.sequence import SequenceTracker
 
 
 def run(pairs):
@@ -36,7 +36,7 @@ def test_restart_and_stale_runs():
 
 
 # --------------------------------------------------------------------------- StreamGuard
-from service.sources.sequence import StreamGuard
+from flutterwatch.service.sources.sequence import StreamGuard
 
 DT = 125_000_000  # a block of 0.125 s [ns]: data time and receive time advance alike
 

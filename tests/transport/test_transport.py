@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service import transport, wire
-from service.errors import ConfigError, TransportError
-from service.sources.zenoh_source import ZenohSource
+from flutterwatch.service import transport, wire
+from flutterwatch.service.errors import ConfigError, TransportError
+from flutterwatch.service.sources.zenoh_source import ZenohSource
 
 PEER = Path(__file__).with_name("zenoh_peer.py")
 ROOT = Path(__file__).resolve().parents[2]

@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from service import transport, wire
+from flutterwatch.service import transport, wire
 
 
 def block(run_id: str, seq: int, n: int, c: int) -> wire.AccelBlock:

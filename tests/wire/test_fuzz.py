@@ -4,8 +4,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from service import wire
-from service.errors import WireError
+from flutterwatch.service import wire
+from flutterwatch.service.errors import WireError
 
 from .test_wire import VALUES
 

@@ -3,13 +3,13 @@
 import pytest
 from google.protobuf import descriptor_pb2
 
-from service import schemas
+from flutterwatch.service import schemas
 
 
 def test_committed_proto_is_rendered_from_the_declaration():
     # the .proto in the repository is what the runtime descriptor says, byte for byte
     assert schemas.PROTO_PATH.read_text(encoding="utf-8") == schemas.render_proto(), (
-        "service/schemas/flutterwatch_v1.proto is stale: run `python -m service.schemas`"
+        "service/schemas/flutterwatch_v1.proto is stale: run `python -m flutterwatch.service.schemas`"
     )
 
 

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from service import errors, wire
-from service.wire import AccelBlock, AlarmMsg, EstimateMsg, FlightState, ModeMsg, StatusMsg
+from flutterwatch.service import errors, wire
+from flutterwatch.service.wire import AccelBlock, AlarmMsg, EstimateMsg, FlightState, ModeMsg, StatusMsg
 
 
 def accel(n=64, c=10, seed=0, **kw):
@@ -134,7 +134,7 @@ def test_estimate_mode_optionals_survive():
 
 
 def test_mode_from_modal_estimate():
-    from service.identify.estimate import ModalEstimate
+    from flutterwatch.identify.estimate import ModalEstimate
 
     est = ModalEstimate(2.0, 0.1, 0.02, 0.001, np.ones(3), ("a", "b", "c"), 4, 0.9, ("q",))
     assert ModeMsg.from_estimate(est) == ModeMsg(2.0, 0.1, 0.02, 0.001, 4, 0.9, ("q",))
@@ -209,7 +209,7 @@ def test_bad_values_raise_specific_errors(make, error, text):
 
 def raw(name, **fields):
     """Bytes of a protobuf message set field by field, bypassing the dataclass checks."""
-    from service import schemas
+    from flutterwatch.service import schemas
 
     msg = schemas.message_class(name)(schema_version=1)
     for k, v in fields.items():

@@ -4,13 +4,13 @@ Pure functions of the test-point history (no I/O); :class:`AlarmMonitor` adds th
 the de-duplicating :class:`AlarmLatch`. Formulas, defaults and sources: docs/alarms.md.
 """
 
-from service.steps.alarms.deviation import check_deviation
-from service.steps.alarms.evaluate import AlarmMonitor, MonitorUpdate, evaluate_alarms
-from service.steps.alarms.fit import PolyFit, weighted_polyfit
-from service.steps.alarms.latch import AlarmLatch, LatchUpdate
-from service.steps.alarms.threshold import check_threshold
-from service.steps.alarms.trend import check_trend, fit_damping_trend
-from service.steps.alarms.types import (
+from flutterwatch.service.steps.alarms.deviation import check_deviation
+from flutterwatch.service.steps.alarms.evaluate import AlarmMonitor, MonitorUpdate, evaluate_alarms
+from flutterwatch.service.steps.alarms.fit import PolyFit, weighted_polyfit
+from flutterwatch.service.steps.alarms.latch import AlarmLatch, LatchUpdate
+from flutterwatch.service.steps.alarms.threshold import check_threshold
+from flutterwatch.service.steps.alarms.trend import check_trend, fit_damping_trend
+from flutterwatch.service.steps.alarms.types import (
     LEVEL_RANK,
     Alarm,
     AlarmKind,
@@ -23,7 +23,7 @@ from service.steps.alarms.types import (
     PredictedLocus,
     mode_points,
 )
-from service.steps.alarms.zw_margin import (
+from flutterwatch.service.steps.alarms.zw_margin import (
     check_flutter_margin,
     check_flutter_margins,
     choose_pair,

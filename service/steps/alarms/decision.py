@@ -31,8 +31,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from service.config import AlarmConfig
-from service.steps.alarms.types import LEVEL_RANK, Alarm, Assessment, ModePoint
+from flutterwatch.service.config import AlarmConfig
+from flutterwatch.service.steps.alarms.types import LEVEL_RANK, Alarm, Assessment, ModePoint
 
 Decision = Literal["go", "hold", "no-go"]
 DECISION_RANK: Mapping[str, int] = {"go": 0, "hold": 1, "no-go": 2}
@@ -114,7 +114,7 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
 
     Parameters
     ----------
-    points : the test point's identified modes (:func:`~service.steps.alarms.types.mode_points`)
+    points : the test point's identified modes (:func:`~flutterwatch.service.steps.alarms.types.mode_points`)
     assessments : the alarm checks evaluated on it (``MonitorUpdate.assessments``)
     active : the latched alarms after it
     watched : mode numbers to decide on (besides those with an active alarm)

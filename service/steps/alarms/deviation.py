@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import math
 
-from service.config import DeviationConfig, QualityConfig
-from service.steps.alarms.threshold import point_quality
-from service.steps.alarms.types import Alarm, Assessment, ModePoint, PredictedLocus, fnum
+from flutterwatch.service.config import DeviationConfig, QualityConfig
+from flutterwatch.service.steps.alarms.threshold import point_quality
+from flutterwatch.service.steps.alarms.types import Alarm, Assessment, ModePoint, PredictedLocus, fnum
 
 
 def check_deviation(point: ModePoint, locus: PredictedLocus | None, config: DeviationConfig,

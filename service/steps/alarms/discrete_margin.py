@@ -40,10 +40,10 @@ from collections.abc import Collection, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from service.config import DiscreteMarginConfig, QualityConfig
-from service.steps.alarms.margin_fit import extrapolate_margin
-from service.steps.alarms.threshold import point_quality
-from service.steps.alarms.types import Alarm, Assessment, ModePoint
+from flutterwatch.service.config import DiscreteMarginConfig, QualityConfig
+from flutterwatch.service.steps.alarms.margin_fit import extrapolate_margin
+from flutterwatch.service.steps.alarms.threshold import point_quality
+from flutterwatch.service.steps.alarms.types import Alarm, Assessment, ModePoint
 
 
 def discrete_poles(frequency_hz: ArrayLike, damping_ratio: ArrayLike, dt_s: float

@@ -6,13 +6,13 @@ from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
-from service.config import AlarmConfig
-from service.steps.alarms.deviation import check_deviation
-from service.steps.alarms.discrete_margin import check_discrete_margin
-from service.steps.alarms.latch import AlarmLatch
-from service.steps.alarms.threshold import check_threshold
-from service.steps.alarms.trend import check_trend
-from service.steps.alarms.types import (
+from flutterwatch.service.config import AlarmConfig
+from flutterwatch.service.steps.alarms.deviation import check_deviation
+from flutterwatch.service.steps.alarms.discrete_margin import check_discrete_margin
+from flutterwatch.service.steps.alarms.latch import AlarmLatch
+from flutterwatch.service.steps.alarms.threshold import check_threshold
+from flutterwatch.service.steps.alarms.trend import check_trend
+from flutterwatch.service.steps.alarms.types import (
     Alarm,
     Assessment,
     ConditionLike,
@@ -21,7 +21,7 @@ from service.steps.alarms.types import (
     PredictedLocus,
     mode_points,
 )
-from service.steps.alarms.zw_margin import check_flutter_margins, predicted_flutter_eas
+from flutterwatch.service.steps.alarms.zw_margin import check_flutter_margins, predicted_flutter_eas
 
 #: test points kept by AlarmMonitor when a fit window is 0 ("all")
 MAX_HISTORY = 256
@@ -36,7 +36,7 @@ def evaluate_alarms(history: Sequence[Sequence[ModePoint]], config: AlarmConfig,
     Parameters
     ----------
     history : per test point (oldest first, latest last) its modes, at most one per predicted
-        mode (:func:`~service.steps.alarms.types.mode_points`)
+        mode (:func:`~flutterwatch.service.steps.alarms.types.mode_points`)
     config : the alarm configuration
     loci : predicted locus per mode number, speeds already in EAS [m/s] (deviation; and the pair
         choice of the flutter margin)

@@ -23,7 +23,7 @@ from numpy.polynomial import polynomial as P
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
-from service.errors import DataError
+from flutterwatch.service.errors import DataError
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,8 +18,8 @@ import dataclasses
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from service.errors import ConfigError
-from service.steps.alarms.types import (
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.steps.alarms.types import (
     LEVEL_RANK,
     Alarm,
     AlarmKey,

@@ -1,8 +1,8 @@
 """A flutter margin measured at test points, fitted in dynamic pressure and extrapolated to zero.
 
-Shared by the Zimmerman-Weissenburger margin (:mod:`~service.steps.alarms.zw_margin`) and the
-discrete-time margin (:mod:`~service.steps.alarms.discrete_margin`): the margins ``F +- sigma``
-at dynamic pressures ``q`` are fitted (:func:`~service.steps.alarms.fit.fit_auto`, weights
+Shared by the Zimmerman-Weissenburger margin (:mod:`~flutterwatch.service.steps.alarms.zw_margin`) and the
+discrete-time margin (:mod:`~flutterwatch.service.steps.alarms.discrete_margin`): the margins ``F +- sigma``
+at dynamic pressures ``q`` are fitted (:func:`~flutterwatch.service.steps.alarms.fit.fit_auto`, weights
 ``1/sigma^2``), the fit's first zero beyond the latest q is the predicted flutter dynamic
 pressure ``q_F`` (delta-method sigma) and EAS ``sqrt(2 q_F / rho_0)``, and with
 ``q_check = rho_0 ((1 + margin) V_next)^2 / 2``:
@@ -19,10 +19,10 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from service.config import FitKind
-from service.steps.alarms.fit import PolyFit, fit_auto
-from service.steps.alarms.types import AlarmLevel, fnum
-from service.steps.segment import RHO0_KG_M3, dynamic_pressure_pa, eas_from_dynamic_pressure
+from flutterwatch.service.config import FitKind
+from flutterwatch.service.steps.alarms.fit import PolyFit, fit_auto
+from flutterwatch.service.steps.alarms.types import AlarmLevel, fnum
+from flutterwatch.service.steps.segment import RHO0_KG_M3, dynamic_pressure_pa, eas_from_dynamic_pressure
 
 
 class MarginFitConfig(Protocol):

@@ -13,8 +13,8 @@ threshold is ``zeta_min = 0.015``. With the estimate's sigma:
 
 from __future__ import annotations
 
-from service.config import QualityConfig, ThresholdConfig
-from service.steps.alarms.types import Alarm, AlarmLevel, Assessment, ModePoint, fnum
+from flutterwatch.service.config import QualityConfig, ThresholdConfig
+from flutterwatch.service.steps.alarms.types import Alarm, AlarmLevel, Assessment, ModePoint, fnum
 
 
 def point_quality(p: ModePoint, quality: QualityConfig) -> list[str]:

@@ -29,10 +29,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from service.config import QualityConfig, ThresholdConfig, TrendConfig
-from service.steps.alarms.fit import PolyFit, fit_auto
-from service.steps.alarms.threshold import point_quality
-from service.steps.alarms.types import Alarm, AlarmLevel, Assessment, ModePoint, fnum
+from flutterwatch.service.config import QualityConfig, ThresholdConfig, TrendConfig
+from flutterwatch.service.steps.alarms.fit import PolyFit, fit_auto
+from flutterwatch.service.steps.alarms.threshold import point_quality
+from flutterwatch.service.steps.alarms.types import Alarm, AlarmLevel, Assessment, ModePoint, fnum
 
 
 def fit_damping_trend(points: Sequence[ModePoint], config: TrendConfig) -> PolyFit | None:

@@ -10,7 +10,7 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from service.errors import DataError
+from flutterwatch.service.errors import DataError
 
 AlarmLevel = Literal["caution", "warning"]
 AlarmKind = Literal["threshold", "trend", "flutter_margin", "discrete_margin", "deviation"]
@@ -103,7 +103,7 @@ class Condition:
 
 
 class EstimateLike(Protocol):
-    """The fields of ``service.identify.estimate.ModalEstimate`` the alarms read."""
+    """The fields of ``flutterwatch.identify.estimate.ModalEstimate`` the alarms read."""
 
     @property
     def frequency_hz(self) -> float: ...

@@ -35,11 +35,11 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from predictor.poles import poles_from_modal
-from service.config import FlutterMarginConfig, QualityConfig
-from service.steps.alarms.margin_fit import extrapolate_margin
-from service.steps.alarms.threshold import point_quality
-from service.steps.alarms.types import (
+from flutterwatch.predictor.poles import poles_from_modal
+from flutterwatch.service.config import FlutterMarginConfig, QualityConfig
+from flutterwatch.service.steps.alarms.margin_fit import extrapolate_margin
+from flutterwatch.service.steps.alarms.threshold import point_quality
+from flutterwatch.service.steps.alarms.types import (
     Alarm,
     Assessment,
     ModePoint,
@@ -78,7 +78,7 @@ def pole_parameters(frequency_hz: ArrayLike, damping_ratio: ArrayLike
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(damped frequency omega [rad/s], decay rate beta [1/s]) of damped frequency [Hz] and zeta.
 
-    ``omega_n = omega / sqrt(1 - zeta^2)``; the pole is :func:`predictor.poles.poles_from_modal`'s,
+    ``omega_n = omega / sqrt(1 - zeta^2)``; the pole is :func:`flutterwatch.predictor.poles.poles_from_modal`'s,
     so ``beta = -Re(pole) = zeta omega_n``.
     """
     w = 2.0 * np.pi * np.asarray(frequency_hz, dtype=float)

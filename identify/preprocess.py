@@ -1,0 +1,165 @@
+"""Streaming pre-processing chosen from the band of interest: anti-aliased decimation, detrending.
+
+The filters are applied causally with carried state (``scipy.signal.sosfilt`` with ``zi``) and the
+decimation keeps every ``q``-th sample counted from the first sample ever seen, so feeding a record
+in blocks of any size gives exactly the samples one batch would.
+
+Why filtering does not bias output-only identification: the same scalar filter ``F(q)`` is applied to
+every channel, so ``F(q) G(q) e = G(q) F(q) e`` -- it only colours the unknown excitation. Its poles
+appear as extra, well-damped poles near the filter corners, outside the band, and are discarded by the
+band and damping limits of the pole selection.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal
+
+from flutterwatch.service.errors import ConfigError, DataError
+
+#: order of the Butterworth anti-aliasing low-pass; its least-damped poles have zeta = sin(pi/16)
+LOWPASS_ORDER = 8
+#: the decimated rate is at least this many times the top of the band (Nyquist >= 1.5 x band top).
+#: Anti-alias margin: the low-pass corner (``LOWPASS_FRACTION`` x the new Nyquist) is then at
+#: >= 1.2 x the band top, so its poles (zeta >= sin(pi/16) = 0.2) sit outside the band and the
+#: band is passed within 0.01 dB; what folds into the band comes from >= 2 x the band top,
+#: where the 8th-order filter attenuates >= 35 dB (and is outside the band's poles anyway).
+OVERSAMPLING = 3.0
+#: low-pass corner as a fraction of the decimated Nyquist frequency (as scipy.signal.decimate)
+LOWPASS_FRACTION = 0.8
+#: order of the Butterworth high-pass (detrending) at half the bottom of the band
+HIGHPASS_ORDER = 2
+
+
+def check_band(rate_hz: float, band: tuple[float, float] | None) -> tuple[float, float]:
+    """Validated band ``(lo, hi)`` [Hz]; ``None`` means ``(0, 0.4 * rate_hz)``."""
+    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+        raise ConfigError(f"rate_hz must be a finite number > 0, got {rate_hz!r}")
+    if band is None:
+        return 0.0, 0.4 * float(rate_hz)
+    try:
+        lo, hi = (float(band[0]), float(band[1]))
+    except (TypeError, ValueError, IndexError) as exc:
+        raise ConfigError(f"band must be a pair (lo_hz, hi_hz), got {band!r}") from exc
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+        raise ConfigError(f"band must satisfy 0 <= lo < hi (finite), got {band!r}")
+    if hi > 0.4 * rate_hz:
+        raise ConfigError(
+            f"band top {hi} Hz must be <= 0.4 * rate_hz = {0.4 * rate_hz} Hz "
+            "(room for the anti-aliasing filter)"
+        )
+    return lo, hi
+
+
+def choose_decimation(rate_hz: float, band: tuple[float, float]) -> int:
+    """Largest integer factor ``q`` keeping the decimated rate >= ``OVERSAMPLING * band[1]``."""
+    return max(1, math.floor(rate_hz / (OVERSAMPLING * band[1])))
+
+
+class StreamFilter:
+    """Causal low-pass + downsample by ``q`` + high-pass, with state carried between blocks.
+
+    Parameters
+    ----------
+    rate_hz : input sample rate [Hz]
+    q : decimation factor (1: no low-pass, no downsampling)
+    highpass_hz : high-pass corner [Hz] applied at the decimated rate, or None for none
+    n_channels : number of channels
+
+    The filter states start at the steady state of the first sample (as ``scipy.signal.filtfilt``
+    does), so a DC offset does not ring through the record.
+    """
+
+    def __init__(self, rate_hz: float, q: int, highpass_hz: float | None, n_channels: int):
+        self.q = int(q)
+        self.rate_out_hz = rate_hz / self.q
+        self._lp = (
+            signal.butter(LOWPASS_ORDER, LOWPASS_FRACTION / self.q, output="sos")
+            if self.q > 1
+            else None
+        )
+        self._hp = (
+            signal.butter(HIGHPASS_ORDER, highpass_hz, btype="highpass", fs=self.rate_out_hz,
+                          output="sos")
+            if highpass_hz is not None and highpass_hz > 0
+            else None
+        )
+        self._zi_lp: NDArray | None = None
+        self._zi_hp: NDArray | None = None
+        self._n_in = 0  # samples seen at the input rate
+        self.n_channels = n_channels
+
+    def __call__(self, block: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Filter one block of shape (n_samples, n_channels); returns (m, n_channels)."""
+        x = block
+        if len(x) == 0:
+            return x
+        if self._lp is not None:
+            if self._zi_lp is None:
+                self._zi_lp = signal.sosfilt_zi(self._lp)[:, :, None] * x[0][None, None, :]
+            x, self._zi_lp = signal.sosfilt(self._lp, x, axis=0, zi=self._zi_lp)
+        first = (-self._n_in) % self.q  # index in this block of the next kept sample
+        self._n_in += len(block)
+        x = x[first :: self.q]
+        if self._hp is not None and len(x):
+            if self._zi_hp is None:
+                self._zi_hp = signal.sosfilt_zi(self._hp)[:, :, None] * x[0][None, None, :]
+            x, self._zi_hp = signal.sosfilt(self._hp, x, axis=0, zi=self._zi_hp)
+        return np.ascontiguousarray(x)
+
+
+class ClipTracker:
+    """Counts, per channel, the samples equal to the running extreme values (clipping detector).
+
+    A channel is reported clipped when at least ``max(min_count, fraction * n)`` samples sit exactly
+    at its maximum or at its minimum: continuous signals repeat their extreme value with probability
+    ~0, a saturated converter repeats it for every clipped sample.
+    """
+
+    def __init__(self, n_channels: int, min_count: int = 5, fraction: float = 1e-4):
+        self.max_ = np.full(n_channels, -np.inf)
+        self.min_ = np.full(n_channels, np.inf)
+        self.n_at_max_ = np.zeros(n_channels, dtype=np.int64)
+        self.n_at_min_ = np.zeros(n_channels, dtype=np.int64)
+        self.n_ = 0
+        self.min_count = min_count
+        self.fraction = fraction
+
+    def update(self, block: NDArray[np.float64]) -> None:
+        if len(block) == 0:
+            return
+        self.n_ += len(block)
+        bmax, bmin = block.max(axis=0), block.min(axis=0)
+        cmax, cmin = (block == bmax).sum(axis=0), (block == bmin).sum(axis=0)
+        self.n_at_max_ = np.where(bmax > self.max_, cmax,
+                                  self.n_at_max_ + np.where(bmax == self.max_, cmax, 0))
+        self.n_at_min_ = np.where(bmin < self.min_, cmin,
+                                  self.n_at_min_ + np.where(bmin == self.min_, cmin, 0))
+        self.max_ = np.maximum(self.max_, bmax)
+        self.min_ = np.minimum(self.min_, bmin)
+
+    def clipped(self) -> NDArray[np.bool_]:
+        """Boolean per channel; constant channels are not called clipped (they fail elsewhere)."""
+        limit = max(self.min_count, self.fraction * self.n_)
+        varying = self.max_ > self.min_
+        return varying & ((self.n_at_max_ >= limit) | (self.n_at_min_ >= limit))
+
+
+def as_block(block: object, n_channels: int | None) -> NDArray[np.float64]:
+    """Validate a block: 2-D float (n_samples, n_channels), finite, the expected channel count."""
+    x = np.asarray(block, dtype=float)
+    if x.ndim == 1 and n_channels == 1:
+        x = x[:, None]
+    if x.ndim != 2:
+        raise DataError(f"block must have shape (n_samples, n_channels), got shape {x.shape}")
+    if n_channels is not None and x.shape[1] != n_channels:
+        raise DataError(f"block has {x.shape[1]} channels, expected {n_channels}")
+    if not np.all(np.isfinite(x)):
+        row, col = np.argwhere(~np.isfinite(x))[0]
+        raise DataError(
+            f"block contains non-finite values (first at sample {row}, channel {col}: {x[row, col]})"
+        )
+    return x

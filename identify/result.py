@@ -1,0 +1,138 @@
+"""The immutable result of an identification and its assembly from selected poles."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flutterwatch.identify.estimate import ModalEstimate
+from flutterwatch.identify.realization import OrderPoles
+from flutterwatch.identify.shapes import mpc, normalise_shape
+from flutterwatch.identify.sizing import short_lags
+from flutterwatch.identify.stabilisation import ModeMembers, StabilisationDiagram
+from flutterwatch.identify.uncertainty import stds
+
+#: fewer independent sub-blocks than this makes the standard deviations themselves uncertain
+MIN_GROUPS = 8
+#: the flags of issue 11: an estimate sized or placed so that it may be biased (lags spanning
+#: too few of its periods, its sub-band cutting its response, its frequency at a band edge).
+#: Sinks show these with the mode (console, rerun overlay, report)
+SIZING_FLAGS = ("short_lags", "cut_band", "near_band_edge")
+#: shapes with modal phase collinearity below this are flagged (informative: flutter modes are
+#: genuinely complex)
+COMPLEX_MPC = 0.8
+
+
+@dataclass(frozen=True, slots=True)
+class Identification:
+    """What one ``estimate()`` returns.
+
+    Attributes
+    ----------
+    modes : identified modes, sorted by frequency
+    diagram : the stabilisation diagram (all poles, flags, mode membership)
+    rate_hz : sample rate after decimation [Hz]
+    n_samples : samples used, at ``rate_hz``
+    duration_s : record length used [s]
+    n_groups : independent sub-blocks behind the standard deviations
+    quality : record-level flags (e.g. ``"clipped:ch3"``, also copied into every mode) and notes
+        (``"rejected_uncertain:N"``: N stable clusters dropped as not identifiable)
+    bands : multi-band identification (``multiband.py``): what each sub-band did, in frequency
+        order; empty for a single band. ``rate_hz``/``n_samples`` are then those of the fastest
+        sub-band, ``n_groups`` the fewest of a sub-band with modes, the diagram holds every
+        sub-band's rows (mode indices per band)
+    """
+
+    modes: tuple[ModalEstimate, ...]
+    diagram: StabilisationDiagram
+    rate_hz: float
+    n_samples: int
+    duration_s: float
+    n_groups: int
+    quality: tuple[str, ...] = ()
+    bands: tuple[BandOutcome, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class BandOutcome:
+    """One sub-band of a multi-band identification.
+
+    Attributes
+    ----------
+    lo_hz, hi_hz : the sub-band [Hz]
+    core_lo_hz, core_hi_hz : the frequencies it owns [Hz]
+    rate_hz : its decimated rate [Hz]
+    block_rows : its Hankel block rows
+    lag_span_s : its longest lag [s]
+    n_modes : modes of the merged result that come from it
+    error : why it gave nothing (record too short for it ...), "" otherwise
+    """
+
+    lo_hz: float
+    hi_hz: float
+    core_lo_hz: float
+    core_hi_hz: float
+    rate_hz: float
+    block_rows: int
+    lag_span_s: float
+    n_modes: int
+    error: str = ""
+
+
+def assemble(realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
+             diagram: StabilisationDiagram, df: NDArray, dz: NDArray, weights: NDArray,
+             channels: tuple[str, ...], rate_hz: float, n_samples: int,
+             record_quality: tuple[str, ...] = (), extra_mode_quality: tuple[str, ...] = (),
+             notes: tuple[str, ...] = (), lag_span_s: float | None = None) -> Identification:
+    """ModalEstimates with standard deviations and quality flags, wrapped in an Identification.
+
+    ``record_quality`` flags go to the Identification and every mode; ``notes`` (e.g. how many
+    candidate modes were rejected) to the Identification only. ``lag_span_s``: the Hankel
+    matrix's longest lag [s]; a mode whose period it spans too few times is ``short_lags``.
+    """
+    n_groups = df.shape[1] if df.ndim == 2 else 0
+    if n_groups:
+        f_std, f_failed = stds(df, weights)
+        z_std, _ = stds(dz, weights)
+    else:
+        f_std = z_std = np.full(len(modes), np.nan)
+        f_failed = np.zeros(len(modes), dtype=int)
+    lo, hi = diagram.band_hz
+    n_orders = len(realised)
+    out = []
+    for m, mode in enumerate(modes):
+        i, k = mode.representative
+        shape = normalise_shape(realised[i].shapes[:, k])
+        shape.flags.writeable = False
+        q = list(extra_mode_quality)
+        if len(mode.members) < 0.5 * n_orders:
+            q.append("few_orders")
+        if n_groups < MIN_GROUPS:
+            q.append("few_blocks")
+        if not (np.isfinite(f_std[m]) and np.isfinite(z_std[m])):
+            q.append("no_uncertainty")
+        elif f_failed[m] > 0:
+            q.append("uncertainty_partial")
+        if float(mpc(shape)) < COMPLEX_MPC:
+            q.append("complex_shape")
+        if (lo > 0 and mode.frequency_hz < 1.05 * lo) or mode.frequency_hz > 0.95 * hi:
+            q.append("near_band_edge")
+        if lag_span_s is not None and short_lags(mode.frequency_hz, lag_span_s):
+            q.append("short_lags")
+        out.append(ModalEstimate(
+            frequency_hz=mode.frequency_hz,
+            frequency_hz_std=float(f_std[m]),
+            damping_ratio=mode.damping_ratio,
+            damping_ratio_std=float(z_std[m]),
+            shape=shape,
+            channels=channels,
+            quality=tuple(q) + tuple(record_quality),
+        ))
+    return Identification(
+        modes=tuple(out), diagram=diagram, rate_hz=rate_hz, n_samples=n_samples,
+        duration_s=n_samples / rate_hz, n_groups=n_groups,
+        quality=tuple(record_quality) + tuple(notes),
+    )

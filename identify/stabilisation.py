@@ -1,0 +1,227 @@
+"""Automatic selection of physical poles: stability across orders, then clustering.
+
+1. A pole at order ``n_k`` is *stable* in frequency, damping and shape when the closest pole at the
+   previous order ``n_{k-1}`` differs by less than the tolerances (relative frequency, relative
+   damping, MAC) -- the classical stabilisation diagram [1, 7].
+2. Candidates: poles stable in all three, inside the band, with damping in the admissible range
+   and modal phase collinearity above ``min_mpc``.
+3. Candidates are clustered hierarchically (``scipy.cluster.hierarchy``, average linkage) with the
+   distance ``|f_i - f_j| / max(f_i, f_j) + (1 - MAC_ij)`` [7]; a cluster that holds poles from at
+   least ``min_orders_fraction`` of the orders (and at least 3) is a physical mode. One pole per
+   order is kept (the one nearest the cluster's median frequency); the mode's frequency and damping
+   are the means over those poles.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.cluster.hierarchy import fcluster, linkage
+from scipy.spatial.distance import squareform
+
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.identify.realization import OrderPoles
+from flutterwatch.identify.shapes import mac_matrix, mpc
+
+
+@dataclass(frozen=True, slots=True)
+class StabilityCriteria:
+    """Tolerances of the automatic pole selection (defaults after [1, 7]).
+
+    Attributes
+    ----------
+    frequency_tol : relative frequency change between consecutive orders [-]
+    damping_tol : relative damping change between consecutive orders [-] ...
+    damping_abs_tol : ... or this absolute change [-], whichever is larger
+    mac_min : minimum MAC between the shapes at consecutive orders [-]
+    damping_range : admissible damping ratios (lo, hi) [-]; slightly negative values are kept so
+        that a mode near zero damping is not biased upward by truncation
+    min_mpc : minimum modal phase collinearity (0 keeps complex, e.g. aeroelastic, shapes)
+    cluster_distance : cut height of the hierarchical clustering [-]
+    min_orders_fraction : a mode must appear at this fraction of the orders [-]
+    """
+
+    frequency_tol: float = 0.01
+    damping_tol: float = 0.05
+    damping_abs_tol: float = 0.002
+    mac_min: float = 0.98
+    damping_range: tuple[float, float] = (-0.02, 0.2)
+    min_mpc: float = 0.0
+    cluster_distance: float = 0.04
+    min_orders_fraction: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("frequency_tol", "damping_tol", "damping_abs_tol", "cluster_distance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
+        for name in ("mac_min", "min_mpc", "min_orders_fraction"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0 <= v <= 1):
+                raise ConfigError(f"{name} must be in [0, 1], got {v!r}")
+        lo, hi = self.damping_range
+        if not (-1 < lo < hi < 1):
+            raise ConfigError(f"damping_range must satisfy -1 < lo < hi < 1, got {self.damping_range}")
+
+
+@dataclass(frozen=True, slots=True)
+class DiagramOrder:
+    """One row of the stabilisation diagram: the poles of one model order.
+
+    Attributes
+    ----------
+    order : model order
+    frequency_hz, damping_ratio, mpc : shape (k,) [Hz], [-], [-]
+    stable_frequency, stable_damping, stable_shape : shape (k,) bool, against the previous order
+    mode : shape (k,) int, index of the selected mode the pole belongs to, or -1
+    """
+
+    order: int
+    frequency_hz: NDArray[np.float64]
+    damping_ratio: NDArray[np.float64]
+    mpc: NDArray[np.float64]
+    stable_frequency: NDArray[np.bool_]
+    stable_damping: NDArray[np.bool_]
+    stable_shape: NDArray[np.bool_]
+    mode: NDArray[np.int64]
+
+
+@dataclass(frozen=True, slots=True)
+class StabilisationDiagram:
+    """All poles of all orders with their stability flags, for plotting."""
+
+    rows: tuple[DiagramOrder, ...]
+    band_hz: tuple[float, float]
+
+    @property
+    def orders(self) -> tuple[int, ...]:
+        return tuple(r.order for r in self.rows)
+
+
+@dataclass(frozen=True, slots=True)
+class ModeMembers:
+    """The poles (order index into the realised list, pole index) that make up one mode."""
+
+    members: tuple[tuple[int, int], ...]
+    frequency_hz: float
+    damping_ratio: float
+    representative: tuple[int, int]
+
+
+def _stability(cur: OrderPoles, prev: OrderPoles | None, c: StabilityCriteria
+               ) -> tuple[NDArray, NDArray, NDArray]:
+    k = len(cur.frequency_hz)
+    if prev is None or len(prev.frequency_hz) == 0 or k == 0:
+        z = np.zeros(k, dtype=bool)
+        return z, z.copy(), z.copy()
+    df = np.abs(cur.frequency_hz[:, None] - prev.frequency_hz[None, :]) / cur.frequency_hz[:, None]
+    m = mac_matrix(cur.shapes, prev.shapes)
+    best = np.argmin(df + (1 - m), axis=1)
+    rows = np.arange(k)
+    sf = df[rows, best] < c.frequency_tol
+    dz = np.abs(cur.damping_ratio - prev.damping_ratio[best])
+    sd = dz < np.maximum(c.damping_tol * np.abs(cur.damping_ratio), c.damping_abs_tol)
+    sm = m[rows, best] > c.mac_min
+    return sf, sd, sm
+
+
+def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
+                 band: tuple[float, float], eligible: list[NDArray[np.bool_]] | None = None
+                 ) -> tuple[list[ModeMembers], StabilisationDiagram]:
+    """Stable poles clustered into physical modes, and the stabilisation diagram.
+
+    Parameters
+    ----------
+    realised : poles per order, in increasing order
+    criteria : tolerances
+    band : (lo, hi) [Hz]; poles outside are never selected
+    eligible : optional extra mask per order (e.g. an energy criterion); False poles are shown in
+        the diagram but never selected
+
+    Returns
+    -------
+    modes : selected modes sorted by frequency
+    diagram : every pole with its flags and mode index
+    """
+    flags = []
+    cand: list[tuple[int, int]] = []
+    lo_z, hi_z = criteria.damping_range
+    for i, op in enumerate(realised):
+        sf, sd, sm = _stability(op, realised[i - 1] if i else None, criteria)
+        pc = mpc(op.shapes) if op.shapes.size else np.zeros(0)
+        flags.append((sf, sd, sm, pc))
+        ok = (sf & sd & sm & (op.frequency_hz >= band[0]) & (op.frequency_hz <= band[1])
+              & (op.damping_ratio > lo_z) & (op.damping_ratio < hi_z) & (pc >= criteria.min_mpc))
+        if eligible is not None:
+            ok &= eligible[i]
+        cand.extend((i, int(j)) for j in np.flatnonzero(ok))
+
+    modes = _cluster(realised, cand, criteria)
+    labels = [np.full(len(op.frequency_hz), -1, dtype=np.int64) for op in realised]
+    for m, mode in enumerate(modes):
+        for i, j in mode.members:
+            labels[i][j] = m
+    rows = []
+    for op, (sf, sd, sm, pc), lab in zip(realised, flags, labels):
+        arrays = [op.frequency_hz.copy(), op.damping_ratio.copy(), np.asarray(pc, float), sf, sd,
+                  sm, lab]
+        for a in arrays:
+            a.flags.writeable = False
+        rows.append(DiagramOrder(op.order, *arrays))
+    return modes, StabilisationDiagram(tuple(rows), (float(band[0]), float(band[1])))
+
+
+def _cluster(realised: list[OrderPoles], cand: list[tuple[int, int]], c: StabilityCriteria
+             ) -> list[ModeMembers]:
+    if not cand:
+        return []
+    f = np.array([realised[i].frequency_hz[j] for i, j in cand])
+    z = np.array([realised[i].damping_ratio[j] for i, j in cand])
+    phi = np.column_stack([realised[i].shapes[:, j] for i, j in cand])
+    if len(cand) == 1:
+        labels = np.array([1])
+    else:
+        d = np.abs(f[:, None] - f[None, :]) / np.maximum(f[:, None], f[None, :])
+        d = d + (1 - mac_matrix(phi, phi))  # [7]
+        np.fill_diagonal(d, 0.0)
+        tree = linkage(squareform((d + d.T) / 2, checks=False), method="average")
+        labels = fcluster(tree, t=c.cluster_distance, criterion="distance")
+    min_orders = max(3, math.ceil(c.min_orders_fraction * len(realised)))
+    modes = []
+    for lab in np.unique(labels):
+        idx = np.flatnonzero(labels == lab)
+        med = np.median(f[idx])
+        per_order: dict[int, int] = {}
+        for k in map(int, idx):  # one pole per order: the one nearest the median frequency
+            o = cand[k][0]
+            if o not in per_order or abs(f[k] - med) < abs(f[per_order[o]] - med):
+                per_order[o] = k
+        if len(per_order) < min_orders:
+            continue
+        keep = np.array(sorted(per_order.values()))
+        rep = keep[np.argmin(np.abs(f[keep] - np.median(f[keep])))]
+        modes.append(ModeMembers(
+            members=tuple(cand[k] for k in keep),
+            frequency_hz=float(np.mean(f[keep])),
+            damping_ratio=float(np.mean(z[keep])),
+            representative=cand[rep],
+        ))
+    modes.sort(key=lambda m: m.frequency_hz)
+    return modes
+
+
+def keep_modes(modes: list[ModeMembers], diagram: StabilisationDiagram, keep: list[int]
+               ) -> tuple[list[ModeMembers], StabilisationDiagram]:
+    """Only the modes at indices ``keep`` (in that order), with the diagram relabelled."""
+    new = np.full(len(modes) + 1, -1, dtype=np.int64)  # new[-1] keeps -1 at -1
+    new[np.asarray(keep, dtype=np.int64)] = np.arange(len(keep))
+    rows = []
+    for row in diagram.rows:
+        lab = new[row.mode]
+        lab.flags.writeable = False
+        rows.append(DiagramOrder(row.order, row.frequency_hz, row.damping_ratio, row.mpc,
+                                 row.stable_frequency, row.stable_damping, row.stable_shape, lab))
+    return [modes[k] for k in keep], StabilisationDiagram(tuple(rows), diagram.band_hz)

@@ -1,0 +1,1 @@
+"""The rerun overlay: measured modes against the predicted loci (``writer``, ``loci``)."""
