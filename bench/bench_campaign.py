@@ -35,7 +35,8 @@ from flutterwatch.campaign.mc_run import MonteCarloConfig, run_samples
 from flutterwatch.campaign.montecarlo import parse_vary, sample_factors
 from flutterwatch.campaign.run import run_sessions
 from flutterwatch.campaign.sessions import SessionJob
-from flutterwatch.service import cli
+
+from flutterwatch import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "bah_wing.json"

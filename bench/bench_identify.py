@@ -33,6 +33,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from flutterwatch.identify.ssi import SSICov, identify
+
 from tests.identify.synthetic import simulate_modal
 
 
@@ -135,6 +136,7 @@ def per_update(quick: bool) -> None:
 def _bah_loci(path: str) -> str:
     from flutterwatch.predictor.loci import compute_loci
     from flutterwatch.predictor.locifile import write_loci
+
     from tests.identify.bah_records import bah_model
 
     bah = bah_model()
@@ -176,6 +178,7 @@ def default_path(quick: bool, loci_path: str) -> None:
 def lag_span(quick: bool) -> None:
     from flutterwatch.identify import sizing
     from flutterwatch.identify.bands import plan_bands
+
     from tests.identify.bah_records import bah_model, point_force_record, truth
 
     bah = bah_model()
@@ -209,11 +212,12 @@ def lag_span(quick: bool) -> None:
 
 
 def timings(quick: bool, loci_path: str) -> None:
+    from flutterwatch.identify.multiband import default_estimator
     from flutterwatch.predictor.locifile import read_loci
     from flutterwatch.service.clock import VirtualClock
-    from flutterwatch.demo import demo_schedule
-    from flutterwatch.identify.multiband import default_estimator
     from flutterwatch.service.pipeline import Pipeline, pipeline_config_from_dict, run_pipeline
+
+    from flutterwatch.demo import demo_schedule
     from tests.identify.bah_records import bah_model, names, point_force_record
     from tests.service.simfeed import simulated_messages
     from tests.steps.test_default_bands_session import _Collect, _received

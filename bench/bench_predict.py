@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.model import Model, Reference, Strip, Structure, Wagner, load_model
 from flutterwatch.predictor.pk import pk_loci

@@ -38,12 +38,11 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_predict import synthetic
-
 from flutterwatch.predictor.model import load_model
-from flutterwatch.simulator.schedule import schedule_from_dict
-from flutterwatch.simulator.sensors import SensorConfig
 from flutterwatch.service import wire
 from flutterwatch.service.sources.simulator import FlightPlan, SimulatedFlight, parse_sensors
+from flutterwatch.simulator.schedule import schedule_from_dict
+from flutterwatch.simulator.sensors import SensorConfig
 
 FS = 512.0
 BLOCK = 64

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from flutterwatch.service import cli
+from flutterwatch import cli
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "models" / "bah_wing.json"

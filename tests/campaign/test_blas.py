@@ -6,10 +6,9 @@ and then, until the in-process cluster set the limit from the main thread)."""
 from __future__ import annotations
 
 import numpy as np  # noqa: F401 - BLAS loaded, so that threadpoolctl sees it
-from threadpoolctl import threadpool_info, threadpool_limits
-
 from flutterwatch.campaign.blas import single_threaded_blas
 from flutterwatch.campaign.cluster import ClusterConfig, open_client
+from threadpoolctl import threadpool_info, threadpool_limits
 
 
 def blas_threads(_: int = 0) -> list[int]:

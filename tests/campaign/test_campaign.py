@@ -18,14 +18,14 @@ import time
 
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_limits
-
 from flutterwatch.campaign.cluster import ClusterConfig, open_client
 from flutterwatch.campaign.run import CampaignConfig, main, run_sessions
 from flutterwatch.campaign.sessions import SessionJob
 from flutterwatch.replay.run import ReplayConfig
 from flutterwatch.replay.run import main as replay_main
-from flutterwatch.service import cli
+from threadpoolctl import threadpool_limits
+
+from flutterwatch import cli
 from tests.campaign.conftest import EAS_M_S
 
 IN_PROCESS = ClusterConfig(workers=2, processes=False)

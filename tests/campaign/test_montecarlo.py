@@ -13,8 +13,6 @@ import math
 
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_limits
-
 from flutterwatch.campaign.cluster import ClusterConfig
 from flutterwatch.campaign.mc_run import MonteCarloConfig, main
 from flutterwatch.campaign.montecarlo import (
@@ -25,7 +23,9 @@ from flutterwatch.campaign.montecarlo import (
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.predictor.loci import compute_loci, parse_speeds
 from flutterwatch.predictor.model import load_model
-from flutterwatch.service import cli
+from threadpoolctl import threadpool_limits
+
+from flutterwatch import cli
 from tests.campaign.conftest import MODEL
 
 SPEEDS = parse_speeds("100:1500:20")  # the BAH wing: flutter (mode 2) 1154.8, divergence 1419.8
@@ -180,7 +180,6 @@ def modal_bah(model):
     import dataclasses
 
     import scipy.linalg as sl
-
     from flutterwatch.predictor.model import Structure
 
     s = model.structure

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.errors import ModelError
 from flutterwatch.predictor.locifile import read_loci
+
 from tests.cli.conftest import MODEL, ROOT, assert_one_line_error, run_cli
 
 HEADER_ONLY_MCAP = b"\x89MCAP0\r\n"  # the 8-byte magic of an MCAP file and nothing else
@@ -165,6 +165,7 @@ def _session(path: Path, meta: dict | None, *, loci: bytes | None = None) -> Pat
     """The replay feed's first 300 values, with ``meta`` as the recorded metadata."""
     from flutterwatch.service import wire
     from flutterwatch.service.recording.writer import SessionWriter
+
     from tests.replay.feed import messages
 
     keys = wire.Keys("flutterwatch", "t")
@@ -204,6 +205,7 @@ def test_a_replay_whose_recorded_loci_are_lost_stops_unless_given(tmp_path, caps
 def test_a_monitor_session_without_its_metadata_stops(tmp_path, capsys):
     from flutterwatch.service import wire
     from flutterwatch.service.recording.writer import SessionWriter
+
     from tests.replay.feed import messages
 
     path = tmp_path / "s.mcap"

@@ -187,6 +187,7 @@ def test_simulate(schedule, rate, sensors, extra, capsys):
 def session_bytes(tmp_path_factory: pytest.TempPathFactory) -> bytes:
     from flutterwatch.service import wire
     from flutterwatch.service.recording.writer import SessionWriter
+
     from tests.replay.feed import messages
 
     path = tmp_path_factory.mktemp("fuzz") / "s.mcap"

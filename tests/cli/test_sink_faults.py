@@ -16,14 +16,19 @@ import time
 from pathlib import Path
 
 import pytest
-
 from flutterwatch.service.clock import VirtualClock
-from flutterwatch.service.pipeline import EstimateEvent, Pipeline, pipeline_config_from_dict, run_pipeline
+from flutterwatch.service.pipeline import (
+    EstimateEvent,
+    Pipeline,
+    pipeline_config_from_dict,
+    run_pipeline,
+)
+from flutterwatch.service.recording.writer import SessionWriter
 from flutterwatch.service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
 from flutterwatch.service.sinks.health import SINK_MAX_CONSECUTIVE_ERRORS
-from flutterwatch.service.recording.writer import SessionWriter
 from flutterwatch.service.sinks.report import ReportSink
 from flutterwatch.service.wire import Keys
+
 from tests.cli.conftest import ROOT
 from tests.service.test_pipeline import CONFIG, Collect, labelled, received
 

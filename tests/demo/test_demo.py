@@ -30,8 +30,11 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.pipeline import load_pipeline_config
+from flutterwatch.service.wire import SEA_LEVEL_DENSITY_KG_M3
 from flutterwatch.simulator.schedule import schedule_from_dict
+
 from flutterwatch.demo import (
     SPEEDS_FT_S,
     DemoConfig,
@@ -40,9 +43,6 @@ from flutterwatch.demo import (
     final_table,
     monitor_config,
 )
-from flutterwatch.service.errors import ConfigError
-from flutterwatch.service.pipeline import load_pipeline_config
-from flutterwatch.service.wire import SEA_LEVEL_DENSITY_KG_M3
 
 ROOT = Path(__file__).resolve().parents[2]
 N_BLOCKS = 5520  # 690 s of flight * 512 Hz / 64 samples per block
@@ -314,7 +314,7 @@ def test_a_failing_child_gives_one_line_error_and_exit_2(tmp_path):
     (["--model", "/nonexistent/wing.json"], "model file /nonexistent/wing.json not found"),
 ])
 def test_bad_arguments_are_one_line_errors(tmp_path, capsys, args, message):
-    from flutterwatch.service import cli
+    from flutterwatch import cli
 
     assert cli.main(["demo", "--out", str(tmp_path / "o"), *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -152,7 +152,7 @@ def command_variants(doc: dict, service: dict) -> list[list[str]]:
 
 def cli_parse(argv: list[str]) -> argparse.Namespace:
     """Parse ``flutterwatch ARGV`` exactly as flutterwatch.cli.main does, without running it."""
-    from flutterwatch.service import cli
+    from flutterwatch import cli
 
     name = argv[0]
     if name not in cli.COMMANDS:
@@ -526,7 +526,8 @@ def test_image_inputs_exist_and_the_demo_flies_toward_the_predicted_flutter_spee
     from flutterwatch.predictor.locifile import read_loci
     from flutterwatch.predictor.model import load_model
     from flutterwatch.simulator.schedule import schedule_from_dict
-    from flutterwatch.service import cli
+
+    from flutterwatch import cli
 
     doc = compose()
     svc = doc["services"]

@@ -17,9 +17,9 @@ import time
 import numpy as np
 import pytest
 import zenoh
-
 from flutterwatch.service import transport, wire
 from flutterwatch.service.sources.zenoh_source import ZenohSource
+
 from tests.deploy import zenoh_configs as zc
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None,
@@ -171,8 +171,9 @@ def test_zenoh_config_file_option_starts_from_the_secure_client_config(tmp_path)
     import json
     from pathlib import Path
 
-    from flutterwatch.commands._common import zenoh_config
     from flutterwatch.service.errors import ConfigError
+
+    from flutterwatch.commands._common import zenoh_config
 
     base = str(Path(__file__).resolve().parents[2] / "docker" / "zenoh" / "client-secure.json5")
     cfg = zenoh_config("client", "tls/127.0.0.1:7447", None, default="connect", base_file=base)

@@ -16,10 +16,10 @@ import time
 import numpy as np
 import pytest
 import zenoh
-
 from flutterwatch.service import transport, wire
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.sources.zenoh_source import ZenohSource
+
 from tests.deploy import zenoh_configs as zc
 
 sys.path.insert(0, str(zc.DOCKER))

@@ -20,7 +20,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-
 from flutterwatch.predictor.model import Model, load_model
 from flutterwatch.simulator.schedule import Schedule, TestPoint
 from flutterwatch.simulator.sensors import SensorConfig

@@ -43,16 +43,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
+from flutterwatch.identify.matching import match_modes, predictions_at
+from flutterwatch.identify.ssi import SSICov
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.locifile import read_loci, write_loci
 from flutterwatch.predictor.model import load_model
 from flutterwatch.simulator.schedule import Schedule, TestPoint
 from flutterwatch.simulator.sensors import SensorConfig
-from flutterwatch.simulator.simulate import channels, model_system_factory, schedule_truth, simulate_schedule
+from flutterwatch.simulator.simulate import (
+    channels,
+    model_system_factory,
+    schedule_truth,
+    simulate_schedule,
+)
 from flutterwatch.simulator.turbulence import Turbulence
-from flutterwatch.identify.matching import match_modes, predictions_at
-from flutterwatch.identify.ssi import SSICov
 
 ROOT = Path(__file__).resolve().parents[2]
 BAH = ROOT / "models" / "bah_wing.json"

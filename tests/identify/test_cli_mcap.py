@@ -15,16 +15,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.locifile import write_loci
 from flutterwatch.predictor.model import load_model
-from flutterwatch.service.recording.reader import read_session
 from flutterwatch.service import wire
-from flutterwatch.cli import main
 from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.service.recording.extract import concatenate, span_of_test_point
+from flutterwatch.service.recording.reader import read_session
 from flutterwatch.service.recording.writer import SessionWriter
+
+from flutterwatch.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 BAH = ROOT / "models" / "bah_wing.json"

@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-
 from flutterwatch.identify.covariance import CovarianceAccumulator
 from flutterwatch.identify.ssi import SSICov
+
 from tests.identify.synthetic import simulate_modal
 
 

@@ -26,9 +26,9 @@ import math
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.locifile import write_loci
+
 from flutterwatch.commands.identify import main as identify_main
 from tests.identify.bah_records import (
     bah_model,

@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
-
-from flutterwatch.predictor.poles import poles_from_modal
-from flutterwatch.service.errors import DataError
 from flutterwatch.identify.era import era
 from flutterwatch.identify.shapes import mac
+from flutterwatch.predictor.poles import poles_from_modal
+from flutterwatch.service.errors import DataError
 
 FS = 200.0
 T = np.arange(0, 10, 1 / FS)

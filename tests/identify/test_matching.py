@@ -4,11 +4,10 @@ import json
 
 import numpy as np
 import pytest
-
-from flutterwatch.predictor.locifile import read_loci
-from flutterwatch.service.errors import ConfigError
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.matching import Prediction, match_modes, point_name, predictions_at
+from flutterwatch.predictor.locifile import read_loci
+from flutterwatch.service.errors import ConfigError
 
 CPS = ("s1_h1", "s1_h3", "s2_h1", "s2_h3")
 BEND = np.array([1.0, 1.0, 2.0, 2.0])

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from flutterwatch.identify.shapes import mac, mac_matrix, mpc, mpd, normalise_shape
 
 

@@ -13,8 +13,6 @@ import math
 
 import numpy as np
 import pytest
-
-from flutterwatch.service.errors import ConfigError
 from flutterwatch.identify.bands import (
     SubBand,
     octave_bands,
@@ -24,6 +22,8 @@ from flutterwatch.identify.bands import (
 from flutterwatch.identify.multiband import MultiBandSSI, default_estimator
 from flutterwatch.identify.sizing import LAG_PERIODS, default_block_rows, lag_span_s
 from flutterwatch.identify.ssi import SSICov
+from flutterwatch.service.errors import ConfigError
+
 from tests.identify.synthetic import simulate_modal
 
 

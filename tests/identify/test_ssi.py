@@ -14,10 +14,10 @@ import math
 
 import numpy as np
 import pytest
-
-from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.identify.shapes import mac
 from flutterwatch.identify.ssi import SSICov, identify
+from flutterwatch.service.errors import ConfigError, DataError
+
 from tests.identify.synthetic import simulate_modal
 
 

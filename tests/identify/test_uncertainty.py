@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-
 from flutterwatch.identify.ssi import identify
 from flutterwatch.identify.uncertainty import jackknife_std
+
 from tests.identify.synthetic import simulate_modal
 
 

@@ -1,7 +1,6 @@
 from pathlib import Path
 
 import pytest
-
 from flutterwatch.predictor.model import load_model
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -14,7 +14,6 @@ import math
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.aero.strip import T_CAMBERED, strip_aic
 from flutterwatch.predictor.model import Strip
 

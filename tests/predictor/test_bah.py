@@ -8,7 +8,6 @@ vanishes for 1431.0 < V < 1432.5 ft/s; flutter modes are the 2nd, 3rd and 5th; t
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.structure import vibration_frequencies
 

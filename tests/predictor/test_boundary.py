@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.boundary import densities_from_altitudes, flutter_boundary
 from flutterwatch.predictor.errors import ConfigError, ModelError

@@ -3,7 +3,6 @@ tracking, eigenvectors from Eq. 77) gives the same loci as the eigenvector track
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.eigen import mode_vectors, solve_dense, solve_dense_batch
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.statespace import Aeroelastic, state_matrix

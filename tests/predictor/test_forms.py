@@ -5,12 +5,15 @@ import dataclasses
 import numpy as np
 import pytest
 import scipy.linalg as sl
-from scipy.optimize import linear_sum_assignment
-
-from flutterwatch.predictor.eigen import frequency_decay_from_lambda, solve_dense, solve_shift_invert
+from flutterwatch.predictor.eigen import (
+    frequency_decay_from_lambda,
+    solve_dense,
+    solve_shift_invert,
+)
 from flutterwatch.predictor.model import Structure
 from flutterwatch.predictor.poles import modal_parameters
 from flutterwatch.predictor.statespace import Aeroelastic, first_order, response_system
+from scipy.optimize import linear_sum_assignment
 
 
 def same_poles(a, b, rtol):
@@ -115,7 +118,6 @@ def test_continuation_equals_dense_on_a_large_modal_model():
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
     from bench_predict import synthetic
-
     from flutterwatch.predictor.continuation import reduced
     from flutterwatch.predictor.loci import compute_loci
 

@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.aero.wagner import fit_wagner, theodorsen
 from flutterwatch.predictor.boundary import flutter_boundary, matched_loci

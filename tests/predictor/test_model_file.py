@@ -7,7 +7,6 @@ import sys
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.errors import ModelError
 from flutterwatch.predictor.locifile import read_loci
 from flutterwatch.predictor.model import load_model, parse_model

@@ -5,7 +5,6 @@ import math
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.aero.wagner import fit_wagner
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.model import Model, Reference, Strip, Structure, Wagner

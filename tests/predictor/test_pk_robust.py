@@ -11,7 +11,6 @@ import json
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.locifile import write_loci
 from flutterwatch.predictor.pk import _quadratic_poles, harmonic_aero, pk_loci
 from flutterwatch.predictor.statespace import Aeroelastic

@@ -2,11 +2,14 @@
 
 import numpy as np
 import pytest
-from scipy import integrate
-
 from flutterwatch.predictor.aero.wagner import fit_wagner, theodorsen, wagner_c, wagner_phi
 from flutterwatch.predictor.model import JONES_ALPHA, JONES_BETA
-from flutterwatch.predictor.poles import continuous_from_discrete, discrete_from_continuous, modal_parameters
+from flutterwatch.predictor.poles import (
+    continuous_from_discrete,
+    discrete_from_continuous,
+    modal_parameters,
+)
+from scipy import integrate
 
 
 @pytest.mark.parametrize("m,c,k", [(2.0, 0.3, 800.0), (1.0, 0.0, 1.0), (5.0, 40.0, 100.0)])

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.model import load_model
 from flutterwatch.predictor.update import (

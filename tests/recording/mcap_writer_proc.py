@@ -9,7 +9,6 @@ import sys
 import time
 
 import numpy as np
-
 from flutterwatch.service import wire
 from flutterwatch.service.recording.writer import SessionWriter
 

@@ -10,14 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from flutterwatch.service import wire
+from flutterwatch.service.errors import ConfigError, RecordingError
+from flutterwatch.service.recording.reader import RecordingWarning, read_session
+from flutterwatch.service.recording.recover import recover
+from flutterwatch.service.recording.writer import SessionWriter
 from google.protobuf import descriptor_pb2
 from mcap.reader import make_reader
 
-from flutterwatch.service.recording.reader import RecordingWarning, read_session
-from flutterwatch.service.recording.recover import recover
-from flutterwatch.service import cli, wire
-from flutterwatch.service.errors import ConfigError, RecordingError
-from flutterwatch.service.recording.writer import SessionWriter
+from flutterwatch import cli
 
 from ..wire.test_wire import VALUES, accel
 

@@ -20,7 +20,6 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-
 from flutterwatch.service import wire
 
 FS = 512.0

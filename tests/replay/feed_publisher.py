@@ -19,6 +19,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from flutterwatch.service import transport, wire
+
 from tests.replay.feed import messages
 
 

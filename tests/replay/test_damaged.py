@@ -16,12 +16,13 @@ import warnings
 
 import numpy as np
 import pytest
+from flutterwatch.replay.run import ReplayConfig, main
+from flutterwatch.service import wire
+from flutterwatch.service.recording.reader import SessionReader
+from flutterwatch.service.recording.writer import SessionWriter
 from mcap.reader import make_reader
 
-from flutterwatch.service.recording.reader import SessionReader
-from flutterwatch.replay.run import ReplayConfig, main
-from flutterwatch.service import cli, wire
-from flutterwatch.service.recording.writer import SessionWriter
+from flutterwatch import cli
 from tests.replay.test_replay import KEYS, anon, logged
 
 NS = 10**9

@@ -13,9 +13,10 @@ import threading
 
 import numpy as np
 import pytest
-
 from flutterwatch.replay.run import PublishConfig, ReplayConfig, main
-from flutterwatch.service import cli, transport, wire
+from flutterwatch.service import transport, wire
+
+from flutterwatch import cli
 from tests.replay.conftest import run_monitor
 from tests.replay.test_replay import KEYS
 from tests.service.conftest import free_port

@@ -12,10 +12,11 @@ import json
 
 import numpy as np
 import pytest
-
-from flutterwatch.service.recording.reader import SessionReader
 from flutterwatch.replay.run import ReplayConfig, main
-from flutterwatch.service import cli, wire
+from flutterwatch.service import wire
+from flutterwatch.service.recording.reader import SessionReader
+
+from flutterwatch import cli
 from tests.replay.feed import SPEEDS, mode_truth, write_loci
 
 KEYS = wire.Keys("flutterwatch", "test")

@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from flutterwatch.service import transport, wire
 from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
+
 from tests.service.simfeed import flight_state, schedule_dict, simulated_messages
 
 

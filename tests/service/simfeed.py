@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from flutterwatch.service import wire
 
 BAH = Path(__file__).resolve().parents[2] / "models" / "bah_wing.json"

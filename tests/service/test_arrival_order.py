@@ -14,7 +14,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
 from flutterwatch.service.pipeline import (
@@ -28,6 +27,7 @@ from flutterwatch.service.pipeline import (
 from flutterwatch.service.sources.sequence import SequenceTracker
 from flutterwatch.service.sources.zenoh_source import Received
 from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
+
 from tests.service.sim_publisher import synthetic_messages
 
 RUN = "run-a"

@@ -16,12 +16,17 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
-from flutterwatch.service.pipeline import EstimateEvent, Pipeline, pipeline_config_from_dict, run_pipeline
+from flutterwatch.service.pipeline import (
+    EstimateEvent,
+    Pipeline,
+    pipeline_config_from_dict,
+    run_pipeline,
+)
 from flutterwatch.service.sources.zenoh_source import Received, StreamChecks
 from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
+
 from tests.service.test_arrival_order import CONFIG, Collect, messages
 
 RX = 125_000_000 // 2  # receive time of a real value: two (flight, accel) per 1/8 s block

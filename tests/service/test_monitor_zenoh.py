@@ -13,8 +13,8 @@ import time
 import warnings
 
 import numpy as np
-
 from flutterwatch.service import transport, wire
+
 from tests.service.conftest import free_port, start_monitor, start_publisher
 from tests.service.sim_publisher import synthetic_messages
 
@@ -140,9 +140,9 @@ def test_end_of_stream_overtaking_the_last_block_loses_nothing(procs, tmp_path, 
     # the last of them: here it is sent 0.3 s BEFORE the last block (and so logged before it).
     # It names the last sequence number of each stream: the monitor stops by itself only once
     # that block has arrived, and the replay of its session processes every block too.
-    from flutterwatch.service.recording.reader import SessionReader
     from flutterwatch.replay.run import ReplayConfig
     from flutterwatch.replay.run import main as replay_main
+    from flutterwatch.service.recording.reader import SessionReader
 
     port = free_port()
     report, session = tmp_path / "report.json", tmp_path / "session.mcap"

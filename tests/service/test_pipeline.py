@@ -12,7 +12,6 @@ import math
 
 import numpy as np
 import pytest
-
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
 from flutterwatch.service.errors import ConfigError
@@ -28,6 +27,7 @@ from flutterwatch.service.pipeline import (
 from flutterwatch.service.sinks.report import UNITS, ReportSink
 from flutterwatch.service.sources.sequence import SequenceTracker
 from flutterwatch.service.sources.zenoh_source import Received
+
 from tests.service.sim_publisher import synthetic_messages
 
 RUN = "run-a"
@@ -135,8 +135,8 @@ def test_estimates_do_not_depend_on_the_interleaving_of_the_streams():
 
 
 def test_replaying_the_mcap_log_reproduces_every_estimate(tmp_path):
-    from flutterwatch.service.sinks.adapters import McapLogSink
     from flutterwatch.service.recording.writer import SessionWriter
+    from flutterwatch.service.sinks.adapters import McapLogSink
     from flutterwatch.service.sources.mcap_source import McapSource
 
     msgs = received(labelled(12.0, [(1.0, "TP1"), (8.0, "")]))

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.simulator.excitation import (
     BurstRandom,

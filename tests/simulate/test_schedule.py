@@ -6,7 +6,6 @@ import copy
 import json
 
 import pytest
-
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.simulator.excitation import BurstRandom, SineDwell, SineSweep, StickRap
 from flutterwatch.simulator.schedule import TruthDeviation, schedule_from_dict, schedule_to_dict

@@ -7,7 +7,6 @@ import itertools
 import numpy as np
 import pytest
 import scipy.signal
-
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.simulator.sensors import SensorChain, SensorConfig
 

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.signal
-
 from flutterwatch.predictor.errors import ComputationError, ConfigError
-from flutterwatch.simulator.excitation import Exciter, SineDwell
 from flutterwatch.predictor.model import load_model
 from flutterwatch.predictor.poles import modal_parameters
+from flutterwatch.predictor.structure import vibration_frequencies
+from flutterwatch.simulator.excitation import Exciter, SineDwell
 from flutterwatch.simulator.schedule import Schedule, TestPoint, TruthDeviation
 from flutterwatch.simulator.sensors import SensorConfig
 from flutterwatch.simulator.simulate import (
@@ -30,7 +30,6 @@ from flutterwatch.simulator.simulate import (
     simulate_schedule,
     zoh,
 )
-from flutterwatch.predictor.structure import vibration_frequencies
 from flutterwatch.simulator.turbulence import Turbulence
 
 from .standin import modal_standin, three_mode

@@ -11,7 +11,6 @@ import scipy.integrate
 import scipy.linalg
 import scipy.signal
 import scipy.stats
-
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.simulator.turbulence import (
     VON_KARMAN_A,

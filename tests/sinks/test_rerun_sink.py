@@ -14,13 +14,12 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import rerun as rr
-from rerun.chunk import RrdReader
-
 from flutterwatch.predictor.locifile import LociFile, PredictedMode
 from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.service.overlay.loci import save_loci_rrd
 from flutterwatch.service.overlay.writer import RerunWriter
 from flutterwatch.service.wire import AccelBlock, AlarmMsg, EstimateMsg, FlightState, ModeMsg
+from rerun.chunk import RrdReader
 
 T0 = 1_700_000_000_000_000_000  # ns
 ROW_ID = "rerun.controls.RowId"

@@ -13,10 +13,10 @@ import json
 
 import numpy as np
 import pytest
-
 from flutterwatch.service import wire
 from flutterwatch.service.sources.zenoh_source import ZenohSource
 from flutterwatch.service.transport import ZenohConfig, open_session
+
 from tests.source.conftest import free_port, spawn_simulate
 from tests.source.test_simulate_command import collect_until_end
 

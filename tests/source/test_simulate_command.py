@@ -17,8 +17,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.model import load_model
+from flutterwatch.service import wire
+from flutterwatch.service.pipeline import is_end_of_stream
+from flutterwatch.service.recording.reader import read_session
+from flutterwatch.service.sources.simulator import FlightPlan, SimulatorSource, parse_sensors
+from flutterwatch.service.sources.zenoh_source import ZenohSource
+from flutterwatch.service.transport import ZenohConfig, open_session
 from flutterwatch.simulator.schedule import TruthDeviation, schedule_from_dict, schedule_to_dict
 from flutterwatch.simulator.sensors import SensorConfig
 from flutterwatch.simulator.simulate import (
@@ -28,12 +33,8 @@ from flutterwatch.simulator.simulate import (
     simulate_schedule,
     truth_to_dict,
 )
-from flutterwatch.service.recording.reader import read_session
-from flutterwatch.service import cli, wire
-from flutterwatch.service.pipeline import is_end_of_stream
-from flutterwatch.service.sources.simulator import FlightPlan, SimulatorSource, parse_sensors
-from flutterwatch.service.sources.zenoh_source import ZenohSource
-from flutterwatch.service.transport import ZenohConfig, open_session
+
+from flutterwatch import cli
 from tests.source.conftest import (
     BAH,
     FT_M,

@@ -5,10 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from flutterwatch.predictor.model import load_model
-from flutterwatch.simulator.schedule import schedule_from_dict
-from flutterwatch.simulator.simulate import Channel
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.sources.simulator import (
     FlightPlan,
@@ -18,6 +15,9 @@ from flutterwatch.service.sources.simulator import (
     parse_sensors,
     speed_of_sound_m_s,
 )
+from flutterwatch.simulator.schedule import schedule_from_dict
+from flutterwatch.simulator.simulate import Channel
+
 from tests.source.conftest import BAH, FT_M, short_schedule
 
 # ICAO Standard Atmosphere (Doc 7488/3, 1993; = U.S. Standard Atmosphere 1976 below 32 km),

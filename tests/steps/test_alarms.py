@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 import pytest
-
+from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.service.config import AlarmConfig, DeviationConfig, QualityConfig, ThresholdConfig
 from flutterwatch.service.errors import DataError
-from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.service.steps.alarms import (
     Alarm,
     AlarmLatch,

@@ -6,7 +6,6 @@ import json
 import time
 
 import pytest
-
 from flutterwatch.service.clock import Clock, VirtualClock, WallClock
 from flutterwatch.service.config import (
     StepsConfig,

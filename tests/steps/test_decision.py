@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-
 from flutterwatch.service.config import AlarmConfig
 from flutterwatch.service.steps.alarms import AlarmMonitor, Condition, PredictedLocus
 from flutterwatch.service.steps.alarms.decision import decide_next_point, decision_to_dict
 from flutterwatch.service.steps.segment import dynamic_pressure_pa
+
 from tests.steps.test_alarms import estimate
 
 
@@ -78,6 +78,7 @@ def test_a_note_is_said_once_whatever_its_figures(tmp_path):
     # damping of that point in the text: the pipeline says it once
     from flutterwatch.service.clock import VirtualClock
     from flutterwatch.service.pipeline import DecisionEvent, Pipeline
+
     from tests.steps.test_zw_partner import alarm_loci
 
     al, lf = alarm_loci("bah_wing.json", np.linspace(0.0, 1400.0, 141), tmp_path)

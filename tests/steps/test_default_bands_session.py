@@ -21,13 +21,11 @@ sub-bands to chosen loci modes.)
 from __future__ import annotations
 
 import pytest
-
+from flutterwatch.identify.bands import HALF_WIDTH
+from flutterwatch.identify.matching import predictions_at
 from flutterwatch.predictor.locifile import read_loci
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
-from flutterwatch.demo import DWELL_S, SPEEDS_FT_S, demo_schedule, eas_m_s
-from flutterwatch.identify.bands import HALF_WIDTH
-from flutterwatch.identify.matching import predictions_at
 from flutterwatch.service.pipeline import (
     AlarmEvent,
     EstimateEvent,
@@ -38,6 +36,8 @@ from flutterwatch.service.pipeline import (
 from flutterwatch.service.sources.sequence import SequenceTracker
 from flutterwatch.service.sources.zenoh_source import Received
 from flutterwatch.service.steps.identify_step import IdentifyConfig, sub_bands
+
+from flutterwatch.demo import DWELL_S, SPEEDS_FT_S, demo_schedule, eas_m_s
 from tests.service.simfeed import SLUG_FT3, simulated_messages, write_bah_loci
 
 FLUTTER_FT_S = 1155.0  # the loci's first flutter (mode 2), tests/identify/test_bah_wing.py

@@ -7,7 +7,6 @@ import itertools
 
 import numpy as np
 import pytest
-
 from flutterwatch.service.config import DiscreteMarginConfig, QualityConfig
 from flutterwatch.service.steps.alarms import flutter_partner
 from flutterwatch.service.steps.alarms.discrete_margin import (
@@ -17,6 +16,7 @@ from flutterwatch.service.steps.alarms.discrete_margin import (
     discrete_poles,
     jury_inner_matrices,
 )
+
 from tests.steps.test_zw_partner import alarm_loci, exact_history
 
 

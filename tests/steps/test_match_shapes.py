@@ -22,18 +22,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
+from flutterwatch.identify.matching import predictions_at
+from flutterwatch.identify.shapes import mac
+from flutterwatch.identify.ssi import SSICov
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.locifile import read_loci, write_loci
 from flutterwatch.predictor.model import load_model
+from flutterwatch.service.steps.match import MatchConfig, Matcher
 from flutterwatch.simulator.schedule import Schedule, TestPoint
 from flutterwatch.simulator.sensors import SensorConfig
 from flutterwatch.simulator.simulate import channels, model_system_factory, simulate_schedule
 from flutterwatch.simulator.turbulence import Turbulence
-from flutterwatch.identify.matching import predictions_at
-from flutterwatch.identify.shapes import mac
-from flutterwatch.identify.ssi import SSICov
-from flutterwatch.service.steps.match import MatchConfig, Matcher
 
 ROOT = Path(__file__).resolve().parents[2]
 FS_HZ = 64.0

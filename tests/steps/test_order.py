@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.steps.order import DataTimeOrder
 

@@ -7,7 +7,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
-
 from flutterwatch.service.config import SegmentConfig
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.steps.segment import (

@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-
 from flutterwatch.service.config import QualityConfig, ThresholdConfig, TrendConfig
 from flutterwatch.service.errors import DataError
 from flutterwatch.service.steps.alarms import ModePoint, check_trend, weighted_polyfit

@@ -14,9 +14,6 @@ import math
 
 import numpy as np
 import pytest
-from numpy.polynomial import polynomial as P
-from scipy.optimize import brentq
-
 from flutterwatch.predictor.poles import modal_parameters
 from flutterwatch.service.config import FlutterMarginConfig, QualityConfig
 from flutterwatch.service.steps.alarms import (
@@ -30,6 +27,8 @@ from flutterwatch.service.steps.alarms import (
     pole_parameters,
 )
 from flutterwatch.service.steps.segment import RHO0_KG_M3, eas_from_dynamic_pressure
+from numpy.polynomial import polynomial as P
+from scipy.optimize import brentq
 
 M = np.array([[1.0, 0.1], [0.1, 0.25]])
 D = np.array([[0.4, 0.0], [0.0, 0.25]])  # ~2 % structural damping in each mode

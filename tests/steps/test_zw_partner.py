@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.locifile import read_loci, write_loci
 from flutterwatch.predictor.model import load_model

@@ -7,11 +7,11 @@ import sys
 import time
 
 import pytest
-
 from flutterwatch.service import transport, wire
 from flutterwatch.service.auth import MessageAuth
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.sources.zenoh_source import ZenohSource
+
 from tests.transport.test_transport import collect, endpoint, wait_for
 from tests.transport.zenoh_peer import block
 

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from flutterwatch.service import transport, wire
 from flutterwatch.service.errors import ConfigError, TransportError
 from flutterwatch.service.sources.zenoh_source import ZenohSource

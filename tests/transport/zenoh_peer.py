@@ -13,7 +13,6 @@ import hashlib
 import sys
 
 import numpy as np
-
 from flutterwatch.service import transport, wire
 
 

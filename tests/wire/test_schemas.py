@@ -1,9 +1,8 @@
 """The schema declaration, the committed .proto text and the MCAP schema data agree."""
 
 import pytest
-from google.protobuf import descriptor_pb2
-
 from flutterwatch.service import schemas
+from google.protobuf import descriptor_pb2
 
 
 def test_committed_proto_is_rendered_from_the_declaration():

@@ -5,9 +5,15 @@ import math
 
 import numpy as np
 import pytest
-
 from flutterwatch.service import errors, wire
-from flutterwatch.service.wire import AccelBlock, AlarmMsg, EstimateMsg, FlightState, ModeMsg, StatusMsg
+from flutterwatch.service.wire import (
+    AccelBlock,
+    AlarmMsg,
+    EstimateMsg,
+    FlightState,
+    ModeMsg,
+    StatusMsg,
+)
 
 
 def accel(n=64, c=10, seed=0, **kw):
