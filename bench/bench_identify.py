@@ -215,7 +215,8 @@ def timings(quick: bool, loci_path: str) -> None:
     from flutterwatch.identify.multiband import default_estimator
     from flutterwatch.predictor.locifile import read_loci
     from flutterwatch.service.clock import VirtualClock
-    from flutterwatch.service.pipeline import Pipeline, pipeline_config_from_dict, run_pipeline
+    from flutterwatch.service.config import config_from_dict
+    from flutterwatch.service.pipeline import Pipeline, run_pipeline
 
     from flutterwatch.demo import demo_schedule
     from tests.identify.bah_records import bah_model, names, point_force_record
@@ -248,7 +249,7 @@ def timings(quick: bool, loci_path: str) -> None:
     for label, cfg in (("test points + sliding windows", {}),
                        ("test points only", {"monitor": {"sliding": False}})):
         sink = _Collect()
-        p = Pipeline(pipeline_config_from_dict(cfg), loci, sinks=[sink], clock=VirtualClock(),
+        p = Pipeline(config_from_dict(cfg), loci, sinks=[sink], clock=VirtualClock(),
                      run_id="bench")
         t0 = time.process_time()
         run_pipeline(msgs, p)

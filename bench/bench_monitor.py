@@ -30,9 +30,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
-from flutterwatch.service.pipeline import Pipeline, pipeline_config_from_dict
+from flutterwatch.service.config import config_from_dict
+from flutterwatch.service.pipeline import Pipeline
 from flutterwatch.service.sources.sequence import SeqCheck
-from flutterwatch.service.sources.zenoh_source import Received
+from flutterwatch.service.stream import Received
 
 CONFIG = {"identify": {"band": [2.0, 40.0]},
           "segment": {"window_length_s": 30.0, "window_hop_s": 15.0},
@@ -83,7 +84,7 @@ def rss_mib() -> float:
 def throughput(n_ch: int, fs: float, seconds: float) -> float:
     """Real-time factor of the pipeline alone (data seconds per CPU second)."""
     msgs = list(messages(n_ch, fs, seconds))
-    p = Pipeline(pipeline_config_from_dict(CONFIG), clock=VirtualClock())
+    p = Pipeline(config_from_dict(CONFIG), clock=VirtualClock())
     c0 = time.process_time()
     for r in msgs:
         p.process(r)
@@ -92,7 +93,7 @@ def throughput(n_ch: int, fs: float, seconds: float) -> float:
 
 
 def long_session(seconds: float) -> list[tuple[float, float]]:
-    p = Pipeline(pipeline_config_from_dict(CONFIG), clock=VirtualClock())
+    p = Pipeline(config_from_dict(CONFIG), clock=VirtualClock())
     out = []
     next_sample = 0.0
     t0 = time.perf_counter()

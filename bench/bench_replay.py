@@ -35,7 +35,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from flutterwatch.service import wire
-from flutterwatch.service.pipeline import pipeline_config_from_dict, pipeline_config_to_dict
+from flutterwatch.service.config import config_from_dict, config_to_dict
 from flutterwatch.service.recording.writer import SessionWriter
 
 MODES = ((4.0, 0.05, -0.0002), (7.0, 0.04, -0.0001), (11.0, 0.03, 0.0))  # f [Hz], zeta@100, d/dV
@@ -82,11 +82,11 @@ def generate(path: Path, minutes: float, n_ch: int, fs: float, block: int, seed:
     shapes = rng.standard_normal((len(MODES), n_ch))
     names = tuple(f"a{i}" for i in range(n_ch))
     keys = wire.Keys("flutterwatch", "bench")
-    cfg = pipeline_config_from_dict({"identify": {"band": [2.0, 20.0]},
+    cfg = config_from_dict({"identify": {"band": [2.0, 20.0]},
                                      "plan": {"airspeeds_eas_m_s": [*SPEEDS, SPEEDS[-1] + 10]}})
     meta = {"flutterwatch.config": {"run_id": "bench", "prefix": keys.prefix,
                                     "aircraft": keys.aircraft, "loci_file": "bench-loci.json",
-                                    "pipeline_json": json.dumps(pipeline_config_to_dict(cfg))}}
+                                    "pipeline_json": json.dumps(config_to_dict(cfg))}}
     run = wire.new_run_id()
     t0 = 1_700_000_000 * 10**9
     k = 0
@@ -158,7 +158,7 @@ def main() -> None:
                 continue
             t = time.perf_counter()
             res = replay(ReplayConfig(str(path), quiet=True,
-                                      pipeline=pipeline_config_from_dict(cfg)))
+                                      pipeline=config_from_dict(cfg)))
             wall = time.perf_counter() - t
             assert res.samples == n, (res.samples, n)
             print(f"replay [{name:>11}]: {wall:7.1f} s wall, {n / wall / 1e6:6.2f} M samples/s, "

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
-
 from flutterwatch.campaign.cluster import (
     ClusterConfig,
     dashboard_of,

@@ -32,7 +32,6 @@ from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
-
 from flutterwatch.predictor.errors import ConfigError, FlutterWatchError
 from flutterwatch.predictor.model import Model
 

@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from flutterwatch.replay.report_plot import GREY, _color
 
 MARKERS = "osD^v<>pP*XhH"

@@ -39,8 +39,8 @@ from flutterwatch.campaign.sessions import (
     merge_test_points,
     replay_session,
 )
+from flutterwatch.service.config import PipelineConfig
 from flutterwatch.service.errors import ConfigError, RecordingError
-from flutterwatch.service.pipeline import PipelineConfig
 
 OUTPUTS = ("campaign.json", "campaign.png", "campaign.rrd")
 Split = Literal["sessions", "test-points"]

@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from flutterwatch.service import wire
+from flutterwatch.service.config import PipelineConfig
 from flutterwatch.service.errors import FlutterWatchError
-from flutterwatch.service.pipeline import PipelineConfig
 
 NS = 1_000_000_000
 

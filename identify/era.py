@@ -18,15 +18,14 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
-from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.identify.preprocess import ClipTracker, as_block, check_band
 from flutterwatch.identify.realization import OrderPoles, numerical_rank, realize_era, svd
 from flutterwatch.identify.result import Identification, assemble
 from flutterwatch.identify.ssi import blas_limits
 from flutterwatch.identify.stabilisation import StabilityCriteria, select_modes
 from flutterwatch.identify.uncertainty import mode_deltas
+from flutterwatch.service.errors import ConfigError, DataError
+from numpy.typing import ArrayLike, NDArray
 
 #: ERA replicates need this many records for a standard deviation
 MIN_RECORDS_FOR_STD = 3

@@ -17,12 +17,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
-from scipy.optimize import linear_sum_assignment
-
-from flutterwatch.service.errors import ConfigError
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.shapes import mac
+from flutterwatch.service.errors import ConfigError
+from numpy.typing import NDArray
+from scipy.optimize import linear_sum_assignment
 
 #: cost of an inadmissible pair (never chosen over an admissible one)
 _FORBIDDEN = 1e9

@@ -30,9 +30,6 @@ from dataclasses import replace
 from functools import partial
 
 import numpy as np
-from numpy.typing import ArrayLike
-
-from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.identify.bands import SubBand, plan_bands
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.preprocess import as_block
@@ -40,6 +37,8 @@ from flutterwatch.identify.result import BandOutcome, Identification
 from flutterwatch.identify.shapes import mac
 from flutterwatch.identify.ssi import Nominal, SSICov, blas_limits
 from flutterwatch.identify.stabilisation import StabilisationDiagram
+from flutterwatch.service.errors import ConfigError, DataError
+from numpy.typing import ArrayLike
 
 #: two estimates closer than this relative frequency (or their damping ratio, if larger) ...
 DUPLICATE_FREQUENCY = 0.02

@@ -15,10 +15,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from flutterwatch.service.errors import ConfigError, DataError
 from numpy.typing import NDArray
 from scipy import signal
-
-from flutterwatch.service.errors import ConfigError, DataError
 
 #: order of the Butterworth anti-aliasing low-pass; its least-damped poles have zeta = sin(pi/16)
 LOWPASS_ORDER = 8

@@ -15,10 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from numpy.typing import NDArray
-
 from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
 from flutterwatch.service.errors import ComputationError
+from numpy.typing import NDArray
 
 
 @dataclass(frozen=True, slots=True)

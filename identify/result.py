@@ -6,14 +6,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
-
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.realization import OrderPoles
 from flutterwatch.identify.shapes import mpc, normalise_shape
 from flutterwatch.identify.sizing import short_lags
 from flutterwatch.identify.stabilisation import ModeMembers, StabilisationDiagram
 from flutterwatch.identify.uncertainty import stds
+from numpy.typing import NDArray
 
 #: fewer independent sub-blocks than this makes the standard deviations themselves uncertain
 MIN_GROUPS = 8

@@ -18,10 +18,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
-from threadpoolctl import threadpool_limits
-
-from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.identify.covariance import CovarianceAccumulator, CovarianceGroups
 from flutterwatch.identify.preprocess import (
     ClipTracker,
@@ -41,6 +37,9 @@ from flutterwatch.identify.stabilisation import (
     select_modes,
 )
 from flutterwatch.identify.uncertainty import mode_deltas, stds
+from flutterwatch.service.errors import ConfigError, DataError
+from numpy.typing import ArrayLike, NDArray
+from threadpoolctl import threadpool_limits
 
 #: a record must hold at least this many cycles of the lowest band frequency ...
 MIN_CYCLES = 20

@@ -18,13 +18,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from flutterwatch.identify.realization import OrderPoles
+from flutterwatch.identify.shapes import mac_matrix, mpc
+from flutterwatch.service.errors import ConfigError
 from numpy.typing import NDArray
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial.distance import squareform
-
-from flutterwatch.service.errors import ConfigError
-from flutterwatch.identify.realization import OrderPoles
-from flutterwatch.identify.shapes import mac_matrix, mpc
 
 
 @dataclass(frozen=True, slots=True)

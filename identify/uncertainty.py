@@ -30,11 +30,10 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from numpy.typing import NDArray
-
 from flutterwatch.identify.realization import OrderPoles
 from flutterwatch.identify.shapes import mac_matrix
 from flutterwatch.identify.stabilisation import ModeMembers
+from numpy.typing import NDArray
 
 #: a replicate pole must lie within this relative frequency of the full-data pole ...
 MATCH_FREQUENCY_TOL = 0.05

@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
 from flutterwatch.predictor.errors import ConfigError
 
 T0_K = 288.15

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-
 from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.eigen import Method
 from flutterwatch.predictor.errors import ConfigError

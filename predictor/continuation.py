@@ -19,7 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from flutterwatch.predictor.errors import ComputationError
 from flutterwatch.predictor.statespace import AeroelasticMatrices
 from flutterwatch.predictor.tracking import TrackingOptions

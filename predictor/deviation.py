@@ -13,10 +13,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
-from numpy.typing import NDArray
-
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.predictor.model import Model
+from numpy.typing import NDArray
 
 
 @dataclass(frozen=True, slots=True)

@@ -19,9 +19,13 @@ import numpy as np
 import scipy.linalg as sl
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
-
 from flutterwatch.predictor.errors import ComputationError
-from flutterwatch.predictor.statespace import Aeroelastic, AeroelasticMatrices, first_order, state_matrix
+from flutterwatch.predictor.statespace import (
+    Aeroelastic,
+    AeroelasticMatrices,
+    first_order,
+    state_matrix,
+)
 
 DENSE_MAX_STATES = 64  # above this the per-mode shifted inverse iteration is used by default
 

@@ -7,14 +7,26 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-
-from flutterwatch.predictor.eigen import Eigensolution, Method, choose_method, mode_vectors, solve_dense
+from flutterwatch.predictor.eigen import (
+    Eigensolution,
+    Method,
+    choose_method,
+    mode_vectors,
+    solve_dense,
+)
 from flutterwatch.predictor.errors import ComputationError, ConfigError
 from flutterwatch.predictor.model import Model
 from flutterwatch.predictor.poles import modal_parameters
 from flutterwatch.predictor.statespace import Aeroelastic
 from flutterwatch.predictor.structure import vibration_frequencies
-from flutterwatch.predictor.tracking import Tracked, TrackingOptions, _is_real, follow, track, track_fast
+from flutterwatch.predictor.tracking import (
+    Tracked,
+    TrackingOptions,
+    _is_real,
+    follow,
+    track,
+    track_fast,
+)
 
 
 @dataclass(frozen=True, slots=True)

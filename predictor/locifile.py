@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-
 from flutterwatch.predictor.errors import ModelError
 from flutterwatch.predictor.units import Units
 

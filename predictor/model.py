@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-
 from flutterwatch.predictor.errors import ModelError
 from flutterwatch.predictor.units import Units, parse_units
 
@@ -291,7 +290,9 @@ def _parse_wagner(raw: Any) -> Wagner:
     raw = _obj(raw, "wagner")
     if "fit" in raw:
         _check_keys(raw, "wagner", {"fit", "name"})
-        from flutterwatch.predictor.aero.wagner import fit_wagner  # local: fitting is only needed here
+        from flutterwatch.predictor.aero.wagner import (
+            fit_wagner,  # local: fitting is only needed here
+        )
 
         fit = _obj(raw["fit"], "wagner.fit")
         _check_keys(fit, "wagner.fit", {"terms", "k", "C_real", "C_imag"}, {"terms"})

@@ -22,8 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sl
-from scipy.optimize import linear_sum_assignment
-
 from flutterwatch.predictor.aero.wagner import theodorsen
 from flutterwatch.predictor.loci import Crossing, Loci, shape_indices
 from flutterwatch.predictor.model import Model
@@ -31,6 +29,7 @@ from flutterwatch.predictor.poles import modal_parameters
 from flutterwatch.predictor.statespace import Aeroelastic
 from flutterwatch.predictor.structure import vibration_frequencies
 from flutterwatch.predictor.tracking import mac
+from scipy.optimize import linear_sum_assignment
 
 
 def harmonic_aero(ae: Aeroelastic, speed: float, density: float, omega: float,
@@ -175,7 +174,9 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     poles, conv, by_speed = poles[:, runup.size :], conv[:, runup.size :], by_speed[:, runup.size :]
     mp = modal_parameters(poles)
     flutter = _pk_flutter(ae, rho, speeds, poles, conv, mp, tol, max_iter)
-    from flutterwatch.predictor.loci import _divergence  # the same static divergence as the transient method
+    from flutterwatch.predictor.loci import (
+        _divergence,  # the same static divergence as the transient method
+    )
     from flutterwatch.predictor.tracking import Tracked
 
     tr = Tracked(speeds, poles, np.zeros((nm, speeds.size, f.n_q), complex), np.ones((nm, speeds.size)),

@@ -21,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from flutterwatch.predictor.aero.strip import WingAIC, wing_aic
 from flutterwatch.predictor.errors import ComputationError
 from flutterwatch.predictor.model import Model

@@ -18,9 +18,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
-
 from flutterwatch.predictor.eigen import Eigensolution
+from scipy.optimize import linear_sum_assignment
 
 REAL_TOL = 1e-7  # |Im gamma| <= REAL_TOL * max(1, |gamma|) counts as a real pole
 

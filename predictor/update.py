@@ -36,10 +36,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
-
 from flutterwatch.predictor.errors import ConfigError, ModelError
 from flutterwatch.predictor.model import Model
+from numpy.typing import NDArray
 
 PARAMETERS = ("stiffness_scale", "added_damping_ratio")
 #: a parameter whose posterior sigma exceeds this share of its prior sigma is held at the prior

@@ -27,12 +27,15 @@ import time
 from typing import Any
 
 import zenoh
-
 from flutterwatch.service import wire
 from flutterwatch.service.errors import TransportError
-from flutterwatch.service.pipeline import Event
-from flutterwatch.service.sources.zenoh_source import Received
-from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload, is_end_of_stream
+from flutterwatch.service.events import Event
+from flutterwatch.service.steps.end_of_stream import (
+    StreamEnd,
+    end_of_stream_payload,
+    is_end_of_stream,
+)
+from flutterwatch.service.stream import Received
 from flutterwatch.service.transport import Publisher
 
 TYPES: dict[str, type] = {"accel": wire.AccelBlock, "flight": wire.FlightState,

@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from flutterwatch.service.errors import RecordingError
 from flutterwatch.service.overlay.loci import MODE_COLORS
 

@@ -33,26 +33,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from flutterwatch.service.recording.reader import ReadReport
 from flutterwatch.replay.session import RecordedSession, load_loci, open_recorded, test_point_range
 from flutterwatch.replay.stream import DataRange, Pacer
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
+from flutterwatch.service.config import PipelineConfig, load_config
 from flutterwatch.service.errors import ConfigError, RecordingError
-from flutterwatch.service.pipeline import (
-    AlarmEvent,
-    EstimateEvent,
-    Event,
-    Pipeline,
-    PipelineConfig,
-    StatusEvent,
-    load_pipeline_config,
-    run_pipeline,
-)
+from flutterwatch.service.events import AlarmEvent, EstimateEvent, Event, StatusEvent
+from flutterwatch.service.pipeline import Pipeline, run_pipeline
+from flutterwatch.service.recording.reader import ReadReport
 from flutterwatch.service.sinks.adapters import ConsoleSink, RerunLogSink
 from flutterwatch.service.sinks.report import ReportSink
 from flutterwatch.service.sources.mcap_source import McapSource
-from flutterwatch.service.sources.zenoh_source import Received
+from flutterwatch.service.stream import Received
 from flutterwatch.service.transport import ZenohConfig
 
 NS = 1_000_000_000
@@ -373,4 +366,4 @@ def write_json(path: str | Path, data: dict[str, Any]) -> None:
         raise RecordingError(f"cannot write report {p}: {exc.strerror}") from None
 
 
-__all__ = ["PublishConfig", "ReplayConfig", "ReplayResult", "load_pipeline_config", "main"]
+__all__ = ["PublishConfig", "ReplayConfig", "ReplayResult", "load_config", "main"]

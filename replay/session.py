@@ -19,10 +19,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from flutterwatch.service.recording.reader import RecordingWarning, SessionReader
 from flutterwatch.service import wire
+from flutterwatch.service.config import PipelineConfig, config_from_dict
 from flutterwatch.service.errors import ConfigError, RecordingError, WireError
-from flutterwatch.service.pipeline import PipelineConfig, pipeline_config_from_dict
+from flutterwatch.service.recording.reader import RecordingWarning, SessionReader
 from flutterwatch.service.sources.mcap_source import STREAM_OF_SCHEMA
 
 CONFIG_METADATA = "flutterwatch.config"
@@ -76,7 +76,7 @@ class RecordedSession:
         if self.config_json is None:
             return PipelineConfig()
         try:
-            return pipeline_config_from_dict(self.config_json)
+            return config_from_dict(self.config_json)
         except ConfigError as exc:
             raise RecordingError(f"{self.path}: the recorded configuration is not valid: {exc}; "
                                  "give --alarm-config") from None

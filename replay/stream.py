@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterable, Iterator
 
 from flutterwatch.service import wire
 from flutterwatch.service.errors import ConfigError
-from flutterwatch.service.sources.zenoh_source import Received
+from flutterwatch.service.stream import Received
 
 
 class DataRange:

@@ -1,4 +1,4 @@
-"""Configuration of segmentation and alarms: frozen dataclasses with defaults, loadable from a file.
+"""The pipeline's configuration, one module: typed sections with defaults, one loader, one to-dict.
 
 A file (JSON, or TOML by the ``.toml`` suffix) holds any subset of the sections below; what it omits
 keeps its default. Unknown keys, wrong types and out-of-range values raise
@@ -28,6 +28,7 @@ from flutterwatch.service.errors import ConfigError
 
 FitKind = Literal["auto", "linear", "quadratic"]
 Level = Literal["caution", "warning"]
+WindowAlarmLevel = Literal["off", "caution", "warning"]
 SegmentSource = Literal["auto", "id", "steady"]
 
 
@@ -281,6 +282,185 @@ class StepsConfig:
     alarms: AlarmConfig = field(default_factory=AlarmConfig)
 
 
+# --------------------------------------------------------------------------- identification, matching
+@dataclass(frozen=True, slots=True)
+class IdentifyConfig:
+    """Options of the identification step (passed on to :class:`~flutterwatch.identify.ssi.SSICov`).
+
+    Attributes
+    ----------
+    band : (lo, hi) hand-set band [Hz] (one band, split into octave-wide sub-bands only if it
+        spans more than 2.5 octaves); None (the default): the sub-bands follow the loci
+        (``identify/bands.py``): one around each group of modes predicted between
+        0.5 Hz and 0.4 x the sample rate at the data's EAS (the test point's, or the window's
+        mean), so they move with the loci as the speed changes; without loci (or outside the
+        loci's speeds), octave-wide overlapping sub-bands over that range
+    follow_loci : with no band, place the sub-bands around the loci's predictions (True), or
+        always use the octave plan (False)
+    modes : with no band, follow only these predicted modes (loci mode numbers; None: every
+        predicted mode in the range). E.g. ``[2, 3, 4, 5]`` leaves out a lightly damped high
+        mode the flight test does not watch (the BAH wing's mode 10, 47.6 Hz at zeta 0.5 %,
+        would otherwise raise threshold alarms from the first test point)
+    max_order : largest model order (even)
+    n_blocks : sub-blocks for the uncertainty of test points
+    block_duration_s : sub-block length of test points [s]; None: the estimator's default
+        (20 cycles of the band's lowest frequency)
+    window_blocks : a sliding window is cut into this many sub-blocks for its uncertainty
+    spectrum_segment_s : Welch segment length of the window spectrum [s]
+    max_references : at most this many reference channels (evenly spread over the live ones;
+        None: all). The cost of reference-based SSI grows with channels x references; a few
+        well-spread references see every mode [1 in identify/ssi.py]
+    """
+
+    band: tuple[float, float] | None = None
+    follow_loci: bool = True
+    modes: tuple[int, ...] | None = None
+    max_order: int = 40
+    n_blocks: int = 16
+    block_duration_s: float | None = None
+    window_blocks: int = 6
+    spectrum_segment_s: float = 4.0
+    max_references: int | None = 8
+
+    def __post_init__(self) -> None:
+        if self.band is not None:
+            lo, hi = (float(self.band[0]), float(self.band[1]))
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+                raise ConfigError(f"identify.band must satisfy 0 <= lo < hi, got {self.band!r}")
+            object.__setattr__(self, "band", (lo, hi))
+        if self.modes is not None:
+            if isinstance(self.modes, (str, bytes)) or not all(
+                    isinstance(k, int) and not isinstance(k, bool) for k in self.modes) \
+                    or not self.modes:
+                raise ConfigError(f"identify.modes must be a non-empty list of loci mode numbers,"
+                                  f" got {self.modes!r}")
+            object.__setattr__(self, "modes", tuple(self.modes))
+        if not isinstance(self.follow_loci, bool):
+            raise ConfigError(f"identify.follow_loci must be true or false, got "
+                              f"{self.follow_loci!r}")
+        if not (isinstance(self.max_order, int) and self.max_order >= 4 and self.max_order % 2 == 0):
+            raise ConfigError(f"identify.max_order must be an even integer >= 4, got "
+                              f"{self.max_order!r}")
+        for name in ("n_blocks", "window_blocks"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 2:
+                raise ConfigError(f"identify.{name} must be an integer >= 2, got {v!r}")
+        if self.max_references is not None and (isinstance(self.max_references, bool) or not
+                                                isinstance(self.max_references, int)
+                                                or self.max_references < 1):
+            raise ConfigError(f"identify.max_references must be None or an integer >= 1, got "
+                              f"{self.max_references!r}")
+        for name in ("block_duration_s", "spectrum_segment_s"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"identify.{name} must be a number > 0, got {v!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class MatchConfig:
+    """Admissibility of a (estimate, prediction) pair (see :func:`match_modes`).
+
+    max_frequency_error : largest relative frequency error [-], in (0, 1)
+    min_mac : smallest MAC when the shapes can be compared [-], in [0, 1)
+    """
+
+    max_frequency_error: float = 0.15
+    min_mac: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_frequency_error, (int, float))
+                and 0 < self.max_frequency_error < 1):
+            raise ConfigError(f"match.max_frequency_error must be in (0, 1), got "
+                              f"{self.max_frequency_error!r}")
+        if not (isinstance(self.min_mac, (int, float)) and 0 <= self.min_mac < 1):
+            raise ConfigError(f"match.min_mac must be in [0, 1), got {self.min_mac!r}")
+
+
+# --------------------------------------------------------------------------- the pipeline
+@dataclass(frozen=True, slots=True)
+class MonitorOptions:
+    """Pipeline options beyond segmentation, alarms, identification and matching.
+
+    Attributes
+    ----------
+    sliding : identify sliding windows as well as test points
+    window_alarm_level : the least level of an alarm raised from a sliding window that is
+        reported ("off": windows raise none). Default "warning": a short window's damping is
+        noisy, so only a confident violation (e.g. ``zeta + 2 sigma < zeta_min``) is reported;
+        test points report every level
+    status_interval_s : data time between status events [s]
+    flight_lag_s : how far (data time) the flight state may lag the accelerometer data, in the
+        canonical order, before it counts as silent [s]: a silence ends the open test point (at
+        its last flight state) and lets windows go without air data
+    order_timeout_s : receive time one of the accelerometer and flight-state streams may stay
+        silent while the other delivers before its values are no longer waited for [s]: until
+        then values are held for it and processed in the canonical data-time order
+        (:mod:`flutterwatch.service.steps.order`), however far one stream runs ahead of the other in data
+        time; only such a timeout makes processing depend on arrival (counted under
+        ``order.silences``, and reproduced by replay from the recorded receive times)
+    buffer_s : data kept for windows and late test-point starts [s]; default
+        ``max(window_length_s, min_dwell_s) + flight_lag_s + 10``
+    """
+
+    sliding: bool = True
+    window_alarm_level: WindowAlarmLevel = "warning"
+    status_interval_s: float = 5.0
+    flight_lag_s: float = 30.0
+    order_timeout_s: float = 5.0
+    buffer_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.window_alarm_level not in ("off", "caution", "warning"):
+            raise ConfigError(f"monitor.window_alarm_level must be 'off', 'caution' or "
+                              f"'warning', got {self.window_alarm_level!r}")
+        if not (math.isfinite(self.status_interval_s) and self.status_interval_s > 0):
+            raise ConfigError(f"monitor.status_interval_s must be > 0, got "
+                              f"{self.status_interval_s!r}")
+        if not (math.isfinite(self.flight_lag_s) and self.flight_lag_s >= 0):
+            raise ConfigError(f"monitor.flight_lag_s must be >= 0, got {self.flight_lag_s!r}")
+        if not (math.isfinite(self.order_timeout_s) and self.order_timeout_s >= 0):
+            raise ConfigError(f"monitor.order_timeout_s must be >= 0, got "
+                              f"{self.order_timeout_s!r}")
+        if self.buffer_s is not None and not (math.isfinite(self.buffer_s) and self.buffer_s > 0):
+            raise ConfigError(f"monitor.buffer_s must be > 0, got {self.buffer_s!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class PlanConfig:
+    """The planned test points, for the alarms' "next test point" [m/s EAS], ascending."""
+
+    airspeeds_eas_m_s: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        v = tuple(float(x) for x in self.airspeeds_eas_m_s)
+        if any(not (math.isfinite(x) and x >= 0) for x in v):
+            raise ConfigError(f"plan.airspeeds_eas_m_s must be finite and >= 0, got {v!r}")
+        object.__setattr__(self, "airspeeds_eas_m_s", tuple(sorted(v)))
+
+
+@dataclass(frozen=True, slots=True)
+class PipelineConfig:
+    """Everything the pipeline is configured by (the ``--alarm-config`` file's sections)."""
+
+    steps: StepsConfig = field(default_factory=StepsConfig)
+    identify: IdentifyConfig = field(default_factory=IdentifyConfig)
+    match: MatchConfig = field(default_factory=MatchConfig)
+    plan: PlanConfig = field(default_factory=PlanConfig)
+    monitor: MonitorOptions = field(default_factory=MonitorOptions)
+
+    @property
+    def segment(self) -> SegmentConfig:
+        return self.steps.segment
+
+    @property
+    def alarms(self) -> AlarmConfig:
+        return self.steps.alarms
+
+
+_SECTIONS = {"identify": IdentifyConfig, "match": MatchConfig, "plan": PlanConfig,
+             "monitor": MonitorOptions}
+
+
 # --------------------------------------------------------------------------- loading
 def _convert(value: Any, tp: Any, key: str) -> Any:
     """Check ``value`` against the annotation ``tp`` (the few kinds used above) and convert it."""
@@ -341,33 +521,58 @@ def _build(cls: type, data: Mapping[str, Any], path: str) -> Any:
         raise ConfigError(f"{prefix}{exc}") from None
 
 
-def config_from_dict(data: Mapping[str, Any]) -> StepsConfig:
-    """Validated configuration from a mapping shaped like the file (missing keys: defaults)."""
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"configuration root must be a table/object, got {data!r}")
+def _steps_from_dict(data: Mapping[str, Any]) -> StepsConfig:
     return _build(StepsConfig, data, "")
 
 
-def config_to_dict(config: StepsConfig) -> dict[str, Any]:
-    """Plain-data form of a configuration (JSON-serialisable; inverse of :func:`config_from_dict`)."""
+def _plan(section: Mapping[str, Any]) -> PlanConfig:
+    unknown = sorted(set(section) - {"airspeeds_eas_m_s"})
+    if unknown:
+        raise ConfigError(f"unknown key plan.{unknown[0]} (allowed under plan: airspeeds_eas_m_s)")
+    v = section.get("airspeeds_eas_m_s", [])
+    if not isinstance(v, (list, tuple)) or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise ConfigError(f"plan.airspeeds_eas_m_s must be a list of numbers [m/s], got {v!r}")
+    return PlanConfig(tuple(float(x) for x in v))
+
+
+def config_from_dict(data: Mapping[str, Any]) -> PipelineConfig:
+    """A validated configuration from a mapping shaped like the file (missing keys: defaults).
+
+    Unknown keys and bad values are :class:`ConfigError` naming the dotted key.
+    """
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"configuration root must be a table/object, got {data!r}")
+    rest = {k: v for k, v in data.items() if k not in _SECTIONS}
+    parts: dict[str, Any] = {"steps": _steps_from_dict(rest)}
+    for name, cls in _SECTIONS.items():
+        section = data.get(name, {})
+        if not isinstance(section, Mapping):
+            raise ConfigError(f"{name} must be a table/object, got {section!r}")
+        parts[name] = _plan(section) if cls is PlanConfig else _build(cls, section, name)
+    return PipelineConfig(**parts)
+
+
+def config_to_dict(config: PipelineConfig | StepsConfig) -> dict[str, Any]:
+    """Plain-data form, the file's shape (JSON-serialisable; inverse of :func:`config_from_dict`)."""
 
     def plain(v: Any) -> Any:
+        if dataclasses.is_dataclass(v):
+            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
         if isinstance(v, tuple):
             return [plain(x) for x in v]
         return v
 
-    def walk(obj: Any) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for f in dataclasses.fields(obj):
-            v = getattr(obj, f.name)
-            out[f.name] = walk(v) if dataclasses.is_dataclass(v) else plain(v)
-        return out
-
-    return walk(config)
+    if isinstance(config, StepsConfig):
+        return plain(config)
+    out = plain(config.steps)
+    for name in _SECTIONS:
+        out[name] = plain(getattr(config, name))
+    return out
 
 
-def load_config(path: str | Path) -> StepsConfig:
-    """Read a JSON (or, by suffix ``.toml``, TOML) configuration file."""
+def load_config(path: str | Path) -> PipelineConfig:
+    """Read a JSON (or, by suffix ``.toml``, TOML) configuration file (docs/monitor.md)."""
     p = Path(path)
     try:
         raw = p.read_bytes()

@@ -20,8 +20,9 @@ from typing import Any, Literal, TextIO
 
 from flutterwatch.service import wire
 from flutterwatch.service.clock import WallClock
+from flutterwatch.service.config import PipelineConfig, config_to_dict
 from flutterwatch.service.errors import ConfigError
-from flutterwatch.service.pipeline import Pipeline, PipelineConfig, pipeline_config_to_dict
+from flutterwatch.service.pipeline import Pipeline
 from flutterwatch.service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
 from flutterwatch.service.sinks.report import ReportSink
 from flutterwatch.service.transport import ZenohConfig, open_session
@@ -100,7 +101,7 @@ def open_mcap(path: str, config: MonitorConfig, run_id: str, loci_bytes: bytes |
         "aircraft": config.keys.aircraft,
         "loci_file": config.loci_path or "",
         "config_file": config.config_path or "",
-        "pipeline_json": json.dumps(pipeline_config_to_dict(config.pipeline)),
+        "pipeline_json": json.dumps(config_to_dict(config.pipeline)),
         "zenoh_json": json.dumps(config.zenoh.json5()),
     }}
     attachments = {"loci.json": ("application/json", loci_bytes)} if loci_bytes else None

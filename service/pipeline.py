@@ -27,17 +27,33 @@ from __future__ import annotations
 import json
 import math
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Literal, Protocol
+from collections.abc import Callable, Iterable
+from typing import Any
 
 from flutterwatch.service import wire
 from flutterwatch.service.clock import Clock, VirtualClock, WallClock
-from flutterwatch.service.config import StepsConfig, config_from_dict, config_to_dict
+from flutterwatch.service.config import (
+    PipelineConfig,
+)
 from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.events import (
+    AlarmEvent,
+    DecisionEvent,
+    EstimateEvent,
+    Event,
+    Sink,
+    StatusEvent,
+    TestPointEvent,
+)
+from flutterwatch.service.messages import (
+    MAX_QUALITY,
+    alarm_to_dict,
+    estimate_to_dict,
+    json_safe,
+    mode_msg,
+    source_counters,
+)
 from flutterwatch.service.sinks.health import SinkHealth
-from flutterwatch.service.sources.zenoh_source import Received, SourceStats
 from flutterwatch.service.steps.alarms import (
     LEVEL_RANK,
     Alarm,
@@ -46,20 +62,21 @@ from flutterwatch.service.steps.alarms import (
     MonitorUpdate,
     predicted_flutter_eas,
 )
-from flutterwatch.service.steps.alarms.decision import NextPointDecision, decide_next_point, decision_to_dict
+from flutterwatch.service.steps.alarms.decision import (
+    decide_next_point,
+    decision_to_dict,
+)
 from flutterwatch.service.steps.decode import IngestValidator
 from flutterwatch.service.steps.end_of_stream import StreamEnd, is_end_of_stream, stream_ends
 from flutterwatch.service.steps.identify_step import (
-    IdentifyConfig,
     IdentResult,
     SampleBuffer,
-    Spectrum,
     TestPointAccumulator,
     _band,
     identify_window,
     window_spectrum,
 )
-from flutterwatch.service.steps.match import MatchConfig, MatchedMode, Matcher
+from flutterwatch.service.steps.match import MatchedMode, Matcher
 from flutterwatch.service.steps.order import DataTimeOrder
 from flutterwatch.service.steps.segment import (
     Segmenter,
@@ -69,304 +86,9 @@ from flutterwatch.service.steps.segment import (
     WindowSchedule,
     dynamic_pressure_pa,
 )
+from flutterwatch.service.stream import Received, SourceStats
 
-WindowAlarmLevel = Literal["off", "caution", "warning"]
-MAX_QUALITY = 64  # wire limit on quality flags per message
 ORDERED: tuple[wire.Stream, ...] = ("accel", "flight")  # the streams put in data-time order
-
-
-# --------------------------------------------------------------------------- configuration
-@dataclass(frozen=True, slots=True)
-class MonitorOptions:
-    """Pipeline options beyond segmentation, alarms, identification and matching.
-
-    Attributes
-    ----------
-    sliding : identify sliding windows as well as test points
-    window_alarm_level : the least level of an alarm raised from a sliding window that is
-        reported ("off": windows raise none). Default "warning": a short window's damping is
-        noisy, so only a confident violation (e.g. ``zeta + 2 sigma < zeta_min``) is reported;
-        test points report every level
-    status_interval_s : data time between status events [s]
-    flight_lag_s : how far (data time) the flight state may lag the accelerometer data, in the
-        canonical order, before it counts as silent [s]: a silence ends the open test point (at
-        its last flight state) and lets windows go without air data
-    order_timeout_s : receive time one of the accelerometer and flight-state streams may stay
-        silent while the other delivers before its values are no longer waited for [s]: until
-        then values are held for it and processed in the canonical data-time order
-        (:mod:`flutterwatch.service.steps.order`), however far one stream runs ahead of the other in data
-        time; only such a timeout makes processing depend on arrival (counted under
-        ``order.silences``, and reproduced by replay from the recorded receive times)
-    buffer_s : data kept for windows and late test-point starts [s]; default
-        ``max(window_length_s, min_dwell_s) + flight_lag_s + 10``
-    """
-
-    sliding: bool = True
-    window_alarm_level: WindowAlarmLevel = "warning"
-    status_interval_s: float = 5.0
-    flight_lag_s: float = 30.0
-    order_timeout_s: float = 5.0
-    buffer_s: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.window_alarm_level not in ("off", "caution", "warning"):
-            raise ConfigError(f"monitor.window_alarm_level must be 'off', 'caution' or "
-                              f"'warning', got {self.window_alarm_level!r}")
-        if not (math.isfinite(self.status_interval_s) and self.status_interval_s > 0):
-            raise ConfigError(f"monitor.status_interval_s must be > 0, got "
-                              f"{self.status_interval_s!r}")
-        if not (math.isfinite(self.flight_lag_s) and self.flight_lag_s >= 0):
-            raise ConfigError(f"monitor.flight_lag_s must be >= 0, got {self.flight_lag_s!r}")
-        if not (math.isfinite(self.order_timeout_s) and self.order_timeout_s >= 0):
-            raise ConfigError(f"monitor.order_timeout_s must be >= 0, got "
-                              f"{self.order_timeout_s!r}")
-        if self.buffer_s is not None and not (math.isfinite(self.buffer_s) and self.buffer_s > 0):
-            raise ConfigError(f"monitor.buffer_s must be > 0, got {self.buffer_s!r}")
-
-
-@dataclass(frozen=True, slots=True)
-class PlanConfig:
-    """The planned test points, for the alarms' "next test point" [m/s EAS], ascending."""
-
-    airspeeds_eas_m_s: tuple[float, ...] = ()
-
-    def __post_init__(self) -> None:
-        v = tuple(float(x) for x in self.airspeeds_eas_m_s)
-        if any(not (math.isfinite(x) and x >= 0) for x in v):
-            raise ConfigError(f"plan.airspeeds_eas_m_s must be finite and >= 0, got {v!r}")
-        object.__setattr__(self, "airspeeds_eas_m_s", tuple(sorted(v)))
-
-
-@dataclass(frozen=True, slots=True)
-class PipelineConfig:
-    """Everything the pipeline is configured by (the ``--alarm-config`` file's sections)."""
-
-    steps: StepsConfig = field(default_factory=StepsConfig)
-    identify: IdentifyConfig = field(default_factory=IdentifyConfig)
-    match: MatchConfig = field(default_factory=MatchConfig)
-    plan: PlanConfig = field(default_factory=PlanConfig)
-    monitor: MonitorOptions = field(default_factory=MonitorOptions)
-
-
-_SECTIONS = {"identify": IdentifyConfig, "match": MatchConfig, "plan": PlanConfig,
-             "monitor": MonitorOptions}
-
-
-def pipeline_config_from_dict(data: Mapping[str, Any]) -> PipelineConfig:
-    """A validated configuration from a mapping shaped like the file.
-
-    ``segment`` and ``alarms`` are read by :func:`flutterwatch.service.config.config_from_dict`; ``identify``,
-    ``match``, ``plan`` and ``monitor`` here, with the same rules (unknown keys and bad values are
-    :class:`ConfigError` naming the dotted key).
-    """
-    from flutterwatch.service.config import _build  # the one validating dataclass builder
-
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"configuration root must be a table/object, got {data!r}")
-    rest = {k: v for k, v in data.items() if k not in _SECTIONS}
-    parts: dict[str, Any] = {"steps": config_from_dict(rest)}
-    for name, cls in _SECTIONS.items():
-        section = data.get(name, {})
-        if not isinstance(section, Mapping):
-            raise ConfigError(f"{name} must be a table/object, got {section!r}")
-        parts[name] = _plan(section) if cls is PlanConfig else _build(cls, section, name)
-    return PipelineConfig(**parts)
-
-
-def _plan(section: Mapping[str, Any]) -> PlanConfig:
-    unknown = sorted(set(section) - {"airspeeds_eas_m_s"})
-    if unknown:
-        raise ConfigError(f"unknown key plan.{unknown[0]} (allowed under plan: airspeeds_eas_m_s)")
-    v = section.get("airspeeds_eas_m_s", [])
-    if not isinstance(v, (list, tuple)) or not all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-        raise ConfigError(f"plan.airspeeds_eas_m_s must be a list of numbers [m/s], got {v!r}")
-    return PlanConfig(tuple(float(x) for x in v))
-
-
-def load_pipeline_config(path: str | Path) -> PipelineConfig:
-    """Read a JSON (or, by suffix ``.toml``, TOML) configuration file (see docs/monitor.md)."""
-    import tomllib
-
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"cannot read configuration file {str(p)!r}: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(raw.decode()) if p.suffix.lower() == ".toml" else json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError,
-            RecursionError) as exc:
-        raise ConfigError(f"configuration file {str(p)!r} is not valid: {exc}") from None
-    return pipeline_config_from_dict(data)
-
-
-def pipeline_config_to_dict(config: PipelineConfig) -> dict[str, Any]:
-    """Plain-data form (the file's shape; JSON-serialisable)."""
-    import dataclasses
-
-    def plain(obj: Any) -> Any:
-        if dataclasses.is_dataclass(obj):
-            return {f.name: plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-        if isinstance(obj, tuple):
-            return [plain(x) for x in obj]
-        return obj
-
-    out = config_to_dict(config.steps)
-    for name in _SECTIONS:
-        out[name] = plain(getattr(config, name))
-    return out
-
-
-# --------------------------------------------------------------------------- events and sinks
-@dataclass(frozen=True, slots=True)
-class TestPointEvent:
-    """A test point started or ended (``segment`` is the segmenter's value)."""
-
-    __test__ = False
-
-    kind: Literal["start", "end"]
-    test_point_id: str
-    segment: TestPointStart | TestPointEnd
-
-
-@dataclass(frozen=True, slots=True)
-class EstimateEvent:
-    """An identification: the wire message and what produced it.
-
-    Attributes
-    ----------
-    estimate : the message published and logged
-    modes : the matched modes, with the predictions at the same EAS
-    result : the identification step's result (stabilisation diagram ...)
-    spectrum : the window's spectrum, when spectra are wanted (sliding windows only)
-    test_point : the segmenter's test point (test-point estimates only)
-    """
-
-    estimate: wire.EstimateMsg
-    modes: tuple[MatchedMode, ...]
-    result: IdentResult
-    spectrum: Spectrum | None = None
-    test_point: TestPointEnd | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class AlarmEvent:
-    """An alarm raised (or escalated) or cleared, from a test point or a sliding window."""
-
-    alarm: wire.AlarmMsg
-    action: Literal["raised", "cleared"]
-    window: wire.WindowKind
-
-
-@dataclass(frozen=True, slots=True)
-class DecisionEvent:
-    """After a test point: go / no-go for the next planned point, the flutter-speed estimates of
-    the data and the notes (:mod:`flutterwatch.service.steps.alarms.decision`); ``message`` is its wire form
-    (a JSON status message, published on the aircraft's ``decision`` key)."""
-
-    test_point_id: str
-    airspeed_eas_m_s: float
-    time_ns: int
-    decision: NextPointDecision
-    message: wire.StatusMsg
-    new_notes: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True, slots=True)
-class StatusEvent:
-    """A health snapshot (every ``status_interval_s`` of data, and a final one)."""
-
-    time_ns: int
-    status: Mapping[str, Any]
-    final: bool = False
-
-
-Event = Received | TestPointEvent | EstimateEvent | AlarmEvent | DecisionEvent | StatusEvent
-
-
-class Sink(Protocol):
-    """Where events go. ``handle`` runs on the pipeline thread: keep it quick."""
-
-    def handle(self, event: Event) -> None: ...
-
-    def close(self) -> None: ...
-
-
-# --------------------------------------------------------------------------- helpers
-def json_safe(value: Any) -> Any:
-    """Plain JSON data: non-finite floats -> None, numpy scalars -> Python, tuples -> lists."""
-    if isinstance(value, Mapping):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    if isinstance(value, bool) or value is None or isinstance(value, str):
-        return value
-    if isinstance(value, int):
-        return value
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        return str(value)
-    if hasattr(value, "dtype") and getattr(value.dtype, "kind", "") in "iu":
-        return int(value)
-    return x if math.isfinite(x) else None
-
-
-def _finite_or(x: float, default: float) -> float:
-    return float(x) if math.isfinite(x) else default
-
-
-def mode_msg(m: MatchedMode) -> wire.ModeMsg:
-    """The wire form of a matched mode; an unknown sigma goes out as 0 flagged "no_uncertainty"."""
-    e = m.estimate
-    q = tuple(e.quality)
-    if not (math.isfinite(e.frequency_hz_std) and math.isfinite(e.damping_ratio_std)) \
-            and "no_uncertainty" not in q:
-        q = (*q, "no_uncertainty")
-    return wire.ModeMsg(e.frequency_hz, _finite_or(e.frequency_hz_std, 0.0),
-                        min(max(e.damping_ratio, -1.0), 1.0), _finite_or(e.damping_ratio_std, 0.0),
-                        e.predicted_mode, e.mac, q[:MAX_QUALITY])
-
-
-def estimate_to_dict(e: wire.EstimateMsg) -> dict[str, Any]:
-    return {"time_ns": e.time_ns, "test_point_id": e.test_point_id,
-            "airspeed_eas_m_s": e.airspeed_eas_m_s, "window": e.window,
-            "window_start_ns": e.window_start_ns, "window_end_ns": e.window_end_ns,
-            "modes": [{"frequency_hz": m.frequency_hz, "frequency_hz_std": m.frequency_hz_std,
-                       "damping_ratio": m.damping_ratio, "damping_ratio_std": m.damping_ratio_std,
-                       "predicted_mode": m.predicted_mode, "mac": m.mac,
-                       "quality": list(m.quality)} for m in e.modes],
-            "quality": list(e.quality)}
-
-
-def alarm_to_dict(a: wire.AlarmMsg) -> dict[str, Any]:
-    return {"level": a.level, "kind": a.kind, "mode": a.mode,
-            "airspeed_eas_m_s": a.airspeed_eas_m_s, "time_ns": a.time_ns, "message": a.message,
-            "quality": list(a.quality)}
-
-
-def source_counters(stats: SourceStats) -> dict[str, Any]:
-    """A source's counters as plain JSON data."""
-    malformed: dict[str, dict[str, int]] = {}
-    for (stream, kind), n in stats.decode_errors.items():
-        malformed.setdefault(stream, {})[kind] = n
-    return {
-        "received": dict(stats.received),
-        "queue_drops": dict(stats.queue_drops),
-        "malformed": malformed,
-        "malformed_total": stats.decode_error_total,
-        "last_malformed": stats.last_decode_error,
-        "sequence": {s: {k: getattr(q, k) for k in ("seen", "gaps", "missing", "duplicates",
-                                                     "late", "restarts", "stale")}
-                     for s, q in stats.sequence.items()},
-        "zenoh_missed": stats.zenoh_missed,
-        "queue_depth": stats.queue_depth,
-        "queue_bytes": stats.queue_bytes,
-        "guard": {s: {k: getattr(g, k) for k in ("held", "confirmed_restarts", "confirmed_jumps",
-                                                  "unconfirmed", "suspect")}
-                  for s, g in stats.guard.items()},
-    }
 
 
 # --------------------------------------------------------------------------- the pipeline

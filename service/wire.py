@@ -31,8 +31,6 @@ from functools import lru_cache
 from typing import Any, Literal, TypeAlias
 
 import numpy as np
-from google.protobuf.message import DecodeError, Message
-
 from flutterwatch.service import schemas
 from flutterwatch.service.errors import (
     WireChannelError,
@@ -44,6 +42,7 @@ from flutterwatch.service.errors import (
     WireValueError,
     WireVersionError,
 )
+from google.protobuf.message import DecodeError, Message
 
 SCHEMA_VERSION = schemas.SCHEMA_VERSION
 SUPPORTED_SCHEMA_VERSIONS: frozenset[int] = frozenset({1})

@@ -33,9 +33,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from flutterwatch.predictor.errors import ConfigError
+from numpy.typing import ArrayLike, NDArray
 
 
 def _pos(name: str, value: float) -> float:

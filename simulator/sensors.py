@@ -29,9 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.signal
-from numpy.typing import NDArray
-
 from flutterwatch.predictor.errors import ConfigError
+from numpy.typing import NDArray
 
 
 @dataclass(frozen=True, slots=True)

@@ -43,16 +43,20 @@ from typing import Literal, Protocol
 
 import numpy as np
 import scipy.linalg
-from numpy.typing import NDArray
-
+from flutterwatch.predictor.deviation import TruthDeviation, deviate_model
 from flutterwatch.predictor.errors import ComputationError, ConfigError
-from flutterwatch.simulator.excitation import Exciter, force_matrix
 from flutterwatch.predictor.model import Model
 from flutterwatch.predictor.poles import ModalParameters, modal_parameters
-from flutterwatch.predictor.deviation import TruthDeviation, deviate_model
+from flutterwatch.simulator.excitation import Exciter, force_matrix
 from flutterwatch.simulator.schedule import Schedule
 from flutterwatch.simulator.sensors import SensorChain, SensorConfig
-from flutterwatch.simulator.turbulence import GustFilter, Turbulence, covariance_factor, discrete_noise
+from flutterwatch.simulator.turbulence import (
+    GustFilter,
+    Turbulence,
+    covariance_factor,
+    discrete_noise,
+)
+from numpy.typing import NDArray
 
 Quantity = Literal["acceleration", "velocity", "deflection"]
 _ABBR: dict[str, str] = {"acceleration": "acc", "velocity": "vel", "deflection": "disp"}

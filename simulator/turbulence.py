@@ -53,9 +53,8 @@ from typing import Literal
 import numpy as np
 import scipy.linalg
 import scipy.signal
-from numpy.typing import ArrayLike, NDArray
-
 from flutterwatch.predictor.errors import ComputationError, ConfigError
+from numpy.typing import ArrayLike, NDArray
 
 TurbulenceKind = Literal["dryden", "von_karman"]
 

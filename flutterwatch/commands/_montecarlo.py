@@ -39,10 +39,10 @@ def run(args: argparse.Namespace) -> int:
     from flutterwatch.campaign.mc_run import MonteCarloConfig, main, summary_lines, write_json
     from flutterwatch.campaign.montecarlo import parse_vary
     from flutterwatch.campaign.run import check_outputs
+    from flutterwatch.commands.predict import summary_table
     from flutterwatch.predictor.loci import compute_loci, parse_speeds
     from flutterwatch.predictor.locifile import write_loci
     from flutterwatch.predictor.model import load_model
-    from flutterwatch.commands.predict import summary_table
     from flutterwatch.service.errors import ConfigError
 
     if args.method != "transient":

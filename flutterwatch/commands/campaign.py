@@ -58,13 +58,13 @@ def run(args: argparse.Namespace) -> int:
     from flutterwatch.campaign.cluster import ClusterConfig
     from flutterwatch.campaign.run import CampaignConfig, main
     from flutterwatch.commands._common import parse_band
-    from flutterwatch.service.pipeline import load_pipeline_config
+    from flutterwatch.service.config import load_config
 
     config = CampaignConfig(
         sessions=_expand(args.sessions), out_dir=args.out,
         cluster=ClusterConfig(scheduler=args.scheduler, workers=args.workers),
         loci_path=args.loci,
-        pipeline=load_pipeline_config(args.alarm_config) if args.alarm_config else None,
+        pipeline=load_config(args.alarm_config) if args.alarm_config else None,
         config_path=args.alarm_config, band=parse_band(args.band) if args.band else None,
         retries=args.retries, split=args.split, overwrite=args.overwrite, plot=not args.no_plot,
         rrd=not args.no_rrd, quiet=args.quiet)

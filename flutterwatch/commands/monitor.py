@@ -64,11 +64,11 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
     import dataclasses
     import time
 
-    from flutterwatch.service import wire
     from flutterwatch.commands._common import load_auth, parse_band, zenoh_config
+    from flutterwatch.service import wire
+    from flutterwatch.service.config import PipelineConfig, load_config
     from flutterwatch.service.errors import ConfigError
     from flutterwatch.service.monitor import MonitorConfig
-    from flutterwatch.service.pipeline import PipelineConfig, load_pipeline_config
 
     run_id = wire.new_run_id()
     start_ns = time.time_ns()
@@ -84,7 +84,7 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
                      [args.loci, args.alarm_config, args.zenoh_config])
     zcfg = zenoh_config(args.mode, args.connect, args.listen, default="listen",
                         base_file=args.zenoh_config)
-    pcfg = load_pipeline_config(args.alarm_config) if args.alarm_config else PipelineConfig()
+    pcfg = load_config(args.alarm_config) if args.alarm_config else PipelineConfig()
     if args.band:
         pcfg = dataclasses.replace(
             pcfg, identify=dataclasses.replace(pcfg.identify, band=parse_band(args.band)))

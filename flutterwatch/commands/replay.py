@@ -75,10 +75,10 @@ MAX_RANGE_S = 1e9  # --from/--to beyond this [s] (31 years) overflow int64 nanos
 
 
 def config_from_args(args: argparse.Namespace) -> ReplayConfig:
+    from flutterwatch.commands._common import parse_band, zenoh_config
     from flutterwatch.replay.run import PublishConfig, ReplayConfig
     from flutterwatch.service import wire
-    from flutterwatch.commands._common import parse_band, zenoh_config
-    from flutterwatch.service.pipeline import load_pipeline_config
+    from flutterwatch.service.config import load_config
 
     for flag, t in (("--from", args.start_s), ("--to", args.end_s)):
         if t is not None and abs(t) > MAX_RANGE_S:  # (NaN and inf: ReplayConfig's message)
@@ -108,7 +108,7 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
     return ReplayConfig(
         session_path=args.session, speed=args.speed, start_s=args.start_s, end_s=args.end_s,
         test_point=args.test_point, loci_path=args.loci,
-        pipeline=load_pipeline_config(args.alarm_config) if args.alarm_config else None,
+        pipeline=load_config(args.alarm_config) if args.alarm_config else None,
         config_path=args.alarm_config, band=parse_band(args.band) if args.band else None,
         rrd_path=args.rrd, viewer_url=args.viewer, report_path=args.report,
         plot_path=args.plot, table=args.table, publish=publish, strict=args.strict,

@@ -149,12 +149,12 @@ def config_from_args(args: argparse.Namespace) -> SourceConfig:
     check_outputs([("--mcap", args.mcap), ("--truth", args.truth)], args.overwrite)
     check_not_inputs([("--mcap", args.mcap), ("--truth", args.truth)],
                      [args.model, args.schedule, args.zenoh_config])
+    from flutterwatch.commands._common import zenoh_config
     from flutterwatch.predictor.model import load_model
+    from flutterwatch.service import wire
+    from flutterwatch.service.sources.simulator import FlightPlan, parse_sensors
     from flutterwatch.simulator.schedule import TruthDeviation
     from flutterwatch.simulator.sensors import SensorConfig
-    from flutterwatch.service import wire
-    from flutterwatch.commands._common import zenoh_config
-    from flutterwatch.service.sources.simulator import FlightPlan, parse_sensors
 
     model = load_model(args.model)
     schedule = load_schedule(args.schedule)

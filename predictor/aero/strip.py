@@ -19,9 +19,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import block_diag
-
 from flutterwatch.predictor.model import Model, Strip
+from scipy.linalg import block_diag
 
 # Eq. (34): (h, b alpha, zeta) from (h1, h2, h3) at 1/4, 1/2, 3/4 chord (parabolic camber, Eqs. 29-33)
 T_CAMBERED = np.array([[2.5, -3.0, 1.5], [-1.0, 0.0, 1.0], [-2.0, 4.0, -2.0]])

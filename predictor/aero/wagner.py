@@ -9,10 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from flutterwatch.predictor.errors import ComputationError
 from numpy.typing import ArrayLike, NDArray
 from scipy import optimize, special
-
-from flutterwatch.predictor.errors import ComputationError
 
 
 def theodorsen(k: ArrayLike) -> NDArray[np.complex128]:

@@ -45,7 +45,6 @@ from typing import Any, Self
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-
 from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.service.overlay.loci import airspeed_index, log_loci, mode_color
 

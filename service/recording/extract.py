@@ -28,9 +28,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
-
 from flutterwatch.service.errors import ConfigError, DataError
+from numpy.typing import NDArray
 
 ACCEL_SCHEMA = "flutterwatch.v1.AccelBlock"
 FLIGHT_SCHEMA = "flutterwatch.v1.FlightState"
@@ -216,8 +215,8 @@ def read_mcap_record(path: str | Path, *, topic: str | None = None,
     A damaged file is read as far as it is intact (``flutterwatch.service.recording.reader``: a ``RecordingWarning``
     says what was lost); lost blocks inside the selection are then a sequence gap (DataError).
     """
-    from flutterwatch.service.recording.reader import read_session
     from flutterwatch.service import wire
+    from flutterwatch.service.recording.reader import read_session
 
     if test_point is not None and (start_s is not None or end_s is not None):
         raise ConfigError("--test-point and --from/--to are exclusive")

@@ -6,11 +6,10 @@ import os
 import warnings
 from pathlib import Path
 
-from mcap.writer import CompressionType, Writer
-
-from flutterwatch.service.recording.reader import ReadReport, RecordingWarning, SessionReader
 from flutterwatch.service.errors import RecordingError
+from flutterwatch.service.recording.reader import ReadReport, RecordingWarning, SessionReader
 from flutterwatch.service.recording.writer import LIBRARY
+from mcap.writer import CompressionType, Writer
 
 
 def recover(src: str | Path, dst: str | Path, *, chunk_size: int = 1 << 20) -> ReadReport:

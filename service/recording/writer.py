@@ -22,10 +22,9 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Literal, Self
 
-from mcap.writer import CompressionType, Writer
-
 from flutterwatch.service import schemas, wire
 from flutterwatch.service.errors import ConfigError, RecordingError
+from mcap.writer import CompressionType, Writer
 
 Compression = Literal["zstd", "lz4", "none"]
 _COMPRESSION = {

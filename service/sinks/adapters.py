@@ -18,10 +18,9 @@ from collections.abc import Callable
 from typing import Any, TextIO
 
 import numpy as np
-
 from flutterwatch.service import wire
 from flutterwatch.service.errors import RecordingError
-from flutterwatch.service.pipeline import (
+from flutterwatch.service.events import (
     AlarmEvent,
     DecisionEvent,
     EstimateEvent,
@@ -30,7 +29,7 @@ from flutterwatch.service.pipeline import (
     TestPointEvent,
 )
 from flutterwatch.service.recording.writer import SessionWriter, publish_time_of
-from flutterwatch.service.sources.zenoh_source import Received
+from flutterwatch.service.stream import Received
 
 
 class McapLogSink:

@@ -34,14 +34,14 @@ from pathlib import Path
 from typing import Any
 
 from flutterwatch.service.errors import RecordingError
-from flutterwatch.service.pipeline import (
+from flutterwatch.service.events import (
     AlarmEvent,
     DecisionEvent,
     EstimateEvent,
     Event,
     StatusEvent,
-    json_safe,
 )
+from flutterwatch.service.messages import json_safe
 
 FORMAT = "flutterwatch-report"
 VERSION = 1

@@ -16,9 +16,8 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import zenoh
-
 from flutterwatch.service import wire
-from flutterwatch.service.pipeline import AlarmEvent, DecisionEvent, EstimateEvent, Event
+from flutterwatch.service.events import AlarmEvent, DecisionEvent, EstimateEvent, Event
 from flutterwatch.service.transport import Publisher, StatusQueryable
 
 

@@ -16,10 +16,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Literal
 
-from flutterwatch.service.recording.reader import ReadReport, SessionReader
 from flutterwatch.service import schemas, wire
 from flutterwatch.service.errors import ConfigError, WireError
-from flutterwatch.service.sources.zenoh_source import Received, SourceStats, StreamChecks, deliverable
+from flutterwatch.service.recording.reader import ReadReport, SessionReader
+from flutterwatch.service.stream import Received, SourceStats, StreamChecks, deliverable
 
 STREAM_OF_SCHEMA: dict[str, wire.Stream] = {
     schemas.full_name("AccelBlock"): "accel",

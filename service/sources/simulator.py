@@ -43,8 +43,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
 from flutterwatch.predictor.model import Model
+from flutterwatch.service import wire
+from flutterwatch.service.errors import ComputationError, ConfigError
+from flutterwatch.service.sources.sequence import SequenceTracker
+from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
+from flutterwatch.service.stream import Received
 from flutterwatch.simulator.schedule import Schedule, schedule_to_dict
 from flutterwatch.simulator.sensors import SensorConfig
 from flutterwatch.simulator.simulate import (
@@ -55,11 +59,6 @@ from flutterwatch.simulator.simulate import (
     simulate_schedule,
     truth_to_dict,
 )
-from flutterwatch.service import wire
-from flutterwatch.service.errors import ComputationError, ConfigError
-from flutterwatch.service.sources.sequence import SequenceTracker
-from flutterwatch.service.sources.zenoh_source import Received
-from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
 
 # --------------------------------------------------------------------------- standard atmosphere [1]
 ISA_T0_K = 288.15

@@ -20,21 +20,13 @@ import queue
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator
 from typing import Any, Literal, Self
 
 import zenoh
-
 from flutterwatch.service import wire
 from flutterwatch.service.errors import ConfigError, TransportError, WireError
-from flutterwatch.service.sources.sequence import (
-    GuardStats,
-    SeqCheck,
-    SequenceStats,
-    SequenceTracker,
-    StreamGuard,
-)
+from flutterwatch.service.stream import Received, SourceStats, StreamChecks, deliverable
 
 OnFull = Literal["drop", "block"]
 _DECODERS: dict[str, Callable[[bytes], wire.WireValue]] = {
@@ -44,101 +36,6 @@ _DECODERS: dict[str, Callable[[bytes], wire.WireValue]] = {
     "alarm": wire.decode_alarm,
     "status": wire.decode_status,
 }
-
-
-@dataclass(frozen=True, slots=True)
-class Received:
-    """One value as received.
-
-    Attributes
-    ----------
-    stream : ``"accel"``, ``"flight"``, ...
-    key : the concrete key expression it arrived on
-    value : the decoded, validated wire value
-    log_time_ns : receive time on the source's clock [ns] (MCAP ``log_time``)
-    payload : the bytes as received (logged to MCAP without re-encoding)
-    check : the sequence verdict of this value within its stream
-    """
-
-    stream: wire.Stream
-    key: str
-    value: wire.WireValue
-    log_time_ns: int
-    payload: bytes = field(repr=False)
-    check: SeqCheck
-
-
-@dataclass(frozen=True, slots=True)
-class SourceStats:
-    """Counters of a source: per stream, and decode failures per ``(stream, kind)``."""
-
-    received: Mapping[str, int]
-    queue_drops: Mapping[str, int]
-    decode_errors: Mapping[tuple[str, str], int]
-    sequence: Mapping[str, SequenceStats]
-    zenoh_missed: int
-    last_decode_error: str
-    queue_depth: int
-    guard: Mapping[str, GuardStats] = field(default_factory=dict)
-    queue_bytes: int = 0
-
-    @property
-    def decode_error_total(self) -> int:
-        return sum(self.decode_errors.values())
-
-
-def deliverable(r: Received) -> bool:
-    """Whether a checked value goes on to the pipeline: a delivered verdict, or any status
-    message (a source's notices are judged by their content, the end-of-stream by the sequence
-    numbers it names: a forged notice with the real run id and seq must not make the real one
-    a "duplicate")."""
-    return r.check.delivered or r.stream == "status"
-
-
-class StreamChecks:
-    """The sequence checks of a source's streams: a :class:`StreamGuard` for the accelerometer
-    and flight-state streams, a plain :class:`SequenceTracker` for the others (status notices,
-    e.g. an end-of-stream, are one per run: there is nothing to confirm them with)."""
-
-    GUARDED = ("accel", "flight")
-
-    def __init__(self, streams: tuple[str, ...]) -> None:
-        self._guards = {s: StreamGuard() for s in streams if s in self.GUARDED}
-        self._trackers = {s: SequenceTracker() for s in streams if s not in self.GUARDED}
-
-    def admit(self, stream: wire.Stream, key: str, value: Any, receive_ns: int,
-              payload: bytes) -> list[Received]:
-        """The values delivered now (this one, held ones, or none)."""
-        guard = self._guards.get(stream)
-        if guard is None:
-            check = self._trackers[stream].check(value.run_id, value.seq)
-            return [Received(stream, key, value, receive_ns, payload, check)]
-        if isinstance(value, wire.AccelBlock):
-            t, span = value.t0_ns, value.end_ns - value.t0_ns
-        else:
-            t, span = value.time_ns, 0
-        out = guard.admit(value.run_id, value.seq, t, receive_ns, (key, value, receive_ns, payload),
-                          span)
-        return [Received(stream, k, v, rx, p, check) for (k, v, rx, p), check in out]
-
-    def poll(self, receive_ns: int) -> list[Received]:
-        """Held values confirmed by the receive clock now (nothing arrived)."""
-        return [Received(stream, k, v, rx, p, check)  # type: ignore[arg-type]
-                for stream, g in self._guards.items()
-                for (k, v, rx, p), check in g.poll(receive_ns)]
-
-    def flush(self) -> list[Received]:
-        """The end of the data: held values that nothing contradicted."""
-        return [Received(stream, k, v, rx, p, check)  # type: ignore[arg-type]
-                for stream, g in self._guards.items() for (k, v, rx, p), check in g.flush()]
-
-    def sequence(self) -> dict[str, SequenceStats]:
-        out = {s: g.tracker.stats() for s, g in self._guards.items()}
-        out.update({s: t.stats() for s, t in self._trackers.items()})
-        return out
-
-    def guard(self) -> dict[str, GuardStats]:
-        return {s: g.stats() for s, g in self._guards.items()}
 
 
 class ZenohSource:

@@ -23,93 +23,21 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
-
-from flutterwatch.service import wire
-from flutterwatch.service.errors import ConfigError, FlutterWatchError, ModelError
 from flutterwatch.identify.bands import SubBand, plan_bands
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.matching import predictions_at
 from flutterwatch.identify.multiband import MultiBandSSI
 from flutterwatch.identify.result import Identification
+from flutterwatch.service import wire
+from flutterwatch.service.config import IdentifyConfig
+from flutterwatch.service.errors import ConfigError, FlutterWatchError, ModelError
+from numpy.typing import NDArray
 
 #: test-point samples are handed to the estimator in chunks of about this much data [s]
 FEED_CHUNK_S = 1.0
 #: a test point's estimator starts once this many samples tell which channels are alive
 MIN_START_SAMPLES = 32
 
-
-@dataclass(frozen=True, slots=True)
-class IdentifyConfig:
-    """Options of the identification step (passed on to :class:`~flutterwatch.identify.ssi.SSICov`).
-
-    Attributes
-    ----------
-    band : (lo, hi) hand-set band [Hz] (one band, split into octave-wide sub-bands only if it
-        spans more than 2.5 octaves); None (the default): the sub-bands follow the loci
-        (``identify/bands.py``): one around each group of modes predicted between
-        0.5 Hz and 0.4 x the sample rate at the data's EAS (the test point's, or the window's
-        mean), so they move with the loci as the speed changes; without loci (or outside the
-        loci's speeds), octave-wide overlapping sub-bands over that range
-    follow_loci : with no band, place the sub-bands around the loci's predictions (True), or
-        always use the octave plan (False)
-    modes : with no band, follow only these predicted modes (loci mode numbers; None: every
-        predicted mode in the range). E.g. ``[2, 3, 4, 5]`` leaves out a lightly damped high
-        mode the flight test does not watch (the BAH wing's mode 10, 47.6 Hz at zeta 0.5 %,
-        would otherwise raise threshold alarms from the first test point)
-    max_order : largest model order (even)
-    n_blocks : sub-blocks for the uncertainty of test points
-    block_duration_s : sub-block length of test points [s]; None: the estimator's default
-        (20 cycles of the band's lowest frequency)
-    window_blocks : a sliding window is cut into this many sub-blocks for its uncertainty
-    spectrum_segment_s : Welch segment length of the window spectrum [s]
-    max_references : at most this many reference channels (evenly spread over the live ones;
-        None: all). The cost of reference-based SSI grows with channels x references; a few
-        well-spread references see every mode [1 in identify/ssi.py]
-    """
-
-    band: tuple[float, float] | None = None
-    follow_loci: bool = True
-    modes: tuple[int, ...] | None = None
-    max_order: int = 40
-    n_blocks: int = 16
-    block_duration_s: float | None = None
-    window_blocks: int = 6
-    spectrum_segment_s: float = 4.0
-    max_references: int | None = 8
-
-    def __post_init__(self) -> None:
-        if self.band is not None:
-            lo, hi = (float(self.band[0]), float(self.band[1]))
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
-                raise ConfigError(f"identify.band must satisfy 0 <= lo < hi, got {self.band!r}")
-            object.__setattr__(self, "band", (lo, hi))
-        if self.modes is not None:
-            if isinstance(self.modes, (str, bytes)) or not all(
-                    isinstance(k, int) and not isinstance(k, bool) for k in self.modes) \
-                    or not self.modes:
-                raise ConfigError(f"identify.modes must be a non-empty list of loci mode numbers,"
-                                  f" got {self.modes!r}")
-            object.__setattr__(self, "modes", tuple(self.modes))
-        if not isinstance(self.follow_loci, bool):
-            raise ConfigError(f"identify.follow_loci must be true or false, got "
-                              f"{self.follow_loci!r}")
-        if not (isinstance(self.max_order, int) and self.max_order >= 4 and self.max_order % 2 == 0):
-            raise ConfigError(f"identify.max_order must be an even integer >= 4, got "
-                              f"{self.max_order!r}")
-        for name in ("n_blocks", "window_blocks"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 2:
-                raise ConfigError(f"identify.{name} must be an integer >= 2, got {v!r}")
-        if self.max_references is not None and (isinstance(self.max_references, bool) or not
-                                                isinstance(self.max_references, int)
-                                                or self.max_references < 1):
-            raise ConfigError(f"identify.max_references must be None or an integer >= 1, got "
-                              f"{self.max_references!r}")
-        for name in ("block_duration_s", "spectrum_segment_s"):
-            v = getattr(self, name)
-            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"identify.{name} must be a number > 0, got {v!r}")
 
 
 @dataclass(frozen=True, slots=True)

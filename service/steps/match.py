@@ -15,34 +15,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from flutterwatch.service.errors import ConfigError, DataError, ModelError
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.matching import match_modes, predictions_at
+from flutterwatch.service.config import MatchConfig
+from flutterwatch.service.errors import DataError, ModelError
 from flutterwatch.service.steps.alarms import PredictedLocus
 
 #: 1 slug/ft^3 in kg/m^3, to tell the loci's reference density in SI
 SLUG_FT3_KG_M3 = 515.3788184
 RHO0_KG_M3 = 1.225
 
-
-@dataclass(frozen=True, slots=True)
-class MatchConfig:
-    """Admissibility of a (estimate, prediction) pair (see :func:`match_modes`).
-
-    max_frequency_error : largest relative frequency error [-], in (0, 1)
-    min_mac : smallest MAC when the shapes can be compared [-], in [0, 1)
-    """
-
-    max_frequency_error: float = 0.15
-    min_mac: float = 0.5
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.max_frequency_error, (int, float))
-                and 0 < self.max_frequency_error < 1):
-            raise ConfigError(f"match.max_frequency_error must be in (0, 1), got "
-                              f"{self.max_frequency_error!r}")
-        if not (isinstance(self.min_mac, (int, float)) and 0 <= self.min_mac < 1):
-            raise ConfigError(f"match.min_mac must be in [0, 1), got {self.min_mac!r}")
 
 
 @dataclass(frozen=True, slots=True)

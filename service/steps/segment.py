@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import numpy as np
-
 from flutterwatch.service.config import SegmentConfig
 from flutterwatch.service.errors import ConfigError
 

@@ -17,12 +17,9 @@ from pathlib import Path
 
 import pytest
 from flutterwatch.service.clock import VirtualClock
-from flutterwatch.service.pipeline import (
-    EstimateEvent,
-    Pipeline,
-    pipeline_config_from_dict,
-    run_pipeline,
-)
+from flutterwatch.service.config import config_from_dict
+from flutterwatch.service.events import EstimateEvent
+from flutterwatch.service.pipeline import Pipeline, run_pipeline
 from flutterwatch.service.recording.writer import SessionWriter
 from flutterwatch.service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
 from flutterwatch.service.sinks.health import SINK_MAX_CONSECUTIVE_ERRORS
@@ -45,7 +42,7 @@ def session():
 
 def run_with(sinks: list, msgs) -> tuple[Pipeline, Collect]:
     collect = Collect()
-    p = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[*sinks, collect],
+    p = Pipeline(config_from_dict(CONFIG), sinks=[*sinks, collect],
                  clock=VirtualClock(), run_id="monitor")
     run_pipeline(msgs, p)
     p.close()
@@ -131,7 +128,7 @@ def test_the_report_is_on_disk_after_every_test_point(tmp_path, session):
     """A SIGKILL loses at most the test point in progress: the file is complete after each."""
     path = tmp_path / "report.json"
     report = ReportSink(path, run_id="monitor")
-    p = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[report], clock=VirtualClock(),
+    p = Pipeline(config_from_dict(CONFIG), sinks=[report], clock=VirtualClock(),
                  run_id="monitor")
     seen: list[list[str]] = []
     for r in session:  # never finished nor closed: as if killed at any instant

@@ -30,8 +30,8 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from flutterwatch.service.config import load_config
 from flutterwatch.service.errors import ConfigError
-from flutterwatch.service.pipeline import load_pipeline_config
 from flutterwatch.service.wire import SEA_LEVEL_DENSITY_KG_M3
 from flutterwatch.simulator.schedule import schedule_from_dict
 
@@ -349,7 +349,7 @@ def test_monitor_config_loads_and_plans_the_test_points(tmp_path):
     plan = [eas_m_s(v, 0.3048, 1.225) for v in SPEEDS_FT_S]
     path = tmp_path / "c.json"
     path.write_text(json.dumps(monitor_config(plan)))
-    cfg = load_pipeline_config(str(path))
+    cfg = load_config(str(path))
     assert cfg.identify.band is None and cfg.identify.modes == (2, 3, 4, 5)
     assert cfg.plan.airspeeds_eas_m_s == pytest.approx([v * 0.3048 for v in SPEEDS_FT_S],
                                                        abs=1e-3)  # rounded to 1 mm/s

@@ -169,7 +169,7 @@ def test_argument_errors_are_one_line(live, tmp_path, capsys):
 def test_pacer_releases_values_at_speed_times_the_log_rate():
     from flutterwatch.replay.stream import Pacer
     from flutterwatch.service.sources.sequence import SeqCheck  # noqa: F401 - only for the Received type
-    from flutterwatch.service.sources.zenoh_source import Received
+    from flutterwatch.service.stream import Received
 
     class Fake:  # a monotonic clock that only moves when slept on
         t = 100.0

@@ -16,17 +16,12 @@ import numpy as np
 import pytest
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
-from flutterwatch.service.pipeline import (
-    AlarmEvent,
-    EstimateEvent,
-    Pipeline,
-    TestPointEvent,
-    pipeline_config_from_dict,
-    run_pipeline,
-)
+from flutterwatch.service.config import config_from_dict
+from flutterwatch.service.events import AlarmEvent, EstimateEvent, TestPointEvent
+from flutterwatch.service.pipeline import Pipeline, run_pipeline
 from flutterwatch.service.sources.sequence import SequenceTracker
-from flutterwatch.service.sources.zenoh_source import Received
 from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
+from flutterwatch.service.stream import Received
 
 from tests.service.sim_publisher import synthetic_messages
 
@@ -109,7 +104,7 @@ class Collect:
 
 def outcome(arrivals) -> tuple[list[object], Pipeline]:
     sink = Collect()
-    p = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(),
+    p = Pipeline(config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(),
                  run_id="monitor")
     run_pipeline(received(arrivals), p)
     events = [e for e in sink.events if isinstance(e, (TestPointEvent, EstimateEvent, AlarmEvent))]
@@ -172,7 +167,7 @@ def test_a_notice_the_stream_contradicts_is_not_believed():
                                                           "flight": StreamEnd(RUN, 3)}))
     half = len(msgs) // 2
     sink = Collect()
-    p = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock())
+    p = Pipeline(config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock())
     run_pipeline(received(msgs[:half] + [("status", eos)] + msgs[half:]), p)
     assert not p.end_of_stream
     assert p.eos_counts["inconsistent"] == 2
@@ -182,7 +177,7 @@ def test_a_notice_the_stream_contradicts_is_not_believed():
 def test_a_notice_for_another_run_waits_and_ends_nothing():
     msgs = messages()
     eos = wire.StatusMsg("other", 0, 0, end_of_stream_payload({"accel": StreamEnd("other", 9)}))
-    p = Pipeline(pipeline_config_from_dict(CONFIG), clock=VirtualClock())
+    p = Pipeline(config_from_dict(CONFIG), clock=VirtualClock())
     run_pipeline(received([("status", eos)] + msgs), p)
     assert not p.end_of_stream and p.end_of_stream_pending["accel"]["last_seq"] == 9
     assert p.validator.blocks == sum(1 for s, _ in msgs if s == "accel")
@@ -194,7 +189,7 @@ def test_a_late_join_is_counted_and_its_first_test_point_flagged_partial():
     msgs = messages(label=True)
     late = [m for m in msgs if m[1].seq >= 30]
     sink = Collect()
-    p = Pipeline(pipeline_config_from_dict({**CONFIG, "segment": {
+    p = Pipeline(config_from_dict({**CONFIG, "segment": {
         **CONFIG["segment"], "source": "id"}}), sinks=[sink], clock=VirtualClock())
     run_pipeline(received(late), p)
     assert p.health()["missed_before_join"] == {"flight": 30, "accel": 30}
@@ -204,7 +199,7 @@ def test_a_late_join_is_counted_and_its_first_test_point_flagged_partial():
     assert "partial_start" in tps[0].quality and "partial_start" not in tps[1].quality
     # joined on time: nothing missed, nothing flagged
     sink = Collect()
-    p = Pipeline(pipeline_config_from_dict({**CONFIG, "segment": {
+    p = Pipeline(config_from_dict({**CONFIG, "segment": {
         **CONFIG["segment"], "source": "id"}}), sinks=[sink], clock=VirtualClock())
     run_pipeline(received(msgs), p)
     assert p.health()["missed_before_join"] == {"flight": 0, "accel": 0}

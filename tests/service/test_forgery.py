@@ -18,14 +18,11 @@ import numpy as np
 import pytest
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
-from flutterwatch.service.pipeline import (
-    EstimateEvent,
-    Pipeline,
-    pipeline_config_from_dict,
-    run_pipeline,
-)
-from flutterwatch.service.sources.zenoh_source import Received, StreamChecks
+from flutterwatch.service.config import config_from_dict
+from flutterwatch.service.events import EstimateEvent
+from flutterwatch.service.pipeline import Pipeline, run_pipeline
 from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
+from flutterwatch.service.stream import Received, StreamChecks
 
 from tests.service.test_arrival_order import CONFIG, Collect, messages
 
@@ -48,7 +45,7 @@ def through_checks(arrivals, forged_rx: int = 1_000) -> list[Received]:
 
 def estimates(arrivals, forged_rx: int = 1_000):
     sink = Collect()
-    p = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(),
+    p = Pipeline(config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(),
                  run_id="monitor")
     run_pipeline(through_checks(arrivals, forged_rx), p)
     return [e.estimate for e in sink.events if isinstance(e, EstimateEvent)], p

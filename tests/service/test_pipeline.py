@@ -14,19 +14,13 @@ import numpy as np
 import pytest
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
+from flutterwatch.service.config import config_from_dict
 from flutterwatch.service.errors import ConfigError
-from flutterwatch.service.pipeline import (
-    AlarmEvent,
-    EstimateEvent,
-    Pipeline,
-    StatusEvent,
-    TestPointEvent,
-    pipeline_config_from_dict,
-    run_pipeline,
-)
+from flutterwatch.service.events import AlarmEvent, EstimateEvent, StatusEvent, TestPointEvent
+from flutterwatch.service.pipeline import Pipeline, run_pipeline
 from flutterwatch.service.sinks.report import UNITS, ReportSink
 from flutterwatch.service.sources.sequence import SequenceTracker
-from flutterwatch.service.sources.zenoh_source import Received
+from flutterwatch.service.stream import Received
 
 from tests.service.sim_publisher import synthetic_messages
 
@@ -79,7 +73,7 @@ class Collect:
 def run(msgs: list[Received], config: dict | None = None, loci: object = None
         ) -> tuple[Pipeline, Collect]:
     sink = Collect()
-    p = Pipeline(pipeline_config_from_dict(config or CONFIG), loci, sinks=[sink],
+    p = Pipeline(config_from_dict(config or CONFIG), loci, sinks=[sink],
                  clock=VirtualClock(), run_id="monitor")
     run_pipeline(msgs, p)
     return p, sink
@@ -144,12 +138,12 @@ def test_replaying_the_mcap_log_reproduces_every_estimate(tmp_path):
     clock = VirtualClock()
     live_sink = Collect()
     mcap = McapLogSink(SessionWriter(tmp_path / "s.mcap"), keys, clock.now_ns)
-    live = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[live_sink, mcap], clock=clock,
+    live = Pipeline(config_from_dict(CONFIG), sinks=[live_sink, mcap], clock=clock,
                     run_id="monitor")
     run_pipeline(msgs, live)
     live.close()
     replay_sink = Collect()
-    replay = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[replay_sink],
+    replay = Pipeline(config_from_dict(CONFIG), sinks=[replay_sink],
                       clock=VirtualClock(), run_id="monitor")
     run_pipeline(McapSource(tmp_path / "s.mcap", streams=("accel", "flight")), replay)
     live_est = [e.estimate for e in live_sink.of(EstimateEvent)]
@@ -226,7 +220,7 @@ def test_report_format(tmp_path):
     msgs = received(labelled(10.0, [(1.0, "TP1"), (9.5, "")]))
     sink = Collect()
     rep = ReportSink(tmp_path / "r.json", run_id="monitor")
-    p = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[sink, rep], clock=VirtualClock(),
+    p = Pipeline(config_from_dict(CONFIG), sinks=[sink, rep], clock=VirtualClock(),
                  run_id="monitor")
     run_pipeline(msgs, p)
     p.close()
@@ -252,12 +246,12 @@ def test_configuration_errors_name_the_key(tmp_path):
                      ({"plan": {"airspeeds_eas_m_s": [100, "x"]}}, "plan.airspeeds_eas_m_s"),
                      ({"alarms": {"trend": {"margin_fraction": 2}}}, "margin_fraction")):
         with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
-            pipeline_config_from_dict(bad)
+            config_from_dict(bad)
     f = tmp_path / "c.toml"
     f.write_text('[identify]\nband = [2.5, 16.0]\n[plan]\nairspeeds_eas_m_s = [200.0, 100.0]\n')
-    from flutterwatch.service.pipeline import load_pipeline_config
+    from flutterwatch.service.config import load_config
 
-    cfg = load_pipeline_config(f)
+    cfg = load_config(f)
     assert cfg.identify.band == (2.5, 16.0) and cfg.plan.airspeeds_eas_m_s == (100.0, 200.0)
 
 
@@ -272,7 +266,7 @@ def test_rerun_adapter_drives_the_sink_contract():
 
     msgs = received(labelled(8.0, [(1.0, "TP1"), (7.5, "")]))
     sink = RerunLogSink(Fake(), loci=None)
-    p = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(),
+    p = Pipeline(config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(),
                  want_spectrum=True)
     run_pipeline(msgs, p)
     p.close()

@@ -77,7 +77,8 @@ def test_a_note_is_said_once_whatever_its_figures(tmp_path):
     # the BAH wing's flutter margin is not applicable at every test point, with the partner's
     # damping of that point in the text: the pipeline says it once
     from flutterwatch.service.clock import VirtualClock
-    from flutterwatch.service.pipeline import DecisionEvent, Pipeline
+    from flutterwatch.service.events import DecisionEvent
+    from flutterwatch.service.pipeline import Pipeline
 
     from tests.steps.test_zw_partner import alarm_loci
 

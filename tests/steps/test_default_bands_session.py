@@ -26,16 +26,12 @@ from flutterwatch.identify.matching import predictions_at
 from flutterwatch.predictor.locifile import read_loci
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
-from flutterwatch.service.pipeline import (
-    AlarmEvent,
-    EstimateEvent,
-    Pipeline,
-    pipeline_config_from_dict,
-    run_pipeline,
-)
+from flutterwatch.service.config import IdentifyConfig, config_from_dict
+from flutterwatch.service.events import AlarmEvent, EstimateEvent
+from flutterwatch.service.pipeline import Pipeline, run_pipeline
 from flutterwatch.service.sources.sequence import SequenceTracker
-from flutterwatch.service.sources.zenoh_source import Received
-from flutterwatch.service.steps.identify_step import IdentifyConfig, sub_bands
+from flutterwatch.service.steps.identify_step import sub_bands
+from flutterwatch.service.stream import Received
 
 from flutterwatch.demo import DWELL_S, SPEEDS_FT_S, demo_schedule, eas_m_s
 from tests.service.simfeed import SLUG_FT3, simulated_messages, write_bah_loci
@@ -68,7 +64,7 @@ def session(tmp_path_factory):
     loci = read_loci(write_bah_loci(tmp_path_factory.mktemp("loci") / "loci.json"))
     plan = [round(eas_m_s(v, loci.speed_m_s, RHO_SLUG_FT3 * SLUG_FT3), 3) for v in SPEEDS_FT_S]
     sink = _Collect()
-    p = Pipeline(pipeline_config_from_dict({"plan": {"airspeeds_eas_m_s": plan}}), loci,
+    p = Pipeline(config_from_dict({"plan": {"airspeeds_eas_m_s": plan}}), loci,
                  sinks=[sink], clock=VirtualClock(), run_id="monitor")
     run_pipeline(list(_received(simulated_messages(demo_schedule(), seed=1))), p)
     return sink.events, loci

@@ -12,7 +12,8 @@ from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.boundary import densities_from_altitudes, flutter_boundary
 from flutterwatch.predictor.locifile import boundary_to_dict, read_loci, write_loci
 from flutterwatch.predictor.model import load_model
-from flutterwatch.service.steps.match import MatchConfig, Matcher
+from flutterwatch.service.config import MatchConfig
+from flutterwatch.service.steps.match import Matcher
 
 BAH = Path(__file__).resolve().parents[2] / "models" / "bah_wing.json"
 

@@ -28,7 +28,8 @@ from flutterwatch.identify.ssi import SSICov
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.locifile import read_loci, write_loci
 from flutterwatch.predictor.model import load_model
-from flutterwatch.service.steps.match import MatchConfig, Matcher
+from flutterwatch.service.config import MatchConfig
+from flutterwatch.service.steps.match import Matcher
 from flutterwatch.simulator.schedule import Schedule, TestPoint
 from flutterwatch.simulator.sensors import SensorConfig
 from flutterwatch.simulator.simulate import channels, model_system_factory, simulate_schedule

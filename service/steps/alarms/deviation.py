@@ -18,7 +18,13 @@ import math
 
 from flutterwatch.service.config import DeviationConfig, QualityConfig
 from flutterwatch.service.steps.alarms.threshold import point_quality
-from flutterwatch.service.steps.alarms.types import Alarm, Assessment, ModePoint, PredictedLocus, fnum
+from flutterwatch.service.steps.alarms.types import (
+    Alarm,
+    Assessment,
+    ModePoint,
+    PredictedLocus,
+    fnum,
+)
 
 
 def check_deviation(point: ModePoint, locus: PredictedLocus | None, config: DeviationConfig,

@@ -38,12 +38,11 @@ import math
 from collections.abc import Collection, Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike
-
 from flutterwatch.service.config import DiscreteMarginConfig, QualityConfig
 from flutterwatch.service.steps.alarms.margin_fit import extrapolate_margin
 from flutterwatch.service.steps.alarms.threshold import point_quality
 from flutterwatch.service.steps.alarms.types import Alarm, Assessment, ModePoint
+from numpy.typing import ArrayLike
 
 
 def discrete_poles(frequency_hz: ArrayLike, damping_ratio: ArrayLike, dt_s: float

@@ -19,11 +19,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from flutterwatch.service.errors import DataError
 from numpy.polynomial import polynomial as P
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
-
-from flutterwatch.service.errors import DataError
 
 
 @dataclass(frozen=True, slots=True)

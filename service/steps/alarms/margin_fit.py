@@ -17,12 +17,15 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
-
 from flutterwatch.service.config import FitKind
 from flutterwatch.service.steps.alarms.fit import PolyFit, fit_auto
 from flutterwatch.service.steps.alarms.types import AlarmLevel, fnum
-from flutterwatch.service.steps.segment import RHO0_KG_M3, dynamic_pressure_pa, eas_from_dynamic_pressure
+from flutterwatch.service.steps.segment import (
+    RHO0_KG_M3,
+    dynamic_pressure_pa,
+    eas_from_dynamic_pressure,
+)
+from numpy.typing import NDArray
 
 
 class MarginFitConfig(Protocol):

@@ -28,7 +28,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-
 from flutterwatch.service.config import QualityConfig, ThresholdConfig, TrendConfig
 from flutterwatch.service.steps.alarms.fit import PolyFit, fit_auto
 from flutterwatch.service.steps.alarms.threshold import point_quality

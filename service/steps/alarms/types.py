@@ -8,9 +8,8 @@ from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from flutterwatch.service.errors import DataError
+from numpy.typing import ArrayLike, NDArray
 
 AlarmLevel = Literal["caution", "warning"]
 AlarmKind = Literal["threshold", "trend", "flutter_margin", "discrete_margin", "deviation"]

@@ -33,8 +33,6 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from flutterwatch.predictor.poles import poles_from_modal
 from flutterwatch.service.config import FlutterMarginConfig, QualityConfig
 from flutterwatch.service.steps.alarms.margin_fit import extrapolate_margin
@@ -45,6 +43,7 @@ from flutterwatch.service.steps.alarms.types import (
     ModePoint,
     PredictedLocus,
 )
+from numpy.typing import ArrayLike, NDArray
 
 
 def flutter_margin(omega1_rad_s: ArrayLike, beta1_1_s: ArrayLike, omega2_rad_s: ArrayLike,
