@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from flutterwatch import __version__
 from flutterwatch.predictor.errors import FlutterWatchError
 
 # subcommand name -> module under flutterwatch.commands, with its one-line help
@@ -36,6 +37,8 @@ def _parser() -> argparse.ArgumentParser:
         prog="flutterwatch",
         description="Flight-flutter-test monitoring: predict, simulate, monitor, replay.",
     )
+    parser.add_argument("--version", action="version", version=f"flutterwatch {__version__}",
+                        help="print the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, help_text in COMMANDS.items():
         sp = sub.add_parser(name, help=help_text, description=help_text)

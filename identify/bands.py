@@ -29,7 +29,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from flutterwatch.service.errors import ConfigError
+from flutterwatch.predictor.errors import ConfigError
 
 #: a range up to this many octaves is identified as one band (a hand-set 8-40 Hz band split in
 #: two lost a 2 %-damped 15 Hz mode's threshold alarm in the replay tests)

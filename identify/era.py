@@ -24,7 +24,7 @@ from flutterwatch.identify.result import Identification, assemble
 from flutterwatch.identify.ssi import blas_limits
 from flutterwatch.identify.stabilisation import StabilityCriteria, select_modes
 from flutterwatch.identify.uncertainty import mode_deltas
-from flutterwatch.service.errors import ConfigError, DataError
+from flutterwatch.predictor.errors import ConfigError, DataError
 from numpy.typing import ArrayLike, NDArray
 
 #: ERA replicates need this many records for a standard deviation

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.shapes import mac
-from flutterwatch.service.errors import ConfigError
+from flutterwatch.predictor.errors import ConfigError
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 

@@ -37,7 +37,7 @@ from flutterwatch.identify.result import BandOutcome, Identification
 from flutterwatch.identify.shapes import mac
 from flutterwatch.identify.ssi import Nominal, SSICov, blas_limits
 from flutterwatch.identify.stabilisation import StabilisationDiagram
-from flutterwatch.service.errors import ConfigError, DataError
+from flutterwatch.predictor.errors import ConfigError, DataError
 from numpy.typing import ArrayLike
 
 #: two estimates closer than this relative frequency (or their damping ratio, if larger) ...

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from flutterwatch.service.errors import ConfigError, DataError
+from flutterwatch.predictor.errors import ConfigError, DataError
 from numpy.typing import NDArray
 from scipy import signal
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
-from flutterwatch.service.errors import ComputationError
+from flutterwatch.predictor.errors import ComputationError
 from numpy.typing import NDArray
 
 

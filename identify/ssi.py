@@ -37,7 +37,7 @@ from flutterwatch.identify.stabilisation import (
     select_modes,
 )
 from flutterwatch.identify.uncertainty import mode_deltas, stds
-from flutterwatch.service.errors import ConfigError, DataError
+from flutterwatch.predictor.errors import ConfigError, DataError
 from numpy.typing import ArrayLike, NDArray
 from threadpoolctl import threadpool_limits
 

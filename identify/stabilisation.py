@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from flutterwatch.identify.realization import OrderPoles
 from flutterwatch.identify.shapes import mac_matrix, mpc
-from flutterwatch.service.errors import ConfigError
+from flutterwatch.predictor.errors import ConfigError
 from numpy.typing import NDArray
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial.distance import squareform

@@ -21,6 +21,11 @@ class Clock(Protocol):
         """Current time [ns]."""
         ...
 
+    def observe(self, log_time_ns: int) -> None:
+        """A value stamped ``log_time_ns`` is being processed: a wall clock ignores it, a
+        virtual clock (replay) moves to it. The pipeline's loop calls this for every value."""
+        ...
+
 
 class WallClock:
     """The system's wall clock (``time.time_ns``)."""
@@ -29,6 +34,9 @@ class WallClock:
 
     def now_ns(self) -> int:
         return time.time_ns()
+
+    def observe(self, log_time_ns: int) -> None:
+        """Live: the wall clock runs by itself."""
 
 
 class VirtualClock:
@@ -51,6 +59,10 @@ class VirtualClock:
 
     def now_ns(self) -> int:
         return self._now_ns
+
+    def observe(self, log_time_ns: int) -> None:
+        """Replay: the clock follows the recorded log times (:meth:`advance_to`)."""
+        self.advance_to(log_time_ns)
 
     def advance_to(self, time_ns: int) -> bool:
         """Move to ``time_ns`` if it is later than now; return whether the clock moved."""

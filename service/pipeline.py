@@ -53,7 +53,7 @@ from flutterwatch.service.messages import (
     mode_msg,
     source_counters,
 )
-from flutterwatch.service.sinks.health import SinkHealth
+from flutterwatch.service.health import SinkHealth
 from flutterwatch.service.steps.alarms import (
     LEVEL_RANK,
     Alarm,
@@ -630,16 +630,14 @@ def run_pipeline(source: Iterable[Received], pipeline: Pipeline, *,
                  stop: Callable[[], bool] | None = None) -> None:
     """Feed every value of ``source`` through ``pipeline``, then :meth:`Pipeline.finish`.
 
-    With a :class:`VirtualClock` the clock is moved to each value's log time first (replay).
+    The clock observes each value's log time first (a virtual clock follows it: replay).
     Every value is processed (a session file holds what the live pipeline received, an
     end-of-stream notice and whatever came after it included, so a replay processes what the
     live run did); it stops early only when ``stop()`` returns True.
     """
     clock = pipeline.clock
-    virtual = isinstance(clock, VirtualClock)
     for r in source:
-        if virtual:
-            clock.advance_to(r.log_time_ns)  # type: ignore[attr-defined]
+        clock.observe(r.log_time_ns)
         pipeline.process(r)
         if stop is not None and stop():
             break
