@@ -7,19 +7,21 @@ Both are plain iterator stages between :class:`~flutterwatch.service.sources.mca
   when it overlaps the range). Data time, not log time: a recording sped up 50x has a log-time
   axis 50x shorter than its data. Status messages (end-of-stream notices) are kept only when no
   range is given. What is left out is counted, never dropped silently.
-* :class:`Pacer` holds each value back until the wall clock has advanced ``(log_time - first
-  log_time) / speed`` since the first one: ``speed=1`` is real time, ``None`` as fast as possible.
+* :class:`~flutterwatch.service.sources.pacing.Pacer` (the one pacer, shared with
+  ``flutterwatch simulate``) holds each value back until the wall clock has advanced
+  ``(log_time - first log_time) / speed`` since the first one: ``speed=1`` is real time, ``None``
+  as fast as possible.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 
 from flutterwatch.service import wire
 from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.sources.pacing import Pacer
 from flutterwatch.service.stream import Received
 
 
@@ -76,33 +78,4 @@ class DataRange:
                         self.stopped_early = True
                         return
 
-
-class Pacer:
-    """Release values at ``speed`` x the recorded log-time rate (None: as fast as possible).
-
-    ``now`` and ``sleep`` are injectable (monotonic seconds) for tests.
-    """
-
-    def __init__(self, source: Iterable[Received], speed: float | None, *,
-                 now: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
-        if speed is not None and not (math.isfinite(speed) and speed > 0):
-            raise ConfigError(f"--speed must be a number > 0 (x real time), got {speed!r}")
-        self.source, self.speed = source, speed
-        self._now, self._sleep = now, sleep
-        self.slept_s = 0.0
-
-    def __iter__(self) -> Iterator[Received]:
-        if self.speed is None:
-            yield from self.source
-            return
-        t0: int | None = None
-        w0 = 0.0
-        for r in self.source:
-            if t0 is None:
-                t0, w0 = r.log_time_ns, self._now()
-            ahead = w0 + (r.log_time_ns - t0) * 1e-9 / self.speed - self._now()
-            if ahead > 0:
-                self._sleep(ahead)
-                self.slept_s += ahead
-            yield r
+__all__ = ["DataRange", "Pacer"]

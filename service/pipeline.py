@@ -31,7 +31,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from flutterwatch.service import wire
-from flutterwatch.service.clock import Clock, VirtualClock, WallClock
+from flutterwatch.service.clock import Clock, WallClock
 from flutterwatch.service.config import (
     PipelineConfig,
 )
@@ -45,6 +45,7 @@ from flutterwatch.service.events import (
     StatusEvent,
     TestPointEvent,
 )
+from flutterwatch.service.health import SinkHealth
 from flutterwatch.service.messages import (
     MAX_QUALITY,
     alarm_to_dict,
@@ -53,7 +54,6 @@ from flutterwatch.service.messages import (
     mode_msg,
     source_counters,
 )
-from flutterwatch.service.health import SinkHealth
 from flutterwatch.service.steps.alarms import (
     LEVEL_RANK,
     Alarm,

@@ -4,8 +4,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
-from collections.abc import Collection, Iterable
+import signal
+import threading
+from collections.abc import Collection, Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -165,3 +168,25 @@ def session_folder(session_dir: str, run_id: str, start_ns: int) -> Path:
 
     start = datetime.datetime.fromtimestamp(start_ns / 1e9, datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
     return Path(session_dir) / f"{start}-{run_id}"
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGINT or SIGTERM while the block runs (the command finishes cleanly:
+    end-of-stream sent, files closed); a second signal gets the previous handlers, so a second
+    Ctrl-C interrupts at once. Off the main thread (tests) no handler is installed."""
+    stop = threading.Event()
+    old: dict[int, Any] = {}
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+        for s, h in old.items():
+            signal.signal(s, h)
+
+    if threading.current_thread() is threading.main_thread():
+        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import signal
-import threading
 from typing import TYPE_CHECKING
 
 from flutterwatch.commands._common import (
@@ -13,6 +11,7 @@ from flutterwatch.commands._common import (
     check_not_inputs,
     check_outputs,
     session_folder,
+    stop_on_signals,
 )
 
 if TYPE_CHECKING:
@@ -123,15 +122,6 @@ def run(args: argparse.Namespace) -> int:
                 except OSError as exc:
                     raise ConfigError(f"--session-dir: cannot create {str(Path(out).parent)!r}: "
                                       f"{exc.strerror}") from None
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with stop_on_signals() as stop:
         main(config, stop)
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
     return 0

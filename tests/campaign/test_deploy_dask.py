@@ -65,8 +65,7 @@ def test_the_image_builds_every_package_of_the_distribution_campaign_included():
         dockerfile_instructions,
     )
 
-    include = PYPROJECT["tool"]["setuptools"]["packages"]["find"]["include"]
-    packages = {p.rstrip("*") for p in include}
+    packages = set(PYPROJECT["tool"]["setuptools"]["package-dir"].values())  # the folders
     assert "campaign" in packages
     copied = {src.rstrip("/") for sources, _ in copies(dockerfile_instructions())
               for src in sources}

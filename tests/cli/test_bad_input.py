@@ -63,7 +63,7 @@ CASES = {
                          "{o}/s.mcap"], "nested too deeply"),
     "nested loci": (["monitor", "--loci", "{d}/nested.json"], "nested too deeply"),
     "nested configuration": (["replay", "{d}/header.mcap", "--alarm-config", "{d}/nested.json"],
-                             "not valid"),
+                             "nested too deeply"),
     "mass 1e308 (predict)": (["predict", "{d}/mass.json", *SPEEDS, "--out", "{o}/l.json"],
                              "structure.mass"),
     "mass 1e308 (simulate)": (["simulate", "{d}/mass.json", "--schedule", "{d}/schedule.json",

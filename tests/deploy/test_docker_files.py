@@ -297,8 +297,13 @@ def test_every_copied_path_exists_and_passes_the_dockerignore():
                 rel = f.relative_to(ROOT).as_posix()
                 assert not _ignored(rel, patterns), f"COPY {s}: {rel} is excluded by {ignore.name}"
     # the package's runtime data (protobuf schemas) is inside a copied package
-    for pattern in PYPROJECT["tool"]["setuptools"]["package-data"]["service"]:
-        assert list((ROOT / "service").glob(pattern))
+    folders = PYPROJECT["tool"]["setuptools"]["package-dir"]
+    for package, patterns in PYPROJECT["tool"]["setuptools"]["package-data"].items():
+        folder = ROOT / folders[package.rsplit(".", 1)[0] if package not in folders else package]
+        if package not in folders:  # a subpackage: its folder under its parent's
+            folder = folder / package.rsplit(".", 1)[1]
+        for pattern in patterns:
+            assert list(folder.glob(pattern)), (package, pattern)
 
 
 def image_path(container_path: str) -> Path:
