@@ -161,9 +161,9 @@ def demo_schedule() -> dict[str, Any]:
 
 def eas_m_s(speed: float, speed_m_s: float, density_kg_m3: float) -> float:
     """Equivalent airspeed [m/s] of a true airspeed ``speed`` (model units) at a density [kg/m^3]."""
-    from flutterwatch.service.wire import SEA_LEVEL_DENSITY_KG_M3
+    from flutterwatch.predictor import atmosphere
 
-    return speed * speed_m_s * math.sqrt(density_kg_m3 / SEA_LEVEL_DENSITY_KG_M3)
+    return float(atmosphere.eas_from_tas(speed * speed_m_s, density_kg_m3, atmosphere.RHO0_KG_M3))
 
 
 def monitor_config(plan_eas_m_s: list[float]) -> dict[str, Any]:

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
 from flutterwatch.predictor.errors import ComputationError
+from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
 from numpy.typing import NDArray
 
 

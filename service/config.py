@@ -25,10 +25,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.wire import RaisedLevel as Level
 
 FitKind = Literal["auto", "linear", "quadratic"]
-Level = Literal["caution", "warning"]
-WindowAlarmLevel = Literal["off", "caution", "warning"]
+WindowAlarmLevel = Literal["off", "caution", "warning"]  # "off" or a raised level
 SegmentSource = Literal["auto", "id", "steady"]
 
 

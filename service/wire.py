@@ -31,6 +31,7 @@ from functools import lru_cache
 from typing import Any, Literal, TypeAlias
 
 import numpy as np
+from flutterwatch.predictor.atmosphere import RHO0_KG_M3
 from flutterwatch.service import schemas
 from flutterwatch.service.errors import (
     WireChannelError,
@@ -56,14 +57,19 @@ MAX_MODES = 256
 INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
 MAX_DATA_TIME_NS = 1 << 62  # data times [ns since the Unix epoch] up to 2116
 UINT64_MAX = (1 << 64) - 1
-SEA_LEVEL_DENSITY_KG_M3 = 1.225  # ISA; EAS = TAS * sqrt(rho / rho0)
+SEA_LEVEL_DENSITY_KG_M3 = RHO0_KG_M3  # ISA (predictor.atmosphere); EAS = TAS * sqrt(rho / rho0)
 EAS_CONSISTENCY_RTOL = 0.01  # catches knots-vs-m/s or wrong-density mistakes (factor >= 1.9)
 EAS_CONSISTENCY_ATOL_M_S = 0.05
 
 WindowKind: TypeAlias = Literal["test_point", "sliding"]
+#: the alarm levels, the one definition (alarms, configuration, overlay and plots use these):
+#: an alarm the service raises is a caution or a warning; "advisory" is accepted on the wire
 AlarmLevel: TypeAlias = Literal["advisory", "caution", "warning"]
+RaisedLevel: TypeAlias = Literal["caution", "warning"]
 WINDOW_KINDS: tuple[WindowKind, ...] = ("test_point", "sliding")
 ALARM_LEVELS: tuple[AlarmLevel, ...] = ("advisory", "caution", "warning")
+#: order of severity (a level not listed, e.g. a configured "off", ranks 0)
+LEVEL_RANK: dict[str, int] = {"advisory": 0, "caution": 1, "warning": 2}
 
 
 # ---------------------------------------------------------------------------------------------

@@ -45,6 +45,7 @@ from typing import Any, Self
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from flutterwatch.service import wire
 from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.service.overlay.loci import airspeed_index, log_loci, mode_color
 
@@ -57,7 +58,7 @@ VIEWER_SCHEMES = ("rerun+http://", "rerun+https://", "rerun://")
 # a background thread (rerun waits up to 5 s for it), and closing waits at most this long [s]
 VIEWER_CLOSE_TIMEOUT_S = 0.5
 
-ALARM_STATES = ("ok", "advisory", "caution", "warning")
+ALARM_STATES = ("ok", *wire.ALARM_LEVELS)
 ALARM_COLORS = ((60, 170, 80), (70, 130, 220), (240, 170, 30), (220, 40, 40))
 UNMATCHED_COLOR = (150, 150, 150)
 STABLE_COLOR, UNSTABLE_COLOR = (30, 150, 60), (200, 80, 80)

@@ -37,12 +37,12 @@ References
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.model import Model
 from flutterwatch.service import wire
 from flutterwatch.service.errors import ComputationError, ConfigError
@@ -60,45 +60,12 @@ from flutterwatch.simulator.simulate import (
     truth_to_dict,
 )
 
-# --------------------------------------------------------------------------- standard atmosphere [1]
-ISA_T0_K = 288.15
-ISA_RHO0_KG_M3 = 1.225
-ISA_LAPSE_K_M = 0.0065
-ISA_G_M_S2 = 9.80665
-ISA_R_J_KG_K = 287.05287
-ISA_GAMMA = 1.4
-ISA_H11_M = 11_000.0
-ISA_H20_M = 20_000.0
-_EXP = ISA_G_M_S2 / (ISA_R_J_KG_K * ISA_LAPSE_K_M) - 1.0  # 4.25588
-ISA_T11_K = ISA_T0_K - ISA_LAPSE_K_M * ISA_H11_M  # 216.65 K
-ISA_RHO11_KG_M3 = ISA_RHO0_KG_M3 * (ISA_T11_K / ISA_T0_K) ** _EXP  # 0.363918
-ISA_RHO20_KG_M3 = ISA_RHO11_KG_M3 * math.exp(
-    -ISA_G_M_S2 * (ISA_H20_M - ISA_H11_M) / (ISA_R_J_KG_K * ISA_T11_K)
-)  # 0.088035
-
 
 def isa_altitude_from_density(density_kg_m3: float) -> tuple[float, float]:
-    """``(altitude [m], temperature [K])`` of the standard atmosphere with this density [1].
-
-    Valid from -2 km (density 1.48 kg/m^3) to 20 km (0.0880 kg/m^3); outside, ConfigError.
-    """
-    rho = float(density_kg_m3)
-    rho_max = ISA_RHO0_KG_M3 * ((ISA_T0_K + 2000 * ISA_LAPSE_K_M) / ISA_T0_K) ** _EXP
-    if not (math.isfinite(rho) and ISA_RHO20_KG_M3 <= rho <= rho_max):
-        raise ConfigError(
-            f"density {rho!r} kg/m^3 is outside the standard atmosphere from -2 km to 20 km "
-            f"({ISA_RHO20_KG_M3:.4f} to {rho_max:.4f} kg/m^3)"
-        )
-    if rho >= ISA_RHO11_KG_M3:
-        t = ISA_T0_K * (rho / ISA_RHO0_KG_M3) ** (1.0 / _EXP)
-        return (ISA_T0_K - t) / ISA_LAPSE_K_M, t
-    h = ISA_H11_M - ISA_R_J_KG_K * ISA_T11_K / ISA_G_M_S2 * math.log(rho / ISA_RHO11_KG_M3)
-    return h, ISA_T11_K
-
-
-def speed_of_sound_m_s(temperature_k: float) -> float:
-    """``a = sqrt(gamma R T)`` [m/s] (340.294 m/s at 288.15 K)."""
-    return math.sqrt(ISA_GAMMA * ISA_R_J_KG_K * temperature_k)
+    """``(altitude [m], temperature [K])`` of the standard atmosphere with this density
+    (:mod:`flutterwatch.predictor.atmosphere`, the one ISA; -2 km to 20 km, else ConfigError)."""
+    h = float(atmosphere.altitude_from_density(float(density_kg_m3)))
+    return h, float(atmosphere.temperature_k(h))
 
 
 # --------------------------------------------------------------------------- units
@@ -273,9 +240,9 @@ class SimulatedFlight:
         """Air data in SI from model-unit airspeed and density (see the module docstring)."""
         tas = airspeed * self.si.speed_m_s
         rho = density * self.si.density_kg_m3
-        altitude, temperature = isa_altitude_from_density(rho)
-        eas = tas * math.sqrt(rho / wire.SEA_LEVEL_DENSITY_KG_M3)
-        mach = tas / speed_of_sound_m_s(temperature)
+        altitude = float(atmosphere.altitude_from_density(rho))
+        eas = float(atmosphere.eas_from_tas(tas, rho, atmosphere.RHO0_KG_M3))
+        mach = tas / float(atmosphere.speed_of_sound_m_s(altitude))
         seq = self.counts["flight"]
         self.counts["flight"] += 1
         return wire.FlightState(self.run_id, seq, time_ns, tas, eas, rho, mach, altitude,

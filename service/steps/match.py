@@ -17,13 +17,13 @@ from dataclasses import dataclass
 
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.matching import match_modes, predictions_at
+from flutterwatch.predictor.atmosphere import RHO0_KG_M3
 from flutterwatch.service.config import MatchConfig
 from flutterwatch.service.errors import DataError, ModelError
 from flutterwatch.service.steps.alarms import PredictedLocus
 
 #: 1 slug/ft^3 in kg/m^3, to tell the loci's reference density in SI
 SLUG_FT3_KG_M3 = 515.3788184
-RHO0_KG_M3 = 1.225
 
 
 

@@ -27,11 +27,11 @@ from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import numpy as np
-from flutterwatch.service.config import SegmentConfig
-from flutterwatch.service.errors import ConfigError
 
 #: ISA sea-level density [kg/m^3], [1]
-RHO0_KG_M3 = 1.225
+from flutterwatch.predictor.atmosphere import RHO0_KG_M3  # ISA: the one place
+from flutterwatch.service.config import SegmentConfig
+from flutterwatch.service.errors import ConfigError
 
 EndReason = Literal["steadiness_lost", "id_changed", "gap", "run_restarted", "finished"]
 

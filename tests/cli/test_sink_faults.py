@@ -19,10 +19,10 @@ import pytest
 from flutterwatch.service.clock import VirtualClock
 from flutterwatch.service.config import config_from_dict
 from flutterwatch.service.events import EstimateEvent
+from flutterwatch.service.health import SINK_MAX_CONSECUTIVE_ERRORS
 from flutterwatch.service.pipeline import Pipeline, run_pipeline
 from flutterwatch.service.recording.writer import SessionWriter
 from flutterwatch.service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
-from flutterwatch.service.health import SINK_MAX_CONSECUTIVE_ERRORS
 from flutterwatch.service.sinks.report import ReportSink
 from flutterwatch.service.wire import Keys
 

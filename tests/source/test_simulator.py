@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.model import load_model
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.sources.simulator import (
@@ -13,7 +14,6 @@ from flutterwatch.service.sources.simulator import (
     SiUnits,
     isa_altitude_from_density,
     parse_sensors,
-    speed_of_sound_m_s,
 )
 from flutterwatch.simulator.schedule import schedule_from_dict
 from flutterwatch.simulator.simulate import Channel
@@ -37,7 +37,7 @@ def test_isa_altitude_and_speed_of_sound_match_the_icao_table(h, rho, t, a):
     alt, temp = isa_altitude_from_density(rho)
     assert alt == pytest.approx(h, abs=1.0)  # 1 m: the 5-digit densities (see above)
     assert temp == pytest.approx(t, abs=0.01)
-    assert speed_of_sound_m_s(temp) == pytest.approx(a, abs=0.002)  # table's last digit
+    assert float(atmosphere.speed_of_sound_m_s(alt)) == pytest.approx(a, abs=0.002)  # last digit
 
 
 @pytest.mark.parametrize("rho", [0.05, 1.6, float("nan"), -1.0])

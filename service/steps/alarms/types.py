@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
 import numpy as np
 from flutterwatch.service.errors import DataError
+from flutterwatch.service.wire import LEVEL_RANK as LEVEL_RANK  # re-exported: the one ranking
+from flutterwatch.service.wire import RaisedLevel as AlarmLevel
 from numpy.typing import ArrayLike, NDArray
 
-AlarmLevel = Literal["caution", "warning"]
 AlarmKind = Literal["threshold", "trend", "flutter_margin", "discrete_margin", "deviation"]
 ModeRef = int | tuple[int, int] | None  # a predicted mode, a mode pair (flutter margin), unmatched
 AlarmKey = tuple[str, object]  # (kind, mode), or (kind, ("unmatched", frequency [Hz]))
@@ -24,8 +25,6 @@ def alarm_key(kind: str, mode: ModeRef, unmatched_hz: float | None = None) -> Al
         return (kind, ("unmatched", float(unmatched_hz)))
     return (kind, mode)
 
-#: order of severity
-LEVEL_RANK: Mapping[str, int] = {"caution": 1, "warning": 2}
 
 #: a reported damping sigma that is missing, zero or non-finite is replaced by this [-] and the
 #: point flagged "sigma_missing" (a zero sigma would otherwise take all the weight of a fit)
