@@ -4,7 +4,7 @@
 # recover); the role is the command given to the `flutterwatch` entrypoint.
 #
 # Build from the repository root (the build context must be the repository, not docker/):
-#     docker build -f docker/Dockerfile -t flutterwatch:0.1.0 .
+#     docker build -f docker/Dockerfile -t flutterwatch:0.2.0 .
 # or let compose build it: `docker compose -f docker/compose.yaml build`.
 #
 # Size: the rerun-sdk wheel is large (~280 MB, it carries the native viewer binary) and pulls

@@ -24,7 +24,10 @@ x-flutterwatch:
   rrd_sink: "--rrd=session.rrd"
 
 x-service: &service
-  image: flutterwatch:0.1.0
+  image: flutterwatch:0.2.0
+  environment:
+    # one JSON object per log line (docs/deploy.md): what a container log collector parses
+    FLUTTERWATCH_LOG_FORMAT: json
   build:
     context: ..
     dockerfile: docker/Dockerfile

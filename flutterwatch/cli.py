@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
-from flutterwatch import __version__
+from flutterwatch import __version__, logs
 from flutterwatch.predictor.errors import FlutterWatchError
+
+log = logging.getLogger("flutterwatch.cli")
 
 # subcommand name -> module under flutterwatch.commands, with its one-line help
 COMMANDS: dict[str, str] = {
@@ -39,6 +42,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"flutterwatch {__version__}",
                         help="print the version and exit")
+    parser.add_argument("--log-level", choices=logs.LEVELS, default=None,
+                        help="least level of the log lines on stderr (default: info, or "
+                             "$FLUTTERWATCH_LOG_LEVEL)")
+    parser.add_argument("--log-format", choices=logs.FORMATS, default=None,
+                        help="text lines, or one JSON object per line for containers (default: "
+                             "text, or $FLUTTERWATCH_LOG_FORMAT)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, help_text in COMMANDS.items():
         sp = sub.add_parser(name, help=help_text, description=help_text)
@@ -58,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     module = importlib.import_module(f"flutterwatch.commands.{args._module}")
     name = args._module
+    logs.configure(name, args.log_level, args.log_format)
     _one_line_warnings(name)
     if args._module in SINGLE_THREADED_BLAS:
         import numpy  # noqa: F401 - load BLAS first: a limit applies to the libraries loaded
@@ -71,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     except FlutterWatchError as exc:
         return _error(name, str(exc))
     except KeyboardInterrupt:
-        print(f"flutterwatch {name}: interrupted", file=sys.stderr)
+        log.error("interrupted")
         return 130
     except BrokenPipeError:  # `flutterwatch ... | head`: the reader left; not an error
         _silence_stdout()
@@ -101,15 +111,17 @@ def _one_line_warnings(name: str) -> None:
 
     def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
              file: object = None, line: str | None = None) -> None:
-        text = " ".join(str(message).split())
-        print(f"flutterwatch {name}: warning: {text}", file=sys.stderr, flush=True)
+        log.warning(" ".join(str(message).split()))
 
     warnings.showwarning = show
 
 
 def _error(name: str, message: str) -> int:
     text = " ".join(message.split())  # one line, whatever the message held
-    print(f"flutterwatch {name}: error: {text}", file=sys.stderr)
+    if logging.getLogger("flutterwatch").handlers:
+        log.error(text)
+    else:  # before the logging is configured (the arguments themselves)
+        print(f"flutterwatch {name}: error: {text}", file=sys.stderr)
     return 2
 
 

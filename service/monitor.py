@@ -12,6 +12,7 @@ writes the report.
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 from dataclasses import dataclass, field
@@ -31,6 +32,8 @@ StopReason = Literal["stopped", "duration", "end_of_stream"]
 EOS_MAX_WAIT_S = 10.0  # an end-of-stream notice's values missing: stop after this long quiet [s]
 EOS_CONFIRM_S = 1.0  # ... then this long for a value that contradicts it (a forged notice) [s]
 
+
+log = logging.getLogger(__name__)
 
 @dataclass(frozen=True, slots=True)
 class MonitorConfig:
@@ -162,7 +165,7 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
         pipeline = Pipeline(config.pipeline, loci, sinks=sinks, clock=clock, run_id=run_id,
                             source_stats=source.stats, want_spectrum=want_spectrum)
         status = StatusService(session, config.keys, pipeline.status)
-        console._print(f"flutterwatch monitor {run_id}: listening on {config.keys.all} "
+        log.info(f"{run_id}: listening on {config.keys.all} "
                        f"({config.zenoh.mode}, listen={list(config.zenoh.listen)}, "
                        f"connect={list(config.zenoh.connect)})")
         deadline = None if config.duration_s is None else time.monotonic() + config.duration_s
@@ -190,7 +193,7 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                     ended_at = None
                     if pipeline.end_of_stream_pending and now - last_value >= EOS_MAX_WAIT_S:
                         reason = "end_of_stream"
-                        console._print(f"flutterwatch monitor {run_id}: end of stream without "
+                        log.warning(f"{run_id}: end of stream without "
                                        f"the last values: {pipeline.end_of_stream_pending}")
                         break
             if deadline is not None and now >= deadline:
@@ -215,10 +218,10 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
     counts = dict(pipeline.counts) if pipeline is not None else {}
     if pipeline is not None:  # what a failing sink missed; monitoring itself went on
         for name, h in pipeline.health()["sinks"].items():
-            console._print(f"flutterwatch monitor {run_id}: warning: sink {name}: {h['errors']} "
+            log.warning(f"{run_id}: sink {name}: {h['errors']} "
                            f"errors{', disabled' if h['disabled'] else ''}, last: "
                            f"{h['last_error']}")
-    console._print(f"flutterwatch monitor {run_id}: {reason}; {counts.get('test_points', 0)} test "
+    log.info(f"{run_id}: {reason}; {counts.get('test_points', 0)} test "
                    f"points, {counts.get('estimates', 0)} estimates, "
                    f"{counts.get('alarms_raised', 0)} alarms"
                    + (f"; report {config.report_path}" if config.report_path else "")

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import contextlib
 import json
-import sys
+import logging
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, Any
 
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.sources.pacing import Pacer
@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from flutterwatch.service.transport import ZenohConfig
     from flutterwatch.service.wire import Keys, Stream
 
+log = logging.getLogger(__name__)
 LINGER_S = 0.3  # after the last value, before the session closes: lets zenoh flush its queues
 
 
@@ -167,24 +168,25 @@ def _unstable_points(truth: dict[str, Any]) -> list[str]:
     return out
 
 
-def run_source(config: SourceConfig, stop: threading.Event | None = None,
-         out: TextIO | None = None) -> SourceResult:
+def run_source(config: SourceConfig, stop: threading.Event | None = None) -> SourceResult:
     """Run the source until the schedule ends or ``stop`` is set (see the module docstring)."""
     from threadpoolctl import threadpool_limits
 
     # multi-threaded OpenBLAS on these small matrices is many times slower on a loaded machine
     with threadpool_limits(limits=1, user_api="blas"):
-        return _main(config, stop if stop is not None else threading.Event(),
-                     out if out is not None else sys.stdout)
+        return _main(config, stop if stop is not None else threading.Event())
 
 
-def _main(config: SourceConfig, stop: threading.Event, out: TextIO) -> SourceResult:
+def _main(config: SourceConfig, stop: threading.Event) -> SourceResult:
     import numpy as np
     from flutterwatch.service import wire
     from flutterwatch.service.sources.simulator import SimulatedFlight
 
     def say(line: str) -> None:
-        print(f"flutterwatch simulate: {line}", file=out, flush=True)
+        if line.startswith("warning: "):
+            log.warning(line.removeprefix("warning: "))
+        else:
+            log.info(line)
 
     plan = config.plan
     truth = plan.truth_document()
@@ -279,9 +281,8 @@ def _main(config: SourceConfig, stop: threading.Event, out: TextIO) -> SourceRes
         + ("; end-of-stream sent" if counts.get("status") else ""))
     plain = [pub for pub in outputs.pubs.values() if not pub.advanced]
     if plain and not outputs.subscribed and counts.get("flight", 0):
-        print(f"flutterwatch simulate: warning: nobody subscribed to {config.keys.all}: "
-              f"the {counts.get('accel', 0)} accel blocks went to no one", file=sys.stderr,
-              flush=True)
+        log.warning(f"nobody subscribed to {config.keys.all}: the {counts.get('accel', 0)} accel "
+                    "blocks went to no one")
     return SourceResult(complete, run_id, counts, max_late, wall)
 
 

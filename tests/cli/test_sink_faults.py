@@ -167,8 +167,8 @@ def test_sigterm_ends_a_monitor_with_an_unreachable_viewer_within_2_s(tmp_path, 
                          cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
     try:
-        assert p.stdout is not None
-        assert "listening on" in p.stdout.readline()
+        assert p.stderr is not None
+        assert "listening on" in p.stderr.readline()  # the log line
         time.sleep(1.0)
         t0 = time.monotonic()
         p.send_signal(signal.SIGTERM)
@@ -197,7 +197,7 @@ def test_duration_is_honoured_with_a_hung_viewer(tmp_path, loci_file):
     finally:
         sock.close()
     took = time.monotonic() - t0
-    assert r.returncode == 0 and "duration;" in r.stdout, r.stderr
+    assert r.returncode == 0 and "duration;" in r.stderr, r.stderr  # the log line
     assert took < 2.0 + 6.0, took  # 2 s of monitoring, imports and the bounded viewer close
 
 

@@ -34,7 +34,9 @@ DOCKER = zc.DOCKER
 COMPOSE = DOCKER / "compose.yaml"
 DOCKERFILE = DOCKER / "Dockerfile"
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
-FLUTTERWATCH_IMAGE = "flutterwatch:0.1.0"
+import flutterwatch  # noqa: E402
+
+FLUTTERWATCH_IMAGE = f"flutterwatch:{flutterwatch.__version__}"  # the image is tagged with the version
 # the image's target platform, for dependency markers
 MARKER_ENV = {
     "python_version": "3.11", "python_full_version": "3.11.7", "sys_platform": "linux",

@@ -46,12 +46,22 @@ class Proc:
             self._q.put(line.rstrip("\n"))
 
     def wait_line(self, prefix: str, timeout: float = 30.0) -> str:
+        """The first line starting with ``prefix`` on stdout (the console report) or stderr (the
+        log lines: ``flutterwatch monitor RUN: listening on ...``)."""
         deadline = time.monotonic() + timeout
+        seen_err = 0
         while time.monotonic() < deadline:
+            err_lines = self.stderr().splitlines()
+            for line in err_lines[seen_err:]:
+                if line.startswith(prefix):
+                    return line
+            seen_err = len(err_lines)
             try:
                 line = self._q.get(timeout=0.1)
             except queue.Empty:
                 if self.p.poll() is not None and self._q.empty():
+                    if any(ln.startswith(prefix) for ln in self.stderr().splitlines()[seen_err:]):
+                        continue
                     break
                 continue
             if line.startswith(prefix):

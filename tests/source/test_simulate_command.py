@@ -75,7 +75,7 @@ def mcap_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     r = run_simulate(tmp, sch, "--mcap", str(out), "--as-fast-as-possible", "--seed", "3",
                      "--truth", str(truth), "--aircraft", "t1")
     assert r.returncode == 0, r.stderr
-    return {"path": out, "values": session_values(out), "stdout": r.stdout, "truth": truth,
+    return {"path": out, "values": session_values(out), "stdout": r.stdout, "stderr": r.stderr, "truth": truth,
             "schedule": sch}
 
 
@@ -225,7 +225,7 @@ def test_mcap_reads_back_complete_with_end_marker_metadata_and_truth(mcap_run):
     att = {a.name: a.data for a in reader.attachments}
     assert json.loads(att["truth.json"]) == json.loads(mcap_run["truth"].read_text())
     # one progress line per test point
-    lines = mcap_run["stdout"].splitlines()
+    lines = mcap_run["stderr"].splitlines()  # the log lines
     assert [ln.split("] ")[1].split(":")[0] for ln in lines if "] TP" in ln] == ["TP1", "TP2"]
 
 
@@ -290,17 +290,17 @@ def test_interrupt_stops_cleanly_publisher_closed_mcap_finished(tmp_path):
     out = tmp_path / "cut.mcap"
     proc = spawn_simulate(tmp_path, sch, "--listen", f"tcp/127.0.0.1:{free_port()}",
                           "--wait", "0", "--mcap", str(out))
-    assert proc.stdout is not None
+    assert proc.stderr is not None
     deadline = time.monotonic() + 60
-    for line in proc.stdout:  # the first test point has started
+    for line in proc.stderr:  # the first test point has started (a log line)
         if "] TP1:" in line or time.monotonic() > deadline:
             break
     time.sleep(0.6)  # a few blocks at real time
     proc.send_signal(signal.SIGINT)
-    rest, err = proc.communicate(timeout=30)
+    _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
-    assert "stopped" in rest
+    assert "stopped" in err
     values = session_values(out)  # on_damage="raise": the file is finished and indexed
     accel = of(values, "accel")
     assert 1 <= len(accel) < 60 * FS / BLOCK
@@ -315,7 +315,15 @@ def test_unstable_test_point_is_announced(tmp_path):
     sch = tmp_path / "beyond.json"
     sch.write_text(json.dumps(spec))
     r = run_simulate(tmp_path, sch, "--mcap", str(tmp_path / "u.mcap"), "--as-fast-as-possible")
-    assert "warning: test point BEYOND (1500): damping ratio -" in r.stdout
+    assert "warning: test point BEYOND (1500): damping ratio -" in r.stderr
+
+
+def _errors(stderr: str) -> int:
+    """Error lines among the log lines; a Python or numpy warning counts as an error here."""
+    lines = stderr.splitlines()
+    assert not any("Warning" in ln or "Traceback" in ln for ln in lines), stderr
+    assert all(ln.startswith("flutterwatch simulate: ") for ln in lines), stderr
+    return sum(": error: " in ln for ln in lines)
 
 
 def test_unstable_point_in_turbulence_overflows_with_one_clear_error(tmp_path):
@@ -326,12 +334,12 @@ def test_unstable_point_in_turbulence_overflows_with_one_clear_error(tmp_path):
     out = tmp_path / "u.mcap"
     r = run_simulate(tmp_path, sch, "--mcap", str(out), "--as-fast-as-possible")
     assert r.returncode == 2
-    assert r.stderr.count("\n") == 1 and "use --start-at-rest" in r.stderr, r.stderr
+    assert _errors(r.stderr) == 1 and "use --start-at-rest" in r.stderr, r.stderr
     assert not out.exists()
     r = run_simulate(tmp_path, sch, "--mcap", str(out), "--as-fast-as-possible",
                      "--start-at-rest")
     assert r.returncode == 2
-    assert r.stderr.count("\n") == 1, r.stderr  # no numpy overflow warnings either
+    assert _errors(r.stderr) == 1, r.stderr  # one error line, no numpy overflow warnings either
     assert "overflowed at t = " in r.stderr and "test point BEYOND" in r.stderr
     values = session_values(out)  # finished despite the error
     stream, last, _ = values[-1]
