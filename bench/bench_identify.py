@@ -221,7 +221,7 @@ def timings(quick: bool, loci_path: str) -> None:
     from flutterwatch.demo import demo_schedule
     from tests.identify.bah_records import bah_model, names, point_force_record
     from tests.service.simfeed import simulated_messages
-    from tests.steps.test_default_bands_session import _Collect, _received
+    from tests.service.steps.test_default_bands_session import _Collect, _received
 
     bah = bah_model()
     x = point_force_record(bah, 1000.0, 200.0, 300.0, 1)

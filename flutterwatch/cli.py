@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     # the last resort: what the loaders did not turn into a FlutterWatchError naming the file is
     # still the input's or the machine's fault, not a crash: one line, exit 2 (the fuzz test in
-    # tests/cli fails if any of its inputs ends here: NET_MESSAGES)
+    # tests/commands fails if any of its inputs ends here: NET_MESSAGES)
     except UnicodeDecodeError as exc:
         return _error(name, f"a file is not UTF-8 text ({exc.reason} at byte {exc.start})")
     except RecursionError:

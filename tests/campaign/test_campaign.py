@@ -119,7 +119,7 @@ def test_outputs_json_png_rrd_and_no_overwrite(campaign, flights):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
     assert rrd.read_bytes()[:4] == b"RRF2" and rrd.stat().st_size > 2_000
     # the overlay holds every flight's measured points per mode, at their EAS, and the loci
-    from tests.sinks.test_rerun_sink import Recording
+    from tests.service.sinks.test_rerun_sink import Recording
 
     rec = Recording(rrd)
     (m4,) = [m for m in doc["modes"] if m["mode"] == 4]

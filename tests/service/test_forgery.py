@@ -63,7 +63,7 @@ def forged_values(real, rng):
         ("accel", dataclasses.replace(a, seq=a.seq + 10**9)),
         ("flight", dataclasses.replace(f, seq=f.seq + 10**9, test_point_id="FORGED")),
         # the next sequence number with a time a century ahead (the wire itself refuses times
-        # past 2**62 ns, e.g. the 9e18 ns of issue 13: tests/wire/test_wire.py)
+        # past 2**62 ns, e.g. the 9e18 ns of issue 13: tests/service/wire/test_wire.py)
         ("accel", dataclasses.replace(a, seq=a.seq + 1, t0_ns=4 * 10**18)),
         ("flight", dataclasses.replace(f, seq=f.seq + 1, time_ns=4 * 10**18)),
         ("status", wire.StatusMsg(a.run_id, 0, 0, end_of_stream_payload(

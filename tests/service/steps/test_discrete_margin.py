@@ -17,7 +17,7 @@ from flutterwatch.service.steps.alarms.discrete_margin import (
     jury_inner_matrices,
 )
 
-from tests.steps.test_zw_partner import alarm_loci, exact_history
+from tests.service.steps.test_zw_partner import alarm_loci, exact_history
 
 
 @pytest.mark.parametrize("n_modes", [2, 3, 4])

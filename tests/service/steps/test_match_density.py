@@ -15,7 +15,7 @@ from flutterwatch.predictor.model import load_model
 from flutterwatch.service.config import MatchConfig
 from flutterwatch.service.steps.match import Matcher
 
-BAH = Path(__file__).resolve().parents[2] / "models" / "bah_wing.json"
+BAH = Path(__file__).resolve().parents[3] / "models" / "bah_wing.json"
 
 
 def test_matching_uses_the_loci_at_the_flight_density(tmp_path):

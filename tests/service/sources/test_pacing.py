@@ -17,8 +17,8 @@ from flutterwatch.service import wire
 from flutterwatch.service.sources.zenoh_source import ZenohSource
 from flutterwatch.service.transport import ZenohConfig, open_session
 
-from tests.source.conftest import free_port, spawn_simulate
-from tests.source.test_simulate_command import collect_until_end
+from tests.service.sources.conftest import free_port, spawn_simulate
+from tests.service.sources.test_simulate_command import collect_until_end
 
 FS = 512
 BLOCK = 64

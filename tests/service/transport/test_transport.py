@@ -14,7 +14,7 @@ from flutterwatch.service.errors import ConfigError, TransportError
 from flutterwatch.service.sources.zenoh_source import ZenohSource
 
 PEER = Path(__file__).with_name("zenoh_peer.py")
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(PEER.parent))
 from zenoh_peer import block
 

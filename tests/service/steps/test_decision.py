@@ -8,7 +8,7 @@ from flutterwatch.service.steps.alarms import AlarmMonitor, Condition, Predicted
 from flutterwatch.service.steps.alarms.decision import decide_next_point, decision_to_dict
 from flutterwatch.service.steps.segment import dynamic_pressure_pa
 
-from tests.steps.test_alarms import estimate
+from tests.service.steps.test_alarms import estimate
 
 
 def truth(v):
@@ -80,7 +80,7 @@ def test_a_note_is_said_once_whatever_its_figures(tmp_path):
     from flutterwatch.service.events import DecisionEvent
     from flutterwatch.service.pipeline import Pipeline
 
-    from tests.steps.test_zw_partner import alarm_loci
+    from tests.service.steps.test_zw_partner import alarm_loci
 
     al, lf = alarm_loci("bah_wing.json", np.linspace(0.0, 1400.0, 141), tmp_path)
     p = Pipeline(loci=lf, clock=VirtualClock())

@@ -18,7 +18,7 @@ from flutterwatch.service.sources.simulator import (
 from flutterwatch.simulator.schedule import schedule_from_dict
 from flutterwatch.simulator.simulate import Channel
 
-from tests.source.conftest import BAH, FT_M, short_schedule
+from tests.service.sources.conftest import BAH, FT_M, short_schedule
 
 # ICAO Standard Atmosphere (Doc 7488/3, 1993; = U.S. Standard Atmosphere 1976 below 32 km),
 # by geopotential altitude: (H [m], density [kg/m^3], temperature [K], speed of sound [m/s]).

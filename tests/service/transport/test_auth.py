@@ -12,8 +12,8 @@ from flutterwatch.service.auth import MessageAuth
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.sources.zenoh_source import ZenohSource
 
-from tests.transport.test_transport import collect, endpoint, wait_for
-from tests.transport.zenoh_peer import block
+from tests.service.transport.test_transport import collect, endpoint, wait_for
+from tests.service.transport.zenoh_peer import block
 
 KEY_A = b"0123456789abcdef-aircraft-a"
 KEY_B = b"0123456789abcdef-aircraft-b"

@@ -22,7 +22,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flutterwatch.cli import NET_MESSAGES, main
-from tests.cli.conftest import MODEL, ROOT
+from tests.commands.conftest import MODEL, ROOT
 
 FUZZ = settings(max_examples=150, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])

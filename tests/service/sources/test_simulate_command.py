@@ -35,7 +35,7 @@ from flutterwatch.simulator.simulate import (
 )
 
 from flutterwatch import cli
-from tests.source.conftest import (
+from tests.service.sources.conftest import (
     BAH,
     FT_M,
     SENSORS,
@@ -396,7 +396,7 @@ def test_bad_model_in_a_child_process_has_no_traceback(tmp_path, schedule_file):
     import subprocess
     import sys
 
-    from tests.source.conftest import ROOT, env
+    from tests.service.sources.conftest import ROOT, env
 
     bad_model = tmp_path / "model.json"
     bad_model.write_text(json.dumps({"units": {"length": "ft"}}))

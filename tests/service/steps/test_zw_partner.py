@@ -15,7 +15,7 @@ from flutterwatch.service.steps.alarms import ModePoint, check_flutter_margins, 
 from flutterwatch.service.steps.match import Matcher
 from flutterwatch.service.steps.segment import dynamic_pressure_pa
 
-MODELS = Path(__file__).resolve().parents[2] / "models"
+MODELS = Path(__file__).resolve().parents[3] / "models"
 
 
 def alarm_loci(name, speeds, tmp_path):

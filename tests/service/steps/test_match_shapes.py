@@ -35,7 +35,7 @@ from flutterwatch.simulator.sensors import SensorConfig
 from flutterwatch.simulator.simulate import channels, model_system_factory, simulate_schedule
 from flutterwatch.simulator.turbulence import Turbulence
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 FS_HZ = 64.0
 BAND_HZ = (2.5, 16.0)
 FT_M = 0.3048

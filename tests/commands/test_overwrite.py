@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from flutterwatch.commands import monitor as monitor_cmd
-from tests.cli.conftest import MODEL, assert_one_line_error, run_cli
+from tests.commands.conftest import MODEL, assert_one_line_error, run_cli
 
 ORIGINAL = b"\x89recorded flight: must survive\x00" * 100
 

@@ -17,7 +17,7 @@ import pytest
 from flutterwatch.predictor.errors import ModelError
 from flutterwatch.predictor.locifile import read_loci
 
-from tests.cli.conftest import MODEL, ROOT, assert_one_line_error, run_cli
+from tests.commands.conftest import MODEL, ROOT, assert_one_line_error, run_cli
 
 HEADER_ONLY_MCAP = b"\x89MCAP0\r\n"  # the 8-byte magic of an MCAP file and nothing else
 SPEEDS = ["--speeds", "100:1400:100"]
@@ -238,7 +238,7 @@ def _free_port() -> int:
 
 
 def test_simulate_warns_when_nobody_subscribed(tmp_path):
-    from tests.source.conftest import short_schedule
+    from tests.service.sources.conftest import short_schedule
 
     sched = tmp_path / "schedule.json"
     sched.write_text(json.dumps(short_schedule(dwell_s=1.0, acceleration_s=0.5)))

@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 BAH = ROOT / "models" / "bah_wing.json"
 SENSORS = "s1_h1,s1_h3,s3_h1,s3_h3,s5_h1,s5_h3"
 FT_M = 0.3048  # exact by definition

@@ -26,7 +26,7 @@ from flutterwatch.service.sinks.adapters import ConsoleSink, McapLogSink, RerunL
 from flutterwatch.service.sinks.report import ReportSink
 from flutterwatch.service.wire import Keys
 
-from tests.cli.conftest import ROOT
+from tests.commands.conftest import ROOT
 from tests.service.test_pipeline import CONFIG, Collect, labelled, received
 
 
@@ -251,7 +251,7 @@ def test_a_live_monitor_whose_session_file_cannot_grow_goes_on_and_writes_its_re
 
 @pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full (ENOSPC on write)")
 def test_a_full_disk_at_start_is_one_line_before_anything_starts(loci_file, capsys):
-    from tests.cli.conftest import assert_one_line_error, run_cli
+    from tests.commands.conftest import assert_one_line_error, run_cli
 
     rc, _, err = run_cli(["monitor", "--loci", loci_file, "--mcap", "/dev/full", "--overwrite",
                           "--listen", f"tcp/127.0.0.1:{_free_port()}"], capsys)

@@ -22,7 +22,7 @@ from flutterwatch import cli
 
 from ..wire.test_wire import VALUES, accel
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 KEYS = wire.Keys("fwtest", "rec")
 TOPIC = {
     wire.AccelBlock: KEYS.accel,
