@@ -99,3 +99,17 @@ def test_the_wheel_installs_and_runs_the_demo_outside_the_repository(wheel: Path
     report = json.loads((work / "D" / "report.json").read_text())
     assert len(report["test_points"]) == 7  # the demo's schedule: seven test points
     assert (work / "D" / "session.mcap").stat().st_size > 0
+
+
+def test_the_readme_layout_names_the_tree() -> None:
+    """Every folder the README's layout block names exists, and every package folder is named."""
+    text = (REPO / "README.md").read_text()
+    block = text.split("## Layout", 1)[1].split("```", 2)[1]
+    top = {ln.split("/")[0] for ln in block.splitlines() if ln[:1].isalpha() and "/" in ln.split()[0]}
+    assert set(package_dirs().values()) <= top, set(package_dirs().values()) - top
+    for name in top:
+        assert (REPO / name).is_dir(), name
+    for ln in block.splitlines():
+        first = ln.split()[0] if ln.strip() else ""
+        if ln.startswith("  ") and first.endswith("/"):  # a subfolder of the service
+            assert (REPO / "service" / first).is_dir(), first
