@@ -5,12 +5,15 @@ over the predicted loci when given."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 from flutterwatch.campaign.sessions import SessionOutcome
 
+if TYPE_CHECKING:
+    from flutterwatch.predictor.locifile import LociFile
 
-def write_overlay(path: str, outcomes: Sequence[SessionOutcome], *, loci: Any | None = None,
+
+def write_overlay(path: str, outcomes: Sequence[SessionOutcome], *, loci: LociFile | None = None,
                   damping_threshold: float | None = 0.015) -> None:
     from flutterwatch.service.overlay.writer import RerunWriter
 

@@ -9,16 +9,19 @@ Matplotlib with the Agg backend.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from flutterwatch.replay.report_plot import GREY, _color
+
+if TYPE_CHECKING:
+    from flutterwatch.predictor.locifile import LociFile
 
 MARKERS = "osD^v<>pP*XhH"
 LEVEL_COLORS = {"caution": "#f0aa1e", "warning": "#dc2828", "advisory": "#4682dc"}
 
 
-def plot_campaign(doc: dict[str, Any], path: str | Path, *, loci: Any | None = None,
+def plot_campaign(doc: dict[str, Any], path: str | Path, *, loci: LociFile | None = None,
                   damping_threshold: float | None = 0.015, dpi: int = 110) -> Path:
     """Write the figure of the campaign document ``doc`` to ``path`` (PNG)."""
     import matplotlib

@@ -15,6 +15,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from flutterwatch.identify.estimate import ModalEstimate
@@ -22,6 +23,9 @@ from flutterwatch.identify.shapes import mac
 from flutterwatch.predictor.errors import ConfigError
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
+
+if TYPE_CHECKING:
+    from flutterwatch.predictor.locifile import LociFile
 
 #: cost of an inadmissible pair (never chosen over an admissible one)
 _FORBIDDEN = 1e9
@@ -116,7 +120,7 @@ def match_modes(estimates: Sequence[ModalEstimate], predictions: Sequence[Predic
     return tuple(out)
 
 
-def predictions_at(loci: object, speed: float) -> tuple[Prediction, ...]:
+def predictions_at(loci: LociFile, speed: float) -> tuple[Prediction, ...]:
     """Predictions at ``speed`` (model units) from a ``flutterwatch.predictor.locifile.LociFile``.
 
     Frequencies are interpolated linearly in speed (``LociFile.at_speed``) and converted from

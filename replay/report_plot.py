@@ -19,11 +19,14 @@ Matplotlib with the Agg backend (no display); nothing else is imported at module
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from flutterwatch.service.errors import RecordingError
 from flutterwatch.service.overlay.loci import MODE_COLORS
+
+if TYPE_CHECKING:
+    from flutterwatch.predictor.locifile import LociFile
 
 GREY = "#8c8c8c"
 
@@ -35,7 +38,7 @@ def _color(mode: int | None) -> str:
     return f"#{r:02x}{g:02x}{b:02x}"
 
 
-def plot_report(report: dict[str, Any], path: str | Path, *, loci: Any | None = None,
+def plot_report(report: dict[str, Any], path: str | Path, *, loci: LociFile | None = None,
                 damping_threshold: float | None = 0.015, title: str | None = None,
                 dpi: int = 120) -> Path:
     """Write the figure of ``report`` to ``path`` (PNG); return the path.

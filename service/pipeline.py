@@ -28,7 +28,7 @@ import json
 import math
 from collections import deque
 from collections.abc import Callable, Iterable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flutterwatch.service import wire
 from flutterwatch.service.clock import Clock, WallClock
@@ -88,6 +88,9 @@ from flutterwatch.service.steps.segment import (
 )
 from flutterwatch.service.stream import Received, SourceStats
 
+if TYPE_CHECKING:
+    from flutterwatch.predictor.locifile import LociFile
+
 ORDERED: tuple[wire.Stream, ...] = ("accel", "flight")  # the streams put in data-time order
 
 
@@ -110,7 +113,7 @@ class Pipeline:
         state received is not its first (a late join); off for a replay of a chosen range
     """
 
-    def __init__(self, config: PipelineConfig | None = None, loci: object | None = None, *,
+    def __init__(self, config: PipelineConfig | None = None, loci: LociFile | None = None, *,
                  sinks: Iterable[Sink] = (), clock: Clock | None = None,
                  run_id: str | None = None,
                  source_stats: Callable[[], SourceStats] | None = None,

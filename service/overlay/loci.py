@@ -13,9 +13,12 @@ A lost mode (NaN) leaves a gap in its line.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from flutterwatch.predictor.locifile import LociFile
 
 # one colour per mode, shared by predicted lines, measured points and alarm lanes (Tableau 10)
 MODE_COLORS: tuple[tuple[int, int, int], ...] = (
@@ -36,7 +39,7 @@ def airspeed_index(speed: float | np.ndarray) -> Any:
     return np.rint(np.asarray(speed, float)).astype(np.int64)
 
 
-def log_loci(rec: Any, loci: Any, speed_scale: float = 1.0, timeline: str = "airspeed") -> None:
+def log_loci(rec: Any, loci: LociFile, speed_scale: float = 1.0, timeline: str = "airspeed") -> None:
     """Log predicted frequency [Hz] and damping ratio [%] of every mode on an ``airspeed`` timeline.
 
     Parameters
@@ -67,7 +70,7 @@ def log_loci(rec: Any, loci: Any, speed_scale: float = 1.0, timeline: str = "air
             rr.log(path, style, static=True, recording=rec)
 
 
-def save_loci_rrd(path: str, loci: Any) -> None:
+def save_loci_rrd(path: str, loci: LociFile) -> None:
     """Write the predicted loci of ``loci`` (speeds in model units) to a ``.rrd`` file with its blueprint."""
     import rerun as rr
     import rerun.blueprint as rrb

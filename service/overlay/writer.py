@@ -40,7 +40,7 @@ import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 import rerun as rr
@@ -48,6 +48,9 @@ import rerun.blueprint as rrb
 from flutterwatch.service import wire
 from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.service.overlay.loci import airspeed_index, log_loci, mode_color
+
+if TYPE_CHECKING:
+    from flutterwatch.predictor.locifile import LociFile
 
 AIRSPEED = "airspeed"
 TIME = "time"
@@ -125,7 +128,7 @@ class RerunWriter:
         self._lock = threading.Lock()
         self._origin_ns = None if time_origin_ns is None else int(time_origin_ns)
         self._eas_m_s: float | None = None  # latest flight state's EAS, stamps the "latest" plots
-        self._loci: Any = None
+        self._loci: LociFile | None = None
         self._loci_range: tuple[float, float] | None = None
         self._layouts: dict[tuple[str, ...], str] = {}
         self._styled: set[str] = set()
@@ -163,7 +166,7 @@ class RerunWriter:
 
     # --- predictions ----------------------------------------------------------------------
 
-    def log_predictions(self, loci: Any, modes: Sequence[int] | None = None) -> None:
+    def log_predictions(self, loci: LociFile, modes: Sequence[int] | None = None) -> None:
         """Predicted frequency [Hz] and damping [%] vs airspeed [m/s] (``speeds * loci.speed_m_s``).
 
         Also marks the predicted flutter points (damping 0 at the flutter speed) and starts each

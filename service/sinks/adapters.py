@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Callable
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 from flutterwatch.service import wire
@@ -30,6 +30,9 @@ from flutterwatch.service.events import (
 )
 from flutterwatch.service.recording.writer import SessionWriter, publish_time_of
 from flutterwatch.service.stream import Received
+
+if TYPE_CHECKING:
+    from flutterwatch.predictor.locifile import LociFile
 
 
 class McapLogSink:
@@ -129,7 +132,7 @@ class RerunLogSink:
     band_hz : the identification band [Hz]: only predicted modes inside it are drawn (all if None)
     """
 
-    def __init__(self, rerun: Any, loci: object | None = None,
+    def __init__(self, rerun: Any, loci: LociFile | None = None,
                  damping_threshold: float | None = None,
                  band_hz: tuple[float, float] | None = None) -> None:
         self.rerun = rerun

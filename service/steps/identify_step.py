@@ -21,6 +21,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from flutterwatch.identify.bands import SubBand, plan_bands
@@ -32,6 +33,9 @@ from flutterwatch.service import wire
 from flutterwatch.service.config import IdentifyConfig
 from flutterwatch.service.errors import ConfigError, FlutterWatchError, ModelError
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from flutterwatch.predictor.locifile import LociFile
 
 #: test-point samples are handed to the estimator in chunks of about this much data [s]
 FEED_CHUNK_S = 1.0
@@ -84,7 +88,7 @@ class Spectrum:
     channels: tuple[str, ...]
 
 
-def default_band(loci: object | None, fs_hz: float) -> tuple[float, float]:
+def default_band(loci: LociFile | None, fs_hz: float) -> tuple[float, float]:
     """The band of interest from the loci's predicted frequencies, capped at 0.4 fs [Hz]."""
     top = 0.4 * fs_hz
     if loci is None:
@@ -98,7 +102,7 @@ def default_band(loci: object | None, fs_hz: float) -> tuple[float, float]:
     return (lo, hi)
 
 
-def _band(config: IdentifyConfig, loci: object | None, fs_hz: float) -> tuple[float, float]:
+def _band(config: IdentifyConfig, loci: LociFile | None, fs_hz: float) -> tuple[float, float]:
     """The configured band (checked against the rate), else the loci's span (for display)."""
     band = config.band if config.band is not None else default_band(loci, fs_hz)
     if band[1] > 0.4 * fs_hz:
@@ -107,7 +111,7 @@ def _band(config: IdentifyConfig, loci: object | None, fs_hz: float) -> tuple[fl
     return band
 
 
-def sub_bands(config: IdentifyConfig, loci: object | None, fs_hz: float,
+def sub_bands(config: IdentifyConfig, loci: LociFile | None, fs_hz: float,
               eas_m_s: float | None) -> tuple[SubBand, ...]:
     """The sub-bands to identify at ``eas_m_s`` [m/s] (see ``IdentifyConfig.band``): a
     configured band is the hand-set one, no band follows the loci.
@@ -212,7 +216,7 @@ def _live_columns(samples: NDArray[np.float32], channels: Sequence[str]
 
 # --------------------------------------------------------------------------- windows
 def identify_window(times: NDArray[np.int64], samples: NDArray[np.float32], fs_hz: float,
-                    channels: tuple[str, ...], config: IdentifyConfig, loci: object | None = None,
+                    channels: tuple[str, ...], config: IdentifyConfig, loci: LociFile | None = None,
                     *, gap: bool = False, eas_m_s: float | None = None) -> IdentResult:
     """One-shot identification of a window's samples, shape (n, n_channels), at ``eas_m_s``."""
     start = int(times[0]) if len(times) else 0
@@ -271,7 +275,7 @@ class TestPointAccumulator:
 
     __test__ = False
 
-    def __init__(self, start_ns: int, config: IdentifyConfig, loci: object | None = None,
+    def __init__(self, start_ns: int, config: IdentifyConfig, loci: LociFile | None = None,
                  eas_m_s: float | None = None) -> None:
         self.start_ns = int(start_ns)
         self.eas_m_s = eas_m_s

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.matching import match_modes, predictions_at
@@ -21,6 +22,9 @@ from flutterwatch.predictor.atmosphere import RHO0_KG_M3
 from flutterwatch.service.config import MatchConfig
 from flutterwatch.service.errors import DataError, ModelError
 from flutterwatch.service.steps.alarms import PredictedLocus
+
+if TYPE_CHECKING:
+    from flutterwatch.predictor.locifile import LociFile
 
 #: 1 slug/ft^3 in kg/m^3, to tell the loci's reference density in SI
 SLUG_FT3_KG_M3 = 515.3788184
@@ -43,7 +47,7 @@ class MatchedMode:
     predicted_damping_ratio: float | None = None
 
 
-def loci_reference_density_ratio(loci: object) -> float | None:
+def loci_reference_density_ratio(loci: LociFile) -> float | None:
     """The loci's reference density over ISA sea level, when the loci units are ft/slug or SI."""
     units = getattr(loci, "raw", {}).get("units", {})
     rho = float(getattr(loci, "density", float("nan")))
@@ -63,7 +67,7 @@ class Matcher:
     config : admissibility limits
     """
 
-    def __init__(self, loci: object | None, config: MatchConfig | None = None) -> None:
+    def __init__(self, loci: LociFile | None, config: MatchConfig | None = None) -> None:
         self.loci = loci
         self.config = config if config is not None else MatchConfig()
         self.speed_m_s = float(loci.speed_m_s) if loci is not None else 1.0  # type: ignore[attr-defined]
