@@ -1,7 +1,8 @@
 """The ``flutterwatch`` command: a thin dispatcher.
 
-Each subcommand lives in ``flutterwatch/commands/<name>.py`` and exposes ``help`` (one line),
-``add_arguments(parser)`` and ``run(args) -> int``. Modules are imported only when their
+Each subcommand lives in ``flutterwatch/commands/<name>.py`` and exposes
+``add_arguments(parser)`` and ``run(args) -> int``; the one-line help of every subcommand is
+here, in :data:`COMMANDS` (one place). Modules are imported only when their
 subcommand runs, so ``flutterwatch predict`` does not pay for zenoh or rerun.
 """
 

@@ -10,8 +10,6 @@ from __future__ import annotations
 import argparse
 import signal
 
-help = "re-identify many session MCAPs as Dask tasks: campaign.json, campaign.png, campaign.rrd"
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("sessions", nargs="+", metavar="SESSION.mcap",

@@ -8,8 +8,6 @@ import threading
 from pathlib import Path
 from typing import Any
 
-help = "one-command demo: predict the BAH wing, fly a simulated flutter test, monitor it live"
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from flutterwatch.demo import DEFAULT_MODEL, DEFAULT_OUT, DEFAULT_SPEEDUP

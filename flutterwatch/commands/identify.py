@@ -12,8 +12,6 @@ import numpy as np
 from flutterwatch.commands._common import add_overwrite_argument, check_not_inputs, check_outputs
 from flutterwatch.service.errors import ConfigError, DataError, FlutterWatchError
 
-help = "output-only modal identification (SSI-COV) of a CSV/.npy/MCAP record, with uncertainty"
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="CSV (header row of channel names, one column per channel), .npy"

@@ -17,8 +17,6 @@ from flutterwatch.commands._common import (
 if TYPE_CHECKING:
     from flutterwatch.service.monitor import MonitorConfig
 
-help = "live monitoring: zenoh ingest, identification vs predictions, alarms, MCAP session log"
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loci", required=True, help="loci JSON of `flutterwatch predict`")

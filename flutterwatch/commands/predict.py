@@ -16,8 +16,6 @@ import numpy as np
 from flutterwatch.commands._common import add_overwrite_argument, check_not_inputs, check_outputs
 from flutterwatch.service.errors import ConfigError, FlutterWatchError
 
-help = "Rodden-Stahl transient strip (or p-k) loci of a model file"
-
 KNOT_M_S = 1852.0 / 3600.0  # 1 kt = 1852 m/h
 FT_M = 0.3048
 

@@ -6,8 +6,6 @@ import argparse
 
 from flutterwatch.commands._common import add_overwrite_argument, check_outputs
 
-help = "rewrite a damaged or unfinished session MCAP as a finished, indexed file"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("input", help="damaged or unfinished session file (.mcap)")

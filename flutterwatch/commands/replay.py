@@ -22,8 +22,6 @@ from flutterwatch.service.errors import ConfigError
 if TYPE_CHECKING:
     from flutterwatch.replay.run import ReplayConfig
 
-help = "replay a session MCAP through the monitor's pipeline: report, table, plot, rerun, zenoh"
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("session", help="session file (.mcap) written by `flutterwatch monitor`")

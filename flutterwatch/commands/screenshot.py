@@ -27,8 +27,6 @@ import numpy as np
 from flutterwatch.commands._common import add_overwrite_argument, check_outputs
 from flutterwatch.service.errors import ConfigError
 
-help = "headless PNG screenshot of a .rrd recording in rerun's viewer (needs mesa-vulkan-drivers)"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("rrd", help="recording (.rrd)")

@@ -25,8 +25,6 @@ if TYPE_CHECKING:
     from flutterwatch.service.sources.simulated_run import SourceConfig
     from flutterwatch.service.transport import ZenohConfig
 
-help = "simulated flight flutter test: accelerometer blocks and flight state over zenoh / MCAP"
-
 QUANTITIES = {"acc": "acceleration", "vel": "velocity", "disp": "deflection"}
 
 
