@@ -41,6 +41,7 @@ from flutterwatch.campaign.sessions import (
 )
 from flutterwatch.service.config import PipelineConfig
 from flutterwatch.service.errors import ConfigError, RecordingError
+from flutterwatch.service.outputs import check_outputs
 
 OUTPUTS = ("campaign.json", "campaign.png", "campaign.rrd")
 Split = Literal["sessions", "test-points"]
@@ -100,15 +101,6 @@ class CampaignResult:
     document: dict[str, Any]
     outcomes: tuple[SessionOutcome, ...]
     outputs: tuple[str, ...]
-
-
-def check_outputs(paths: list[Path], overwrite: bool) -> None:
-    """Refuse to replace an existing file unless ``overwrite``."""
-    if overwrite:
-        return
-    existing = [str(p) for p in paths if p.exists()]
-    if existing:
-        raise ConfigError(f"{existing[0]} exists (give --overwrite to replace it)")
 
 
 def _progress(err: TextIO, done: int, total: int, o: SessionOutcome) -> None:
@@ -217,7 +209,8 @@ def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None =
     out_dir = Path(config.out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ConfigError(f"--out {out_dir} is not a directory")
-    check_outputs(config.outputs(), config.overwrite)
+    check_outputs([("--out", p) for p in config.outputs()], config.overwrite,
+                  make_parents={"--out"})
     missing = [p for p in config.sessions if not Path(p).is_file()]
     if missing:
         raise ConfigError(f"session file {missing[0]} does not exist")

@@ -87,7 +87,7 @@ SAMPLE_RATE_HZ = 512.0
 READY_TIMEOUT_S = 90.0  # monitor start-up (imports rerun, opens zenoh) on a loaded machine
 EXIT_TIMEOUT_S = 120.0  # monitor: last identification and file finishing after the flight
 GRACE_S = 10.0  # SIGTERM -> SIGKILL
-MONITOR_READY = r"flutterwatch monitor \w+: listening on "  # its subscribers are declared
+MONITOR_READY = r"flutterwatch monitor: \w+: listening on "  # its subscribers are declared
 
 
 class DemoError(FlutterWatchError, RuntimeError):

@@ -524,18 +524,6 @@ def truth_to_dict(truth: Sequence[TestPointTruth]) -> list[dict[str, object]]:
 # --------------------------------------------------------------------------- the model side
 
 
-def _arr(a: NDArray[np.float64] | None) -> NDArray[np.float64]:
-    if a is None:  # the model loader guarantees the fields of each structure kind
-        raise ConfigError("the model structure lacks a matrix its kind requires")
-    return np.asarray(a, dtype=float)
-
-
-def _ro(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    out = np.array(a, dtype=float)
-    out.setflags(write=False)
-    return out
-
-
 def model_system_factory(model: Model, deviation: TruthDeviation | None = None) -> SystemFactory:
     """``(airspeed, density) -> ResponseSystem`` of ``model`` (after ``deviation``).
 

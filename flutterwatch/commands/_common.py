@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import signal
 import threading
-from collections.abc import Collection, Iterable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.outputs import check_not_inputs, check_outputs  # noqa: F401 (the commands' one import)
 
 if TYPE_CHECKING:  # zenoh is imported only when a session is built
     from flutterwatch.service.transport import ZenohConfig
@@ -87,78 +87,6 @@ def _zenoh_config(mode: str, connect: str | None, listen: str | None,
 def add_overwrite_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="replace output files that already exist (default: refuse, exit 2)")
-
-
-def check_outputs(outputs: Iterable[tuple[str, str | os.PathLike[str] | None]], overwrite: bool,
-                  *, make_parents: Collection[str] = ()) -> None:
-    """Refuse, before any work starts, an output that exists (unless ``overwrite``) or that
-    cannot be written: a directory, a missing or unwritable parent folder.
-
-    ``outputs`` are (option name, path) pairs, e.g. ``("--mcap", args.mcap)``; a None path is
-    skipped. ``make_parents``: the options whose missing parent folder the command creates, so
-    only its nearest existing ancestor must be a writable folder.
-
-    Raises
-    ------
-    ConfigError
-        Naming the option, the path and what is wrong (one line).
-    """
-    seen: dict[Path, str] = {}
-    for flag, path in outputs:
-        if path is None:
-            continue
-        p = Path(path)
-        where = f"{flag} {str(path)!r}"
-        key = p.resolve() if p.parent.exists() else p
-        if key in seen:
-            raise ConfigError(f"{where}: the same file as {seen[key]}")
-        seen[key] = flag
-        if p.is_dir():
-            raise ConfigError(f"{where} is a directory, not a file")
-        if p.exists() or p.is_symlink():
-            if not overwrite:
-                raise ConfigError(f"{where} already exists; give --overwrite to replace it")
-            if not os.access(p, os.W_OK):
-                raise ConfigError(f"{where} exists and is not writable")
-        parent = p.parent
-        if flag in make_parents:
-            while not parent.exists() and parent != parent.parent:
-                parent = parent.parent
-        if not parent.exists():
-            raise ConfigError(f"{where}: folder {str(parent)!r} does not exist")
-        if not parent.is_dir():
-            raise ConfigError(f"{where}: {str(parent)!r} is not a folder")
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise ConfigError(f"{where}: folder {str(parent)!r} is not writable")
-        if parent == p.parent and not p.exists():
-            _probe(p, where)
-
-
-def check_not_inputs(outputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
-                     inputs: Iterable[str | os.PathLike[str] | None]) -> None:
-    """Refuse an output that is one of the command's input files (even with ``--overwrite``)."""
-    ins = [i for i in inputs if i is not None]
-    for flag, path in outputs:
-        if path is None:
-            continue
-        for i in ins:
-            try:
-                same = os.path.samefile(path, i)
-            except OSError:  # one of them does not exist: not the same file
-                same = False
-            if same:
-                raise ConfigError(f"{flag} {str(path)!r} is the input file {str(i)!r}")
-
-
-def _probe(p: Path, where: str) -> None:
-    """Create and remove ``p``: the only sure test that it can be written (a read-only file
-    system, /proc, a root-squashed share pass the permission bits)."""
-    try:
-        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-    except OSError as exc:
-        raise ConfigError(f"{where}: cannot create the file ({exc.strerror})") from None
-    os.close(fd)
-    p.unlink(missing_ok=True)
 
 
 def session_folder(session_dir: str, run_id: str, start_ns: int) -> Path:
