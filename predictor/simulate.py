@@ -617,6 +617,10 @@ class SimBlock:
     density : (n,) density [model mass/length^3]
     test_point : (n,) test-point index (during an acceleration: of the point being approached)
     steady : (n,) True at a test point, False during an acceleration
+    input_channels : exciter force channels, ``"<label>.force"``: one per control point any
+        exciter of the schedule acts on (model order of labels); empty without exciters
+    inputs : (n, len(input_channels)) float32 exciter forces [model force units], through the
+        same anti-alias filter and decimation as the sensors (no noise), or None
     """
 
     start_index: int
@@ -627,6 +631,8 @@ class SimBlock:
     density: NDArray[np.float64]
     test_point: NDArray[np.int64]
     steady: NDArray[np.bool_]
+    input_channels: tuple[str, ...] = ()
+    inputs: NDArray[np.float32] | None = None
 
     @property
     def n_samples(self) -> int:
@@ -714,6 +720,14 @@ def simulate_schedule(
 
     first = disc_for(segments[0].airspeed, segments[0].density)
     big_n = first.n_states
+    # the exciter forces as measured (a force channel per excited control point), through the
+    # sensors' filter and decimation so that they line up with the outputs sample for sample
+    excited = {a for seg in segments for e in seg.exciters for a in e.at}
+    in_cols = [k for k, lab in enumerate(first.labels) if lab in excited]
+    in_names = tuple(f"{first.labels[k]}.force" for k in in_cols)
+    force_chain = None if not in_cols else SensorChain(
+        replace(sensors, noise_percent_rms=0.0, clip=None), len(in_cols),
+        np.random.default_rng(0))
     z = np.zeros(big_n)
     if stationary_start and first.noise_factor is not None:
         z = _stationary_draw(first, rng_turb)
@@ -739,20 +753,25 @@ def simulate_schedule(
             _check_finite(y, f"response at airspeed {seg.airspeed:g}")
             samples = chain.process(y)
             k = samples.shape[0]
+            if force_chain is not None:
+                f_in = np.zeros((m, len(in_cols))) if forces is None else forces[:, in_cols]
+                f_out = force_chain.process(f_in)
+            else:
+                f_out = np.zeros((k, 0), np.float32)
             if k:
                 pending.append((
                     samples,
                     np.full(k, disc.airspeed), np.full(k, disc.density),
-                    np.full(k, seg.point, dtype=np.int64), np.full(k, seg.steady),
+                    np.full(k, seg.point, dtype=np.int64), np.full(k, seg.steady), f_out,
                 ))
                 n_pending += k
             while n_pending >= block_size:
                 block, pending, n_pending = _take(pending, n_pending, int(block_size))
-                yield _block(block, out_index, sensors.fs_hz, names)
+                yield _block(block, out_index, sensors.fs_hz, names, in_names)
                 out_index += int(block_size)
     if n_pending:
         block, pending, n_pending = _take(pending, n_pending, n_pending)
-        yield _block(block, out_index, sensors.fs_hz, names)
+        yield _block(block, out_index, sensors.fs_hz, names, in_names)
 
 
 def _stationary_draw(disc: Discretisation, rng: np.random.Generator) -> NDArray[np.float64]:
@@ -783,10 +802,12 @@ def _take(pending, n_pending, n):
             parts.append(tuple(a[:cut] for a in item))
             rest.append(tuple(a[cut:] for a in item))
             got = n
-    block = tuple(np.concatenate([p[j] for p in parts]) for j in range(5))
+    block = tuple(np.concatenate([p[j] for p in parts]) for j in range(6))
     return block, rest, n_pending - n
 
 
-def _block(block, start: int, fs_hz: float, names: tuple[str, ...]) -> SimBlock:
-    samples, v, rho, tp, steady = block
-    return SimBlock(start, float(fs_hz), names, samples, v, rho, tp, steady)
+def _block(block, start: int, fs_hz: float, names: tuple[str, ...],
+           in_names: tuple[str, ...] = ()) -> SimBlock:
+    samples, v, rho, tp, steady, forces = block
+    return SimBlock(start, float(fs_hz), names, samples, v, rho, tp, steady, in_names,
+                    forces.astype(np.float32) if in_names else None)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -136,6 +137,7 @@ def _era(records, rate_hz, channels, band, max_order, block_rows, criteria,  # t
         df = dz = np.full((len(modes), 0), np.nan)
         weights = np.zeros(0)
     quality = tuple(f"clipped:{names[k]}" for k in np.flatnonzero(clip.clipped()))
-    return assemble(realised, modes, diagram, df, dz, weights, names, float(rate_hz),
-                    sum(len(r) for r in recs), record_quality=quality,
-                    extra_mode_quality=("era",))
+    ident = assemble(realised, modes, diagram, df, dz, weights, names, float(rate_hz),
+                     sum(len(r) for r in recs), record_quality=quality,
+                     extra_mode_quality=("era",))
+    return replace(ident, modes=tuple(replace(m, method="era") for m in ident.modes))

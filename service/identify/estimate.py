@@ -20,6 +20,8 @@ class ModalEstimate:
     predicted_mode : number of the matched predicted mode (loci ``mode``), or None if unmatched
     mac : modal assurance criterion with the matched predicted shape, or None
     quality : data-quality flags (e.g. "few_orders", "high_mpd"), empty when clean
+    method : the estimator that gave it: ``"ssi-cov"`` (output-only), ``"io-lscf"``
+        (input-output, ``io_lscf.py``), ``"era"`` (a free decay, ``era.py``)
     """
 
     frequency_hz: float
@@ -31,3 +33,4 @@ class ModalEstimate:
     predicted_mode: int | None = None
     mac: float | None = None
     quality: tuple[str, ...] = ()
+    method: str = "ssi-cov"

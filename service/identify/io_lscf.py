@@ -1,0 +1,274 @@
+"""Input-output identification: a rational-fraction fit of the measured input and output spectra.
+
+When the exciter force (or command) is measured, the structure's poles follow from the ratio of
+output to input, whatever the spectrum of the input: a sweep or a dwell is no white noise, which
+the output-only SSI-COV assumes. The method, per sub-band:
+
+1. **Spectra of the whole record** (no window): ``Y(w_k)``, ``U(w_k)`` at the DFT lines
+   ``w_k = 2 pi k / T`` inside the band. For a linear system ``Y = H U + T_o / A + N``: the
+   transient term of the data's start and end (the response to inputs before the record, and the
+   response left at its end) is a polynomial ``T_o`` of degree below the model order over the
+   common denominator ``A``, exactly at the DFT lines (Pintelon & Schoukens [5], Ch. 6); ``N``
+   is the response to unmeasured inputs (turbulence) and sensor noise.
+2. **Common-denominator rational fraction in the z-domain** (the least-squares complex frequency
+   domain estimator, LSCF / pLSCF [6], here in its input-output form): per output ``o``,
+   ``A(W) Y_o - sum_i B_oi(W) U_i - T_o(W) = e_o`` with ``W = exp(-i w dt_v)``,
+   ``dt_v = 1 / (2 f_hi)`` (the band mapped onto the unit circle), real coefficients, the
+   highest coefficient of ``A`` fixed to 1. The numerators are eliminated through the reduced
+   normal equations ``M = sum_o (T_o - S_o^T R_o^-1 S_o)`` [6].
+3. **Output error by Steiglitz-McBride iterations** [7]: the equation error ``A Y - B U`` is
+   re-weighted by ``1 / |A_prev(W)|`` (``ITERATIONS`` times), so the fit minimises
+   ``|Y - (B U + T) / A|``, whose minimiser is consistent with noise uncorrelated with the input
+   (the equation error alone is biased by the turbulence response).
+4. **Poles** of ``A``: roots ``W_r``, ``lambda = ln(1 / W_r) / dt_v`` through
+   ``predictor.poles`` (the one conversion), at every model order 2 .. ``max_order``; mode
+   shapes from the numerators ``B_o(W_r)`` of the strongest input. Poles are selected with the
+   same stabilisation criteria and clustering as SSI (``stabilisation.py``).
+5. **Uncertainty** from sub-block replicates as in the output-only path (``uncertainty.py``):
+   the frequency lines are dealt into ``n_groups`` interleaved groups (line ``k`` in group
+   ``k mod n_groups``; the noise at distinct DFT lines of one record is uncorrelated to first
+   order), and each mode is re-fitted with every group deleted in turn: the delete-one-group
+   jackknife [2, 3].
+
+The result is the same :class:`~service.identify.result.Identification` of
+:class:`~service.identify.estimate.ModalEstimate` values as SSI's, with ``method = "io-lscf"``.
+
+References
+----------
+[5] R. Pintelon, J. Schoukens, *System Identification: A Frequency Domain Approach*, 2nd ed.,
+    Wiley-IEEE Press, 2012 (transient term, Sec. 6.3).
+[6] B. Peeters, H. Van der Auweraer, P. Guillaume, J. Leuridan, "The PolyMAX frequency-domain
+    method: a new standard for modal parameter estimation?", Shock and Vibration 11 (2004)
+    395-409 (reduced normal equations, Eqs. 5-9).
+[7] K. Steiglitz, L. E. McBride, "A technique for the identification of linear systems",
+    IEEE Trans. Automatic Control 10 (1965) 461-464.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from predictor.poles import continuous_from_discrete, modal_parameters
+from service.errors import ConfigError, DataError
+from service.identify.bands import SubBand
+from service.identify.multiband import merge
+from service.identify.realization import OrderPoles
+from service.identify.result import Identification, assemble
+from service.identify.ssi import blas_limits
+from service.identify.stabilisation import StabilisationDiagram, StabilityCriteria, select_modes
+from service.identify.uncertainty import mode_deltas
+
+METHOD = "io-lscf"
+#: Steiglitz-McBride re-weightings after the first (equation-error) fit
+ITERATIONS = 3
+TRANSIENT = True
+NOISE_MODEL = False
+#: interleaved groups of frequency lines behind the standard deviations
+N_GROUPS = 16
+#: the band is mapped onto the unit circle with a virtual sample rate of this many times its top
+#: (2 puts the top at the virtual Nyquist frequency; measured on the BAH wing's mode 2, the
+#: z-domain model's damping moves by up to 0.3 % from 2 to 4 and by less beyond)
+VIRTUAL_RATE_FACTOR = 4.0
+#: a band needs at least this many frequency lines per unknown denominator coefficient
+MIN_LINES_PER_COEFFICIENT = 4
+#: input directions weaker than this fraction of the strongest are dropped (a common signal at
+#: several control points is one input)
+INPUT_RANK_TOL = 1e-6
+#: the input must carry at least this fraction of its band power ... in the band
+MIN_INPUT_SHARE = 1e-6
+
+
+def _lscf(yk: NDArray, uk: NDArray, basis: NDArray, order: int, weights: NDArray
+          ) -> tuple[NDArray, NDArray]:
+    """One weighted LSCF fit [6]: denominator ``a`` (order + 1,), with ``a[0] = 1``, the
+    numerators of every output (p, n_cols) and the unweighted equation error power per line.
+
+    yk (n_f, p), uk (n_f, r), basis = W^j at the lines (n_f, order + 1), weights (n_f,) real.
+    """
+    p = yk.shape[1]
+    wb = basis * weights[:, None]
+    x_in = np.concatenate([wb * uk[:, i:i + 1] for i in range(uk.shape[1])]
+                          + ([wb[:, :order]] if TRANSIENT else []), axis=1)  # numerators, transient term [5]
+    m = np.zeros((order + 1, order + 1))
+    gram = (x_in.conj().T @ x_in).real
+    gram_inv = np.linalg.pinv(gram, rcond=1e-12, hermitian=True)
+    ss = []
+    for o in range(p):
+        yo = -wb * yk[:, o:o + 1]
+        s = (x_in.conj().T @ yo).real
+        m += (yo.conj().T @ yo).real - s.T @ gram_inv @ s  # reduced normal equations [6]
+        ss.append(s)
+    a = np.empty(order + 1)
+    a[0] = 1.0  # monic in W = 1/z: with a noise-dominated fit, the minimum-phase (stable) one
+    a[1:] = np.linalg.lstsq(m[1:, 1:], -m[1:, 0], rcond=None)[0]
+    nums = np.stack([-gram_inv @ s @ a for s in ss])  # numerators = -R^-1 S a, (p, n_cols)
+    resid = (x_in @ nums.T - (wb @ a)[:, None] * yk) / weights[:, None]
+    return a, nums, np.sum(np.abs(resid) ** 2, axis=1)
+
+
+def _noise_weights(power: NDArray, den: NDArray) -> NDArray:
+    """Line weights of a maximum-likelihood fit for the noise the residual shows.
+
+    The equation error is ``A n + c w``: output noise ``n`` (sensor noise: its equation error
+    grows with ``|A|``) plus the response to unmeasured inputs ``w`` through the same poles
+    (turbulence: ``c w`` with a numerator ``c`` that is smooth over the band). Its power per line
+    is modelled as ``s_o |A|^2 + s_w`` (non-negative least squares on the residual power), and
+    each line is weighted by ``1 / sqrt(s_o |A|^2 + s_w)``: Steiglitz-McBride's ``1 / |A|`` [7]
+    with output noise alone, the plain equation error with turbulence alone.
+    """
+    from scipy.optimize import nnls
+
+    a2 = den ** 2
+    coef, _ = nnls(np.column_stack([a2 / np.mean(a2), np.ones_like(a2)]), power / np.mean(power))
+    var = coef[0] * a2 / np.mean(a2) + coef[1]
+    if not np.all(var > 0):
+        var = a2 / np.mean(a2) + 1e-12
+    w = 1.0 / np.sqrt(var)
+    return w / np.median(w)
+
+
+def _order_poles(yk: NDArray, uk: NDArray, wk: NDArray, order: int, dt_v: float,
+                 scale: NDArray) -> OrderPoles:
+    weights = np.ones(len(wk))
+    basis = wk[:, None] ** np.arange(order + 1)[None, :]  # (n_f, order + 1): W^j
+    for it in range(ITERATIONS + 1):
+        a, nums, power = _lscf(yk, uk, basis, order, weights)
+        if it < ITERATIONS:
+            den = np.abs(basis @ a)
+            if NOISE_MODEL:
+                weights = _noise_weights(power, den)
+            else:
+                weights = 1.0 / np.maximum(den, 1e-9 * den.max())
+                weights /= np.median(weights)
+    roots = np.roots(a[::-1])  # W_r: A(W_r) = 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = continuous_from_discrete(1.0 / roots, dt_v)
+    keep = np.isfinite(lam) & (lam.imag > 0)
+    lam, w_r = lam[keep], roots[keep]
+    mp = modal_parameters(lam)
+    # shapes: the strongest input's numerators at the poles (residues up to a common factor)
+    b0 = nums[:, : order + 1]  # (p, order + 1)
+    shapes = (b0 @ (w_r[None, :] ** np.arange(order + 1)[:, None])) * scale[:, None]
+    idx = np.argsort(mp.frequency_rad_s)
+    return OrderPoles(order, lam[idx], mp.frequency_rad_s[idx] / (2 * np.pi),
+                      mp.damping_ratio[idx], shapes[:, idx])
+
+
+def _band_fit(y_f: NDArray, u_f: NDArray, f: NDArray, band: SubBand, channels: tuple[str, ...],
+              rate_hz: float, n_samples: int, max_order: int, n_groups: int,
+              criteria: StabilityCriteria) -> Identification:
+    sel = np.flatnonzero((f >= band.lo_hz) & (f <= band.hi_hz) & (f > 0))
+    orders = tuple(range(2, max_order + 1, 2))
+    if len(sel) < MIN_LINES_PER_COEFFICIENT * (orders[-1] + 1):
+        orders = tuple(o for o in orders if len(sel) >= MIN_LINES_PER_COEFFICIENT * (o + 1))
+        if len(orders) < 3:
+            raise DataError(f"band {band.lo_hz:.3g}-{band.hi_hz:.3g} Hz holds {len(sel)} "
+                            f"frequency lines: the record is too short for an input-output fit")
+    yk, uk = y_f[sel], u_f[sel]
+    # the independent input directions in the band (one signal at several points is one input)
+    _, s, vt = np.linalg.svd(uk, full_matrices=False)
+    rank = int(np.sum(s > INPUT_RANK_TOL * s[0])) if s.size and s[0] > 0 else 0
+    if rank == 0:
+        raise DataError(f"no input in band {band.lo_hz:.3g}-{band.hi_hz:.3g} Hz")
+    uk = uk @ vt[:rank].conj().T / s[0]
+    scale = np.sqrt(np.mean(np.abs(yk) ** 2, axis=0))
+    scale = np.where(scale > 0, scale, 1.0)
+    yk = yk / scale
+    dt_v = 1.0 / (VIRTUAL_RATE_FACTOR * band.hi_hz)
+    wk = np.exp(-2j * np.pi * f[sel] * dt_v)
+
+    def fit(lines: NDArray, need: Sequence[int]) -> dict[int, OrderPoles]:
+        return {o: _order_poles(yk[lines], uk[lines], wk[lines], o, dt_v, scale) for o in need}
+
+    all_lines = np.arange(len(sel))
+    full = fit(all_lines, orders)
+    realised = [full[o] for o in orders]
+    modes, diagram = select_modes(realised, criteria, band.band)
+    if modes:
+        groups = all_lines % n_groups
+        df, dz = mode_deltas(realised, modes,
+                             lambda j, need: fit(all_lines[groups != j], need), n_groups)
+        weights = np.full(n_groups, 1.0 / n_groups)
+    else:
+        df = dz = np.full((0, n_groups), np.nan)
+        weights = np.full(n_groups, 1.0 / n_groups)
+    ident = assemble(realised, modes, diagram, df, dz, weights, channels, float(rate_hz),
+                     n_samples)
+    out = []
+    for mode, est in zip(modes, ident.modes):
+        # the model's own error: the scatter of the mode over the orders that formed it (the
+        # z-domain rational fraction only approximates the structure), added to the jackknife's
+        fm = np.array([realised[i].frequency_hz[k] for i, k in mode.members])
+        zm = np.array([realised[i].damping_ratio[k] for i, k in mode.members])
+        out.append(replace(est, method=METHOD,
+                           frequency_hz_std=float(np.hypot(est.frequency_hz_std, fm.std())),
+                           damping_ratio_std=float(np.hypot(est.damping_ratio_std, zm.std()))))
+    return replace(ident, modes=tuple(out))
+
+
+def identify_io(outputs: ArrayLike, inputs: ArrayLike, rate_hz: float,
+                bands: Sequence[SubBand], *, channels: Sequence[str] | None = None,
+                max_order: int = 24, n_groups: int = N_GROUPS,
+                criteria: StabilityCriteria | None = None,
+                blas_threads: int | None = 1) -> Identification:
+    """Modes from a record of outputs and measured inputs, by input-output LSCF (module doc).
+
+    Parameters
+    ----------
+    outputs : shape (n_samples, n_outputs), e.g. accelerations
+    inputs : shape (n_samples, n_inputs), exciter forces (or commands), sampled with the outputs
+    rate_hz : sample rate [Hz]
+    bands : sub-bands (``bands.plan_bands``); the modes are merged as SSI's (``multiband.merge``)
+    channels : output names, default ``ch0 ..``
+    max_order : largest denominator order (even; the number of poles of a sub-band's model)
+    n_groups : interleaved groups of frequency lines for the jackknife standard deviations
+    criteria : pole-selection tolerances (default: SSI's)
+
+    Raises
+    ------
+    ConfigError : bad options
+    DataError : non-finite data, mismatched lengths, no input, a record too short for every band
+    """
+    y = np.asarray(outputs, dtype=float)
+    u = np.asarray(inputs, dtype=float)
+    if y.ndim != 2 or u.ndim != 2 or len(y) != len(u) or not len(y):
+        raise DataError(f"outputs and inputs must be (n, p) and (n, r) arrays of one length, got "
+                        f"{y.shape} and {u.shape}")
+    if not (np.isfinite(y).all() and np.isfinite(u).all()):
+        raise DataError("outputs and inputs must be finite")
+    if not (isinstance(max_order, int) and max_order >= 4 and max_order % 2 == 0):
+        raise ConfigError(f"max_order must be an even integer >= 4, got {max_order!r}")
+    if isinstance(n_groups, bool) or not isinstance(n_groups, int) or n_groups < 2:
+        raise ConfigError(f"n_groups must be an integer >= 2, got {n_groups!r}")
+    if not bands:
+        raise ConfigError("at least one sub-band is needed")
+    names = tuple(channels) if channels is not None else tuple(f"ch{k}" for k in range(y.shape[1]))
+    if len(names) != y.shape[1]:
+        raise ConfigError(f"{len(names)} channel names for {y.shape[1]} outputs")
+    if not np.any(u != 0):
+        raise DataError("the input channels are zero throughout: nothing to identify from")
+    crit = StabilityCriteria() if criteria is None else criteria
+    with blas_limits(blas_threads):
+        y_f = np.fft.rfft(y - y.mean(axis=0), axis=0)
+        u_f = np.fft.rfft(u - u.mean(axis=0), axis=0)
+        f = np.fft.rfftfreq(len(y), 1.0 / rate_hz)
+        done, errors = [], []
+        for b in bands:
+            try:
+                done.append((b, _band_fit(y_f, u_f, f, b, names, rate_hz, len(y), max_order,
+                                          n_groups, crit)))
+            except DataError as exc:
+                errors.append(str(exc))
+    if not done:
+        raise DataError(f"no sub-band could be identified from the input: {errors[0]}")
+    modes, _ = merge(done)
+    rows = tuple(r for _, i in done for r in i.diagram.rows)
+    lo = min(b.lo_hz for b, _ in done)
+    hi = max(b.hi_hz for b, _ in done)
+    return Identification(modes=modes, diagram=StabilisationDiagram(rows, (lo, hi)),
+                          rate_hz=float(rate_hz), n_samples=len(y), duration_s=len(y) / rate_hz,
+                          n_groups=n_groups, quality=())
