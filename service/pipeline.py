@@ -49,6 +49,7 @@ from service.steps.alarms import (
 from service.steps.alarms.decision import NextPointDecision, decide_next_point, decision_to_dict
 from service.steps.decode import IngestValidator
 from service.steps.end_of_stream import StreamEnd, is_end_of_stream, stream_ends
+from service.steps.excitation_step import Excitation, cross_check, preferred
 from service.steps.identify_step import (
     IdentifyConfig,
     IdentResult,
@@ -326,7 +327,7 @@ def mode_msg(m: MatchedMode) -> wire.ModeMsg:
         q = (*q, "no_uncertainty")
     return wire.ModeMsg(e.frequency_hz, _finite_or(e.frequency_hz_std, 0.0),
                         min(max(e.damping_ratio, -1.0), 1.0), _finite_or(e.damping_ratio_std, 0.0),
-                        e.predicted_mode, e.mac, q[:MAX_QUALITY])
+                        e.predicted_mode, e.mac, q[:MAX_QUALITY], e.method)
 
 
 def estimate_to_dict(e: wire.EstimateMsg) -> dict[str, Any]:
@@ -336,7 +337,8 @@ def estimate_to_dict(e: wire.EstimateMsg) -> dict[str, Any]:
             "modes": [{"frequency_hz": m.frequency_hz, "frequency_hz_std": m.frequency_hz_std,
                        "damping_ratio": m.damping_ratio, "damping_ratio_std": m.damping_ratio_std,
                        "predicted_mode": m.predicted_mode, "mac": m.mac,
-                       "quality": list(m.quality)} for m in e.modes],
+                       "quality": list(m.quality), "method": m.method or "ssi-cov"}
+                      for m in e.modes],
             "quality": list(e.quality)}
 
 
@@ -409,6 +411,7 @@ class Pipeline:
         keep = opts.buffer_s or (max(seg.window_length_s, seg.min_dwell_s) + opts.flight_lag_s
                                  + 10.0)
         self.buffer = SampleBuffer(keep)
+        self.excitation = Excitation(keep, loci)  # exciter inputs, issue 19
         self._keep_ns = round(keep * 1e9)
         self._gap_ns = round(seg.max_gap_s * 1e9)
         self._hold_ns = round((seg.exit_time_s + 0.5) * 1e9)
@@ -587,7 +590,9 @@ class Pipeline:
                     acc.freeze("accel_restarted" if chk.reset == "restart"
                                else "channels_changed")
             self.buffer.reset()
+            self.excitation.reset()
         self.buffer.append(b)
+        self.excitation.append(b)
         self._accel_end = b.end_ns if self._accel_end is None else max(self._accel_end, b.end_ns)
         # a silent flight-state stream ends the test point; "silent" allows for its lag
         for ev in self.segmenter.advance(b.end_ns - round(self.config.monitor.flight_lag_s * 1e9)):
@@ -611,6 +616,8 @@ class Pipeline:
             acc = TestPointAccumulator(ev.start_ns, self.config.identify, self.loci,
                                        eas_m_s=ev.airspeed_eas_m_s)  # sub-bands follow loci
             self._open.append((ev, acc))
+            self.excitation.start(acc, ev.start_ns, self.config.identify, self.loci,
+                                  ev.airspeed_eas_m_s)
             self._current_tp = {"id": label, "start_ns": ev.start_ns,
                                 "airspeed_eas_m_s": ev.airspeed_eas_m_s}
             self._emit(TestPointEvent("start", label, ev))
@@ -662,6 +669,7 @@ class Pipeline:
             t, x, gap = self.buffer.slice(lo, limit, inclusive=True)
             if len(t):
                 acc.feed(t, x, fs, self.buffer.channels, gap=gap)
+                self.excitation.feed(acc, t, x, fs, self.buffer.channels)
 
     def _drain(self, force: bool = False) -> None:
         self._catch_up()
@@ -688,14 +696,21 @@ class Pipeline:
         label = _label(ev)
         eas = ev.airspeed_eas_m_s
         modes, flags = self.matcher.match(res.modes, eas, res.channels, ev.density_kg_m3)
-        quality = (*res.quality, *flags, *ev.quality, *self._partial(ev), f"end:{ev.reason}")
+        extra, in_flags = self.excitation.finish(acc)  # input-output and free decays, issue 19
+        for r in extra:
+            more, f2 = self.matcher.match(r.modes, eas, r.channels, ev.density_kg_m3)
+            modes, flags = (*modes, *more), (*flags, *(f for f in f2 if f not in flags),
+                                             *(f for f in r.quality if f not in res.quality))
+        modes = cross_check(modes)
+        quality = (*res.quality, *flags, *in_flags, *ev.quality, *self._partial(ev),
+                   f"end:{ev.reason}")
         msg = self._estimate_msg(ev.end_ns, label, eas, "test_point", ev.start_ns,
                                  max(ev.end_ns, ev.start_ns + 1), modes, quality)
         self._note_failure(res)
         self._emit(EstimateEvent(msg, modes, res, None, ev))
         up: MonitorUpdate | None = None
         if modes:
-            up = self.tp_alarms.add_test_point(ev, [m.estimate for m in modes],
+            up = self.tp_alarms.add_test_point(ev, [m.estimate for m in preferred(modes)],
                                                next_eas_m_s=self._next_planned(eas))
             self._alarm_updates(up, "test_point", label, "caution")
         self._decide(ev, label, modes, up)

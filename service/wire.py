@@ -175,6 +175,13 @@ class AccelBlock:
     channels : channel names, one per column, unique
     units : unit of each channel, e.g. ``"m/s^2"``
     samples : shape (n_samples, n_channels), float32, read-only; any real array is converted
+    input_channels : exciter input channels sampled with the accelerations (issue 19), unique
+        and distinct from ``channels``; empty (the default, and every older session) when no
+        input is measured
+    input_units : unit of each input, e.g. ``"N"``
+    input_points : the control point (model label) each input acts on
+    input_kinds : ``"force"`` (a measured force) or ``"command"`` (the exciter's command)
+    inputs : shape (n_samples, n_inputs), float32, read-only, finite; None without inputs
 
     Equality compares every field and the samples bit for bit.
     """
@@ -186,6 +193,11 @@ class AccelBlock:
     channels: tuple[str, ...]
     units: tuple[str, ...]
     samples: np.ndarray = field(repr=False)
+    input_channels: tuple[str, ...] = ()
+    input_units: tuple[str, ...] = ()
+    input_points: tuple[str, ...] = ()
+    input_kinds: tuple[str, ...] = ()
+    inputs: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         _set(self, "run_id", _text("run_id", self.run_id))
@@ -208,6 +220,7 @@ class AccelBlock:
         _set(self, "channels", channels)
         _set(self, "units", units)
         _set(self, "samples", _samples(self.samples, len(channels)))
+        _check_inputs(self, channels)
         end = self.t0_ns + round(self.samples.shape[0] * 1e9 / self.fs_hz)
         if end > INT64_MAX:
             raise WireTimeError(f"block end time {end} ns overflows int64")
@@ -230,6 +243,10 @@ class AccelBlock:
         offsets = np.rint(np.arange(self.n_samples) * (1e9 / self.fs_hz)).astype(np.int64)
         return np.int64(self.t0_ns) + offsets
 
+    @property
+    def has_inputs(self) -> bool:
+        return bool(self.input_channels)
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, AccelBlock):
             return NotImplemented
@@ -238,9 +255,55 @@ class AccelBlock:
             == (other.run_id, other.seq, other.t0_ns, other.fs_hz, other.channels, other.units)
             and self.samples.shape == other.samples.shape
             and self.samples.tobytes() == other.samples.tobytes()
+            and _inputs_key(self) == _inputs_key(other)
         )
 
     __hash__ = None  # type: ignore[assignment]
+
+
+INPUT_KINDS = ("force", "command")
+
+
+def _inputs_key(b: AccelBlock) -> tuple[Any, ...]:
+    data = b"" if b.inputs is None else b.inputs.tobytes()
+    return (b.input_channels, b.input_units, b.input_points, b.input_kinds, data)
+
+
+def _check_inputs(b: AccelBlock, channels: tuple[str, ...]) -> None:
+    """Validate and normalise the exciter input channels of a block (issue 19)."""
+    names = _texts("input_channels", b.input_channels)
+    units = _texts("input_units", b.input_units)
+    points = _texts("input_points", b.input_points)
+    kinds = _texts("input_kinds", b.input_kinds)
+    if not names:
+        if units or points or kinds or b.inputs is not None:
+            raise WireChannelError("input units, points, kinds or samples without input channels")
+        return
+    for what, vals in (("input_units", units), ("input_points", points),
+                       ("input_kinds", kinds)):
+        if len(vals) != len(names):
+            raise WireChannelError(f"{len(names)} input channels but {len(vals)} {what}; "
+                                   "give one per input channel")
+    if len(set(names)) != len(names):
+        dup = sorted({c for c in names if names.count(c) > 1})
+        raise WireChannelError(f"input channel names must be unique; repeated: {dup}")
+    clash = sorted(set(names) & set(channels))
+    if clash:
+        raise WireChannelError(f"input channel names must differ from the accelerometer "
+                               f"channels; both: {clash}")
+    bad = [k for k in kinds if k not in INPUT_KINDS]
+    if bad:
+        raise WireValueError(f"input_kinds {bad} must each be one of {INPUT_KINDS}")
+    if b.inputs is None:
+        raise WireEmptyError("input channels given without input samples")
+    arr = _samples(b.inputs, len(names))
+    if arr.shape[0] != b.samples.shape[0]:
+        raise WireSizeError(f"inputs have {arr.shape[0]} rows but the block has "
+                            f"{b.samples.shape[0]} samples; inputs are sampled with the "
+                            "accelerations")
+    for name, value in (("input_channels", names), ("input_units", units),
+                        ("input_points", points), ("input_kinds", kinds), ("inputs", arr)):
+        _set(b, name, value)
 
 
 def _samples(value: Any, n_channels: int) -> np.ndarray:
@@ -334,6 +397,7 @@ class ModeMsg:
     predicted_mode : matched predicted (loci) mode number >= 1, or None
     mac : modal assurance criterion in [0, 1] with the matched predicted shape, or None
     quality : data-quality flags, empty when clean
+    method : the estimator, ``"ssi-cov"``, ``"io-lscf"`` or ``"era"``; ``""`` in older sessions
     """
 
     frequency_hz: float
@@ -343,6 +407,7 @@ class ModeMsg:
     predicted_mode: int | None = None
     mac: float | None = None
     quality: tuple[str, ...] = ()
+    method: str = ""
 
     def __post_init__(self) -> None:
         f = _real("frequency_hz", self.frequency_hz, lo=0.0, hi=1e7, lo_open=True)
@@ -355,6 +420,7 @@ class ModeMsg:
         if self.mac is not None:
             _set(self, "mac", _real("mac", self.mac, lo=0.0, hi=1.0))
         _set(self, "quality", _texts("quality", self.quality, max_count=64))
+        _set(self, "method", _text("method", self.method, empty=True))
 
     @classmethod
     def from_estimate(cls, estimate: Any) -> ModeMsg:
@@ -367,6 +433,7 @@ class ModeMsg:
             estimate.predicted_mode,
             estimate.mac,
             tuple(estimate.quality),
+            getattr(estimate, "method", ""),
         )
 
 
@@ -550,6 +617,12 @@ def _enc_accel(v: AccelBlock, m: Any) -> None:
     m.units.extend(v.units)
     m.n_samples = v.n_samples
     m.samples_f32le = v.samples.tobytes()
+    if v.input_channels and v.inputs is not None:  # absent otherwise: older bytes unchanged
+        m.input_channels.extend(v.input_channels)
+        m.input_units.extend(v.input_units)
+        m.input_points.extend(v.input_points)
+        m.input_kinds.extend(v.input_kinds)
+        m.input_samples_f32le = v.inputs.tobytes()
 
 
 def _enc_flight(v: FlightState, m: Any) -> None:
@@ -564,6 +637,7 @@ def _enc_mode(v: ModeMsg, m: Any) -> None:
     if v.mac is not None:
         m.mac = v.mac
     m.quality.extend(v.quality)
+    m.method = v.method
 
 
 def _enc_estimate(v: EstimateMsg, m: Any) -> None:
@@ -637,7 +711,23 @@ def decode_accel(data: bytes) -> AccelBlock:
             f"{len(channels)} channels x 4 bytes = {expected}"
         )
     samples = np.frombuffer(m.samples_f32le, dtype="<f4").reshape(m.n_samples, len(channels))
-    return AccelBlock(m.run_id, m.seq, m.t0_ns, m.fs_hz, channels, tuple(m.units), samples)
+    names = tuple(m.input_channels)
+    inputs = None
+    if names or m.input_samples_f32le:
+        if len(names) > MAX_CHANNELS:
+            raise WireSizeError(f"accel block has {len(names)} input channels, more than "
+                                f"{MAX_CHANNELS}")
+        want = m.n_samples * len(names) * 4
+        if len(m.input_samples_f32le) != want:
+            raise WireSizeError(
+                f"accel block has {len(m.input_samples_f32le)} input sample bytes; n_samples = "
+                f"{m.n_samples} x {len(names)} inputs x 4 bytes = {want}")
+        if names:
+            inputs = np.frombuffer(m.input_samples_f32le, dtype="<f4").reshape(
+                m.n_samples, len(names))
+    return AccelBlock(m.run_id, m.seq, m.t0_ns, m.fs_hz, channels, tuple(m.units), samples,
+                      names, tuple(m.input_units), tuple(m.input_points), tuple(m.input_kinds),
+                      inputs)
 
 
 def decode_flight(data: bytes) -> FlightState:
@@ -655,6 +745,7 @@ def _dec_mode(m: Any) -> ModeMsg:
         m.predicted_mode or None,
         m.mac if m.HasField("mac") else None,
         tuple(m.quality),
+        m.method,
     )
 
 

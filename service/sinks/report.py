@@ -9,7 +9,8 @@ Format (units stated in the file; times in ns, speeds EAS in m/s)::
                       "dynamic_pressure_pa": ..., "quality": [...],
                       "modes": [{"frequency_hz", "frequency_hz_std", "damping_ratio",
                                  "damping_ratio_std", "predicted_mode", "predicted_frequency_hz",
-                                 "predicted_damping_ratio", "mac", "quality"}]}],
+                                 "predicted_damping_ratio", "mac", "quality", "method"}],
+                      "methods": ["ssi-cov", "io-lscf", "era"]}],
      "alarms": [{"level", "kind", "mode", "airspeed_eas_m_s", "time_ns", "message", "window",
                  "test_point_id", "quality"}],
      "decisions": [{"test_point_id", "airspeed_eas_m_s", "time_ns", "decision": "go" | "hold" |
@@ -80,11 +81,13 @@ def report_test_point(event: EstimateEvent) -> dict[str, Any]:
             "predicted_damping_ratio": _num(m.predicted_damping_ratio),
             "mac": _num(x.mac),
             "quality": list(x.quality),
+            "method": x.method,  # the estimator (issue 19): ssi-cov, io-lscf or era
         })
+    methods = sorted({m["method"] for m in modes})
     return {"id": e.test_point_id, "airspeed_eas_m_s": e.airspeed_eas_m_s,
             "start_ns": e.window_start_ns, "end_ns": e.window_end_ns,
             "dynamic_pressure_pa": tp.dynamic_pressure_pa if tp is not None else None,
-            "quality": list(e.quality), "modes": modes}
+            "quality": list(e.quality), "modes": modes, "methods": methods}
 
 
 def report_alarm(event: AlarmEvent) -> dict[str, Any]:

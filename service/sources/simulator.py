@@ -137,6 +137,19 @@ class SiUnits:
         return _SI_UNIT[channel.quantity]
 
 
+def exciter_inputs(b: SimBlock, force_unit: str) -> dict[str, Any]:
+    """The exciter forces of a simulated block as AccelBlock input fields, in N (issue 19)."""
+    if not b.input_channels or b.inputs is None:
+        return {}
+    from predictor.units import FORCE_N
+
+    forces = (b.inputs.astype(np.float64) * FORCE_N[force_unit]).astype(np.float32)
+    points = tuple(c.rsplit(".", 1)[0] for c in b.input_channels)
+    n = len(points)
+    return {"input_channels": b.input_channels, "input_units": ("N",) * n,
+            "input_points": points, "input_kinds": ("force",) * n, "inputs": forces}
+
+
 # --------------------------------------------------------------------------- the stream
 
 
@@ -305,7 +318,8 @@ class SimulatedFlight:
                 f"{float(b.airspeed[row]):g}): the aircraft is unstable there"
             )
         block = wire.AccelBlock(self.run_id, self.counts["accel"], self._time_ns(b.start_index),
-                                self.fs_hz, b.channels, self.units, samples)
+                                self.fs_hz, b.channels, self.units, samples,
+                                **exciter_inputs(b, self.plan.model.units.force))
         self.counts["accel"] += 1
         self.samples += n
         yield Outgoing("accel", block, due, point0, steady0)

@@ -137,7 +137,7 @@ def test_mode_from_modal_estimate():
     from service.identify.estimate import ModalEstimate
 
     est = ModalEstimate(2.0, 0.1, 0.02, 0.001, np.ones(3), ("a", "b", "c"), 4, 0.9, ("q",))
-    assert ModeMsg.from_estimate(est) == ModeMsg(2.0, 0.1, 0.02, 0.001, 4, 0.9, ("q",))
+    assert ModeMsg.from_estimate(est) == ModeMsg(2.0, 0.1, 0.02, 0.001, 4, 0.9, ("q",), "ssi-cov")
 
 
 def test_alarm_evidence():
