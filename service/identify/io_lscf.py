@@ -21,9 +21,10 @@ the output-only SSI-COV assumes. The method, per sub-band:
    ``|Y - (B U + T) / A|``, whose minimiser is consistent with noise uncorrelated with the input
    (the equation error alone is biased by the turbulence response).
 4. **Poles** of ``A``: roots ``W_r``, ``lambda = ln(1 / W_r) / dt_v`` through
-   ``predictor.poles`` (the one conversion), at every model order 2 .. ``max_order``; mode
-   shapes from the numerators ``B_o(W_r)`` of the strongest input. Poles are selected with the
-   same stabilisation criteria and clustering as SSI (``stabilisation.py``).
+   ``predictor.poles`` (the one conversion), at every model order 2 .. ``max_order``. Poles are
+   selected with the
+   same stabilisation criteria and clustering as SSI (``stabilisation.py``); the shapes are the
+   measured FRF ``Y / U`` at the driven line nearest each pole.
 5. **Uncertainty** from sub-block replicates as in the output-only path (``uncertainty.py``):
    the frequency lines are dealt into ``n_groups`` interleaved groups (line ``k`` in group
    ``k mod n_groups``; the noise at distinct DFT lines of one record is uncorrelated to first
@@ -78,8 +79,9 @@ MIN_LINES_PER_COEFFICIENT = 4
 #: input directions weaker than this fraction of the strongest are dropped (a common signal at
 #: several control points is one input)
 INPUT_RANK_TOL = 1e-6
-#: the input must carry at least this fraction of its band power ... in the band
-MIN_INPUT_SHARE = 1e-6
+#: lines where the input's magnitude is below this fraction of its largest in the band are left
+#: out (they carry no input; a sine dwell drives the lines within ~1 / (pi 0.01 T_dwell) Hz of it)
+INPUT_LINE_FRACTION = 1e-2
 
 
 def _lscf(yk: NDArray, uk: NDArray, basis: NDArray, order: int, weights: NDArray
@@ -132,7 +134,7 @@ def _noise_weights(power: NDArray, den: NDArray) -> NDArray:
 
 
 def _order_poles(yk: NDArray, uk: NDArray, wk: NDArray, order: int, dt_v: float,
-                 scale: NDArray) -> OrderPoles:
+                 scale: NDArray, f_lines: NDArray) -> OrderPoles:
     weights = np.ones(len(wk))
     basis = wk[:, None] ** np.arange(order + 1)[None, :]  # (n_f, order + 1): W^j
     for it in range(ITERATIONS + 1):
@@ -148,11 +150,14 @@ def _order_poles(yk: NDArray, uk: NDArray, wk: NDArray, order: int, dt_v: float,
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = continuous_from_discrete(1.0 / roots, dt_v)
     keep = np.isfinite(lam) & (lam.imag > 0)
-    lam, w_r = lam[keep], roots[keep]
+    lam = lam[keep]
     mp = modal_parameters(lam)
-    # shapes: the strongest input's numerators at the poles (residues up to a common factor)
-    b0 = nums[:, : order + 1]  # (p, order + 1)
-    shapes = (b0 @ (w_r[None, :] ** np.arange(order + 1)[:, None])) * scale[:, None]
+    # shapes: the measured FRF of the strongest input at the driven line nearest each pole (a
+    # lightly damped mode dominates its resonance; the fitted numerators are not used, as with
+    # a narrow-band input, a dwell, they trade off against the transient term)
+    f_r = mp.frequency_rad_s / (2 * np.pi)
+    near = np.argmin(np.abs(f_lines[:, None] - f_r[None, :]), axis=0)
+    shapes = (yk[near] / uk[near, :1]).T * scale[:, None]
     idx = np.argsort(mp.frequency_rad_s)
     return OrderPoles(order, lam[idx], mp.frequency_rad_s[idx] / (2 * np.pi),
                       mp.damping_ratio[idx], shapes[:, idx])
@@ -162,19 +167,27 @@ def _band_fit(y_f: NDArray, u_f: NDArray, f: NDArray, band: SubBand, channels: t
               rate_hz: float, n_samples: int, max_order: int, n_groups: int,
               criteria: StabilityCriteria) -> Identification:
     sel = np.flatnonzero((f >= band.lo_hz) & (f <= band.hi_hz) & (f > 0))
-    orders = tuple(range(2, max_order + 1, 2))
-    if len(sel) < MIN_LINES_PER_COEFFICIENT * (orders[-1] + 1):
-        orders = tuple(o for o in orders if len(sel) >= MIN_LINES_PER_COEFFICIENT * (o + 1))
-        if len(orders) < 3:
-            raise DataError(f"band {band.lo_hz:.3g}-{band.hi_hz:.3g} Hz holds {len(sel)} "
-                            f"frequency lines: the record is too short for an input-output fit")
-    yk, uk = y_f[sel], u_f[sel]
+    if len(sel) < 2:
+        raise DataError(f"band {band.lo_hz:.3g}-{band.hi_hz:.3g} Hz holds {len(sel)} "
+                        f"frequency lines: the record is too short for an input-output fit")
+    uk = u_f[sel]
     # the independent input directions in the band (one signal at several points is one input)
     _, s, vt = np.linalg.svd(uk, full_matrices=False)
     rank = int(np.sum(s > INPUT_RANK_TOL * s[0])) if s.size and s[0] > 0 else 0
     if rank == 0:
         raise DataError(f"no input in band {band.lo_hz:.3g}-{band.hi_hz:.3g} Hz")
     uk = uk @ vt[:rank].conj().T / s[0]
+    # the lines the input drives (a dwell's are those near its frequency): elsewhere the data
+    # hold only the response to unmeasured inputs
+    mag = np.abs(uk[:, 0])
+    driven = mag >= INPUT_LINE_FRACTION * mag.max()
+    sel, uk = sel[driven], uk[driven]
+    yk = y_f[sel]
+    orders = tuple(o for o in range(2, max_order + 1, 2)
+                   if len(sel) >= MIN_LINES_PER_COEFFICIENT * (o + 1))
+    if len(orders) < 3:
+        raise DataError(f"band {band.lo_hz:.3g}-{band.hi_hz:.3g} Hz holds {len(sel)} frequency "
+                        f"lines the input drives: too few for an input-output fit")
     scale = np.sqrt(np.mean(np.abs(yk) ** 2, axis=0))
     scale = np.where(scale > 0, scale, 1.0)
     yk = yk / scale
@@ -182,7 +195,8 @@ def _band_fit(y_f: NDArray, u_f: NDArray, f: NDArray, band: SubBand, channels: t
     wk = np.exp(-2j * np.pi * f[sel] * dt_v)
 
     def fit(lines: NDArray, need: Sequence[int]) -> dict[int, OrderPoles]:
-        return {o: _order_poles(yk[lines], uk[lines], wk[lines], o, dt_v, scale) for o in need}
+        return {o: _order_poles(yk[lines], uk[lines], wk[lines], o, dt_v, scale, f[sel][lines])
+                for o in need}
 
     all_lines = np.arange(len(sel))
     full = fit(all_lines, orders)
