@@ -64,10 +64,14 @@ from service.identify.stabilisation import StabilisationDiagram, StabilityCriter
 from service.identify.uncertainty import mode_deltas
 
 METHOD = "io-lscf"
+#: pole selection: SSI's tolerances, but damping stable within 25 % between orders (one record's
+#: spectra, not averaged ones: measured on the BAH wing's mode 2 under light turbulence, the
+#: damping of a 3 %-damped mode scatters by 10-20 % between orders; the scatter enters sigma)
+IO_CRITERIA = StabilityCriteria(damping_tol=0.25)
 #: Steiglitz-McBride re-weightings after the first (equation-error) fit
 ITERATIONS = 3
 TRANSIENT = True
-NOISE_MODEL = False
+NOISE_MODEL = True
 #: interleaved groups of frequency lines behind the standard deviations
 N_GROUPS = 16
 #: the band is mapped onto the unit circle with a virtual sample rate of this many times its top
@@ -240,7 +244,7 @@ def identify_io(outputs: ArrayLike, inputs: ArrayLike, rate_hz: float,
     channels : output names, default ``ch0 ..``
     max_order : largest denominator order (even; the number of poles of a sub-band's model)
     n_groups : interleaved groups of frequency lines for the jackknife standard deviations
-    criteria : pole-selection tolerances (default: SSI's)
+    criteria : pole-selection tolerances (default ``IO_CRITERIA``)
 
     Raises
     ------
@@ -265,7 +269,7 @@ def identify_io(outputs: ArrayLike, inputs: ArrayLike, rate_hz: float,
         raise ConfigError(f"{len(names)} channel names for {y.shape[1]} outputs")
     if not np.any(u != 0):
         raise DataError("the input channels are zero throughout: nothing to identify from")
-    crit = StabilityCriteria() if criteria is None else criteria
+    crit = IO_CRITERIA if criteria is None else criteria
     with blas_limits(blas_threads):
         y_f = np.fft.rfft(y - y.mean(axis=0), axis=0)
         u_f = np.fft.rfft(u - u.mean(axis=0), axis=0)

@@ -38,6 +38,7 @@ from service.identify.bands import SubBand
 from service.identify.era import era
 from service.identify.io_lscf import identify_io
 from service.identify.multiband import merge
+from service.identify.result import Identification
 from service.steps.identify_step import IdentifyConfig, IdentResult, SampleBuffer, sub_bands
 from service.steps.match import MatchedMode
 
@@ -57,6 +58,9 @@ MAX_DECAY_S = 20.0
 MIN_DECAY_RATIO = 2.0
 #: the ERA records are decimated to about this many times the sub-band top
 ERA_RATE_FACTOR = 3.0
+#: decimated samples skipped at a decay's start: the half-length of scipy's zero-phase FIR
+#: decimation filter (order 20 q), over which the excitation's end is smeared into the decay
+DECIMATION_SKIP = 10
 #: estimates of one mode by two methods disagree beyond this many combined sigmas
 DISAGREE_SIGMAS = 3.0
 
@@ -198,35 +202,72 @@ class ExcitedTestPoint:
 
     def _era(self, y: NDArray, decays: list[tuple[int, int]], names: tuple[str, ...],
              bands: tuple[SubBand, ...], start: int, end: int) -> IdentResult:
-        from scipy.signal import decimate
-
         flags = list(self.flags)
-        done = []
-        err = ""
-        for b in bands:
-            q = max(1, int(self.fs_hz // (ERA_RATE_FACTOR * b.hi_hz)))
-            yd = decimate(y, q, ftype="fir", axis=0, zero_phase=True) if q > 1 else y
-            rate = self.fs_hz / q
-            recs = []
-            for i0, i1 in decays:
-                r = yd[math.ceil(i0 / q): i1 // q]
-                n5 = max(1, len(r) // 5)
-                if len(r) < 10 or np.sqrt(np.mean(r[:n5] ** 2)) < \
-                        MIN_DECAY_RATIO * np.sqrt(np.mean(r[-n5:] ** 2)):
-                    continue  # no visible decay in this band: turbulence dominates
-                recs.append(r)
-            if not recs:
-                continue
-            try:
-                done.append((b, era(recs, rate, channels=names, band=b.band)))
-            except FlutterWatchError as exc:
-                err = str(exc)
-        if not done:
-            return IdentResult((), names, start, end, len(y), None, (*flags, "no_decay"),
-                               "")
-        modes, _ = merge(done)
-        return IdentResult(modes, names, start, end, len(y), done[0][1],
+        ident, err = identify_decays(y, decays, self.fs_hz, bands, names)
+        if ident is None:
+            return IdentResult((), names, start, end, len(y), None, (*flags, "no_decay"), "")
+        return IdentResult(ident.modes, names, start, end, len(y), ident,
                            (*flags, f"decays:{len(decays)}") + (("era_partial",) if err else ()))
+
+
+def identify_decays(y: NDArray, decays: list[tuple[int, int]], fs_hz: float,
+                    bands: tuple[SubBand, ...], names: tuple[str, ...]
+                    ) -> tuple[Identification | None, str]:
+    """ERA of a record's free decays side by side, per sub-band, merged (module doc).
+
+    ``y`` (n, p) the whole record, ``decays`` (first, end) sample indices (:func:`decay_starts`).
+    Per sub-band the record is decimated (zero-phase FIR) to ``ERA_RATE_FACTOR`` x its top, each
+    decay cut (its first ``DECIMATION_SKIP`` samples left out) and kept if its response falls by
+    ``MIN_DECAY_RATIO``. A mode's standard deviations combine the jackknife over the decays with
+    the scatter of the mode over the model orders that formed it (with nearly noise-free decays
+    the jackknife alone ignores the model's own error). Returns (None, reason) when no sub-band
+    has a decay.
+    """
+    from scipy.signal import decimate
+
+    done = []
+    err = ""
+    for b in bands:
+        q = max(1, int(fs_hz // (ERA_RATE_FACTOR * b.hi_hz)))
+        yd = decimate(y, q, ftype="fir", axis=0, zero_phase=True) if q > 1 else y
+        rate = fs_hz / q
+        recs = []
+        for i0, i1 in decays:
+            r = yd[math.ceil(i0 / q) + DECIMATION_SKIP: i1 // q]
+            n5 = max(1, len(r) // 5)
+            if len(r) < 10 or np.sqrt(np.mean(r[:n5] ** 2)) < \
+                    MIN_DECAY_RATIO * np.sqrt(np.mean(r[-n5:] ** 2)):
+                continue  # no visible decay in this band: turbulence dominates
+            recs.append(r)
+        if not recs:
+            continue
+        try:
+            ident = era(recs, rate, channels=names, band=b.band)
+        except FlutterWatchError as exc:
+            err = str(exc)
+            continue
+        done.append((b, _with_order_scatter(ident)))
+    if not done:
+        return None, err or "no decay"
+    modes, _ = merge(done)
+    first = done[0][1]
+    return replace(first, modes=modes), err
+
+
+def _with_order_scatter(ident: Identification) -> Identification:
+    rows = {r.order: r for r in ident.diagram.rows}
+    out = []
+    for k, m in enumerate(ident.modes):
+        f, z = [], []
+        for r in rows.values():
+            sel = np.flatnonzero(r.mode == k)
+            f += list(r.frequency_hz[sel])
+            z += list(r.damping_ratio[sel])
+        if len(f) > 1:
+            m = replace(m, frequency_hz_std=float(np.hypot(m.frequency_hz_std, np.std(f))),
+                        damping_ratio_std=float(np.hypot(m.damping_ratio_std, np.std(z))))
+        out.append(m)
+    return replace(ident, modes=tuple(out))
 
 
 def decay_starts(u: NDArray, fs_hz: float) -> list[tuple[int, int]]:
