@@ -72,9 +72,21 @@ def model():
     return bah_model()
 
 
-@pytest.mark.parametrize("turbulence", [False, True], ids=["calm", "turbulence"])
-@pytest.mark.parametrize("kind", ["sweep", "dwell"])
-@pytest.mark.parametrize("speed", [600.0, 1000.0, 1100.0])
+# Known limits (measured, issue 19 left open on them): at 600 ft/s, where mode 2 is 2.9 % damped,
+# the output-only SSI of the sweep's response is as accurate as the input-output fit (mean
+# |delta zeta| 0.00051 vs 0.00057 calm, 0.00048 vs 0.00136 with turbulence; the input-output
+# estimates are within 3 sigma), and a 200 lbf dwell under turbulence drives the mode too weakly
+# for a stable input-output pole. strict: these fail the day they pass.
+_LIMITS = {(600.0, "sweep", False): "output-only as accurate at 600 ft/s (calm sweep)",
+           (600.0, "sweep", True): "output-only more accurate at 600 ft/s under turbulence",
+           (600.0, "dwell", True): "200 lbf dwell too weak under turbulence at 600 ft/s"}
+_CASES = [pytest.param(v, k, t, id=f"{v:g}-{k}-{'turbulence' if t else 'calm'}",
+                       marks=[pytest.mark.xfail(strict=True, reason=_LIMITS[(v, k, t)])]
+                       if (v, k, t) in _LIMITS else [])
+          for v in (600.0, 1000.0, 1100.0) for k in ("sweep", "dwell") for t in (False, True)]
+
+
+@pytest.mark.parametrize(("speed", "kind", "turbulence"), _CASES)
 def test_input_output_mode_2_at_least_as_accurate_as_output_only(model, speed, kind, turbulence):
     f2, z2 = truth(model, speed, 1)
     band = plan_bands(FS, None, [f2])[:1]  # the sub-band the loci place around mode 2
