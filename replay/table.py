@@ -4,8 +4,8 @@ One row per identified mode of each test point (the test point's id, time and EA
 row), then the alarms. Damping in percent of critical; every sigma is one standard deviation;
 predicted values are the loci's at the test point's EAS (blank for an unmatched mode)::
 
-    TP   t [s]  EAS [m/s]  mode  f [Hz]          f pred  zeta [%]      zeta pred  MAC   alarms
-    TP1   10.0      80.0     1   15.012±0.021    15.000  3.95±0.41     4.00       0.99  caution threshold m1
+    TP   t [s]  EAS [m/s]  mode  f [Hz]          f pred  zeta [%]      zeta pred  MAC   method   alarms
+    TP1   10.0      80.0     1   15.012±0.021    15.000  3.95±0.41     4.00       0.99  ssi-cov  caution threshold m1
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def format_table(report: dict[str, Any], *, origin_ns: int | None = None) -> str
     if origin_ns is None:
         origin_ns = min((t["start_ns"] for t in tps), default=0)
     header = ("test point", "t [s]", "EAS [m/s]", "mode", "f [Hz] ±1σ", "f pred",
-              "ζ [%] ±1σ", "ζ pred", "MAC", "alarms at this test point")
+              "ζ [%] ±1σ", "ζ pred", "MAC", "method", "alarms at this test point")
     rows: list[tuple[str, ...]] = []
     for tp in tps:
         mine = [a for a in alarms if a.get("window") == "test_point"
@@ -52,7 +52,8 @@ def format_table(report: dict[str, Any], *, origin_ns: int | None = None) -> str
         modes = sorted(tp["modes"], key=lambda m: (m["predicted_mode"] is None,
                                                     m["predicted_mode"] or 0, m["frequency_hz"]))
         if not modes:
-            rows.append((tp["id"], t, eas, "-", "no modes identified", "", "", "", "", tags))
+            rows.append((tp["id"], t, eas, "-", "no modes identified", "", "", "", "", "",
+                         tags))
         for i, m in enumerate(modes):
             first = i == 0
             rows.append((
@@ -62,7 +63,7 @@ def format_table(report: dict[str, Any], *, origin_ns: int | None = None) -> str
                 _opt(m["predicted_frequency_hz"], ".3f"),
                 _pm(m["damping_ratio"], m["damping_ratio_std"], ".2f", 100.0),
                 _opt(m["predicted_damping_ratio"], ".2f", 100.0),
-                _opt(m["mac"], ".2f"), tags if first else ""))
+                _opt(m["mac"], ".2f"), m.get("method") or "ssi-cov", tags if first else ""))
     lines = [(f"Test points ({len(tps)}): EAS = equivalent airspeed, t = end of the test point "
               "(data time from the first block); mode '?' = not matched to a prediction")]
     lines += _grid(header, rows)

@@ -347,14 +347,15 @@ def _pm(x: float | None, s: float | None, fmt: str) -> str:
 
 
 def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None) -> str:
-    """The test points (EAS, mode, measured f and ζ ± σ, predicted f and ζ) and the alarms.
+    """The test points (EAS, mode, measured f and ζ ± σ, predicted f and ζ, the estimator) and
+    the alarms.
 
     ``report`` is a report of :mod:`service.sinks.report`; ``flutter`` the predicted first
     flutter as (mode, EAS [m/s], speed [model units]), or None.
     """
     lines = ["test points (EAS in m/s, f in Hz, ζ fraction of critical, ± one σ):",
              (f"  {'point':<6}{'EAS':>7}  {'mode':>4}  {'f measured':>15}  {'ζ measured':>17}"
-              f"  {'f pred.':>7}  {'ζ pred.':>7}")]
+              f"  {'f pred.':>7}  {'ζ pred.':>7}  method")]
     for tp in report.get("test_points", []):
         modes = sorted(tp["modes"], key=lambda m: (m["predicted_mode"] is None,
                                                    m["predicted_mode"] or 0, m["frequency_hz"]))
@@ -369,7 +370,8 @@ def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None
                 f"{head}  {mode:>4}  {_pm(m['frequency_hz'], m['frequency_hz_std'], '.3f'):>15}"
                 f"  {_pm(m['damping_ratio'], m['damping_ratio_std'], '.4f'):>17}"
                 f"  {(f'{pf:.3f}' if pf is not None else '-'):>7}"
-                f"  {(f'{pz:.4f}' if pz is not None else '-'):>7}")
+                f"  {(f'{pz:.4f}' if pz is not None else '-'):>7}"
+                f"  {m.get('method') or 'ssi-cov'}")  # the estimator (issue 19)
     alarms = report.get("alarms", [])
     lines.append("")
     lines.append(f"alarms ({len(alarms)}):" if alarms else "alarms: none")

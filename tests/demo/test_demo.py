@@ -150,7 +150,13 @@ def test_readme_demo_command_succeeds_and_the_trend_alarm_fires_before_flutter(r
     # every test point identified mode 2 within 3 % of its predicted frequency (sigma_f / f is
     # ~0.5 % with 90 s of response, so 3 % is 6 sigma: a wrong mode, not noise, fails it)
     for tp in report["test_points"]:
-        m2 = [m for m in tp["modes"] if m["predicted_mode"] == 2]
+        # every estimate names its method, and the test point lists them (issue 19); the
+        # demo's 50 lbf sweep is drowned by the turbulence (coherence < 0.5): no input-output
+        # fit, flagged; the output-only SSI-COV gives mode 2 once per test point
+        assert tp["methods"] == sorted({m["method"] for m in tp["modes"]}), tp
+        assert set(tp["methods"]) <= {"ssi-cov", "io-lscf", "era"}, tp
+        assert any(q.startswith("io_low_coherence:") for q in tp["quality"]), tp["quality"]
+        m2 = [m for m in tp["modes"] if m["predicted_mode"] == 2 and m["method"] == "ssi-cov"]
         assert len(m2) == 1, tp
         assert m2[0]["frequency_hz"] == pytest.approx(m2[0]["predicted_frequency_hz"], rel=0.03)
     # nothing lost between the two processes
@@ -367,7 +373,7 @@ def test_final_table_from_a_known_report():
         {"id": "TP1", "airspeed_eas_m_s": 182.94, "modes": [
             {"frequency_hz": 7.283, "frequency_hz_std": 0.025, "damping_ratio": 0.0399,
              "damping_ratio_std": 0.0057, "predicted_mode": 3, "predicted_frequency_hz": 7.27,
-             "predicted_damping_ratio": 0.0401},
+             "predicted_damping_ratio": 0.0401, "method": "io-lscf"},
             {"frequency_hz": 3.393, "frequency_hz_std": 0.018, "damping_ratio": 0.0279,
              "damping_ratio_std": None, "predicted_mode": 2, "predicted_frequency_hz": 3.378,
              "predicted_damping_ratio": 0.0292},
@@ -379,11 +385,13 @@ def test_final_table_from_a_known_report():
     table = final_table(report, (2, 352.0, 1154.8)).splitlines()
     rows = table[2:table.index("")]  # between the column header and the blank line
     # modes sorted by predicted mode, unmatched last; unknown sigma shown as '?'
+    # the estimator last (issue 19): a report without it (older) is output-only
     assert rows[0].split() == ["TP1", "182.9", "2", "3.393", "±", "0.018", "0.0279", "±", "?",
-                               "3.378", "0.0292"]
+                               "3.378", "0.0292", "ssi-cov"]
     assert rows[1].split() == ["3", "7.283", "±", "0.025", "0.0399", "±", "0.0057", "7.270",
-                               "0.0401"]
-    assert rows[2].split() == ["?", "9.500", "±", "0.100", "0.0500", "±", "0.0100", "-", "-"]
+                               "0.0401", "io-lscf"]
+    assert rows[2].split() == ["?", "9.500", "±", "0.100", "0.0500", "±", "0.0100", "-", "-",
+                               "ssi-cov"]
     assert any(ln.split()[:4] == ["CAUTION", "trend", "mode", "2"] and "300.0" in ln
                for ln in table)
     assert "first trend alarm: caution on mode 2 at 300.0 m/s EAS = 0.85 x the predicted " \
