@@ -126,6 +126,8 @@ class ExcitedTestPoint:
         if not sel.any():
             return
         t = times[sel]
+        if not input_channels and not self.input_channels:
+            return  # no exciter input (yet): nothing to keep
         if inputs is None or not input_channels:
             u = None
         else:
