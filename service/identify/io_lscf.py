@@ -8,18 +8,19 @@ the output-only SSI-COV assumes. The method, per sub-band:
    ``w_k = 2 pi k / T`` inside the band. For a linear system ``Y = H U + T_o / A + N``: the
    transient term of the data's start and end (the response to inputs before the record, and the
    response left at its end) is a polynomial ``T_o`` of degree below the model order over the
-   common denominator ``A``, exactly at the DFT lines (Pintelon & Schoukens [5], Ch. 6); ``N``
+   common denominator ``A``, exactly at the DFT lines (Pintelon & Schoukens [8], Ch. 6); ``N``
    is the response to unmeasured inputs (turbulence) and sensor noise.
 2. **Common-denominator rational fraction in the z-domain** (the least-squares complex frequency
-   domain estimator, LSCF / pLSCF [6], here in its input-output form): per output ``o``,
+   domain estimator, LSCF / pLSCF [9], here in its input-output form): per output ``o``,
    ``A(W) Y_o - sum_i B_oi(W) U_i - T_o(W) = e_o`` with ``W = exp(-i w dt_v)``,
    ``dt_v = 1 / (2 f_hi)`` (the band mapped onto the unit circle), real coefficients, the
    highest coefficient of ``A`` fixed to 1. The numerators are eliminated through the reduced
-   normal equations ``M = sum_o (T_o - S_o^T R_o^-1 S_o)`` [6].
-3. **Output error by Steiglitz-McBride iterations** [7]: the equation error ``A Y - B U`` is
-   re-weighted by ``1 / |A_prev(W)|`` (``ITERATIONS`` times), so the fit minimises
-   ``|Y - (B U + T) / A|``, whose minimiser is consistent with noise uncorrelated with the input
-   (the equation error alone is biased by the turbulence response).
+   normal equations ``M = sum_o (T_o - S_o^T R_o^-1 S_o)`` [9].
+3. **Re-weighting for the noise the residual shows** (``ITERATIONS`` times): each line weighted
+   by ``1 / sqrt(s_o |A_prev|^2 + s_w)``, ``s_o, s_w`` fitted to the residual power: with sensor
+   noise alone Steiglitz-McBride's output error ``1 / |A_prev|`` [10] (the equation error alone is
+   biased by output noise), with the response to turbulence alone (an unmeasured input through
+   the same poles: its equation error is smooth) the plain equation error.
 4. **Poles** of ``A``: roots ``W_r``, ``lambda = ln(1 / W_r) / dt_v`` through
    ``predictor.poles`` (the one conversion), at every model order 2 .. ``max_order``. Poles are
    selected with the
@@ -36,12 +37,12 @@ The result is the same :class:`~service.identify.result.Identification` of
 
 References
 ----------
-[5] R. Pintelon, J. Schoukens, *System Identification: A Frequency Domain Approach*, 2nd ed.,
+[8] R. Pintelon, J. Schoukens, *System Identification: A Frequency Domain Approach*, 2nd ed.,
     Wiley-IEEE Press, 2012 (transient term, Sec. 6.3).
-[6] B. Peeters, H. Van der Auweraer, P. Guillaume, J. Leuridan, "The PolyMAX frequency-domain
+[9] B. Peeters, H. Van der Auweraer, P. Guillaume, J. Leuridan, "The PolyMAX frequency-domain
     method: a new standard for modal parameter estimation?", Shock and Vibration 11 (2004)
     395-409 (reduced normal equations, Eqs. 5-9).
-[7] K. Steiglitz, L. E. McBride, "A technique for the identification of linear systems",
+[10] K. Steiglitz, L. E. McBride, "A technique for the identification of linear systems",
     IEEE Trans. Automatic Control 10 (1965) 461-464.
 """
 
@@ -68,10 +69,8 @@ METHOD = "io-lscf"
 #: spectra, not averaged ones: measured on the BAH wing's mode 2 under light turbulence, the
 #: damping of a 3 %-damped mode scatters by 10-20 % between orders; the scatter enters sigma)
 IO_CRITERIA = StabilityCriteria(damping_tol=0.25)
-#: Steiglitz-McBride re-weightings after the first (equation-error) fit
+#: noise re-weightings after the first (equation-error) fit
 ITERATIONS = 3
-TRANSIENT = True
-NOISE_MODEL = True
 #: interleaved groups of frequency lines behind the standard deviations
 N_GROUPS = 16
 #: the band is mapped onto the unit circle with a virtual sample rate of this many times its top
@@ -90,7 +89,7 @@ INPUT_LINE_FRACTION = 1e-2
 
 def _lscf(yk: NDArray, uk: NDArray, basis: NDArray, order: int, weights: NDArray
           ) -> tuple[NDArray, NDArray]:
-    """One weighted LSCF fit [6]: denominator ``a`` (order + 1,), with ``a[0] = 1``, the
+    """One weighted LSCF fit [9]: denominator ``a`` (order + 1,), with ``a[0] = 1``, the
     numerators of every output (p, n_cols) and the unweighted equation error power per line.
 
     yk (n_f, p), uk (n_f, r), basis = W^j at the lines (n_f, order + 1), weights (n_f,) real.
@@ -98,7 +97,7 @@ def _lscf(yk: NDArray, uk: NDArray, basis: NDArray, order: int, weights: NDArray
     p = yk.shape[1]
     wb = basis * weights[:, None]
     x_in = np.concatenate([wb * uk[:, i:i + 1] for i in range(uk.shape[1])]
-                          + ([wb[:, :order]] if TRANSIENT else []), axis=1)  # numerators, transient term [5]
+                          + [wb[:, :order]], axis=1)  # numerators, transient term [8]
     m = np.zeros((order + 1, order + 1))
     gram = (x_in.conj().T @ x_in).real
     gram_inv = np.linalg.pinv(gram, rcond=1e-12, hermitian=True)
@@ -106,7 +105,7 @@ def _lscf(yk: NDArray, uk: NDArray, basis: NDArray, order: int, weights: NDArray
     for o in range(p):
         yo = -wb * yk[:, o:o + 1]
         s = (x_in.conj().T @ yo).real
-        m += (yo.conj().T @ yo).real - s.T @ gram_inv @ s  # reduced normal equations [6]
+        m += (yo.conj().T @ yo).real - s.T @ gram_inv @ s  # reduced normal equations [9]
         ss.append(s)
     a = np.empty(order + 1)
     a[0] = 1.0  # monic in W = 1/z: with a noise-dominated fit, the minimum-phase (stable) one
@@ -123,7 +122,7 @@ def _noise_weights(power: NDArray, den: NDArray) -> NDArray:
     grows with ``|A|``) plus the response to unmeasured inputs ``w`` through the same poles
     (turbulence: ``c w`` with a numerator ``c`` that is smooth over the band). Its power per line
     is modelled as ``s_o |A|^2 + s_w`` (non-negative least squares on the residual power), and
-    each line is weighted by ``1 / sqrt(s_o |A|^2 + s_w)``: Steiglitz-McBride's ``1 / |A|`` [7]
+    each line is weighted by ``1 / sqrt(s_o |A|^2 + s_w)``: Steiglitz-McBride's ``1 / |A|`` [10]
     with output noise alone, the plain equation error with turbulence alone.
     """
     from scipy.optimize import nnls
@@ -144,12 +143,7 @@ def _order_poles(yk: NDArray, uk: NDArray, wk: NDArray, order: int, dt_v: float,
     for it in range(ITERATIONS + 1):
         a, nums, power = _lscf(yk, uk, basis, order, weights)
         if it < ITERATIONS:
-            den = np.abs(basis @ a)
-            if NOISE_MODEL:
-                weights = _noise_weights(power, den)
-            else:
-                weights = 1.0 / np.maximum(den, 1e-9 * den.max())
-                weights /= np.median(weights)
+            weights = _noise_weights(power, np.abs(basis @ a))
     roots = np.roots(a[::-1])  # W_r: A(W_r) = 0
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = continuous_from_discrete(1.0 / roots, dt_v)
