@@ -24,6 +24,7 @@ Entity paths::
     measured/{frequency_hz,damping_pct}/mode{k}           points (or .../unmatched)
     measured/{frequency_hz,damping_pct}/mode{k}/band      +-2 sigma bars: rows (v, lo), (v, hi), (v, NaN)
     accel[/layout{n}]                                     (n_samples, n_channels) scalars per block
+    inputs                                                (n_samples, n_inputs) exciter inputs per block
     flight/{eas_m_s,tas_m_s,mach}
     spectrum/{axes,psd}, stabilisation/{axes,poles,predicted}   2-D plots with drawn axes
     alarms/log, alarms/state/mode{k} (or alarms/state/all)
@@ -288,6 +289,16 @@ class RerunSink:
                 self._origin_ns = int(t[0])
             rr.send_columns(path, indexes=[rr.TimeColumn(TIME, duration=(t - self._origin_ns).astype("timedelta64[ns]"))],
                             columns=rr.Scalars.columns(scalars=block.samples), recording=self.rec)
+            if getattr(block, "has_inputs", False):  # exciter forces / commands (issue 19)
+                key = "inputs:" + ",".join(block.input_channels)
+                if key not in self._styled:
+                    names = [f"{c} [{u}] at {q}" for c, u, q in
+                             zip(block.input_channels, block.input_units, block.input_points)]
+                    rr.log("inputs", rr.SeriesLines(names=names, colors=[_channel_color(j) for j in range(len(names))],
+                                                    widths=1.0), static=True, recording=self.rec)
+                    self._styled.add(key)
+                rr.send_columns("inputs", indexes=[rr.TimeColumn(TIME, duration=(t - self._origin_ns).astype("timedelta64[ns]"))],
+                                columns=rr.Scalars.columns(scalars=block.inputs), recording=self.rec)
 
     def log_flight(self, state: Any) -> None:
         """EAS, TAS [m/s] and Mach of a :class:`service.wire.FlightState` vs session time."""
@@ -573,12 +584,14 @@ def blueprint(damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
         rrb.Vertical(
             rrb.TimeSeriesView(origin="/accel", name=f"accelerations, last {ACCEL_WINDOW_S:g} s",
                                time_ranges=last(ACCEL_WINDOW_S)),
+            rrb.TimeSeriesView(origin="/inputs", name=f"exciter inputs, last {ACCEL_WINDOW_S:g} s",
+                               time_ranges=last(ACCEL_WINDOW_S)),
             rrb.TimeSeriesView(name="flight: EAS, TAS [m/s]", contents=["/flight/eas_m_s", "/flight/tas_m_s"],
                                time_ranges=last(None), axis_x=whole),
             rrb.TimeSeriesView(name="flight: Mach", contents=["/flight/mach"], time_ranges=last(None), axis_x=whole),
             rrb.StateTimelineView(origin="/alarms/state", name="alarm state per mode vs time",
                                   time_ranges=last(None), time_view=whole),
-            row_shares=[3, 1.4, 0.8, 1.4],
+            row_shares=[3, 1.2, 1.4, 0.8, 1.4],
         ),
         rrb.Vertical(
             plot2d("/spectrum", "PSD of the current window vs frequency [Hz]"),

@@ -405,3 +405,22 @@ def test_screenshot_rejects_bad_arguments_before_starting_a_viewer(tmp_path, kwa
         screenshot(str(rrd), str(tmp_path / "out.png"), **kwargs)
     with pytest.raises(ConfigError, match="no such recording"):
         screenshot(str(tmp_path / "missing.rrd"), str(tmp_path / "out.png"))
+
+
+def test_exciter_inputs_go_to_their_own_entity_in_the_signals_tab(tmp_path):
+    """Issue 19: a block's exciter inputs, one row per sample at the accelerations' times."""
+    from dataclasses import replace as _replace
+
+    sink, path = _sink(tmp_path)
+    b = _block(0, T0)
+    u = np.linspace(-1.0, 1.0, 64, dtype=np.float32)[:, None]
+    b = _replace(b, input_channels=("p.force",), input_units=("N",), input_points=("p",),
+                 input_kinds=("force",), inputs=u)
+    sink.log_accel(b)
+    sink.log_accel(_block(1, T0 + 125_000_000))  # a block without inputs: nothing there
+    sink.close()
+    rec = Recording(path)
+    assert len(rec.rows["/inputs"]) == 64
+    np.testing.assert_array_equal(rec.scalars("/inputs"), u.astype(float))
+    np.testing.assert_array_equal(np.array(rec.column("/inputs", "time")), b.times_ns() - T0)
+    assert rec.static["/inputs"]["SeriesLines:names"] == ["p.force [N] at p"]
