@@ -25,7 +25,8 @@ UNITS = {
 }
 
 _POINT_KEYS = ("frequency_hz", "frequency_hz_std", "damping_ratio", "damping_ratio_std",
-               "predicted_frequency_hz", "predicted_damping_ratio", "mac", "quality")
+               "predicted_frequency_hz", "predicted_damping_ratio", "mac", "quality",
+               "method")  # the estimator (issue 19): ssi-cov, io-lscf or era
 
 
 def _session_entry(o: SessionOutcome) -> dict[str, Any]:

@@ -145,3 +145,20 @@ def test_pipeline_identifies_with_the_input_and_the_decays_and_names_the_method(
         assert abs(x.damping_ratio - z2) < 3 * x.damping_ratio_std, (method, x)
         assert abs(x.frequency_hz - f2) < 3 * x.frequency_hz_std + 1e-4 * f2, (method, x)
     assert "decays:4" in tps[1].estimate.quality
+
+
+def test_inputs_at_a_control_point_the_loci_do_not_know_are_refused():
+    from types import SimpleNamespace
+
+    from service import wire
+    from service.steps.excitation_step import Excitation
+
+    b = wire.AccelBlock("r", 0, 0, 512.0, ("a.acc",), ("m/s^2",), np.zeros((8, 1), np.float32),
+                        ("x.force",), ("N",), ("x",), ("force",), np.ones((8, 1), np.float32))
+    ex = Excitation(10.0, SimpleNamespace(labels=("a", "b")))
+    ex.append(b)
+    assert ex.buffer.channels == ()  # not kept
+    assert ex.finish(object()) == ((), ("input_point_unknown:x",))
+    ok = Excitation(10.0, SimpleNamespace(labels=("a", "x")))
+    ok.append(b)
+    assert ok.buffer.channels == ("x.force",) and ok.unknown == set()
