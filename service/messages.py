@@ -45,7 +45,7 @@ def mode_msg(m: MatchedMode) -> wire.ModeMsg:
         q = (*q, "no_uncertainty")
     return wire.ModeMsg(e.frequency_hz, _finite_or(e.frequency_hz_std, 0.0),
                         min(max(e.damping_ratio, -1.0), 1.0), _finite_or(e.damping_ratio_std, 0.0),
-                        e.predicted_mode, e.mac, q[:MAX_QUALITY])
+                        e.predicted_mode, e.mac, q[:MAX_QUALITY], e.method)
 
 
 def estimate_to_dict(e: wire.EstimateMsg) -> dict[str, Any]:
@@ -55,7 +55,8 @@ def estimate_to_dict(e: wire.EstimateMsg) -> dict[str, Any]:
             "modes": [{"frequency_hz": m.frequency_hz, "frequency_hz_std": m.frequency_hz_std,
                        "damping_ratio": m.damping_ratio, "damping_ratio_std": m.damping_ratio_std,
                        "predicted_mode": m.predicted_mode, "mac": m.mac,
-                       "quality": list(m.quality)} for m in e.modes],
+                       "quality": list(m.quality), "method": m.method or "ssi-cov"}
+                      for m in e.modes],
             "quality": list(e.quality)}
 
 
