@@ -112,6 +112,7 @@ class ReplayConfig:
     strict: bool = False
     quiet: bool = False
     print_windows: bool = False
+    model_path: str | None = None  # the model to update (default: recorded, or the loci's)
 
     def __post_init__(self) -> None:
         if self.rrd_path is not None and self.viewer_url is not None:
@@ -266,6 +267,9 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
                             on_damage="raise" if config.strict else "recover")
     pcfg = _pipeline_config(config, session)
     loci, loci_desc = load_loci(session, config.loci_path)
+    model, model_desc = recorded_model(session, loci, config.model_path)
+    if loci_desc is not None:
+        loci_desc = {**loci_desc, "update_model": model_desc}
     start_ns, end_ns, origin_ns = _range_ns(config, session, pcfg)
     if origin_ns is None:
         origin_ns = session.first_data_ns()
@@ -303,7 +307,8 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
             publish.wait_subscribers(config.publish.wait_subscriber_s)
         pipeline = Pipeline(pcfg, loci, sinks=sinks, clock=VirtualClock(), run_id=run_id,
                             source_stats=source.stats, want_spectrum=want_spectrum,
-                            flag_late_join=start_ns is None)  # a range starts where chosen
+                            flag_late_join=start_ns is None,  # a range starts where chosen
+                            model=model)
         try:
             run_pipeline(paced, pipeline)
         finally:
@@ -360,6 +365,19 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
     return ReplayResult(run_id, rep, tuple(collected.estimates), tuple(collected.alarms),
                         session.reader.report, tuple(lines), dict(pipeline.counts),
                         collected.samples, data_s, wall_s)
+
+
+def recorded_model(session: RecordedSession, loci: Any, model_path: str | None
+                   ) -> tuple[Any | None, dict[str, Any] | None]:
+    """The model to update (service/model_source.py): ``--model``, else the session's
+    ``model.json`` attachment, else the loci's embedded model; (None, None) without loci."""
+    if loci is None:
+        return None, None
+    from service.model_source import MODEL_ATTACHMENT, find_model
+
+    data = next((a.data for a in session.reader.attachments if a.name == MODEL_ATTACHMENT), None)
+    return find_model(loci, model_path, None if model_path is not None else data,
+                      f"{session.path}:{MODEL_ATTACHMENT}")
 
 
 def write_json(path: str | Path, data: dict[str, Any]) -> None:

@@ -407,7 +407,9 @@ def _predict(model_path: Path, loci_path: Path) -> tuple[Any, Any]:
 
     model = load_model(model_path)
     loci = compute_loci(model, parse_speeds(LOCI_SPEEDS))
-    write_loci(loci_path, loci, model.units)
+    from service.model_source import model_extra
+
+    write_loci(loci_path, loci, model.units, model_extra(model_path))  # model embedded: updated
     return model, loci
 
 

@@ -51,6 +51,8 @@ class MonitorConfig:
     print_windows : print sliding-window estimates too
     run_id : the monitor's run id (None: a new one; the command draws it first, to name the
         output files with it)
+    model_path : the pre-test model to update after each test point (None: the model embedded
+        in the loci file, if any; see service/model_source.py)
     """
 
     loci_path: str | None
@@ -72,6 +74,7 @@ class MonitorConfig:
     auth: Any = None  # service.auth.MessageAuth: sign published values, check received ones
     print_windows: bool = False
     run_id: str | None = None
+    model_path: str | None = None
 
     def __post_init__(self) -> None:
         if self.rrd_path is not None and self.viewer_url is not None:
@@ -90,8 +93,10 @@ class MonitorResult:
     report: dict[str, Any]
 
 
-def open_mcap(path: str, config: MonitorConfig, run_id: str, loci_bytes: bytes | None) -> Any:
-    """The session MCAP file, with the configuration as metadata and the loci as attachment."""
+def open_mcap(path: str, config: MonitorConfig, run_id: str, loci_bytes: bytes | None,
+              model_bytes: bytes | None = None) -> Any:
+    """The session MCAP file, with the configuration as metadata and the loci (and the
+    ``--model`` file) as attachments."""
     from service.sinks.mcap_sink import McapSink
 
     meta = {"flutterwatch.config": {
@@ -104,6 +109,10 @@ def open_mcap(path: str, config: MonitorConfig, run_id: str, loci_bytes: bytes |
         "zenoh_json": json.dumps(config.zenoh.json5()),
     }}
     attachments = {"loci.json": ("application/json", loci_bytes)} if loci_bytes else None
+    if model_bytes:
+        from service.model_source import MODEL_ATTACHMENT
+
+        attachments = {**(attachments or {}), MODEL_ATTACHMENT: ("application/json", model_bytes)}
     return McapSink(path, metadata=meta, attachments=attachments)
 
 
@@ -121,11 +130,19 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
 
         loci = read_loci(config.loci_path)
         loci_bytes = Path(config.loci_path).read_bytes()
+    model, model_desc, model_bytes = None, None, None
+    if loci is not None:  # the model to update after each test point (service/model_source.py)
+        from service.model_source import find_model, read_model_bytes
+
+        model, model_desc = find_model(loci, config.model_path)
+        if config.model_path is not None:
+            model_bytes = read_model_bytes(config.model_path)
     run_id = config.run_id or wire.new_run_id()
     clock = WallClock()
     report = ReportSink(config.report_path, run_id=run_id,
                         loci=None if loci is None else {"file": config.loci_path,
-                                                        "model": loci.model})
+                                                        "model": loci.model,
+                                                        "update_model": model_desc})
     console = ConsoleSink(out, sliding=config.print_windows)
     sinks: list[Any] = [console]
     closers: list[Any] = []
@@ -141,7 +158,8 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                              max_message_bytes=config.max_message_bytes, auth=config.auth,
                              history=config.history, clock=time.time_ns)
         if config.mcap_path is not None:
-            sinks.append(McapLogSink(open_mcap(config.mcap_path, config, run_id, loci_bytes),
+            sinks.append(McapLogSink(open_mcap(config.mcap_path, config, run_id, loci_bytes,
+                                               model_bytes),
                                      config.keys, clock.now_ns))
         want_spectrum = False
         if config.rrd_path is not None or config.viewer_url is not None:
@@ -159,7 +177,8 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
         sinks.append(ZenohSink(session, config.keys, auth=config.auth))
         sinks.append(report)
         pipeline = Pipeline(config.pipeline, loci, sinks=sinks, clock=clock, run_id=run_id,
-                            source_stats=source.stats, want_spectrum=want_spectrum)
+                            source_stats=source.stats, want_spectrum=want_spectrum,
+                            model=model)
         status = StatusService(session, config.keys, pipeline.status)
         console._print(f"flutterwatch monitor {run_id}: listening on {config.keys.all} "
                        f"({config.zenoh.mode}, listen={list(config.zenoh.listen)}, "

@@ -46,6 +46,7 @@ from service.steps.alarms import (
     MonitorUpdate,
     predicted_flutter_eas,
 )
+from service.steps.alarms.types import mode_points
 from service.steps.alarms.decision import NextPointDecision, decide_next_point, decision_to_dict
 from service.steps.decode import IngestValidator
 from service.steps.end_of_stream import StreamEnd, is_end_of_stream, stream_ends
@@ -60,6 +61,12 @@ from service.steps.identify_step import (
     window_spectrum,
 )
 from service.steps.match import MatchConfig, MatchedMode, Matcher
+from service.steps.model_update import (
+    SKIPPED_NOTE,
+    ModelUpdate,
+    ModelUpdater,
+    model_update_to_dict,
+)
 from service.steps.order import DataTimeOrder
 from service.steps.segment import (
     Segmenter,
@@ -274,6 +281,21 @@ class DecisionEvent:
 
 
 @dataclass(frozen=True, slots=True)
+class ModelUpdateEvent:
+    """After a test point: the model updated from every matched measurement so far and its
+    flutter speed +- sigma per mode (:mod:`service.steps.model_update`; ``update`` None when the
+    update is skipped, e.g. no model); ``message`` is its wire form (a JSON status message,
+    published on the aircraft's ``model_update`` key)."""
+
+    test_point_id: str
+    airspeed_eas_m_s: float
+    time_ns: int
+    update: ModelUpdate | None
+    message: wire.StatusMsg
+    new_notes: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
 class StatusEvent:
     """A health snapshot (every ``status_interval_s`` of data, and a final one)."""
 
@@ -282,7 +304,8 @@ class StatusEvent:
     final: bool = False
 
 
-Event = Received | TestPointEvent | EstimateEvent | AlarmEvent | DecisionEvent | StatusEvent
+Event = (Received | TestPointEvent | EstimateEvent | AlarmEvent | DecisionEvent | ModelUpdateEvent
+         | StatusEvent)
 
 
 class Sink(Protocol):
@@ -386,13 +409,16 @@ class Pipeline:
     want_spectrum : compute the spectrum of every sliding window (for display sinks)
     flag_late_join : flag ``partial_start`` the first test point of a run whose first flight
         state received is not its first (a late join); off for a replay of a chosen range
+    model : the pre-test :class:`predictor.model.Model` the loci were predicted from: updated
+        after every test point (:mod:`service.steps.model_update`); None: skipped, with a note
     """
 
     def __init__(self, config: PipelineConfig | None = None, loci: object | None = None, *,
                  sinks: Iterable[Sink] = (), clock: Clock | None = None,
                  run_id: str | None = None,
                  source_stats: Callable[[], SourceStats] | None = None,
-                 want_spectrum: bool = False, flag_late_join: bool = True) -> None:
+                 want_spectrum: bool = False, flag_late_join: bool = True,
+                 model: object | None = None) -> None:
         self.config = config if config is not None else PipelineConfig()
         self.loci = loci
         self.sinks = list(sinks)
@@ -443,7 +469,10 @@ class Pipeline:
         self._flight: deque[tuple[int, float, str]] = deque()
         self._accel_end: int | None = None
         self._flight_t: int | None = None
-        self._seq = {"estimate": 0, "alarm": 0, "status": 0, "decision": 0}
+        self._seq = {"estimate": 0, "alarm": 0, "status": 0, "decision": 0, "model_update": 0}
+        self.updater = (ModelUpdater(model, loci, want_loci=want_spectrum)
+                        if model is not None and loci is not None else None)
+        self._model_update: dict[str, Any] | None = None
         self._reported: dict[tuple[str, object], wire.AlarmMsg] = {}
         self._latest: dict[str, wire.EstimateMsg] = {}
         self._current_tp: dict[str, Any] | None = None
@@ -699,6 +728,7 @@ class Pipeline:
                                                next_eas_m_s=self._next_planned(eas))
             self._alarm_updates(up, "test_point", label, "caution")
         self._decide(ev, label, modes, up)
+        self._update_model(ev, label, modes)
         self._refresh_status()
 
     def _partial(self, ev: TestPointEnd) -> tuple[str, ...]:
@@ -729,6 +759,35 @@ class Pipeline:
         msg = wire.StatusMsg(self.run_id, self._next_seq("decision"), ev.end_ns,
                              json.dumps(self._decision, allow_nan=False))
         self._emit(DecisionEvent(label, eas, ev.end_ns, d, msg, new))
+
+    def _update_model(self, ev: TestPointEnd, label: str,
+                      modes: tuple[MatchedMode, ...]) -> None:
+        """The model updated from every test point so far (service.steps.model_update)."""
+        if self.loci is None:
+            return
+        up: ModelUpdate | None = None
+        notes: tuple[str, ...] = ()
+        if self.updater is None:
+            if "model_update:skipped" in self._note_keys:
+                return
+            self._note_keys.add("model_update:skipped")
+            notes = (SKIPPED_NOTE,)
+            body: dict[str, Any] = {"event": "model_update", "test_point_id": label,
+                                    "airspeed_eas_m_s": ev.airspeed_eas_m_s,
+                                    "time_ns": ev.end_ns, "skipped": SKIPPED_NOTE}
+        else:
+            up = self.updater.add_test_point(label, ev.airspeed_eas_m_s, ev.end_ns,
+                                             mode_points(ev, [m.estimate for m in modes]))
+            if up is None:
+                return
+            body = model_update_to_dict(up)
+            if up.error:
+                notes = (up.error,)
+        self.notes += notes
+        self._model_update = json_safe(body)
+        msg = wire.StatusMsg(self.run_id, self._next_seq("model_update"), ev.end_ns,
+                             json.dumps(self._model_update, allow_nan=False))
+        self._emit(ModelUpdateEvent(label, ev.airspeed_eas_m_s, ev.end_ns, up, msg, notes))
 
     def _finish_window(self, w: Window) -> None:
         fs = self.buffer.fs_hz
@@ -862,6 +921,7 @@ class Pipeline:
             "estimates": {k: estimate_to_dict(v) for k, v in self._latest.items()},
             "active_alarms": [alarm_to_dict(a) for a in self._reported.values()],
             "decision": self._decision,
+            "model_update": self._model_update,
             "notes": list(self.notes),
             "counts": dict(self.counts),
             "ingest": self.health(),

@@ -801,6 +801,11 @@ class Keys:
         return f"{self.prefix}/{self.aircraft}/decision"
 
     @property
+    def model_update(self) -> str:
+        """The monitor's updated flutter speed after each test point (a JSON :class:`StatusMsg`)."""
+        return f"{self.prefix}/{self.aircraft}/model_update"
+
+    @property
     def all(self) -> str:
         """Key expression matching every stream of this aircraft."""
         return f"{self.prefix}/{self.aircraft}/*"

@@ -41,6 +41,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     out.add_argument("--rrd", help="rerun recording to write (.rrd)")
     out.add_argument("--viewer", help="stream to a running rerun viewer, e.g. "
                                       "rerun+http://127.0.0.1:9876/proxy")
+    p.add_argument("--model", help="the loci's model JSON, updated from the measurements after "
+                                   "each test point (default: the model embedded in the loci)")
     p.add_argument("--alarm-config", help="configuration file (JSON or TOML): segment, alarms, "
                                           "identify, match, plan, monitor sections")
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the file)")
@@ -81,7 +83,7 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
     check_outputs([("--mcap", mcap), ("--rrd", rrd), ("--report", report)], args.overwrite,
                   make_parents={"--mcap", "--rrd", "--report"} if args.session_dir else ())
     check_not_inputs([("--mcap", mcap), ("--rrd", rrd), ("--report", report)],
-                     [args.loci, args.alarm_config, args.zenoh_config])
+                     [args.loci, args.alarm_config, args.zenoh_config, args.model])
     zcfg = zenoh_config(args.mode, args.connect, args.listen, default="listen",
                         base_file=args.zenoh_config)
     pcfg = load_pipeline_config(args.alarm_config) if args.alarm_config else PipelineConfig()
@@ -96,7 +98,7 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
         on_full=args.on_full, print_windows=args.print_windows, run_id=run_id,
         max_queue_bytes=_mib(args.max_queue_mib, "--max-queue-mib"),
         max_message_bytes=_mib(args.max_message_mib, "--max-message-mib"),
-        auth=load_auth(args.auth_key))
+        auth=load_auth(args.auth_key), model_path=args.model)
 
 
 def _mib(x: float, flag: str) -> int:

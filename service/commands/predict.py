@@ -348,7 +348,10 @@ def _run(args: argparse.Namespace) -> int:
                                              "max_eas": envelope.max_eas.tolist()}
         extra = boundary_to_dict(boundary, model.units, env)
     try:
-        write_loci(args.out, loci, model.units, extra)
+        from service.model_source import model_extra
+
+        # the model embedded, for the monitor's model update (service/model_source.py)
+        write_loci(args.out, loci, model.units, {**(extra or {}), **model_extra(args.model)})
     except OSError as exc:
         raise ConfigError(f"--out {args.out!r}: cannot write ({exc.strerror})") from None
     print(summary_table(loci, unit, events if boundary is None else None, dunit), flush=True)

@@ -42,6 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--test-point", metavar="ID", help="replay only the recorded test point ID")
     p.add_argument("--loci", help="loci JSON overriding the loci recorded in the session")
     p.add_argument("--alarm-config", help="configuration file overriding the recorded one")
+    p.add_argument("--model", help="the loci's model JSON to update after each test point "
+                                   "(default: the recorded one, or the loci's embedded model)")
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the configuration)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--rrd", help="rerun recording to write (.rrd)")
@@ -88,7 +90,7 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
     check_outputs([("--rrd", args.rrd), ("--report", args.report),
                    ("--plot", args.plot)], args.overwrite)
     check_not_inputs([("--rrd", args.rrd), ("--report", args.report), ("--plot", args.plot)],
-                     [args.session, args.loci, args.alarm_config])
+                     [args.session, args.loci, args.alarm_config, args.model])
     publish = None
     zenoh_args = [n for n in ("connect", "listen", "aircraft", "prefix") if getattr(args, n)]
     if args.new_run_id:
@@ -112,7 +114,7 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
         config_path=args.alarm_config, band=parse_band(args.band) if args.band else None,
         rrd_path=args.rrd, viewer_url=args.viewer, report_path=args.report,
         plot_path=args.plot, table=args.table, publish=publish, strict=args.strict,
-        quiet=args.quiet, print_windows=args.print_windows)
+        quiet=args.quiet, print_windows=args.print_windows, model_path=args.model)
 
 
 def run(args: argparse.Namespace) -> int:

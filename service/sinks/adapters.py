@@ -26,6 +26,7 @@ from service.pipeline import (
     DecisionEvent,
     EstimateEvent,
     Event,
+    ModelUpdateEvent,
     StatusEvent,
     TestPointEvent,
 )
@@ -61,6 +62,9 @@ class McapLogSink:
         elif isinstance(event, DecisionEvent):
             self.sink.write(self.keys.decision, event.message, self._clock(),
                             max(event.time_ns, 0))
+        elif isinstance(event, ModelUpdateEvent):
+            self.sink.write(self.keys.model_update, event.message, self._clock(),
+                            max(event.time_ns, 0))
         elif isinstance(event, StatusEvent) and event.final:
             self._health = dict(event.status.get("ingest", {}))
 
@@ -86,6 +90,21 @@ def decision_line(event: DecisionEvent) -> str:
     return (f"after {event.test_point_id} ({event.airspeed_eas_m_s:.1f} m/s EAS): "
             f"{d.decision.upper()} for {nxt} (check {d.check_eas_m_s:.1f} m/s)"
             + (" - " + "; ".join(parts) if parts else " - no watched mode identified"))
+
+
+def model_update_line(up: Any) -> str:
+    """One line: the updated flutter speed +- sigma per mode and the corrections."""
+    fl = "; ".join(
+        f"mode {f.mode} {f.flutter_speed_eas_m_s:.1f} ± {f.flutter_speed_std_eas_m_s:.1f} m/s EAS"
+        + ("" if f.pretest_flutter_speed_eas_m_s is None
+           else f" (pre-test {f.pretest_flutter_speed_eas_m_s:.1f})") for f in up.flutter)
+    p, s = up.parameters, up.std
+    held = [k for k, ok in up.identifiable.items() if not ok]
+    return (f"model update after {up.test_point_id} ({up.test_points} test points): flutter "
+            f"{fl or 'none on the search grid'}; stiffness x{p['stiffness_scale']:.4f} ± "
+            f"{s['stiffness_scale']:.4f}, added damping {100 * p['added_damping_ratio']:.3f} ± "
+            f"{100 * s['added_damping_ratio']:.3f} %"
+            + (f" (held at prior: {', '.join(held)})" if held else ""))
 
 
 def _suspicious(src: dict[str, Any], ing: dict[str, Any]) -> str:
@@ -180,6 +199,9 @@ class RerunLogSink:
                            event.decision.decision)
             for note in event.new_notes:
                 r.log_decision(event.time_ns, event.airspeed_eas_m_s, note, "note")
+        elif isinstance(event, ModelUpdateEvent) and hasattr(r, "log_model_update"):
+            if event.update is not None and not event.update.error:
+                r.log_model_update(event.update)
         elif isinstance(event, StatusEvent):
             t = event.status.get("data_time_ns") or event.time_ns
             r.log_status(int(t), _flat_counters(dict(event.status.get("ingest", {}))))
@@ -246,6 +268,11 @@ class ConsoleSink:
             for note in event.new_notes:
                 self._print(f"{self._t(event.time_ns)}  note: {note}")
             self._print(f"{self._t(event.time_ns)}  {decision_line(event)}")
+        elif isinstance(event, ModelUpdateEvent):
+            for note in event.new_notes:
+                self._print(f"{self._t(event.time_ns)}  note: {note}")
+            if event.update is not None and not event.update.error:
+                self._print(f"{self._t(event.time_ns)}  {model_update_line(event.update)}")
         elif isinstance(event, StatusEvent):
             ing = event.status.get("ingest", {})
             src = ing.get("source", {})

@@ -17,8 +17,12 @@ Format (units stated in the file; times in ns, speeds EAS in m/s)::
                     "modes": [{"mode", "decision", "reasons", "damping_at_check",
                                "damping_at_check_lower", ...}]}],
      "flutter_estimates": [{"test_point", "airspeed_eas_m_s", "mode", "method": "damping_trend"
-                            | "flutter_margin", "flutter_speed_eas_m_s",
-                            "flutter_speed_std_eas_m_s"}],
+                            | "flutter_margin" | "discrete_margin" | "model_update",
+                            "flutter_speed_eas_m_s", "flutter_speed_std_eas_m_s"}],
+     "model_updates": [{"test_point_id", "airspeed_eas_m_s", "time_ns", "test_points",
+                        "parameters": {"stiffness_scale", "added_damping_ratio"},
+                        "parameters_std", "identifiable", "reasons", "covariance", "chi2",
+                        "n_observations", "error"}],
      "notes": ["not applicable: ..."],
      "ingest": {health counters, see docs/monitor.md}}
 
@@ -39,6 +43,7 @@ from service.pipeline import (
     DecisionEvent,
     EstimateEvent,
     Event,
+    ModelUpdateEvent,
     StatusEvent,
     json_safe,
 )
@@ -118,6 +123,7 @@ class ReportSink:
         self.alarms: list[dict[str, Any]] = []
         self.decisions: list[dict[str, Any]] = []
         self.flutter_estimates: list[dict[str, Any]] = []
+        self.model_updates: list[dict[str, Any]] = []
         self.notes: list[str] = []
         self.ingest: dict[str, Any] = {}
         self._final = False  # the report with the final status was written
@@ -138,6 +144,18 @@ class ReportSink:
                  **f} for f in body.get("flutter_estimates", [])]
             self.notes += list(event.new_notes)
             self.write()  # the decision after a test point is on disk with it
+        elif isinstance(event, ModelUpdateEvent):
+            body = event.message.payload()
+            if event.update is not None:
+                self.model_updates.append({k: v for k, v in body.items()
+                                           if k not in ("event", "flutter_estimates")})
+            self.flutter_estimates += [
+                {"test_point": event.test_point_id, "airspeed_eas_m_s": event.airspeed_eas_m_s,
+                 **{k: f[k] for k in ("mode", "method", "flutter_speed_eas_m_s",
+                                      "flutter_speed_std_eas_m_s")}}
+                for f in body.get("flutter_estimates", [])]
+            self.notes += list(event.new_notes)
+            self.write()
         elif isinstance(event, StatusEvent):
             self.ingest = dict(event.status.get("ingest", {}))
             if event.final:
@@ -149,7 +167,8 @@ class ReportSink:
                           "run_id": self.run_id, "loci": self.loci,
                           "test_points": self.test_points, "alarms": self.alarms,
                           "decisions": self.decisions,
-                          "flutter_estimates": self.flutter_estimates, "notes": self.notes,
+                          "flutter_estimates": self.flutter_estimates,
+                          "model_updates": self.model_updates, "notes": self.notes,
                           "ingest": self.ingest})
 
     def write(self) -> None:

@@ -437,6 +437,20 @@ class RerunSink:
                    recording=self.rec)
             self.rec.reset_time()
 
+    def log_model_update(self, update: Any) -> None:
+        """The model updated after a test point: its loci, flutter marker and band
+        (:mod:`service.sinks.rerun_update`), and a line in the alarm log."""
+        from service.sinks.adapters import model_update_line
+        from service.sinks.rerun_update import log_model_update
+
+        with self._lock:
+            self._updated = log_model_update(self.rec, update, getattr(self, "_updated", []),
+                                             AIRSPEED)
+            self._stamp(update.time_ns, update.airspeed_eas_m_s)
+            rr.log("alarms/log", rr.TextLog(model_update_line(update), level="INFO"),
+                   recording=self.rec)
+            self.rec.reset_time()
+
     def clear_alarm(self, time_ns: int, mode: int | None, eas_m_s: float | None = None) -> None:
         """Set the alarm state of ``mode`` (None: the all-modes lane) back to ``ok``."""
         with self._lock:

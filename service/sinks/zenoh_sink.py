@@ -1,7 +1,8 @@
 """The monitor's zenoh outputs: estimates and alarms published, status answered on query.
 
 Estimates go to ``<prefix>/<aircraft>/estimate``, raised alarms to ``.../alarm`` and the go /
-no-go after each test point to ``.../decision`` (a JSON status message), as protobuf wire
+no-go after each test point to ``.../decision`` and the updated flutter speed to
+``.../model_update`` (JSON status messages), as protobuf wire
 messages, through :class:`service.transport.Publisher` (blocking congestion
 control: nothing is dropped silently). With ``cache_samples > 0`` the publishers are advanced
 ones that keep the latest values for late-joining advanced subscribers (a display started
@@ -18,7 +19,7 @@ from typing import Any
 import zenoh
 
 from service import wire
-from service.pipeline import AlarmEvent, DecisionEvent, EstimateEvent, Event
+from service.pipeline import AlarmEvent, DecisionEvent, EstimateEvent, Event, ModelUpdateEvent
 from service.transport import Publisher, StatusQueryable
 
 
@@ -41,11 +42,14 @@ class ZenohSink:
                                  auth=auth)
         self._decisions = Publisher(session, keys.decision, wire.StatusMsg,
                                     cache_samples=cache_samples, auth=auth)
+        self._updates = Publisher(session, keys.model_update, wire.StatusMsg,
+                                  cache_samples=cache_samples, auth=auth)
 
     @property
     def published(self) -> dict[str, int]:
         return {"estimate": self._estimates.published, "alarm": self._alarms.published,
-                "decision": self._decisions.published}
+                "decision": self._decisions.published,
+                "model_update": self._updates.published}
 
     def handle(self, event: Event) -> None:
         if isinstance(event, EstimateEvent):
@@ -54,11 +58,14 @@ class ZenohSink:
             self._alarms.put(event.alarm)
         elif isinstance(event, DecisionEvent):
             self._decisions.put(event.message)
+        elif isinstance(event, ModelUpdateEvent):
+            self._updates.put(event.message)
 
     def close(self) -> None:
         self._estimates.close()
         self._alarms.close()
         self._decisions.close()
+        self._updates.close()
 
 
 class StatusService:
