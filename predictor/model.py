@@ -389,7 +389,8 @@ def _damping(raw: dict, n: int) -> np.ndarray | None:
 
 
 TOP_KEYS = {"name", "units", "structure", "strips", "reference", "wagner", "published_results", "source",
-            "geometry_note", "description", "notes", "flight_envelope"}
+            "geometry_note", "description", "notes", "flight_envelope",
+            "model_update"}  # model_update: a record of `flutterwatch update` (not read)
 
 
 def parse_envelope(raw: Any, where: str = "flight_envelope") -> FlightEnvelope:

@@ -23,12 +23,13 @@ COMMANDS: dict[str, str] = {
     "screenshot": "headless PNG screenshot of a .rrd recording in rerun's viewer (needs mesa-vulkan-drivers)",
     "simulate": "simulated flight flutter test: accelerometer blocks and flight state over zenoh / MCAP",
     "campaign": "re-identify many session MCAPs as Dask tasks: campaign.json, campaign.png, campaign.rrd",
+    "update": "update a model from a session's measured modes: updated model (and loci) for the next flight",
     "demo": "one-command demo: predict the BAH wing, fly a simulated flutter test, monitor it live",
 }
 # commands whose results must not depend on the process: one BLAS thread (a multi-threaded BLAS
 # splits sums differently with the thread count, so the same samples could give estimates that
 # differ in the last bits between the live monitor and its replay)
-SINGLE_THREADED_BLAS = frozenset({"identify", "monitor", "replay"})
+SINGLE_THREADED_BLAS = frozenset({"identify", "monitor", "replay", "update"})
 
 
 def _parser() -> argparse.ArgumentParser:

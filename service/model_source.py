@@ -104,3 +104,28 @@ def read_model_bytes(path: str | Path) -> bytes:
         return Path(path).read_bytes()
     except OSError as exc:
         raise ConfigError(f"--model {str(path)!r}: cannot read ({exc.strerror})") from None
+
+
+UPDATE_KEY = "model_update"
+_STRUCTURE_ARRAYS = {
+    "flexibility": ("flexibility", "mass", "damping", "rigid_body_modes"),
+    "stiffness": ("stiffness", "mass", "damping"),
+    "modal": ("frequencies_rad_s", "generalized_mass", "damping_ratio", "shapes"),
+}
+
+
+def updated_model_document(raw: dict[str, Any], updated: Any, record: dict[str, Any]
+                           ) -> dict[str, Any]:
+    """The model file of the updated model: ``raw`` (the pre-test model file's content) with
+    its ``structure`` replaced by the corrected one's (same kind, same format) and the update
+    recorded under ``model_update`` (the corrections, their sigmas and covariance, the session
+    and the flutter speeds); reading it back gives ``updated`` exactly (JSON floats round-trip).
+    """
+    s = updated.structure
+    structure = {k: v for k, v in raw["structure"].items() if k in ("kind", "dof_order", "note")}
+    for name in _STRUCTURE_ARRAYS[s.kind]:
+        value = getattr(s, name)
+        if value is not None:
+            structure[name] = value.tolist()
+    return {**{k: v for k, v in raw.items() if k != UPDATE_KEY}, "structure": structure,
+            UPDATE_KEY: record}

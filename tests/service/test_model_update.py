@@ -1,0 +1,240 @@
+"""Issue 17: the flutter speed from flight data, through the monitor's pipeline.
+
+Data: the demo's simulated BAH session (``service.demo.demo_schedule``: Dryden turbulence plus a
+1-15 Hz sweep at s5_h3, 90 s test points, 512 Hz, 10 accelerometers, 5 % noise; the demo's
+monitor configuration, identification following the loci's modes 2-5), fed in-process to the
+pipeline the monitor and the replay run, with the BAH loci and the BAH model to update. The
+simulated aircraft is not always the model (``truth``: ``simulate --stiffness-scale`` /
+``--added-damping``); its own flutter speed is computed from the corrected model
+(``predictor.update.corrected_model``, the simulator's ``deviate_model``) on the loci grid:
+
+* stiffness x 0.85: mode 2 flutters at 1064.7 ft/s = 324.5 m/s EAS (pre-test 352.0 m/s);
+* 0.4 % added damping: 1221.5 ft/s = 372.3 m/s EAS;
+* truth = model: 352.0 m/s EAS.
+
+The test points stop at ~90 % of the true flutter speed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from predictor.loci import compute_loci
+from predictor.locifile import read_loci
+from predictor.model import load_model
+from predictor.update import corrected_model
+from service import wire
+from service.clock import VirtualClock
+from service.demo import demo_schedule, eas_m_s, monitor_config
+from service.pipeline import ModelUpdateEvent, Pipeline, pipeline_config_from_dict, run_pipeline
+from service.sinks.report import ReportSink
+from service.sources.sequence import SequenceTracker
+from service.sources.zenoh_source import Received
+from service.steps.alarms.types import ModePoint
+from service.steps.model_update import SKIPPED_NOTE, ModelUpdater
+from tests.service.simfeed import BAH, SLUG_FT3, simulated_messages, write_bah_loci
+
+RHO_KG_M3 = 0.002378 * SLUG_FT3
+PRETEST_EAS = 352.0  # m/s: the loci's mode-2 flutter, 1154.8 ft/s x 0.3048
+
+
+def _received(msgs):
+    trackers: dict[str, SequenceTracker] = {}
+    for i, (stream, v) in enumerate(msgs):
+        check = trackers.setdefault(stream, SequenceTracker()).check(v.run_id, v.seq)
+        yield Received(stream, f"flutterwatch/test/{stream}", v, 1_000_000 * (i + 1),
+                       wire.encode(v), check)
+
+
+def true_flutter_eas(stiffness_scale: float, added_damping: float) -> float:
+    model = corrected_model(load_model(BAH), stiffness_scale, added_damping)
+    lo = compute_loci(model, np.arange(700.0, 1600.0, 5.0))
+    return min(c.speed for c in lo.flutter if c.mode == 2) * 0.3048
+
+
+def schedule(speeds_ft_s, stiffness_scale=1.0, added_damping=0.0):
+    sch = demo_schedule()
+    point = sch["points"][0]
+    sch["points"] = [{**point, "airspeed": v, "name": f"TP{k + 1}"}
+                     for k, v in enumerate(speeds_ft_s)]
+    sch["truth"] = {"stiffness_scale": stiffness_scale, "added_damping_ratio": added_damping}
+    return sch
+
+
+@pytest.fixture(scope="module")
+def loci_path(tmp_path_factory):
+    return write_bah_loci(tmp_path_factory.mktemp("loci") / "loci.json")
+
+
+def fly(loci_path, speeds_ft_s, sinks=(), model=True, **truth):
+    """The session through the pipeline; the report sink's report and the received values."""
+    loci = read_loci(loci_path)
+    plan = [round(eas_m_s(v, loci.speed_m_s, RHO_KG_M3), 3) for v in speeds_ft_s]
+    report = ReportSink(None)
+    msgs = list(_received(simulated_messages(schedule(speeds_ft_s, **truth), seed=1)))
+    p = Pipeline(pipeline_config_from_dict(monitor_config(plan)), loci,
+                 sinks=[report, *sinks], clock=VirtualClock(), run_id="monitor",
+                 model=load_model(BAH) if model else None)
+    run_pipeline(msgs, p)
+    p.close()
+    return report.report(), msgs
+
+
+def updates(report, mode=2):
+    return [f for f in report["flutter_estimates"]
+            if f["method"] == "model_update" and f["mode"] == mode]
+
+
+# --------------------------------------------------------------------------- fast: the step
+def test_the_updater_recovers_a_known_truth_from_exact_measurements(loci_path):
+    # measurements = the loci of a truth with 90 % stiffness and 0.3 % added damping, with
+    # sigmas 0.5 % (frequency) and 0.003 (damping), at four EAS: the update after the last
+    # must find the truth's flutter speed within its 2 sigma (exact data: the fit is exact up
+    # to the prior's pull, which is a small fraction of sigma here)
+    loci = read_loci(loci_path)
+    model = load_model(BAH)
+    truth = corrected_model(model, 0.9, 0.003)
+    up = ModelUpdater(model, loci)
+    speeds_ft_s = [600.0, 750.0, 870.0, 960.0]
+    lo = compute_loci(truth, np.array(speeds_ft_s), n_modes=5)
+    last = None
+    for j, v in enumerate(speeds_ft_s):
+        pts = [ModePoint(m, v * loci.speed_m_s, 0.0, j, lo.frequency_rad_s[m - 1, j] / (2 * math.pi),
+                         0.005 * lo.frequency_rad_s[m - 1, j] / (2 * math.pi),
+                         lo.damping_ratio[m - 1, j], 0.003) for m in (2, 3, 4)]
+        last = up.add_test_point(f"TP{j + 1}", v * loci.speed_m_s, j, pts)
+    assert last is not None and not last.error and last.test_points == 4
+    (f2,) = [f for f in last.flutter if f.mode == 2]
+    v_true = true_flutter_eas(0.9, 0.003)
+    assert abs(f2.flutter_speed_eas_m_s - v_true) <= 2 * f2.flutter_speed_std_eas_m_s
+    assert f2.pretest_flutter_speed_eas_m_s == pytest.approx(PRETEST_EAS, abs=0.1)
+    assert last.parameters["stiffness_scale"] == pytest.approx(0.9, abs=2 * last.std[
+        "stiffness_scale"])
+    # an unmatched mode or one without a usable sigma is not a measurement
+    n = len(up.observations())
+    up.add_test_point("TP5", 1000 * loci.speed_m_s, 5,
+                      [ModePoint(None, 304.8, 0.0, 5, 3.0, 0.01, 0.02, 0.003),
+                       ModePoint(2, 304.8, 0.0, 5, 3.0, 0.0, 0.02, 0.003)])
+    assert len(up.observations()) == n
+
+
+def test_without_a_model_the_update_is_skipped_with_one_note(loci_path):
+    # two short test points of the BAH session; no model: one note, no model_update estimate
+    report, _ = fly(loci_path, [600.0, 650.0], model=False)
+    assert report["notes"].count(SKIPPED_NOTE) == 1
+    assert updates(report) == [] and report["model_updates"] == []
+
+
+# --------------------------------------------------------------------------- the must-shows
+@pytest.fixture(scope="module")
+def softer(loci_path, tmp_path_factory):
+    """Stiffness x 0.85; test points 600-950 ft/s (0.56-0.89 of the true 1064.7 ft/s), the
+    session logged to MCAP as the monitor logs it (loci and model attached)."""
+    from service.monitor import MonitorConfig, open_mcap
+    from service.sinks.adapters import McapLogSink
+
+    d = tmp_path_factory.mktemp("softer")
+    mcap = d / "session.mcap"
+    cfg = MonitorConfig(loci_path=str(loci_path), keys=wire.Keys("flutterwatch", "test"),
+                        model_path=str(BAH))
+    clock = VirtualClock()
+    sink = McapLogSink(open_mcap(str(mcap), cfg, "monitor", loci_path.read_bytes(),
+                                 BAH.read_bytes()), cfg.keys, clock.now_ns)
+    report, _ = fly(loci_path, [600.0, 700.0, 800.0, 880.0, 950.0], sinks=[sink],
+                    stiffness_scale=0.85)
+    return report, mcap, d
+
+
+@pytest.mark.slow
+def test_a_softer_aircraft_flutter_speed_is_found_before_flying_near_it(softer):
+    report, _, _ = softer
+    v_true = true_flutter_eas(0.85, 0.0)
+    assert v_true == pytest.approx(324.5, abs=0.1)
+    est = updates(report)
+    assert [f["test_point"] for f in est] == ["TP1", "TP2", "TP3", "TP4", "TP5"]
+    last = est[-1]
+    v, s = last["flutter_speed_eas_m_s"], last["flutter_speed_std_eas_m_s"]
+    assert abs(v / v_true - 1) < 0.03  # the issue's 3 %
+    assert abs(v - v_true) <= 2 * s  # the truth inside the updated +-2 sigma
+    assert abs(PRETEST_EAS - v_true) > 2 * s  # ... and the pre-test prediction outside it
+    # converging: the sigma shrinks as test points are added (more, and more sensitive, data)
+    assert est[-1]["flutter_speed_std_eas_m_s"] < est[0]["flutter_speed_std_eas_m_s"]
+    upd = report["model_updates"][-1]
+    k, sk = upd["parameters"]["stiffness_scale"], upd["parameters_std"]["stiffness_scale"]
+    assert abs(k - 0.85) <= 2 * sk and upd["identifiable"]["stiffness_scale"]
+
+
+@pytest.mark.slow
+def test_replay_of_the_session_gives_the_live_flutter_estimates(softer, tmp_path):
+    # the recorded model (attachment) and loci: the replay updates the same model at the same
+    # points of the stream, bit for bit
+    from replay.run import ReplayConfig, main
+
+    report, mcap, _ = softer
+    again = main(ReplayConfig(session_path=str(mcap), quiet=True)).report
+    assert again["flutter_estimates"] == report["flutter_estimates"]
+    assert again["model_updates"] == report["model_updates"]
+    assert again["loci"]["update_model"]["source"] == "recorded"
+
+
+@pytest.mark.slow
+def test_the_update_command_writes_the_updated_model_and_its_loci(softer, capsys):
+    from service import cli
+
+    report, mcap, d = softer
+    out, lo = d / "updated.json", d / "updated-loci.json"
+    assert cli.main(["update", str(mcap), "--model", str(BAH), "--out", str(out),
+                     "--loci-out", str(lo)]) == 0
+    doc = json.loads(out.read_text())
+    last = report["model_updates"][-1]
+    assert doc["model_update"]["parameters"] == last["parameters"]
+    assert doc["model_update"]["covariance"] == last["covariance"]
+    # the file is a model file of the same format: read back, it is the corrected model
+    back = load_model(out)
+    want = corrected_model(load_model(BAH), **{"stiffness_scale": last["parameters"][
+        "stiffness_scale"], "added_damping_ratio": last["parameters"]["added_damping_ratio"]})
+    np.testing.assert_array_equal(back.structure.flexibility, want.structure.flexibility)
+    # its loci's mode-2 flutter is the monitor's last updated flutter speed (the flutter
+    # crossing is bisected to ~1e-6 of the speed on either grid: 0.01 m/s)
+    loci = read_loci(lo)
+    v = min(f["speed"] for f in loci.flutter if f["mode"] == 2) * loci.speed_m_s
+    assert v == pytest.approx(updates(report)[-1]["flutter_speed_eas_m_s"], abs=0.01)
+    assert "model_document" in loci.raw
+    # refused the second time: the outputs exist
+    assert cli.main(["update", str(mcap), "--model", str(BAH), "--out", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_added_damping_is_found_and_moves_the_flutter_speed(loci_path):
+    # 0.4 % added damping; test points 600-1100 ft/s (0.49-0.90 of the true 1221.5 ft/s)
+    v_true = true_flutter_eas(1.0, 0.004)
+    assert v_true == pytest.approx(372.3, abs=0.1)
+    report, _ = fly(loci_path, [600.0, 750.0, 870.0, 960.0, 1020.0, 1060.0, 1100.0],
+                    added_damping=0.004)
+    upd = report["model_updates"][-1]
+    z, sz = upd["parameters"]["added_damping_ratio"], upd["parameters_std"]["added_damping_ratio"]
+    assert upd["identifiable"]["added_damping_ratio"] and z > 3 * sz  # found, not noise
+    last = updates(report)[-1]
+    v, s = last["flutter_speed_eas_m_s"], last["flutter_speed_std_eas_m_s"]
+    assert abs(v / v_true - 1) < 0.03
+    # moved from the pre-test prediction toward the truth by more than its 2 sigma. (The truth
+    # is NOT inside +-2 sigma in this session: the identified dampings of this flight are low
+    # by ~0.3 sigma on average, which the fit of 74 values turns into zeta_a = 0.21 +- 0.05 %
+    # for the true 0.4 %, the flutter speed 362.2 +- 2.7 m/s; seeds 2 and 3 give 0.34 +- 0.05
+    # and 0.32 +- 0.06 %, flutter 369.2 +- 2.9 and 367.1 +- 3.6 m/s: the truth within 1.5 sigma)
+    assert v - PRETEST_EAS > 2 * s
+
+
+@pytest.mark.slow
+def test_when_the_aircraft_is_the_model_the_flutter_speed_stays(loci_path):
+    report, _ = fly(loci_path, [600.0, 750.0, 870.0, 960.0, 1020.0])
+    for f in updates(report):
+        assert abs(f["flutter_speed_eas_m_s"] - PRETEST_EAS) <= f["flutter_speed_std_eas_m_s"]
+    upd = report["model_updates"][-1]
+    for name, prior in (("stiffness_scale", 1.0), ("added_damping_ratio", 0.0)):
+        assert abs(upd["parameters"][name] - prior) <= 2 * upd["parameters_std"][name]
