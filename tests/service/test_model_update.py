@@ -70,13 +70,18 @@ def loci_path(tmp_path_factory):
     return write_bah_loci(tmp_path_factory.mktemp("loci") / "loci.json")
 
 
+def config_for(loci, speeds_ft_s):
+    """The demo monitor's configuration for these test points (the plan)."""
+    plan = [round(eas_m_s(v, loci.speed_m_s, RHO_KG_M3), 3) for v in speeds_ft_s]
+    return pipeline_config_from_dict(monitor_config(plan))
+
+
 def fly(loci_path, speeds_ft_s, sinks=(), model=True, **truth):
     """The session through the pipeline; the report sink's report and the received values."""
     loci = read_loci(loci_path)
-    plan = [round(eas_m_s(v, loci.speed_m_s, RHO_KG_M3), 3) for v in speeds_ft_s]
     report = ReportSink(None)
     msgs = list(_received(simulated_messages(schedule(speeds_ft_s, **truth), seed=1)))
-    p = Pipeline(pipeline_config_from_dict(monitor_config(plan)), loci,
+    p = Pipeline(config_for(loci, speeds_ft_s), loci,
                  sinks=[report, *sinks], clock=VirtualClock(), run_id="monitor",
                  model=load_model(BAH) if model else None)
     run_pipeline(msgs, p)
@@ -139,12 +144,13 @@ def softer(loci_path, tmp_path_factory):
 
     d = tmp_path_factory.mktemp("softer")
     mcap = d / "session.mcap"
+    speeds = [600.0, 700.0, 800.0, 880.0, 950.0]
     cfg = MonitorConfig(loci_path=str(loci_path), keys=wire.Keys("flutterwatch", "test"),
-                        model_path=str(BAH))
+                        model_path=str(BAH), pipeline=config_for(read_loci(loci_path), speeds))
     clock = VirtualClock()
     sink = McapLogSink(open_mcap(str(mcap), cfg, "monitor", loci_path.read_bytes(),
                                  BAH.read_bytes()), cfg.keys, clock.now_ns)
-    report, _ = fly(loci_path, [600.0, 700.0, 800.0, 880.0, 950.0], sinks=[sink],
+    report, _ = fly(loci_path, speeds, sinks=[sink],
                     stiffness_scale=0.85)
     return report, mcap, d
 
