@@ -30,7 +30,7 @@ def cases(tmp: Path, loci: Path) -> list[tuple[str, list[str], Path]]:
     fresh.mkdir()
     out = {n: tmp / n for n in ("loci2.json", "p.png", "l.rrd", "modes.json", "s.mcap",
                                 "truth.json", "m.mcap", "m.rrd", "m.json", "r.json", "r.rrd",
-                                "r.png", "rec.mcap", "shot.png")}
+                                "r.png", "rec.mcap", "shot.png", "u.json", "ul.json")}
     demo = tmp / "demo"
     demo.mkdir()
     return [
@@ -54,6 +54,10 @@ def cases(tmp: Path, loci: Path) -> list[tuple[str, list[str], Path]]:
          out["r.json"]),
         ("replay --rrd", ["replay", tmp / "none.mcap", "--rrd", out["r.rrd"]], out["r.rrd"]),
         ("replay --plot", ["replay", tmp / "none.mcap", "--plot", out["r.png"]], out["r.png"]),
+        ("update --out", ["update", tmp / "none.mcap", "--model", MODEL, "--out", out["u.json"]],
+         out["u.json"]),
+        ("update --loci-out", ["update", tmp / "none.mcap", "--model", MODEL, "--out",
+                               fresh / "u.json", "--loci-out", out["ul.json"]], out["ul.json"]),
         ("recover OUT", ["recover", tmp / "none.mcap", out["rec.mcap"]], out["rec.mcap"]),
         ("screenshot OUT", ["screenshot", tmp / "none.rrd", out["shot.png"]], out["shot.png"]),
         ("demo --out", ["demo", "--out", demo], demo / "session.mcap"),

@@ -213,6 +213,26 @@ def test_the_update_command_writes_the_updated_model_and_its_loci(softer, capsys
     # refused the second time: the outputs exist
     assert cli.main(["update", str(mcap), "--model", str(BAH), "--out", str(out)]) == 2
     assert "exists" in capsys.readouterr().err
+    # another aircraft's model is refused with one line (its flutter is not the loci's)
+    goland = BAH.parent / "goland_wing.json"
+    assert cli.main(["update", str(mcap), "--model", str(goland), "--out",
+                     str(d / "other.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "loci were predicted from" in err[0], err
+    assert not (d / "other.json").exists()
+
+
+def test_update_command_bad_input_is_one_line(tmp_path, capsys):
+    from service import cli
+
+    assert cli.main(["update", str(tmp_path / "none.mcap"), "--model", str(BAH), "--out",
+                     str(tmp_path / "u.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "none.mcap" in err[0], err
+    assert cli.main(["update", str(tmp_path / "none.mcap"), "--model", str(tmp_path / "x.json"),
+                     "--out", str(tmp_path / "u.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "x.json" in err[0], err
 
 
 @pytest.mark.slow
