@@ -268,7 +268,7 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
     pcfg = _pipeline_config(config, session)
     loci, loci_desc = load_loci(session, config.loci_path)
     model, model_desc = recorded_model(session, loci, config.model_path)
-    if loci_desc is not None:
+    if loci_desc is not None and model_desc is not None:
         loci_desc = {**loci_desc, "update_model": model_desc}
     start_ns, end_ns, origin_ns = _range_ns(config, session, pcfg)
     if origin_ns is None:

@@ -23,7 +23,7 @@ from replay.reader import RecordingWarning, SessionReader
 from service import wire
 from service.errors import ConfigError, RecordingError, WireError
 from service.pipeline import PipelineConfig, pipeline_config_from_dict
-from service.sources.mcap_source import STREAM_OF_SCHEMA
+from service.sources.mcap_source import MONITOR_OUTPUT_TOPICS, STREAM_OF_SCHEMA
 
 CONFIG_METADATA = "flutterwatch.config"
 LOCI_ATTACHMENT = "loci.json"
@@ -112,7 +112,7 @@ def open_recorded(path: str | Path, *, on_damage: Literal["recover", "raise"] = 
     topics: dict[str, str] = {}
     for topic, schema in reader.topics.items():
         stream = STREAM_OF_SCHEMA.get(schema)
-        if stream is not None:
+        if stream is not None and topic.rpartition("/")[2] not in MONITOR_OUTPUT_TOPICS:
             topics.setdefault(stream, topic)
     if "accel" not in topics:
         raise RecordingError(f"{p}: not a FlutterWatch session, no accelerometer stream "

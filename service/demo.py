@@ -347,14 +347,18 @@ def _pm(x: float | None, s: float | None, fmt: str) -> str:
 
 
 def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None) -> str:
-    """The test points (EAS, mode, measured f and ζ ± σ, predicted f and ζ) and the alarms.
+    """The test points (EAS, mode, measured f and ζ ± σ, predicted f and ζ, and, when the model
+    was updated, the mode's updated flutter speed ± σ after the point) and the alarms.
 
     ``report`` is a report of :mod:`service.sinks.report`; ``flutter`` the predicted first
     flutter as (mode, EAS [m/s], speed [model units]), or None.
     """
+    updated = {(f["test_point"], f["mode"]): f for f in report.get("flutter_estimates", [])
+               if f.get("method") == "model_update"}
     lines = ["test points (EAS in m/s, f in Hz, ζ fraction of critical, ± one σ):",
              (f"  {'point':<6}{'EAS':>7}  {'mode':>4}  {'f measured':>15}  {'ζ measured':>17}"
-              f"  {'f pred.':>7}  {'ζ pred.':>7}")]
+              f"  {'f pred.':>7}  {'ζ pred.':>7}" + (f"  {'flutter updated':>15}" if updated
+                                                   else ""))]
     for tp in report.get("test_points", []):
         modes = sorted(tp["modes"], key=lambda m: (m["predicted_mode"] is None,
                                                    m["predicted_mode"] or 0, m["frequency_hz"]))
@@ -369,7 +373,9 @@ def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None
                 f"{head}  {mode:>4}  {_pm(m['frequency_hz'], m['frequency_hz_std'], '.3f'):>15}"
                 f"  {_pm(m['damping_ratio'], m['damping_ratio_std'], '.4f'):>17}"
                 f"  {(f'{pf:.3f}' if pf is not None else '-'):>7}"
-                f"  {(f'{pz:.4f}' if pz is not None else '-'):>7}")
+                f"  {(f'{pz:.4f}' if pz is not None else '-'):>7}"
+                + (f"  {_pm(u['flutter_speed_eas_m_s'], u['flutter_speed_std_eas_m_s'], '.1f'):>15}"
+                   if (u := updated.get((tp["id"], m["predicted_mode"]))) else ""))
     alarms = report.get("alarms", [])
     lines.append("")
     lines.append(f"alarms ({len(alarms)}):" if alarms else "alarms: none")
@@ -394,6 +400,13 @@ def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None
                          f"{first['airspeed_eas_m_s'] / v_eas:.2f} x the predicted flutter speed")
         else:
             lines.append("first trend alarm: none")
+    last = {}
+    for (tp_id, mode), f in updated.items():  # in report order: the last update per mode
+        last[mode] = (tp_id, f)
+    for mode, (tp_id, f) in sorted(last.items()):
+        lines.append(f"updated flutter (model update after {tp_id}): mode {mode} at "
+                     f"{_pm(f['flutter_speed_eas_m_s'], f['flutter_speed_std_eas_m_s'], '.1f')}"
+                     " m/s EAS")
     return "\n".join(lines)
 
 

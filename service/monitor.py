@@ -140,9 +140,9 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
     run_id = config.run_id or wire.new_run_id()
     clock = WallClock()
     report = ReportSink(config.report_path, run_id=run_id,
-                        loci=None if loci is None else {"file": config.loci_path,
-                                                        "model": loci.model,
-                                                        "update_model": model_desc})
+                        loci=None if loci is None else {
+                            "file": config.loci_path, "model": loci.model,
+                            **({"update_model": model_desc} if model_desc else {})})
     console = ConsoleSink(out, sliding=config.print_windows)
     sinks: list[Any] = [console]
     closers: list[Any] = []

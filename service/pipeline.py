@@ -469,7 +469,7 @@ class Pipeline:
         self._flight: deque[tuple[int, float, str]] = deque()
         self._accel_end: int | None = None
         self._flight_t: int | None = None
-        self._seq = {"estimate": 0, "alarm": 0, "status": 0, "decision": 0, "model_update": 0}
+        self._seq = {"estimate": 0, "alarm": 0, "status": 0, "decision": 0}
         self.updater = (ModelUpdater(model, loci, want_loci=want_spectrum)
                         if model is not None and loci is not None else None)
         self._model_update: dict[str, Any] | None = None
@@ -785,7 +785,9 @@ class Pipeline:
                 notes = (up.error,)
         self.notes += notes
         self._model_update = json_safe(body)
-        msg = wire.StatusMsg(self.run_id, self._next_seq("model_update"), ev.end_ns,
+        # the decision's sequence: the run's JSON status messages are one sequence (a session
+        # file's reader takes every status-schema topic for the one status stream)
+        msg = wire.StatusMsg(self.run_id, self._next_seq("decision"), ev.end_ns,
                              json.dumps(self._model_update, allow_nan=False))
         self._emit(ModelUpdateEvent(label, ev.airspeed_eas_m_s, ev.end_ns, up, msg, notes))
 

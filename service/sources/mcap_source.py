@@ -29,6 +29,10 @@ STREAM_OF_SCHEMA: dict[str, wire.Stream] = {
     schemas.full_name("Status"): "status",
 }
 
+#: the monitor's own JSON status messages (go / no-go, model update): recorded outputs, like its
+#: estimates and alarms, never the source's status stream (not fed back, not republished)
+MONITOR_OUTPUT_TOPICS = ("decision", "model_update")
+
 
 class McapSource:
     """Iterate :class:`Received` values of some streams of a session file.
@@ -76,6 +80,7 @@ class McapSource:
     def __iter__(self) -> Iterator[Received]:
         topics = [
             t for t, s in self.reader.topics.items() if STREAM_OF_SCHEMA.get(s) in self.streams
+            and t.rpartition("/")[2] not in MONITOR_OUTPUT_TOPICS
         ]
         for m in self.reader.messages(topics, *self._range, order=self._order):
             stream = STREAM_OF_SCHEMA[m.schema]

@@ -390,6 +390,27 @@ def test_final_table_from_a_known_report():
            "flutter speed" in table  # 300 / 352 = 0.852
 
 
+def test_final_table_shows_the_updated_flutter_speed_column():
+    tp = {"frequency_hz": 3.393, "frequency_hz_std": 0.018, "damping_ratio": 0.0279,
+          "damping_ratio_std": 0.005, "predicted_mode": 2, "predicted_frequency_hz": 3.378,
+          "predicted_damping_ratio": 0.0292}
+    report = {"test_points": [{"id": "TP1", "airspeed_eas_m_s": 182.94, "modes": [tp]},
+                              {"id": "TP2", "airspeed_eas_m_s": 228.7, "modes": [tp]}],
+              "alarms": [],
+              "flutter_estimates": [
+                  {"test_point": "TP1", "mode": 2, "method": "damping_trend",
+                   "flutter_speed_eas_m_s": 400.0, "flutter_speed_std_eas_m_s": 80.0},
+                  {"test_point": "TP1", "mode": 2, "method": "model_update",
+                   "flutter_speed_eas_m_s": 326.87, "flutter_speed_std_eas_m_s": 4.99},
+                  {"test_point": "TP2", "mode": 2, "method": "model_update",
+                   "flutter_speed_eas_m_s": 327.78, "flutter_speed_std_eas_m_s": 3.71}]}
+    table = final_table(report, (2, 352.0, 1154.8)).splitlines()
+    assert table[1].split()[-2:] == ["flutter", "updated"]
+    assert table[2].split()[-3:] == ["326.9", "±", "5.0"]  # the model update, not the trend
+    assert table[3].split()[-3:] == ["327.8", "±", "3.7"]
+    assert table[-1] == "updated flutter (model update after TP2): mode 2 at 327.8 ± 3.7 m/s EAS"
+
+
 def test_the_default_output_folder_never_overwrites_an_earlier_run(tmp_path):
     from service.demo import fresh_out_dir
 
