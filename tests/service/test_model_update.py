@@ -264,3 +264,44 @@ def test_when_the_aircraft_is_the_model_the_flutter_speed_stays(loci_path):
     upd = report["model_updates"][-1]
     for name, prior in (("stiffness_scale", 1.0), ("added_damping_ratio", 0.0)):
         assert abs(upd["parameters"][name] - prior) <= 2 * upd["parameters_std"][name]
+
+
+def test_the_overlay_draws_the_updated_flutter_speed_and_loci(tmp_path):
+    # two updates (TP1, TP2) of known numbers drawn by the rerun sink, read back: the marker at
+    # the flutter speed (airspeed index = whole m/s) at zeta = 0 and at the flutter frequency,
+    # the +-2 sigma band's two ends, the updated loci, one alarm-log line per update
+    from service.sinks.rerun_sink import RerunSink
+    from service.steps.alarms.types import PredictedLocus
+    from service.steps.model_update import ModelUpdate, UpdatedFlutter
+    from tests.sinks.test_rerun_sink import Recording
+
+    v = np.array([100.0, 200.0, 300.0, 400.0])
+    loci = {2: PredictedLocus.from_arrays(2, v, 2 * np.pi * np.array([3.4, 3.3, 3.1, 3.0]),
+                                          np.array([0.03, 0.02, 0.01, -0.01]))}
+    ups = [ModelUpdate("TP1", 182.9, 10, 1, {"stiffness_scale": 0.85, "added_damping_ratio": 0.0},
+                       {"stiffness_scale": 0.002, "added_damping_ratio": 0.001},
+                       {"stiffness_scale": True, "added_damping_ratio": True}, {},
+                       flutter=(UpdatedFlutter(2, 326.9, 5.0, 3.05, 352.0),), loci=loci),
+           ModelUpdate("TP2", 213.4, 20, 2, {"stiffness_scale": 0.85, "added_damping_ratio": 0.0},
+                       {"stiffness_scale": 0.001, "added_damping_ratio": 0.001},
+                       {"stiffness_scale": True, "added_damping_ratio": True}, {},
+                       flutter=(UpdatedFlutter(2, 327.8, 3.7, 3.05, 352.0),), loci=loci)]
+    rrd = tmp_path / "u.rrd"
+    sink = RerunSink(rrd_path=str(rrd))
+    for up in ups:
+        sink.log_model_update(up)
+    sink.close()
+    rec = Recording(rrd)
+    assert rec.column("/predicted/damping_pct/updated/flutter", "airspeed") == [327, 328]
+    assert list(rec.scalars("/predicted/damping_pct/updated/flutter").ravel()) == [0.0, 0.0]
+    assert list(rec.scalars("/predicted/frequency_hz/updated/flutter").ravel()) == [3.05, 3.05]
+    # 326.9 -+ 2 x 5.0 = 316.9 .. 336.9 -> whole m/s 317, 337
+    assert rec.column("/predicted/damping_pct/updated/TP1/band2", "airspeed") == [317, 337]
+    assert rec.column("/predicted/damping_pct/updated/TP2/mode2", "airspeed") == [100, 200, 300,
+                                                                                400]
+    np.testing.assert_allclose(rec.scalars("/predicted/damping_pct/updated/TP2/mode2").ravel(),
+                               [3.0, 2.0, 1.0, -1.0], rtol=1e-12)  # 100 x zeta, exact in float
+    texts = rec.column("/alarms/log", "TextLog:text")
+    assert len(texts) == 2 and "mode 2 327.8 ± 3.7 m/s EAS (pre-test 352.0)" in str(texts[1])
+    # the earlier update's loci restyled thin once the next came
+    assert "earlier" in str(rec.static["/predicted/damping_pct/updated/TP1/mode2"])
