@@ -167,6 +167,15 @@ def test_readme_demo_command_succeeds_and_the_trend_alarm_fires_before_flutter(r
     assert verdict[first_warning["test_point_id"]]["decision"] == "no-go"
     # the flutter margin: mode 2's partner (mode 1) cannot be identified, said once
     assert len(report["notes"]) == 1 and "partner mode 1 of mode 2" in report["notes"][0]
+    # the model embedded in the loci updated after every point: the simulated aircraft is the
+    # model, so mode 2's updated flutter speed stays within its sigma of the prediction while
+    # the sigma shrinks (more measurements, nearer flutter)
+    upd = [f for f in report["flutter_estimates"] if f["method"] == "model_update"
+           and f["mode"] == 2]
+    assert [f["test_point"] for f in upd] == [f"TP{k + 1}" for k in range(7)]
+    for f in upd:
+        assert abs(f["flutter_speed_eas_m_s"] - v_flutter) <= f["flutter_speed_std_eas_m_s"], f
+    assert upd[-1]["flutter_speed_std_eas_m_s"] < upd[0]["flutter_speed_std_eas_m_s"]
 
     # the printed progress and final table
     stdout = r.stdout
