@@ -189,7 +189,8 @@ def test_readme_demo_command_succeeds_and_the_trend_alarm_fires_before_flutter(r
     for ln in stdout.splitlines():
         assert (not ln or ln.startswith(("flutterwatch demo:", "  source  | ", "  monitor | ",
                                          "  ", "test points", "alarms", "predicted flutter",
-                                         "first trend alarm"))), ln
+                                         "first trend alarm", "updated flutter"))), ln
+    assert "updated flutter (model update after TP7): mode 2 at 352." in stdout
     # the children are gone
     pids = child_pids(stdout)
     assert len(pids) == 2, stdout[:2000]

@@ -29,13 +29,15 @@ def bah_model() -> Any:
 
 
 def write_bah_loci(path: Path, top_ft_s: float = 1400.0) -> Path:
-    """Predict the BAH wing's loci (transient method, reference density) into ``path``."""
+    """Predict the BAH wing's loci (transient method, reference density) into ``path``, the
+    model embedded as ``flutterwatch predict`` embeds it (the monitor's model update)."""
     from predictor.loci import compute_loci
     from predictor.locifile import write_loci
+    from service.model_source import model_extra
 
     model = bah_model()
     loci = compute_loci(model, np.arange(0.0, top_ft_s + 1.0, 10.0))
-    write_loci(path, loci, model.units)
+    write_loci(path, loci, model.units, model_extra(BAH))
     return path
 
 

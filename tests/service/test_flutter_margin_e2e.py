@@ -34,8 +34,10 @@ def test_flutter_margin_alarms_before_flutter_on_an_identifiable_pair(procs, tmp
     from predictor.model import load_model
 
     model = load_model(MODEL)
+    from service.model_source import model_extra
+
     write_loci(tmp_path / "loci.json", compute_loci(model, np.arange(2.0, 201.0, 1.0)),
-               model.units)
+               model.units, model_extra(MODEL))  # the model embedded, as predict writes it
     v_f = read_loci(tmp_path / "loci.json").flutter[0]["speed"]  # SI at sea level: EAS
     assert v_f == pytest.approx(112.74, abs=0.05)
     speeds = [round(x * v_f, 1) for x in FRACTIONS]
