@@ -305,3 +305,36 @@ def test_the_overlay_draws_the_updated_flutter_speed_and_loci(tmp_path):
     assert len(texts) == 2 and "mode 2 327.8 ± 3.7 m/s EAS (pre-test 352.0)" in str(texts[1])
     # the earlier update's loci restyled thin once the next came
     assert "earlier" in str(rec.static["/predicted/damping_pct/updated/TP1/mode2"])
+
+
+def test_the_model_update_is_published_on_its_zenoh_key():
+    # the ZenohSink puts the ModelUpdateEvent's message on <prefix>/<aircraft>/model_update; a
+    # second session subscribed there receives it (the JSON body with the flutter estimates)
+    import queue
+    import time
+
+    from service import transport
+    from service.pipeline import ModelUpdateEvent
+    from service.sinks.zenoh_sink import ZenohSink
+    from tests.service.conftest import free_port
+
+    keys = wire.Keys("flutterwatch", "test")
+    port = free_port()
+    body = {"event": "model_update", "test_point_id": "TP1", "flutter_estimates": [
+        {"mode": 2, "method": "model_update", "flutter_speed_eas_m_s": 326.9,
+         "flutter_speed_std_eas_m_s": 3.0}]}
+    msg = wire.StatusMsg("run", 0, 10, json.dumps(body))
+    got: queue.Queue = queue.Queue()
+    with transport.open_session(transport.ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",))) as a, \
+            transport.open_session(transport.ZenohConfig(
+                connect=(f"tcp/127.0.0.1:{port}",))) as b:
+        sub = b.declare_subscriber(keys.model_update,
+                                   lambda s: got.put((str(s.key_expr), bytes(s.payload))))
+        sink = ZenohSink(a, keys, cache_samples=0)
+        time.sleep(0.5)  # the subscription reaches the publisher's session
+        sink.handle(ModelUpdateEvent("TP1", 182.9, 10, None, msg))
+        key, payload = got.get(timeout=10)
+        sink.close()
+        sub.undeclare()
+    assert key == "flutterwatch/test/model_update"
+    assert wire.decode_status(payload).payload() == body
