@@ -42,6 +42,9 @@ from predictor.errors import ConfigError, ModelError
 from predictor.model import Model
 
 PARAMETERS = ("stiffness_scale", "added_damping_ratio")
+#: speeds from ``track_from`` up to the highest test speed the modes are tracked over (so they
+#: are numbered as a loci file starting at ``track_from`` numbers them)
+TRACK_POINTS = 16
 #: a parameter whose posterior sigma exceeds this share of its prior sigma is held at the prior
 IDENTIFIABLE_RATIO = 0.9
 
@@ -133,11 +136,15 @@ def corrected_model(model: Model, stiffness_scale: float, added_damping_ratio: f
 
 
 def _predict(model: Model, theta: NDArray[np.float64], obs: Sequence[ModeObservation],
-             n_modes: int) -> NDArray[np.float64]:
+             n_modes: int, track_from: float | None = None) -> NDArray[np.float64]:
     """Predicted (frequency, damping) of every observation, stacked: shape (2 n_obs,)."""
     from predictor.loci import compute_loci
 
     speeds = np.unique([o.speed for o in obs])
+    if track_from is not None and 0 <= track_from < speeds[0]:
+        # mode numbers are given at the first speed and followed up: start where the loci do
+        speeds = np.unique(np.concatenate([np.linspace(track_from, speeds[-1], TRACK_POINTS),
+                                           speeds]))
     if speeds.size == 1:
         speeds = np.array([speeds[0], speeds[0] + max(1e-3 * speeds[0], 1e-3)])
     loci = compute_loci(corrected_model(model, theta[0], theta[1]), speeds, n_modes=n_modes)
@@ -148,8 +155,12 @@ def _predict(model: Model, theta: NDArray[np.float64], obs: Sequence[ModeObserva
 
 
 def update_model(model: Model, observations: Sequence[ModeObservation], prior: Prior | None = None,
-                 *, max_iterations: int = 20, tolerance: float = 1e-8) -> UpdateResult:
+                 *, max_iterations: int = 20, tolerance: float = 1e-8,
+                 track_from: float | None = None) -> UpdateResult:
     """Estimate the corrections from the observations (see the module docstring).
+
+    ``track_from``: the speed the observations' mode numbers refer to (the loci's first speed:
+    the modes are numbered there and tracked up to the test speeds); None: the lowest test speed.
 
     Raises
     ------
@@ -173,17 +184,17 @@ def update_model(model: Model, observations: Sequence[ModeObservation], prior: P
     theta = p0.copy()
     it = 0
     for it in range(1, max_iterations + 1):
-        f0 = _predict(model, theta, obs, n_modes)
+        f0 = _predict(model, theta, obs, n_modes, track_from)
         jac = np.empty((y.size, 2))
         for k in range(2):
             tp, tm = theta.copy(), theta.copy()
             tp[k] += h[k]
             tm[k] -= h[k]
             if k == 1 and tm[k] < 0:  # one-sided at the bound zeta_a = 0
-                jac[:, k] = (_predict(model, tp, obs, n_modes) - f0) / h[k]
+                jac[:, k] = (_predict(model, tp, obs, n_modes, track_from) - f0) / h[k]
             else:
-                jac[:, k] = (_predict(model, tp, obs, n_modes)
-                             - _predict(model, tm, obs, n_modes)) / (2 * h[k])
+                jac[:, k] = (_predict(model, tp, obs, n_modes, track_from)
+                             - _predict(model, tm, obs, n_modes, track_from)) / (2 * h[k])
         a = np.vstack([jac / sy[:, None], np.diag(1 / ps)])
         r = np.concatenate([(y - f0) / sy, (p0 - theta) / ps])
         step = np.linalg.lstsq(a, r, rcond=None)[0]
@@ -214,7 +225,7 @@ def update_model(model: Model, observations: Sequence[ModeObservation], prior: P
         cov[held, held] = ps[held] ** 2
         free = [k for k in range(2) if k not in held]
         if free:
-            f0 = _predict(model, theta, obs, n_modes)
+            f0 = _predict(model, theta, obs, n_modes, track_from)
             jf = jac[:, free] / sy[:, None]
             af = np.vstack([jf, np.diag(1 / ps[free])])
             rf = np.concatenate([(y - f0) / sy, (p0[free] - theta[free]) / ps[free]])
@@ -223,7 +234,7 @@ def update_model(model: Model, observations: Sequence[ModeObservation], prior: P
             cov_f = np.linalg.inv(jf.T @ jf + np.diag(1 / ps[free] ** 2))
             cov[np.ix_(free, free)] = cov_f
         std = np.sqrt(np.diag(cov))
-    resid = (y - _predict(model, theta, obs, n_modes)) / sy
+    resid = (y - _predict(model, theta, obs, n_modes, track_from)) / sy
     return UpdateResult(
         parameters=dict(zip(PARAMETERS, (float(x) for x in theta))),
         std=dict(zip(PARAMETERS, (float(x) for x in std))), covariance=cov,

@@ -15,8 +15,9 @@ model's) speeds times ``loci.speed_m_s`` are taken as equivalent airspeeds, so a
 speed of the updated model ``v`` is ``v * speed_m_s`` m/s EAS.
 
 Cost: every update is a Gauss-Newton fit (a few loci of the corrected model at the test points'
-speeds only) and one flutter search on a coarse grid, ``0.6 ... 1.5`` times the pre-test flutter
-speed in 1 % steps (the crossing itself is refined by bisection in
+speeds, tracked up from the loci's first speed so that the modes are numbered as the loci's) and
+one flutter search on a coarse grid, ``0.6 ... 1.5`` times the pre-test flutter speed in 1 % steps
+(5 % steps below, from the loci's first speed) (the crossing itself is refined by bisection in
 :func:`predictor.loci.compute_loci`, so the grid step does not limit its precision; a stiffness
 scale within 3 prior sigmas moves the flutter speed by a factor sqrt(0.55 ... 1.45) = 0.74 ...
 1.2). About 0.3 s for the BAH wing; it runs on the pipeline's thread after the test point's
@@ -101,13 +102,18 @@ def _pretest_flutter(loci: Any) -> dict[int, float]:
 
 
 def flutter_grid(loci: Any) -> np.ndarray:
-    """The speeds [model unit] the updated flutter speed is searched on (module docstring);
-    without a pre-test flutter, the loci's own speed range."""
-    pre = _pretest_flutter(loci)
-    if pre:
-        return min(pre.values()) * np.linspace(GRID_LOW, GRID_HIGH, GRID_POINTS)
+    """The speeds [model unit] the updated flutter speed is searched on (module docstring):
+    from the loci's first speed (where the modes are numbered, as in the loci) in steps of
+    5 % of the pre-test flutter speed, then in 1 % steps; without a pre-test flutter, the loci's
+    own speed range."""
     v = np.asarray(loci.speeds, float)
-    return np.linspace(max(v[0], 0.0), v[-1], GRID_POINTS)
+    v0 = max(float(v[0]), 0.0)
+    pre = _pretest_flutter(loci)
+    if not pre:
+        return np.linspace(v0, v[-1], GRID_POINTS)
+    fine = min(pre.values()) * np.linspace(GRID_LOW, GRID_HIGH, GRID_POINTS)
+    lead = np.arange(v0, fine[0], 0.05 * min(pre.values()))
+    return np.unique(np.concatenate([lead, fine]))
 
 
 class ModelUpdater:
@@ -168,7 +174,7 @@ class ModelUpdater:
         base = dict(test_point_id=test_point_id, airspeed_eas_m_s=float(airspeed_eas_m_s),
                     time_ns=int(time_ns), test_points=len(self._points))
         try:
-            res = update_model(self.model, obs)
+            res = update_model(self.model, obs, track_from=max(float(self.loci.speeds[0]), 0.0))
             flutter = updated_flutter(self.model, res, self.grid)
             loci = self._loci(res.model) if self.want_loci else {}
         except (FlutterWatchError, np.linalg.LinAlgError, ValueError) as exc:

@@ -97,3 +97,32 @@ def test_linear_sigma_agrees_with_sampling(bah):
     # 60 samples estimate a sigma to ~9 % (1/sqrt(2 x 59)); the flutter speed is nearly linear
     # in the parameters over their few-percent sigmas: within 35 %
     assert s == pytest.approx(f2.std, rel=0.35)
+
+
+def test_modes_numbered_as_the_loci_number_them_goland(goland):
+    # The Goland wing's modes are numbered at the loci's first speed (5 ft/s) and followed up; at
+    # the test speeds (0.5-0.85 of flutter) their frequency order is another. With the
+    # observations numbered as the loci number them and ``track_from`` the loci's first speed,
+    # a truth with 90 % stiffness and 0.2 % added damping measured exactly (sigmas 0.5 %, 0.003)
+    # is recovered, and the flutter speed of its mode 2 (the loci's flutter mode) found within
+    # its 2 sigma (exact data: only the prior's small pull). (Without ``track_from`` the fit
+    # matches the wrong modes: stiffness scale 2.66, chi2 4.9e5 for 32 values.)
+    grid = np.arange(5.0, 700.0, 5.0)
+    v_f = min(c.speed for c in compute_loci(goland, grid).flutter)
+    truth = corrected_model(goland, 0.9, 0.002)
+    sp = [0.5 * v_f, 0.65 * v_f, 0.75 * v_f, 0.85 * v_f]
+    lo = compute_loci(truth, np.unique(np.concatenate([np.linspace(5.0, sp[-1], 60), sp])),
+                      n_modes=4)
+    obs = []
+    for v in sp:
+        j = int(np.flatnonzero(lo.speeds == v)[0])
+        for m in range(1, 5):
+            w, z = lo.frequency_rad_s[m - 1, j], lo.damping_ratio[m - 1, j]
+            obs.append(ModeObservation(v, m, w, 0.005 * w, z, 0.003))
+    res = update_model(goland, obs, track_from=5.0)
+    assert abs(res.parameters["stiffness_scale"] - 0.9) <= 2 * res.std["stiffness_scale"]
+    flutter_grid = np.unique(np.concatenate([np.arange(5.0, 0.6 * v_f, 0.05 * v_f),
+                                             v_f * np.linspace(0.6, 1.5, 91)]))
+    (f2,) = [f for f in updated_flutter(goland, res, flutter_grid) if f.mode == 2]
+    v_true = min(c.speed for c in compute_loci(truth, grid).flutter if c.mode == 2)
+    assert abs(f2.speed - v_true) <= 2 * f2.std
