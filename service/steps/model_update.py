@@ -20,7 +20,8 @@ one flutter search on a coarse grid, ``0.6 ... 1.5`` times the pre-test flutter 
 (5 % steps below, from the loci's first speed) (the crossing itself is refined by bisection in
 :func:`predictor.loci.compute_loci`, so the grid step does not limit its precision; a stiffness
 scale within 3 prior sigmas moves the flutter speed by a factor sqrt(0.55 ... 1.45) = 0.74 ...
-1.2). About 0.3 s for the BAH wing; it runs on the pipeline's thread after the test point's
+1.2). 1.6-2.9 s per test point for the BAH wing on a loaded 2-core machine (6 modes, up to 7
+test points); it runs on the pipeline's thread after the test point's
 identification (never on zenoh's), so a live monitor and a replay compute the same numbers at the
 same point of the stream.
 
