@@ -185,6 +185,14 @@ def test_replay_of_the_session_gives_the_live_flutter_estimates(softer, tmp_path
     assert again["flutter_estimates"] == report["flutter_estimates"]
     assert again["model_updates"] == report["model_updates"]
     assert again["loci"]["update_model"]["source"] == "recorded"
+    # the live updates are in the session log on their own topic, one per test point
+    from replay.reader import SessionReader
+
+    r = SessionReader(mcap)
+    logged = [m.decode().payload() for m in r.messages(["flutterwatch/test/model_update"])]
+    assert [u["test_point_id"] for u in logged] == ["TP1", "TP2", "TP3", "TP4", "TP5"]
+    assert [f for u in logged for f in u["flutter_estimates"]] and all(
+        u["error"] == "" for u in logged)
 
 
 @pytest.mark.slow
@@ -338,3 +346,20 @@ def test_the_model_update_is_published_on_its_zenoh_key():
         sub.undeclare()
     assert key == "flutterwatch/test/model_update"
     assert wire.decode_status(payload).payload() == body
+
+
+def test_monitor_and_replay_refuse_another_aircrafts_model_in_one_line(loci_path, tmp_path,
+                                                                        capsys):
+    # --model of the Goland wing with the BAH loci: refused before zenoh is opened (monitor) or
+    # anything is read (replay of a file that is not there is refused for the file first)
+    from service import cli
+
+    goland = str(BAH.parent / "goland_wing.json")
+    assert cli.main(["monitor", "--loci", str(loci_path), "--model", goland,
+                     "--duration", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "loci were predicted from" in err[0], err
+    assert cli.main(["monitor", "--loci", str(loci_path), "--model",
+                     str(tmp_path / "none.json"), "--duration", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "none.json" in err[0], err
