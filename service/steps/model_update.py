@@ -184,7 +184,8 @@ class ModelUpdater:
             self.last = up
             return up
         f = self.speed_m_s
-        out = tuple(UpdatedFlutter(e.mode, e.speed * f, e.std * f, e.frequency_rad_s / (2 * math.pi),
+        out = tuple(UpdatedFlutter(e.mode, e.speed * f, e.std * f,
+                                   e.frequency_rad_s / (2 * math.pi),
                                    self.pretest[e.mode] * f if e.mode in self.pretest else None)
                     for e in flutter if math.isfinite(e.speed) and math.isfinite(e.std))
         cov = tuple(tuple(float(x) for x in row) for row in np.asarray(res.covariance))

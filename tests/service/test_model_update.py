@@ -105,12 +105,15 @@ def test_the_updater_recovers_a_known_truth_from_exact_measurements(loci_path):
     truth = corrected_model(model, 0.9, 0.003)
     up = ModelUpdater(model, loci)
     speeds_ft_s = [600.0, 750.0, 870.0, 960.0]
-    lo = compute_loci(truth, np.array(speeds_ft_s), n_modes=5)
+    # the truth's modes numbered as the loci number them: tracked up from the loci's 0 ft/s
+    lo = compute_loci(truth, np.unique(np.concatenate([np.linspace(0.0, 960.0, 40),
+                                                       speeds_ft_s])), n_modes=5)
     last = None
     for j, v in enumerate(speeds_ft_s):
-        pts = [ModePoint(m, v * loci.speed_m_s, 0.0, j, lo.frequency_rad_s[m - 1, j] / (2 * math.pi),
-                         0.005 * lo.frequency_rad_s[m - 1, j] / (2 * math.pi),
-                         lo.damping_ratio[m - 1, j], 0.003) for m in (2, 3, 4)]
+        k = int(np.flatnonzero(lo.speeds == v)[0])
+        f_hz = lo.frequency_rad_s[:, k] / (2 * math.pi)
+        pts = [ModePoint(m, v * loci.speed_m_s, 0.0, j, f_hz[m - 1], 0.005 * f_hz[m - 1],
+                         lo.damping_ratio[m - 1, k], 0.003) for m in (2, 3, 4)]
         last = up.add_test_point(f"TP{j + 1}", v * loci.speed_m_s, j, pts)
     assert last is not None and not last.error and last.test_points == 4
     (f2,) = [f for f in last.flutter if f.mode == 2]
