@@ -66,6 +66,14 @@ def test_flutter_margin_alarms_before_flutter_on_an_identifiable_pair(procs, tmp
     r = json.loads(report.read_text())
     assert [t["id"] for t in r["test_points"]] == [f"TP{k + 1}" for k in range(len(speeds))]
     assert r["notes"] == []  # the pair is identifiable: nothing "not applicable"
+    # the model embedded in the loci updated after every test point (issue 17), the simulated
+    # section being the model: the updated flutter speed stays near the loci's. Measured (seed
+    # 1): 114.6 +- 1.2 m/s after TP1 to 113.9 +- 0.6 after TP5, i.e. 1.0 % and 2.0 sigma above
+    # the truth: this section's identified dampings run high (the fit finds 0.31 +- 0.17 % of
+    # added damping for a truth of 0), so the check is 1.5 % of the flutter speed, not sigma
+    upd = [f for f in r["flutter_estimates"] if f["method"] == "model_update" and f["mode"] == 2]
+    assert [f["test_point"] for f in upd] == [f"TP{k + 1}" for k in range(len(speeds))]
+    assert abs(upd[-1]["flutter_speed_eas_m_s"] / v_f - 1) < 0.015, upd[-1]
     # the margin F of the pair (2, 1) at each test point where both were identified (F +- sigma
     # at dynamic pressure q): falling with q as the coalescence approaches - the weighted
     # least-squares slope of F on q is negative by more than 3 of its sigmas
