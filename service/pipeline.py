@@ -46,8 +46,8 @@ from service.steps.alarms import (
     MonitorUpdate,
     predicted_flutter_eas,
 )
-from service.steps.alarms.types import mode_points
 from service.steps.alarms.decision import NextPointDecision, decide_next_point, decision_to_dict
+from service.steps.alarms.types import mode_points
 from service.steps.decode import IngestValidator
 from service.steps.end_of_stream import StreamEnd, is_end_of_stream, stream_ends
 from service.steps.identify_step import (
