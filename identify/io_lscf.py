@@ -63,8 +63,8 @@ from flutterwatch.identify.stabilisation import (
     select_modes,
 )
 from flutterwatch.identify.uncertainty import mode_deltas
-from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
 from flutterwatch.predictor.errors import ConfigError, DataError
+from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
 from numpy.typing import ArrayLike, NDArray
 
 METHOD = "io-lscf"

@@ -15,6 +15,7 @@ from flutterwatch.service import wire
 from flutterwatch.service.steps.alarms.decision import NextPointDecision
 from flutterwatch.service.steps.identify_step import IdentResult, Spectrum
 from flutterwatch.service.steps.match import MatchedMode
+from flutterwatch.service.steps.model_update import ModelUpdate
 from flutterwatch.service.steps.segment import TestPointEnd, TestPointStart
 from flutterwatch.service.stream import Received
 
@@ -74,6 +75,21 @@ class DecisionEvent:
 
 
 @dataclass(frozen=True, slots=True)
+class ModelUpdateEvent:
+    """After a test point: the model updated from every matched measurement so far and its
+    flutter speed +- sigma per mode (:mod:`flutterwatch.service.steps.model_update`; ``update``
+    None when the update is skipped, e.g. no model); ``message`` is its wire form (a JSON status
+    message, published on the aircraft's ``model_update`` key)."""
+
+    test_point_id: str
+    airspeed_eas_m_s: float
+    time_ns: int
+    update: ModelUpdate | None
+    message: wire.StatusMsg
+    new_notes: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
 class StatusEvent:
     """A health snapshot (every ``status_interval_s`` of data, and a final one)."""
 
@@ -82,7 +98,8 @@ class StatusEvent:
     final: bool = False
 
 
-Event = Received | TestPointEvent | EstimateEvent | AlarmEvent | DecisionEvent | StatusEvent
+Event = (Received | TestPointEvent | EstimateEvent | AlarmEvent | DecisionEvent | ModelUpdateEvent
+         | StatusEvent)
 
 
 class Sink(Protocol):

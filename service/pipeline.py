@@ -41,6 +41,7 @@ from flutterwatch.service.events import (
     DecisionEvent,
     EstimateEvent,
     Event,
+    ModelUpdateEvent,
     Sink,
     StatusEvent,
     TestPointEvent,
@@ -66,6 +67,7 @@ from flutterwatch.service.steps.alarms.decision import (
     decide_next_point,
     decision_to_dict,
 )
+from flutterwatch.service.steps.alarms.types import mode_points
 from flutterwatch.service.steps.decode import IngestValidator
 from flutterwatch.service.steps.end_of_stream import StreamEnd, is_end_of_stream, stream_ends
 from flutterwatch.service.steps.excitation_step import Excitation, cross_check, preferred
@@ -78,6 +80,12 @@ from flutterwatch.service.steps.identify_step import (
     window_spectrum,
 )
 from flutterwatch.service.steps.match import MatchedMode, Matcher
+from flutterwatch.service.steps.model_update import (
+    SKIPPED_NOTE,
+    ModelUpdate,
+    ModelUpdater,
+    model_update_to_dict,
+)
 from flutterwatch.service.steps.order import DataTimeOrder
 from flutterwatch.service.steps.segment import (
     Segmenter,
@@ -112,13 +120,16 @@ class Pipeline:
     want_spectrum : compute the spectrum of every sliding window (for display sinks)
     flag_late_join : flag ``partial_start`` the first test point of a run whose first flight
         state received is not its first (a late join); off for a replay of a chosen range
+    model : the pre-test :class:`flutterwatch.predictor.model.Model` the loci were predicted from: updated
+        after every test point (:mod:`flutterwatch.service.steps.model_update`); None: skipped, with a note
     """
 
     def __init__(self, config: PipelineConfig | None = None, loci: LociFile | None = None, *,
                  sinks: Iterable[Sink] = (), clock: Clock | None = None,
                  run_id: str | None = None,
                  source_stats: Callable[[], SourceStats] | None = None,
-                 want_spectrum: bool = False, flag_late_join: bool = True) -> None:
+                 want_spectrum: bool = False, flag_late_join: bool = True,
+                 model: object | None = None) -> None:
         self.config = config if config is not None else PipelineConfig()
         self.loci = loci
         self.sinks = list(sinks)
@@ -171,6 +182,9 @@ class Pipeline:
         self._accel_end: int | None = None
         self._flight_t: int | None = None
         self._seq = {"estimate": 0, "alarm": 0, "status": 0, "decision": 0}
+        self.updater = (ModelUpdater(model, loci, want_loci=want_spectrum)
+                        if model is not None and loci is not None else None)
+        self._model_update: dict[str, Any] | None = None
         self._reported: dict[tuple[str, object], wire.AlarmMsg] = {}
         self._latest: dict[str, wire.EstimateMsg] = {}
         self._current_tp: dict[str, Any] | None = None
@@ -438,6 +452,7 @@ class Pipeline:
                                                next_eas_m_s=self._next_planned(eas))
             self._alarm_updates(up, "test_point", label, "caution")
         self._decide(ev, label, modes, up)
+        self._update_model(ev, label, modes)
         self._refresh_status()
 
     def _partial(self, ev: TestPointEnd) -> tuple[str, ...]:
@@ -468,6 +483,37 @@ class Pipeline:
         msg = wire.StatusMsg(self.run_id, self._next_seq("decision"), ev.end_ns,
                              json.dumps(self._decision, allow_nan=False))
         self._emit(DecisionEvent(label, eas, ev.end_ns, d, msg, new))
+
+    def _update_model(self, ev: TestPointEnd, label: str,
+                      modes: tuple[MatchedMode, ...]) -> None:
+        """The model updated from every test point so far (flutterwatch.service.steps.model_update)."""
+        if self.loci is None:
+            return
+        up: ModelUpdate | None = None
+        notes: tuple[str, ...] = ()
+        if self.updater is None:
+            if "model_update:skipped" in self._note_keys:
+                return
+            self._note_keys.add("model_update:skipped")
+            notes = (SKIPPED_NOTE,)
+            body: dict[str, Any] = {"event": "model_update", "test_point_id": label,
+                                    "airspeed_eas_m_s": ev.airspeed_eas_m_s,
+                                    "time_ns": ev.end_ns, "skipped": SKIPPED_NOTE}
+        else:
+            up = self.updater.add_test_point(label, ev.airspeed_eas_m_s, ev.end_ns,
+                                             mode_points(ev, [m.estimate for m in modes]))
+            if up is None:
+                return
+            body = model_update_to_dict(up)
+            if up.error:
+                notes = (up.error,)
+        self.notes += notes
+        self._model_update = json_safe(body)
+        # the decision's sequence: the run's JSON status messages are one sequence (a session
+        # file's reader takes every status-schema topic for the one status stream)
+        msg = wire.StatusMsg(self.run_id, self._next_seq("decision"), ev.end_ns,
+                             json.dumps(self._model_update, allow_nan=False))
+        self._emit(ModelUpdateEvent(label, ev.airspeed_eas_m_s, ev.end_ns, up, msg, notes))
 
     def _finish_window(self, w: Window) -> None:
         fs = self.buffer.fs_hz
@@ -601,6 +647,7 @@ class Pipeline:
             "estimates": {k: estimate_to_dict(v) for k, v in self._latest.items()},
             "active_alarms": [alarm_to_dict(a) for a in self._reported.values()],
             "decision": self._decision,
+            "model_update": self._model_update,
             "notes": list(self.notes),
             "counts": dict(self.counts),
             "ingest": self.health(),

@@ -173,6 +173,15 @@ def test_readme_demo_command_succeeds_and_the_trend_alarm_fires_before_flutter(r
     assert verdict[first_warning["test_point_id"]]["decision"] == "no-go"
     # the flutter margin: mode 2's partner (mode 1) cannot be identified, said once
     assert len(report["notes"]) == 1 and "partner mode 1 of mode 2" in report["notes"][0]
+    # the model embedded in the loci updated after every point: the simulated aircraft is the
+    # model, so mode 2's updated flutter speed stays within its sigma of the prediction while
+    # the sigma shrinks (more measurements, nearer flutter)
+    upd = [f for f in report["flutter_estimates"] if f["method"] == "model_update"
+           and f["mode"] == 2]
+    assert [f["test_point"] for f in upd] == [f"TP{k + 1}" for k in range(7)]
+    for f in upd:
+        assert abs(f["flutter_speed_eas_m_s"] - v_flutter) <= f["flutter_speed_std_eas_m_s"], f
+    assert upd[-1]["flutter_speed_std_eas_m_s"] < upd[0]["flutter_speed_std_eas_m_s"]
 
     # the printed progress and final table
     stdout = r.stdout
@@ -186,7 +195,8 @@ def test_readme_demo_command_succeeds_and_the_trend_alarm_fires_before_flutter(r
     for ln in stdout.splitlines():
         assert (not ln or ln.startswith(("flutterwatch demo:", "  source  | ", "  monitor | ",
                                          "  ", "test points", "alarms", "predicted flutter",
-                                         "first trend alarm"))), ln
+                                         "first trend alarm", "updated flutter"))), ln
+    assert "updated flutter (model update after TP7): mode 2 at 352." in stdout
     # the children are gone
     pids = child_pids(stdout)
     assert len(pids) == 2, stdout[:2000]
@@ -396,6 +406,27 @@ def test_final_table_from_a_known_report():
                for ln in table)
     assert "first trend alarm: caution on mode 2 at 300.0 m/s EAS = 0.85 x the predicted " \
            "flutter speed" in table  # 300 / 352 = 0.852
+
+
+def test_final_table_shows_the_updated_flutter_speed_column():
+    tp = {"frequency_hz": 3.393, "frequency_hz_std": 0.018, "damping_ratio": 0.0279,
+          "damping_ratio_std": 0.005, "predicted_mode": 2, "predicted_frequency_hz": 3.378,
+          "predicted_damping_ratio": 0.0292}
+    report = {"test_points": [{"id": "TP1", "airspeed_eas_m_s": 182.94, "modes": [tp]},
+                              {"id": "TP2", "airspeed_eas_m_s": 228.7, "modes": [tp]}],
+              "alarms": [],
+              "flutter_estimates": [
+                  {"test_point": "TP1", "mode": 2, "method": "damping_trend",
+                   "flutter_speed_eas_m_s": 400.0, "flutter_speed_std_eas_m_s": 80.0},
+                  {"test_point": "TP1", "mode": 2, "method": "model_update",
+                   "flutter_speed_eas_m_s": 326.87, "flutter_speed_std_eas_m_s": 4.99},
+                  {"test_point": "TP2", "mode": 2, "method": "model_update",
+                   "flutter_speed_eas_m_s": 327.78, "flutter_speed_std_eas_m_s": 3.71}]}
+    table = final_table(report, (2, 352.0, 1154.8)).splitlines()
+    assert table[1].split()[-2:] == ["flutter", "updated"]
+    assert table[2].split()[-3:] == ["326.9", "±", "5.0"]  # the model update, not the trend
+    assert table[3].split()[-3:] == ["327.8", "±", "3.7"]
+    assert table[-1] == "updated flutter (model update after TP2): mode 2 at 327.8 ± 3.7 m/s EAS"
 
 
 def test_the_default_output_folder_never_overwrites_an_earlier_run(tmp_path):
