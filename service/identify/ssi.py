@@ -40,6 +40,7 @@ from service.identify.stabilisation import (
     keep_modes,
     select_modes,
 )
+from service.identify.linearized import first_order_deltas
 from service.identify.uncertainty import mode_deltas, stds
 
 #: a record must hold at least this many cycles of the lowest band frequency ...
@@ -60,6 +61,11 @@ MIN_UNCERTAINTY_GROUPS = 8
 REPLICATE_ORDERS = 8
 #: ... and at this many at least
 MIN_REPLICATE_ORDERS = 4
+#: how the jackknife's delete-one changes are evaluated: "first_order" (``linearized.py``: the
+#: nominal realisation moved to first order, no eigenproblem per replicate; measured on the BAH
+#: wing the same sigma within a few % at a fraction of the cost) or "replicate" (each replicate
+#: re-realised and its poles matched, ``uncertainty.mode_deltas``)
+REPLICATES = "first_order"
 #: floor of the damping ratio in the half-bandwidth test of ``max_frequency_cv``
 BANDWIDTH_FLOOR = 0.005
 
@@ -285,7 +291,8 @@ class SSICov:
             groups, quality = self._check()
             orders = self.model_orders()
             realised, vt = self._realise(groups, None, orders)
-            modes, diagram = select_modes(realised, self.criteria, self.band)
+            modes, diagram = select_modes(realised, self.criteria, self.band,
+                                          duration_s=groups.n_samples / self.rate_out_hz_)
             return Nominal(groups, quality, orders, realised, vt, tuple(modes), diagram)
 
     def finish(self, nom: Nominal, wanted: Callable[[float], bool] | None = None
@@ -313,11 +320,15 @@ class SSICov:
         notes: tuple[str, ...] = ()
         n_g = groups.n_groups
         if self.uncertainty == "jackknife" and n_g >= 2 and modes:
-            basis = nom.vt[:max(orders)]
+            if REPLICATES == "first_order":  # service/identify/linearized.py
+                df, dz = first_order_deltas(groups, self.block_rows_, nom.vt, realised, modes,
+                                            self.n_channels_, 1.0 / self.rate_out_hz_)
+            else:
+                basis = nom.vt[:max(orders)]
 
-            def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
-                return {op.order: op for op in self._realise(groups, j, need, basis)[0]}
-            df, dz = mode_deltas(realised, _fewer_orders(modes), replicate, n_g)
+                def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
+                    return {op.order: op for op in self._realise(groups, j, need, basis)[0]}
+                df, dz = mode_deltas(realised, _fewer_orders(modes), replicate, n_g)
             weights = groups.n / groups.n.sum()
             f_std, _ = stds(df, weights)
             f0 = np.array([m.frequency_hz for m in modes])

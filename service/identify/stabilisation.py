@@ -2,7 +2,12 @@
 
 1. A pole at order ``n_k`` is *stable* in frequency, damping and shape when the closest pole at the
    previous order ``n_{k-1}`` differs by less than the tolerances (relative frequency, relative
-   damping, MAC) -- the classical stabilisation diagram [1, 7].
+   damping, MAC) -- the classical stabilisation diagram [1, 7]. Given the record length ``T``, the
+   damping tolerance is at least ``damping_sigmas`` times the damping's statistical standard
+   deviation ``SCATTER_C sqrt(zeta / (2 pi f T))`` (docs/identify.md "Accuracy scaling"): the
+   damping of one mode moves between model orders by a fraction of its statistical error, so a
+   fixed 5 % (0.0018 at zeta = 3.6 %) against a sigma of 0.007 (90 s at 3.3 Hz) decided stability
+   by noise and lost well-measured modes of short records; on long records the 5 % governs.
 2. Candidates: poles stable in all three, inside the band, with damping in the admissible range
    and modal phase collinearity above ``min_mpc``.
 3. Candidates are clustered hierarchically (``scipy.cluster.hierarchy``, average linkage) with the
@@ -26,6 +31,11 @@ from service.errors import ConfigError
 from service.identify.realization import OrderPoles
 from service.identify.shapes import mac_matrix, mpc
 
+#: c of the damping ratio's statistical scatter ``c sqrt(zeta / (2 pi f T))`` of one mode from a
+#: record of length T (c = 1: the efficiency bound; measured c = 1.1-1.8 for this estimator,
+#: docs/identify.md "Accuracy scaling" and "BAH wing")
+SCATTER_C = 1.5
+
 
 @dataclass(frozen=True, slots=True)
 class StabilityCriteria:
@@ -42,6 +52,8 @@ class StabilityCriteria:
     min_mpc : minimum modal phase collinearity (0 keeps complex, e.g. aeroelastic, shapes)
     cluster_distance : cut height of the hierarchical clustering [-]
     min_orders_fraction : a mode must appear at this fraction of the orders [-]
+    damping_sigmas : with the record length known, the damping tolerance is at least this many
+        statistical standard deviations of the pole's damping (0: the fixed tolerances only)
     """
 
     frequency_tol: float = 0.01
@@ -52,12 +64,17 @@ class StabilityCriteria:
     min_mpc: float = 0.0
     cluster_distance: float = 0.04
     min_orders_fraction: float = 0.3
+    damping_sigmas: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("frequency_tol", "damping_tol", "damping_abs_tol", "cluster_distance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
+        if not (isinstance(self.damping_sigmas, (int, float)) and math.isfinite(self.damping_sigmas)
+                and self.damping_sigmas >= 0):
+            raise ConfigError(f"damping_sigmas must be a finite number >= 0, got "
+                              f"{self.damping_sigmas!r}")
         for name in ("mac_min", "min_mpc", "min_orders_fraction"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0 <= v <= 1):
@@ -111,8 +128,15 @@ class ModeMembers:
     representative: tuple[int, int]
 
 
-def _stability(cur: OrderPoles, prev: OrderPoles | None, c: StabilityCriteria
-               ) -> tuple[NDArray, NDArray, NDArray]:
+def damping_scatter(frequency_hz: NDArray, damping_ratio: NDArray, duration_s: float
+                    ) -> NDArray[np.float64]:
+    """Expected statistical standard deviation of a damping ratio from ``duration_s`` of data."""
+    f = np.maximum(np.abs(frequency_hz), np.finfo(float).tiny)
+    return SCATTER_C * np.sqrt(np.abs(damping_ratio) / (2 * np.pi * f * duration_s))
+
+
+def _stability(cur: OrderPoles, prev: OrderPoles | None, c: StabilityCriteria,
+               duration_s: float | None = None) -> tuple[NDArray, NDArray, NDArray]:
     k = len(cur.frequency_hz)
     if prev is None or len(prev.frequency_hz) == 0 or k == 0:
         z = np.zeros(k, dtype=bool)
@@ -123,13 +147,18 @@ def _stability(cur: OrderPoles, prev: OrderPoles | None, c: StabilityCriteria
     rows = np.arange(k)
     sf = df[rows, best] < c.frequency_tol
     dz = np.abs(cur.damping_ratio - prev.damping_ratio[best])
-    sd = dz < np.maximum(c.damping_tol * np.abs(cur.damping_ratio), c.damping_abs_tol)
+    tol = np.maximum(c.damping_tol * np.abs(cur.damping_ratio), c.damping_abs_tol)
+    if duration_s is not None and duration_s > 0 and c.damping_sigmas > 0:
+        tol = np.maximum(tol, c.damping_sigmas * damping_scatter(cur.frequency_hz,
+                                                                 cur.damping_ratio, duration_s))
+    sd = dz < tol
     sm = m[rows, best] > c.mac_min
     return sf, sd, sm
 
 
 def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
-                 band: tuple[float, float], eligible: list[NDArray[np.bool_]] | None = None
+                 band: tuple[float, float], eligible: list[NDArray[np.bool_]] | None = None,
+                 duration_s: float | None = None
                  ) -> tuple[list[ModeMembers], StabilisationDiagram]:
     """Stable poles clustered into physical modes, and the stabilisation diagram.
 
@@ -140,6 +169,7 @@ def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
     band : (lo, hi) [Hz]; poles outside are never selected
     eligible : optional extra mask per order (e.g. an energy criterion); False poles are shown in
         the diagram but never selected
+    duration_s : record length [s], for the damping tolerance's statistical floor (None: none)
 
     Returns
     -------
@@ -150,7 +180,7 @@ def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
     cand: list[tuple[int, int]] = []
     lo_z, hi_z = criteria.damping_range
     for i, op in enumerate(realised):
-        sf, sd, sm = _stability(op, realised[i - 1] if i else None, criteria)
+        sf, sd, sm = _stability(op, realised[i - 1] if i else None, criteria, duration_s)
         pc = mpc(op.shapes) if op.shapes.size else np.zeros(0)
         flags.append((sf, sd, sm, pc))
         ok = (sf & sd & sm & (op.frequency_hz >= band[0]) & (op.frequency_hz <= band[1])

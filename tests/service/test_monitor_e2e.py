@@ -30,8 +30,7 @@ pytestmark = pytest.mark.slow
 
 
 def config(speeds_ft_s: list[float]) -> dict:
-    return {"identify": {"band": [2.5, 16.0]},
-            "segment": {"window_length_s": 30.0, "window_hop_s": 30.0},
+    return {"segment": {"window_length_s": 30.0, "window_hop_s": 30.0},
             "plan": {"airspeeds_eas_m_s": [v * FT_M for v in speeds_ft_s]}}
 
 

@@ -1,0 +1,133 @@
+"""First-order delete-one-sub-block changes of the modes, from the nominal realisation. [2, 3]
+
+The jackknife of ``uncertainty.py`` needs, for every sub-block ``j`` and every mode, the change
+``theta(H_(-j)) - theta(H)`` of the mode's frequency and damping when the sub-block is left out.
+Re-running the whole chain per replicate (SVD, shift least squares, eigenvalues, pole matching)
+costs one eigenproblem per order and replicate, and a replicate pole that jumps to a neighbour
+gives an outlier. Here the change is evaluated to first order in ``dH = H_(-j) - H``, as [2, 3] do
+analytically, with the nominal realisation's own quantities:
+
+1. observability in the nominal state coordinates: with ``H V_k^T = U_k S_k`` (``V_k`` the nominal
+   leading right singular vectors), ``O_j = H_(-j) V_k^T S_k^-1/2`` equals ``O = U_k S_k^1/2`` for
+   ``H_(-j) = H`` and spans the perturbed leading subspace to first order (the range of
+   ``(H + dH) V_k^T`` is ``U_k + dH V_k^T S_k^-1`` + second order); the poles depend only on that
+   subspace, so no SVD per replicate;
+2. ``A_j`` of each order from the shift equation of ``O_j`` (one QR of the largest order gives
+   every order, as in ``realization.realize_ssi``);
+3. the eigenvalue of each selected pole moved to first order, ``d mu_k = (Psi^-1 (A_j - A) Psi)_kk``
+   (``Psi`` the nominal eigenvectors), so no eigenproblem per replicate and no pole matching: the
+   replicate pole is the nominal pole moved, never a neighbour;
+4. ``mu + d mu`` through the same pole conversion (``predictor.poles``) as the estimate.
+
+All replicates are evaluated at once (stacked arrays). A mode's change per replicate is the median
+over its orders (as ``uncertainty.mode_deltas``). For the delete-one changes of a smooth statistic
+this is the first-order result the jackknife approximates (derivation in ``uncertainty.py``);
+measured on the BAH wing: the same standard deviations as the full replicates within a few %.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from predictor.poles import continuous_from_discrete, modal_parameters
+from service.identify.covariance import CovarianceGroups
+from service.identify.realization import OrderPoles, block_hankel
+from service.identify.stabilisation import ModeMembers
+
+
+def _hankels_without_each(groups: CovarianceGroups, rows: int) -> NDArray[np.float64]:
+    """Block Hankel matrices of the covariances with each sub-block left out, (n_g, rp, rr)."""
+    s_all, c_all, sy_all, n_all = (groups.sums.sum(0), groups.pairs.sum(0),
+                                   groups.sum_y.sum(0), groups.n.sum())
+    s = s_all[None] - groups.sums                      # (n_g, L+1, p, r)
+    c = c_all[None] - groups.pairs                     # (n_g, L+1)
+    m = (sy_all[None] - groups.sum_y) / (n_all - groups.n)[:, None]  # (n_g, p)
+    refs = list(groups.references)
+    r = s / c[:, :, None, None] - (m[:, :, None] * m[:, None, refs])[:, None]  # [1]
+    idx = np.arange(rows)[:, None] + np.arange(rows)[None, :] + 1
+    blocks = r[:, idx]                                 # (n_g, rows, rows, p, r)
+    g, p, q = r.shape[0], r.shape[2], r.shape[3]
+    return blocks.transpose(0, 1, 3, 2, 4).reshape(g, rows * p, rows * q)
+
+
+def first_order_deltas(groups: CovarianceGroups, block_rows: int, vt: NDArray,
+                       realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
+                       n_channels: int, dt: float) -> tuple[NDArray, NDArray]:
+    """Changes of each mode's frequency [Hz] and damping [-] with each sub-block left out.
+
+    Parameters
+    ----------
+    groups : the sub-block sums (the replicates leave out one group each)
+    block_rows : block rows of the Hankel matrix
+    vt : the nominal Hankel matrix's right singular vectors (rows), at least the largest order
+    realised : nominal poles per order (indexed as ``ModeMembers.members``)
+    modes : the modes whose changes are wanted
+    n_channels : p
+    dt : sample interval of the decimated data [s]
+
+    Returns
+    -------
+    df, dz : shape (n_modes, n_groups); nan where a mode's orders could not be evaluated
+    """
+    n_g = groups.n_groups
+    df = np.full((len(modes), n_g), np.nan)
+    dz = np.full((len(modes), n_g), np.nan)
+    need = sorted({realised[i].order for m in modes for i, _ in m.members})
+    if not need or n_g < 2:
+        return df, dz
+    top = max(need)
+    p = n_channels
+    basis = vt[:top].T                                             # (cols, top)
+    h0 = block_hankel(groups.covariances(None), block_rows) @ basis  # U_k S_k
+    s = np.linalg.norm(h0, axis=0)
+    if not np.all(s > 0):
+        return df, dz
+    scale = 1.0 / np.sqrt(s)
+    o0 = h0 * scale                                                # O = U_k S_k^1/2
+    oj = (_hankels_without_each(groups, block_rows) @ basis) * scale  # (n_g, rows p, top)
+    # shift least squares of every order from one QR of the largest (realization.realize_ssi)
+    q0, r0 = scipy.linalg.qr(o0[:-p], mode="economic")
+    rhs0 = q0.T @ o0[p:]
+    qj, rj = np.linalg.qr(oj[:, :-p])
+    rhsj = np.swapaxes(qj, 1, 2) @ oj[:, p:]
+    # the nominal poles wanted at each order (their index among the upper-half-plane poles)
+    wanted: dict[int, list[complex]] = {}
+    for mode in modes:
+        for i, k in mode.members:
+            wanted.setdefault(realised[i].order, []).append(complex(realised[i].poles[k]))
+    # order -> {nominal pole (as realised) -> (moved mu (n_g,), nominal mu)}
+    per_order: dict[int, dict[complex, tuple[NDArray, complex]]] = {}
+    for n in need:
+        try:
+            a0 = scipy.linalg.solve_triangular(r0[:n, :n], rhs0[:n, :n])
+            aj = np.linalg.solve(rj[:, :n, :n], rhsj[:, :n, :n])
+            mu, psi = scipy.linalg.eig(a0)
+            lam = continuous_from_discrete(mu, dt)
+            poles = sorted(set(wanted[n]), key=lambda z: (z.real, z.imag))
+            sel = [int(np.argmin(np.abs(lam - z))) for z in poles]  # same matrix, same pole
+            left = np.linalg.solve(psi, np.eye(n))[sel]          # left eigenvectors (rows)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        # first-order eigenvalue changes d mu_k = w_k (A_j - A) v_k  (w_k v_k = 1)   [3]
+        dmu = np.sum((left @ (aj - a0[None])) * psi[:, sel].T[None], axis=2)  # (n_g, K)
+        per_order[n] = {z: (mu[c] + dmu[:, q], mu[c]) for q, (z, c) in enumerate(zip(poles, sel))}
+    for m, mode in enumerate(modes):
+        dfs, dzs = [], []
+        for i, k in mode.members:
+            full = realised[i]
+            got = per_order.get(full.order, {}).get(complex(full.poles[k]))
+            if got is None:
+                continue
+            moved_mu, mu0 = got
+            nominal = modal_parameters(continuous_from_discrete(np.array([mu0]), dt))
+            moved = modal_parameters(continuous_from_discrete(moved_mu, dt))
+            dfs.append((moved.frequency_rad_s - nominal.frequency_rad_s[0]) / (2 * np.pi))
+            dzs.append(moved.damping_ratio - nominal.damping_ratio[0])
+        if dfs and 2 * len(dfs) >= len(mode.members):
+            df[m] = np.median(np.array(dfs), axis=0)
+            dz[m] = np.median(np.array(dzs), axis=0)
+    return df, dz
