@@ -54,6 +54,25 @@ def _hankels_without_each(groups: CovarianceGroups, rows: int) -> NDArray[np.flo
     return blocks.transpose(0, 1, 3, 2, 4).reshape(g, rows * p, rows * q)
 
 
+def _eigenvectors(a: NDArray, mus: NDArray) -> tuple[NDArray, NDArray]:
+    """Right (columns) and left (rows, ``w_k v_k = 1``) eigenvectors of ``a`` for its known
+    eigenvalues ``mus``, by two steps of inverse iteration each (the shift is exact to rounding)."""
+    n = a.shape[0]
+    eye = np.eye(n)
+    right = np.empty((n, len(mus)), complex)
+    left = np.empty((len(mus), n), complex)
+    start = np.ones(n) / np.sqrt(n)
+    for k, mu in enumerate(mus):
+        shift = a - mu * eye
+        v = np.linalg.solve(shift, start)
+        v = np.linalg.solve(shift, v / np.linalg.norm(v))
+        w = np.linalg.solve(shift.T, start)
+        w = np.linalg.solve(shift.T, w / np.linalg.norm(w))
+        right[:, k] = v
+        left[k] = w / (w @ v)
+    return right, left
+
+
 def first_order_deltas(groups: CovarianceGroups, block_rows: int, vt: NDArray,
                        realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
                        n_channels: int, dt: float) -> tuple[NDArray, NDArray]:
@@ -102,19 +121,19 @@ def first_order_deltas(groups: CovarianceGroups, block_rows: int, vt: NDArray,
     # order -> {nominal pole (as realised) -> (moved mu (n_g,), nominal mu)}
     per_order: dict[int, dict[complex, tuple[NDArray, complex]]] = {}
     for n in need:
+        poles = sorted(set(wanted[n]), key=lambda z: (z.real, z.imag))
+        mus = np.exp(np.array(poles) * dt)  # discrete eigenvalues of the nominal A
         try:
             a0 = scipy.linalg.solve_triangular(r0[:n, :n], rhs0[:n, :n])
-            aj = np.linalg.solve(rj[:, :n, :n], rhsj[:, :n, :n])
-            mu, psi = scipy.linalg.eig(a0)
-            lam = continuous_from_discrete(mu, dt)
-            poles = sorted(set(wanted[n]), key=lambda z: (z.real, z.imag))
-            sel = [int(np.argmin(np.abs(lam - z))) for z in poles]  # same matrix, same pole
-            left = np.linalg.solve(psi, np.eye(n))[sel]          # left eigenvectors (rows)
-        except (np.linalg.LinAlgError, ValueError):
+            right, left = _eigenvectors(a0, mus)
+            # w_k A_j v_k with A_j = R_j^-1 rhs_j: y_jk = R_j^-T w_k, then y_jk (rhs_j v_k)
+            y = np.linalg.solve(np.swapaxes(rj[:, :n, :n], 1, 2),
+                                np.broadcast_to(left.T, (n_g, n, len(poles))))
+            rv = rhsj[:, :n, :n] @ right                                # (n_g, n, K)
+        except np.linalg.LinAlgError:
             continue
-        # first-order eigenvalue changes d mu_k = w_k (A_j - A) v_k  (w_k v_k = 1)   [3]
-        dmu = np.sum((left @ (aj - a0[None])) * psi[:, sel].T[None], axis=2)  # (n_g, K)
-        per_order[n] = {z: (mu[c] + dmu[:, q], mu[c]) for q, (z, c) in enumerate(zip(poles, sel))}
+        moved = np.sum(y * rv, axis=1)  # (n_g, K): mu_k + first-order change   [3]
+        per_order[n] = {z: (moved[:, q], complex(mus[q])) for q, z in enumerate(poles)}
     for m, mode in enumerate(modes):
         dfs, dzs = [], []
         for i, k in mode.members:
@@ -123,7 +142,7 @@ def first_order_deltas(groups: CovarianceGroups, block_rows: int, vt: NDArray,
             if got is None:
                 continue
             moved_mu, mu0 = got
-            nominal = modal_parameters(continuous_from_discrete(np.array([mu0]), dt))
+            nominal = modal_parameters(np.array([complex(full.poles[k])]))
             moved = modal_parameters(continuous_from_discrete(moved_mu, dt))
             dfs.append((moved.frequency_rad_s - nominal.frequency_rad_s[0]) / (2 * np.pi))
             dzs.append(moved.damping_ratio - nominal.damping_ratio[0])

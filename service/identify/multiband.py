@@ -99,8 +99,9 @@ class MultiBandSSI:
             p = len(self.channels)
         x = as_block(block, p)
         with blas_limits(self.blas_threads):
-            for est in self.estimators_:
-                est.partial_fit(x)
+            first.partial_fit(x)
+            for est in self.estimators_[1:]:  # validated and clip-tracked once, by the first
+                est._accumulate(x, first.clip_)
         self.n_samples_seen_ += len(x)
         return self
 

@@ -225,10 +225,19 @@ class SSICov:
         if not hasattr(self, "n_channels_"):
             self._start(x.shape[1])
         self.clip_.update(x)
+        self._accumulate(x)
+        return self
+
+    def _accumulate(self, x: NDArray[np.float64], clip: ClipTracker | None = None) -> None:
+        """Filter and accumulate a block ``as_block`` validated already; clipping is tracked by
+        the caller (``clip``: a tracker shared with the caller, e.g. by ``MultiBandSSI``)."""
+        if not hasattr(self, "n_channels_"):
+            self._start(x.shape[1])
+            if clip is not None:
+                self.clip_ = clip
         self.n_samples_seen_ += len(x)
         with blas_limits(self.blas_threads):
             self.covariances_.update(self.filter_(x))
-        return self
 
     # ------------------------------------------------------------------ estimation
     def _check(self) -> tuple[CovarianceGroups, tuple[str, ...]]:
