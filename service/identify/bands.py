@@ -105,8 +105,14 @@ def octave_bands(lo: float, hi: float) -> tuple[SubBand, ...]:
                  for k, s in enumerate(starts))
 
 
-def predicted_bands(freqs_hz: Sequence[float], lo: float, hi: float) -> tuple[SubBand, ...]:
-    """One sub-band per group of predicted frequencies inside ``[lo, hi]`` (empty if none)."""
+def predicted_bands(freqs_hz: Sequence[float], lo: float, hi: float,
+                    others_hz: Sequence[float] = ()) -> tuple[SubBand, ...]:
+    """One sub-band per group of predicted frequencies inside ``[lo, hi]`` (empty if none).
+
+    ``others_hz``: predicted frequencies of modes not followed (``identify.modes``); a core ends
+    at the geometric midpoint to the nearest of them too, so a mode of theirs that a followed
+    sub-band picks up near its edge lies in no core (``MultiBandSSI`` then drops it).
+    """
     _check_range(lo, hi)
     fs = sorted(float(f) for f in freqs_hz if math.isfinite(f) and lo < f < hi)
     if not fs:
@@ -118,21 +124,30 @@ def predicted_bands(freqs_hz: Sequence[float], lo: float, hi: float) -> tuple[Su
         else:
             groups.append([f])
     cuts = [lo] + [math.sqrt(a[-1] * b[0]) for a, b in zip(groups, groups[1:])] + [hi]
+    rest = sorted(float(f) for f in others_hz if math.isfinite(f) and f > 0 and f not in fs)
     out = []
     for k, g in enumerate(groups):
         b_lo, b_hi = max(lo, g[0] / HALF_WIDTH), min(hi, g[-1] * HALF_WIDTH)
         c_lo, c_hi = max(b_lo, cuts[k]), min(b_hi, cuts[k + 1])
+        below = [f for f in rest if f < g[0]]
+        above = [f for f in rest if f > g[-1]]
+        if below:
+            c_lo = max(c_lo, math.sqrt(below[-1] * g[0]))
+        if above:
+            c_hi = min(c_hi, math.sqrt(above[0] * g[-1]))
         out.append(SubBand(b_lo, b_hi, c_lo, c_hi, tuple(g)))
     return tuple(out)
 
 
 def plan_bands(rate_hz: float, band: tuple[float, float] | None = None,
-               predicted_hz: Sequence[float] | None = None) -> tuple[SubBand, ...]:
+               predicted_hz: Sequence[float] | None = None,
+               others_hz: Sequence[float] = ()) -> tuple[SubBand, ...]:
     """The default sub-bands of a record at ``rate_hz``.
 
     The range is ``band`` or ``(DEFAULT_LOWEST_HZ, TOP_FRACTION x rate)``; a band from 0 starts at
     ``DEFAULT_LOWEST_HZ`` (or hi / 2^SINGLE_BAND_OCTAVES if that is above hi). With predicted
-    frequencies inside the range: ``predicted_bands``; otherwise ``octave_bands``.
+    frequencies inside the range: ``predicted_bands`` (``others_hz``: the predicted modes not
+    followed); otherwise ``octave_bands``.
     """
     top = TOP_FRACTION * rate_hz
     lo, hi = (DEFAULT_LOWEST_HZ, top) if band is None else (float(band[0]), float(band[1]))
@@ -141,7 +156,7 @@ def plan_bands(rate_hz: float, band: tuple[float, float] | None = None,
     if lo <= 0:
         lo = min(DEFAULT_LOWEST_HZ, hi / 2.0 ** SINGLE_BAND_OCTAVES)
     if predicted_hz is not None:
-        sub = predicted_bands(predicted_hz, lo, hi)
+        sub = predicted_bands(predicted_hz, lo, hi, others_hz)
         if sub:
             return sub
     return octave_bands(lo, hi)

@@ -132,6 +132,12 @@ class MultiBandSSI:
         if not done:
             raise DataError(f"no sub-band could be identified: {results[0][3]}")
         modes, owners = merge([(b, i) for b, _, i in done])
+        if all(b.predicted for b in self.bands):
+            # sub-bands placed around followed predictions: a mode in no core belongs to a mode
+            # not followed (bands.predicted_bands' others), picked up near a sub-band's edge
+            keep = [k for k, m in enumerate(modes)
+                    if any(b.core_lo_hz <= m.frequency_hz < b.core_hi_hz for b in self.bands)]
+            modes, owners = tuple(modes[k] for k in keep), tuple(owners[k] for k in keep)
         counts = {id(b): 0 for b in self.bands}
         for b in owners:
             counts[id(b)] += 1

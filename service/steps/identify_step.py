@@ -188,16 +188,18 @@ def sub_bands(config: IdentifyConfig, loci: object | None, fs_hz: float,
     """
     if config.band is not None:
         _band(config, loci, fs_hz)
-    predicted = None
+    predicted, others = None, []
     if (config.band is None and loci is not None and config.follow_loci and eas_m_s is not None
             and math.isfinite(eas_m_s)):
         try:
             speed = eas_m_s / float(loci.speed_m_s)  # type: ignore[attr-defined]
-            predicted = [p.frequency_hz for p in predictions_at(loci, speed)
-                         if config.modes is None or p.mode in config.modes]
+            at = predictions_at(loci, speed)
+            predicted = [p.frequency_hz for p in at if config.modes is None or p.mode in config.modes]
+            others = [p.frequency_hz for p in at if config.modes is not None
+                      and p.mode not in config.modes]
         except ModelError:
             predicted = None  # outside the loci's speeds: the octave plan
-    return plan_bands(fs_hz, config.band, predicted)
+    return plan_bands(fs_hz, config.band, predicted, others)
 
 
 # --------------------------------------------------------------------------- sample buffer

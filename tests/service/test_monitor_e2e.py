@@ -8,10 +8,12 @@ keys, so the speed-up does not change the test points); the monitor
 The predicted (and, with the truth unchanged, the simulated) first flutter is mode 2 at
 1154.8 ft/s = 352.0 m/s EAS (sea-level density: TAS = EAS).
 
-Configuration (``CONFIG``): the identification band 2.5-16 Hz holds modes 2-5 (mode 1, with zeta
-> 0.2 above 300 ft/s, is not identifiable and modes 6+ are outside the monitored band; these
-tests exercise the monitor and its alarms: with the loci-following default sub-bands, mode 2
-is missed at the 700 ft/s point of this turbulence-only flight, see issue 11's note); the
+Configuration (``CONFIG``): no identification band: the default sub-bands follow the loci at each
+test point's EAS, for the watched modes 2-5 (``identify.modes``, as the demo: mode 1, with zeta
+> 0.2 above 300 ft/s, is not identifiable, and the lightly damped mode 10 at 47.6 Hz would raise
+threshold alarms the flight does not watch). Mode 2 must be found at every test point (before
+issue 11's second part it was missed at 700 ft/s, where its sub-band's damping "stability"
+between model orders was decided by noise, and this test needed the hand band 2.5-16 Hz); the
 Zimmerman-Weissenburger margin is on: the flutter partner of mode 2 is that unidentifiable mode
 1, and the monitor must say so (not applicable) rather than compute it on another pair; the
 planned test points are given so that the trend alarm extrapolates to 1.15 x the next one.
@@ -30,7 +32,8 @@ pytestmark = pytest.mark.slow
 
 
 def config(speeds_ft_s: list[float]) -> dict:
-    return {"segment": {"window_length_s": 30.0, "window_hop_s": 30.0},
+    return {"identify": {"modes": [2, 3, 4, 5]},
+            "segment": {"window_length_s": 30.0, "window_hop_s": 30.0},
             "plan": {"airspeeds_eas_m_s": [v * FT_M for v in speeds_ft_s]}}
 
 
