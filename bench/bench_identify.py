@@ -14,8 +14,9 @@ Run: ``.venv/bin/python bench/bench_identify.py [--quick]`` (prints figures, ass
    spread of the frequency and damping errors, mean sigma, over seeds.
 5. The sizing rule's lag span: the sub-band holding mode 2, identified with the longest lag
    spanning 0.75 (the former default), 1, 2 (the rule) and 3 periods of the band bottom.
-6. Compute time of the default path on one such record (filtering + covariances, estimate,
-   estimate without sigma), and the monitor pipeline's throughput (test points + sliding
+6. Compute time of the default path on one such record (filtering + covariances, estimate;
+   the jackknife's changes to first order (default) and re-realised per replicate (the former
+   way); estimate without sigma), and the monitor pipeline's throughput (test points + sliding
    windows, loci, no identify configuration) on the demo's simulated BAH session at 512 Hz.
 """
 
@@ -221,8 +222,14 @@ def timings(quick: bool, loci_path: str) -> None:
     bah = bah_model()
     x = point_force_record(bah, 1000.0, 200.0, 300.0, 1)
     print("\n6. compute time (process CPU s), BAH 1000 ft/s, 300 s at 200 Hz, 10 channels")
-    for label, kw in (("default path", {}), ("estimate without sigma", {"uncertainty": "none"})):
+    from service.identify import ssi
+
+    rule = ssi.REPLICATES
+    for label, kw, reps in (("default path", {}, rule),
+                            ("re-realised replicates", {}, "replicate"),
+                            ("estimate without sigma", {"uncertainty": "none"}, rule)):
         best = {}
+        ssi.REPLICATES = reps  # the jackknife's changes: first order (default) or re-realised
         for _ in range(1 if quick else 3):
             t0 = time.process_time()
             est = default_estimator(200.0, channels=names(bah), **kw)
@@ -232,6 +239,7 @@ def timings(quick: bool, loci_path: str) -> None:
             t2 = time.process_time()
             best = {"fit": min(best.get("fit", 1e9), t1 - t0),
                     "est": min(best.get("est", 1e9), t2 - t1)}
+        ssi.REPLICATES = rule
         print(f"   {label:24s}: filtering + covariances {best['fit']:.3f} s, estimate "
               f"{best['est']:.3f} s, total {best['fit'] + best['est']:.3f} s "
               f"({len(est.bands)} sub-bands)")

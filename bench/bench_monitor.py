@@ -34,8 +34,8 @@ from service.pipeline import Pipeline, pipeline_config_from_dict
 from service.sources.sequence import SeqCheck
 from service.sources.zenoh_source import Received
 
-CONFIG = {"identify": {"band": [2.0, 40.0]},
-          "segment": {"window_length_s": 30.0, "window_hop_s": 15.0},
+# the defaults (no identification band; no loci here: the octave sub-bands from 0.5 Hz)
+CONFIG = {"segment": {"window_length_s": 30.0, "window_hop_s": 15.0},
           "monitor": {"window_alarm_level": "off"}}
 
 
@@ -125,7 +125,7 @@ def latency() -> list[float]:
 
     loci = write_bah_loci(tmp / "loci.json")
     cfg = tmp / "c.json"
-    cfg.write_text(json.dumps({"identify": {"band": [10.0, 40.0], "block_duration_s": 0.5},
+    cfg.write_text(json.dumps({"identify": {"block_duration_s": 0.5},
                                "segment": {"window_length_s": 4.0, "window_hop_s": 1.0},
                                "monitor": {"window_alarm_level": "off"}}))
     env = {**os.environ, "PYTHONPATH": str(root)}

@@ -10,7 +10,8 @@ between them, which the segmenter's steadiness test also finds as ``autoN`` test
 Figures (samples/s = accelerometer samples x channels per second of wall clock; x real time =
 data time / wall time) for:
 
-* ``full``: the default pipeline (test points + sliding windows of 20 s every 5 s);
+* ``full``: the default pipeline (test points + sliding windows of 20 s every 5 s; no
+  identification band: the sub-bands follow the loci attached to the session);
 * ``test points``: sliding windows off;
 * ``ingest``: read, decode, validate and segment only (identification off: no test points are
   formed, sliding windows off), the cost of the replay machinery itself.
@@ -82,8 +83,7 @@ def generate(path: Path, minutes: float, n_ch: int, fs: float, block: int, seed:
     shapes = rng.standard_normal((len(MODES), n_ch))
     names = tuple(f"a{i}" for i in range(n_ch))
     keys = wire.Keys("flutterwatch", "bench")
-    cfg = pipeline_config_from_dict({"identify": {"band": [2.0, 20.0]},
-                                     "plan": {"airspeeds_eas_m_s": [*SPEEDS, SPEEDS[-1] + 10]}})
+    cfg = pipeline_config_from_dict({"plan": {"airspeeds_eas_m_s": [*SPEEDS, SPEEDS[-1] + 10]}})
     meta = {"flutterwatch.config": {"run_id": "bench", "prefix": keys.prefix,
                                     "aircraft": keys.aircraft, "loci_file": "bench-loci.json",
                                     "pipeline_json": json.dumps(pipeline_config_to_dict(cfg))}}
@@ -145,8 +145,8 @@ def main() -> None:
         print(f"session: {a.minutes:g} min, {a.channels} channels at {a.rate:g} Hz, "
               f"{a.block}-sample blocks: {n / 1e6:.1f} M samples, {data_s:.0f} s of data, "
               f"{path.stat().st_size / 1e6:.0f} MB MCAP (zstd), generated in {gen:.1f} s")
-        base = {"identify": {"band": [2.0, 20.0]},
-                "plan": {"airspeeds_eas_m_s": [*SPEEDS, SPEEDS[-1] + 10]}}
+        # the defaults: no identification band (the sub-bands follow the session's loci)
+        base = {"plan": {"airspeeds_eas_m_s": [*SPEEDS, SPEEDS[-1] + 10]}}
         variants = {
             "full": base,
             "test points": {**base, "monitor": {"sliding": False}},
