@@ -75,18 +75,21 @@ def _eigenvectors(a: NDArray, mus: NDArray) -> tuple[NDArray, NDArray]:
 
 def first_order_deltas(groups: CovarianceGroups, block_rows: int, vt: NDArray,
                        realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
-                       n_channels: int, dt: float) -> tuple[NDArray, NDArray]:
+                       n_channels: int, dt: float, basis_size: int | None = None
+                       ) -> tuple[NDArray, NDArray]:
     """Changes of each mode's frequency [Hz] and damping [-] with each sub-block left out.
 
     Parameters
     ----------
     groups : the sub-block sums (the replicates leave out one group each)
     block_rows : block rows of the Hankel matrix
-    vt : the nominal Hankel matrix's right singular vectors (rows), at least the largest order
+    vt : the nominal Hankel matrix's right singular vectors (rows)
     realised : nominal poles per order (indexed as ``ModeMembers.members``)
     modes : the modes whose changes are wanted
     n_channels : p
     dt : sample interval of the decimated data [s]
+    basis_size : leading singular vectors kept (``k``, at least the largest order wanted;
+        default the largest order wanted)
 
     Returns
     -------
@@ -98,51 +101,60 @@ def first_order_deltas(groups: CovarianceGroups, block_rows: int, vt: NDArray,
     need = sorted({realised[i].order for m in modes for i, _ in m.members})
     if not need or n_g < 2:
         return df, dz
-    top = max(need)
+    k = min(max(max(need), basis_size or 0), vt.shape[0])
     p = n_channels
-    basis = vt[:top].T                                             # (cols, top)
-    h0 = block_hankel(groups.covariances(None), block_rows) @ basis  # U_k S_k
-    s = np.linalg.norm(h0, axis=0)
+    basis = vt[:k].T                                               # (cols, k)
+    w0 = block_hankel(groups.covariances(None), block_rows) @ basis  # U_k S_k
+    s = np.linalg.norm(w0, axis=0)
     if not np.all(s > 0):
         return df, dz
-    scale = 1.0 / np.sqrt(s)
-    o0 = h0 * scale                                                # O = U_k S_k^1/2
-    oj = (_hankels_without_each(groups, block_rows) @ basis) * scale  # (n_g, rows p, top)
-    # shift least squares of every order from one QR of the largest (realization.realize_ssi)
-    q0, r0 = scipy.linalg.qr(o0[:-p], mode="economic")
-    rhs0 = q0.T @ o0[p:]
-    qj, rj = np.linalg.qr(oj[:, :-p])
-    rhsj = np.swapaxes(qj, 1, 2) @ oj[:, p:]
-    # the nominal poles wanted at each order (their index among the upper-half-plane poles)
+    u = w0 / s
+    e = (_hankels_without_each(groups, block_rows) @ basis) - w0[None]  # dH V_k^T, (n_g, rows, k)
+    f = np.swapaxes(u, 0, 1)[None] @ e                              # U_k^T dH V_k^T (n_g, k, k)
+    g = e - u[None] @ f                                              # outside range(U_k)
     wanted: dict[int, list[complex]] = {}
     for mode in modes:
-        for i, k in mode.members:
-            wanted.setdefault(realised[i].order, []).append(complex(realised[i].poles[k]))
-    # order -> {nominal pole (as realised) -> (moved mu (n_g,), nominal mu)}
+        for i, kk in mode.members:
+            wanted.setdefault(realised[i].order, []).append(complex(realised[i].poles[kk]))
     per_order: dict[int, dict[complex, tuple[NDArray, complex]]] = {}
     for n in need:
         poles = sorted(set(wanted[n]), key=lambda z: (z.real, z.imag))
         mus = np.exp(np.array(poles) * dt)  # discrete eigenvalues of the nominal A
+        # first-order change of the leading n left singular subspace [2, 3]: the part outside
+        # range(U_k), and the coupling with the singular vectors n .. k-1 (within n: a rotation)
+        sn, sa = s[:n], s[n:]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            coup = (sn[None, :] * f[:, n:, :n] + sa[:, None] * np.swapaxes(f[:, :n, n:], 1, 2)) \
+                / (sn[None, :] ** 2 - sa[:, None] ** 2)[None]
+        if not np.all(np.isfinite(coup)):
+            continue
+        du = g[:, :, :n] / sn + u[None, :, n:] @ coup                # (n_g, rows, n)
+        x, y = u[:-p, :n], u[p:, :n]   # shift equation of the nominal subspace (O = U_n D)
         try:
-            a0 = scipy.linalg.solve_triangular(r0[:n, :n], rhs0[:n, :n])
-            right, left = _eigenvectors(a0, mus)
-            # w_k A_j v_k with A_j = R_j^-1 rhs_j: y_jk = R_j^-T w_k, then y_jk (rhs_j v_k)
-            y = np.linalg.solve(np.swapaxes(rj[:, :n, :n], 1, 2),
-                                np.broadcast_to(left.T, (n_g, n, len(poles))))
-            rv = rhsj[:, :n, :n] @ right                                # (n_g, n, K)
+            gram_inv = np.linalg.inv(x.T @ x)
+            pinv = gram_inv @ x.T
+            a = pinv @ y
+            right, left = _eigenvectors(a, mus)
         except np.linalg.LinAlgError:
             continue
-        moved = np.sum(y * rv, axis=1)  # (n_g, K): mu_k + first-order change   [3]
-        per_order[n] = {z: (moved[:, q], complex(mus[q])) for q, z in enumerate(poles)}
+        # d(X^+ Y) = X^+ (dY - dX A) + (X^T X)^-1 dX^T (I - X X^+) Y; with A v = mu v:
+        # d mu = (w X^+)(dY v - mu dX v) + r^T dX c, r = Y v - mu X v, c = (X^T X)^-1 w^T
+        av = (left @ pinv).T                                         # (rows - p, K)
+        r = y @ right - (x @ right) * mus[None]                      # (rows - p, K)
+        c = gram_inv @ left.T                                        # (n, K)
+        dxv, dyv, dxc = du[:, :-p] @ right, du[:, p:] @ right, du[:, :-p] @ c
+        dmu = np.sum(av[None] * (dyv - mus[None, None] * dxv), axis=1) \
+            + np.sum(r[None] * dxc, axis=1)                          # (n_g, K)   [3]
+        per_order[n] = {z: (mus[q] + dmu[:, q], complex(mus[q])) for q, z in enumerate(poles)}
     for m, mode in enumerate(modes):
         dfs, dzs = [], []
-        for i, k in mode.members:
+        for i, kk in mode.members:
             full = realised[i]
-            got = per_order.get(full.order, {}).get(complex(full.poles[k]))
+            got = per_order.get(full.order, {}).get(complex(full.poles[kk]))
             if got is None:
                 continue
-            moved_mu, mu0 = got
-            nominal = modal_parameters(np.array([complex(full.poles[k])]))
+            moved_mu, _ = got
+            nominal = modal_parameters(np.array([complex(full.poles[kk])]))
             moved = modal_parameters(continuous_from_discrete(moved_mu, dt))
             dfs.append((moved.frequency_rad_s - nominal.frequency_rad_s[0]) / (2 * np.pi))
             dzs.append(moved.damping_ratio - nominal.damping_ratio[0])

@@ -331,7 +331,8 @@ class SSICov:
         if self.uncertainty == "jackknife" and n_g >= 2 and modes:
             if REPLICATES == "first_order":  # service/identify/linearized.py
                 df, dz = first_order_deltas(groups, self.block_rows_, nom.vt, realised, modes,
-                                            self.n_channels_, 1.0 / self.rate_out_hz_)
+                                            self.n_channels_, 1.0 / self.rate_out_hz_,
+                                            max(orders))
             else:
                 basis = nom.vt[:max(orders)]
 
