@@ -8,10 +8,11 @@ the spread of the damping estimates within [0.7, 1.4] x the mean reported sigma 
 bound (sigma not too small) for both excitations, the lower bound under point forces only.
 
 Measured (20 seeds, this code): see docs/identify.md "Uncertainty" (point forces: spread/sigma
-0.90-0.98, coverage 90-95 %; turbulence: 0.59, coverage 95 %). Under turbulence the delete-one
-jackknife is conservative by ~1.6x (the Efron-Stein bias of the jackknife variance, its
-delete-one changes have outliers): the lower bound is not met there, and is reported, not
-asserted.
+0.97-1.08, coverage 90 %; turbulence: 0.63, coverage 95 %). Under turbulence sigma is
+conservative by ~1.6x with first-order changes as with re-realised ones (not the jackknife's
+non-linearity nor replicate outliers: the sub-block scatter of the covariances themselves
+overstates their record-to-record scatter on these records, docs/identify.md): the lower bound is
+not met there, and is reported, not asserted.
 """
 
 from __future__ import annotations
