@@ -194,7 +194,8 @@ def sub_bands(config: IdentifyConfig, loci: object | None, fs_hz: float,
         try:
             speed = eas_m_s / float(loci.speed_m_s)  # type: ignore[attr-defined]
             at = predictions_at(loci, speed)
-            predicted = [p.frequency_hz for p in at if config.modes is None or p.mode in config.modes]
+            predicted = [p.frequency_hz for p in at
+                         if config.modes is None or p.mode in config.modes]
             others = [p.frequency_hz for p in at if config.modes is not None
                       and p.mode not in config.modes]
         except ModelError:

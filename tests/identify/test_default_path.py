@@ -10,8 +10,9 @@ estimate nearest its true frequency.
 Tolerances (the issue's): |df| <= 1 %; |dzeta| <= 3 reported sigma everywhere, where "3 sigma" is
 read as the 99.8 % two-sided bound of a standardised error whose sigma is itself estimated from
 n_b sub-blocks: the Student-t quantile t(0.999, n_b - 1) (3.9 for the 13-16 sub-blocks of these
-records; 3 would be the bound for a known sigma -- with an estimated one it fails 1-2 % of calibrated
-records, and there are 24 checks here); the calibration itself is test_default_calibration's;
+records; 3 would be the bound for a known sigma -- with an estimated one it fails 1-2 % of
+calibrated records, and there are 24 checks here); the calibration itself is
+test_default_calibration's;
 0.25 pp at 1000 and 1100 ft/s. At
 1100 ft/s (zeta 0.45 %, scatter 0.07-0.10 pp from 300 s) 0.25 pp is >= 2.5 sigma and asserted per
 record. At 1000 ft/s (zeta 1.37 %) the scatter from 300 s is 0.12-0.14 pp (measured, 20 seeds of 120
