@@ -19,6 +19,7 @@ from typing import Literal
 
 import numpy as np
 from flutterwatch.identify.covariance import CovarianceAccumulator, CovarianceGroups
+from flutterwatch.identify.linearized import first_order_deltas
 from flutterwatch.identify.preprocess import (
     ClipTracker,
     StreamFilter,
@@ -59,6 +60,11 @@ MIN_UNCERTAINTY_GROUPS = 8
 REPLICATE_ORDERS = 8
 #: ... and at this many at least
 MIN_REPLICATE_ORDERS = 4
+#: how the jackknife's delete-one changes are evaluated: "first_order" (``linearized.py``: the
+#: nominal realisation moved to first order, no eigenproblem per replicate; measured on the BAH
+#: wing the same sigma within a few % at a fraction of the cost) or "replicate" (each replicate
+#: re-realised and its poles matched, ``uncertainty.mode_deltas``)
+REPLICATES = "first_order"
 #: floor of the damping ratio in the half-bandwidth test of ``max_frequency_cv``
 BANDWIDTH_FLOOR = 0.005
 
@@ -218,10 +224,19 @@ class SSICov:
         if not hasattr(self, "n_channels_"):
             self._start(x.shape[1])
         self.clip_.update(x)
+        self._accumulate(x)
+        return self
+
+    def _accumulate(self, x: NDArray[np.float64], clip: ClipTracker | None = None) -> None:
+        """Filter and accumulate a block ``as_block`` validated already; clipping is tracked by
+        the caller (``clip``: a tracker shared with the caller, e.g. by ``MultiBandSSI``)."""
+        if not hasattr(self, "n_channels_"):
+            self._start(x.shape[1])
+            if clip is not None:
+                self.clip_ = clip
         self.n_samples_seen_ += len(x)
         with blas_limits(self.blas_threads):
             self.covariances_.update(self.filter_(x))
-        return self
 
     # ------------------------------------------------------------------ estimation
     def _check(self) -> tuple[CovarianceGroups, tuple[str, ...]]:
@@ -284,7 +299,8 @@ class SSICov:
             groups, quality = self._check()
             orders = self.model_orders()
             realised, vt = self._realise(groups, None, orders)
-            modes, diagram = select_modes(realised, self.criteria, self.band)
+            modes, diagram = select_modes(realised, self.criteria, self.band,
+                                          duration_s=groups.n_samples / self.rate_out_hz_)
             return Nominal(groups, quality, orders, realised, vt, tuple(modes), diagram)
 
     def finish(self, nom: Nominal, wanted: Callable[[float], bool] | None = None
@@ -312,11 +328,16 @@ class SSICov:
         notes: tuple[str, ...] = ()
         n_g = groups.n_groups
         if self.uncertainty == "jackknife" and n_g >= 2 and modes:
-            basis = nom.vt[:max(orders)]
+            if REPLICATES == "first_order":  # identify/linearized.py
+                df, dz = first_order_deltas(groups, self.block_rows_, nom.vt, realised, modes,
+                                            self.n_channels_, 1.0 / self.rate_out_hz_,
+                                            max(orders))
+            else:
+                basis = nom.vt[:max(orders)]
 
-            def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
-                return {op.order: op for op in self._realise(groups, j, need, basis)[0]}
-            df, dz = mode_deltas(realised, _fewer_orders(modes), replicate, n_g)
+                def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
+                    return {op.order: op for op in self._realise(groups, j, need, basis)[0]}
+                df, dz = mode_deltas(realised, _fewer_orders(modes), replicate, n_g)
             weights = groups.n / groups.n.sum()
             f_std, _ = stds(df, weights)
             f0 = np.array([m.frequency_hz for m in modes])

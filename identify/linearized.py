@@ -1,0 +1,162 @@
+"""First-order delete-one-sub-block changes of the modes, from the nominal realisation. [2, 3]
+
+The jackknife of ``uncertainty.py`` needs, for every sub-block ``j`` and every mode, the change
+``theta(H_(-j)) - theta(H)`` of the mode's frequency and damping when the sub-block is left out.
+Re-running the whole chain per replicate (SVD, shift least squares, eigenvalues, pole matching)
+costs one eigenproblem per order and replicate, and a replicate pole that jumps to a neighbour
+gives an outlier. Here the change is evaluated to first order in ``dH = H_(-j) - H``, as [2, 3] do
+analytically, with the nominal realisation's own quantities:
+
+1. observability in the nominal state coordinates: with ``H V_k^T = U_k S_k`` (``V_k`` the nominal
+   leading right singular vectors), ``O_j = H_(-j) V_k^T S_k^-1/2`` equals ``O = U_k S_k^1/2`` for
+   ``H_(-j) = H`` and spans the perturbed leading subspace to first order (the range of
+   ``(H + dH) V_k^T`` is ``U_k + dH V_k^T S_k^-1`` + second order); the poles depend only on that
+   subspace, so no SVD per replicate;
+2. ``A_j`` of each order from the shift equation of ``O_j`` (one QR of the largest order gives
+   every order, as in ``realization.realize_ssi``);
+3. the eigenvalue of each selected pole moved to first order, ``d mu_k = (Psi^-1 (A_j - A) Psi)_kk``
+   (``Psi`` the nominal eigenvectors), so no eigenproblem per replicate and no pole matching: the
+   replicate pole is the nominal pole moved, never a neighbour;
+4. ``mu + d mu`` through the same pole conversion (``flutterwatch.predictor.poles``) as the estimate.
+
+All replicates are evaluated at once (stacked arrays). A mode's change per replicate is the median
+over its orders (as ``uncertainty.mode_deltas``). For the delete-one changes of a smooth statistic
+this is the first-order result the jackknife approximates (derivation in ``uncertainty.py``);
+measured on the BAH wing: the same standard deviations as the full replicates within a few %.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from flutterwatch.identify.covariance import CovarianceGroups
+from flutterwatch.identify.realization import OrderPoles, block_hankel
+from flutterwatch.identify.stabilisation import ModeMembers
+from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
+from numpy.typing import NDArray
+
+
+def _hankels_without_each(groups: CovarianceGroups, rows: int) -> NDArray[np.float64]:
+    """Block Hankel matrices of the covariances with each sub-block left out, (n_g, rp, rr)."""
+    s_all, c_all, sy_all, n_all = (groups.sums.sum(0), groups.pairs.sum(0),
+                                   groups.sum_y.sum(0), groups.n.sum())
+    s = s_all[None] - groups.sums                      # (n_g, L+1, p, r)
+    c = c_all[None] - groups.pairs                     # (n_g, L+1)
+    m = (sy_all[None] - groups.sum_y) / (n_all - groups.n)[:, None]  # (n_g, p)
+    refs = list(groups.references)
+    r = s / c[:, :, None, None] - (m[:, :, None] * m[:, None, refs])[:, None]  # [1]
+    idx = np.arange(rows)[:, None] + np.arange(rows)[None, :] + 1
+    blocks = r[:, idx]                                 # (n_g, rows, rows, p, r)
+    g, p, q = r.shape[0], r.shape[2], r.shape[3]
+    return blocks.transpose(0, 1, 3, 2, 4).reshape(g, rows * p, rows * q)
+
+
+def _eigenvectors(a: NDArray, mus: NDArray) -> tuple[NDArray, NDArray]:
+    """Right (columns) and left (rows, ``w_k v_k = 1``) eigenvectors of ``a`` for its known
+    eigenvalues ``mus``, by two steps of inverse iteration each (the shift is exact to rounding)."""
+    n = a.shape[0]
+    eye = np.eye(n)
+    right = np.empty((n, len(mus)), complex)
+    left = np.empty((len(mus), n), complex)
+    start = np.ones(n) / np.sqrt(n)
+    for k, mu in enumerate(mus):
+        shift = a - mu * eye
+        v = np.linalg.solve(shift, start)
+        v = np.linalg.solve(shift, v / np.linalg.norm(v))
+        w = np.linalg.solve(shift.T, start)
+        w = np.linalg.solve(shift.T, w / np.linalg.norm(w))
+        right[:, k] = v
+        left[k] = w / (w @ v)
+    return right, left
+
+
+def first_order_deltas(groups: CovarianceGroups, block_rows: int, vt: NDArray,
+                       realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
+                       n_channels: int, dt: float, basis_size: int | None = None
+                       ) -> tuple[NDArray, NDArray]:
+    """Changes of each mode's frequency [Hz] and damping [-] with each sub-block left out.
+
+    Parameters
+    ----------
+    groups : the sub-block sums (the replicates leave out one group each)
+    block_rows : block rows of the Hankel matrix
+    vt : the nominal Hankel matrix's right singular vectors (rows)
+    realised : nominal poles per order (indexed as ``ModeMembers.members``)
+    modes : the modes whose changes are wanted
+    n_channels : p
+    dt : sample interval of the decimated data [s]
+    basis_size : leading singular vectors kept (``k``, at least the largest order wanted;
+        default the largest order wanted)
+
+    Returns
+    -------
+    df, dz : shape (n_modes, n_groups); nan where a mode's orders could not be evaluated
+    """
+    n_g = groups.n_groups
+    df = np.full((len(modes), n_g), np.nan)
+    dz = np.full((len(modes), n_g), np.nan)
+    need = sorted({realised[i].order for m in modes for i, _ in m.members})
+    if not need or n_g < 2:
+        return df, dz
+    k = min(max(max(need), basis_size or 0), vt.shape[0])
+    p = n_channels
+    basis = vt[:k].T                                               # (cols, k)
+    w0 = block_hankel(groups.covariances(None), block_rows) @ basis  # U_k S_k
+    s = np.linalg.norm(w0, axis=0)
+    if not np.all(s > 0):
+        return df, dz
+    u = w0 / s
+    e = (_hankels_without_each(groups, block_rows) @ basis) - w0[None]  # dH V_k^T, (n_g, rows, k)
+    f = np.swapaxes(u, 0, 1)[None] @ e                              # U_k^T dH V_k^T (n_g, k, k)
+    g = e - u[None] @ f                                              # outside range(U_k)
+    wanted: dict[int, list[complex]] = {}
+    for mode in modes:
+        for i, kk in mode.members:
+            wanted.setdefault(realised[i].order, []).append(complex(realised[i].poles[kk]))
+    per_order: dict[int, dict[complex, tuple[NDArray, complex]]] = {}
+    for n in need:
+        poles = sorted(set(wanted[n]), key=lambda z: (z.real, z.imag))
+        mus = np.exp(np.array(poles) * dt)  # discrete eigenvalues of the nominal A
+        # first-order change of the leading n left singular subspace [2, 3]: the part outside
+        # range(U_k), and the coupling with the singular vectors n .. k-1 (within n: a rotation)
+        sn, sa = s[:n], s[n:]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            coup = (sn[None, :] * f[:, n:, :n] + sa[:, None] * np.swapaxes(f[:, :n, n:], 1, 2)) \
+                / (sn[None, :] ** 2 - sa[:, None] ** 2)[None]
+        if not np.all(np.isfinite(coup)):
+            continue
+        du = g[:, :, :n] / sn + u[None, :, n:] @ coup                # (n_g, rows, n)
+        x, y = u[:-p, :n], u[p:, :n]   # shift equation of the nominal subspace (O = U_n D)
+        try:
+            gram_inv = np.linalg.inv(x.T @ x)
+            pinv = gram_inv @ x.T
+            a = pinv @ y
+            right, left = _eigenvectors(a, mus)
+        except np.linalg.LinAlgError:
+            continue
+        # d(X^+ Y) = X^+ (dY - dX A) + (X^T X)^-1 dX^T (I - X X^+) Y; with A v = mu v:
+        # d mu = (w X^+)(dY v - mu dX v) + r^T dX c, r = Y v - mu X v, c = (X^T X)^-1 w^T
+        av = (left @ pinv).T                                         # (rows - p, K)
+        r = y @ right - (x @ right) * mus[None]                      # (rows - p, K)
+        c = gram_inv @ left.T                                        # (n, K)
+        dxv, dyv, dxc = du[:, :-p] @ right, du[:, p:] @ right, du[:, :-p] @ c
+        dmu = np.sum(av[None] * (dyv - mus[None, None] * dxv), axis=1) \
+            + np.sum(r[None] * dxc, axis=1)                          # (n_g, K)   [3]
+        per_order[n] = {z: (mus[q] + dmu[:, q], complex(mus[q])) for q, z in enumerate(poles)}
+    for m, mode in enumerate(modes):
+        dfs, dzs = [], []
+        for i, kk in mode.members:
+            full = realised[i]
+            got = per_order.get(full.order, {}).get(complex(full.poles[kk]))
+            if got is None:
+                continue
+            moved_mu, _ = got
+            nominal = modal_parameters(np.array([complex(full.poles[kk])]))
+            moved = modal_parameters(continuous_from_discrete(moved_mu, dt))
+            dfs.append((moved.frequency_rad_s - nominal.frequency_rad_s[0]) / (2 * np.pi))
+            dzs.append(moved.damping_ratio - nominal.damping_ratio[0])
+        if dfs and 2 * len(dfs) >= len(mode.members):
+            df[m] = np.median(np.array(dfs), axis=0)
+            dz[m] = np.median(np.array(dzs), axis=0)
+    return df, dz
