@@ -286,7 +286,8 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
         rr = RerunSink(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
                        app_id="flutterwatch", recording_id=run_id)
         sinks.append(RerunLogSink(rr, loci, pcfg.steps.alarms.threshold.damping_ratio_min,
-                                  band_hz=pcfg.identify.band))
+                                  band_hz=pcfg.identify.band, plan_eas_m_s=pcfg.plan.airspeeds_eas_m_s,
+                                  trend_z=pcfg.steps.alarms.trend.z))
         want_spectrum = True
     zsession = None
     publish = None

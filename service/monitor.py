@@ -154,7 +154,9 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                                 app_id="flutterwatch", recording_id=run_id)
             sinks.append(RerunLogSink(rr_sink, loci,
                                       config.pipeline.steps.alarms.threshold.damping_ratio_min,
-                                      band_hz=config.pipeline.identify.band))
+                                      band_hz=config.pipeline.identify.band,
+                                      plan_eas_m_s=config.pipeline.plan.airspeeds_eas_m_s,
+                                      trend_z=config.pipeline.steps.alarms.trend.z))
             want_spectrum = True
         sinks.append(ZenohSink(session, config.keys, auth=config.auth))
         sinks.append(report)

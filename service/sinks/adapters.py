@@ -29,6 +29,7 @@ from service.pipeline import (
     StatusEvent,
     TestPointEvent,
 )
+from service.sinks.decision_aids import trend_curve
 from service.sinks.mcap_sink import McapSink, publish_time_of
 from service.sources.zenoh_source import Received
 
@@ -127,24 +128,40 @@ class RerunLogSink:
     rerun : a :class:`service.sinks.rerun_sink.RerunSink` (or anything with its methods)
     loci : logged once as the predicted lines, or None
     damping_threshold : the threshold alarm's minimum damping ratio, drawn as a line
-    band_hz : the identification band [Hz]: only predicted modes inside it are drawn (all if None)
+    band_hz : the identification band [Hz]: only predicted modes inside it are drawn (all if None;
+        the others are named in a note)
+    plan_eas_m_s : the planned test points [m/s EAS], marked on the damping plot
+    trend_z : sigmas of the drawn trend band (the trend alarm's ``z``)
     """
 
     def __init__(self, rerun: Any, loci: object | None = None,
                  damping_threshold: float | None = None,
-                 band_hz: tuple[float, float] | None = None) -> None:
+                 band_hz: tuple[float, float] | None = None,
+                 plan_eas_m_s: tuple[float, ...] = (), trend_z: float = 2.0) -> None:
         self.rerun = rerun
+        self.trend_z = float(trend_z)
         if loci is not None:
             modes = None
+            left_out: list[tuple[int, float, float]] = []
             if band_hz is not None:  # only the predicted modes the identification can see
                 lo, hi = band_hz
-                modes = [m.mode for m in loci.modes  # type: ignore[attr-defined]
-                         if np.any((m.frequency_rad_s / (2 * np.pi) >= lo)
-                                   & (m.frequency_rad_s / (2 * np.pi) <= hi))] or None
+                modes = []
+                for m in loci.modes:  # type: ignore[attr-defined]
+                    f = np.asarray(m.frequency_rad_s, float) / (2 * np.pi)
+                    if np.any((f >= lo) & (f <= hi)):
+                        modes.append(m.mode)
+                    elif np.isfinite(f).any():
+                        left_out.append((m.mode, float(np.nanmin(f)), float(np.nanmax(f))))
+                modes = modes or None
             if modes:
                 rerun.log_predictions(loci, modes=modes)
             else:
                 rerun.log_predictions(loci)
+            if left_out and modes and hasattr(rerun, "log_out_of_band"):
+                rerun.log_out_of_band(left_out, band_hz)
+        if plan_eas_m_s and hasattr(rerun, "log_plan"):
+            rerun.log_plan(plan_eas_m_s)
+        if loci is not None:
             if damping_threshold is not None and hasattr(rerun, "log_damping_threshold"):
                 rerun.log_damping_threshold(damping_threshold)
 
@@ -180,6 +197,12 @@ class RerunLogSink:
                            event.decision.decision)
             for note in event.new_notes:
                 r.log_decision(event.time_ns, event.airspeed_eas_m_s, note, "note")
+            if hasattr(r, "log_trend"):
+                d = event.decision
+                for m in d.modes:
+                    curve = trend_curve(m.mode, m.evidence, d.check_eas_m_s, self.trend_z)
+                    if curve is not None:
+                        r.log_trend(curve, event.test_point_id, d.next_eas_m_s, d.check_eas_m_s)
         elif isinstance(event, StatusEvent):
             t = event.status.get("data_time_ns") or event.time_ns
             r.log_status(int(t), _flat_counters(dict(event.status.get("ingest", {}))))

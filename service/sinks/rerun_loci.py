@@ -59,7 +59,9 @@ def log_loci(rec: Any, loci: Any, speed_scale: float = 1.0, timeline: str = "air
     keep = np.concatenate([[True], np.diff(seq) > 0])  # one row per whole speed unit
     idx = [rr.TimeColumn(timeline, sequence=seq[keep])]
     for m in loci.modes:
-        style = rr.SeriesLines(names=f"mode {m.mode} predicted", colors=[mode_color(m.mode)], widths=2.0)
+        # one legend entry per mode: the overlay names every series of mode k "mode k" (rerun
+        # merges equal names), so the legend ties each colour to its mode number
+        style = rr.SeriesLines(names=f"mode {m.mode}", colors=[mode_color(m.mode)], widths=2.0)
         for quantity, values in (("frequency_hz", np.asarray(m.frequency_rad_s, float)[keep] / (2 * np.pi)),
                                  ("damping_pct", 100.0 * np.asarray(m.damping_ratio, float)[keep])):
             path = f"predicted/{quantity}/mode{m.mode}"

@@ -23,6 +23,11 @@ Entity paths::
     predicted/damping_pct/threshold, .../flutter          alarm threshold line, predicted flutter
     measured/{frequency_hz,damping_pct}/mode{k}           points (or .../unmatched)
     measured/{frequency_hz,damping_pct}/mode{k}/band      +-2 sigma bars: rows (v, lo), (v, hi), (v, NaN)
+    measured/{frequency_hz,damping_pct}/sliding/mode{k}   sliding-window estimates (small, faded;
+                                                          windows not at a steady EAS left out)
+    trend/damping_pct/mode{k}/{tp}[/band], plan/damping_pct/{points,check}, notes/out_of_band
+                                                          decision aids (see rerun_aids)
+    alarms/latest                                         the latest alarm and go / no-go, wrapped
     accel[/layout{n}]                                     (n_samples, n_channels) scalars per block
     flight/{eas_m_s,tas_m_s,mach}
     spectrum/{axes,psd}, stabilisation/{axes,poles,predicted}   2-D plots with drawn axes
@@ -47,6 +52,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from service.errors import ConfigError, DataError
+from service.sinks import rerun_aids
+from service.sinks.decision_aids import TrendCurve, steady
 from service.sinks.rerun_loci import airspeed_index, log_loci, mode_color
 
 AIRSPEED = "airspeed"
@@ -58,6 +65,7 @@ VIEWER_SCHEMES = ("rerun+http://", "rerun+https://", "rerun://")
 # a background thread (rerun waits up to 5 s for it), and closing waits at most this long [s]
 VIEWER_CLOSE_TIMEOUT_S = 0.5
 
+LEGEND = rrb.PlotLegend(corner="LeftBottom", visible=True)  # ties each colour to its mode number
 ALARM_STATES = ("ok", "advisory", "caution", "warning")
 ALARM_COLORS = ((60, 170, 80), (70, 130, 220), (240, 170, 30), (220, 40, 40))
 UNMATCHED_COLOR = (150, 150, 150)
@@ -88,6 +96,12 @@ class RerunSink:
         Initial damping axis range [%] of the overlay (zoomable in the viewer).
     frequency_ylim_hz : (float, float), optional
         Initial frequency axis range [Hz] (e.g. the identification band); automatic if None.
+    sliding_windows : {"steady", "all", "off"}
+        Which sliding-window estimates to draw: those whose window stayed at one EAS (within the
+        test-point tolerance, :func:`service.sinks.decision_aids.steady`; the default), all, or none.
+    compact : bool
+        Rewrite the ``.rrd`` with ``rerun rrd optimize`` at :meth:`close` (far fewer chunks, a
+        smaller file, the same content); ``compaction`` then holds (bytes before, after) or why not.
 
     Raises
     ------
@@ -100,7 +114,8 @@ class RerunSink:
                  app_id: str = "flutterwatch", recording_id: str | None = None, *,
                  time_origin_ns: int | None = None,
                  damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
-                 frequency_ylim_hz: tuple[float, float] | None = None) -> None:
+                 frequency_ylim_hz: tuple[float, float] | None = None,
+                 sliding_windows: str = "steady", compact: bool = True) -> None:
         if (rrd_path is None) == (viewer_url is None):
             raise ConfigError("give exactly one of rrd_path and viewer_url, got "
                               f"rrd_path={rrd_path!r}, viewer_url={viewer_url!r}")
@@ -121,7 +136,15 @@ class RerunSink:
             if lim is not None and not (len(lim) == 2 and all(math.isfinite(x) for x in lim) and lim[0] < lim[1]):
                 raise ConfigError(f"{name} = {lim!r} must be two finite numbers lo < hi")
 
+        if sliding_windows not in ("steady", "all", "off"):
+            raise ConfigError(f"sliding_windows = {sliding_windows!r} must be 'steady', 'all' or 'off'")
         self.rrd_path, self.viewer_url, self.app_id = rrd_path, viewer_url, app_id
+        self.sliding_windows, self.compact = sliding_windows, bool(compact)
+        self.compaction: tuple[int, int] | str | None = None
+        self.sliding_left_out = 0  # sliding estimates not drawn (window not at a steady EAS)
+        self._flight_eas: list[tuple[int, float]] = []  # (time, EAS) of every flight state
+        self._trend_paths: dict[int, str] = {}
+        self._latest_text: dict[str, str] = {}
         self._lock = threading.Lock()
         self._origin_ns = None if time_origin_ns is None else int(time_origin_ns)
         self._eas_m_s: float | None = None  # latest flight state's EAS, stamps the "latest" plots
@@ -193,7 +216,7 @@ class RerunSink:
                 which = ", ".join(str(flutter[i]["mode"]) for i in order)
                 rr.log("predicted/damping_pct/flutter",
                        rr.SeriesPoints(names=f"predicted flutter (mode {which})", colors=[(255, 255, 255)],
-                                       markers="cross", marker_sizes=6.0), static=True, recording=self.rec)
+                                       markers="cross", marker_sizes=10.0), static=True, recording=self.rec)
             for m in loci.modes:  # every predicted mode starts "ok", at session start and lowest speed
                 self._set_state(f"mode{m.mode}", "ok", time_ns=None, eas_m_s=float(v[0]), at_start=True)
 
@@ -210,7 +233,7 @@ class RerunSink:
                             columns=rr.Scalars.columns(scalars=np.full(2, 100.0 * damping_ratio)),
                             recording=self.rec)
             rr.log("predicted/damping_pct/threshold",
-                   rr.SeriesLines(names=f"threshold {100 * damping_ratio:g} %", colors=[(200, 0, 0)], widths=1.0),
+                   rr.SeriesLines(names=f"threshold {100 * damping_ratio:g} %", colors=[(230, 30, 30)], widths=3.0),
                    static=True, recording=self.rec)
 
     # --- measurements ---------------------------------------------------------------------
@@ -228,19 +251,29 @@ class RerunSink:
             key = "unmatched" if m.predicted_mode is None else f"mode{m.predicted_mode}"
             groups.setdefault(key, []).append(m)
         v = float(est.airspeed_eas_m_s)
+        sliding = est.window == "sliding"
         with self._lock:
+            if sliding and not self._draw_window(est):
+                self.sliding_left_out += 1
+                return
             for key, modes in groups.items():
                 color = UNMATCHED_COLOR if key == "unmatched" else mode_color(modes[0].predicted_mode)
                 label = "unmatched" if key == "unmatched" else f"mode {modes[0].predicted_mode}"
+                # the same name for the mode's points, bars, sliding marks, lines: one legend entry
                 for quantity, scale, value, std in (
                         ("frequency_hz", 1.0, "frequency_hz", "frequency_hz_std"),
                         ("damping_pct", 100.0, "damping_ratio", "damping_ratio_std")):
                     y = np.array([scale * getattr(m, value) for m in modes])
                     s = np.array([scale * SIGMA_BAND * getattr(m, std) for m in modes])
+                    if sliding:  # small faded marks, no bars: the test points carry the decision
+                        self._points(f"measured/{quantity}/sliding/{key}", v, y,
+                                     label=label, color=rerun_aids._faded(color),
+                                     marker="plus", size=2.5)
+                        continue
                     path = f"measured/{quantity}/{key}"
-                    self._points(path, v, y, label=f"{label} measured ({est.window})", color=color)
+                    self._points(path, v, y, label=label, color=color)
                     band = np.column_stack([y - s, y + s, np.full_like(y, np.nan)]).ravel()
-                    self._points(f"{path}/band", v, band, label=f"{label} ±2σ", color=color, line=True)
+                    self._points(f"{path}/band", v, band, label=label, color=color, line=True)
             self._log_sizing_flags(est)
 
     def _log_sizing_flags(self, est: Any) -> None:
@@ -258,13 +291,22 @@ class RerunSink:
             rr.log("measured/flags", rr.TextLog(text, level="WARN"), recording=self.rec)
             self.rec.reset_time()
 
+    def _draw_window(self, est: Any) -> bool:
+        """Whether a sliding estimate is drawn (``sliding_windows``; steady: one EAS over the window)."""
+        if self.sliding_windows != "steady":
+            return self.sliding_windows == "all"
+        keep = est.window_start_ns - 600 * 10**9  # windows arrive in order: forget older air data
+        self._flight_eas = [(t, v) for t, v in self._flight_eas if t >= keep]
+        eas = [v for t, v in self._flight_eas if est.window_start_ns <= t <= est.window_end_ns]
+        return steady(eas)
+
     def _points(self, path: str, v: float, y: np.ndarray, *, label: str, color: tuple[int, int, int],
-                line: bool = False) -> None:
+                line: bool = False, marker: str = "circle", size: float = 5.0) -> None:
         rr.send_columns(path, indexes=[rr.TimeColumn(AIRSPEED, sequence=np.full(y.size, airspeed_index(v)))],
                         columns=rr.Scalars.columns(scalars=y), recording=self.rec)
         if path not in self._styled:  # style once per entity (static)
             style = (rr.SeriesLines(names=label, colors=[color], widths=1.5, aggregation_policy="off")
-                     if line else rr.SeriesPoints(names=label, colors=[color], markers="circle", marker_sizes=4.0))
+                     if line else rr.SeriesPoints(names=label, colors=[color], markers=marker, marker_sizes=size))
             rr.log(path, style, static=True, recording=self.rec)
             self._styled.add(path)
 
@@ -293,6 +335,7 @@ class RerunSink:
         """EAS, TAS [m/s] and Mach of a :class:`service.wire.FlightState` vs session time."""
         with self._lock:
             self._eas_m_s = float(state.airspeed_eas_m_s)
+            self._flight_eas.append((int(state.time_ns), self._eas_m_s))
             self._stamp(state.time_ns, None)
             rr.log("flight/eas_m_s", rr.Scalars(state.airspeed_eas_m_s), recording=self.rec)
             rr.log("flight/tas_m_s", rr.Scalars(state.airspeed_true_m_s), recording=self.rec)
@@ -425,6 +468,7 @@ class RerunSink:
         with self._lock:
             self._stamp(alarm.time_ns, alarm.airspeed_eas_m_s)
             rr.log("alarms/log", rr.TextLog(text, level=alarm.level.upper(), color=color), recording=self.rec)
+            self._latest("alarm", f"**{alarm.level.upper()}** {text}")
             self._set_state(mode, alarm.level, alarm.time_ns, alarm.airspeed_eas_m_s)
             self.rec.reset_time()
 
@@ -435,7 +479,36 @@ class RerunSink:
             self._stamp(time_ns, eas_m_s)
             rr.log("alarms/log", rr.TextLog(f"{decision.upper()}: {text}", level=level),
                    recording=self.rec)
+            if decision in ("go", "hold", "no-go"):
+                self._latest("decision", f"**{decision.upper()}** {text}")
             self.rec.reset_time()
+
+    def _latest(self, what: str, text: str) -> None:
+        """``alarms/latest``: the latest alarm and decision as wrapped markdown (times already set)."""
+        self._latest_text[what] = text
+        body = "\n\n".join(self._latest_text[k] for k in ("decision", "alarm") if k in self._latest_text)
+        rr.log("alarms/latest", rr.TextDocument(body, media_type="text/markdown"), recording=self.rec)
+
+    def log_trend(self, curve: TrendCurve, label: str, next_eas_m_s: float | None,
+                  check_eas_m_s: float) -> None:
+        """A mode's damping trend after test point ``label``, with its band up to the check speed.
+
+        The previous trend of the mode is hidden (still in the legend); the next planned point
+        and the check speed are marked at the trend's value.
+        """
+        with self._lock:
+            self._trend_paths[curve.mode] = rerun_aids.log_trend(
+                self.rec, curve, label, self._trend_paths.get(curve.mode), next_eas_m_s, check_eas_m_s)
+
+    def log_plan(self, planned_eas_m_s: Sequence[float]) -> None:
+        """The planned test points [m/s EAS], marked on the damping plot's 0 % line."""
+        with self._lock:
+            rerun_aids.log_plan(self.rec, planned_eas_m_s)
+
+    def log_out_of_band(self, modes: Sequence[tuple[int, float, float]], band_hz: tuple[float, float]) -> None:
+        """Note the predicted modes (mode, f_min, f_max [Hz]) left out: outside the band."""
+        with self._lock:
+            rerun_aids.log_out_of_band(self.rec, modes, band_hz)
 
     def clear_alarm(self, time_ns: int, mode: int | None, eas_m_s: float | None = None) -> None:
         """Set the alarm state of ``mode`` (None: the all-modes lane) back to ``ok``."""
@@ -489,6 +562,8 @@ class RerunSink:
             if self.viewer_url is None:
                 self.rec.flush()
                 self.rec.disconnect()
+                if self.compact:
+                    self.compaction = rerun_aids.compact_rrd(self.rrd_path)
                 return
         # a viewer: bounded, whatever state the connection is in (never blocks shutdown)
         closing = threading.Thread(target=self._background, args=(self._close_viewer,),
@@ -546,18 +621,21 @@ def blueprint(damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
             rrb.TimeSeriesView(name="frequency [Hz] vs EAS [m/s]",
                                contents=["/predicted/frequency_hz/**", "/measured/frequency_hz/**"],
                                axis_y=None if frequency_ylim_hz is None else rrb.ScalarAxis(range=frequency_ylim_hz),
-                               plot_legend=rrb.PlotLegend(visible=False)),
-            rrb.TimeSeriesView(name="damping ratio [%] vs EAS [m/s]: predicted lines, measured ±2σ",
-                               contents=["/predicted/damping_pct/**", "/measured/damping_pct/**"],
+                               plot_legend=LEGEND),
+            rrb.TimeSeriesView(name="damping ratio [% of critical] vs EAS [m/s]: predicted lines, "
+                                    "test points ±2σ, trend ±2σ to the check speed",
+                               contents=["/predicted/damping_pct/**", "/measured/damping_pct/**",
+                                         "/trend/damping_pct/**", "/plan/damping_pct/**"],
                                axis_y=rrb.ScalarAxis(range=damping_ylim_pct),
-                               plot_legend=rrb.PlotLegend(visible=False)),
+                               plot_legend=LEGEND),
             row_shares=[1, 1.25],
         ),
         rrb.Vertical(
             plot2d("/stabilisation", "stabilisation diagram at the cursor's EAS: model order vs frequency [Hz]"),
             rrb.StateTimelineView(origin="/alarms/state", name="alarm state per mode vs EAS"),
+            rrb.TextDocumentView(origin="/alarms/latest", name="latest go / no-go and alarm"),
             alarms_log(),
-            row_shares=[1.5, 1.1, 0.8],
+            row_shares=[1.3, 0.9, 0.8, 0.7],
         ),
         column_shares=[1.45, 1],
         name="Overlay vs EAS (timeline: airspeed)",

@@ -157,6 +157,10 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
             evidence["damping_at_check_std"] = s
             if z is not None and s is not None:
                 evidence["damping_at_check_lower"] = z - config.trend.z * s
+            # the fit itself, for the plots' trend line and band (service/sinks/decision_aids.py)
+            for key in ("coefficients", "coefficients_covariance", "airspeeds_eas_m_s"):
+                if key in t.evidence:
+                    evidence[f"trend_{key}"] = t.evidence[key]
         for dm in assessments:
             if dm.kind == "discrete_margin" and dm.mode == m:
                 fs, ss = dm.evidence.get("margins"), dm.evidence.get("margin_stds")
