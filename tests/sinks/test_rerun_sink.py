@@ -242,7 +242,7 @@ def test_estimate_points_and_two_sigma_bars(tmp_path):
              ModeMsg(9.5, 0.25, 0.04, 0.01))  # unmatched
     est = EstimateMsg("mon", 0, T0 + 10**10, "TP3", 123.4, "test_point", T0, T0 + 10**10, modes)
     sink.log_estimate(est)
-    sink.log_estimate(EstimateMsg("mon", 1, T0 + 2 * 10**10, "TP4", 130.0, "sliding", T0, T0 + 10**10,
+    sink.log_estimate(EstimateMsg("mon", 1, T0 + 2 * 10**10, "TP4", 130.0, "test_point", T0, T0 + 10**10,
                                   (ModeMsg(3.1, 0.1, 0.01, 0.002, predicted_mode=2),)))
     sink.close()
     rec = Recording(path)
