@@ -215,7 +215,7 @@ def test_rrd_is_compacted_on_close_with_the_same_data(tmp_path):
         else:
             assert sink.compaction is None
     assert counts[False] >= 300  # one chunk per send_columns call
-X
+    assert counts[True] <= 20  # rerun packs them into a few chunks (measured 3, from 302)
     np.testing.assert_array_equal(np.sort(accel[True], axis=0), np.sort(accel[False], axis=0))
     assert accel[True].shape == (300 * 64, 3)
 
