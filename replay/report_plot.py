@@ -11,7 +11,10 @@
   modes that were measured, thin and faint for the others; without loci, the predicted values at
   the test points joined by dashed lines;
 * the damping threshold (dashed red) and, on the damping axis, a marker at the airspeed of every
-  alarm raised (triangle: caution, filled: warning).
+  alarm raised (triangle: caution, filled: warning), its labels in rows that do not overlap;
+* the decision aids of :mod:`replay.report_aids`: the latest damping trend with its ±2σ band to
+  the check speed, the next point and the check speed, the predicted flutter speed and the
+  flutter speeds extrapolated from the data, the go / no-go after each test point.
 
 Matplotlib with the Agg backend (no display); nothing else is imported at module level.
 """
@@ -24,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from service.errors import RecordingError
+from replay import report_aids
 from service.sinks.rerun_loci import MODE_COLORS
 
 GREY = "#8c8c8c"
@@ -63,7 +67,9 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: Any | None = 
     v_meas = np.array([v for v, _ in pts], float)
     if v_meas.size:
         span = max(float(np.ptp(v_meas)), 0.1 * float(np.max(v_meas)), 1.0)
-        xlim = (max(float(np.min(v_meas)) - 0.3 * span, 0.0), float(np.max(v_meas)) + 0.3 * span)
+        reach = max([float(np.max(v_meas)), *report_aids.extent(report, loci)])
+        xlim = (max(float(np.min(v_meas)) - 0.3 * span, 0.0), max(float(np.max(v_meas)) + 0.3 * span,
+                                                                  reach + 0.05 * span))
     elif loci is not None:
         s = np.asarray(loci.speeds, float) * loci.speed_m_s
         xlim = (float(s[0]), float(s[-1]))
@@ -126,7 +132,8 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: Any | None = 
         ax_f.set_ylim(max(lo - pad, 0.0), hi + pad)
     top = max([*z_hi, 100 * (damping_threshold or 0.0)], default=10.0)
     bottom = min([*z_lo, 0.0])
-    ax_z.set_ylim(bottom - 0.12 * (top - bottom) - 0.5, top + 0.25 * (top - bottom) + 0.5)
+    ax_z.set_ylim(bottom - 0.12 * (top - bottom) - 0.5, top + 0.45 * (top - bottom) + 0.5)  # room
+    # for the go / no-go tags along the top
     if damping_threshold is not None:
         ax_z.axhline(100 * damping_threshold, color="#d62728", ls="--", lw=1.2,
                      label=f"threshold ζ = {100 * damping_threshold:g} %")
@@ -151,9 +158,15 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: Any | None = 
         if a.get("window") == "test_point":
             tag = a["kind"] + ("" if a["mode"] is None else f" m{a['mode']}")
             by_speed.setdefault(round(a["airspeed_eas_m_s"], 1), []).append(tag)
-    for v_a, tags in by_speed.items():
-        ax_z.annotate(", ".join(dict.fromkeys(tags)), (v_a, ya), xytext=(0, 11),
+    ax_z.set_xlim(*xlim)
+    texts = [", ".join(dict.fromkeys(tags)) for tags in by_speed.values()]
+    width_in = ax_z.get_window_extent().width / fig.dpi
+    rows = report_aids.stack_labels(list(by_speed), [report_aids.label_width(t, xlim, width_in, 7)
+                                                     for t in texts])
+    for (v_a, _), text, row in zip(by_speed.items(), texts, rows):  # rows: no two labels overlap
+        ax_z.annotate(text, (v_a, ya), xytext=(0, 11 + 10 * row),
                       textcoords="offset points", ha="center", fontsize=7, color="#7f0000")
+    report_aids.draw(ax_z, report, loci, _color)
 
     ax_f.set_ylabel("damped frequency [Hz]")
     ax_z.set_ylabel("damping ratio ζ [% of critical]")
@@ -163,7 +176,8 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: Any | None = 
         ax.grid(True, alpha=0.3)
     ax_f.legend(loc="upper left", fontsize=8, ncol=2, framealpha=0.9)
     if ax_z.get_legend_handles_labels()[0]:
-        ax_z.legend(loc="best", fontsize=8, framealpha=0.9)
+        # outside, right of the axis: the go / no-go tags run along its top
+        ax_z.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, framealpha=0.9)
     if title is None:
         rp = report.get("replay") or {}
         title = f"{Path(rp['session']).name if rp.get('session') else 'session'}: " \
