@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from service import display
+
 NS = 1e9
 
 
@@ -40,7 +42,8 @@ def format_table(report: dict[str, Any], *, origin_ns: int | None = None) -> str
     alarms = report.get("alarms", [])
     if origin_ns is None:
         origin_ns = min((t["start_ns"] for t in tps), default=0)
-    header = ("test point", "t [s]", "EAS [m/s]", "mode", "f [Hz] ±1σ", "f pred",
+    unit = display.speed_label()
+    header = ("test point", "t [s]", f"EAS [{unit}]", "mode", "f [Hz] ±1σ", "f pred",
               "ζ [%] ±1σ", "ζ pred", "MAC", "alarms at this test point")
     rows: list[tuple[str, ...]] = []
     for tp in tps:
@@ -48,7 +51,7 @@ def format_table(report: dict[str, Any], *, origin_ns: int | None = None) -> str
                 and a.get("test_point_id") == tp["id"]]
         tags = ", ".join(_alarm_tag(a) for a in mine)
         t = f"{(tp['end_ns'] - origin_ns) / NS:.1f}"
-        eas = f"{tp['airspeed_eas_m_s']:.1f}"
+        eas = f"{display.to_display(tp['airspeed_eas_m_s']):.1f}"
         modes = sorted(tp["modes"], key=lambda m: (m["predicted_mode"] is None,
                                                     m["predicted_mode"] or 0, m["frequency_hz"]))
         if not modes:
@@ -69,10 +72,10 @@ def format_table(report: dict[str, Any], *, origin_ns: int | None = None) -> str
     lines.append("")
     lines.append(f"Alarms raised ({len(alarms)})" + ("" if alarms else ": none"))
     if alarms:
-        aheader = ("level", "kind", "mode", "EAS [m/s]", "t [s]", "window", "test point",
+        aheader = ("level", "kind", "mode", f"EAS [{unit}]", "t [s]", "window", "test point",
                    "message")
         arows: list[tuple[str, ...]] = [(a["level"], a["kind"], "" if a["mode"] is None else str(a["mode"]),
-                  f"{a['airspeed_eas_m_s']:.1f}", f"{(a['time_ns'] - origin_ns) / NS:.1f}",
+                  f"{display.to_display(a['airspeed_eas_m_s']):.1f}", f"{(a['time_ns'] - origin_ns) / NS:.1f}",
                   a.get("window", ""), a.get("test_point_id", ""), a["message"])
                  for a in alarms]
         lines += _grid(aheader, arows)

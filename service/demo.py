@@ -340,10 +340,10 @@ def _keep_source(line: str) -> bool:
 # ----------------------------------------------------------------------------- the final table
 
 
-def _pm(x: float | None, s: float | None, fmt: str) -> str:
+def _pm(x: float | None, s: float | None, fmt: str, scale: float = 1.0) -> str:
     if x is None:
         return "-"
-    return f"{x:{fmt}}" + (f" ± {s:{fmt}}" if s is not None else " ± ?")
+    return f"{scale * x:{fmt}}" + (f" ± {scale * s:{fmt}}" if s is not None else " ± ?")
 
 
 def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None) -> str:
@@ -352,24 +352,29 @@ def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None
     ``report`` is a report of :mod:`service.sinks.report`; ``flutter`` the predicted first
     flutter as (mode, EAS [m/s], speed [model units]), or None.
     """
-    lines = ["test points (EAS in m/s, f in Hz, ζ fraction of critical, ± one σ):",
+    from service import display
+
+    unit = display.speed_label()
+    lines = [f"test points (EAS in {unit}, f in Hz, ζ in % of critical, ± one σ):",
              (f"  {'point':<6}{'EAS':>7}  {'mode':>4}  {'f measured':>15}  {'ζ measured':>17}"
               f"  {'f pred.':>7}  {'ζ pred.':>7}")]
     for tp in report.get("test_points", []):
         modes = sorted(tp["modes"], key=lambda m: (m["predicted_mode"] is None,
                                                    m["predicted_mode"] or 0, m["frequency_hz"]))
         if not modes:
-            lines.append(f"  {tp['id']:<6}{tp['airspeed_eas_m_s']:>7.1f}  (no mode identified)")
+            lines.append(f"  {tp['id']:<6}{display.to_display(tp['airspeed_eas_m_s']):>7.1f}"
+                         "  (no mode identified)")
         for i, m in enumerate(modes):
-            head = f"  {tp['id']:<6}{tp['airspeed_eas_m_s']:>7.1f}" if i == 0 else " " * 15
+            head = (f"  {tp['id']:<6}{display.to_display(tp['airspeed_eas_m_s']):>7.1f}" if i == 0
+                    else " " * 15)
             mode = str(m["predicted_mode"]) if m["predicted_mode"] is not None else "?"
             pf = m["predicted_frequency_hz"]
             pz = m["predicted_damping_ratio"]
             lines.append(
                 f"{head}  {mode:>4}  {_pm(m['frequency_hz'], m['frequency_hz_std'], '.3f'):>15}"
-                f"  {_pm(m['damping_ratio'], m['damping_ratio_std'], '.4f'):>17}"
+                f"  {_pm(m['damping_ratio'], m['damping_ratio_std'], '.2f', 100.0):>17}"
                 f"  {(f'{pf:.3f}' if pf is not None else '-'):>7}"
-                f"  {(f'{pz:.4f}' if pz is not None else '-'):>7}")
+                f"  {(f'{100 * pz:.2f}' if pz is not None else '-'):>7}")
     alarms = report.get("alarms", [])
     lines.append("")
     lines.append(f"alarms ({len(alarms)}):" if alarms else "alarms: none")
@@ -378,19 +383,19 @@ def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None
         if isinstance(mode, list):
             mode = "+".join(map(str, mode))
         lines.append(f"  {a['level'].upper():<8}{a['kind']:<15}mode {mode!s:<4}at "
-                     f"{a['airspeed_eas_m_s']:6.1f} m/s EAS  ({a.get('test_point_id') or '-'}, "
+                     f"{display.speed(a['airspeed_eas_m_s']):>12}  ({a.get('test_point_id') or '-'}, "
                      f"{a['window']})")
     lines.append("")
     if flutter is None:
         lines.append("predicted flutter: none in the loci's speed range")
     else:
         f_mode, v_eas, _ = flutter
-        lines.append(f"predicted flutter: mode {f_mode} at {v_eas:.1f} m/s EAS")
+        lines.append(f"predicted flutter: mode {f_mode} at {display.speed(v_eas)}")
         trend = [a for a in alarms if a["kind"] == "trend"]
         if trend:
             first = trend[0]
             lines.append(f"first trend alarm: {first['level']} on mode {first['mode']} at "
-                         f"{first['airspeed_eas_m_s']:.1f} m/s EAS = "
+                         f"{display.speed(first['airspeed_eas_m_s'])} = "
                          f"{first['airspeed_eas_m_s'] / v_eas:.2f} x the predicted flutter speed")
         else:
             lines.append("first trend alarm: none")

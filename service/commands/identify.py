@@ -252,8 +252,9 @@ def run(args: argparse.Namespace) -> int:
     tmp.replace(out)
     for m in result["modes"]:
         std = m["damping_ratio_std"]
-        print(f"{m['frequency_hz']:9.4f} Hz  zeta {m['damping_ratio']:.4f}"
-              + (f" +/- {std:.4f}" if std is not None else "")
+        print(f"{m['frequency_hz']:9.4f} Hz ({2 * math.pi * m['frequency_hz']:8.3f} rad/s)  zeta "
+              f"{100 * m['damping_ratio']:.2f}" + (f" +/- {100 * std:.2f}" if std is not None else "")
+              + " %"
               + (f"  mode {m['predicted_mode']}" if m["predicted_mode"] is not None else "")
               + (f" (MAC {m['mac']:.2f})" if m["mac"] is not None else "")
               + (f"  [{', '.join(m['quality'])}]" if m["quality"] else ""))

@@ -19,7 +19,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from service import wire
+from service import display, wire
 from service.errors import RecordingError
 from service.pipeline import (
     AlarmEvent,
@@ -75,17 +75,18 @@ class McapLogSink:
 def decision_line(event: DecisionEvent) -> str:
     """One line for a person: the verdict on the next point and each watched mode's evidence."""
     d = event.decision
-    nxt = "the next point" if d.next_eas_m_s is None else f"{d.next_eas_m_s:.1f} m/s EAS"
+    nxt = "the next point" if d.next_eas_m_s is None else display.speed(d.next_eas_m_s)
     parts = []
     for m in d.modes:
         ev = m.evidence
         z, lo = ev.get("damping_at_check"), ev.get("damping_at_check_lower")
-        trend = (f", trend ζ {100 * z:.2f} % (2σ low {100 * lo:.2f} %) at {d.check_eas_m_s:.1f}"
+        trend = (f", trend ζ {100 * z:.2f} % (2σ low {100 * lo:.2f} %) at "
+                 f"{display.speed(d.check_eas_m_s, eas=False)}"
                  if isinstance(z, float) and isinstance(lo, float) else "")
         why = "" if m.decision == "go" else f": {m.reasons[0]}"
         parts.append(f"mode {m.mode} {m.decision.upper()}{trend}{why}")
-    return (f"after {event.test_point_id} ({event.airspeed_eas_m_s:.1f} m/s EAS): "
-            f"{d.decision.upper()} for {nxt} (check {d.check_eas_m_s:.1f} m/s)"
+    return (f"after {event.test_point_id} ({display.speed(event.airspeed_eas_m_s)}): "
+            f"{d.decision.upper()} for {nxt} (check {display.speed(d.check_eas_m_s, eas=False)})"
             + (" - " + "; ".join(parts) if parts else " - no watched mode identified"))
 
 
@@ -244,21 +245,22 @@ class ConsoleSink:
             seg = event.segment
             t = seg.start_ns if event.kind == "start" else seg.end_ns  # type: ignore[union-attr]
             self._print(f"{self._t(t)}  test point {event.test_point_id} {event.kind}s at "
-                        f"{seg.airspeed_eas_m_s:.1f} m/s EAS")
+                        f"{display.speed(seg.airspeed_eas_m_s)}")
         elif isinstance(event, EstimateEvent):
             e = event.estimate
             if e.window == "sliding" and not self.sliding:
                 return
             modes = "; ".join(
-                f"{m.estimate.frequency_hz:.2f} Hz ζ {m.estimate.damping_ratio:.4f}"
-                f"±{m.estimate.damping_ratio_std:.4f}"
-                + (f" (mode {m.estimate.predicted_mode}, pred. ζ {m.predicted_damping_ratio:.4f})"
+                f"{m.estimate.frequency_hz:.2f} Hz ζ "
+                f"{display.pct_pm(m.estimate.damping_ratio, m.estimate.damping_ratio_std)}"
+                + (f" (mode {m.estimate.predicted_mode}, pred. ζ {display.pct(m.predicted_damping_ratio)})"
                    if m.estimate.predicted_mode is not None
                    and m.predicted_damping_ratio is not None else "")
                 + _sizing_flags(m.estimate.quality)
                 for m in event.modes) or "no modes identified"
             what = f"test point {e.test_point_id}" if e.window == "test_point" else "window"
-            self._print(f"{self._t(e.time_ns)}  estimate {what} {e.airspeed_eas_m_s:.1f} m/s: "
+            self._print(f"{self._t(e.time_ns)}  estimate {what} "
+                        f"{display.speed(e.airspeed_eas_m_s, eas=False)}: "
                         f"{modes}")
         elif isinstance(event, AlarmEvent):
             a = event.alarm

@@ -285,7 +285,7 @@ class RerunSink:
             if not flags:
                 continue
             who = "unmatched" if m.predicted_mode is None else f"mode {m.predicted_mode}"
-            text = (f"{who} {m.frequency_hz:.2f} Hz ζ {m.damping_ratio:.4f} at "
+            text = (f"{who} {m.frequency_hz:.2f} Hz ζ {100 * m.damping_ratio:.2f} % at "
                     f"{est.airspeed_eas_m_s:.1f} m/s EAS ({est.window}): {', '.join(flags)}")
             self._stamp(est.time_ns, est.airspeed_eas_m_s)
             rr.log("measured/flags", rr.TextLog(text, level="WARN"), recording=self.rec)

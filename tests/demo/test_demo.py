@@ -378,12 +378,13 @@ def test_final_table_from_a_known_report():
                     "test_point_id": "TP4", "window": "test_point"}]}
     table = final_table(report, (2, 352.0, 1154.8)).splitlines()
     rows = table[2:table.index("")]  # between the column header and the blank line
-    # modes sorted by predicted mode, unmatched last; unknown sigma shown as '?'
-    assert rows[0].split() == ["TP1", "182.9", "2", "3.393", "±", "0.018", "0.0279", "±", "?",
-                               "3.378", "0.0292"]
-    assert rows[1].split() == ["3", "7.283", "±", "0.025", "0.0399", "±", "0.0057", "7.270",
-                               "0.0401"]
-    assert rows[2].split() == ["?", "9.500", "±", "0.100", "0.0500", "±", "0.0100", "-", "-"]
+    # modes sorted by predicted mode, unmatched last; unknown sigma shown as '?'; damping in %
+    assert rows[0].split() == ["TP1", "182.9", "2", "3.393", "±", "0.018", "2.79", "±", "?",
+                               "3.378", "2.92"]
+    assert rows[1].split() == ["3", "7.283", "±", "0.025", "3.99", "±", "0.57", "7.270",
+                               "4.01"]
+    assert rows[2].split() == ["?", "9.500", "±", "0.100", "5.00", "±", "1.00", "-", "-"]
+    assert "ζ in % of critical" in table[0]
     assert any(ln.split()[:4] == ["CAUTION", "trend", "mode", "2"] and "300.0" in ln
                for ln in table)
     assert "first trend alarm: caution on mode 2 at 300.0 m/s EAS = 0.85 x the predicted " \

@@ -52,8 +52,8 @@ def check_deviation(point: ModePoint, locus: PredictedLocus | None, config: Devi
         alarm = Alarm(
             level=config.level, kind="deviation", mode=point.mode,
             airspeed_eas_m_s=point.airspeed_eas_m_s, time_ns=point.time_ns,
-            message=(f"mode {point.mode}: measured damping {point.damping_ratio:.4f} is {word} than "
-                     f"predicted {z_pred:.4f} by {n_sigma:.1f} sigma (> {config.k_sigma:g}) at "
+            message=(f"mode {point.mode}: measured damping {100 * point.damping_ratio:.2f} % is {word} "
+                     f"than predicted {100 * z_pred:.2f} % by {n_sigma:.1f} sigma (> {config.k_sigma:g}) at "
                      f"{point.airspeed_eas_m_s:.1f} m/s EAS"),
             evidence=evidence, quality=tuple(dict.fromkeys(point_quality(point, quality))))
     return Assessment("deviation", point.mode, alarm, evidence)

@@ -51,7 +51,8 @@ def check_threshold(point: ModePoint, config: ThresholdConfig,
         alarm = Alarm(
             level=level, kind="threshold", mode=point.mode,
             airspeed_eas_m_s=point.airspeed_eas_m_s, time_ns=point.time_ns,
-            message=(f"{name}: damping {z:.4f} ± {s:.4f} is {bound}below the minimum {zmin:.4f} "
+            message=(f"{name}: damping {100 * z:.2f} ± {100 * s:.2f} % is {bound}below the minimum "
+                     f"{100 * zmin:g} % "
                      f"at {point.airspeed_eas_m_s:.1f} m/s EAS"),
             evidence=evidence, quality=tuple(dict.fromkeys(point_quality(point, quality))),
             unmatched_hz=point.frequency_hz if point.mode is None else None)

@@ -87,7 +87,7 @@ def check_trend(points: Sequence[ModePoint], next_eas_m_s: float | None, config:
     else:
         if vt is not None and vt <= v_check:
             level = "caution"
-            reasons.append(f"fitted damping reaches {zmin:.4f} at {vt:.1f} m/s")
+            reasons.append(f"fitted damping reaches {100 * zmin:g} % at {vt:.1f} m/s")
         if vb is not None:
             level = "caution"
             reasons.append(f"its {config.z:g}-sigma lower bound reaches 0 at {vb:.1f} m/s")
