@@ -12,6 +12,7 @@ import importlib
 import sys
 
 from predictor.errors import FlutterWatchError
+from service.commands import _options
 
 # subcommand name -> module under service.commands, with its one-line help
 COMMANDS: dict[str, str] = {
@@ -52,10 +53,12 @@ def main(argv: list[str] | None = None) -> int:
         module = importlib.import_module(f"service.commands.{name}")
         sub_action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
         module.add_arguments(sub_action.choices[name])
+        _options.add_common(sub_action.choices[name])  # --units; defaults shown in --help
     args = parser.parse_args(argv)
     module = importlib.import_module(f"service.commands.{args._module}")
     name = args._module
     _one_line_warnings(name)
+    _options.apply_common(args)
     if args._module in SINGLE_THREADED_BLAS:
         import numpy  # noqa: F401 - load BLAS first: a limit applies to the libraries loaded
         from threadpoolctl import threadpool_limits

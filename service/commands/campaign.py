@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import signal
 
+from service.commands._options import DeprecatedAlias
+
 help = "re-identify many session MCAPs as Dask tasks: campaign.json, campaign.png, campaign.rrd"
 
 
@@ -24,7 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     where.add_argument("--workers", type=int, metavar="N",
                        help="worker processes of the local cluster (default: one per core)")
     p.add_argument("--loci", help="loci JSON overriding every session's recorded loci")
-    p.add_argument("--alarm-config", help="configuration file overriding the recorded ones")
+    p.add_argument("--config", "--alarm-config", dest="alarm_config", action=DeprecatedAlias,
+                   new="--config", help="pipeline configuration file overriding the recorded ones "
+                   "(--alarm-config: deprecated alias)")
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the configuration)")
     p.add_argument("--split", choices=("sessions", "test-points"), default="sessions",
                    help="one task per session (default), or per recorded test point (alarms "

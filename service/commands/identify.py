@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from service.commands._options import DeprecatedAlias
 from service.commands._common import add_overwrite_argument, check_not_inputs, check_outputs
 from service.errors import ConfigError, DataError, FlutterWatchError
 
@@ -29,7 +31,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--block-rows", type=int, help="Hankel block rows: one hand-sized band instead "
                                                    "of the self-sizing sub-bands")
     p.add_argument("--loci", help="loci JSON of `flutterwatch predict` to match modes against")
-    p.add_argument("--speed", type=float, help="test-point speed in the loci's speed unit")
+    p.add_argument("--airspeed", "--speed", dest="speed", type=float, metavar="V",
+                   action=DeprecatedAlias, new="--airspeed",
+                   help="test-point airspeed in the loci's speed unit (the model's, e.g. ft/s for "
+                        "the BAH wing; EAS); for an MCAP --test-point the recorded EAS is used "
+                        "(--speed: deprecated alias)")
     p.add_argument("--out", required=True, help="output JSON file")
     add_overwrite_argument(p)
     mc = p.add_argument_group("MCAP input (a gap, restart or change of rate/channels in the "
@@ -140,7 +146,8 @@ def main(data: np.ndarray, names: tuple[str, ...], rate_hz: float,
         from predictor.locifile import read_loci
 
         if speed is None:
-            raise ConfigError("--loci needs --speed (the test point's speed, loci units)")
+            raise ConfigError("--loci needs --airspeed (the test point's airspeed, loci units; "
+                          "for an MCAP --test-point it is read from the recording)")
         loci = read_loci(loci_path)
         predictions = predictions_at(loci, speed)
     est = default_estimator(rate_hz, band, None if predictions is None
@@ -192,6 +199,18 @@ def _read(args: argparse.Namespace) -> tuple[np.ndarray, tuple[str, ...], float,
     if Path(args.data).suffix.lower() != ".mcap":
         if mcap_only:
             raise ConfigError(f"{', '.join(mcap_only)}: only for MCAP input")
+        if Path(args.data).suffix.lower() == ".csv" and Path(args.data).is_file():
+            from service.commands._identify_input import check_rate, read_csv_record
+
+            csv = read_csv_record(args.data)  # delimiter, units row, time column
+            rate = check_rate(args.rate, csv.rate_hz)
+            if rate is None:
+                raise ConfigError("--rate is required for a CSV without a time column "
+                                  "(the sample rate [Hz])")
+            src = {"format": "csv", "delimiter": csv.delimiter, "time_column": csv.time_column,
+                   "rate_from_time_column_hz": csv.rate_hz,
+                   **({"channel_units": list(csv.units)} if csv.units else {})}
+            return csv.samples, csv.channels, rate, src
         if args.rate is None:
             raise ConfigError("--rate is required for CSV/.npy input (the sample rate [Hz])")
         data, names = read_record(args.data, args.names)
@@ -230,8 +249,16 @@ def run(args: argparse.Namespace) -> int:
     if args.rate is not None and not (math.isfinite(args.rate) and 0 < args.rate <= MAX_RATE_HZ):
         raise ConfigError(f"--rate {args.rate:g} Hz must be in (0, {MAX_RATE_HZ:g}]")
     if args.speed is not None and args.loci is None:
-        raise ConfigError("--speed needs --loci")
+        raise ConfigError("--airspeed needs --loci")
     data, names, rate, source = _read(args)
+    if args.loci is not None and args.speed is None and args.test_point is not None:
+        from predictor.locifile import read_loci
+        from service.commands._identify_input import recorded_eas_m_s
+
+        eas = recorded_eas_m_s(args.data, args.test_point)  # the recorded flight state's EAS
+        args.speed = eas / read_loci(args.loci).speed_m_s  # in the loci's speed unit
+        print(f"flutterwatch identify: test point {args.test_point} at {eas:.1f} m/s EAS "
+              f"(recorded) = {args.speed:.1f} in the loci's speed unit", file=sys.stderr)
     if args.channels:
         missing = [c for c in args.channels if c not in names]
         if missing:
@@ -241,7 +268,7 @@ def run(args: argparse.Namespace) -> int:
     result = main(data, names, rate, _band(args.band), args.references, args.max_order,
                   args.block_rows, args.loci, args.speed)
     if source is not None:
-        if args.channels:
+        if args.channels and "channel_units" in source:
             source["channel_units"] = [source["channel_units"][list(source_names).index(c)]
                                        for c in args.channels]
         result["source"] = source
@@ -250,6 +277,11 @@ def run(args: argparse.Namespace) -> int:
     tmp = out.with_suffix(out.suffix + ".tmp")
     tmp.write_text(json.dumps(result, indent=1, allow_nan=False))
     tmp.replace(out)
+    by_f = [m for m in result["modes"] if "matched_by_frequency_only" in m["quality"]]
+    if by_f:  # the mode shapes could not be compared: a weaker match, say so
+        print(f"flutterwatch identify: warning: {len(by_f)} of {len(result['modes'])} modes matched "
+              "by frequency only: the channel names share fewer than two control points with the "
+              "loci's (name channels '<point>.acc')", file=sys.stderr)
     for m in result["modes"]:
         std = m["damping_ratio_std"]
         print(f"{m['frequency_hz']:9.4f} Hz ({2 * math.pi * m['frequency_hz']:8.3f} rad/s)  zeta "

@@ -7,6 +7,7 @@ import signal
 import threading
 from typing import TYPE_CHECKING
 
+from service.commands._options import DeprecatedAlias
 from service.commands._common import (
     add_overwrite_argument,
     add_zenoh_config_argument,
@@ -41,7 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     out.add_argument("--rrd", help="rerun recording to write (.rrd)")
     out.add_argument("--viewer", help="stream to a running rerun viewer, e.g. "
                                       "rerun+http://127.0.0.1:9876/proxy")
-    p.add_argument("--alarm-config", help="configuration file (JSON or TOML): segment, alarms, "
+    p.add_argument("--config", "--alarm-config", dest="alarm_config", action=DeprecatedAlias,
+                   new="--config", help="(--alarm-config: deprecated alias) "
+                   "pipeline configuration file (JSON or TOML): segment, alarms, "
                                           "identify, match, plan, monitor sections")
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the file)")
     p.add_argument("--report", help="session report (JSON), rewritten after every test point")

@@ -26,7 +26,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", help="model file (JSON), see README 'Model file'")
     p.add_argument("--speeds", required=True, help="START:STOP:STEP (true airspeed) in the model's speed unit")
     p.add_argument("--out", required=True, help="loci file to write (JSON)")
-    p.add_argument("--method", choices=("transient", "pk"), default="transient")
+    p.add_argument("--method", choices=("transient", "pk"), default="transient",
+                   help="transient: Rodden-Stahl transient strip; pk: the p-k method")
     dens = p.add_mutually_exclusive_group()
     dens.add_argument("--density", type=float, help="air density (model units); default reference.density")
     dens.add_argument("--densities", help="several densities (model units): A,B,C or START:STOP:STEP; "

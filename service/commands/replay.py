@@ -10,6 +10,7 @@ import argparse
 import signal
 from typing import TYPE_CHECKING
 
+from service.commands._options import DeprecatedAlias, fail_on_code
 from service.commands._common import (
     add_overwrite_argument,
     add_zenoh_config_argument,
@@ -32,8 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                       help="no pacing (the default)")
     pace.add_argument("--realtime", dest="speed", action="store_const", const=1.0,
                       help="paced at the recorded log times")
-    pace.add_argument("--speed", dest="speed", type=float, metavar="N",
-                      help="paced at N x the recorded log-time rate")
+    pace.add_argument("--speedup", "--speed", dest="speed", type=float, metavar="N",
+                      action=DeprecatedAlias, new="--speedup",
+                      help="paced at N x the recorded log-time rate (--speed: deprecated alias)")
     p.set_defaults(speed=None)
     p.add_argument("--from", dest="start_s", type=float, metavar="T",
                    help="start of the replayed range [s of data time from the first block]")
@@ -41,7 +43,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="end of the replayed range [s of data time from the first block]")
     p.add_argument("--test-point", metavar="ID", help="replay only the recorded test point ID")
     p.add_argument("--loci", help="loci JSON overriding the loci recorded in the session")
-    p.add_argument("--alarm-config", help="configuration file overriding the recorded one")
+    p.add_argument("--config", "--alarm-config", dest="alarm_config", action=DeprecatedAlias,
+                   new="--config", help="pipeline configuration file (JSON or TOML) overriding the "
+                   "recorded one (--alarm-config: deprecated alias)")
+    p.add_argument("--fail-on", choices=("caution", "warning"),
+                   help="exit with 1 when an alarm of this level or higher was raised (batch use); "
+                        "without it the exit code ignores alarms")
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the configuration)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--rrd", help="rerun recording to write (.rrd)")
@@ -122,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     # SIGTERM as KeyboardInterrupt: the sinks close (rerun file, zenoh) on the way out
     old = signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        main(config)
+        result = main(config)
     finally:
         signal.signal(signal.SIGTERM, old)
-    return 0
+    return fail_on_code(result.report.get("alarms", []), args.fail_on)
