@@ -142,7 +142,7 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                              history=config.history, clock=time.time_ns)
         if config.mcap_path is not None:
             sinks.append(McapLogSink(open_mcap(config.mcap_path, config, run_id, loci_bytes),
-                                     config.keys, clock.now_ns))
+                                     config.keys, clock.now_ns, loci=loci))
         want_spectrum = False
         if config.rrd_path is not None or config.viewer_url is not None:
             try:

@@ -30,6 +30,7 @@ from service.pipeline import (
     TestPointEvent,
 )
 from service.sinks.decision_aids import trend_curve
+from service.sinks.foxglove_topics import ALARM_LOG_LEVEL, DECISION_LOG_LEVEL
 from service.sinks.mcap_sink import McapSink, publish_time_of
 from service.sources.zenoh_source import Received
 
@@ -41,27 +42,77 @@ class McapLogSink:
     ----------
     sink : the MCAP writer
     keys : topics for the monitor's own messages (estimate, alarm)
-    clock : log time of the monitor's messages [ns]
+    clock : log time of the monitor's messages [ns] (``log_time="receive"``)
+    log_time : ``"data"`` (default): every message's log time follows its data time, raised by
+        1 ns where needed so that it never decreases in the order written (the order the monitor
+        received and processed them, which replay and recovery restore): a sped-up simulated
+        session spans its flight time in Foxglove, not the seconds it took. ``"receive"``: the
+        receive time (and the clock for the monitor's messages). ``publish_time`` is always the
+        data time. See docs/wire.md.
+    loci : the predicted loci, written once to the Foxglove loci topic (or None)
+    foxglove : also write the Foxglove topics (:mod:`service.sinks.foxglove_topics`)
     """
 
-    def __init__(self, sink: McapSink, keys: wire.Keys, clock: Callable[[], int]) -> None:
+    MAX_AHEAD_NS = 3600 * 10**9  # a data time this far beyond the last log time is not followed
+
+    def __init__(self, sink: McapSink, keys: wire.Keys, clock: Callable[[], int], *,
+                 log_time: str = "data", loci: Any = None, foxglove: bool = True) -> None:
+        if log_time not in ("data", "receive"):
+            raise RecordingError(f"log_time = {log_time!r} must be 'data' or 'receive'")
         self.sink, self.keys, self._clock = sink, keys, clock
+        self.log_time = log_time
+        self._last = -1
         self._health: dict[str, Any] | None = None
+        self._loci = loci
+        self.fox = None
+        if foxglove:
+            from service.sinks.foxglove_topics import FoxgloveTopics
+
+            self.fox = FoxgloveTopics(sink.write_other, f"{keys.prefix}/{keys.aircraft}/foxglove",
+                                      self._follow)
+
+    def _follow(self, data_ns: int) -> int:
+        """The next log time for a message of data time ``data_ns`` (the "data" convention)."""
+        t = self._last + 1
+        if data_ns > t and (self._last < 0 or data_ns - self._last <= self.MAX_AHEAD_NS):
+            t = int(data_ns)
+        self._last = t
+        return t
+
+    def _lt(self, data_ns: int, other_ns: int) -> int:
+        return self._follow(max(data_ns, 0)) if self.log_time == "data" else max(other_ns, 0)
 
     def handle(self, event: Event) -> None:
+        fox = self.fox
         if isinstance(event, Received):
             v = event.value
+            t = max(publish_time_of(v), 0)
+            if fox is not None and self._loci is not None:
+                loci, self._loci = self._loci, None
+                fox.loci(loci, t)
             self.sink.write_encoded(event.key, wire.schema_name(v), event.payload,
-                                    max(event.log_time_ns, 0), max(publish_time_of(v), 0))
+                                    self._lt(t, event.log_time_ns), t)
+            if fox is not None and isinstance(v, wire.AccelBlock):
+                fox.accel(v)
         elif isinstance(event, EstimateEvent):
-            self.sink.write(self.keys.estimate, event.estimate, self._clock(),
-                            max(event.estimate.time_ns, 0))
+            t = max(event.estimate.time_ns, 0)
+            self.sink.write(self.keys.estimate, event.estimate, self._lt(t, self._clock()), t)
         elif isinstance(event, AlarmEvent) and event.action == "raised":
-            self.sink.write(self.keys.alarm, event.alarm, self._clock(),
-                            max(event.alarm.time_ns, 0))
+            a = event.alarm
+            t = max(a.time_ns, 0)
+            self.sink.write(self.keys.alarm, a, self._lt(t, self._clock()), t)
+            if fox is not None:
+                fox.log(t, ALARM_LOG_LEVEL.get(a.level, "INFO"),
+                        f"{a.level.upper()} {a.kind} [{event.window}] {a.message}",
+                        "alarm" if a.mode is None else f"alarm/mode{a.mode}")
         elif isinstance(event, DecisionEvent):
-            self.sink.write(self.keys.decision, event.message, self._clock(),
-                            max(event.time_ns, 0))
+            t = max(event.time_ns, 0)
+            self.sink.write(self.keys.decision, event.message, self._lt(t, self._clock()), t)
+            if fox is not None:
+                for note in event.new_notes:
+                    fox.log(t, "INFO", f"note: {note}", "note")
+                fox.log(t, DECISION_LOG_LEVEL.get(event.decision.decision, "INFO"),
+                        decision_line(event), "decision")
         elif isinstance(event, StatusEvent) and event.final:
             self._health = dict(event.status.get("ingest", {}))
 

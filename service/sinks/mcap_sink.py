@@ -179,6 +179,21 @@ class McapSink:
             if time.monotonic() - self._last_flush >= self.flush_interval_s:
                 self._flush_locked()
 
+    def write_other(self, topic: str, schema: str, schema_data: bytes, data: bytes,
+                    log_time_ns: int, publish_time_ns: int) -> None:
+        """Log a protobuf message of a schema outside the wire's (e.g. ``foxglove.Log``), whose
+        ``FileDescriptorSet`` is ``schema_data``; registered on first use like the others."""
+        with self._lock:
+            if topic not in self._channels and not self._closed:
+                schema_id = self._schema_ids.get(schema)
+                if schema_id is None:
+                    schema_id = self._writer.register_schema(schema, "protobuf", schema_data)
+                    self._schema_ids[schema] = schema_id
+                channel_id = self._writer.register_channel(topic, "protobuf", schema_id, {})
+                self._channels[topic] = (channel_id, schema)
+                self._sequence[channel_id] = 0
+        self.write_encoded(topic, schema, data, log_time_ns, publish_time_ns)
+
     def _raise_if_failed(self) -> None:
         if self.failure is not None:
             raise RecordingError(f"MCAP file {self.path} failed: {self.failure}")
