@@ -461,8 +461,11 @@ class SessionReader:
         """Decoded ``(message, value)`` pairs in log-time order.
 
         A message that does not decode as its schema is counted in ``report.undecodable``,
-        warned about, and skipped.
+        warned about, and skipped. Without ``topics``: every topic of a wire schema (the
+        Foxglove topics beside them, docs/wire.md, are not wire values).
         """
+        if topics is None:
+            topics = [t for t, schema in self.topics.items() if schema in wire.DECODERS]
         for m in self.messages(topics, start_ns, end_ns):
             try:
                 value = m.decode()
