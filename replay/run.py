@@ -126,7 +126,7 @@ class ReplayConfig:
         if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
             raise ConfigError(f"--to ({self.end_s:g} s) must be after --from ({self.start_s:g} s)")
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
-            raise ConfigError(f"--speed must be a number > 0 (x real time), got {self.speed!r}")
+            raise ConfigError(f"--speedup must be a number > 0 (x real time), got {self.speed!r}")
 
 
 @dataclass(frozen=True, slots=True)

@@ -87,7 +87,7 @@ class Pacer:
                  now: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep) -> None:
         if speed is not None and not (math.isfinite(speed) and speed > 0):
-            raise ConfigError(f"--speed must be a number > 0 (x real time), got {speed!r}")
+            raise ConfigError(f"--speedup must be a number > 0 (x real time), got {speed!r}")
         self.source, self.speed = source, speed
         self._now, self._sleep = now, sleep
         self.slept_s = 0.0

@@ -480,7 +480,7 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
             endpoint = f"tcp/127.0.0.1:{port}"
             monitor = Child("monitor", config.python, [
                 "monitor", "--loci", str(paths["loci"]), "--aircraft", AIRCRAFT,
-                "--listen", endpoint, "--alarm-config", str(paths["config"]),
+                "--listen", endpoint, "--config", str(paths["config"]), "--log-time", "data",
                 "--mcap", str(paths["mcap"]), "--rrd", str(paths["rrd"]),
                 "--report", str(paths["report"]), "--on-full", "block"],
                 paths["monitor_log"], say, _keep_monitor, env)

@@ -72,6 +72,7 @@ class MonitorConfig:
     auth: Any = None  # service.auth.MessageAuth: sign published values, check received ones
     print_windows: bool = False
     run_id: str | None = None
+    log_time: Literal["receive", "data"] = "receive"  # MCAP log times (McapLogSink, docs/wire.md)
 
     def __post_init__(self) -> None:
         if self.rrd_path is not None and self.viewer_url is not None:
@@ -142,7 +143,8 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                              history=config.history, clock=time.time_ns)
         if config.mcap_path is not None:
             sinks.append(McapLogSink(open_mcap(config.mcap_path, config, run_id, loci_bytes),
-                                     config.keys, clock.now_ns, loci=loci))
+                                     config.keys, clock.now_ns, loci=loci,
+                                     log_time=config.log_time))
         want_spectrum = False
         if config.rrd_path is not None or config.viewer_url is not None:
             try:

@@ -61,6 +61,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-message-mib", type=float, default=16.0, metavar="MIB",
                    help="larger payloads are rejected before decoding [MiB] (default 16)")
     p.add_argument("--print-windows", action="store_true", help="print sliding-window estimates")
+    p.add_argument("--log-time", choices=("receive", "data"), default="receive",
+                   help="MCAP log times: receive (a live flight) or data (a simulated, sped-up "
+                        "session: its flight time, never decreasing in the order received; "
+                        "docs/wire.md)")
 
 
 def config_from_args(args: argparse.Namespace) -> MonitorConfig:
@@ -99,7 +103,7 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
         on_full=args.on_full, print_windows=args.print_windows, run_id=run_id,
         max_queue_bytes=_mib(args.max_queue_mib, "--max-queue-mib"),
         max_message_bytes=_mib(args.max_message_mib, "--max-message-mib"),
-        auth=load_auth(args.auth_key))
+        auth=load_auth(args.auth_key), log_time=args.log_time)
 
 
 def _mib(x: float, flag: str) -> int:

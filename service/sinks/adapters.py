@@ -43,12 +43,12 @@ class McapLogSink:
     sink : the MCAP writer
     keys : topics for the monitor's own messages (estimate, alarm)
     clock : log time of the monitor's messages [ns] (``log_time="receive"``)
-    log_time : ``"data"`` (default): every message's log time follows its data time, raised by
+    log_time : ``"receive"`` (default): the receive time (and the clock for the monitor's
+        messages). ``"data"`` (simulated sessions; the demo): every message's log time follows its data time, raised by
         1 ns where needed so that it never decreases in the order written (the order the monitor
         received and processed them, which replay and recovery restore): a sped-up simulated
-        session spans its flight time in Foxglove, not the seconds it took. ``"receive"``: the
-        receive time (and the clock for the monitor's messages). ``publish_time`` is always the
-        data time. See docs/wire.md.
+        session spans its flight time in Foxglove, not the seconds it took. ``publish_time`` is
+        always the data time. See docs/wire.md.
     loci : the predicted loci, written once to the Foxglove loci topic (or None)
     foxglove : also write the Foxglove topics (:mod:`service.sinks.foxglove_topics`)
     """
@@ -56,7 +56,7 @@ class McapLogSink:
     MAX_AHEAD_NS = 3600 * 10**9  # a data time this far beyond the last log time is not followed
 
     def __init__(self, sink: McapSink, keys: wire.Keys, clock: Callable[[], int], *,
-                 log_time: str = "data", loci: Any = None, foxglove: bool = True) -> None:
+                 log_time: str = "receive", loci: Any = None, foxglove: bool = True) -> None:
         if log_time not in ("data", "receive"):
             raise RecordingError(f"log_time = {log_time!r} must be 'data' or 'receive'")
         self.sink, self.keys, self._clock = sink, keys, clock

@@ -49,7 +49,7 @@ CASES = {
                             "{o}/s.mcap"], "schedule file is not UTF-8"),
     "loci not UTF-8 (monitor)": (["monitor", "--loci", "{d}/nonutf8.json"], "loci file is not UTF-8"),
     "loci not UTF-8 (identify)": (["identify", "{d}/archive.npy", "--rate", "100", "--loci",
-                                   "{d}/nonutf8.json", "--speed", "3", "--out", "{o}/m.json"],
+                                   "{d}/nonutf8.json", "--airspeed", "3", "--out", "{o}/m.json"],
                                   "archive"),
     "loci not UTF-8 (replay)": (["replay", "{d}/header.mcap", "--loci", "{d}/nonutf8.json"],
                                 "nothing to replay"),

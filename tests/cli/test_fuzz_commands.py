@@ -153,7 +153,7 @@ def test_identify_with_mutated_loci(loci_doc, tmp_path, capsys):
         p.write_bytes(data)
         out = tmp_path / "m.json"
         out.unlink(missing_ok=True)
-        run(["identify", csv, "--rate", "100", "--band", "0.5:20", "--loci", p, "--speed", speed,
+        run(["identify", csv, "--rate", "100", "--band", "0.5:20", "--loci", p, "--airspeed", speed,
              "--out", out], capsys)
 
     check()

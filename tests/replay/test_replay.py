@@ -157,7 +157,7 @@ def test_argument_errors_are_one_line(live, tmp_path, capsys):
     for argv, words in (
             (["--test-point", "TP9"], "TP9"),
             (["--from", "10", "--to", "5"], "--to"),
-            (["--speed", "0"], "--speed"),
+            (["--speedup", "0"], "--speedup"),
             (["--aircraft", "x"], "--publish"),
             (["--test-point", "TP1", "--from", "1"], "--test-point")):
         assert cli.main(["replay", str(live.mcap), "--quiet", *argv]) == 2

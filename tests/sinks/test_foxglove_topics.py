@@ -66,7 +66,8 @@ def test_session_has_waveforms_log_and_loci_and_log_time_follows_data_time(tmp_p
     msgs = received(labelled(12.0, [(1.0, "TP1"), (8.0, "")]))
     clock = VirtualClock()
     live = Collect()
-    mcap = McapLogSink(McapSink(tmp_path / "s.mcap"), KEYS, clock.now_ns, loci=_loci())
+    mcap = McapLogSink(McapSink(tmp_path / "s.mcap"), KEYS, clock.now_ns, loci=_loci(),
+                       log_time="data")
     p = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[live, mcap], clock=clock, run_id="mon")
     run_pipeline(msgs, p)
     p.close()
@@ -119,11 +120,10 @@ def test_session_has_waveforms_log_and_loci_and_log_time_follows_data_time(tmp_p
     assert (order[-1] - order[0]) * 1e-9 > 11.0
 
 
-def test_receive_convention_keeps_receive_times(tmp_path):
+def test_the_default_receive_convention_keeps_receive_times(tmp_path):
     msgs = received(labelled(4.0, [(1.0, "TP1")]))
     clock = VirtualClock()
-    mcap = McapLogSink(McapSink(tmp_path / "s.mcap"), KEYS, clock.now_ns, log_time="receive",
-                       foxglove=False)
+    mcap = McapLogSink(McapSink(tmp_path / "s.mcap"), KEYS, clock.now_ns, foxglove=False)
     p = Pipeline(pipeline_config_from_dict(CONFIG), sinks=[mcap], clock=clock, run_id="mon")
     run_pipeline(msgs, p)
     p.close()
