@@ -9,7 +9,7 @@ CSV files (:func:`read_csv_record`):
   ``time [s]``, ``t_ms``, ... case-insensitive) and is not taken as a channel; its unit is
   seconds unless its name or its unit cell says ``ms``/``us``/``ns``. It must increase by
   a constant step (within 1 % of its median, what a logger's rounded time stamps give); the sample
-  rate is ``1 / median step``. ``--rate`` then is optional, and when given must agree with it
+  rate is ``1 / median step`` to 9 significant digits. ``--rate`` then is optional, and when given must agree with it
   to 0.1 %.
 
 MCAP test points (:func:`recorded_eas_m_s`): the mean EAS of the recorded flight states of the
@@ -126,7 +126,9 @@ def _rate(t: np.ndarray, p: Path, name: str) -> float:
         k = int(np.argmax(np.abs(dt - step)))
         raise DataError(f"{p}: time column {name!r} is not uniformly sampled: step {dt[k]:g} s "
                         f"after row {k + 1} vs the median {step:g} s (a gap or a jitter > 1 %)")
-    return 1.0 / step
+    # 9 significant digits: a decimal time stamp's step (0.01 s) inverts to 100 Hz, not
+    # 99.99999999999999 (float noise that would change the identification in the last bits)
+    return float(f"{1.0 / step:.9g}")
 
 
 def check_rate(given: float | None, from_time: float | None) -> float | None:
