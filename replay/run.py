@@ -273,6 +273,10 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
     source = McapSource(session.reader, ("accel", "flight", "status"))
     ranged = DataRange(source, start_ns, end_ns)
     paced = Pacer(ranged, config.speed)
+    if config.quiet or config.table:  # no per-event lines: say how far it is
+        from replay.progress import with_progress
+
+        paced = with_progress(paced, session.reader, err)  # type: ignore[assignment]
     collected = _Collect()
     report = ReportSink(None, run_id=run_id, loci=loci_desc)
     sinks: list[Any] = []

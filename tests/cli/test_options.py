@@ -20,7 +20,8 @@ import pytest
 from service import display
 from service.cli import main
 from service.commands._identify_input import read_csv_record
-from service.commands._options import Progress, fail_on_code
+from service.commands._options import fail_on_code
+from service.progress import Progress
 from tests.identify.synthetic import simulate_modal
 from tests.identify.test_matching import BEND, CPS, TORS, write_loci
 from tests.replay.conftest import live  # noqa: F401 - the recorded live session (a fixture)
