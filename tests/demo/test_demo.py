@@ -29,6 +29,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from predictor.schedule import schedule_from_dict
@@ -222,6 +223,91 @@ def test_readme_demo_rerun_recording_is_complete(readme_demo):
     assert rows["/measured/damping_pct/mode2"] >= 7  # a point per test point (+ windows)
     assert rows["/predicted/damping_pct/mode2"] > 100  # the locus, 131 speeds + refinements
     assert rows["/alarms/log"] >= 1
+
+
+@pytest.mark.slow
+def test_readme_demo_session_in_foxglove_form(readme_demo, tmp_path):
+    """The demo's MCAP decoded as Foxglove would (each channel's own protobuf schema) and by
+    rerun's MCAP loader: per-channel waveforms, alarms as foxglove.Log, the loci topic, and log
+    times spanning the flight (690 s), not the ~30 s it took (the demo's monitor: --log-time data)."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    from mcap.reader import make_reader
+    from rerun.chunk import RrdReader
+
+    from service.sinks.foxglove_topics import field_name
+
+    assert readme_demo["run"].returncode == 0
+    d = readme_demo["dir"]
+    report = json.loads((d / "report.json").read_text())
+    fox = "flutterwatch/demo/foxglove"
+    decoded: dict[str, list] = {}
+    blocks, log_times = [], []
+    with open(d / "session.mcap", "rb") as f:
+        classes: dict[str, object] = {}
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            log_times.append(message.log_time)
+            if channel.topic == "flutterwatch/demo/accel":
+                from service import wire
+
+                blocks.append(wire.decode(schema.name, message.data))
+            if not channel.topic.startswith(fox):
+                continue
+            if channel.topic not in classes:
+                pool = descriptor_pool.DescriptorPool()
+                for fd in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+                    pool.Add(fd)
+                classes[channel.topic] = message_factory.GetMessageClass(
+                    pool.FindMessageTypeByName(schema.name))
+            decoded.setdefault(channel.topic, []).append(classes[channel.topic].FromString(message.data))
+    # waveforms: every sample of every block, each channel a named field, values exact
+    acc = decoded[f"{fox}/accel"]
+    assert len(acc) == N_BLOCKS * BLOCK
+    names = [field_name(c) for c in blocks[0].channels]
+    assert len(names) == N_CHANNELS
+    for k in (0, 1, N_BLOCKS // 2, N_BLOCKS - 1):  # spot checks through the flight
+        for j in (0, BLOCK - 1):
+            m = acc[k * BLOCK + j]
+            assert [getattr(m, n) for n in names] == blocks[k].samples[j].astype(float).tolist()
+    # alarms as foxglove.Log: one per alarm raised, at WARNING (caution) or ERROR (warning)
+    logs = decoded[f"{fox}/log"]
+    alarm_logs = [m for m in logs if m.name.startswith("alarm")]
+    assert len(alarm_logs) == len(report["alarms"])
+    assert [m.level for m in alarm_logs] == [{"caution": 3, "warning": 4}[a["level"]]
+                                             for a in report["alarms"]]
+    assert [m.message.split(" ", 2)[:2] for m in alarm_logs] == \
+        [[a["level"].upper(), a["kind"]] for a in report["alarms"]]
+    decisions = [m for m in logs if m.name == "decision"]
+    assert [m.level for m in decisions] == [{"go": 2, "hold": 3, "no-go": 4}[x["decision"]]
+                                            for x in report["decisions"]]
+    # the loci topic: the flutter crossing of mode 2 at 352.1 m/s EAS (README) is in it
+    loci = decoded[f"{fox}/loci"]
+    v = np.array([m.airspeed_eas_m_s for m in loci])
+    z2 = np.array([m.mode2_damping_pct for m in loci])
+    k = int(np.argmax(z2 < 0))
+    crossing = v[k - 1] + (v[k] - v[k - 1]) * z2[k - 1] / (z2[k - 1] - z2[k])
+    assert crossing == pytest.approx(352.1, abs=1.0)  # linear between 131 speeds ~4 m/s apart
+    # log times follow the data time: the session spans its 690 s of flight, in order
+    assert all(b >= a for a, b in zip(log_times, log_times[1:]))
+    assert (max(log_times) - min(log_times)) * 1e-9 == pytest.approx(690.0, abs=1.0)
+    # rerun's MCAP loader reads the same file: foxglove.Log becomes its TextLog, the samples a
+    # struct with one field per channel
+    rrd = tmp_path / "fox.rrd"
+    binary = Path(sys.executable).with_name("rerun")
+    r = subprocess.run([str(binary), "mcap", "convert", str(d / "session.mcap"), "-o", str(rrd)],
+                       capture_output=True, text=True, timeout=300, env=child_env(tmp_path))
+    assert r.returncode == 0, r.stderr[-2000:]
+    levels, fields, rows = [], None, 0
+    for chunk in RrdReader(rrd).stream():
+        rb = chunk.to_record_batch()
+        if chunk.entity_path == f"/{fox}/log" and "TextLog:level" in rb.schema.names:
+            levels += [x[0] for x in rb.column("TextLog:level").to_pylist()]
+        if chunk.entity_path == f"/{fox}/accel" and not chunk.is_static:
+            col = next(n for n in rb.schema.names if n.endswith(":message"))
+            fields = [f.name for f in rb.column(col).type.value_type]
+            rows += rb.num_rows
+    assert levels.count("ERROR") + levels.count("WARN") + levels.count("WARNING") >= \
+        len(report["alarms"])
+    assert fields == ["t_s", *names] and rows == N_BLOCKS * BLOCK
 
 
 @pytest.mark.slow
