@@ -289,6 +289,15 @@ def test_readme_demo_session_in_foxglove_form(readme_demo, tmp_path):
     # log times follow the data time: the session spans its 690 s of flight, in order
     assert all(b >= a for a, b in zip(log_times, log_times[1:]))
     assert (max(log_times) - min(log_times)) * 1e-9 == pytest.approx(690.0, abs=1.0)
+    # the shipped Foxglove layout names only topics and fields this session has
+    layout = json.loads((Path(__file__).parents[2] / "docs" / "foxglove-layout.json").read_text())
+    fields = {f"{fox}/accel": set(names) | {"t_s"}, f"{fox}/loci": set(type(loci[0]).DESCRIPTOR.fields_by_name),
+              "flutterwatch/demo/flight": {"airspeed_eas_m_s", "airspeed_true_m_s"}}
+    refs = re.findall(r'"\\?"([^"\\]+)\\?"\.(\w+)', json.dumps(layout))
+    assert len(refs) == 8  # the paths of the three plots
+    for ref in refs:
+        assert ref[0] in fields and ref[1] in fields[ref[0]], ref
+    assert layout["configById"]["Log!alarms"]["topicToRender"] == f"{fox}/log"
     # rerun's MCAP loader reads the same file: foxglove.Log becomes its TextLog, the samples a
     # struct with one field per channel
     rrd = tmp_path / "fox.rrd"
