@@ -18,6 +18,8 @@ required structural damping g and V = w b_r / k (paper, Fig. 5).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -131,7 +133,8 @@ def _pk_root(ae: Aeroelastic, v: float, rho: float, ref: complex, ref_vec: np.nd
 
 
 def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_modes: int | None = None,
-            tol: float = 1e-9, max_iter: int = 100) -> Loci:
+            tol: float = 1e-9, max_iter: int = 100,
+            progress: Callable[[int, int], None] | None = None) -> Loci:
     """p-k loci with the exact Theodorsen function, same output as the transient loci.
 
     Each mode is continued from low speed (a coarse run-up below the first requested speed is
@@ -154,6 +157,8 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     conv = np.ones((nm, all_v.size), bool)
     by_speed = np.zeros((nm, all_v.size, f.phi.shape[0]), complex)
     for j in range(nm):
+        if progress:  # (done, total) speeds x modes, after each mode: the caller shows it
+            progress(j * all_v.size, nm * all_v.size)
         hist: list[tuple[float, complex]] = []  # last converged (speed, pole) pairs
         vec: np.ndarray | None = None
         for i, v in enumerate(all_v):
@@ -178,6 +183,8 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     from predictor.loci import _divergence  # the same static divergence as the transient method
     from predictor.tracking import Tracked
 
+    if progress:
+        progress(nm * all_v.size, nm * all_v.size)
     tr = Tracked(speeds, poles, np.zeros((nm, speeds.size, f.n_q), complex), np.ones((nm, speeds.size)),
                  tuple(np.zeros(0) for _ in speeds), np.zeros(0))
     pick = shape_indices(speeds.size)

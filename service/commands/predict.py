@@ -52,14 +52,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     # --- end Monte-Carlo ---
 
 
+_bar: list = []  # the run's Progress (service/progress.py), made at its first update
+
+
 def _progress(done: int, total: int) -> None:
-    if not sys.stderr.isatty():
-        return
-    n = 30 * done // total
-    sys.stderr.write(f"\r  eigenvalues [{'#' * n}{'.' * (30 - n)}] {done}/{total}")
-    if done == total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
+    """Progress of a long prediction: a bar on a terminal, a line every 5 s otherwise."""
+    from service.progress import Progress
+
+    if not _bar:
+        _bar.append(Progress("  predict", "solves", after_s=2.0))
+    _bar[0].update(done, total)
+    if done >= total:
+        _bar.pop().close()
 
 
 def parse_values(text: str, option: str, units: dict[str, float] | None = None) -> np.ndarray:
@@ -327,7 +331,7 @@ def _run(args: argparse.Namespace) -> int:
     elif args.method == "pk":
         from predictor.pk import pk_loci
 
-        loci = pk_loci(model, speeds, density=args.density, n_modes=args.modes)
+        loci = pk_loci(model, speeds, density=args.density, n_modes=args.modes, progress=_progress)
     elif model.wagner_by_mach:
         from predictor.boundary import matched_loci
 
