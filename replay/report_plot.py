@@ -171,6 +171,12 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: Any | None = 
     ax_f.set_ylabel("damped frequency [Hz]")
     ax_z.set_ylabel("damping ratio ζ [% of critical]")
     ax_z.set_xlabel("equivalent airspeed [m/s]")
+    from service import display
+
+    if display.speed_unit() != "si":  # --units knots|ft/s: a second EAS scale under the first
+        k = display.to_display(1.0)
+        sec = ax_z.secondary_xaxis(-0.16, functions=(lambda v: v * k, lambda u: u / k))
+        sec.set_xlabel(f"equivalent airspeed [{display.speed_label()}]")
     ax_z.set_xlim(*xlim)
     for ax in (ax_f, ax_z):
         ax.grid(True, alpha=0.3)
