@@ -32,6 +32,8 @@ from service.pipeline import (
 from service.sinks.decision_aids import trend_curve
 from service.sinks.foxglove_topics import ALARM_LOG_LEVEL, DECISION_LOG_LEVEL
 from service.sinks.mcap_sink import McapSink, publish_time_of
+
+LOG_TIME_METADATA = "flutterwatch.log_time"  # present (log_time: data) under the data convention
 from service.sources.zenoh_source import Received
 
 
@@ -50,6 +52,9 @@ class McapLogSink:
         session spans its flight time in Foxglove, not the seconds it took. ``publish_time`` is
         always the data time. See docs/wire.md.
     loci : the predicted loci, written once to the Foxglove loci topic (or None)
+        Under "data" the receive time goes to ``publish_time`` instead (metadata record
+        ``flutterwatch.log_time``), which replay reads as the arrival time: the replayed pipeline
+        sees the live run's clock, so replay still equals live.
     foxglove : also write the Foxglove topics (:mod:`service.sinks.foxglove_topics`)
     """
 
@@ -65,6 +70,8 @@ class McapLogSink:
         self._health: dict[str, Any] | None = None
         self._loci = loci
         self.fox = None
+        if log_time == "data":  # readers (McapSource) take the receive times from publish_time
+            sink.add_metadata(LOG_TIME_METADATA, {"log_time": "data", "publish_time": "receive"})
         if foxglove:
             from service.sinks.foxglove_topics import FoxgloveTopics
 
@@ -82,6 +89,10 @@ class McapLogSink:
     def _lt(self, data_ns: int, other_ns: int) -> int:
         return self._follow(max(data_ns, 0)) if self.log_time == "data" else max(other_ns, 0)
 
+    def _pt(self, data_ns: int, other_ns: int) -> int:
+        """publish_time: the data time, or (the "data" convention) the receive/clock time."""
+        return max(other_ns, 0) if self.log_time == "data" else data_ns
+
     def handle(self, event: Event) -> None:
         fox = self.fox
         if isinstance(event, Received):
@@ -91,23 +102,23 @@ class McapLogSink:
                 loci, self._loci = self._loci, None
                 fox.loci(loci, t)
             self.sink.write_encoded(event.key, wire.schema_name(v), event.payload,
-                                    self._lt(t, event.log_time_ns), t)
+                                    self._lt(t, event.log_time_ns), self._pt(t, event.log_time_ns))
             if fox is not None and isinstance(v, wire.AccelBlock):
                 fox.accel(v)
         elif isinstance(event, EstimateEvent):
-            t = max(event.estimate.time_ns, 0)
-            self.sink.write(self.keys.estimate, event.estimate, self._lt(t, self._clock()), t)
+            t, c = max(event.estimate.time_ns, 0), self._clock()
+            self.sink.write(self.keys.estimate, event.estimate, self._lt(t, c), self._pt(t, c))
         elif isinstance(event, AlarmEvent) and event.action == "raised":
             a = event.alarm
-            t = max(a.time_ns, 0)
-            self.sink.write(self.keys.alarm, a, self._lt(t, self._clock()), t)
+            t, c = max(a.time_ns, 0), self._clock()
+            self.sink.write(self.keys.alarm, a, self._lt(t, c), self._pt(t, c))
             if fox is not None:
                 fox.log(t, ALARM_LOG_LEVEL.get(a.level, "INFO"),
                         f"{a.level.upper()} {a.kind} [{event.window}] {a.message}",
                         "alarm" if a.mode is None else f"alarm/mode{a.mode}")
         elif isinstance(event, DecisionEvent):
-            t = max(event.time_ns, 0)
-            self.sink.write(self.keys.decision, event.message, self._lt(t, self._clock()), t)
+            t, c = max(event.time_ns, 0), self._clock()
+            self.sink.write(self.keys.decision, event.message, self._lt(t, c), self._pt(t, c))
             if fox is not None:
                 for note in event.new_notes:
                     fox.log(t, "INFO", f"note: {note}", "note")

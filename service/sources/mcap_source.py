@@ -77,6 +77,9 @@ class McapSource:
         topics = [
             t for t, s in self.reader.topics.items() if STREAM_OF_SCHEMA.get(s) in self.streams
         ]
+        # a session logged with log times at data time keeps its receive times in publish_time
+        # (McapLogSink log_time="data", docs/wire.md): they are the live run's arrival clock
+        by_data = self.reader.metadata.get("flutterwatch.log_time", {}).get("log_time") == "data"
         for m in self.reader.messages(topics, *self._range, order=self._order):
             stream = STREAM_OF_SCHEMA[m.schema]
             try:
@@ -86,7 +89,8 @@ class McapSource:
                 self._last_error = f"{stream} at log time {m.log_time_ns} ns: {exc}"
                 continue
             self._received[stream] += 1
-            for r in self._checks.admit(stream, m.topic, value, m.log_time_ns, m.data):
+            arrival = m.publish_time_ns if by_data else m.log_time_ns
+            for r in self._checks.admit(stream, m.topic, value, arrival, m.data):
                 if deliverable(r) or not self._drop:
                     yield r
         for r in self._checks.flush():  # the end of the file: what nothing contradicted

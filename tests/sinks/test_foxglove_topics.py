@@ -114,6 +114,10 @@ def test_session_has_waveforms_log_and_loci_and_log_time_follows_data_time(tmp_p
     np.testing.assert_allclose([m.mode2_frequency_hz for m in lm],
                                np.asarray(loci.modes[1].frequency_rad_s) / (2 * np.pi), rtol=1e-15)
 
+    # under this convention the receive times are kept in publish_time (replay's arrival clock)
+    wire_accel = [msg for msg, _ in topics["flutterwatch/test/accel"]]
+    assert [m.publish_time for m in wire_accel] == [r.log_time_ns for r in msgs if r.stream == "accel"]
+
     # log times never decrease in file order (replay and recovery read in that order), and
     # span the data time (12 s), not the 1 ms-apart receive times (~3 s for ~3000 messages)
     assert all(b >= a for a, b in zip(order, order[1:]))
