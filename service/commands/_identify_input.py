@@ -78,6 +78,13 @@ def time_scale(name: str, unit: str | None) -> float | None:
 
 def read_csv_record(path: str | Path) -> CsvRecord:
     p = Path(path)
+    try:
+        return _read_csv_record(p)
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{p}: not UTF-8 text (byte offset {exc.start} of a line)") from None
+
+
+def _read_csv_record(p: Path) -> CsvRecord:
     with p.open(encoding="utf-8") as f:
         header = f.readline().rstrip("\r\n")
         second = f.readline().rstrip("\r\n")

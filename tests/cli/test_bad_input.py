@@ -62,7 +62,7 @@ CASES = {
     "nested schedule": (["simulate", MODEL, "--schedule", "{d}/nested.json", "--mcap",
                          "{o}/s.mcap"], "nested too deeply"),
     "nested loci": (["monitor", "--loci", "{d}/nested.json"], "nested too deeply"),
-    "nested configuration": (["replay", "{d}/header.mcap", "--alarm-config", "{d}/nested.json"],
+    "nested configuration": (["replay", "{d}/header.mcap", "--config", "{d}/nested.json"],
                              "not valid"),
     "mass 1e308 (predict)": (["predict", "{d}/mass.json", *SPEEDS, "--out", "{o}/l.json"],
                              "structure.mass"),
