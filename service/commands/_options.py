@@ -37,9 +37,8 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 class DeprecatedAlias(argparse.Action):
     """An option with a new name and old aliases: the old spelling works and warns once."""
 
-    def __init__(self, option_strings: Sequence[str], dest: str, *, new: str, kind: Any = None,
-                 **kw: Any) -> None:
-        self.new, self.kind = new, kind
+    def __init__(self, option_strings: Sequence[str], dest: str, *, new: str, **kw: Any) -> None:
+        self.new = new
         super().__init__(option_strings, dest, **kw)
 
     def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
