@@ -98,13 +98,14 @@ class McapLogSink:
         if isinstance(event, Received):
             v = event.value
             t = max(publish_time_of(v), 0)
+            rcv = None if self.log_time == "data" else event.log_time_ns
             if fox is not None and self._loci is not None:
                 loci, self._loci = self._loci, None
-                fox.loci(loci, t)
+                fox.loci(loci, t, rcv)
             self.sink.write_encoded(event.key, wire.schema_name(v), event.payload,
                                     self._lt(t, event.log_time_ns), self._pt(t, event.log_time_ns))
             if fox is not None and isinstance(v, wire.AccelBlock):
-                fox.accel(v)
+                fox.accel(v, rcv)
         elif isinstance(event, EstimateEvent):
             t, c = max(event.estimate.time_ns, 0), self._clock()
             self.sink.write(self.keys.estimate, event.estimate, self._lt(t, c), self._pt(t, c))
@@ -115,15 +116,17 @@ class McapLogSink:
             if fox is not None:
                 fox.log(t, ALARM_LOG_LEVEL.get(a.level, "INFO"),
                         f"{a.level.upper()} {a.kind} [{event.window}] {a.message}",
-                        "alarm" if a.mode is None else f"alarm/mode{a.mode}")
+                        "alarm" if a.mode is None else f"alarm/mode{a.mode}",
+                        None if self.log_time == "data" else c)
         elif isinstance(event, DecisionEvent):
             t, c = max(event.time_ns, 0), self._clock()
             self.sink.write(self.keys.decision, event.message, self._lt(t, c), self._pt(t, c))
             if fox is not None:
+                rcv = None if self.log_time == "data" else c
                 for note in event.new_notes:
-                    fox.log(t, "INFO", f"note: {note}", "note")
+                    fox.log(t, "INFO", f"note: {note}", "note", rcv)
                 fox.log(t, DECISION_LOG_LEVEL.get(event.decision.decision, "INFO"),
-                        decision_line(event), "decision")
+                        decision_line(event), "decision", rcv)
         elif isinstance(event, StatusEvent) and event.final:
             self._health = dict(event.status.get("ingest", {}))
 

@@ -2,10 +2,10 @@
 
 Written by :class:`service.sinks.adapters.McapLogSink` (on by default)::
 
-    <prefix>/<aircraft>/foxglove/accel   one message per sample: ``t_s`` and one double field per
+    <prefix>/<aircraft>/foxglove/waveforms  one message per sample: ``t_s`` and one double field per
                                          channel, named after it (``s5_h3.acc`` -> ``s5_h3_acc``);
                                          schema ``flutterwatch.foxglove.AccelSample<n>``, one per
-                                         channel layout. Plot ``/…/foxglove/accel.s5_h3_acc``.
+                                         channel layout. Plot ``…/foxglove/waveforms.s5_h3_acc``.
     <prefix>/<aircraft>/foxglove/log     ``foxglove.Log``: every alarm raised (WARNING: caution and
                                          below, ERROR: warning), the go / no-go after each test
                                          point (INFO: go, WARNING: hold, ERROR: no-go), notes
@@ -108,7 +108,9 @@ class FoxgloveTopics:
     """Write the Foxglove topics through ``write(topic, schema_name, schema_data, data, log_ns,
     publish_ns)`` (:meth:`service.sinks.mcap_sink.McapSink.write_other`).
 
-    ``log_time`` is a function (data time [ns] -> log time [ns]): the log sink's convention.
+    ``log_time`` is a function (data time [ns] -> log time [ns]): the log sink's "data"
+    convention. With ``receive_ns`` given (the "receive" convention) a message is logged at that
+    time instead (a block's samples at its receive time plus their offset in the block).
     """
 
     def __init__(self, write: Callable[..., None], base: str,
@@ -117,7 +119,10 @@ class FoxgloveTopics:
         self._layouts: dict[tuple[str, ...], tuple[str, bytes]] = {}
         self._log = log_schema()
 
-    def accel(self, block: Any) -> None:
+    def _at(self, data_ns: int, receive_ns: int | None) -> int:
+        return self._log_time(data_ns) if receive_ns is None else max(int(receive_ns), 0)
+
+    def accel(self, block: Any, receive_ns: int | None = None) -> None:
         """Every sample of a :class:`service.wire.AccelBlock` as one message, at its own time."""
         layout = self._layouts.get(block.channels)
         if layout is None:
@@ -131,15 +136,18 @@ class FoxgloveTopics:
         x = np.asarray(block.samples, np.float64)
         rows = encode_rows(np.column_stack([t * 1e-9, x]))
         schema, data = layout
+        t0 = int(t[0]) if t.size else 0
         for tk, row in zip(t.tolist(), rows):
-            self._write(f"{self.base}/accel", schema, data, row, self._log_time(tk), tk)
+            at = self._at(tk, None if receive_ns is None else receive_ns + tk - t0)
+            self._write(f"{self.base}/waveforms", schema, data, row, at, tk)
 
-    def log(self, time_ns: int, level: str, message: str, name: str) -> None:
+    def log(self, time_ns: int, level: str, message: str, name: str,
+            receive_ns: int | None = None) -> None:
         schema, data = self._log
         self._write(f"{self.base}/log", schema, data, encode_log(time_ns, level, message, name),
-                    self._log_time(time_ns), int(time_ns))
+                    self._at(time_ns, receive_ns), int(time_ns))
 
-    def loci(self, loci: Any, time_ns: int) -> None:
+    def loci(self, loci: Any, time_ns: int, receive_ns: int | None = None) -> None:
         """The predicted loci at ``time_ns``: one message per speed, EAS [m/s], f [Hz], ζ [%]."""
         fields = ["airspeed_eas_m_s"]
         cols = [np.asarray(loci.speeds, float) * float(loci.speed_m_s)]
@@ -150,5 +158,5 @@ class FoxgloveTopics:
         schema = f"{PACKAGE}.PredictedLoci"
         data = flat_schema("PredictedLoci", fields)
         for row in encode_rows(np.column_stack(cols)):  # a lost mode (NaN) stays NaN
-            lt = self._log_time(int(time_ns))
-            self._write(f"{self.base}/loci", schema, data, row, lt, int(time_ns))
+            self._write(f"{self.base}/loci", schema, data, row, self._at(int(time_ns), receive_ns),
+                        int(time_ns))

@@ -260,7 +260,7 @@ def test_readme_demo_session_in_foxglove_form(readme_demo, tmp_path):
                     pool.FindMessageTypeByName(schema.name))
             decoded.setdefault(channel.topic, []).append(classes[channel.topic].FromString(message.data))
     # waveforms: every sample of every block, each channel a named field, values exact
-    acc = decoded[f"{fox}/accel"]
+    acc = decoded[f"{fox}/waveforms"]
     assert len(acc) == N_BLOCKS * BLOCK
     names = [field_name(c) for c in blocks[0].channels]
     assert len(names) == N_CHANNELS
@@ -291,7 +291,7 @@ def test_readme_demo_session_in_foxglove_form(readme_demo, tmp_path):
     assert (max(log_times) - min(log_times)) * 1e-9 == pytest.approx(690.0, abs=1.0)
     # the shipped Foxglove layout names only topics and fields this session has
     layout = json.loads((Path(__file__).parents[2] / "docs" / "foxglove-layout.json").read_text())
-    fields = {f"{fox}/accel": set(names) | {"t_s"}, f"{fox}/loci": set(type(loci[0]).DESCRIPTOR.fields_by_name),
+    fields = {f"{fox}/waveforms": set(names) | {"t_s"}, f"{fox}/loci": set(type(loci[0]).DESCRIPTOR.fields_by_name),
               "flutterwatch/demo/flight": {"airspeed_eas_m_s", "airspeed_true_m_s"}}
     refs = re.findall(r'"\\?"([^"\\]+)\\?"\.(\w+)', json.dumps(layout))
     assert len(refs) == 8  # the paths of the three plots
@@ -310,7 +310,7 @@ def test_readme_demo_session_in_foxglove_form(readme_demo, tmp_path):
         rb = chunk.to_record_batch()
         if chunk.entity_path == f"/{fox}/log" and "TextLog:level" in rb.schema.names:
             levels += [x[0] for x in rb.column("TextLog:level").to_pylist()]
-        if chunk.entity_path == f"/{fox}/accel" and not chunk.is_static:
+        if chunk.entity_path == f"/{fox}/waveforms" and not chunk.is_static:
             col = next(n for n in rb.schema.names if n.endswith(":message"))
             fields = [f.name for f in rb.column(col).type.value_type]
             rows += rb.num_rows

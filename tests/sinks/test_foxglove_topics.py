@@ -76,7 +76,7 @@ def test_session_has_waveforms_log_and_loci_and_log_time_follows_data_time(tmp_p
     # per-channel waveforms: every sample of every block, at its own time
     blocks = [r.value for r in msgs if r.stream == "accel"]
     names = [field_name(c) for c in blocks[0].channels]
-    rows = topics[f"{FOX}/accel"]
+    rows = topics[f"{FOX}/waveforms"]
     assert len(rows) == sum(b.samples.shape[0] for b in blocks)
     x = np.array([[getattr(m, n) for n in names] for _, m in rows])
     np.testing.assert_array_equal(x, np.concatenate([b.samples for b in blocks]).astype(float))
