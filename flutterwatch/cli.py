@@ -14,6 +14,7 @@ import logging
 import sys
 
 from flutterwatch import __version__, logs
+from flutterwatch.commands import _options
 from flutterwatch.predictor.errors import FlutterWatchError
 
 log = logging.getLogger("flutterwatch.cli")
@@ -66,11 +67,13 @@ def main(argv: list[str] | None = None) -> int:
         module = importlib.import_module(f"flutterwatch.commands.{name}")
         sub_action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
         module.add_arguments(sub_action.choices[name])
+        _options.add_common(sub_action.choices[name])  # --units; defaults shown in --help
     args = parser.parse_args(argv)
     module = importlib.import_module(f"flutterwatch.commands.{args._module}")
     name = args._module
     logs.configure(name, args.log_level, args.log_format)
     _one_line_warnings(name)
+    _options.apply_common(args)
     if args._module in SINGLE_THREADED_BLAS:
         import numpy  # noqa: F401 - load BLAS first: a limit applies to the libraries loaded
         from threadpoolctl import threadpool_limits

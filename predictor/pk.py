@@ -18,6 +18,7 @@ required structural damping g and V = w b_r / k (paper, Fig. 5).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,7 +131,8 @@ def _pk_root(ae: Aeroelastic, v: float, rho: float, ref: complex, ref_vec: np.nd
 
 
 def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_modes: int | None = None,
-            tol: float = 1e-9, max_iter: int = 100) -> Loci:
+            tol: float = 1e-9, max_iter: int = 100,
+            progress: Callable[[int, int], None] | None = None) -> Loci:
     """p-k loci with the exact Theodorsen function, same output as the transient loci.
 
     Each mode is continued from low speed (a coarse run-up below the first requested speed is
@@ -153,6 +155,8 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     conv = np.ones((nm, all_v.size), bool)
     by_speed = np.zeros((nm, all_v.size, f.phi.shape[0]), complex)
     for j in range(nm):
+        if progress:  # (done, total) speeds x modes, after each mode: the caller shows it
+            progress(j * all_v.size, nm * all_v.size)
         hist: list[tuple[float, complex]] = []  # last converged (speed, pole) pairs
         vec: np.ndarray | None = None
         for i, v in enumerate(all_v):
@@ -179,6 +183,8 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     )
     from flutterwatch.predictor.tracking import Tracked
 
+    if progress:
+        progress(nm * all_v.size, nm * all_v.size)
     tr = Tracked(speeds, poles, np.zeros((nm, speeds.size, f.n_q), complex), np.ones((nm, speeds.size)),
                  tuple(np.zeros(0) for _ in speeds), np.zeros(0))
     pick = shape_indices(speeds.size)

@@ -120,7 +120,7 @@ class ReplayConfig:
         if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
             raise ConfigError(f"--to ({self.end_s:g} s) must be after --from ({self.start_s:g} s)")
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
-            raise ConfigError(f"--speed must be a number > 0 (x real time), got {self.speed!r}")
+            raise ConfigError(f"--speedup must be a number > 0 (x real time), got {self.speed!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -270,6 +270,10 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
     source = McapSource(session.reader, ("accel", "flight", "status"))
     ranged = DataRange(source, start_ns, end_ns)
     paced = Pacer(ranged, config.speed)
+    if config.quiet or config.table:  # no per-event lines: say how far it is
+        from flutterwatch.replay.progress import with_progress
+
+        paced = with_progress(paced, session.reader, err)  # type: ignore[assignment]
     collected = _Collect()
     report = ReportSink(None, run_id=run_id, loci=loci_desc)
     sinks: list[Any] = []
@@ -283,7 +287,8 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
         rr = RerunWriter(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
                        app_id="flutterwatch", recording_id=run_id)
         sinks.append(RerunLogSink(rr, loci, pcfg.steps.alarms.threshold.damping_ratio_min,
-                                  band_hz=pcfg.identify.band))
+                                  band_hz=pcfg.identify.band, plan_eas_m_s=pcfg.plan.airspeeds_eas_m_s,
+                                  trend_z=pcfg.steps.alarms.trend.z))
         want_spectrum = True
     zsession = None
     publish = None

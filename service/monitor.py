@@ -79,6 +79,7 @@ class MonitorConfig:
     print_windows: bool = False
     run_id: str | None = None
     model_path: str | None = None
+    log_time: Literal["receive", "data"] = "receive"  # MCAP log times (McapLogSink, docs/wire.md)
 
     def __post_init__(self) -> None:
         if self.rrd_path is not None and self.viewer_url is not None:
@@ -164,7 +165,8 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
         if config.mcap_path is not None:
             sinks.append(McapLogSink(open_mcap(config.mcap_path, config, run_id, loci_bytes,
                                                model_bytes),
-                                     config.keys, clock.now_ns))
+                                     config.keys, clock.now_ns, loci=loci,
+                                     log_time=config.log_time))
         want_spectrum = False
         if config.rrd_path is not None or config.viewer_url is not None:
             try:
@@ -176,7 +178,9 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                                 app_id="flutterwatch", recording_id=run_id)
             sinks.append(RerunLogSink(rr_sink, loci,
                                       config.pipeline.steps.alarms.threshold.damping_ratio_min,
-                                      band_hz=config.pipeline.identify.band))
+                                      band_hz=config.pipeline.identify.band,
+                                      plan_eas_m_s=config.pipeline.plan.airspeeds_eas_m_s,
+                                      trend_z=config.pipeline.steps.alarms.trend.z))
             want_spectrum = True
         sinks.append(ZenohSink(session, config.keys, auth=config.auth))
         sinks.append(report)

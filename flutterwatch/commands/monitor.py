@@ -13,6 +13,7 @@ from flutterwatch.commands._common import (
     session_folder,
     stop_on_signals,
 )
+from flutterwatch.commands._options import DeprecatedAlias
 
 if TYPE_CHECKING:
     from flutterwatch.service.monitor import MonitorConfig
@@ -40,7 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                       "rerun+http://127.0.0.1:9876/proxy")
     p.add_argument("--model", help="the loci's model JSON, updated from the measurements after "
                                    "each test point (default: the model embedded in the loci)")
-    p.add_argument("--alarm-config", help="configuration file (JSON or TOML): segment, alarms, "
+    p.add_argument("--config", "--alarm-config", dest="alarm_config", action=DeprecatedAlias,
+                   new="--config", help="(--alarm-config: deprecated alias) "
+                   "pipeline configuration file (JSON or TOML): segment, alarms, "
                                           "identify, match, plan, monitor sections")
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the file)")
     p.add_argument("--report", help="session report (JSON), rewritten after every test point")
@@ -57,6 +60,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-message-mib", type=float, default=16.0, metavar="MIB",
                    help="larger payloads are rejected before decoding [MiB] (default 16)")
     p.add_argument("--print-windows", action="store_true", help="print sliding-window estimates")
+    p.add_argument("--log-time", choices=("receive", "data"), default="receive",
+                   help="MCAP log times: receive (a live flight) or data (a simulated, sped-up "
+                        "session: its flight time, never decreasing in the order received; "
+                        "docs/wire.md)")
 
 
 def config_from_args(args: argparse.Namespace) -> MonitorConfig:
@@ -95,7 +102,7 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
         on_full=args.on_full, print_windows=args.print_windows, run_id=run_id,
         max_queue_bytes=_mib(args.max_queue_mib, "--max-queue-mib"),
         max_message_bytes=_mib(args.max_message_mib, "--max-message-mib"),
-        auth=load_auth(args.auth_key), model_path=args.model)
+        auth=load_auth(args.auth_key), model_path=args.model, log_time=args.log_time)
 
 
 def _mib(x: float, flag: str) -> int:
