@@ -209,8 +209,8 @@ def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None =
     out_dir = Path(config.out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ConfigError(f"--out {out_dir} is not a directory")
-    check_outputs([("--out", p) for p in config.outputs()], config.overwrite,
-                  make_parents={"--out"})
+    if out_dir.is_dir():  # a new folder holds nothing to refuse; one that cannot be made is below
+        check_outputs([("--out", p) for p in config.outputs()], config.overwrite)
     missing = [p for p in config.sessions if not Path(p).is_file()]
     if missing:
         raise ConfigError(f"session file {missing[0]} does not exist")

@@ -38,19 +38,19 @@ def run(args: argparse.Namespace) -> int:
     from flutterwatch.campaign.cluster import ClusterConfig
     from flutterwatch.campaign.mc_run import MonteCarloConfig, main, summary_lines, write_json
     from flutterwatch.campaign.montecarlo import parse_vary
-    from flutterwatch.campaign.run import check_outputs
     from flutterwatch.commands.predict import summary_table
     from flutterwatch.predictor.loci import compute_loci, parse_speeds
     from flutterwatch.predictor.locifile import write_loci
     from flutterwatch.predictor.model import load_model
     from flutterwatch.service.errors import ConfigError
+    from flutterwatch.service.outputs import check_outputs
 
     if args.method != "transient":
         raise ConfigError("--monte-carlo runs the transient method (give --method transient)")
     if args.vary == []:
         raise ConfigError("--monte-carlo needs at least one --vary PARAM:DIST")
     files = outputs(args)
-    check_outputs([Path(f) for f in files], args.overwrite)
+    check_outputs([("--out", f) for f in files], args.overwrite, make_parents={"--out"})
     for f in files:  # created as write_loci creates the loci file's directory
         try:
             Path(f).parent.mkdir(parents=True, exist_ok=True)

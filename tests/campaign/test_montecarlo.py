@@ -162,12 +162,12 @@ def test_predict_command_with_monte_carlo(tmp_path, capsys):
     assert x == pytest.approx(np.sqrt(f) * rep["modes"][1]["nominal"], rel=1e-8)
     assert png.read_bytes()[:4] == b"\x89PNG" and json.loads(out.read_text())["flutter"]
     # outputs are never replaced without --overwrite; bad input is one line, exit 2
-    for bad, msg in [(argv, "exists (give --overwrite"),
+    for bad, msg in [(argv, "already exists; give --overwrite"),
                      (argv[:-6] + ["--vary", "stiff:normal(1,0.1)", "--overwrite"], "--vary"),
                      (argv[:-6] + ["--overwrite", "--monte-carlo", "0"], "--monte-carlo"),
                      (argv + ["--overwrite", "--method", "pk"], "transient"),
                      (argv + ["--overwrite", "--mc-out", str(png / "sub" / "mc.json")],
-                      "cannot create directory")]:
+                      "is not a folder")]:
         assert cli.main(bad) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("flutterwatch predict: error:"), err
