@@ -345,54 +345,21 @@ def _pm(x: float | None, s: float | None, fmt: str, scale: float = 1.0) -> str:
 
 
 def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None) -> str:
-    """The test points (EAS, mode, measured f and ζ ± σ, predicted f and ζ, the estimator and,
-    when the model was updated, the mode's updated flutter speed ± σ after the point) and the
-    alarms.
+    """The test points and alarms (the one table, :func:`flutterwatch.replay.table.format_table`,
+    as ``replay --table`` prints it: measured f and ζ ± σ against the predictions, the estimator,
+    the model update's flutter speed), then the predicted flutter, the first trend alarm and the
+    last updated flutter speed.
 
     ``report`` is a report of :mod:`flutterwatch.service.sinks.report`; ``flutter`` the predicted first
     flutter as (mode, EAS [m/s], speed [model units]), or None.
     """
+    from flutterwatch.replay.table import format_table
     from flutterwatch.service import display
 
     updated = {(f["test_point"], f["mode"]): f for f in report.get("flutter_estimates", [])
                if f.get("method") == "model_update"}
-    unit = display.speed_label()
-    lines = [f"test points (EAS in {unit}, f in Hz, ζ in % of critical, ± one σ):",
-             (f"  {'point':<6}{'EAS':>7}  {'mode':>4}  {'f measured':>15}  {'ζ measured':>17}"
-              f"  {'f pred.':>7}  {'ζ pred.':>7}  {'method':<8}"
-              + (f"  {'flutter updated':>15}" if updated else ""))]
-    shown: set[tuple[str, int | None]] = set()  # the updated flutter once per point and mode
-    for tp in report.get("test_points", []):
-        modes = sorted(tp["modes"], key=lambda m: (m["predicted_mode"] is None,
-                                                   m["predicted_mode"] or 0, m["frequency_hz"]))
-        if not modes:
-            lines.append(f"  {tp['id']:<6}{display.to_display(tp['airspeed_eas_m_s']):>7.1f}"
-                         "  (no mode identified)")
-        for i, m in enumerate(modes):
-            head = (f"  {tp['id']:<6}{display.to_display(tp['airspeed_eas_m_s']):>7.1f}" if i == 0
-                    else " " * 15)
-            mode = str(m["predicted_mode"]) if m["predicted_mode"] is not None else "?"
-            pf = m["predicted_frequency_hz"]
-            pz = m["predicted_damping_ratio"]
-            lines.append(
-                f"{head}  {mode:>4}  {_pm(m['frequency_hz'], m['frequency_hz_std'], '.3f'):>15}"
-                f"  {_pm(m['damping_ratio'], m['damping_ratio_std'], '.2f', 100.0):>17}"
-                f"  {(f'{pf:.3f}' if pf is not None else '-'):>7}"
-                f"  {(f'{100 * pz:.2f}' if pz is not None else '-'):>7}"
-                f"  {(m.get('method') or 'ssi-cov'):<8}"  # the estimator (issue 19)
-                + (f"  {_pm(display.to_display(u['flutter_speed_eas_m_s']), display.to_display(u['flutter_speed_std_eas_m_s']), '.1f'):>15}"
-                   if (key := (tp["id"], m["predicted_mode"])) not in shown
-                   and (u := updated.get(key)) and not shown.add(key) else ""))
     alarms = report.get("alarms", [])
-    lines.append("")
-    lines.append(f"alarms ({len(alarms)}):" if alarms else "alarms: none")
-    for a in alarms:
-        mode = a["mode"] if a["mode"] is not None else "?"
-        if isinstance(mode, list):
-            mode = "+".join(map(str, mode))
-        lines.append(f"  {a['level'].upper():<8}{a['kind']:<15}mode {mode!s:<4}at "
-                     f"{display.speed(a['airspeed_eas_m_s']):>12}  ({a.get('test_point_id') or '-'}, "
-                     f"{a['window']})")
+    lines = [format_table(report)]
     lines.append("")
     if flutter is None:
         lines.append("predicted flutter: none in the loci's speed range")

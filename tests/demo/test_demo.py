@@ -487,18 +487,15 @@ def test_final_table_from_a_known_report():
         "alarms": [{"level": "caution", "kind": "trend", "mode": 2, "airspeed_eas_m_s": 300.0,
                     "test_point_id": "TP4", "window": "test_point"}]}
     table = final_table(report, (2, 352.0, 1154.8)).splitlines()
-    rows = table[2:table.index("")]  # between the column header and the blank line
+    rows = table[3:table.index("")]  # the one table (replay --table's): title, header, rule
     # modes sorted by predicted mode, unmatched last; unknown sigma shown as '?'; damping in %;
-    # the estimator last (issue 19): a report without it (older) is output-only
-    assert rows[0].split() == ["TP1", "182.9", "2", "3.393", "±", "0.018", "2.79", "±", "?",
-                               "3.378", "2.92", "ssi-cov"]
-    assert rows[1].split() == ["3", "7.283", "±", "0.025", "3.99", "±", "0.57", "7.270",
-                               "4.01", "io-lscf"]
-    assert rows[2].split() == ["?", "9.500", "±", "0.100", "5.00", "±", "1.00", "-", "-",
+    # the estimator (issue 19): a report without it (older) is output-only
+    assert rows[0].split() == ["TP1", "182.9", "2", "3.393±0.018", "3.378", "2.79±?", "2.92",
                                "ssi-cov"]
-    assert "ζ in % of critical" in table[0]
-    assert any(ln.split()[:4] == ["CAUTION", "trend", "mode", "2"] and "300.0" in ln
-               for ln in table)
+    assert rows[1].split() == ["3", "7.283±0.025", "7.270", "3.99±0.57", "4.01", "io-lscf"]
+    assert rows[2].split() == ["?", "9.500±0.100", "5.00±1.00", "ssi-cov"]
+    assert "ζ [%] ±1σ" in table[1] and "EAS [m/s]" in table[1]
+    assert any(ln.split()[:4] == ["caution", "trend", "2", "300.0"] for ln in table)
     assert "first trend alarm: caution on mode 2 at 300.0 m/s EAS = 0.85 x the predicted " \
            "flutter speed" in table  # 300 / 352 = 0.852
 
@@ -518,9 +515,9 @@ def test_final_table_shows_the_updated_flutter_speed_column():
                   {"test_point": "TP2", "mode": 2, "method": "model_update",
                    "flutter_speed_eas_m_s": 327.78, "flutter_speed_std_eas_m_s": 3.71}]}
     table = final_table(report, (2, 352.0, 1154.8)).splitlines()
-    assert table[1].split()[-2:] == ["flutter", "updated"]
-    assert table[2].split()[-3:] == ["326.9", "±", "5.0"]  # the model update, not the trend
-    assert table[3].split()[-3:] == ["327.8", "±", "3.7"]
+    assert "flutter updated [m/s] ±1σ" in table[1]
+    assert table[3].split()[-1] == "326.9±5.0"  # the model update, not the damping trend
+    assert table[4].split()[-1] == "327.8±3.7"
     assert table[-1] == "updated flutter (model update after TP2): mode 2 at 327.8 ± 3.7 m/s EAS"
 
 
