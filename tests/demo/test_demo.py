@@ -187,16 +187,19 @@ def test_readme_demo_command_succeeds_and_the_trend_alarm_fires_before_flutter(r
     # the printed progress and final table
     stdout = r.stdout
     assert "  source  | " in stdout and "  monitor | " in stdout
+    # the final table is replay's table: a row per test point (id, end time, EAS), the alarms
     for k in range(1, 8):
-        assert re.search(rf"^  TP{k}\s+\d+\.\d", stdout, re.MULTILINE), f"TP{k} row missing"
-    assert re.search(r"^  CAUTION trend\s+mode 2", stdout, re.MULTILINE) or \
-        re.search(r"^  WARNING trend\s+mode 2", stdout, re.MULTILINE)
+        assert re.search(rf"^TP{k}\s+\d+\.\d\s+\d+\.\d\s+2\s", stdout, re.MULTILINE), \
+            f"TP{k} row missing"
+    assert re.search(r"^(caution|warning)\s+trend\s+2\s", stdout, re.MULTILINE)
     assert "predicted flutter: mode 2 at 352.1 m/s EAS" in stdout
     # no garbled lines: every line is the demo's, a prefixed child's, or the table's
     for ln in stdout.splitlines():
         assert (not ln or ln.startswith(("flutterwatch demo:", "  source  | ", "  monitor | ",
-                                         "  ", "test points", "alarms", "predicted flutter",
-                                         "first trend alarm", "updated flutter"))), ln
+                                         "  ", "Test points", "test point", "-----", "TP",
+                                         "Alarms raised", "level", "caution", "warning",
+                                         "predicted flutter", "first trend alarm",
+                                         "updated flutter"))), ln
     assert "updated flutter (model update after TP7): mode 2 at 352." in stdout
     # the children are gone
     pids = child_pids(stdout)

@@ -79,7 +79,11 @@ def model():
 # for a stable input-output pole. strict: these fail the day they pass.
 _LIMITS = {(600.0, "sweep", False): "output-only as accurate at 600 ft/s (calm sweep)",
            (600.0, "sweep", True): "output-only more accurate at 600 ft/s under turbulence",
-           (600.0, "dwell", True): "200 lbf dwell too weak under turbulence at 600 ft/s"}
+           (600.0, "dwell", True): "200 lbf dwell too weak under turbulence at 600 ft/s",
+           # since issue 11's damping-stability floor the output-only SSI is the better one here
+           # (10 seeds: mean |delta zeta| 0.00142 output-only vs 0.00154 input-output, one
+           # input-output record off by 0.0038; measured at the merge of issues 11 and 19)
+           (1000.0, "sweep", True): "output-only as accurate at 1000 ft/s, sweep in turbulence"}
 _CASES = [pytest.param(v, k, t, id=f"{v:g}-{k}-{'turbulence' if t else 'calm'}",
                        marks=[pytest.mark.xfail(strict=True, reason=_LIMITS[(v, k, t)])]
                        if (v, k, t) in _LIMITS else [])

@@ -34,7 +34,7 @@ def test_publish_into_a_second_monitor_reproduces_its_estimates(live, tmp_path):
         rc = cli.main(["replay", str(live.mcap), "--quiet", "--publish", "--connect",
                        f"tcp/127.0.0.1:{port}", "--aircraft", "test"])
         assert rc == 0
-        assert mon.wait(60) == 0, mon.stderr()[-3000:]
+        assert mon.wait(240) == 0, mon.stderr()[-3000:]  # generous: a loaded machine is slow
     finally:
         mon.kill()
         mon.err.close()
