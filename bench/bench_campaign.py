@@ -30,21 +30,25 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from flutterwatch import cli
 from flutterwatch.campaign.cluster import ClusterConfig, open_client
 from flutterwatch.campaign.mc_run import MonteCarloConfig, run_samples
 from flutterwatch.campaign.montecarlo import parse_vary, sample_factors
 from flutterwatch.campaign.run import run_sessions
 from flutterwatch.campaign.sessions import SessionJob
 
-from flutterwatch import cli
-
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "bah_wing.json"
 SENSORS = "s1_h1,s1_h3,s2_h1,s2_h3,s3_h1,s3_h3,s4_h1,s4_h3,s5_h1,s5_h3"
-SCHEDULE = {"acceleration_s": 10.0, "transition_steps": 5,
-            "turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
-            "points": [{"airspeed": 700.0, "dwell_s": 60.0, "name": "TP1"},
-                       {"airspeed": 900.0, "dwell_s": 60.0, "name": "TP2"}]}
+SCHEDULE = {
+    "acceleration_s": 10.0,
+    "transition_steps": 5,
+    "turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
+    "points": [
+        {"airspeed": 700.0, "dwell_s": 60.0, "name": "TP1"},
+        {"airspeed": 900.0, "dwell_s": 60.0, "name": "TP2"},
+    ],
+}
 
 
 def make_sessions(d: Path, n: int) -> tuple[list[str], str]:
@@ -57,9 +61,23 @@ def make_sessions(d: Path, n: int) -> tuple[list[str], str]:
         for k in range(n):
             p = d / f"flight{k + 1}.mcap"
             if not p.exists():
-                rc = cli.main(["simulate", str(MODEL), "--schedule", str(sched), "--rate", "512",
-                               "--sensors", SENSORS, "--as-fast-as-possible", "--seed",
-                               str(k + 1), "--mcap", str(p)])
+                rc = cli.main(
+                    [
+                        "simulate",
+                        str(MODEL),
+                        "--schedule",
+                        str(sched),
+                        "--rate",
+                        "512",
+                        "--sensors",
+                        SENSORS,
+                        "--as-fast-as-possible",
+                        "--seed",
+                        str(k + 1),
+                        "--mcap",
+                        str(p),
+                    ]
+                )
                 assert rc == 0
             paths.append(str(p))
     return paths, str(loci)
@@ -81,11 +99,21 @@ def time_monte_carlo(workers: int, samples: int) -> float:
     from flutterwatch.predictor.model import load_model
 
     model = load_model(MODEL)
-    varies = (parse_vary("stiffness:lognormal(0,0.05)"), parse_vary("density:uniform(0.9,1.1)"),
-              parse_vary("wagner_beta1:normal(1,0.1)"))
-    cfg = MonteCarloConfig(model=model, model_path=str(MODEL), speeds=parse_speeds(
-        "100:1500:10"), n_samples=samples, varies=varies, seed=1, n_modes=6,
-        cluster=ClusterConfig(workers=workers))
+    varies = (
+        parse_vary("stiffness:lognormal(0,0.05)"),
+        parse_vary("density:uniform(0.9,1.1)"),
+        parse_vary("wagner_beta1:normal(1,0.1)"),
+    )
+    cfg = MonteCarloConfig(
+        model=model,
+        model_path=str(MODEL),
+        speeds=parse_speeds("100:1500:10"),
+        n_samples=samples,
+        varies=varies,
+        seed=1,
+        n_modes=6,
+        cluster=ClusterConfig(workers=workers),
+    )
     factors = sample_factors(varies, samples, 1)
     with open_client(cfg.cluster) as client:
         warm = dataclasses.replace(cfg, n_samples=2 * workers)
@@ -109,8 +137,10 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=200)
     ap.add_argument("--keep", help="keep the generated sessions in this directory")
     a = ap.parse_args()
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or ''}"
-          f" python {platform.python_version()}")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or ''}"
+        f" python {platform.python_version()}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(a.keep) if a.keep else Path(tmp)
         d.mkdir(parents=True, exist_ok=True)
@@ -119,12 +149,16 @@ def main() -> None:
         print(f"{a.sessions} sessions generated in {time.perf_counter() - t:.1f} s")
         c1 = time_campaign(1, paths, loci)
         c2 = time_campaign(2, paths, loci)
-        print(f"campaign, {a.sessions} sessions: 1 worker {c1:.1f} s, 2 workers {c2:.1f} s, "
-              f"speed-up {c1 / c2:.2f}x ({load()})")
+        print(
+            f"campaign, {a.sessions} sessions: 1 worker {c1:.1f} s, 2 workers {c2:.1f} s, "
+            f"speed-up {c1 / c2:.2f}x ({load()})"
+        )
     m1 = time_monte_carlo(1, a.samples)
     m2 = time_monte_carlo(2, a.samples)
-    print(f"monte-carlo, {a.samples} samples: 1 worker {m1:.1f} s, 2 workers {m2:.1f} s, "
-          f"speed-up {m1 / m2:.2f}x ({load()})")
+    print(
+        f"monte-carlo, {a.samples} samples: 1 worker {m1:.1f} s, 2 workers {m2:.1f} s, "
+        f"speed-up {m1 / m2:.2f}x ({load()})"
+    )
 
 
 if __name__ == "__main__":

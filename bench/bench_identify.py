@@ -34,7 +34,6 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from flutterwatch.identify.ssi import SSICov, identify
-
 from tests.identify.synthetic import simulate_modal
 
 
@@ -65,14 +64,17 @@ def accuracy(quick: bool) -> None:
                 continue
             est.append(hits[0].damping_ratio)
             sig.append(hits[0].damping_ratio_std)
-            cov_f.append(abs(hits[0].frequency_hz - truth.frequency_hz[0])
-                         <= 2 * hits[0].frequency_hz_std)
+            cov_f.append(
+                abs(hits[0].frequency_hz - truth.frequency_hz[0]) <= 2 * hits[0].frequency_hz_std
+            )
         e, s = np.array(est), np.array(sig)
         scal = zeta / math.sqrt(2 * math.pi * zeta * f * T)
         cover = np.mean(np.abs(e - zeta) <= 2 * s)
-        print(f"  {T:6.0f}  {e.mean() - zeta:+.5f}    {e.std():.5f}    {scal:.5f}   {e.std() / scal:5.2f}"
-              f"       {np.nanmean(s):.5f}     {cover:.2f}     {np.mean(cov_f):.2f}"
-              f"   ({len(e)}/{n_seeds} found)")
+        print(
+            f"  {T:6.0f}  {e.mean() - zeta:+.5f}    {e.std():.5f}    {scal:.5f}   {e.std() / scal:5.2f}"
+            f"       {np.nanmean(s):.5f}     {cover:.2f}     {np.mean(cov_f):.2f}"
+            f"   ({len(e)}/{n_seeds} found)"
+        )
 
 
 def system32(rate: float, seconds: float):
@@ -87,8 +89,10 @@ def throughput(quick: bool) -> None:
     rate, seconds = 2000.0, 30.0 if quick else 60.0
     y = system32(rate, seconds)
     blk = int(0.1 * rate)
-    print(f"\n2. throughput: 32 channels at {rate:g} Hz, {seconds:g} s, band 1-40 Hz, 0.1 s blocks, "
-          "estimate every 10 s")
+    print(
+        f"\n2. throughput: 32 channels at {rate:g} Hz, {seconds:g} s, band 1-40 Hz, 0.1 s blocks, "
+        "estimate every 10 s"
+    )
     for refs in (None, tuple(range(0, 32, 4))):
         est = SSICov(rate, band=(1.0, 40.0), references=refs)
         t_fit = t_est = 0.0
@@ -104,18 +108,22 @@ def throughput(quick: bool) -> None:
                 n_est += 1
         name = "all 32" if refs is None else f"{len(refs)}"
         total = t_fit + t_est
-        print(f"   references {name:>6}: partial_fit {t_fit:6.2f} s ({seconds / t_fit:6.0f}x real time),"
-              f" {n_est} estimates {t_est / n_est:6.3f} s each; total {seconds / total:5.1f}x real "
-              f"time; {len(ident.modes)} modes: "
-              + ", ".join(f"{m.frequency_hz:.2f}" for m in ident.modes))
+        print(
+            f"   references {name:>6}: partial_fit {t_fit:6.2f} s ({seconds / t_fit:6.0f}x real time),"
+            f" {n_est} estimates {t_est / n_est:6.3f} s each; total {seconds / total:5.1f}x real "
+            f"time; {len(ident.modes)} modes: "
+            + ", ".join(f"{m.frequency_hz:.2f}" for m in ident.modes)
+        )
 
 
 def per_update(quick: bool) -> None:
     rate = 2000.0
     chunk = system32(rate, 20.0)
     minutes = 4 if quick else 10
-    print(f"\n3. time per estimate vs session length (32 channels, 2 kHz, 8 references, "
-          f"band 1-40 Hz), up to {minutes} min")
+    print(
+        f"\n3. time per estimate vs session length (32 channels, 2 kHz, 8 references, "
+        f"band 1-40 Hz), up to {minutes} min"
+    )
     for label, kw in (("growing", {}), ("sliding 60 s", {"window_s": 60.0})):
         est = SSICov(rate, band=(1.0, 40.0), references=tuple(range(0, 32, 4)), **kw)
         row = []
@@ -137,7 +145,6 @@ def per_update(quick: bool) -> None:
 def _bah_loci(path: str) -> str:
     from flutterwatch.predictor.loci import compute_loci
     from flutterwatch.predictor.locifile import write_loci
-
     from tests.identify.bah_records import bah_model
 
     bah = bah_model()
@@ -151,8 +158,10 @@ def default_path(quick: bool, loci_path: str) -> None:
 
     bah = bah_model()
     seeds = range(1, 4 if quick else 9)
-    print(f"\n4. default path, BAH mode 2, white point forces, 300 s at 200 Hz, {len(seeds)} seeds"
-          " (errors: mean +- sd; sigma: mean reported)")
+    print(
+        f"\n4. default path, BAH mode 2, white point forces, 300 s at 200 Hz, {len(seeds)} seeds"
+        " (errors: mean +- sd; sigma: mean reported)"
+    )
     print("   speed  path    df [%]          dzeta [pp]       sigma [pp]  |dz|<=2s  found")
     for v in (600.0, 1000.0, 1100.0):
         f0, z0 = truth(bah, v)
@@ -160,9 +169,17 @@ def default_path(quick: bool, loci_path: str) -> None:
         for path in ("plain", "loci"):
             df, dz, sz = [], [], []
             for x in xs:
-                out = identify_main(x, names(bah), 200.0, None, None, 40, None,
-                                    loci_path if path == "loci" else None,
-                                    v if path == "loci" else None)
+                out = identify_main(
+                    x,
+                    names(bah),
+                    200.0,
+                    None,
+                    None,
+                    40,
+                    None,
+                    loci_path if path == "loci" else None,
+                    v if path == "loci" else None,
+                )
                 near = [m for m in out["modes"] if abs(m["frequency_hz"] / f0 - 1) < 0.05]
                 if not near:
                     continue
@@ -171,22 +188,25 @@ def default_path(quick: bool, loci_path: str) -> None:
                 dz.append(100 * (m["damping_ratio"] - z0))
                 sz.append(100 * m["damping_ratio_std"])
             df, dz, sz = map(np.array, (df, dz, sz))
-            print(f"   {v:5.0f}  {path:6s}  {df.mean():+.2f} +- {df.std():.2f}   "
-                  f"{dz.mean():+.3f} +- {dz.std():.3f}   {sz.mean():.3f}       "
-                  f"{np.mean(np.abs(dz) <= 2 * sz):.2f}     {len(dz)}/{len(xs)}")
+            print(
+                f"   {v:5.0f}  {path:6s}  {df.mean():+.2f} +- {df.std():.2f}   "
+                f"{dz.mean():+.3f} +- {dz.std():.3f}   {sz.mean():.3f}       "
+                f"{np.mean(np.abs(dz) <= 2 * sz):.2f}     {len(dz)}/{len(xs)}"
+            )
 
 
 def lag_span(quick: bool) -> None:
     from flutterwatch.identify import sizing
     from flutterwatch.identify.bands import plan_bands
-
     from tests.identify.bah_records import bah_model, point_force_record, truth
 
     bah = bah_model()
     seeds = range(20, 24 if quick else 30)
     band = next(b for b in plan_bands(200.0) if b.core_lo_hz <= 3.2 < b.core_hi_hz).band
-    print(f"\n5. lag span of the sizing rule: sub-band {band[0]:.2f}-{band[1]:.2f} Hz, mode 2, "
-          f"white point forces, 300 s at 200 Hz, {len(seeds)} seeds")
+    print(
+        f"\n5. lag span of the sizing rule: sub-band {band[0]:.2f}-{band[1]:.2f} Hz, mode 2, "
+        f"white point forces, 300 s at 200 Hz, {len(seeds)} seeds"
+    )
     print("   speed  periods of f_low  rows  longest lag [s]  dzeta mean +- sd [pp]  found")
     rule = sizing.LAG_PERIODS
     try:
@@ -205,21 +225,22 @@ def lag_span(quick: bool) -> None:
                         m = min(near, key=lambda e: abs(e.frequency_hz - f0))
                         dz.append(100 * (m.damping_ratio - z0))
                 dz = np.array(dz)
-                print(f"   {v:5.0f}  {k:4.2f}{' (rule)' if k == rule else '       '}      {rows:4d}"
-                      f"  {span:6.2f}           {dz.mean():+.3f} +- {dz.std():.3f}"
-                      f"        {len(dz)}/{len(xs)}")
+                print(
+                    f"   {v:5.0f}  {k:4.2f}{' (rule)' if k == rule else '       '}      {rows:4d}"
+                    f"  {span:6.2f}           {dz.mean():+.3f} +- {dz.std():.3f}"
+                    f"        {len(dz)}/{len(xs)}"
+                )
     finally:
         sizing.LAG_PERIODS = rule
 
 
 def timings(quick: bool, loci_path: str) -> None:
+    from flutterwatch.demo import demo_schedule
     from flutterwatch.identify.multiband import default_estimator
     from flutterwatch.predictor.locifile import read_loci
     from flutterwatch.service.clock import VirtualClock
     from flutterwatch.service.config import config_from_dict
     from flutterwatch.service.pipeline import Pipeline, run_pipeline
-
-    from flutterwatch.demo import demo_schedule
     from tests.identify.bah_records import bah_model, names, point_force_record
     from tests.service.simfeed import simulated_messages
     from tests.service.steps.test_default_bands_session import _Collect, _received
@@ -230,9 +251,11 @@ def timings(quick: bool, loci_path: str) -> None:
     from flutterwatch.identify import ssi
 
     rule = ssi.REPLICATES
-    for label, kw, reps in (("default path", {}, rule),
-                            ("re-realised replicates", {}, "replicate"),
-                            ("estimate without sigma", {"uncertainty": "none"}, rule)):
+    for label, kw, reps in (
+        ("default path", {}, rule),
+        ("re-realised replicates", {}, "replicate"),
+        ("estimate without sigma", {"uncertainty": "none"}, rule),
+    ):
         best = {}
         ssi.REPLICATES = reps  # the jackknife's changes: first order (default) or re-realised
         for _ in range(1 if quick else 3):
@@ -242,35 +265,45 @@ def timings(quick: bool, loci_path: str) -> None:
             t1 = time.process_time()
             est.estimate()
             t2 = time.process_time()
-            best = {"fit": min(best.get("fit", 1e9), t1 - t0),
-                    "est": min(best.get("est", 1e9), t2 - t1)}
+            best = {
+                "fit": min(best.get("fit", 1e9), t1 - t0),
+                "est": min(best.get("est", 1e9), t2 - t1),
+            }
         ssi.REPLICATES = rule
-        print(f"   {label:24s}: filtering + covariances {best['fit']:.3f} s, estimate "
-              f"{best['est']:.3f} s, total {best['fit'] + best['est']:.3f} s "
-              f"({len(est.bands)} sub-bands)")
+        print(
+            f"   {label:24s}: filtering + covariances {best['fit']:.3f} s, estimate "
+            f"{best['est']:.3f} s, total {best['fit'] + best['est']:.3f} s "
+            f"({len(est.bands)} sub-bands)"
+        )
     loci = read_loci(loci_path)
     sched = demo_schedule()
     if quick:
         sched["points"] = sched["points"][:2]
     msgs = list(_received(simulated_messages(sched, seed=1)))
     data_s = sum(m.value.samples.shape[0] / m.value.fs_hz for m in msgs if m.stream == "accel")
-    for label, cfg in (("test points + sliding windows", {}),
-                       ("test points only", {"monitor": {"sliding": False}})):
+    for label, cfg in (
+        ("test points + sliding windows", {}),
+        ("test points only", {"monitor": {"sliding": False}}),
+    ):
         sink = _Collect()
-        p = Pipeline(config_from_dict(cfg), loci, sinks=[sink], clock=VirtualClock(),
-                     run_id="bench")
+        p = Pipeline(
+            config_from_dict(cfg), loci, sinks=[sink], clock=VirtualClock(), run_id="bench"
+        )
         t0 = time.process_time()
         run_pipeline(msgs, p)
         dt = time.process_time() - t0
-        print(f"   demo session, {data_s:.0f} s at 512 Hz, 10 channels, loci, {label}: "
-              f"{dt:.1f} s CPU, {data_s / dt:.1f}x real time")
+        print(
+            f"   demo session, {data_s:.0f} s at 512 Hz, 10 channels, loci, {label}: "
+            f"{dt:.1f} s CPU, {data_s / dt:.1f}x real time"
+        )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", choices=["classic", "default", "timing"],
-                    help="run only sections 1-3, 4-6 or 6")
+    ap.add_argument(
+        "--only", choices=["classic", "default", "timing"], help="run only sections 1-3, 4-6 or 6"
+    )
     args = ap.parse_args()
     print(f"nproc={os.cpu_count()}  CPU: {cpu()}  numpy {np.__version__}")
     if args.only not in ("default", "timing"):

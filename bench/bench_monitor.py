@@ -36,8 +36,10 @@ from flutterwatch.service.sources.sequence import SeqCheck
 from flutterwatch.service.stream import Received
 
 # the defaults (no identification band; no loci here: the octave sub-bands from 0.5 Hz)
-CONFIG = {"segment": {"window_length_s": 30.0, "window_hop_s": 15.0},
-          "monitor": {"window_alarm_level": "off"}}
+CONFIG = {
+    "segment": {"window_length_s": 30.0, "window_hop_s": 15.0},
+    "monitor": {"window_alarm_level": "off"},
+}
 
 
 def record(n_ch: int, fs: float, seconds: float, seed: int = 0) -> np.ndarray:
@@ -51,7 +53,8 @@ def record(n_ch: int, fs: float, seconds: float, seed: int = 0) -> np.ndarray:
         r, th = np.exp(-z * w / fs), w * np.sqrt(1 - z * z) / fs
         q = lfilter([1.0], [1.0, -2 * r * np.cos(th), r * r], rng.standard_normal(n))
         out += (q / q.std())[:, None].astype(np.float32) * rng.standard_normal(n_ch).astype(
-            np.float32)
+            np.float32
+        )
     return out + np.float32(0.05) * rng.standard_normal(out.shape).astype(np.float32)
 
 
@@ -66,12 +69,23 @@ def messages(n_ch: int, fs: float, seconds: float, block: int = 64, loop_s: floa
         t = round(k * block * 1e9 / fs)
         tp = int(t // 100e9)
         label = f"TP{tp + 1}" if t % 100e9 < 90e9 else ""
-        yield Received("flight", "f", wire.FlightState("r", k, t, 100.0, 100.0, 1.225, 0.3, 0.0,
-                                                       label), 0, b"", SeqCheck("ok"))
+        yield Received(
+            "flight",
+            "f",
+            wire.FlightState("r", k, t, 100.0, 100.0, 1.225, 0.3, 0.0, label),
+            0,
+            b"",
+            SeqCheck("ok"),
+        )
         j = k % per
-        yield Received("accel", "a", wire.AccelBlock("r", k, t, fs, names, units,
-                                                     base[j * block:(j + 1) * block]),
-                       0, b"", SeqCheck("ok"))
+        yield Received(
+            "accel",
+            "a",
+            wire.AccelBlock("r", k, t, fs, names, units, base[j * block : (j + 1) * block]),
+            0,
+            b"",
+            SeqCheck("ok"),
+        )
 
 
 def rss_mib() -> float:
@@ -126,27 +140,61 @@ def latency() -> list[float]:
 
     loci = write_bah_loci(tmp / "loci.json")
     cfg = tmp / "c.json"
-    cfg.write_text(json.dumps({"identify": {"block_duration_s": 0.5},
-                               "segment": {"window_length_s": 4.0, "window_hop_s": 1.0},
-                               "monitor": {"window_alarm_level": "off"}}))
+    cfg.write_text(
+        json.dumps(
+            {
+                "identify": {"block_duration_s": 0.5},
+                "segment": {"window_length_s": 4.0, "window_hop_s": 1.0},
+                "monitor": {"window_alarm_level": "off"},
+            }
+        )
+    )
     env = {**os.environ, "PYTHONPATH": str(root)}
-    mon = subprocess.Popen([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci),
-                            "--aircraft", "bench", "--listen", f"tcp/127.0.0.1:{port}",
-                            "--alarm-config", str(cfg), "--no-history"],
-                           stdout=subprocess.DEVNULL, env=env)
+    mon = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "flutterwatch.cli",
+            "monitor",
+            "--loci",
+            str(loci),
+            "--aircraft",
+            "bench",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--alarm-config",
+            str(cfg),
+            "--no-history",
+        ],
+        stdout=subprocess.DEVNULL,
+        env=env,
+    )
     time.sleep(3)
     got: list[float] = []
     keys = wire.Keys("flutterwatch", "bench")
     with transport.open_session(transport.ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",))) as s:
+
         def on(sample) -> None:
             e = wire.decode_estimate(sample.payload.to_bytes())
             if e.window == "sliding":
                 got.append(time.time_ns() * 1e-9 - e.window_end_ns * 1e-9)
 
         sub = s.declare_subscriber(keys.estimate, on)
-        pub = subprocess.Popen([sys.executable, str(root / "tests/service/sim_publisher.py"),
-                                "--endpoint", f"tcp/127.0.0.1:{port}", "--aircraft", "bench",
-                                "--synthetic", "20", "--eos"], stdout=subprocess.DEVNULL, env=env)
+        pub = subprocess.Popen(
+            [
+                sys.executable,
+                str(root / "tests/service/sim_publisher.py"),
+                "--endpoint",
+                f"tcp/127.0.0.1:{port}",
+                "--aircraft",
+                "bench",
+                "--synthetic",
+                "20",
+                "--eos",
+            ],
+            stdout=subprocess.DEVNULL,
+            env=env,
+        )
         pub.wait(timeout=120)
         mon.wait(timeout=60)
         sub.undeclare()
@@ -158,20 +206,29 @@ def main() -> None:
     ap.add_argument("--long-s", type=float, default=7200.0)
     ap.add_argument("--skip-latency", action="store_true")
     a = ap.parse_args()
-    cpu = next((ln.split(":", 1)[1].strip() for ln in
-                Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("model name")),
-               "?")
+    cpu = next(
+        (
+            ln.split(":", 1)[1].strip()
+            for ln in Path("/proc/cpuinfo").read_text().splitlines()
+            if ln.startswith("model name")
+        ),
+        "?",
+    )
     print(f"nproc {os.cpu_count()}, {cpu}")
     print("1. CPU per channel at 512 Hz (pipeline alone, 300 s of data)")
     for n_ch in (10, 32, 64):
         x = throughput(n_ch, 512.0, 300.0)
-        print(f"   {n_ch:3d} ch: {x:6.1f}x real time = {100 / x:5.2f} % of a core, "
-              f"{100 / x / n_ch:.3f} % per channel")
+        print(
+            f"   {n_ch:3d} ch: {x:6.1f}x real time = {100 / x:5.2f} % of a core, "
+            f"{100 / x / n_ch:.3f} % per channel"
+        )
     print("2. higher rates (300 s of data)")
     for n_ch, fs in ((64, 1000.0), (64, 2000.0)):
         x = throughput(n_ch, fs, 300.0)
-        print(f"   {n_ch} ch x {fs:.0f} Hz: {x:5.1f}x real time "
-              f"({'sustained' if x > 1 else 'NOT sustained'})")
+        print(
+            f"   {n_ch} ch x {fs:.0f} Hz: {x:5.1f}x real time "
+            f"({'sustained' if x > 1 else 'NOT sustained'})"
+        )
     print(f"3. RSS over {a.long_s:.0f} s of data (10 ch, 512 Hz)")
     for t, m in long_session(a.long_s):
         print(f"   t = {t / 60:5.0f} min: RSS {m:7.1f} MiB")
@@ -179,8 +236,10 @@ def main() -> None:
     if not a.skip_latency:
         lat = np.array(latency())
         if lat.size:
-            print(f"4. latency last block -> estimate over zenoh (4-s windows, {lat.size} "
-                  f"estimates): median {1e3 * np.median(lat):.0f} ms, max {1e3 * lat.max():.0f} ms")
+            print(
+                f"4. latency last block -> estimate over zenoh (4-s windows, {lat.size} "
+                f"estimates): median {1e3 * np.median(lat):.0f} ms, max {1e3 * lat.max():.0f} ms"
+            )
 
 
 if __name__ == "__main__":

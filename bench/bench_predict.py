@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.model import Model, Reference, Strip, Structure, Wagner, load_model
 from flutterwatch.predictor.pk import pk_loci
@@ -77,30 +78,42 @@ def main(quick: bool = False) -> None:
     v = np.linspace(50, 2500, 3000)
     compute_loci(bah, v[:100])  # warm-up (imports, BLAS)
     c_bah, w_bah, lo = timed(lambda: compute_loci(bah, v), repeat=5)
-    print(f"BAH transient, 3000 speeds, 10 modes: {c_bah:.3f} s CPU ({w_bah:.3f} s wall), "
-          f"{len(lo.refined_speeds)} refinement points; goal 0.5 s")
+    print(
+        f"BAH transient, 3000 speeds, 10 modes: {c_bah:.3f} s CPU ({w_bah:.3f} s wall), "
+        f"{len(lo.refined_speeds)} refinement points; goal 0.5 s"
+    )
     gol = load_model(GOLAND)
     vg = np.arange(1.0, 700.0 + 1e-9, 0.5)
     c_tr, w_tr, lt = timed(lambda: compute_loci(gol, vg), repeat=3)
     c_pk, w_pk, lp = timed(lambda: pk_loci(gol, vg), repeat=1)
-    print(f"Goland, {vg.size} speeds (0.5 ft/s), 8 modes: transient {c_tr:.3f} s, p-k {c_pk:.2f} s CPU "
-          f"-> p-k/transient = {c_pk / c_tr:.0f}x (wall {w_pk / w_tr:.0f}x); goal >= 10x")
-    print(f"  flutter: transient {lt.flutter[0].speed:.2f} ft/s at {lt.flutter[0].frequency_rad_s:.2f} rad/s, "
-          f"p-k {lp.flutter[0].speed:.2f} ft/s at {lp.flutter[0].frequency_rad_s:.2f} rad/s; "
-          f"p-k points not converged: {lp.n_unconverged}")
+    print(
+        f"Goland, {vg.size} speeds (0.5 ft/s), 8 modes: transient {c_tr:.3f} s, p-k {c_pk:.2f} s CPU "
+        f"-> p-k/transient = {c_pk / c_tr:.0f}x (wall {w_pk / w_tr:.0f}x); goal >= 10x"
+    )
+    print(
+        f"  flutter: transient {lt.flutter[0].speed:.2f} ft/s at {lt.flutter[0].frequency_rad_s:.2f} rad/s, "
+        f"p-k {lp.flutter[0].speed:.2f} ft/s at {lp.flutter[0].frequency_rad_s:.2f} rad/s; "
+        f"p-k points not converged: {lp.n_unconverged}"
+    )
     v_pk = np.linspace(50, 2500, 300)
     c_pk, _, _ = timed(lambda: pk_loci(bah, v_pk, n_modes=5), repeat=1)
     c_tr, _, _ = timed(lambda: compute_loci(bah, v_pk, n_modes=5))
-    print(f"BAH 300 speeds, 5 modes: transient {c_tr:.3f} s, p-k {c_pk:.3f} s, p-k/transient = {c_pk / c_tr:.0f}x")
+    print(
+        f"BAH 300 speeds, 5 modes: transient {c_tr:.3f} s, p-k {c_pk:.3f} s, p-k/transient = {c_pk / c_tr:.0f}x"
+    )
     try:
         from flutterwatch.predictor.boundary import flutter_boundary
     except ImportError:
         flutter_boundary = None
     if flutter_boundary is not None:
         rhos = np.linspace(0.4, 1.0, 7) * bah.reference.density
-        c_b, w_b, _ = timed(lambda: flutter_boundary(bah, np.linspace(50, 2500, 3000), rhos), repeat=1)
-        print(f"BAH flutter boundary, 7 densities x 3000 speeds: {c_b:.2f} s CPU, "
-              f"{c_b / rhos.size:.3f} s per density ({w_b / rhos.size:.3f} s wall)")
+        c_b, w_b, _ = timed(
+            lambda: flutter_boundary(bah, np.linspace(50, 2500, 3000), rhos), repeat=1
+        )
+        print(
+            f"BAH flutter boundary, 7 densities x 3000 speeds: {c_b:.2f} s CPU, "
+            f"{c_b / rhos.size:.3f} s per density ({w_b / rhos.size:.3f} s wall)"
+        )
     if quick:
         return
     big = synthetic(100, 40)

@@ -64,18 +64,36 @@ def loci_json(n_ch: int, shapes: np.ndarray) -> bytes:
     modes = []
     for j in range(len(MODES)):
         fz = np.array([truth(v)[j] for v in speeds])
-        modes.append({"mode": j + 1, "frequency_rad_s": (2 * np.pi * fz[:, 0]).tolist(),
-                      "damping_ratio": fz[:, 1].tolist(), "shape": shapes[j].tolist(),
-                      "shape_imag": [0.0] * n_ch})
-    return json.dumps({"format": "flutterwatch-loci", "version": 1, "model": "bench",
-                       "units": {"length": "m", "mass": "kg", "time": "s"}, "speed_m_s": 1.0,
-                       "density": 1.225, "method": "synthetic", "speeds": speeds.tolist(),
-                       "control_points": [f"a{i}" for i in range(n_ch)], "modes": modes,
-                       "flutter": [], "divergence": []}).encode()
+        modes.append(
+            {
+                "mode": j + 1,
+                "frequency_rad_s": (2 * np.pi * fz[:, 0]).tolist(),
+                "damping_ratio": fz[:, 1].tolist(),
+                "shape": shapes[j].tolist(),
+                "shape_imag": [0.0] * n_ch,
+            }
+        )
+    return json.dumps(
+        {
+            "format": "flutterwatch-loci",
+            "version": 1,
+            "model": "bench",
+            "units": {"length": "m", "mass": "kg", "time": "s"},
+            "speed_m_s": 1.0,
+            "density": 1.225,
+            "method": "synthetic",
+            "speeds": speeds.tolist(),
+            "control_points": [f"a{i}" for i in range(n_ch)],
+            "modes": modes,
+            "flutter": [],
+            "divergence": [],
+        }
+    ).encode()
 
 
-def generate(path: Path, minutes: float, n_ch: int, fs: float, block: int, seed: int = 1
-             ) -> tuple[int, float]:
+def generate(
+    path: Path, minutes: float, n_ch: int, fs: float, block: int, seed: int = 1
+) -> tuple[int, float]:
     """Write the session; return (samples x channels, data seconds)."""
     from scipy.signal import lfilter
 
@@ -84,15 +102,24 @@ def generate(path: Path, minutes: float, n_ch: int, fs: float, block: int, seed:
     names = tuple(f"a{i}" for i in range(n_ch))
     keys = wire.Keys("flutterwatch", "bench")
     cfg = config_from_dict({"plan": {"airspeeds_eas_m_s": [*SPEEDS, SPEEDS[-1] + 10]}})
-    meta = {"flutterwatch.config": {"run_id": "bench", "prefix": keys.prefix,
-                                    "aircraft": keys.aircraft, "loci_file": "bench-loci.json",
-                                    "pipeline_json": json.dumps(config_to_dict(cfg))}}
+    meta = {
+        "flutterwatch.config": {
+            "run_id": "bench",
+            "prefix": keys.prefix,
+            "aircraft": keys.aircraft,
+            "loci_file": "bench-loci.json",
+            "pipeline_json": json.dumps(config_to_dict(cfg)),
+        }
+    }
     run = wire.new_run_id()
     t0 = 1_700_000_000 * 10**9
     k = 0
     n_samples = 0
-    with SessionWriter(path, metadata=meta,
-                  attachments={"loci.json": ("application/json", loci_json(n_ch, shapes))}) as s:
+    with SessionWriter(
+        path,
+        metadata=meta,
+        attachments={"loci.json": ("application/json", loci_json(n_ch, shapes))},
+    ) as s:
         for dur, v0, v1, label in plan(minutes * 60.0):
             n = int(dur * fs) // block * block
             x = np.zeros((n, n_ch))
@@ -107,10 +134,18 @@ def generate(path: Path, minutes: float, n_ch: int, fs: float, block: int, seed:
                 t = t0 + round(k * block * 1e9 / fs)
                 v = v0 + (v1 - v0) * j / max(n // block - 1, 1)
                 log = t + 2_000_000  # received 2 ms after the sample time
-                s.write(keys.flight, wire.FlightState(run, k, t, v, v, 1.225, v / 340.3, 0.0,
-                                                      label), log)
-                s.write(keys.accel, wire.AccelBlock(run, k, t, fs, names, ("m/s^2",) * n_ch,
-                                                    x32[j * block:(j + 1) * block]), log + 1)
+                s.write(
+                    keys.flight,
+                    wire.FlightState(run, k, t, v, v, 1.225, v / 340.3, 0.0, label),
+                    log,
+                )
+                s.write(
+                    keys.accel,
+                    wire.AccelBlock(
+                        run, k, t, fs, names, ("m/s^2",) * n_ch, x32[j * block : (j + 1) * block]
+                    ),
+                    log + 1,
+                )
                 k += 1
             n_samples += n * n_ch
     return n_samples, k * block / fs
@@ -142,28 +177,34 @@ def main() -> None:
         t = time.perf_counter()
         n, data_s = generate(path, a.minutes, a.channels, a.rate, a.block)
         gen = time.perf_counter() - t
-        print(f"session: {a.minutes:g} min, {a.channels} channels at {a.rate:g} Hz, "
-              f"{a.block}-sample blocks: {n / 1e6:.1f} M samples, {data_s:.0f} s of data, "
-              f"{path.stat().st_size / 1e6:.0f} MB MCAP (zstd), generated in {gen:.1f} s")
+        print(
+            f"session: {a.minutes:g} min, {a.channels} channels at {a.rate:g} Hz, "
+            f"{a.block}-sample blocks: {n / 1e6:.1f} M samples, {data_s:.0f} s of data, "
+            f"{path.stat().st_size / 1e6:.0f} MB MCAP (zstd), generated in {gen:.1f} s"
+        )
         # the defaults: no identification band (the sub-bands follow the session's loci)
         base = {"plan": {"airspeeds_eas_m_s": [*SPEEDS, SPEEDS[-1] + 10]}}
         variants = {
             "full": base,
             "test points": {**base, "monitor": {"sliding": False}},
-            "ingest": {**base, "monitor": {"sliding": False},
-                       "segment": {"source": "steady", "min_dwell_s": 1e6}},
+            "ingest": {
+                **base,
+                "monitor": {"sliding": False},
+                "segment": {"source": "steady", "min_dwell_s": 1e6},
+            },
         }
         for name, cfg in variants.items():
             if a.only and name not in a.only:
                 continue
             t = time.perf_counter()
-            res = replay(ReplayConfig(str(path), quiet=True,
-                                      pipeline=config_from_dict(cfg)))
+            res = replay(ReplayConfig(str(path), quiet=True, pipeline=config_from_dict(cfg)))
             wall = time.perf_counter() - t
             assert res.samples == n, (res.samples, n)
-            print(f"replay [{name:>11}]: {wall:7.1f} s wall, {n / wall / 1e6:6.2f} M samples/s, "
-                  f"{data_s / wall:6.1f} x real time; {res.counts['test_points']} test points, "
-                  f"{res.counts['estimates']} estimates, {res.counts['alarms_raised']} alarms")
+            print(
+                f"replay [{name:>11}]: {wall:7.1f} s wall, {n / wall / 1e6:6.2f} M samples/s, "
+                f"{data_s / wall:6.1f} x real time; {res.counts['test_points']} test points, "
+                f"{res.counts['estimates']} estimates, {res.counts['alarms_raised']} alarms"
+            )
 
 
 if __name__ == "__main__":

@@ -40,8 +40,9 @@ def synthetic_40_mode_model():
     n_strips = 20
     n = 2 * n_strips
     q, _ = np.linalg.qr(rng.standard_normal((n, n)))
-    strips = [{"semichord": 4.0 - 0.1 * j, "width": 2.0, "y": 2.0 * j + 1.0}
-              for j in range(n_strips)]
+    strips = [
+        {"semichord": 4.0 - 0.1 * j, "width": 2.0, "y": 2.0 * j + 1.0} for j in range(n_strips)
+    ]
     raw = {
         "name": "synthetic 40-mode wing",
         "units": {"length": "ft", "mass": "slug", "force": "lbf", "time": "s"},
@@ -53,32 +54,72 @@ def synthetic_40_mode_model():
             "shapes": q.tolist(),
         },
         "strips": strips,
-        "reference": {"area": 2.0 * sum(s["semichord"] * s["width"] for s in strips),
-                      "semichord": 3.0, "density": 0.002378},
+        "reference": {
+            "area": 2.0 * sum(s["semichord"] * s["width"] for s in strips),
+            "semichord": 3.0,
+            "density": 0.002378,
+        },
     }
     return parse_model(raw)
 
 
 def schedule(labels, v0):
     tip = labels[-1]
-    return schedule_from_dict({
-        "acceleration_s": 5.0,
-        "turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
-        "points": [
-            {"airspeed": v0, "dwell_s": 60.0,
-             "excitation": {"kind": "sweep", "at": [tip], "f0_hz": 1, "f1_hz": 30,
-                            "duration_s": 40, "amplitude": 200.0, "spacing": "log"}},
-            {"airspeed": 1.2 * v0, "dwell_s": 60.0,
-             "excitation": {"kind": "dwell", "at": [tip], "frequency_hz": 3.3, "dwell_s": 20,
-                            "amplitude": 200.0}},
-            {"airspeed": 1.4 * v0, "dwell_s": 60.0,
-             "excitation": {"kind": "stick_rap", "at": [tip], "amplitude": 500.0,
-                            "width_s": 0.02}},
-            {"airspeed": 1.6 * v0, "dwell_s": 60.0,
-             "excitation": {"kind": "burst_random", "at": [tip], "rms": 100.0, "f_low_hz": 1,
-                            "f_high_hz": 40, "period_s": 4.0, "seed": 1}},
-        ],
-    })
+    return schedule_from_dict(
+        {
+            "acceleration_s": 5.0,
+            "turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
+            "points": [
+                {
+                    "airspeed": v0,
+                    "dwell_s": 60.0,
+                    "excitation": {
+                        "kind": "sweep",
+                        "at": [tip],
+                        "f0_hz": 1,
+                        "f1_hz": 30,
+                        "duration_s": 40,
+                        "amplitude": 200.0,
+                        "spacing": "log",
+                    },
+                },
+                {
+                    "airspeed": 1.2 * v0,
+                    "dwell_s": 60.0,
+                    "excitation": {
+                        "kind": "dwell",
+                        "at": [tip],
+                        "frequency_hz": 3.3,
+                        "dwell_s": 20,
+                        "amplitude": 200.0,
+                    },
+                },
+                {
+                    "airspeed": 1.4 * v0,
+                    "dwell_s": 60.0,
+                    "excitation": {
+                        "kind": "stick_rap",
+                        "at": [tip],
+                        "amplitude": 500.0,
+                        "width_s": 0.02,
+                    },
+                },
+                {
+                    "airspeed": 1.6 * v0,
+                    "dwell_s": 60.0,
+                    "excitation": {
+                        "kind": "burst_random",
+                        "at": [tip],
+                        "rms": 100.0,
+                        "f_low_hz": 1,
+                        "f_high_hz": 40,
+                        "period_s": 4.0,
+                        "seed": 1,
+                    },
+                },
+            ],
+        }
+    )
 
 
 def run(name, model, v0, seconds, rate, repeat):
@@ -100,10 +141,12 @@ def run(name, model, v0, seconds, rate, repeat):
                 break
         best = min(best, time.perf_counter() - t0)
     flight_s = frames / rate
-    print(f"{name}: {n_states} states, {len(chans)} channels at {rate:g} Hz "
-          f"(internal {sensors.internal_fs_hz:g} Hz), {flight_s:.0f} s of flight in {best:.2f} s: "
-          f"{frames / best:,.0f} frames/s, {frames * len(chans) / best:,.0f} channel samples/s, "
-          f"{flight_s / best:.0f}x real time")
+    print(
+        f"{name}: {n_states} states, {len(chans)} channels at {rate:g} Hz "
+        f"(internal {sensors.internal_fs_hz:g} Hz), {flight_s:.0f} s of flight in {best:.2f} s: "
+        f"{frames / best:,.0f} frames/s, {frames * len(chans) / best:,.0f} channel samples/s, "
+        f"{flight_s / best:.0f}x real time"
+    )
 
 
 def main(argv=None):
@@ -113,10 +156,14 @@ def main(argv=None):
     p.add_argument("--repeat", type=int, default=3)
     a = p.parse_args(argv)
     text = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
-    cpu = next((ln.split(":", 1)[1].strip() for ln in text.splitlines()
-                if ln.startswith("model name")), platform.processor())
-    print(f"nproc {os.cpu_count()}, CPU {cpu}, load average {os.getloadavg()[0]:.2f}, "
-          f"numpy {np.__version__}")
+    cpu = next(
+        (ln.split(":", 1)[1].strip() for ln in text.splitlines() if ln.startswith("model name")),
+        platform.processor(),
+    )
+    print(
+        f"nproc {os.cpu_count()}, CPU {cpu}, load average {os.getloadavg()[0]:.2f}, "
+        f"numpy {np.__version__}"
+    )
     run("BAH wing", load_model(BAH), 400.0, a.seconds, a.rate, a.repeat)
     run("synthetic 40-mode", synthetic_40_mode_model(), 200.0, a.seconds, a.rate, a.repeat)
     return 0

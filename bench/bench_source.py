@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_predict import synthetic
+
 from flutterwatch.predictor.model import load_model
 from flutterwatch.service import wire
 from flutterwatch.service.sources.simulator import FlightPlan, SimulatedFlight, parse_sensors
@@ -51,8 +52,9 @@ BLOCK = 64
 def bah_plan() -> FlightPlan:
     model = load_model(ROOT / "models" / "bah_wing.json")
     sch = schedule_from_dict(json.loads((ROOT / "docker" / "schedule.json").read_text()))
-    return FlightPlan(model, sch, parse_sensors("all", model), SensorConfig(fs_hz=FS),
-                      seed=1, block_size=BLOCK)
+    return FlightPlan(
+        model, sch, parse_sensors("all", model), SensorConfig(fs_hz=FS), seed=1, block_size=BLOCK
+    )
 
 
 def synthetic_plan() -> FlightPlan:
@@ -60,18 +62,40 @@ def synthetic_plan() -> FlightPlan:
     labels = model.labels
     picks = [labels[i] for i in np.linspace(0, len(labels) - 1, 10).round().astype(int)]
     tip = labels[-1]
-    sch = schedule_from_dict({
-        "acceleration_s": 5.0,
-        "turbulence": {"kind": "dryden", "sigma_w": 1.0, "scale_length": 530.0},
-        "points": [{"airspeed": v, "dwell_s": 60.0, "name": f"TP{k + 1}",
-                    "excitation": {"kind": "sweep", "at": [tip], "f0_hz": 1.0, "f1_hz": 40.0,
-                                   "duration_s": 30.0, "amplitude": 100.0, "spacing": "log"}}
-                   for k, v in enumerate((40.0, 60.0, 80.0, 100.0))],
-    })
+    sch = schedule_from_dict(
+        {
+            "acceleration_s": 5.0,
+            "turbulence": {"kind": "dryden", "sigma_w": 1.0, "scale_length": 530.0},
+            "points": [
+                {
+                    "airspeed": v,
+                    "dwell_s": 60.0,
+                    "name": f"TP{k + 1}",
+                    "excitation": {
+                        "kind": "sweep",
+                        "at": [tip],
+                        "f0_hz": 1.0,
+                        "f1_hz": 40.0,
+                        "duration_s": 30.0,
+                        "amplitude": 100.0,
+                        "spacing": "log",
+                    },
+                }
+                for k, v in enumerate((40.0, 60.0, 80.0, 100.0))
+            ],
+        }
+    )
     # starts at rest: the stationary start (discrete Lyapunov solution at 2048 Hz) of this
     # 122-state system comes out indefinite by ~1e-8 relative, beyond covariance_factor's 1e-9
-    return FlightPlan(model, sch, parse_sensors(",".join(picks), model),
-                      SensorConfig(fs_hz=FS), seed=1, block_size=BLOCK, stationary_start=False)
+    return FlightPlan(
+        model,
+        sch,
+        parse_sensors(",".join(picks), model),
+        SensorConfig(fs_hz=FS),
+        seed=1,
+        block_size=BLOCK,
+        stationary_start=False,
+    )
 
 
 class Sink:
@@ -98,8 +122,9 @@ class Sink:
             self.session = open_session(ZenohConfig(connect=(ep,)))
             keys = wire.Keys("bench", "source")
             self.keys = keys
-            self.sub = self.sub_session.declare_subscriber(f"{keys.prefix}/{keys.aircraft}/*",
-                                                           self._on_sample)
+            self.sub = self.sub_session.declare_subscriber(
+                f"{keys.prefix}/{keys.aircraft}/*", self._on_sample
+            )
             types = {"accel": wire.AccelBlock, "flight": wire.FlightState}
             self.pubs = {s: Publisher(self.session, keys.key(s), t) for s, t in types.items()}
             for p in self.pubs.values():
@@ -115,8 +140,13 @@ class Sink:
             return
         data = wire.encode(value)  # type: ignore[arg-type]
         if self.mcap is not None:
-            self.mcap.write_encoded(f"bench/{stream}", wire.schema_name(value), data,  # type: ignore[arg-type]
-                                    log_ns, log_ns)
+            self.mcap.write_encoded(
+                f"bench/{stream}",
+                wire.schema_name(value),
+                data,  # type: ignore[arg-type]
+                log_ns,
+                log_ns,
+            )
         if self.pubs:
             self.pubs[stream].put_encoded(data)  # type: ignore[attr-defined]
 
@@ -164,17 +194,21 @@ def run_once(plan: FlightPlan, seconds: float, stage: str, tmp: Path) -> tuple[f
 def bench(name: str, plan: FlightPlan, seconds: float, repeat: int, stages: list[str]) -> None:
     a = plan.model
     seconds = min(seconds, plan.duration_s)
-    print(f"{name}: {len(plan.channels)} channels at {FS:g} Hz, blocks of {BLOCK}, "
-          f"{seconds:.0f} s of flight of {plan.duration_s:.0f} s ({a.name})")
+    print(
+        f"{name}: {len(plan.channels)} channels at {FS:g} Hz, blocks of {BLOCK}, "
+        f"{seconds:.0f} s of flight of {plan.duration_s:.0f} s ({a.name})"
+    )
     with tempfile.TemporaryDirectory() as d:
         for stage in stages:
             best, samples, sent = np.inf, 0, 0
             for _ in range(repeat):
                 dt, samples, sent = run_once(plan, seconds, stage, Path(d))
                 best = min(best, dt)
-            print(f"  {stage:<7} {best:7.2f} s: {samples / best:12,.0f} samples/s, "
-                  f"{samples * len(plan.channels) / best:13,.0f} channel samples/s, "
-                  f"{sent / best:9,.0f} messages/s, {samples / FS / best:7.1f}x real time")
+            print(
+                f"  {stage:<7} {best:7.2f} s: {samples / best:12,.0f} samples/s, "
+                f"{samples * len(plan.channels) / best:13,.0f} channel samples/s, "
+                f"{sent / best:9,.0f} messages/s, {samples / FS / best:7.1f}x real time"
+            )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -184,10 +218,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-zenoh", action="store_true", help="skip the zenoh stage")
     a = p.parse_args(argv)
     text = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
-    cpu = next((ln.split(":", 1)[1].strip() for ln in text.splitlines()
-                if ln.startswith("model name")), platform.processor())
-    print(f"nproc {os.cpu_count()}, CPU {cpu}, load average {os.getloadavg()[0]:.2f}, "
-          f"numpy {np.__version__}")
+    cpu = next(
+        (ln.split(":", 1)[1].strip() for ln in text.splitlines() if ln.startswith("model name")),
+        platform.processor(),
+    )
+    print(
+        f"nproc {os.cpu_count()}, CPU {cpu}, load average {os.getloadavg()[0]:.2f}, "
+        f"numpy {np.__version__}"
+    )
     stages = ["values", "encode", "mcap"] + ([] if a.no_zenoh else ["zenoh"])
     with threadpool_limits(limits=1, user_api="blas"):
         bench("BAH wing", bah_plan(), a.seconds, a.repeat, stages)

@@ -119,12 +119,14 @@ def main():
     print(f"AccelBlock: {len(data)} bytes encoded")
     k = 20000
     print(
-        f"  construct+validate  {rate(lambda: wire.AccelBlock('run', 1, 0, 512.0, names, ('m/s^2',) * c, x), k):10.0f} /s"
+        "  construct+validate  "
+        f"{rate(lambda: wire.AccelBlock('run', 1, 0, 512.0, names, ('m/s^2',) * c, x), k):10.0f} /s"
     )
     print(f"  encode              {rate(lambda: wire.encode(b), k):10.0f} /s")
     print(f"  decode+validate     {rate(lambda: wire.decode_accel(data), k):10.0f} /s")
     print(
-        f"FlightState: encode {rate(lambda: wire.encode(f), k):.0f} /s, decode {rate(lambda: wire.decode_flight(fd), k):.0f} /s"
+        f"FlightState: encode {rate(lambda: wire.encode(f), k):.0f} /s, "
+        f"decode {rate(lambda: wire.decode_flight(fd), k):.0f} /s"
     )
 
     got, el, lat, st = zenoh_run(a.blocks, n, c, paced=False)

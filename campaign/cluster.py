@@ -41,13 +41,17 @@ class ClusterConfig:
     def __post_init__(self) -> None:
         if self.scheduler is not None:
             if not self.scheduler.startswith(SCHEDULER_SCHEMES):
-                raise ConfigError(f"--scheduler must be an address like tcp://host:8786, got "
-                                  f"{self.scheduler!r}")
+                raise ConfigError(
+                    f"--scheduler must be an address like tcp://host:8786, got {self.scheduler!r}"
+                )
             if self.workers is not None:
-                raise ConfigError("give --scheduler or --workers, not both (an existing "
-                                  "scheduler has its own workers)")
-        if self.workers is not None and not (isinstance(self.workers, int)
-                                             and 1 <= self.workers <= 256):
+                raise ConfigError(
+                    "give --scheduler or --workers, not both (an existing "
+                    "scheduler has its own workers)"
+                )
+        if self.workers is not None and not (
+            isinstance(self.workers, int) and 1 <= self.workers <= 256
+        ):
             raise ConfigError(f"--workers must be an integer 1..256, got {self.workers!r}")
 
 
@@ -94,8 +98,9 @@ def open_client(config: ClusterConfig) -> Iterator[Any]:
         try:
             client = Client(config.scheduler, timeout=config.connect_timeout_s)
         except (OSError, TimeoutError) as exc:
-            raise ConfigError(f"cannot reach the Dask scheduler {config.scheduler} "
-                              f"({type(exc).__name__}: {exc})") from None
+            raise ConfigError(
+                f"cannot reach the Dask scheduler {config.scheduler} ({type(exc).__name__}: {exc})"
+            ) from None
         try:
             yield client
         finally:
@@ -104,11 +109,15 @@ def open_client(config: ClusterConfig) -> Iterator[Any]:
     # worker processes talk tcp on 127.0.0.1 only; threads of this process talk inproc
     where = {"host": "127.0.0.1"} if config.processes else {}
     cluster = LocalCluster(
-        n_workers=config.workers or default_workers(), threads_per_worker=1,
-        processes=config.processes, **where,
+        n_workers=config.workers or default_workers(),
+        threads_per_worker=1,
+        processes=config.processes,
+        **where,
         # always a free port on 127.0.0.1 (None would still serve HTTP on :8787, all interfaces)
         dashboard_address="127.0.0.1:0",
-        silence_logs=logging.ERROR, worker_dashboard_address=None)
+        silence_logs=logging.ERROR,
+        worker_dashboard_address=None,
+    )
     # worker threads of this process: BLAS limited from this (main) thread, see campaign/blas.py
     limit = None if config.processes else main_thread_limit()
     try:

@@ -10,12 +10,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from flutterwatch.campaign.montecarlo import SampleResult
 
 
-def plot_band(path: str | Path, nominal: Any, samples: Sequence[SampleResult],
-              speeds: np.ndarray, report: dict[str, Any], unit: str,
-              n_modes: int = 6, band: tuple[float, float] = (5.0, 95.0)) -> Path:
+def plot_band(
+    path: str | Path,
+    nominal: Any,
+    samples: Sequence[SampleResult],
+    speeds: np.ndarray,
+    report: dict[str, Any],
+    unit: str,
+    n_modes: int = 6,
+    band: tuple[float, float] = (5.0, 95.0),
+) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -30,8 +38,9 @@ def plot_band(path: str | Path, nominal: Any, samples: Sequence[SampleResult],
     lo, hi = band
     for j in range(nm):
         c = colours[j]
-        ax[0].plot(nominal.speeds, nominal.frequency_rad_s[j], color=c, lw=1.2,
-                   label=f"mode {j + 1}")
+        ax[0].plot(
+            nominal.speeds, nominal.frequency_rad_s[j], color=c, lw=1.2, label=f"mode {j + 1}"
+        )
         ax[1].plot(nominal.speeds, 100 * nominal.damping_ratio[j], color=c, lw=1.2)
         if ok:
             for a, y, s in ((ax[0], w[:, j], 1.0), (ax[1], zeta[:, j], 100.0)):
@@ -47,8 +56,11 @@ def plot_band(path: str | Path, nominal: Any, samples: Sequence[SampleResult],
     ax[1].set_ylabel("damping ratio [%]")
     ax[1].set_xlabel(f"speed [{unit}]")
     ax[0].legend(fontsize=8, ncol=3)
-    ax[0].set_title(f"{nominal.model_name}\nnominal loci and the {lo:g}-{hi:g} % band of "
-                    f"{len(ok)} samples ({', '.join(report['vary'])})", fontsize=9)
+    ax[0].set_title(
+        f"{nominal.model_name}\nnominal loci and the {lo:g}-{hi:g} % band of "
+        f"{len(ok)} samples ({', '.join(report['vary'])})",
+        fontsize=9,
+    )
     top = min(ax[1].get_ylim()[1], 40.0)  # a heavily damped mode would flatten the rest
     ax[1].set_ylim(min(ax[1].get_ylim()[0], -2.0), top)
     bins = np.linspace(speeds[0], speeds[-1], 151)
@@ -58,9 +70,13 @@ def plot_band(path: str | Path, nominal: Any, samples: Sequence[SampleResult],
         x = x[np.isfinite(x)]
         if x.size:
             c = colours[(m["mode"] - 1) % 10]
-            ax[2].hist(x, bins=bins, color=c, alpha=0.6,
-                       label=f"mode {m['mode']}: P(<= {env:g}) = "
-                             f"{m['probability_in_envelope']:.3f}")
+            ax[2].hist(
+                x,
+                bins=bins,
+                color=c,
+                alpha=0.6,
+                label=f"mode {m['mode']}: P(<= {env:g}) = {m['probability_in_envelope']:.3f}",
+            )
             drawn = True
     div = np.array([s.divergence for s in ok])
     div = div[np.isfinite(div)]
@@ -74,8 +90,13 @@ def plot_band(path: str | Path, nominal: Any, samples: Sequence[SampleResult],
     if drawn:
         ax[2].legend(fontsize=8)
     else:
-        ax[2].text(0.5, 0.5, "no flutter or divergence in the speed range", ha="center",
-                   transform=ax[2].transAxes)
+        ax[2].text(
+            0.5,
+            0.5,
+            "no flutter or divergence in the speed range",
+            ha="center",
+            transform=ax[2].transAxes,
+        )
     out = Path(path)
     fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)

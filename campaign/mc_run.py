@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
+
 from flutterwatch.campaign.cluster import (
     ClusterConfig,
     dashboard_of,
@@ -75,8 +76,7 @@ class MonteCarloConfig:
         if not self.varies:
             raise ConfigError("--monte-carlo needs at least one --vary PARAM:DIST")
         check_varies(self.model, self.varies)
-        if self.envelope is not None and not (math.isfinite(self.envelope)
-                                              and self.envelope > 0):
+        if self.envelope is not None and not (math.isfinite(self.envelope) and self.envelope > 0):
             raise ConfigError(f"--envelope must be a speed > 0, got {self.envelope!r}")
         if self.chunk is not None and not (isinstance(self.chunk, int) and self.chunk >= 1):
             raise ConfigError(f"chunk must be an integer >= 1, got {self.chunk!r}")
@@ -92,19 +92,37 @@ def chunks(n: int, size: int) -> list[range]:
     return [range(i, min(n, i + size)) for i in range(0, n, size)]
 
 
-def run_samples(client: Any, config: MonteCarloConfig, factors: np.ndarray, n_modes: int,
-                density: float, on_done: Any | None = None) -> list[SampleResult]:
+def run_samples(
+    client: Any,
+    config: MonteCarloConfig,
+    factors: np.ndarray,
+    n_modes: int,
+    density: float,
+    on_done: Any | None = None,
+) -> list[SampleResult]:
     """Submit the chunks and gather every sample's result in index order."""
     from distributed import as_completed
 
     workers = max(1, n_workers(client))
     size = config.chunk or max(1, math.ceil(config.n_samples / (4 * workers)))
     model = client.scatter(config.model, broadcast=True)
-    futures = [client.submit(predict_chunk, model, config.speeds, config.varies, list(r),
-                             factors[r.start:r.stop], density=density, n_modes=n_modes,
-                             method=config.method, retries=config.retries, pure=False,
-                             key=f"montecarlo-{r.start}-{r.stop}")
-               for r in chunks(config.n_samples, size)]
+    futures = [
+        client.submit(
+            predict_chunk,
+            model,
+            config.speeds,
+            config.varies,
+            list(r),
+            factors[r.start : r.stop],
+            density=density,
+            n_modes=n_modes,
+            method=config.method,
+            retries=config.retries,
+            pure=False,
+            key=f"montecarlo-{r.start}-{r.stop}",
+        )
+        for r in chunks(config.n_samples, size)
+    ]
     out: list[SampleResult] = []
     for fut in as_completed(futures):
         out += fut.result()
@@ -123,8 +141,13 @@ def _progress(err: TextIO, done: int, total: int) -> None:
     err.flush()
 
 
-def main(config: MonteCarloConfig, nominal: Any, out: TextIO | None = None,
-         err: TextIO | None = None, quiet: bool = False) -> MonteCarloResult:
+def main(
+    config: MonteCarloConfig,
+    nominal: Any,
+    out: TextIO | None = None,
+    err: TextIO | None = None,
+    quiet: bool = False,
+) -> MonteCarloResult:
     """Run the samples (see the module docstring); ``nominal`` is the nominal loci (for the
     mode count and the report)."""
     out = out if out is not None else sys.stdout
@@ -140,30 +163,48 @@ def main(config: MonteCarloConfig, nominal: Any, out: TextIO | None = None,
             where = config.cluster.scheduler or describe_local(workers)
             dash = dashboard_of(client, local=config.cluster.scheduler is None)
             dash = dash or "none (the Dask dashboard needs bokeh: the [dashboard] extra)"
-            print(f"  monte-carlo: {config.n_samples} samples on {where}; dashboard: {dash}",
-                  file=out, flush=True)
-        samples = run_samples(client, config, factors, n_modes, density,
-                              None if quiet else (lambda d, t: _progress(err, d, t)))
+            print(
+                f"  monte-carlo: {config.n_samples} samples on {where}; dashboard: {dash}",
+                file=out,
+                flush=True,
+            )
+        samples = run_samples(
+            client,
+            config,
+            factors,
+            n_modes,
+            density,
+            None if quiet else (lambda d, t: _progress(err, d, t)),
+        )
     stats = summarize(samples, envelope)
     nominal_flutter = {c.mode: c.speed for c in sorted(nominal.flutter, key=lambda c: -c.speed)}
     for m in stats["modes"]:
         m["nominal"] = nominal_flutter.get(m["mode"])
     stats["divergence"]["nominal"] = min((d.speed for d in nominal.divergence), default=None)
     report = {
-        "format": FORMAT, "version": VERSION,
-        "model": nominal.model_name, "model_file": config.model_path,
+        "format": FORMAT,
+        "version": VERSION,
+        "model": nominal.model_name,
+        "model_file": config.model_path,
         "units": {"speed": "the model's speed unit (see speed_m_s)", "frequency": "rad/s"},
         "speed_m_s": float(config.model.units.speed_m_s),
         "speeds": [float(config.speeds[0]), float(config.speeds[-1]), int(config.speeds.size)],
-        "density": density, "method": "transient",
-        "seed": config.seed, "vary": [str(v) for v in config.varies],
+        "density": density,
+        "method": "transient",
+        "seed": config.seed,
+        "vary": [str(v) for v in config.varies],
         **stats,
-        "samples_table": [{"index": r.index, "factors": list(r.factors),
-                           "flutter": [_num(x) for x in r.flutter],
-                           "divergence": _num(r.divergence), "error": r.error}
-                          for r in samples],
-        "cluster": {"scheduler": config.cluster.scheduler or "LocalCluster",
-                    "workers": workers},
+        "samples_table": [
+            {
+                "index": r.index,
+                "factors": list(r.factors),
+                "flutter": [_num(x) for x in r.flutter],
+                "divergence": _num(r.divergence),
+                "error": r.error,
+            }
+            for r in samples
+        ],
+        "cluster": {"scheduler": config.cluster.scheduler or "LocalCluster", "workers": workers},
         "wall_s": time.monotonic() - t0,
     }
     return MonteCarloResult(report, tuple(samples))
@@ -175,26 +216,33 @@ def _num(x: float) -> float | None:
 
 def summary_lines(report: dict[str, Any], unit: str) -> list[str]:
     """The terminal table of the distribution."""
+
     def f(x: float | None) -> str:
         return "   beyond" if x is None else f"{x:9.1f}"
 
-    lines = [f"  monte-carlo: {report['samples']} samples ({report['failed']} failed), seed "
-             f"{report['seed']}, vary {' '.join(report['vary'])}",
-             f"  {'event':<12}{'mode':>5}{'nominal':>10}{'mean':>10}{'σ':>9}{'1 %':>10}"
-             f"{'5 %':>10}  P(<= {report['envelope']:g} {unit})"]
+    lines = [
+        f"  monte-carlo: {report['samples']} samples ({report['failed']} failed), seed "
+        f"{report['seed']}, vary {' '.join(report['vary'])}",
+        f"  {'event':<12}{'mode':>5}{'nominal':>10}{'mean':>10}{'σ':>9}{'1 %':>10}"
+        f"{'5 %':>10}  P(<= {report['envelope']:g} {unit})",
+    ]
     rows = [("flutter", str(m["mode"]), m) for m in report["modes"] if m["samples_in_range"]]
     if report["divergence"]["samples_in_range"]:
         rows.append(("divergence", "-", report["divergence"]))
     for name, mode, s in rows:
         std = "        -" if s["std"] is None else f"{s['std']:9.1f}"
-        lines.append(f"  {name:<12}{mode:>5}{f(s.get('nominal')):>10}{f(s['mean']):>10}"
-                     f"{std}{f(s['p1']):>10}{f(s['p5']):>10}  {s['probability_in_envelope']:.3f}")
+        lines.append(
+            f"  {name:<12}{mode:>5}{f(s.get('nominal')):>10}{f(s['mean']):>10}"
+            f"{std}{f(s['p1']):>10}{f(s['p5']):>10}  {s['probability_in_envelope']:.3f}"
+        )
     if not rows:
         lines.append("  no flutter or divergence in the speed range in any sample")
-    lines.append(f"  probability of flutter inside the envelope: "
-                 f"{report['probability_flutter_in_envelope']:.3f} ± "
-                 f"{report['probability_flutter_in_envelope_std']:.3f}; of any instability "
-                 f"(flutter or divergence): {report['probability_instability_in_envelope']:.3f}")
+    lines.append(
+        f"  probability of flutter inside the envelope: "
+        f"{report['probability_flutter_in_envelope']:.3f} ± "
+        f"{report['probability_flutter_in_envelope_std']:.3f}; of any instability "
+        f"(flutter or divergence): {report['probability_instability_in_envelope']:.3f}"
+    )
     return lines
 
 

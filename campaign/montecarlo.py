@@ -32,6 +32,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
+
 from flutterwatch.predictor.errors import ConfigError, FlutterWatchError
 from flutterwatch.predictor.model import Model
 
@@ -86,12 +87,15 @@ def parse_vary(text: str) -> Vary:
     param, sep, dist = text.partition(":")
     param, dist = param.strip(), dist.strip().replace(" ", "")
     if not sep or not _PARAM.match(param):
-        raise ConfigError(f"--vary {text!r}: PARAM must be stiffness, mass, damping, density, "
-                          "frequency<k>, wagner_alpha<n> or wagner_beta<n>, as PARAM:DIST")
+        raise ConfigError(
+            f"--vary {text!r}: PARAM must be stiffness, mass, damping, density, "
+            "frequency<k>, wagner_alpha<n> or wagner_beta<n>, as PARAM:DIST"
+        )
     m = _DIST.match(dist)
     if not m:
-        raise ConfigError(f"--vary {text!r}: DIST must be normal(MEAN,SD), uniform(LO,HI) or "
-                          "lognormal(MU,SIGMA)")
+        raise ConfigError(
+            f"--vary {text!r}: DIST must be normal(MEAN,SD), uniform(LO,HI) or lognormal(MU,SIGMA)"
+        )
     try:
         a, b = float(m.group(2)), float(m.group(3))
     except ValueError:
@@ -115,21 +119,23 @@ def check_varies(model: Model, varies: Sequence[Vary]) -> None:
         if v.param == "damping":
             has = s.damping_ratio is not None if s.kind == "modal" else s.damping is not None
             if not has:
-                raise ConfigError(f"--vary damping: model {model.name!r} has no structural "
-                                  "damping to scale")
+                raise ConfigError(
+                    f"--vary damping: model {model.name!r} has no structural damping to scale"
+                )
         elif m.group(2):
             k = int(m.group(2))
             if s.kind != "modal":
-                raise ConfigError(f"--vary {v.param}: per-mode frequencies need a modal "
-                                  f"structure (this model's is {s.kind!r})")
+                raise ConfigError(
+                    f"--vary {v.param}: per-mode frequencies need a modal "
+                    f"structure (this model's is {s.kind!r})"
+                )
             n = len(s.frequencies_rad_s)  # type: ignore[arg-type]
             if not 1 <= k <= n:
                 raise ConfigError(f"--vary {v.param}: the model has modes 1..{n}")
         elif m.group(3):
             k, n = int(m.group(4)), len(model.wagner.alpha)
             if not 1 <= k <= n:
-                raise ConfigError(f"--vary {v.param}: the model's Wagner function has terms "
-                                  f"1..{n}")
+                raise ConfigError(f"--vary {v.param}: the model's Wagner function has terms 1..{n}")
 
 
 def sample_factors(varies: Sequence[Vary], n: int, seed: int) -> np.ndarray:
@@ -145,14 +151,18 @@ def sample_factors(varies: Sequence[Vary], n: int, seed: int) -> np.ndarray:
     return out
 
 
-def apply_factors(model: Model, varies: Sequence[Vary], factors: Sequence[float],
-                  density: float) -> tuple[Model, float]:
+def apply_factors(
+    model: Model, varies: Sequence[Vary], factors: Sequence[float], density: float
+) -> tuple[Model, float]:
     """The sampled model and density (``density`` is the nominal one)."""
     from flutterwatch.predictor.deviation import TruthDeviation, deviate_model
 
     f = dict(zip((v.param for v in varies), (float(x) for x in factors)))
-    dev = TruthDeviation(stiffness_scale=f.get("stiffness", 1.0), mass_scale=f.get("mass", 1.0),
-                         damping_scale=f.get("damping", 1.0))
+    dev = TruthDeviation(
+        stiffness_scale=f.get("stiffness", 1.0),
+        mass_scale=f.get("mass", 1.0),
+        damping_scale=f.get("damping", 1.0),
+    )
     out = deviate_model(model, dev)
     s = out.structure
     freq = {int(k[9:]): x for k, x in f.items() if k.startswith("frequency")}
@@ -169,8 +179,15 @@ def apply_factors(model: Model, varies: Sequence[Vary], factors: Sequence[float]
         elif k.startswith("wagner_beta"):
             beta[int(k[11:]) - 1] *= x
     if any(k.startswith("wagner_") for k in f):
-        out = replace(out, wagner=replace(out.wagner, alpha=tuple(alpha), beta=tuple(beta),
-                                          name=f"{out.wagner.name} (sampled)"))
+        out = replace(
+            out,
+            wagner=replace(
+                out.wagner,
+                alpha=tuple(alpha),
+                beta=tuple(beta),
+                name=f"{out.wagner.name} (sampled)",
+            ),
+        )
     return out, density * f.get("density", 1.0)
 
 
@@ -198,9 +215,17 @@ class SampleResult:
     error: str | None = None
 
 
-def predict_sample(model: Model, speeds: np.ndarray, varies: Sequence[Vary], index: int,
-                   factors: Sequence[float], *, density: float, n_modes: int,
-                   method: Any = "auto") -> SampleResult:
+def predict_sample(
+    model: Model,
+    speeds: np.ndarray,
+    varies: Sequence[Vary],
+    index: int,
+    factors: Sequence[float],
+    *,
+    density: float,
+    n_modes: int,
+    method: Any = "auto",
+) -> SampleResult:
     """Transient loci of sample ``index`` and its events (see :class:`SampleResult`)."""
     from flutterwatch.predictor.loci import compute_loci
 
@@ -210,8 +235,16 @@ def predict_sample(model: Model, speeds: np.ndarray, varies: Sequence[Vary], ind
         m, rho = apply_factors(model, varies, factors, density)
         loci = compute_loci(m, speeds, density=rho, method=method, n_modes=n_modes)
     except FlutterWatchError as exc:
-        return SampleResult(index, tuple(map(float, factors)), nan, nan.copy(), math.nan, grid,
-                            grid.copy(), error=str(exc))
+        return SampleResult(
+            index,
+            tuple(map(float, factors)),
+            nan,
+            nan.copy(),
+            math.nan,
+            grid,
+            grid.copy(),
+            error=str(exc),
+        )
     flutter, f_w = nan.copy(), nan.copy()
     for c in sorted(loci.flutter, key=lambda c: c.speed):
         j = c.mode - 1
@@ -226,17 +259,28 @@ def predict_sample(model: Model, speeds: np.ndarray, varies: Sequence[Vary], ind
     return SampleResult(index, tuple(map(float, factors)), flutter, f_w, float(div), zeta, w)
 
 
-def predict_chunk(model: Model, speeds: np.ndarray, varies: Sequence[Vary],
-                  indices: Sequence[int], factors: np.ndarray, *, density: float, n_modes: int,
-                  method: Any = "auto") -> list[SampleResult]:
+def predict_chunk(
+    model: Model,
+    speeds: np.ndarray,
+    varies: Sequence[Vary],
+    indices: Sequence[int],
+    factors: np.ndarray,
+    *,
+    density: float,
+    n_modes: int,
+    method: Any = "auto",
+) -> list[SampleResult]:
     """:func:`predict_sample` for each of ``indices`` (``factors`` row by row), one BLAS
     thread: the same sample gives the same floats on any worker."""
     from flutterwatch.campaign.blas import single_threaded_blas
 
     with single_threaded_blas():
-        return [predict_sample(model, speeds, varies, int(i), f, density=density,
-                               n_modes=n_modes, method=method)
-                for i, f in zip(indices, factors)]
+        return [
+            predict_sample(
+                model, speeds, varies, int(i), f, density=density, n_modes=n_modes, method=method
+            )
+            for i, f in zip(indices, factors)
+        ]
 
 
 def _quantile(x: np.ndarray, q: float) -> float | None:
@@ -258,7 +302,8 @@ def _event_stats(x: np.ndarray, envelope: float) -> dict[str, Any]:
         "mean": float(fin.mean()) if fin.size else None,
         "std": float(fin.std(ddof=1)) if fin.size > 1 else None,
         "min": float(fin.min()) if fin.size else None,
-        "p1": _quantile(beyond, 0.01), "p5": _quantile(beyond, 0.05),
+        "p1": _quantile(beyond, 0.01),
+        "p5": _quantile(beyond, 0.05),
         "p50": _quantile(beyond, 0.50),
         "probability_in_envelope": p_env,
         "probability_in_envelope_std": math.sqrt(p_env * (1 - p_env) / n),
@@ -275,8 +320,9 @@ def summarize(results: Sequence[SampleResult], envelope: float) -> dict[str, Any
     """
     ok = [r for r in results if r.error is None]
     if not ok:
-        raise ConfigError("the predictor failed on every sample: "
-                          f"{results[0].error if results else 'no samples'}")
+        raise ConfigError(
+            f"the predictor failed on every sample: {results[0].error if results else 'no samples'}"
+        )
     flutter = np.array([r.flutter for r in ok])  # (n, n_modes)
     div = np.array([r.divergence for r in ok])
     modes = []
@@ -288,7 +334,8 @@ def summarize(results: Sequence[SampleResult], envelope: float) -> dict[str, Any
     p_f = float(np.mean(np.where(np.isfinite(any_flutter), any_flutter, np.inf) <= envelope))
     p_i = float(np.mean(np.where(np.isfinite(first), first, np.inf) <= envelope))
     return {
-        "samples": len(results), "failed": len(results) - n,
+        "samples": len(results),
+        "failed": len(results) - n,
         "errors": sorted({r.error for r in results if r.error is not None}),
         "envelope": envelope,
         "modes": modes,

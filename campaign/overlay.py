@@ -13,8 +13,13 @@ if TYPE_CHECKING:
     from flutterwatch.predictor.locifile import LociFile
 
 
-def write_overlay(path: str, outcomes: Sequence[SessionOutcome], *, loci: LociFile | None = None,
-                  damping_threshold: float | None = 0.015) -> None:
+def write_overlay(
+    path: str,
+    outcomes: Sequence[SessionOutcome],
+    *,
+    loci: LociFile | None = None,
+    damping_threshold: float | None = 0.015,
+) -> None:
     from flutterwatch.service.overlay.writer import RerunWriter
 
     with RerunWriter(rrd_path=path, app_id="flutterwatch-campaign") as rr:

@@ -107,8 +107,10 @@ def _progress(err: TextIO, done: int, total: int, o: SessionOutcome) -> None:
     what = "ok" if o.ok else f"skipped: {o.error}"
     if err.isatty():
         n = 30 * done // total
-        err.write(f"\r  sessions [{'#' * n}{'.' * (30 - n)}] {done}/{total}  {o.job.flight}: "
-                  f"{what[:60]:<60}")
+        err.write(
+            f"\r  sessions [{'#' * n}{'.' * (30 - n)}] {done}/{total}  {o.job.flight}: "
+            f"{what[:60]:<60}"
+        )
         if done == total:
             err.write("\n")
     else:
@@ -116,8 +118,13 @@ def _progress(err: TextIO, done: int, total: int, o: SessionOutcome) -> None:
     err.flush()
 
 
-def run_sessions(client: Any, jobs: list[SessionJob], retries: int,
-                 on_done: Any | None = None, split: Split = "sessions") -> list[SessionOutcome]:
+def run_sessions(
+    client: Any,
+    jobs: list[SessionJob],
+    retries: int,
+    on_done: Any | None = None,
+    split: Split = "sessions",
+) -> list[SessionOutcome]:
     """Submit the tasks and gather one outcome per job, in the jobs' order.
 
     ``split="sessions"``: one task per session. ``"test-points"``: a task lists each session's
@@ -140,9 +147,16 @@ def run_sessions(client: Any, jobs: list[SessionJob], retries: int,
     if split == "sessions":
         pending = {submit(job): ("session", job) for job in jobs}
     else:
-        pending = {client.submit(list_test_points, job, retries=retries, pure=False,
-                                 key=f"test-points-{job.index}-{job.flight}"): ("list", job)
-                   for job in jobs}
+        pending = {
+            client.submit(
+                list_test_points,
+                job,
+                retries=retries,
+                pure=False,
+                key=f"test-points-{job.index}-{job.flight}",
+            ): ("list", job)
+            for job in jobs
+        }
     parts: dict[int, dict[str, SessionOutcome]] = {}
     wanted: dict[int, tuple[str, ...]] = {}
     outcomes: dict[int, SessionOutcome] = {}
@@ -200,8 +214,9 @@ def _loci(config: CampaignConfig, outcomes: list[SessionOutcome]) -> Any | None:
     return None
 
 
-def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None = None
-         ) -> CampaignResult:
+def main(
+    config: CampaignConfig, out: TextIO | None = None, err: TextIO | None = None
+) -> CampaignResult:
     """Run the campaign (see the module docstring)."""
     out = out if out is not None else sys.stdout
     err = err if err is not None else sys.stderr
@@ -223,46 +238,70 @@ def main(config: CampaignConfig, out: TextIO | None = None, err: TextIO | None =
     except OSError as exc:
         raise ConfigError(f"cannot create --out {out_dir}: {exc.strerror}") from None
     names = flight_ids(list(config.sessions))
-    jobs = [SessionJob(i, p, f, config.loci_path, config.pipeline, config.band)
-            for i, (p, f) in enumerate(zip(config.sessions, names))]
+    jobs = [
+        SessionJob(i, p, f, config.loci_path, config.pipeline, config.band)
+        for i, (p, f) in enumerate(zip(config.sessions, names))
+    ]
     with open_client(config.cluster) as client:
         workers = n_workers(client)
         where = config.cluster.scheduler or describe_local(workers)
         if not config.quiet:
             dash = dashboard_of(client, local=config.cluster.scheduler is None)
             dash = dash or "none (the Dask dashboard needs bokeh: the [dashboard] extra)"
-            print(f"flutterwatch campaign: {len(jobs)} session{'s' if len(jobs) != 1 else ''} "
-                  f"on {where}; dashboard: {dash}", file=out, flush=True)
+            print(
+                f"flutterwatch campaign: {len(jobs)} session{'s' if len(jobs) != 1 else ''} "
+                f"on {where}; dashboard: {dash}",
+                file=out,
+                flush=True,
+            )
         progress = None if config.quiet else (lambda d, t, o: _progress(err, d, t, o))
         outcomes = run_sessions(client, jobs, config.retries, progress, config.split)
-        cluster = {"scheduler": config.cluster.scheduler or "LocalCluster",
-                   "workers": workers, "retries": config.retries, "split": config.split}
+        cluster = {
+            "scheduler": config.cluster.scheduler or "LocalCluster",
+            "workers": workers,
+            "retries": config.retries,
+            "split": config.split,
+        }
     for o in outcomes:
         if not o.ok:
-            print(f"flutterwatch campaign: warning: skipped {o.job.path}: {o.error}", file=err,
-                  flush=True)
+            print(
+                f"flutterwatch campaign: warning: skipped {o.job.path}: {o.error}",
+                file=err,
+                flush=True,
+            )
     doc = campaign_document(outcomes, cluster=cluster, wall_s=time.monotonic() - t0)
-    doc["configuration"] = {"loci": config.loci_path, "alarm_config": config.config_path,
-                            "band_hz": None if config.band is None else list(config.band)}
+    doc["configuration"] = {
+        "loci": config.loci_path,
+        "alarm_config": config.config_path,
+        "band_hz": None if config.band is None else list(config.band),
+    }
     written = [str(_write_json(out_dir / "campaign.json", doc))]
     loci = _loci(config, outcomes) if (config.plot or config.rrd) else None
     threshold = _threshold(config)
     if config.plot:
         from flutterwatch.campaign.plot import plot_campaign
 
-        written.append(str(plot_campaign(doc, out_dir / "campaign.png", loci=loci,
-                                         damping_threshold=threshold)))
+        written.append(
+            str(
+                plot_campaign(doc, out_dir / "campaign.png", loci=loci, damping_threshold=threshold)
+            )
+        )
     if config.rrd:
         from flutterwatch.campaign.overlay import write_overlay
 
-        write_overlay(str(out_dir / "campaign.rrd"), outcomes, loci=loci,
-                      damping_threshold=threshold)
+        write_overlay(
+            str(out_dir / "campaign.rrd"), outcomes, loci=loci, damping_threshold=threshold
+        )
         written.append(str(out_dir / "campaign.rrd"))
     if not config.quiet:
         s = doc["summary"]
-        print(f"flutterwatch campaign: {s['ok']}/{s['sessions']} sessions, {s['test_points']} "
-              f"test points, modes {s['modes']}, {s['alarms']} alarms, {s['failed']} skipped; "
-              f"{doc['wall_s']:.1f} s; wrote {', '.join(written)}", file=out, flush=True)
+        print(
+            f"flutterwatch campaign: {s['ok']}/{s['sessions']} sessions, {s['test_points']} "
+            f"test points, modes {s['modes']}, {s['alarms']} alarms, {s['failed']} skipped; "
+            f"{doc['wall_s']:.1f} s; wrote {', '.join(written)}",
+            file=out,
+            flush=True,
+        )
     return CampaignResult(doc, tuple(outcomes), tuple(written))
 
 

@@ -112,23 +112,42 @@ def replay_session(job: SessionJob) -> SessionOutcome:
     sink = io.StringIO()
     try:
         with single_threaded_blas():
-            res = main(ReplayConfig(job.path, loci_path=job.loci_path, pipeline=job.pipeline,
-                                    band=job.band, test_point=job.test_point, quiet=True),
-                       out=sink, err=sink)
+            res = main(
+                ReplayConfig(
+                    job.path,
+                    loci_path=job.loci_path,
+                    pipeline=job.pipeline,
+                    band=job.band,
+                    test_point=job.test_point,
+                    quiet=True,
+                ),
+                out=sink,
+                err=sink,
+            )
     except FlutterWatchError as exc:
-        return SessionOutcome(job, error=str(exc), worker=worker,
-                              wall_s=time.monotonic() - t0)
+        return SessionOutcome(job, error=str(exc), worker=worker, wall_s=time.monotonic() - t0)
     except OSError as exc:
-        return SessionOutcome(job, error=f"{job.path}: {exc.strerror or exc}", worker=worker,
-                              wall_s=time.monotonic() - t0)
+        return SessionOutcome(
+            job,
+            error=f"{job.path}: {exc.strerror or exc}",
+            worker=worker,
+            wall_s=time.monotonic() - t0,
+        )
     origin = res.report.get("replay", {}).get("origin_ns")
     date = None
     if isinstance(origin, int):
         date = dt.datetime.fromtimestamp(origin / NS, dt.UTC).date().isoformat()
     tps = tuple(e for e in res.estimates if e.window == "test_point")
-    return SessionOutcome(job, report=res.report, estimates=tps, alarms=res.alarms,
-                          warnings=res.warnings, date=date, worker=worker,
-                          wall_s=time.monotonic() - t0)
+    return SessionOutcome(
+        job,
+        report=res.report,
+        estimates=tps,
+        alarms=res.alarms,
+        warnings=res.warnings,
+        date=date,
+        worker=worker,
+        wall_s=time.monotonic() - t0,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,19 +196,35 @@ def merge_test_points(job: SessionJob, parts: list[SessionOutcome]) -> SessionOu
     wall = sum(p.wall_s for p in parts)
     workers = ",".join(dict.fromkeys(p.worker for p in parts))
     if bad:
-        return SessionOutcome(job, error=f"test point {bad[0].job.test_point}: {bad[0].error}",
-                              worker=workers, wall_s=wall)
+        return SessionOutcome(
+            job,
+            error=f"test point {bad[0].job.test_point}: {bad[0].error}",
+            worker=workers,
+            wall_s=wall,
+        )
     reports = [p.report or {} for p in parts]
     report = dict(reports[0])
-    report["test_points"] = sorted((t for r in reports for t in r.get("test_points", [])),
-                                   key=lambda t: t["end_ns"])
+    report["test_points"] = sorted(
+        (t for r in reports for t in r.get("test_points", [])), key=lambda t: t["end_ns"]
+    )
     report["alarms"] = [a for r in reports for a in r.get("alarms", [])]
-    report["replay"] = {**report.get("replay", {}), "test_point": None,
-                        "split": [p.job.test_point for p in parts],
-                        "range_ns": [r.get("replay", {}).get("range_ns") for r in reports]}
-    estimates = tuple(sorted((e for p in parts for e in p.estimates),
-                             key=lambda e: e.window_end_ns))
+    report["replay"] = {
+        **report.get("replay", {}),
+        "test_point": None,
+        "split": [p.job.test_point for p in parts],
+        "range_ns": [r.get("replay", {}).get("range_ns") for r in reports],
+    }
+    estimates = tuple(
+        sorted((e for p in parts for e in p.estimates), key=lambda e: e.window_end_ns)
+    )
     warnings = tuple(dict.fromkeys(w for p in parts for w in p.warnings))
-    return SessionOutcome(job, report=report, estimates=estimates,
-                          alarms=tuple(a for p in parts for a in p.alarms), warnings=warnings,
-                          date=parts[0].date, worker=workers, wall_s=wall)
+    return SessionOutcome(
+        job,
+        report=report,
+        estimates=estimates,
+        alarms=tuple(a for p in parts for a in p.alarms),
+        warnings=warnings,
+        date=parts[0].date,
+        worker=workers,
+        wall_s=wall,
+    )

@@ -43,14 +43,25 @@ def _parser() -> argparse.ArgumentParser:
         prog="flutterwatch",
         description="Flight-flutter-test monitoring: predict, simulate, monitor, replay.",
     )
-    parser.add_argument("--version", action="version", version=f"flutterwatch {__version__}",
-                        help="print the version and exit")
-    parser.add_argument("--log-level", choices=logs.LEVELS, default=None,
-                        help="least level of the log lines on stderr (default: info, or "
-                             "$FLUTTERWATCH_LOG_LEVEL)")
-    parser.add_argument("--log-format", choices=logs.FORMATS, default=None,
-                        help="text lines, or one JSON object per line for containers (default: "
-                             "text, or $FLUTTERWATCH_LOG_FORMAT)")
+    parser.add_argument(
+        "--version",
+        action="version",
+        version=f"flutterwatch {__version__}",
+        help="print the version and exit",
+    )
+    parser.add_argument(
+        "--log-level",
+        choices=logs.LEVELS,
+        default=None,
+        help="least level of the log lines on stderr (default: info, or $FLUTTERWATCH_LOG_LEVEL)",
+    )
+    parser.add_argument(
+        "--log-format",
+        choices=logs.FORMATS,
+        default=None,
+        help="text lines, or one JSON object per line for containers (default: "
+        "text, or $FLUTTERWATCH_LOG_FORMAT)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, help_text in COMMANDS.items():
         sp = sub.add_parser(name, help=help_text, description=help_text)
@@ -105,8 +116,12 @@ def main(argv: list[str] | None = None) -> int:
         return _error(name, f"cannot use{where}: {exc.strerror or exc}")
 
 
-NET_MESSAGES = ("a file is not UTF-8 text (", "an input file is nested too deeply",
-                "out of memory (the input", "cannot use")
+NET_MESSAGES = (
+    "a file is not UTF-8 text (",
+    "an input file is nested too deeply",
+    "out of memory (the input",
+    "cannot use",
+)
 
 
 def _one_line_warnings(name: str) -> None:
@@ -114,8 +129,14 @@ def _one_line_warnings(name: str) -> None:
     lines, without the source line Python would print under each."""
     import warnings
 
-    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
-             file: object = None, line: str | None = None) -> None:
+    def show(
+        message: Warning | str,
+        category: type[Warning],
+        filename: str,
+        lineno: int,
+        file: object = None,
+        line: str | None = None,
+    ) -> None:
         log.warning(" ".join(str(message).split()))
 
     warnings.showwarning = show

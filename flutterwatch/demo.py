@@ -50,14 +50,24 @@ from flutterwatch.service.errors import ConfigError, FlutterWatchError
 DEFAULT_MODEL = models.path(models.BAH_WING)  # shipped as package data: works from a wheel too
 DEFAULT_OUT = Path("out") / "demo"
 #: what a run writes into its folder
-OUTPUT_NAMES = ("loci.json", "schedule.json", "monitor-config.json", "session.mcap",
-                "session.rrd", "report.json", "truth.json", "monitor.log", "source.log",
-                "summary.txt")
+OUTPUT_NAMES = (
+    "loci.json",
+    "schedule.json",
+    "monitor-config.json",
+    "session.mcap",
+    "session.rrd",
+    "report.json",
+    "truth.json",
+    "monitor.log",
+    "source.log",
+    "summary.txt",
+)
 
 
 def fresh_out_dir(base: Path) -> Path:
     """``base`` if it holds no earlier run's outputs, else the first of ``base-2``, ``base-3``,
     ... that holds none: the default output folder never overwrites a recorded session."""
+
     def used(d: Path) -> bool:
         return any((d / n).exists() or (d / n).is_symlink() for n in OUTPUT_NAMES)
 
@@ -67,6 +77,8 @@ def fresh_out_dir(base: Path) -> Path:
     while used(base.with_name(f"{base.name}-{k}")):
         k += 1
     return base.with_name(f"{base.name}-{k}")
+
+
 DEFAULT_SPEEDUP = 25.0
 LOCI_SPEEDS = "100:1400:10"  # model units (ft/s); the BAH wing's divergence is at 1419.8 ft/s
 AIRCRAFT = "demo"
@@ -78,8 +90,15 @@ SPEEDS_FT_S = (600.0, 750.0, 870.0, 960.0, 1020.0, 1060.0, 1100.0)
 DWELL_S = 90.0
 ACCELERATION_S = 10.0
 TURBULENCE = {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0}  # ft/s, ft: light
-EXCITER = {"kind": "sweep", "at": ["s5_h3"], "f0_hz": 1.0, "f1_hz": 15.0, "duration_s": 30.0,
-           "amplitude": 50.0, "spacing": "log"}  # lbf at the tip's 3/4-chord point
+EXCITER = {
+    "kind": "sweep",
+    "at": ["s5_h3"],
+    "f0_hz": 1.0,
+    "f1_hz": 15.0,
+    "duration_s": 30.0,
+    "amplitude": 50.0,
+    "spacing": "log",
+}  # lbf at the tip's 3/4-chord point
 WINDOW_HOP_S = 30.0  # the monitor's sliding windows: 30 s long, every 30 s
 NOISE_PERCENT = 5.0
 SAMPLE_RATE_HZ = 512.0
@@ -123,8 +142,10 @@ class DemoConfig:
         if self.port is not None and not 1 <= self.port <= 65535:
             raise ConfigError(f"--port {self.port!r} must be in 1..65535")
         if not Path(self.model_path).is_file():
-            raise ConfigError(f"model file {self.model_path} not found (the demo flies the BAH "
-                              "wing of the repository's models/ folder; give --model PATH)")
+            raise ConfigError(
+                f"model file {self.model_path} not found (the demo flies the BAH "
+                "wing of the repository's models/ folder; give --model PATH)"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,9 +175,15 @@ class DemoResult:
 
 def demo_schedule() -> dict[str, Any]:
     """The test-point schedule flown (``docs/simulate.md`` 'Schedule', model units: ft/s, lbf)."""
-    return {"acceleration_s": ACCELERATION_S, "transition_steps": 5, "turbulence": TURBULENCE,
-            "points": [{"airspeed": v, "dwell_s": DWELL_S, "name": f"TP{k + 1}",
-                        "excitation": dict(EXCITER)} for k, v in enumerate(SPEEDS_FT_S)]}
+    return {
+        "acceleration_s": ACCELERATION_S,
+        "transition_steps": 5,
+        "turbulence": TURBULENCE,
+        "points": [
+            {"airspeed": v, "dwell_s": DWELL_S, "name": f"TP{k + 1}", "excitation": dict(EXCITER)}
+            for k, v in enumerate(SPEEDS_FT_S)
+        ],
+    }
 
 
 def eas_m_s(speed: float, speed_m_s: float, density_kg_m3: float) -> float:
@@ -177,9 +204,11 @@ def monitor_config(plan_eas_m_s: list[float]) -> dict[str, Any]:
     Zimmerman-Weissenburger margin is on, as by default: mode 2's predicted flutter partner is
     mode 1, too damped to identify, so the monitor reports it not applicable, once.)
     """
-    return {"identify": {"modes": [2, 3, 4, 5]},
-            "segment": {"window_length_s": 30.0, "window_hop_s": WINDOW_HOP_S},
-            "plan": {"airspeeds_eas_m_s": [round(v, 3) for v in plan_eas_m_s]}}
+    return {
+        "identify": {"modes": [2, 3, 4, 5]},
+        "segment": {"window_length_s": 30.0, "window_hop_s": WINDOW_HOP_S},
+        "plan": {"airspeeds_eas_m_s": [round(v, 3) for v in plan_eas_m_s]},
+    }
 
 
 def free_port() -> int:
@@ -226,9 +255,16 @@ class Child:
     keep : predicate on a raw line: echo it or not
     """
 
-    def __init__(self, name: str, python: str, argv: list[str], log_path: Path,
-                 echo: Callable[[str], None], keep: Callable[[str], bool],
-                 env: dict[str, str]) -> None:
+    def __init__(
+        self,
+        name: str,
+        python: str,
+        argv: list[str],
+        log_path: Path,
+        echo: Callable[[str], None],
+        keep: Callable[[str], bool],
+        env: dict[str, str],
+    ) -> None:
         self.name = name
         self.lines: list[str] = []
         self._cond = threading.Condition()
@@ -236,12 +272,18 @@ class Child:
         self._log.write("$ " + " ".join([python, "-m", "flutterwatch.cli", *argv]) + "\n")
         self._log.flush()
         self.proc = subprocess.Popen(
-            [python, "-m", "flutterwatch.cli", *argv], stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, errors="replace",
-            env=env, process_group=0,
+            [python, "-m", "flutterwatch.cli", *argv],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            errors="replace",
+            env=env,
+            process_group=0,
             # the hook only calls prctl (no locks, no allocation), so forking while the
             # reader threads run is safe
-            preexec_fn=_PRE_EXEC)  # noqa: PLW1509
+            preexec_fn=_PRE_EXEC,
+        )  # noqa: PLW1509
         self._echo = echo
         self._keep = keep
         self._reader = threading.Thread(target=self._read, name=f"demo-{name}", daemon=True)
@@ -280,8 +322,11 @@ class Child:
                     return True
                 seen = len(self.lines)
                 left = deadline - time.monotonic()
-                if left <= 0 or stop.is_set() or (self.proc.poll() is not None
-                                                   and not self._reader.is_alive()):
+                if (
+                    left <= 0
+                    or stop.is_set()
+                    or (self.proc.poll() is not None and not self._reader.is_alive())
+                ):
                     return False
                 self._cond.wait(min(left, 0.2))
 
@@ -356,8 +401,11 @@ def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None
     from flutterwatch.replay.table import format_table
     from flutterwatch.service import display
 
-    updated = {(f["test_point"], f["mode"]): f for f in report.get("flutter_estimates", [])
-               if f.get("method") == "model_update"}
+    updated = {
+        (f["test_point"], f["mode"]): f
+        for f in report.get("flutter_estimates", [])
+        if f.get("method") == "model_update"
+    }
     alarms = report.get("alarms", [])
     lines = [format_table(report)]
     lines.append("")
@@ -369,18 +417,26 @@ def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None
         trend = [a for a in alarms if a["kind"] == "trend"]
         if trend:
             first = trend[0]
-            lines.append(f"first trend alarm: {first['level']} on mode {first['mode']} at "
-                         f"{display.speed(first['airspeed_eas_m_s'])} = "
-                         f"{first['airspeed_eas_m_s'] / v_eas:.2f} x the predicted flutter speed")
+            lines.append(
+                f"first trend alarm: {first['level']} on mode {first['mode']} at "
+                f"{display.speed(first['airspeed_eas_m_s'])} = "
+                f"{first['airspeed_eas_m_s'] / v_eas:.2f} x the predicted flutter speed"
+            )
         else:
             lines.append("first trend alarm: none")
     last = {}
     for (tp_id, mode), f in updated.items():  # in report order: the last update per mode
         last[mode] = (tp_id, f)
     for mode, (tp_id, f) in sorted(last.items()):
-        lines.append(f"updated flutter (model update after {tp_id}): mode {mode} at "
-                     f"{_pm(display.to_display(f['flutter_speed_eas_m_s']), display.to_display(f['flutter_speed_std_eas_m_s']), '.1f')}"
-                     f" {display.speed_label()} EAS")
+        v = _pm(
+            display.to_display(f["flutter_speed_eas_m_s"]),
+            display.to_display(f["flutter_speed_std_eas_m_s"]),
+            ".1f",
+        )
+        lines.append(
+            f"updated flutter (model update after {tp_id}): mode {mode} at {v} "
+            f"{display.speed_label()} EAS"
+        )
     return "\n".join(lines)
 
 
@@ -400,8 +456,9 @@ def _predict(model_path: Path, loci_path: Path) -> tuple[Any, Any]:
     return model, loci
 
 
-def main(config: DemoConfig, stop: threading.Event | None = None,
-         out: TextIO | None = None) -> DemoResult:
+def main(
+    config: DemoConfig, stop: threading.Event | None = None, out: TextIO | None = None
+) -> DemoResult:
     """Run the demo (see the module docstring); ``stop`` interrupts it cleanly."""
     stop = stop if stop is not None else threading.Event()
     out = out if out is not None else sys.stdout
@@ -417,15 +474,24 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
         d.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"cannot create output folder {d}: {exc.strerror}") from None
-    paths = {"loci": d / "loci.json", "schedule": d / "schedule.json",
-             "config": d / "monitor-config.json", "mcap": d / "session.mcap",
-             "rrd": d / "session.rrd", "report": d / "report.json", "truth": d / "truth.json",
-             "monitor_log": d / "monitor.log", "source_log": d / "source.log",
-             "summary": d / "summary.txt"}
+    paths = {
+        "loci": d / "loci.json",
+        "schedule": d / "schedule.json",
+        "config": d / "monitor-config.json",
+        "mcap": d / "session.mcap",
+        "rrd": d / "session.rrd",
+        "report": d / "report.json",
+        "truth": d / "truth.json",
+        "monitor_log": d / "monitor.log",
+        "source_log": d / "source.log",
+        "summary": d / "summary.txt",
+    }
     earlier = [p.name for p in paths.values() if p.exists() or p.is_symlink()]
     if earlier and not config.overwrite:
-        raise ConfigError(f"--out {str(d)!r}: {', '.join(earlier)} already exist(s), the "
-                          "outputs of an earlier run; give --overwrite to replace them")
+        raise ConfigError(
+            f"--out {str(d)!r}: {', '.join(earlier)} already exist(s), the "
+            "outputs of an earlier run; give --overwrite to replace them"
+        )
     for p in paths.values():  # --overwrite: no stale outputs of an earlier run
         if p.is_dir():
             raise ConfigError(f"--out {str(d)!r}: {p.name} is a directory")
@@ -440,8 +506,10 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
     if loci.flutter:
         f0 = min(loci.flutter, key=lambda f: f.speed)
         flutter = (f0.mode, eas_m_s(f0.speed, units.speed_m_s, rho), f0.speed)
-        say(f"  predicted first flutter: mode {f0.mode} at {f0.speed:.1f} "
-            f"{units.as_dict()['speed']} = {flutter[1]:.1f} m/s EAS; wrote {paths['loci']}")
+        say(
+            f"  predicted first flutter: mode {f0.mode} at {f0.speed:.1f} "
+            f"{units.as_dict()['speed']} = {flutter[1]:.1f} m/s EAS; wrote {paths['loci']}"
+        )
 
     # 2. inputs of the flight and the monitor
     schedule = demo_schedule()
@@ -449,9 +517,11 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
     paths["schedule"].write_text(json.dumps(schedule, indent=1) + "\n")
     paths["config"].write_text(json.dumps(monitor_config(plan), indent=1) + "\n")
     flight_s = len(SPEEDS_FT_S) * DWELL_S + (len(SPEEDS_FT_S) - 1) * ACCELERATION_S
-    say(f"flutterwatch demo: {len(SPEEDS_FT_S)} test points "
+    say(
+        f"flutterwatch demo: {len(SPEEDS_FT_S)} test points "
         f"{', '.join(f'{v:g}' for v in SPEEDS_FT_S)} ft/s, {DWELL_S:g} s each: {flight_s:g} s "
-        f"of flight at {config.speedup:g}x real time (~{flight_s / config.speedup:.0f} s)")
+        f"of flight at {config.speedup:g}x real time (~{flight_s / config.speedup:.0f} s)"
+    )
 
     env = _child_env(d)
     children: list[Child] = []
@@ -462,12 +532,35 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
         for attempt in range(3):
             port = config.port if config.port is not None else free_port()
             endpoint = f"tcp/127.0.0.1:{port}"
-            monitor = Child("monitor", config.python, [
-                "monitor", "--loci", str(paths["loci"]), "--aircraft", AIRCRAFT,
-                "--listen", endpoint, "--config", str(paths["config"]), "--log-time", "data",
-                "--mcap", str(paths["mcap"]), "--rrd", str(paths["rrd"]),
-                "--report", str(paths["report"]), "--on-full", "block"],
-                paths["monitor_log"], say, _keep_monitor, env)
+            monitor = Child(
+                "monitor",
+                config.python,
+                [
+                    "monitor",
+                    "--loci",
+                    str(paths["loci"]),
+                    "--aircraft",
+                    AIRCRAFT,
+                    "--listen",
+                    endpoint,
+                    "--config",
+                    str(paths["config"]),
+                    "--log-time",
+                    "data",
+                    "--mcap",
+                    str(paths["mcap"]),
+                    "--rrd",
+                    str(paths["rrd"]),
+                    "--report",
+                    str(paths["report"]),
+                    "--on-full",
+                    "block",
+                ],
+                paths["monitor_log"],
+                say,
+                _keep_monitor,
+                env,
+            )
             children.append(monitor)
             say(f"flutterwatch demo: monitor started (pid {monitor.pid}) to listen on {endpoint}")
             if monitor.wait_line(MONITOR_READY, READY_TIMEOUT_S, stop):
@@ -475,23 +568,52 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
             if stop.is_set():
                 return _interrupted(children, paths, flutter, t_start, say)
             if monitor.proc.poll() is None:
-                raise DemoError(f"the monitor did not start listening within "
-                                f"{READY_TIMEOUT_S:g} s; see {paths['monitor_log']}")
+                raise DemoError(
+                    f"the monitor did not start listening within "
+                    f"{READY_TIMEOUT_S:g} s; see {paths['monitor_log']}"
+                )
             monitor.stop()
             if config.port is not None or attempt == 2:
-                raise DemoError(f"the monitor exited with code {monitor.proc.returncode} before "
-                                f"listening: {monitor.last_error()} (log: "
-                                f"{paths['monitor_log']})")
+                raise DemoError(
+                    f"the monitor exited with code {monitor.proc.returncode} before "
+                    f"listening: {monitor.last_error()} (log: "
+                    f"{paths['monitor_log']})"
+                )
         assert monitor is not None
 
         # 4. the simulated flight test, connecting to the monitor
-        source = Child("source", config.python, [
-            "simulate", str(config.model_path), "--schedule", str(paths["schedule"]),
-            "--rate", f"{SAMPLE_RATE_HZ:g}", "--noise", f"{NOISE_PERCENT:g}",
-            "--seed", str(config.seed), "--speedup", f"{config.speedup:g}",
-            "--connect", endpoint, "--aircraft", AIRCRAFT, "--wait", "30",
-            "--start-ns", str(_start_ns()),
-            "--truth", str(paths["truth"])], paths["source_log"], say, _keep_source, env)
+        source = Child(
+            "source",
+            config.python,
+            [
+                "simulate",
+                str(config.model_path),
+                "--schedule",
+                str(paths["schedule"]),
+                "--rate",
+                f"{SAMPLE_RATE_HZ:g}",
+                "--noise",
+                f"{NOISE_PERCENT:g}",
+                "--seed",
+                str(config.seed),
+                "--speedup",
+                f"{config.speedup:g}",
+                "--connect",
+                endpoint,
+                "--aircraft",
+                AIRCRAFT,
+                "--wait",
+                "30",
+                "--start-ns",
+                str(_start_ns()),
+                "--truth",
+                str(paths["truth"]),
+            ],
+            paths["source_log"],
+            say,
+            _keep_source,
+            env,
+        )
         children.append(source)
         say(f"flutterwatch demo: simulated flight test started (pid {source.pid})")
 
@@ -504,18 +626,25 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
             rc_src = source.proc.poll()
             rc_mon = monitor.proc.poll()
             if rc_src is not None and rc_src != 0:
-                raise DemoError(f"the simulated flight test exited with code {rc_src}: "
-                                f"{source.last_error()} (log: {paths['source_log']})")
+                raise DemoError(
+                    f"the simulated flight test exited with code {rc_src}: "
+                    f"{source.last_error()} (log: {paths['source_log']})"
+                )
             if rc_src == 0:
                 break
             if rc_mon == 0 and mon_done is None:
                 mon_done = time.monotonic()  # the end of the stream: the source is closing
-            if rc_mon is not None and (rc_mon != 0 or time.monotonic() - (mon_done or 0.0) > GRACE_S):
-                raise DemoError(f"the monitor exited with code {rc_mon} before the flight "
-                                f"ended: {monitor.last_error()} (log: {paths['monitor_log']})")
+            if rc_mon is not None and (
+                rc_mon != 0 or time.monotonic() - (mon_done or 0.0) > GRACE_S
+            ):
+                raise DemoError(
+                    f"the monitor exited with code {rc_mon} before the flight "
+                    f"ended: {monitor.last_error()} (log: {paths['monitor_log']})"
+                )
             if time.monotonic() > source_deadline:
-                raise DemoError("the simulated flight test did not finish in time; see "
-                                f"{paths['source_log']}")
+                raise DemoError(
+                    f"the simulated flight test did not finish in time; see {paths['source_log']}"
+                )
         sent = _blocks_sent(source)
         # the monitor stops by itself at the end of the stream (by sequence number)
         deadline = time.monotonic() + EXIT_TIMEOUT_S
@@ -524,12 +653,16 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
                 return _interrupted(children, paths, flutter, t_start, say)
         rc_mon = monitor.stop(EXIT_TIMEOUT_S)  # joins its output; SIGTERM if still running
         if rc_mon != 0:
-            raise DemoError(f"the monitor exited with code {rc_mon} at the end of the flight: "
-                            f"{monitor.last_error()} (log: {paths['monitor_log']})")
+            raise DemoError(
+                f"the monitor exited with code {rc_mon} at the end of the flight: "
+                f"{monitor.last_error()} (log: {paths['monitor_log']})"
+            )
         processed = _blocks_processed(paths["report"])
         if processed != sent:
-            say(f"flutterwatch demo: warning: the monitor processed {processed} of the {sent} "
-                "accelerometer blocks sent")
+            say(
+                f"flutterwatch demo: warning: the monitor processed {processed} of the {sent} "
+                "accelerometer blocks sent"
+            )
         complete = True
     finally:
         for c in reversed(children):  # the source first, then the monitor
@@ -540,8 +673,9 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
 
     for key in ("report", "mcap", "rrd"):
         if not paths[key].is_file():
-            raise DemoError(f"the monitor exited without writing {paths[key]}; see "
-                            f"{paths['monitor_log']}")
+            raise DemoError(
+                f"the monitor exited without writing {paths[key]}; see {paths['monitor_log']}"
+            )
     report = read_report(paths["report"])
     table = final_table(report, flutter)
     paths["summary"].write_text(table + "\n")
@@ -549,11 +683,14 @@ def main(config: DemoConfig, stop: threading.Event | None = None,
     say("")
     say(table)
     say("")
-    say(f"flutterwatch demo: done in {wall:.0f} s; outputs in {d}: loci.json, session.mcap, "
-        "session.rrd, report.json (logs: monitor.log, source.log)")
+    say(
+        f"flutterwatch demo: done in {wall:.0f} s; outputs in {d}: loci.json, session.mcap, "
+        "session.rrd, report.json (logs: monitor.log, source.log)"
+    )
     say(f"  view: rerun {paths['rrd']}")
-    return DemoResult(complete, paths, None if flutter is None else flutter[1],
-                      _first_trend(report), table, wall)
+    return DemoResult(
+        complete, paths, None if flutter is None else flutter[1], _first_trend(report), table, wall
+    )
 
 
 def _blocks_sent(source: Child) -> int:
@@ -590,9 +727,13 @@ def _first_trend(report: dict[str, Any]) -> float | None:
     return trend[0] if trend else None
 
 
-def _interrupted(children: list[Child], paths: dict[str, Path],
-                 flutter: tuple[int, float, float] | None, t_start: float,
-                 say: Callable[[str], None]) -> DemoResult:
+def _interrupted(
+    children: list[Child],
+    paths: dict[str, Path],
+    flutter: tuple[int, float, float] | None,
+    t_start: float,
+    say: Callable[[str], None],
+) -> DemoResult:
     say("flutterwatch demo: interrupted; stopping the simulated flight test and the monitor")
     for c in reversed(children):
         c.stop()
@@ -607,5 +748,11 @@ def _interrupted(children: list[Child], paths: dict[str, Path],
     else:
         first = None
     say(f"flutterwatch demo: partial outputs in {paths['loci'].parent}")
-    return DemoResult(False, paths, None if flutter is None else flutter[1], first, table,
-                      time.monotonic() - t_start)
+    return DemoResult(
+        False,
+        paths,
+        None if flutter is None else flutter[1],
+        first,
+        table,
+        time.monotonic() - t_start,
+    )

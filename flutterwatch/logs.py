@@ -35,10 +35,16 @@ class TextFormatter(logging.Formatter):
         self.command = command
 
     def format(self, record: logging.LogRecord) -> str:
-        tag = {logging.WARNING: "warning: ", logging.ERROR: "error: ",
-               logging.CRITICAL: "error: "}.get(record.levelno, "")
-        text = " ".join(record.getMessage().split()) if record.levelno >= logging.WARNING \
+        tag = {
+            logging.WARNING: "warning: ",
+            logging.ERROR: "error: ",
+            logging.CRITICAL: "error: ",
+        }.get(record.levelno, "")
+        text = (
+            " ".join(record.getMessage().split())
+            if record.levelno >= logging.WARNING
             else record.getMessage()
+        )
         return f"flutterwatch {self.command}: {tag}{text}"
 
 
@@ -52,9 +58,13 @@ class JsonFormatter(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
         doc: dict[str, Any] = {
             "time": dt.datetime.fromtimestamp(record.created, dt.UTC).isoformat(
-                timespec="milliseconds"),
-            "level": record.levelname.lower(), "command": self.command,
-            "logger": record.name, "message": record.getMessage()}
+                timespec="milliseconds"
+            ),
+            "level": record.levelname.lower(),
+            "command": self.command,
+            "logger": record.name,
+            "message": record.getMessage(),
+        }
         for k, v in record.__dict__.items():
             if k not in _STANDARD and not k.startswith("_"):
                 doc[k] = v
@@ -63,8 +73,9 @@ class JsonFormatter(logging.Formatter):
         return json.dumps(doc, default=str)
 
 
-def configure(command: str, level: str | None = None, fmt: str | None = None,
-              stream: TextIO | None = None) -> logging.Logger:
+def configure(
+    command: str, level: str | None = None, fmt: str | None = None, stream: TextIO | None = None
+) -> logging.Logger:
     """Send the ``flutterwatch`` loggers to ``stream`` (stderr) at ``level`` in ``fmt``."""
     level = (level or os.environ.get("FLUTTERWATCH_LOG_LEVEL") or "info").lower()
     fmt = (fmt or os.environ.get("FLUTTERWATCH_LOG_FORMAT") or "text").lower()

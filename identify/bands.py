@@ -43,7 +43,7 @@ OCTAVE_STEP = 1.0
 #: octave lost the heavily damped modes 3 and 5, zeta 6-10 %, at 3 of 7 test points more)
 HALF_WIDTH = 2.0
 #: predicted frequencies within this ratio of the lowest of a group share its sub-band
-GROUP_RATIO = 2.0 ** 0.5
+GROUP_RATIO = 2.0**0.5
 #: with no band given, the range starts here [Hz] (and ends at ``TOP_FRACTION`` x the rate)
 DEFAULT_LOWEST_HZ = 0.5
 #: top of the default range as a fraction of the sample rate (as ``preprocess.check_band``)
@@ -68,10 +68,14 @@ class SubBand:
     predicted: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
-        if not (0 <= self.lo_hz < self.hi_hz and self.lo_hz <= self.core_lo_hz
-                < self.core_hi_hz <= self.hi_hz):
-            raise ConfigError(f"sub-band needs 0 <= lo <= core_lo < core_hi <= hi, got "
-                              f"{self.lo_hz}, {self.core_lo_hz}, {self.core_hi_hz}, {self.hi_hz}")
+        if not (
+            0 <= self.lo_hz < self.hi_hz
+            and self.lo_hz <= self.core_lo_hz < self.core_hi_hz <= self.hi_hz
+        ):
+            raise ConfigError(
+                f"sub-band needs 0 <= lo <= core_lo < core_hi <= hi, got "
+                f"{self.lo_hz}, {self.core_lo_hz}, {self.core_hi_hz}, {self.hi_hz}"
+            )
 
     @property
     def band(self) -> tuple[float, float]:
@@ -81,7 +85,7 @@ class SubBand:
         """Distance of ``f_hz`` from the nearer edge, in octaves (larger: more central)."""
         if f_hz <= 0:
             return -math.inf
-        lo = self.lo_hz if self.lo_hz > 0 else self.hi_hz / 2 ** 8
+        lo = self.lo_hz if self.lo_hz > 0 else self.hi_hz / 2**8
         return min(math.log2(f_hz / lo), math.log2(self.hi_hz / f_hz))
 
 
@@ -101,12 +105,15 @@ def octave_bands(lo: float, hi: float) -> tuple[SubBand, ...]:
     starts = [lo * 2.0 ** (k * step) for k in range(n)]
     centres = [s * 2.0 ** (OCTAVE_WIDTH / 2) for s in starts]
     bounds = [lo] + [math.sqrt(a * b) for a, b in zip(centres, centres[1:])] + [hi]
-    return tuple(SubBand(s, min(hi, s * 2.0 ** OCTAVE_WIDTH), bounds[k], bounds[k + 1])
-                 for k, s in enumerate(starts))
+    return tuple(
+        SubBand(s, min(hi, s * 2.0**OCTAVE_WIDTH), bounds[k], bounds[k + 1])
+        for k, s in enumerate(starts)
+    )
 
 
-def predicted_bands(freqs_hz: Sequence[float], lo: float, hi: float,
-                    others_hz: Sequence[float] = ()) -> tuple[SubBand, ...]:
+def predicted_bands(
+    freqs_hz: Sequence[float], lo: float, hi: float, others_hz: Sequence[float] = ()
+) -> tuple[SubBand, ...]:
     """One sub-band per group of predicted frequencies inside ``[lo, hi]`` (empty if none).
 
     ``others_hz``: predicted frequencies of modes not followed (``identify.modes``); a core ends
@@ -139,9 +146,12 @@ def predicted_bands(freqs_hz: Sequence[float], lo: float, hi: float,
     return tuple(out)
 
 
-def plan_bands(rate_hz: float, band: tuple[float, float] | None = None,
-               predicted_hz: Sequence[float] | None = None,
-               others_hz: Sequence[float] = ()) -> tuple[SubBand, ...]:
+def plan_bands(
+    rate_hz: float,
+    band: tuple[float, float] | None = None,
+    predicted_hz: Sequence[float] | None = None,
+    others_hz: Sequence[float] = (),
+) -> tuple[SubBand, ...]:
     """The default sub-bands of a record at ``rate_hz``.
 
     The range is ``band`` or ``(DEFAULT_LOWEST_HZ, TOP_FRACTION x rate)``; a band from 0 starts at
@@ -154,7 +164,7 @@ def plan_bands(rate_hz: float, band: tuple[float, float] | None = None,
     if hi > top * (1 + 1e-12):
         raise ConfigError(f"band top {hi} Hz must be <= {TOP_FRACTION} x rate = {top} Hz")
     if lo <= 0:
-        lo = min(DEFAULT_LOWEST_HZ, hi / 2.0 ** SINGLE_BAND_OCTAVES)
+        lo = min(DEFAULT_LOWEST_HZ, hi / 2.0**SINGLE_BAND_OCTAVES)
     if predicted_hz is not None:
         sub = predicted_bands(predicted_hz, lo, hi, others_hz)
         if sub:

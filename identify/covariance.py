@@ -79,8 +79,14 @@ class CovarianceGroups:
             out = a[: k - k % 2].reshape(k // 2, 2, *a.shape[1:]).sum(1)
             return np.concatenate([out, a[k - 1 :]]) if k % 2 else out
 
-        return CovarianceGroups(pair(self.sums), pair(self.pairs), pair(self.sum_y),
-                                pair(self.sum_y2), pair(self.n), self.references)
+        return CovarianceGroups(
+            pair(self.sums),
+            pair(self.pairs),
+            pair(self.sum_y),
+            pair(self.sum_y2),
+            pair(self.n),
+            self.references,
+        )
 
     def variances(self) -> NDArray[np.float64]:
         """Per-channel variance over all sub-blocks, shape (p,)."""
@@ -125,8 +131,15 @@ class CovarianceAccumulator:
     #: a partial sub-block shorter than this fraction is merged into the previous one on snapshot
     PARTIAL_FRACTION = 0.5
 
-    def __init__(self, n_channels: int, n_lags: int, references: tuple[int, ...],
-                 block_length: int, n_blocks: int, sliding: bool = False):
+    def __init__(
+        self,
+        n_channels: int,
+        n_lags: int,
+        references: tuple[int, ...],
+        block_length: int,
+        n_blocks: int,
+        sliding: bool = False,
+    ):
         self.p, self.n_lags, self.references = n_channels, n_lags, tuple(references)
         self.r = len(self.references)
         self.block_length = int(block_length)

@@ -19,6 +19,8 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from flutterwatch.identify.preprocess import ClipTracker, as_block, check_band
 from flutterwatch.identify.realization import OrderPoles, numerical_rank, realize_era, svd
 from flutterwatch.identify.result import Identification, assemble
@@ -26,7 +28,6 @@ from flutterwatch.identify.ssi import blas_limits
 from flutterwatch.identify.stabilisation import StabilityCriteria, select_modes
 from flutterwatch.identify.uncertainty import mode_deltas
 from flutterwatch.predictor.errors import ConfigError, DataError
-from numpy.typing import ArrayLike, NDArray
 
 #: ERA replicates need this many records for a standard deviation
 MIN_RECORDS_FOR_STD = 3
@@ -44,11 +45,18 @@ def _hankel_pair(y: NDArray, rows: int) -> tuple[NDArray, NDArray]:
     return h0, h1
 
 
-def era(records: ArrayLike | Sequence[ArrayLike], rate_hz: float, *,
-        channels: Sequence[str] | None = None, band: tuple[float, float] | None = None,
-        max_order: int = 40, block_rows: int | None = None,
-        criteria: StabilityCriteria | None = None, min_energy: float = 1e-3,
-        blas_threads: int | None = 1) -> Identification:
+def era(
+    records: ArrayLike | Sequence[ArrayLike],
+    rate_hz: float,
+    *,
+    channels: Sequence[str] | None = None,
+    band: tuple[float, float] | None = None,
+    max_order: int = 40,
+    block_rows: int | None = None,
+    criteria: StabilityCriteria | None = None,
+    min_energy: float = 1e-3,
+    blas_threads: int | None = 1,
+) -> Identification:
     """Modes of one or several free-decay records by ERA. [4]
 
     Parameters
@@ -75,8 +83,16 @@ def era(records: ArrayLike | Sequence[ArrayLike], rate_hz: float, *,
         return _era(records, rate_hz, channels, band, max_order, block_rows, criteria, min_energy)
 
 
-def _era(records, rate_hz, channels, band, max_order, block_rows, criteria,  # type: ignore[no-untyped-def]
-         min_energy) -> Identification:
+def _era(
+    records,
+    rate_hz,
+    channels,
+    band,
+    max_order,
+    block_rows,
+    criteria,  # type: ignore[no-untyped-def]
+    min_energy,
+) -> Identification:
     lo_hi = check_band(rate_hz, band)
     if not (isinstance(max_order, int) and max_order >= 4 and max_order % 2 == 0):
         raise ConfigError(f"max_order must be an even integer >= 4, got {max_order!r}")
@@ -98,14 +114,21 @@ def _era(records, rate_hz, channels, band, max_order, block_rows, criteria,  # t
         raise DataError(f"constant channel(s): {', '.join(names[k] for k in const)}")
     n_min = min(len(r) for r in recs)
     rows_order = math.ceil(max_order / p) + 2
-    rows = block_rows if block_rows is not None else max(rows_order,
-                                                          min(n_min // 3, MAX_HANKEL_ROWS // p))
+    rows = (
+        block_rows
+        if block_rows is not None
+        else max(rows_order, min(n_min // 3, MAX_HANKEL_ROWS // p))
+    )
     if rows < rows_order:
-        raise ConfigError(f"block_rows {rows} too small for max_order {max_order} with {p} "
-                          f"channels: need >= {rows_order}")
+        raise ConfigError(
+            f"block_rows {rows} too small for max_order {max_order} with {p} "
+            f"channels: need >= {rows_order}"
+        )
     if n_min < 2 * rows + 1:
-        raise DataError(f"free-decay record of {n_min} samples too short for {rows} block rows "
-                        f"(need >= {2 * rows + 1})")
+        raise DataError(
+            f"free-decay record of {n_min} samples too short for {rows} block rows "
+            f"(need >= {2 * rows + 1})"
+        )
     pairs = [_hankel_pair(r, rows) for r in recs]
     dt = 1.0 / rate_hz
 
@@ -129,14 +152,25 @@ def _era(records, rate_hz, channels, band, max_order, block_rows, criteria,  # t
     modes, diagram = select_modes(realised, crit, lo_hi, eligible)
     m = len(recs)
     if m >= MIN_RECORDS_FOR_STD and modes:
-        df, dz = mode_deltas(realised, modes,
-                             lambda j, need: {op.order: op for op in realise(j, need)}, m)
+        df, dz = mode_deltas(
+            realised, modes, lambda j, need: {op.order: op for op in realise(j, need)}, m
+        )
         weights = np.full(m, 1.0 / m)
     else:
         df = dz = np.full((len(modes), 0), np.nan)
         weights = np.zeros(0)
     quality = tuple(f"clipped:{names[k]}" for k in np.flatnonzero(clip.clipped()))
-    ident = assemble(realised, modes, diagram, df, dz, weights, names, float(rate_hz),
-                     sum(len(r) for r in recs), record_quality=quality,
-                     extra_mode_quality=("era",))
+    ident = assemble(
+        realised,
+        modes,
+        diagram,
+        df,
+        dz,
+        weights,
+        names,
+        float(rate_hz),
+        sum(len(r) for r in recs),
+        record_quality=quality,
+        extra_mode_quality=("era",),
+    )
     return replace(ident, modes=tuple(replace(m, method="era") for m in ident.modes))

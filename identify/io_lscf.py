@@ -52,6 +52,8 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from flutterwatch.identify.bands import SubBand
 from flutterwatch.identify.multiband import merge
 from flutterwatch.identify.realization import OrderPoles
@@ -65,7 +67,6 @@ from flutterwatch.identify.stabilisation import (
 from flutterwatch.identify.uncertainty import mode_deltas
 from flutterwatch.predictor.errors import ConfigError, DataError
 from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
-from numpy.typing import ArrayLike, NDArray
 
 METHOD = "io-lscf"
 #: pole selection: SSI's tolerances, but damping stable within 25 % between orders (one record's
@@ -90,8 +91,9 @@ INPUT_RANK_TOL = 1e-6
 INPUT_LINE_FRACTION = 1e-2
 
 
-def _lscf(yk: NDArray, uk: NDArray, basis: NDArray, order: int, weights: NDArray
-          ) -> tuple[NDArray, NDArray]:
+def _lscf(
+    yk: NDArray, uk: NDArray, basis: NDArray, order: int, weights: NDArray
+) -> tuple[NDArray, NDArray]:
     """One weighted LSCF fit [9]: denominator ``a`` (order + 1,), with ``a[0] = 1``, the
     numerators of every output (p, n_cols) and the unweighted equation error power per line.
 
@@ -99,14 +101,15 @@ def _lscf(yk: NDArray, uk: NDArray, basis: NDArray, order: int, weights: NDArray
     """
     p = yk.shape[1]
     wb = basis * weights[:, None]
-    x_in = np.concatenate([wb * uk[:, i:i + 1] for i in range(uk.shape[1])]
-                          + [wb[:, :order]], axis=1)  # numerators, transient term [8]
+    x_in = np.concatenate(
+        [wb * uk[:, i : i + 1] for i in range(uk.shape[1])] + [wb[:, :order]], axis=1
+    )  # numerators, transient term [8]
     m = np.zeros((order + 1, order + 1))
     gram = (x_in.conj().T @ x_in).real
     gram_inv = np.linalg.pinv(gram, rcond=1e-12, hermitian=True)
     ss = []
     for o in range(p):
-        yo = -wb * yk[:, o:o + 1]
+        yo = -wb * yk[:, o : o + 1]
         s = (x_in.conj().T @ yo).real
         m += (yo.conj().T @ yo).real - s.T @ gram_inv @ s  # reduced normal equations [9]
         ss.append(s)
@@ -130,7 +133,7 @@ def _noise_weights(power: NDArray, den: NDArray) -> NDArray:
     """
     from scipy.optimize import nnls
 
-    a2 = den ** 2
+    a2 = den**2
     coef, _ = nnls(np.column_stack([a2 / np.mean(a2), np.ones_like(a2)]), power / np.mean(power))
     var = coef[0] * a2 / np.mean(a2) + coef[1]
     if not np.all(var > 0):
@@ -139,8 +142,9 @@ def _noise_weights(power: NDArray, den: NDArray) -> NDArray:
     return w / np.median(w)
 
 
-def _order_poles(yk: NDArray, uk: NDArray, wk: NDArray, order: int, dt_v: float,
-                 scale: NDArray, f_lines: NDArray) -> OrderPoles:
+def _order_poles(
+    yk: NDArray, uk: NDArray, wk: NDArray, order: int, dt_v: float, scale: NDArray, f_lines: NDArray
+) -> OrderPoles:
     weights = np.ones(len(wk))
     basis = wk[:, None] ** np.arange(order + 1)[None, :]  # (n_f, order + 1): W^j
     for it in range(ITERATIONS + 1):
@@ -160,17 +164,33 @@ def _order_poles(yk: NDArray, uk: NDArray, wk: NDArray, order: int, dt_v: float,
     near = np.argmin(np.abs(f_lines[:, None] - f_r[None, :]), axis=0)
     shapes = (yk[near] / uk[near, :1]).T * scale[:, None]
     idx = np.argsort(mp.frequency_rad_s)
-    return OrderPoles(order, lam[idx], mp.frequency_rad_s[idx] / (2 * np.pi),
-                      mp.damping_ratio[idx], shapes[:, idx])
+    return OrderPoles(
+        order,
+        lam[idx],
+        mp.frequency_rad_s[idx] / (2 * np.pi),
+        mp.damping_ratio[idx],
+        shapes[:, idx],
+    )
 
 
-def _band_fit(y_f: NDArray, u_f: NDArray, f: NDArray, band: SubBand, channels: tuple[str, ...],
-              rate_hz: float, n_samples: int, max_order: int, n_groups: int,
-              criteria: StabilityCriteria) -> Identification:
+def _band_fit(
+    y_f: NDArray,
+    u_f: NDArray,
+    f: NDArray,
+    band: SubBand,
+    channels: tuple[str, ...],
+    rate_hz: float,
+    n_samples: int,
+    max_order: int,
+    n_groups: int,
+    criteria: StabilityCriteria,
+) -> Identification:
     sel = np.flatnonzero((f >= band.lo_hz) & (f <= band.hi_hz) & (f > 0))
     if len(sel) < 2:
-        raise DataError(f"band {band.lo_hz:.3g}-{band.hi_hz:.3g} Hz holds {len(sel)} "
-                        f"frequency lines: the record is too short for an input-output fit")
+        raise DataError(
+            f"band {band.lo_hz:.3g}-{band.hi_hz:.3g} Hz holds {len(sel)} "
+            f"frequency lines: the record is too short for an input-output fit"
+        )
     uk = u_f[sel]
     # the independent input directions in the band (one signal at several points is one input)
     _, s, vt = np.linalg.svd(uk, full_matrices=False)
@@ -184,11 +204,14 @@ def _band_fit(y_f: NDArray, u_f: NDArray, f: NDArray, band: SubBand, channels: t
     driven = mag >= INPUT_LINE_FRACTION * mag.max()
     sel, uk = sel[driven], uk[driven]
     yk = y_f[sel]
-    orders = tuple(o for o in range(2, max_order + 1, 2)
-                   if len(sel) >= MIN_LINES_PER_COEFFICIENT * (o + 1))
+    orders = tuple(
+        o for o in range(2, max_order + 1, 2) if len(sel) >= MIN_LINES_PER_COEFFICIENT * (o + 1)
+    )
     if len(orders) < 3:
-        raise DataError(f"band {band.lo_hz:.3g}-{band.hi_hz:.3g} Hz holds {len(sel)} frequency "
-                        f"lines the input drives: too few for an input-output fit")
+        raise DataError(
+            f"band {band.lo_hz:.3g}-{band.hi_hz:.3g} Hz holds {len(sel)} frequency "
+            f"lines the input drives: too few for an input-output fit"
+        )
     scale = np.sqrt(np.mean(np.abs(yk) ** 2, axis=0))
     scale = np.where(scale > 0, scale, 1.0)
     yk = yk / scale
@@ -196,8 +219,10 @@ def _band_fit(y_f: NDArray, u_f: NDArray, f: NDArray, band: SubBand, channels: t
     wk = np.exp(-2j * np.pi * f[sel] * dt_v)
 
     def fit(lines: NDArray, need: Sequence[int]) -> dict[int, OrderPoles]:
-        return {o: _order_poles(yk[lines], uk[lines], wk[lines], o, dt_v, scale, f[sel][lines])
-                for o in need}
+        return {
+            o: _order_poles(yk[lines], uk[lines], wk[lines], o, dt_v, scale, f[sel][lines])
+            for o in need
+        }
 
     all_lines = np.arange(len(sel))
     full = fit(all_lines, orders)
@@ -205,31 +230,43 @@ def _band_fit(y_f: NDArray, u_f: NDArray, f: NDArray, band: SubBand, channels: t
     modes, diagram = select_modes(realised, criteria, band.band)
     if modes:
         groups = all_lines % n_groups
-        df, dz = mode_deltas(realised, modes,
-                             lambda j, need: fit(all_lines[groups != j], need), n_groups)
+        df, dz = mode_deltas(
+            realised, modes, lambda j, need: fit(all_lines[groups != j], need), n_groups
+        )
         weights = np.full(n_groups, 1.0 / n_groups)
     else:
         df = dz = np.full((0, n_groups), np.nan)
         weights = np.full(n_groups, 1.0 / n_groups)
-    ident = assemble(realised, modes, diagram, df, dz, weights, channels, float(rate_hz),
-                     n_samples)
+    ident = assemble(realised, modes, diagram, df, dz, weights, channels, float(rate_hz), n_samples)
     out = []
     for mode, est in zip(modes, ident.modes):
         # the model's own error: the scatter of the mode over the orders that formed it (the
         # z-domain rational fraction only approximates the structure), added to the jackknife's
         fm = np.array([realised[i].frequency_hz[k] for i, k in mode.members])
         zm = np.array([realised[i].damping_ratio[k] for i, k in mode.members])
-        out.append(replace(est, method=METHOD,
-                           frequency_hz_std=float(np.hypot(est.frequency_hz_std, fm.std())),
-                           damping_ratio_std=float(np.hypot(est.damping_ratio_std, zm.std()))))
+        out.append(
+            replace(
+                est,
+                method=METHOD,
+                frequency_hz_std=float(np.hypot(est.frequency_hz_std, fm.std())),
+                damping_ratio_std=float(np.hypot(est.damping_ratio_std, zm.std())),
+            )
+        )
     return replace(ident, modes=tuple(out))
 
 
-def identify_io(outputs: ArrayLike, inputs: ArrayLike, rate_hz: float,
-                bands: Sequence[SubBand], *, channels: Sequence[str] | None = None,
-                max_order: int = 24, n_groups: int = N_GROUPS,
-                criteria: StabilityCriteria | None = None,
-                blas_threads: int | None = 1) -> Identification:
+def identify_io(
+    outputs: ArrayLike,
+    inputs: ArrayLike,
+    rate_hz: float,
+    bands: Sequence[SubBand],
+    *,
+    channels: Sequence[str] | None = None,
+    max_order: int = 24,
+    n_groups: int = N_GROUPS,
+    criteria: StabilityCriteria | None = None,
+    blas_threads: int | None = 1,
+) -> Identification:
     """Modes from a record of outputs and measured inputs, by input-output LSCF (module doc).
 
     Parameters
@@ -251,8 +288,10 @@ def identify_io(outputs: ArrayLike, inputs: ArrayLike, rate_hz: float,
     y = np.asarray(outputs, dtype=float)
     u = np.asarray(inputs, dtype=float)
     if y.ndim != 2 or u.ndim != 2 or len(y) != len(u) or not len(y):
-        raise DataError(f"outputs and inputs must be (n, p) and (n, r) arrays of one length, got "
-                        f"{y.shape} and {u.shape}")
+        raise DataError(
+            f"outputs and inputs must be (n, p) and (n, r) arrays of one length, got "
+            f"{y.shape} and {u.shape}"
+        )
     if not (np.isfinite(y).all() and np.isfinite(u).all()):
         raise DataError("outputs and inputs must be finite")
     if not (isinstance(max_order, int) and max_order >= 4 and max_order % 2 == 0):
@@ -274,8 +313,14 @@ def identify_io(outputs: ArrayLike, inputs: ArrayLike, rate_hz: float,
         done, errors = [], []
         for b in bands:
             try:
-                done.append((b, _band_fit(y_f, u_f, f, b, names, rate_hz, len(y), max_order,
-                                          n_groups, crit)))
+                done.append(
+                    (
+                        b,
+                        _band_fit(
+                            y_f, u_f, f, b, names, rate_hz, len(y), max_order, n_groups, crit
+                        ),
+                    )
+                )
             except DataError as exc:
                 errors.append(str(exc))
     if not done:
@@ -284,6 +329,12 @@ def identify_io(outputs: ArrayLike, inputs: ArrayLike, rate_hz: float,
     rows = tuple(r for _, i in done for r in i.diagram.rows)
     lo = min(b.lo_hz for b, _ in done)
     hi = max(b.hi_hz for b, _ in done)
-    return Identification(modes=modes, diagram=StabilisationDiagram(rows, (lo, hi)),
-                          rate_hz=float(rate_hz), n_samples=len(y), duration_s=len(y) / rate_hz,
-                          n_groups=n_groups, quality=())
+    return Identification(
+        modes=modes,
+        diagram=StabilisationDiagram(rows, (lo, hi)),
+        rate_hz=float(rate_hz),
+        n_samples=len(y),
+        duration_s=len(y) / rate_hz,
+        n_groups=n_groups,
+        quality=(),
+    )

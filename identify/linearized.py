@@ -30,24 +30,29 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import NDArray
+
 from flutterwatch.identify.covariance import CovarianceGroups
 from flutterwatch.identify.realization import OrderPoles, block_hankel
 from flutterwatch.identify.stabilisation import ModeMembers
 from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
-from numpy.typing import NDArray
 
 
 def _hankels_without_each(groups: CovarianceGroups, rows: int) -> NDArray[np.float64]:
     """Block Hankel matrices of the covariances with each sub-block left out, (n_g, rp, rr)."""
-    s_all, c_all, sy_all, n_all = (groups.sums.sum(0), groups.pairs.sum(0),
-                                   groups.sum_y.sum(0), groups.n.sum())
-    s = s_all[None] - groups.sums                      # (n_g, L+1, p, r)
-    c = c_all[None] - groups.pairs                     # (n_g, L+1)
+    s_all, c_all, sy_all, n_all = (
+        groups.sums.sum(0),
+        groups.pairs.sum(0),
+        groups.sum_y.sum(0),
+        groups.n.sum(),
+    )
+    s = s_all[None] - groups.sums  # (n_g, L+1, p, r)
+    c = c_all[None] - groups.pairs  # (n_g, L+1)
     m = (sy_all[None] - groups.sum_y) / (n_all - groups.n)[:, None]  # (n_g, p)
     refs = list(groups.references)
     r = s / c[:, :, None, None] - (m[:, :, None] * m[:, None, refs])[:, None]  # [1]
     idx = np.arange(rows)[:, None] + np.arange(rows)[None, :] + 1
-    blocks = r[:, idx]                                 # (n_g, rows, rows, p, r)
+    blocks = r[:, idx]  # (n_g, rows, rows, p, r)
     g, p, q = r.shape[0], r.shape[2], r.shape[3]
     return blocks.transpose(0, 1, 3, 2, 4).reshape(g, rows * p, rows * q)
 
@@ -71,10 +76,16 @@ def _eigenvectors(a: NDArray, mus: NDArray) -> tuple[NDArray, NDArray]:
     return right, left
 
 
-def first_order_deltas(groups: CovarianceGroups, block_rows: int, vt: NDArray,
-                       realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
-                       n_channels: int, dt: float, basis_size: int | None = None
-                       ) -> tuple[NDArray, NDArray]:
+def first_order_deltas(
+    groups: CovarianceGroups,
+    block_rows: int,
+    vt: NDArray,
+    realised: Sequence[OrderPoles],
+    modes: Sequence[ModeMembers],
+    n_channels: int,
+    dt: float,
+    basis_size: int | None = None,
+) -> tuple[NDArray, NDArray]:
     """Changes of each mode's frequency [Hz] and damping [-] with each sub-block left out.
 
     Parameters
@@ -101,15 +112,15 @@ def first_order_deltas(groups: CovarianceGroups, block_rows: int, vt: NDArray,
         return df, dz
     k = min(max(max(need), basis_size or 0), vt.shape[0])
     p = n_channels
-    basis = vt[:k].T                                               # (cols, k)
+    basis = vt[:k].T  # (cols, k)
     w0 = block_hankel(groups.covariances(None), block_rows) @ basis  # U_k S_k
     s = np.linalg.norm(w0, axis=0)
     if not np.all(s > 0):
         return df, dz
     u = w0 / s
     e = (_hankels_without_each(groups, block_rows) @ basis) - w0[None]  # dH V_k^T, (n_g, rows, k)
-    f = np.swapaxes(u, 0, 1)[None] @ e                              # U_k^T dH V_k^T (n_g, k, k)
-    g = e - u[None] @ f                                              # outside range(U_k)
+    f = np.swapaxes(u, 0, 1)[None] @ e  # U_k^T dH V_k^T (n_g, k, k)
+    g = e - u[None] @ f  # outside range(U_k)
     wanted: dict[int, list[complex]] = {}
     for mode in modes:
         for i, kk in mode.members:
@@ -122,12 +133,13 @@ def first_order_deltas(groups: CovarianceGroups, block_rows: int, vt: NDArray,
         # range(U_k), and the coupling with the singular vectors n .. k-1 (within n: a rotation)
         sn, sa = s[:n], s[n:]
         with np.errstate(divide="ignore", invalid="ignore"):
-            coup = (sn[None, :] * f[:, n:, :n] + sa[:, None] * np.swapaxes(f[:, :n, n:], 1, 2)) \
-                / (sn[None, :] ** 2 - sa[:, None] ** 2)[None]
+            coup = (sn[None, :] * f[:, n:, :n] + sa[:, None] * np.swapaxes(f[:, :n, n:], 1, 2)) / (
+                sn[None, :] ** 2 - sa[:, None] ** 2
+            )[None]
         if not np.all(np.isfinite(coup)):
             continue
-        du = g[:, :, :n] / sn + u[None, :, n:] @ coup                # (n_g, rows, n)
-        x, y = u[:-p, :n], u[p:, :n]   # shift equation of the nominal subspace (O = U_n D)
+        du = g[:, :, :n] / sn + u[None, :, n:] @ coup  # (n_g, rows, n)
+        x, y = u[:-p, :n], u[p:, :n]  # shift equation of the nominal subspace (O = U_n D)
         try:
             gram_inv = np.linalg.inv(x.T @ x)
             pinv = gram_inv @ x.T
@@ -137,12 +149,13 @@ def first_order_deltas(groups: CovarianceGroups, block_rows: int, vt: NDArray,
             continue
         # d(X^+ Y) = X^+ (dY - dX A) + (X^T X)^-1 dX^T (I - X X^+) Y; with A v = mu v:
         # d mu = (w X^+)(dY v - mu dX v) + r^T dX c, r = Y v - mu X v, c = (X^T X)^-1 w^T
-        av = (left @ pinv).T                                         # (rows - p, K)
-        r = y @ right - (x @ right) * mus[None]                      # (rows - p, K)
-        c = gram_inv @ left.T                                        # (n, K)
+        av = (left @ pinv).T  # (rows - p, K)
+        r = y @ right - (x @ right) * mus[None]  # (rows - p, K)
+        c = gram_inv @ left.T  # (n, K)
         dxv, dyv, dxc = du[:, :-p] @ right, du[:, p:] @ right, du[:, :-p] @ c
-        dmu = np.sum(av[None] * (dyv - mus[None, None] * dxv), axis=1) \
-            + np.sum(r[None] * dxc, axis=1)                          # (n_g, K)   [3]
+        dmu = np.sum(av[None] * (dyv - mus[None, None] * dxv), axis=1) + np.sum(
+            r[None] * dxc, axis=1
+        )  # (n_g, K)   [3]
         per_order[n] = {z: (mus[q] + dmu[:, q], complex(mus[q])) for q, z in enumerate(poles)}
     for m, mode in enumerate(modes):
         dfs, dzs = [], []

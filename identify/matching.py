@@ -18,11 +18,12 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import linear_sum_assignment
+
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.shapes import mac
 from flutterwatch.predictor.errors import ConfigError
-from numpy.typing import NDArray
-from scipy.optimize import linear_sum_assignment
 
 if TYPE_CHECKING:
     from flutterwatch.predictor.locifile import LociFile
@@ -72,9 +73,14 @@ def _pair(e: ModalEstimate, p: Prediction, channels: Sequence[str]) -> tuple[flo
     return err, mac(a, b)
 
 
-def match_modes(estimates: Sequence[ModalEstimate], predictions: Sequence[Prediction],
-                channels: Sequence[str] | None = None, *, max_frequency_error: float = 0.15,
-                min_mac: float = 0.5) -> tuple[ModalEstimate, ...]:
+def match_modes(
+    estimates: Sequence[ModalEstimate],
+    predictions: Sequence[Prediction],
+    channels: Sequence[str] | None = None,
+    *,
+    max_frequency_error: float = 0.15,
+    min_mac: float = 0.5,
+) -> tuple[ModalEstimate, ...]:
     """Estimates with ``predicted_mode`` and ``mac`` filled (``None`` when unmatched).
 
     Parameters
@@ -95,7 +101,9 @@ def match_modes(estimates: Sequence[ModalEstimate], predictions: Sequence[Predic
         raise ConfigError(f"min_mac must be in [0, 1), got {min_mac!r}")
     for p in predictions:
         if not (math.isfinite(p.frequency_hz) and p.frequency_hz > 0):
-            raise ConfigError(f"predicted mode {p.mode}: frequency {p.frequency_hz!r} Hz must be > 0")
+            raise ConfigError(
+                f"predicted mode {p.mode}: frequency {p.frequency_hz!r} Hz must be > 0"
+            )
     out = [dataclasses.replace(e, predicted_mode=None, mac=None) for e in estimates]
     if not estimates or not predictions:
         return tuple(out)
@@ -115,8 +123,9 @@ def match_modes(estimates: Sequence[ModalEstimate], predictions: Sequence[Predic
             continue
         m = macs[i, j]
         quality = out[i].quality + (("matched_by_frequency_only",) if m is None else ())
-        out[i] = dataclasses.replace(out[i], predicted_mode=predictions[j].mode, mac=m,
-                                     quality=quality)
+        out[i] = dataclasses.replace(
+            out[i], predicted_mode=predictions[j].mode, mac=m, quality=quality
+        )
     return tuple(out)
 
 
@@ -131,6 +140,7 @@ def predictions_at(loci: LociFile, speed: float) -> tuple[Prediction, ...]:
     for mode, w, zeta, shape in loci.at_speed(speed):  # type: ignore[attr-defined]
         if not (math.isfinite(w) and w > 0):
             continue  # a mode that does not oscillate at this speed cannot be matched
-        out.append(Prediction(int(mode), w / (2 * math.pi), np.asarray(shape, complex), cps,
-                              float(zeta)))
+        out.append(
+            Prediction(int(mode), w / (2 * math.pi), np.asarray(shape, complex), cps, float(zeta))
+        )
     return tuple(out)

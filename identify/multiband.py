@@ -30,6 +30,8 @@ from dataclasses import replace
 from functools import partial
 
 import numpy as np
+from numpy.typing import ArrayLike
+
 from flutterwatch.identify.bands import SubBand, plan_bands
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.preprocess import as_block
@@ -38,7 +40,6 @@ from flutterwatch.identify.shapes import mac
 from flutterwatch.identify.ssi import Nominal, SSICov, blas_limits
 from flutterwatch.identify.stabilisation import StabilisationDiagram
 from flutterwatch.predictor.errors import ConfigError, DataError
-from numpy.typing import ArrayLike
 
 #: two estimates closer than this relative frequency (or their damping ratio, if larger) ...
 DUPLICATE_FREQUENCY = 0.02
@@ -74,13 +75,16 @@ class MultiBandSSI:
         self.rate_hz = float(rate_hz)
         # BLAS threads limited once around all sub-bands (threadpoolctl costs ~2 ms a call)
         self.blas_threads = options.pop("blas_threads", 1)
-        if self.blas_threads is not None and not (isinstance(self.blas_threads, int)
-                                                  and self.blas_threads >= 1):
-            raise ConfigError(f"blas_threads must be None or an integer >= 1, got "
-                              f"{self.blas_threads!r}")
-        self.estimators_ = tuple(SSICov(rate_hz, band=b.band, blas_threads=None,
-                                        **options)  # type: ignore[arg-type]
-                                 for b in sorted(self.bands, key=lambda b: b.lo_hz))
+        if self.blas_threads is not None and not (
+            isinstance(self.blas_threads, int) and self.blas_threads >= 1
+        ):
+            raise ConfigError(
+                f"blas_threads must be None or an integer >= 1, got {self.blas_threads!r}"
+            )
+        self.estimators_ = tuple(
+            SSICov(rate_hz, band=b.band, blas_threads=None, **options)  # type: ignore[arg-type]
+            for b in sorted(self.bands, key=lambda b: b.lo_hz)
+        )
         self.bands = tuple(sorted(self.bands, key=lambda b: b.lo_hz))
         self.channels = self.estimators_[0].channels
         self.n_samples_seen_ = 0
@@ -116,9 +120,13 @@ class MultiBandSSI:
                 nominal.append((b, est, est.nominal(), ""))
             except DataError as exc:
                 nominal.append((b, est, None, str(exc)))
-        owned = [(b, m.frequency_hz, m.damping_ratio) for b, _, nom, _ in nominal
-                 if nom is not None for m in nom.modes
-                 if b.core_lo_hz <= m.frequency_hz < b.core_hi_hz]
+        owned = [
+            (b, m.frequency_hz, m.damping_ratio)
+            for b, _, nom, _ in nominal
+            if nom is not None
+            for m in nom.modes
+            if b.core_lo_hz <= m.frequency_hz < b.core_hi_hz
+        ]
         results: list[tuple[SubBand, SSICov, Identification | None, str]] = []
         for b, est, nom, err in nominal:
             if nom is None:
@@ -134,17 +142,29 @@ class MultiBandSSI:
         if all(b.predicted for b in self.bands):
             # sub-bands placed around followed predictions: a mode in no core belongs to a mode
             # not followed (bands.predicted_bands' others), picked up near a sub-band's edge
-            keep = [k for k, m in enumerate(modes)
-                    if any(b.core_lo_hz <= m.frequency_hz < b.core_hi_hz for b in self.bands)]
+            keep = [
+                k
+                for k, m in enumerate(modes)
+                if any(b.core_lo_hz <= m.frequency_hz < b.core_hi_hz for b in self.bands)
+            ]
             modes, owners = tuple(modes[k] for k in keep), tuple(owners[k] for k in keep)
         counts = {id(b): 0 for b in self.bands}
         for b in owners:
             counts[id(b)] += 1
-        outcomes = tuple(BandOutcome(b.lo_hz, b.hi_hz, b.core_lo_hz, b.core_hi_hz,
-                                     est.rate_out_hz_, getattr(est, "block_rows_", 0),
-                                     getattr(est, "lag_span_s_", float("nan")),
-                                     counts[id(b)], err)
-                         for b, est, _, err in results)
+        outcomes = tuple(
+            BandOutcome(
+                b.lo_hz,
+                b.hi_hz,
+                b.core_lo_hz,
+                b.core_hi_hz,
+                est.rate_out_hz_,
+                getattr(est, "block_rows_", 0),
+                getattr(est, "lag_span_s_", float("nan")),
+                counts[id(b)],
+                err,
+            )
+            for b, est, _, err in results
+        )
         fastest = max(done, key=lambda d: d[2].rate_hz)[2]
         rows = tuple(r for _, _, i in done for r in i.diagram.rows)
         notes: list[str] = []
@@ -152,20 +172,25 @@ class MultiBandSSI:
             if q not in notes:
                 notes.append(q)
         return Identification(
-            modes=modes, diagram=StabilisationDiagram(rows, self.band),
-            rate_hz=fastest.rate_hz, n_samples=fastest.n_samples,
+            modes=modes,
+            diagram=StabilisationDiagram(rows, self.band),
+            rate_hz=fastest.rate_hz,
+            n_samples=fastest.n_samples,
             duration_s=fastest.duration_s,
             n_groups=min((i.n_groups for _, _, i in done if i.modes), default=0),
-            quality=tuple(notes), bands=outcomes)
+            quality=tuple(notes),
+            bands=outcomes,
+        )
 
 
-def _wanted(f_hz: float, *, band: SubBand,
-            owned: Sequence[tuple[SubBand, float, float]]) -> bool:
+def _wanted(f_hz: float, *, band: SubBand, owned: Sequence[tuple[SubBand, float, float]]) -> bool:
     """Whether the merge may keep a mode at ``f_hz`` of ``band`` (see ``MultiBandSSI.estimate``)."""
     if band.core_lo_hz <= f_hz < band.core_hi_hz:
         return True
-    return not any(o is not band and abs(f - f_hz) / max(f, f_hz) < max(DUPLICATE_FREQUENCY, abs(z))
-                   for o, f, z in owned)
+    return not any(
+        o is not band and abs(f - f_hz) / max(f, f_hz) < max(DUPLICATE_FREQUENCY, abs(z))
+        for o, f, z in owned
+    )
 
 
 def _duplicate(a: ModalEstimate, b: ModalEstimate) -> bool:
@@ -179,8 +204,9 @@ def _cut(m: ModalEstimate, band: SubBand) -> bool:
     return (band.lo_hz > 0 and m.frequency_hz - w < band.lo_hz) or m.frequency_hz + w > band.hi_hz
 
 
-def merge(results: Sequence[tuple[SubBand, Identification]]
-          ) -> tuple[tuple[ModalEstimate, ...], tuple[SubBand, ...]]:
+def merge(
+    results: Sequence[tuple[SubBand, Identification]],
+) -> tuple[tuple[ModalEstimate, ...], tuple[SubBand, ...]]:
     """Modes of several sub-bands merged, edge duplicates resolved (module doc).
 
     Returns the modes sorted by frequency and, aligned, the sub-band each comes from.
@@ -202,16 +228,20 @@ def merge(results: Sequence[tuple[SubBand, Identification]]
     return tuple(k[0] for k in kept), tuple(k[1] for k in kept)
 
 
-def identify_bands(data: ArrayLike, rate_hz: float, bands: Sequence[SubBand],
-                   **options: object) -> Identification:
+def identify_bands(
+    data: ArrayLike, rate_hz: float, bands: Sequence[SubBand], **options: object
+) -> Identification:
     """One-shot multi-band identification of a record (n_samples, n_channels)."""
     return MultiBandSSI(rate_hz, bands, **options).partial_fit(np.asarray(data)).estimate()
 
 
-
-def default_estimator(rate_hz: float, band: tuple[float, float] | None = None,
-                      predicted_hz: Sequence[float] | None = None,
-                      block_rows: int | None = None, **options: object) -> MultiBandSSI | SSICov:
+def default_estimator(
+    rate_hz: float,
+    band: tuple[float, float] | None = None,
+    predicted_hz: Sequence[float] | None = None,
+    block_rows: int | None = None,
+    **options: object,
+) -> MultiBandSSI | SSICov:
     """The estimator the defaults choose: multi-band over ``bands.plan_bands``.
 
     ``band`` is the range of interest (None: from 0.5 Hz to 0.4 x the rate); ``predicted_hz``
@@ -219,6 +249,5 @@ def default_estimator(rate_hz: float, band: tuple[float, float] | None = None,
     ``block_rows`` means a hand-sized single band: an ``SSICov`` over ``band``.
     """
     if block_rows is not None:
-        return SSICov(rate_hz, band=band, block_rows=block_rows,
-                      **options)  # type: ignore[arg-type]
+        return SSICov(rate_hz, band=band, block_rows=block_rows, **options)  # type: ignore[arg-type]
     return MultiBandSSI(rate_hz, plan_bands(rate_hz, band, predicted_hz), **options)

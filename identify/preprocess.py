@@ -15,9 +15,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from flutterwatch.predictor.errors import ConfigError, DataError
 from numpy.typing import NDArray
 from scipy import signal
+
+from flutterwatch.predictor.errors import ConfigError, DataError
 
 #: order of the Butterworth anti-aliasing low-pass; its least-damped poles have zeta = sin(pi/16)
 LOWPASS_ORDER = 8
@@ -81,8 +82,9 @@ class StreamFilter:
             else None
         )
         self._hp = (
-            signal.butter(HIGHPASS_ORDER, highpass_hz, btype="highpass", fs=self.rate_out_hz,
-                          output="sos")
+            signal.butter(
+                HIGHPASS_ORDER, highpass_hz, btype="highpass", fs=self.rate_out_hz, output="sos"
+            )
             if highpass_hz is not None and highpass_hz > 0
             else None
         )
@@ -133,10 +135,12 @@ class ClipTracker:
         self.n_ += len(block)
         bmax, bmin = block.max(axis=0), block.min(axis=0)
         cmax, cmin = (block == bmax).sum(axis=0), (block == bmin).sum(axis=0)
-        self.n_at_max_ = np.where(bmax > self.max_, cmax,
-                                  self.n_at_max_ + np.where(bmax == self.max_, cmax, 0))
-        self.n_at_min_ = np.where(bmin < self.min_, cmin,
-                                  self.n_at_min_ + np.where(bmin == self.min_, cmin, 0))
+        self.n_at_max_ = np.where(
+            bmax > self.max_, cmax, self.n_at_max_ + np.where(bmax == self.max_, cmax, 0)
+        )
+        self.n_at_min_ = np.where(
+            bmin < self.min_, cmin, self.n_at_min_ + np.where(bmin == self.min_, cmin, 0)
+        )
         self.max_ = np.maximum(self.max_, bmax)
         self.min_ = np.minimum(self.min_, bmin)
 

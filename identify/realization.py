@@ -15,9 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from numpy.typing import NDArray
+
 from flutterwatch.predictor.errors import ComputationError
 from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
-from numpy.typing import NDArray
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,8 +72,14 @@ def svd(h: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
         return scipy.linalg.svd(h, full_matrices=False, lapack_driver="gesvd")
 
 
-def _poles(order: int, a: NDArray, c: NDArray, dt: float, obs: NDArray | None = None,
-           ctrb: NDArray | None = None) -> OrderPoles:
+def _poles(
+    order: int,
+    a: NDArray,
+    c: NDArray,
+    dt: float,
+    obs: NDArray | None = None,
+    ctrb: NDArray | None = None,
+) -> OrderPoles:
     mu, psi = scipy.linalg.eig(a)
     keep = mu.imag > 0  # one of each conjugate pair; real poles do not oscillate
     lam = continuous_from_discrete(mu[keep], dt)
@@ -100,8 +107,9 @@ def numerical_rank(s: NDArray, shape: tuple[int, int]) -> int:
     return int(np.sum(s > max(shape) * np.finfo(float).eps * s[0]))
 
 
-def realize_ssi(u: NDArray, s: NDArray, p: int, orders: tuple[int, ...], dt: float
-                ) -> list[OrderPoles]:
+def realize_ssi(
+    u: NDArray, s: NDArray, p: int, orders: tuple[int, ...], dt: float
+) -> list[OrderPoles]:
     """Poles at each order from the SVD of a covariance Hankel matrix. [1]
 
     Parameters
@@ -133,8 +141,9 @@ def realize_ssi(u: NDArray, s: NDArray, p: int, orders: tuple[int, ...], dt: flo
     return out
 
 
-def realize_era(u: NDArray, s: NDArray, vt: NDArray, h1: NDArray, p: int,
-                orders: tuple[int, ...], dt: float) -> list[OrderPoles]:
+def realize_era(
+    u: NDArray, s: NDArray, vt: NDArray, h1: NDArray, p: int, orders: tuple[int, ...], dt: float
+) -> list[OrderPoles]:
     """Poles at each order by ERA from ``H(0) = U S Vt`` and the shifted ``H(1)``. [4]"""
     out = []
     top = max(orders) if orders else 0

@@ -6,13 +6,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
+
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.realization import OrderPoles
 from flutterwatch.identify.shapes import mpc, normalise_shape
 from flutterwatch.identify.sizing import short_lags
 from flutterwatch.identify.stabilisation import ModeMembers, StabilisationDiagram
 from flutterwatch.identify.uncertainty import stds
-from numpy.typing import NDArray
 
 #: fewer independent sub-blocks than this makes the standard deviations themselves uncertain
 MIN_GROUPS = 8
@@ -81,11 +82,21 @@ class BandOutcome:
     error: str = ""
 
 
-def assemble(realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
-             diagram: StabilisationDiagram, df: NDArray, dz: NDArray, weights: NDArray,
-             channels: tuple[str, ...], rate_hz: float, n_samples: int,
-             record_quality: tuple[str, ...] = (), extra_mode_quality: tuple[str, ...] = (),
-             notes: tuple[str, ...] = (), lag_span_s: float | None = None) -> Identification:
+def assemble(
+    realised: Sequence[OrderPoles],
+    modes: Sequence[ModeMembers],
+    diagram: StabilisationDiagram,
+    df: NDArray,
+    dz: NDArray,
+    weights: NDArray,
+    channels: tuple[str, ...],
+    rate_hz: float,
+    n_samples: int,
+    record_quality: tuple[str, ...] = (),
+    extra_mode_quality: tuple[str, ...] = (),
+    notes: tuple[str, ...] = (),
+    lag_span_s: float | None = None,
+) -> Identification:
     """ModalEstimates with standard deviations and quality flags, wrapped in an Identification.
 
     ``record_quality`` flags go to the Identification and every mode; ``notes`` (e.g. how many
@@ -121,17 +132,23 @@ def assemble(realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
             q.append("near_band_edge")
         if lag_span_s is not None and short_lags(mode.frequency_hz, lag_span_s):
             q.append("short_lags")
-        out.append(ModalEstimate(
-            frequency_hz=mode.frequency_hz,
-            frequency_hz_std=float(f_std[m]),
-            damping_ratio=mode.damping_ratio,
-            damping_ratio_std=float(z_std[m]),
-            shape=shape,
-            channels=channels,
-            quality=tuple(q) + tuple(record_quality),
-        ))
+        out.append(
+            ModalEstimate(
+                frequency_hz=mode.frequency_hz,
+                frequency_hz_std=float(f_std[m]),
+                damping_ratio=mode.damping_ratio,
+                damping_ratio_std=float(z_std[m]),
+                shape=shape,
+                channels=channels,
+                quality=tuple(q) + tuple(record_quality),
+            )
+        )
     return Identification(
-        modes=tuple(out), diagram=diagram, rate_hz=rate_hz, n_samples=n_samples,
-        duration_s=n_samples / rate_hz, n_groups=n_groups,
+        modes=tuple(out),
+        diagram=diagram,
+        rate_hz=rate_hz,
+        n_samples=n_samples,
+        duration_s=n_samples / rate_hz,
+        n_groups=n_groups,
         quality=tuple(record_quality) + tuple(notes),
     )

@@ -40,12 +40,15 @@ def order_block_rows(max_order: int, n_channels: int, n_references: int) -> int:
     return max(math.ceil(max_order / n_references), math.ceil(max_order / n_channels) + 1) + 1
 
 
-def default_block_rows(rate_hz: float, f_low_hz: float, max_order: int, n_channels: int,
-                       n_references: int) -> int:
+def default_block_rows(
+    rate_hz: float, f_low_hz: float, max_order: int, n_channels: int, n_references: int
+) -> int:
     """Block rows ``i`` with ``(2 i - 1) / rate >= LAG_PERIODS / f_low`` (bounded as above)."""
     rows_band = math.ceil((LAG_PERIODS * rate_hz / f_low_hz + 1) / 2)
-    return max(order_block_rows(max_order, n_channels, n_references),
-               min(rows_band, MAX_DEFAULT_BLOCK_ROWS, MAX_DEFAULT_HANKEL_ROWS // n_channels))
+    return max(
+        order_block_rows(max_order, n_channels, n_references),
+        min(rows_band, MAX_DEFAULT_BLOCK_ROWS, MAX_DEFAULT_HANKEL_ROWS // n_channels),
+    )
 
 
 def lag_span_s(block_rows: int, rate_hz: float) -> float:

@@ -18,6 +18,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from threadpoolctl import threadpool_limits
+
 from flutterwatch.identify.covariance import CovarianceAccumulator, CovarianceGroups
 from flutterwatch.identify.linearized import first_order_deltas
 from flutterwatch.identify.preprocess import (
@@ -39,8 +42,6 @@ from flutterwatch.identify.stabilisation import (
 )
 from flutterwatch.identify.uncertainty import mode_deltas, stds
 from flutterwatch.predictor.errors import ConfigError, DataError
-from numpy.typing import ArrayLike, NDArray
-from threadpoolctl import threadpool_limits
 
 #: a record must hold at least this many cycles of the lowest band frequency ...
 MIN_CYCLES = 20
@@ -118,38 +119,58 @@ class SSICov:
     covariances_ : the accumulator (sub-block sums)
     """
 
-    def __init__(self, rate_hz: float, *, band: tuple[float, float] | None = None,
-                 channels: Sequence[str] | None = None, references: Sequence[int] | None = None,
-                 decimation: int | Literal["auto"] = "auto", max_order: int = 40,
-                 block_rows: int | None = None, n_blocks: int = 16,
-                 block_duration_s: float | None = None, window_s: float | None = None,
-                 criteria: StabilityCriteria | None = None,
-                 uncertainty: Literal["jackknife", "none"] = "jackknife",
-                 max_frequency_cv: float = 0.02, blas_threads: int | None = 1):
+    def __init__(
+        self,
+        rate_hz: float,
+        *,
+        band: tuple[float, float] | None = None,
+        channels: Sequence[str] | None = None,
+        references: Sequence[int] | None = None,
+        decimation: int | Literal["auto"] = "auto",
+        max_order: int = 40,
+        block_rows: int | None = None,
+        n_blocks: int = 16,
+        block_duration_s: float | None = None,
+        window_s: float | None = None,
+        criteria: StabilityCriteria | None = None,
+        uncertainty: Literal["jackknife", "none"] = "jackknife",
+        max_frequency_cv: float = 0.02,
+        blas_threads: int | None = 1,
+    ):
         self.band = check_band(rate_hz, band)
         self.rate_hz = float(rate_hz)
         if decimation == "auto":
             self.decimation = choose_decimation(self.rate_hz, self.band)
-        elif isinstance(decimation, (int, np.integer)) and not isinstance(decimation, bool) \
-                and decimation >= 1:
+        elif (
+            isinstance(decimation, (int, np.integer))
+            and not isinstance(decimation, bool)
+            and decimation >= 1
+        ):
             self.decimation = int(decimation)
             if self.band[1] > 0.4 * self.rate_hz / self.decimation:
-                raise ConfigError(f"decimation {decimation} puts the band top {self.band[1]} Hz above"
-                                  f" 0.4 x the decimated rate {self.rate_hz / decimation} Hz")
+                raise ConfigError(
+                    f"decimation {decimation} puts the band top {self.band[1]} Hz above"
+                    f" 0.4 x the decimated rate {self.rate_hz / decimation} Hz"
+                )
         else:
             raise ConfigError(f"decimation must be 'auto' or an integer >= 1, got {decimation!r}")
         self.channels = None if channels is None else tuple(str(c) for c in channels)
-        if self.channels is not None and (len(self.channels) < 1
-                                          or len(set(self.channels)) != len(self.channels)):
+        if self.channels is not None and (
+            len(self.channels) < 1 or len(set(self.channels)) != len(self.channels)
+        ):
             raise ConfigError(f"channels must be distinct names, at least one, got {channels!r}")
         self.references = None if references is None else tuple(int(r) for r in references)
         if self.references is not None:
-            if not self.references or len(set(self.references)) != len(self.references) \
-                    or min(self.references) < 0:
+            if (
+                not self.references
+                or len(set(self.references)) != len(self.references)
+                or min(self.references) < 0
+            ):
                 raise ConfigError(f"references must be distinct indices >= 0, got {references!r}")
             if self.channels is not None and max(self.references) >= len(self.channels):
-                raise ConfigError(f"references {references!r} exceed the {len(self.channels)} "
-                                  "channels")
+                raise ConfigError(
+                    f"references {references!r} exceed the {len(self.channels)} channels"
+                )
         if not (isinstance(max_order, int) and max_order >= 4 and max_order % 2 == 0):
             raise ConfigError(f"max_order must be an even integer >= 4, got {max_order!r}")
         self.max_order = max_order
@@ -186,13 +207,16 @@ class SSICov:
         r = len(refs)
         rows_order = order_block_rows(self.max_order, p, r)
         if self.block_rows is None:  # the sizing rule (identify/sizing.py)
-            self.block_rows_ = default_block_rows(self.rate_out_hz_, self.f_low_, self.max_order,
-                                                  p, r)
+            self.block_rows_ = default_block_rows(
+                self.rate_out_hz_, self.f_low_, self.max_order, p, r
+            )
         else:
             if self.block_rows < rows_order:
-                raise ConfigError(f"block_rows {self.block_rows} too small for max_order "
-                                  f"{self.max_order} with {r} references and {p} channels: "
-                                  f"need >= {rows_order}")
+                raise ConfigError(
+                    f"block_rows {self.block_rows} too small for max_order "
+                    f"{self.max_order} with {r} references and {p} channels: "
+                    f"need >= {rows_order}"
+                )
             self.block_rows_ = self.block_rows
         n_lags = 2 * self.block_rows_ - 1
         self.lag_span_s_ = lag_span_s(self.block_rows_, self.rate_out_hz_)
@@ -204,10 +228,12 @@ class SSICov:
         self.n_channels_ = p
         self.references_ = refs
         self.channels_ = self.channels or tuple(f"ch{k}" for k in range(p))
-        self.filter_ = StreamFilter(self.rate_hz, self.decimation,
-                                    self.band[0] / 2 if self.band[0] > 0 else None, p)
-        self.covariances_ = CovarianceAccumulator(p, n_lags, refs, block_len, n_b,
-                                                  sliding=self.window_s is not None)
+        self.filter_ = StreamFilter(
+            self.rate_hz, self.decimation, self.band[0] / 2 if self.band[0] > 0 else None, p
+        )
+        self.covariances_ = CovarianceAccumulator(
+            p, n_lags, refs, block_len, n_b, sliding=self.window_s is not None
+        )
         self.clip_ = ClipTracker(p)
         self.n_samples_seen_ = 0
 
@@ -248,20 +274,27 @@ class SSICov:
             raise DataError(f"constant channel(s): {names} (no dynamic content)")
         groups = self.covariances_.snapshot()
         n = groups.n_samples
-        need = max(MIN_LAG_MULTIPLE * self.covariances_.n_lags,
-                   math.ceil(MIN_CYCLES * self.rate_out_hz_ / self.f_low_))
+        need = max(
+            MIN_LAG_MULTIPLE * self.covariances_.n_lags,
+            math.ceil(MIN_CYCLES * self.rate_out_hz_ / self.f_low_),
+        )
         if n < need:
             raise DataError(
                 f"record too short: {n / self.rate_out_hz_:.2f} s ({n} samples at "
                 f"{self.rate_out_hz_:g} Hz) but the band {self.band} Hz with {self.block_rows_} "
-                f"block rows needs at least {need / self.rate_out_hz_:.2f} s ({need} samples)")
+                f"block rows needs at least {need / self.rate_out_hz_:.2f} s ({need} samples)"
+            )
         clipped = np.flatnonzero(self.clip_.clipped())
         quality = tuple(f"clipped:{self.channels_[k]}" for k in clipped)
         return groups, quality
 
-    def _realise(self, groups: CovarianceGroups, exclude: int | None,
-                 orders: tuple[int, ...], basis: NDArray | None = None
-                 ) -> tuple[list[OrderPoles], NDArray]:
+    def _realise(
+        self,
+        groups: CovarianceGroups,
+        exclude: int | None,
+        orders: tuple[int, ...],
+        basis: NDArray | None = None,
+    ) -> tuple[list[OrderPoles], NDArray]:
         """Poles at ``orders`` (sub-block ``exclude`` left out) and the right singular vectors.
 
         With ``basis`` (rows: the nominal Hankel matrix's leading right singular vectors, at
@@ -299,12 +332,12 @@ class SSICov:
             groups, quality = self._check()
             orders = self.model_orders()
             realised, vt = self._realise(groups, None, orders)
-            modes, diagram = select_modes(realised, self.criteria, self.band,
-                                          duration_s=groups.n_samples / self.rate_out_hz_)
+            modes, diagram = select_modes(
+                realised, self.criteria, self.band, duration_s=groups.n_samples / self.rate_out_hz_
+            )
             return Nominal(groups, quality, orders, realised, vt, tuple(modes), diagram)
 
-    def finish(self, nom: Nominal, wanted: Callable[[float], bool] | None = None
-               ) -> Identification:
+    def finish(self, nom: Nominal, wanted: Callable[[float], bool] | None = None) -> Identification:
         """The estimate from a ``nominal()``: the wanted modes with their uncertainty."""
         with blas_limits(self.blas_threads):
             return self._finish(nom, wanted)
@@ -315,28 +348,40 @@ class SSICov:
         if modes:
             # sub-blocks sized by every selected mode, wanted or not (the same grouping as
             # without ``wanted``: the standard deviations do not depend on what else is asked)
-            tau = max(1 / (2 * np.pi * max(m.damping_ratio, BANDWIDTH_FLOOR) * m.frequency_hz)
-                      for m in modes)
+            tau = max(
+                1 / (2 * np.pi * max(m.damping_ratio, BANDWIDTH_FLOOR) * m.frequency_hz)
+                for m in modes
+            )
             target = BLOCK_CORRELATION_TIMES * tau * self.rate_out_hz_
             # also at most n_blocks groups, so the cost per estimate stays flat
             while groups.n_groups >= 2 * MIN_UNCERTAINTY_GROUPS and (
-                    np.median(groups.n) < target or groups.n_groups > self.n_blocks):
+                np.median(groups.n) < target or groups.n_groups > self.n_blocks
+            ):
                 groups = groups.merged_pairs()  # same total: the estimate does not change
         if wanted is not None:
-            modes, diagram = keep_modes(modes, diagram,
-                                        [k for k, m in enumerate(modes) if wanted(m.frequency_hz)])
+            modes, diagram = keep_modes(
+                modes, diagram, [k for k, m in enumerate(modes) if wanted(m.frequency_hz)]
+            )
         notes: tuple[str, ...] = ()
         n_g = groups.n_groups
         if self.uncertainty == "jackknife" and n_g >= 2 and modes:
             if REPLICATES == "first_order":  # identify/linearized.py
-                df, dz = first_order_deltas(groups, self.block_rows_, nom.vt, realised, modes,
-                                            self.n_channels_, 1.0 / self.rate_out_hz_,
-                                            max(orders))
+                df, dz = first_order_deltas(
+                    groups,
+                    self.block_rows_,
+                    nom.vt,
+                    realised,
+                    modes,
+                    self.n_channels_,
+                    1.0 / self.rate_out_hz_,
+                    max(orders),
+                )
             else:
-                basis = nom.vt[:max(orders)]
+                basis = nom.vt[: max(orders)]
 
                 def replicate(j: int, need: tuple[int, ...]) -> dict[int, OrderPoles]:
                     return {op.order: op for op in self._realise(groups, j, need, basis)[0]}
+
                 df, dz = mode_deltas(realised, _fewer_orders(modes), replicate, n_g)
             weights = groups.n / groups.n.sum()
             f_std, _ = stds(df, weights)
@@ -351,9 +396,20 @@ class SSICov:
         else:
             df = dz = np.full((len(modes), 0), np.nan)
             weights = np.zeros(0)
-        return assemble(realised, modes, diagram, df, dz, weights, self.channels_,
-                        self.rate_out_hz_, groups.n_samples, record_quality=quality, notes=notes,
-                        lag_span_s=self.lag_span_s_)
+        return assemble(
+            realised,
+            modes,
+            diagram,
+            df,
+            dz,
+            weights,
+            self.channels_,
+            self.rate_out_hz_,
+            groups.n_samples,
+            record_quality=quality,
+            notes=notes,
+            lag_span_s=self.lag_span_s_,
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -389,8 +445,10 @@ def _fewer_orders(modes: Sequence[ModeMembers]) -> list[ModeMembers]:
     used = sorted({i for m in modes for i, _ in m.members})
     if len(used) <= REPLICATE_ORDERS:
         return list(modes)
-    pick = {used[k] for k in np.unique(np.round(np.linspace(0, len(used) - 1,
-                                                            REPLICATE_ORDERS)).astype(int))}
+    pick = {
+        used[k]
+        for k in np.unique(np.round(np.linspace(0, len(used) - 1, REPLICATE_ORDERS)).astype(int))
+    }
     out = []
     for m in modes:
         mine = tuple(mb for mb in m.members if mb[0] in pick)

@@ -23,12 +23,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from flutterwatch.identify.realization import OrderPoles
-from flutterwatch.identify.shapes import mac_matrix, mpc
-from flutterwatch.predictor.errors import ConfigError
 from numpy.typing import NDArray
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial.distance import squareform
+
+from flutterwatch.identify.realization import OrderPoles
+from flutterwatch.identify.shapes import mac_matrix, mpc
+from flutterwatch.predictor.errors import ConfigError
 
 #: c of the damping ratio's statistical scatter ``c sqrt(zeta / (2 pi f T))`` of one mode from a
 #: record of length T (c = 1: the efficiency bound; measured c = 1.1-1.8 for this estimator,
@@ -70,17 +71,23 @@ class StabilityCriteria:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
-        if not (isinstance(self.damping_sigmas, (int, float)) and math.isfinite(self.damping_sigmas)
-                and self.damping_sigmas >= 0):
-            raise ConfigError(f"damping_sigmas must be a finite number >= 0, got "
-                              f"{self.damping_sigmas!r}")
+        if not (
+            isinstance(self.damping_sigmas, (int, float))
+            and math.isfinite(self.damping_sigmas)
+            and self.damping_sigmas >= 0
+        ):
+            raise ConfigError(
+                f"damping_sigmas must be a finite number >= 0, got {self.damping_sigmas!r}"
+            )
         for name in ("mac_min", "min_mpc", "min_orders_fraction"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0 <= v <= 1):
                 raise ConfigError(f"{name} must be in [0, 1], got {v!r}")
         lo, hi = self.damping_range
         if not (-1 < lo < hi < 1):
-            raise ConfigError(f"damping_range must satisfy -1 < lo < hi < 1, got {self.damping_range}")
+            raise ConfigError(
+                f"damping_range must satisfy -1 < lo < hi < 1, got {self.damping_range}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,15 +134,17 @@ class ModeMembers:
     representative: tuple[int, int]
 
 
-def damping_scatter(frequency_hz: NDArray, damping_ratio: NDArray, duration_s: float
-                    ) -> NDArray[np.float64]:
+def damping_scatter(
+    frequency_hz: NDArray, damping_ratio: NDArray, duration_s: float
+) -> NDArray[np.float64]:
     """Expected statistical standard deviation of a damping ratio from ``duration_s`` of data."""
     f = np.maximum(np.abs(frequency_hz), np.finfo(float).tiny)
     return SCATTER_C * np.sqrt(np.abs(damping_ratio) / (2 * np.pi * f * duration_s))
 
 
-def _stability(cur: OrderPoles, prev: OrderPoles | None, c: StabilityCriteria,
-               duration_s: float | None = None) -> tuple[NDArray, NDArray, NDArray]:
+def _stability(
+    cur: OrderPoles, prev: OrderPoles | None, c: StabilityCriteria, duration_s: float | None = None
+) -> tuple[NDArray, NDArray, NDArray]:
     k = len(cur.frequency_hz)
     if prev is None or len(prev.frequency_hz) == 0 or k == 0:
         z = np.zeros(k, dtype=bool)
@@ -148,17 +157,21 @@ def _stability(cur: OrderPoles, prev: OrderPoles | None, c: StabilityCriteria,
     dz = np.abs(cur.damping_ratio - prev.damping_ratio[best])
     tol = np.maximum(c.damping_tol * np.abs(cur.damping_ratio), c.damping_abs_tol)
     if duration_s is not None and duration_s > 0 and c.damping_sigmas > 0:
-        tol = np.maximum(tol, c.damping_sigmas * damping_scatter(cur.frequency_hz,
-                                                                 cur.damping_ratio, duration_s))
+        tol = np.maximum(
+            tol, c.damping_sigmas * damping_scatter(cur.frequency_hz, cur.damping_ratio, duration_s)
+        )
     sd = dz < tol
     sm = m[rows, best] > c.mac_min
     return sf, sd, sm
 
 
-def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
-                 band: tuple[float, float], eligible: list[NDArray[np.bool_]] | None = None,
-                 duration_s: float | None = None
-                 ) -> tuple[list[ModeMembers], StabilisationDiagram]:
+def select_modes(
+    realised: list[OrderPoles],
+    criteria: StabilityCriteria,
+    band: tuple[float, float],
+    eligible: list[NDArray[np.bool_]] | None = None,
+    duration_s: float | None = None,
+) -> tuple[list[ModeMembers], StabilisationDiagram]:
     """Stable poles clustered into physical modes, and the stabilisation diagram.
 
     Parameters
@@ -182,8 +195,16 @@ def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
         sf, sd, sm = _stability(op, realised[i - 1] if i else None, criteria, duration_s)
         pc = mpc(op.shapes) if op.shapes.size else np.zeros(0)
         flags.append((sf, sd, sm, pc))
-        ok = (sf & sd & sm & (op.frequency_hz >= band[0]) & (op.frequency_hz <= band[1])
-              & (op.damping_ratio > lo_z) & (op.damping_ratio < hi_z) & (pc >= criteria.min_mpc))
+        ok = (
+            sf
+            & sd
+            & sm
+            & (op.frequency_hz >= band[0])
+            & (op.frequency_hz <= band[1])
+            & (op.damping_ratio > lo_z)
+            & (op.damping_ratio < hi_z)
+            & (pc >= criteria.min_mpc)
+        )
         if eligible is not None:
             ok &= eligible[i]
         cand.extend((i, int(j)) for j in np.flatnonzero(ok))
@@ -195,16 +216,24 @@ def select_modes(realised: list[OrderPoles], criteria: StabilityCriteria,
             labels[i][j] = m
     rows = []
     for op, (sf, sd, sm, pc), lab in zip(realised, flags, labels):
-        arrays = [op.frequency_hz.copy(), op.damping_ratio.copy(), np.asarray(pc, float), sf, sd,
-                  sm, lab]
+        arrays = [
+            op.frequency_hz.copy(),
+            op.damping_ratio.copy(),
+            np.asarray(pc, float),
+            sf,
+            sd,
+            sm,
+            lab,
+        ]
         for a in arrays:
             a.flags.writeable = False
         rows.append(DiagramOrder(op.order, *arrays))
     return modes, StabilisationDiagram(tuple(rows), (float(band[0]), float(band[1])))
 
 
-def _cluster(realised: list[OrderPoles], cand: list[tuple[int, int]], c: StabilityCriteria
-             ) -> list[ModeMembers]:
+def _cluster(
+    realised: list[OrderPoles], cand: list[tuple[int, int]], c: StabilityCriteria
+) -> list[ModeMembers]:
     if not cand:
         return []
     f = np.array([realised[i].frequency_hz[j] for i, j in cand])
@@ -232,18 +261,21 @@ def _cluster(realised: list[OrderPoles], cand: list[tuple[int, int]], c: Stabili
             continue
         keep = np.array(sorted(per_order.values()))
         rep = keep[np.argmin(np.abs(f[keep] - np.median(f[keep])))]
-        modes.append(ModeMembers(
-            members=tuple(cand[k] for k in keep),
-            frequency_hz=float(np.mean(f[keep])),
-            damping_ratio=float(np.mean(z[keep])),
-            representative=cand[rep],
-        ))
+        modes.append(
+            ModeMembers(
+                members=tuple(cand[k] for k in keep),
+                frequency_hz=float(np.mean(f[keep])),
+                damping_ratio=float(np.mean(z[keep])),
+                representative=cand[rep],
+            )
+        )
     modes.sort(key=lambda m: m.frequency_hz)
     return modes
 
 
-def keep_modes(modes: list[ModeMembers], diagram: StabilisationDiagram, keep: list[int]
-               ) -> tuple[list[ModeMembers], StabilisationDiagram]:
+def keep_modes(
+    modes: list[ModeMembers], diagram: StabilisationDiagram, keep: list[int]
+) -> tuple[list[ModeMembers], StabilisationDiagram]:
     """Only the modes at indices ``keep`` (in that order), with the diagram relabelled."""
     new = np.full(len(modes) + 1, -1, dtype=np.int64)  # new[-1] keeps -1 at -1
     new[np.asarray(keep, dtype=np.int64)] = np.arange(len(keep))
@@ -251,6 +283,16 @@ def keep_modes(modes: list[ModeMembers], diagram: StabilisationDiagram, keep: li
     for row in diagram.rows:
         lab = new[row.mode]
         lab.flags.writeable = False
-        rows.append(DiagramOrder(row.order, row.frequency_hz, row.damping_ratio, row.mpc,
-                                 row.stable_frequency, row.stable_damping, row.stable_shape, lab))
+        rows.append(
+            DiagramOrder(
+                row.order,
+                row.frequency_hz,
+                row.damping_ratio,
+                row.mpc,
+                row.stable_frequency,
+                row.stable_damping,
+                row.stable_shape,
+                lab,
+            )
+        )
     return [modes[k] for k in keep], StabilisationDiagram(tuple(rows), diagram.band_hz)

@@ -30,10 +30,11 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from numpy.typing import NDArray
+
 from flutterwatch.identify.realization import OrderPoles
 from flutterwatch.identify.shapes import mac_matrix
 from flutterwatch.identify.stabilisation import ModeMembers
-from numpy.typing import NDArray
 
 #: a replicate pole must lie within this relative frequency of the full-data pole ...
 MATCH_FREQUENCY_TOL = 0.05
@@ -59,9 +60,12 @@ def jackknife_std(deltas: NDArray[np.float64], weights: NDArray[np.float64]) -> 
     return float(np.sqrt(np.sum((1 - weights) ** 2 / weights * deltas**2) / (n - 1)))
 
 
-def mode_deltas(realised: Sequence[OrderPoles], modes: Sequence[ModeMembers],
-                replicate: Callable[[int, tuple[int, ...]], dict[int, OrderPoles]],
-                n_groups: int) -> tuple[NDArray, NDArray]:
+def mode_deltas(
+    realised: Sequence[OrderPoles],
+    modes: Sequence[ModeMembers],
+    replicate: Callable[[int, tuple[int, ...]], dict[int, OrderPoles]],
+    n_groups: int,
+) -> tuple[NDArray, NDArray]:
     """Changes of each mode's frequency and damping when each group is deleted.
 
     Parameters

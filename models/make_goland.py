@@ -29,8 +29,14 @@ MASS, I_EA, EI, GJ, RHO = 0.746, 1.943, 23.65e6, 2.39e6, 0.002378
 
 
 def hermite(xi: float, le: float) -> np.ndarray:
-    return np.array([1 - 3 * xi**2 + 2 * xi**3, le * (xi - 2 * xi**2 + xi**3), 3 * xi**2 - 2 * xi**3,
-                     le * (-(xi**2) + xi**3)])
+    return np.array(
+        [
+            1 - 3 * xi**2 + 2 * xi**3,
+            le * (xi - 2 * xi**2 + xi**3),
+            3 * xi**2 - 2 * xi**3,
+            le * (-(xi**2) + xi**3),
+        ]
+    )
 
 
 def assemble():
@@ -42,8 +48,18 @@ def assemble():
     for e in range(N_EL):
         dofs = [3 * e, 3 * e + 1, 3 * e + 3, 3 * e + 4]
         tdofs = [3 * e + 2, 3 * e + 5]
-        kb = EI / le**3 * np.array([[12, 6 * le, -12, 6 * le], [6 * le, 4 * le**2, -6 * le, 2 * le**2],
-                                    [-12, -6 * le, 12, -6 * le], [6 * le, 2 * le**2, -6 * le, 4 * le**2]])
+        kb = (
+            EI
+            / le**3
+            * np.array(
+                [
+                    [12, 6 * le, -12, 6 * le],
+                    [6 * le, 4 * le**2, -6 * le, 2 * le**2],
+                    [-12, -6 * le, 12, -6 * le],
+                    [6 * le, 2 * le**2, -6 * le, 4 * le**2],
+                ]
+            )
+        )
         kt = GJ / le * np.array([[1, -1], [-1, 1]])
         k[np.ix_(dofs, dofs)] += kb
         k[np.ix_(tdofs, tdofs)] += kt
@@ -72,14 +88,18 @@ def main() -> None:
         a = 0.5 * (full[3 * e + 2] + full[3 * e + 5])
         rows += [w + d1 * a, w + d3 * a]
     shapes = np.array(rows)
-    scale = np.abs(shapes).max(axis=0) * np.sign(shapes[np.abs(shapes).argmax(axis=0), np.arange(N_MODES)])
+    scale = np.abs(shapes).max(axis=0) * np.sign(
+        shapes[np.abs(shapes).argmax(axis=0), np.arange(N_MODES)]
+    )
     shapes = shapes / scale
     gm = 1.0 / scale**2  # eigh's vectors are mass-normalised
     model = {
         "name": "Goland wing (uniform cantilever, 20 strips, 8 modes, modal)",
         "units": {"length": "ft", "mass": "slug", "force": "lbf", "time": "s"},
-        "source": ("Goland (1945) J. Appl. Mech. 12, A197; data as tabulated by Patil, Hodges & Cesnik (2001) "
-                   "J. Aircraft 38(1), Table 1; modes from 20 beam elements (models/make_goland.py)"),
+        "source": (
+            "Goland (1945) J. Appl. Mech. 12, A197; data as tabulated by Patil, Hodges & Cesnik (2001) "
+            "J. Aircraft 38(1), Table 1; modes from 20 beam elements (models/make_goland.py)"
+        ),
         "structure": {
             "kind": "modal",
             "frequencies_rad_s": omega.tolist(),
@@ -87,13 +107,16 @@ def main() -> None:
             "damping_ratio": [0.0] * N_MODES,
             "shapes": shapes.tolist(),
         },
-        "strips": [{"semichord": CHORD / 2, "width": le, "y": (e + 0.5) * le, "name": f"strip {e + 1}"}
-                   for e in range(N_EL)],
+        "strips": [
+            {"semichord": CHORD / 2, "width": le, "y": (e + 0.5) * le, "name": f"strip {e + 1}"}
+            for e in range(N_EL)
+        ],
         "reference": {"area": SPAN * CHORD, "semichord": CHORD / 2, "density": RHO},
         "published_results": {
             "flutter_speed_ft_s_strip_theory": [445, 450],
             "flutter_frequency_rad_s": 70.0,
-            "note": "Patil, Hodges & Cesnik (2001): strip theory 135.6 m/s (445 ft/s), 70.2 rad/s; Goland's exact 137.2 m/s, 70.7 rad/s",
+            "note": "Patil, Hodges & Cesnik (2001): strip theory 135.6 m/s (445 ft/s), "
+            "70.2 rad/s; Goland's exact 137.2 m/s, 70.7 rad/s",
         },
     }
     out = Path(__file__).with_name("goland_wing.json")

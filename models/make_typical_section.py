@@ -45,14 +45,23 @@ def model() -> dict:
     return {
         "name": "Typical section (plunge-pitch, mu 50, x_a 0.1, w_h/w_a 0.8)",
         "units": {"length": "m", "mass": "kg", "force": "N", "time": "s"},
-        "source": ("Bisplinghoff, Ashley & Halfman (1955) sec. 9.6 binary section; values chosen "
-                   "for an identifiable coalescing pair (models/make_typical_section.py)"),
-        "structure": {"kind": "stiffness", "mass": mass.tolist(), "stiffness": stiffness.tolist(),
-                      "note": "control-point DOFs: plunge at 1/4 and 3/4 chord, positive down"},
+        "source": (
+            "Bisplinghoff, Ashley & Halfman (1955) sec. 9.6 binary section; values chosen "
+            "for an identifiable coalescing pair (models/make_typical_section.py)"
+        ),
+        "structure": {
+            "kind": "stiffness",
+            "mass": mass.tolist(),
+            "stiffness": stiffness.tolist(),
+            "note": "control-point DOFs: plunge at 1/4 and 3/4 chord, positive down",
+        },
         "strips": [{"semichord": B, "width": 1.0, "y": 0.5, "x_control": [0.5 * B, -0.5 * B]}],
         "reference": {"area": 2 * B, "semichord": B, "density": RHO},
-        "wagner": {"alpha": [0.165, 0.335], "beta": [0.041, 0.32],
-                   "name": "W. P. Jones two-term approximation"},
+        "wagner": {
+            "alpha": [0.165, 0.335],
+            "beta": [0.041, 0.32],
+            "name": "W. P. Jones two-term approximation",
+        },
     }
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from flutterwatch.predictor.errors import ConfigError
 
 T0_K = 288.15
@@ -39,8 +40,10 @@ RHO_MAX_KG_M3 = RHO0_KG_M3 * ((T0_K - LAPSE_K_M * H_MIN_M) / T0_K) ** _EXP  # at
 def _check_altitude(h: np.ndarray) -> None:
     bad = ~np.isfinite(h) | (h < H_MIN_M) | (h > H20_M)
     if np.any(bad):
-        raise ConfigError(f"altitude {float(np.asarray(h)[bad].flat[0])!r} m is outside the standard "
-                          f"atmosphere modelled here ({H_MIN_M:g} to {H20_M:g} m)")
+        raise ConfigError(
+            f"altitude {float(np.asarray(h)[bad].flat[0])!r} m is outside the standard "
+            f"atmosphere modelled here ({H_MIN_M:g} to {H20_M:g} m)"
+        )
 
 
 def temperature_k(altitude_m):
@@ -67,10 +70,14 @@ def speed_of_sound_m_s(altitude_m):
 def altitude_from_density(density_kg_m3_):
     """The ISA altitude [m] whose density is ``density_kg_m3_`` (scalar or array)."""
     rho = np.asarray(density_kg_m3_, float)
-    bad = ~np.isfinite(rho) | (rho < RHO20_KG_M3 * (1 - 1e-12)) | (rho > RHO_MAX_KG_M3 * (1 + 1e-12))
+    bad = (
+        ~np.isfinite(rho) | (rho < RHO20_KG_M3 * (1 - 1e-12)) | (rho > RHO_MAX_KG_M3 * (1 + 1e-12))
+    )
     if np.any(bad):
-        raise ConfigError(f"density {float(rho[bad].flat[0])!r} kg/m^3 is outside the standard atmosphere "
-                          f"from {H_MIN_M:g} m to {H20_M:g} m ({RHO20_KG_M3:.4f} to {RHO_MAX_KG_M3:.4f} kg/m^3)")
+        raise ConfigError(
+            f"density {float(rho[bad].flat[0])!r} kg/m^3 is outside the standard atmosphere "
+            f"from {H_MIN_M:g} m to {H20_M:g} m ({RHO20_KG_M3:.4f} to {RHO_MAX_KG_M3:.4f} kg/m^3)"
+        )
     r = np.maximum(rho, RHO20_KG_M3 * (1 - 1e-12))
     tropo = (T0_K - T0_K * (np.maximum(r, RHO11_KG_M3) / RHO0_KG_M3) ** (1.0 / _EXP)) / LAPSE_K_M
     strato = H11_M - R_J_KG_K * T11_K / G_M_S2 * np.log(np.minimum(r, RHO11_KG_M3) / RHO11_KG_M3)

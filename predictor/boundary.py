@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+
 from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.eigen import Method
 from flutterwatch.predictor.errors import ConfigError
@@ -32,7 +33,9 @@ class BoundaryPoint:
     flutter: tuple[Crossing, ...]
     divergence: tuple[Divergence, ...]
     mach: float = math.nan  # Mach of the tabulated C(k) whose Wagner fit was used (NaN: no tables)
-    flutter_mach: float = math.nan  # Mach number of the lowest flutter point (NaN: no tables or no flutter)
+    flutter_mach: float = (
+        math.nan
+    )  # Mach number of the lowest flutter point (NaN: no tables or no flutter)
 
     @property
     def first_flutter(self) -> Crossing | None:
@@ -61,13 +64,17 @@ class FlutterBoundary:
 
     def flutter_tas(self) -> np.ndarray:
         """Lowest flutter speed (TAS, model units) per density; NaN where none in the range."""
-        return np.array([p.first_flutter.speed if p.first_flutter else math.nan for p in self.points])
+        return np.array(
+            [p.first_flutter.speed if p.first_flutter else math.nan for p in self.points]
+        )
 
     def flutter_eas(self) -> np.ndarray:
         return self.flutter_tas() * np.array([p.eas_factor for p in self.points])
 
     def divergence_tas(self) -> np.ndarray:
-        return np.array([p.first_divergence.speed if p.first_divergence else math.nan for p in self.points])
+        return np.array(
+            [p.first_divergence.speed if p.first_divergence else math.nan for p in self.points]
+        )
 
     def divergence_eas(self) -> np.ndarray:
         return self.divergence_tas() * np.array([p.eas_factor for p in self.points])
@@ -79,7 +86,10 @@ class FlutterBoundary:
 
 def densities_from_altitudes(model: Model, altitudes_m: np.ndarray) -> np.ndarray:
     """ISA densities of ``altitudes_m`` [m] in the model's density unit."""
-    return np.atleast_1d(atmosphere.density_kg_m3(np.asarray(altitudes_m, float))) / model.units.density_kg_m3
+    return (
+        np.atleast_1d(atmosphere.density_kg_m3(np.asarray(altitudes_m, float)))
+        / model.units.density_kg_m3
+    )
 
 
 def sea_level_density(model: Model) -> float:
@@ -117,8 +127,17 @@ def flutter_boundary(
     for k, rho in enumerate(rhos):
         lo, mach, m_f = matched_loci(model, speeds, float(rho), method, n_modes, eigen)
         loci.append(lo)
-        points.append(BoundaryPoint(float(rho), _altitude(model, float(rho)), math.sqrt(rho / rho_sl),
-                                    lo.flutter, lo.divergence, mach, m_f))
+        points.append(
+            BoundaryPoint(
+                float(rho),
+                _altitude(model, float(rho)),
+                math.sqrt(rho / rho_sl),
+                lo.flutter,
+                lo.divergence,
+                mach,
+                m_f,
+            )
+        )
         if progress:
             progress(k + 1, rhos.size)
     return FlutterBoundary(tuple(points), tuple(loci), rho_sl)
@@ -127,9 +146,14 @@ def flutter_boundary(
 MAX_MATCH_ITERATIONS = 4
 
 
-def matched_loci(model: Model, speeds: np.ndarray, density: float,
-                 method: Literal["transient", "pk"] = "transient", n_modes: int | None = None,
-                 eigen: Method = "auto") -> tuple[Loci, float, float]:
+def matched_loci(
+    model: Model,
+    speeds: np.ndarray,
+    density: float,
+    method: Literal["transient", "pk"] = "transient",
+    n_modes: int | None = None,
+    eigen: Method = "auto",
+) -> tuple[Loci, float, float]:
     """Loci at one density; with per-Mach C(k) tables (``wagner.by_mach``), matched in Mach.
 
     The Wagner fit is that of the tabulated Mach number nearest the Mach number of the lowest
@@ -139,6 +163,7 @@ def matched_loci(model: Model, speeds: np.ndarray, density: float,
     Theodorsen function: no tables.) Returns (loci, Mach of the fit used, flutter Mach);
     both Mach numbers are NaN without tables, the flutter Mach also without flutter.
     """
+
     def solve(m: Model) -> Loci:
         if method == "pk":
             from flutterwatch.predictor.pk import pk_loci
@@ -150,7 +175,9 @@ def matched_loci(model: Model, speeds: np.ndarray, density: float,
         return solve(model), math.nan, math.nan
     h = _altitude(model, density)
     if not math.isfinite(h):
-        raise ConfigError(f"density {density:g} has no standard-atmosphere altitude: cannot select C(k) by Mach")
+        raise ConfigError(
+            f"density {density:g} has no standard-atmosphere altitude: cannot select C(k) by Mach"
+        )
     a = float(atmosphere.speed_of_sound_m_s(h)) / model.units.speed_m_s  # model speed units
     current, mach = model.with_wagner_for_mach(model.wagner_by_mach[0][0])
     seen: set[float] = set()

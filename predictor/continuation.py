@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from flutterwatch.predictor.errors import ComputationError
 from flutterwatch.predictor.statespace import AeroelasticMatrices
 from flutterwatch.predictor.tracking import TrackingOptions
@@ -59,14 +60,25 @@ def _tx(m: AeroelasticMatrices, g: np.ndarray, v: np.ndarray, deriv: bool) -> np
     nn = m.lag.shape[0]
     if not deriv:
         lag = sum((fn[:, n] * pv) @ m.lag[n].T for n in range(nn))
-        return (g**2)[:, None] * (v @ m.m_prime.T) + g[:, None] * (v @ m.c_prime.T) + v @ m.k_prime.T + lag
+        return (
+            (g**2)[:, None] * (v @ m.m_prime.T)
+            + g[:, None] * (v @ m.c_prime.T)
+            + v @ m.k_prime.T
+            + lag
+        )
     dfn = m.decay[None] / den**2
     lag = sum((dfn[:, n] * pv + fn[:, n] * hx) @ m.lag[n].T for n in range(nn))
     return 2 * g[:, None] * (v @ m.m_prime.T) + v @ m.c_prime.T + lag
 
 
-def refine_poles_batch(m: AeroelasticMatrices, shift: np.ndarray, x: np.ndarray, tol: float = 1e-10,
-                       inner: int = 6, restarts: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def refine_poles_batch(
+    m: AeroelasticMatrices,
+    shift: np.ndarray,
+    x: np.ndarray,
+    tol: float = 1e-10,
+    inner: int = 6,
+    restarts: int = 4,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Residual inverse iteration (Neumaier 1985) for all modes at once.
 
     shift (n_m,) predicted poles; x (n_m, n_q) predicted eigenvectors. T(shift) is formed and
@@ -119,8 +131,13 @@ class Continued:
     refined: np.ndarray
 
 
-def continue_modes(matrices, speeds: np.ndarray, poles0: np.ndarray, vectors0: np.ndarray,
-                   options: TrackingOptions | None = None) -> Continued:
+def continue_modes(
+    matrices,
+    speeds: np.ndarray,
+    poles0: np.ndarray,
+    vectors0: np.ndarray,
+    options: TrackingOptions | None = None,
+) -> Continued:
     """Continue modes (poles0 (n_m,), vectors0 (n_q, n_m) at speeds[0]) through ``speeds``.
 
     ``matrices(v)`` returns the AeroelasticMatrices at speed v.
@@ -147,11 +164,21 @@ def continue_modes(matrices, speeds: np.ndarray, poles0: np.ndarray, vectors0: n
         new_g = np.where(flip, new_g.conj(), new_g)
         new_x = np.where(flip[:, None], new_x.conj(), new_x)
         jump = np.abs(new_g - g_hat) / np.maximum(np.abs(g), 1e-9)
-        conf = np.abs(np.einsum("ja,ja->j", x.conj() / np.linalg.norm(x, axis=1, keepdims=True), new_x)) ** 2
+        conf = (
+            np.abs(
+                np.einsum("ja,ja->j", x.conj() / np.linalg.norm(x, axis=1, keepdims=True), new_x)
+            )
+            ** 2
+        )
         d = np.abs(new_g[:, None] - new_g[None, :]) / np.maximum(np.abs(new_g)[:, None], 1e-9)
         np.fill_diagonal(d, np.inf)
         distinct = bool(d.min() > 1e-7) if nm > 1 else True
-        ok = bool(conv.all() and (jump <= opt.max_relative_jump).all() and (conf >= opt.min_mac).all() and distinct)
+        ok = bool(
+            conv.all()
+            and (jump <= opt.max_relative_jump).all()
+            and (conf >= opt.min_mac).all()
+            and distinct
+        )
         if not ok and depth < opt.max_bisections:
             vm = 0.5 * (v_cur + v)
             refined.append(vm)
@@ -169,5 +196,10 @@ def continue_modes(matrices, speeds: np.ndarray, poles0: np.ndarray, vectors0: n
 
     for v in speeds[1:]:
         step_to(float(v), 0)
-    return Continued(np.array(out_v), np.array(out_g).T, np.array(out_x).transpose(1, 0, 2), np.array(out_c).T,
-                     np.array(sorted(refined)))
+    return Continued(
+        np.array(out_v),
+        np.array(out_g).T,
+        np.array(out_x).transpose(1, 0, 2),
+        np.array(out_c).T,
+        np.array(sorted(refined)),
+    )

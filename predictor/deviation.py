@@ -13,9 +13,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
+from numpy.typing import NDArray
+
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.predictor.model import Model
-from numpy.typing import NDArray
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,15 +67,23 @@ def deviate_model(model: Model, deviation: TruthDeviation) -> Model:
     if deviation.is_identity:
         return model
     s = model.structure
-    sk, sm, sc, za = (deviation.stiffness_scale, deviation.mass_scale, deviation.damping_scale,
-                      deviation.added_damping_ratio)
+    sk, sm, sc, za = (
+        deviation.stiffness_scale,
+        deviation.mass_scale,
+        deviation.damping_scale,
+        deviation.added_damping_ratio,
+    )
     if s.kind == "modal":
         w = _arr(s.frequencies_rad_s) * math.sqrt(sk / sm)
         z = _arr(s.damping_ratio) * sc / math.sqrt(sk * sm) + za
         if np.any(z >= 1):
             raise ConfigError(f"truth deviation makes a modal damping ratio >= 1 ({z.max():.3g})")
-        new = replace(s, frequencies_rad_s=_ro(w),
-                      generalized_mass=_ro(_arr(s.generalized_mass) * sm), damping_ratio=_ro(z))
+        new = replace(
+            s,
+            frequencies_rad_s=_ro(w),
+            generalized_mass=_ro(_arr(s.generalized_mass) * sm),
+            damping_ratio=_ro(z),
+        )
         return replace(model, structure=new)
     mass = _arr(s.mass) * sm
     damping = None if s.damping is None else _arr(s.damping) * sc

@@ -19,6 +19,7 @@ import numpy as np
 import scipy.linalg as sl
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
+
 from flutterwatch.predictor.errors import ComputationError
 from flutterwatch.predictor.statespace import (
     Aeroelastic,
@@ -122,8 +123,13 @@ def choose_method(n_states: int, method: Method = "auto") -> Literal["dense", "s
     return method
 
 
-def mode_vectors(ae: Aeroelastic, speeds: np.ndarray, poles: np.ndarray, density: float | None = None,
-                 chunk: int = 2000) -> np.ndarray:
+def mode_vectors(
+    ae: Aeroelastic,
+    speeds: np.ndarray,
+    poles: np.ndarray,
+    density: float | None = None,
+    chunk: int = 2000,
+) -> np.ndarray:
     """Displacement eigenvectors q (unit 2-norm) of known poles, (n, n_q), without a full solve.
 
     Eliminating the lag states (Eq. 16 with B_n = e^{gamma t} ...) leaves the n_q x n_q matrix
@@ -141,10 +147,20 @@ def mode_vectors(ae: Aeroelastic, speeds: np.ndarray, poles: np.ndarray, density
     # T = g^2 M' + g Cs - g V C1 + Ks - V^2 K2 + sum_ns V f_ns (g L_n1[:, s] H[s] + V L_n1[:, s] W1[s])
     outer_h = np.einsum("nqs,sp->nsqp", t.lag_1, t.h_q).reshape(nn * ns, nq * nq)
     outer_w = np.einsum("nqs,sp->nsqp", t.lag_1, t.w_1).reshape(nn * ns, nq * nq)
-    basis = np.vstack([t.m_prime.reshape(1, -1), t.c_s.reshape(1, -1), -t.c_1.reshape(1, -1),
-                       t.k_s.reshape(1, -1), -t.k_2.reshape(1, -1), outer_h, outer_w])
+    basis = np.vstack(
+        [
+            t.m_prime.reshape(1, -1),
+            t.c_s.reshape(1, -1),
+            -t.c_1.reshape(1, -1),
+            t.k_s.reshape(1, -1),
+            -t.k_2.reshape(1, -1),
+            outer_h,
+            outer_w,
+        ]
+    )
     rhs = (1.0 + 0.37j) * np.cos(np.arange(nq) + 0.5) + 0.3
     out = np.zeros((v_all.size, nq), complex)
+
     def t_of(v: np.ndarray, g: np.ndarray) -> np.ndarray:
         f = v * g / (g + v * t.decay_1.reshape(1, -1))  # V f_ns, (n, N*ns)
         coef = np.hstack([g * g, g, g * v, np.ones_like(g), (v * v) + 0j, f * g, f * v])

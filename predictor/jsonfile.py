@@ -41,14 +41,16 @@ def parse_json(data: bytes | str, where: str, error: type[FlutterWatchError]) ->
         try:
             text = data.decode("utf-8")
         except UnicodeDecodeError as exc:
-            raise error(f"{where} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
-                        f"{exc.start})") from None
+            raise error(
+                f"{where} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start})"
+            ) from None
     else:
         text = data
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise error(f"{where} is not valid JSON (line {exc.lineno}, column {exc.colno}: "
-                    f"{exc.msg})") from None
+        raise error(
+            f"{where} is not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
+        ) from None
     except RecursionError:  # e.g. 100 000 nested brackets
         raise error(f"{where} is nested too deeply to be a FlutterWatch file") from None

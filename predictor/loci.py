@@ -7,6 +7,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
 from flutterwatch.predictor.eigen import (
     Eigensolution,
     Method,
@@ -69,7 +70,9 @@ class Loci:
     confidence: np.ndarray
     shapes: np.ndarray  # (n_modes, n_cp) complex control-point shapes at the lowest speed
     shapes_by_speed: np.ndarray  # (n_modes, n_shape_speeds, n_cp) complex shapes at shape_speeds
-    shape_speeds: np.ndarray  # up to MAX_SHAPE_SPEEDS of ``speeds``, evenly picked, first and last included
+    shape_speeds: (
+        np.ndarray
+    )  # up to MAX_SHAPE_SPEEDS of ``speeds``, evenly picked, first and last included
     labels: tuple[str, ...]
     flutter: tuple[Crossing, ...]
     divergence: tuple[Divergence, ...]
@@ -122,7 +125,9 @@ def shape_indices(n_v: int) -> np.ndarray:
     return np.unique(np.linspace(0, n_v - 1, min(n_v, MAX_SHAPE_SPEEDS)).round().astype(int))
 
 
-def _fill_vectors(ae: Aeroelastic, rho: float, tr: Tracked, zeta: np.ndarray, pick: np.ndarray) -> None:
+def _fill_vectors(
+    ae: Aeroelastic, rho: float, tr: Tracked, zeta: np.ndarray, pick: np.ndarray
+) -> None:
     """Eigenvectors where they are used and the tracker left them out (NaN): at the shape speeds,
     and at the lower end of every damping-sign change and real-axis transition (the events are
     refined from there). In place, one batch (flutterwatch.predictor.eigen.mode_vectors)."""
@@ -138,8 +143,15 @@ def _fill_vectors(ae: Aeroelastic, rho: float, tr: Tracked, zeta: np.ndarray, pi
         tr.vectors[j, i] = mode_vectors(ae, tr.speeds[i], tr.poles[j, i], rho)
 
 
-def _dense(ae: Aeroelastic, rho: float, speeds: np.ndarray, solve_at: Callable[[float], Eigensolution],
-           n_modes: int | None, options: TrackingOptions | None, progress) -> Tracked:
+def _dense(
+    ae: Aeroelastic,
+    rho: float,
+    speeds: np.ndarray,
+    solve_at: Callable[[float], Eigensolution],
+    n_modes: int | None,
+    options: TrackingOptions | None,
+    progress,
+) -> Tracked:
     """All poles by LAPACK: eigenvalues only, batched over speeds (the state matrices built at
     once, Aeroelastic.state_matrices); tracking by eigenvalue distance where that is unambiguous
     and by eigenvectors (dense solves) where it is not; the tracked modes' eigenvectors are formed
@@ -231,8 +243,14 @@ def compute_loci(
     )
 
 
-def _continued(ae: Aeroelastic, rho: float, speeds: np.ndarray, n_modes: int | None,
-               options: TrackingOptions | None, progress) -> Tracked:
+def _continued(
+    ae: Aeroelastic,
+    rho: float,
+    speeds: np.ndarray,
+    n_modes: int | None,
+    options: TrackingOptions | None,
+    progress,
+) -> Tracked:
     """Large systems: modes from one dense solution at the first speed, then per-mode shifted
     inverse iteration (flutterwatch.predictor.continuation) through the speeds."""
     from flutterwatch.predictor.continuation import continue_modes
@@ -255,11 +273,14 @@ def _continued(ae: Aeroelastic, rho: float, speeds: np.ndarray, n_modes: int | N
         progress(speeds.size, speeds.size)
     # real roots are not computed along the way (only the modes are continued): divergence
     # comes from the static problem and is confirmed by real-shift solves (Eq. 75) below
-    return Tracked(c.speeds, c.poles, c.vectors, c.confidence,
-                   tuple(np.zeros(0) for _ in c.speeds), c.refined)
+    return Tracked(
+        c.speeds, c.poles, c.vectors, c.confidence, tuple(np.zeros(0) for _ in c.speeds), c.refined
+    )
 
 
-def _flutter(tr: Tracked, zeta: np.ndarray, solve_at: Callable[[float], Eigensolution]) -> tuple[Crossing, ...]:
+def _flutter(
+    tr: Tracked, zeta: np.ndarray, solve_at: Callable[[float], Eigensolution]
+) -> tuple[Crossing, ...]:
     out = []
     for j in range(tr.poles.shape[0]):
         for i in np.flatnonzero((zeta[j, :-1] > 0) & (zeta[j, 1:] <= 0)):
@@ -286,7 +307,9 @@ def _flutter(tr: Tracked, zeta: np.ndarray, solve_at: Callable[[float], Eigensol
     return tuple(sorted(out, key=lambda c: c.speed))
 
 
-def _zero_frequency(tr: Tracked, solve_at: Callable[[float], Eigensolution]) -> tuple[ZeroFrequency, ...]:
+def _zero_frequency(
+    tr: Tracked, solve_at: Callable[[float], Eigensolution]
+) -> tuple[ZeroFrequency, ...]:
     out = []
     for j in range(tr.poles.shape[0]):
         real = _is_real(tr.poles[j])
@@ -305,7 +328,9 @@ def _zero_frequency(tr: Tracked, solve_at: Callable[[float], Eigensolution]) -> 
             if becomes_real:
                 start = edge
             else:
-                out.append(ZeroFrequency(j + 1, start if start is not None else float(tr.speeds[0]), edge))
+                out.append(
+                    ZeroFrequency(j + 1, start if start is not None else float(tr.speeds[0]), edge)
+                )
                 start = None
         if start is not None:
             out.append(ZeroFrequency(j + 1, start, None))
@@ -320,8 +345,6 @@ def _divergence(ae: Aeroelastic, rho: float, tr: Tracked) -> tuple[Divergence, .
             continue
         i = int(np.searchsorted(tr.speeds, v))
         before, after = tr.real_roots[max(i - 1, 0)], tr.real_roots[min(i, len(tr.real_roots) - 1)]
-        confirmed = bool(
-            before.size and after.size and np.sum(before > 0) < np.sum(after > 0)
-        )
+        confirmed = bool(before.size and after.size and np.sum(before > 0) < np.sum(after > 0))
         out.append(Divergence(v, float(q), confirmed))
     return tuple(out)

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+
 from flutterwatch.predictor.errors import ModelError
 from flutterwatch.predictor.units import Units
 
@@ -38,7 +39,10 @@ VERSION = 1
 
 
 def _list(a: Any) -> list:
-    return [None if (isinstance(x, float) and not math.isfinite(x)) else x for x in np.asarray(a, float).tolist()]
+    return [
+        None if (isinstance(x, float) and not math.isfinite(x)) else x
+        for x in np.asarray(a, float).tolist()
+    ]
 
 
 def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
@@ -46,20 +50,22 @@ def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
     modes = []
     for j in range(loci.poles.shape[0]):
         shape = loci.shapes[j]
-        modes.append({
-            "mode": j + 1,
-            "frequency_rad_s": _list(loci.frequency_rad_s[j]),
-            "damping_ratio": _list(loci.damping_ratio[j]),
-            "decay_coefficient": _list(loci.decay_coefficient[j]),
-            "pole_real": _list(loci.poles[j].real),
-            "pole_imag": _list(loci.poles[j].imag),
-            "confidence": _list(loci.confidence[j]),
-            "converged": [bool(c) for c in loci.converged[j]],
-            "shape": _list(shape.real),
-            "shape_imag": _list(shape.imag),
-            "shapes_real": [_list(s.real) for s in loci.shapes_by_speed[j]],
-            "shapes_imag": [_list(s.imag) for s in loci.shapes_by_speed[j]],
-        })
+        modes.append(
+            {
+                "mode": j + 1,
+                "frequency_rad_s": _list(loci.frequency_rad_s[j]),
+                "damping_ratio": _list(loci.damping_ratio[j]),
+                "decay_coefficient": _list(loci.decay_coefficient[j]),
+                "pole_real": _list(loci.poles[j].real),
+                "pole_imag": _list(loci.poles[j].imag),
+                "confidence": _list(loci.confidence[j]),
+                "converged": [bool(c) for c in loci.converged[j]],
+                "shape": _list(shape.real),
+                "shape_imag": _list(shape.imag),
+                "shapes_real": [_list(s.real) for s in loci.shapes_by_speed[j]],
+                "shapes_imag": [_list(s.imag) for s in loci.shapes_by_speed[j]],
+            }
+        )
     out = {
         "format": FORMAT,
         "version": VERSION,
@@ -73,14 +79,21 @@ def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
         "control_points": list(loci.labels),
         "vibration_frequencies_rad_s": _list(loci.vibration_frequencies_rad_s),
         "modes": modes,
-        "flutter": [{"mode": c.mode, "speed": c.speed, "frequency_rad_s": c.frequency_rad_s} for c in loci.flutter],
+        "flutter": [
+            {"mode": c.mode, "speed": c.speed, "frequency_rad_s": c.frequency_rad_s}
+            for c in loci.flutter
+        ],
         "divergence": [
-            {"speed": d.speed, "dynamic_pressure": d.dynamic_pressure,
-             "root_crossing_confirmed": d.root_crossing_confirmed}
+            {
+                "speed": d.speed,
+                "dynamic_pressure": d.dynamic_pressure,
+                "root_crossing_confirmed": d.root_crossing_confirmed,
+            }
             for d in loci.divergence
         ],
         "zero_frequency": [
-            {"mode": z.mode, "start_speed": z.start_speed, "end_speed": z.end_speed} for z in loci.zero_frequency
+            {"mode": z.mode, "start_speed": z.start_speed, "end_speed": z.end_speed}
+            for z in loci.zero_frequency
         ],
         "real_roots": [_list(r) for r in loci.real_roots],
         "refined_speeds": _list(loci.refined_speeds),
@@ -92,10 +105,24 @@ def loci_to_dict(loci, units: Units, extra: dict | None = None) -> dict:
 
 
 def _events(loci, factor: float) -> tuple[list[dict], list[dict]]:
-    fl = [{"mode": c.mode, "speed": c.speed, "speed_eas": c.speed * factor, "frequency_rad_s": c.frequency_rad_s}
-          for c in loci.flutter]
-    dv = [{"speed": d.speed, "speed_eas": d.speed * factor, "dynamic_pressure": d.dynamic_pressure,
-           "root_crossing_confirmed": d.root_crossing_confirmed} for d in loci.divergence]
+    fl = [
+        {
+            "mode": c.mode,
+            "speed": c.speed,
+            "speed_eas": c.speed * factor,
+            "frequency_rad_s": c.frequency_rad_s,
+        }
+        for c in loci.flutter
+    ]
+    dv = [
+        {
+            "speed": d.speed,
+            "speed_eas": d.speed * factor,
+            "dynamic_pressure": d.dynamic_pressure,
+            "root_crossing_confirmed": d.root_crossing_confirmed,
+        }
+        for d in loci.divergence
+    ]
     return fl, dv
 
 
@@ -110,25 +137,40 @@ def boundary_to_dict(boundary, units: Units, envelope: dict | None = None) -> di
     for pt, lo in zip(boundary.points, boundary.loci):
         fl, dv = _events(lo, pt.eas_factor)
         alt = pt.altitude_m if math.isfinite(pt.altitude_m) else None
-        sets.append({
-            "density": pt.density, "altitude_m": alt, "speeds": _list(lo.speeds),
-            "modes": [{"mode": j + 1, "frequency_rad_s": _list(lo.frequency_rad_s[j]),
-                       "damping_ratio": _list(lo.damping_ratio[j]),
-                       "converged": [bool(c) for c in lo.converged[j]]} for j in range(lo.poles.shape[0])],
-            "flutter": fl, "divergence": dv, "n_unconverged": lo.n_unconverged,
-        })
+        sets.append(
+            {
+                "density": pt.density,
+                "altitude_m": alt,
+                "speeds": _list(lo.speeds),
+                "modes": [
+                    {
+                        "mode": j + 1,
+                        "frequency_rad_s": _list(lo.frequency_rad_s[j]),
+                        "damping_ratio": _list(lo.damping_ratio[j]),
+                        "converged": [bool(c) for c in lo.converged[j]],
+                    }
+                    for j in range(lo.poles.shape[0])
+                ],
+                "flutter": fl,
+                "divergence": dv,
+                "n_unconverged": lo.n_unconverged,
+            }
+        )
         ff, fd = pt.first_flutter, pt.first_divergence
-        points.append({
-            "density": pt.density, "altitude_m": alt,
-            "flutter_mode": ff.mode if ff else None,
-            "flutter_tas": ff.speed if ff else None,
-            "flutter_eas": ff.speed * pt.eas_factor if ff else None,
-            "flutter_frequency_rad_s": ff.frequency_rad_s if ff else None,
-            "divergence_tas": fd.speed if fd else None,
-            "divergence_eas": fd.speed * pt.eas_factor if fd else None,
-            "wagner_mach": pt.mach if math.isfinite(pt.mach) else None,
-            "flutter_mach": pt.flutter_mach if math.isfinite(pt.flutter_mach) else None,
-        })
+        points.append(
+            {
+                "density": pt.density,
+                "altitude_m": alt,
+                "flutter_mode": ff.mode if ff else None,
+                "flutter_tas": ff.speed if ff else None,
+                "flutter_eas": ff.speed * pt.eas_factor if ff else None,
+                "flutter_frequency_rad_s": ff.frequency_rad_s if ff else None,
+                "divergence_tas": fd.speed if fd else None,
+                "divergence_eas": fd.speed * pt.eas_factor if fd else None,
+                "wagner_mach": pt.mach if math.isfinite(pt.mach) else None,
+                "flutter_mach": pt.flutter_mach if math.isfinite(pt.flutter_mach) else None,
+            }
+        )
     out = {
         "densities": [p.density for p in boundary.points],
         "density_unit": f"{units.mass}/{units.length}^3",
@@ -169,7 +211,11 @@ class PredictedMode:
         if shape_speeds.size == 1:
             return self.shapes[0]
         a, b = self.shapes[i - 1], self.shapes[i]
-        t = float(np.clip((speed - shape_speeds[i - 1]) / (shape_speeds[i] - shape_speeds[i - 1]), 0.0, 1.0))
+        t = float(
+            np.clip(
+                (speed - shape_speeds[i - 1]) / (shape_speeds[i] - shape_speeds[i - 1]), 0.0, 1.0
+            )
+        )
         ab = np.vdot(a, b)
         b = b * (np.conj(ab) / abs(ab)) if abs(ab) > 0 else b
         h = (1 - t) * a + t * b
@@ -192,7 +238,9 @@ class DensityLoci:
     altitude_m: float
     speeds: np.ndarray
     modes: tuple[DensityModes, ...]
-    events: dict  # {"flutter": (dict, ...), "divergence": (dict, ...)}, each with speed and speed_eas
+    events: (
+        dict  # {"flutter": (dict, ...), "divergence": (dict, ...)}, each with speed and speed_eas
+    )
 
 
 def _density_factor(raw: dict) -> float:
@@ -203,7 +251,9 @@ def _density_factor(raw: dict) -> float:
     try:
         return MASS_KG[u["mass"]] / LENGTH_M[u["length"]] ** 3
     except (KeyError, TypeError):
-        raise ModelError("loci file: units.mass and units.length are needed to convert densities") from None
+        raise ModelError(
+            "loci file: units.mass and units.length are needed to convert densities"
+        ) from None
 
 
 @dataclass(frozen=True, slots=True)
@@ -223,12 +273,18 @@ class LociFile:
     shape_speeds: np.ndarray | None = None
     by_density: tuple[DensityLoci, ...] = ()  # loci per density (multi-density files), ascending
     sea_level_density: float = math.nan  # ISA sea-level density in model units
-    speed_kind: Literal["tas", "eas"] = "tas"  # what ``speeds`` are (a view from at_density(eas=True))
+    speed_kind: Literal["tas", "eas"] = (
+        "tas"  # what ``speeds`` are (a view from at_density(eas=True))
+    )
 
     @property
     def densities(self) -> np.ndarray:
         """The densities the file has loci for (model units, ascending); one for a single-density file."""
-        return np.array([d.density for d in self.by_density]) if self.by_density else np.array([self.density])
+        return (
+            np.array([d.density for d in self.by_density])
+            if self.by_density
+            else np.array([self.density])
+        )
 
     def at_density(self, density: float, eas: bool = False) -> LociFile:
         """The loci at ``density`` (model units), as a single-density LociFile.
@@ -271,7 +327,9 @@ class LociFile:
         hi = min(a.speeds[-1] * fa, b.speeds[-1] * fb)
         e = e[(e >= lo * (1 - 1e-12)) & (e <= hi * (1 + 1e-12))]
         if e.size < 2:
-            raise ModelError(f"loci at densities {a.density:g} and {b.density:g} share no EAS range")
+            raise ModelError(
+                f"loci at densities {a.density:g} and {b.density:g} share no EAS range"
+            )
         to_view = 1.0 if eas else math.sqrt(rho0 / rho)  # EAS -> the view's speeds
 
         def mix(xa, xb):
@@ -281,10 +339,15 @@ class LociFile:
         modes = []
         for ma, mb in zip(a.modes, b.modes):
             tm = top.get(ma.mode)
-            modes.append(PredictedMode(ma.mode, mix(ma.frequency_rad_s, mb.frequency_rad_s),
-                                       mix(ma.damping_ratio, mb.damping_ratio),
-                                       tm.shape if tm is not None else np.zeros(len(self.control_points), complex),
-                                       tm.shapes if tm is not None else None))
+            modes.append(
+                PredictedMode(
+                    ma.mode,
+                    mix(ma.frequency_rad_s, mb.frequency_rad_s),
+                    mix(ma.damping_ratio, mb.damping_ratio),
+                    tm.shape if tm is not None else np.zeros(len(self.control_points), complex),
+                    tm.shapes if tm is not None else None,
+                )
+            )
         f_top = math.sqrt(self.density / rho0)
         shape_speeds = None if self.shape_speeds is None else self.shape_speeds * f_top * to_view
 
@@ -297,7 +360,11 @@ class LociFile:
             o_ev = sorted(oth.events[key], key=lambda x: x["speed_eas"])
             out = []
             for n, ev in enumerate(s_ev):
-                match = o_ev[0] if n == 0 and o_ev else next((x for x in o_ev[1:] if ident(x) == ident(ev)), None)
+                match = (
+                    o_ev[0]
+                    if n == 0 and o_ev
+                    else next((x for x in o_ev[1:] if ident(x) == ident(ev)), None)
+                )
                 ev_eas = ev["speed_eas"]
                 if match is not None:
                     t_src = t if src is b else 1.0 - t
@@ -305,10 +372,22 @@ class LociFile:
                 out.append({**ev, "speed": ev_eas * to_view, "speed_eas": ev_eas})
             return tuple(out)
 
-        return LociFile(self.model, self.method, rho, self.speed_m_s, e * to_view, self.control_points,
-                        tuple(modes), events("flutter", lambda x: x.get("mode")),
-                        events("divergence", lambda x: 0), self.raw, shape_speeds, (), rho0,
-                        "eas" if eas else "tas")
+        return LociFile(
+            self.model,
+            self.method,
+            rho,
+            self.speed_m_s,
+            e * to_view,
+            self.control_points,
+            tuple(modes),
+            events("flutter", lambda x: x.get("mode")),
+            events("divergence", lambda x: 0),
+            self.raw,
+            shape_speeds,
+            (),
+            rho0,
+            "eas" if eas else "tas",
+        )
 
     def at_density_kg_m3(self, density_kg_m3: float, eas: bool = False) -> LociFile:
         """:meth:`at_density` with the density in kg/m^3 (e.g. a flight state's ``density_kg_m3``)."""
@@ -317,16 +396,33 @@ class LociFile:
     def _view_single(self, eas: bool) -> LociFile:
         if not eas or self.speed_kind == "eas":
             return self
-        rho0 = self.sea_level_density if math.isfinite(self.sea_level_density) else (
-            1.225 / _density_factor(self.raw))
+        rho0 = (
+            self.sea_level_density
+            if math.isfinite(self.sea_level_density)
+            else (1.225 / _density_factor(self.raw))
+        )
         f = math.sqrt(self.density / rho0)
         ss = None if self.shape_speeds is None else self.shape_speeds * f
+
         def ev(evs: tuple[dict, ...]) -> tuple[dict, ...]:
             return tuple({**x, "speed": x["speed"] * f, "speed_eas": x["speed"] * f} for x in evs)
 
-        return LociFile(self.model, self.method, self.density, self.speed_m_s, self.speeds * f,
-                        self.control_points, self.modes, ev(self.flutter), ev(self.divergence), self.raw, ss,
-                        (), rho0, "eas")
+        return LociFile(
+            self.model,
+            self.method,
+            self.density,
+            self.speed_m_s,
+            self.speeds * f,
+            self.control_points,
+            self.modes,
+            ev(self.flutter),
+            ev(self.divergence),
+            self.raw,
+            ss,
+            (),
+            rho0,
+            "eas",
+        )
 
     def at_speed(self, speed: float) -> list[tuple[int, float, float, np.ndarray]]:
         """(mode, frequency [rad/s], damping ratio, shape) at ``speed`` (model units), linear in speed
@@ -339,8 +435,12 @@ class LociFile:
                 f"speed {speed:g} outside the loci range [{self.speeds[0]:g}, {self.speeds[-1]:g}]"
             )
         return [
-            (m.mode, float(np.interp(speed, self.speeds, m.frequency_rad_s)),
-             float(np.interp(speed, self.speeds, m.damping_ratio)), m.shape_at(speed, self.shape_speeds))
+            (
+                m.mode,
+                float(np.interp(speed, self.speeds, m.frequency_rad_s)),
+                float(np.interp(speed, self.speeds, m.damping_ratio)),
+                m.shape_at(speed, self.shape_speeds),
+            )
             for m in self.modes
         ]
 
@@ -374,13 +474,19 @@ def validate_loci_document(raw: Any, path: str | Path) -> None:
     if not isinstance(raw, dict) or raw.get("format") != FORMAT:
         raise ModelError(f"{p}: not a FlutterWatch loci file (format != {FORMAT!r})")
     if raw.get("version") != VERSION:
-        raise ModelError(f"{p}: loci file version {raw.get('version')!r} not supported (expected {VERSION})")
+        raise ModelError(
+            f"{p}: loci file version {raw.get('version')!r} not supported (expected {VERSION})"
+        )
     for key in ("speeds", "modes", "control_points", "speed_m_s", "density", "method"):
         if key not in raw:
             raise ModelError(f"{p}: loci file lacks {key!r}")
     for key in ("speed_m_s", "density"):
         v = raw[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, (int, float))
+            or not (math.isfinite(v) and v > 0)
+        ):
             raise ModelError(f"{p}: {key} = {v!r} must be a finite number > 0")
     cps = raw["control_points"]
     if not isinstance(cps, list) or not cps or not all(isinstance(c, str) and c for c in cps):
@@ -452,23 +558,47 @@ def read_loci(path: str | Path) -> LociFile:
     for i, m in enumerate(raw["modes"]):
         where = f"modes[{i}]"
         shape = _arr(m["shape"], f"{where}.shape", len(cps)) + 1j * _arr(
-            m.get("shape_imag", [0.0] * len(cps)), f"{where}.shape_imag", len(cps))
+            m.get("shape_imag", [0.0] * len(cps)), f"{where}.shape_imag", len(cps)
+        )
         table = None
         if "shapes_real" in m and shape_speeds is not None:
             try:
                 table = np.array(m["shapes_real"], float) + 1j * np.array(m["shapes_imag"], float)
             except (TypeError, ValueError, KeyError):
-                raise ModelError(f"loci file: {where}.shapes_real/shapes_imag must be numeric tables") from None
+                raise ModelError(
+                    f"loci file: {where}.shapes_real/shapes_imag must be numeric tables"
+                ) from None
             if table.shape != (shape_speeds.size, len(cps)):
-                raise ModelError(f"loci file: {where}.shapes_real must be {shape_speeds.size} x {len(cps)}")
-        modes.append(PredictedMode(int(m["mode"]), _arr(m["frequency_rad_s"], f"{where}.frequency_rad_s", speeds.size),
-                                   _arr(m["damping_ratio"], f"{where}.damping_ratio", speeds.size), shape, table))
+                raise ModelError(
+                    f"loci file: {where}.shapes_real must be {shape_speeds.size} x {len(cps)}"
+                )
+        modes.append(
+            PredictedMode(
+                int(m["mode"]),
+                _arr(m["frequency_rad_s"], f"{where}.frequency_rad_s", speeds.size),
+                _arr(m["damping_ratio"], f"{where}.damping_ratio", speeds.size),
+                shape,
+                table,
+            )
+        )
     by_density = _read_by_density(raw, p) if "loci_by_density" in raw else ()
     # a single-density file needs its units only to be viewed as EAS (at_density(eas=True))
     rho0 = float(raw["sea_level_density"]) if "sea_level_density" in raw else math.nan
-    return LociFile(str(raw.get("model", "")), str(raw["method"]), float(raw["density"]),
-                    float(raw["speed_m_s"]), speeds, cps, tuple(modes), tuple(raw.get("flutter", [])),
-                    tuple(raw.get("divergence", [])), raw, shape_speeds, by_density, rho0)
+    return LociFile(
+        str(raw.get("model", "")),
+        str(raw["method"]),
+        float(raw["density"]),
+        float(raw["speed_m_s"]),
+        speeds,
+        cps,
+        tuple(modes),
+        tuple(raw.get("flutter", [])),
+        tuple(raw.get("divergence", [])),
+        raw,
+        shape_speeds,
+        by_density,
+        rho0,
+    )
 
 
 def _read_by_density(raw: dict, p: Path) -> tuple[DensityLoci, ...]:
@@ -476,16 +606,24 @@ def _read_by_density(raw: dict, p: Path) -> tuple[DensityLoci, ...]:
     if not isinstance(sets, list) or not sets:
         raise ModelError(f"{p}: loci_by_density must be a non-empty list")
     out = []
-    rho0 = float(raw["sea_level_density"]) if "sea_level_density" in raw else 1.225 / _density_factor(raw)
+    rho0 = (
+        float(raw["sea_level_density"])
+        if "sea_level_density" in raw
+        else 1.225 / _density_factor(raw)
+    )
     for k, d in enumerate(sets):
         where = f"loci_by_density[{k}]"
         try:
             rho = float(d["density"])
             speeds = _arr(d["speeds"], f"{where}.speeds")
-            modes = tuple(DensityModes(int(m["mode"]),
-                                       _arr(m["frequency_rad_s"], f"{where}.frequency_rad_s", speeds.size),
-                                       _arr(m["damping_ratio"], f"{where}.damping_ratio", speeds.size))
-                          for m in d["modes"])
+            modes = tuple(
+                DensityModes(
+                    int(m["mode"]),
+                    _arr(m["frequency_rad_s"], f"{where}.frequency_rad_s", speeds.size),
+                    _arr(m["damping_ratio"], f"{where}.damping_ratio", speeds.size),
+                )
+                for m in d["modes"]
+            )
         except (KeyError, TypeError, ValueError):
             raise ModelError(f"{p}: {where} needs density, speeds and modes") from None
         if not rho > 0 or speeds.size < 2 or np.any(np.diff(speeds) <= 0):
@@ -496,8 +634,15 @@ def _read_by_density(raw: dict, p: Path) -> tuple[DensityLoci, ...]:
             return tuple({**x, "speed_eas": x.get("speed_eas", x["speed"] * f)} for x in items)
 
         alt = d.get("altitude_m")
-        out.append(DensityLoci(rho, math.nan if alt is None else float(alt), speeds, modes,
-                               {"flutter": ev(d.get("flutter", [])), "divergence": ev(d.get("divergence", []))}))
+        out.append(
+            DensityLoci(
+                rho,
+                math.nan if alt is None else float(alt),
+                speeds,
+                modes,
+                {"flutter": ev(d.get("flutter", [])), "divergence": ev(d.get("divergence", []))},
+            )
+        )
     out.sort(key=lambda x: x.density)
     if len({x.density for x in out}) != len(out):
         raise ModelError(f"{p}: loci_by_density has repeated densities")

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+
 from flutterwatch.predictor.errors import ModelError
 from flutterwatch.predictor.units import Units, parse_units
 
@@ -42,7 +43,9 @@ class Strip:
     @property
     def r(self) -> float:
         """Eq. (25): r = c_la / (2 pi cos(sweep)) + 2 xi - 1/2."""
-        return self.cla / (2.0 * math.pi * math.cos(math.radians(self.sweep_deg))) + 2 * self.xi - 0.5
+        return (
+            self.cla / (2.0 * math.pi * math.cos(math.radians(self.sweep_deg))) + 2 * self.xi - 0.5
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,7 +109,9 @@ class Model:
     wagner: Wagner
     published_results: dict[str, Any] | None = None
     flight_envelope: FlightEnvelope | None = None  # optional ``flight_envelope`` of the model file
-    wagner_by_mach: tuple[tuple[float, Wagner], ...] = ()  # (Mach, fit) ascending; wagner = the first
+    wagner_by_mach: tuple[
+        tuple[float, Wagner], ...
+    ] = ()  # (Mach, fit) ascending; wagner = the first
 
     def with_wagner_for_mach(self, mach: float) -> tuple[Model, float]:
         """This model with the Wagner fit of the tabulated Mach number nearest ``mach``, and that
@@ -136,7 +141,7 @@ class Model:
 
 
 MAX_MAGNITUDE = 1e100  # any model number beyond this (in any consistent unit set) overflows
-                      # once multiplied with another: e.g. a mass of 1e308
+# once multiplied with another: e.g. a mass of 1e308
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -152,8 +157,10 @@ def _number(raw: Any, where: str, *, positive: bool = False, finite: bool = True
     if finite and not math.isfinite(v):
         raise ModelError(f"{where}: must be finite, got {raw!r}")
     if finite and abs(v) > MAX_MAGNITUDE:
-        raise ModelError(f"{where}: |{raw!r}| exceeds {MAX_MAGNITUDE:g} (the matrices built from it "
-                         "would overflow)")
+        raise ModelError(
+            f"{where}: |{raw!r}| exceeds {MAX_MAGNITUDE:g} (the matrices built from it "
+            "would overflow)"
+        )
     if positive and not v > 0:
         raise ModelError(f"{where}: must be > 0, got {raw!r}")
     return v
@@ -163,14 +170,18 @@ def _array(raw: Any, where: str, ndim: int) -> np.ndarray:
     try:
         a = np.array(raw, dtype=float)
     except (TypeError, ValueError):
-        raise ModelError(f"{where}: must be a numeric {ndim}-D array (ragged or non-numeric)") from None
+        raise ModelError(
+            f"{where}: must be a numeric {ndim}-D array (ragged or non-numeric)"
+        ) from None
     if a.ndim != ndim:
         raise ModelError(f"{where}: must be {ndim}-D, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ModelError(f"{where}: contains NaN or infinite values")
     if a.size and float(np.max(np.abs(a))) > MAX_MAGNITUDE:
-        raise ModelError(f"{where}: a value of magnitude {float(np.max(np.abs(a))):.3g} exceeds "
-                         f"{MAX_MAGNITUDE:g} (the matrices built from it would overflow)")
+        raise ModelError(
+            f"{where}: a value of magnitude {float(np.max(np.abs(a))):.3g} exceeds "
+            f"{MAX_MAGNITUDE:g} (the matrices built from it would overflow)"
+        )
     return a
 
 
@@ -181,7 +192,9 @@ def _square(raw: Any, where: str, n: int, *, definite: Literal["pd", "psd", None
     scale = float(np.max(np.abs(a))) or 1.0
     if not np.allclose(a, a.T, rtol=1e-8, atol=1e-10 * scale):
         i, j = np.unravel_index(np.argmax(np.abs(a - a.T)), a.shape)
-        raise ModelError(f"{where}: not symmetric (element [{i}][{j}]={a[i, j]:.6g} vs [{j}][{i}]={a[j, i]:.6g})")
+        raise ModelError(
+            f"{where}: not symmetric (element [{i}][{j}]={a[i, j]:.6g} vs [{j}][{i}]={a[j, i]:.6g})"
+        )
     a = 0.5 * (a + a.T)
     if definite is not None:
         w = np.linalg.eigvalsh(a)
@@ -193,7 +206,9 @@ def _square(raw: Any, where: str, n: int, *, definite: Literal["pd", "psd", None
     return a
 
 
-def _check_keys(raw: dict, where: str, allowed: set[str], required: frozenset[str] | set[str] = frozenset()) -> None:
+def _check_keys(
+    raw: dict, where: str, allowed: set[str], required: frozenset[str] | set[str] = frozenset()
+) -> None:
     unknown = set(raw) - allowed
     if unknown:
         raise ModelError(f"{where}: unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}")
@@ -226,10 +241,14 @@ def _parse_strips(raw: Any) -> tuple[Strip, ...]:
             raise ModelError(f"{where}.chord: must be 'rigid' or 'cambered', got {chord!r}")
         xi = _number(s.get("xi", 0.25), f"{where}.xi")
         if not 0.0 <= xi <= 1.0:
-            raise ModelError(f"{where}.xi: aerodynamic centre fraction of chord must be in [0, 1], got {xi}")
+            raise ModelError(
+                f"{where}.xi: aerodynamic centre fraction of chord must be in [0, 1], got {xi}"
+            )
         sweep = _number(s.get("sweep_deg", 0.0), f"{where}.sweep_deg")
         if not abs(sweep) < 80.0:
-            raise ModelError(f"{where}.sweep_deg: |sweep| must be < 80 deg for strip theory, got {sweep}")
+            raise ModelError(
+                f"{where}.sweep_deg: |sweep| must be < 80 deg for strip theory, got {sweep}"
+            )
         cla = _number(s.get("cla", 2 * math.pi), f"{where}.cla", positive=True)
         y = s.get("y")
         out.append(
@@ -248,7 +267,9 @@ def _parse_strips(raw: Any) -> tuple[Strip, ...]:
 
 def _parse_reference(raw: Any) -> Reference:
     raw = _obj(raw, "reference")
-    _check_keys(raw, "reference", {"area", "semichord", "density", "note"}, {"area", "semichord", "density"})
+    _check_keys(
+        raw, "reference", {"area", "semichord", "density", "note"}, {"area", "semichord", "density"}
+    )
     return Reference(
         area=_number(raw["area"], "reference.area", positive=True),
         semichord=_number(raw["semichord"], "reference.semichord", positive=True),
@@ -271,7 +292,9 @@ def _parse_wagner_by_mach(raw: Any) -> tuple[tuple[float, Wagner], ...]:
             raise ModelError(f"wagner.by_mach[{i}]: missing required keys ['mach']")
         mach = _number(item["mach"], f"wagner.by_mach[{i}].mach")
         if not 0 <= mach < 1:
-            raise ModelError(f"wagner.by_mach[{i}].mach: must be in [0, 1) (subsonic), got {mach!r}")
+            raise ModelError(
+                f"wagner.by_mach[{i}].mach: must be in [0, 1) (subsonic), got {mach!r}"
+            )
         spec = {k: v for k, v in item.items() if k != "mach"}
         try:
             w = _parse_wagner(spec)
@@ -320,11 +343,15 @@ def _parse_wagner(raw: Any) -> Wagner:
     a = _array(raw["alpha"], "wagner.alpha", 1)
     b = _array(raw["beta"], "wagner.beta", 1)
     if a.shape != b.shape or a.size == 0:
-        raise ModelError(f"wagner: alpha and beta must be non-empty and of equal length, got {a.size} and {b.size}")
+        raise ModelError(
+            f"wagner: alpha and beta must be non-empty and of equal length, got {a.size} and {b.size}"
+        )
     if np.any(b <= 0):
         raise ModelError("wagner.beta: exponents must be > 0 (a lag must decay)")
     if not 0 < a.sum() < 1:
-        raise ModelError(f"wagner.alpha: sum must be in (0, 1) so that 0 < Phi(0) < 1, got {a.sum():.4g}")
+        raise ModelError(
+            f"wagner.alpha: sum must be in (0, 1) so that 0 < Phi(0) < 1, got {a.sum():.4g}"
+        )
     return Wagner(tuple(map(float, a)), tuple(map(float, b)), str(raw.get("name", "")))
 
 
@@ -333,10 +360,16 @@ def _parse_structure(raw: Any, n: int) -> Structure:
     kind = raw.get("kind")
     common = {"kind", "dof_order", "note"}
     if kind == "flexibility":
-        _check_keys(raw, "structure", common | {"flexibility", "mass", "damping", "rigid_body_modes"},
-                    {"flexibility", "mass"})
+        _check_keys(
+            raw,
+            "structure",
+            common | {"flexibility", "mass", "damping", "rigid_body_modes"},
+            {"flexibility", "mass"},
+        )
         free = "rigid_body_modes" in raw
-        flex = _square(raw["flexibility"], "structure.flexibility", n, definite="psd" if free else "pd")
+        flex = _square(
+            raw["flexibility"], "structure.flexibility", n, definite="psd" if free else "pd"
+        )
         mass = _square(raw["mass"], "structure.mass", n, definite="psd" if free else "pd")
         hr = None
         if free:
@@ -349,22 +382,39 @@ def _parse_structure(raw: Any, n: int) -> Structure:
                 raise ModelError("structure.rigid_body_modes: columns are linearly dependent")
             mr = hr.T @ mass @ hr
             if np.linalg.eigvalsh(mr).min() <= 1e-12 * np.abs(mr).max():
-                raise ModelError("structure.rigid_body_modes: rigid-body mass matrix h_R^T M h_R is singular")
+                raise ModelError(
+                    "structure.rigid_body_modes: rigid-body mass matrix h_R^T M h_R is singular"
+                )
         damping = _damping(raw, n)
-        return Structure("flexibility", mass=_frozen(mass), damping=damping, flexibility=_frozen(flex),
-                         rigid_body_modes=None if hr is None else _frozen(hr))
+        return Structure(
+            "flexibility",
+            mass=_frozen(mass),
+            damping=damping,
+            flexibility=_frozen(flex),
+            rigid_body_modes=None if hr is None else _frozen(hr),
+        )
     if kind == "stiffness":
-        _check_keys(raw, "structure", common | {"stiffness", "mass", "damping"}, {"stiffness", "mass"})
+        _check_keys(
+            raw, "structure", common | {"stiffness", "mass", "damping"}, {"stiffness", "mass"}
+        )
         k = _square(raw["stiffness"], "structure.stiffness", n, definite="psd")
         mass = _square(raw["mass"], "structure.mass", n, definite="pd")
-        return Structure("stiffness", mass=_frozen(mass), damping=_damping(raw, n), stiffness=_frozen(k))
+        return Structure(
+            "stiffness", mass=_frozen(mass), damping=_damping(raw, n), stiffness=_frozen(k)
+        )
     if kind == "modal":
-        _check_keys(raw, "structure", common | {"frequencies_rad_s", "generalized_mass", "damping_ratio", "shapes"},
-                    {"frequencies_rad_s", "generalized_mass", "shapes"})
+        _check_keys(
+            raw,
+            "structure",
+            common | {"frequencies_rad_s", "generalized_mass", "damping_ratio", "shapes"},
+            {"frequencies_rad_s", "generalized_mass", "shapes"},
+        )
         w = _array(raw["frequencies_rad_s"], "structure.frequencies_rad_s", 1)
         nm = w.size
         if nm == 0 or np.any(w < 0):
-            raise ModelError("structure.frequencies_rad_s: must be a non-empty list of values >= 0 (0 = rigid-body mode)")
+            raise ModelError(
+                "structure.frequencies_rad_s: must be a non-empty list of values >= 0 (0 = rigid-body mode)"
+            )
         m = _array(raw["generalized_mass"], "structure.generalized_mass", 1)
         if m.shape != (nm,) or np.any(m <= 0):
             raise ModelError(f"structure.generalized_mass: must be {nm} values > 0, one per mode")
@@ -374,12 +424,20 @@ def _parse_structure(raw: Any, n: int) -> Structure:
         phi = _array(raw["shapes"], "structure.shapes", 2)
         if phi.shape != (n, nm):
             raise ModelError(
-                f"structure.shapes: must be {n} x {nm} (rows: control points in strip order, columns: modes), got {phi.shape}"
+                f"structure.shapes: must be {n} x {nm} (rows: control points in strip order, "
+                f"columns: modes), got {phi.shape}"
             )
         if np.linalg.matrix_rank(phi) < nm:
-            raise ModelError("structure.shapes: mode shapes are linearly dependent at the control points")
-        return Structure("modal", frequencies_rad_s=_frozen(w), generalized_mass=_frozen(m),
-                         damping_ratio=_frozen(z), shapes=_frozen(phi))
+            raise ModelError(
+                "structure.shapes: mode shapes are linearly dependent at the control points"
+            )
+        return Structure(
+            "modal",
+            frequencies_rad_s=_frozen(w),
+            generalized_mass=_frozen(m),
+            damping_ratio=_frozen(z),
+            shapes=_frozen(phi),
+        )
     raise ModelError(f"structure.kind: must be 'flexibility', 'stiffness' or 'modal', got {kind!r}")
 
 
@@ -389,9 +447,21 @@ def _damping(raw: dict, n: int) -> np.ndarray | None:
     return _frozen(_square(raw["damping"], "structure.damping", n, definite="psd"))
 
 
-TOP_KEYS = {"name", "units", "structure", "strips", "reference", "wagner", "published_results", "source",
-            "geometry_note", "description", "notes", "flight_envelope",
-            "model_update"}  # model_update: a record of `flutterwatch update` (not read)
+TOP_KEYS = {
+    "name",
+    "units",
+    "structure",
+    "strips",
+    "reference",
+    "wagner",
+    "published_results",
+    "source",
+    "geometry_note",
+    "description",
+    "notes",
+    "flight_envelope",
+    "model_update",
+}  # model_update: a record of `flutterwatch update` (not read)
 
 
 def parse_envelope(raw: Any, where: str = "flight_envelope") -> FlightEnvelope:
@@ -401,7 +471,9 @@ def parse_envelope(raw: Any, where: str = "flight_envelope") -> FlightEnvelope:
     h = _array(raw["altitude_m"], f"{where}.altitude_m", 1)
     v = _array(raw["max_eas"], f"{where}.max_eas", 1)
     if h.size != v.size or h.size < 2:
-        raise ModelError(f"{where}: altitude_m and max_eas need equal lengths >= 2, got {h.size} and {v.size}")
+        raise ModelError(
+            f"{where}: altitude_m and max_eas need equal lengths >= 2, got {h.size} and {v.size}"
+        )
     if np.any(np.diff(h) <= 0):
         raise ModelError(f"{where}.altitude_m: must be strictly ascending")
     if np.any(v <= 0):
@@ -427,7 +499,9 @@ def parse_model(raw: Any) -> Model:
         wagner=by_mach[0][1] if by_mach else _parse_wagner(raw.get("wagner")),
         wagner_by_mach=by_mach,
         published_results=raw.get("published_results"),
-        flight_envelope=parse_envelope(raw["flight_envelope"]) if "flight_envelope" in raw else None,
+        flight_envelope=parse_envelope(raw["flight_envelope"])
+        if "flight_envelope" in raw
+        else None,
     )
 
 

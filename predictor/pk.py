@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sl
+from scipy.optimize import linear_sum_assignment
+
 from flutterwatch.predictor.aero.wagner import theodorsen
 from flutterwatch.predictor.loci import Crossing, Loci, shape_indices
 from flutterwatch.predictor.model import Model
@@ -30,11 +32,11 @@ from flutterwatch.predictor.poles import modal_parameters
 from flutterwatch.predictor.statespace import Aeroelastic
 from flutterwatch.predictor.structure import vibration_frequencies
 from flutterwatch.predictor.tracking import mac
-from scipy.optimize import linear_sum_assignment
 
 
-def harmonic_aero(ae: Aeroelastic, speed: float, density: float, omega: float,
-                  c_of_k=theodorsen) -> np.ndarray:
+def harmonic_aero(
+    ae: Aeroelastic, speed: float, density: float, omega: float, c_of_k=theodorsen
+) -> np.ndarray:
     """G F(i omega) Phi (n_q, n_q) complex, with C(k) per strip from ``c_of_k``."""
     a, f = ae.aic, ae.form
     s, c = a.area, a.b_ref
@@ -44,7 +46,12 @@ def harmonic_aero(ae: Aeroelastic, speed: float, density: float, omega: float,
     k_j = omega / (v * a.inv_b)
     cj = c_of_k(np.maximum(k_j, 1e-9))
     lag = 0.5 * rho * v * s * (a.c_hb * (cj - 1.0)[None, :]) @ (iw * a.h + v * a.w_over_v)
-    full = (q * s / c) * a.c_hs + 0.5 * rho * v * s * iw * a.c_hdh + 0.5 * rho * s * c * iw**2 * a.c_hd2h + lag
+    full = (
+        (q * s / c) * a.c_hs
+        + 0.5 * rho * v * s * iw * a.c_hdh
+        + 0.5 * rho * s * c * iw**2 * a.c_hd2h
+        + lag
+    )
     return f.g @ full @ f.phi
 
 
@@ -79,8 +86,15 @@ class PkRoot:
     iterations: int
 
 
-def _pk_root(ae: Aeroelastic, v: float, rho: float, ref: complex, ref_vec: np.ndarray | None,
-             tol: float, max_iter: int) -> PkRoot:
+def _pk_root(
+    ae: Aeroelastic,
+    v: float,
+    rho: float,
+    ref: complex,
+    ref_vec: np.ndarray | None,
+    tol: float,
+    max_iter: int,
+) -> PkRoot:
     """The p-k root at speed v continuing the pole ``ref`` (and eigenvector ``ref_vec``).
 
     The matching condition w = Im p(w) is solved as r(w) = Im p(w) - w = 0: a fixed-point step
@@ -125,14 +139,24 @@ def _pk_root(ae: Aeroelastic, v: float, rho: float, ref: complex, ref_vec: np.nd
         w_old, r_old = w, r
         w = max(w + step, 1e-6)
     if best is None:
-        return PkRoot(complex(ref), np.asarray(ref_vec) if ref_vec is not None else np.zeros(f.n_q), False,
-                      max_iter)
+        return PkRoot(
+            complex(ref),
+            np.asarray(ref_vec) if ref_vec is not None else np.zeros(f.n_q),
+            False,
+            max_iter,
+        )
     return PkRoot(best[1], best[2], False, max_iter)
 
 
-def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_modes: int | None = None,
-            tol: float = 1e-9, max_iter: int = 100,
-            progress: Callable[[int, int], None] | None = None) -> Loci:
+def pk_loci(
+    model: Model,
+    speeds: np.ndarray,
+    density: float | None = None,
+    n_modes: int | None = None,
+    tol: float = 1e-9,
+    max_iter: int = 100,
+    progress: Callable[[int, int], None] | None = None,
+) -> Loci:
     """p-k loci with the exact Theodorsen function, same output as the transient loci.
 
     Each mode is continued from low speed (a coarse run-up below the first requested speed is
@@ -149,7 +173,11 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
     w_modes = wv[wv > 0][: n_modes or None]
     nm = w_modes.size
     speeds = np.asarray(speeds, float)
-    runup = np.linspace(0.0, speeds[0], 25, endpoint=False)[1:] if speeds[0] > 0.05 * speeds[-1] else np.zeros(0)
+    runup = (
+        np.linspace(0.0, speeds[0], 25, endpoint=False)[1:]
+        if speeds[0] > 0.05 * speeds[-1]
+        else np.zeros(0)
+    )
     all_v = np.concatenate([runup, speeds])
     poles = np.zeros((nm, all_v.size), complex)
     conv = np.ones((nm, all_v.size), bool)
@@ -185,17 +213,49 @@ def pk_loci(model: Model, speeds: np.ndarray, density: float | None = None, n_mo
 
     if progress:
         progress(nm * all_v.size, nm * all_v.size)
-    tr = Tracked(speeds, poles, np.zeros((nm, speeds.size, f.n_q), complex), np.ones((nm, speeds.size)),
-                 tuple(np.zeros(0) for _ in speeds), np.zeros(0))
+    tr = Tracked(
+        speeds,
+        poles,
+        np.zeros((nm, speeds.size, f.n_q), complex),
+        np.ones((nm, speeds.size)),
+        tuple(np.zeros(0) for _ in speeds),
+        np.zeros(0),
+    )
     pick = shape_indices(speeds.size)
-    return Loci(model.name, "pk", rho, speeds, poles, mp.frequency_rad_s, mp.damping_ratio,
-                mp.decay_coefficient, np.ones((nm, speeds.size)), by_speed[:, 0], by_speed[:, pick],
-                speeds[pick], model.labels,
-                flutter, _divergence(ae, rho, tr), (), tr.real_roots, wv, np.zeros(0), conv)
+    return Loci(
+        model.name,
+        "pk",
+        rho,
+        speeds,
+        poles,
+        mp.frequency_rad_s,
+        mp.damping_ratio,
+        mp.decay_coefficient,
+        np.ones((nm, speeds.size)),
+        by_speed[:, 0],
+        by_speed[:, pick],
+        speeds[pick],
+        model.labels,
+        flutter,
+        _divergence(ae, rho, tr),
+        (),
+        tr.real_roots,
+        wv,
+        np.zeros(0),
+        conv,
+    )
 
 
-def _pk_flutter(ae: Aeroelastic, rho: float, speeds: np.ndarray, poles: np.ndarray, conv: np.ndarray, mp,
-                tol: float, max_iter: int) -> tuple[Crossing, ...]:
+def _pk_flutter(
+    ae: Aeroelastic,
+    rho: float,
+    speeds: np.ndarray,
+    poles: np.ndarray,
+    conv: np.ndarray,
+    mp,
+    tol: float,
+    max_iter: int,
+) -> tuple[Crossing, ...]:
     """Zero-damping crossings refined by regula falsi on re-solved p-k roots (exact harmonic
     aerodynamics at zeta = 0). A bracket is searched between converged points only: a
     non-converged point in between is skipped over, not trusted."""
@@ -222,8 +282,12 @@ def _pk_flutter(ae: Aeroelastic, rho: float, speeds: np.ndarray, poles: np.ndarr
     return tuple(sorted(out, key=lambda c: c.speed))
 
 
-def k_method(model: Model, k: np.ndarray | None = None, density: float | None = None,
-             n_modes: int | None = None) -> VgCurves:
+def k_method(
+    model: Model,
+    k: np.ndarray | None = None,
+    density: float | None = None,
+    n_modes: int | None = None,
+) -> VgCurves:
     """V-g curves: required structural damping g vs speed for each mode, k descending."""
     ae = Aeroelastic(model)
     rho = model.reference.density if density is None else float(density)
@@ -245,7 +309,9 @@ def k_method(model: Model, k: np.ndarray | None = None, density: float | None = 
         if prev_z is None or prev_v is None:
             order = np.argsort(-z.real)[:nm]  # largest Z = lowest frequency
         else:
-            cost = np.abs(z[None, :] - prev_z[:, None]) / np.abs(prev_z[:, None]) + (1 - mac(prev_v, vec))
+            cost = np.abs(z[None, :] - prev_z[:, None]) / np.abs(prev_z[:, None]) + (
+                1 - mac(prev_v, vec)
+            )
             if cost.shape[1] < nm:
                 break
             _, order = linear_sum_assignment(cost)

@@ -12,8 +12,14 @@ from typing import Any
 import numpy as np
 
 
-def plot_loci(path: str | Path, loci, units: str = "ft/s", vg=None, n_modes: int | None = None,
-              density_unit: str = "") -> None:
+def plot_loci(
+    path: str | Path,
+    loci,
+    units: str = "ft/s",
+    vg=None,
+    n_modes: int | None = None,
+    density_unit: str = "",
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -24,11 +30,17 @@ def plot_loci(path: str | Path, loci, units: str = "ft/s", vg=None, n_modes: int
     colours = plt.cm.tab10(np.arange(nm) % 10)
     for j in range(nm):
         c = colours[j]
-        ax[0].plot(loci.speeds, loci.frequency_rad_s[j] / (2 * np.pi), color=c, label=f"mode {j + 1}")
+        ax[0].plot(
+            loci.speeds, loci.frequency_rad_s[j] / (2 * np.pi), color=c, label=f"mode {j + 1}"
+        )
         ax[1].plot(loci.speeds, 100 * loci.damping_ratio[j], color=c)
         two_gs = 2 * loci.decay_coefficient[j]
-        ax[2].plot(loci.speeds, np.where(np.isfinite(two_gs), two_gs, np.nan), color=c,
-                   label=f"2γs mode {j + 1}")
+        ax[2].plot(
+            loci.speeds,
+            np.where(np.isfinite(two_gs), two_gs, np.nan),
+            color=c,
+            label=f"2γs mode {j + 1}",
+        )
         if vg is not None and j < vg.g.shape[0]:
             inside = (vg.speed[j] >= loci.speeds[0]) & (vg.speed[j] <= loci.speeds[-1])
             ax[2].plot(np.where(inside, vg.speed[j], np.nan), vg.g[j], color=c, ls="--", lw=1)
@@ -36,13 +48,24 @@ def plot_loci(path: str | Path, loci, units: str = "ft/s", vg=None, n_modes: int
     for i, f in enumerate(shown):
         for a in ax:
             a.axvline(f.speed, color=colours[f.mode - 1], ls=":", lw=1)
-        ax[1].annotate(f"flutter, mode {f.mode}: {f.speed:.0f}", (f.speed, -2 - 2.5 * i), fontsize=8,
-                       color=colours[f.mode - 1], xytext=(3, 0), textcoords="offset points")
+        ax[1].annotate(
+            f"flutter, mode {f.mode}: {f.speed:.0f}",
+            (f.speed, -2 - 2.5 * i),
+            fontsize=8,
+            color=colours[f.mode - 1],
+            xytext=(3, 0),
+            textcoords="offset points",
+        )
     for d in loci.divergence:
         for a in ax:
             a.axvline(d.speed, color="k", ls="-.", lw=1)
-        ax[0].annotate(f"divergence\n{d.speed:.0f}", (d.speed, 0), fontsize=8, xytext=(3, 5),
-                       textcoords="offset points")
+        ax[0].annotate(
+            f"divergence\n{d.speed:.0f}",
+            (d.speed, 0),
+            fontsize=8,
+            xytext=(3, 5),
+            textcoords="offset points",
+        )
     ax[0].set_ylabel("frequency f [Hz]")
     ax[0].legend(fontsize=8, ncol=2)
     ax[1].set_ylabel("damping ratio ζ [%]")
@@ -53,8 +76,10 @@ def plot_loci(path: str | Path, loci, units: str = "ft/s", vg=None, n_modes: int
     ax[2].set_ylim(-0.6, 0.2)
     ax[2].set_xlabel(f"true airspeed [{units}]")
     ax[2].set_xlim(loci.speeds[0], loci.speeds[-1])
-    ax[0].set_title(f"{loci.model_name}\n{loci.method} method, ρ = {loci.density:g} {density_unit}".rstrip(),
-                    fontsize=10)
+    ax[0].set_title(
+        f"{loci.model_name}\n{loci.method} method, ρ = {loci.density:g} {density_unit}".rstrip(),
+        fontsize=10,
+    )
     for a in ax:
         a.grid(alpha=0.3)
     fig.tight_layout()
@@ -66,8 +91,15 @@ def plot_loci(path: str | Path, loci, units: str = "ft/s", vg=None, n_modes: int
 KNOT_M_S = 1852.0 / 3600.0
 
 
-def plot_boundary(path: str | Path, boundary, units: str = "ft/s", density_unit: str = "", envelope=None,
-                  margin: float = 0.15, speed_m_s: float | None = None) -> None:
+def plot_boundary(
+    path: str | Path,
+    boundary,
+    units: str = "ft/s",
+    density_unit: str = "",
+    envelope=None,
+    margin: float = 0.15,
+    speed_m_s: float | None = None,
+) -> None:
     """Flutter boundary: lowest flutter speed (EAS solid, TAS dashed) and divergence against ISA
     altitude, the flight envelope (max EAS vs altitude) and the envelope's margin line (EAS x
     (1 + margin): the flutter boundary must lie beyond it, 14 CFR / CS 25.629)."""
@@ -80,19 +112,60 @@ def plot_boundary(path: str | Path, boundary, units: str = "ft/s", density_unit:
     order = np.argsort(alt)
     fig, ax = plt.subplots(1, 1, figsize=(8, 6.5))
     ax.plot(boundary.flutter_eas()[order], alt[order], "o-", color="C3", label="flutter (EAS)")
-    ax.plot(boundary.flutter_tas()[order], alt[order], "o--", color="C3", alpha=0.6, label="flutter (TAS)")
+    ax.plot(
+        boundary.flutter_tas()[order],
+        alt[order],
+        "o--",
+        color="C3",
+        alpha=0.6,
+        label="flutter (TAS)",
+    )
     if np.isfinite(boundary.divergence_eas()).any():
-        ax.plot(boundary.divergence_eas()[order], alt[order], "s-", color="C0", label="divergence (EAS)")
-        ax.plot(boundary.divergence_tas()[order], alt[order], "s--", color="C0", alpha=0.6, label="divergence (TAS)")
-    ax.plot(boundary.flutter_eas()[order] / (1 + margin), alt[order], ":", color="C3",
-            label=f"flutter EAS / {1 + margin:.2f} (margin line)")
+        ax.plot(
+            boundary.divergence_eas()[order], alt[order], "s-", color="C0", label="divergence (EAS)"
+        )
+        ax.plot(
+            boundary.divergence_tas()[order],
+            alt[order],
+            "s--",
+            color="C0",
+            alpha=0.6,
+            label="divergence (TAS)",
+        )
+    ax.plot(
+        boundary.flutter_eas()[order] / (1 + margin),
+        alt[order],
+        ":",
+        color="C3",
+        label=f"flutter EAS / {1 + margin:.2f} (margin line)",
+    )
     if envelope is not None:
-        ax.plot(envelope.max_eas, envelope.altitude_m, "-", color="k", lw=2, label="flight envelope (max EAS)")
-        ax.plot(envelope.max_eas * (1 + margin), envelope.altitude_m, "--", color="k", lw=1,
-                label=f"envelope EAS x {1 + margin:.2f}")
+        ax.plot(
+            envelope.max_eas,
+            envelope.altitude_m,
+            "-",
+            color="k",
+            lw=2,
+            label="flight envelope (max EAS)",
+        )
+        ax.plot(
+            envelope.max_eas * (1 + margin),
+            envelope.altitude_m,
+            "--",
+            color="k",
+            lw=1,
+            label=f"envelope EAS x {1 + margin:.2f}",
+        )
     for p in boundary.points:
-        ax.annotate(f"ρ = {p.density:.4g}", (0, p.altitude_m), xycoords=("axes fraction", "data"), fontsize=7,
-                    xytext=(3, 2), textcoords="offset points", color="0.4")
+        ax.annotate(
+            f"ρ = {p.density:.4g}",
+            (0, p.altitude_m),
+            xycoords=("axes fraction", "data"),
+            fontsize=7,
+            xytext=(3, 2),
+            textcoords="offset points",
+            color="0.4",
+        )
     ax.set_xlabel(f"airspeed [{units}] (EAS solid, TAS dashed)")
     ax.set_ylabel("ISA altitude [m]")
     if speed_m_s:

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from flutterwatch.predictor.aero.strip import WingAIC, wing_aic
 from flutterwatch.predictor.errors import ComputationError
 from flutterwatch.predictor.model import Model
@@ -121,10 +122,13 @@ class Aeroelastic:
         f = self.form
         return SpeedTerms(
             m_prime=f.ms - 0.5 * rho * s * c * self._g_hd2h,
-            c_s=f.cs, c_1=0.5 * rho * s * self._g_hdh,
-            k_s=f.ks, k_2=(0.5 * rho * s / c) * self._g_hs,
+            c_s=f.cs,
+            c_1=0.5 * rho * s * self._g_hdh,
+            k_s=f.ks,
+            k_2=(0.5 * rho * s / c) * self._g_hs,
             lag_1=np.array([0.5 * rho * s * a * self._g_hb for a in self.alpha]),
-            h_q=self._h_q, w_1=self._w_q,
+            h_q=self._h_q,
+            w_1=self._w_q,
             decay_1=self.beta[:, None] * self.aic.inv_b[None, :],
         )
 
@@ -143,13 +147,20 @@ class Aeroelastic:
         m_prime, c1, k2, l1 = t.m_prime, t.c_1, t.k_2, list(t.lag_1)
         zq, zl = np.zeros((nq, nq)), np.zeros((nq, ns))
         try:
-            r = np.linalg.solve(m_prime, np.hstack([
-                np.hstack([-f.cs, -f.ks] + [zl] * nn),
-                np.hstack([c1, zq] + [-x for x in l1]),
-                np.hstack([zq, k2] + [zl] * nn),
-            ]))
+            r = np.linalg.solve(
+                m_prime,
+                np.hstack(
+                    [
+                        np.hstack([-f.cs, -f.ks] + [zl] * nn),
+                        np.hstack([c1, zq] + [-x for x in l1]),
+                        np.hstack([zq, k2] + [zl] * nn),
+                    ]
+                ),
+            )
         except np.linalg.LinAlgError:
-            raise ComputationError("M' (Eq. 49) is singular: use the generalized eigenproblem") from None
+            raise ComputationError(
+                "M' (Eq. 49) is singular: use the generalized eigenproblem"
+            ) from None
         n = 2 * nq + nn * ns
         terms = np.zeros((3, n, n))
         for p in range(3):
@@ -212,7 +223,9 @@ def state_matrix(m: AeroelasticMatrices) -> np.ndarray:
             np.hstack([-m.c_prime, -m.k_prime] + [-m.lag[i] for i in range(nn)]),
         )
     except np.linalg.LinAlgError:
-        raise ComputationError("M' (Eq. 49) is singular: use the generalized eigenproblem") from None
+        raise ComputationError(
+            "M' (Eq. 49) is singular: use the generalized eigenproblem"
+        ) from None
     n = 2 * nq + nn * ns
     s = np.zeros((n, n))
     s[:nq] = lu_rhs  # w' = M'^-1 (-C' w - K' q - sum L_n B_n)
@@ -254,8 +267,9 @@ class ResponseSystem:
     strip_y: np.ndarray | None
 
 
-def response_system(model: Model, speed: float, density: float | None = None,
-                    system: Aeroelastic | None = None) -> ResponseSystem:
+def response_system(
+    model: Model, speed: float, density: float | None = None, system: Aeroelastic | None = None
+) -> ResponseSystem:
     """The E-form state space of the aeroelastic system at ``speed`` (model units)."""
     ae = system if system is not None else Aeroelastic(model)
     m = ae.matrices(speed, density)

@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from flutterwatch.predictor.model import Model
 
 
@@ -44,8 +45,9 @@ def structural_form(model: Model) -> StructuralForm:
     labels = model.labels
     if s.kind == "stiffness":
         c = s.damping if s.damping is not None else np.zeros((n, n))
-        return StructuralForm("stiffness", np.eye(n), np.eye(n), s.require("mass"), c, s.require("stiffness"),
-                              labels)
+        return StructuralForm(
+            "stiffness", np.eye(n), np.eye(n), s.require("mass"), c, s.require("stiffness"), labels
+        )
     if s.kind == "flexibility":
         a, mass = s.require("flexibility"), s.require("mass")
         c = s.damping if s.damping is not None else np.zeros((n, n))
@@ -66,7 +68,9 @@ def structural_form(model: Model) -> StructuralForm:
     phi = s.require("shapes")
     z = s.damping_ratio if s.damping_ratio is not None else np.zeros(w.size)
     labels_q = tuple(f"mode{i + 1}" for i in range(w.size))
-    return StructuralForm("modal", phi, phi.T, np.diag(m), np.diag(2 * z * w * m), np.diag(w**2 * m), labels_q)
+    return StructuralForm(
+        "modal", phi, phi.T, np.diag(m), np.diag(2 * z * w * m), np.diag(w**2 * m), labels_q
+    )
 
 
 def vibration_frequencies(model: Model) -> np.ndarray:

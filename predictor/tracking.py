@@ -18,8 +18,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from flutterwatch.predictor.eigen import Eigensolution
 from scipy.optimize import linear_sum_assignment
+
+from flutterwatch.predictor.eigen import Eigensolution
 
 REAL_TOL = 1e-7  # |Im gamma| <= REAL_TOL * max(1, |gamma|) counts as a real pole
 
@@ -82,7 +83,11 @@ class _State:
 
 def _assign(state: _State, v: float, sol: Eigensolution, opt: TrackingOptions):
     g, vec = candidates(sol)
-    if state.prev_gamma is not None and state.prev_speed is not None and state.speed[0] != state.prev_speed:
+    if (
+        state.prev_gamma is not None
+        and state.prev_speed is not None
+        and state.speed[0] != state.prev_speed
+    ):
         slope = (state.gamma - state.prev_gamma) / (state.speed[0] - state.prev_speed)
         g_hat = state.gamma + slope * (v - state.speed[0])
     else:
@@ -116,8 +121,9 @@ def _assign(state: _State, v: float, sol: Eigensolution, opt: TrackingOptions):
     return g[cols], vec[:, cols], conf, bool(ok.all()), np.sort(real_left)
 
 
-def _pair_forming(state: _State, g: np.ndarray, cols: np.ndarray, assigned: np.ndarray,
-                  opt: TrackingOptions) -> np.ndarray:
+def _pair_forming(
+    state: _State, g: np.ndarray, cols: np.ndarray, assigned: np.ndarray, opt: TrackingOptions
+) -> np.ndarray:
     """Tracked real (zero-frequency) modes next to a complex pair that formed within the step
     (two real candidates fewer than at the last speed): the step is refined until the pair is
     caught where it forms, close enough for :func:`_rejoin_oscillation` to carry the mode on it.
@@ -133,7 +139,9 @@ def _pair_forming(state: _State, g: np.ndarray, cols: np.ndarray, assigned: np.n
     return out
 
 
-def _rejoin_oscillation(state: _State, g: np.ndarray, cols: np.ndarray, opt: TrackingOptions) -> np.ndarray:
+def _rejoin_oscillation(
+    state: _State, g: np.ndarray, cols: np.ndarray, opt: TrackingOptions
+) -> np.ndarray:
     """A mode on the real axis continues as a newly formed nearby complex pair, if there is one.
 
     When a pair of poles coalesces on the real axis (frequency -> 0) and one of the real poles
@@ -182,8 +190,14 @@ class _Tracker:
         self.state.n_real = int(_is_real(g0).sum())
         self.refined: list[float] = []
 
-    def _accept(self, v: float, g: np.ndarray, vec: np.ndarray | None, conf: np.ndarray,
-                real_left: np.ndarray) -> None:
+    def _accept(
+        self,
+        v: float,
+        g: np.ndarray,
+        vec: np.ndarray | None,
+        conf: np.ndarray,
+        real_left: np.ndarray,
+    ) -> None:
         st = self.state
         st.prev_speed, st.prev_gamma = st.speed[0], st.gamma
         switched = _is_real(st.gamma) != _is_real(g)
@@ -203,8 +217,13 @@ class _Tracker:
         self.confs.append(conf)
         self.reals.append(real_left)
 
-    def advance(self, v: float, sol: Eigensolution, solve_at: Callable[[float], Eigensolution],
-                depth: int = 0) -> None:
+    def advance(
+        self,
+        v: float,
+        sol: Eigensolution,
+        solve_at: Callable[[float], Eigensolution],
+        depth: int = 0,
+    ) -> None:
         """One step to speed v with eigenvectors (joint assignment), bisected while ambiguous."""
         res = _assign(self.state, v, sol, self.opt)
         if res is not None and (res[3] or depth >= self.opt.max_bisections):
@@ -316,10 +335,16 @@ def _links(poles: np.ndarray, rejoin: float, chunk: int = 500) -> _Links:
             osc = ~old_real & ~g_new_real & ~np.isnan(old)
             # a real (zero-frequency) mode stays real unless a complex pair forms next to it,
             # which the eigenvector tracker handles (it carries the mode onto that pair)
-            pair_near = ((d <= 2 * rejoin * np.abs(old)[:, :, None]) & ~new_real[:, None, :]).any(axis=2)
+            pair_near = ((d <= 2 * rejoin * np.abs(old)[:, :, None]) & ~new_real[:, None, :]).any(
+                axis=2
+            )
             stays_real = old_real & g_new_real & ~pair_near
-            ok = (mutual & (osc & (g_new.imag >= 0.75 * old.imag) | stays_real)
-                  & (d1 <= FAST_RATIO * d2) & (d1 <= FAST_JUMP * np.abs(old)))
+            ok = (
+                mutual
+                & (osc & (g_new.imag >= 0.75 * old.imag) | stays_real)
+                & (d1 <= FAST_RATIO * d2)
+                & (d1 <= FAST_JUMP * np.abs(old))
+            )
         nearest[a:b], clear[a:b] = nn, ok
         conf[a:b] = np.where(np.isfinite(d2), 1.0 - d1 / np.where(np.isfinite(d2), d2, 1.0), 1.0)
     with np.errstate(invalid="ignore"):

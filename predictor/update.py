@@ -36,9 +36,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
+
 from flutterwatch.predictor.errors import ConfigError, ModelError
 from flutterwatch.predictor.model import Model
-from numpy.typing import NDArray
 
 PARAMETERS = ("stiffness_scale", "added_damping_ratio")
 #: speeds from ``track_from`` up to the highest test speed the modes are tracked over (so they
@@ -71,11 +72,13 @@ class ModeObservation:
         for name in ("speed", "frequency_rad_s", "frequency_std_rad_s", "damping_ratio_std"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0) and not (
-                    name == "speed" and v == 0):
+                name == "speed" and v == 0
+            ):
                 raise ConfigError(f"observation {name} = {v!r} must be a finite number > 0")
         if not (math.isfinite(self.damping_ratio) and -1 < self.damping_ratio < 1):
-            raise ConfigError(f"observation damping_ratio = {self.damping_ratio!r} must be in "
-                              "(-1, 1)")
+            raise ConfigError(
+                f"observation damping_ratio = {self.damping_ratio!r} must be in (-1, 1)"
+            )
         if not (isinstance(self.mode, int) and self.mode >= 1):
             raise ConfigError(f"observation mode = {self.mode!r} must be an integer >= 1")
 
@@ -128,21 +131,31 @@ def corrected_model(model: Model, stiffness_scale: float, added_damping_ratio: f
     """``model`` with the two corrections applied."""
     from flutterwatch.predictor.deviation import TruthDeviation, deviate_model
 
-    return deviate_model(model, TruthDeviation(stiffness_scale=float(stiffness_scale),
-                                               added_damping_ratio=max(float(added_damping_ratio),
-                                                                       0.0)))
+    return deviate_model(
+        model,
+        TruthDeviation(
+            stiffness_scale=float(stiffness_scale),
+            added_damping_ratio=max(float(added_damping_ratio), 0.0),
+        ),
+    )
 
 
-def _predict(model: Model, theta: NDArray[np.float64], obs: Sequence[ModeObservation],
-             n_modes: int, track_from: float | None = None) -> NDArray[np.float64]:
+def _predict(
+    model: Model,
+    theta: NDArray[np.float64],
+    obs: Sequence[ModeObservation],
+    n_modes: int,
+    track_from: float | None = None,
+) -> NDArray[np.float64]:
     """Predicted (frequency, damping) of every observation, stacked: shape (2 n_obs,)."""
     from flutterwatch.predictor.loci import compute_loci
 
     speeds = np.unique([o.speed for o in obs])
     if track_from is not None and 0 <= track_from < speeds[0]:
         # mode numbers are given at the first speed and followed up: start where the loci do
-        speeds = np.unique(np.concatenate([np.linspace(track_from, speeds[-1], TRACK_POINTS),
-                                           speeds]))
+        speeds = np.unique(
+            np.concatenate([np.linspace(track_from, speeds[-1], TRACK_POINTS), speeds])
+        )
     if speeds.size == 1:
         speeds = np.array([speeds[0], speeds[0] + max(1e-3 * speeds[0], 1e-3)])
     loci = compute_loci(corrected_model(model, theta[0], theta[1]), speeds, n_modes=n_modes)
@@ -152,9 +165,15 @@ def _predict(model: Model, theta: NDArray[np.float64], obs: Sequence[ModeObserva
     return np.concatenate([w, z])
 
 
-def update_model(model: Model, observations: Sequence[ModeObservation], prior: Prior | None = None,
-                 *, max_iterations: int = 20, tolerance: float = 1e-8,
-                 track_from: float | None = None) -> UpdateResult:
+def update_model(
+    model: Model,
+    observations: Sequence[ModeObservation],
+    prior: Prior | None = None,
+    *,
+    max_iterations: int = 20,
+    tolerance: float = 1e-8,
+    track_from: float | None = None,
+) -> UpdateResult:
     """Estimate the corrections from the observations (see the module docstring).
 
     ``track_from``: the speed the observations' mode numbers refer to (the loci's first speed:
@@ -173,8 +192,10 @@ def update_model(model: Model, observations: Sequence[ModeObservation], prior: P
     from flutterwatch.predictor.structure import vibration_frequencies
 
     if n_modes > len(vibration_frequencies(model)):
-        raise ConfigError(f"model update: mode {n_modes} is beyond the model's "
-                          f"{len(vibration_frequencies(model))} modes")
+        raise ConfigError(
+            f"model update: mode {n_modes} is beyond the model's "
+            f"{len(vibration_frequencies(model))} modes"
+        )
     y = np.array([o.frequency_rad_s for o in obs] + [o.damping_ratio for o in obs])
     sy = np.array([o.frequency_std_rad_s for o in obs] + [o.damping_ratio_std for o in obs])
     p0, ps = prior.mean, prior.std
@@ -191,8 +212,10 @@ def update_model(model: Model, observations: Sequence[ModeObservation], prior: P
             if k == 1 and tm[k] < 0:  # one-sided at the bound zeta_a = 0
                 jac[:, k] = (_predict(model, tp, obs, n_modes, track_from) - f0) / h[k]
             else:
-                jac[:, k] = (_predict(model, tp, obs, n_modes, track_from)
-                             - _predict(model, tm, obs, n_modes, track_from)) / (2 * h[k])
+                jac[:, k] = (
+                    _predict(model, tp, obs, n_modes, track_from)
+                    - _predict(model, tm, obs, n_modes, track_from)
+                ) / (2 * h[k])
         a = np.vstack([jac / sy[:, None], np.diag(1 / ps)])
         r = np.concatenate([(y - f0) / sy, (p0 - theta) / ps])
         step = np.linalg.lstsq(a, r, rcond=None)[0]
@@ -211,9 +234,11 @@ def update_model(model: Model, observations: Sequence[ModeObservation], prior: P
         ok = bool(std[k] < IDENTIFIABLE_RATIO * ps[k])
         identifiable[name] = ok
         if not ok:
-            reasons[name] = (f"{name}: the measurements carry too little information (posterior "
-                             f"sigma {std[k]:.3g} is {std[k] / ps[k]:.0%} of the prior's "
-                             f"{ps[k]:.3g}); held at the prior {p0[k]:g}")
+            reasons[name] = (
+                f"{name}: the measurements carry too little information (posterior "
+                f"sigma {std[k]:.3g} is {std[k] / ps[k]:.0%} of the prior's "
+                f"{ps[k]:.3g}); held at the prior {p0[k]:g}"
+            )
     # a parameter the data cannot determine is held at its prior; the others re-fitted with it
     held = [k for k, name in enumerate(PARAMETERS) if not identifiable[name]]
     if held:
@@ -235,9 +260,15 @@ def update_model(model: Model, observations: Sequence[ModeObservation], prior: P
     resid = (y - _predict(model, theta, obs, n_modes, track_from)) / sy
     return UpdateResult(
         parameters=dict(zip(PARAMETERS, (float(x) for x in theta))),
-        std=dict(zip(PARAMETERS, (float(x) for x in std))), covariance=cov,
-        identifiable=identifiable, reasons=reasons, chi2=float(resid @ resid), n_obs=y.size,
-        iterations=it, model=corrected_model(model, theta[0], theta[1]))
+        std=dict(zip(PARAMETERS, (float(x) for x in std))),
+        covariance=cov,
+        identifiable=identifiable,
+        reasons=reasons,
+        chi2=float(resid @ resid),
+        n_obs=y.size,
+        iterations=it,
+        model=corrected_model(model, theta[0], theta[1]),
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -250,8 +281,9 @@ class FlutterEstimate:
     frequency_rad_s: float
 
 
-def _flutter_speeds(model: Model, speeds: NDArray[np.float64], n_modes: int | None
-                    ) -> dict[int, tuple[float, float]]:
+def _flutter_speeds(
+    model: Model, speeds: NDArray[np.float64], n_modes: int | None
+) -> dict[int, tuple[float, float]]:
     from flutterwatch.predictor.loci import compute_loci
 
     loci = compute_loci(model, speeds, n_modes=n_modes)
@@ -261,8 +293,9 @@ def _flutter_speeds(model: Model, speeds: NDArray[np.float64], n_modes: int | No
     return out
 
 
-def updated_flutter(model: Model, result: UpdateResult, speeds: NDArray[np.float64],
-                    n_modes: int | None = None) -> tuple[FlutterEstimate, ...]:
+def updated_flutter(
+    model: Model, result: UpdateResult, speeds: NDArray[np.float64], n_modes: int | None = None
+) -> tuple[FlutterEstimate, ...]:
     """Flutter speed (lowest crossing) of every mode of the updated model on the ``speeds``
     grid, with its sigma propagated linearly from ``result.covariance``."""
     theta = np.array([result.parameters[p] for p in PARAMETERS])
@@ -281,12 +314,21 @@ def updated_flutter(model: Model, result: UpdateResult, speeds: NDArray[np.float
         for m in base:
             if m in fp and m in fm:
                 grads[m][k] = (fp[m][0] - fm[m][0]) / (tp[k] - tm[k])
-    return tuple(FlutterEstimate(m, v, float(math.sqrt(max(g @ result.covariance @ g, 0.0))), w)
-                 for m, (v, w) in sorted(base.items()) for g in (grads[m],))
+    return tuple(
+        FlutterEstimate(m, v, float(math.sqrt(max(g @ result.covariance @ g, 0.0))), w)
+        for m, (v, w) in sorted(base.items())
+        for g in (grads[m],)
+    )
 
 
-def sampled_flutter_std(model: Model, result: UpdateResult, speeds: NDArray[np.float64],
-                        mode: int, n_samples: int = 100, seed: int = 0) -> float:
+def sampled_flutter_std(
+    model: Model,
+    result: UpdateResult,
+    speeds: NDArray[np.float64],
+    mode: int,
+    n_samples: int = 100,
+    seed: int = 0,
+) -> float:
     """The standard deviation of ``mode``'s flutter speed over samples of the parameter
     covariance (the check of :func:`updated_flutter`'s linear sigma)."""
     rng = np.random.default_rng(seed)

@@ -27,6 +27,7 @@ import time
 from typing import Any
 
 import zenoh
+
 from flutterwatch.service import wire
 from flutterwatch.service.errors import TransportError
 from flutterwatch.service.events import Event
@@ -38,8 +39,11 @@ from flutterwatch.service.steps.end_of_stream import (
 from flutterwatch.service.stream import Received
 from flutterwatch.service.transport import Publisher
 
-TYPES: dict[str, type] = {"accel": wire.AccelBlock, "flight": wire.FlightState,
-                          "status": wire.StatusMsg}
+TYPES: dict[str, type] = {
+    "accel": wire.AccelBlock,
+    "flight": wire.FlightState,
+    "status": wire.StatusMsg,
+}
 
 
 class PublishSink:
@@ -54,13 +58,22 @@ class PublishSink:
         asynchronously; closing at once can cut the tail)
     """
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys, *, new_run_id: bool = False,
-                 linger_s: float = 0.3, auth: Any = None) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: wire.Keys,
+        *,
+        new_run_id: bool = False,
+        linger_s: float = 0.3,
+        auth: Any = None,
+    ) -> None:
         self.keys = keys
         self.new_run_id = new_run_id
         self.linger_s = linger_s
-        self._pubs = {s: Publisher(session, keys.key(s), t, auth=auth)  # type: ignore[arg-type]
-                      for s, t in TYPES.items()}
+        self._pubs = {
+            s: Publisher(session, keys.key(s), t, auth=auth)  # type: ignore[arg-type]
+            for s, t in TYPES.items()
+        }
         self._run_map: dict[str, str] = {}
         self.published: dict[str, int] = {s: 0 for s in TYPES}
         self._eos_sent = False
@@ -79,9 +92,11 @@ class PublishSink:
         deadline = time.monotonic() + timeout_s
         for s in ("accel", "flight"):
             if not self._pubs[s].wait_matching(max(deadline - time.monotonic(), 0.0)):
-                raise TransportError(f"--publish: no subscriber matched {self.keys.key(s)!r} "
-                                     f"within {timeout_s:g} s (is the monitor running, on the "
-                                     "same endpoint and aircraft?)")
+                raise TransportError(
+                    f"--publish: no subscriber matched {self.keys.key(s)!r} "
+                    f"within {timeout_s:g} s (is the monitor running, on the "
+                    "same endpoint and aircraft?)"
+                )
         time.sleep(0.2)  # the monitor's other subscribers are declared at the same time
 
     def _run(self, recorded: str) -> str:
@@ -98,8 +113,9 @@ class PublishSink:
         v: Any = event.value
         self._last_run = self._run(v.run_id)
         if event.stream == "status" and is_end_of_stream(v) and self.new_run_id:
-            payload = wire.encode(dataclasses.replace(
-                v, run_id=self._last_run, payload_json=self._mapped_eos(v)))
+            payload = wire.encode(
+                dataclasses.replace(v, run_id=self._last_run, payload_json=self._mapped_eos(v))
+            )
         elif self.new_run_id:
             payload = wire.encode(dataclasses.replace(v, run_id=self._last_run))
         else:
@@ -129,9 +145,12 @@ class PublishSink:
         self._closed = True
         try:
             if not self._eos_sent:
-                msg = wire.StatusMsg(self._last_run or wire.new_run_id(), 0, time.time_ns(),
-                                     end_of_stream_payload(self._last,
-                                                           source="flutterwatch replay"))
+                msg = wire.StatusMsg(
+                    self._last_run or wire.new_run_id(),
+                    0,
+                    time.time_ns(),
+                    end_of_stream_payload(self._last, source="flutterwatch replay"),
+                )
                 self._pubs["status"].put(msg)
                 self.published["status"] += 1
                 self._eos_sent = True

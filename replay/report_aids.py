@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
 from flutterwatch.service.sinks.decision_aids import latest_trends
 
 DECISION_COLORS = {"go": "#2ca02c", "hold": "#e6a800", "no-go": "#d62728"}
@@ -42,8 +43,9 @@ def stack_labels(xs: Sequence[float], widths: Sequence[float]) -> list[int]:
     return rows
 
 
-def label_width(text: str, xlim: tuple[float, float], axes_width_in: float,
-                fontsize: float) -> float:
+def label_width(
+    text: str, xlim: tuple[float, float], axes_width_in: float, fontsize: float
+) -> float:
     """Approximate width of ``text`` in data units (0.6 em per character, plus a small gap)."""
     chars_in = (len(text) + 3.0) * 0.6 * fontsize / 72.0
     return chars_in / axes_width_in * (xlim[1] - xlim[0])
@@ -51,8 +53,11 @@ def label_width(text: str, xlim: tuple[float, float], axes_width_in: float,
 
 def extent(report: dict[str, Any], loci: Any | None) -> list[float]:
     """Airspeeds [m/s EAS] the aids draw at (check speed, predicted and estimated flutter)."""
-    out = [float(d["check_eas_m_s"]) for d in report.get("decisions", [])[-1:]
-           if isinstance(d.get("check_eas_m_s"), (int, float))]
+    out = [
+        float(d["check_eas_m_s"])
+        for d in report.get("decisions", [])[-1:]
+        if isinstance(d.get("check_eas_m_s"), (int, float))
+    ]
     if loci is not None:
         out += [f["speed"] * loci.speed_m_s for f in loci.flutter if f.get("speed") is not None]
     return out
@@ -67,10 +72,19 @@ def draw(ax_z: Any, report: dict[str, Any], loci: Any | None, color: Any, z: flo
 
     for c in latest_trends(report.get("decisions", []), z):
         col = color(c.mode)
-        ax_z.plot(c.airspeed_eas_m_s, 100 * c.mean, "-", color=col, lw=1.6, alpha=0.9, zorder=3,
-                  label=f"mode {c.mode} damping trend ±{z:g}σ")
-        ax_z.fill_between(c.airspeed_eas_m_s, 100 * c.lower, 100 * c.upper, color=col,
-                          alpha=0.15, lw=0, zorder=1)
+        ax_z.plot(
+            c.airspeed_eas_m_s,
+            100 * c.mean,
+            "-",
+            color=col,
+            lw=1.6,
+            alpha=0.9,
+            zorder=3,
+            label=f"mode {c.mode} damping trend ±{z:g}σ",
+        )
+        ax_z.fill_between(
+            c.airspeed_eas_m_s, 100 * c.lower, 100 * c.upper, color=col, alpha=0.15, lw=0, zorder=1
+        )
 
     decisions = report.get("decisions", [])
     if decisions:
@@ -87,33 +101,70 @@ def draw(ax_z: Any, report: dict[str, Any], loci: Any | None, color: Any, z: flo
                 continue
             v = f["speed"] * loci.speed_m_s
             ax_z.axvline(v, color=color(f["mode"]), ls="--", lw=1.0, alpha=0.8, zorder=1)
-            ax_z.plot([v], [0.0], "X", ms=11, color=color(f["mode"]), mec="black", zorder=6,
-                      label=f"mode {f['mode']} predicted flutter {v:.1f} m/s")
+            ax_z.plot(
+                [v],
+                [0.0],
+                "X",
+                ms=11,
+                color=color(f["mode"]),
+                mec="black",
+                zorder=6,
+                label=f"mode {f['mode']} predicted flutter {v:.1f} m/s",
+            )
 
     latest: dict[tuple[int, str], dict[str, Any]] = {}
     for e in report.get("flutter_estimates", []):
         latest[(int(e["mode"]), str(e["method"]))] = e
     for (mode, method), e in sorted(latest.items()):
         v, s = e["flutter_speed_eas_m_s"], e.get("flutter_speed_std_eas_m_s")
-        ax_z.errorbar([v], [0.0], xerr=None if s is None else [2 * s],
-                      fmt=METHOD_MARKERS.get(method, "o"), ms=7, color=color(mode), mec="black",
-                      capsize=3, zorder=6, ls="none",
-                      label=f"mode {mode} flutter from {method.replace('_', ' ')} "
-                            f"{v:.1f}" + ("" if s is None else f" ± {2 * s:.1f}") + " m/s (2σ)")
+        ax_z.errorbar(
+            [v],
+            [0.0],
+            xerr=None if s is None else [2 * s],
+            fmt=METHOD_MARKERS.get(method, "o"),
+            ms=7,
+            color=color(mode),
+            mec="black",
+            capsize=3,
+            zorder=6,
+            ls="none",
+            label=f"mode {mode} flutter from {method.replace('_', ' ')} "
+            f"{v:.1f}" + ("" if s is None else f" ± {2 * s:.1f}") + " m/s (2σ)",
+        )
 
     for d in decisions:
         tag = str(d.get("decision", "")).upper()
-        labels.append((float(d["airspeed_eas_m_s"]), tag,
-                       DECISION_COLORS.get(str(d.get("decision")), "#333333")))
+        labels.append(
+            (
+                float(d["airspeed_eas_m_s"]),
+                tag,
+                DECISION_COLORS.get(str(d.get("decision")), "#333333"),
+            )
+        )
 
     if labels:
         fs = 7.0
-        rows = stack_labels([x for x, _, _ in labels],
-                            [label_width(t, xlim, width_in, fs) for _, t, _ in labels])
+        rows = stack_labels(
+            [x for x, _, _ in labels], [label_width(t, xlim, width_in, fs) for _, t, _ in labels]
+        )
         step = 0.055 * (y1 - y0)
         top = y1 - 0.04 * (y1 - y0)
         for (x, text, col), r in zip(labels, rows):
-            ax_z.text(x, top - r * step, text, ha="center", va="top", fontsize=fs, color=col,
-                      fontweight="bold", zorder=7,
-                      bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": col, "lw": 0.6,
-                            "alpha": 0.9})
+            ax_z.text(
+                x,
+                top - r * step,
+                text,
+                ha="center",
+                va="top",
+                fontsize=fs,
+                color=col,
+                fontweight="bold",
+                zorder=7,
+                bbox={
+                    "boxstyle": "round,pad=0.15",
+                    "fc": "white",
+                    "ec": col,
+                    "lw": 0.6,
+                    "alpha": 0.9,
+                },
+            )

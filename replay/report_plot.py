@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
 from flutterwatch.service.errors import RecordingError
 from flutterwatch.service.overlay.loci import MODE_COLORS
 
@@ -42,9 +43,15 @@ def _color(mode: int | None) -> str:
     return f"#{r:02x}{g:02x}{b:02x}"
 
 
-def plot_report(report: dict[str, Any], path: str | Path, *, loci: LociFile | None = None,
-                damping_threshold: float | None = 0.015, title: str | None = None,
-                dpi: int = 120) -> Path:
+def plot_report(
+    report: dict[str, Any],
+    path: str | Path,
+    *,
+    loci: LociFile | None = None,
+    damping_threshold: float | None = 0.015,
+    title: str | None = None,
+    dpi: int = 120,
+) -> Path:
     """Write the figure of ``report`` to ``path`` (PNG); return the path.
 
     Parameters
@@ -62,16 +69,20 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: LociFile | No
 
     tps = report.get("test_points", [])
     pts = [(tp["airspeed_eas_m_s"], m) for tp in tps for m in tp["modes"]]
-    fig, (ax_f, ax_z) = plt.subplots(2, 1, figsize=(10, 8), sharex=True,
-                                     gridspec_kw={"hspace": 0.08})
-    measured_modes = sorted({m["predicted_mode"] for _, m in pts
-                             if m["predicted_mode"] is not None})
+    fig, (ax_f, ax_z) = plt.subplots(
+        2, 1, figsize=(10, 8), sharex=True, gridspec_kw={"hspace": 0.08}
+    )
+    measured_modes = sorted(
+        {m["predicted_mode"] for _, m in pts if m["predicted_mode"] is not None}
+    )
     v_meas = np.array([v for v, _ in pts], float)
     if v_meas.size:
         span = max(float(np.ptp(v_meas)), 0.1 * float(np.max(v_meas)), 1.0)
         reach = max([float(np.max(v_meas)), *report_aids.extent(report, loci)])
-        xlim = (max(float(np.min(v_meas)) - 0.3 * span, 0.0), max(float(np.max(v_meas)) + 0.3 * span,
-                                                                  reach + 0.05 * span))
+        xlim = (
+            max(float(np.min(v_meas)) - 0.3 * span, 0.0),
+            max(float(np.max(v_meas)) + 0.3 * span, reach + 0.05 * span),
+        )
     elif loci is not None:
         s = np.asarray(loci.speeds, float) * loci.speed_m_s
         xlim = (float(s[0]), float(s[-1]))
@@ -89,23 +100,42 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: LociFile | No
             f = np.asarray(pm.frequency_rad_s, float) / (2 * np.pi)
             z = 100 * np.asarray(pm.damping_ratio, float)
             main = pm.mode in measured_modes or not measured_modes
-            kw: dict[str, Any] = {"color": _color(pm.mode), "lw": 2.0 if main else 0.8,
-                                  "alpha": 1.0 if main else 0.35, "zorder": 2}
-            ax_f.plot(v[inside], f[inside], label=f"mode {pm.mode} predicted" if main else None,
-                      **kw)
+            kw: dict[str, Any] = {
+                "color": _color(pm.mode),
+                "lw": 2.0 if main else 0.8,
+                "alpha": 1.0 if main else 0.35,
+                "zorder": 2,
+            }
+            ax_f.plot(
+                v[inside], f[inside], label=f"mode {pm.mode} predicted" if main else None, **kw
+            )
             ax_z.plot(v[inside], z[inside], **kw)
     else:
         for mode in measured_modes:
-            sel = [(tp["airspeed_eas_m_s"], m) for tp in tps for m in tp["modes"]
-                   if m["predicted_mode"] == mode and m["predicted_frequency_hz"] is not None]
+            sel = [
+                (tp["airspeed_eas_m_s"], m)
+                for tp in tps
+                for m in tp["modes"]
+                if m["predicted_mode"] == mode and m["predicted_frequency_hz"] is not None
+            ]
             sel.sort(key=lambda x: x[0])
             if sel:
-                ax_f.plot([x for x, _ in sel], [m["predicted_frequency_hz"] for _, m in sel],
-                          "--", color=_color(mode), lw=1.5, label=f"mode {mode} predicted")
-                zz = [(x, m["predicted_damping_ratio"]) for x, m in sel
-                      if m["predicted_damping_ratio"] is not None]
-                ax_z.plot([x for x, _ in zz], [100 * z for _, z in zz], "--",
-                          color=_color(mode), lw=1.5)
+                ax_f.plot(
+                    [x for x, _ in sel],
+                    [m["predicted_frequency_hz"] for _, m in sel],
+                    "--",
+                    color=_color(mode),
+                    lw=1.5,
+                    label=f"mode {mode} predicted",
+                )
+                zz = [
+                    (x, m["predicted_damping_ratio"])
+                    for x, m in sel
+                    if m["predicted_damping_ratio"] is not None
+                ]
+                ax_z.plot(
+                    [x for x, _ in zz], [100 * z for _, z in zz], "--", color=_color(mode), lw=1.5
+                )
 
     # measured points with +-2 sigma
     seen: set[object] = set()
@@ -122,8 +152,17 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: LociFile | No
             label = f"mode {mode} measured ±2σ" if mode is not None else "unmatched ±2σ"
         sf = 2 * (m["frequency_hz_std"] or 0.0)
         sz = 2 * 100 * (m["damping_ratio_std"] or 0.0)
-        kw = {"fmt": "o", "ms": 6, "color": c, "mec": "black", "mew": 0.6, "ecolor": c,
-              "elinewidth": 1.4, "capsize": 4, "zorder": 4}
+        kw = {
+            "fmt": "o",
+            "ms": 6,
+            "color": c,
+            "mec": "black",
+            "mew": 0.6,
+            "ecolor": c,
+            "elinewidth": 1.4,
+            "capsize": 4,
+            "zorder": 4,
+        }
         ax_f.errorbar(v_tp, m["frequency_hz"], yerr=sf, label=label, **kw)
         ax_z.errorbar(v_tp, 100 * m["damping_ratio"], yerr=sz, **kw)
 
@@ -137,8 +176,13 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: LociFile | No
     ax_z.set_ylim(bottom - 0.12 * (top - bottom) - 0.5, top + 0.45 * (top - bottom) + 0.5)  # room
     # for the go / no-go tags along the top
     if damping_threshold is not None:
-        ax_z.axhline(100 * damping_threshold, color="#d62728", ls="--", lw=1.2,
-                     label=f"threshold ζ = {100 * damping_threshold:g} %")
+        ax_z.axhline(
+            100 * damping_threshold,
+            color="#d62728",
+            ls="--",
+            lw=1.2,
+            label=f"threshold ζ = {100 * damping_threshold:g} %",
+        )
     ax_z.axhline(0.0, color="black", lw=0.8)
 
     # alarms, as markers along the bottom of the damping axis: test-point alarms large and
@@ -152,9 +196,18 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: LociFile | No
             if not hits:
                 continue
             what = "test point" if window == "test_point" else "sliding window"
-            ax_z.plot([a["airspeed_eas_m_s"] for a in hits], [ya] * len(hits), marker, ms=ms,
-                      mfc=color, mec="black", mew=0.8, ls="none", zorder=5,
-                      label=f"{level} alarm, {what} ({len(hits)})")
+            ax_z.plot(
+                [a["airspeed_eas_m_s"] for a in hits],
+                [ya] * len(hits),
+                marker,
+                ms=ms,
+                mfc=color,
+                mec="black",
+                mew=0.8,
+                ls="none",
+                zorder=5,
+                label=f"{level} alarm, {what} ({len(hits)})",
+            )
     by_speed: dict[float, list[str]] = {}
     for a in alarms:
         if a.get("window") == "test_point":
@@ -163,11 +216,19 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: LociFile | No
     ax_z.set_xlim(*xlim)
     texts = [", ".join(dict.fromkeys(tags)) for tags in by_speed.values()]
     width_in = ax_z.get_window_extent().width / fig.dpi
-    rows = report_aids.stack_labels(list(by_speed), [report_aids.label_width(t, xlim, width_in, 7)
-                                                     for t in texts])
+    rows = report_aids.stack_labels(
+        list(by_speed), [report_aids.label_width(t, xlim, width_in, 7) for t in texts]
+    )
     for (v_a, _), text, row in zip(by_speed.items(), texts, rows):  # rows: no two labels overlap
-        ax_z.annotate(text, (v_a, ya), xytext=(0, 11 + 10 * row),
-                      textcoords="offset points", ha="center", fontsize=7, color="#7f0000")
+        ax_z.annotate(
+            text,
+            (v_a, ya),
+            xytext=(0, 11 + 10 * row),
+            textcoords="offset points",
+            ha="center",
+            fontsize=7,
+            color="#7f0000",
+        )
     report_aids.draw(ax_z, report, loci, _color)
 
     ax_f.set_ylabel("damped frequency [Hz]")
@@ -188,9 +249,11 @@ def plot_report(report: dict[str, Any], path: str | Path, *, loci: LociFile | No
         ax_z.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, framealpha=0.9)
     if title is None:
         rp = report.get("replay") or {}
-        title = f"{Path(rp['session']).name if rp.get('session') else 'session'}: " \
-                f"{len(tps)} test points, {len(alarms)} alarms (points: measured ±2σ; " \
-                "lines: predicted)"
+        title = (
+            f"{Path(rp['session']).name if rp.get('session') else 'session'}: "
+            f"{len(tps)} test points, {len(alarms)} alarms (points: measured ±2σ; "
+            "lines: predicted)"
+        )
     ax_f.set_title(title, fontsize=10)
     out = Path(path)
     try:

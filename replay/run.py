@@ -11,8 +11,9 @@ monitor's, with another source and clock::
 * the source is :class:`~flutterwatch.service.sources.mcap_source.McapSource` (the same decode, validation and
   sequence checks as the zenoh source) over the accel, flight and status streams; the
   monitor's own estimates and alarms in the file are *not* fed back;
-* the clock is a :class:`~flutterwatch.service.clock.VirtualClock` that :func:`~flutterwatch.service.pipeline.run_pipeline`
-  moves to each value's recorded log time; it only stamps log times (the pipeline decides on
+* the clock is a :class:`~flutterwatch.service.clock.VirtualClock` that
+  :func:`~flutterwatch.service.pipeline.run_pipeline` moves to each value's recorded log time; it
+  only stamps log times (the pipeline decides on
   data times), so pacing changes nothing but the wall-clock duration;
 * the configuration and the loci are the recorded ones unless ``--alarm-config`` / ``--loci``
   override them.
@@ -59,8 +60,7 @@ class PublishConfig:
     wait_subscriber_s : how long to wait for a matching subscriber before the first value [s]
     """
 
-    zenoh: ZenohConfig = field(
-        default_factory=lambda: ZenohConfig(connect=("tcp/127.0.0.1:7447",)))
+    zenoh: ZenohConfig = field(default_factory=lambda: ZenohConfig(connect=("tcp/127.0.0.1:7447",)))
     keys: wire.Keys | None = None
     new_run_id: bool = False
     wait_subscriber_s: float = 10.0
@@ -115,8 +115,10 @@ class ReplayConfig:
         for name in ("start_s", "end_s"):
             v = getattr(self, name)
             if v is not None and not math.isfinite(v):
-                raise ConfigError(f"--{'from' if name == 'start_s' else 'to'} must be a finite "
-                                  f"number of seconds, got {v!r}")
+                raise ConfigError(
+                    f"--{'from' if name == 'start_s' else 'to'} must be a finite "
+                    f"number of seconds, got {v!r}"
+                )
         if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
             raise ConfigError(f"--to ({self.end_s:g} s) must be after --from ({self.start_s:g} s)")
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
@@ -192,8 +194,9 @@ class _Collect:
         pass
 
 
-def _range_ns(config: ReplayConfig, session: RecordedSession, pcfg: PipelineConfig
-              ) -> tuple[int | None, int | None, int | None]:
+def _range_ns(
+    config: ReplayConfig, session: RecordedSession, pcfg: PipelineConfig
+) -> tuple[int | None, int | None, int | None]:
     """(start, end, origin) of the replayed data range [ns]."""
     if config.test_point is not None:
         start, end = test_point_range(session, config.test_point)
@@ -214,12 +217,14 @@ def _pipeline_config(config: ReplayConfig, session: RecordedSession) -> Pipeline
     pcfg = config.pipeline if config.pipeline is not None else session.pipeline_config()
     if config.band is not None:
         pcfg = dataclasses.replace(
-            pcfg, identify=dataclasses.replace(pcfg.identify, band=config.band))
+            pcfg, identify=dataclasses.replace(pcfg.identify, band=config.band)
+        )
     return pcfg
 
 
-def _damage_lines(session: RecordedSession, source: McapSource, collected: _Collect,
-                  origin_ns: int | None) -> list[str]:
+def _damage_lines(
+    session: RecordedSession, source: McapSource, collected: _Collect, origin_ns: int | None
+) -> list[str]:
     """One warning line per kind of damage or omission: what was lost and how much."""
     out = [f"warning: {w}" for w in session.warnings]
     rep = session.reader.report
@@ -230,34 +235,42 @@ def _damage_lines(session: RecordedSession, source: McapSource, collected: _Coll
         upto = ""
         if collected.last_ns is not None and origin_ns is not None:
             upto = f"; data replayed up to {(collected.last_ns - origin_ns) / NS:.3f} s"
-        out.append(f"warning: {session.path} is damaged: lost {rep.bytes_lost} bytes "
-                   f"({pct:.1f} % of the file, {what}){upto}; replayed the "
-                   f"{rep.messages} readable messages of {rep.chunks} complete chunks")
+        out.append(
+            f"warning: {session.path} is damaged: lost {rep.bytes_lost} bytes "
+            f"({pct:.1f} % of the file, {what}){upto}; replayed the "
+            f"{rep.messages} readable messages of {rep.chunks} complete chunks"
+        )
     st = source.stats()
     if st.decode_error_total:
         kinds = ", ".join(f"{s}/{k}: {n}" for (s, k), n in sorted(st.decode_errors.items()))
-        out.append(f"warning: {st.decode_error_total} recorded messages did not decode and were "
-                   f"not replayed ({kinds}); last: {st.last_decode_error}")
+        out.append(
+            f"warning: {st.decode_error_total} recorded messages did not decode and were "
+            f"not replayed ({kinds}); last: {st.last_decode_error}"
+        )
     for s, q in st.sequence.items():
         dropped = q.duplicates + q.late + q.stale
         if dropped:
-            out.append(f"warning: {dropped} recorded {s} values were duplicate or out of order "
-                       f"and not replayed ({q.duplicates} duplicate, {q.late} late, "
-                       f"{q.stale} stale)")
+            out.append(
+                f"warning: {dropped} recorded {s} values were duplicate or out of order "
+                f"and not replayed ({q.duplicates} duplicate, {q.late} late, "
+                f"{q.stale} stale)"
+            )
         if q.missing:
-            out.append(f"warning: the recorded {s} stream has {q.gaps} sequence gaps "
-                       f"({q.missing} values missing)")
+            out.append(
+                f"warning: the recorded {s} stream has {q.gaps} sequence gaps "
+                f"({q.missing} values missing)"
+            )
     return out
 
 
-def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = None
-         ) -> ReplayResult:
+def main(
+    config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = None
+) -> ReplayResult:
     """Replay a session (see the module docstring)."""
     out = out if out is not None else sys.stdout
     err = err if err is not None else sys.stderr
     wall0 = time.monotonic()
-    session = open_recorded(config.session_path,
-                            on_damage="raise" if config.strict else "recover")
+    session = open_recorded(config.session_path, on_damage="raise" if config.strict else "recover")
     pcfg = _pipeline_config(config, session)
     loci, loci_desc = load_loci(session, config.loci_path)
     model, model_desc = recorded_model(session, loci, config.model_path)
@@ -284,11 +297,22 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
     if config.rrd_path is not None or config.viewer_url is not None:
         from flutterwatch.service.overlay.writer import RerunWriter
 
-        rr = RerunWriter(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
-                       app_id="flutterwatch", recording_id=run_id)
-        sinks.append(RerunLogSink(rr, loci, pcfg.steps.alarms.threshold.damping_ratio_min,
-                                  band_hz=pcfg.identify.band, plan_eas_m_s=pcfg.plan.airspeeds_eas_m_s,
-                                  trend_z=pcfg.steps.alarms.trend.z))
+        rr = RerunWriter(
+            rrd_path=config.rrd_path,
+            viewer_url=config.viewer_url,
+            app_id="flutterwatch",
+            recording_id=run_id,
+        )
+        sinks.append(
+            RerunLogSink(
+                rr,
+                loci,
+                pcfg.steps.alarms.threshold.damping_ratio_min,
+                band_hz=pcfg.identify.band,
+                plan_eas_m_s=pcfg.plan.airspeeds_eas_m_s,
+                trend_z=pcfg.steps.alarms.trend.z,
+            )
+        )
         want_spectrum = True
     zsession = None
     publish = None
@@ -298,15 +322,25 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
             from flutterwatch.service.transport import open_session
 
             zsession = open_session(config.publish.zenoh)
-            publish = PublishSink(zsession, config.publish.keys or session.keys,
-                                  new_run_id=config.publish.new_run_id,
-                                  auth=config.publish.auth)
+            publish = PublishSink(
+                zsession,
+                config.publish.keys or session.keys,
+                new_run_id=config.publish.new_run_id,
+                auth=config.publish.auth,
+            )
             sinks.append(publish)
             publish.wait_subscribers(config.publish.wait_subscriber_s)
-        pipeline = Pipeline(pcfg, loci, sinks=sinks, clock=VirtualClock(), run_id=run_id,
-                            source_stats=source.stats, want_spectrum=want_spectrum,
-                            flag_late_join=start_ns is None,  # a range starts where chosen
-                            model=model)
+        pipeline = Pipeline(
+            pcfg,
+            loci,
+            sinks=sinks,
+            clock=VirtualClock(),
+            run_id=run_id,
+            source_stats=source.stats,
+            want_spectrum=want_spectrum,
+            flag_late_join=start_ns is None,  # a range starts where chosen
+            model=model,
+        )
         try:
             run_pipeline(paced, pipeline)
         finally:
@@ -333,14 +367,19 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
         "origin_ns": origin_ns,
         "test_point": config.test_point,
         "outside_range": dict(ranged.skipped),
-        "file": {"complete": session.reader.report.complete, "mode": session.reader.report.mode,
-                 "bytes": session.reader.report.file_bytes,
-                 "bytes_lost": session.reader.report.bytes_lost,
-                 "messages_lost": session.reader.report.messages_lost,
-                 "losses": [dataclasses.asdict(x) for x in session.reader.report.losses]},
+        "file": {
+            "complete": session.reader.report.complete,
+            "mode": session.reader.report.mode,
+            "bytes": session.reader.report.file_bytes,
+            "bytes_lost": session.reader.report.bytes_lost,
+            "messages_lost": session.reader.report.messages_lost,
+            "losses": [dataclasses.asdict(x) for x in session.reader.report.losses],
+        },
         "warnings": lines,
         "published": None if publish is None else dict(publish.published),
-        "samples": collected.samples, "data_s": data_s, "wall_s": wall_s,
+        "samples": collected.samples,
+        "data_s": data_s,
+        "wall_s": wall_s,
     }
     if config.report_path is not None:
         write_json(config.report_path, rep)
@@ -351,22 +390,40 @@ def main(config: ReplayConfig, out: TextIO | None = None, err: TextIO | None = N
     if config.plot_path is not None:
         from flutterwatch.replay.report_plot import plot_report
 
-        plot_report(rep, config.plot_path, loci=loci,
-                    damping_threshold=pcfg.steps.alarms.threshold.damping_ratio_min)
+        plot_report(
+            rep,
+            config.plot_path,
+            loci=loci,
+            damping_threshold=pcfg.steps.alarms.threshold.damping_ratio_min,
+        )
     if not config.quiet:
         speed = f"{data_s / wall_s:.1f}x real time" if wall_s > 0 and data_s > 0 else ""
-        print(f"flutterwatch replay {run_id}: {pipeline.counts['test_points']} test points, "
-              f"{pipeline.counts['estimates']} estimates, {pipeline.counts['alarms_raised']} "
-              f"alarms; {data_s:.1f} s of data in {wall_s:.1f} s {speed}"
-              + (f"; report {config.report_path}" if config.report_path else "")
-              + (f"; plot {config.plot_path}" if config.plot_path else ""), file=out, flush=True)
-    return ReplayResult(run_id, rep, tuple(collected.estimates), tuple(collected.alarms),
-                        session.reader.report, tuple(lines), dict(pipeline.counts),
-                        collected.samples, data_s, wall_s)
+        print(
+            f"flutterwatch replay {run_id}: {pipeline.counts['test_points']} test points, "
+            f"{pipeline.counts['estimates']} estimates, {pipeline.counts['alarms_raised']} "
+            f"alarms; {data_s:.1f} s of data in {wall_s:.1f} s {speed}"
+            + (f"; report {config.report_path}" if config.report_path else "")
+            + (f"; plot {config.plot_path}" if config.plot_path else ""),
+            file=out,
+            flush=True,
+        )
+    return ReplayResult(
+        run_id,
+        rep,
+        tuple(collected.estimates),
+        tuple(collected.alarms),
+        session.reader.report,
+        tuple(lines),
+        dict(pipeline.counts),
+        collected.samples,
+        data_s,
+        wall_s,
+    )
 
 
-def recorded_model(session: RecordedSession, loci: Any, model_path: str | None
-                   ) -> tuple[Any | None, dict[str, Any] | None]:
+def recorded_model(
+    session: RecordedSession, loci: Any, model_path: str | None
+) -> tuple[Any | None, dict[str, Any] | None]:
     """The model to update (service/model_source.py): ``--model``, else the session's
     ``model.json`` attachment, else the loci's embedded model; (None, None) without loci."""
     if loci is None:
@@ -374,8 +431,12 @@ def recorded_model(session: RecordedSession, loci: Any, model_path: str | None
     from flutterwatch.service.model_source import MODEL_ATTACHMENT, find_model
 
     data = next((a.data for a in session.reader.attachments if a.name == MODEL_ATTACHMENT), None)
-    return find_model(loci, model_path, None if model_path is not None else data,
-                      f"{session.path}:{MODEL_ATTACHMENT}")
+    return find_model(
+        loci,
+        model_path,
+        None if model_path is not None else data,
+        f"{session.path}:{MODEL_ATTACHMENT}",
+    )
 
 
 def write_json(path: str | Path, data: dict[str, Any]) -> None:

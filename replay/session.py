@@ -6,8 +6,9 @@ The live monitor (:func:`flutterwatch.service.monitor.open_mcap`) writes the con
 takes the same decisions as the live run; ``--alarm-config`` and ``--loci`` override them.
 
 Damage is never silent: :func:`open_recorded` captures the reader's
-:class:`~flutterwatch.service.recording.reader.RecordingWarning` texts into :attr:`RecordedSession.warnings` (the command
-prints them), and a file with nothing to replay is a :class:`RecordingError`.
+:class:`~flutterwatch.service.recording.reader.RecordingWarning` texts into
+:attr:`RecordedSession.warnings` (the command prints them), and a file with nothing to replay is a
+:class:`RecordingError`.
 """
 
 from __future__ import annotations
@@ -71,15 +72,18 @@ class RecordedSession:
             gives one).
         """
         if self.config_problem is not None:
-            raise RecordingError(f"{self.path}: {self.config_problem}; give --alarm-config "
-                                 "(the configuration to replay with)")
+            raise RecordingError(
+                f"{self.path}: {self.config_problem}; give --alarm-config "
+                "(the configuration to replay with)"
+            )
         if self.config_json is None:
             return PipelineConfig()
         try:
             return config_from_dict(self.config_json)
         except ConfigError as exc:
-            raise RecordingError(f"{self.path}: the recorded configuration is not valid: {exc}; "
-                                 "give --alarm-config") from None
+            raise RecordingError(
+                f"{self.path}: the recorded configuration is not valid: {exc}; give --alarm-config"
+            ) from None
 
     def first_data_ns(self) -> int:
         """Data time of the first recorded accelerometer block (log order) [ns]."""
@@ -91,8 +95,9 @@ class RecordedSession:
         raise RecordingError(f"{self.path}: no decodable accelerometer block")
 
 
-def open_recorded(path: str | Path, *, on_damage: Literal["recover", "raise"] = "recover"
-                  ) -> RecordedSession:
+def open_recorded(
+    path: str | Path, *, on_damage: Literal["recover", "raise"] = "recover"
+) -> RecordedSession:
     """Open ``path`` for replay (see the module docstring).
 
     Raises
@@ -107,40 +112,62 @@ def open_recorded(path: str | Path, *, on_damage: Literal["recover", "raise"] = 
         reader = SessionReader(p, on_damage=on_damage)
     texts = tuple(str(w.message) for w in caught if issubclass(w.category, RecordingWarning))
     if reader.report.messages == 0:
-        raise RecordingError(f"{p}: nothing to replay, no readable message "
-                             f"({reader.report.describe()})")
+        raise RecordingError(
+            f"{p}: nothing to replay, no readable message ({reader.report.describe()})"
+        )
     topics: dict[str, str] = {}
     for topic, schema in reader.topics.items():
         stream = STREAM_OF_SCHEMA.get(schema)
         if stream is not None and topic.rpartition("/")[2] not in MONITOR_OUTPUT_TOPICS:
             topics.setdefault(stream, topic)
     if "accel" not in topics:
-        raise RecordingError(f"{p}: not a FlutterWatch session, no accelerometer stream "
-                             f"(topics: {sorted(reader.topics) or 'none'})")
+        raise RecordingError(
+            f"{p}: not a FlutterWatch session, no accelerometer stream "
+            f"(topics: {sorted(reader.topics) or 'none'})"
+        )
     meta = reader.metadata.get(CONFIG_METADATA, {})
     config_json, config_problem, loci_problem = _recorded_configuration(reader, meta, topics)
     keys = _keys(meta, topics["accel"], p)
     loci = next((a.data for a in reader.attachments if a.name == LOCI_ATTACHMENT), None)
     if loci is None and meta.get("loci_file"):
-        loci_problem = (f"the monitor ran with the loci {meta['loci_file']!r} but the session's "
-                        f"{LOCI_ATTACHMENT} attachment is missing or unreadable")
-    return RecordedSession(str(p), reader, texts, topics, keys, meta.get("run_id", ""),
-                           config_json, loci, config_problem, loci_problem)
+        loci_problem = (
+            f"the monitor ran with the loci {meta['loci_file']!r} but the session's "
+            f"{LOCI_ATTACHMENT} attachment is missing or unreadable"
+        )
+    return RecordedSession(
+        str(p),
+        reader,
+        texts,
+        topics,
+        keys,
+        meta.get("run_id", ""),
+        config_json,
+        loci,
+        config_problem,
+        loci_problem,
+    )
 
 
-def _recorded_configuration(reader: SessionReader, meta: dict[str, str], topics: dict[str, str]
-                            ) -> tuple[dict[str, Any] | None, str | None, str | None]:
+def _recorded_configuration(
+    reader: SessionReader, meta: dict[str, str], topics: dict[str, str]
+) -> tuple[dict[str, Any] | None, str | None, str | None]:
     """The recorded pipeline configuration, or why it cannot be used; and whether the loci
     cannot be known (the configuration record itself is lost)."""
     by_monitor = bool(meta) or "estimate" in topics or "alarm" in topics
     if not meta:
         if not by_monitor:  # e.g. `simulate --mcap`: no monitor ran, the defaults are right
             return None, None, None
-        lost = ("its metadata is damaged" if any("metadata" in x.reason for x in reader.report.losses)
-                else "its metadata record is missing")
+        lost = (
+            "its metadata is damaged"
+            if any("metadata" in x.reason for x in reader.report.losses)
+            else "its metadata record is missing"
+        )
         what = f"the session was recorded by a monitor but {lost}"
-        return None, f"{what}: the configuration it ran with is unknown", (
-            f"{what}: the loci it ran with are unknown")
+        return (
+            None,
+            f"{what}: the configuration it ran with is unknown",
+            (f"{what}: the loci it ran with are unknown"),
+        )
     text = meta.get("pipeline_json")
     if not text:
         return None, "the recorded configuration (pipeline_json) is missing", None
@@ -165,8 +192,9 @@ def _keys(meta: dict[str, str], accel_topic: str, path: Path) -> wire.Keys:
     return wire.Keys()
 
 
-def load_loci(session: RecordedSession, loci_path: str | None
-              ) -> tuple[Any | None, dict[str, Any] | None]:
+def load_loci(
+    session: RecordedSession, loci_path: str | None
+) -> tuple[Any | None, dict[str, Any] | None]:
     """The loci to match against and their description for the report.
 
     ``loci_path`` (``--loci``) overrides the loci recorded in the session; with neither, there is
@@ -178,8 +206,9 @@ def load_loci(session: RecordedSession, loci_path: str | None
         loci = read_loci(loci_path)
         return loci, {"file": loci_path, "model": loci.model, "source": "--loci"}
     if session.loci_problem is not None:
-        raise RecordingError(f"{session.path}: {session.loci_problem}; give --loci (the loci to "
-                             "replay with)")
+        raise RecordingError(
+            f"{session.path}: {session.loci_problem}; give --loci (the loci to replay with)"
+        )
     if session.loci_bytes is None:
         return None, None
     with tempfile.TemporaryDirectory() as d:
@@ -187,8 +216,11 @@ def load_loci(session: RecordedSession, loci_path: str | None
         tmp.write_bytes(session.loci_bytes)
         loci = read_loci(tmp)
     meta = session.reader.metadata.get(CONFIG_METADATA, {})
-    return loci, {"file": meta.get("loci_file") or f"{session.path}:{LOCI_ATTACHMENT}",
-                  "model": loci.model, "source": "recorded"}
+    return loci, {
+        "file": meta.get("loci_file") or f"{session.path}:{LOCI_ATTACHMENT}",
+        "model": loci.model,
+        "source": "recorded",
+    }
 
 
 def test_point_range(session: RecordedSession, test_point_id: str) -> tuple[int, int]:
@@ -219,6 +251,8 @@ def test_point_range(session: RecordedSession, test_point_id: str) -> tuple[int,
     found = spans.get(test_point_id) or labels.get(test_point_id)
     if found is None:
         known = sorted(set(spans) | set(labels))
-        raise ConfigError(f"--test-point {test_point_id!r} is not in {session.path} "
-                          f"(recorded test points: {', '.join(known) or 'none'})")
+        raise ConfigError(
+            f"--test-point {test_point_id!r} is not in {session.path} "
+            f"(recorded test points: {', '.join(known) or 'none'})"
+        )
     return int(found[0]), int(found[1])

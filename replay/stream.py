@@ -36,11 +36,18 @@ class DataRange:
         ``end_ns`` [ns] (their values interleave with some jitter; later ones cannot be in range)
     """
 
-    def __init__(self, source: Iterable[Received], start_ns: int | None = None,
-                 end_ns: int | None = None, *, stop_after_ns: int = 60_000_000_000) -> None:
+    def __init__(
+        self,
+        source: Iterable[Received],
+        start_ns: int | None = None,
+        end_ns: int | None = None,
+        *,
+        stop_after_ns: int = 60_000_000_000,
+    ) -> None:
         if start_ns is not None and end_ns is not None and end_ns <= start_ns:
-            raise ConfigError(f"the replay range must end after it starts, got "
-                              f"[{start_ns}, {end_ns}) ns")
+            raise ConfigError(
+                f"the replay range must end after it starts, got [{start_ns}, {end_ns}) ns"
+            )
         self.source = source
         self.start_ns, self.end_ns = start_ns, end_ns
         self.stop_after_ns = stop_after_ns
@@ -77,5 +84,6 @@ class DataRange:
                     if beyond == {"accel", "flight"}:
                         self.stopped_early = True
                         return
+
 
 __all__ = ["DataRange", "Pacer"]

@@ -45,71 +45,141 @@ def format_table(report: dict[str, Any], *, origin_ns: int | None = None) -> str
         origin_ns = min((t["start_ns"] for t in tps if "start_ns" in t), default=0)
     unit = display.speed_label()
     # the model update's flutter speed after each point (issue 17), once per point and mode
-    updated = {(f["test_point"], f["mode"]): f for f in report.get("flutter_estimates", [])
-               if f.get("method") == "model_update"}
-    header = ("test point", "t [s]", f"EAS [{unit}]", "mode", "f [Hz] ±1σ", "f pred",
-              "ζ [%] ±1σ", "ζ pred", "MAC", "method",
-              *((f"flutter updated [{unit}] ±1σ",) if updated else ()),
-              "alarms at this test point")
+    updated = {
+        (f["test_point"], f["mode"]): f
+        for f in report.get("flutter_estimates", [])
+        if f.get("method") == "model_update"
+    }
+    header = (
+        "test point",
+        "t [s]",
+        f"EAS [{unit}]",
+        "mode",
+        "f [Hz] ±1σ",
+        "f pred",
+        "ζ [%] ±1σ",
+        "ζ pred",
+        "MAC",
+        "method",
+        *((f"flutter updated [{unit}] ±1σ",) if updated else ()),
+        "alarms at this test point",
+    )
     rows: list[tuple[str, ...]] = []
     for tp in tps:
-        mine = [a for a in alarms if a.get("window") == "test_point"
-                and a.get("test_point_id") == tp["id"]]
+        mine = [
+            a
+            for a in alarms
+            if a.get("window") == "test_point" and a.get("test_point_id") == tp["id"]
+        ]
         tags = ", ".join(_alarm_tag(a) for a in mine)
         t = f"{(tp['end_ns'] - origin_ns) / NS:.1f}" if "end_ns" in tp else ""
         eas = f"{display.to_display(tp['airspeed_eas_m_s']):.1f}"
-        modes = sorted(tp["modes"], key=lambda m: (m["predicted_mode"] is None,
-                                                    m["predicted_mode"] or 0, m["frequency_hz"]))
+        modes = sorted(
+            tp["modes"],
+            key=lambda m: (
+                m["predicted_mode"] is None,
+                m["predicted_mode"] or 0,
+                m["frequency_hz"],
+            ),
+        )
         if not modes:
-            rows.append((tp["id"], t, eas, "-", "no modes identified", "", "", "", "", "",
-                         *(("",) if updated else ()), tags))
+            rows.append(
+                (
+                    tp["id"],
+                    t,
+                    eas,
+                    "-",
+                    "no modes identified",
+                    "",
+                    "",
+                    "",
+                    "",
+                    "",
+                    *(("",) if updated else ()),
+                    tags,
+                )
+            )
         shown: set[tuple[str, int | None]] = set()
         for i, m in enumerate(modes):
             first = i == 0
             key = (tp["id"], m["predicted_mode"])
             u = updated.get(key) if key not in shown else None
             shown.add(key)
-            flutter = (_pm(display.to_display(u["flutter_speed_eas_m_s"]),
-                           display.to_display(u["flutter_speed_std_eas_m_s"]), ".1f")
-                       if u is not None else "")
-            rows.append((
-                tp["id"] if first else "", t if first else "", eas if first else "",
-                "?" if m["predicted_mode"] is None else str(m["predicted_mode"]),
-                _pm(m["frequency_hz"], m["frequency_hz_std"], ".3f"),
-                _opt(m["predicted_frequency_hz"], ".3f"),
-                _pm(m["damping_ratio"], m["damping_ratio_std"], ".2f", 100.0),
-                _opt(m["predicted_damping_ratio"], ".2f", 100.0),
-                _opt(m.get("mac"), ".2f"), m.get("method") or "ssi-cov",
-                *((flutter,) if updated else ()), tags if first else ""))
-    lines = [(f"Test points ({len(tps)}): EAS = equivalent airspeed, t = end of the test point "
-              "(data time from the first block); mode '?' = not matched to a prediction")]
+            flutter = (
+                _pm(
+                    display.to_display(u["flutter_speed_eas_m_s"]),
+                    display.to_display(u["flutter_speed_std_eas_m_s"]),
+                    ".1f",
+                )
+                if u is not None
+                else ""
+            )
+            rows.append(
+                (
+                    tp["id"] if first else "",
+                    t if first else "",
+                    eas if first else "",
+                    "?" if m["predicted_mode"] is None else str(m["predicted_mode"]),
+                    _pm(m["frequency_hz"], m["frequency_hz_std"], ".3f"),
+                    _opt(m["predicted_frequency_hz"], ".3f"),
+                    _pm(m["damping_ratio"], m["damping_ratio_std"], ".2f", 100.0),
+                    _opt(m["predicted_damping_ratio"], ".2f", 100.0),
+                    _opt(m.get("mac"), ".2f"),
+                    m.get("method") or "ssi-cov",
+                    *((flutter,) if updated else ()),
+                    tags if first else "",
+                )
+            )
+    lines = [
+        (
+            f"Test points ({len(tps)}): EAS = equivalent airspeed, t = end of the test point "
+            "(data time from the first block); mode '?' = not matched to a prediction"
+        )
+    ]
     lines += _grid(header, rows)
     lines.append("")
     lines.append(f"Alarms raised ({len(alarms)})" + ("" if alarms else ": none"))
     if alarms:
-        aheader = ("level", "kind", "mode", f"EAS [{unit}]", "t [s]", "window", "test point",
-                   "message")
+        aheader = (
+            "level",
+            "kind",
+            "mode",
+            f"EAS [{unit}]",
+            "t [s]",
+            "window",
+            "test point",
+            "message",
+        )
         arows: list[tuple[str, ...]] = [
-            (a["level"], a["kind"], "" if a["mode"] is None else str(a["mode"]),
-             f"{display.to_display(a['airspeed_eas_m_s']):.1f}",
-             f"{(a['time_ns'] - origin_ns) / NS:.1f}" if "time_ns" in a else "",
-             a.get("window", ""), a.get("test_point_id", ""), a.get("message", ""))
-            for a in alarms]
+            (
+                a["level"],
+                a["kind"],
+                "" if a["mode"] is None else str(a["mode"]),
+                f"{display.to_display(a['airspeed_eas_m_s']):.1f}",
+                f"{(a['time_ns'] - origin_ns) / NS:.1f}" if "time_ns" in a else "",
+                a.get("window", ""),
+                a.get("test_point_id", ""),
+                a.get("message", ""),
+            )
+            for a in alarms
+        ]
         lines += _grid(aheader, arows)
     return "\n".join(lines)
 
 
 def _grid(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> list[str]:
-    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h)
-              for i, h in enumerate(header)]
+    widths = [
+        max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)
+    ]
     right = {1, 2, 3}  # numeric columns right-aligned: t, EAS, mode
 
     def fmt(cells: tuple[str, ...]) -> str:
         out = []
         for i, (c, w) in enumerate(zip(cells, widths)):
             last = i == len(cells) - 1
-            out.append(c if last else (c.rjust(w) if i in right and header[0] != "level"
-                                       else c.ljust(w)))
+            out.append(
+                c if last else (c.rjust(w) if i in right and header[0] != "level" else c.ljust(w))
+            )
         return "  ".join(out).rstrip()
 
     return [fmt(header), "  ".join("-" * w for w in widths)] + [fmt(r) for r in rows]

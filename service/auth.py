@@ -45,8 +45,10 @@ class MessageAuth:
         except OSError as exc:
             raise ConfigError(f"--auth-key {str(p)!r}: cannot read ({exc.strerror})") from None
         if len(secret) < MIN_KEY_BYTES:
-            raise ConfigError(f"--auth-key {str(p)!r}: the key must be at least "
-                              f"{MIN_KEY_BYTES} bytes, got {len(secret)}")
+            raise ConfigError(
+                f"--auth-key {str(p)!r}: the key must be at least "
+                f"{MIN_KEY_BYTES} bytes, got {len(secret)}"
+            )
         return cls(secret)
 
     def tag(self, key_expr: str, payload: bytes) -> bytes:
@@ -56,5 +58,6 @@ class MessageAuth:
 
     def verify(self, key_expr: str, payload: bytes, attachment: bytes | None) -> bool:
         """Whether ``attachment`` is the tag of ``payload`` on ``key_expr``."""
-        return attachment is not None and hmac.compare_digest(attachment,
-                                                              self.tag(key_expr, payload))
+        return attachment is not None and hmac.compare_digest(
+            attachment, self.tag(key_expr, payload)
+        )

@@ -37,8 +37,14 @@ def _finite(name: str, value: float) -> None:
         raise ConfigError(f"{name} must be finite, got {value!r}")
 
 
-def _range(name: str, value: float, lo: float | None = None, hi: float | None = None,
-           lo_open: bool = False, hi_open: bool = False) -> None:
+def _range(
+    name: str,
+    value: float,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> None:
     """Raise ConfigError unless ``lo <(=) value <(=) hi``."""
     _finite(name, value)
     bad_lo = lo is not None and (value <= lo if lo_open else value < lo)
@@ -158,7 +164,8 @@ def _check_fit(c: TrendConfig | FlutterMarginConfig | DiscreteMarginConfig) -> N
     if c.window_points != 0 and c.window_points < c.min_points:
         raise ConfigError(
             f"window_points must be 0 (all) or >= min_points ({c.min_points}), "
-            f"got {c.window_points}")
+            f"got {c.window_points}"
+        )
     _range("margin_fraction", c.margin_fraction, 0.0, 1.0)
     _range("z", c.z, 0.0)
 
@@ -329,27 +336,39 @@ class IdentifyConfig:
                 raise ConfigError(f"identify.band must satisfy 0 <= lo < hi, got {self.band!r}")
             object.__setattr__(self, "band", (lo, hi))
         if self.modes is not None:
-            if isinstance(self.modes, (str, bytes)) or not all(
-                    isinstance(k, int) and not isinstance(k, bool) for k in self.modes) \
-                    or not self.modes:
-                raise ConfigError(f"identify.modes must be a non-empty list of loci mode numbers,"
-                                  f" got {self.modes!r}")
+            if (
+                isinstance(self.modes, (str, bytes))
+                or not all(isinstance(k, int) and not isinstance(k, bool) for k in self.modes)
+                or not self.modes
+            ):
+                raise ConfigError(
+                    f"identify.modes must be a non-empty list of loci mode numbers,"
+                    f" got {self.modes!r}"
+                )
             object.__setattr__(self, "modes", tuple(self.modes))
         if not isinstance(self.follow_loci, bool):
-            raise ConfigError(f"identify.follow_loci must be true or false, got "
-                              f"{self.follow_loci!r}")
-        if not (isinstance(self.max_order, int) and self.max_order >= 4 and self.max_order % 2 == 0):
-            raise ConfigError(f"identify.max_order must be an even integer >= 4, got "
-                              f"{self.max_order!r}")
+            raise ConfigError(
+                f"identify.follow_loci must be true or false, got {self.follow_loci!r}"
+            )
+        if not (
+            isinstance(self.max_order, int) and self.max_order >= 4 and self.max_order % 2 == 0
+        ):
+            raise ConfigError(
+                f"identify.max_order must be an even integer >= 4, got {self.max_order!r}"
+            )
         for name in ("n_blocks", "window_blocks"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 2:
                 raise ConfigError(f"identify.{name} must be an integer >= 2, got {v!r}")
-        if self.max_references is not None and (isinstance(self.max_references, bool) or not
-                                                isinstance(self.max_references, int)
-                                                or self.max_references < 1):
-            raise ConfigError(f"identify.max_references must be None or an integer >= 1, got "
-                              f"{self.max_references!r}")
+        if self.max_references is not None and (
+            isinstance(self.max_references, bool)
+            or not isinstance(self.max_references, int)
+            or self.max_references < 1
+        ):
+            raise ConfigError(
+                f"identify.max_references must be None or an integer >= 1, got "
+                f"{self.max_references!r}"
+            )
         for name in ("block_duration_s", "spectrum_segment_s"):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -368,10 +387,12 @@ class MatchConfig:
     min_mac: float = 0.5
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.max_frequency_error, (int, float))
-                and 0 < self.max_frequency_error < 1):
-            raise ConfigError(f"match.max_frequency_error must be in (0, 1), got "
-                              f"{self.max_frequency_error!r}")
+        if not (
+            isinstance(self.max_frequency_error, (int, float)) and 0 < self.max_frequency_error < 1
+        ):
+            raise ConfigError(
+                f"match.max_frequency_error must be in (0, 1), got {self.max_frequency_error!r}"
+            )
         if not (isinstance(self.min_mac, (int, float)) and 0 <= self.min_mac < 1):
             raise ConfigError(f"match.min_mac must be in [0, 1), got {self.min_mac!r}")
 
@@ -411,16 +432,18 @@ class MonitorOptions:
 
     def __post_init__(self) -> None:
         if self.window_alarm_level not in ("off", "caution", "warning"):
-            raise ConfigError(f"monitor.window_alarm_level must be 'off', 'caution' or "
-                              f"'warning', got {self.window_alarm_level!r}")
+            raise ConfigError(
+                f"monitor.window_alarm_level must be 'off', 'caution' or "
+                f"'warning', got {self.window_alarm_level!r}"
+            )
         if not (math.isfinite(self.status_interval_s) and self.status_interval_s > 0):
-            raise ConfigError(f"monitor.status_interval_s must be > 0, got "
-                              f"{self.status_interval_s!r}")
+            raise ConfigError(
+                f"monitor.status_interval_s must be > 0, got {self.status_interval_s!r}"
+            )
         if not (math.isfinite(self.flight_lag_s) and self.flight_lag_s >= 0):
             raise ConfigError(f"monitor.flight_lag_s must be >= 0, got {self.flight_lag_s!r}")
         if not (math.isfinite(self.order_timeout_s) and self.order_timeout_s >= 0):
-            raise ConfigError(f"monitor.order_timeout_s must be >= 0, got "
-                              f"{self.order_timeout_s!r}")
+            raise ConfigError(f"monitor.order_timeout_s must be >= 0, got {self.order_timeout_s!r}")
         if self.buffer_s is not None and not (math.isfinite(self.buffer_s) and self.buffer_s > 0):
             raise ConfigError(f"monitor.buffer_s must be > 0, got {self.buffer_s!r}")
 
@@ -457,8 +480,12 @@ class PipelineConfig:
         return self.steps.alarms
 
 
-_SECTIONS = {"identify": IdentifyConfig, "match": MatchConfig, "plan": PlanConfig,
-             "monitor": MonitorOptions}
+_SECTIONS = {
+    "identify": IdentifyConfig,
+    "match": MatchConfig,
+    "plan": PlanConfig,
+    "monitor": MonitorOptions,
+}
 
 
 # --------------------------------------------------------------------------- loading
@@ -478,7 +505,9 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
     if origin is Literal:
         allowed = typing.get_args(tp)
         if value not in allowed:
-            raise ConfigError(f"{key} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
+            raise ConfigError(
+                f"{key} must be one of {', '.join(map(repr, allowed))}, got {value!r}"
+            )
         return value
     if origin is tuple:
         args = typing.get_args(tp)
@@ -512,7 +541,8 @@ def _build(cls: type, data: Mapping[str, Any], path: str) -> Any:
     if unknown:
         raise ConfigError(
             f"unknown key {prefix}{unknown[0]} (allowed under {path or 'the root'}: "
-            f"{', '.join(names)})")
+            f"{', '.join(names)})"
+        )
     kwargs = {k: _convert(v, hints[k], prefix + k) for k, v in data.items()}
     try:
         return cls(**kwargs)
@@ -531,7 +561,8 @@ def _plan(section: Mapping[str, Any]) -> PlanConfig:
         raise ConfigError(f"unknown key plan.{unknown[0]} (allowed under plan: airspeeds_eas_m_s)")
     v = section.get("airspeeds_eas_m_s", [])
     if not isinstance(v, (list, tuple)) or not all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        isinstance(x, (int, float)) and not isinstance(x, bool) for x in v
+    ):
         raise ConfigError(f"plan.airspeeds_eas_m_s must be a list of numbers [m/s], got {v!r}")
     return PlanConfig(tuple(float(x) for x in v))
 
@@ -585,6 +616,8 @@ def load_config(path: str | Path) -> PipelineConfig:
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
-        raise ConfigError(f"configuration file {str(p)!r} is not valid TOML: "
-                          f"{' '.join(str(exc).split()) or 'nested too deeply'}") from None
+        raise ConfigError(
+            f"configuration file {str(p)!r} is not valid TOML: "
+            f"{' '.join(str(exc).split()) or 'nested too deeply'}"
+        ) from None
     return config_from_dict(data)

@@ -98,8 +98,15 @@ class StatusEvent:
     final: bool = False
 
 
-Event = (Received | TestPointEvent | EstimateEvent | AlarmEvent | DecisionEvent | ModelUpdateEvent
-         | StatusEvent)
+Event = (
+    Received
+    | TestPointEvent
+    | EstimateEvent
+    | AlarmEvent
+    | DecisionEvent
+    | ModelUpdateEvent
+    | StatusEvent
+)
 
 
 class Sink(Protocol):

@@ -54,8 +54,12 @@ def _parse(raw: Any, where: str, error: type, parse: Any) -> Any:
         raise ConfigError(f"{where}: not a valid model ({type(exc).__name__}: {exc})") from None
 
 
-def find_model(loci: Any, model_path: str | None = None, recorded: bytes | None = None,
-               recorded_where: str = MODEL_ATTACHMENT) -> tuple[Any | None, dict[str, Any] | None]:
+def find_model(
+    loci: Any,
+    model_path: str | None = None,
+    recorded: bytes | None = None,
+    recorded_where: str = MODEL_ATTACHMENT,
+) -> tuple[Any | None, dict[str, Any] | None]:
     """The model to update and its description for the report (``{"file", "source"}``), or
     ``(None, None)`` (see the module docstring).
 
@@ -70,10 +74,11 @@ def find_model(loci: Any, model_path: str | None = None, recorded: bytes | None 
     if model_path is not None:
         model, desc = load_model(model_path), {"file": model_path, "source": "--model"}
     elif recorded is not None:
-        model, desc = parse_model_bytes(recorded, recorded_where), {"file": recorded_where,
-                                                                   "source": "recorded"}
-    elif loci is not None and isinstance(getattr(loci, "raw", None), dict) \
-            and LOCI_KEY in loci.raw:
+        model, desc = (
+            parse_model_bytes(recorded, recorded_where),
+            {"file": recorded_where, "source": "recorded"},
+        )
+    elif loci is not None and isinstance(getattr(loci, "raw", None), dict) and LOCI_KEY in loci.raw:
         model = _parse(loci.raw[LOCI_KEY], f"the loci's {LOCI_KEY}", ModelError, parse_model)
         desc = {"file": "loci", "source": f"loci file {LOCI_KEY}"}
     else:
@@ -90,12 +95,15 @@ def check_model_matches_loci(model: Any, loci: Any, where: str) -> None:
 
     name = getattr(loci, "model", "")
     if name and model.name and name != model.name:
-        raise ConfigError(f"model {where!r} is {model.name!r} but the loci were predicted from "
-                          f"{name!r}: give the loci's model")
+        raise ConfigError(
+            f"model {where!r} is {model.name!r} but the loci were predicted from "
+            f"{name!r}: give the loci's model"
+        )
     n = len(vibration_frequencies(model))
     if n < len(loci.modes):
-        raise ConfigError(f"model {where!r} has {n} modes, the loci {len(loci.modes)}: give the "
-                          "loci's model")
+        raise ConfigError(
+            f"model {where!r} has {n} modes, the loci {len(loci.modes)}: give the loci's model"
+        )
 
 
 def read_model_bytes(path: str | Path) -> bytes:
@@ -114,8 +122,9 @@ _STRUCTURE_ARRAYS = {
 }
 
 
-def updated_model_document(raw: dict[str, Any], updated: Any, record: dict[str, Any]
-                           ) -> dict[str, Any]:
+def updated_model_document(
+    raw: dict[str, Any], updated: Any, record: dict[str, Any]
+) -> dict[str, Any]:
     """The model file of the updated model: ``raw`` (the pre-test model file's content) with
     its ``structure`` replaced by the corrected one's (same kind, same format) and the update
     recorded under ``model_update`` (the corrections, their sigmas and covariance, the session
@@ -127,5 +136,8 @@ def updated_model_document(raw: dict[str, Any], updated: Any, record: dict[str, 
         value = getattr(s, name)
         if value is not None:
             structure[name] = value.tolist()
-    return {**{k: v for k, v in raw.items() if k != UPDATE_KEY}, "structure": structure,
-            UPDATE_KEY: record}
+    return {
+        **{k: v for k, v in raw.items() if k != UPDATE_KEY},
+        "structure": structure,
+        UPDATE_KEY: record,
+    }

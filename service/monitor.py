@@ -35,6 +35,7 @@ EOS_CONFIRM_S = 1.0  # ... then this long for a value that contradicts it (a for
 
 log = logging.getLogger(__name__)
 
+
 @dataclass(frozen=True, slots=True)
 class MonitorConfig:
     """What the monitor does (the command line, validated).
@@ -75,7 +76,9 @@ class MonitorConfig:
     on_full: Literal["drop", "block"] = "drop"
     max_queue_bytes: int = 512 << 20
     max_message_bytes: int = 16 << 20
-    auth: Any = None  # flutterwatch.service.auth.MessageAuth: sign published values, check received ones
+    auth: Any = (
+        None  # flutterwatch.service.auth.MessageAuth: sign published values, check received ones
+    )
     print_windows: bool = False
     run_id: str | None = None
     model_path: str | None = None
@@ -98,21 +101,28 @@ class MonitorResult:
     report: dict[str, Any]
 
 
-def open_mcap(path: str, config: MonitorConfig, run_id: str, loci_bytes: bytes | None,
-              model_bytes: bytes | None = None) -> Any:
+def open_mcap(
+    path: str,
+    config: MonitorConfig,
+    run_id: str,
+    loci_bytes: bytes | None,
+    model_bytes: bytes | None = None,
+) -> Any:
     """The session MCAP file, with the configuration as metadata and the loci (and the
     ``--model`` file) as attachments."""
     from flutterwatch.service.recording.writer import SessionWriter
 
-    meta = {"flutterwatch.config": {
-        "run_id": run_id,
-        "prefix": config.keys.prefix,
-        "aircraft": config.keys.aircraft,
-        "loci_file": config.loci_path or "",
-        "config_file": config.config_path or "",
-        "pipeline_json": json.dumps(config_to_dict(config.pipeline)),
-        "zenoh_json": json.dumps(config.zenoh.json5()),
-    }}
+    meta = {
+        "flutterwatch.config": {
+            "run_id": run_id,
+            "prefix": config.keys.prefix,
+            "aircraft": config.keys.aircraft,
+            "loci_file": config.loci_path or "",
+            "config_file": config.config_path or "",
+            "pipeline_json": json.dumps(config_to_dict(config.pipeline)),
+            "zenoh_json": json.dumps(config.zenoh.json5()),
+        }
+    }
     attachments = {"loci.json": ("application/json", loci_bytes)} if loci_bytes else None
     if model_bytes:
         from flutterwatch.service.model_source import MODEL_ATTACHMENT
@@ -121,8 +131,9 @@ def open_mcap(path: str, config: MonitorConfig, run_id: str, loci_bytes: bytes |
     return SessionWriter(path, metadata=meta, attachments=attachments)
 
 
-def main(config: MonitorConfig, stop: threading.Event | None = None,
-         out: TextIO | None = None) -> MonitorResult:
+def main(
+    config: MonitorConfig, stop: threading.Event | None = None, out: TextIO | None = None
+) -> MonitorResult:
     """Run the monitor until stopped (see the module docstring)."""
     from flutterwatch.service.sinks.zenoh_sink import StatusService, ZenohSink
     from flutterwatch.service.sources.zenoh_source import ZenohSource
@@ -144,10 +155,17 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
             model_bytes = read_model_bytes(config.model_path)
     run_id = config.run_id or wire.new_run_id()
     clock = WallClock()
-    report = ReportSink(config.report_path, run_id=run_id,
-                        loci=None if loci is None else {
-                            "file": config.loci_path, "model": loci.model,
-                            **({"update_model": model_desc} if model_desc else {})})
+    report = ReportSink(
+        config.report_path,
+        run_id=run_id,
+        loci=None
+        if loci is None
+        else {
+            "file": config.loci_path,
+            "model": loci.model,
+            **({"update_model": model_desc} if model_desc else {}),
+        },
+    )
     console = ConsoleSink(out, sliding=config.print_windows)
     sinks: list[Any] = [console]
     closers: list[Any] = []
@@ -157,40 +175,72 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
     status = None
     reason: StopReason = "stopped"
     try:
-        source = ZenohSource(session, config.keys, ("accel", "flight", "status"),
-                             maxsize=config.queue_size, on_full=config.on_full,
-                             max_queue_bytes=config.max_queue_bytes,
-                             max_message_bytes=config.max_message_bytes, auth=config.auth,
-                             history=config.history, clock=time.time_ns)
+        source = ZenohSource(
+            session,
+            config.keys,
+            ("accel", "flight", "status"),
+            maxsize=config.queue_size,
+            on_full=config.on_full,
+            max_queue_bytes=config.max_queue_bytes,
+            max_message_bytes=config.max_message_bytes,
+            auth=config.auth,
+            history=config.history,
+            clock=time.time_ns,
+        )
         if config.mcap_path is not None:
-            sinks.append(McapLogSink(open_mcap(config.mcap_path, config, run_id, loci_bytes,
-                                               model_bytes),
-                                     config.keys, clock.now_ns, loci=loci,
-                                     log_time=config.log_time))
+            sinks.append(
+                McapLogSink(
+                    open_mcap(config.mcap_path, config, run_id, loci_bytes, model_bytes),
+                    config.keys,
+                    clock.now_ns,
+                    loci=loci,
+                    log_time=config.log_time,
+                )
+            )
         want_spectrum = False
         if config.rrd_path is not None or config.viewer_url is not None:
             try:
                 from flutterwatch.service.overlay.writer import RerunWriter
             except ImportError as exc:
-                raise ConfigError(f"--rrd/--viewer: the rerun sink is unavailable ({exc})") from None
+                raise ConfigError(
+                    f"--rrd/--viewer: the rerun sink is unavailable ({exc})"
+                ) from None
 
-            rr_sink = RerunWriter(rrd_path=config.rrd_path, viewer_url=config.viewer_url,
-                                app_id="flutterwatch", recording_id=run_id)
-            sinks.append(RerunLogSink(rr_sink, loci,
-                                      config.pipeline.steps.alarms.threshold.damping_ratio_min,
-                                      band_hz=config.pipeline.identify.band,
-                                      plan_eas_m_s=config.pipeline.plan.airspeeds_eas_m_s,
-                                      trend_z=config.pipeline.steps.alarms.trend.z))
+            rr_sink = RerunWriter(
+                rrd_path=config.rrd_path,
+                viewer_url=config.viewer_url,
+                app_id="flutterwatch",
+                recording_id=run_id,
+            )
+            sinks.append(
+                RerunLogSink(
+                    rr_sink,
+                    loci,
+                    config.pipeline.steps.alarms.threshold.damping_ratio_min,
+                    band_hz=config.pipeline.identify.band,
+                    plan_eas_m_s=config.pipeline.plan.airspeeds_eas_m_s,
+                    trend_z=config.pipeline.steps.alarms.trend.z,
+                )
+            )
             want_spectrum = True
         sinks.append(ZenohSink(session, config.keys, auth=config.auth))
         sinks.append(report)
-        pipeline = Pipeline(config.pipeline, loci, sinks=sinks, clock=clock, run_id=run_id,
-                            source_stats=source.stats, want_spectrum=want_spectrum,
-                            model=model)
+        pipeline = Pipeline(
+            config.pipeline,
+            loci,
+            sinks=sinks,
+            clock=clock,
+            run_id=run_id,
+            source_stats=source.stats,
+            want_spectrum=want_spectrum,
+            model=model,
+        )
         status = StatusService(session, config.keys, pipeline.status)
-        log.info(f"{run_id}: listening on {config.keys.all} "
-                       f"({config.zenoh.mode}, listen={list(config.zenoh.listen)}, "
-                       f"connect={list(config.zenoh.connect)})")
+        log.info(
+            f"{run_id}: listening on {config.keys.all} "
+            f"({config.zenoh.mode}, listen={list(config.zenoh.listen)}, "
+            f"connect={list(config.zenoh.connect)})"
+        )
         deadline = None if config.duration_s is None else time.monotonic() + config.duration_s
         ended_at: float | None = None
         last_value = time.monotonic()
@@ -216,8 +266,10 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
                     ended_at = None
                     if pipeline.end_of_stream_pending and now - last_value >= EOS_MAX_WAIT_S:
                         reason = "end_of_stream"
-                        log.warning(f"{run_id}: end of stream without "
-                                       f"the last values: {pipeline.end_of_stream_pending}")
+                        log.warning(
+                            f"{run_id}: end of stream without "
+                            f"the last values: {pipeline.end_of_stream_pending}"
+                        )
                         break
             if deadline is not None and now >= deadline:
                 reason = "duration"
@@ -241,12 +293,16 @@ def main(config: MonitorConfig, stop: threading.Event | None = None,
     counts = dict(pipeline.counts) if pipeline is not None else {}
     if pipeline is not None:  # what a failing sink missed; monitoring itself went on
         for name, h in pipeline.health()["sinks"].items():
-            log.warning(f"{run_id}: sink {name}: {h['errors']} "
-                           f"errors{', disabled' if h['disabled'] else ''}, last: "
-                           f"{h['last_error']}")
-    log.info(f"{run_id}: {reason}; {counts.get('test_points', 0)} test "
-                   f"points, {counts.get('estimates', 0)} estimates, "
-                   f"{counts.get('alarms_raised', 0)} alarms"
-                   + (f"; report {config.report_path}" if config.report_path else "")
-                   + (f"; session {config.mcap_path}" if config.mcap_path else ""))
+            log.warning(
+                f"{run_id}: sink {name}: {h['errors']} "
+                f"errors{', disabled' if h['disabled'] else ''}, last: "
+                f"{h['last_error']}"
+            )
+    log.info(
+        f"{run_id}: {reason}; {counts.get('test_points', 0)} test "
+        f"points, {counts.get('estimates', 0)} estimates, "
+        f"{counts.get('alarms_raised', 0)} alarms"
+        + (f"; report {config.report_path}" if config.report_path else "")
+        + (f"; session {config.mcap_path}" if config.mcap_path else "")
+    )
     return MonitorResult(reason, run_id, counts, report.report())

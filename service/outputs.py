@@ -14,8 +14,12 @@ from pathlib import Path
 from flutterwatch.service.errors import ConfigError
 
 
-def check_outputs(outputs: Iterable[tuple[str, str | os.PathLike[str] | None]], overwrite: bool,
-                  *, make_parents: Collection[str] = ()) -> None:
+def check_outputs(
+    outputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
+    overwrite: bool,
+    *,
+    make_parents: Collection[str] = (),
+) -> None:
     """Refuse, before any work starts, an output that exists (unless ``overwrite``) or that
     cannot be written: a directory, a missing or unwritable parent folder.
 
@@ -59,8 +63,10 @@ def check_outputs(outputs: Iterable[tuple[str, str | os.PathLike[str] | None]], 
             _probe(p, where)
 
 
-def check_not_inputs(outputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
-                     inputs: Iterable[str | os.PathLike[str] | None]) -> None:
+def check_not_inputs(
+    outputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
+    inputs: Iterable[str | os.PathLike[str] | None],
+) -> None:
     """Refuse an output that is one of the command's input files (even with ``--overwrite``)."""
     ins = [i for i in inputs if i is not None]
     for flag, path in outputs:

@@ -18,7 +18,8 @@ data). The injected clock only stamps the log time of what the pipeline produces
 received values therefore give the same estimates and alarms, whatever the interleaving of the
 accelerometer and flight-state streams on the wire or in the file; only a stream silent for more
 than ``monitor.order_timeout_s`` of receive time is no longer waited for (counted in the health
-report under ``order``; replay reproduces it from the recorded receive times). A source's end-of-stream notice ends its streams by sequence number
+report under ``order``; replay reproduces it from the recorded receive times). A source's
+end-of-stream notice ends its streams by sequence number
 (:mod:`flutterwatch.service.steps.end_of_stream`), not where it happens to arrive.
 """
 
@@ -124,12 +125,19 @@ class Pipeline:
         after every test point (:mod:`flutterwatch.service.steps.model_update`); None: skipped, with a note
     """
 
-    def __init__(self, config: PipelineConfig | None = None, loci: LociFile | None = None, *,
-                 sinks: Iterable[Sink] = (), clock: Clock | None = None,
-                 run_id: str | None = None,
-                 source_stats: Callable[[], SourceStats] | None = None,
-                 want_spectrum: bool = False, flag_late_join: bool = True,
-                 model: object | None = None) -> None:
+    def __init__(
+        self,
+        config: PipelineConfig | None = None,
+        loci: LociFile | None = None,
+        *,
+        sinks: Iterable[Sink] = (),
+        clock: Clock | None = None,
+        run_id: str | None = None,
+        source_stats: Callable[[], SourceStats] | None = None,
+        want_spectrum: bool = False,
+        flag_late_join: bool = True,
+        model: object | None = None,
+    ) -> None:
         self.config = config if config is not None else PipelineConfig()
         self.loci = loci
         self.sinks = list(sinks)
@@ -143,8 +151,9 @@ class Pipeline:
         self.validator = IngestValidator()
         self.segmenter = Segmenter(seg)
         self.schedule = WindowSchedule.from_config(seg)
-        keep = opts.buffer_s or (max(seg.window_length_s, seg.min_dwell_s) + opts.flight_lag_s
-                                 + 10.0)
+        keep = opts.buffer_s or (
+            max(seg.window_length_s, seg.min_dwell_s) + opts.flight_lag_s + 10.0
+        )
         self.buffer = SampleBuffer(keep)
         self.excitation = Excitation(keep, loci)  # exciter inputs, issue 19
         self._keep_ns = round(keep * 1e9)
@@ -152,7 +161,8 @@ class Pipeline:
         self._hold_ns = round((seg.exit_time_s + 0.5) * 1e9)
         self._stale_ns = self._gap_ns + round(opts.flight_lag_s * 1e9)
         self.order: DataTimeOrder[Received] = DataTimeOrder(
-            ORDERED, round(opts.order_timeout_s * 1e9))
+            ORDERED, round(opts.order_timeout_s * 1e9)
+        )
         self._arrived: dict[str, tuple[str, int]] = {}  # stream -> (run, seq) of its latest value
         self._joined: dict[str, int] = {}  # stream -> sequence number of its first value
         self._first_flight: dict[str, tuple[int, int]] = {}  # run -> (seq, time) of its first
@@ -162,14 +172,16 @@ class Pipeline:
         self.matcher = Matcher(loci, self.config.match)
         alarm_loci = self.matcher.alarm_loci() or None
         band = self.config.identify.band
-        self.tp_alarms = AlarmMonitor(self.config.steps.alarms, alarm_loci,
-                                      band_hz=tuple(band) if band is not None else None)
+        self.tp_alarms = AlarmMonitor(
+            self.config.steps.alarms, alarm_loci, band_hz=tuple(band) if band is not None else None
+        )
         # the modes a go / no-go decides on: those predicted to flutter (without loci, or none
         # predicted: every mode identified so far)
         self._watched: set[int] | None = None
         if alarm_loci:
-            self._watched = {m for m, lo in alarm_loci.items()
-                             if predicted_flutter_eas(lo) is not None} or None
+            self._watched = {
+                m for m, lo in alarm_loci.items() if predicted_flutter_eas(lo) is not None
+            } or None
         self._seen_modes: set[int] = set()
         self.notes: list[str] = []  # each said once (the first time), by what it is about
         self._note_keys: set[str] = set()
@@ -182,15 +194,24 @@ class Pipeline:
         self._accel_end: int | None = None
         self._flight_t: int | None = None
         self._seq = {"estimate": 0, "alarm": 0, "status": 0, "decision": 0}
-        self.updater = (ModelUpdater(model, loci, want_loci=want_spectrum)
-                        if model is not None and loci is not None else None)
+        self.updater = (
+            ModelUpdater(model, loci, want_loci=want_spectrum)
+            if model is not None and loci is not None
+            else None
+        )
         self._model_update: dict[str, Any] | None = None
         self._reported: dict[tuple[str, object], wire.AlarmMsg] = {}
         self._latest: dict[str, wire.EstimateMsg] = {}
         self._current_tp: dict[str, Any] | None = None
         self._next_status: int | None = None
-        self.counts = {"test_points": 0, "estimates": 0, "alarms_raised": 0,
-                       "alarms_cleared": 0, "identification_failures": 0, "sink_errors": 0}
+        self.counts = {
+            "test_points": 0,
+            "estimates": 0,
+            "alarms_raised": 0,
+            "alarms_cleared": 0,
+            "identification_failures": 0,
+            "sink_errors": 0,
+        }
         self.last_error = ""
         self._sink_health: dict[int, SinkHealth] = {}  # id(sink) -> its failures, once it failed
         self._status_cache: dict[str, Any] = {}
@@ -204,8 +225,9 @@ class Pipeline:
         if r.stream in ORDERED:
             v: Any = r.value
             t = v.end_ns if r.stream == "accel" else v.time_ns
-            due = self.order.push(r.stream, t, r.log_time_ns, r,
-                                  restart=r.check.verdict == "restart")
+            due = self.order.push(
+                r.stream, t, r.log_time_ns, r, restart=r.check.verdict == "restart"
+            )
             self._arrived[r.stream] = (v.run_id, v.seq)
             self._joined.setdefault(r.stream, v.seq)
             if self.order.ended(r.stream) and r.stream not in self._eos:
@@ -220,16 +242,24 @@ class Pipeline:
     def end_of_stream(self) -> bool:
         """Whether a source's end-of-stream notice was received and every stream it names has
         delivered its last value (all of them processed)."""
-        return bool(self._eos_named) and not self._eos and all(
-            self.order.ended(s) for s in self._eos_named)
+        return (
+            bool(self._eos_named)
+            and not self._eos
+            and all(self.order.ended(s) for s in self._eos_named)
+        )
 
     @property
     def end_of_stream_pending(self) -> dict[str, dict[str, Any]]:
         """Streams an end-of-stream notice names whose last value has not arrived yet: the
         expected and the latest arrived sequence numbers."""
-        return {s: {"run_id": e.run_id, "last_seq": e.last_seq,
-                    "arrived_seq": self._arrived.get(s, ("", -1))[1]}
-                for s, e in self._eos.items()}
+        return {
+            s: {
+                "run_id": e.run_id,
+                "last_seq": e.last_seq,
+                "arrived_seq": self._arrived.get(s, ("", -1))[1],
+            }
+            for s, e in self._eos.items()
+        }
 
     def _consume(self, due: list[Received]) -> None:
         for r in due:
@@ -260,8 +290,9 @@ class Pipeline:
     def _check_ends(self) -> None:
         for s, end in list(self._eos.items()):
             got = self._arrived.get(s)
-            if end.last_seq < 0 or (got is not None and got[0] == end.run_id
-                                    and got[1] >= end.last_seq):
+            if end.last_seq < 0 or (
+                got is not None and got[0] == end.run_id and got[1] >= end.last_seq
+            ):
                 del self._eos[s]
                 self._consume(self.order.end(s))
 
@@ -289,14 +320,22 @@ class Pipeline:
         snap = self._status_cache  # replaced whole by the pipeline thread, never mutated
         if self.source_stats is None:
             return snap
-        return {**snap, "ingest": {**snap["ingest"], "source": source_counters(self.source_stats())}}
+        return {
+            **snap,
+            "ingest": {**snap["ingest"], "source": source_counters(self.source_stats())},
+        }
 
     def health(self) -> dict[str, Any]:
         """Ingest health counters (JSON data)."""
         c = self.segmenter.counts
         out: dict[str, Any] = self.validator.counters()
-        out["flight_segmenter"] = {"accepted": c.accepted, "out_of_order": c.out_of_order,
-                                   "invalid": c.invalid, "gaps": c.gaps, "restarts": c.restarts}
+        out["flight_segmenter"] = {
+            "accepted": c.accepted,
+            "out_of_order": c.out_of_order,
+            "invalid": c.invalid,
+            "gaps": c.gaps,
+            "restarts": c.restarts,
+        }
         oc = self.order.counts
         out["order"] = {"held": oc.held, "silences": oc.silences, "late": oc.late}
         out["end_of_stream"] = {**self.eos_counts, "pending": self.end_of_stream_pending}
@@ -325,8 +364,7 @@ class Pipeline:
             self._drain(force=True)
             for _, acc in self._open:
                 if acc.start_ns < b.t0_ns:  # not one the new run's air data already began
-                    acc.freeze("accel_restarted" if chk.reset == "restart"
-                               else "channels_changed")
+                    acc.freeze("accel_restarted" if chk.reset == "restart" else "channels_changed")
             self.buffer.reset()
             self.excitation.reset()
         self.buffer.append(b)
@@ -351,13 +389,18 @@ class Pipeline:
     def _on_segment(self, ev: TestPointStart | TestPointEnd) -> None:
         label = _label(ev)
         if isinstance(ev, TestPointStart):
-            acc = TestPointAccumulator(ev.start_ns, self.config.identify, self.loci,
-                                       eas_m_s=ev.airspeed_eas_m_s)  # sub-bands follow loci
+            acc = TestPointAccumulator(
+                ev.start_ns, self.config.identify, self.loci, eas_m_s=ev.airspeed_eas_m_s
+            )  # sub-bands follow loci
             self._open.append((ev, acc))
-            self.excitation.start(acc, ev.start_ns, self.config.identify, self.loci,
-                                  ev.airspeed_eas_m_s)
-            self._current_tp = {"id": label, "start_ns": ev.start_ns,
-                                "airspeed_eas_m_s": ev.airspeed_eas_m_s}
+            self.excitation.start(
+                acc, ev.start_ns, self.config.identify, self.loci, ev.airspeed_eas_m_s
+            )
+            self._current_tp = {
+                "id": label,
+                "start_ns": ev.start_ns,
+                "airspeed_eas_m_s": ev.airspeed_eas_m_s,
+            }
             self._emit(TestPointEvent("start", label, ev))
         else:
             for i, (st, acc) in enumerate(self._open):
@@ -377,8 +420,10 @@ class Pipeline:
             return False
         if self._flight_t is not None and self._flight_t >= w.end_ns:
             return True
-        return self._accel_end - (self._flight_t if self._flight_t is not None
-                                  else w.start_ns) > self._stale_ns
+        return (
+            self._accel_end - (self._flight_t if self._flight_t is not None else w.start_ns)
+            > self._stale_ns
+        )
 
     def _catch_up(self, final: bool = False) -> None:
         """Feed the test points the buffered samples that certainly belong to them.
@@ -437,19 +482,40 @@ class Pipeline:
         extra, in_flags = self.excitation.finish(acc)  # input-output and free decays, issue 19
         for r in extra:
             more, f2 = self.matcher.match(r.modes, eas, r.channels, ev.density_kg_m3)
-            modes, flags = (*modes, *more), (*flags, *(f for f in f2 if f not in flags),
-                                             *(f for f in r.quality if f not in res.quality))
+            modes, flags = (
+                (*modes, *more),
+                (
+                    *flags,
+                    *(f for f in f2 if f not in flags),
+                    *(f for f in r.quality if f not in res.quality),
+                ),
+            )
         modes = cross_check(modes)
-        quality = (*res.quality, *flags, *in_flags, *ev.quality, *self._partial(ev),
-                   f"end:{ev.reason}")
-        msg = self._estimate_msg(ev.end_ns, label, eas, "test_point", ev.start_ns,
-                                 max(ev.end_ns, ev.start_ns + 1), modes, quality)
+        quality = (
+            *res.quality,
+            *flags,
+            *in_flags,
+            *ev.quality,
+            *self._partial(ev),
+            f"end:{ev.reason}",
+        )
+        msg = self._estimate_msg(
+            ev.end_ns,
+            label,
+            eas,
+            "test_point",
+            ev.start_ns,
+            max(ev.end_ns, ev.start_ns + 1),
+            modes,
+            quality,
+        )
         self._note_failure(res)
         self._emit(EstimateEvent(msg, modes, res, None, ev))
         up: MonitorUpdate | None = None
         if modes:
-            up = self.tp_alarms.add_test_point(ev, [m.estimate for m in preferred(modes)],
-                                               next_eas_m_s=self._next_planned(eas))
+            up = self.tp_alarms.add_test_point(
+                ev, [m.estimate for m in preferred(modes)], next_eas_m_s=self._next_planned(eas)
+            )
             self._alarm_updates(up, "test_point", label, "caution")
         self._decide(ev, label, modes, up)
         self._update_model(ev, label, modes)
@@ -463,29 +529,45 @@ class Pipeline:
             return ("partial_start",)
         return ()
 
-    def _decide(self, ev: TestPointEnd, label: str, modes: tuple[MatchedMode, ...],
-                up: MonitorUpdate | None) -> None:
+    def _decide(
+        self, ev: TestPointEnd, label: str, modes: tuple[MatchedMode, ...], up: MonitorUpdate | None
+    ) -> None:
         """The go / no-go for the next planned point (see flutterwatch.service.steps.alarms.decision)."""
         eas = ev.airspeed_eas_m_s
-        self._seen_modes |= {m.estimate.predicted_mode for m in modes
-                             if m.estimate.predicted_mode is not None}
+        self._seen_modes |= {
+            m.estimate.predicted_mode for m in modes if m.estimate.predicted_mode is not None
+        }
         points = self.tp_alarms.history[-1] if up is not None else ()
         watched = self._watched if self._watched is not None else self._seen_modes
-        d = decide_next_point(points, up.assessments if up is not None else (),
-                              self.tp_alarms.latch.active, watched, self.config.steps.alarms,
-                              eas, self._next_planned(eas))
+        d = decide_next_point(
+            points,
+            up.assessments if up is not None else (),
+            self.tp_alarms.latch.active,
+            watched,
+            self.config.steps.alarms,
+            eas,
+            self._next_planned(eas),
+        )
         new = tuple(n for n, k in zip(d.notes, d.note_keys) if k not in self._note_keys)
         self._note_keys.update(d.note_keys)
         self.notes += new
-        body = {"event": "decision", "test_point_id": label, "airspeed_eas_m_s": eas,
-                "time_ns": ev.end_ns, **decision_to_dict(d)}
+        body = {
+            "event": "decision",
+            "test_point_id": label,
+            "airspeed_eas_m_s": eas,
+            "time_ns": ev.end_ns,
+            **decision_to_dict(d),
+        }
         self._decision = json_safe(body)
-        msg = wire.StatusMsg(self.run_id, self._next_seq("decision"), ev.end_ns,
-                             json.dumps(self._decision, allow_nan=False))
+        msg = wire.StatusMsg(
+            self.run_id,
+            self._next_seq("decision"),
+            ev.end_ns,
+            json.dumps(self._decision, allow_nan=False),
+        )
         self._emit(DecisionEvent(label, eas, ev.end_ns, d, msg, new))
 
-    def _update_model(self, ev: TestPointEnd, label: str,
-                      modes: tuple[MatchedMode, ...]) -> None:
+    def _update_model(self, ev: TestPointEnd, label: str, modes: tuple[MatchedMode, ...]) -> None:
         """The model updated from every test point so far (flutterwatch.service.steps.model_update)."""
         if self.loci is None:
             return
@@ -496,12 +578,17 @@ class Pipeline:
                 return
             self._note_keys.add("model_update:skipped")
             notes = (SKIPPED_NOTE,)
-            body: dict[str, Any] = {"event": "model_update", "test_point_id": label,
-                                    "airspeed_eas_m_s": ev.airspeed_eas_m_s,
-                                    "time_ns": ev.end_ns, "skipped": SKIPPED_NOTE}
+            body: dict[str, Any] = {
+                "event": "model_update",
+                "test_point_id": label,
+                "airspeed_eas_m_s": ev.airspeed_eas_m_s,
+                "time_ns": ev.end_ns,
+                "skipped": SKIPPED_NOTE,
+            }
         else:
-            up = self.updater.add_test_point(label, ev.airspeed_eas_m_s, ev.end_ns,
-                                             mode_points(ev, [m.estimate for m in modes]))
+            up = self.updater.add_test_point(
+                label, ev.airspeed_eas_m_s, ev.end_ns, mode_points(ev, [m.estimate for m in modes])
+            )
             if up is None:
                 return
             body = model_update_to_dict(up)
@@ -511,8 +598,12 @@ class Pipeline:
         self._model_update = json_safe(body)
         # the decision's sequence: the run's JSON status messages are one sequence (a session
         # file's reader takes every status-schema topic for the one status stream)
-        msg = wire.StatusMsg(self.run_id, self._next_seq("decision"), ev.end_ns,
-                             json.dumps(self._model_update, allow_nan=False))
+        msg = wire.StatusMsg(
+            self.run_id,
+            self._next_seq("decision"),
+            ev.end_ns,
+            json.dumps(self._model_update, allow_nan=False),
+        )
         self._emit(ModelUpdateEvent(label, ev.airspeed_eas_m_s, ev.end_ns, up, msg, notes))
 
     def _finish_window(self, w: Window) -> None:
@@ -523,8 +614,9 @@ class Pipeline:
         if len(t) == 0:
             return
         eas = self._mean_eas(w.start_ns, w.end_ns)
-        res = identify_window(t, x, fs, self.buffer.channels, self.config.identify, self.loci,
-                              gap=gap, eas_m_s=eas)  # sub-bands follow the loci at this EAS
+        res = identify_window(
+            t, x, fs, self.buffer.channels, self.config.identify, self.loci, gap=gap, eas_m_s=eas
+        )  # sub-bands follow the loci at this EAS
         flags: tuple[str, ...] = ()
         if eas is None:
             modes = tuple(MatchedMode(e) for e in res.modes)
@@ -532,26 +624,38 @@ class Pipeline:
         else:
             modes, flags = self.matcher.match(res.modes, eas, res.channels)
         label = self._window_label(w.start_ns, w.end_ns)
-        msg = self._estimate_msg(w.end_ns, label, eas or 0.0, "sliding", w.start_ns, w.end_ns,
-                                 modes, (*res.quality, *flags))
+        msg = self._estimate_msg(
+            w.end_ns,
+            label,
+            eas or 0.0,
+            "sliding",
+            w.start_ns,
+            w.end_ns,
+            modes,
+            (*res.quality, *flags),
+        )
         spectrum = None
         if self.want_spectrum:
             try:
                 band = _band(self.config.identify, self.loci, fs)
             except ConfigError:
                 band = None
-            spectrum = window_spectrum(w.end_ns, x, fs, self.buffer.channels,
-                                       self.config.identify, band)
+            spectrum = window_spectrum(
+                w.end_ns, x, fs, self.buffer.channels, self.config.identify, band
+            )
         self._note_failure(res)
         self._emit(EstimateEvent(msg, modes, res, spectrum, None))
         level = self.config.monitor.window_alarm_level
         if level != "off" and eas is not None:
-            usable = [m.estimate for m in modes
-                      if math.isfinite(m.estimate.damping_ratio_std)
-                      and m.estimate.damping_ratio_std > 0]
+            usable = [
+                m.estimate
+                for m in modes
+                if math.isfinite(m.estimate.damping_ratio_std) and m.estimate.damping_ratio_std > 0
+            ]
             cond = Condition(eas, dynamic_pressure_pa(eas), w.end_ns)
-            self._alarm_updates(self.window_alarms.add_window(cond, usable), "sliding", label,
-                                level)
+            self._alarm_updates(
+                self.window_alarms.add_window(cond, usable), "sliding", label, level
+            )
 
     def _note_failure(self, res: IdentResult) -> None:
         if res.error:
@@ -585,18 +689,36 @@ class Pipeline:
         self._seq[what] = n + 1
         return n
 
-    def _estimate_msg(self, time_ns: int, label: str, eas: float, window: wire.WindowKind,
-                      start: int, end: int, modes: tuple[MatchedMode, ...],
-                      quality: tuple[str, ...]) -> wire.EstimateMsg:
-        msg = wire.EstimateMsg(self.run_id, self._next_seq("estimate"), time_ns, label,
-                               max(eas, 0.0), window, start, end,
-                               tuple(mode_msg(m) for m in modes), _dedupe(quality))
+    def _estimate_msg(
+        self,
+        time_ns: int,
+        label: str,
+        eas: float,
+        window: wire.WindowKind,
+        start: int,
+        end: int,
+        modes: tuple[MatchedMode, ...],
+        quality: tuple[str, ...],
+    ) -> wire.EstimateMsg:
+        msg = wire.EstimateMsg(
+            self.run_id,
+            self._next_seq("estimate"),
+            time_ns,
+            label,
+            max(eas, 0.0),
+            window,
+            start,
+            end,
+            tuple(mode_msg(m) for m in modes),
+            _dedupe(quality),
+        )
         self._latest[window] = msg
         self.counts["estimates"] += 1
         return msg
 
-    def _alarm_updates(self, up: MonitorUpdate, window: wire.WindowKind, label: str,
-                       min_level: str) -> None:
+    def _alarm_updates(
+        self, up: MonitorUpdate, window: wire.WindowKind, label: str, min_level: str
+    ) -> None:
         for a in up.raised:
             if LEVEL_RANK[a.level] < LEVEL_RANK.get(min_level, 0):
                 continue
@@ -620,10 +742,18 @@ class Pipeline:
             mode = a.mode
         evidence.update(window=window, test_point_id=label)
         quality = (*a.quality, *(("sliding_window",) if window == "sliding" else ()))
-        return wire.AlarmMsg(self.run_id, self._next_seq("alarm"), a.time_ns, a.level, a.kind,
-                             mode, max(a.airspeed_eas_m_s, 0.0), a.message,
-                             json.dumps(json_safe(evidence), allow_nan=False),
-                             _dedupe(quality))
+        return wire.AlarmMsg(
+            self.run_id,
+            self._next_seq("alarm"),
+            a.time_ns,
+            a.level,
+            a.kind,
+            mode,
+            max(a.airspeed_eas_m_s, 0.0),
+            a.message,
+            json.dumps(json_safe(evidence), allow_nan=False),
+            _dedupe(quality),
+        )
 
     # ------------------------------------------------------------------ status and sinks
     def _maybe_status(self) -> None:
@@ -690,8 +820,9 @@ def _dedupe(flags: Iterable[str]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(f[: wire.MAX_NAME_LEN] for f in flags))[:MAX_QUALITY]
 
 
-def run_pipeline(source: Iterable[Received], pipeline: Pipeline, *,
-                 stop: Callable[[], bool] | None = None) -> None:
+def run_pipeline(
+    source: Iterable[Received], pipeline: Pipeline, *, stop: Callable[[], bool] | None = None
+) -> None:
     """Feed every value of ``source`` through ``pipeline``, then :meth:`Pipeline.finish`.
 
     The clock observes each value's log time first (a virtual clock follows it: replay).

@@ -19,9 +19,16 @@ class Progress:
     results on stdout (tables, JSON) stay clean.
     """
 
-    def __init__(self, what: str, unit: str = "", *, stream: TextIO | None = None,
-                 every_s: float = 5.0, after_s: float = 2.0,
-                 clock: Any = time.monotonic) -> None:
+    def __init__(
+        self,
+        what: str,
+        unit: str = "",
+        *,
+        stream: TextIO | None = None,
+        every_s: float = 5.0,
+        after_s: float = 2.0,
+        clock: Any = time.monotonic,
+    ) -> None:
         self.what, self.unit = what, unit
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())

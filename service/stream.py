@@ -83,8 +83,9 @@ class StreamChecks:
         self._guards = {s: StreamGuard() for s in streams if s in self.GUARDED}
         self._trackers = {s: SequenceTracker() for s in streams if s not in self.GUARDED}
 
-    def admit(self, stream: wire.Stream, key: str, value: Any, receive_ns: int,
-              payload: bytes) -> list[Received]:
+    def admit(
+        self, stream: wire.Stream, key: str, value: Any, receive_ns: int, payload: bytes
+    ) -> list[Received]:
         """The values delivered now (this one, held ones, or none)."""
         guard = self._guards.get(stream)
         if guard is None:
@@ -94,20 +95,26 @@ class StreamChecks:
             t, span = value.t0_ns, value.end_ns - value.t0_ns
         else:
             t, span = value.time_ns, 0
-        out = guard.admit(value.run_id, value.seq, t, receive_ns, (key, value, receive_ns, payload),
-                          span)
+        out = guard.admit(
+            value.run_id, value.seq, t, receive_ns, (key, value, receive_ns, payload), span
+        )
         return [Received(stream, k, v, rx, p, check) for (k, v, rx, p), check in out]
 
     def poll(self, receive_ns: int) -> list[Received]:
         """Held values confirmed by the receive clock now (nothing arrived)."""
-        return [Received(stream, k, v, rx, p, check)  # type: ignore[arg-type]
-                for stream, g in self._guards.items()
-                for (k, v, rx, p), check in g.poll(receive_ns)]
+        return [
+            Received(stream, k, v, rx, p, check)  # type: ignore[arg-type]
+            for stream, g in self._guards.items()
+            for (k, v, rx, p), check in g.poll(receive_ns)
+        ]
 
     def flush(self) -> list[Received]:
         """The end of the data: held values that nothing contradicted."""
-        return [Received(stream, k, v, rx, p, check)  # type: ignore[arg-type]
-                for stream, g in self._guards.items() for (k, v, rx, p), check in g.flush()]
+        return [
+            Received(stream, k, v, rx, p, check)  # type: ignore[arg-type]
+            for stream, g in self._guards.items()
+            for (k, v, rx, p), check in g.flush()
+        ]
 
     def sequence(self) -> dict[str, SequenceStats]:
         out = {s: g.tracker.stats() for s, g in self._guards.items()}

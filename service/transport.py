@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Literal, Self
 
 import zenoh
+
 from flutterwatch.service import wire
 from flutterwatch.service.errors import ConfigError, TransportError
 

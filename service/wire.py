@@ -31,6 +31,8 @@ from functools import lru_cache
 from typing import Any, Literal, TypeAlias
 
 import numpy as np
+from google.protobuf.message import DecodeError, Message
+
 from flutterwatch.predictor.atmosphere import RHO0_KG_M3
 from flutterwatch.service import schemas
 from flutterwatch.service.errors import (
@@ -43,7 +45,6 @@ from flutterwatch.service.errors import (
     WireValueError,
     WireVersionError,
 )
-from google.protobuf.message import DecodeError, Message
 
 SCHEMA_VERSION = schemas.SCHEMA_VERSION
 SUPPORTED_SCHEMA_VERSIONS: frozenset[int] = frozenset({1})
@@ -57,7 +58,9 @@ MAX_MODES = 256
 INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
 MAX_DATA_TIME_NS = 1 << 62  # data times [ns since the Unix epoch] up to 2116
 UINT64_MAX = (1 << 64) - 1
-SEA_LEVEL_DENSITY_KG_M3 = RHO0_KG_M3  # ISA (flutterwatch.predictor.atmosphere); EAS = TAS * sqrt(rho / rho0)
+SEA_LEVEL_DENSITY_KG_M3 = (
+    RHO0_KG_M3  # ISA (flutterwatch.predictor.atmosphere); EAS = TAS * sqrt(rho / rho0)
+)
 EAS_CONSISTENCY_RTOL = 0.01  # catches knots-vs-m/s or wrong-density mistakes (factor >= 1.9)
 EAS_CONSISTENCY_ATOL_M_S = 0.05
 
@@ -284,18 +287,19 @@ def _check_inputs(b: AccelBlock, channels: tuple[str, ...]) -> None:
         if units or points or kinds or b.inputs is not None:
             raise WireChannelError("input units, points, kinds or samples without input channels")
         return
-    for what, vals in (("input_units", units), ("input_points", points),
-                       ("input_kinds", kinds)):
+    for what, vals in (("input_units", units), ("input_points", points), ("input_kinds", kinds)):
         if len(vals) != len(names):
-            raise WireChannelError(f"{len(names)} input channels but {len(vals)} {what}; "
-                                   "give one per input channel")
+            raise WireChannelError(
+                f"{len(names)} input channels but {len(vals)} {what}; give one per input channel"
+            )
     if len(set(names)) != len(names):
         dup = sorted({c for c in names if names.count(c) > 1})
         raise WireChannelError(f"input channel names must be unique; repeated: {dup}")
     clash = sorted(set(names) & set(channels))
     if clash:
-        raise WireChannelError(f"input channel names must differ from the accelerometer "
-                               f"channels; both: {clash}")
+        raise WireChannelError(
+            f"input channel names must differ from the accelerometer channels; both: {clash}"
+        )
     bad = [k for k in kinds if k not in INPUT_KINDS]
     if bad:
         raise WireValueError(f"input_kinds {bad} must each be one of {INPUT_KINDS}")
@@ -303,11 +307,18 @@ def _check_inputs(b: AccelBlock, channels: tuple[str, ...]) -> None:
         raise WireEmptyError("input channels given without input samples")
     arr = _samples(b.inputs, len(names))
     if arr.shape[0] != b.samples.shape[0]:
-        raise WireSizeError(f"inputs have {arr.shape[0]} rows but the block has "
-                            f"{b.samples.shape[0]} samples; inputs are sampled with the "
-                            "accelerations")
-    for name, value in (("input_channels", names), ("input_units", units),
-                        ("input_points", points), ("input_kinds", kinds), ("inputs", arr)):
+        raise WireSizeError(
+            f"inputs have {arr.shape[0]} rows but the block has "
+            f"{b.samples.shape[0]} samples; inputs are sampled with the "
+            "accelerations"
+        )
+    for name, value in (
+        ("input_channels", names),
+        ("input_units", units),
+        ("input_points", points),
+        ("input_kinds", kinds),
+        ("inputs", arr),
+    ):
         _set(b, name, value)
 
 
@@ -720,19 +731,33 @@ def decode_accel(data: bytes) -> AccelBlock:
     inputs = None
     if names or m.input_samples_f32le:
         if len(names) > MAX_CHANNELS:
-            raise WireSizeError(f"accel block has {len(names)} input channels, more than "
-                                f"{MAX_CHANNELS}")
+            raise WireSizeError(
+                f"accel block has {len(names)} input channels, more than {MAX_CHANNELS}"
+            )
         want = m.n_samples * len(names) * 4
         if len(m.input_samples_f32le) != want:
             raise WireSizeError(
                 f"accel block has {len(m.input_samples_f32le)} input sample bytes; n_samples = "
-                f"{m.n_samples} x {len(names)} inputs x 4 bytes = {want}")
+                f"{m.n_samples} x {len(names)} inputs x 4 bytes = {want}"
+            )
         if names:
             inputs = np.frombuffer(m.input_samples_f32le, dtype="<f4").reshape(
-                m.n_samples, len(names))
-    return AccelBlock(m.run_id, m.seq, m.t0_ns, m.fs_hz, channels, tuple(m.units), samples,
-                      names, tuple(m.input_units), tuple(m.input_points), tuple(m.input_kinds),
-                      inputs)
+                m.n_samples, len(names)
+            )
+    return AccelBlock(
+        m.run_id,
+        m.seq,
+        m.t0_ns,
+        m.fs_hz,
+        channels,
+        tuple(m.units),
+        samples,
+        names,
+        tuple(m.input_units),
+        tuple(m.input_points),
+        tuple(m.input_kinds),
+        inputs,
+    )
 
 
 def decode_flight(data: bytes) -> FlightState:

@@ -33,8 +33,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from flutterwatch.predictor.errors import ConfigError
 from numpy.typing import ArrayLike, NDArray
+
+from flutterwatch.predictor.errors import ConfigError
 
 
 def _pos(name: str, value: float) -> float:
@@ -57,7 +58,11 @@ def _window(t: ArrayLike, start_s: float, duration: float) -> tuple[NDArray, NDA
 
 
 def linear_sweep(
-    t: ArrayLike, f0_hz: float, f1_hz: float, duration_s: float, amplitude: float,
+    t: ArrayLike,
+    f0_hz: float,
+    f1_hz: float,
+    duration_s: float,
+    amplitude: float,
     start_s: float = 0.0,
 ) -> NDArray[np.float64]:
     """Linear sine sweep from ``f0_hz`` to ``f1_hz`` over ``duration_s``; zero outside.
@@ -73,7 +78,11 @@ def linear_sweep(
 
 
 def log_sweep(
-    t: ArrayLike, f0_hz: float, f1_hz: float, duration_s: float, amplitude: float,
+    t: ArrayLike,
+    f0_hz: float,
+    f1_hz: float,
+    duration_s: float,
+    amplitude: float,
     start_s: float = 0.0,
 ) -> NDArray[np.float64]:
     """Logarithmic (exponential) sine sweep: frequency ``f0 (f1/f0)^(tau/T)`` [Hz]; zero outside."""
@@ -271,12 +280,21 @@ class BurstRandom:
             raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
         if self.n_bursts is not None and (int(self.n_bursts) != self.n_bursts or self.n_bursts < 1):
             raise ConfigError(f"n_bursts must be an integer >= 1 or None, got {self.n_bursts!r}")
-        burst_lines(self.f_low_hz, self.f_high_hz, _pos("period_s", self.period_s) * self.on_fraction)
+        burst_lines(
+            self.f_low_hz, self.f_high_hz, _pos("period_s", self.period_s) * self.on_fraction
+        )
 
     def force(self, t: ArrayLike) -> NDArray[np.float64]:
         return burst_random(
-            t, self.rms, self.f_low_hz, self.f_high_hz, self.period_s, self.on_fraction,
-            self.seed, self.start_s, self.n_bursts,
+            t,
+            self.rms,
+            self.f_low_hz,
+            self.f_high_hz,
+            self.period_s,
+            self.on_fraction,
+            self.seed,
+            self.start_s,
+            self.n_bursts,
         )
 
 

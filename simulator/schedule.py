@@ -98,8 +98,11 @@ class Schedule:
         if not self.points:
             raise ConfigError("schedule.points must hold at least one test point")
         _number(self.acceleration_s, "schedule.acceleration_s", minimum=0.0)
-        if isinstance(self.transition_steps, bool) or not isinstance(self.transition_steps, int) \
-                or self.transition_steps < 1:
+        if (
+            isinstance(self.transition_steps, bool)
+            or not isinstance(self.transition_steps, int)
+            or self.transition_steps < 1
+        ):
             raise ConfigError(
                 f"schedule.transition_steps must be an integer >= 1, got {self.transition_steps!r}"
             )
@@ -140,25 +143,59 @@ class Schedule:
 
 _SIGNAL_KEYS: dict[str, tuple[type, dict[str, str]]] = {
     # kind -> (class, {dict key: field name})
-    "sweep": (SineSweep, {"f0_hz": "f0_hz", "f1_hz": "f1_hz", "duration_s": "duration_s",
-                          "amplitude": "amplitude", "spacing": "spacing", "start_s": "start_s"}),
-    "dwell": (SineDwell, {"frequency_hz": "frequency_hz", "dwell_s": "dwell_s",
-                          "amplitude": "amplitude", "start_s": "start_s"}),
-    "stick_rap": (StickRap, {"amplitude": "amplitude", "width_s": "width_s",
-                             "start_s": "start_s"}),
-    "burst_random": (BurstRandom, {"rms": "rms", "f_low_hz": "f_low_hz",
-                                   "f_high_hz": "f_high_hz", "period_s": "period_s",
-                                   "on_fraction": "on_fraction", "seed": "seed",
-                                   "start_s": "start_s", "n_bursts": "n_bursts"}),
+    "sweep": (
+        SineSweep,
+        {
+            "f0_hz": "f0_hz",
+            "f1_hz": "f1_hz",
+            "duration_s": "duration_s",
+            "amplitude": "amplitude",
+            "spacing": "spacing",
+            "start_s": "start_s",
+        },
+    ),
+    "dwell": (
+        SineDwell,
+        {
+            "frequency_hz": "frequency_hz",
+            "dwell_s": "dwell_s",
+            "amplitude": "amplitude",
+            "start_s": "start_s",
+        },
+    ),
+    "stick_rap": (StickRap, {"amplitude": "amplitude", "width_s": "width_s", "start_s": "start_s"}),
+    "burst_random": (
+        BurstRandom,
+        {
+            "rms": "rms",
+            "f_low_hz": "f_low_hz",
+            "f_high_hz": "f_high_hz",
+            "period_s": "period_s",
+            "on_fraction": "on_fraction",
+            "seed": "seed",
+            "start_s": "start_s",
+            "n_bursts": "n_bursts",
+        },
+    ),
 }
-_KIND_OF = {SineSweep: "sweep", SineDwell: "dwell", StickRap: "stick_rap",
-            BurstRandom: "burst_random"}
+_KIND_OF = {
+    SineSweep: "sweep",
+    SineDwell: "dwell",
+    StickRap: "stick_rap",
+    BurstRandom: "burst_random",
+}
 _STRING_FIELDS = {"spacing"}
 _INT_FIELDS = {"seed", "n_bursts"}
 
 
-def _number(value: Any, where: str, *, minimum: float | None = None, strict: bool = False,
-            allow_none: bool = False) -> float | None:
+def _number(
+    value: Any,
+    where: str,
+    *,
+    minimum: float | None = None,
+    strict: bool = False,
+    allow_none: bool = False,
+) -> float | None:
     if value is None and allow_none:
         return None
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
@@ -213,7 +250,9 @@ def _exciter(spec: Any, where: str) -> Exciter | None:
     if isinstance(at, str):
         at = [at]
     if not isinstance(at, list) or not at or not all(isinstance(a, str) for a in at):
-        raise ConfigError(f"{where}.at must be a non-empty list of control-point labels, got {at!r}")
+        raise ConfigError(
+            f"{where}.at must be a non-empty list of control-point labels, got {at!r}"
+        )
     gains = spec.get("gains", [])
     if not isinstance(gains, list):
         raise ConfigError(f"{where}.gains must be a list of numbers, got {gains!r}")
@@ -225,12 +264,17 @@ def _exciter(spec: Any, where: str) -> Exciter | None:
 
 
 def _point(spec: Any, where: str) -> TestPoint:
-    _mapping(spec, where, {"airspeed", "dwell_s", "density", "name", "excitation"},
-             {"airspeed", "dwell_s"})
+    _mapping(
+        spec,
+        where,
+        {"airspeed", "dwell_s", "density", "name", "excitation"},
+        {"airspeed", "dwell_s"},
+    )
     v = _number(spec["airspeed"], f"{where}.airspeed", minimum=0.0, strict=True)
     dwell = _number(spec["dwell_s"], f"{where}.dwell_s", minimum=0.0, strict=True)
-    rho = _number(spec.get("density"), f"{where}.density", minimum=0.0, strict=True,
-                  allow_none=True)
+    rho = _number(
+        spec.get("density"), f"{where}.density", minimum=0.0, strict=True, allow_none=True
+    )
     name = spec.get("name", "")
     if not isinstance(name, str):
         raise ConfigError(f"{where}.name must be a string, got {name!r}")
@@ -257,8 +301,12 @@ def schedule_from_dict(spec: Any) -> Schedule:
     ConfigError naming the offending path (e.g. ``schedule.points[2].dwell_s``) and constraint.
     """
     where = "schedule"
-    _mapping(spec, where, {"points", "acceleration_s", "transition_steps", "turbulence", "truth"},
-             {"points"})
+    _mapping(
+        spec,
+        where,
+        {"points", "acceleration_s", "transition_steps", "turbulence", "truth"},
+        {"points"},
+    )
     pts = spec["points"]
     if not isinstance(pts, list) or not pts:
         raise ConfigError(f"{where}.points must be a non-empty list, got {pts!r}")
@@ -291,6 +339,7 @@ def schedule_from_dict(spec: Any) -> Schedule:
 
 def schedule_to_dict(schedule: Schedule) -> dict[str, Any]:
     """The dict form of a schedule (inverse of :func:`schedule_from_dict`)."""
+
     def exciter(e: Exciter) -> dict[str, Any]:
         kind = _KIND_OF[type(e.signal)]
         d: dict[str, Any] = {"kind": kind, "at": list(e.at)}
@@ -303,9 +352,13 @@ def schedule_to_dict(schedule: Schedule) -> dict[str, Any]:
     out: dict[str, Any] = {
         "acceleration_s": schedule.acceleration_s,
         "transition_steps": schedule.transition_steps,
-        "turbulence": None if schedule.turbulence is None else {
-            "kind": schedule.turbulence.kind, "sigma_w": schedule.turbulence.sigma_w,
-            "scale_length": schedule.turbulence.scale_length},
+        "turbulence": None
+        if schedule.turbulence is None
+        else {
+            "kind": schedule.turbulence.kind,
+            "sigma_w": schedule.turbulence.sigma_w,
+            "scale_length": schedule.turbulence.scale_length,
+        },
         "truth": {f.name: getattr(schedule.truth, f.name) for f in fields(TruthDeviation)},
         "points": [],
     }
@@ -319,4 +372,3 @@ def schedule_to_dict(schedule: Schedule) -> dict[str, Any]:
             d["excitation"] = [exciter(e) for e in p.exciters]
         out["points"].append(d)
     return out
-

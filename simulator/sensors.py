@@ -29,8 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.signal
-from flutterwatch.predictor.errors import ConfigError
 from numpy.typing import NDArray
+
+from flutterwatch.predictor.errors import ConfigError
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,7 +58,11 @@ class SensorConfig:
     def __post_init__(self) -> None:
         if not (math.isfinite(float(self.fs_hz)) and self.fs_hz > 0):
             raise ConfigError(f"fs_hz must be a finite number > 0, got {self.fs_hz!r}")
-        if isinstance(self.oversample, bool) or int(self.oversample) != self.oversample or self.oversample < 1:
+        if (
+            isinstance(self.oversample, bool)
+            or int(self.oversample) != self.oversample
+            or self.oversample < 1
+        ):
             raise ConfigError(f"oversample must be an integer >= 1, got {self.oversample!r}")
         if int(self.antialias_order) != self.antialias_order or not 0 <= self.antialias_order <= 20:
             raise ConfigError(
@@ -103,9 +108,7 @@ class SensorChain:
         self.n_channels = int(n_channels)
         self._rng = rng
         self._sos = config.antialias_sos()
-        self._zi = (
-            None if self._sos is None else np.zeros((self._sos.shape[0], 2, self.n_channels))
-        )
+        self._zi = None if self._sos is None else np.zeros((self._sos.shape[0], 2, self.n_channels))
         self._phase = 0  # global internal index of the next input sample, modulo oversample
         self._sum_sq = np.zeros(self.n_channels)
         self._count = 0

@@ -43,6 +43,8 @@ from typing import Literal, Protocol
 
 import numpy as np
 import scipy.linalg
+from numpy.typing import NDArray
+
 from flutterwatch.predictor.deviation import TruthDeviation, deviate_model
 from flutterwatch.predictor.errors import ComputationError, ConfigError
 from flutterwatch.predictor.model import Model
@@ -56,7 +58,6 @@ from flutterwatch.simulator.turbulence import (
     covariance_factor,
     discrete_noise,
 )
-from numpy.typing import NDArray
 
 Quantity = Literal["acceleration", "velocity", "deflection"]
 _ABBR: dict[str, str] = {"acceleration": "acc", "velocity": "vel", "deflection": "disp"}
@@ -259,8 +260,19 @@ def discretise(
     phi, gamma = zoh(f, b, dt)
     lift = _lift(big_n)
     return Discretisation(
-        float(dt), float(system.speed), float(system.density), phi, gamma, noise_factor,
-        c, d, n, ng, tuple(system.labels), lift, np.linalg.matrix_power(phi, lift),
+        float(dt),
+        float(system.speed),
+        float(system.density),
+        phi,
+        gamma,
+        noise_factor,
+        c,
+        d,
+        n,
+        ng,
+        tuple(system.labels),
+        lift,
+        np.linalg.matrix_power(phi, lift),
     )
 
 
@@ -293,8 +305,9 @@ def propagate(
     if noise is not None and disc.noise_factor is not None:
         drive += _small_products(noise, disc.noise_factor.T)
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging run is reported by callers
-        states, z = _recursion(disc.phi, disc.phi_lift, disc.lift,
-                               np.asarray(z0, dtype=float), drive)
+        states, z = _recursion(
+            disc.phi, disc.phi_lift, disc.lift, np.asarray(z0, dtype=float), drive
+        )
         y = _small_products(states, disc.c.T)
         if forces is not None:
             y += _small_products(forces, disc.d.T)
@@ -313,7 +326,7 @@ def _small_products(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[n
         return a @ b
     out = np.empty((m, b.shape[1]))
     for i in range(0, m, rows):
-        np.matmul(a[i:i + rows], b, out=out[i:i + rows])
+        np.matmul(a[i : i + rows], b, out=out[i : i + rows])
     return out
 
 
@@ -333,8 +346,11 @@ def _lift(n_states: int, chunk: int = CHUNK) -> int:
 
 
 def _recursion(
-    phi: NDArray[np.float64], phi_lift: NDArray[np.float64], lift: int,
-    z0: NDArray[np.float64], drive: NDArray[np.float64],
+    phi: NDArray[np.float64],
+    phi_lift: NDArray[np.float64],
+    lift: int,
+    z0: NDArray[np.float64],
+    drive: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """States ``z_k`` (k = 0 .. m-1) of ``z_{k+1} = phi z_k + drive_k`` and ``z_m``.
 
@@ -432,8 +448,10 @@ def simulate_response(
     # the gust is one more output row
     c_g = np.zeros((1, disc.n_states))
     if gf is not None:
-        c_g[0, disc.n_aircraft:] = gf.c
-    disc_g = replace(disc, c=np.vstack([disc.c, c_g]), d=np.vstack([disc.d, np.zeros((1, disc.d.shape[1]))]))
+        c_g[0, disc.n_aircraft :] = gf.c
+    disc_g = replace(
+        disc, c=np.vstack([disc.c, c_g]), d=np.vstack([disc.d, np.zeros((1, disc.d.shape[1]))])
+    )
     y, z_end = propagate(disc_g, z, forces, noise, n_samples)
     _check_finite(y, "response")
     return Response(t, y[:, :gust_ch], tuple(c.name for c in chans), y[:, gust_ch], z_end)
@@ -474,7 +492,9 @@ class TestPointTruth:
     modal: ModalParameters
 
 
-def oscillatory_poles(a: NDArray[np.float64]) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+def oscillatory_poles(
+    a: NDArray[np.float64],
+) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
     """``(eigenvalues, poles)``: all eigenvalues of ``a`` and the upper-half-plane oscillatory ones.
 
     A pole counts as oscillatory when ``Im > 1e-9 |lambda|`` (rounding of a real pole stays below).
@@ -490,8 +510,11 @@ def schedule_truth(system_at: SystemFactory, schedule: Schedule) -> tuple[TestPo
     for k, (p, name) in enumerate(zip(schedule.points, schedule.point_names())):
         sys = system_at(p.airspeed, p.density)
         ev, up = oscillatory_poles(sys.a)
-        out.append(TestPointTruth(k, name, float(sys.speed), float(sys.density), ev, up,
-                                  modal_parameters(up)))
+        out.append(
+            TestPointTruth(
+                k, name, float(sys.speed), float(sys.density), ev, up, modal_parameters(up)
+            )
+        )
     return tuple(out)
 
 
@@ -506,18 +529,29 @@ def truth_to_dict(truth: Sequence[TestPointTruth]) -> list[dict[str, object]]:
     for t in truth:
         m = t.modal
         modes = [
-            {"frequency_rad_s": float(m.frequency_rad_s[i]),
-             "frequency_hz": float(m.frequency_rad_s[i] / (2 * math.pi)),
-             "natural_frequency_rad_s": float(m.natural_frequency_rad_s[i]),
-             "damping_ratio": float(m.damping_ratio[i]),
-             "decay_coefficient": float(m.decay_coefficient[i]),
-             "pole_re": float(t.poles[i].real), "pole_im": float(t.poles[i].imag)}
+            {
+                "frequency_rad_s": float(m.frequency_rad_s[i]),
+                "frequency_hz": float(m.frequency_rad_s[i] / (2 * math.pi)),
+                "natural_frequency_rad_s": float(m.natural_frequency_rad_s[i]),
+                "damping_ratio": float(m.damping_ratio[i]),
+                "decay_coefficient": float(m.decay_coefficient[i]),
+                "pole_re": float(t.poles[i].real),
+                "pole_im": float(t.poles[i].imag),
+            }
             for i in range(t.poles.size)
         ]
         tol = 1e-9 * np.maximum(np.abs(t.eigenvalues), 1e-300)
         real = np.sort(t.eigenvalues[np.abs(t.eigenvalues.imag) <= tol].real)
-        out.append({"index": t.index, "name": t.name, "airspeed": t.airspeed,
-                    "density": t.density, "modes": modes, "real_poles": real.tolist()})
+        out.append(
+            {
+                "index": t.index,
+                "name": t.name,
+                "airspeed": t.airspeed,
+                "density": t.density,
+                "modes": modes,
+                "real_poles": real.tolist(),
+            }
+        )
     return out
 
 
@@ -669,9 +703,15 @@ def simulate_schedule(
     excited = {a for seg in segments for e in seg.exciters for a in e.at}
     in_cols = [k for k, lab in enumerate(first.labels) if lab in excited]
     in_names = tuple(f"{first.labels[k]}.force" for k in in_cols)
-    force_chain = None if not in_cols else SensorChain(
-        replace(sensors, noise_percent_rms=0.0, clip=None), len(in_cols),
-        np.random.default_rng(0))
+    force_chain = (
+        None
+        if not in_cols
+        else SensorChain(
+            replace(sensors, noise_percent_rms=0.0, clip=None),
+            len(in_cols),
+            np.random.default_rng(0),
+        )
+    )
     z = np.zeros(big_n)
     if stationary_start and first.noise_factor is not None:
         z = _stationary_draw(first, rng_turb)
@@ -703,11 +743,16 @@ def simulate_schedule(
             else:
                 f_out = np.zeros((k, 0), np.float32)
             if k:
-                pending.append((
-                    samples,
-                    np.full(k, disc.airspeed), np.full(k, disc.density),
-                    np.full(k, seg.point, dtype=np.int64), np.full(k, seg.steady), f_out,
-                ))
+                pending.append(
+                    (
+                        samples,
+                        np.full(k, disc.airspeed),
+                        np.full(k, disc.density),
+                        np.full(k, seg.point, dtype=np.int64),
+                        np.full(k, seg.steady),
+                        f_out,
+                    )
+                )
                 n_pending += k
             while n_pending >= block_size:
                 block, pending, n_pending = _take(pending, n_pending, int(block_size))
@@ -750,8 +795,19 @@ def _take(pending, n_pending, n):
     return block, rest, n_pending - n
 
 
-def _block(block, start: int, fs_hz: float, names: tuple[str, ...],
-           in_names: tuple[str, ...] = ()) -> SimBlock:
+def _block(
+    block, start: int, fs_hz: float, names: tuple[str, ...], in_names: tuple[str, ...] = ()
+) -> SimBlock:
     samples, v, rho, tp, steady, forces = block
-    return SimBlock(start, float(fs_hz), names, samples, v, rho, tp, steady, in_names,
-                    forces.astype(np.float32) if in_names else None)
+    return SimBlock(
+        start,
+        float(fs_hz),
+        names,
+        samples,
+        v,
+        rho,
+        tp,
+        steady,
+        in_names,
+        forces.astype(np.float32) if in_names else None,
+    )

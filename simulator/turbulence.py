@@ -53,8 +53,9 @@ from typing import Literal
 import numpy as np
 import scipy.linalg
 import scipy.signal
-from flutterwatch.predictor.errors import ComputationError, ConfigError
 from numpy.typing import ArrayLike, NDArray
+
+from flutterwatch.predictor.errors import ComputationError, ConfigError
 
 TurbulenceKind = Literal["dryden", "von_karman"]
 

@@ -21,8 +21,14 @@ LINT = Path(sys.executable).with_name("lint-imports")
 
 def _lint(root: Path) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": str(root)}
-    return subprocess.run([str(LINT), str(REPO / "pyproject.toml"), "--no-cache"],
-                          cwd=root, env=env, capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [str(LINT), str(REPO / "pyproject.toml"), "--no-cache"],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -36,13 +42,21 @@ def test_the_layering_contracts_hold(staged: Path) -> None:
     assert "3 kept, 0 broken" in r.stdout, r.stdout
 
 
-@pytest.mark.parametrize(("module", "bad_import", "contract"), [
-    ("predictor/loci.py", "import flutterwatch.service.pipeline", "layers"),
-    ("identify/ssi.py", "import zenoh", "the numerical core"),
-    ("service/pipeline.py", "import flutterwatch.service.transport", "the pipeline and its contract"),
-])
-def test_a_wrong_import_breaks_a_contract(tmp_path: Path, module: str, bad_import: str,
-                                          contract: str) -> None:
+@pytest.mark.parametrize(
+    ("module", "bad_import", "contract"),
+    [
+        ("predictor/loci.py", "import flutterwatch.service.pipeline", "layers"),
+        ("identify/ssi.py", "import zenoh", "the numerical core"),
+        (
+            "service/pipeline.py",
+            "import flutterwatch.service.transport",
+            "the pipeline and its contract",
+        ),
+    ],
+)
+def test_a_wrong_import_breaks_a_contract(
+    tmp_path: Path, module: str, bad_import: str, contract: str
+) -> None:
     root = stage(tmp_path)
     f = root / "flutterwatch" / module
     f.write_text(f.read_text() + f"\n{bad_import}  # deliberately wrong\n")
@@ -50,12 +64,16 @@ def test_a_wrong_import_breaks_a_contract(tmp_path: Path, module: str, bad_impor
     assert r.returncode != 0
     # the contract named is broken (a transitive one may break too: the pipeline imports the
     # identification core, so zenoh in identify also breaks "the pipeline ... no transport")
-    verdicts = [line for line in r.stdout.splitlines() if line.rstrip().endswith(("KEPT", "BROKEN"))]
+    verdicts = [
+        line for line in r.stdout.splitlines() if line.rstrip().endswith(("KEPT", "BROKEN"))
+    ]
     assert any(contract in v and v.rstrip().endswith("BROKEN") for v in verdicts), r.stdout
 
 
 def test_the_pipeline_loads_no_transport() -> None:
-    code = ("import sys, flutterwatch.service.pipeline; "
-            "bad = [m for m in ('zenoh', 'rerun', 'mcap') if m in sys.modules]; "
-            "assert not bad, bad")
+    code = (
+        "import sys, flutterwatch.service.pipeline; "
+        "bad = [m for m in ('zenoh', 'rerun', 'mcap') if m in sys.modules]; "
+        "assert not bad, bad"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

@@ -27,8 +27,13 @@ def parse_band(text: str) -> tuple[float, float]:
     return lo, hi
 
 
-def zenoh_config(mode: str, connect: str | None, listen: str | None,
-                 default: Literal["listen", "connect"], base_file: str | None = None) -> ZenohConfig:
+def zenoh_config(
+    mode: str,
+    connect: str | None,
+    listen: str | None,
+    default: Literal["listen", "connect"],
+    base_file: str | None = None,
+) -> ZenohConfig:
     """The session of a command from ``--mode``, ``--connect`` and ``--listen``.
 
     ``client`` needs ``--connect`` (the router); in peer mode an explicit ``--listen`` or
@@ -48,13 +53,19 @@ def zenoh_config(mode: str, connect: str | None, listen: str | None,
 
 
 def add_zenoh_config_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--zenoh-config", metavar="FILE",
-                   help="zenoh json5 configuration to start from (TLS, access control; "
-                        "mode and endpoints come from the other options)")
-    p.add_argument("--auth-key", metavar="FILE",
-                   help="the aircraft's shared secret (>= 16 bytes): sign every published value "
-                        "and drop received ones without a valid HMAC (secondary to TLS + ACL; "
-                        "docs/deploy.md)")
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help="zenoh json5 configuration to start from (TLS, access control; "
+        "mode and endpoints come from the other options)",
+    )
+    p.add_argument(
+        "--auth-key",
+        metavar="FILE",
+        help="the aircraft's shared secret (>= 16 bytes): sign every published value "
+        "and drop received ones without a valid HMAC (secondary to TLS + ACL; "
+        "docs/deploy.md)",
+    )
 
 
 def load_auth(path: str | None) -> Any:
@@ -66,8 +77,9 @@ def load_auth(path: str | None) -> Any:
     return MessageAuth.from_file(path)
 
 
-def _zenoh_config(mode: str, connect: str | None, listen: str | None,
-                  default: Literal["listen", "connect"]) -> ZenohConfig:
+def _zenoh_config(
+    mode: str, connect: str | None, listen: str | None, default: Literal["listen", "connect"]
+) -> ZenohConfig:
     from flutterwatch.service.transport import DEFAULT_ENDPOINT, ZenohConfig
 
     if mode == "client":
@@ -85,8 +97,11 @@ def _zenoh_config(mode: str, connect: str | None, listen: str | None,
 
 # --------------------------------------------------------------------------- output files
 def add_overwrite_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace output files that already exist (default: refuse, exit 2)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace output files that already exist (default: refuse, exit 2)",
+    )
 
 
 def session_folder(session_dir: str, run_id: str, start_ns: int) -> Path:

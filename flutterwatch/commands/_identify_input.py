@@ -27,11 +27,14 @@ import numpy as np
 
 from flutterwatch.service.errors import ConfigError, DataError
 
-_TIME_NAME = re.compile(r"^(t|time|timestamp|time_?stamp|elapsed|elapsed_?time)"
-                        r"(\s*[\[(]?\s*(s|sec|ms|us|µs|ns)\s*[\])]?|_(s|sec|ms|us|ns))?$", re.I)
+_TIME_NAME = re.compile(
+    r"^(t|time|timestamp|time_?stamp|elapsed|elapsed_?time)"
+    r"(\s*[\[(]?\s*(s|sec|ms|us|µs|ns)\s*[\])]?|_(s|sec|ms|us|ns))?$",
+    re.I,
+)
 _TIME_SCALE = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
-STEP_TOLERANCE = 0.01   # time steps within 1 % of the median
-RATE_TOLERANCE = 1e-3   # --rate vs the time column's rate
+STEP_TOLERANCE = 0.01  # time steps within 1 % of the median
+RATE_TOLERANCE = 1e-3  # --rate vs the time column's rate
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,8 +107,11 @@ def _read_csv_record(p: Path) -> CsvRecord:
         raise DataError(f"{p}: non-numeric data ({' '.join(str(exc).split())[:120]})") from None
     if x.shape[1] != len(cols):
         raise DataError(f"{p}: {x.shape[1]} data columns but {len(cols)} header names")
-    times = [(j, s) for j, c in enumerate(cols)
-             if (s := time_scale(c, units[j] if units else None)) is not None]
+    times = [
+        (j, s)
+        for j, c in enumerate(cols)
+        if (s := time_scale(c, units[j] if units else None)) is not None
+    ]
     if len(times) > 1:
         raise DataError(f"{p}: several time columns ({', '.join(cols[j] for j, _ in times)})")
     rate = tcol = None
@@ -131,8 +137,10 @@ def _rate(t: np.ndarray, p: Path, name: str) -> float:
     worst = float(np.max(np.abs(dt - step)))
     if worst > STEP_TOLERANCE * step:
         k = int(np.argmax(np.abs(dt - step)))
-        raise DataError(f"{p}: time column {name!r} is not uniformly sampled: step {dt[k]:g} s "
-                        f"after row {k + 1} vs the median {step:g} s (a gap or a jitter > 1 %)")
+        raise DataError(
+            f"{p}: time column {name!r} is not uniformly sampled: step {dt[k]:g} s "
+            f"after row {k + 1} vs the median {step:g} s (a gap or a jitter > 1 %)"
+        )
     # 9 significant digits: a decimal time stamp's step (0.01 s) inverts to 100 Hz, not
     # 99.99999999999999 (float noise that would change the identification in the last bits)
     return float(f"{1.0 / step:.9g}")
@@ -140,8 +148,11 @@ def _rate(t: np.ndarray, p: Path, name: str) -> float:
 
 def check_rate(given: float | None, from_time: float | None) -> float | None:
     """The rate to use: --rate, the time column's, or both when they agree."""
-    if given is not None and from_time is not None and \
-            not math.isclose(given, from_time, rel_tol=RATE_TOLERANCE):
+    if (
+        given is not None
+        and from_time is not None
+        and not math.isclose(given, from_time, rel_tol=RATE_TOLERANCE)
+    ):
         raise ConfigError(f"--rate {given:g} Hz differs from the time column's {from_time:.6g} Hz")
     return given if given is not None else from_time
 
@@ -153,8 +164,15 @@ def recorded_eas_m_s(path: str, test_point: str) -> float:
 
     reader = read_session(path)
     flight = _topic(reader.topics, FLIGHT_SCHEMA, None, "flight")
-    v = [s.airspeed_eas_m_s for _, s in reader.values([flight]) if isinstance(s, wire.FlightState)
-         and s.test_point_id == test_point] if flight is not None else []
+    v = (
+        [
+            s.airspeed_eas_m_s
+            for _, s in reader.values([flight])
+            if isinstance(s, wire.FlightState) and s.test_point_id == test_point
+        ]
+        if flight is not None
+        else []
+    )
     if not v:
         raise DataError(f"{path}: no flight state of test point {test_point!r}: give --airspeed")
     return float(np.mean(v))

@@ -13,20 +13,43 @@ from pathlib import Path
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("Monte-Carlo prediction (Dask tasks, docs/campaign.md)")
-    g.add_argument("--monte-carlo", type=int, metavar="N",
-                   help="predict N samples of the model parameters given by --vary")
-    g.add_argument("--vary", action="append", default=[], metavar="PARAM:DIST",
-                   help="a sampled factor, e.g. stiffness:normal(1,0.03); repeatable")
+    g.add_argument(
+        "--monte-carlo",
+        type=int,
+        metavar="N",
+        help="predict N samples of the model parameters given by --vary",
+    )
+    g.add_argument(
+        "--vary",
+        action="append",
+        default=[],
+        metavar="PARAM:DIST",
+        help="a sampled factor, e.g. stiffness:normal(1,0.03); repeatable",
+    )
     g.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
-    g.add_argument("--envelope-speed", type=float, metavar="V",
-                   help="flutter probability counted up to V (default: the top of --speeds)")
-    g.add_argument("--mc-out", metavar="FILE",
-                   help="Monte-Carlo report (default: next to --out, NAME.montecarlo.json)")
+    g.add_argument(
+        "--envelope-speed",
+        type=float,
+        metavar="V",
+        help="flutter probability counted up to V (default: the top of --speeds)",
+    )
+    g.add_argument(
+        "--mc-out",
+        metavar="FILE",
+        help="Monte-Carlo report (default: next to --out, NAME.montecarlo.json)",
+    )
     where = g.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDRESS",
-                       help="an existing Dask scheduler, e.g. tcp://dask-scheduler:8786")
-    where.add_argument("--workers", type=int, metavar="N",
-                       help="worker processes of the local cluster (default: one per core)")
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://dask-scheduler:8786",
+    )
+    where.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="worker processes of the local cluster (default: one per core)",
+    )
 
 
 def outputs(args: argparse.Namespace) -> list[str]:
@@ -55,21 +78,31 @@ def run(args: argparse.Namespace) -> int:
         try:
             Path(f).parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise ConfigError(f"{f}: cannot create directory {Path(f).parent}: "
-                              f"{exc.strerror}") from None
+            raise ConfigError(
+                f"{f}: cannot create directory {Path(f).parent}: {exc.strerror}"
+            ) from None
     model = load_model(args.model)
     speeds = parse_speeds(args.speeds)
     varies = tuple(parse_vary(v) for v in args.vary)
     config = MonteCarloConfig(
-        model=model, model_path=args.model, speeds=speeds, n_samples=args.monte_carlo,
-        varies=varies, seed=args.seed, density=args.density, n_modes=args.modes,
-        method=args.eigen, envelope=args.envelope_speed,
-        cluster=ClusterConfig(scheduler=args.scheduler, workers=args.workers))
+        model=model,
+        model_path=args.model,
+        speeds=speeds,
+        n_samples=args.monte_carlo,
+        varies=varies,
+        seed=args.seed,
+        density=args.density,
+        n_modes=args.modes,
+        method=args.eigen,
+        envelope=args.envelope_speed,
+        cluster=ClusterConfig(scheduler=args.scheduler, workers=args.workers),
+    )
     from flutterwatch.campaign.montecarlo import sample_factors
 
     sample_factors(varies, args.monte_carlo, args.seed)  # bad N or seed: an error before work
-    nominal = compute_loci(model, speeds, density=args.density, method=args.eigen,
-                           n_modes=args.modes)
+    nominal = compute_loci(
+        model, speeds, density=args.density, method=args.eigen, n_modes=args.modes
+    )
     unit = model.units.as_dict()["speed"]
     write_loci(args.out, nominal, model.units)
     print(summary_table(nominal, unit))
@@ -81,8 +114,9 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from flutterwatch.campaign.mc_plot import plot_band
 
-        plot_band(args.plot, nominal, res.samples, speeds, res.report, unit,
-                  n_modes=args.plot_modes)
+        plot_band(
+            args.plot, nominal, res.samples, speeds, res.report, unit, n_modes=args.plot_modes
+        )
         print(f"  wrote {args.plot}")
     if args.rrd:
         from flutterwatch.predictor.locifile import read_loci

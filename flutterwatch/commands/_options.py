@@ -26,8 +26,11 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if "%(default)" in text or action.default in (None, False, argparse.SUPPRESS) \
-                or "default" in text:
+        if (
+            "%(default)" in text
+            or action.default in (None, False, argparse.SUPPRESS)
+            or "default" in text
+        ):
             return text
         if action.option_strings or action.nargs in (argparse.OPTIONAL, argparse.ZERO_OR_MORE):
             text += " (default: %(default)s)"
@@ -41,11 +44,18 @@ class DeprecatedAlias(argparse.Action):
         self.new = new
         super().__init__(option_strings, dest, **kw)
 
-    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
-                 values: Any, option_string: str | None = None) -> None:
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
         if option_string is not None and option_string != self.new:
-            print(f"{parser.prog}: warning: {option_string} is deprecated, use {self.new}",
-                  file=sys.stderr)
+            print(
+                f"{parser.prog}: warning: {option_string} is deprecated, use {self.new}",
+                file=sys.stderr,
+            )
         setattr(namespace, self.dest, values)
 
 
@@ -53,9 +63,13 @@ def add_common(p: argparse.ArgumentParser) -> None:
     """The options of every command (after its own): ``--units``."""
     if any("--units" in a.option_strings for a in p._actions):
         return
-    p.add_argument("--units", choices=display.SPEED_UNITS, default="si",
-                   help="airspeed unit of what is printed for people (si = m/s, knots, ft/s); "
-                        "files keep SI values")
+    p.add_argument(
+        "--units",
+        choices=display.SPEED_UNITS,
+        default="si",
+        help="airspeed unit of what is printed for people (si = m/s, knots, ft/s); "
+        "files keep SI values",
+    )
     p.formatter_class = HelpFormatter
 
 

@@ -14,25 +14,51 @@ from flutterwatch.commands._options import DeprecatedAlias
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("sessions", nargs="+", metavar="SESSION.mcap",
-                   help="session files (a directory: every *.mcap in it, sorted)")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="output directory: campaign.json, campaign.png, campaign.rrd")
+    p.add_argument(
+        "sessions",
+        nargs="+",
+        metavar="SESSION.mcap",
+        help="session files (a directory: every *.mcap in it, sorted)",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output directory: campaign.json, campaign.png, campaign.rrd",
+    )
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDRESS",
-                       help="an existing Dask scheduler, e.g. tcp://dask-scheduler:8786")
-    where.add_argument("--workers", type=int, metavar="N",
-                       help="worker processes of the local cluster (default: one per core)")
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://dask-scheduler:8786",
+    )
+    where.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="worker processes of the local cluster (default: one per core)",
+    )
     p.add_argument("--loci", help="loci JSON overriding every session's recorded loci")
-    p.add_argument("--config", "--alarm-config", dest="alarm_config", action=DeprecatedAlias,
-                   new="--config", help="pipeline configuration file overriding the recorded ones "
-                   "(--alarm-config: deprecated alias)")
+    p.add_argument(
+        "--config",
+        "--alarm-config",
+        dest="alarm_config",
+        action=DeprecatedAlias,
+        new="--config",
+        help="pipeline configuration file overriding the recorded ones "
+        "(--alarm-config: deprecated alias)",
+    )
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the configuration)")
-    p.add_argument("--split", choices=("sessions", "test-points"), default="sessions",
-                   help="one task per session (default), or per recorded test point (alarms "
-                        "then see one test point each)")
-    p.add_argument("--retries", type=int, default=2,
-                   help="re-runs of a task that raised (default 2)")
+    p.add_argument(
+        "--split",
+        choices=("sessions", "test-points"),
+        default="sessions",
+        help="one task per session (default), or per recorded test point (alarms "
+        "then see one test point each)",
+    )
+    p.add_argument(
+        "--retries", type=int, default=2, help="re-runs of a task that raised (default 2)"
+    )
     p.add_argument("--no-plot", action="store_true", help="no campaign.png")
     p.add_argument("--no-rrd", action="store_true", help="no campaign.rrd")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
@@ -63,13 +89,20 @@ def run(args: argparse.Namespace) -> int:
     from flutterwatch.service.config import load_config
 
     config = CampaignConfig(
-        sessions=_expand(args.sessions), out_dir=args.out,
+        sessions=_expand(args.sessions),
+        out_dir=args.out,
         cluster=ClusterConfig(scheduler=args.scheduler, workers=args.workers),
         loci_path=args.loci,
         pipeline=load_config(args.alarm_config) if args.alarm_config else None,
-        config_path=args.alarm_config, band=parse_band(args.band) if args.band else None,
-        retries=args.retries, split=args.split, overwrite=args.overwrite, plot=not args.no_plot,
-        rrd=not args.no_rrd, quiet=args.quiet)
+        config_path=args.alarm_config,
+        band=parse_band(args.band) if args.band else None,
+        retries=args.retries,
+        split=args.split,
+        overwrite=args.overwrite,
+        plot=not args.no_plot,
+        rrd=not args.no_rrd,
+        quiet=args.quiet,
+    )
     # SIGTERM as KeyboardInterrupt: the cluster and its worker processes close on the way out
     old = signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:

@@ -24,46 +24,91 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--aircraft", default="default", help="aircraft key chunk (default: default)")
     p.add_argument("--prefix", default="flutterwatch", help="key prefix (default: flutterwatch)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--listen", metavar="ENDPOINT",
-                       help="listen on ENDPOINT, e.g. tcp/127.0.0.1:7447 (the default)")
-    where.add_argument("--connect", metavar="ENDPOINT",
-                       help="connect to ENDPOINT (a peer or a router)")
-    p.add_argument("--mode", choices=("peer", "client"), default="peer",
-                   help="zenoh mode (client: through a router, needs --connect)")
+    where.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        help="listen on ENDPOINT, e.g. tcp/127.0.0.1:7447 (the default)",
+    )
+    where.add_argument(
+        "--connect", metavar="ENDPOINT", help="connect to ENDPOINT (a peer or a router)"
+    )
+    p.add_argument(
+        "--mode",
+        choices=("peer", "client"),
+        default="peer",
+        help="zenoh mode (client: through a router, needs --connect)",
+    )
     add_zenoh_config_argument(p)
     p.add_argument("--mcap", help="session log to write (MCAP)")
-    p.add_argument("--session-dir", metavar="DIR",
-                   help="a new folder DIR/<UTC start>-<run id> per run for the relative "
-                        "--mcap, --rrd and --report names (a restart never reuses a file)")
+    p.add_argument(
+        "--session-dir",
+        metavar="DIR",
+        help="a new folder DIR/<UTC start>-<run id> per run for the relative "
+        "--mcap, --rrd and --report names (a restart never reuses a file)",
+    )
     out = p.add_mutually_exclusive_group()
     out.add_argument("--rrd", help="rerun recording to write (.rrd)")
-    out.add_argument("--viewer", help="stream to a running rerun viewer, e.g. "
-                                      "rerun+http://127.0.0.1:9876/proxy")
-    p.add_argument("--model", help="the loci's model JSON, updated from the measurements after "
-                                   "each test point (default: the model embedded in the loci)")
-    p.add_argument("--config", "--alarm-config", dest="alarm_config", action=DeprecatedAlias,
-                   new="--config", help="(--alarm-config: deprecated alias) "
-                   "pipeline configuration file (JSON or TOML): segment, alarms, "
-                                          "identify, match, plan, monitor sections")
+    out.add_argument(
+        "--viewer", help="stream to a running rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy"
+    )
+    p.add_argument(
+        "--model",
+        help="the loci's model JSON, updated from the measurements after "
+        "each test point (default: the model embedded in the loci)",
+    )
+    p.add_argument(
+        "--config",
+        "--alarm-config",
+        dest="alarm_config",
+        action=DeprecatedAlias,
+        new="--config",
+        help="(--alarm-config: deprecated alias) "
+        "pipeline configuration file (JSON or TOML): segment, alarms, "
+        "identify, match, plan, monitor sections",
+    )
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the file)")
     p.add_argument("--report", help="session report (JSON), rewritten after every test point")
     add_overwrite_argument(p)
     p.add_argument("--duration", type=float, help="stop after this many seconds")
-    p.add_argument("--ignore-end-of-stream", action="store_true",
-                   help="keep running after a source's end-of-stream message")
-    p.add_argument("--no-history", action="store_true",
-                   help="plain subscribers (no late join from the publishers' caches)")
-    p.add_argument("--on-full", choices=("drop", "block"), default="drop",
-                   help="full ingest queue: drop and count (default) or block zenoh")
-    p.add_argument("--max-queue-mib", type=float, default=512.0, metavar="MIB",
-                   help="bound of the ingest queue in payload bytes [MiB] (default 512)")
-    p.add_argument("--max-message-mib", type=float, default=16.0, metavar="MIB",
-                   help="larger payloads are rejected before decoding [MiB] (default 16)")
+    p.add_argument(
+        "--ignore-end-of-stream",
+        action="store_true",
+        help="keep running after a source's end-of-stream message",
+    )
+    p.add_argument(
+        "--no-history",
+        action="store_true",
+        help="plain subscribers (no late join from the publishers' caches)",
+    )
+    p.add_argument(
+        "--on-full",
+        choices=("drop", "block"),
+        default="drop",
+        help="full ingest queue: drop and count (default) or block zenoh",
+    )
+    p.add_argument(
+        "--max-queue-mib",
+        type=float,
+        default=512.0,
+        metavar="MIB",
+        help="bound of the ingest queue in payload bytes [MiB] (default 512)",
+    )
+    p.add_argument(
+        "--max-message-mib",
+        type=float,
+        default=16.0,
+        metavar="MIB",
+        help="larger payloads are rejected before decoding [MiB] (default 16)",
+    )
     p.add_argument("--print-windows", action="store_true", help="print sliding-window estimates")
-    p.add_argument("--log-time", choices=("receive", "data"), default="receive",
-                   help="MCAP log times: receive (a live flight) or data (a simulated, sped-up "
-                        "session: its flight time, never decreasing in the order received; "
-                        "docs/wire.md)")
+    p.add_argument(
+        "--log-time",
+        choices=("receive", "data"),
+        default="receive",
+        help="MCAP log times: receive (a live flight) or data (a simulated, sped-up "
+        "session: its flight time, never decreasing in the order received; "
+        "docs/wire.md)",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> MonitorConfig:
@@ -84,25 +129,45 @@ def config_from_args(args: argparse.Namespace) -> MonitorConfig:
         mcap, rrd, report = (None if x is None else str(folder / x) for x in (mcap, rrd, report))
     if rrd is not None and not rrd.endswith(".rrd"):
         raise ConfigError(f"--rrd {rrd!r} must end in '.rrd'")
-    check_outputs([("--mcap", mcap), ("--rrd", rrd), ("--report", report)], args.overwrite,
-                  make_parents={"--mcap", "--rrd", "--report"} if args.session_dir else ())
-    check_not_inputs([("--mcap", mcap), ("--rrd", rrd), ("--report", report)],
-                     [args.loci, args.alarm_config, args.zenoh_config, args.model])
-    zcfg = zenoh_config(args.mode, args.connect, args.listen, default="listen",
-                        base_file=args.zenoh_config)
+    check_outputs(
+        [("--mcap", mcap), ("--rrd", rrd), ("--report", report)],
+        args.overwrite,
+        make_parents={"--mcap", "--rrd", "--report"} if args.session_dir else (),
+    )
+    check_not_inputs(
+        [("--mcap", mcap), ("--rrd", rrd), ("--report", report)],
+        [args.loci, args.alarm_config, args.zenoh_config, args.model],
+    )
+    zcfg = zenoh_config(
+        args.mode, args.connect, args.listen, default="listen", base_file=args.zenoh_config
+    )
     pcfg = load_config(args.alarm_config) if args.alarm_config else PipelineConfig()
     if args.band:
         pcfg = dataclasses.replace(
-            pcfg, identify=dataclasses.replace(pcfg.identify, band=parse_band(args.band)))
+            pcfg, identify=dataclasses.replace(pcfg.identify, band=parse_band(args.band))
+        )
     return MonitorConfig(
-        loci_path=args.loci, keys=wire.Keys(args.prefix, args.aircraft), zenoh=zcfg,
-        pipeline=pcfg, mcap_path=mcap, rrd_path=rrd, viewer_url=args.viewer,
-        report_path=report, config_path=args.alarm_config, duration_s=args.duration,
-        exit_on_end_of_stream=not args.ignore_end_of_stream, history=not args.no_history,
-        on_full=args.on_full, print_windows=args.print_windows, run_id=run_id,
+        loci_path=args.loci,
+        keys=wire.Keys(args.prefix, args.aircraft),
+        zenoh=zcfg,
+        pipeline=pcfg,
+        mcap_path=mcap,
+        rrd_path=rrd,
+        viewer_url=args.viewer,
+        report_path=report,
+        config_path=args.alarm_config,
+        duration_s=args.duration,
+        exit_on_end_of_stream=not args.ignore_end_of_stream,
+        history=not args.no_history,
+        on_full=args.on_full,
+        print_windows=args.print_windows,
+        run_id=run_id,
         max_queue_bytes=_mib(args.max_queue_mib, "--max-queue-mib"),
         max_message_bytes=_mib(args.max_message_mib, "--max-message-mib"),
-        auth=load_auth(args.auth_key), model_path=args.model, log_time=args.log_time)
+        auth=load_auth(args.auth_key),
+        model_path=args.model,
+        log_time=args.log_time,
+    )
 
 
 def _mib(x: float, flag: str) -> int:
@@ -127,8 +192,9 @@ def run(args: argparse.Namespace) -> int:
                 try:
                     Path(out).parent.mkdir(parents=True, exist_ok=True)
                 except OSError as exc:
-                    raise ConfigError(f"--session-dir: cannot create {str(Path(out).parent)!r}: "
-                                      f"{exc.strerror}") from None
+                    raise ConfigError(
+                        f"--session-dir: cannot create {str(Path(out).parent)!r}: {exc.strerror}"
+                    ) from None
     with stop_on_signals() as stop:
         main(config, stop)
     return 0

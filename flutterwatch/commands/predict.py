@@ -22,23 +22,47 @@ FT_M = 0.3048
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", help="model file (JSON), see README 'Model file'")
-    p.add_argument("--speeds", required=True, help="START:STOP:STEP (true airspeed) in the model's speed unit")
+    p.add_argument(
+        "--speeds", required=True, help="START:STOP:STEP (true airspeed) in the model's speed unit"
+    )
     p.add_argument("--out", required=True, help="loci file to write (JSON)")
-    p.add_argument("--method", choices=("transient", "pk"), default="transient",
-                   help="transient: Rodden-Stahl transient strip; pk: the p-k method")
+    p.add_argument(
+        "--method",
+        choices=("transient", "pk"),
+        default="transient",
+        help="transient: Rodden-Stahl transient strip; pk: the p-k method",
+    )
     dens = p.add_mutually_exclusive_group()
-    dens.add_argument("--density", type=float, help="air density (model units); default reference.density")
-    dens.add_argument("--densities", help="several densities (model units): A,B,C or START:STOP:STEP; "
-                      "gives the flutter boundary")
-    dens.add_argument("--altitudes", help="ISA altitudes: A,B,C or START:STOP:STEP, in m or with a unit "
-                      "suffix (e.g. 0:40000:10000ft); gives the flutter boundary")
-    p.add_argument("--envelope", help="flight envelope ALT:EAS,ALT:EAS,... (altitude m, EAS in the model's "
-                   "speed unit) for the boundary plot; default the model file's flight_envelope")
+    dens.add_argument(
+        "--density", type=float, help="air density (model units); default reference.density"
+    )
+    dens.add_argument(
+        "--densities",
+        help="several densities (model units): A,B,C or START:STOP:STEP; "
+        "gives the flutter boundary",
+    )
+    dens.add_argument(
+        "--altitudes",
+        help="ISA altitudes: A,B,C or START:STOP:STEP, in m or with a unit "
+        "suffix (e.g. 0:40000:10000ft); gives the flutter boundary",
+    )
+    p.add_argument(
+        "--envelope",
+        help="flight envelope ALT:EAS,ALT:EAS,... (altitude m, EAS in the model's "
+        "speed unit) for the boundary plot; default the model file's flight_envelope",
+    )
     p.add_argument("--modes", type=int, help="track only the first N modes (by frequency)")
-    p.add_argument("--eigen", choices=("auto", "dense", "shift-invert"), default="auto",
-                   help="eigen-solver (transient method); auto picks by size")
-    p.add_argument("--plot", help="PNG of frequency, damping and 2γs vs k-method g (and, with several "
-                   "densities, PNG-stem-boundary.png: the flutter boundary)")
+    p.add_argument(
+        "--eigen",
+        choices=("auto", "dense", "shift-invert"),
+        default="auto",
+        help="eigen-solver (transient method); auto picks by size",
+    )
+    p.add_argument(
+        "--plot",
+        help="PNG of frequency, damping and 2γs vs k-method g (and, with several "
+        "densities, PNG-stem-boundary.png: the flutter boundary)",
+    )
     p.add_argument("--plot-modes", type=int, default=6, help="modes drawn in the PNG (default 6)")
     p.add_argument("--summary", help="CSV of the flutter and divergence events (engineers' units)")
     p.add_argument("--rrd", help="rerun recording of the loci")
@@ -85,7 +109,9 @@ def parse_values(text: str, option: str, units: dict[str, float] | None = None) 
         else:
             vals = np.array([float(x) for x in s.split(",")])
     except ValueError:
-        raise ConfigError(f"{option} must be A,B,C or START:STOP:STEP (STEP > 0), got {text!r}") from None
+        raise ConfigError(
+            f"{option} must be A,B,C or START:STOP:STEP (STEP > 0), got {text!r}"
+        ) from None
     if vals.size < 1 or vals.size > 100 or not np.all(np.isfinite(vals)):
         raise ConfigError(f"{option} gives {vals.size} values; need 1 to 100 finite ones")
     return vals * factor
@@ -102,7 +128,9 @@ def parse_envelope_option(text: str):
     except ValueError:
         raise ConfigError(f"--envelope must be ALT:EAS,ALT:EAS,... got {text!r}") from None
     try:
-        return parse_envelope({"altitude_m": [a for a, _ in pairs], "max_eas": [v for _, v in pairs]}, "--envelope")
+        return parse_envelope(
+            {"altitude_m": [a for a, _ in pairs], "max_eas": [v for _, v in pairs]}, "--envelope"
+        )
     except ModelError as exc:
         raise ConfigError(str(exc)) from None
 
@@ -124,23 +152,60 @@ class Event:
     reduced_frequency: float  # k = omega b_ref / TAS
 
 
-def events_of(loci, density: float, altitude_m: float, rho_sl: float, speed_m_s: float, b_ref: float) -> list[Event]:
+def events_of(
+    loci, density: float, altitude_m: float, rho_sl: float, speed_m_s: float, b_ref: float
+) -> list[Event]:
     f = math.sqrt(density / rho_sl)
     kt = speed_m_s / KNOT_M_S
-    out = [Event("flutter", c.mode, density, altitude_m, c.speed, c.speed * f, c.speed * kt, c.speed * f * kt,
-                 c.frequency_rad_s / (2 * math.pi), c.frequency_rad_s,
-                 c.frequency_rad_s * b_ref / c.speed if c.speed > 0 else math.nan) for c in loci.flutter]
-    out += [Event("divergence", None, density, altitude_m, d.speed, d.speed * f, d.speed * kt, d.speed * f * kt,
-                  0.0, 0.0, 0.0) for d in loci.divergence]
+    out = [
+        Event(
+            "flutter",
+            c.mode,
+            density,
+            altitude_m,
+            c.speed,
+            c.speed * f,
+            c.speed * kt,
+            c.speed * f * kt,
+            c.frequency_rad_s / (2 * math.pi),
+            c.frequency_rad_s,
+            c.frequency_rad_s * b_ref / c.speed if c.speed > 0 else math.nan,
+        )
+        for c in loci.flutter
+    ]
+    out += [
+        Event(
+            "divergence",
+            None,
+            density,
+            altitude_m,
+            d.speed,
+            d.speed * f,
+            d.speed * kt,
+            d.speed * f * kt,
+            0.0,
+            0.0,
+            0.0,
+        )
+        for d in loci.divergence
+    ]
     return out
 
 
-def summary_table(loci, speed_unit: str, events: list[Event] | None = None, density_unit: str = "") -> str:
-    lines = [f"{loci.model_name}: {loci.method} method, {len(loci.speeds)} speeds "
-             f"{loci.speeds[0]:g}-{loci.speeds[-1]:g} {speed_unit}, density {loci.density:g} {density_unit}".rstrip()]
-    lines.append("  vibration frequencies [rad/s]: "
-                 + ", ".join(f"{w:.3f}" for w in loci.vibration_frequencies_rad_s[: loci.poles.shape[0]]))
-    lines.append(f"  {'event':<22}{'mode':>5}{'speed [' + speed_unit + ']':>16}{'frequency [rad/s]':>20}")
+def summary_table(
+    loci, speed_unit: str, events: list[Event] | None = None, density_unit: str = ""
+) -> str:
+    lines = [
+        f"{loci.model_name}: {loci.method} method, {len(loci.speeds)} speeds "
+        f"{loci.speeds[0]:g}-{loci.speeds[-1]:g} {speed_unit}, density {loci.density:g} {density_unit}".rstrip()
+    ]
+    lines.append(
+        "  vibration frequencies [rad/s]: "
+        + ", ".join(f"{w:.3f}" for w in loci.vibration_frequencies_rad_s[: loci.poles.shape[0]])
+    )
+    lines.append(
+        f"  {'event':<22}{'mode':>5}{'speed [' + speed_unit + ']':>16}{'frequency [rad/s]':>20}"
+    )
     for f in loci.flutter:
         lines.append(f"  {'flutter':<22}{f.mode:>5}{f.speed:>16.2f}{f.frequency_rad_s:>20.3f}")
     for d in loci.divergence:
@@ -159,17 +224,21 @@ def summary_table(loci, speed_unit: str, events: list[Event] | None = None, dens
 
 
 def engineers_table(events: list[Event], speed_unit: str, density_unit: str) -> str:
-    head = (f"  {'event':<11}{'mode':>5}{'density [' + density_unit + ']':>22}{'alt [m]':>9}{'alt [ft]':>9}"
-            f"{'TAS [' + speed_unit + ']':>13}{'EAS [' + speed_unit + ']':>13}{'KTAS':>8}{'KEAS':>8}"
-            f"{'f [Hz]':>8}{'ω [rad/s]':>11}{'k':>8}")
+    head = (
+        f"  {'event':<11}{'mode':>5}{'density [' + density_unit + ']':>22}{'alt [m]':>9}{'alt [ft]':>9}"
+        f"{'TAS [' + speed_unit + ']':>13}{'EAS [' + speed_unit + ']':>13}{'KTAS':>8}{'KEAS':>8}"
+        f"{'f [Hz]':>8}{'ω [rad/s]':>11}{'k':>8}"
+    )
     rows = [head]
     for e in events:
         alt_m = f"{e.altitude_m:9.0f}" if math.isfinite(e.altitude_m) else f"{'-':>9}"
         alt_ft = f"{e.altitude_m / FT_M:9.0f}" if math.isfinite(e.altitude_m) else f"{'-':>9}"
         mode = f"{e.mode:>5}" if e.mode is not None else f"{'-':>5}"
-        rows.append(f"  {e.kind:<11}{mode}{e.density:>22.6g}{alt_m}{alt_ft}{e.tas:>13.2f}{e.eas:>13.2f}"
-                    f"{e.ktas:>8.1f}{e.keas:>8.1f}{e.frequency_hz:>8.3f}{e.frequency_rad_s:>11.3f}"
-                    f"{e.reduced_frequency:>8.4f}")
+        rows.append(
+            f"  {e.kind:<11}{mode}{e.density:>22.6g}{alt_m}{alt_ft}{e.tas:>13.2f}{e.eas:>13.2f}"
+            f"{e.ktas:>8.1f}{e.keas:>8.1f}{e.frequency_hz:>8.3f}{e.frequency_rad_s:>11.3f}"
+            f"{e.reduced_frequency:>8.4f}"
+        )
     return "\n".join(rows)
 
 
@@ -178,15 +247,40 @@ def write_summary_csv(path: str, events: list[Event], speed_unit: str, density_u
     p.parent.mkdir(parents=True, exist_ok=True)
     with p.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["event", "mode", f"density_{density_unit}", "altitude_m", "altitude_ft",
-                    f"tas_{speed_unit}", f"eas_{speed_unit}", "ktas", "keas", "frequency_hz",
-                    "frequency_rad_s", "reduced_frequency"])
+        w.writerow(
+            [
+                "event",
+                "mode",
+                f"density_{density_unit}",
+                "altitude_m",
+                "altitude_ft",
+                f"tas_{speed_unit}",
+                f"eas_{speed_unit}",
+                "ktas",
+                "keas",
+                "frequency_hz",
+                "frequency_rad_s",
+                "reduced_frequency",
+            ]
+        )
         for e in events:
             fin = math.isfinite(e.altitude_m)
-            w.writerow([e.kind, "" if e.mode is None else e.mode, f"{e.density:.8g}",
-                        f"{e.altitude_m:.1f}" if fin else "", f"{e.altitude_m / FT_M:.0f}" if fin else "",
-                        f"{e.tas:.4f}", f"{e.eas:.4f}", f"{e.ktas:.2f}", f"{e.keas:.2f}", f"{e.frequency_hz:.5f}",
-                        f"{e.frequency_rad_s:.5f}", f"{e.reduced_frequency:.5f}"])
+            w.writerow(
+                [
+                    e.kind,
+                    "" if e.mode is None else e.mode,
+                    f"{e.density:.8g}",
+                    f"{e.altitude_m:.1f}" if fin else "",
+                    f"{e.altitude_m / FT_M:.0f}" if fin else "",
+                    f"{e.tas:.4f}",
+                    f"{e.eas:.4f}",
+                    f"{e.ktas:.2f}",
+                    f"{e.keas:.2f}",
+                    f"{e.frequency_hz:.5f}",
+                    f"{e.frequency_rad_s:.5f}",
+                    f"{e.reduced_frequency:.5f}",
+                ]
+            )
 
 
 def unconverged_warning(loci, speed_unit: str) -> str | None:
@@ -197,10 +291,14 @@ def unconverged_warning(loci, speed_unit: str) -> str | None:
     for j in range(loci.converged.shape[0]):
         bad = loci.speeds[~loci.converged[j]]
         if bad.size:
-            parts.append(f"mode {j + 1}: {bad.size} point{'s' if bad.size > 1 else ''} "
-                         f"{bad[0]:g}-{bad[-1]:g} {speed_unit}")
-    return (f"warning: {loci.method}: {loci.n_unconverged} point(s) at density {loci.density:g} did not converge "
-            f"and are flagged (best iterate kept): " + "; ".join(parts))
+            parts.append(
+                f"mode {j + 1}: {bad.size} point{'s' if bad.size > 1 else ''} "
+                f"{bad[0]:g}-{bad[-1]:g} {speed_unit}"
+            )
+    return (
+        f"warning: {loci.method}: {loci.n_unconverged} point(s) at density {loci.density:g} did not converge "
+        f"and are flagged (best iterate kept): " + "; ".join(parts)
+    )
 
 
 # peak memory of a sweep over the state size N and the number of speeds: every speed keeps its
@@ -254,7 +352,8 @@ def check_memory(model, n_speeds: int, eigen: str, method: str) -> None:
         raise ConfigError(
             f"the model has {n_states} states: {n_speeds} speeds need about {need / 2**30:.2f} GiB "
             f"({solver} eigenvectors at every speed), {free / 2**30:.2f} GiB are free; use "
-            f"fewer speeds (a larger STEP) or split the range")
+            f"fewer speeds (a larger STEP) or split the range"
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -269,7 +368,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         return _run(args)
     except OSError as exc:  # an output path that cannot be written: one line, exit 2
-        raise ConfigError(f"cannot write {exc.filename or 'output'}: {exc.strerror or exc}") from None
+        raise ConfigError(
+            f"cannot write {exc.filename or 'output'}: {exc.strerror or exc}"
+        ) from None
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -286,19 +387,26 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.rrd is not None and not args.rrd.endswith(".rrd"):
         raise ConfigError(f"--rrd {args.rrd!r} must end in '.rrd'")
-    if args.density is not None and not (math.isfinite(args.density)
-                                         and 0 < args.density <= MAX_DENSITY):
-        raise ConfigError(f"--density {args.density:g} must be in (0, {MAX_DENSITY:g}] "
-                          "(model units)")
+    if args.density is not None and not (
+        math.isfinite(args.density) and 0 < args.density <= MAX_DENSITY
+    ):
+        raise ConfigError(
+            f"--density {args.density:g} must be in (0, {MAX_DENSITY:g}] (model units)"
+        )
     for flag, n in (("--modes", args.modes), ("--plot-modes", args.plot_modes)):
         if n is not None and n < 1:
             raise ConfigError(f"{flag} {n} must be >= 1")
-    outputs = [("--out", args.out), ("--plot", args.plot), ("--rrd", args.rrd),
-               ("--summary", args.summary)]
+    outputs = [
+        ("--out", args.out),
+        ("--plot", args.plot),
+        ("--rrd", args.rrd),
+        ("--summary", args.summary),
+    ]
     if args.plot and (args.densities or args.altitudes):  # the boundary plot beside it
         png = Path(args.plot)
-        outputs.append(("--plot", str(png.with_name(png.stem + "-boundary"
-                                                    + (png.suffix or ".png")))))
+        outputs.append(
+            ("--plot", str(png.with_name(png.stem + "-boundary" + (png.suffix or ".png"))))
+        )
     check_outputs(outputs, args.overwrite, make_parents={"--out", "--summary"})
     check_not_inputs(outputs, [args.model])
     model = load_model(args.model)
@@ -313,8 +421,9 @@ def _run(args: argparse.Namespace) -> int:
         if np.any(densities <= 0):
             raise ConfigError(f"--densities must be > 0, got {args.densities!r}")
     elif args.altitudes:
-        densities = densities_from_altitudes(model, parse_values(args.altitudes, "--altitudes",
-                                                                 {"m": 1.0, "ft": FT_M}))
+        densities = densities_from_altitudes(
+            model, parse_values(args.altitudes, "--altitudes", {"m": 1.0, "ft": FT_M})
+        )
     if args.density is not None and not args.density > 0:
         raise ConfigError(f"--density must be > 0, got {args.density!r}")
     check_memory(model, speeds.size, args.eigen, args.method)
@@ -322,8 +431,15 @@ def _run(args: argparse.Namespace) -> int:
     boundary = None
     mach_note = ""
     if densities is not None:
-        boundary = flutter_boundary(model, speeds, densities, method=args.method, n_modes=args.modes,
-                                    eigen=args.eigen, progress=_progress)
+        boundary = flutter_boundary(
+            model,
+            speeds,
+            densities,
+            method=args.method,
+            n_modes=args.modes,
+            eigen=args.eigen,
+            progress=_progress,
+        )
         top = boundary.nearest_to(model.reference.density)
         loci = boundary.loci[top]
     elif args.method == "pk":
@@ -337,18 +453,32 @@ def _run(args: argparse.Namespace) -> int:
         loci, mach, m_f = matched_loci(model, speeds, rho, "transient", args.modes, args.eigen)
         mach_note = f"  C(k) table of Mach {mach:g} (flutter Mach {m_f:.3f})"
     else:
-        loci = compute_loci(model, speeds, density=args.density, method=args.eigen, n_modes=args.modes,
-                            progress=_progress)
+        loci = compute_loci(
+            model,
+            speeds,
+            density=args.density,
+            method=args.eigen,
+            n_modes=args.modes,
+            progress=_progress,
+        )
     elapsed = time.perf_counter() - t0
     b_ref = model.reference.semichord
     if boundary is None:
-        events = events_of(loci, loci.density, _altitude(model, loci.density), rho_sl, model.units.speed_m_s, b_ref)
+        events = events_of(
+            loci, loci.density, _altitude(model, loci.density), rho_sl, model.units.speed_m_s, b_ref
+        )
         extra = None
     else:
-        events = [e for p, lo in zip(boundary.points, boundary.loci)
-                  for e in events_of(lo, p.density, p.altitude_m, rho_sl, model.units.speed_m_s, b_ref)]
-        env = None if envelope is None else {"altitude_m": envelope.altitude_m.tolist(),
-                                             "max_eas": envelope.max_eas.tolist()}
+        events = [
+            e
+            for p, lo in zip(boundary.points, boundary.loci)
+            for e in events_of(lo, p.density, p.altitude_m, rho_sl, model.units.speed_m_s, b_ref)
+        ]
+        env = (
+            None
+            if envelope is None
+            else {"altitude_m": envelope.altitude_m.tolist(), "max_eas": envelope.max_eas.tolist()}
+        )
         extra = boundary_to_dict(boundary, model.units, env)
     try:
         from flutterwatch.service.model_source import model_extra
@@ -362,11 +492,15 @@ def _run(args: argparse.Namespace) -> int:
         print(mach_note)
     if boundary is not None and model.wagner_by_mach and args.method == "transient":
         for pt in boundary.points:
-            print(f"  density {pt.density:.6g}: C(k) table of Mach {pt.mach:g} (flutter Mach {pt.flutter_mach:.3f})")
+            print(
+                f"  density {pt.density:.6g}: C(k) table of Mach {pt.mach:g} (flutter Mach {pt.flutter_mach:.3f})"
+            )
     if boundary is not None:
-        print(f"  flutter boundary, {len(boundary.points)} densities (every flutter and divergence event per density):")
+        print(
+            f"  flutter boundary, {len(boundary.points)} densities (every flutter and divergence event per density):"
+        )
         print(engineers_table(events, unit, dunit), flush=True)
-    for lo in (boundary.loci if boundary is not None else (loci,)):
+    for lo in boundary.loci if boundary is not None else (loci,):
         warn = unconverged_warning(lo, unit)
         if warn:
             print(warn, file=sys.stderr, flush=True)
@@ -381,8 +515,14 @@ def _run(args: argparse.Namespace) -> int:
 
         n_plot = min(args.plot_modes, loci.poles.shape[0])
         try:
-            plot_loci(args.plot, loci, unit, vg=k_method(model, density=loci.density, n_modes=n_plot), n_modes=n_plot,
-                      density_unit=dunit)
+            plot_loci(
+                args.plot,
+                loci,
+                unit,
+                vg=k_method(model, density=loci.density, n_modes=n_plot),
+                n_modes=n_plot,
+                density_unit=dunit,
+            )
         except OSError as exc:
             raise ConfigError(f"--plot {args.plot!r}: cannot write ({exc.strerror})") from None
         print(f"  wrote {args.plot}")

@@ -27,53 +27,113 @@ if TYPE_CHECKING:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("session", help="session file (.mcap) written by `flutterwatch monitor`")
     pace = p.add_mutually_exclusive_group()
-    pace.add_argument("--as-fast-as-possible", dest="speed", action="store_const", const=None,
-                      help="no pacing (the default)")
-    pace.add_argument("--realtime", dest="speed", action="store_const", const=1.0,
-                      help="paced at the recorded log times")
-    pace.add_argument("--speedup", "--speed", dest="speed", type=float, metavar="N",
-                      action=DeprecatedAlias, new="--speedup",
-                      help="paced at N x the recorded log-time rate (--speed: deprecated alias)")
+    pace.add_argument(
+        "--as-fast-as-possible",
+        dest="speed",
+        action="store_const",
+        const=None,
+        help="no pacing (the default)",
+    )
+    pace.add_argument(
+        "--realtime",
+        dest="speed",
+        action="store_const",
+        const=1.0,
+        help="paced at the recorded log times",
+    )
+    pace.add_argument(
+        "--speedup",
+        "--speed",
+        dest="speed",
+        type=float,
+        metavar="N",
+        action=DeprecatedAlias,
+        new="--speedup",
+        help="paced at N x the recorded log-time rate (--speed: deprecated alias)",
+    )
     p.set_defaults(speed=None)
-    p.add_argument("--from", dest="start_s", type=float, metavar="T",
-                   help="start of the replayed range [s of data time from the first block]")
-    p.add_argument("--to", dest="end_s", type=float, metavar="T",
-                   help="end of the replayed range [s of data time from the first block]")
+    p.add_argument(
+        "--from",
+        dest="start_s",
+        type=float,
+        metavar="T",
+        help="start of the replayed range [s of data time from the first block]",
+    )
+    p.add_argument(
+        "--to",
+        dest="end_s",
+        type=float,
+        metavar="T",
+        help="end of the replayed range [s of data time from the first block]",
+    )
     p.add_argument("--test-point", metavar="ID", help="replay only the recorded test point ID")
     p.add_argument("--loci", help="loci JSON overriding the loci recorded in the session")
-    p.add_argument("--config", "--alarm-config", dest="alarm_config", action=DeprecatedAlias,
-                   new="--config", help="pipeline configuration file (JSON or TOML) overriding the "
-                   "recorded one (--alarm-config: deprecated alias)")
-    p.add_argument("--model", help="the loci's model JSON to update after each test point "
-                                   "(default: the recorded one, or the loci's embedded model)")
-    p.add_argument("--fail-on", choices=("caution", "warning"),
-                   help="exit with 1 when an alarm of this level or higher was raised (batch use); "
-                        "without it the exit code ignores alarms")
+    p.add_argument(
+        "--config",
+        "--alarm-config",
+        dest="alarm_config",
+        action=DeprecatedAlias,
+        new="--config",
+        help="pipeline configuration file (JSON or TOML) overriding the "
+        "recorded one (--alarm-config: deprecated alias)",
+    )
+    p.add_argument(
+        "--model",
+        help="the loci's model JSON to update after each test point "
+        "(default: the recorded one, or the loci's embedded model)",
+    )
+    p.add_argument(
+        "--fail-on",
+        choices=("caution", "warning"),
+        help="exit with 1 when an alarm of this level or higher was raised (batch use); "
+        "without it the exit code ignores alarms",
+    )
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the configuration)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--rrd", help="rerun recording to write (.rrd)")
     out.add_argument("--viewer", help="stream to a running rerun viewer")
-    p.add_argument("--publish", action="store_true",
-                   help="republish the recorded accel/flight/status streams on zenoh")
+    p.add_argument(
+        "--publish",
+        action="store_true",
+        help="republish the recorded accel/flight/status streams on zenoh",
+    )
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--connect", metavar="ENDPOINT",
-                       help="--publish: connect to ENDPOINT (default tcp/127.0.0.1:7447)")
+    where.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        help="--publish: connect to ENDPOINT (default tcp/127.0.0.1:7447)",
+    )
     where.add_argument("--listen", metavar="ENDPOINT", help="--publish: listen on ENDPOINT")
-    p.add_argument("--mode", choices=("peer", "client"), default="peer",
-                   help="--publish: zenoh mode (client: through a router, needs --connect)")
+    p.add_argument(
+        "--mode",
+        choices=("peer", "client"),
+        default="peer",
+        help="--publish: zenoh mode (client: through a router, needs --connect)",
+    )
     add_zenoh_config_argument(p)
     p.add_argument("--aircraft", help="--publish: aircraft key chunk (default: the recorded one)")
     p.add_argument("--prefix", help="--publish: key prefix (default: the recorded one)")
-    p.add_argument("--new-run-id", action="store_true",
-                   help="--publish: fresh run ids instead of the recorded ones")
-    p.add_argument("--wait-subscriber", type=float, default=10.0, metavar="S",
-                   help="--publish: wait up to S s for the monitor to subscribe (default 10)")
+    p.add_argument(
+        "--new-run-id",
+        action="store_true",
+        help="--publish: fresh run ids instead of the recorded ones",
+    )
+    p.add_argument(
+        "--wait-subscriber",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="--publish: wait up to S s for the monitor to subscribe (default 10)",
+    )
     p.add_argument("--report", help="session report to write (JSON)")
     p.add_argument("--table", action="store_true", help="print the table of test points")
     p.add_argument("--plot", help="measured vs predicted frequency and damping (PNG)")
     add_overwrite_argument(p)
-    p.add_argument("--strict", action="store_true",
-                   help="a damaged or unfinished file is an error, not a warning")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="a damaged or unfinished file is an error, not a warning",
+    )
     p.add_argument("--quiet", action="store_true", help="no per-event lines")
     p.add_argument("--print-windows", action="store_true", help="print sliding-window estimates")
 
@@ -92,34 +152,52 @@ def config_from_args(args: argparse.Namespace) -> ReplayConfig:
             raise ConfigError(f"{flag} {t:g} s is beyond {MAX_RANGE_S:g} s of data time")
     if args.rrd is not None and not args.rrd.endswith(".rrd"):
         raise ConfigError(f"--rrd {args.rrd!r} must end in '.rrd'")
-    check_outputs([("--rrd", args.rrd), ("--report", args.report),
-                   ("--plot", args.plot)], args.overwrite)
-    check_not_inputs([("--rrd", args.rrd), ("--report", args.report), ("--plot", args.plot)],
-                     [args.session, args.loci, args.alarm_config, args.model])
+    check_outputs(
+        [("--rrd", args.rrd), ("--report", args.report), ("--plot", args.plot)], args.overwrite
+    )
+    check_not_inputs(
+        [("--rrd", args.rrd), ("--report", args.report), ("--plot", args.plot)],
+        [args.session, args.loci, args.alarm_config, args.model],
+    )
     publish = None
     zenoh_args = [n for n in ("connect", "listen", "aircraft", "prefix") if getattr(args, n)]
     if args.new_run_id:
         zenoh_args.append("new_run_id")
     if args.publish:
-        zcfg = zenoh_config(args.mode, args.connect, args.listen, default="connect",
-                        base_file=args.zenoh_config)
+        zcfg = zenoh_config(
+            args.mode, args.connect, args.listen, default="connect", base_file=args.zenoh_config
+        )
         keys = None
         if args.aircraft or args.prefix:
             keys = wire.Keys(args.prefix or "flutterwatch", args.aircraft or "default")
         if not args.wait_subscriber > 0:
             raise ConfigError(f"--wait-subscriber must be > 0 s, got {args.wait_subscriber!r}")
-        publish = PublishConfig(zcfg, keys, args.new_run_id, args.wait_subscriber,
-                                load_auth(args.auth_key))
+        publish = PublishConfig(
+            zcfg, keys, args.new_run_id, args.wait_subscriber, load_auth(args.auth_key)
+        )
     elif zenoh_args:
         raise ConfigError(f"--{zenoh_args[0].replace('_', '-')} only applies with --publish")
     return ReplayConfig(
-        session_path=args.session, speed=args.speed, start_s=args.start_s, end_s=args.end_s,
-        test_point=args.test_point, loci_path=args.loci,
+        session_path=args.session,
+        speed=args.speed,
+        start_s=args.start_s,
+        end_s=args.end_s,
+        test_point=args.test_point,
+        loci_path=args.loci,
         pipeline=load_config(args.alarm_config) if args.alarm_config else None,
-        config_path=args.alarm_config, band=parse_band(args.band) if args.band else None,
-        rrd_path=args.rrd, viewer_url=args.viewer, report_path=args.report,
-        plot_path=args.plot, table=args.table, publish=publish, strict=args.strict,
-        quiet=args.quiet, print_windows=args.print_windows, model_path=args.model)
+        config_path=args.alarm_config,
+        band=parse_band(args.band) if args.band else None,
+        rrd_path=args.rrd,
+        viewer_url=args.viewer,
+        report_path=args.report,
+        plot_path=args.plot,
+        table=args.table,
+        publish=publish,
+        strict=args.strict,
+        quiet=args.quiet,
+        print_windows=args.print_windows,
+        model_path=args.model,
+    )
 
 
 def run(args: argparse.Namespace) -> int:

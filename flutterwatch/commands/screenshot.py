@@ -31,22 +31,45 @@ from flutterwatch.service.errors import ConfigError
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("rrd", help="recording (.rrd)")
     parser.add_argument("out", help="PNG to write")
-    parser.add_argument("--tab", type=int, help="make this tab (0-based) of the first tab container active")
-    parser.add_argument("--size", default="1400x900", help="window size WIDTHxHEIGHT in points (default 1400x900)")
+    parser.add_argument(
+        "--tab", type=int, help="make this tab (0-based) of the first tab container active"
+    )
+    parser.add_argument(
+        "--size", default="1400x900", help="window size WIDTHxHEIGHT in points (default 1400x900)"
+    )
     parser.add_argument("--timeline", help="timeline to select, e.g. airspeed or time")
-    parser.add_argument("--at", type=float,
-                        help="put the time cursor here (sequence value or seconds; default: the end)")
-    parser.add_argument("--settle", type=float, default=3.0,
-                        help="seconds to let the views render after loading (default 3)")
-    parser.add_argument("--scale", type=float, default=1.0,
-                        help="resize the PNG by this factor (the viewer renders at 2x; default 1)")
+    parser.add_argument(
+        "--at",
+        type=float,
+        help="put the time cursor here (sequence value or seconds; default: the end)",
+    )
+    parser.add_argument(
+        "--settle",
+        type=float,
+        default=3.0,
+        help="seconds to let the views render after loading (default 3)",
+    )
+    parser.add_argument(
+        "--scale",
+        type=float,
+        default=1.0,
+        help="resize the PNG by this factor (the viewer renders at 2x; default 1)",
+    )
     add_overwrite_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     check_outputs([("OUT", args.out)], args.overwrite, make_parents={"OUT"})
-    out = screenshot(args.rrd, args.out, tab=args.tab, size=args.size,
-                     timeline=args.timeline, at=args.at, settle_s=args.settle, scale=args.scale)
+    out = screenshot(
+        args.rrd,
+        args.out,
+        tab=args.tab,
+        size=args.size,
+        timeline=args.timeline,
+        at=args.at,
+        settle_s=args.settle,
+        scale=args.scale,
+    )
     print(f"wrote {out}")
     return 0
 
@@ -67,9 +90,18 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def screenshot(rrd: str, out: str, *, tab: int | None = None, size: str = "1400x900",
-               timeline: str | None = None, at: float | None = None, settle_s: float = 3.0,
-               scale: float = 1.0, timeout_s: float = 60.0) -> Path:
+def screenshot(
+    rrd: str,
+    out: str,
+    *,
+    tab: int | None = None,
+    size: str = "1400x900",
+    timeline: str | None = None,
+    at: float | None = None,
+    settle_s: float = 3.0,
+    scale: float = 1.0,
+    timeout_s: float = 60.0,
+) -> Path:
     """Render ``rrd`` in a headless viewer and save a PNG to ``out``; returns its path."""
     from rerun.experimental import ViewerClient
 
@@ -84,14 +116,36 @@ def screenshot(rrd: str, out: str, *, tab: int | None = None, size: str = "1400x
     out_p.parent.mkdir(parents=True, exist_ok=True)
 
     tmp = tempfile.mkdtemp(prefix="fw-rerun-")
-    env = dict(os.environ, HOME=tmp, XDG_CONFIG_HOME=f"{tmp}/config", XDG_CACHE_HOME=f"{tmp}/cache",
-               XDG_DATA_HOME=f"{tmp}/data", XDG_RUNTIME_DIR=tmp, RUST_LOG="error")
+    env = dict(
+        os.environ,
+        HOME=tmp,
+        XDG_CONFIG_HOME=f"{tmp}/config",
+        XDG_CACHE_HOME=f"{tmp}/cache",
+        XDG_DATA_HOME=f"{tmp}/data",
+        XDG_RUNTIME_DIR=tmp,
+        RUST_LOG="error",
+    )
     binary = str(viewer_binary())
-    subprocess.run([binary, "analytics", "disable"], env=env, capture_output=True, timeout=30, check=False)
+    subprocess.run(
+        [binary, "analytics", "disable"], env=env, capture_output=True, timeout=30, check=False
+    )
     port = _free_port()
-    proc = subprocess.Popen([binary, "--headless", "--bind", "127.0.0.1", "--port", str(port),
-                             "--window-size", size, "--hide-welcome-screen"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [
+            binary,
+            "--headless",
+            "--bind",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--window-size",
+            size,
+            "--hide-welcome-screen",
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     try:
         client = _connect(ViewerClient, f"rerun+http://127.0.0.1:{port}/proxy", proc, timeout_s)
         client.open(str(rrd_p))
@@ -120,8 +174,9 @@ def screenshot(rrd: str, out: str, *, tab: int | None = None, size: str = "1400x
         from PIL import Image
 
         with Image.open(out_p) as im:
-            im.convert("RGB").resize((round(im.width * scale), round(im.height * scale)),
-                                     Image.Resampling.LANCZOS).save(out_p, optimize=True)
+            im.convert("RGB").resize(
+                (round(im.width * scale), round(im.height * scale)), Image.Resampling.LANCZOS
+            ).save(out_p, optimize=True)
     return out_p
 
 
@@ -130,15 +185,19 @@ def _connect(client_cls, url: str, proc: subprocess.Popen, timeout_s: float):
     while True:
         if proc.poll() is not None:
             err = proc.stderr.read().decode(errors="replace")[-2000:] if proc.stderr else ""
-            raise ConfigError(f"the rerun viewer exited with code {proc.returncode} "
-                              f"(is mesa-vulkan-drivers installed?): {err.strip()}")
+            raise ConfigError(
+                f"the rerun viewer exited with code {proc.returncode} "
+                f"(is mesa-vulkan-drivers installed?): {err.strip()}"
+            )
         try:
             client = client_cls(url)
             client.get_state()
             return client
         except Exception:  # noqa: BLE001  (not up yet; any connection error means "retry")
             if time.monotonic() > deadline:
-                raise ConfigError(f"the rerun viewer did not answer at {url} within {timeout_s:g} s") from None
+                raise ConfigError(
+                    f"the rerun viewer did not answer at {url} within {timeout_s:g} s"
+                ) from None
             time.sleep(0.2)
 
 
@@ -167,8 +226,11 @@ def _seek(client, timeline: str | None, at: float | None) -> None:
 def _select_tab(client, tab: int) -> None:
     """Make tab ``tab`` of the blueprint's first Tabs container the active one."""
     bp = client.get_blueprint()
-    tabs = [(path, c) for path, parts in bp.blueprint.items()
-            if (c := parts.get("ContainerBlueprint", {})).get("container_kind") == "Tabs"]
+    tabs = [
+        (path, c)
+        for path, parts in bp.blueprint.items()
+        if (c := parts.get("ContainerBlueprint", {})).get("container_kind") == "Tabs"
+    ]
     if not tabs:
         raise ConfigError("the recording's blueprint has no tab container")
     _, container = tabs[0]

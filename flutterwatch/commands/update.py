@@ -49,59 +49,87 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--out and --loci-out must be different files")
     raw = read_json(args.model, "model file", ModelError)
     model = parse_model(raw)
-    result = main(ReplayConfig(
-        session_path=args.session, loci_path=args.loci, model_path=args.model, quiet=True,
-        pipeline=load_config(args.alarm_config) if args.alarm_config else None,
-        config_path=args.alarm_config))
+    result = main(
+        ReplayConfig(
+            session_path=args.session,
+            loci_path=args.loci,
+            model_path=args.model,
+            quiet=True,
+            pipeline=load_config(args.alarm_config) if args.alarm_config else None,
+            config_path=args.alarm_config,
+        )
+    )
     rep = result.report
     if rep.get("loci") is None:
-        raise ConfigError(f"{args.session}: the session has no loci to match the modes to; give "
-                          "--loci (the loci of --model)")
+        raise ConfigError(
+            f"{args.session}: the session has no loci to match the modes to; give "
+            "--loci (the loci of --model)"
+        )
     done = [u for u in rep.get("model_updates", []) if not u.get("error")]
     if not done:
-        why = next((u["error"] for u in reversed(rep.get("model_updates", [])) if u.get("error")),
-                   "no test point with modes matched to the loci")
+        why = next(
+            (u["error"] for u in reversed(rep.get("model_updates", [])) if u.get("error")),
+            "no test point with modes matched to the loci",
+        )
         raise ConfigError(f"{args.session}: nothing to update the model from ({why})")
     last = done[-1]
     p = last["parameters"]
     updated = corrected_model(model, p["stiffness_scale"], p["added_damping_ratio"])
-    flutter = [{k: f[k] for k in ("mode", "flutter_speed_eas_m_s", "flutter_speed_std_eas_m_s")}
-               for f in rep["flutter_estimates"] if f["method"] == "model_update"
-               and f["test_point"] == last["test_point_id"]]
-    record = {"session": args.session, "recorded_run_id": rep["replay"]["recorded_run_id"],
-              "pretest_model": args.model, "after_test_point": last["test_point_id"],
-              "test_points": last["test_points"], "parameters": p,
-              "parameters_std": last["parameters_std"], "identifiable": last["identifiable"],
-              "reasons": last["reasons"], "covariance": last["covariance"],
-              "parameter_order": ["stiffness_scale", "added_damping_ratio"],
-              "chi2": last["chi2"], "n_observations": last["n_observations"],
-              "flutter_estimates_eas_m_s": flutter,
-              "prior": {"stiffness_scale": [1.0, 0.15], "added_damping_ratio": [0.0, 0.02]}}
+    flutter = [
+        {k: f[k] for k in ("mode", "flutter_speed_eas_m_s", "flutter_speed_std_eas_m_s")}
+        for f in rep["flutter_estimates"]
+        if f["method"] == "model_update" and f["test_point"] == last["test_point_id"]
+    ]
+    record = {
+        "session": args.session,
+        "recorded_run_id": rep["replay"]["recorded_run_id"],
+        "pretest_model": args.model,
+        "after_test_point": last["test_point_id"],
+        "test_points": last["test_points"],
+        "parameters": p,
+        "parameters_std": last["parameters_std"],
+        "identifiable": last["identifiable"],
+        "reasons": last["reasons"],
+        "covariance": last["covariance"],
+        "parameter_order": ["stiffness_scale", "added_damping_ratio"],
+        "chi2": last["chi2"],
+        "n_observations": last["n_observations"],
+        "flutter_estimates_eas_m_s": flutter,
+        "prior": {"stiffness_scale": [1.0, 0.15], "added_damping_ratio": [0.0, 0.02]},
+    }
     doc = updated_model_document(raw, updated, record)
     _write(args.out, doc)
-    print(f"updated after {last['test_point_id']} ({last['test_points']} test points, "
-          f"{last['n_observations']} measured values): stiffness x{p['stiffness_scale']:.4f} ± "
-          f"{last['parameters_std']['stiffness_scale']:.4f}, added damping "
-          f"{100 * p['added_damping_ratio']:.3f} ± "
-          f"{100 * last['parameters_std']['added_damping_ratio']:.3f} %")
+    print(
+        f"updated after {last['test_point_id']} ({last['test_points']} test points, "
+        f"{last['n_observations']} measured values): stiffness x{p['stiffness_scale']:.4f} ± "
+        f"{last['parameters_std']['stiffness_scale']:.4f}, added damping "
+        f"{100 * p['added_damping_ratio']:.3f} ± "
+        f"{100 * last['parameters_std']['added_damping_ratio']:.3f} %"
+    )
     for why in last["reasons"].values():
         print(f"  {why}")
     for f in flutter:
-        print(f"  mode {f['mode']}: flutter {f['flutter_speed_eas_m_s']:.1f} ± "
-              f"{f['flutter_speed_std_eas_m_s']:.1f} m/s EAS")
+        print(
+            f"  mode {f['mode']}: flutter {f['flutter_speed_eas_m_s']:.1f} ± "
+            f"{f['flutter_speed_std_eas_m_s']:.1f} m/s EAS"
+        )
     print(f"  wrote {args.out}")
     if args.loci_out is not None:
         from flutterwatch.replay.session import load_loci, open_recorded
 
         loci, _ = load_loci(open_recorded(args.session), args.loci)
-        lo = compute_loci(parse_model(json.loads(json.dumps(doc))),
-                          np.asarray(loci.speeds, float), density=loci.density,
-                          n_modes=len(loci.modes))
+        lo = compute_loci(
+            parse_model(json.loads(json.dumps(doc))),
+            np.asarray(loci.speeds, float),
+            density=loci.density,
+            n_modes=len(loci.modes),
+        )
         try:
             write_loci(args.loci_out, lo, updated.units, {LOCI_KEY: doc})
         except OSError as exc:
-            raise ConfigError(f"--loci-out {args.loci_out!r}: cannot write ({exc.strerror})") \
-                from None
+            raise ConfigError(
+                f"--loci-out {args.loci_out!r}: cannot write ({exc.strerror})"
+            ) from None
         print(f"  wrote {args.loci_out}")
     return 0
 

@@ -19,8 +19,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from flutterwatch.predictor.model import Model, Strip
 from scipy.linalg import block_diag
+
+from flutterwatch.predictor.model import Model, Strip
 
 # Eq. (34): (h, b alpha, zeta) from (h1, h2, h3) at 1/4, 1/2, 3/4 chord (parabolic camber, Eqs. 29-33)
 T_CAMBERED = np.array([[2.5, -3.0, 1.5], [-1.0, 0.0, 1.0], [-2.0, 4.0, -2.0]])
@@ -51,7 +52,9 @@ def strip_loads(s: Strip) -> StripLoads:
     q_vel = np.array([1.0, r, 0.5])
     q_disp = np.array([0.0, 1.0, -1.0])
     if s.chord == "rigid":
-        return StripLoads(m_nc[:2, :2], d_nc[:2, :2], k_nc[:2, :2], e[:2], q_vel[:2], q_disp[:2], T_RIGID)
+        return StripLoads(
+            m_nc[:2, :2], d_nc[:2, :2], k_nc[:2, :2], e[:2], q_vel[:2], q_disp[:2], T_RIGID
+        )
     return StripLoads(m_nc, d_nc, k_nc, e, q_vel, q_disp, T_CAMBERED)
 
 
@@ -78,7 +81,9 @@ def strip_aic(s: Strip, area: float, b_ref: float) -> StripAIC:
     t = L.t
     b, dy = s.semichord, s.width
     e_t = t.T @ L.e  # control-point distribution of the circulatory load
-    c_hs = (2 * b_ref * dy / area) * (math.pi * t.T @ L.k_nc @ t - s.cla * np.outer(e_t, L.q_disp @ t))
+    c_hs = (2 * b_ref * dy / area) * (
+        math.pi * t.T @ L.k_nc @ t - s.cla * np.outer(e_t, L.q_disp @ t)
+    )
     c_hdh = -(2 * b * dy / area) * (math.pi * t.T @ L.d_nc @ t + s.cla * np.outer(e_t, L.q_vel @ t))
     c_hd2h = -(2 * math.pi * b**2 * dy / (b_ref * area)) * (t.T @ L.m_nc @ t)
     c_hb = -(2 * s.cla * b * dy / area) * e_t

@@ -9,9 +9,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from flutterwatch.predictor.errors import ComputationError
 from numpy.typing import ArrayLike, NDArray
 from scipy import optimize, special
+
+from flutterwatch.predictor.errors import ComputationError
 
 
 def theodorsen(k: ArrayLike) -> NDArray[np.complex128]:
@@ -102,7 +103,9 @@ def fit_wagner(
     starts = [np.linspace(lo + 0.2 * (hi - lo), hi - 0.3 * (hi - lo), terms)]
     starts += [np.sort(rng.uniform(lo, hi, terms)) for _ in range(7)]
     for x0 in starts:
-        sol = optimize.least_squares(resid, x0, bounds=(lo - 4.0, hi + 4.0), method="trf", max_nfev=3000)
+        sol = optimize.least_squares(
+            resid, x0, bounds=(lo - 4.0, hi + 4.0), method="trf", max_nfev=3000
+        )
         cost = float(np.sum(sol.fun**2))
         if best is None or cost < best[0]:
             best = (cost, sol.x)

@@ -22,8 +22,16 @@ if TYPE_CHECKING:
 
 # one colour per mode, shared by predicted lines, measured points and alarm lanes (Tableau 10)
 MODE_COLORS: tuple[tuple[int, int, int], ...] = (
-    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
-    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
 )
 
 
@@ -39,7 +47,9 @@ def airspeed_index(speed: float | np.ndarray) -> Any:
     return np.rint(np.asarray(speed, float)).astype(np.int64)
 
 
-def log_loci(rec: Any, loci: LociFile, speed_scale: float = 1.0, timeline: str = "airspeed") -> None:
+def log_loci(
+    rec: Any, loci: LociFile, speed_scale: float = 1.0, timeline: str = "airspeed"
+) -> None:
     """Log predicted frequency [Hz] and damping ratio [%] of every mode on an ``airspeed`` timeline.
 
     Parameters
@@ -65,10 +75,14 @@ def log_loci(rec: Any, loci: LociFile, speed_scale: float = 1.0, timeline: str =
         # one legend entry per mode: the overlay names every series of mode k "mode k" (rerun
         # merges equal names), so the legend ties each colour to its mode number
         style = rr.SeriesLines(names=f"mode {m.mode}", colors=[mode_color(m.mode)], widths=2.0)
-        for quantity, values in (("frequency_hz", np.asarray(m.frequency_rad_s, float)[keep] / (2 * np.pi)),
-                                 ("damping_pct", 100.0 * np.asarray(m.damping_ratio, float)[keep])):
+        for quantity, values in (
+            ("frequency_hz", np.asarray(m.frequency_rad_s, float)[keep] / (2 * np.pi)),
+            ("damping_pct", 100.0 * np.asarray(m.damping_ratio, float)[keep]),
+        ):
             path = f"predicted/{quantity}/mode{m.mode}"
-            rr.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values), recording=rec)
+            rr.send_columns(
+                path, indexes=idx, columns=rr.Scalars.columns(scalars=values), recording=rec
+            )
             rr.log(path, style, static=True, recording=rec)
 
 
@@ -81,7 +95,9 @@ def save_loci_rrd(path: str, loci: LociFile) -> None:
     bp = rrb.Blueprint(
         rrb.Vertical(
             rrb.TimeSeriesView(origin="/predicted/frequency_hz", name="frequency [Hz] vs airspeed"),
-            rrb.TimeSeriesView(origin="/predicted/damping_pct", name="damping ratio [%] vs airspeed"),
+            rrb.TimeSeriesView(
+                origin="/predicted/damping_pct", name="damping ratio [%] vs airspeed"
+            ),
         ),
         rrb.TimePanel(timeline="airspeed"),
         collapse_panels=False,

@@ -51,6 +51,7 @@ from typing import TYPE_CHECKING, Any, Self
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+
 from flutterwatch.service import wire
 from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.service.overlay.loci import airspeed_index, log_loci, mode_color
@@ -114,34 +115,58 @@ class RerunWriter:
         directory, an unknown viewer URL scheme, an empty ``app_id``.
     """
 
-    def __init__(self, rrd_path: str | None = None, viewer_url: str | None = None,
-                 app_id: str = "flutterwatch", recording_id: str | None = None, *,
-                 time_origin_ns: int | None = None,
-                 damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
-                 frequency_ylim_hz: tuple[float, float] | None = None,
-                 sliding_windows: str = "steady", compact: bool = True) -> None:
+    def __init__(
+        self,
+        rrd_path: str | None = None,
+        viewer_url: str | None = None,
+        app_id: str = "flutterwatch",
+        recording_id: str | None = None,
+        *,
+        time_origin_ns: int | None = None,
+        damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
+        frequency_ylim_hz: tuple[float, float] | None = None,
+        sliding_windows: str = "steady",
+        compact: bool = True,
+    ) -> None:
         if (rrd_path is None) == (viewer_url is None):
-            raise ConfigError("give exactly one of rrd_path and viewer_url, got "
-                              f"rrd_path={rrd_path!r}, viewer_url={viewer_url!r}")
+            raise ConfigError(
+                "give exactly one of rrd_path and viewer_url, got "
+                f"rrd_path={rrd_path!r}, viewer_url={viewer_url!r}"
+            )
         if not isinstance(app_id, str) or not app_id:
             raise ConfigError(f"app_id must be a non-empty string, got {app_id!r}")
         if recording_id is not None and (not isinstance(recording_id, str) or not recording_id):
-            raise ConfigError(f"recording_id must be a non-empty string or None, got {recording_id!r}")
+            raise ConfigError(
+                f"recording_id must be a non-empty string or None, got {recording_id!r}"
+            )
         if rrd_path is not None:
             p = Path(rrd_path)
             if p.suffix != ".rrd":
                 raise ConfigError(f"rrd_path = {str(rrd_path)!r} must end in '.rrd'")
             if not p.parent.is_dir():
-                raise ConfigError(f"rrd_path = {str(rrd_path)!r}: directory {str(p.parent)!r} does not exist")
-        if viewer_url is not None and not (isinstance(viewer_url, str) and viewer_url.startswith(VIEWER_SCHEMES)):
-            raise ConfigError(f"viewer_url = {viewer_url!r} must start with one of {VIEWER_SCHEMES}, "
-                              "e.g. rerun+http://127.0.0.1:9876/proxy")
-        for name, lim in (("damping_ylim_pct", damping_ylim_pct), ("frequency_ylim_hz", frequency_ylim_hz)):
-            if lim is not None and not (len(lim) == 2 and all(math.isfinite(x) for x in lim) and lim[0] < lim[1]):
+                raise ConfigError(
+                    f"rrd_path = {str(rrd_path)!r}: directory {str(p.parent)!r} does not exist"
+                )
+        if viewer_url is not None and not (
+            isinstance(viewer_url, str) and viewer_url.startswith(VIEWER_SCHEMES)
+        ):
+            raise ConfigError(
+                f"viewer_url = {viewer_url!r} must start with one of {VIEWER_SCHEMES}, "
+                "e.g. rerun+http://127.0.0.1:9876/proxy"
+            )
+        for name, lim in (
+            ("damping_ylim_pct", damping_ylim_pct),
+            ("frequency_ylim_hz", frequency_ylim_hz),
+        ):
+            if lim is not None and not (
+                len(lim) == 2 and all(math.isfinite(x) for x in lim) and lim[0] < lim[1]
+            ):
                 raise ConfigError(f"{name} = {lim!r} must be two finite numbers lo < hi")
 
         if sliding_windows not in ("steady", "all", "off"):
-            raise ConfigError(f"sliding_windows = {sliding_windows!r} must be 'steady', 'all' or 'off'")
+            raise ConfigError(
+                f"sliding_windows = {sliding_windows!r} must be 'steady', 'all' or 'off'"
+            )
         self.rrd_path, self.viewer_url, self.app_id = rrd_path, viewer_url, app_id
         self.sliding_windows, self.compact = sliding_windows, bool(compact)
         self.compaction: tuple[int, int] | str | None = None
@@ -170,7 +195,9 @@ class RerunWriter:
             self._connecting = threading.Thread(
                 target=self._background,
                 args=(lambda: self.rec.connect_grpc(viewer_url, default_blueprint=bp),),
-                name="rerun-connect", daemon=True)
+                name="rerun-connect",
+                daemon=True,
+            )
             self._connecting.start()
 
     # --- time -----------------------------------------------------------------------------
@@ -209,36 +236,61 @@ class RerunWriter:
             v = np.asarray(loci.speeds, float) * loci.speed_m_s
             self._loci, self._loci_range = loci, (float(v[0]), float(v[-1]))
             shown = {m.mode for m in loci.modes}
-            flutter = [f for f in loci.flutter if f.get("speed") is not None and f.get("mode") in shown]
+            flutter = [
+                f for f in loci.flutter if f.get("speed") is not None and f.get("mode") in shown
+            ]
             if flutter:
                 speeds = np.array([f["speed"] * loci.speed_m_s for f in flutter])
                 order = np.argsort(speeds)
-                rr.send_columns("predicted/damping_pct/flutter",
-                                indexes=[rr.TimeColumn(AIRSPEED, sequence=airspeed_index(speeds[order]))],
-                                columns=rr.Scalars.columns(scalars=np.zeros(len(flutter))),
-                                recording=self.rec)
+                rr.send_columns(
+                    "predicted/damping_pct/flutter",
+                    indexes=[rr.TimeColumn(AIRSPEED, sequence=airspeed_index(speeds[order]))],
+                    columns=rr.Scalars.columns(scalars=np.zeros(len(flutter))),
+                    recording=self.rec,
+                )
                 which = ", ".join(str(flutter[i]["mode"]) for i in order)
-                rr.log("predicted/damping_pct/flutter",
-                       rr.SeriesPoints(names=f"predicted flutter (mode {which})", colors=[(255, 255, 255)],
-                                       markers="cross", marker_sizes=10.0), static=True, recording=self.rec)
-            for m in loci.modes:  # every predicted mode starts "ok", at session start and lowest speed
-                self._set_state(f"mode{m.mode}", "ok", time_ns=None, eas_m_s=float(v[0]), at_start=True)
+                rr.log(
+                    "predicted/damping_pct/flutter",
+                    rr.SeriesPoints(
+                        names=f"predicted flutter (mode {which})",
+                        colors=[(255, 255, 255)],
+                        markers="cross",
+                        marker_sizes=10.0,
+                    ),
+                    static=True,
+                    recording=self.rec,
+                )
+            for (
+                m
+            ) in loci.modes:  # every predicted mode starts "ok", at session start and lowest speed
+                self._set_state(
+                    f"mode{m.mode}", "ok", time_ns=None, eas_m_s=float(v[0]), at_start=True
+                )
 
     def log_damping_threshold(self, damping_ratio: float) -> None:
         """A horizontal line at the alarm threshold ``damping_ratio`` [-] over the loci's speed range."""
         if self._loci_range is None:
-            raise DataError("log_damping_threshold needs the speed range: call log_predictions first")
+            raise DataError(
+                "log_damping_threshold needs the speed range: call log_predictions first"
+            )
         if not (math.isfinite(damping_ratio) and -1 < damping_ratio < 1):
             raise DataError(f"damping_ratio = {damping_ratio!r} must be finite in (-1, 1)")
         with self._lock:
             v = np.array(self._loci_range)
-            rr.send_columns("predicted/damping_pct/threshold",
-                            indexes=[rr.TimeColumn(AIRSPEED, sequence=airspeed_index(v))],
-                            columns=rr.Scalars.columns(scalars=np.full(2, 100.0 * damping_ratio)),
-                            recording=self.rec)
-            rr.log("predicted/damping_pct/threshold",
-                   rr.SeriesLines(names=f"threshold {100 * damping_ratio:g} %", colors=[(230, 30, 30)], widths=3.0),
-                   static=True, recording=self.rec)
+            rr.send_columns(
+                "predicted/damping_pct/threshold",
+                indexes=[rr.TimeColumn(AIRSPEED, sequence=airspeed_index(v))],
+                columns=rr.Scalars.columns(scalars=np.full(2, 100.0 * damping_ratio)),
+                recording=self.rec,
+            )
+            rr.log(
+                "predicted/damping_pct/threshold",
+                rr.SeriesLines(
+                    names=f"threshold {100 * damping_ratio:g} %", colors=[(230, 30, 30)], widths=3.0
+                ),
+                static=True,
+                recording=self.rec,
+            )
 
     # --- measurements ---------------------------------------------------------------------
 
@@ -261,18 +313,27 @@ class RerunWriter:
                 self.sliding_left_out += 1
                 return
             for key, modes in groups.items():
-                color = UNMATCHED_COLOR if key == "unmatched" else mode_color(modes[0].predicted_mode)
+                color = (
+                    UNMATCHED_COLOR if key == "unmatched" else mode_color(modes[0].predicted_mode)
+                )
                 label = "unmatched" if key == "unmatched" else f"mode {modes[0].predicted_mode}"
                 # the same name for the mode's points, bars, sliding marks, lines: one legend entry
                 for quantity, scale, value, std in (
-                        ("frequency_hz", 1.0, "frequency_hz", "frequency_hz_std"),
-                        ("damping_pct", 100.0, "damping_ratio", "damping_ratio_std")):
+                    ("frequency_hz", 1.0, "frequency_hz", "frequency_hz_std"),
+                    ("damping_pct", 100.0, "damping_ratio", "damping_ratio_std"),
+                ):
                     y = np.array([scale * getattr(m, value) for m in modes])
                     s = np.array([scale * SIGMA_BAND * getattr(m, std) for m in modes])
                     if sliding:  # small faded marks, no bars: the test points carry the decision
-                        self._points(f"measured/{quantity}/sliding/{key}", v, y,
-                                     label=label, color=rerun_aids._faded(color),
-                                     marker="plus", size=2.5)
+                        self._points(
+                            f"measured/{quantity}/sliding/{key}",
+                            v,
+                            y,
+                            label=label,
+                            color=rerun_aids._faded(color),
+                            marker="plus",
+                            size=2.5,
+                        )
                         continue
                     path = f"measured/{quantity}/{key}"
                     self._points(path, v, y, label=label, color=color)
@@ -289,8 +350,10 @@ class RerunWriter:
             if not flags:
                 continue
             who = "unmatched" if m.predicted_mode is None else f"mode {m.predicted_mode}"
-            text = (f"{who} {m.frequency_hz:.2f} Hz ζ {100 * m.damping_ratio:.2f} % at "
-                    f"{est.airspeed_eas_m_s:.1f} m/s EAS ({est.window}): {', '.join(flags)}")
+            text = (
+                f"{who} {m.frequency_hz:.2f} Hz ζ {100 * m.damping_ratio:.2f} % at "
+                f"{est.airspeed_eas_m_s:.1f} m/s EAS ({est.window}): {', '.join(flags)}"
+            )
             self._stamp(est.time_ns, est.airspeed_eas_m_s)
             rr.log("measured/flags", rr.TextLog(text, level="WARN"), recording=self.rec)
             self.rec.reset_time()
@@ -304,13 +367,30 @@ class RerunWriter:
         eas = [v for t, v in self._flight_eas if est.window_start_ns <= t <= est.window_end_ns]
         return steady(eas)
 
-    def _points(self, path: str, v: float, y: np.ndarray, *, label: str, color: tuple[int, int, int],
-                line: bool = False, marker: str = "circle", size: float = 5.0) -> None:
-        rr.send_columns(path, indexes=[rr.TimeColumn(AIRSPEED, sequence=np.full(y.size, airspeed_index(v)))],
-                        columns=rr.Scalars.columns(scalars=y), recording=self.rec)
+    def _points(
+        self,
+        path: str,
+        v: float,
+        y: np.ndarray,
+        *,
+        label: str,
+        color: tuple[int, int, int],
+        line: bool = False,
+        marker: str = "circle",
+        size: float = 5.0,
+    ) -> None:
+        rr.send_columns(
+            path,
+            indexes=[rr.TimeColumn(AIRSPEED, sequence=np.full(y.size, airspeed_index(v)))],
+            columns=rr.Scalars.columns(scalars=y),
+            recording=self.rec,
+        )
         if path not in self._styled:  # style once per entity (static)
-            style = (rr.SeriesLines(names=label, colors=[color], widths=1.5, aggregation_policy="off")
-                     if line else rr.SeriesPoints(names=label, colors=[color], markers=marker, marker_sizes=size))
+            style = (
+                rr.SeriesLines(names=label, colors=[color], widths=1.5, aggregation_policy="off")
+                if line
+                else rr.SeriesPoints(names=label, colors=[color], markers=marker, marker_sizes=size)
+            )
             rr.log(path, style, static=True, recording=self.rec)
             self._styled.add(path)
 
@@ -329,21 +409,52 @@ class RerunWriter:
                 self._layouts[block.channels] = path
                 names = [f"{c} [{u}]" for c, u in zip(block.channels, block.units)]
                 colors = [_channel_color(j) for j in range(len(names))]
-                rr.log(path, rr.SeriesLines(names=names, colors=colors, widths=1.0), static=True, recording=self.rec)
+                rr.log(
+                    path,
+                    rr.SeriesLines(names=names, colors=colors, widths=1.0),
+                    static=True,
+                    recording=self.rec,
+                )
             if self._origin_ns is None:
                 self._origin_ns = int(t[0])
-            rr.send_columns(path, indexes=[rr.TimeColumn(TIME, duration=(t - self._origin_ns).astype("timedelta64[ns]"))],
-                            columns=rr.Scalars.columns(scalars=block.samples), recording=self.rec)
+            rr.send_columns(
+                path,
+                indexes=[
+                    rr.TimeColumn(TIME, duration=(t - self._origin_ns).astype("timedelta64[ns]"))
+                ],
+                columns=rr.Scalars.columns(scalars=block.samples),
+                recording=self.rec,
+            )
             if getattr(block, "has_inputs", False):  # exciter forces / commands (issue 19)
                 key = "inputs:" + ",".join(block.input_channels)
                 if key not in self._styled:
-                    names = [f"{c} [{u}] at {q}" for c, u, q in
-                             zip(block.input_channels, block.input_units, block.input_points)]
-                    rr.log("inputs", rr.SeriesLines(names=names, colors=[_channel_color(j) for j in range(len(names))],
-                                                    widths=1.0), static=True, recording=self.rec)
+                    names = [
+                        f"{c} [{u}] at {q}"
+                        for c, u, q in zip(
+                            block.input_channels, block.input_units, block.input_points
+                        )
+                    ]
+                    rr.log(
+                        "inputs",
+                        rr.SeriesLines(
+                            names=names,
+                            colors=[_channel_color(j) for j in range(len(names))],
+                            widths=1.0,
+                        ),
+                        static=True,
+                        recording=self.rec,
+                    )
                     self._styled.add(key)
-                rr.send_columns("inputs", indexes=[rr.TimeColumn(TIME, duration=(t - self._origin_ns).astype("timedelta64[ns]"))],
-                                columns=rr.Scalars.columns(scalars=block.inputs), recording=self.rec)
+                rr.send_columns(
+                    "inputs",
+                    indexes=[
+                        rr.TimeColumn(
+                            TIME, duration=(t - self._origin_ns).astype("timedelta64[ns]")
+                        )
+                    ],
+                    columns=rr.Scalars.columns(scalars=block.inputs),
+                    recording=self.rec,
+                )
 
     def log_flight(self, state: Any) -> None:
         """EAS, TAS [m/s] and Mach of a :class:`flutterwatch.service.wire.FlightState` vs session time."""
@@ -356,17 +467,24 @@ class RerunWriter:
             rr.log("flight/mach", rr.Scalars(state.mach), recording=self.rec)
             if "flight" not in self._styled:
                 self._styled.add("flight")
-                for name, label, color in (("eas_m_s", "EAS [m/s]", (31, 119, 180)),
-                                           ("tas_m_s", "TAS [m/s]", (255, 127, 14)),
-                                           ("mach", "Mach [-]", (44, 160, 44))):
-                    rr.log(f"flight/{name}", rr.SeriesLines(names=label, colors=[color]), static=True,
-                           recording=self.rec)
+                for name, label, color in (
+                    ("eas_m_s", "EAS [m/s]", (31, 119, 180)),
+                    ("tas_m_s", "TAS [m/s]", (255, 127, 14)),
+                    ("mach", "Mach [-]", (44, 160, 44)),
+                ):
+                    rr.log(
+                        f"flight/{name}",
+                        rr.SeriesLines(names=label, colors=[color]),
+                        static=True,
+                        recording=self.rec,
+                    )
             self.rec.reset_time()
 
     # --- latest identification ------------------------------------------------------------
 
-    def log_spectrum(self, time_ns: int, freqs_hz: np.ndarray, psd: np.ndarray,
-                     channels: tuple[str, ...]) -> None:
+    def log_spectrum(
+        self, time_ns: int, freqs_hz: np.ndarray, psd: np.ndarray, channels: tuple[str, ...]
+    ) -> None:
         """PSD of the current window, drawn as log10 lines on a frequency axis.
 
         Parameters
@@ -382,9 +500,16 @@ class RerunWriter:
         if p.ndim == 1:
             p = p[:, None]
         if f.ndim != 1 or f.size < 2 or p.shape != (f.size, len(channels)):
-            raise DataError(f"spectrum: freqs_hz shape {f.shape} and psd shape {np.shape(psd)} must be "
-                            f"(n_f,) and (n_f, {len(channels)}) with n_f >= 2")
-        if not (np.all(np.isfinite(f)) and np.all(np.diff(f) > 0) and np.all(np.isfinite(p)) and np.all(p >= 0)):
+            raise DataError(
+                f"spectrum: freqs_hz shape {f.shape} and psd shape {np.shape(psd)} must be "
+                f"(n_f,) and (n_f, {len(channels)}) with n_f >= 2"
+            )
+        if not (
+            np.all(np.isfinite(f))
+            and np.all(np.diff(f) > 0)
+            and np.all(np.isfinite(p))
+            and np.all(p >= 0)
+        ):
             raise DataError("spectrum: freqs_hz must be finite and ascending, psd finite and >= 0")
         peak = float(p.max()) if p.max() > 0 else 1.0
         logp = np.log10(np.maximum(p, peak * 1e-12))
@@ -392,20 +517,38 @@ class RerunWriter:
         hi = hi if hi > lo else lo + 1
         fmax = float(f[-1])
         x = f / fmax * _W
-        strips = [np.column_stack([x, -(logp[:, j] - lo) / (hi - lo) * _H]) for j in range(p.shape[1])]
+        strips = [
+            np.column_stack([x, -(logp[:, j] - lo) / (hi - lo) * _H]) for j in range(p.shape[1])
+        ]
         colors = [_channel_color(j) for j in range(p.shape[1])]
         with self._lock:
             self._stamp(time_ns, self._eas_m_s)
             step = 1 if hi - lo <= 6 else 2
-            _log_frame(self.rec, "spectrum/axes", fmax,
-                       [(float(k), f"1e{k}") for k in range(lo, hi + 1) if (k - lo) % step == 0], lo, hi, "PSD")
-            rr.log("spectrum/psd", rr.LineStrips2D(strips, colors=colors, radii=rr.Radius.ui_points(1.0),
-                                                   labels=list(channels), show_labels=False),
-                   recording=self.rec)
+            _log_frame(
+                self.rec,
+                "spectrum/axes",
+                fmax,
+                [(float(k), f"1e{k}") for k in range(lo, hi + 1) if (k - lo) % step == 0],
+                lo,
+                hi,
+                "PSD",
+            )
+            rr.log(
+                "spectrum/psd",
+                rr.LineStrips2D(
+                    strips,
+                    colors=colors,
+                    radii=rr.Radius.ui_points(1.0),
+                    labels=list(channels),
+                    show_labels=False,
+                ),
+                recording=self.rec,
+            )
             self.rec.reset_time()
 
-    def log_stabilisation(self, time_ns: int, orders: np.ndarray, freqs_hz: np.ndarray,
-                          stable: np.ndarray) -> None:
+    def log_stabilisation(
+        self, time_ns: int, orders: np.ndarray, freqs_hz: np.ndarray, stable: np.ndarray
+    ) -> None:
         """Stabilisation diagram of the latest identification: poles at (frequency, model order).
 
         Parameters
@@ -423,8 +566,10 @@ class RerunWriter:
         f = np.asarray(freqs_hz, float).ravel()
         s = np.asarray(stable, bool).ravel()
         if not (o.shape == f.shape == s.shape) or o.size == 0:
-            raise DataError(f"stabilisation: orders, freqs_hz and stable must have one non-zero length, "
-                            f"got {np.shape(orders)}, {np.shape(freqs_hz)}, {np.shape(stable)}")
+            raise DataError(
+                f"stabilisation: orders, freqs_hz and stable must have one non-zero length, "
+                f"got {np.shape(orders)}, {np.shape(freqs_hz)}, {np.shape(stable)}"
+            )
         if not (np.all(np.isfinite(o)) and np.all(np.isfinite(f)) and np.all(f >= 0)):
             raise DataError("stabilisation: orders and freqs_hz must be finite, freqs_hz >= 0")
         fmax = _nice_ceil(float(f.max()) * 1.02)
@@ -435,21 +580,37 @@ class RerunWriter:
         with self._lock:
             self._stamp(time_ns, self._eas_m_s)
             _log_frame(self.rec, "stabilisation/axes", fmax, ticks, 0.0, omax, "order")
-            rr.log("stabilisation/poles",
-                   rr.Points2D(xy, colors=np.where(s[:, None], STABLE_COLOR, UNSTABLE_COLOR),
-                               radii=np.where(s, rr.Radius.ui_points(3.0), rr.Radius.ui_points(1.5))),
-                   recording=self.rec)
+            rr.log(
+                "stabilisation/poles",
+                rr.Points2D(
+                    xy,
+                    colors=np.where(s[:, None], STABLE_COLOR, UNSTABLE_COLOR),
+                    radii=np.where(s, rr.Radius.ui_points(3.0), rr.Radius.ui_points(1.5)),
+                ),
+                recording=self.rec,
+            )
             if pred:
                 strips = [_dashed(fp / fmax * _W) for _, fp in pred]
-                rr.log("stabilisation/predicted",
-                       rr.LineStrips2D([seg for st in strips for seg in st],
-                                       colors=[mode_color(m) for (m, _), st in zip(pred, strips) for _ in st],
-                                       radii=rr.Radius.ui_points(0.75)),
-                       recording=self.rec)
-                rr.log("stabilisation/predicted/labels",
-                       rr.Points2D([(fp / fmax * _W, -_H - 6.0) for _, fp in pred], radii=0.0,
-                                   labels=[str(m) for m, _ in pred], colors=[mode_color(m) for m, _ in pred],
-                                   show_labels=True), recording=self.rec)
+                rr.log(
+                    "stabilisation/predicted",
+                    rr.LineStrips2D(
+                        [seg for st in strips for seg in st],
+                        colors=[mode_color(m) for (m, _), st in zip(pred, strips) for _ in st],
+                        radii=rr.Radius.ui_points(0.75),
+                    ),
+                    recording=self.rec,
+                )
+                rr.log(
+                    "stabilisation/predicted/labels",
+                    rr.Points2D(
+                        [(fp / fmax * _W, -_H - 6.0) for _, fp in pred],
+                        radii=0.0,
+                        labels=[str(m) for m, _ in pred],
+                        colors=[mode_color(m) for m, _ in pred],
+                        show_labels=True,
+                    ),
+                    recording=self.rec,
+                )
             else:
                 rr.log("stabilisation/predicted", rr.Clear(recursive=True), recording=self.rec)
             self.rec.reset_time()
@@ -477,11 +638,19 @@ class RerunWriter:
         mode = "all" if alarm.mode is None else f"mode{alarm.mode}"
         flags = f" [quality: {', '.join(alarm.quality)}]" if alarm.quality else ""
         who = "all modes" if alarm.mode is None else f"mode {alarm.mode}"
-        text = f"{who}, {alarm.kind} at {alarm.airspeed_eas_m_s:.1f} m/s EAS: {alarm.message}{flags}"
-        color = ALARM_COLORS[ALARM_STATES.index(alarm.level)] if alarm.level in ALARM_STATES else None
+        text = (
+            f"{who}, {alarm.kind} at {alarm.airspeed_eas_m_s:.1f} m/s EAS: {alarm.message}{flags}"
+        )
+        color = (
+            ALARM_COLORS[ALARM_STATES.index(alarm.level)] if alarm.level in ALARM_STATES else None
+        )
         with self._lock:
             self._stamp(alarm.time_ns, alarm.airspeed_eas_m_s)
-            rr.log("alarms/log", rr.TextLog(text, level=alarm.level.upper(), color=color), recording=self.rec)
+            rr.log(
+                "alarms/log",
+                rr.TextLog(text, level=alarm.level.upper(), color=color),
+                recording=self.rec,
+            )
             self._latest("alarm", f"**{alarm.level.upper()}** {text}")
             self._set_state(mode, alarm.level, alarm.time_ns, alarm.airspeed_eas_m_s)
             self.rec.reset_time()
@@ -491,8 +660,11 @@ class RerunWriter:
         level = {"go": "INFO", "hold": "WARN", "no-go": "ERROR"}.get(decision, "DEBUG")
         with self._lock:
             self._stamp(time_ns, eas_m_s)
-            rr.log("alarms/log", rr.TextLog(f"{decision.upper()}: {text}", level=level),
-                   recording=self.rec)
+            rr.log(
+                "alarms/log",
+                rr.TextLog(f"{decision.upper()}: {text}", level=level),
+                recording=self.rec,
+            )
             if decision in ("go", "hold", "no-go"):
                 self._latest("decision", f"**{decision.upper()}** {text}")
             self.rec.reset_time()
@@ -504,20 +676,30 @@ class RerunWriter:
         from flutterwatch.service.sinks.adapters import model_update_line
 
         with self._lock:
-            self._updated = log_model_update(self.rec, update, getattr(self, "_updated", []),
-                                             AIRSPEED)
+            self._updated = log_model_update(
+                self.rec, update, getattr(self, "_updated", []), AIRSPEED
+            )
             self._stamp(update.time_ns, update.airspeed_eas_m_s)
-            rr.log("alarms/log", rr.TextLog(model_update_line(update), level="INFO"),
-                   recording=self.rec)
+            rr.log(
+                "alarms/log",
+                rr.TextLog(model_update_line(update), level="INFO"),
+                recording=self.rec,
+            )
             self.rec.reset_time()
+
     def _latest(self, what: str, text: str) -> None:
         """``alarms/latest``: the latest alarm and decision as wrapped markdown (times already set)."""
         self._latest_text[what] = text
-        body = "\n\n".join(self._latest_text[k] for k in ("decision", "alarm") if k in self._latest_text)
-        rr.log("alarms/latest", rr.TextDocument(body, media_type="text/markdown"), recording=self.rec)
+        body = "\n\n".join(
+            self._latest_text[k] for k in ("decision", "alarm") if k in self._latest_text
+        )
+        rr.log(
+            "alarms/latest", rr.TextDocument(body, media_type="text/markdown"), recording=self.rec
+        )
 
-    def log_trend(self, curve: TrendCurve, label: str, next_eas_m_s: float | None,
-                  check_eas_m_s: float) -> None:
+    def log_trend(
+        self, curve: TrendCurve, label: str, next_eas_m_s: float | None, check_eas_m_s: float
+    ) -> None:
         """A mode's damping trend after test point ``label``, with its band up to the check speed.
 
         The previous trend of the mode is hidden (still in the legend); the next planned point
@@ -525,14 +707,22 @@ class RerunWriter:
         """
         with self._lock:
             self._trend_paths[curve.mode] = rerun_aids.log_trend(
-                self.rec, curve, label, self._trend_paths.get(curve.mode), next_eas_m_s, check_eas_m_s)
+                self.rec,
+                curve,
+                label,
+                self._trend_paths.get(curve.mode),
+                next_eas_m_s,
+                check_eas_m_s,
+            )
 
     def log_plan(self, planned_eas_m_s: Sequence[float]) -> None:
         """The planned test points [m/s EAS], marked on the damping plot's 0 % line."""
         with self._lock:
             rerun_aids.log_plan(self.rec, planned_eas_m_s)
 
-    def log_out_of_band(self, modes: Sequence[tuple[int, float, float]], band_hz: tuple[float, float]) -> None:
+    def log_out_of_band(
+        self, modes: Sequence[tuple[int, float, float]], band_hz: tuple[float, float]
+    ) -> None:
         """Note the predicted modes (mode, f_min, f_max [Hz]) left out: outside the band."""
         with self._lock:
             rerun_aids.log_out_of_band(self.rec, modes, band_hz)
@@ -540,11 +730,21 @@ class RerunWriter:
     def clear_alarm(self, time_ns: int, mode: int | None, eas_m_s: float | None = None) -> None:
         """Set the alarm state of ``mode`` (None: the all-modes lane) back to ``ok``."""
         with self._lock:
-            self._set_state("all" if mode is None else f"mode{mode}", "ok", time_ns,
-                            self._eas_m_s if eas_m_s is None else eas_m_s)
+            self._set_state(
+                "all" if mode is None else f"mode{mode}",
+                "ok",
+                time_ns,
+                self._eas_m_s if eas_m_s is None else eas_m_s,
+            )
 
-    def _set_state(self, lane: str, state: str, time_ns: int | None, eas_m_s: float | None,
-                   at_start: bool = False) -> None:
+    def _set_state(
+        self,
+        lane: str,
+        state: str,
+        time_ns: int | None,
+        eas_m_s: float | None,
+        at_start: bool = False,
+    ) -> None:
         path = f"alarms/state/{lane}"
         if path not in self._styled:
             self._styled.add(path)
@@ -567,17 +767,29 @@ class RerunWriter:
         """
         values: dict[str, float] = {}
         for name, value in counters.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-                    or not math.isfinite(float(value)):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float, np.integer, np.floating))
+                or not math.isfinite(float(value))
+            ):
                 raise DataError(f"status counter {name!r} = {value!r} must be a finite number")
             values[str(name)] = float(value)
         with self._lock:
             self._stamp(time_ns, None)
             for name, value in values.items():
-                rr.log(f"status/{rr.escape_entity_path_part(name)}", rr.Scalars(value), recording=self.rec)
+                rr.log(
+                    f"status/{rr.escape_entity_path_part(name)}",
+                    rr.Scalars(value),
+                    recording=self.rec,
+                )
             rows = "\n".join(f"| {n} | {v:g} |" for n, v in values.items())
-            rr.log("status/summary", rr.TextDocument(f"| counter | value |\n|---|---:|\n{rows}",
-                                                     media_type="text/markdown"), recording=self.rec)
+            rr.log(
+                "status/summary",
+                rr.TextDocument(
+                    f"| counter | value |\n|---|---:|\n{rows}", media_type="text/markdown"
+                ),
+                recording=self.rec,
+            )
             self.rec.reset_time()
 
     def close(self) -> None:
@@ -593,13 +805,16 @@ class RerunWriter:
                     self.compaction = rerun_aids.compact_rrd(self.rrd_path)
                 return
         # a viewer: bounded, whatever state the connection is in (never blocks shutdown)
-        closing = threading.Thread(target=self._background, args=(self._close_viewer,),
-                                   name="rerun-close", daemon=True)
+        closing = threading.Thread(
+            target=self._background, args=(self._close_viewer,), name="rerun-close", daemon=True
+        )
         closing.start()
         closing.join(VIEWER_CLOSE_TIMEOUT_S)
         if closing.is_alive():
-            self.viewer_error = (f"viewer {self.viewer_url} did not take the data within "
-                                 f"{VIEWER_CLOSE_TIMEOUT_S:g} s; not waiting for it")
+            self.viewer_error = (
+                f"viewer {self.viewer_url} did not take the data within "
+                f"{VIEWER_CLOSE_TIMEOUT_S:g} s; not waiting for it"
+            )
             rr.unregister_shutdown()  # rerun's exit handler would wait for it again
 
     def _close_viewer(self) -> None:
@@ -628,16 +843,24 @@ class RerunWriter:
 # blueprint
 
 
-def blueprint(damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
-              frequency_ylim_hz: tuple[float, float] | None = None, active_tab: int = 0) -> rrb.Blueprint:
+def blueprint(
+    damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
+    frequency_ylim_hz: tuple[float, float] | None = None,
+    active_tab: int = 0,
+) -> rrb.Blueprint:
     """The monitor's layout: *Overlay vs EAS* (airspeed timeline) and *Signals vs time* tabs.
 
     ``active_tab`` 0 selects the overlay and the ``airspeed`` timeline, 1 the signals and ``time``.
     """
+
     def alarms_log() -> rrb.TextLogView:
-        cols = rrb.TextLogColumns(text_log_columns=[rrb.components.TextLogColumn("LogLevel"),
-                                                    rrb.components.TextLogColumn("Body"),
-                                                    rrb.components.TextLogColumn("EntityPath", visible=False)])
+        cols = rrb.TextLogColumns(
+            text_log_columns=[
+                rrb.components.TextLogColumn("LogLevel"),
+                rrb.components.TextLogColumn("Body"),
+                rrb.components.TextLogColumn("EntityPath", visible=False),
+            ]
+        )
         return rrb.TextLogView(origin="/alarms/log", name="alarms", columns=cols)
 
     def plot2d(origin: str, name: str) -> rrb.Spatial2DView:
@@ -645,20 +868,33 @@ def blueprint(damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
 
     overlay = rrb.Horizontal(
         rrb.Vertical(
-            rrb.TimeSeriesView(name="frequency [Hz] vs EAS [m/s]",
-                               contents=["/predicted/frequency_hz/**", "/measured/frequency_hz/**"],
-                               axis_y=None if frequency_ylim_hz is None else rrb.ScalarAxis(range=frequency_ylim_hz),
-                               plot_legend=LEGEND),
-            rrb.TimeSeriesView(name="damping ratio [% of critical] vs EAS [m/s]: predicted lines, "
-                                    "test points ±2σ, trend ±2σ to the check speed",
-                               contents=["/predicted/damping_pct/**", "/measured/damping_pct/**",
-                                         "/trend/damping_pct/**", "/plan/damping_pct/**"],
-                               axis_y=rrb.ScalarAxis(range=damping_ylim_pct),
-                               plot_legend=LEGEND),
+            rrb.TimeSeriesView(
+                name="frequency [Hz] vs EAS [m/s]",
+                contents=["/predicted/frequency_hz/**", "/measured/frequency_hz/**"],
+                axis_y=None
+                if frequency_ylim_hz is None
+                else rrb.ScalarAxis(range=frequency_ylim_hz),
+                plot_legend=LEGEND,
+            ),
+            rrb.TimeSeriesView(
+                name="damping ratio [% of critical] vs EAS [m/s]: predicted lines, "
+                "test points ±2σ, trend ±2σ to the check speed",
+                contents=[
+                    "/predicted/damping_pct/**",
+                    "/measured/damping_pct/**",
+                    "/trend/damping_pct/**",
+                    "/plan/damping_pct/**",
+                ],
+                axis_y=rrb.ScalarAxis(range=damping_ylim_pct),
+                plot_legend=LEGEND,
+            ),
             row_shares=[1, 1.25],
         ),
         rrb.Vertical(
-            plot2d("/stabilisation", "stabilisation diagram at the cursor's EAS: model order vs frequency [Hz]"),
+            plot2d(
+                "/stabilisation",
+                "stabilisation diagram at the cursor's EAS: model order vs frequency [Hz]",
+            ),
             rrb.StateTimelineView(origin="/alarms/state", name="alarm state per mode vs EAS"),
             rrb.TextDocumentView(origin="/alarms/latest", name="latest go / no-go and alarm"),
             alarms_log(),
@@ -667,33 +903,62 @@ def blueprint(damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
         column_shares=[1.45, 1],
         name="Overlay vs EAS (timeline: airspeed)",
     )
-    def last(seconds: float | None) -> rrb.VisibleTimeRange:  # the last ``seconds`` up to the cursor
-        start = (rrb.TimeRangeBoundary.infinite() if seconds is None
-                 else rrb.TimeRangeBoundary.cursor_relative(seconds=-seconds))
+
+    def last(
+        seconds: float | None,
+    ) -> rrb.VisibleTimeRange:  # the last ``seconds`` up to the cursor
+        start = (
+            rrb.TimeRangeBoundary.infinite()
+            if seconds is None
+            else rrb.TimeRangeBoundary.cursor_relative(seconds=-seconds)
+        )
         return rrb.VisibleTimeRange(TIME, start=start, end=rrb.TimeRangeBoundary.cursor_relative())
 
-    whole = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
-                                                    end=rrb.TimeRangeBoundary.cursor_relative()))
+    whole = rrb.TimeAxis(
+        view_range=rrb.TimeRange(
+            start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
+        )
+    )
     signals = rrb.Horizontal(
         rrb.Vertical(
-            rrb.TimeSeriesView(origin="/accel", name=f"accelerations, last {ACCEL_WINDOW_S:g} s",
-                               time_ranges=last(ACCEL_WINDOW_S)),
-            rrb.TimeSeriesView(origin="/inputs", name=f"exciter inputs, last {ACCEL_WINDOW_S:g} s",
-                               time_ranges=last(ACCEL_WINDOW_S)),
-            rrb.TimeSeriesView(name="flight: EAS, TAS [m/s]", contents=["/flight/eas_m_s", "/flight/tas_m_s"],
-                               time_ranges=last(None), axis_x=whole),
-            rrb.TimeSeriesView(name="flight: Mach", contents=["/flight/mach"], time_ranges=last(None), axis_x=whole),
-            rrb.StateTimelineView(origin="/alarms/state", name="alarm state per mode vs time",
-                                  time_ranges=last(None), time_view=whole),
+            rrb.TimeSeriesView(
+                origin="/accel",
+                name=f"accelerations, last {ACCEL_WINDOW_S:g} s",
+                time_ranges=last(ACCEL_WINDOW_S),
+            ),
+            rrb.TimeSeriesView(
+                origin="/inputs",
+                name=f"exciter inputs, last {ACCEL_WINDOW_S:g} s",
+                time_ranges=last(ACCEL_WINDOW_S),
+            ),
+            rrb.TimeSeriesView(
+                name="flight: EAS, TAS [m/s]",
+                contents=["/flight/eas_m_s", "/flight/tas_m_s"],
+                time_ranges=last(None),
+                axis_x=whole,
+            ),
+            rrb.TimeSeriesView(
+                name="flight: Mach", contents=["/flight/mach"], time_ranges=last(None), axis_x=whole
+            ),
+            rrb.StateTimelineView(
+                origin="/alarms/state",
+                name="alarm state per mode vs time",
+                time_ranges=last(None),
+                time_view=whole,
+            ),
             row_shares=[3, 1.2, 1.4, 0.8, 1.4],
         ),
         rrb.Vertical(
             plot2d("/spectrum", "PSD of the current window vs frequency [Hz]"),
             plot2d("/stabilisation", "stabilisation diagram (latest): order vs frequency [Hz]"),
             rrb.Horizontal(
-                rrb.TimeSeriesView(origin="/status", name="ingest health (counts)",
-                                   contents=["/status/**", "- /status/summary"], time_ranges=last(None),
-                                   axis_x=whole),
+                rrb.TimeSeriesView(
+                    origin="/status",
+                    name="ingest health (counts)",
+                    contents=["/status/**", "- /status/summary"],
+                    time_ranges=last(None),
+                    axis_x=whole,
+                ),
                 rrb.TextDocumentView(origin="/status/summary", name="ingest health"),
                 column_shares=[1.6, 1],
             ),
@@ -712,17 +977,26 @@ def blueprint(damping_ylim_pct: tuple[float, float] = (-2.0, 12.0),
 
 
 def _state_config() -> Any:
-    return rr.StateConfiguration(values=list(ALARM_STATES), labels=list(ALARM_STATES),
-                                 colors=list(ALARM_COLORS))
+    return rr.StateConfiguration(
+        values=list(ALARM_STATES), labels=list(ALARM_STATES), colors=list(ALARM_COLORS)
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # 2-D plot helpers (rerun 0.41 has no x-y plot with numeric axes; these draw a frame)
 
 
-def _log_frame(rec: Any, path: str, xmax: float, yticks: Sequence[tuple[float, str]],
-               ylo: float, yhi: float, ylabel: str) -> None:
+def _log_frame(
+    rec: Any,
+    path: str,
+    xmax: float,
+    yticks: Sequence[tuple[float, str]],
+    ylo: float,
+    yhi: float,
+    ylabel: str,
+) -> None:
     """Box, grid and tick labels of a plot spanning x in [0, xmax] and y in [ylo, yhi]."""
+
     def y(v: float) -> float:
         return -(v - ylo) / (yhi - ylo) * _H
 
@@ -730,12 +1004,29 @@ def _log_frame(rec: Any, path: str, xmax: float, yticks: Sequence[tuple[float, s
     grid = [[(x / xmax * _W, 0.0), (x / xmax * _W, -_H)] for x in xt if 0 < x < xmax]
     grid += [[(0.0, y(v)), (_W, y(v))] for v, _ in yticks if ylo < v < yhi]
     box = [[(0.0, 0.0), (_W, 0.0), (_W, -_H), (0.0, -_H), (0.0, 0.0)]]
-    rr.log(f"{path}/grid", rr.LineStrips2D(grid, colors=[(90, 90, 90)], radii=rr.Radius.ui_points(0.5)), recording=rec)
-    rr.log(f"{path}/box", rr.LineStrips2D(box, colors=[(170, 170, 170)], radii=rr.Radius.ui_points(1.0)), recording=rec)
+    rr.log(
+        f"{path}/grid",
+        rr.LineStrips2D(grid, colors=[(90, 90, 90)], radii=rr.Radius.ui_points(0.5)),
+        recording=rec,
+    )
+    rr.log(
+        f"{path}/box",
+        rr.LineStrips2D(box, colors=[(170, 170, 170)], radii=rr.Radius.ui_points(1.0)),
+        recording=rec,
+    )
     labels = [(x / xmax * _W, 7.0, f"{x:g}") for x in xt] + [(-14.0, y(v), t) for v, t in yticks]
     labels += [(-14.0, -_H - 17.0, ylabel)]  # the x unit is in the view's name
-    rr.log(f"{path}/labels", rr.Points2D([(a, b) for a, b, _ in labels], labels=[t for *_, t in labels],
-                                         radii=0.0, colors=[(200, 200, 200)], show_labels=True), recording=rec)
+    rr.log(
+        f"{path}/labels",
+        rr.Points2D(
+            [(a, b) for a, b, _ in labels],
+            labels=[t for *_, t in labels],
+            radii=0.0,
+            colors=[(200, 200, 200)],
+            show_labels=True,
+        ),
+        recording=rec,
+    )
 
 
 def _nice_ceil(x: float) -> float:
@@ -757,8 +1048,16 @@ def _dashed(x: float, n: int = 12) -> list[list[tuple[float, float]]]:
     return [[(x, float(edges[2 * i])), (x, float(edges[2 * i + 1]))] for i in range(n)]
 
 
-_CHANNEL_COLORS = ((0, 180, 255), (255, 90, 90), (120, 220, 90), (255, 200, 40), (200, 120, 255),
-                   (255, 140, 200), (80, 220, 210), (230, 230, 230))
+_CHANNEL_COLORS = (
+    (0, 180, 255),
+    (255, 90, 90),
+    (120, 220, 90),
+    (255, 200, 40),
+    (200, 120, 255),
+    (255, 140, 200),
+    (80, 220, 210),
+    (230, 230, 230),
+)
 
 
 def _channel_color(j: int) -> tuple[int, int, int]:

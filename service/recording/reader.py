@@ -31,8 +31,6 @@ from pathlib import Path
 from typing import Literal
 
 import zstandard
-from flutterwatch.service import wire
-from flutterwatch.service.errors import RecordingError, WireError
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
@@ -53,6 +51,9 @@ from mcap.stream_reader import (
     breakup_chunk,
     get_chunk_data_stream,
 )
+
+from flutterwatch.service import wire
+from flutterwatch.service.errors import RecordingError, WireError
 
 MAGIC = b"\x89MCAP0\r\n"
 # what a damaged file can raise from the mcap library, struct, zstandard or lz4

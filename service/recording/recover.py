@@ -6,10 +6,11 @@ import os
 import warnings
 from pathlib import Path
 
+from mcap.writer import CompressionType, Writer
+
 from flutterwatch.service.errors import RecordingError
 from flutterwatch.service.recording.reader import ReadReport, RecordingWarning, SessionReader
 from flutterwatch.service.recording.writer import LIBRARY
-from mcap.writer import CompressionType, Writer
 
 
 def recover(src: str | Path, dst: str | Path, *, chunk_size: int = 1 << 20) -> ReadReport:
@@ -31,10 +32,16 @@ def recover(src: str | Path, dst: str | Path, *, chunk_size: int = 1 << 20) -> R
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RecordingWarning)  # the report says it all
         reader = SessionReader(src)
-    if not (reader.report.messages or reader.schemas or reader.channels or reader.metadata
-            or reader.attachments):
-        raise RecordingError(f"{src}: nothing to recover, no readable record in its "
-                             f"{reader.report.file_bytes} bytes")
+    if not (
+        reader.report.messages
+        or reader.schemas
+        or reader.channels
+        or reader.metadata
+        or reader.attachments
+    ):
+        raise RecordingError(
+            f"{src}: nothing to recover, no readable record in its {reader.report.file_bytes} bytes"
+        )
     tmp = dst.with_name(dst.name + ".partial")
     with open(tmp, "wb") as f:
         w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)

@@ -22,9 +22,10 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Literal, Self
 
+from mcap.writer import CompressionType, Writer
+
 from flutterwatch.service import schemas, wire
 from flutterwatch.service.errors import ConfigError, RecordingError
-from mcap.writer import CompressionType, Writer
 
 Compression = Literal["zstd", "lz4", "none"]
 _COMPRESSION = {
@@ -104,8 +105,9 @@ class SessionWriter:
         except OSError as exc:  # e.g. the disk is full already: nothing to record to
             with contextlib.suppress(OSError):  # closing flushes, and fails the same way
                 self._file.close()
-            raise RecordingError(f"cannot write MCAP file {self.path}: "
-                                 f"{exc.strerror or exc}") from None
+            raise RecordingError(
+                f"cannot write MCAP file {self.path}: {exc.strerror or exc}"
+            ) from None
         self._stop = threading.Event()
         self._timer = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
         self._timer.start()
@@ -178,8 +180,15 @@ class SessionWriter:
             if time.monotonic() - self._last_flush >= self.flush_interval_s:
                 self._flush_locked()
 
-    def write_other(self, topic: str, schema: str, schema_data: bytes, data: bytes,
-                    log_time_ns: int, publish_time_ns: int) -> None:
+    def write_other(
+        self,
+        topic: str,
+        schema: str,
+        schema_data: bytes,
+        data: bytes,
+        log_time_ns: int,
+        publish_time_ns: int,
+    ) -> None:
         """Log a protobuf message of a schema outside the wire's (e.g. ``foxglove.Log``), whose
         ``FileDescriptorSet`` is ``schema_data``; registered on first use like the others."""
         with self._lock:

@@ -100,17 +100,31 @@ DEFS: tuple[Enum | MessageDef, ...] = (
                 "bytes",
                 "Samples as little-endian float32, row-major (n_samples, n_channels).",
             ),
-            Field("input_channels", 10, "string",
-                  "Exciter input channel names (force or command), sampled with the "
-                  "accelerations; empty when no input is measured.", "repeated"),
-            Field("input_units", 11, "string", 'Unit of each input channel, e.g. "N".',
-                  "repeated"),
-            Field("input_points", 12, "string",
-                  "Control point each input acts on (a model label).", "repeated"),
-            Field("input_kinds", 13, "string", 'Kind of each input: "force" or "command".',
-                  "repeated"),
-            Field("input_samples_f32le", 14, "bytes",
-                  "Input samples as little-endian float32, row-major (n_samples, n_inputs)."),
+            Field(
+                "input_channels",
+                10,
+                "string",
+                "Exciter input channel names (force or command), sampled with the "
+                "accelerations; empty when no input is measured.",
+                "repeated",
+            ),
+            Field("input_units", 11, "string", 'Unit of each input channel, e.g. "N".', "repeated"),
+            Field(
+                "input_points",
+                12,
+                "string",
+                "Control point each input acts on (a model label).",
+                "repeated",
+            ),
+            Field(
+                "input_kinds", 13, "string", 'Kind of each input: "force" or "command".', "repeated"
+            ),
+            Field(
+                "input_samples_f32le",
+                14,
+                "bytes",
+                "Input samples as little-endian float32, row-major (n_samples, n_inputs).",
+            ),
         ),
     ),
     MessageDef(
@@ -140,9 +154,13 @@ DEFS: tuple[Enum | MessageDef, ...] = (
             Field("predicted_mode", 5, "uint32", "Matched predicted mode number; 0 = none."),
             Field("mac", 6, "double", "MAC with the matched predicted shape [-].", "optional"),
             Field("quality", 7, "string", "Data-quality flags; empty when clean.", "repeated"),
-            Field("method", 8, "string",
-                  'Estimator: "ssi-cov" (output-only), "io-lscf" (input-output), "era" (free '
-                  'decay); empty in older sessions (output-only).'),
+            Field(
+                "method",
+                8,
+                "string",
+                'Estimator: "ssi-cov" (output-only), "io-lscf" (input-output), "era" (free '
+                "decay); empty in older sessions (output-only).",
+            ),
         ),
     ),
     MessageDef(

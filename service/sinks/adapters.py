@@ -18,6 +18,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
+
 from flutterwatch.service import display, wire
 from flutterwatch.service.errors import RecordingError
 from flutterwatch.service.events import (
@@ -63,8 +64,16 @@ class McapLogSink:
 
     MAX_AHEAD_NS = 3600 * 10**9  # a data time this far beyond the last log time is not followed
 
-    def __init__(self, sink: SessionWriter, keys: wire.Keys, clock: Callable[[], int], *,
-                 log_time: str = "receive", loci: Any = None, foxglove: bool = True) -> None:
+    def __init__(
+        self,
+        sink: SessionWriter,
+        keys: wire.Keys,
+        clock: Callable[[], int],
+        *,
+        log_time: str = "receive",
+        loci: Any = None,
+        foxglove: bool = True,
+    ) -> None:
         if log_time not in ("data", "receive"):
             raise RecordingError(f"log_time = {log_time!r} must be 'data' or 'receive'")
         self.sink, self.keys, self._clock = sink, keys, clock
@@ -78,8 +87,9 @@ class McapLogSink:
         if foxglove:
             from flutterwatch.service.sinks.foxglove_topics import FoxgloveTopics
 
-            self.fox = FoxgloveTopics(sink.write_other, f"{keys.prefix}/{keys.aircraft}/foxglove",
-                                      self._follow)
+            self.fox = FoxgloveTopics(
+                sink.write_other, f"{keys.prefix}/{keys.aircraft}/foxglove", self._follow
+            )
 
     def _follow(self, data_ns: int) -> int:
         """The next log time for a message of data time ``data_ns`` (the "data" convention)."""
@@ -105,8 +115,13 @@ class McapLogSink:
             if fox is not None and self._loci is not None:
                 loci, self._loci = self._loci, None
                 fox.loci(loci, t, rcv)
-            self.sink.write_encoded(event.key, wire.schema_name(v), event.payload,
-                                    self._lt(t, event.log_time_ns), self._pt(t, event.log_time_ns))
+            self.sink.write_encoded(
+                event.key,
+                wire.schema_name(v),
+                event.payload,
+                self._lt(t, event.log_time_ns),
+                self._pt(t, event.log_time_ns),
+            )
             if fox is not None and isinstance(v, wire.AccelBlock):
                 fox.accel(v, rcv)
         elif isinstance(event, EstimateEvent):
@@ -117,10 +132,13 @@ class McapLogSink:
             t, c = max(a.time_ns, 0), self._clock()
             self.sink.write(self.keys.alarm, a, self._lt(t, c), self._pt(t, c))
             if fox is not None:
-                fox.log(t, ALARM_LOG_LEVEL.get(a.level, "INFO"),
-                        f"{a.level.upper()} {a.kind} [{event.window}] {a.message}",
-                        "alarm" if a.mode is None else f"alarm/mode{a.mode}",
-                        None if self.log_time == "data" else c)
+                fox.log(
+                    t,
+                    ALARM_LOG_LEVEL.get(a.level, "INFO"),
+                    f"{a.level.upper()} {a.kind} [{event.window}] {a.message}",
+                    "alarm" if a.mode is None else f"alarm/mode{a.mode}",
+                    None if self.log_time == "data" else c,
+                )
         elif isinstance(event, DecisionEvent):
             t, c = max(event.time_ns, 0), self._clock()
             self.sink.write(self.keys.decision, event.message, self._lt(t, c), self._pt(t, c))
@@ -128,19 +146,24 @@ class McapLogSink:
                 rcv = None if self.log_time == "data" else c
                 for note in event.new_notes:
                     fox.log(t, "INFO", f"note: {note}", "note", rcv)
-                fox.log(t, DECISION_LOG_LEVEL.get(event.decision.decision, "INFO"),
-                        decision_line(event), "decision", rcv)
+                fox.log(
+                    t,
+                    DECISION_LOG_LEVEL.get(event.decision.decision, "INFO"),
+                    decision_line(event),
+                    "decision",
+                    rcv,
+                )
         elif isinstance(event, ModelUpdateEvent):
             t, c = max(event.time_ns, 0), self._clock()
-            self.sink.write(self.keys.model_update, event.message, self._lt(t, c),
-                            self._pt(t, c))
+            self.sink.write(self.keys.model_update, event.message, self._lt(t, c), self._pt(t, c))
         elif isinstance(event, StatusEvent) and event.final:
             self._health = dict(event.status.get("ingest", {}))
 
     def close(self) -> None:
         if self._health is not None:
-            self.sink.add_metadata("flutterwatch.ingest",
-                                   {"json": json.dumps(self._health, allow_nan=False)})
+            self.sink.add_metadata(
+                "flutterwatch.ingest", {"json": json.dumps(self._health, allow_nan=False)}
+            )
         self.sink.close()
 
 
@@ -152,29 +175,41 @@ def decision_line(event: DecisionEvent) -> str:
     for m in d.modes:
         ev = m.evidence
         z, lo = ev.get("damping_at_check"), ev.get("damping_at_check_lower")
-        trend = (f", trend ζ {100 * z:.2f} % (2σ low {100 * lo:.2f} %) at "
-                 f"{display.speed(d.check_eas_m_s, eas=False)}"
-                 if isinstance(z, float) and isinstance(lo, float) else "")
+        trend = (
+            f", trend ζ {100 * z:.2f} % (2σ low {100 * lo:.2f} %) at "
+            f"{display.speed(d.check_eas_m_s, eas=False)}"
+            if isinstance(z, float) and isinstance(lo, float)
+            else ""
+        )
         why = "" if m.decision == "go" else f": {m.reasons[0]}"
         parts.append(f"mode {m.mode} {m.decision.upper()}{trend}{why}")
-    return (f"after {event.test_point_id} ({display.speed(event.airspeed_eas_m_s)}): "
-            f"{d.decision.upper()} for {nxt} (check {display.speed(d.check_eas_m_s, eas=False)})"
-            + (" - " + "; ".join(parts) if parts else " - no watched mode identified"))
+    return (
+        f"after {event.test_point_id} ({display.speed(event.airspeed_eas_m_s)}): "
+        f"{d.decision.upper()} for {nxt} (check {display.speed(d.check_eas_m_s, eas=False)})"
+        + (" - " + "; ".join(parts) if parts else " - no watched mode identified")
+    )
 
 
 def model_update_line(up: Any) -> str:
     """One line: the updated flutter speed +- sigma per mode and the corrections."""
     fl = "; ".join(
         f"mode {f.mode} {f.flutter_speed_eas_m_s:.1f} ± {f.flutter_speed_std_eas_m_s:.1f} m/s EAS"
-        + ("" if f.pretest_flutter_speed_eas_m_s is None
-           else f" (pre-test {f.pretest_flutter_speed_eas_m_s:.1f})") for f in up.flutter)
+        + (
+            ""
+            if f.pretest_flutter_speed_eas_m_s is None
+            else f" (pre-test {f.pretest_flutter_speed_eas_m_s:.1f})"
+        )
+        for f in up.flutter
+    )
     p, s = up.parameters, up.std
     held = [k for k, ok in up.identifiable.items() if not ok]
-    return (f"model update after {up.test_point_id} ({up.test_points} test points): flutter "
-            f"{fl or 'none on the search grid'}; stiffness x{p['stiffness_scale']:.4f} ± "
-            f"{s['stiffness_scale']:.4f}, added damping {100 * p['added_damping_ratio']:.3f} ± "
-            f"{100 * s['added_damping_ratio']:.3f} %"
-            + (f" (held at prior: {', '.join(held)})" if held else ""))
+    return (
+        f"model update after {up.test_point_id} ({up.test_points} test points): flutter "
+        f"{fl or 'none on the search grid'}; stiffness x{p['stiffness_scale']:.4f} ± "
+        f"{s['stiffness_scale']:.4f}, added damping {100 * p['added_damping_ratio']:.3f} ± "
+        f"{100 * s['added_damping_ratio']:.3f} %"
+        + (f" (held at prior: {', '.join(held)})" if held else "")
+    )
 
 
 def _suspicious(src: dict[str, Any], ing: dict[str, Any]) -> str:
@@ -185,11 +220,17 @@ def _suspicious(src: dict[str, Any], ing: dict[str, Any]) -> str:
     suspect = sum(g.get("suspect", 0) for g in guard.values())
     eos = ing.get("end_of_stream", {})
     silences = sum(ing.get("order", {}).get("silences", {}).values())
-    parts = [f"{n} {what}" for n, what in ((held, "held unconfirmed"),
-                                           (refused, "not believed"),
-                                           (suspect, "suspect runs"),
-                                           (eos.get("inconsistent", 0), "contradicted ends"),
-                                           (silences, "stream timeouts")) if n]
+    parts = [
+        f"{n} {what}"
+        for n, what in (
+            (held, "held unconfirmed"),
+            (refused, "not believed"),
+            (suspect, "suspect runs"),
+            (eos.get("inconsistent", 0), "contradicted ends"),
+            (silences, "stream timeouts"),
+        )
+        if n
+    ]
     return ("; " + ", ".join(parts)) if parts else ""
 
 
@@ -222,10 +263,15 @@ class RerunLogSink:
     trend_z : sigmas of the drawn trend band (the trend alarm's ``z``)
     """
 
-    def __init__(self, rerun: Any, loci: LociFile | None = None,
-                 damping_threshold: float | None = None,
-                 band_hz: tuple[float, float] | None = None,
-                 plan_eas_m_s: tuple[float, ...] = (), trend_z: float = 2.0) -> None:
+    def __init__(
+        self,
+        rerun: Any,
+        loci: LociFile | None = None,
+        damping_threshold: float | None = None,
+        band_hz: tuple[float, float] | None = None,
+        plan_eas_m_s: tuple[float, ...] = (),
+        trend_z: float = 2.0,
+    ) -> None:
         self.rerun = rerun
         self.trend_z = float(trend_z)
         if loci is not None:
@@ -273,16 +319,21 @@ class RerunLogSink:
                     freqs.append(row.frequency_hz)
                     stable.append(row.stable_frequency & row.stable_damping & row.stable_shape)
                 if orders and sum(len(o) for o in orders):
-                    r.log_stabilisation(event.estimate.time_ns, np.concatenate(orders),
-                                        np.concatenate(freqs), np.concatenate(stable))
+                    r.log_stabilisation(
+                        event.estimate.time_ns,
+                        np.concatenate(orders),
+                        np.concatenate(freqs),
+                        np.concatenate(stable),
+                    )
         elif isinstance(event, AlarmEvent):
             if event.action == "raised":
                 r.log_alarm(event.alarm)
             elif hasattr(r, "clear_alarm"):
                 r.clear_alarm(event.alarm.time_ns, event.alarm.mode, event.alarm.airspeed_eas_m_s)
         elif isinstance(event, DecisionEvent) and hasattr(r, "log_decision"):
-            r.log_decision(event.time_ns, event.airspeed_eas_m_s, decision_line(event),
-                           event.decision.decision)
+            r.log_decision(
+                event.time_ns, event.airspeed_eas_m_s, decision_line(event), event.decision.decision
+            )
             for note in event.new_notes:
                 r.log_decision(event.time_ns, event.airspeed_eas_m_s, note, "note")
             if hasattr(r, "log_trend"):
@@ -334,29 +385,42 @@ class ConsoleSink:
         if isinstance(event, TestPointEvent):
             seg = event.segment
             t = seg.start_ns if event.kind == "start" else seg.end_ns  # type: ignore[union-attr]
-            self._print(f"{self._t(t)}  test point {event.test_point_id} {event.kind}s at "
-                        f"{display.speed(seg.airspeed_eas_m_s)}")
+            self._print(
+                f"{self._t(t)}  test point {event.test_point_id} {event.kind}s at "
+                f"{display.speed(seg.airspeed_eas_m_s)}"
+            )
         elif isinstance(event, EstimateEvent):
             e = event.estimate
             if e.window == "sliding" and not self.sliding:
                 return
-            modes = "; ".join(
-                f"{m.estimate.frequency_hz:.2f} Hz ζ "
-                f"{display.pct_pm(m.estimate.damping_ratio, m.estimate.damping_ratio_std)}"
-                + (f" (mode {m.estimate.predicted_mode}, pred. ζ {display.pct(m.predicted_damping_ratio)})"
-                   if m.estimate.predicted_mode is not None
-                   and m.predicted_damping_ratio is not None else "")
-                + _sizing_flags(m.estimate.quality)
-                for m in event.modes) or "no modes identified"
+            modes = (
+                "; ".join(
+                    f"{m.estimate.frequency_hz:.2f} Hz ζ "
+                    f"{display.pct_pm(m.estimate.damping_ratio, m.estimate.damping_ratio_std)}"
+                    + (
+                        f" (mode {m.estimate.predicted_mode}, pred. ζ {display.pct(m.predicted_damping_ratio)})"
+                        if m.estimate.predicted_mode is not None
+                        and m.predicted_damping_ratio is not None
+                        else ""
+                    )
+                    + _sizing_flags(m.estimate.quality)
+                    for m in event.modes
+                )
+                or "no modes identified"
+            )
             what = f"test point {e.test_point_id}" if e.window == "test_point" else "window"
-            self._print(f"{self._t(e.time_ns)}  estimate {what} "
-                        f"{display.speed(e.airspeed_eas_m_s, eas=False)}: "
-                        f"{modes}")
+            self._print(
+                f"{self._t(e.time_ns)}  estimate {what} "
+                f"{display.speed(e.airspeed_eas_m_s, eas=False)}: "
+                f"{modes}"
+            )
         elif isinstance(event, AlarmEvent):
             a = event.alarm
             verb = "ALARM" if event.action == "raised" else "cleared"
-            self._print(f"{self._t(a.time_ns)}  {verb} {a.level.upper()} {a.kind} "
-                        f"[{event.window}] {a.message}")
+            self._print(
+                f"{self._t(a.time_ns)}  {verb} {a.level.upper()} {a.kind} "
+                f"[{event.window}] {a.message}"
+            )
         elif isinstance(event, DecisionEvent):
             for note in event.new_notes:
                 self._print(f"{self._t(event.time_ns)}  note: {note}")
@@ -378,12 +442,15 @@ class ConsoleSink:
                 f"{sum(src.get('queue_drops', {}).values())}, dropouts "
                 f"{sum(ing.get('dropouts', {}).values())}, channel changes "
                 f"{ing.get('channel_set_changes', 0)}, sink errors {ing.get('sink_errors', 0)}"
-                + _suspicious(src, ing))
+                + _suspicious(src, ing)
+            )
             for name, h in ing.get("sinks", {}).items():  # once per sink, when it is disabled
                 if h.get("disabled") and name not in self._disabled:
                     self._disabled.add(name)
-                    self._print(f"{'':>11}  sink {name} disabled after {h.get('errors')} "
-                                f"errors ({h.get('last_error')}); monitoring goes on")
+                    self._print(
+                        f"{'':>11}  sink {name} disabled after {h.get('errors')} "
+                        f"errors ({h.get('last_error')}); monitoring goes on"
+                    )
 
     def close(self) -> None:
         pass

@@ -36,8 +36,12 @@ class TrendCurve:
     check_eas_m_s: float
 
 
-def trend_band(coefficients: Sequence[float], covariance: Sequence[Sequence[float]],
-               v: np.ndarray, z: float = 2.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def trend_band(
+    coefficients: Sequence[float],
+    covariance: Sequence[Sequence[float]],
+    v: np.ndarray,
+    z: float = 2.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean, mean - z sigma, mean + z sigma of the polynomial fit at EAS ``v`` [m/s].
 
     ``coefficients`` shape (d + 1,) ascending powers of ``v``; ``covariance`` (d + 1, d + 1).
@@ -51,11 +55,14 @@ def trend_band(coefficients: Sequence[float], covariance: Sequence[Sequence[floa
     return mean, mean - z * std, mean + z * std
 
 
-def trend_curve(mode: int, evidence: Mapping[str, Any], check_eas_m_s: float,
-                z: float = 2.0) -> TrendCurve | None:
+def trend_curve(
+    mode: int, evidence: Mapping[str, Any], check_eas_m_s: float, z: float = 2.0
+) -> TrendCurve | None:
     """The drawable trend of one mode's go / no-go evidence, or None when it carries no fit."""
-    c, cov, vs = (evidence.get(k) for k in ("trend_coefficients", "trend_coefficients_covariance",
-                                            "trend_airspeeds_eas_m_s"))
+    c, cov, vs = (
+        evidence.get(k)
+        for k in ("trend_coefficients", "trend_coefficients_covariance", "trend_airspeeds_eas_m_s")
+    )
     if not (isinstance(c, list) and c and isinstance(cov, list) and isinstance(vs, list) and vs):
         return None
     if not (math.isfinite(check_eas_m_s) and all(math.isfinite(float(x)) for x in c)):
@@ -81,8 +88,9 @@ def latest_trends(decisions: Sequence[Mapping[str, Any]], z: float = 2.0) -> lis
     return [out[k] for k in sorted(out)]
 
 
-def steady(eas_m_s: Sequence[float], tolerance_fraction: float = 0.02,
-           tolerance_m_s: float = 3.0) -> bool:
+def steady(
+    eas_m_s: Sequence[float], tolerance_fraction: float = 0.02, tolerance_m_s: float = 3.0
+) -> bool:
     """True when the EAS samples of a window stay within the test-point tolerance of their mean.
 
     The tolerance is the segmenter's default (``max(2 % EAS, 3 m/s)``, flutterwatch.service.config

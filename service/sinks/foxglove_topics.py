@@ -43,12 +43,17 @@ def field_name(channel: str) -> str:
 
 def flat_schema(message: str, fields: Sequence[str]) -> bytes:
     """A FileDescriptorSet of one proto3 message of double fields 1..n (``fields`` in order)."""
-    fd = descriptor_pb2.FileDescriptorProto(name=f"{PACKAGE}.{message}.proto", package=PACKAGE,
-                                            syntax="proto3")
+    fd = descriptor_pb2.FileDescriptorProto(
+        name=f"{PACKAGE}.{message}.proto", package=PACKAGE, syntax="proto3"
+    )
     msg = fd.message_type.add(name=message)
     for k, f in enumerate(fields, start=1):
-        msg.field.add(name=f, number=k, type=descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,
-                      label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL)
+        msg.field.add(
+            name=f,
+            number=k,
+            type=descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,
+            label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL,
+        )
     fds = descriptor_pb2.FileDescriptorSet()
     fds.file.append(fd)
     return fds.SerializeToString(deterministic=True)
@@ -72,15 +77,16 @@ def encode_rows(values: np.ndarray) -> list[bytes]:
     v = np.ascontiguousarray(values, dtype="<f8")
     n, m = v.shape
     tags = [_varint(((k + 1) << 3) | 1) for k in range(m)]
-    dt = np.dtype([item for k in range(m)
-                   for item in ((f"t{k}", f"S{len(tags[k])}"), (f"v{k}", "<f8"))])
+    dt = np.dtype(
+        [item for k in range(m) for item in ((f"t{k}", f"S{len(tags[k])}"), (f"v{k}", "<f8"))]
+    )
     rec = np.empty(n, dt)
     for k in range(m):
         rec[f"t{k}"] = tags[k]
         rec[f"v{k}"] = v[:, k]
     raw = rec.tobytes()
     size = dt.itemsize
-    return [raw[i * size:(i + 1) * size] for i in range(n)]
+    return [raw[i * size : (i + 1) * size] for i in range(n)]
 
 
 def log_schema() -> tuple[str, bytes]:
@@ -113,8 +119,9 @@ class FoxgloveTopics:
     time instead (a block's samples at its receive time plus their offset in the block).
     """
 
-    def __init__(self, write: Callable[..., None], base: str,
-                 log_time: Callable[[int], int]) -> None:
+    def __init__(
+        self, write: Callable[..., None], base: str, log_time: Callable[[int], int]
+    ) -> None:
         self._write, self.base, self._log_time = write, base.rstrip("/"), log_time
         self._layouts: dict[tuple[str, ...], tuple[str, bytes]] = {}
         self._log = log_schema()
@@ -129,8 +136,10 @@ class FoxgloveTopics:
             names = ["t_s", *(field_name(c) for c in block.channels)]
             if len(set(names)) != len(names):
                 return  # channel names that collide as field names: not written
-            layout = (f"{PACKAGE}.AccelSample{len(self._layouts) + 1}",
-                      flat_schema(f"AccelSample{len(self._layouts) + 1}", names))
+            layout = (
+                f"{PACKAGE}.AccelSample{len(self._layouts) + 1}",
+                flat_schema(f"AccelSample{len(self._layouts) + 1}", names),
+            )
             self._layouts[block.channels] = layout
         t = np.asarray(block.times_ns(), np.int64)
         x = np.asarray(block.samples, np.float64)
@@ -141,11 +150,18 @@ class FoxgloveTopics:
             at = self._at(tk, None if receive_ns is None else receive_ns + tk - t0)
             self._write(f"{self.base}/waveforms", schema, data, row, at, tk)
 
-    def log(self, time_ns: int, level: str, message: str, name: str,
-            receive_ns: int | None = None) -> None:
+    def log(
+        self, time_ns: int, level: str, message: str, name: str, receive_ns: int | None = None
+    ) -> None:
         schema, data = self._log
-        self._write(f"{self.base}/log", schema, data, encode_log(time_ns, level, message, name),
-                    self._at(time_ns, receive_ns), int(time_ns))
+        self._write(
+            f"{self.base}/log",
+            schema,
+            data,
+            encode_log(time_ns, level, message, name),
+            self._at(time_ns, receive_ns),
+            int(time_ns),
+        )
 
     def loci(self, loci: Any, time_ns: int, receive_ns: int | None = None) -> None:
         """The predicted loci at ``time_ns``: one message per speed, EAS [m/s], f [Hz], ζ [%]."""
@@ -153,10 +169,18 @@ class FoxgloveTopics:
         cols = [np.asarray(loci.speeds, float) * float(loci.speed_m_s)]
         for m in loci.modes:
             fields += [f"mode{m.mode}_frequency_hz", f"mode{m.mode}_damping_pct"]
-            cols += [np.asarray(m.frequency_rad_s, float) / (2 * math.pi),
-                     100.0 * np.asarray(m.damping_ratio, float)]
+            cols += [
+                np.asarray(m.frequency_rad_s, float) / (2 * math.pi),
+                100.0 * np.asarray(m.damping_ratio, float),
+            ]
         schema = f"{PACKAGE}.PredictedLoci"
         data = flat_schema("PredictedLoci", fields)
         for row in encode_rows(np.column_stack(cols)):  # a lost mode (NaN) stays NaN
-            self._write(f"{self.base}/loci", schema, data, row, self._at(int(time_ns), receive_ns),
-                        int(time_ns))
+            self._write(
+                f"{self.base}/loci",
+                schema,
+                data,
+                row,
+                self._at(int(time_ns), receive_ns),
+                int(time_ns),
+            )

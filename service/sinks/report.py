@@ -53,12 +53,19 @@ FORMAT = "flutterwatch-report"
 VERSION = 1
 UNITS = {
     "airspeed_eas_m_s": "m/s (equivalent airspeed)",
-    "frequency_hz": "Hz", "frequency_hz_std": "Hz",
-    "damping_ratio": "1 (fraction of critical)", "damping_ratio_std": "1",
-    "predicted_frequency_hz": "Hz", "predicted_damping_ratio": "1",
-    "mac": "1", "dynamic_pressure_pa": "Pa",
-    "start_ns": "ns", "end_ns": "ns", "time_ns": "ns (data time)",
-    "next_eas_m_s": "m/s (equivalent airspeed)", "check_eas_m_s": "m/s (equivalent airspeed)",
+    "frequency_hz": "Hz",
+    "frequency_hz_std": "Hz",
+    "damping_ratio": "1 (fraction of critical)",
+    "damping_ratio_std": "1",
+    "predicted_frequency_hz": "Hz",
+    "predicted_damping_ratio": "1",
+    "mac": "1",
+    "dynamic_pressure_pa": "Pa",
+    "start_ns": "ns",
+    "end_ns": "ns",
+    "time_ns": "ns (data time)",
+    "next_eas_m_s": "m/s (equivalent airspeed)",
+    "check_eas_m_s": "m/s (equivalent airspeed)",
     "damping_at_check": "1 (fraction of critical)",
     "flutter_speed_eas_m_s": "m/s (equivalent airspeed)",
     "flutter_speed_std_eas_m_s": "m/s (equivalent airspeed)",
@@ -76,32 +83,47 @@ def report_test_point(event: EstimateEvent) -> dict[str, Any]:
     modes = []
     for m in event.modes:
         x = m.estimate
-        modes.append({
-            "frequency_hz": float(x.frequency_hz),
-            "frequency_hz_std": _num(x.frequency_hz_std),
-            "damping_ratio": float(x.damping_ratio),
-            "damping_ratio_std": _num(x.damping_ratio_std),
-            "predicted_mode": x.predicted_mode,
-            "predicted_frequency_hz": _num(m.predicted_frequency_hz),
-            "predicted_damping_ratio": _num(m.predicted_damping_ratio),
-            "mac": _num(x.mac),
-            "quality": list(x.quality),
-            "method": x.method,  # the estimator (issue 19): ssi-cov, io-lscf or era
-        })
+        modes.append(
+            {
+                "frequency_hz": float(x.frequency_hz),
+                "frequency_hz_std": _num(x.frequency_hz_std),
+                "damping_ratio": float(x.damping_ratio),
+                "damping_ratio_std": _num(x.damping_ratio_std),
+                "predicted_mode": x.predicted_mode,
+                "predicted_frequency_hz": _num(m.predicted_frequency_hz),
+                "predicted_damping_ratio": _num(m.predicted_damping_ratio),
+                "mac": _num(x.mac),
+                "quality": list(x.quality),
+                "method": x.method,  # the estimator (issue 19): ssi-cov, io-lscf or era
+            }
+        )
     methods = sorted({m["method"] for m in modes})
-    return {"id": e.test_point_id, "airspeed_eas_m_s": e.airspeed_eas_m_s,
-            "start_ns": e.window_start_ns, "end_ns": e.window_end_ns,
-            "dynamic_pressure_pa": tp.dynamic_pressure_pa if tp is not None else None,
-            "quality": list(e.quality), "modes": modes, "methods": methods}
+    return {
+        "id": e.test_point_id,
+        "airspeed_eas_m_s": e.airspeed_eas_m_s,
+        "start_ns": e.window_start_ns,
+        "end_ns": e.window_end_ns,
+        "dynamic_pressure_pa": tp.dynamic_pressure_pa if tp is not None else None,
+        "quality": list(e.quality),
+        "modes": modes,
+        "methods": methods,
+    }
 
 
 def report_alarm(event: AlarmEvent) -> dict[str, Any]:
     a = event.alarm
     ev = a.evidence()
-    return {"level": a.level, "kind": a.kind, "mode": a.mode,
-            "airspeed_eas_m_s": a.airspeed_eas_m_s, "time_ns": a.time_ns, "message": a.message,
-            "window": event.window, "test_point_id": ev.get("test_point_id", ""),
-            "quality": list(a.quality)}
+    return {
+        "level": a.level,
+        "kind": a.kind,
+        "mode": a.mode,
+        "airspeed_eas_m_s": a.airspeed_eas_m_s,
+        "time_ns": a.time_ns,
+        "message": a.message,
+        "window": event.window,
+        "test_point_id": ev.get("test_point_id", ""),
+        "quality": list(a.quality),
+    }
 
 
 class ReportSink:
@@ -117,8 +139,9 @@ class ReportSink:
 
     __test__ = False
 
-    def __init__(self, path: str | Path | None, *, run_id: str = "",
-                 loci: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self, path: str | Path | None, *, run_id: str = "", loci: dict[str, Any] | None = None
+    ) -> None:
         self.path = None if path is None else Path(path)
         self.run_id = run_id
         self.loci = loci
@@ -140,23 +163,37 @@ class ReportSink:
             self.write()
         elif isinstance(event, DecisionEvent):
             body = event.message.payload()
-            self.decisions.append({k: v for k, v in body.items()
-                                   if k not in ("event", "flutter_estimates", "notes")})
+            self.decisions.append(
+                {k: v for k, v in body.items() if k not in ("event", "flutter_estimates", "notes")}
+            )
             self.flutter_estimates += [
-                {"test_point": event.test_point_id, "airspeed_eas_m_s": event.airspeed_eas_m_s,
-                 **f} for f in body.get("flutter_estimates", [])]
+                {"test_point": event.test_point_id, "airspeed_eas_m_s": event.airspeed_eas_m_s, **f}
+                for f in body.get("flutter_estimates", [])
+            ]
             self.notes += list(event.new_notes)
             self.write()  # the decision after a test point is on disk with it
         elif isinstance(event, ModelUpdateEvent):
             body = event.message.payload()
             if event.update is not None:
-                self.model_updates.append({k: v for k, v in body.items()
-                                           if k not in ("event", "flutter_estimates")})
+                self.model_updates.append(
+                    {k: v for k, v in body.items() if k not in ("event", "flutter_estimates")}
+                )
             self.flutter_estimates += [
-                {"test_point": event.test_point_id, "airspeed_eas_m_s": event.airspeed_eas_m_s,
-                 **{k: f[k] for k in ("mode", "method", "flutter_speed_eas_m_s",
-                                      "flutter_speed_std_eas_m_s")}}
-                for f in body.get("flutter_estimates", [])]
+                {
+                    "test_point": event.test_point_id,
+                    "airspeed_eas_m_s": event.airspeed_eas_m_s,
+                    **{
+                        k: f[k]
+                        for k in (
+                            "mode",
+                            "method",
+                            "flutter_speed_eas_m_s",
+                            "flutter_speed_std_eas_m_s",
+                        )
+                    },
+                }
+                for f in body.get("flutter_estimates", [])
+            ]
             self.notes += list(event.new_notes)
             self.write()
         elif isinstance(event, StatusEvent):
@@ -166,13 +203,22 @@ class ReportSink:
                 self._final = True
 
     def report(self) -> dict[str, Any]:
-        return json_safe({"format": FORMAT, "version": VERSION, "units": UNITS,
-                          "run_id": self.run_id, "loci": self.loci,
-                          "test_points": self.test_points, "alarms": self.alarms,
-                          "decisions": self.decisions,
-                          "flutter_estimates": self.flutter_estimates,
-                          "model_updates": self.model_updates, "notes": self.notes,
-                          "ingest": self.ingest})
+        return json_safe(
+            {
+                "format": FORMAT,
+                "version": VERSION,
+                "units": UNITS,
+                "run_id": self.run_id,
+                "loci": self.loci,
+                "test_points": self.test_points,
+                "alarms": self.alarms,
+                "decisions": self.decisions,
+                "flutter_estimates": self.flutter_estimates,
+                "model_updates": self.model_updates,
+                "notes": self.notes,
+                "ingest": self.ingest,
+            }
+        )
 
     def write(self) -> None:
         """Write the report as it stands now (atomically: a temporary file renamed)."""

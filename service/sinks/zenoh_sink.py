@@ -17,6 +17,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import zenoh
+
 from flutterwatch.service import wire
 from flutterwatch.service.events import (
     AlarmEvent,
@@ -38,23 +39,31 @@ class ZenohSink:
     cache_samples : history kept per stream for late joiners (0: plain publishers)
     """
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys, *, cache_samples: int = 256,
-                 auth: Any = None) -> None:
+    def __init__(
+        self, session: zenoh.Session, keys: wire.Keys, *, cache_samples: int = 256, auth: Any = None
+    ) -> None:
         self.keys = keys
-        self._estimates = Publisher(session, keys.estimate, wire.EstimateMsg,
-                                    cache_samples=cache_samples, auth=auth)
-        self._alarms = Publisher(session, keys.alarm, wire.AlarmMsg, cache_samples=cache_samples,
-                                 auth=auth)
-        self._decisions = Publisher(session, keys.decision, wire.StatusMsg,
-                                    cache_samples=cache_samples, auth=auth)
-        self._updates = Publisher(session, keys.model_update, wire.StatusMsg,
-                                  cache_samples=cache_samples, auth=auth)
+        self._estimates = Publisher(
+            session, keys.estimate, wire.EstimateMsg, cache_samples=cache_samples, auth=auth
+        )
+        self._alarms = Publisher(
+            session, keys.alarm, wire.AlarmMsg, cache_samples=cache_samples, auth=auth
+        )
+        self._decisions = Publisher(
+            session, keys.decision, wire.StatusMsg, cache_samples=cache_samples, auth=auth
+        )
+        self._updates = Publisher(
+            session, keys.model_update, wire.StatusMsg, cache_samples=cache_samples, auth=auth
+        )
 
     @property
     def published(self) -> dict[str, int]:
-        return {"estimate": self._estimates.published, "alarm": self._alarms.published,
-                "decision": self._decisions.published,
-                "model_update": self._updates.published}
+        return {
+            "estimate": self._estimates.published,
+            "alarm": self._alarms.published,
+            "decision": self._decisions.published,
+            "model_update": self._updates.published,
+        }
 
     def handle(self, event: Event) -> None:
         if isinstance(event, EstimateEvent):
@@ -76,8 +85,9 @@ class ZenohSink:
 class StatusService:
     """The status queryable on ``keys.status``: ``provider()`` as JSON (see docs/monitor.md)."""
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys,
-                 provider: Callable[[], Mapping[str, Any]]) -> None:
+    def __init__(
+        self, session: zenoh.Session, keys: wire.Keys, provider: Callable[[], Mapping[str, Any]]
+    ) -> None:
         self._q = StatusQueryable(session, keys.status, provider)
 
     @property

@@ -5,8 +5,9 @@ files): the order a monitor's pipeline received them, which the live run process
 (log times are receive times stamped per key on zenoh's threads and may go backwards in that
 order). They are decoded and validated exactly as the live source does, and get the same
 per-stream sequence checks (a restart or a jump believed only once confirmed: the receive times
-are the recorded log times, so the decisions are the live ones), so the pipeline cannot tell a replay from a live session except by
-its clock. Damage to the file is in :attr:`McapSource.report` (and warned about at open).
+are the recorded log times, so the decisions are the live ones), so the pipeline cannot tell a
+replay from a live session except by its clock. Damage to the file is in :attr:`McapSource.report`
+(and warned about at open).
 """
 
 from __future__ import annotations
@@ -79,7 +80,9 @@ class McapSource:
 
     def __iter__(self) -> Iterator[Received]:
         topics = [
-            t for t, s in self.reader.topics.items() if STREAM_OF_SCHEMA.get(s) in self.streams
+            t
+            for t, s in self.reader.topics.items()
+            if STREAM_OF_SCHEMA.get(s) in self.streams
             and t.rpartition("/")[2] not in MONITOR_OUTPUT_TOPICS
         ]
         # a session logged with log times at data time keeps its receive times in publish_time

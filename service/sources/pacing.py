@@ -36,18 +36,25 @@ class Pacer(Generic[T]):
     stopped : iteration ended because ``stop`` was set (not because the items ran out)
     """
 
-    def __init__(self, items: Iterable[T], speedup: float | None, *,
-                 stamp: Callable[[T], int] = lambda r: r.log_time_ns,  # type: ignore[attr-defined]
-                 origin_ns: int | None = None, stop: threading.Event | None = None,
-                 now: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] | None = None) -> None:
+    def __init__(
+        self,
+        items: Iterable[T],
+        speedup: float | None,
+        *,
+        stamp: Callable[[T], int] = lambda r: r.log_time_ns,  # type: ignore[attr-defined]
+        origin_ns: int | None = None,
+        stop: threading.Event | None = None,
+        now: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] | None = None,
+    ) -> None:
         if speedup is not None and not (math.isfinite(speedup) and speedup > 0):
             raise ConfigError(f"--speedup must be a number > 0 (x real time), got {speedup!r}")
         self.items, self.speedup, self.stamp = items, speedup, stamp
         self.origin_ns, self.stop = origin_ns, stop
         self._now = now
-        self._sleep = sleep if sleep is not None else (
-            stop.wait if stop is not None else time.sleep)
+        self._sleep = (
+            sleep if sleep is not None else (stop.wait if stop is not None else time.sleep)
+        )
         self.slept_s = 0.0
         self.max_late_s = 0.0
         self.stopped = False

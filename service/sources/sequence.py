@@ -167,9 +167,17 @@ class StreamGuard:
     retired_runs : run ids remembered as retired
     """
 
-    def __init__(self, *, confirm_values: int = 3, confirm_intervals: float = 4.0,
-                 default_window_ns: int = 500_000_000, max_step_ns: int = 5_000_000_000,
-                 max_chains: int = 8, max_held: int = 4096, retired_runs: int = 16) -> None:
+    def __init__(
+        self,
+        *,
+        confirm_values: int = 3,
+        confirm_intervals: float = 4.0,
+        default_window_ns: int = 500_000_000,
+        max_step_ns: int = 5_000_000_000,
+        max_chains: int = 8,
+        max_held: int = 4096,
+        retired_runs: int = 16,
+    ) -> None:
         self.tracker = SequenceTracker(retired_runs)
         self.confirm_values, self.confirm_intervals = confirm_values, confirm_intervals
         self.default_window_ns = default_window_ns
@@ -180,12 +188,14 @@ class StreamGuard:
         self._last_span = 0
         self._last_rx: int | None = None  # its receive time
         self._interval: float | None = None  # the usual receive interval (EWMA) [ns]
-        self._counts = dict.fromkeys(("confirmed_restarts", "confirmed_jumps", "unconfirmed",
-                                      "suspect"), 0)
+        self._counts = dict.fromkeys(
+            ("confirmed_restarts", "confirmed_jumps", "unconfirmed", "suspect"), 0
+        )
 
     # ------------------------------------------------------------------ public
-    def admit(self, run_id: str, seq: int, time_ns: int, receive_ns: int, item: T,
-              span_ns: int = 0) -> list[tuple[T, SeqCheck]]:
+    def admit(
+        self, run_id: str, seq: int, time_ns: int, receive_ns: int, item: T, span_ns: int = 0
+    ) -> list[tuple[T, SeqCheck]]:
         """One value received (data time ``time_ns``, covering ``span_ns`` [ns]; receive time
         ``receive_ns``); return the values now delivered with their verdicts (possibly none,
         possibly held ones)."""
@@ -198,7 +208,8 @@ class StreamGuard:
             return [(item, tr.check(run_id, seq))]  # stale
         if self._continues(run_id, seq, time_ns):
             out: list[tuple[T, SeqCheck]] = [
-                (item, self._take(run_id, seq, time_ns, span_ns, receive_ns))]
+                (item, self._take(run_id, seq, time_ns, span_ns, receive_ns))
+            ]
             out += self._rejoin()
             self._interrupt(receive_ns)
             return out
@@ -225,8 +236,12 @@ class StreamGuard:
     # ------------------------------------------------------------------ internals
     def _continues(self, run_id: str, seq: int, time_ns: int) -> bool:
         tr = self.tracker
-        return (run_id == tr.run_id and seq == tr.last_seq + 1 and self._last_t is not None
-                and self._last_t <= time_ns <= self._last_t + self._last_span + self.max_step_ns)
+        return (
+            run_id == tr.run_id
+            and seq == tr.last_seq + 1
+            and self._last_t is not None
+            and self._last_t <= time_ns <= self._last_t + self._last_span + self.max_step_ns
+        )
 
     def _rejoin(self) -> list[tuple[T, SeqCheck]]:
         """Chains that continue the current stream now (a late value closed their gap)."""
@@ -244,8 +259,7 @@ class StreamGuard:
                     break
         return out
 
-    def _take(self, run_id: str, seq: int, time_ns: int, span_ns: int,
-              receive_ns: int) -> SeqCheck:
+    def _take(self, run_id: str, seq: int, time_ns: int, span_ns: int, receive_ns: int) -> SeqCheck:
         check = self.tracker.check(run_id, seq)
         self._last_t, self._last_span = time_ns, span_ns
         if self._last_rx is not None and receive_ns > self._last_rx:
@@ -269,8 +283,9 @@ class StreamGuard:
             keep.append(c)
         self._chains = keep
 
-    def _hold(self, run_id: str, seq: int, time_ns: int, receive_ns: int, item: object,
-              span_ns: int) -> None:
+    def _hold(
+        self, run_id: str, seq: int, time_ns: int, receive_ns: int, item: object, span_ns: int
+    ) -> None:
         for c in self._chains:
             s, t, _, _ = c.last
             if c.run_id == run_id and seq == s + 1 and time_ns >= t:
@@ -283,8 +298,9 @@ class StreamGuard:
         if len(self._chains) >= self.max_chains:
             old = self._chains.pop(0)
             self._counts["unconfirmed"] += len(old.items)
-        self._chains.append(_Chain(run_id, [(seq, time_ns, receive_ns, (item, span_ns))],
-                                   receive_ns))
+        self._chains.append(
+            _Chain(run_id, [(seq, time_ns, receive_ns, (item, span_ns))], receive_ns)
+        )
 
     def _window(self) -> float:
         if self._interval is None:
@@ -295,8 +311,11 @@ class StreamGuard:
         out: list[tuple[T, SeqCheck]] = []
         while True:
             w = self._window()
-            ready = [c for c in self._chains
-                     if c.fresh >= self.confirm_values and now_ns - c.since_ns >= w]
+            ready = [
+                c
+                for c in self._chains
+                if c.fresh >= self.confirm_values and now_ns - c.since_ns >= w
+            ]
             if not ready:
                 return out
             out += self._deliver(ready[0])
@@ -310,8 +329,11 @@ class StreamGuard:
             out.append((item, self._take(c.run_id, seq, t, span, rx)))
         # chains of the retired run or behind the new position are obsolete
         for other in list(self._chains):
-            if other.run_id != tr.run_id and other.run_id in tr._retired or (
-                    other.run_id == tr.run_id and other.items[0][0] <= tr.last_seq):
+            if (
+                other.run_id != tr.run_id
+                and other.run_id in tr._retired
+                or (other.run_id == tr.run_id and other.items[0][0] <= tr.last_seq)
+            ):
                 self._chains.remove(other)
                 self._counts["unconfirmed"] += len(other.items)
         return out

@@ -94,28 +94,44 @@ class _Outputs:
         self.pubs: dict[str, Any] = {}
         self.mcap: Any = None
         self.subscribed = False  # a plain publisher had a subscriber at some point
-        types: dict[wire.Stream, type] = {"accel": wire.AccelBlock, "flight": wire.FlightState, "status": wire.StatusMsg}
+        types: dict[wire.Stream, type] = {
+            "accel": wire.AccelBlock,
+            "flight": wire.FlightState,
+            "status": wire.StatusMsg,
+        }
         try:
             if config.zenoh is not None:
                 from flutterwatch.service.transport import Publisher, open_session
 
                 self.session = open_session(config.zenoh)
                 for stream, t in types.items():
-                    self.pubs[stream] = Publisher(self.session, config.keys.key(stream), t,
-                                                  cache_samples=config.cache_samples,
-                                                  auth=config.auth)
+                    self.pubs[stream] = Publisher(
+                        self.session,
+                        config.keys.key(stream),
+                        t,
+                        cache_samples=config.cache_samples,
+                        auth=config.auth,
+                    )
             if config.mcap_path is not None:
                 from flutterwatch.service.recording.writer import SessionWriter
 
                 p = config.plan
-                meta = {"flutterwatch.source": {
-                    "run_id": run_id, "command": "simulate", "model_file": config.model_path,
-                    "schedule_file": config.schedule_path, "model": p.model.name,
-                    "seed": str(p.seed), "fs_hz": repr(p.sensors.fs_hz),
-                    "block_size": str(p.block_size),
-                    "channels": ",".join(c.name for c in p.channels),
-                    "noise_percent_rms": repr(p.sensors.noise_percent_rms),
-                    "prefix": config.keys.prefix, "aircraft": config.keys.aircraft}}
+                meta = {
+                    "flutterwatch.source": {
+                        "run_id": run_id,
+                        "command": "simulate",
+                        "model_file": config.model_path,
+                        "schedule_file": config.schedule_path,
+                        "model": p.model.name,
+                        "seed": str(p.seed),
+                        "fs_hz": repr(p.sensors.fs_hz),
+                        "block_size": str(p.block_size),
+                        "channels": ",".join(c.name for c in p.channels),
+                        "noise_percent_rms": repr(p.sensors.noise_percent_rms),
+                        "prefix": config.keys.prefix,
+                        "aircraft": config.keys.aircraft,
+                    }
+                }
                 att = {"truth.json": ("application/json", json.dumps(truth).encode())}
                 self.mcap = SessionWriter(config.mcap_path, metadata=meta, attachments=att)
         except BaseException:
@@ -142,8 +158,13 @@ class _Outputs:
             if not self.subscribed and stream == "flight" and not pub.advanced:
                 self.subscribed = pub.wait_matching(0.0)
         if self.mcap is not None:
-            self.mcap.write_encoded(self.keys.key(stream), wire.schema_name(value), data,
-                                    log_time_ns, publish_time_of(value))
+            self.mcap.write_encoded(
+                self.keys.key(stream),
+                wire.schema_name(value),
+                data,
+                log_time_ns,
+                publish_time_of(value),
+            )
 
     def close(self) -> None:
         """Close publishers, the session and the MCAP file (each even if another fails)."""
@@ -162,8 +183,11 @@ def _unstable_points(truth: dict[str, Any]) -> list[str]:
     for t in truth["truth"]:
         bad = [m for m in t["modes"] if m["damping_ratio"] < 0]
         if bad or any(r > 0 for r in t["real_poles"]):
-            what = (f"damping ratio {min(m['damping_ratio'] for m in bad):.4f}" if bad
-                    else "a real pole > 0 (divergence)")
+            what = (
+                f"damping ratio {min(m['damping_ratio'] for m in bad):.4f}"
+                if bad
+                else "a real pole > 0 (divergence)"
+            )
             out.append(f"{t['name']} ({t['airspeed']:g}): {what}")
     return out
 
@@ -179,6 +203,7 @@ def run_source(config: SourceConfig, stop: threading.Event | None = None) -> Sou
 
 def _main(config: SourceConfig, stop: threading.Event) -> SourceResult:
     import numpy as np
+
     from flutterwatch.service import wire
     from flutterwatch.service.sources.simulator import SimulatedFlight
 
@@ -192,19 +217,28 @@ def _main(config: SourceConfig, stop: threading.Event) -> SourceResult:
     truth = plan.truth_document()
     unstable = _unstable_points(truth)
     first = plan.schedule.point_names()[0]
-    if (plan.stationary_start and plan.schedule.turbulence is not None and unstable
-            and unstable[0].startswith(f"{first} (")):
-        raise ConfigError(f"the first test point {unstable[0]} is unstable: there is no "
-                          "stationary turbulence response to start from; use --start-at-rest")
+    if (
+        plan.stationary_start
+        and plan.schedule.turbulence is not None
+        and unstable
+        and unstable[0].startswith(f"{first} (")
+    ):
+        raise ConfigError(
+            f"the first test point {unstable[0]} is unstable: there is no "
+            "stationary turbulence response to start from; use --start-at-rest"
+        )
     for line in unstable:
-        say(f"warning: test point {line}: the simulated aircraft is unstable there, its "
-            "response to any disturbance grows exponentially")
+        say(
+            f"warning: test point {line}: the simulated aircraft is unstable there, its "
+            "response to any disturbance grows exponentially"
+        )
     if config.truth_path is not None:
         try:
             Path(config.truth_path).write_text(json.dumps(truth, indent=1) + "\n")
         except OSError as exc:
-            raise ConfigError(f"cannot write truth file {config.truth_path}: "
-                              f"{exc.strerror}") from None
+            raise ConfigError(
+                f"cannot write truth file {config.truth_path}: {exc.strerror}"
+            ) from None
     run_id = wire.new_run_id()
     outputs = _Outputs(config, run_id, truth)
     complete = False
@@ -218,18 +252,22 @@ def _main(config: SourceConfig, stop: threading.Event) -> SourceResult:
     try:
         targets = []
         if config.zenoh is not None:
-            targets.append(f"zenoh {config.keys.all} ({config.zenoh.mode}, "
-                           f"listen={list(config.zenoh.listen)}, "
-                           f"connect={list(config.zenoh.connect)})")
+            targets.append(
+                f"zenoh {config.keys.all} ({config.zenoh.mode}, "
+                f"listen={list(config.zenoh.listen)}, "
+                f"connect={list(config.zenoh.connect)})"
+            )
             if config.wait_s > 0 and not outputs.wait_matching(config.wait_s):
                 say(f"no subscriber after {config.wait_s:g} s; publishing anyway")
         if config.mcap_path is not None:
             targets.append(f"MCAP {config.mcap_path}")
         pace = "as fast as possible" if config.speedup is None else f"{config.speedup:g}x real time"
-        say(f"run {run_id}: {plan.model.name}, {len(plan.schedule.points)} test points, "
+        say(
+            f"run {run_id}: {plan.model.name}, {len(plan.schedule.points)} test points, "
             f"{plan.duration_s:g} s of flight, {len(plan.channels)} channels at "
             f"{plan.sensors.fs_hz:g} Hz in blocks of {plan.block_size}, {pace} -> "
-            + "; ".join(targets))
+            + "; ".join(targets)
+        )
         # the sample clock: first sample at t0 (wall time at start unless given), and the
         # monotonic instant it corresponds to; value k is due at start + due_k / speedup
         # an unstable point overflows float32 in the sensor chain: reported once, below
@@ -249,10 +287,12 @@ def _main(config: SourceConfig, stop: threading.Event) -> SourceResult:
                 if fs.test_point_id and fs.test_point_id != last_tp:
                     p = plan.schedule.points[item.point] if item.steady else None
                     dwell = f", dwell {p.dwell_s:g} s" if p is not None else ""
-                    say(f"[{(fs.time_ns - t0) * 1e-9:8.1f} s] {fs.test_point_id}: "
+                    say(
+                        f"[{(fs.time_ns - t0) * 1e-9:8.1f} s] {fs.test_point_id}: "
                         f"TAS {fs.airspeed_true_m_s:.1f} m/s, EAS {fs.airspeed_eas_m_s:.1f} m/s, "
                         f"Mach {fs.mach:.3f}, {fs.density_kg_m3:.4f} kg/m^3{dwell} "
-                        f"(wall {time.monotonic() - t_start:.1f} s)")
+                        f"(wall {time.monotonic() - t_start:.1f} s)"
+                    )
                 last_tp = fs.test_point_id
         if not paced.stopped:
             complete = True
@@ -274,15 +314,17 @@ def _main(config: SourceConfig, stop: threading.Event) -> SourceResult:
             outputs.close()
     wall = time.monotonic() - t_start
     sim_s = (flight.samples if flight is not None else 0) / plan.sensors.fs_hz
-    say(f"run {run_id}: {'done' if complete else 'stopped'}: {counts.get('accel', 0)} accel "
+    say(
+        f"run {run_id}: {'done' if complete else 'stopped'}: {counts.get('accel', 0)} accel "
         f"blocks, {counts.get('flight', 0)} flight states, {sim_s:.1f} s of flight in "
         f"{wall:.1f} s ({sim_s / max(wall, 1e-9):.1f}x real time)"
         + (f", at most {max_late * 1e3:.1f} ms late" if config.speedup is not None else "")
-        + ("; end-of-stream sent" if counts.get("status") else ""))
+        + ("; end-of-stream sent" if counts.get("status") else "")
+    )
     plain = [pub for pub in outputs.pubs.values() if not pub.advanced]
     if plain and not outputs.subscribed and counts.get("flight", 0):
-        log.warning(f"nobody subscribed to {config.keys.all}: the {counts.get('accel', 0)} accel "
-                    "blocks went to no one")
+        log.warning(
+            f"nobody subscribed to {config.keys.all}: the {counts.get('accel', 0)} accel "
+            "blocks went to no one"
+        )
     return SourceResult(complete, run_id, counts, max_late, wall)
-
-

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
 from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.model import Model
 from flutterwatch.service import wire
@@ -112,8 +113,13 @@ def exciter_inputs(b: SimBlock, force_unit: str) -> dict[str, Any]:
     forces = (b.inputs.astype(np.float64) * FORCE_N[force_unit]).astype(np.float32)
     points = tuple(c.rsplit(".", 1)[0] for c in b.input_channels)
     n = len(points)
-    return {"input_channels": b.input_channels, "input_units": ("N",) * n,
-            "input_points": points, "input_kinds": ("force",) * n, "inputs": forces}
+    return {
+        "input_channels": b.input_channels,
+        "input_units": ("N",) * n,
+        "input_points": points,
+        "input_kinds": ("force",) * n,
+        "inputs": forces,
+    }
 
 
 # --------------------------------------------------------------------------- the stream
@@ -248,8 +254,9 @@ class SimulatedFlight:
     def _time_ns(self, index: int) -> int:
         return self.t0_ns + round(index * 1e9 / self.fs_hz)
 
-    def flight_state(self, time_ns: int, airspeed: float, density: float,
-                     point: int, steady: bool) -> wire.FlightState:
+    def flight_state(
+        self, time_ns: int, airspeed: float, density: float, point: int, steady: bool
+    ) -> wire.FlightState:
         """Air data in SI from model-unit airspeed and density (see the module docstring)."""
         tas = airspeed * self.si.speed_m_s
         rho = density * self.si.density_kg_m3
@@ -258,21 +265,40 @@ class SimulatedFlight:
         mach = tas / float(atmosphere.speed_of_sound_m_s(altitude))
         seq = self.counts["flight"]
         self.counts["flight"] += 1
-        return wire.FlightState(self.run_id, seq, time_ns, tas, eas, rho, mach, altitude,
-                                self.names[point] if steady else "")
+        return wire.FlightState(
+            self.run_id,
+            seq,
+            time_ns,
+            tas,
+            eas,
+            rho,
+            mach,
+            altitude,
+            self.names[point] if steady else "",
+        )
 
     def _values(self, b: SimBlock) -> Iterator[Outgoing]:
         n = b.n_samples
         due = round((b.start_index + n) * 1e9 / self.fs_hz)
         point0, steady0 = int(b.test_point[0]), bool(b.steady[0])
         # flight condition changes within the block: sample offsets where anything differs
-        change = np.flatnonzero(
-            (b.airspeed[1:] != b.airspeed[:-1]) | (b.density[1:] != b.density[:-1])
-            | (b.test_point[1:] != b.test_point[:-1]) | (b.steady[1:] != b.steady[:-1])
-        ) + 1
+        change = (
+            np.flatnonzero(
+                (b.airspeed[1:] != b.airspeed[:-1])
+                | (b.density[1:] != b.density[:-1])
+                | (b.test_point[1:] != b.test_point[:-1])
+                | (b.steady[1:] != b.steady[:-1])
+            )
+            + 1
+        )
         for i in (0, *change.tolist()):
-            fs = self.flight_state(self._time_ns(b.start_index + i), float(b.airspeed[i]),
-                                   float(b.density[i]), int(b.test_point[i]), bool(b.steady[i]))
+            fs = self.flight_state(
+                self._time_ns(b.start_index + i),
+                float(b.airspeed[i]),
+                float(b.density[i]),
+                int(b.test_point[i]),
+                bool(b.steady[i]),
+            )
             yield Outgoing("flight", fs, due, point0, steady0)
         with np.errstate(over="ignore", invalid="ignore"):
             samples = (b.samples.astype(np.float64) * self.factors).astype(np.float32)
@@ -283,9 +309,16 @@ class SimulatedFlight:
                 f"s (test point {self.names[int(b.test_point[row])]}, airspeed "
                 f"{float(b.airspeed[row]):g}): the aircraft is unstable there"
             )
-        block = wire.AccelBlock(self.run_id, self.counts["accel"], self._time_ns(b.start_index),
-                                self.fs_hz, b.channels, self.units, samples,
-                                **exciter_inputs(b, self.plan.model.units.force))
+        block = wire.AccelBlock(
+            self.run_id,
+            self.counts["accel"],
+            self._time_ns(b.start_index),
+            self.fs_hz,
+            b.channels,
+            self.units,
+            samples,
+            **exciter_inputs(b, self.plan.model.units.force),
+        )
         self.counts["accel"] += 1
         self.samples += n
         yield Outgoing("accel", block, due, point0, steady0)
@@ -296,9 +329,15 @@ class SimulatedFlight:
         if self._blocks is None:
             p = self.plan
             system_at = model_system_factory(p.model, p.schedule.truth)
-            self._blocks = simulate_schedule(system_at, p.schedule, p.channels, p.sensors,
-                                             seed=p.seed, block_size=p.block_size,
-                                             stationary_start=p.stationary_start)
+            self._blocks = simulate_schedule(
+                system_at,
+                p.schedule,
+                p.channels,
+                p.sensors,
+                seed=p.seed,
+                block_size=p.block_size,
+                stationary_start=p.stationary_start,
+            )
             self._first = next(self._blocks)
 
     def __iter__(self) -> Iterator[Outgoing]:
@@ -309,8 +348,9 @@ class SimulatedFlight:
         for b in self._blocks or ():
             yield from self._values(b)
 
-    def end_of_stream(self, time_ns: int, *, complete: bool = True,
-                      reason: str = "end of schedule") -> wire.StatusMsg:
+    def end_of_stream(
+        self, time_ns: int, *, complete: bool = True, reason: str = "end of schedule"
+    ) -> wire.StatusMsg:
         """The final status value: ``{"event": "end_of_stream", "end_of_stream": true, ...}``.
 
         ``time_ns`` is its time (the end of the last block on the sample clock, or the wall
@@ -318,10 +358,16 @@ class SimulatedFlight:
         """
         ends = {s: StreamEnd(self.run_id, self.counts[s] - 1) for s in ("accel", "flight")}
         payload = end_of_stream_payload(
-            ends, event="end_of_stream", run_id=self.run_id, complete=bool(complete),
-            reason=reason, accel_blocks=self.counts["accel"],
-            flight_states=self.counts["flight"], samples=self.samples,
-            end_ns=self._time_ns(self.samples))
+            ends,
+            event="end_of_stream",
+            run_id=self.run_id,
+            complete=bool(complete),
+            reason=reason,
+            accel_blocks=self.counts["accel"],
+            flight_states=self.counts["flight"],
+            samples=self.samples,
+            end_ns=self._time_ns(self.samples),
+        )
         seq = self.counts["status"]
         self.counts["status"] += 1
         return wire.StatusMsg(self.run_id, seq, int(time_ns), payload)
@@ -335,8 +381,14 @@ class SimulatorSource:
     stream; the last is the end-of-stream status.
     """
 
-    def __init__(self, plan: FlightPlan, *, keys: wire.Keys | None = None,
-                 run_id: str | None = None, t0_ns: int = 0) -> None:
+    def __init__(
+        self,
+        plan: FlightPlan,
+        *,
+        keys: wire.Keys | None = None,
+        run_id: str | None = None,
+        t0_ns: int = 0,
+    ) -> None:
         self.keys = keys if keys is not None else wire.Keys()
         self.flight = SimulatedFlight(plan, run_id or wire.new_run_id(), t0_ns)
         self._trackers = {s: SequenceTracker() for s in ("accel", "flight", "status")}
@@ -354,8 +406,9 @@ class SimulatorSource:
         yield self._received("status", self.flight.end_of_stream(last), last)
 
 
-def parse_sensors(text: str | Sequence[str], model: Model, quantity: str = "acceleration"
-                  ) -> tuple[Channel, ...]:
+def parse_sensors(
+    text: str | Sequence[str], model: Model, quantity: str = "acceleration"
+) -> tuple[Channel, ...]:
     """Channels from ``"s1_h1,s1_h3.vel,..."`` (or a list of such strings; ``"all"``: every
     control point); a label without suffix gets ``quantity``."""
     from flutterwatch.simulator.simulate import parse_channel

@@ -24,6 +24,7 @@ from collections.abc import Callable, Iterator
 from typing import Any, Literal, Self
 
 import zenoh
+
 from flutterwatch.service import wire
 from flutterwatch.service.errors import ConfigError, TransportError, WireError
 from flutterwatch.service.stream import Received, SourceStats, StreamChecks, deliverable
@@ -87,8 +88,10 @@ class ZenohSource:
             raise ConfigError(
                 f"streams {list(streams)} must be a non-empty subset of {wire.STREAMS}"
             )
-        for name, v in (("max_message_bytes", max_message_bytes),
-                        ("max_queue_bytes", max_queue_bytes)):
+        for name, v in (
+            ("max_message_bytes", max_message_bytes),
+            ("max_queue_bytes", max_queue_bytes),
+        ):
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError(f"{name} = {v!r} must be a positive integer [bytes]")
         self.keys = keys
@@ -146,14 +149,17 @@ class ZenohSource:
             if size > self._max_message:  # refused before it is copied or decoded
                 with self._lock:
                     self._errors[(stream, "oversize")] += 1
-                    self._last_error = (f"{stream}: a {size}-byte payload is over the "
-                                        f"{self._max_message}-byte limit")
+                    self._last_error = (
+                        f"{stream}: a {size}-byte payload is over the "
+                        f"{self._max_message}-byte limit"
+                    )
                 return
             payload = sample.payload.to_bytes()
             if self._auth is not None:
                 att = sample.attachment
-                if not self._auth.verify(str(sample.key_expr), payload,
-                                         None if att is None else att.to_bytes()):
+                if not self._auth.verify(
+                    str(sample.key_expr), payload, None if att is None else att.to_bytes()
+                ):
                     with self._lock:
                         self._errors[(stream, "unauthenticated")] += 1
                         self._last_error = f"{stream}: a message without a valid HMAC"
@@ -220,8 +226,11 @@ class ZenohSource:
                 stream, key, value, t, payload = self._q.get(timeout=remaining)
                 self._release(len(payload))
             except queue.Empty:
-                self._ready.extend(r for r in self._checks.poll(self._clock())
-                                   if deliverable(r) or not self._drop_disordered)
+                self._ready.extend(
+                    r
+                    for r in self._checks.poll(self._clock())
+                    if deliverable(r) or not self._drop_disordered
+                )
                 return self._ready.popleft() if self._ready else None
             for r in self._checks.admit(stream, key, value, t, payload):
                 if deliverable(r) or not self._drop_disordered:

@@ -29,6 +29,7 @@ from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
+
 from flutterwatch.service import wire
 
 #: a block shorter than this cannot tell a dead channel from a slow signal

@@ -78,6 +78,9 @@ def _end(run_id: Any, last_seq: Any) -> StreamEnd | None:
 
 def end_of_stream_payload(ends: Mapping[str, StreamEnd], **extra: Any) -> str:
     """The JSON payload of an end-of-stream notice naming ``ends`` (plus ``extra`` fields)."""
-    body = {"end_of_stream": True, **extra,
-            "streams": {s: {"run_id": e.run_id, "last_seq": e.last_seq} for s, e in ends.items()}}
+    body = {
+        "end_of_stream": True,
+        **extra,
+        "streams": {s: {"run_id": e.run_id, "last_seq": e.last_seq} for s, e in ends.items()},
+    }
     return json.dumps(body)

@@ -30,6 +30,8 @@ import math
 from dataclasses import replace
 
 import numpy as np
+from numpy.typing import NDArray
+
 from flutterwatch.identify.bands import SubBand
 from flutterwatch.identify.era import era
 from flutterwatch.identify.io_lscf import identify_io
@@ -40,7 +42,6 @@ from flutterwatch.service.config import IdentifyConfig
 from flutterwatch.service.errors import FlutterWatchError
 from flutterwatch.service.steps.identify_step import IdentResult, SampleBuffer, sub_bands
 from flutterwatch.service.steps.match import MatchedMode
-from numpy.typing import NDArray
 
 #: a test point keeps at most this much data for the input-output and decay identifications [s]
 MAX_RECORD_S = 1200.0
@@ -96,8 +97,13 @@ class ExcitedTestPoint:
     config, loci, eas_m_s : as :class:`~flutterwatch.service.steps.identify_step.TestPointAccumulator`
     """
 
-    def __init__(self, start_ns: int, config: IdentifyConfig, loci: object | None = None,
-                 eas_m_s: float | None = None) -> None:
+    def __init__(
+        self,
+        start_ns: int,
+        config: IdentifyConfig,
+        loci: object | None = None,
+        eas_m_s: float | None = None,
+    ) -> None:
         self.start_ns = int(start_ns)
         self.end_ns: int | None = None
         self.config, self.loci, self.eas_m_s = config, loci, eas_m_s
@@ -114,9 +120,15 @@ class ExcitedTestPoint:
     def close(self, end_ns: int) -> None:
         self.end_ns = int(end_ns)
 
-    def feed(self, times: NDArray[np.int64], samples: NDArray[np.float32],
-             inputs: tuple[NDArray[np.int64], NDArray[np.float32]] | None, fs_hz: float,
-             channels: tuple[str, ...], input_channels: tuple[str, ...]) -> None:
+    def feed(
+        self,
+        times: NDArray[np.int64],
+        samples: NDArray[np.float32],
+        inputs: tuple[NDArray[np.int64], NDArray[np.float32]] | None,
+        fs_hz: float,
+        channels: tuple[str, ...],
+        input_channels: tuple[str, ...],
+    ) -> None:
         """Keep the samples (and the inputs at the same times) not kept before."""
         sel = times >= self.start_ns
         if self.end_ns is not None:
@@ -138,11 +150,17 @@ class ExcitedTestPoint:
         if u is None:
             if self._u and "inputs_partial" not in self.flags:
                 self.flags.append("inputs_partial")
-            u = np.zeros((len(t), len(self.input_channels)), np.float32) \
-                if self.input_channels else None
+            u = (
+                np.zeros((len(t), len(self.input_channels)), np.float32)
+                if self.input_channels
+                else None
+            )
         if not self.channels:
-            self.fs_hz, self.channels, self.input_channels = fs_hz, tuple(channels), \
-                tuple(input_channels) if u is not None else ()
+            self.fs_hz, self.channels, self.input_channels = (
+                fs_hz,
+                tuple(channels),
+                tuple(input_channels) if u is not None else (),
+            )
         elif (fs_hz, tuple(channels)) != (self.fs_hz, self.channels):
             return  # the SSI accumulator flags the change; nothing more is kept here
         self._fed_until = int(t[-1])
@@ -172,16 +190,24 @@ class ExcitedTestPoint:
         try:
             bands = sub_bands(self.config, self.loci, self.fs_hz, self.eas_m_s)
         except FlutterWatchError as exc:
-            return (IdentResult((), names, start, end, len(t), None, ("not_identified",),
-                                str(exc)),)
+            return (
+                IdentResult((), names, start, end, len(t), None, ("not_identified",), str(exc)),
+            )
         out = [self._io(y, u, names, bands, start, end)]
         decays = decay_starts(u, self.fs_hz)
         if decays:
             out.append(self._era(y, decays, names, bands, start, end))
         return tuple(out)
 
-    def _io(self, y: NDArray, u: NDArray, names: tuple[str, ...], bands: tuple[SubBand, ...],
-            start: int, end: int) -> IdentResult:
+    def _io(
+        self,
+        y: NDArray,
+        u: NDArray,
+        names: tuple[str, ...],
+        bands: tuple[SubBand, ...],
+        start: int,
+        end: int,
+    ) -> IdentResult:
         flags = list(self.flags)
         usable = []
         for b in bands:
@@ -191,30 +217,64 @@ class ExcitedTestPoint:
             else:
                 flags.append(f"io_low_coherence:{coh:.2f}")
         if not usable:
-            return IdentResult((), names, start, end, len(y), None, tuple(flags),
-                               "input-output: the input does not explain the response")
+            return IdentResult(
+                (),
+                names,
+                start,
+                end,
+                len(y),
+                None,
+                tuple(flags),
+                "input-output: the input does not explain the response",
+            )
         try:
-            ident = identify_io(y, u, self.fs_hz, usable, channels=names,
-                                max_order=min(self.config.max_order, 24))
+            ident = identify_io(
+                y, u, self.fs_hz, usable, channels=names, max_order=min(self.config.max_order, 24)
+            )
         except FlutterWatchError as exc:
-            return IdentResult((), names, start, end, len(y), None,
-                               (*flags, "not_identified"), f"input-output: {exc}")
-        return IdentResult(ident.modes, names, start, end, len(y), ident,
-                           (*flags, *ident.quality))
+            return IdentResult(
+                (),
+                names,
+                start,
+                end,
+                len(y),
+                None,
+                (*flags, "not_identified"),
+                f"input-output: {exc}",
+            )
+        return IdentResult(ident.modes, names, start, end, len(y), ident, (*flags, *ident.quality))
 
-    def _era(self, y: NDArray, decays: list[tuple[int, int]], names: tuple[str, ...],
-             bands: tuple[SubBand, ...], start: int, end: int) -> IdentResult:
+    def _era(
+        self,
+        y: NDArray,
+        decays: list[tuple[int, int]],
+        names: tuple[str, ...],
+        bands: tuple[SubBand, ...],
+        start: int,
+        end: int,
+    ) -> IdentResult:
         flags = list(self.flags)
         ident, err = identify_decays(y, decays, self.fs_hz, bands, names)
         if ident is None:
             return IdentResult((), names, start, end, len(y), None, (*flags, "no_decay"), "")
-        return IdentResult(ident.modes, names, start, end, len(y), ident,
-                           (*flags, f"decays:{len(decays)}") + (("era_partial",) if err else ()))
+        return IdentResult(
+            ident.modes,
+            names,
+            start,
+            end,
+            len(y),
+            ident,
+            (*flags, f"decays:{len(decays)}") + (("era_partial",) if err else ()),
+        )
 
 
-def identify_decays(y: NDArray, decays: list[tuple[int, int]], fs_hz: float,
-                    bands: tuple[SubBand, ...], names: tuple[str, ...]
-                    ) -> tuple[Identification | None, str]:
+def identify_decays(
+    y: NDArray,
+    decays: list[tuple[int, int]],
+    fs_hz: float,
+    bands: tuple[SubBand, ...],
+    names: tuple[str, ...],
+) -> tuple[Identification | None, str]:
     """ERA of a record's free decays side by side, per sub-band, merged (module doc).
 
     ``y`` (n, p) the whole record, ``decays`` (first, end) sample indices (:func:`decay_starts`).
@@ -235,10 +295,11 @@ def identify_decays(y: NDArray, decays: list[tuple[int, int]], fs_hz: float,
         rate = fs_hz / q
         recs = []
         for i0, i1 in decays:
-            r = yd[math.ceil(i0 / q) + DECIMATION_SKIP: i1 // q]
+            r = yd[math.ceil(i0 / q) + DECIMATION_SKIP : i1 // q]
             n5 = max(1, len(r) // 5)
-            if len(r) < 10 or np.sqrt(np.mean(r[:n5] ** 2)) < \
-                    MIN_DECAY_RATIO * np.sqrt(np.mean(r[-n5:] ** 2)):
+            if len(r) < 10 or np.sqrt(np.mean(r[:n5] ** 2)) < MIN_DECAY_RATIO * np.sqrt(
+                np.mean(r[-n5:] ** 2)
+            ):
                 continue  # no visible decay in this band: turbulence dominates
             recs.append(r)
         if not recs:
@@ -266,8 +327,11 @@ def _with_order_scatter(ident: Identification) -> Identification:
             f += list(r.frequency_hz[sel])
             z += list(r.damping_ratio[sel])
         if len(f) > 1:
-            m = replace(m, frequency_hz_std=float(np.hypot(m.frequency_hz_std, np.std(f))),
-                        damping_ratio_std=float(np.hypot(m.damping_ratio_std, np.std(z))))
+            m = replace(
+                m,
+                frequency_hz_std=float(np.hypot(m.frequency_hz_std, np.std(f))),
+                damping_ratio_std=float(np.hypot(m.damping_ratio_std, np.std(z))),
+            )
         out.append(m)
     return replace(ident, modes=tuple(out))
 
@@ -306,7 +370,7 @@ def band_coherence(y: NDArray, u: NDArray, fs_hz: float, band: SubBand) -> float
 
     k = int(np.argmax(np.sum(u**2, axis=0)))
     nper = min(len(y), max(16, round(COHERENCE_SEGMENT_S * fs_hz)))
-    f, c = coherence(u[:, k:k + 1], y, fs=fs_hz, nperseg=nper, axis=0)
+    f, c = coherence(u[:, k : k + 1], y, fs=fs_hz, nperseg=nper, axis=0)
     sel = (f >= band.lo_hz) & (f <= band.hi_hz)
     if not sel.any():
         return 0.0
@@ -323,19 +387,25 @@ def cross_check(modes: tuple[MatchedMode, ...]) -> tuple[MatchedMode, ...]:
         for j in range(i + 1, len(modes)):
             b = modes[j]
             ea, eb = a.estimate, b.estimate
-            if ea.predicted_mode is None or ea.predicted_mode != eb.predicted_mode \
-                    or ea.method == eb.method:
+            if (
+                ea.predicted_mode is None
+                or ea.predicted_mode != eb.predicted_mode
+                or ea.method == eb.method
+            ):
                 continue
-            for x, sx, y_, sy in ((ea.damping_ratio, ea.damping_ratio_std, eb.damping_ratio,
-                                   eb.damping_ratio_std),
-                                  (ea.frequency_hz, ea.frequency_hz_std, eb.frequency_hz,
-                                   eb.frequency_hz_std)):
+            for x, sx, y_, sy in (
+                (ea.damping_ratio, ea.damping_ratio_std, eb.damping_ratio, eb.damping_ratio_std),
+                (ea.frequency_hz, ea.frequency_hz_std, eb.frequency_hz, eb.frequency_hz_std),
+            ):
                 s = math.hypot(sx, sy)
                 if math.isfinite(s) and s > 0 and abs(x - y_) > DISAGREE_SIGMAS * s:
                     flagged |= {i, j}
-    return tuple(replace(m, estimate=replace(m.estimate, quality=(*m.estimate.quality,
-                                                                  "methods_disagree")))
-                 if k in flagged else m for k, m in enumerate(modes))
+    return tuple(
+        replace(m, estimate=replace(m.estimate, quality=(*m.estimate.quality, "methods_disagree")))
+        if k in flagged
+        else m
+        for k, m in enumerate(modes)
+    )
 
 
 def preferred(modes: tuple[MatchedMode, ...]) -> tuple[MatchedMode, ...]:
@@ -383,19 +453,37 @@ class Excitation:
             bad = sorted(set(block.input_points) - self._known)
             if bad:
                 self.unknown.update(bad)
-                block = replace(block, input_channels=(), input_units=(), input_points=(),
-                                input_kinds=(), inputs=None)
+                block = replace(
+                    block,
+                    input_channels=(),
+                    input_units=(),
+                    input_points=(),
+                    input_kinds=(),
+                    inputs=None,
+                )
         self.buffer.append(block)
 
     def reset(self) -> None:
         self.buffer.reset()
 
-    def start(self, acc: object, start_ns: int, config: IdentifyConfig, loci: object | None,
-              eas_m_s: float | None) -> None:
+    def start(
+        self,
+        acc: object,
+        start_ns: int,
+        config: IdentifyConfig,
+        loci: object | None,
+        eas_m_s: float | None,
+    ) -> None:
         self._points[id(acc)] = ExcitedTestPoint(start_ns, config, loci, eas_m_s)
 
-    def feed(self, acc: object, times: NDArray[np.int64], samples: NDArray[np.float32],
-             fs_hz: float, channels: tuple[str, ...]) -> None:
+    def feed(
+        self,
+        acc: object,
+        times: NDArray[np.int64],
+        samples: NDArray[np.float32],
+        fs_hz: float,
+        channels: tuple[str, ...],
+    ) -> None:
         p = self._points.get(id(acc))
         if p is None:
             return

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
+
 from flutterwatch.identify.bands import SubBand, plan_bands
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.matching import predictions_at
@@ -32,7 +34,6 @@ from flutterwatch.identify.result import Identification
 from flutterwatch.service import wire
 from flutterwatch.service.config import IdentifyConfig
 from flutterwatch.service.errors import ConfigError, FlutterWatchError, ModelError
-from numpy.typing import NDArray
 
 if TYPE_CHECKING:
     from flutterwatch.predictor.locifile import LociFile
@@ -41,7 +42,6 @@ if TYPE_CHECKING:
 FEED_CHUNK_S = 1.0
 #: a test point's estimator starts once this many samples tell which channels are alive
 MIN_START_SAMPLES = 32
-
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,13 +106,15 @@ def _band(config: IdentifyConfig, loci: LociFile | None, fs_hz: float) -> tuple[
     """The configured band (checked against the rate), else the loci's span (for display)."""
     band = config.band if config.band is not None else default_band(loci, fs_hz)
     if band[1] > 0.4 * fs_hz:
-        raise ConfigError(f"identify.band top {band[1]} Hz is above 0.4 x the sample rate "
-                          f"{fs_hz} Hz of the data")
+        raise ConfigError(
+            f"identify.band top {band[1]} Hz is above 0.4 x the sample rate {fs_hz} Hz of the data"
+        )
     return band
 
 
-def sub_bands(config: IdentifyConfig, loci: LociFile | None, fs_hz: float,
-              eas_m_s: float | None) -> tuple[SubBand, ...]:
+def sub_bands(
+    config: IdentifyConfig, loci: LociFile | None, fs_hz: float, eas_m_s: float | None
+) -> tuple[SubBand, ...]:
     """The sub-bands to identify at ``eas_m_s`` [m/s] (see ``IdentifyConfig.band``): a
     configured band is the hand-set one, no band follows the loci.
 
@@ -121,15 +123,24 @@ def sub_bands(config: IdentifyConfig, loci: LociFile | None, fs_hz: float,
     if config.band is not None:
         _band(config, loci, fs_hz)
     predicted, others = None, []
-    if (config.band is None and loci is not None and config.follow_loci and eas_m_s is not None
-            and math.isfinite(eas_m_s)):
+    if (
+        config.band is None
+        and loci is not None
+        and config.follow_loci
+        and eas_m_s is not None
+        and math.isfinite(eas_m_s)
+    ):
         try:
             speed = eas_m_s / float(loci.speed_m_s)  # type: ignore[attr-defined]
             at = predictions_at(loci, speed)
-            predicted = [p.frequency_hz for p in at
-                         if config.modes is None or p.mode in config.modes]
-            others = [p.frequency_hz for p in at if config.modes is not None
-                      and p.mode not in config.modes]
+            predicted = [
+                p.frequency_hz for p in at if config.modes is None or p.mode in config.modes
+            ]
+            others = [
+                p.frequency_hz
+                for p in at
+                if config.modes is not None and p.mode not in config.modes
+            ]
         except ModelError:
             predicted = None  # outside the loci's speeds: the octave plan
     return plan_bands(fs_hz, config.band, predicted, others)
@@ -176,8 +187,9 @@ class SampleBuffer:
         while self._blocks and self._blocks[0].end_ns <= horizon:
             self._blocks.popleft()
 
-    def slice(self, start_ns: int, end_ns: int, *, inclusive: bool = False
-              ) -> tuple[NDArray[np.int64], NDArray[np.float32], bool]:
+    def slice(
+        self, start_ns: int, end_ns: int, *, inclusive: bool = False
+    ) -> tuple[NDArray[np.int64], NDArray[np.float32], bool]:
         """Sample times and samples in ``[start_ns, end_ns)`` (``]`` with ``inclusive``).
 
         Returns (times, samples of shape (n, n_channels), whether there is a hole inside).
@@ -205,12 +217,20 @@ def references(n_channels: int, max_references: int | None) -> tuple[int, ...] |
     """Evenly spread reference indices, or None (all) when there are few enough channels."""
     if max_references is None or n_channels <= max_references:
         return None
-    return tuple(sorted({round(k * (n_channels - 1) / (max_references - 1))
-                         for k in range(max_references)})) if max_references > 1 else (0,)
+    return (
+        tuple(
+            sorted(
+                {round(k * (n_channels - 1) / (max_references - 1)) for k in range(max_references)}
+            )
+        )
+        if max_references > 1
+        else (0,)
+    )
 
 
-def _live_columns(samples: NDArray[np.float32], channels: Sequence[str]
-                  ) -> tuple[NDArray[np.int64], tuple[str, ...]]:
+def _live_columns(
+    samples: NDArray[np.float32], channels: Sequence[str]
+) -> tuple[NDArray[np.int64], tuple[str, ...]]:
     if len(samples) == 0:
         return np.arange(len(channels)), ()
     const = samples.max(axis=0) == samples.min(axis=0)
@@ -218,9 +238,17 @@ def _live_columns(samples: NDArray[np.float32], channels: Sequence[str]
 
 
 # --------------------------------------------------------------------------- windows
-def identify_window(times: NDArray[np.int64], samples: NDArray[np.float32], fs_hz: float,
-                    channels: tuple[str, ...], config: IdentifyConfig, loci: LociFile | None = None,
-                    *, gap: bool = False, eas_m_s: float | None = None) -> IdentResult:
+def identify_window(
+    times: NDArray[np.int64],
+    samples: NDArray[np.float32],
+    fs_hz: float,
+    channels: tuple[str, ...],
+    config: IdentifyConfig,
+    loci: LociFile | None = None,
+    *,
+    gap: bool = False,
+    eas_m_s: float | None = None,
+) -> IdentResult:
     """One-shot identification of a window's samples, shape (n, n_channels), at ``eas_m_s``."""
     start = int(times[0]) if len(times) else 0
     end = int(times[-1]) + round(1e9 / fs_hz) if len(times) else 1
@@ -228,25 +256,43 @@ def identify_window(times: NDArray[np.int64], samples: NDArray[np.float32], fs_h
     quality = tuple(f"dropout:{c}" for c in dead) + (("data_gap",) if gap else ())
     used = tuple(channels[k] for k in live)
     if len(times) == 0 or len(live) == 0:
-        return IdentResult((), used, start, end, len(times), None, (*quality, "not_identified"),
-                           "no live channels" if len(times) else "no data")
+        return IdentResult(
+            (),
+            used,
+            start,
+            end,
+            len(times),
+            None,
+            (*quality, "not_identified"),
+            "no live channels" if len(times) else "no data",
+        )
     duration = len(times) / fs_hz
     try:
-        est = MultiBandSSI(fs_hz, sub_bands(config, loci, fs_hz, eas_m_s), channels=used,
-                           references=references(len(used), config.max_references),
-                           max_order=config.max_order, n_blocks=config.window_blocks,
-                           block_duration_s=duration / config.window_blocks)
+        est = MultiBandSSI(
+            fs_hz,
+            sub_bands(config, loci, fs_hz, eas_m_s),
+            channels=used,
+            references=references(len(used), config.max_references),
+            max_order=config.max_order,
+            n_blocks=config.window_blocks,
+            block_duration_s=duration / config.window_blocks,
+        )
         ident = est.partial_fit(samples[:, live]).estimate()
     except FlutterWatchError as exc:
-        return IdentResult((), used, start, end, len(times), None, (*quality, "not_identified"),
-                           str(exc))
-    return IdentResult(ident.modes, used, start, end, len(times), ident,
-                       (*quality, *ident.quality))
+        return IdentResult(
+            (), used, start, end, len(times), None, (*quality, "not_identified"), str(exc)
+        )
+    return IdentResult(ident.modes, used, start, end, len(times), ident, (*quality, *ident.quality))
 
 
-def window_spectrum(time_ns: int, samples: NDArray[np.float32], fs_hz: float,
-                    channels: tuple[str, ...], config: IdentifyConfig,
-                    band: tuple[float, float] | None = None) -> Spectrum | None:
+def window_spectrum(
+    time_ns: int,
+    samples: NDArray[np.float32],
+    fs_hz: float,
+    channels: tuple[str, ...],
+    config: IdentifyConfig,
+    band: tuple[float, float] | None = None,
+) -> Spectrum | None:
     """Welch PSD of a window (for display), up to 1.5 x the band top; None if too short."""
     from scipy.signal import welch
 
@@ -278,8 +324,13 @@ class TestPointAccumulator:
 
     __test__ = False
 
-    def __init__(self, start_ns: int, config: IdentifyConfig, loci: LociFile | None = None,
-                 eas_m_s: float | None = None) -> None:
+    def __init__(
+        self,
+        start_ns: int,
+        config: IdentifyConfig,
+        loci: LociFile | None = None,
+        eas_m_s: float | None = None,
+    ) -> None:
         self.start_ns = int(start_ns)
         self.eas_m_s = eas_m_s
         self.end_ns: int | None = None
@@ -311,7 +362,8 @@ class TestPointAccumulator:
     def ready(self, data_end_ns: int | None) -> bool:
         """Whether the data (up to ``data_end_ns``, exclusive) cover the test point's end."""
         return self.end_ns is not None and (
-            self.frozen or (data_end_ns is not None and data_end_ns > self.end_ns))
+            self.frozen or (data_end_ns is not None and data_end_ns > self.end_ns)
+        )
 
     def freeze(self, flag: str) -> None:
         """Stop feeding (e.g. the channel set changed); the result uses what was fed."""
@@ -319,8 +371,15 @@ class TestPointAccumulator:
             self.frozen = True
             self._flags.append(flag)
 
-    def feed(self, times: NDArray[np.int64], samples: NDArray[np.float32], fs_hz: float,
-             channels: tuple[str, ...], *, gap: bool = False) -> None:
+    def feed(
+        self,
+        times: NDArray[np.int64],
+        samples: NDArray[np.float32],
+        fs_hz: float,
+        channels: tuple[str, ...],
+        *,
+        gap: bool = False,
+    ) -> None:
         """Use the samples (times [ns], shape (n, p)) inside the test point not fed before."""
         if self.frozen:
             return
@@ -344,10 +403,14 @@ class TestPointAccumulator:
             self._live, self.channels = live, tuple(channels[k] for k in live)
             try:
                 self._est = MultiBandSSI(
-                    fs_hz, sub_bands(self.config, self._loci, fs_hz, self.eas_m_s),
-                    channels=self.channels, max_order=self.config.max_order,
+                    fs_hz,
+                    sub_bands(self.config, self._loci, fs_hz, self.eas_m_s),
+                    channels=self.channels,
+                    max_order=self.config.max_order,
                     references=references(len(self.channels), self.config.max_references),
-                    n_blocks=self.config.n_blocks, block_duration_s=self.config.block_duration_s)
+                    n_blocks=self.config.n_blocks,
+                    block_duration_s=self.config.block_duration_s,
+                )
             except FlutterWatchError as exc:
                 self._error = str(exc)
                 self.freeze("not_identified")
@@ -389,20 +452,35 @@ class TestPointAccumulator:
         """Identify from everything fed (never raises for bad data)."""
         self._flush()
         start = self._first if self._first is not None else self.start_ns
-        end = (self._fed_until + round(1e9 / self._fs)) if self._fed_until is not None \
+        end = (
+            (self._fed_until + round(1e9 / self._fs))
+            if self._fed_until is not None
             else max(start + 1, self.end_ns or start + 1)
+        )
         flags = list(self._flags)
         if self._est is None or self._n == 0:
-            return IdentResult((), self.channels, start, end, self._n, None,
-                               (*flags, "not_identified") if "not_identified" not in flags
-                               else tuple(flags), self._error or "no data")
+            return IdentResult(
+                (),
+                self.channels,
+                start,
+                end,
+                self._n,
+                None,
+                (*flags, "not_identified") if "not_identified" not in flags else tuple(flags),
+                self._error or "no data",
+            )
         if self._min is not None:
-            flags += [f"dropout:{c}" for c, a, b in zip(self.channels, self._min, self._max)
-                      if a == b and f"dropout:{c}" not in flags]
+            flags += [
+                f"dropout:{c}"
+                for c, a, b in zip(self.channels, self._min, self._max)
+                if a == b and f"dropout:{c}" not in flags
+            ]
         try:
             ident = self._est.estimate()
         except FlutterWatchError as exc:
-            return IdentResult((), self.channels, start, end, self._n, None,
-                               (*flags, "not_identified"), str(exc))
-        return IdentResult(ident.modes, self.channels, start, end, self._n, ident,
-                           (*flags, *ident.quality))
+            return IdentResult(
+                (), self.channels, start, end, self._n, None, (*flags, "not_identified"), str(exc)
+            )
+        return IdentResult(
+            ident.modes, self.channels, start, end, self._n, ident, (*flags, *ident.quality)
+        )

@@ -30,7 +30,6 @@ if TYPE_CHECKING:
 SLUG_FT3_KG_M3 = 515.3788184
 
 
-
 @dataclass(frozen=True, slots=True)
 class MatchedMode:
     """An identified mode with its match: the estimate and the prediction at the same EAS.
@@ -74,9 +73,13 @@ class Matcher:
         if not (math.isfinite(self.speed_m_s) and self.speed_m_s > 0):
             raise ModelError(f"loci speed_m_s = {self.speed_m_s!r} must be > 0")
 
-    def match(self, estimates: tuple[ModalEstimate, ...], airspeed_eas_m_s: float,
-              channels: tuple[str, ...], density_kg_m3: float | None = None
-              ) -> tuple[tuple[MatchedMode, ...], tuple[str, ...]]:
+    def match(
+        self,
+        estimates: tuple[ModalEstimate, ...],
+        airspeed_eas_m_s: float,
+        channels: tuple[str, ...],
+        density_kg_m3: float | None = None,
+    ) -> tuple[tuple[MatchedMode, ...], tuple[str, ...]]:
         """The estimates matched at an EAS [m/s]; and flags (``outside_loci``) for the record.
 
         ``density_kg_m3``: the flight's density; a loci file computed at several densities
@@ -94,9 +97,13 @@ class Matcher:
             predictions = predictions_at(loci, speed)
         except ModelError:
             return tuple(MatchedMode(e) for e in estimates), ("outside_loci",)
-        matched = match_modes(estimates, predictions, channels,
-                              max_frequency_error=self.config.max_frequency_error,
-                              min_mac=self.config.min_mac)
+        matched = match_modes(
+            estimates,
+            predictions,
+            channels,
+            max_frequency_error=self.config.max_frequency_error,
+            min_mac=self.config.min_mac,
+        )
         by_mode = {p.mode: p for p in predictions}
         out = []
         for e in matched:
@@ -116,8 +123,9 @@ class Matcher:
         v = [float(s) * self.speed_m_s for s in self.loci.speeds]  # type: ignore[attr-defined]
         for m in self.loci.modes:  # type: ignore[attr-defined]
             try:
-                out[int(m.mode)] = PredictedLocus.from_arrays(int(m.mode), v, m.frequency_rad_s,
-                                                              m.damping_ratio)
+                out[int(m.mode)] = PredictedLocus.from_arrays(
+                    int(m.mode), v, m.frequency_rad_s, m.damping_ratio
+                )
             except DataError:
                 continue  # a mode with fewer than two finite points cannot be compared
         return out

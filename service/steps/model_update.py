@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
 from flutterwatch.predictor.errors import FlutterWatchError
 from flutterwatch.service.steps.alarms.types import ModePoint, PredictedLocus
 
@@ -44,8 +45,10 @@ GRID_LOW, GRID_HIGH, GRID_POINTS = 0.6, 1.5, 91
 #: points of the updated loci drawn on the overlay (over the loci's speed range)
 LOCI_POINTS = 120
 
-SKIPPED_NOTE = ("model update skipped: no model (give --model MODEL.json, or predict the loci "
-                "with `flutterwatch predict`, which embeds the model in the loci file)")
+SKIPPED_NOTE = (
+    "model update skipped: no model (give --model MODEL.json, or predict the loci "
+    "with `flutterwatch predict`, which embeds the model in the loci file)"
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,20 +150,31 @@ class ModelUpdater:
         out = []
         for tp in self._points:
             for p in tp:
-                if p.mode is None or not 1 <= p.mode <= self.n_model_modes \
-                        or "sigma_missing" in p.quality:
+                if (
+                    p.mode is None
+                    or not 1 <= p.mode <= self.n_model_modes
+                    or "sigma_missing" in p.quality
+                ):
                     continue
                 w, sw = 2 * math.pi * p.frequency_hz, 2 * math.pi * p.frequency_hz_std
                 z, sz = p.damping_ratio, p.damping_ratio_std
-                if not all(math.isfinite(x) for x in (w, sw, z, sz)) or sw <= 0 or sz <= 0 \
-                        or w <= 0 or not -1 < z < 1 or p.airspeed_eas_m_s < 0:
+                if (
+                    not all(math.isfinite(x) for x in (w, sw, z, sz))
+                    or sw <= 0
+                    or sz <= 0
+                    or w <= 0
+                    or not -1 < z < 1
+                    or p.airspeed_eas_m_s < 0
+                ):
                     continue
-                out.append(ModeObservation(p.airspeed_eas_m_s / self.speed_m_s, int(p.mode),
-                                           w, sw, z, sz))
+                out.append(
+                    ModeObservation(p.airspeed_eas_m_s / self.speed_m_s, int(p.mode), w, sw, z, sz)
+                )
         return out
 
-    def add_test_point(self, test_point_id: str, airspeed_eas_m_s: float, time_ns: int,
-                       points: Sequence[ModePoint]) -> ModelUpdate | None:
+    def add_test_point(
+        self, test_point_id: str, airspeed_eas_m_s: float, time_ns: int, points: Sequence[ModePoint]
+    ) -> ModelUpdate | None:
         """A test point's modes; the update from all test points so far, or None when no
         usable measurement came yet."""
         from flutterwatch.predictor.update import update_model, updated_flutter
@@ -171,27 +185,49 @@ class ModelUpdater:
         obs = self.observations()
         if not obs:
             return None
-        base = dict(test_point_id=test_point_id, airspeed_eas_m_s=float(airspeed_eas_m_s),
-                    time_ns=int(time_ns), test_points=len(self._points))
+        base = dict(
+            test_point_id=test_point_id,
+            airspeed_eas_m_s=float(airspeed_eas_m_s),
+            time_ns=int(time_ns),
+            test_points=len(self._points),
+        )
         try:
             res = update_model(self.model, obs, track_from=max(float(self.loci.speeds[0]), 0.0))
             flutter = updated_flutter(self.model, res, self.grid)
             loci = self._loci(res.model) if self.want_loci else {}
         except (FlutterWatchError, np.linalg.LinAlgError, ValueError) as exc:
-            up = ModelUpdate(**base, n_observations=2 * len(obs),
-                             error=f"model update after {test_point_id} failed: {exc}")
+            up = ModelUpdate(
+                **base,
+                n_observations=2 * len(obs),
+                error=f"model update after {test_point_id} failed: {exc}",
+            )
             self.last = up
             return up
         f = self.speed_m_s
-        out = tuple(UpdatedFlutter(e.mode, e.speed * f, e.std * f,
-                                   e.frequency_rad_s / (2 * math.pi),
-                                   self.pretest[e.mode] * f if e.mode in self.pretest else None)
-                    for e in flutter if math.isfinite(e.speed) and math.isfinite(e.std))
+        out = tuple(
+            UpdatedFlutter(
+                e.mode,
+                e.speed * f,
+                e.std * f,
+                e.frequency_rad_s / (2 * math.pi),
+                self.pretest[e.mode] * f if e.mode in self.pretest else None,
+            )
+            for e in flutter
+            if math.isfinite(e.speed) and math.isfinite(e.std)
+        )
         cov = tuple(tuple(float(x) for x in row) for row in np.asarray(res.covariance))
-        up = ModelUpdate(**base, parameters=dict(res.parameters), std=dict(res.std),
-                         identifiable=dict(res.identifiable), reasons=dict(res.reasons),
-                         covariance=cov, chi2=res.chi2, n_observations=res.n_obs,
-                         flutter=out, loci=loci)
+        up = ModelUpdate(
+            **base,
+            parameters=dict(res.parameters),
+            std=dict(res.std),
+            identifiable=dict(res.identifiable),
+            reasons=dict(res.reasons),
+            covariance=cov,
+            chi2=res.chi2,
+            n_observations=res.n_obs,
+            flutter=out,
+            loci=loci,
+        )
         self.last = up
         return up
 
@@ -205,8 +241,9 @@ class ModelUpdater:
         out = {}
         for j in range(lo.frequency_rad_s.shape[0]):
             try:
-                out[j + 1] = PredictedLocus.from_arrays(j + 1, lo.speeds * self.speed_m_s,
-                                                        lo.frequency_rad_s[j], lo.damping_ratio[j])
+                out[j + 1] = PredictedLocus.from_arrays(
+                    j + 1, lo.speeds * self.speed_m_s, lo.frequency_rad_s[j], lo.damping_ratio[j]
+                )
             except DataError:
                 continue
         return out
@@ -215,17 +252,28 @@ class ModelUpdater:
 def model_update_to_dict(up: ModelUpdate) -> dict[str, Any]:
     """Plain JSON data (the wire message's and the status's form; speeds EAS [m/s])."""
     return {
-        "event": "model_update", "test_point_id": up.test_point_id,
-        "airspeed_eas_m_s": up.airspeed_eas_m_s, "time_ns": up.time_ns,
-        "test_points": up.test_points, "parameters": up.parameters, "parameters_std": up.std,
-        "identifiable": up.identifiable, "reasons": up.reasons,
-        "covariance": [list(r) for r in up.covariance], "chi2": up.chi2,
+        "event": "model_update",
+        "test_point_id": up.test_point_id,
+        "airspeed_eas_m_s": up.airspeed_eas_m_s,
+        "time_ns": up.time_ns,
+        "test_points": up.test_points,
+        "parameters": up.parameters,
+        "parameters_std": up.std,
+        "identifiable": up.identifiable,
+        "reasons": up.reasons,
+        "covariance": [list(r) for r in up.covariance],
+        "chi2": up.chi2,
         "n_observations": up.n_observations,
-        "flutter_estimates": [{"mode": f.mode, "method": "model_update",
-                               "flutter_speed_eas_m_s": f.flutter_speed_eas_m_s,
-                               "flutter_speed_std_eas_m_s": f.flutter_speed_std_eas_m_s,
-                               "frequency_hz": f.frequency_hz,
-                               "pretest_flutter_speed_eas_m_s": f.pretest_flutter_speed_eas_m_s}
-                              for f in up.flutter],
+        "flutter_estimates": [
+            {
+                "mode": f.mode,
+                "method": "model_update",
+                "flutter_speed_eas_m_s": f.flutter_speed_eas_m_s,
+                "flutter_speed_std_eas_m_s": f.flutter_speed_std_eas_m_s,
+                "frequency_hz": f.frequency_hz,
+                "pretest_flutter_speed_eas_m_s": f.pretest_flutter_speed_eas_m_s,
+            }
+            for f in up.flutter
+        ],
         "error": up.error,
     }

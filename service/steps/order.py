@@ -89,8 +89,9 @@ class DataTimeOrder(Generic[T]):
         self._latest: int | None = None  # the latest receive time
 
     # ------------------------------------------------------------------ public
-    def push(self, stream: str, time_ns: int, arrival_ns: int, value: T, *,
-             restart: bool = False) -> list[T]:
+    def push(
+        self, stream: str, time_ns: int, arrival_ns: int, value: T, *, restart: bool = False
+    ) -> list[T]:
         """A value of ``stream`` with data time ``time_ns`` arrived at receive time
         ``arrival_ns``; return the values now due, in order (possibly including this one).
         ``restart``: the value begins a new run of its stream, whose time may be earlier than

@@ -318,8 +318,9 @@ class Segmenter:
     # ------------------------------------------------------------------ internals
     def _bump(self, **kw: int) -> None:
         c = self._counts
-        self._counts = SegmenterCounts(**{k: getattr(c, k) + kw.get(k, 0)
-                                          for k in SegmenterCounts.__dataclass_fields__})
+        self._counts = SegmenterCounts(
+            **{k: getattr(c, k) + kw.get(k, 0) for k in SegmenterCounts.__dataclass_fields__}
+        )
 
     def _reset_stream(self) -> None:
         self._last_t = None
@@ -338,17 +339,30 @@ class Segmenter:
             alpha = 1.0 - math.exp(-(t - self._smooth_t) * 1e-9 / tau)
             smooth = self._smooth + alpha * (eas - self._smooth)
         self._smooth, self._smooth_t = smooth, t
-        return _Sample(t, eas, smooth, float(state.airspeed_true_m_s), float(state.density_kg_m3),
-                       float(state.mach), float(state.altitude_m))
+        return _Sample(
+            t,
+            eas,
+            smooth,
+            float(state.airspeed_true_m_s),
+            float(state.density_kg_m3),
+            float(state.mach),
+            float(state.altitude_m),
+        )
 
-    def _start(self, events: list[SegmentEvent], samples: list[_Sample], label: Hashable | None,
-               detected_ns: int) -> None:
+    def _start(
+        self,
+        events: list[SegmentEvent],
+        samples: list[_Sample],
+        label: Hashable | None,
+        detected_ns: int,
+    ) -> None:
         acc = _Accumulator()
         for s in samples:
             acc.add(s)
         self._acc, self._label, self._pending = acc, label, []
-        events.append(TestPointStart(self._run, self._index, label, acc.t0, detected_ns,
-                                     acc.mean_eas))
+        events.append(
+            TestPointStart(self._run, self._index, label, acc.t0, detected_ns, acc.mean_eas)
+        )
 
     def _end(self, events: list[SegmentEvent], reason: EndReason) -> None:
         acc = self._acc
@@ -363,22 +377,34 @@ class Segmenter:
         if acc.n < 3:
             quality.append("few_samples")
         mean_eas = acc.mean_eas
-        events.append(TestPointEnd(
-            run_id=self._run, index=self._index, test_point_id=self._label,
-            start_ns=acc.t0, end_ns=acc.t1, n_samples=acc.n,
-            airspeed_eas_m_s=mean_eas, airspeed_eas_std_m_s=acc.std_eas(),
-            airspeed_true_m_s=acc.s_tas / acc.n, density_kg_m3=acc.s_rho / acc.n,
-            mach=acc.s_mach / acc.n, altitude_m=acc.s_alt / acc.n,
-            dynamic_pressure_pa=dynamic_pressure_pa(mean_eas), reason=reason,
-            quality=tuple(quality)))
+        events.append(
+            TestPointEnd(
+                run_id=self._run,
+                index=self._index,
+                test_point_id=self._label,
+                start_ns=acc.t0,
+                end_ns=acc.t1,
+                n_samples=acc.n,
+                airspeed_eas_m_s=mean_eas,
+                airspeed_eas_std_m_s=acc.std_eas(),
+                airspeed_true_m_s=acc.s_tas / acc.n,
+                density_kg_m3=acc.s_rho / acc.n,
+                mach=acc.s_mach / acc.n,
+                altitude_m=acc.s_alt / acc.n,
+                dynamic_pressure_pa=dynamic_pressure_pa(mean_eas),
+                reason=reason,
+                quality=tuple(quality),
+            )
+        )
         self._index += 1
         pending = self._pending
         self._acc, self._label, self._pending = None, None, []
         # the excursion's samples may begin the next steady span
         self._window = deque(pending)
 
-    def _update_labelled(self, events: list[SegmentEvent], s: _Sample,
-                         label: Hashable | None) -> None:
+    def _update_labelled(
+        self, events: list[SegmentEvent], s: _Sample, label: Hashable | None
+    ) -> None:
         if self._acc is not None and self._label == label:
             self._acc.add(s)
             return

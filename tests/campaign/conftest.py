@@ -16,10 +16,13 @@ ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "models" / "bah_wing.json"
 SENSORS = "s1_h1,s1_h3,s3_h1,s3_h3,s5_h1,s5_h3"
 SCHEDULE = {
-    "acceleration_s": 5.0, "transition_steps": 3,
+    "acceleration_s": 5.0,
+    "transition_steps": 3,
     "turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
-    "points": [{"airspeed": 600.0, "dwell_s": 40.0, "name": "TP1"},
-               {"airspeed": 800.0, "dwell_s": 40.0, "name": "TP2"}],
+    "points": [
+        {"airspeed": 600.0, "dwell_s": 40.0, "name": "TP1"},
+        {"airspeed": 800.0, "dwell_s": 40.0, "name": "TP2"},
+    ],
 }
 # 600 and 800 ft/s TAS at sea level: EAS 182.88 and 243.84 m/s
 EAS_M_S = (600.0 * 0.3048, 800.0 * 0.3048)
@@ -34,9 +37,24 @@ class Flights:
 
 
 def simulate(path: Path, schedule: Path, seed: int, *extra: str) -> None:
-    rc = cli.main(["simulate", str(MODEL), "--schedule", str(schedule), "--rate", "256",
-                   "--sensors", SENSORS, "--as-fast-as-possible", "--seed", str(seed),
-                   "--mcap", str(path), *extra])
+    rc = cli.main(
+        [
+            "simulate",
+            str(MODEL),
+            "--schedule",
+            str(schedule),
+            "--rate",
+            "256",
+            "--sensors",
+            SENSORS,
+            "--as-fast-as-possible",
+            "--seed",
+            str(seed),
+            "--mcap",
+            str(path),
+            *extra,
+        ]
+    )
     assert rc == 0
 
 

@@ -18,14 +18,14 @@ import time
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
+
+from flutterwatch import cli
 from flutterwatch.campaign.cluster import ClusterConfig, open_client
 from flutterwatch.campaign.run import CampaignConfig, main, run_sessions
 from flutterwatch.campaign.sessions import SessionJob
 from flutterwatch.replay.run import ReplayConfig
 from flutterwatch.replay.run import main as replay_main
-from threadpoolctl import threadpool_limits
-
-from flutterwatch import cli
 from tests.campaign.conftest import EAS_M_S
 
 IN_PROCESS = ClusterConfig(workers=2, processes=False)
@@ -41,8 +41,7 @@ def replays(flights):
     out = {}
     with threadpool_limits(limits=1, user_api="blas"):
         for p in flights.sessions:
-            out[p.name] = replay_main(ReplayConfig(str(p), loci_path=str(flights.loci),
-                                                   quiet=True))
+            out[p.name] = replay_main(ReplayConfig(str(p), loci_path=str(flights.loci), quiet=True))
     return out
 
 
@@ -51,8 +50,11 @@ def campaign(flights, tmp_path_factory):
     out = tmp_path_factory.mktemp("campaign")
     paths = [str(p) for p in flights.sessions]
     paths.insert(1, str(flights.corrupt))  # a corrupt session in the middle of the list
-    res = main(CampaignConfig(tuple(paths), str(out), cluster=IN_PROCESS,
-                              loci_path=str(flights.loci), quiet=True))
+    res = main(
+        CampaignConfig(
+            tuple(paths), str(out), cluster=IN_PROCESS, loci_path=str(flights.loci), quiet=True
+        )
+    )
     return res, out
 
 
@@ -70,8 +72,7 @@ def test_campaign_gives_exactly_the_replay_estimates_of_each_session(campaign, r
         assert anon(o.alarms) == anon(rep.alarms)
     # the merged document holds the same numbers, per mode, with flight and date
     doc = res.document
-    pts = {(p["flight"], p["test_point"], m["mode"]): p for m in doc["modes"]
-           for p in m["points"]}
+    pts = {(p["flight"], p["test_point"], m["mode"]): p for m in doc["modes"] for p in m["points"]}
     n = 0
     for o in ok:
         for tp in replays[f"{o.job.flight}.mcap"].report["test_points"]:
@@ -90,8 +91,9 @@ def test_campaign_gives_exactly_the_replay_estimates_of_each_session(campaign, r
     # both scheduled EAS, frequency within 1.5 % and damping within 0.008 of the prediction
     # (sigma_zeta ~ zeta / sqrt(2 pi zeta f T) ~ 0.0026 for T = 40 s: about 3 sigma)
     (m4,) = [m for m in doc["modes"] if m["mode"] == 4]
-    assert sorted({round(p["airspeed_eas_m_s"], 0) for p in m4["points"]}) == \
-        [round(v, 0) for v in EAS_M_S]
+    assert sorted({round(p["airspeed_eas_m_s"], 0) for p in m4["points"]}) == [
+        round(v, 0) for v in EAS_M_S
+    ]
     assert len(m4["points"]) == 6 and m4["flights"] == ["flight1", "flight2", "flight3"]
     for p in m4["points"]:
         assert p["frequency_hz"] == pytest.approx(p["predicted_frequency_hz"], rel=0.015)
@@ -101,8 +103,13 @@ def test_campaign_gives_exactly_the_replay_estimates_of_each_session(campaign, r
 def test_a_corrupt_session_is_reported_and_skipped(campaign, flights):
     res, _ = campaign
     doc = res.document
-    assert doc["summary"] == {**doc["summary"], "sessions": 4, "ok": 3, "failed": 1,
-                              "test_points": 6}
+    assert doc["summary"] == {
+        **doc["summary"],
+        "sessions": 4,
+        "ok": 3,
+        "failed": 1,
+        "test_points": 6,
+    }
     (bad,) = doc["failed"]
     assert bad["session"] == str(flights.corrupt) and bad["flight"] == "flight-corrupt"
     assert "flight-corrupt.mcap" in bad["error"]
@@ -123,8 +130,12 @@ def test_outputs_json_png_rrd_and_no_overwrite(campaign, flights):
 
     rec = Recording(rrd)
     (m4,) = [m for m in doc["modes"] if m["mode"] == 4]
-    got = sorted(zip(rec.column("/measured/damping_pct/mode4", "airspeed"),
-                     rec.scalars("/measured/damping_pct/mode4").ravel()))
+    got = sorted(
+        zip(
+            rec.column("/measured/damping_pct/mode4", "airspeed"),
+            rec.scalars("/measured/damping_pct/mode4").ravel(),
+        )
+    )
     want = sorted((round(p["airspeed_eas_m_s"]), 100 * p["damping_ratio"]) for p in m4["points"])
     assert len(got) == 6 and [g[0] for g in got] == [w[0] for w in want]
     np.testing.assert_allclose([g[1] for g in got], [w[1] for w in want], rtol=1e-15)
@@ -136,13 +147,16 @@ def test_outputs_json_png_rrd_and_no_overwrite(campaign, flights):
     assert (out / "campaign.json").read_bytes() == before
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["campaign", "missing.mcap", "--out", "{tmp}/o"], "missing.mcap does not exist"),
-    (["campaign", "{s}", "--out", "{tmp}/o", "--scheduler", "host:8786"], "tcp://host:8786"),
-    (["campaign", "{s}", "--out", "{tmp}/o", "--workers", "0"], "--workers"),
-    (["campaign", "{s}", "--out", "{tmp}/o", "--band", "x"], "--band"),
-    (["campaign", "{s}", "--out", "{tmp}/o", "--loci", "{tmp}/none.json"], "none.json"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["campaign", "missing.mcap", "--out", "{tmp}/o"], "missing.mcap does not exist"),
+        (["campaign", "{s}", "--out", "{tmp}/o", "--scheduler", "host:8786"], "tcp://host:8786"),
+        (["campaign", "{s}", "--out", "{tmp}/o", "--workers", "0"], "--workers"),
+        (["campaign", "{s}", "--out", "{tmp}/o", "--band", "x"], "--band"),
+        (["campaign", "{s}", "--out", "{tmp}/o", "--loci", "{tmp}/none.json"], "none.json"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(argv, message, flights, tmp_path, capsys):
     argv = [a.format(tmp=tmp_path, s=flights.sessions[0]) for a in argv]
     assert cli.main(argv) == 2
@@ -157,12 +171,21 @@ def test_an_existing_scheduler_runs_the_tasks(flights, replays, tmp_path):
 
     # an in-process "existing" cluster: its worker threads get one BLAS thread from the main
     # thread, as open_client does for its own in-process clusters (campaign/blas.py)
-    with threadpool_limits(limits=1, user_api="blas"), \
-            LocalCluster(n_workers=1, processes=False, dashboard_address="127.0.0.1:0") as lc:
-        res = main(CampaignConfig((str(flights.sessions[2]),), str(tmp_path),
-                                  cluster=ClusterConfig(scheduler=lc.scheduler_address),
-                                  loci_path=str(flights.loci), quiet=True, plot=False,
-                                  rrd=False))
+    with (
+        threadpool_limits(limits=1, user_api="blas"),
+        LocalCluster(n_workers=1, processes=False, dashboard_address="127.0.0.1:0") as lc,
+    ):
+        res = main(
+            CampaignConfig(
+                (str(flights.sessions[2]),),
+                str(tmp_path),
+                cluster=ClusterConfig(scheduler=lc.scheduler_address),
+                loci_path=str(flights.loci),
+                quiet=True,
+                plot=False,
+                rrd=False,
+            )
+        )
     (o,) = res.outcomes
     ref = [e for e in replays["flight3.mcap"].estimates if e.window == "test_point"]
     assert anon(o.estimates) == anon(ref)
@@ -183,8 +206,11 @@ def test_a_worker_killed_mid_task_loses_no_session(flights, replays):
         def killer() -> None:
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline and not killed:
-                busy = [w for w, keys in client.processing().items()
-                        if any(str(k).startswith("session-") for k in keys)]
+                busy = [
+                    w
+                    for w, keys in client.processing().items()
+                    if any(str(k).startswith("session-") for k in keys)
+                ]
                 if busy:
                     time.sleep(0.5)  # inside the task: the imports are done, the replay runs
                     os.kill(pids[busy[0]], signal.SIGKILL)
@@ -196,8 +222,11 @@ def test_a_worker_killed_mid_task_loses_no_session(flights, replays):
         outcomes = run_sessions(client, jobs, retries=2)
         t.join()
         # the killed worker is gone (its nanny started a new one)
-        assert killed and killed[0] not in client.scheduler_info()["workers"] or \
-            pids[killed[0]] not in client.run(os.getpid).values()
+        assert (
+            killed
+            and killed[0] not in client.scheduler_info()["workers"]
+            or pids[killed[0]] not in client.run(os.getpid).values()
+        )
     assert [o.error for o in outcomes] == [None, None, None]
     # the killed worker was inside its first task (0.5 s in; a task takes seconds): no result
     # came from it, the lost task was re-run on the other worker or on the restarted one
@@ -207,24 +236,44 @@ def test_a_worker_killed_mid_task_loses_no_session(flights, replays):
         assert anon(o.estimates) == anon(ref)
 
 
-def test_the_command_line_runs_a_campaign_on_a_local_process_cluster(flights, replays,
-                                                                       tmp_path, capsys):
+def test_the_command_line_runs_a_campaign_on_a_local_process_cluster(
+    flights, replays, tmp_path, capsys
+):
     out = tmp_path / "c"
-    rc = cli.main(["campaign", str(flights.sessions[0]), str(flights.corrupt), "--out", str(out),
-                   "--workers", "1", "--loci", str(flights.loci)])
+    rc = cli.main(
+        [
+            "campaign",
+            str(flights.sessions[0]),
+            str(flights.corrupt),
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--loci",
+            str(flights.loci),
+        ]
+    )
     assert rc == 0
     cap = capsys.readouterr()
     # the dashboard: its address on 127.0.0.1 with bokeh installed, else the reason there is none
-    assert re.search(r"2 sessions on LocalCluster \(1 worker\); dashboard: (http://127\.0\.0\.1:"
-                     r"\d+/status|none \(the Dask dashboard needs bokeh)", cap.out), cap.out
+    assert re.search(
+        r"2 sessions on LocalCluster \(1 worker\); dashboard: (http://127\.0\.0\.1:"
+        r"\d+/status|none \(the Dask dashboard needs bokeh)",
+        cap.out,
+    ), cap.out
     assert "1/2 sessions, 2 test points" in cap.out
     assert "[2/2]" in cap.err and "warning: skipped" in cap.err
     doc = json.loads((out / "campaign.json").read_text())
     ref = replays["flight1.mcap"].report["test_points"]
-    assert [{k: v for k, v in tp.items() if k not in ("flight", "date", "session")}
-            for tp in doc["test_points"]] == ref
-    assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "campaign.png",
-                                                     "campaign.rrd"]
+    assert [
+        {k: v for k, v in tp.items() if k not in ("flight", "date", "session")}
+        for tp in doc["test_points"]
+    ] == ref
+    assert sorted(p.name for p in out.iterdir()) == [
+        "campaign.json",
+        "campaign.png",
+        "campaign.rrd",
+    ]
 
 
 def test_split_by_test_point_gives_the_same_estimates(flights, replays, tmp_path):
@@ -232,8 +281,18 @@ def test_split_by_test_point_gives_the_same_estimates(flights, replays, tmp_path
     session: the same test-point estimates, exactly (a test point's replay is the live one,
     docs/replay.md)."""
     paths = (str(flights.sessions[0]), str(flights.corrupt), str(flights.sessions[1]))
-    res = main(CampaignConfig(paths, str(tmp_path), cluster=IN_PROCESS, split="test-points",
-                              loci_path=str(flights.loci), quiet=True, plot=False, rrd=False))
+    res = main(
+        CampaignConfig(
+            paths,
+            str(tmp_path),
+            cluster=IN_PROCESS,
+            split="test-points",
+            loci_path=str(flights.loci),
+            quiet=True,
+            plot=False,
+            rrd=False,
+        )
+    )
     ok = [o for o in res.outcomes if o.ok]
     assert [o.job.flight for o in ok] == ["flight1", "flight2"]
     assert res.document["failed"][0]["flight"] == "flight-corrupt"
@@ -241,8 +300,9 @@ def test_split_by_test_point_gives_the_same_estimates(flights, replays, tmp_path
         rep = replays[f"{o.job.flight}.mcap"]
         ref = [e for e in rep.estimates if e.window == "test_point"]
         # a partial replay renumbers the message counter seq: compare without it
-        assert [dataclasses.replace(e, seq=0) for e in anon(o.estimates)] == \
-            [dataclasses.replace(e, seq=0) for e in anon(ref)]
+        assert [dataclasses.replace(e, seq=0) for e in anon(o.estimates)] == [
+            dataclasses.replace(e, seq=0) for e in anon(ref)
+        ]
         assert o.report["test_points"] == rep.report["test_points"]
         assert o.report["replay"]["split"] == ["TP1", "TP2"]
     assert res.document["cluster"]["split"] == "test-points"
@@ -251,7 +311,8 @@ def test_split_by_test_point_gives_the_same_estimates(flights, replays, tmp_path
 def test_an_out_directory_that_cannot_be_made_is_one_line(flights, tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    rc = cli.main(["campaign", str(flights.sessions[0]), "--out", str(blocker / "sub"),
-                   "--workers", "1"])
+    rc = cli.main(
+        ["campaign", str(flights.sessions[0]), "--out", str(blocker / "sub"), "--workers", "1"]
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "cannot create --out" in err[0]

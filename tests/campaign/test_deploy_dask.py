@@ -16,8 +16,9 @@ DASK = Path(sys.executable).with_name("dask")
 
 
 def _flags_of(sub: str) -> str:
-    return subprocess.run([str(DASK), sub, "--help"], capture_output=True, text=True,
-                          timeout=120, check=True).stdout
+    return subprocess.run(
+        [str(DASK), sub, "--help"], capture_output=True, text=True, timeout=120, check=True
+    ).stdout
 
 
 def test_dask_profile_runs_dask_with_flags_it_has_on_the_service_image():
@@ -43,13 +44,37 @@ def test_the_documented_campaign_and_predict_lines_parse_against_the_profile():
     doc = yaml.safe_load(COMPOSE.read_text())
     port = doc["services"]["dask-scheduler"]["command"][4]
     address = f"tcp://dask-scheduler:{port}"
-    camp = cli_parse(["campaign", "/data/flight1.mcap", "/data/flight2.mcap", "--out",
-                      "/data/campaign", "--scheduler", address])
-    assert camp.scheduler == address and camp.sessions == ["/data/flight1.mcap",
-                                                           "/data/flight2.mcap"]
-    pred = cli_parse(["predict", "/app/models/bah_wing.json", "--speeds", "100:1500:10",
-                      "--out", "/data/loci.json", "--monte-carlo", "1000", "--vary",
-                      "stiffness:normal(1,0.03)", "--scheduler", address])
+    camp = cli_parse(
+        [
+            "campaign",
+            "/data/flight1.mcap",
+            "/data/flight2.mcap",
+            "--out",
+            "/data/campaign",
+            "--scheduler",
+            address,
+        ]
+    )
+    assert camp.scheduler == address and camp.sessions == [
+        "/data/flight1.mcap",
+        "/data/flight2.mcap",
+    ]
+    pred = cli_parse(
+        [
+            "predict",
+            "/app/models/bah_wing.json",
+            "--speeds",
+            "100:1500:10",
+            "--out",
+            "/data/loci.json",
+            "--monte-carlo",
+            "1000",
+            "--vary",
+            "stiffness:normal(1,0.03)",
+            "--scheduler",
+            address,
+        ]
+    )
     assert pred.monte_carlo == 1000 and pred.scheduler == address
     text = COMPOSE.read_text()
     assert f"--scheduler {address}" in text
@@ -67,10 +92,14 @@ def test_the_image_builds_every_package_of_the_distribution_campaign_included():
 
     packages = set(PYPROJECT["tool"]["setuptools"]["package-dir"].values())  # the folders
     assert "campaign" in packages
-    copied = {src.rstrip("/") for sources, _ in copies(dockerfile_instructions())
-              for src in sources}
-    patterns = [ln.strip() for ln in (DOCKER / "Dockerfile.dockerignore").read_text().splitlines()
-                if ln.strip() and not ln.strip().startswith("#")]
+    copied = {
+        src.rstrip("/") for sources, _ in copies(dockerfile_instructions()) for src in sources
+    }
+    patterns = [
+        ln.strip()
+        for ln in (DOCKER / "Dockerfile.dockerignore").read_text().splitlines()
+        if ln.strip() and not ln.strip().startswith("#")
+    ]
     for pkg in packages:
         assert pkg in copied, f"the Dockerfile does not COPY {pkg}/ into the wheel build"
         for f in (ROOT / pkg).rglob("*.py"):

@@ -13,6 +13,9 @@ import math
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
+
+from flutterwatch import cli
 from flutterwatch.campaign.cluster import ClusterConfig
 from flutterwatch.campaign.mc_run import MonteCarloConfig, main
 from flutterwatch.campaign.montecarlo import (
@@ -23,9 +26,6 @@ from flutterwatch.campaign.montecarlo import (
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.predictor.loci import compute_loci, parse_speeds
 from flutterwatch.predictor.model import load_model
-from threadpoolctl import threadpool_limits
-
-from flutterwatch import cli
 from tests.campaign.conftest import MODEL
 
 SPEEDS = parse_speeds("100:1500:20")  # the BAH wing: flutter (mode 2) 1154.8, divergence 1419.8
@@ -41,18 +41,23 @@ def test_vary_syntax_and_its_errors(bah):
     v = parse_vary("stiffness:normal(1, 0.03)")
     assert (v.param, v.dist.kind, v.dist.a, v.dist.b) == ("stiffness", "normal", 1.0, 0.03)
     assert str(parse_vary("wagner_beta2:lognormal(0,0.1)")) == "wagner_beta2:lognormal(0,0.1)"
-    for text, msg in [("stiffnes:normal(1,0.1)", "PARAM must be"),
-                      ("mass:gauss(1,0.1)", "DIST must be"),
-                      ("mass:normal(1,0.3)", "MEAN > 5 SD"),
-                      ("density:uniform(0,1)", "0 < LO < HI"),
-                      ("mass:normal(a,0.1)", "numbers"), ("mass", "PARAM:DIST")]:
+    for text, msg in [
+        ("stiffnes:normal(1,0.1)", "PARAM must be"),
+        ("mass:gauss(1,0.1)", "DIST must be"),
+        ("mass:normal(1,0.3)", "MEAN > 5 SD"),
+        ("density:uniform(0,1)", "0 < LO < HI"),
+        ("mass:normal(a,0.1)", "numbers"),
+        ("mass", "PARAM:DIST"),
+    ]:
         with pytest.raises(ConfigError, match=msg.replace("(", r"\(")):
             parse_vary(text)
     model, _ = bah
     cfg = dict(model=model, model_path=str(MODEL), speeds=SPEEDS, n_samples=4)
-    for text, msg in [("frequency2:normal(1,0.01)", "modal structure"),
-                      ("damping:normal(1,0.1)", "no structural damping"),
-                      ("wagner_alpha3:normal(1,0.1)", "terms 1..2")]:
+    for text, msg in [
+        ("frequency2:normal(1,0.01)", "modal structure"),
+        ("damping:normal(1,0.1)", "no structural damping"),
+        ("wagner_alpha3:normal(1,0.1)", "terms 1..2"),
+    ]:
         with pytest.raises(ConfigError, match=msg):
             MonteCarloConfig(**cfg, varies=(parse_vary(text),))
 
@@ -76,15 +81,17 @@ def test_stiffness_factor_scales_flutter_and_divergence_by_its_square_root(bah):
     assert (flutter.mode, round(flutter.speed, 1), round(div.speed, 1)) == (2, 1154.8, 1419.8)
     varies = (parse_vary("stiffness:lognormal(0,0.05)"),)
     f = sample_factors(varies, 6, seed=3)
-    res = predict_chunk(model, SPEEDS, varies, range(6), f, density=model.reference.density,
-                        n_modes=4)
+    res = predict_chunk(
+        model, SPEEDS, varies, range(6), f, density=model.reference.density, n_modes=4
+    )
     for r in res:
         s = r.factors[0]
         assert r.error is None
         # 1e-8: the regula-falsi refinement of the crossing (observed < 1e-9)
         assert r.flutter[1] == pytest.approx(math.sqrt(s) * flutter.speed, rel=1e-8)
         assert r.flutter_frequency_rad_s[1] == pytest.approx(
-            math.sqrt(s) * flutter.frequency_rad_s, rel=1e-8)
+            math.sqrt(s) * flutter.frequency_rad_s, rel=1e-8
+        )
         assert r.divergence == pytest.approx(math.sqrt(s) * div.speed, rel=1e-12)
         assert np.isnan(r.flutter[[0, 2, 3]]).all()  # modes 1, 3, 4 stay stable below 1500
 
@@ -93,8 +100,15 @@ def test_mass_and_density_together_act_as_the_inverse_stiffness(bah):
     model, nominal = bah
     varies = (parse_vary("mass:uniform(0.8,1.2)"), parse_vary("density:uniform(0.8,1.2)"))
     s = np.array([0.9, 1.05, 1.15])
-    res = predict_chunk(model, SPEEDS, varies, range(3), np.column_stack([s, s]),
-                        density=model.reference.density, n_modes=4)
+    res = predict_chunk(
+        model,
+        SPEEDS,
+        varies,
+        range(3),
+        np.column_stack([s, s]),
+        density=model.reference.density,
+        n_modes=4,
+    )
     for r, si in zip(res, s):
         assert r.flutter[1] == pytest.approx(nominal.flutter[0].speed / math.sqrt(si), rel=1e-8)
 
@@ -102,13 +116,24 @@ def test_mass_and_density_together_act_as_the_inverse_stiffness(bah):
 @pytest.fixture(scope="module")
 def on_1_and_2_workers(bah):
     model, nominal = bah
-    varies = (parse_vary("stiffness:lognormal(0,0.05)"), parse_vary("density:uniform(0.9,1.1)"),
-              parse_vary("wagner_beta1:normal(1,0.1)"))
+    varies = (
+        parse_vary("stiffness:lognormal(0,0.05)"),
+        parse_vary("density:uniform(0.9,1.1)"),
+        parse_vary("wagner_beta1:normal(1,0.1)"),
+    )
     out = []
     for w in (1, 2):
-        cfg = MonteCarloConfig(model=model, model_path=str(MODEL), speeds=SPEEDS, n_samples=24,
-                               varies=varies, seed=11, n_modes=4, envelope=1200.0,
-                               cluster=ClusterConfig(workers=w, processes=False))
+        cfg = MonteCarloConfig(
+            model=model,
+            model_path=str(MODEL),
+            speeds=SPEEDS,
+            n_samples=24,
+            varies=varies,
+            seed=11,
+            n_modes=4,
+            envelope=1200.0,
+            cluster=ClusterConfig(workers=w, processes=False),
+        )
         out.append(main(cfg, nominal, quiet=True))
     return out
 
@@ -148,9 +173,26 @@ def test_the_distribution_is_the_samples_statistics(on_1_and_2_workers, bah):
 
 def test_predict_command_with_monte_carlo(tmp_path, capsys):
     out, png = tmp_path / "loci.json", tmp_path / "band.png"
-    argv = ["predict", str(MODEL), "--speeds", "100:1500:20", "--out", str(out), "--modes", "4",
-            "--monte-carlo", "8", "--vary", "stiffness:lognormal(0,0.05)", "--seed", "5",
-            "--workers", "1", "--plot", str(png)]
+    argv = [
+        "predict",
+        str(MODEL),
+        "--speeds",
+        "100:1500:20",
+        "--out",
+        str(out),
+        "--modes",
+        "4",
+        "--monte-carlo",
+        "8",
+        "--vary",
+        "stiffness:lognormal(0,0.05)",
+        "--seed",
+        "5",
+        "--workers",
+        "1",
+        "--plot",
+        str(png),
+    ]
     assert cli.main(argv) == 0
     text = capsys.readouterr().out
     assert "probability of flutter inside the envelope" in text
@@ -162,12 +204,13 @@ def test_predict_command_with_monte_carlo(tmp_path, capsys):
     assert x == pytest.approx(np.sqrt(f) * rep["modes"][1]["nominal"], rel=1e-8)
     assert png.read_bytes()[:4] == b"\x89PNG" and json.loads(out.read_text())["flutter"]
     # outputs are never replaced without --overwrite; bad input is one line, exit 2
-    for bad, msg in [(argv, "already exists; give --overwrite"),
-                     (argv[:-6] + ["--vary", "stiff:normal(1,0.1)", "--overwrite"], "--vary"),
-                     (argv[:-6] + ["--overwrite", "--monte-carlo", "0"], "--monte-carlo"),
-                     (argv + ["--overwrite", "--method", "pk"], "transient"),
-                     (argv + ["--overwrite", "--mc-out", str(png / "sub" / "mc.json")],
-                      "is not a folder")]:
+    for bad, msg in [
+        (argv, "already exists; give --overwrite"),
+        (argv[:-6] + ["--vary", "stiff:normal(1,0.1)", "--overwrite"], "--vary"),
+        (argv[:-6] + ["--overwrite", "--monte-carlo", "0"], "--monte-carlo"),
+        (argv + ["--overwrite", "--method", "pk"], "transient"),
+        (argv + ["--overwrite", "--mc-out", str(png / "sub" / "mc.json")], "is not a folder"),
+    ]:
         assert cli.main(bad) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("flutterwatch predict: error:"), err
@@ -180,14 +223,22 @@ def modal_bah(model):
     import dataclasses
 
     import scipy.linalg as sl
+
     from flutterwatch.predictor.model import Structure
 
     s = model.structure
     w2, phi = sl.eigh(np.linalg.inv(s.flexibility), s.mass)
     gm = np.diag(phi.T @ s.mass @ phi)
-    return dataclasses.replace(model, structure=Structure(
-        "modal", frequencies_rad_s=np.sqrt(w2), generalized_mass=gm,
-        damping_ratio=np.zeros(10), shapes=phi))
+    return dataclasses.replace(
+        model,
+        structure=Structure(
+            "modal",
+            frequencies_rad_s=np.sqrt(w2),
+            generalized_mass=gm,
+            damping_ratio=np.zeros(10),
+            shapes=phi,
+        ),
+    )
 
 
 def test_modal_frequency_and_wagner_factors_change_exactly_their_fields(bah):
@@ -195,8 +246,12 @@ def test_modal_frequency_and_wagner_factors_change_exactly_their_fields(bah):
 
     model, nominal = bah
     modal = modal_bah(model)
-    varies = (parse_vary("frequency3:normal(1,0.05)"), parse_vary("wagner_alpha2:normal(1,0.1)"),
-              parse_vary("wagner_beta1:normal(1,0.1)"), parse_vary("density:normal(1,0.1)"))
+    varies = (
+        parse_vary("frequency3:normal(1,0.05)"),
+        parse_vary("wagner_alpha2:normal(1,0.1)"),
+        parse_vary("wagner_beta1:normal(1,0.1)"),
+        parse_vary("density:normal(1,0.1)"),
+    )
     m, rho = apply_factors(modal, varies, [1.1, 0.9, 1.2, 0.95], 0.002)
     w0, w1 = modal.structure.frequencies_rad_s, m.structure.frequencies_rad_s
     assert w1[2] == pytest.approx(1.1 * w0[2], rel=1e-15)
@@ -214,8 +269,15 @@ def test_every_modal_frequency_times_s_is_flutter_speed_times_s(bah):
     modal = modal_bah(model)
     varies = tuple(parse_vary(f"frequency{k}:normal(1,0.05)") for k in range(1, 11))
     s = np.array([0.95, 1.04])
-    res = predict_chunk(modal, SPEEDS, varies, range(2), np.repeat(s[:, None], 10, axis=1),
-                        density=model.reference.density, n_modes=4)
+    res = predict_chunk(
+        modal,
+        SPEEDS,
+        varies,
+        range(2),
+        np.repeat(s[:, None], 10, axis=1),
+        density=model.reference.density,
+        n_modes=4,
+    )
     for r, si in zip(res, s):
         assert r.flutter[1] == pytest.approx(si * nominal.flutter[0].speed, rel=1e-6)
 
@@ -227,12 +289,22 @@ def test_an_existing_scheduler_gives_the_same_samples(bah, on_1_and_2_workers):
     ref = on_1_and_2_workers[0]
     # an in-process "existing" cluster: its worker threads get one BLAS thread from the main
     # thread, as open_client does for its own in-process clusters (campaign/blas.py)
-    with threadpool_limits(limits=1, user_api="blas"), \
-            LocalCluster(n_workers=2, processes=False, dashboard_address="127.0.0.1:0") as lc:
-        cfg = MonteCarloConfig(model=model, model_path=str(MODEL), speeds=SPEEDS, n_samples=24,
-                               varies=tuple(parse_vary(v) for v in ref.report["vary"]), seed=11,
-                               n_modes=4, envelope=1200.0, chunk=5,
-                               cluster=ClusterConfig(scheduler=lc.scheduler_address))
+    with (
+        threadpool_limits(limits=1, user_api="blas"),
+        LocalCluster(n_workers=2, processes=False, dashboard_address="127.0.0.1:0") as lc,
+    ):
+        cfg = MonteCarloConfig(
+            model=model,
+            model_path=str(MODEL),
+            speeds=SPEEDS,
+            n_samples=24,
+            varies=tuple(parse_vary(v) for v in ref.report["vary"]),
+            seed=11,
+            n_modes=4,
+            envelope=1200.0,
+            chunk=5,
+            cluster=ClusterConfig(scheduler=lc.scheduler_address),
+        )
         res = main(cfg, nominal, quiet=True)
     assert res.report["cluster"] == {"scheduler": lc.scheduler_address, "workers": 2}
     assert res.report["samples_table"] == ref.report["samples_table"]  # chunks of 5: same

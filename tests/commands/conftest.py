@@ -25,12 +25,26 @@ def run_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, s
     return rc, out, err
 
 
-def run_child(argv: list[str], cwd: Path, timeout: float = 120, **kw) -> subprocess.CompletedProcess:
+def run_child(
+    argv: list[str], cwd: Path, timeout: float = 120, **kw
+) -> subprocess.CompletedProcess:
     """``python -m flutterwatch.cli ARGV`` as a child process (real signals, real stdout)."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "XDG_CONFIG_HOME": str(cwd / ".xdg"),
-           "XDG_DATA_HOME": str(cwd / ".xdg"), "XDG_CACHE_HOME": str(cwd / ".xdg")}
-    return subprocess.run([sys.executable, "-m", "flutterwatch.cli", *map(str, argv)], cwd=cwd,
-                          env=env, capture_output=True, text=True, timeout=timeout, **kw)
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(ROOT),
+        "XDG_CONFIG_HOME": str(cwd / ".xdg"),
+        "XDG_DATA_HOME": str(cwd / ".xdg"),
+        "XDG_CACHE_HOME": str(cwd / ".xdg"),
+    }
+    return subprocess.run(
+        [sys.executable, "-m", "flutterwatch.cli", *map(str, argv)],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        **kw,
+    )
 
 
 def assert_one_line_error(rc: int, err: str, *needles: str) -> None:

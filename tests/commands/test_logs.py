@@ -21,7 +21,8 @@ def test_text_lines_name_the_command_and_the_level() -> None:
     log.debug("not shown at info")
     assert buf.getvalue().splitlines() == [
         "flutterwatch monitor: run1: listening on a/b/*",
-        "flutterwatch monitor: warning: sink X: 3 errors, last: disk full"]  # one line each
+        "flutterwatch monitor: warning: sink X: 3 errors, last: disk full",
+    ]  # one line each
 
 
 def test_json_lines_carry_level_logger_and_extra_fields() -> None:
@@ -39,9 +40,21 @@ def test_json_lines_carry_level_logger_and_extra_fields() -> None:
 
 
 def test_a_command_error_as_json(tmp_path) -> None:
-    r = subprocess.run([sys.executable, "-m", "flutterwatch", "--log-format", "json", "recover",
-                        str(tmp_path / "missing.mcap"), str(tmp_path / "out.mcap")],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "flutterwatch",
+            "--log-format",
+            "json",
+            "recover",
+            str(tmp_path / "missing.mcap"),
+            str(tmp_path / "out.mcap"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2
     (line,) = r.stderr.splitlines()
     doc = json.loads(line)

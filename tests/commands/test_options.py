@@ -16,12 +16,12 @@ import sys
 
 import numpy as np
 import pytest
-from flutterwatch.service import display
-from flutterwatch.service.progress import Progress
 
 from flutterwatch.cli import main
 from flutterwatch.commands._identify_input import read_csv_record
 from flutterwatch.commands._options import fail_on_code
+from flutterwatch.service import display
+from flutterwatch.service.progress import Progress
 from tests.identify.synthetic import simulate_modal
 from tests.identify.test_matching import BEND, CPS, TORS, write_loci
 from tests.replay.conftest import live  # noqa: F401 - the recorded live session (a fixture)
@@ -117,31 +117,48 @@ def test_identify_airspeed_and_its_deprecated_alias(tmp_path, record, capsys):
     loci = str(write_loci(tmp_path / "loci.json"))
     rc, new = _identify(tmp_path, csv, "--rate", "100", "--loci", loci, "--airspeed", "25")
     assert rc == 0 and "deprecated" not in capsys.readouterr().err
-    rc, old = _identify(tmp_path, csv, "--rate", "100", "--loci", loci, "--speed", "25",
-                        "--overwrite")
+    rc, old = _identify(
+        tmp_path, csv, "--rate", "100", "--loci", loci, "--speed", "25", "--overwrite"
+    )
     err = capsys.readouterr().err
     assert rc == 0 and "--speed is deprecated, use --airspeed" in err
-    assert [m["predicted_mode"] for m in old["modes"]] == [m["predicted_mode"] for m in new["modes"]] \
+    assert (
+        [m["predicted_mode"] for m in old["modes"]]
+        == [m["predicted_mode"] for m in new["modes"]]
         == [1, 2]
+    )
     assert old["loci"]["speed"] == new["loci"]["speed"] == 25.0
 
 
 def test_frequency_only_matching_is_a_visible_warning(tmp_path, record, capsys):
     y, _ = record
     csv = _write(tmp_path / "r.csv", [f"x{k}" for k in range(len(CPS))], y)  # not control points
-    rc, res = _identify(tmp_path, csv, "--rate", "100", "--loci",
-                        str(write_loci(tmp_path / "loci.json")), "--airspeed", "25")
+    rc, res = _identify(
+        tmp_path,
+        csv,
+        "--rate",
+        "100",
+        "--loci",
+        str(write_loci(tmp_path / "loci.json")),
+        "--airspeed",
+        "25",
+    )
     err = capsys.readouterr().err
     n = sum("matched_by_frequency_only" in m["quality"] for m in res["modes"])
     assert rc == 0 and n == 2
     assert f"warning: {n} of {len(res['modes'])} modes matched by frequency only" in err
 
 
-@pytest.mark.parametrize("command, new, old", [
-    ("replay", "--speedup", "--speed"), ("replay", "--config", "--alarm-config"),
-    ("monitor", "--config", "--alarm-config"), ("campaign", "--config", "--alarm-config"),
-    ("identify", "--airspeed", "--speed"),
-])
+@pytest.mark.parametrize(
+    "command, new, old",
+    [
+        ("replay", "--speedup", "--speed"),
+        ("replay", "--config", "--alarm-config"),
+        ("monitor", "--config", "--alarm-config"),
+        ("campaign", "--config", "--alarm-config"),
+        ("identify", "--airspeed", "--speed"),
+    ],
+)
 def test_help_lists_the_new_name_with_its_alias_and_shows_defaults(command, new, old, capsys):
     with pytest.raises(SystemExit) as e:
         main([command, "--help"])
@@ -185,30 +202,48 @@ def test_units_convert_only_what_is_printed():
     assert display.hz_rad(3.4) == "3.40 Hz (21.36 rad/s)"  # 2 pi 3.4 = 21.363
 
 
-@pytest.mark.parametrize("levels, fail_on, code", [
-    ([], "caution", 0), (["advisory"], "caution", 0), (["caution"], "caution", 1),
-    (["caution"], "warning", 0), (["advisory", "warning"], "warning", 1),
-    (["warning"], "caution", 1), (["warning"], None, 0),
-])
+@pytest.mark.parametrize(
+    "levels, fail_on, code",
+    [
+        ([], "caution", 0),
+        (["advisory"], "caution", 0),
+        (["caution"], "caution", 1),
+        (["caution"], "warning", 0),
+        (["advisory", "warning"], "warning", 1),
+        (["warning"], "caution", 1),
+        (["warning"], None, 0),
+    ],
+)
 def test_fail_on_code(levels, fail_on, code):
     assert fail_on_code([{"level": lv} for lv in levels], fail_on) == code
 
 
 def test_replay_fail_on_exit_code_follows_the_alarms_raised(live_session, capsys):
     mcap, report = live_session
-    worst = max((a["level"] for a in report["alarms"]),
-                key={"advisory": 1, "caution": 2, "warning": 3}.get, default=None)
-    codes = {lv: main(["replay", str(mcap), "--quiet", "--fail-on", lv])
-             for lv in ("caution", "warning")}
-    assert codes == {"caution": int(worst in ("caution", "warning")),
-                     "warning": int(worst == "warning")}
+    worst = max(
+        (a["level"] for a in report["alarms"]),
+        key={"advisory": 1, "caution": 2, "warning": 3}.get,
+        default=None,
+    )
+    codes = {
+        lv: main(["replay", str(mcap), "--quiet", "--fail-on", lv]) for lv in ("caution", "warning")
+    }
+    assert codes == {
+        "caution": int(worst in ("caution", "warning")),
+        "warning": int(worst == "warning"),
+    }
     assert main(["replay", str(mcap), "--quiet"]) == 0  # without --fail-on alarms do not fail
 
 
 def test_no_traceback_on_a_closed_pipe(live_session):
     mcap, _ = live_session
-    p = subprocess.run(f"{sys.executable} -m flutterwatch.cli replay {mcap} --quiet --table | head -1",
-                       shell=True, capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        f"{sys.executable} -m flutterwatch.cli replay {mcap} --quiet --table | head -1",
+        shell=True,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.stdout.count("\n") == 1 and "Traceback" not in p.stderr and "Error" not in p.stderr
 
 

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from flutterwatch.service.clock import VirtualClock
 from flutterwatch.service.config import config_from_dict
 from flutterwatch.service.events import EstimateEvent
@@ -25,7 +26,6 @@ from flutterwatch.service.recording.writer import SessionWriter
 from flutterwatch.service.sinks.adapters import ConsoleSink, McapLogSink, RerunLogSink
 from flutterwatch.service.sinks.report import ReportSink
 from flutterwatch.service.wire import Keys
-
 from tests.commands.conftest import ROOT
 from tests.service.test_pipeline import CONFIG, Collect, labelled, received
 
@@ -42,8 +42,9 @@ def session():
 
 def run_with(sinks: list, msgs) -> tuple[Pipeline, Collect]:
     collect = Collect()
-    p = Pipeline(config_from_dict(CONFIG), sinks=[*sinks, collect],
-                 clock=VirtualClock(), run_id="monitor")
+    p = Pipeline(
+        config_from_dict(CONFIG), sinks=[*sinks, collect], clock=VirtualClock(), run_id="monitor"
+    )
     run_pipeline(msgs, p)
     p.close()
     return p, collect
@@ -56,10 +57,14 @@ def test_a_full_disk_under_the_mcap_writer_disables_it_and_monitoring_goes_on(tm
     import io
 
     console = io.StringIO()
-    p, collect = run_with([ConsoleSink(console), McapLogSink(mcap, Keys(), lambda: 0), report],
-                          session)
-    tps = [e.estimate.test_point_id for e in collect.of(EstimateEvent)
-           if e.estimate.window == "test_point"]
+    p, collect = run_with(
+        [ConsoleSink(console), McapLogSink(mcap, Keys(), lambda: 0), report], session
+    )
+    tps = [
+        e.estimate.test_point_id
+        for e in collect.of(EstimateEvent)
+        if e.estimate.window == "test_point"
+    ]
     assert tps == ["TP1", "TP2"]  # identification went on
     sinks = p.health()["sinks"]
     assert list(sinks) == ["McapLogSink"]
@@ -128,8 +133,7 @@ def test_the_report_is_on_disk_after_every_test_point(tmp_path, session):
     """A SIGKILL loses at most the test point in progress: the file is complete after each."""
     path = tmp_path / "report.json"
     report = ReportSink(path, run_id="monitor")
-    p = Pipeline(config_from_dict(CONFIG), sinks=[report], clock=VirtualClock(),
-                 run_id="monitor")
+    p = Pipeline(config_from_dict(CONFIG), sinks=[report], clock=VirtualClock(), run_id="monitor")
     seen: list[list[str]] = []
     for r in session:  # never finished nor closed: as if killed at any instant
         p.clock.advance_to(r.log_time_ns)
@@ -159,13 +163,34 @@ def _free_port() -> int:
 @pytest.mark.parametrize("viewer", ["hung", "refused"])
 def test_sigterm_ends_a_monitor_with_an_unreachable_viewer_within_2_s(tmp_path, loci_file, viewer):
     sock, url = _hung_viewer() if viewer == "hung" else (None, "rerun+http://127.0.0.1:1/proxy")
-    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path),
-           "XDG_CONFIG_HOME": str(tmp_path), "XDG_DATA_HOME": str(tmp_path)}
-    p = subprocess.Popen([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci_file),
-                          "--listen", f"tcp/127.0.0.1:{_free_port()}", "--viewer", url,
-                          "--report", str(tmp_path / "r.json")],
-                         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True)
+    env = {
+        "PYTHONPATH": str(ROOT),
+        "PATH": "/usr/bin:/bin",
+        "HOME": str(tmp_path),
+        "XDG_CONFIG_HOME": str(tmp_path),
+        "XDG_DATA_HOME": str(tmp_path),
+    }
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "flutterwatch.cli",
+            "monitor",
+            "--loci",
+            str(loci_file),
+            "--listen",
+            f"tcp/127.0.0.1:{_free_port()}",
+            "--viewer",
+            url,
+            "--report",
+            str(tmp_path / "r.json"),
+        ],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert p.stderr is not None
         assert "listening on" in p.stderr.readline()  # the log line
@@ -188,12 +213,32 @@ def test_duration_is_honoured_with_a_hung_viewer(tmp_path, loci_file):
     sock, url = _hung_viewer()
     t0 = time.monotonic()
     try:
-        r = subprocess.run([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci",
-                            str(loci_file), "--listen", f"tcp/127.0.0.1:{_free_port()}",
-                            "--viewer", url, "--duration", "2"], cwd=tmp_path,
-                           env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin",
-                                "HOME": str(tmp_path), "XDG_CONFIG_HOME": str(tmp_path)},
-                           capture_output=True, text=True, timeout=60)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "flutterwatch.cli",
+                "monitor",
+                "--loci",
+                str(loci_file),
+                "--listen",
+                f"tcp/127.0.0.1:{_free_port()}",
+                "--viewer",
+                url,
+                "--duration",
+                "2",
+            ],
+            cwd=tmp_path,
+            env={
+                "PYTHONPATH": str(ROOT),
+                "PATH": "/usr/bin:/bin",
+                "HOME": str(tmp_path),
+                "XDG_CONFIG_HOME": str(tmp_path),
+            },
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     finally:
         sock.close()
     took = time.monotonic() - t0
@@ -211,7 +256,8 @@ def procs():
 
 
 def test_a_live_monitor_whose_session_file_cannot_grow_goes_on_and_writes_its_report(
-        procs, tmp_path, loci_file):
+    procs, tmp_path, loci_file
+):
     """Separate processes over zenoh; the monitor's files may not grow beyond a limit reached
     during the flight (RLIMIT_FSIZE: writes past it fail with EFBIG, as a full disk fails with
     ENOSPC, without needing a mount); the report (small) stays below it."""
@@ -227,10 +273,29 @@ def test_a_live_monitor_whose_session_file_cannot_grow_goes_on_and_writes_its_re
     original = resource.getrlimit(resource.RLIMIT_FSIZE)
     resource.setrlimit(resource.RLIMIT_FSIZE, (limit, original[1]))  # inherited by the child
     try:
-        mon = Proc([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci_file),
-                    "--aircraft", "test", "--listen", f"tcp/127.0.0.1:{port}", "--mcap",
-                    str(session), "--report", str(report), "--no-history", "--alarm-config",
-                    str(tmp_path / "c.json")], tmp_path, "monitor")
+        mon = Proc(
+            [
+                sys.executable,
+                "-m",
+                "flutterwatch.cli",
+                "monitor",
+                "--loci",
+                str(loci_file),
+                "--aircraft",
+                "test",
+                "--listen",
+                f"tcp/127.0.0.1:{port}",
+                "--mcap",
+                str(session),
+                "--report",
+                str(report),
+                "--no-history",
+                "--alarm-config",
+                str(tmp_path / "c.json"),
+            ],
+            tmp_path,
+            "monitor",
+        )
     finally:
         resource.setrlimit(resource.RLIMIT_FSIZE, original)
     procs.append(mon)
@@ -253,8 +318,19 @@ def test_a_live_monitor_whose_session_file_cannot_grow_goes_on_and_writes_its_re
 def test_a_full_disk_at_start_is_one_line_before_anything_starts(loci_file, capsys):
     from tests.commands.conftest import assert_one_line_error, run_cli
 
-    rc, _, err = run_cli(["monitor", "--loci", loci_file, "--mcap", "/dev/full", "--overwrite",
-                          "--listen", f"tcp/127.0.0.1:{_free_port()}"], capsys)
+    rc, _, err = run_cli(
+        [
+            "monitor",
+            "--loci",
+            loci_file,
+            "--mcap",
+            "/dev/full",
+            "--overwrite",
+            "--listen",
+            f"tcp/127.0.0.1:{_free_port()}",
+        ],
+        capsys,
+    )
     assert_one_line_error(rc, err, "cannot write MCAP file /dev/full", "No space left")
 
 
@@ -270,13 +346,46 @@ def test_a_sigkilled_monitor_leaves_the_report_of_every_test_point_it_finished(p
     loci = write_loci(tmp_path / "loci.json")
     (tmp_path / "c.json").write_text(json.dumps(FEED_CONFIG))
     report = tmp_path / "report.json"
-    mon = Proc([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci),
-                "--aircraft", "test", "--listen", f"tcp/127.0.0.1:{port}", "--alarm-config",
-                str(tmp_path / "c.json"), "--report", str(report)], tmp_path, "monitor")
+    mon = Proc(
+        [
+            sys.executable,
+            "-m",
+            "flutterwatch.cli",
+            "monitor",
+            "--loci",
+            str(loci),
+            "--aircraft",
+            "test",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--alarm-config",
+            str(tmp_path / "c.json"),
+            "--report",
+            str(report),
+        ],
+        tmp_path,
+        "monitor",
+    )
     procs.append(mon)
     mon.wait_line("flutterwatch monitor", timeout=30)
-    procs.append(Proc([sys.executable, str(FEED), "--endpoint", f"tcp/127.0.0.1:{port}",
-                       "--aircraft", "test", "--speedup", "4", "--seed", "1"], tmp_path, "feed"))
+    procs.append(
+        Proc(
+            [
+                sys.executable,
+                str(FEED),
+                "--endpoint",
+                f"tcp/127.0.0.1:{port}",
+                "--aircraft",
+                "test",
+                "--speedup",
+                "4",
+                "--seed",
+                "1",
+            ],
+            tmp_path,
+            "feed",
+        )
+    )
     deadline = time.monotonic() + 60
     while not any("estimate test point TP1" in ln for ln in mon.lines):
         assert time.monotonic() < deadline and mon.p.poll() is None, mon.lines[-10:]

@@ -31,10 +31,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from flutterwatch.service.config import load_config
-from flutterwatch.service.errors import ConfigError
-from flutterwatch.service.wire import SEA_LEVEL_DENSITY_KG_M3
-from flutterwatch.simulator.schedule import schedule_from_dict
 
 from flutterwatch.demo import (
     SPEEDS_FT_S,
@@ -44,6 +40,10 @@ from flutterwatch.demo import (
     final_table,
     monitor_config,
 )
+from flutterwatch.service.config import load_config
+from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.wire import SEA_LEVEL_DENSITY_KG_M3
+from flutterwatch.simulator.schedule import schedule_from_dict
 
 ROOT = Path(__file__).resolve().parents[2]
 N_BLOCKS = 5520  # 690 s of flight * 512 Hz / 64 samples per block
@@ -54,7 +54,9 @@ N_CHANNELS = 10
 def readme_setup_commands() -> list[str]:
     """The command lines of the fenced block under README's 'Set up and run (fresh machine)'."""
     text = (ROOT / "README.md").read_text()
-    m = re.search(r"^## Set up and run \(fresh machine\)\s*\n(.*?)(?=^## )", text, re.DOTALL | re.MULTILINE)
+    m = re.search(
+        r"^## Set up and run \(fresh machine\)\s*\n(.*?)(?=^## )", text, re.DOTALL | re.MULTILINE
+    )
     assert m, "README.md has no '## Set up and run (fresh machine)' section"
     block = re.search(r"^```[^\n]*\n(.*?)^```", m.group(1), re.DOTALL | re.MULTILINE)
     assert block, "no fenced command block in the set-up section"
@@ -62,8 +64,13 @@ def readme_setup_commands() -> list[str]:
 
 
 def child_env(tmp: Path) -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(ROOT), "XDG_CONFIG_HOME": str(tmp / "xdg"),
-            "XDG_DATA_HOME": str(tmp / "xdg"), "XDG_CACHE_HOME": str(tmp / "xdg")}
+    return {
+        **os.environ,
+        "PYTHONPATH": str(ROOT),
+        "XDG_CONFIG_HOME": str(tmp / "xdg"),
+        "XDG_DATA_HOME": str(tmp / "xdg"),
+        "XDG_CACHE_HOME": str(tmp / "xdg"),
+    }
 
 
 def prepare_cwd(tmp: Path, argv: list[str]) -> None:
@@ -76,8 +83,9 @@ def prepare_cwd(tmp: Path, argv: list[str]) -> None:
         (tmp / top).symlink_to(ROOT / top)
     else:  # e.g. the suite runs from another environment: the same CLI through this interpreter
         (tmp / exe).parent.mkdir(parents=True)
-        (tmp / exe).write_text(f"#!/bin/sh\nexec {shlex.quote(sys.executable)} -m flutterwatch.cli "
-                               '"$@"\n')
+        (tmp / exe).write_text(
+            f'#!/bin/sh\nexec {shlex.quote(sys.executable)} -m flutterwatch.cli "$@"\n'
+        )
         (tmp / exe).chmod(0o755)
 
 
@@ -91,7 +99,7 @@ def group_members(pgids: list[int]) -> list[str]:
             stat = (d / "stat").read_text()
         except OSError:
             continue
-        fields = stat[stat.rindex(")") + 2:].split()  # state ppid pgrp ...
+        fields = stat[stat.rindex(")") + 2 :].split()  # state ppid pgrp ...
         if int(fields[2]) in pgids and fields[0] != "Z":
             alive.append(f"{d.name} {fields[0]} {(d / 'cmdline').read_bytes()[:120]!r}")
     return alive
@@ -114,8 +122,9 @@ def readme_demo(tmp_path_factory: pytest.TempPathFactory) -> dict:
     tmp = tmp_path_factory.mktemp("readme_demo")
     prepare_cwd(tmp, argv)
     t0 = time.monotonic()
-    r = subprocess.run(argv, check=False, cwd=tmp, env=child_env(tmp), capture_output=True, text=True,
-                       timeout=420)
+    r = subprocess.run(
+        argv, check=False, cwd=tmp, env=child_env(tmp), capture_output=True, text=True, timeout=420
+    )
     out = argv[argv.index("--out") + 1] if "--out" in argv else "out/demo"
     return {"line": line, "run": r, "dir": tmp / out, "wall_s": time.monotonic() - t0}
 
@@ -125,8 +134,16 @@ def test_readme_demo_command_succeeds_and_the_trend_alarm_fires_before_flutter(r
     r = readme_demo["run"]
     assert r.returncode == 0, (readme_demo["line"], r.stdout[-3000:], r.stderr[-3000:])
     d = readme_demo["dir"]
-    for name in ("loci.json", "session.mcap", "session.rrd", "report.json", "monitor.log",
-                 "source.log", "schedule.json", "monitor-config.json"):
+    for name in (
+        "loci.json",
+        "session.mcap",
+        "session.rrd",
+        "report.json",
+        "monitor.log",
+        "source.log",
+        "schedule.json",
+        "monitor-config.json",
+    ):
         assert (d / name).is_file(), name
     loci = json.loads((d / "loci.json").read_text())
     first = min(loci["flutter"], key=lambda f: f["speed"])
@@ -177,8 +194,9 @@ def test_readme_demo_command_succeeds_and_the_trend_alarm_fires_before_flutter(r
     # the model embedded in the loci updated after every point: the simulated aircraft is the
     # model, so mode 2's updated flutter speed stays within its sigma of the prediction while
     # the sigma shrinks (more measurements, nearer flutter)
-    upd = [f for f in report["flutter_estimates"] if f["method"] == "model_update"
-           and f["mode"] == 2]
+    upd = [
+        f for f in report["flutter_estimates"] if f["method"] == "model_update" and f["mode"] == 2
+    ]
     assert [f["test_point"] for f in upd] == [f"TP{k + 1}" for k in range(7)]
     for f in upd:
         assert abs(f["flutter_speed_eas_m_s"] - v_flutter) <= f["flutter_speed_std_eas_m_s"], f
@@ -189,17 +207,32 @@ def test_readme_demo_command_succeeds_and_the_trend_alarm_fires_before_flutter(r
     assert "  source  | " in stdout and "  monitor | " in stdout
     # the final table is replay's table: a row per test point (id, end time, EAS), the alarms
     for k in range(1, 8):
-        assert re.search(rf"^TP{k}\s+\d+\.\d\s+\d+\.\d\s+2\s", stdout, re.MULTILINE), \
+        assert re.search(rf"^TP{k}\s+\d+\.\d\s+\d+\.\d\s+2\s", stdout, re.MULTILINE), (
             f"TP{k} row missing"
+        )
     assert re.search(r"^(caution|warning)\s+trend\s+2\s", stdout, re.MULTILINE)
     assert "predicted flutter: mode 2 at 352.1 m/s EAS" in stdout
     # no garbled lines: every line is the demo's, a prefixed child's, or the table's
     for ln in stdout.splitlines():
-        assert (not ln or ln.startswith(("flutterwatch demo:", "  source  | ", "  monitor | ",
-                                         "  ", "Test points", "test point", "-----", "TP",
-                                         "Alarms raised", "level", "caution", "warning",
-                                         "predicted flutter", "first trend alarm",
-                                         "updated flutter"))), ln
+        assert not ln or ln.startswith(
+            (
+                "flutterwatch demo:",
+                "  source  | ",
+                "  monitor | ",
+                "  ",
+                "Test points",
+                "test point",
+                "-----",
+                "TP",
+                "Alarms raised",
+                "level",
+                "caution",
+                "warning",
+                "predicted flutter",
+                "first trend alarm",
+                "updated flutter",
+            )
+        ), ln
     assert "updated flutter (model update after TP7): mode 2 at 352." in stdout
     # the children are gone
     pids = child_pids(stdout)
@@ -249,10 +282,11 @@ def test_readme_demo_session_in_foxglove_form(readme_demo, tmp_path):
     """The demo's MCAP decoded as Foxglove would (each channel's own protobuf schema) and by
     rerun's MCAP loader: per-channel waveforms, alarms as foxglove.Log, the loci topic, and log
     times spanning the flight (690 s), not the ~30 s it took (the demo's monitor: --log-time data)."""
-    from flutterwatch.service.sinks.foxglove_topics import field_name
     from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
     from mcap.reader import make_reader
     from rerun.chunk import RrdReader
+
+    from flutterwatch.service.sinks.foxglove_topics import field_name
 
     assert readme_demo["run"].returncode == 0
     d = readme_demo["dir"]
@@ -275,8 +309,11 @@ def test_readme_demo_session_in_foxglove_form(readme_demo, tmp_path):
                 for fd in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
                     pool.Add(fd)
                 classes[channel.topic] = message_factory.GetMessageClass(
-                    pool.FindMessageTypeByName(schema.name))
-            decoded.setdefault(channel.topic, []).append(classes[channel.topic].FromString(message.data))
+                    pool.FindMessageTypeByName(schema.name)
+                )
+            decoded.setdefault(channel.topic, []).append(
+                classes[channel.topic].FromString(message.data)
+            )
     # waveforms: every sample of every block, each channel a named field, values exact
     acc = decoded[f"{fox}/waveforms"]
     assert len(acc) == N_BLOCKS * BLOCK
@@ -290,13 +327,16 @@ def test_readme_demo_session_in_foxglove_form(readme_demo, tmp_path):
     logs = decoded[f"{fox}/log"]
     alarm_logs = [m for m in logs if m.name.startswith("alarm")]
     assert len(alarm_logs) == len(report["alarms"])
-    assert [m.level for m in alarm_logs] == [{"caution": 3, "warning": 4}[a["level"]]
-                                             for a in report["alarms"]]
-    assert [m.message.split(" ", 2)[:2] for m in alarm_logs] == \
-        [[a["level"].upper(), a["kind"]] for a in report["alarms"]]
+    assert [m.level for m in alarm_logs] == [
+        {"caution": 3, "warning": 4}[a["level"]] for a in report["alarms"]
+    ]
+    assert [m.message.split(" ", 2)[:2] for m in alarm_logs] == [
+        [a["level"].upper(), a["kind"]] for a in report["alarms"]
+    ]
     decisions = [m for m in logs if m.name == "decision"]
-    assert [m.level for m in decisions] == [{"go": 2, "hold": 3, "no-go": 4}[x["decision"]]
-                                            for x in report["decisions"]]
+    assert [m.level for m in decisions] == [
+        {"go": 2, "hold": 3, "no-go": 4}[x["decision"]] for x in report["decisions"]
+    ]
     # the loci topic: the flutter crossing of mode 2 at 352.1 m/s EAS (README) is in it
     loci = decoded[f"{fox}/loci"]
     v = np.array([m.airspeed_eas_m_s for m in loci])
@@ -309,8 +349,11 @@ def test_readme_demo_session_in_foxglove_form(readme_demo, tmp_path):
     assert (max(log_times) - min(log_times)) * 1e-9 == pytest.approx(690.0, abs=1.0)
     # the shipped Foxglove layout names only topics and fields this session has
     layout = json.loads((Path(__file__).parents[2] / "docs" / "foxglove-layout.json").read_text())
-    fields = {f"{fox}/waveforms": set(names) | {"t_s"}, f"{fox}/loci": set(type(loci[0]).DESCRIPTOR.fields_by_name),
-              "flutterwatch/demo/flight": {"airspeed_eas_m_s", "airspeed_true_m_s"}}
+    fields = {
+        f"{fox}/waveforms": set(names) | {"t_s"},
+        f"{fox}/loci": set(type(loci[0]).DESCRIPTOR.fields_by_name),
+        "flutterwatch/demo/flight": {"airspeed_eas_m_s", "airspeed_true_m_s"},
+    }
     refs = re.findall(r'"\\?"([^"\\]+)\\?"\.(\w+)', json.dumps(layout))
     assert len(refs) == 8  # the paths of the three plots
     for ref in refs:
@@ -320,8 +363,13 @@ def test_readme_demo_session_in_foxglove_form(readme_demo, tmp_path):
     # struct with one field per channel
     rrd = tmp_path / "fox.rrd"
     binary = Path(sys.executable).with_name("rerun")
-    r = subprocess.run([str(binary), "mcap", "convert", str(d / "session.mcap"), "-o", str(rrd)],
-                       capture_output=True, text=True, timeout=300, env=child_env(tmp_path))
+    r = subprocess.run(
+        [str(binary), "mcap", "convert", str(d / "session.mcap"), "-o", str(rrd)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=child_env(tmp_path),
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     levels, fields, rows = [], None, 0
     for chunk in RrdReader(rrd).stream():
@@ -332,8 +380,9 @@ def test_readme_demo_session_in_foxglove_form(readme_demo, tmp_path):
             col = next(n for n in rb.schema.names if n.endswith(":message"))
             fields = [f.name for f in rb.column(col).type.value_type]
             rows += rb.num_rows
-    assert levels.count("ERROR") + levels.count("WARN") + levels.count("WARNING") >= \
-        len(report["alarms"])
+    assert levels.count("ERROR") + levels.count("WARN") + levels.count("WARNING") >= len(
+        report["alarms"]
+    )
     assert fields == ["t_s", *names] and rows == N_BLOCKS * BLOCK
 
 
@@ -342,9 +391,24 @@ def test_replaying_the_demo_session_gives_the_live_report(readme_demo, tmp_path)
     assert readme_demo["run"].returncode == 0
     d = readme_demo["dir"]
     out = tmp_path / "replay.json"
-    r = subprocess.run([sys.executable, "-m", "flutterwatch.cli", "replay", str(d / "session.mcap"),
-                        "--report", str(out), "--quiet"], check=False, cwd=tmp_path,
-                       env=child_env(tmp_path), capture_output=True, text=True, timeout=180)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "flutterwatch.cli",
+            "replay",
+            str(d / "session.mcap"),
+            "--report",
+            str(out),
+            "--quiet",
+        ],
+        check=False,
+        cwd=tmp_path,
+        env=child_env(tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     live = json.loads((d / "report.json").read_text())
     again = json.loads(out.read_text())
@@ -366,8 +430,15 @@ def test_sigint_mid_run_stops_every_child(tmp_path):
     out = tmp_path / "out"
     # 2x real time: 345 s of wall clock, so the run is surely interrupted mid-flight
     argv = [sys.executable, "-m", "flutterwatch.cli", "demo", "--out", str(out), "--speedup", "2"]
-    p = subprocess.Popen(argv, cwd=tmp_path, env=child_env(tmp_path), stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    p = subprocess.Popen(
+        argv,
+        cwd=tmp_path,
+        env=child_env(tmp_path),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     lines: list[str] = []
     try:
         assert p.stdout is not None
@@ -407,10 +478,24 @@ def test_a_failing_child_gives_one_line_error_and_exit_2(tmp_path):
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        r = subprocess.run([sys.executable, "-m", "flutterwatch.cli", "demo", "--out",
-                            str(tmp_path / "o"), "--port", str(port)], check=False,
-                           cwd=tmp_path,
-                           env=child_env(tmp_path), capture_output=True, text=True, timeout=180)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "flutterwatch.cli",
+                "demo",
+                "--out",
+                str(tmp_path / "o"),
+                "--port",
+                str(port),
+            ],
+            check=False,
+            cwd=tmp_path,
+            env=child_env(tmp_path),
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
     assert r.returncode == 2, (r.stdout[-2000:], r.stderr[-2000:])
     err = r.stderr.strip().splitlines()
     assert len(err) == 1, r.stderr
@@ -420,12 +505,15 @@ def test_a_failing_child_gives_one_line_error_and_exit_2(tmp_path):
     assert group_members(child_pids(r.stdout)) == []
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    (["--speedup", "0"], "--speedup 0.0 must be in (0, 1000]"),
-    (["--speedup", "nan"], "--speedup nan must be in (0, 1000]"),
-    (["--port", "70000"], "--port 70000 must be in 1..65535"),
-    (["--model", "/nonexistent/wing.json"], "model file /nonexistent/wing.json not found"),
-])
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--speedup", "0"], "--speedup 0.0 must be in (0, 1000]"),
+        (["--speedup", "nan"], "--speedup nan must be in (0, 1000]"),
+        (["--port", "70000"], "--port 70000 must be in 1..65535"),
+        (["--model", "/nonexistent/wing.json"], "model file /nonexistent/wing.json not found"),
+    ],
+)
 def test_bad_arguments_are_one_line_errors(tmp_path, capsys, args, message):
     from flutterwatch import cli
 
@@ -464,8 +552,9 @@ def test_monitor_config_loads_and_plans_the_test_points(tmp_path):
     path.write_text(json.dumps(monitor_config(plan)))
     cfg = load_config(str(path))
     assert cfg.identify.band is None and cfg.identify.modes == (2, 3, 4, 5)
-    assert cfg.plan.airspeeds_eas_m_s == pytest.approx([v * 0.3048 for v in SPEEDS_FT_S],
-                                                       abs=1e-3)  # rounded to 1 mm/s
+    assert cfg.plan.airspeeds_eas_m_s == pytest.approx(
+        [v * 0.3048 for v in SPEEDS_FT_S], abs=1e-3
+    )  # rounded to 1 mm/s
     assert cfg.steps.alarms.flutter_margin.enabled is True
 
 
@@ -476,47 +565,118 @@ def test_eas_conversion():
 
 
 def test_final_table_from_a_known_report():
-    report = {"test_points": [
-        {"id": "TP1", "airspeed_eas_m_s": 182.94, "modes": [
-            {"frequency_hz": 7.283, "frequency_hz_std": 0.025, "damping_ratio": 0.0399,
-             "damping_ratio_std": 0.0057, "predicted_mode": 3, "predicted_frequency_hz": 7.27,
-             "predicted_damping_ratio": 0.0401, "method": "io-lscf"},
-            {"frequency_hz": 3.393, "frequency_hz_std": 0.018, "damping_ratio": 0.0279,
-             "damping_ratio_std": None, "predicted_mode": 2, "predicted_frequency_hz": 3.378,
-             "predicted_damping_ratio": 0.0292},
-            {"frequency_hz": 9.5, "frequency_hz_std": 0.1, "damping_ratio": 0.05,
-             "damping_ratio_std": 0.01, "predicted_mode": None, "predicted_frequency_hz": None,
-             "predicted_damping_ratio": None}]}],
-        "alarms": [{"level": "caution", "kind": "trend", "mode": 2, "airspeed_eas_m_s": 300.0,
-                    "test_point_id": "TP4", "window": "test_point"}]}
+    report = {
+        "test_points": [
+            {
+                "id": "TP1",
+                "airspeed_eas_m_s": 182.94,
+                "modes": [
+                    {
+                        "frequency_hz": 7.283,
+                        "frequency_hz_std": 0.025,
+                        "damping_ratio": 0.0399,
+                        "damping_ratio_std": 0.0057,
+                        "predicted_mode": 3,
+                        "predicted_frequency_hz": 7.27,
+                        "predicted_damping_ratio": 0.0401,
+                        "method": "io-lscf",
+                    },
+                    {
+                        "frequency_hz": 3.393,
+                        "frequency_hz_std": 0.018,
+                        "damping_ratio": 0.0279,
+                        "damping_ratio_std": None,
+                        "predicted_mode": 2,
+                        "predicted_frequency_hz": 3.378,
+                        "predicted_damping_ratio": 0.0292,
+                    },
+                    {
+                        "frequency_hz": 9.5,
+                        "frequency_hz_std": 0.1,
+                        "damping_ratio": 0.05,
+                        "damping_ratio_std": 0.01,
+                        "predicted_mode": None,
+                        "predicted_frequency_hz": None,
+                        "predicted_damping_ratio": None,
+                    },
+                ],
+            }
+        ],
+        "alarms": [
+            {
+                "level": "caution",
+                "kind": "trend",
+                "mode": 2,
+                "airspeed_eas_m_s": 300.0,
+                "test_point_id": "TP4",
+                "window": "test_point",
+            }
+        ],
+    }
     table = final_table(report, (2, 352.0, 1154.8)).splitlines()
-    rows = table[3:table.index("")]  # the one table (replay --table's): title, header, rule
+    rows = table[3 : table.index("")]  # the one table (replay --table's): title, header, rule
     # modes sorted by predicted mode, unmatched last; unknown sigma shown as '?'; damping in %;
     # the estimator (issue 19): a report without it (older) is output-only
-    assert rows[0].split() == ["TP1", "182.9", "2", "3.393±0.018", "3.378", "2.79±?", "2.92",
-                               "ssi-cov"]
+    assert rows[0].split() == [
+        "TP1",
+        "182.9",
+        "2",
+        "3.393±0.018",
+        "3.378",
+        "2.79±?",
+        "2.92",
+        "ssi-cov",
+    ]
     assert rows[1].split() == ["3", "7.283±0.025", "7.270", "3.99±0.57", "4.01", "io-lscf"]
     assert rows[2].split() == ["?", "9.500±0.100", "5.00±1.00", "ssi-cov"]
     assert "ζ [%] ±1σ" in table[1] and "EAS [m/s]" in table[1]
     assert any(ln.split()[:4] == ["caution", "trend", "2", "300.0"] for ln in table)
-    assert "first trend alarm: caution on mode 2 at 300.0 m/s EAS = 0.85 x the predicted " \
-           "flutter speed" in table  # 300 / 352 = 0.852
+    assert (
+        "first trend alarm: caution on mode 2 at 300.0 m/s EAS = 0.85 x the predicted "
+        "flutter speed" in table
+    )  # 300 / 352 = 0.852
 
 
 def test_final_table_shows_the_updated_flutter_speed_column():
-    tp = {"frequency_hz": 3.393, "frequency_hz_std": 0.018, "damping_ratio": 0.0279,
-          "damping_ratio_std": 0.005, "predicted_mode": 2, "predicted_frequency_hz": 3.378,
-          "predicted_damping_ratio": 0.0292}
-    report = {"test_points": [{"id": "TP1", "airspeed_eas_m_s": 182.94, "modes": [tp]},
-                              {"id": "TP2", "airspeed_eas_m_s": 228.7, "modes": [tp]}],
-              "alarms": [],
-              "flutter_estimates": [
-                  {"test_point": "TP1", "mode": 2, "method": "damping_trend",
-                   "flutter_speed_eas_m_s": 400.0, "flutter_speed_std_eas_m_s": 80.0},
-                  {"test_point": "TP1", "mode": 2, "method": "model_update",
-                   "flutter_speed_eas_m_s": 326.87, "flutter_speed_std_eas_m_s": 4.99},
-                  {"test_point": "TP2", "mode": 2, "method": "model_update",
-                   "flutter_speed_eas_m_s": 327.78, "flutter_speed_std_eas_m_s": 3.71}]}
+    tp = {
+        "frequency_hz": 3.393,
+        "frequency_hz_std": 0.018,
+        "damping_ratio": 0.0279,
+        "damping_ratio_std": 0.005,
+        "predicted_mode": 2,
+        "predicted_frequency_hz": 3.378,
+        "predicted_damping_ratio": 0.0292,
+    }
+    report = {
+        "test_points": [
+            {"id": "TP1", "airspeed_eas_m_s": 182.94, "modes": [tp]},
+            {"id": "TP2", "airspeed_eas_m_s": 228.7, "modes": [tp]},
+        ],
+        "alarms": [],
+        "flutter_estimates": [
+            {
+                "test_point": "TP1",
+                "mode": 2,
+                "method": "damping_trend",
+                "flutter_speed_eas_m_s": 400.0,
+                "flutter_speed_std_eas_m_s": 80.0,
+            },
+            {
+                "test_point": "TP1",
+                "mode": 2,
+                "method": "model_update",
+                "flutter_speed_eas_m_s": 326.87,
+                "flutter_speed_std_eas_m_s": 4.99,
+            },
+            {
+                "test_point": "TP2",
+                "mode": 2,
+                "method": "model_update",
+                "flutter_speed_eas_m_s": 327.78,
+                "flutter_speed_std_eas_m_s": 3.71,
+            },
+        ],
+    }
     table = final_table(report, (2, 352.0, 1154.8)).splitlines()
     assert "flutter updated [m/s] ±1σ" in table[1]
     assert table[3].split()[-1] == "326.9±5.0"  # the model update, not the damping trend

@@ -36,12 +36,20 @@ DOCKERFILE = DOCKER / "Dockerfile"
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 import flutterwatch  # noqa: E402
 
-FLUTTERWATCH_IMAGE = f"flutterwatch:{flutterwatch.__version__}"  # the image is tagged with the version
+FLUTTERWATCH_IMAGE = (
+    f"flutterwatch:{flutterwatch.__version__}"  # the image is tagged with the version
+)
 # the image's target platform, for dependency markers
 MARKER_ENV = {
-    "python_version": "3.11", "python_full_version": "3.11.7", "sys_platform": "linux",
-    "platform_system": "Linux", "platform_machine": "x86_64", "os_name": "posix",
-    "implementation_name": "cpython", "platform_python_implementation": "CPython", "extra": "",
+    "python_version": "3.11",
+    "python_full_version": "3.11.7",
+    "sys_platform": "linux",
+    "platform_system": "Linux",
+    "platform_machine": "x86_64",
+    "os_name": "posix",
+    "implementation_name": "cpython",
+    "platform_python_implementation": "CPython",
+    "extra": "",
 }
 
 
@@ -123,12 +131,14 @@ def compose() -> dict:
 
 def interpolate(arg: str, env: dict[str, str]) -> str:
     """compose's ``${VAR:-default}`` / ``${VAR}`` interpolation."""
+
     def sub(m: re.Match) -> str:
         name, default = m.group(1), m.group(3)
         if name in env and (env[name] or default is None):
             return env[name]
         assert default is not None, f"${{{name}}} has no default in compose.yaml"
         return default
+
     return re.sub(r"\$\{(\w+)(:-(.*?))?\}", sub, arg)
 
 
@@ -138,8 +148,11 @@ def variables(doc: dict) -> set[str]:
 
 def flutterwatch_services(doc: dict) -> dict[str, dict]:
     """Services that run the flutterwatch image with its own entrypoint."""
-    return {n: s for n, s in doc["services"].items()
-            if s.get("image") == FLUTTERWATCH_IMAGE and "entrypoint" not in s}
+    return {
+        n: s
+        for n, s in doc["services"].items()
+        if s.get("image") == FLUTTERWATCH_IMAGE and "entrypoint" not in s
+    }
 
 
 def command_variants(doc: dict, service: dict) -> list[list[str]]:
@@ -158,8 +171,10 @@ def cli_parse(argv: list[str]) -> argparse.Namespace:
 
     name = argv[0]
     if name not in cli.COMMANDS:
-        pytest.fail(f"compose runs `flutterwatch {name}`, but flutterwatch/cli.py COMMANDS has no "
-                    f"{name!r} (have {sorted(cli.COMMANDS)}): add flutterwatch/commands/{name}.py")
+        pytest.fail(
+            f"compose runs `flutterwatch {name}`, but flutterwatch/cli.py COMMANDS has no "
+            f"{name!r} (have {sorted(cli.COMMANDS)}): add flutterwatch/commands/{name}.py"
+        )
     try:
         module = importlib.import_module(f"flutterwatch.commands.{name}")
     except ModuleNotFoundError as exc:
@@ -170,8 +185,10 @@ def cli_parse(argv: list[str]) -> argparse.Namespace:
     try:
         return parser.parse_args(argv)
     except SystemExit:
-        pytest.fail(f"`flutterwatch {shlex.join(argv)}` does not parse with the real CLI "
-                    "(argparse's message above names the flag)")
+        pytest.fail(
+            f"`flutterwatch {shlex.join(argv)}` does not parse with the real CLI "
+            "(argparse's message above names the flag)"
+        )
 
 
 def endpoints_in(args: list[str]) -> list[str]:
@@ -195,8 +212,21 @@ def all_command_lines(doc: dict) -> list[tuple[str, list[str]]]:
 
 def test_dockerfile_parses_into_known_instructions():
     instr = dockerfile_instructions()
-    known = {"FROM", "ARG", "ENV", "RUN", "COPY", "WORKDIR", "USER", "VOLUME", "ENTRYPOINT",
-             "CMD", "LABEL", "HEALTHCHECK", "EXPOSE"}
+    known = {
+        "FROM",
+        "ARG",
+        "ENV",
+        "RUN",
+        "COPY",
+        "WORKDIR",
+        "USER",
+        "VOLUME",
+        "ENTRYPOINT",
+        "CMD",
+        "LABEL",
+        "HEALTHCHECK",
+        "EXPOSE",
+    }
     assert {w for w, _ in instr} <= known
     assert instr[0][0] in ("ARG", "FROM")
     assert sum(w == "FROM" for w, _ in instr) == 2  # build stage + runtime stage
@@ -238,8 +268,11 @@ def test_sessions_volume_is_data_and_owned_by_the_service_user():
     assert vols == [["/data"]]
     words = [w for w, _ in stage]
     user = [rest for w, rest in stage if w == "USER"][-1]
-    chown = [i for i, (w, rest) in enumerate(stage)
-             if w == "RUN" and re.search(rf"chown\s+{user}(:{user})?\s+/data\b", rest)]
+    chown = [
+        i
+        for i, (w, rest) in enumerate(stage)
+        if w == "RUN" and re.search(rf"chown\s+{user}(:{user})?\s+/data\b", rest)
+    ]
     assert chown and chown[0] < words.index("VOLUME"), "chown /data before VOLUME"
 
 
@@ -257,13 +290,16 @@ def test_no_secret_and_nothing_from_shared_goes_into_the_image():
     instr = dockerfile_instructions()
     for w, rest in instr:
         if w in ("ENV", "ARG"):
-            assert not re.search(r"(PASSWORD|SECRET|TOKEN|PRIVATE|_KEY)\w*\s*=", rest, re.IGNORECASE), rest
+            assert not re.search(
+                r"(PASSWORD|SECRET|TOKEN|PRIVATE|_KEY)\w*\s*=", rest, re.IGNORECASE
+            ), rest
     for sources, _dest in copies(instr):
         for s in sources:
             assert not s.startswith(("..", "/")), f"COPY {s} leaves the build context"
             assert "shared" not in Path(s).parts
-            assert not re.search(r"\.(pem|key|crt|p12)$|tls", s), f"COPY {s}: certificates "\
-                "and keys are mounted at run time, never baked in"
+            assert not re.search(r"\.(pem|key|crt|p12)$|tls", s), (
+                f"COPY {s}: certificates and keys are mounted at run time, never baked in"
+            )
 
 
 def _ignored(rel: str, patterns: list[str]) -> bool:
@@ -285,8 +321,11 @@ def _ignored(rel: str, patterns: list[str]) -> bool:
 
 def test_every_copied_path_exists_and_passes_the_dockerignore():
     ignore = DOCKER / "Dockerfile.dockerignore"
-    patterns = [ln.strip() for ln in ignore.read_text().splitlines()
-                if ln.strip() and not ln.strip().startswith("#")]
+    patterns = [
+        ln.strip()
+        for ln in ignore.read_text().splitlines()
+        if ln.strip() and not ln.strip().startswith("#")
+    ]
     assert _ignored(".venv/bin/python", patterns), "the venv never enters the build context"
     assert _ignored("predictor/__pycache__/x.pyc", patterns)
     for sources, _dest in copies(dockerfile_instructions()):
@@ -314,7 +353,7 @@ def image_path(container_path: str) -> Path:
         if len(sources) == 1 and dest == container_path:
             return ROOT / sources[0]
         if dest.endswith("/") and container_path.startswith(dest):
-            return ROOT / sources[0] / container_path[len(dest):]
+            return ROOT / sources[0] / container_path[len(dest) :]
     raise AssertionError(f"{container_path} is not COPYed into the image")
 
 
@@ -341,8 +380,9 @@ def test_lock_pins_every_runtime_dependency_within_its_range():
         req = Requirement(spec)
         name = canonicalize_name(req.name)
         assert name in lock, f"pyproject dependency {req.name} is not in requirements.lock"
-        assert req.specifier.contains(lock[name], prereleases=True), \
+        assert req.specifier.contains(lock[name], prereleases=True), (
             f"lock pins {name}=={lock[name]}, outside pyproject's {req.specifier}"
+        )
     assert canonicalize_name(PYPROJECT["project"]["name"]) not in lock  # installed from the wheel
 
 
@@ -353,16 +393,19 @@ def test_lock_is_closed_under_the_dependencies_of_what_it_pins():
         try:
             dist = distribution(name)
         except PackageNotFoundError:
-            pytest.fail(f"{name} is locked but not installed in the test venv: regenerate the "
-                        "lock from the venv (docs/deploy.md)")
+            pytest.fail(
+                f"{name} is locked but not installed in the test venv: regenerate the "
+                "lock from the venv (docs/deploy.md)"
+            )
         for spec in dist.requires or []:
             req = Requirement(spec)
             if req.marker is not None and not req.marker.evaluate(MARKER_ENV):
                 continue
             dep = canonicalize_name(req.name)
             assert dep in lock, f"{name} requires {req}, which requirements.lock lacks"
-            assert req.specifier.contains(lock[dep], prereleases=True), \
+            assert req.specifier.contains(lock[dep], prereleases=True), (
                 f"{name} requires {req}; the lock pins {dep}=={lock[dep]}"
+            )
             checked += 1
         if Version(dist.version) != version:
             # the venv moved on: the lock still has to be closed, but say which pins are old
@@ -446,8 +489,11 @@ def test_commands_name_the_roles_they_play():
     # every run (a crash-restart, the next `compose up`) records into a new folder: a recorded
     # flight is never overwritten (the monitor refuses existing files; no --overwrite here)
     assert monitor.session_dir == "/data/sessions" and not monitor.overwrite
-    assert (monitor.mcap, monitor.rrd, monitor.report) == ("session.mcap", "session.rrd",
-                                                           "report.json")
+    assert (monitor.mcap, monitor.rrd, monitor.report) == (
+        "session.mcap",
+        "session.rrd",
+        "report.json",
+    )
     assert not any(Path(p).is_absolute() for p in (monitor.mcap, monitor.rrd, monitor.report))
     assert predict.overwrite, "the loci are recomputed from the model at every `compose up`"
     assert getattr(monitor, "viewer", None) is None
@@ -471,8 +517,9 @@ def test_endpoints_are_router_listen_endpoints():
             lp == proto and lh in ("0.0.0.0", "[::]", host) and lport == port
             for lp, lh, lport in (re.match(r"(\w+)/(.+):(\d+)$", e).groups() for e in listen)
         ), f"{svc}: {ep} matches no router listen endpoint {listen}"
-        assert svc == host or host in doc["services"][svc].get("depends_on", {}), \
+        assert svc == host or host in doc["services"][svc].get("depends_on", {}), (
             f"{svc} connects to {host} without depending on it"
+        )
 
 
 def test_monitor_healthcheck_queries_its_own_status_key_through_the_router():
@@ -497,8 +544,11 @@ def test_depends_on_and_volumes_are_consistent():
     for name, svc in services.items():
         for dep, spec in svc.get("depends_on", {}).items():
             assert dep in services, f"{name} depends on unknown {dep}"
-            assert spec["condition"] in ("service_started", "service_healthy",
-                                         "service_completed_successfully")
+            assert spec["condition"] in (
+                "service_started",
+                "service_healthy",
+                "service_completed_successfully",
+            )
             if spec["condition"] == "service_healthy":
                 assert "healthcheck" in services[dep], f"{dep} has no healthcheck"
         for vol in svc.get("volumes", []):
@@ -516,11 +566,13 @@ def test_depends_on_and_volumes_are_consistent():
     mon = services["monitor"]["depends_on"]
     assert mon["predict"]["condition"] == "service_completed_successfully"
     assert services["predict"]["restart"] == "no"
+
     # no cycles
     def visit(n, path):
         assert n not in path, f"depends_on cycle {path + [n]}"
         for d in services[n].get("depends_on", {}):
             visit(d, path + [n])
+
     for n in services:
         visit(n, [])
     # every flutterwatch role shares the sessions volume and the router's network
@@ -530,11 +582,10 @@ def test_depends_on_and_volumes_are_consistent():
 
 
 def test_image_inputs_exist_and_the_demo_flies_toward_the_predicted_flutter_speed(tmp_path):
+    from flutterwatch import cli
     from flutterwatch.predictor.locifile import read_loci
     from flutterwatch.predictor.model import load_model
     from flutterwatch.simulator.schedule import schedule_from_dict
-
-    from flutterwatch import cli
 
     doc = compose()
     svc = doc["services"]
@@ -576,10 +627,15 @@ def test_viewer_profile_runs_rerun_with_flags_it_has():
     flags = [a for a in viewer["command"] if a.startswith("--")]
     exe = shutil.which("rerun", path=str(Path(importlib.import_module("sys").executable).parent))
     assert exe, "the rerun binary ships with rerun-sdk"
-    env = {"HOME": "/nonexistent", "XDG_CONFIG_HOME": "/tmp", "XDG_DATA_HOME": "/tmp",
-           "PATH": "/usr/bin:/bin"}
-    help_text = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60,
-                               env=env, check=True).stdout
+    env = {
+        "HOME": "/nonexistent",
+        "XDG_CONFIG_HOME": "/tmp",
+        "XDG_DATA_HOME": "/tmp",
+        "PATH": "/usr/bin:/bin",
+    }
+    help_text = subprocess.run(
+        [exe, "--help"], capture_output=True, text=True, timeout=60, env=env, check=True
+    ).stdout
     for f in flags:
         assert re.search(rf"^\s+{re.escape(f)}\b", help_text, re.MULTILINE), f"rerun has no {f}"
     cmd = viewer["command"]

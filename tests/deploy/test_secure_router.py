@@ -17,13 +17,14 @@ import time
 import numpy as np
 import pytest
 import zenoh
+
 from flutterwatch.service import transport, wire
 from flutterwatch.service.sources.zenoh_source import ZenohSource
-
 from tests.deploy import zenoh_configs as zc
 
-pytestmark = pytest.mark.skipif(shutil.which("openssl") is None,
-                                reason="openssl is needed to make test certificates")
+pytestmark = pytest.mark.skipif(
+    shutil.which("openssl") is None, reason="openssl is needed to make test certificates"
+)
 
 ROLES = ["flutterwatch-source-bah", "flutterwatch-monitor", "flutterwatch-station", "intruder"]
 DELIVERY_S = 1.0  # a put through a loopback router arrives in < 1 ms; 1 s is generous
@@ -83,25 +84,38 @@ def test_secure_configs_demand_tls_mtls_and_deny_by_default():
 def test_roles_are_enforced_by_the_router(pki, secure_router):
     ep = secure_router
     got: dict[str, list[bytes]] = {}
-    sessions = {name: secure_client(pki, ep, role) for name, role in [
-        ("source", "flutterwatch-source-bah"), ("monitor", "flutterwatch-monitor"),
-        ("station", "flutterwatch-station"),
-        # writers in sessions of their own: a session's own puts reach its own subscribers
-        # locally, without the router, so readers and writers are kept apart
-        ("monitor-w", "flutterwatch-monitor"), ("station-w", "flutterwatch-station"),
-        ("intruder", "intruder"), ("intruder-w", "intruder")]}
+    sessions = {
+        name: secure_client(pki, ep, role)
+        for name, role in [
+            ("source", "flutterwatch-source-bah"),
+            ("monitor", "flutterwatch-monitor"),
+            ("station", "flutterwatch-station"),
+            # writers in sessions of their own: a session's own puts reach its own subscribers
+            # locally, without the router, so readers and writers are kept apart
+            ("monitor-w", "flutterwatch-monitor"),
+            ("station-w", "flutterwatch-station"),
+            ("intruder", "intruder"),
+            ("intruder-w", "intruder"),
+        ]
+    }
     try:
+
         def listen(name: str, key: str):
             return sessions[name].declare_subscriber(
-                key, lambda s: got.setdefault(f"{name}:{key.rsplit('/', 1)[1]}", []).append(
-                    s.payload.to_bytes()))
+                key,
+                lambda s: got.setdefault(f"{name}:{key.rsplit('/', 1)[1]}", []).append(
+                    s.payload.to_bytes()
+                ),
+            )
 
-        subs = [listen("monitor", "flutterwatch/bah/accel"),
-                listen("monitor", "flutterwatch/bah/status"),
-                listen("monitor", "flutterwatch/other/flight"),
-                listen("station", "flutterwatch/bah/accel"),
-                listen("station", "flutterwatch/bah/alarm"),
-                listen("intruder", "flutterwatch/bah/alarm")]
+        subs = [
+            listen("monitor", "flutterwatch/bah/accel"),
+            listen("monitor", "flutterwatch/bah/status"),
+            listen("monitor", "flutterwatch/other/flight"),
+            listen("station", "flutterwatch/bah/accel"),
+            listen("station", "flutterwatch/bah/alarm"),
+            listen("intruder", "flutterwatch/bah/alarm"),
+        ]
         time.sleep(0.5)  # declarations reach the router
         for who in ("source", "monitor-w", "station-w", "intruder-w"):
             for i in range(3):
@@ -116,8 +130,9 @@ def test_roles_are_enforced_by_the_router(pki, secure_router):
         assert got.get("monitor:status") == [b"end-of-stream"], "a source ends its stream"
         assert "monitor:flight" not in got, "a source publishes only its own aircraft"
         assert got.get("station:accel") == good
-        assert got.get("station:alarm") == [f"monitor-w-alarm-{i}".encode() for i in range(3)], \
+        assert got.get("station:alarm") == [f"monitor-w-alarm-{i}".encode() for i in range(3)], (
             "alarms only from a monitor"
+        )
         assert "intruder:alarm" not in got, "an unknown certificate reads nothing"
         del subs
     finally:
@@ -136,11 +151,16 @@ def test_monitor_late_joins_a_source_through_the_secure_router(pki, secure_route
         sent = []
         for seq in range(count):
             samples = np.full((32, 2), seq, dtype=np.float32)
-            sent.append(wire.AccelBlock(run_id, seq, seq * 10**9, 512.0, ("a", "b"),
-                                        ("m/s^2", "m/s^2"), samples))
+            sent.append(
+                wire.AccelBlock(
+                    run_id, seq, seq * 10**9, 512.0, ("a", "b"), ("m/s^2", "m/s^2"), samples
+                )
+            )
             pub.put(sent[-1])
-        with secure_client(pki, ep, "flutterwatch-monitor") as mon_s, \
-                ZenohSource(mon_s, keys, ("accel",), history=True) as source:
+        with (
+            secure_client(pki, ep, "flutterwatch-monitor") as mon_s,
+            ZenohSource(mon_s, keys, ("accel",), history=True) as source,
+        ):
             got = []
             deadline = time.monotonic() + 20
             while len(got) < count and time.monotonic() < deadline:
@@ -171,15 +191,16 @@ def test_zenoh_config_file_option_starts_from_the_secure_client_config(tmp_path)
     import json
     from pathlib import Path
 
-    from flutterwatch.service.errors import ConfigError
-
     from flutterwatch.commands._common import zenoh_config
+    from flutterwatch.service.errors import ConfigError
 
     base = str(Path(__file__).resolve().parents[2] / "docker" / "zenoh" / "client-secure.json5")
     cfg = zenoh_config("client", "tls/127.0.0.1:7447", None, default="connect", base_file=base)
     conf = cfg.to_zenoh()
     tls = json.loads(conf.get_json("transport/link/tls"))
-    assert tls["root_ca_certificate"] == "/etc/flutterwatch/tls/ca.pem" and tls["enable_mtls"] is True
+    assert (
+        tls["root_ca_certificate"] == "/etc/flutterwatch/tls/ca.pem" and tls["enable_mtls"] is True
+    )
     assert json.loads(conf.get_json("connect/endpoints")) == ["tls/127.0.0.1:7447"]
     assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
     bad = tmp_path / "bad.json5"

@@ -16,10 +16,10 @@ import time
 import numpy as np
 import pytest
 import zenoh
+
 from flutterwatch.service import transport, wire
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.sources.zenoh_source import ZenohSource
-
 from tests.deploy import zenoh_configs as zc
 
 sys.path.insert(0, str(zc.DOCKER))
@@ -95,8 +95,11 @@ def test_source_and_monitor_clients_through_the_router_lose_nothing(router):
     _, ep = router
     keys = wire.Keys("flutterwatch", "bah")
     count = 400
-    with (client(ep) as mon_s, client(ep) as src_s,
-          ZenohSource(mon_s, keys, ("accel", "flight"), on_full="block") as source):
+    with (
+        client(ep) as mon_s,
+        client(ep) as src_s,
+        ZenohSource(mon_s, keys, ("accel", "flight"), on_full="block") as source,
+    ):
         run_id = wire.new_run_id()
         pub = transport.Publisher(src_s, keys.accel, wire.AccelBlock)
         assert pub.wait_matching(10.0), "the monitor's subscriber is seen through the router"
@@ -134,9 +137,13 @@ def test_two_monitors_on_two_machines_both_receive_everything(router):
     _, ep = router
     keys = wire.Keys("flutterwatch", "bah")
     count = 200
-    with (client(ep) as m1, client(ep) as m2, client(ep) as src_s,
-          ZenohSource(m1, keys, ("accel",), on_full="block") as s1,
-          ZenohSource(m2, keys, ("accel",), on_full="block") as s2):
+    with (
+        client(ep) as m1,
+        client(ep) as m2,
+        client(ep) as src_s,
+        ZenohSource(m1, keys, ("accel",), on_full="block") as s1,
+        ZenohSource(m2, keys, ("accel",), on_full="block") as s2,
+    ):
         pub = transport.Publisher(src_s, keys.accel, wire.AccelBlock)
         assert pub.wait_matching(10.0)
         time.sleep(0.3)  # both subscriptions propagated to the router

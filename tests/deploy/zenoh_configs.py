@@ -71,25 +71,67 @@ def make_pki(folder: Path, common_names: list[str]) -> dict[str, tuple[Path, Pat
     certificate per common name; returns {name: (key, cert)} with "router" included."""
     folder.mkdir(parents=True, exist_ok=True)
     ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes"]
-    _openssl("req", "-x509", *ec, "-days", "2", "-subj", "/CN=flutterwatch-test-ca",
-             "-keyout", "ca-key.pem", "-out", "ca.pem",
-             "-addext", "basicConstraints=critical,CA:TRUE",
-             "-addext", "keyUsage=critical,keyCertSign,cRLSign", cwd=folder)
+    _openssl(
+        "req",
+        "-x509",
+        *ec,
+        "-days",
+        "2",
+        "-subj",
+        "/CN=flutterwatch-test-ca",
+        "-keyout",
+        "ca-key.pem",
+        "-out",
+        "ca.pem",
+        "-addext",
+        "basicConstraints=critical,CA:TRUE",
+        "-addext",
+        "keyUsage=critical,keyCertSign,cRLSign",
+        cwd=folder,
+    )
     out: dict[str, tuple[Path, Path]] = {}
     for name in ["router", *common_names]:
         if name == "router":
-            ext = ("subjectAltName=IP:127.0.0.1,DNS:localhost\nextendedKeyUsage=serverAuth\n"
-                   "basicConstraints=CA:FALSE\nkeyUsage=critical,digitalSignature\n")
+            ext = (
+                "subjectAltName=IP:127.0.0.1,DNS:localhost\nextendedKeyUsage=serverAuth\n"
+                "basicConstraints=CA:FALSE\nkeyUsage=critical,digitalSignature\n"
+            )
             cn = "router"
         else:
-            ext = (f"subjectAltName=DNS:{name}\nextendedKeyUsage=clientAuth\n"
-                   "basicConstraints=CA:FALSE\nkeyUsage=critical,digitalSignature\n")
+            ext = (
+                f"subjectAltName=DNS:{name}\nextendedKeyUsage=clientAuth\n"
+                "basicConstraints=CA:FALSE\nkeyUsage=critical,digitalSignature\n"
+            )
             cn = name
         (folder / f"{name}.ext").write_text(ext)
-        _openssl("req", *ec, "-subj", f"/CN={cn}", "-keyout", f"{name}-key.pem",
-                 "-out", f"{name}.csr", cwd=folder)
-        _openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem",
-                 "-CAcreateserial", "-days", "2", "-extfile", f"{name}.ext",
-                 "-out", f"{name}-cert.pem", cwd=folder)
+        _openssl(
+            "req",
+            *ec,
+            "-subj",
+            f"/CN={cn}",
+            "-keyout",
+            f"{name}-key.pem",
+            "-out",
+            f"{name}.csr",
+            cwd=folder,
+        )
+        _openssl(
+            "x509",
+            "-req",
+            "-in",
+            f"{name}.csr",
+            "-CA",
+            "ca.pem",
+            "-CAkey",
+            "ca-key.pem",
+            "-CAcreateserial",
+            "-days",
+            "2",
+            "-extfile",
+            f"{name}.ext",
+            "-out",
+            f"{name}-cert.pem",
+            cwd=folder,
+        )
         out[name] = (folder / f"{name}-key.pem", folder / f"{name}-cert.pem")
     return out

@@ -20,6 +20,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+
 from flutterwatch.predictor.model import Model, load_model
 from flutterwatch.simulator.schedule import Schedule, TestPoint
 from flutterwatch.simulator.sensors import SensorConfig
@@ -50,12 +51,15 @@ def names(model: Model) -> tuple[str, ...]:
 def truth(model: Model, speed: float, mode_index: int = 1) -> tuple[float, float]:
     """Damped frequency [Hz] and damping ratio of the ``mode_index``-th oscillatory pole."""
     tp = schedule_truth(model_system_factory(model), Schedule((TestPoint(speed, 10.0),)))[0]
-    return (float(tp.modal.frequency_rad_s[mode_index]) / (2 * math.pi),
-            float(tp.modal.damping_ratio[mode_index]))
+    return (
+        float(tp.modal.frequency_rad_s[mode_index]) / (2 * math.pi),
+        float(tp.modal.damping_ratio[mode_index]),
+    )
 
 
-def point_force_record(model: Model, speed: float, fs_hz: float, duration_s: float,
-                       seed: int) -> np.ndarray:
+def point_force_record(
+    model: Model, speed: float, fs_hz: float, duration_s: float, seed: int
+) -> np.ndarray:
     """Accelerations (n, 10) under white point forces at every control point, 5 % noise."""
     system = model_system_factory(model)(speed, None)
     disc = discretise(system, 1.0 / fs_hz, channels(model.labels))
@@ -68,11 +72,18 @@ def point_force_record(model: Model, speed: float, fs_hz: float, duration_s: flo
     return y + rng.standard_normal(y.shape) * (NOISE_PERCENT / 100 * rms)
 
 
-def turbulence_record(model: Model, speed: float, fs_hz: float, duration_s: float,
-                      seed: int) -> np.ndarray:
+def turbulence_record(
+    model: Model, speed: float, fs_hz: float, duration_s: float, seed: int
+) -> np.ndarray:
     """Accelerations (n, 10) under Dryden turbulence, the simulator's sensor chain, 5 % noise."""
     sched = Schedule((TestPoint(speed, duration_s),), turbulence=TURBULENCE)
     sensors = SensorConfig(fs_hz=fs_hz, noise_percent_rms=NOISE_PERCENT)
-    blocks = simulate_schedule(model_system_factory(model), sched, channels(model.labels),
-                               sensors, seed=seed, block_size=8192)
+    blocks = simulate_schedule(
+        model_system_factory(model),
+        sched,
+        channels(model.labels),
+        sensors,
+        seed=seed,
+        block_size=8192,
+    )
     return np.concatenate([b.samples for b in blocks]).astype(float)

@@ -22,9 +22,17 @@ class Truth:
     shapes: np.ndarray  # (p, m)
 
 
-def simulate_modal(natural_frequency_hz, damping_ratio, shapes, rate_hz: float,
-                   duration_s: float, seed: int, noise: float = 0.05,
-                   output: str = "displacement", burn_in_s: float | None = None):
+def simulate_modal(
+    natural_frequency_hz,
+    damping_ratio,
+    shapes,
+    rate_hz: float,
+    duration_s: float,
+    seed: int,
+    noise: float = 0.05,
+    output: str = "displacement",
+    burn_in_s: float | None = None,
+):
     """Record of shape (n_samples, p) and its Truth.
 
     noise : sensor-noise standard deviation as a fraction of each channel's signal std

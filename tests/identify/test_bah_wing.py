@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.matching import match_modes, predictions_at
 from flutterwatch.identify.ssi import SSICov
 from flutterwatch.predictor.loci import compute_loci
@@ -110,8 +111,9 @@ def _identify_flutter_mode(bah, loci, speed, duration_s, seed):
     # self-sizing defaults of issue 11 would take 17 here; they are tested from the raw
     # 200/512 Hz records in test_default_path.py)
     est = SSICov(FS_HZ, band=BAND_HZ, channels=names, block_rows=BLOCK_ROWS)
-    for block in simulate_schedule(model_system_factory(bah), sched, chans, sensors, seed=seed,
-                                   block_size=4096):
+    for block in simulate_schedule(
+        model_system_factory(bah), sched, chans, sensors, seed=seed, block_size=4096
+    ):
         est.partial_fit(block.samples)
     ident = est.estimate()
     # min_mac=0 as in the monitor (service/steps/match.py): the loci file holds each mode's

@@ -23,9 +23,22 @@ def test_csv_with_loci(tmp_path, record, capsys):
     csv = tmp_path / "run.csv"
     np.savetxt(csv, y, delimiter=",", header=",".join(CPS), comments="")
     out = tmp_path / "modes.json"
-    rc = main(["identify", str(csv), "--rate", "100", "--band", "2:30",
-               "--loci", str(write_loci(tmp_path / "loci.json")), "--speed", "25",
-               "--out", str(out)])
+    rc = main(
+        [
+            "identify",
+            str(csv),
+            "--rate",
+            "100",
+            "--band",
+            "2:30",
+            "--loci",
+            str(write_loci(tmp_path / "loci.json")),
+            "--speed",
+            "25",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     res = json.loads(out.read_text())
     modes = res["modes"]
@@ -44,18 +57,39 @@ def test_npy_with_names_and_channel_subset(tmp_path, record):
     npy = tmp_path / "run.npy"
     np.save(npy, y)
     out = tmp_path / "m.json"
-    rc = main(["identify", str(npy), "--rate", "100", "--names", *CPS, "--channels", "s1_h1",
-               "s2_h3", "--band", "2:30", "--out", str(out)])
+    rc = main(
+        [
+            "identify",
+            str(npy),
+            "--rate",
+            "100",
+            "--names",
+            *CPS,
+            "--channels",
+            "s1_h1",
+            "s2_h3",
+            "--band",
+            "2:30",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     res = json.loads(out.read_text())
     assert res["channels"] == ["s1_h1", "s2_h3"]
     assert len(res["modes"]) == 2 and all(m["predicted_mode"] is None for m in res["modes"])
 
 
-@pytest.mark.parametrize("case, message", [
-    ("nan", "non-finite"), ("constant", "constant channel"), ("short", "too short"),
-    ("mcap", "not an MCAP file"), ("header", "header"),
-])
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("nan", "non-finite"),
+        ("constant", "constant channel"),
+        ("short", "too short"),
+        ("mcap", "not an MCAP file"),
+        ("header", "header"),
+    ],
+)
 def test_bad_data_is_a_one_line_error(tmp_path, record, capsys, case, message):
     y = record[0][:, :2].copy()
     path = tmp_path / "bad.csv"
@@ -72,8 +106,18 @@ def test_bad_data_is_a_one_line_error(tmp_path, record, capsys, case, message):
         np.savetxt(path, y, delimiter=",")
     else:
         np.savetxt(path, y, delimiter=",", header="a,b", comments="")
-    rc = main(["identify", str(path), "--rate", "100", "--band", "2:30",
-               "--out", str(tmp_path / "o.json")])
+    rc = main(
+        [
+            "identify",
+            str(path),
+            "--rate",
+            "100",
+            "--band",
+            "2:30",
+            "--out",
+            str(tmp_path / "o.json"),
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2 and message in err and "Traceback" not in err
     assert not (tmp_path / "o.json").exists()  # nothing made up
@@ -86,8 +130,25 @@ def test_console_shows_the_sizing_flags_and_the_output_the_sub_bands(tmp_path, r
     # hand-sized: 9 block rows at 100 Hz (band 2:30 is not decimated: 100 < 3 x 30) -> lags
     # 17 / 100 = 0.17 s, 1.6 periods of 9.5 Hz (flagged) and 3.2 of 19 Hz (not)
     out = tmp_path / "hand.json"
-    assert main(["identify", str(npy), "--rate", "100", "--band", "2:30", "--max-order", "20",
-                 "--block-rows", "9", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "identify",
+                str(npy),
+                "--rate",
+                "100",
+                "--band",
+                "2:30",
+                "--max-order",
+                "20",
+                "--block-rows",
+                "9",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     res = json.loads(out.read_text())
     by_f = {round(m["frequency_hz"]): m for m in res["modes"]}
     assert "short_lags" in by_f[9]["quality"] and "short_lags" not in by_f[19]["quality"]

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from flutterwatch.cli import main
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.locifile import write_loci
 from flutterwatch.predictor.model import load_model
@@ -23,8 +25,6 @@ from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.service.recording.extract import concatenate, span_of_test_point
 from flutterwatch.service.recording.reader import read_session
 from flutterwatch.service.recording.writer import SessionWriter
-
-from flutterwatch.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 BAH = ROOT / "models" / "bah_wing.json"
@@ -35,8 +35,10 @@ SCHEDULE = {
     "acceleration_s": 10.0,
     "transition_steps": 5,
     "turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
-    "points": [{"airspeed": 900.0, "dwell_s": 60.0, "name": "TP1"},
-               {"airspeed": 1100.0, "dwell_s": 300.0, "name": "TP2"}],
+    "points": [
+        {"airspeed": 900.0, "dwell_s": 60.0, "name": "TP1"},
+        {"airspeed": 1100.0, "dwell_s": 300.0, "name": "TP2"},
+    ],
 }
 TP2 = (70.0, 370.0)
 
@@ -47,10 +49,32 @@ def session(tmp_path_factory):
     (d / "schedule.json").write_text(json.dumps(SCHEDULE))
     mcap = d / "session.mcap"
     proc = subprocess.run(
-        [sys.executable, "-m", "flutterwatch.cli", "simulate", str(BAH), "--schedule",
-         str(d / "schedule.json"), "--rate", str(FS), "--noise", "5", "--seed", "3",
-         "--block", str(BLOCK), "--mcap", str(mcap), "--as-fast-as-possible"],
-        cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
+        [
+            sys.executable,
+            "-m",
+            "flutterwatch.cli",
+            "simulate",
+            str(BAH),
+            "--schedule",
+            str(d / "schedule.json"),
+            "--rate",
+            str(FS),
+            "--noise",
+            "5",
+            "--seed",
+            "3",
+            "--block",
+            str(BLOCK),
+            "--mcap",
+            str(mcap),
+            "--as-fast-as-possible",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     model = load_model(BAH)
     loci = d / "loci.json"
@@ -76,7 +100,7 @@ def test_mcap_test_point_equals_npy_of_the_same_samples(session, tmp_path):
     _, mcap, loci = session
     y, names = _all_samples(mcap)
     # TP2 from the schedule alone: samples 70 s .. 370 s at 32 Hz
-    seg = y[round(TP2[0] * FS):round(TP2[1] * FS)]
+    seg = y[round(TP2[0] * FS) : round(TP2[1] * FS)]
     np.save(tmp_path / "tp2.npy", seg)
     common = ["--band", "2:6", "--loci", loci, "--speed", "1100"]
     from_mcap = _run(tmp_path, mcap, "--test-point", "TP2", *common)
@@ -98,23 +122,38 @@ def test_mcap_time_range_and_rate_and_channels(session, tmp_path):
     _, mcap, _ = session
     y, names = _all_samples(mcap)
     chans = [names[1], names[3], names[9]]
-    seg = y[round(100 * FS):round(300 * FS)][:, [names.index(c) for c in chans]]
+    seg = y[round(100 * FS) : round(300 * FS)][:, [names.index(c) for c in chans]]
     np.save(tmp_path / "r.npy", seg)
-    a = _run(tmp_path, mcap, "--from", 100, "--to", 300, "--rate", FS, "--channels", *chans,
-             "--band", "2:6")
+    a = _run(
+        tmp_path,
+        mcap,
+        "--from",
+        100,
+        "--to",
+        300,
+        "--rate",
+        FS,
+        "--channels",
+        *chans,
+        "--band",
+        "2:6",
+    )
     b = _run(tmp_path, tmp_path / "r.npy", "--rate", FS, "--names", *chans, "--band", "2:6")
     src = a.pop("source")
     assert src["n_samples"] == seg.shape[0] and src["channel_units"] == ["m/s^2"] * 3
     assert a == b and a["channels"] == chans
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--rate", "512"], "differs from the recorded fs_hz 32 Hz"),
-    (["--test-point", "TP9"], "test points: TP1, TP2"),
-    (["--test-point", "TP1", "--from", "1"], "exclusive"),
-    (["--from", "400"], "no accel samples"),
-    (["--names", "a"], "only for .npy"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--rate", "512"], "differs from the recorded fs_hz 32 Hz"),
+        (["--test-point", "TP9"], "test points: TP1, TP2"),
+        (["--test-point", "TP1", "--from", "1"], "exclusive"),
+        (["--from", "400"], "no accel samples"),
+        (["--names", "a"], "only for .npy"),
+    ],
+)
 def test_mcap_bad_options_are_one_line_errors(session, tmp_path, capsys, argv, message):
     _, mcap, _ = session
     rc = main(["identify", str(mcap), *argv, "--out", str(tmp_path / "o.json")])
@@ -125,12 +164,30 @@ def test_mcap_bad_options_are_one_line_errors(session, tmp_path, capsys, argv, m
 
 def test_csv_still_needs_rate_and_refuses_mcap_options(tmp_path, capsys):
     csv = tmp_path / "x.csv"
-    np.savetxt(csv, np.random.default_rng(0).standard_normal((500, 2)), delimiter=",",
-               header="a,b", comments="")
+    np.savetxt(
+        csv,
+        np.random.default_rng(0).standard_normal((500, 2)),
+        delimiter=",",
+        header="a,b",
+        comments="",
+    )
     assert main(["identify", str(csv), "--out", str(tmp_path / "o.json")]) == 2
     assert "--rate is required" in capsys.readouterr().err
-    assert main(["identify", str(csv), "--rate", "10", "--test-point", "TP1",
-                 "--out", str(tmp_path / "o.json")]) == 2
+    assert (
+        main(
+            [
+                "identify",
+                str(csv),
+                "--rate",
+                "10",
+                "--test-point",
+                "TP1",
+                "--out",
+                str(tmp_path / "o.json"),
+            ]
+        )
+        == 2
+    )
     assert "only for MCAP input" in capsys.readouterr().err
 
 
@@ -142,8 +199,18 @@ U = ("m/s^2", "m/s^2")
 
 def _blocks(n=6, size=16, fs=32.0, run="r1", seed=0):
     rng = np.random.default_rng(seed)
-    return [wire.AccelBlock(run, k, round(k * size * 1e9 / fs), fs, CH, U,
-                            rng.standard_normal((size, 2)).astype(np.float32)) for k in range(n)]
+    return [
+        wire.AccelBlock(
+            run,
+            k,
+            round(k * size * 1e9 / fs),
+            fs,
+            CH,
+            U,
+            rng.standard_normal((size, 2)).astype(np.float32),
+        )
+        for k in range(n)
+    ]
 
 
 def test_concatenate_is_seq_order_and_span_exact():
@@ -156,15 +223,18 @@ def test_concatenate_is_seq_order_and_span_exact():
     assert part.t0_ns == 750_000_000 and part.blocks == 4
 
 
-@pytest.mark.parametrize("case, message", [
-    ("gap", "sequence gap, blocks 3..3 missing"),
-    ("rate", "sample rate changes from 32 Hz to 64 Hz"),
-    ("channels", "channel set changes"),
-    ("units", "channel units change"),
-    ("restart", "2 publisher runs"),
-    ("time", "time discontinuity"),
-    ("duplicate", "duplicate sequence number"),
-])
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("gap", "sequence gap, blocks 3..3 missing"),
+        ("rate", "sample rate changes from 32 Hz to 64 Hz"),
+        ("channels", "channel set changes"),
+        ("units", "channel units change"),
+        ("restart", "2 publisher runs"),
+        ("time", "time discontinuity"),
+        ("duplicate", "duplicate sequence number"),
+    ],
+)
 def test_concatenate_refuses_what_would_corrupt_covariances(case, message):
     bl = _blocks()
     b4 = bl[4]
@@ -195,8 +265,13 @@ def _state(seq, t_ns, tp, run="r1"):
 
 
 def test_test_point_span_from_flight_states():
-    st = [_state(0, 0, "TP1"), _state(1, 10, "TP1"), _state(2, 15, ""), _state(3, 20, "TP2"),
-          _state(4, 30, "TP2")]
+    st = [
+        _state(0, 0, "TP1"),
+        _state(1, 10, "TP1"),
+        _state(2, 15, ""),
+        _state(3, 20, "TP2"),
+        _state(4, 30, "TP2"),
+    ]
     assert span_of_test_point(st, "TP1") == (0, 15)
     assert span_of_test_point(st, "TP2") == (20, None)  # to the end of the data
     with pytest.raises(ConfigError, match="test points: TP1, TP2"):
@@ -218,7 +293,8 @@ def test_session_with_lost_block_is_refused_by_the_command(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "sequence gap, blocks 50..50 missing" in err and "Traceback" not in err
     # the continuous stretch before it is usable: --to 50 s (blocks 0..49)
-    rc = main(["identify", str(path), "--band", "2:6", "--to", "50",
-               "--out", str(tmp_path / "o.json")])
+    rc = main(
+        ["identify", str(path), "--band", "2:6", "--to", "50", "--out", str(tmp_path / "o.json")]
+    )
     assert rc == 0
     assert json.loads((tmp_path / "o.json").read_text())["source"]["n_samples"] == 1600

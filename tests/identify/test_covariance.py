@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.covariance import CovarianceAccumulator
 from flutterwatch.identify.ssi import SSICov
-
 from tests.identify.synthetic import simulate_modal
 
 
@@ -84,15 +84,17 @@ def test_leave_one_out_equals_the_record_without_that_block():
     acc.update(y)
     snap = acc.snapshot()
     # deleting the first block: pairs whose leading sample lies in 500..1999
-    np.testing.assert_allclose(snap.covariances(exclude=0), direct(y, [0, 1], 3, lead_from=500),
-                               atol=1e-13)
+    np.testing.assert_allclose(
+        snap.covariances(exclude=0), direct(y, [0, 1], 3, lead_from=500), atol=1e-13
+    )
 
 
 @pytest.mark.parametrize("band", [(1.0, 20.0), (0.0, 5.0)])
 def test_estimator_blocks_equal_batch(band):
     """Decimation and high-pass carry state: any block sizes give the batch covariances and modes."""
-    y, _ = simulate_modal([3.0, 4.1], [0.02, 0.03], [[1, 0.4], [0.5, -1], [-0.7, 0.6]], 200.0,
-                          200.0, seed=4)
+    y, _ = simulate_modal(
+        [3.0, 4.1], [0.02, 0.03], [[1, 0.4], [0.5, -1], [-0.7, 0.6]], 200.0, 200.0, seed=4
+    )
     batch = SSICov(200.0, band=band).partial_fit(y)
     streamed = SSICov(200.0, band=band)
     rng = np.random.default_rng(5)

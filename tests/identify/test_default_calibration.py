@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from flutterwatch.predictor.loci import compute_loci
-from flutterwatch.predictor.locifile import write_loci
 
 from flutterwatch.commands.identify import main as identify_main
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.locifile import write_loci
 from tests.identify.bah_records import (
     bah_model,
     names,
@@ -55,8 +55,17 @@ def test_two_sigma_coverage_and_spread_over_20_records(loci_path, kind, with_loc
     err, sig, f_err, f_sig = [], [], [], []
     for seed in SEEDS:
         x = record(bah, SPEED, RATE, DURATION_S, seed)
-        out = identify_main(x, names(bah), RATE, None, None, 40, None,
-                            loci_path if with_loci else None, SPEED if with_loci else None)
+        out = identify_main(
+            x,
+            names(bah),
+            RATE,
+            None,
+            None,
+            40,
+            None,
+            loci_path if with_loci else None,
+            SPEED if with_loci else None,
+        )
         m = min(out["modes"], key=lambda e: abs(e["frequency_hz"] - f_true))
         assert abs(m["frequency_hz"] / f_true - 1) < 0.01
         err.append(m["damping_ratio"] - z_true)

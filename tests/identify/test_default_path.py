@@ -31,11 +31,11 @@ import math
 
 import numpy as np
 import pytest
-from flutterwatch.predictor.loci import compute_loci
-from flutterwatch.predictor.locifile import write_loci
 from scipy.stats import t as student_t
 
 from flutterwatch.commands.identify import main as identify_main
+from flutterwatch.predictor.loci import compute_loci
+from flutterwatch.predictor.locifile import write_loci
 from tests.identify.bah_records import (
     bah_model,
     names,
@@ -107,8 +107,9 @@ def test_mode2_with_defaults_and_no_band(bah, loci_path, kind, speed, rate):
         errors["plain"].append(_check(_mode2(plain, f_true), f_true, z_true, plain["n_blocks"]))
         # flutterwatch identify DATA --rate RATE --loci loci.json --speed SPEED
         with_loci = identify_main(x, chans, rate, None, None, 40, None, loci_path, speed)
-        errors["loci"].append(_check(_mode2(with_loci, f_true), f_true, z_true,
-                                     with_loci["n_blocks"]))
+        errors["loci"].append(
+            _check(_mode2(with_loci, f_true), f_true, z_true, with_loci["n_blocks"])
+        )
     if speed >= 1000.0:
         for path, e in errors.items():
             assert abs(float(np.mean(e))) <= ZETA_TOL, (path, e, z_true)

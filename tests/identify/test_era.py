@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.era import era
 from flutterwatch.identify.shapes import mac
 from flutterwatch.predictor.poles import poles_from_modal

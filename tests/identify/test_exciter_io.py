@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.bands import plan_bands
 from flutterwatch.identify.io_lscf import identify_io
 from flutterwatch.identify.multiband import MultiBandSSI
@@ -28,7 +29,6 @@ from flutterwatch.service.steps.excitation_step import decay_starts, identify_de
 from flutterwatch.simulator.schedule import schedule_from_dict
 from flutterwatch.simulator.sensors import SensorConfig
 from flutterwatch.simulator.simulate import channels, model_system_factory, simulate_schedule
-
 from tests.identify.bah_records import NOISE_PERCENT, bah_model, truth
 
 pytestmark = pytest.mark.slow
@@ -39,16 +39,28 @@ DURATION_S = 90.0  # the demo's test points
 SIGMA_W = 0.3  # ft/s
 
 
-def _record(model, speed: float, excitation: list[dict], turbulence: bool, seed: int,
-            duration_s: float = DURATION_S) -> tuple[np.ndarray, np.ndarray]:
-    spec: dict = {"points": [{"airspeed": speed, "dwell_s": duration_s,
-                              "excitation": excitation}]}
+def _record(
+    model,
+    speed: float,
+    excitation: list[dict],
+    turbulence: bool,
+    seed: int,
+    duration_s: float = DURATION_S,
+) -> tuple[np.ndarray, np.ndarray]:
+    spec: dict = {"points": [{"airspeed": speed, "dwell_s": duration_s, "excitation": excitation}]}
     if turbulence:
         spec["turbulence"] = {"kind": "dryden", "sigma_w": SIGMA_W, "scale_length": 1750.0}
-    blocks = list(simulate_schedule(
-        model_system_factory(model), schedule_from_dict(spec), channels(model.labels),
-        SensorConfig(fs_hz=FS, noise_percent_rms=NOISE_PERCENT), seed=seed, block_size=8192,
-        stationary_start=turbulence))
+    blocks = list(
+        simulate_schedule(
+            model_system_factory(model),
+            schedule_from_dict(spec),
+            channels(model.labels),
+            SensorConfig(fs_hz=FS, noise_percent_rms=NOISE_PERCENT),
+            seed=seed,
+            block_size=8192,
+            stationary_start=turbulence,
+        )
+    )
     y = np.concatenate([b.samples for b in blocks]).astype(float)
     u = np.concatenate([b.inputs for b in blocks]).astype(float)
     return y, u
@@ -56,10 +68,26 @@ def _record(model, speed: float, excitation: list[dict], turbulence: bool, seed:
 
 def _excitation(kind: str, f2: float) -> list[dict]:
     if kind == "sweep":
-        return [{"kind": "sweep", "at": ["s5_h3"], "f0_hz": 1.0, "f1_hz": 15.0,
-                 "duration_s": 30.0, "amplitude": 1000.0, "spacing": "log"}]
-    return [{"kind": "dwell", "at": ["s5_h3"], "frequency_hz": round(f2, 2), "dwell_s": 20.0,
-             "amplitude": 200.0}]
+        return [
+            {
+                "kind": "sweep",
+                "at": ["s5_h3"],
+                "f0_hz": 1.0,
+                "f1_hz": 15.0,
+                "duration_s": 30.0,
+                "amplitude": 1000.0,
+                "spacing": "log",
+            }
+        ]
+    return [
+        {
+            "kind": "dwell",
+            "at": ["s5_h3"],
+            "frequency_hz": round(f2, 2),
+            "dwell_s": 20.0,
+            "amplitude": 200.0,
+        }
+    ]
 
 
 def _nearest(modes, f_hz: float):
@@ -77,17 +105,29 @@ def model():
 # |delta zeta| 0.00051 vs 0.00057 calm, 0.00048 vs 0.00136 with turbulence; the input-output
 # estimates are within 3 sigma), and a 200 lbf dwell under turbulence drives the mode too weakly
 # for a stable input-output pole. strict: these fail the day they pass.
-_LIMITS = {(600.0, "sweep", False): "output-only as accurate at 600 ft/s (calm sweep)",
-           (600.0, "sweep", True): "output-only more accurate at 600 ft/s under turbulence",
-           (600.0, "dwell", True): "200 lbf dwell too weak under turbulence at 600 ft/s",
-           # since issue 11's damping-stability floor the output-only SSI is the better one here
-           # (10 seeds: mean |delta zeta| 0.00142 output-only vs 0.00154 input-output, one
-           # input-output record off by 0.0038; measured at the merge of issues 11 and 19)
-           (1000.0, "sweep", True): "output-only as accurate at 1000 ft/s, sweep in turbulence"}
-_CASES = [pytest.param(v, k, t, id=f"{v:g}-{k}-{'turbulence' if t else 'calm'}",
-                       marks=[pytest.mark.xfail(strict=True, reason=_LIMITS[(v, k, t)])]
-                       if (v, k, t) in _LIMITS else [])
-          for v in (600.0, 1000.0, 1100.0) for k in ("sweep", "dwell") for t in (False, True)]
+_LIMITS = {
+    (600.0, "sweep", False): "output-only as accurate at 600 ft/s (calm sweep)",
+    (600.0, "sweep", True): "output-only more accurate at 600 ft/s under turbulence",
+    (600.0, "dwell", True): "200 lbf dwell too weak under turbulence at 600 ft/s",
+    # since issue 11's damping-stability floor the output-only SSI is the better one here
+    # (10 seeds: mean |delta zeta| 0.00142 output-only vs 0.00154 input-output, one
+    # input-output record off by 0.0038; measured at the merge of issues 11 and 19)
+    (1000.0, "sweep", True): "output-only as accurate at 1000 ft/s, sweep in turbulence",
+}
+_CASES = [
+    pytest.param(
+        v,
+        k,
+        t,
+        id=f"{v:g}-{k}-{'turbulence' if t else 'calm'}",
+        marks=[pytest.mark.xfail(strict=True, reason=_LIMITS[(v, k, t)])]
+        if (v, k, t) in _LIMITS
+        else [],
+    )
+    for v in (600.0, 1000.0, 1100.0)
+    for k in ("sweep", "dwell")
+    for t in (False, True)
+]
 
 
 @pytest.mark.parametrize(("speed", "kind", "turbulence"), _CASES)
@@ -104,7 +144,8 @@ def test_input_output_mode_2_at_least_as_accurate_as_output_only(model, speed, k
         # within 3 sigma of the truth (a calibrated sigma puts 99.7 % there)
         assert abs(io.damping_ratio - z2) < 3 * io.damping_ratio_std, (
             f"seed {seed}: zeta {io.damping_ratio:.5f} +- {io.damping_ratio_std:.5f}, "
-            f"truth {z2:.5f}")
+            f"truth {z2:.5f}"
+        )
         assert abs(io.frequency_hz - f2) < 3 * io.frequency_hz_std + 1e-4 * f2
         io_err.append(abs(io.damping_ratio - z2))
         io_std.append(io.damping_ratio_std)
@@ -132,14 +173,23 @@ def test_stick_raps_give_era_estimates_within_3_sigma(model):
     speed = 1000.0
     f2, z2 = truth(model, speed, 1)
     band = plan_bands(FS, None, [f2])[:1]
-    raps = [{"kind": "stick_rap", "at": ["s5_h3"], "amplitude": 2000.0, "width_s": 0.05,
-             "start_s": 2.0 + 15.0 * k} for k in range(4)]
+    raps = [
+        {
+            "kind": "stick_rap",
+            "at": ["s5_h3"],
+            "amplitude": 2000.0,
+            "width_s": 0.05,
+            "start_s": 2.0 + 15.0 * k,
+        }
+        for k in range(4)
+    ]
     for seed in range(3):
         y, u = _record(model, speed, raps, False, seed, duration_s=62.0)
         decays = decay_starts(u, FS)
         # the raps end at 2.05 + 15 k s; each decay runs to the next rap (or 20 s at most)
         assert [round(i0 / FS, 2) for i0, _ in decays] == pytest.approx(
-            [2.05 + 15.0 * k for k in range(4)], abs=0.02)
+            [2.05 + 15.0 * k for k in range(4)], abs=0.02
+        )
         ident, _ = identify_decays(y, decays, FS, band, tuple(f"ch{k}" for k in range(10)))
         assert ident is not None
         m2 = _nearest(ident.modes, f2)
@@ -147,5 +197,6 @@ def test_stick_raps_give_era_estimates_within_3_sigma(model):
         assert math.isfinite(m2.damping_ratio_std) and m2.damping_ratio_std > 0
         assert abs(m2.damping_ratio - z2) < 3 * m2.damping_ratio_std, (
             f"seed {seed}: zeta {m2.damping_ratio:.5f} +- {m2.damping_ratio_std:.5f}, "
-            f"truth {z2:.5f}")
+            f"truth {z2:.5f}"
+        )
         assert abs(m2.frequency_hz - f2) < 3 * m2.frequency_hz_std + 1e-4 * f2

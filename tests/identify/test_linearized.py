@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import math
 
-import flutterwatch.identify.ssi as ssi
 import numpy as np
 import pytest
+
+import flutterwatch.identify.ssi as ssi
 from flutterwatch.identify.bands import predicted_bands
 from flutterwatch.identify.linearized import _eigenvectors
 from flutterwatch.identify.realization import OrderPoles
@@ -21,7 +22,6 @@ from flutterwatch.identify.stabilisation import (
     _stability,
     damping_scatter,
 )
-
 from tests.identify.synthetic import simulate_modal
 
 
@@ -39,10 +39,11 @@ def test_damping_tolerance_is_at_least_one_statistical_sigma_of_the_record():
     crit = StabilityCriteria()
     sigma = SCATTER_C * math.sqrt(0.040 / (2 * math.pi * 3.3 * 90.0))
     assert damping_scatter(np.array([3.3]), np.array([0.040]), 90.0)[0] == pytest.approx(
-        sigma, rel=1e-12)
+        sigma, rel=1e-12
+    )
     assert sigma == pytest.approx(0.0069447, abs=1e-7)
-    assert not _stability(cur, prev, crit)[1][0]          # no record length: 5 % / 0.002
-    assert _stability(cur, prev, crit, 90.0)[1][0]        # 0.004 < 0.00694
+    assert not _stability(cur, prev, crit)[1][0]  # no record length: 5 % / 0.002
+    assert _stability(cur, prev, crit, 90.0)[1][0]  # 0.004 < 0.00694
     # a long record: sigma 1.5 sqrt(0.04 / (2 pi 3.3 3000)) = 0.00121 < 0.004: unstable again
     assert not _stability(cur, prev, crit, 3000.0)[1][0]
     # damping_sigmas = 0 turns the floor off
@@ -58,7 +59,8 @@ def test_inverse_iteration_gives_the_eigenvectors_of_known_eigenvalues():
     for q, k in enumerate(pick):
         # A v = mu v and w A = mu w to rounding; w v = 1 by construction
         assert np.linalg.norm(a @ right[:, q] - mu[k] * right[:, q]) < 1e-9 * np.linalg.norm(
-            right[:, q])
+            right[:, q]
+        )
         assert np.linalg.norm(left[q] @ a - mu[k] * left[q]) < 1e-9 * np.linalg.norm(left[q])
         assert left[q] @ right[:, q] == pytest.approx(1.0, abs=1e-12)
 
@@ -79,18 +81,21 @@ def test_first_order_changes_equal_the_derivative_of_re_realised_replicates(seed
     from flutterwatch.identify.realization import block_hankel, realize_ssi, svd
     from flutterwatch.identify.uncertainty import mode_deltas, stds
 
-    y, truth = simulate_modal([5.0, 12.0], [0.02, 0.01], [[1.0, 0.5], [0.7, -0.8], [-0.5, 1.0]],
-                              50.0, 300.0, seed=seed)
+    y, truth = simulate_modal(
+        [5.0, 12.0], [0.02, 0.01], [[1.0, 0.5], [0.7, -0.8], [-0.5, 1.0]], 50.0, 300.0, seed=seed
+    )
     est = ssi.SSICov(50.0, band=(1.0, 20.0))
     est.partial_fit(y)
     nom = est.nominal()
     g = nom.groups.merged_pairs()  # half as many, twice as long sub-blocks (as the estimate)
-    modes = [m for m in nom.modes if min(abs(m.frequency_hz / f - 1)
-                                         for f in truth.frequency_hz) < 0.01]
+    modes = [
+        m for m in nom.modes if min(abs(m.frequency_hz / f - 1) for f in truth.frequency_hz) < 0.01
+    ]
     assert len(modes) == 2
     dt = 1.0 / est.rate_out_hz_
-    df, dz = first_order_deltas(g, est.block_rows_, nom.vt, nom.realised, modes,
-                                est.n_channels_, dt, max(nom.orders))
+    df, dz = first_order_deltas(
+        g, est.block_rows_, nom.vt, nom.realised, modes, est.n_channels_, dt, max(nom.orders)
+    )
     eps, r0 = 0.02, g.covariances(None)
 
     def replicate(j, need):
@@ -107,8 +112,8 @@ def test_modes_not_followed_cut_the_cores_at_geometric_midpoints():
     # followed: 3.31 and 7.29 Hz (BAH modes 2, 3 at 700 ft/s); not followed: 2.07 and 11.66 Hz
     (b2, b3) = predicted_bands([3.31, 7.29], 0.5, 80.0, others_hz=[2.07, 11.66, 47.6])
     assert (b2.lo_hz, b2.hi_hz) == pytest.approx((3.31 / 2, 3.31 * 2))
-    assert b2.core_lo_hz == pytest.approx(math.sqrt(2.07 * 3.31))   # 2.618 Hz
-    assert b2.core_hi_hz == pytest.approx(math.sqrt(3.31 * 7.29))   # the groups' midpoint
+    assert b2.core_lo_hz == pytest.approx(math.sqrt(2.07 * 3.31))  # 2.618 Hz
+    assert b2.core_hi_hz == pytest.approx(math.sqrt(3.31 * 7.29))  # the groups' midpoint
     assert b3.core_lo_hz == pytest.approx(math.sqrt(3.31 * 7.29))
     assert b3.core_hi_hz == pytest.approx(math.sqrt(7.29 * 11.66))  # 9.22 Hz, not 14.58
     # without others the cores tile the range as before

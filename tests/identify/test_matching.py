@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.matching import Prediction, match_modes, point_name, predictions_at
 from flutterwatch.predictor.locifile import read_loci
@@ -20,7 +21,10 @@ def est(f, shape, channels=CPS):
 
 def test_assignment_uses_mac_when_frequencies_are_ambiguous():
     # two predictions 5 % apart, estimates in the "wrong" frequency order: MAC decides
-    preds = [Prediction(1, 10.0, BEND.astype(complex), CPS), Prediction(2, 10.5, TORS.astype(complex), CPS)]
+    preds = [
+        Prediction(1, 10.0, BEND.astype(complex), CPS),
+        Prediction(2, 10.5, TORS.astype(complex), CPS),
+    ]
     out = match_modes([est(10.4, BEND), est(10.1, TORS)], preds)
     assert [m.predicted_mode for m in out] == [1, 2]
     assert out[0].mac == pytest.approx(1.0) and out[1].mac == pytest.approx(1.0)
@@ -53,13 +57,33 @@ def test_partial_sensor_set_and_channel_suffixes():
 
 
 def write_loci(path):
-    raw = {"format": "flutterwatch-loci", "version": 1, "model": "toy", "units": {"speed": "m/s"},
-           "speed_m_s": 1.0, "density": 1.2, "method": "transient", "speeds": [0.0, 100.0],
-           "control_points": list(CPS),
-           "modes": [{"mode": 1, "frequency_rad_s": [2 * np.pi * 10, 2 * np.pi * 8],
-                      "damping_ratio": [0.01, 0.03], "shape": BEND.tolist(), "shape_imag": [0] * 4},
-                     {"mode": 2, "frequency_rad_s": [2 * np.pi * 20, 2 * np.pi * 16],
-                      "damping_ratio": [0.01, 0.0], "shape": TORS.tolist(), "shape_imag": [0] * 4}]}
+    raw = {
+        "format": "flutterwatch-loci",
+        "version": 1,
+        "model": "toy",
+        "units": {"speed": "m/s"},
+        "speed_m_s": 1.0,
+        "density": 1.2,
+        "method": "transient",
+        "speeds": [0.0, 100.0],
+        "control_points": list(CPS),
+        "modes": [
+            {
+                "mode": 1,
+                "frequency_rad_s": [2 * np.pi * 10, 2 * np.pi * 8],
+                "damping_ratio": [0.01, 0.03],
+                "shape": BEND.tolist(),
+                "shape_imag": [0] * 4,
+            },
+            {
+                "mode": 2,
+                "frequency_rad_s": [2 * np.pi * 20, 2 * np.pi * 16],
+                "damping_ratio": [0.01, 0.0],
+                "shape": TORS.tolist(),
+                "shape_imag": [0] * 4,
+            },
+        ],
+    }
     path.write_text(json.dumps(raw))
     return path
 

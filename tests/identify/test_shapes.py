@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.shapes import mac, mac_matrix, mpc, mpd, normalise_shape
 
 

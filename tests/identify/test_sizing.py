@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.bands import (
     SubBand,
     octave_bands,
@@ -23,15 +24,17 @@ from flutterwatch.identify.multiband import MultiBandSSI, default_estimator
 from flutterwatch.identify.sizing import LAG_PERIODS, default_block_rows, lag_span_s
 from flutterwatch.identify.ssi import SSICov
 from flutterwatch.service.errors import ConfigError
-
 from tests.identify.synthetic import simulate_modal
 
 
-@pytest.mark.parametrize("rate, band", [(200.0, (2.0, 8.0)), (512.0, (10.0, 40.0)),
-                                        (2000.0, (1.0, 4.0)), (200.0, (20.0, 80.0))])
+@pytest.mark.parametrize(
+    "rate, band",
+    [(200.0, (2.0, 8.0)), (512.0, (10.0, 40.0)), (2000.0, (1.0, 4.0)), (200.0, (20.0, 80.0))],
+)
 def test_decimation_and_block_rows_follow_the_rule(rate, band):
-    est = SSICov(rate, band=band, max_order=20).partial_fit(np.random.default_rng(0)
-                                                              .standard_normal((4000, 4)))
+    est = SSICov(rate, band=band, max_order=20).partial_fit(
+        np.random.default_rng(0).standard_normal((4000, 4))
+    )
     q = est.decimation
     # as far as the band allows (no decimation when even the input rate is < 3 x the top)
     assert rate / q >= 3 * band[1] > rate / (q + 1) or (q == 1 and rate < 3 * band[1])
@@ -46,8 +49,9 @@ def test_block_rows_are_capped_and_short_lags_then_flagged():
     assert default_block_rows(100.0, 0.05, 40, 4, 4) == 60
     assert default_block_rows(100.0, 0.05, 40, 10, 10) == 40  # Hankel <= 400 rows
     fn, zeta, T = 1.0, 0.02, 600.0
-    y, _ = simulate_modal([fn, 6.0], [zeta, 0.02], [[1.0, 0.5], [0.4, -1.0], [0.8, 0.7]],
-                          40.0, T, seed=3)
+    y, _ = simulate_modal(
+        [fn, 6.0], [zeta, 0.02], [[1.0, 0.5], [0.4, -1.0], [0.8, 0.7]], 40.0, T, seed=3
+    )
     ident = SSICov(40.0, band=(0.5, 12.0), block_rows=14, max_order=20).partial_fit(y).estimate()
     by_f = {round(m.frequency_hz): m for m in ident.modes}
     # lags to 27 / 40 = 0.675 s: 0.68 periods of 1 Hz (flagged), 4 periods of 6 Hz (not)

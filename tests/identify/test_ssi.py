@@ -14,10 +14,10 @@ import math
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.shapes import mac
 from flutterwatch.identify.ssi import SSICov, identify
 from flutterwatch.service.errors import ConfigError, DataError
-
 from tests.identify.synthetic import simulate_modal
 
 
@@ -51,8 +51,9 @@ def test_four_modes_two_of_them_close():
     fn = np.array([2.0, 2.15, 5.0, 9.0])  # the first two 7.5 % apart: bandwidths 2 zeta f ~ 4 %
     zeta = np.array([0.02, 0.02, 0.015, 0.01])
     x = np.linspace(0.1, 1.0, 6)[:, None]
-    shapes = np.hstack([np.sin(np.pi / 2 * x), np.cos(3 * x), np.sin(2.5 * np.pi * x),
-                        np.sin(4.2 * np.pi * x)])
+    shapes = np.hstack(
+        [np.sin(np.pi / 2 * x), np.cos(3 * x), np.sin(2.5 * np.pi * x), np.sin(4.2 * np.pi * x)]
+    )
     T = 600.0
     y, truth = simulate_modal(fn, zeta, shapes, 40.0, T, seed=7)
     ident = identify(y, 40.0, band=(0.5, 12.0))
@@ -114,16 +115,19 @@ def test_clipped_channel_is_flagged_not_hidden():
     assert all("clipped:b" in m.quality for m in ident.modes)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"band": (5.0, 2.0)}, "band"),
-    ({"band": (1.0, 30.0)}, "0.4"),
-    ({"max_order": 7}, "max_order"),
-    ({"references": (0, 0)}, "references"),
-    ({"channels": ("a", "a")}, "channels"),
-    ({"decimation": 0}, "decimation"),
-    ({"window_s": -1.0}, "window_s"),
-    ({"uncertainty": "bootstrap"}, "uncertainty"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"band": (5.0, 2.0)}, "band"),
+        ({"band": (1.0, 30.0)}, "0.4"),
+        ({"max_order": 7}, "max_order"),
+        ({"references": (0, 0)}, "references"),
+        ({"channels": ("a", "a")}, "channels"),
+        ({"decimation": 0}, "decimation"),
+        ({"window_s": -1.0}, "window_s"),
+        ({"uncertainty": "bootstrap"}, "uncertainty"),
+    ],
+)
 def test_config_validated_in_constructor(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         SSICov(50.0, **kwargs)

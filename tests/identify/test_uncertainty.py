@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.ssi import identify
 from flutterwatch.identify.uncertainty import jackknife_std
-
 from tests.identify.synthetic import simulate_modal
 
 
@@ -15,7 +15,7 @@ def test_jackknife_of_a_weighted_mean_is_the_standard_error():
     data = [rng.standard_normal(k) for k in n_j]
     x = np.concatenate(data)
     w = n_j / n_j.sum()
-    loo = np.array([np.concatenate(data[:j] + data[j + 1:]).mean() for j in range(12)])
+    loo = np.array([np.concatenate(data[:j] + data[j + 1 :]).mean() for j in range(12)])
     got = jackknife_std(loo - x.mean(), w)
     # analytic: var(mean) estimated from group means, var(x_j) ~ s^2 / n_j
     gm = np.array([d.mean() for d in data])

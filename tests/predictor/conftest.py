@@ -1,10 +1,13 @@
 from pathlib import Path
 
 import pytest
+
 from flutterwatch.predictor.model import load_model
 
 ROOT = Path(__file__).resolve().parents[2]
-BAH = ROOT / "models" / "bah_wing.json"  # the paper's example (copy of shared/data, checked in tests/deploy)
+BAH = (
+    ROOT / "models" / "bah_wing.json"
+)  # the paper's example (copy of shared/data, checked in tests/deploy)
 
 
 @pytest.fixture(scope="session")

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flutterwatch.predictor.aero.strip import T_CAMBERED, strip_aic
 from flutterwatch.predictor.model import Strip
 
@@ -27,13 +28,16 @@ def test_cambered_strip_matches_eqs_35_to_40(cla, xi, sweep):
     r = s.r
     a = strip_aic(s, S, BR)
     f, fr, pi = B * DY / S, BR * DY / S, math.pi
-    eq35 = 2 * cla * fr * np.array([[2 * xi - 2, -8 * xi + 8, 6 * xi - 6], [1, -4, 3], [-2 * xi, 8 * xi, -6 * xi]]) \
-        + 8 * pi * fr * np.array([[1, -2, 1], [-1, 2, -1], [0, 0, 0]])
-    eq36 = cla * f * np.array([
-        [-2 * (3 - 2 * r) * (1 - xi), 4 * (1 - xi), -2 * (1 + 2 * r) * (1 - xi)],
-        [3 - 2 * r, -2, 1 + 2 * r],
-        [-2 * (3 - 2 * r) * xi, 4 * xi, -2 * (1 + 2 * r) * xi],
-    ]) + pi * f * np.array([[3 - 2 * r, -4, 2 * r + 1], [2, 0, -2], [2 * r - 3, 4, -2 * r - 1]])
+    eq35 = 2 * cla * fr * np.array(
+        [[2 * xi - 2, -8 * xi + 8, 6 * xi - 6], [1, -4, 3], [-2 * xi, 8 * xi, -6 * xi]]
+    ) + 8 * pi * fr * np.array([[1, -2, 1], [-1, 2, -1], [0, 0, 0]])
+    eq36 = cla * f * np.array(
+        [
+            [-2 * (3 - 2 * r) * (1 - xi), 4 * (1 - xi), -2 * (1 + 2 * r) * (1 - xi)],
+            [3 - 2 * r, -2, 1 + 2 * r],
+            [-2 * (3 - 2 * r) * xi, 4 * xi, -2 * (1 + 2 * r) * xi],
+        ]
+    ) + pi * f * np.array([[3 - 2 * r, -4, 2 * r + 1], [2, 0, -2], [2 * r - 3, 4, -2 * r - 1]])
     eq37 = (pi / 12) * (B**2 * DY / (BR * S)) * np.array([[-11, 4, -5], [4, -8, 4], [-5, 4, -11]])
     eq38 = 2 * cla * f * np.array([2 * xi - 2, 1, -2 * xi])
     np.testing.assert_allclose(a.c_hs, eq35, rtol=1e-12, atol=1e-14)
@@ -41,7 +45,9 @@ def test_cambered_strip_matches_eqs_35_to_40(cla, xi, sweep):
     np.testing.assert_allclose(a.c_hd2h, eq37, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(a.c_hb, eq38, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(a.h, [1.5 - r, -1, 0.5 + r], rtol=1e-12)  # Eq. (39)
-    np.testing.assert_allclose(a.w_over_v * B, [1, -4, 3], rtol=1e-12)  # Eq. (40), W = (V/b)[1 -4 3]
+    np.testing.assert_allclose(
+        a.w_over_v * B, [1, -4, 3], rtol=1e-12
+    )  # Eq. (40), W = (V/b)[1 -4 3]
 
 
 @pytest.mark.parametrize("cla,xi,sweep", CASES)
@@ -51,8 +57,9 @@ def test_rigid_strip_matches_eqs_41_to_46(cla, xi, sweep):
     a = strip_aic(s, S, BR)
     f, fr, pi = B * DY / S, BR * DY / S, math.pi
     eq41 = 2 * cla * fr * np.array([[1.5 - 2 * xi, 2 * xi - 1.5], [2 * xi - 0.5, 0.5 - 2 * xi]])
-    eq42 = cla * f * np.array([[(1 - r) * (4 * xi - 3), r * (4 * xi - 3)], [(1 - r) * (1 - 4 * xi), r * (1 - 4 * xi)]]) \
-        + 2 * pi * f * np.array([[1 - r, r - 1], [r, -r]])
+    eq42 = cla * f * np.array(
+        [[(1 - r) * (4 * xi - 3), r * (4 * xi - 3)], [(1 - r) * (1 - 4 * xi), r * (1 - 4 * xi)]]
+    ) + 2 * pi * f * np.array([[1 - r, r - 1], [r, -r]])
     eq43 = -(pi / 4) * (B**2 * DY / (BR * S)) * np.array([[3, 1], [1, 3]])
     eq44 = 2 * cla * f * np.array([2 * xi - 1.5, 0.5 - 2 * xi])
     np.testing.assert_allclose(a.c_hs, eq41, rtol=1e-12, atol=1e-14)

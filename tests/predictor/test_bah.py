@@ -8,6 +8,7 @@ vanishes for 1431.0 < V < 1432.5 ft/s; flutter modes are the 2nd, 3rd and 5th; t
 
 import numpy as np
 import pytest
+
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.structure import vibration_frequencies
 
@@ -99,12 +100,17 @@ def test_loci_file_carries_speed_dependent_shapes(bah, loci, tmp_path):
     exact = ae.form.phi @ sol.vectors[:, k]
     got = lf.at_speed(float(loci.speeds[i]))[j][3]
     # interpolated between stored speeds (at most 200 of the grid): MAC > 0.999
-    assert mac(exact[:, None] / np.linalg.norm(exact), got[:, None] / np.linalg.norm(got))[0, 0] > 0.999
+    assert (
+        mac(exact[:, None] / np.linalg.norm(exact), got[:, None] / np.linalg.norm(got))[0, 0]
+        > 0.999
+    )
     low = lf.modes[j].shape
     assert mac(low[:, None] / np.linalg.norm(low), got[:, None] / np.linalg.norm(got))[0, 0] < 0.9
 
 
-@pytest.mark.parametrize("grid", [np.arange(1400.0, 1500.0 + 1e-9, 2.0), np.linspace(50.0, 2500.0, 3000)])
+@pytest.mark.parametrize(
+    "grid", [np.arange(1400.0, 1500.0 + 1e-9, 2.0), np.linspace(50.0, 2500.0, 3000)]
+)
 def test_first_mode_rejoins_on_any_grid(bah, grid):
     # Whether mode 1 is carried onto the complex pair that forms from one of its real roots and a
     # lag root (1432.3 ft/s) must not depend on a grid speed falling just after the pair forms:
@@ -114,4 +120,6 @@ def test_first_mode_rejoins_on_any_grid(bah, grid):
     (zf,) = [z for z in lo.zero_frequency if z.mode == 1]
     assert 1431.0 <= zf.start_speed < zf.end_speed <= 1432.5
     i = int(np.searchsorted(lo.speeds, 1500.0 - 1e-9))
-    assert lo.frequency_rad_s[0, i] > 15.0  # the new pair's frequency rises again: 21.6 rad/s at 1500 ft/s
+    assert (
+        lo.frequency_rad_s[0, i] > 15.0
+    )  # the new pair's frequency rises again: 21.6 rad/s at 1500 ft/s

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.boundary import densities_from_altitudes, flutter_boundary
 from flutterwatch.predictor.errors import ConfigError, ModelError
@@ -24,24 +25,34 @@ def test_isa_published_values():
     # rho(11 km) = 0.36392, rho(20 km) = 0.088035 kg/m^3; T(11 km) = 216.65 K; a(0) = 340.294 m/s
     # (tables printed to 5 significant figures: rtol 2e-5). The U.S. 1976 table's 0.73643 at 5 km
     # is by geometric altitude: geopotential r z / (r + z) = 4996.07 m with r = 6356.766 km.
-    np.testing.assert_allclose(atmosphere.density_kg_m3([0.0, 5000.0, 11000.0, 20000.0]),
-                               [1.2250, 0.73612, 0.36392, 0.088035], rtol=2e-5)
-    assert atmosphere.density_kg_m3(6356766.0 * 5000.0 / (6356766.0 + 5000.0)) == pytest.approx(0.73643, rel=2e-5)
+    np.testing.assert_allclose(
+        atmosphere.density_kg_m3([0.0, 5000.0, 11000.0, 20000.0]),
+        [1.2250, 0.73612, 0.36392, 0.088035],
+        rtol=2e-5,
+    )
+    assert atmosphere.density_kg_m3(6356766.0 * 5000.0 / (6356766.0 + 5000.0)) == pytest.approx(
+        0.73643, rel=2e-5
+    )
     assert atmosphere.temperature_k(11000.0) == pytest.approx(216.65, abs=1e-9)
     assert atmosphere.speed_of_sound_m_s(0.0) == pytest.approx(340.294, abs=1e-3)
     h = np.array([-1500.0, 0.0, 4321.0, 11000.0, 15000.0, 19999.0])
-    np.testing.assert_allclose(atmosphere.altitude_from_density(atmosphere.density_kg_m3(h)), h, atol=1e-6)
+    np.testing.assert_allclose(
+        atmosphere.altitude_from_density(atmosphere.density_kg_m3(h)), h, atol=1e-6
+    )
     with pytest.raises(ConfigError, match="outside the standard atmosphere"):
         atmosphere.density_kg_m3(25000.0)
     # EAS: same dynamic pressure
-    assert atmosphere.dynamic_pressure(atmosphere.eas_from_tas(200.0, 0.5, 1.225), 1.225) == pytest.approx(
-        atmosphere.dynamic_pressure(200.0, 0.5), rel=1e-14)
+    assert atmosphere.dynamic_pressure(
+        atmosphere.eas_from_tas(200.0, 0.5, 1.225), 1.225
+    ) == pytest.approx(atmosphere.dynamic_pressure(200.0, 0.5), rel=1e-14)
 
 
 def scaled(sec, s):
     """The section with mass and stiffness scaled by s: the same frequencies, mass ratio x s."""
     st = sec.structure
-    return dataclasses.replace(sec, structure=Structure("stiffness", mass=st.mass * s, stiffness=st.stiffness * s))
+    return dataclasses.replace(
+        sec, structure=Structure("stiffness", mass=st.mass * s, stiffness=st.stiffness * s)
+    )
 
 
 def test_boundary_follows_the_mass_ratio_scaling():
@@ -60,7 +71,9 @@ def test_boundary_follows_the_mass_ratio_scaling():
     for rho, pt in zip(rhos, b.points):
         ref = compute_loci(scaled(sec, rho_ref / rho), speeds)
         assert pt.first_flutter.speed == pytest.approx(ref.flutter[0].speed, rel=1e-8)
-        assert pt.first_flutter.frequency_rad_s == pytest.approx(ref.flutter[0].frequency_rad_s, rel=1e-8)
+        assert pt.first_flutter.frequency_rad_s == pytest.approx(
+            ref.flutter[0].frequency_rad_s, rel=1e-8
+        )
     # the flutter speed rises as the air thins (mu up) but its EAS falls: the classical boundary
     assert np.all(np.diff(b.flutter_tas()) > 0) and np.all(np.diff(b.flutter_eas()) < 0)
 
@@ -84,8 +97,12 @@ def multi(tmp_path_factory):
     speeds = np.linspace(5.0, 600.0, 400)
     b = flutter_boundary(sec, speeds, rhos)
     path = tmp_path_factory.mktemp("multi") / "loci.json"
-    write_loci(path, b.loci[0], sec.units, boundary_to_dict(b, sec.units, {"altitude_m": [0, 8000],
-                                                                         "max_eas": [150, 150]}))
+    write_loci(
+        path,
+        b.loci[0],
+        sec.units,
+        boundary_to_dict(b, sec.units, {"altitude_m": [0, 8000], "max_eas": [150, 150]}),
+    )
     return sec, b, read_loci(path), speeds
 
 
@@ -96,7 +113,10 @@ def test_loci_file_carries_the_boundary(multi):
     pts = raw["boundary"]["points"]
     np.testing.assert_allclose([p["flutter_tas"] for p in pts], b.flutter_tas(), rtol=1e-12)
     np.testing.assert_allclose([p["flutter_eas"] for p in pts], b.flutter_eas(), rtol=1e-12)
-    assert raw["boundary"]["margin"] == 0.15 and raw["boundary"]["envelope"]["max_eas"] == [150, 150]
+    assert raw["boundary"]["margin"] == 0.15 and raw["boundary"]["envelope"]["max_eas"] == [
+        150,
+        150,
+    ]
     np.testing.assert_allclose(lf.densities, np.sort(b.densities))
     # the top-level loci are unchanged for readers of version-1 files
     assert lf.density == pytest.approx(sec.reference.density)
@@ -113,7 +133,9 @@ def test_at_density_exact_at_computed_densities(multi):
         e = lf.at_density(rho, eas=True)
         f = math.sqrt(rho / atmosphere.RHO0_KG_M3)
         np.testing.assert_allclose(e.speeds, lo.speeds * f, rtol=1e-12)
-        assert e.at_speed(float(e.speeds[10]))[0][1] == pytest.approx(lo.frequency_rad_s[0, 10], rel=1e-12)
+        assert e.at_speed(float(e.speeds[10]))[0][1] == pytest.approx(
+            lo.frequency_rad_s[0, 10], rel=1e-12
+        )
 
 
 def test_at_density_between_and_outside(multi):
@@ -122,7 +144,9 @@ def test_at_density_between_and_outside(multi):
     v = lf.at_density(rho, eas=True)
     # linear in density at the same EAS: the flutter EAS is the mean of the neighbours' (the
     # lowest flutter is mode 2 at rho_ref and mode 1 at rho_ref / 2: the boundary is followed)
-    assert v.flutter[0]["speed"] == pytest.approx(0.5 * (b.flutter_eas()[0] + b.flutter_eas()[1]), rel=1e-12)
+    assert v.flutter[0]["speed"] == pytest.approx(
+        0.5 * (b.flutter_eas()[0] + b.flutter_eas()[1]), rel=1e-12
+    )
     # ... and close to the directly computed one: the flutter EAS is smooth in density, its
     # interpolation error is second order in the density step (measured 0.22 % here)
     direct = compute_loci(sec, speeds, density=rho)
@@ -135,10 +159,12 @@ def test_at_density_between_and_outside(multi):
     got = np.array([[(x[1], x[2]) for x in v.at_speed(float(e))] for e in grid])  # (n, mode, 2)
     eas_direct_grid = direct.speeds * math.sqrt(rho / atmosphere.RHO0_KG_M3)
     for j in range(2):
-        np.testing.assert_allclose(got[:, j, 0], np.interp(grid, eas_direct_grid, direct.frequency_rad_s[j]),
-                                   rtol=0.01)
-        np.testing.assert_allclose(got[:, j, 1], np.interp(grid, eas_direct_grid, direct.damping_ratio[j]),
-                                   atol=0.005)
+        np.testing.assert_allclose(
+            got[:, j, 0], np.interp(grid, eas_direct_grid, direct.frequency_rad_s[j]), rtol=0.01
+        )
+        np.testing.assert_allclose(
+            got[:, j, 1], np.interp(grid, eas_direct_grid, direct.damping_ratio[j]), atol=0.005
+        )
     with pytest.raises(ModelError, match="outside the loci densities"):
         lf.at_density(0.1 * sec.reference.density)
     assert lf.at_density_kg_m3(rho).density == pytest.approx(rho)  # SI model: same number
@@ -150,14 +176,32 @@ def test_single_density_file_at_any_density(bah, tmp_path):
     lf = read_loci(tmp_path / "one.json")
     assert lf.at_density(0.001) is lf and lf.densities.tolist() == [lo.density]
     e = lf.at_density(0.001, eas=True)  # its own density: EAS = TAS sqrt(0.002378 / 0.0023769)
-    np.testing.assert_allclose(e.speeds, lf.speeds * math.sqrt(lo.density / (1.225 / 515.3788184)), rtol=1e-6)
+    np.testing.assert_allclose(
+        e.speeds, lf.speeds * math.sqrt(lo.density / (1.225 / 515.3788184)), rtol=1e-6
+    )
 
 
 def test_predict_altitudes_command(tmp_path):
     out, png, csvf = tmp_path / "b.json", tmp_path / "b.png", tmp_path / "s.csv"
-    r = run_cli("predict", str(BAH), "--speeds", "100:3000:10", "--altitudes", "0:30000:15000ft", "--modes", "3",
-                "--envelope", "0:900,10000:850", "--plot", str(png), "--summary", str(csvf), "--out", str(out),
-                cwd=tmp_path)
+    r = run_cli(
+        "predict",
+        str(BAH),
+        "--speeds",
+        "100:3000:10",
+        "--altitudes",
+        "0:30000:15000ft",
+        "--modes",
+        "3",
+        "--envelope",
+        "0:900,10000:850",
+        "--plot",
+        str(png),
+        "--summary",
+        str(csvf),
+        "--out",
+        str(out),
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr
     assert "flutter boundary, 3 densities" in r.stdout and "KEAS" in r.stdout
     assert (tmp_path / "b-boundary.png").stat().st_size > 10_000
@@ -169,17 +213,37 @@ def test_predict_altitudes_command(tmp_path):
     # f = omega / 2 pi, k = omega b_r / V with b_r = 5.468 ft
     tas, keas = float(first["tas_ft/s"]), float(first["keas"])
     assert keas == pytest.approx(tas * 0.3048 * 3600 / 1852, rel=1e-3)
-    assert float(first["frequency_hz"]) == pytest.approx(float(first["frequency_rad_s"]) / (2 * math.pi), rel=1e-5)
-    assert float(first["reduced_frequency"]) == pytest.approx(float(first["frequency_rad_s"]) * 5.468 / tas, rel=1e-4)
+    assert float(first["frequency_hz"]) == pytest.approx(
+        float(first["frequency_rad_s"]) / (2 * math.pi), rel=1e-5
+    )
+    assert float(first["reduced_frequency"]) == pytest.approx(
+        float(first["frequency_rad_s"]) * 5.468 / tas, rel=1e-4
+    )
     assert tas == pytest.approx(1154.8, rel=1e-3)
     raw = json.loads(out.read_text())
-    assert len(raw["loci_by_density"]) == 3 and raw["boundary"]["envelope"]["max_eas"] == [900.0, 850.0]
+    assert len(raw["loci_by_density"]) == 3 and raw["boundary"]["envelope"]["max_eas"] == [
+        900.0,
+        850.0,
+    ]
 
 
 def test_predict_boundary_bad_input_is_one_line(tmp_path):
-    for opt, val in (("--altitudes", "0:90000:1000"), ("--densities", "0.002,-1"), ("--envelope", "0:900"),
-                     ("--summary", str(tmp_path))):
-        args = ["predict", str(BAH), "--speeds", "100:300:10", "--out", str(tmp_path / "x.json"), opt, val]
+    for opt, val in (
+        ("--altitudes", "0:90000:1000"),
+        ("--densities", "0.002,-1"),
+        ("--envelope", "0:900"),
+        ("--summary", str(tmp_path)),
+    ):
+        args = [
+            "predict",
+            str(BAH),
+            "--speeds",
+            "100:300:10",
+            "--out",
+            str(tmp_path / "x.json"),
+            opt,
+            val,
+        ]
         if opt == "--envelope":
             args += ["--altitudes", "0,1000"]
         r = run_cli(*args, cwd=tmp_path)

@@ -3,6 +3,7 @@ tracking, eigenvectors from Eq. 77) gives the same loci as the eigenvector track
 
 import numpy as np
 import pytest
+
 from flutterwatch.predictor.eigen import mode_vectors, solve_dense, solve_dense_batch
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.statespace import Aeroelastic, state_matrix
@@ -31,9 +32,14 @@ def test_mode_vectors_are_the_dense_eigenvectors(bah):
         np.testing.assert_allclose(np.diag(mac(sol.vectors[:, keep], x.T)), 1.0, atol=1e-8)
 
 
-@pytest.mark.parametrize("name, v", [("bah", np.arange(50.0, 2500.0 + 1e-9, 10.0)),
-                                     ("bah", np.linspace(1380.0, 1480.0, 400)),
-                                     ("goland", np.arange(5.0, 700.0 + 1e-9, 5.0))])
+@pytest.mark.parametrize(
+    "name, v",
+    [
+        ("bah", np.arange(50.0, 2500.0 + 1e-9, 10.0)),
+        ("bah", np.linspace(1380.0, 1480.0, 400)),
+        ("goland", np.arange(5.0, 700.0 + 1e-9, 5.0)),
+    ],
+)
 def test_fast_tracking_equals_eigenvector_tracking(name, v, request):
     # Through the BAH wing's hard spots (close modes 4 and 5 near 1200 ft/s, mode 1's pair
     # meeting on the real axis at 1431.7 ft/s and rejoining a complex pair at 1432.3 ft/s) and
@@ -51,12 +57,16 @@ def test_fast_tracking_equals_eigenvector_tracking(name, v, request):
     np.testing.assert_allclose(fast.poles, slow.poles, rtol=1e-9, atol=1e-9)
     assert len(fast.real_roots) == len(slow.real_roots)
     for a, b in zip(fast.real_roots, slow.real_roots):
-        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)  # the divergence root passes through 0
+        np.testing.assert_allclose(
+            a, b, rtol=1e-9, atol=1e-9
+        )  # the divergence root passes through 0
     # shapes at the kept shape speeds = the eigenvector tracker's
     i = np.searchsorted(slow.speeds, fast.shape_speeds)
     for j in range(fast.poles.shape[0]):
         h_slow = slow.vectors[j, i] @ ae.form.phi.T
         h_fast = fast.shapes_by_speed[j]
         m = np.abs(np.einsum("ia,ia->i", h_slow.conj(), h_fast)) ** 2 / (
-            np.einsum("ia,ia->i", h_slow.conj(), h_slow).real * np.einsum("ia,ia->i", h_fast.conj(), h_fast).real)
+            np.einsum("ia,ia->i", h_slow.conj(), h_slow).real
+            * np.einsum("ia,ia->i", h_fast.conj(), h_fast).real
+        )
         assert m.min() > 1 - 1e-8

@@ -5,6 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 import scipy.linalg as sl
+from scipy.optimize import linear_sum_assignment
+
 from flutterwatch.predictor.eigen import (
     frequency_decay_from_lambda,
     solve_dense,
@@ -13,7 +15,6 @@ from flutterwatch.predictor.eigen import (
 from flutterwatch.predictor.model import Structure
 from flutterwatch.predictor.poles import modal_parameters
 from flutterwatch.predictor.statespace import Aeroelastic, first_order, response_system
-from scipy.optimize import linear_sum_assignment
 
 
 def same_poles(a, b, rtol):
@@ -45,11 +46,22 @@ def test_modal_form_with_all_modes_equals_physical(bah):
     k = np.linalg.inv(s.flexibility)
     w2, phi = sl.eigh(k, s.mass)
     gm = np.diag(phi.T @ s.mass @ phi)
-    modal = dataclasses.replace(bah, structure=Structure(
-        "modal", frequencies_rad_s=np.sqrt(w2), generalized_mass=gm, damping_ratio=np.zeros(10), shapes=phi))
+    modal = dataclasses.replace(
+        bah,
+        structure=Structure(
+            "modal",
+            frequencies_rad_s=np.sqrt(w2),
+            generalized_mass=gm,
+            damping_ratio=np.zeros(10),
+            shapes=phi,
+        ),
+    )
     for v in (500.0, 1200.0):
-        same_poles(solve_dense(Aeroelastic(modal).matrices(v)).poles,
-                   solve_dense(Aeroelastic(bah).matrices(v)).poles, 1e-8)
+        same_poles(
+            solve_dense(Aeroelastic(modal).matrices(v)).poles,
+            solve_dense(Aeroelastic(bah).matrices(v)).poles,
+            1e-8,
+        )
 
 
 def test_free_free_sic_form_equals_unrestrained_stiffness(bah):
@@ -65,8 +77,9 @@ def test_free_free_sic_form_equals_unrestrained_stiffness(bah):
     ku = 0.5 * (ku + ku.T)
     a = np.zeros((n, n))
     a[2:, 2:] = np.linalg.inv(ku[2:, 2:])
-    free_sic = dataclasses.replace(bah, structure=Structure("flexibility", mass=m, flexibility=a,
-                                                            rigid_body_modes=hr))
+    free_sic = dataclasses.replace(
+        bah, structure=Structure("flexibility", mass=m, flexibility=a, rigid_body_modes=hr)
+    )
     unrestrained = dataclasses.replace(bah, structure=Structure("stiffness", mass=m, stiffness=ku))
     for v in (200.0, 800.0):
         pa = solve_dense(Aeroelastic(free_sic).matrices(v)).poles
@@ -118,6 +131,7 @@ def test_continuation_equals_dense_on_a_large_modal_model():
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
     from bench_predict import synthetic
+
     from flutterwatch.predictor.continuation import reduced
     from flutterwatch.predictor.loci import compute_loci
 

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.aero.wagner import fit_wagner, theodorsen
 from flutterwatch.predictor.boundary import flutter_boundary, matched_loci
@@ -21,11 +22,23 @@ from .test_pk import typical_section
 def test_model_file_by_mach_tables():
     raw = json.loads(BAH.read_text())
     k = np.geomspace(0.01, 2.0, 30)
-    c = theodorsen(k / math.sqrt(1 - 0.7**2))  # a stand-in table for the test, not a compressible C(k)
-    raw["wagner"] = {"by_mach": [
-        {"mach": 0.7, "fit": {"terms": 2, "k": k.tolist(), "C_real": c.real.tolist(), "C_imag": c.imag.tolist()}},
-        {"mach": 0.0, "alpha": [0.165, 0.335], "beta": [0.041, 0.32]},
-    ]}
+    c = theodorsen(
+        k / math.sqrt(1 - 0.7**2)
+    )  # a stand-in table for the test, not a compressible C(k)
+    raw["wagner"] = {
+        "by_mach": [
+            {
+                "mach": 0.7,
+                "fit": {
+                    "terms": 2,
+                    "k": k.tolist(),
+                    "C_real": c.real.tolist(),
+                    "C_imag": c.imag.tolist(),
+                },
+            },
+            {"mach": 0.0, "alpha": [0.165, 0.335], "beta": [0.041, 0.32]},
+        ]
+    }
     m = parse_model(raw)
     assert [x[0] for x in m.wagner_by_mach] == [0.0, 0.7]  # sorted by Mach
     assert m.wagner.alpha == (0.165, 0.335)  # the lowest Mach is the default fit
@@ -48,7 +61,9 @@ def test_fit_follows_the_flutter_mach():
         lo, mach, m_f = matched_loci(model, speeds, rho)
         assert mach == want
         # the loci are exactly those computed with the selected fit
-        direct = compute_loci(dataclasses.replace(sec, wagner=w0 if want == 0.0 else w8), speeds, density=rho)
+        direct = compute_loci(
+            dataclasses.replace(sec, wagner=w0 if want == 0.0 else w8), speeds, density=rho
+        )
         assert lo.flutter[0].speed == pytest.approx(direct.flutter[0].speed, rel=1e-12)
         # and the fit is the one of the nearest table to the flutter Mach V_F / a(h)
         a = atmosphere.speed_of_sound_m_s(atmosphere.altitude_from_density(rho))

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from flutterwatch.predictor.errors import ModelError
 from flutterwatch.predictor.locifile import read_loci
 from flutterwatch.predictor.model import load_model, parse_model
@@ -93,21 +94,37 @@ def test_unreadable_and_invalid_json(tmp_path):
 
 
 def run_cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "flutterwatch.cli", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "flutterwatch.cli", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def test_predict_command_writes_loci_and_table(tmp_path):
     out = tmp_path / "loci.json"
     png = tmp_path / "loci.png"
-    r = run_cli("predict", str(BAH), "--speeds", "100:1500:20", "--out", str(out), "--plot", str(png),
-                cwd=tmp_path)
+    r = run_cli(
+        "predict",
+        str(BAH),
+        "--speeds",
+        "100:1500:20",
+        "--out",
+        str(out),
+        "--plot",
+        str(png),
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr
     assert "flutter" in r.stdout and "divergence" in r.stdout
     loci = read_loci(out)
     assert loci.method == "transient" and loci.speed_m_s == pytest.approx(0.3048)
     assert [m.mode for m in loci.modes] == list(range(1, 11))
-    assert loci.flutter[0]["mode"] == 2 and loci.flutter[0]["speed"] == pytest.approx(1154.8, rel=1e-3)
+    assert loci.flutter[0]["mode"] == 2 and loci.flutter[0]["speed"] == pytest.approx(
+        1154.8, rel=1e-3
+    )
     assert loci.divergence[0]["speed"] == pytest.approx(1419.9, rel=2e-3)
     assert png.stat().st_size > 10_000
     # at the lowest speed mode 1 is the first bending mode: predicted frequency near 12.8 rad/s
@@ -117,18 +134,33 @@ def test_predict_command_writes_loci_and_table(tmp_path):
 def test_predict_command_bad_model_is_one_line(tmp_path):
     p = tmp_path / "m.json"
     p.write_text(json.dumps({"units": {"length": "ft"}}))
-    r = run_cli("predict", str(p), "--speeds", "1:2:1", "--out", str(tmp_path / "x.json"), cwd=tmp_path)
+    r = run_cli(
+        "predict", str(p), "--speeds", "1:2:1", "--out", str(tmp_path / "x.json"), cwd=tmp_path
+    )
     assert r.returncode == 2
     assert "Traceback" not in r.stderr and r.stderr.count("\n") == 1
     assert "model: missing required keys" in r.stderr or "units" in r.stderr
-    r = run_cli("predict", str(BAH), "--speeds", "5:1:1", "--out", str(tmp_path / "x.json"), cwd=tmp_path)
+    r = run_cli(
+        "predict", str(BAH), "--speeds", "5:1:1", "--out", str(tmp_path / "x.json"), cwd=tmp_path
+    )
     assert r.returncode == 2 and "--speeds" in r.stderr
 
 
 def test_pk_method_output(tmp_path):
     out = tmp_path / "pk.json"
-    r = run_cli("predict", str(BAH), "--speeds", "100:1300:25", "--out", str(out), "--method", "pk",
-                "--modes", "3", cwd=tmp_path)
+    r = run_cli(
+        "predict",
+        str(BAH),
+        "--speeds",
+        "100:1300:25",
+        "--out",
+        str(out),
+        "--method",
+        "pk",
+        "--modes",
+        "3",
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr
     loci = read_loci(out)
     assert loci.method == "pk"

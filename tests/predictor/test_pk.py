@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flutterwatch.predictor.aero.wagner import fit_wagner
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.model import Model, Reference, Strip, Structure, Wagner
@@ -79,6 +80,6 @@ def test_pk_flutter_is_exact_harmonic_solution():
     f = first_flutter(pk_loci(sec, np.linspace(5, 200, 80)))
     ae = Aeroelastic(sec)
     w = f.frequency_rad_s
-    dyn = -w**2 * ae.form.ms + ae.form.ks - harmonic_aero(ae, f.speed, sec.reference.density, w)
+    dyn = -(w**2) * ae.form.ms + ae.form.ks - harmonic_aero(ae, f.speed, sec.reference.density, w)
     sv = np.linalg.svd(dyn, compute_uv=False)
     assert sv[-1] / sv[0] < 1e-6

@@ -11,6 +11,7 @@ import json
 
 import numpy as np
 import pytest
+
 from flutterwatch.predictor.locifile import write_loci
 from flutterwatch.predictor.pk import _quadratic_poles, harmonic_aero, pk_loci
 from flutterwatch.predictor.statespace import Aeroelastic
@@ -78,8 +79,19 @@ def test_loci_file_carries_the_flags(goland, fine, tmp_path):
 
 def test_predict_command_warns_and_writes(tmp_path):
     out = tmp_path / "pk.json"
-    r = run_cli("predict", str(GOLAND), "--speeds", "540:580:0.5", "--method", "pk", "--modes", "1",
-                "--out", str(out), cwd=tmp_path)
+    r = run_cli(
+        "predict",
+        str(GOLAND),
+        "--speeds",
+        "540:580:0.5",
+        "--method",
+        "pk",
+        "--modes",
+        "1",
+        "--out",
+        str(out),
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr
     assert "points not converged" in r.stdout
     (line,) = [ln for ln in r.stderr.splitlines() if ln.startswith("warning:")]

@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from scipy import integrate
+
 from flutterwatch.predictor.aero.wagner import fit_wagner, theodorsen, wagner_c, wagner_phi
 from flutterwatch.predictor.model import JONES_ALPHA, JONES_BETA
 from flutterwatch.predictor.poles import (
@@ -9,7 +11,6 @@ from flutterwatch.predictor.poles import (
     discrete_from_continuous,
     modal_parameters,
 )
-from scipy import integrate
 
 
 @pytest.mark.parametrize("m,c,k", [(2.0, 0.3, 800.0), (1.0, 0.0, 1.0), (5.0, 40.0, 100.0)])
@@ -20,11 +21,14 @@ def test_single_dof_poles(m, c, k):
     wn = np.sqrt(k / m)
     np.testing.assert_allclose(mp.damping_ratio, zeta, atol=1e-12)
     np.testing.assert_allclose(mp.natural_frequency_rad_s, wn, rtol=1e-12)
-    np.testing.assert_allclose(mp.frequency_rad_s, wn * np.sqrt(1 - zeta**2), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        mp.frequency_rad_s, wn * np.sqrt(1 - zeta**2), rtol=1e-12, atol=1e-12
+    )
     # Eq. (67): gamma = omega (gamma_s + i) -> gamma_s = -zeta / sqrt(1 - zeta^2)
     np.testing.assert_allclose(mp.decay_coefficient, -zeta / np.sqrt(1 - zeta**2), atol=1e-12)
-    np.testing.assert_allclose(continuous_from_discrete(discrete_from_continuous(poles, 1e-3), 1e-3),
-                               poles, rtol=1e-12)
+    np.testing.assert_allclose(
+        continuous_from_discrete(discrete_from_continuous(poles, 1e-3), 1e-3), poles, rtol=1e-12
+    )
 
 
 def test_jones_c_of_k_is_the_fourier_transform_of_phi():
@@ -32,11 +36,14 @@ def test_jones_c_of_k_is_the_fourier_transform_of_phi():
     # C(k) = i k int_0^inf Phi(s) exp(-i k s) ds (s = V t / b), via Phi = 1 - sum alpha e^{-beta s}.
     for k in (0.05, 0.3, 1.2):
         f = lambda s, part: (np.real if part == 0 else np.imag)(
-            1j * k * (wagner_phi(s, JONES_ALPHA, JONES_BETA) - 1.0) * np.exp(-1j * k * s))
+            1j * k * (wagner_phi(s, JONES_ALPHA, JONES_BETA) - 1.0) * np.exp(-1j * k * s)
+        )
         re = integrate.quad(f, 0, 2000, args=(0,), limit=4000)[0]
         im = integrate.quad(f, 0, 2000, args=(1,), limit=4000)[0]
         c = 1.0 + re + 1j * im  # the constant 1 transforms to exactly 1
-        assert abs(c - wagner_c(k, JONES_ALPHA, JONES_BETA)) < 2e-3  # quadrature truncation at s=2000
+        assert (
+            abs(c - wagner_c(k, JONES_ALPHA, JONES_BETA)) < 2e-3
+        )  # quadrature truncation at s=2000
 
 
 def test_theodorsen_known_values():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.model import load_model
 from flutterwatch.predictor.update import (
@@ -27,8 +28,16 @@ def observations(truth, speeds, modes=(2, 3, 4), rel_f=0.005, sd_z=0.003, seed=1
     for j, v in enumerate(lo.speeds):
         for m in modes:
             w, z = lo.frequency_rad_s[m - 1, j], lo.damping_ratio[m - 1, j]
-            out.append(ModeObservation(float(v), m, w * (1 + rel_f * rng.standard_normal()),
-                                       rel_f * w, z + sd_z * rng.standard_normal(), sd_z))
+            out.append(
+                ModeObservation(
+                    float(v),
+                    m,
+                    w * (1 + rel_f * rng.standard_normal()),
+                    rel_f * w,
+                    z + sd_z * rng.standard_normal(),
+                    sd_z,
+                )
+            )
     return out
 
 
@@ -78,8 +87,12 @@ def test_when_the_aircraft_is_the_model_the_flutter_speed_does_not_move(bah):
 
 def test_a_parameter_the_measurements_cannot_determine_is_held_at_its_prior(bah):
     # dampings measured with a sigma of 0.5 (no information): the added damping is held at 0
-    obs = [ModeObservation(o.speed, o.mode, o.frequency_rad_s, o.frequency_std_rad_s,
-                           o.damping_ratio, 0.5) for o in observations(bah, [600, 800], seed=4)]
+    obs = [
+        ModeObservation(
+            o.speed, o.mode, o.frequency_rad_s, o.frequency_std_rad_s, o.damping_ratio, 0.5
+        )
+        for o in observations(bah, [600, 800], seed=4)
+    ]
     res = update_model(bah, obs)
     assert res.identifiable == {"stiffness_scale": True, "added_damping_ratio": False}
     assert res.parameters["added_damping_ratio"] == 0.0
@@ -110,8 +123,9 @@ def test_modes_numbered_as_the_loci_number_them_goland(goland):
     v_f = min(c.speed for c in compute_loci(goland, grid).flutter)
     truth = corrected_model(goland, 0.9, 0.002)
     sp = [0.5 * v_f, 0.65 * v_f, 0.75 * v_f, 0.85 * v_f]
-    lo = compute_loci(truth, np.unique(np.concatenate([np.linspace(5.0, sp[-1], 60), sp])),
-                      n_modes=4)
+    lo = compute_loci(
+        truth, np.unique(np.concatenate([np.linspace(5.0, sp[-1], 60), sp])), n_modes=4
+    )
     obs = []
     for v in sp:
         j = int(np.flatnonzero(lo.speeds == v)[0])
@@ -120,8 +134,9 @@ def test_modes_numbered_as_the_loci_number_them_goland(goland):
             obs.append(ModeObservation(v, m, w, 0.005 * w, z, 0.003))
     res = update_model(goland, obs, track_from=5.0)
     assert abs(res.parameters["stiffness_scale"] - 0.9) <= 2 * res.std["stiffness_scale"]
-    flutter_grid = np.unique(np.concatenate([np.arange(5.0, 0.6 * v_f, 0.05 * v_f),
-                                             v_f * np.linspace(0.6, 1.5, 91)]))
+    flutter_grid = np.unique(
+        np.concatenate([np.arange(5.0, 0.6 * v_f, 0.05 * v_f), v_f * np.linspace(0.6, 1.5, 91)])
+    )
     (f2,) = [f for f in updated_flutter(goland, res, flutter_grid) if f.mode == 2]
     v_true = min(c.speed for c in compute_loci(truth, grid).flutter if c.mode == 2)
     assert abs(f2.speed - v_true) <= 2 * f2.std

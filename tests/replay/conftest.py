@@ -30,9 +30,25 @@ class LiveSession:
 
 
 def run_monitor(tmp: Path, port: int, loci: Path, config: Path, name: str, *args: str) -> Proc:
-    p = Proc([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci),
-              "--aircraft", "test", "--listen", f"tcp/127.0.0.1:{port}",
-              "--alarm-config", str(config), *args], tmp, name)
+    p = Proc(
+        [
+            sys.executable,
+            "-m",
+            "flutterwatch.cli",
+            "monitor",
+            "--loci",
+            str(loci),
+            "--aircraft",
+            "test",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--alarm-config",
+            str(config),
+            *args,
+        ],
+        tmp,
+        name,
+    )
     p.wait_line("flutterwatch monitor", timeout=30)
     return p
 
@@ -47,11 +63,26 @@ def live(tmp_path_factory) -> LiveSession:
     mcap, report = tmp / "session.mcap", tmp / "report.json"
     procs: list[Proc] = []
     try:
-        mon = run_monitor(tmp, port, loci, config, "monitor", "--mcap", str(mcap),
-                          "--report", str(report))
+        mon = run_monitor(
+            tmp, port, loci, config, "monitor", "--mcap", str(mcap), "--report", str(report)
+        )
         procs.append(mon)
-        pub = Proc([sys.executable, str(FEED), "--endpoint", f"tcp/127.0.0.1:{port}",
-                    "--aircraft", "test", "--speedup", "6", "--seed", "1"], tmp, "feed")
+        pub = Proc(
+            [
+                sys.executable,
+                str(FEED),
+                "--endpoint",
+                f"tcp/127.0.0.1:{port}",
+                "--aircraft",
+                "test",
+                "--speedup",
+                "6",
+                "--seed",
+                "1",
+            ],
+            tmp,
+            "feed",
+        )
         procs.append(pub)
         pub.wait_line("done", timeout=60)
         assert mon.wait(60) == 0, mon.stderr()[-3000:]

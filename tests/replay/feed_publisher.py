@@ -19,7 +19,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from flutterwatch.service import transport, wire
-
 from tests.replay.feed import messages
 
 
@@ -35,9 +34,11 @@ def main() -> None:
     t_base = time.time_ns()
     cfg = transport.ZenohConfig(mode="peer", connect=(a.endpoint,))
     with transport.open_session(cfg) as session:
-        pubs = {"accel": transport.Publisher(session, keys.accel, wire.AccelBlock),
-                "flight": transport.Publisher(session, keys.flight, wire.FlightState),
-                "status": transport.Publisher(session, keys.status, wire.StatusMsg)}
+        pubs = {
+            "accel": transport.Publisher(session, keys.accel, wire.AccelBlock),
+            "flight": transport.Publisher(session, keys.flight, wire.FlightState),
+            "status": transport.Publisher(session, keys.status, wire.StatusMsg),
+        }
         if not (pubs["accel"].wait_matching(20.0) and pubs["flight"].wait_matching(5.0)):
             print("no subscriber", flush=True)
             sys.exit(3)
@@ -51,8 +52,9 @@ def main() -> None:
                 time.sleep(lag)
             pubs[stream].put(v)
         time.sleep(0.3)
-        pubs["status"].put(wire.StatusMsg(run_id, 0, time.time_ns(),
-                                          json.dumps({"end_of_stream": True})))
+        pubs["status"].put(
+            wire.StatusMsg(run_id, 0, time.time_ns(), json.dumps({"end_of_stream": True}))
+        )
         print("done", flush=True)
         time.sleep(0.3)
 

@@ -16,13 +16,13 @@ import warnings
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+
+from flutterwatch import cli
 from flutterwatch.replay.run import ReplayConfig, main
 from flutterwatch.service import wire
 from flutterwatch.service.recording.reader import SessionReader
 from flutterwatch.service.recording.writer import SessionWriter
-from mcap.reader import make_reader
-
-from flutterwatch import cli
 from tests.replay.test_replay import KEYS, anon, logged
 
 NS = 10**9
@@ -30,8 +30,9 @@ NS = 10**9
 
 def chunk_indexes(path):
     with open(path, "rb") as f:
-        return sorted(make_reader(f).get_summary().chunk_indexes,
-                      key=lambda c: c.chunk_start_offset)
+        return sorted(
+            make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset
+        )
 
 
 def quiet_reader(path):
@@ -61,8 +62,9 @@ def test_truncated_file_replays_up_to_its_last_complete_chunk(live, tmp_path, ca
     before = [e for e in est if e.window_end_ns <= last_end - 3 * NS]
     assert len(before) >= 3
     keyed = {(e.window, e.window_start_ns): e for e in res.estimates}
-    assert anon([keyed[(e.window, e.window_start_ns)] for e in before], seq=False) == \
-        anon(before, seq=False)
+    assert anon([keyed[(e.window, e.window_start_ns)] for e in before], seq=False) == anon(
+        before, seq=False
+    )
     # through the command: exit 0 and the warning on stderr; --strict makes it an error
     assert cli.main(["replay", str(bad), "--quiet"]) == 0
     err = capsys.readouterr().err
@@ -77,7 +79,7 @@ def test_corrupted_chunk_is_reported_and_every_lost_block_is_a_gap(live, tmp_pat
     chunks = chunk_indexes(live.mcap)
     mid = chunks[len(chunks) // 2]
     at = mid.chunk_start_offset + mid.chunk_length // 2
-    data[at:at + 16] = bytes(b ^ 0xFF for b in data[at:at + 16])  # inside the compressed data
+    data[at : at + 16] = bytes(b ^ 0xFF for b in data[at : at + 16])  # inside the compressed data
     bad = tmp_path / "corrupted.mcap"
     bad.write_bytes(bytes(data))
     good = quiet_reader(live.mcap)
@@ -107,8 +109,13 @@ def small_session(path, garbage_at: int | None = None, streams=("accel", "flight
             if stream not in streams:
                 continue
             if stream == "accel" and garbage_at is not None and v.seq == garbage_at:
-                sink.write_encoded(KEYS.accel, wire.schema_name(wire.AccelBlock),
-                                   b"\x08\x01garbage", 10 * NS + i, 10 * NS + i)
+                sink.write_encoded(
+                    KEYS.accel,
+                    wire.schema_name(wire.AccelBlock),
+                    b"\x08\x01garbage",
+                    10 * NS + i,
+                    10 * NS + i,
+                )
                 continue
             sink.write(KEYS.key(stream), v, 10 * NS + i)
 

@@ -13,10 +13,10 @@ import threading
 
 import numpy as np
 import pytest
-from flutterwatch.replay.run import PublishConfig, ReplayConfig, main
-from flutterwatch.service import transport, wire
 
 from flutterwatch import cli
+from flutterwatch.replay.run import PublishConfig, ReplayConfig, main
+from flutterwatch.service import transport, wire
 from tests.replay.conftest import run_monitor
 from tests.replay.test_replay import KEYS
 from tests.service.conftest import free_port
@@ -28,11 +28,30 @@ def test_publish_into_a_second_monitor_reproduces_its_estimates(live, tmp_path):
     report = tmp_path / "monitor2.json"
     # --on-full block: the replay publishes as fast as possible; the monitor's queue then
     # backpressures zenoh (and the replay, BLOCK congestion control) instead of dropping
-    mon = run_monitor(tmp_path, port, live.loci, live.config, "monitor2", "--report", str(report),
-                      "--on-full", "block")
+    mon = run_monitor(
+        tmp_path,
+        port,
+        live.loci,
+        live.config,
+        "monitor2",
+        "--report",
+        str(report),
+        "--on-full",
+        "block",
+    )
     try:
-        rc = cli.main(["replay", str(live.mcap), "--quiet", "--publish", "--connect",
-                       f"tcp/127.0.0.1:{port}", "--aircraft", "test"])
+        rc = cli.main(
+            [
+                "replay",
+                str(live.mcap),
+                "--quiet",
+                "--publish",
+                "--connect",
+                f"tcp/127.0.0.1:{port}",
+                "--aircraft",
+                "test",
+            ]
+        )
         assert rc == 0
         assert mon.wait(240) == 0, mon.stderr()[-3000:]  # generous: a loaded machine is slow
     finally:
@@ -81,21 +100,38 @@ def test_new_run_id_republishes_the_recorded_values_under_a_fresh_run(live):
 
     def on(stream):
         def cb(sample):
-            v = wire.decode(wire.schema_name({"accel": wire.AccelBlock,
-                                              "flight": wire.FlightState,
-                                              "status": wire.StatusMsg}[stream]),
-                            sample.payload.to_bytes())
+            v = wire.decode(
+                wire.schema_name(
+                    {
+                        "accel": wire.AccelBlock,
+                        "flight": wire.FlightState,
+                        "status": wire.StatusMsg,
+                    }[stream]
+                ),
+                sample.payload.to_bytes(),
+            )
             got[stream].append(v)
             if stream == "status":
                 done.set()
+
         return cb
 
     with transport.open_session(transport.ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",))) as s:
         subs = [s.declare_subscriber(KEYS.key(k), on(k)) for k in got]
-        res = main(ReplayConfig(str(live.mcap), quiet=True, start_s=4.0, end_s=6.0,
-                                publish=PublishConfig(
-                                    transport.ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",)),
-                                    None, new_run_id=True, wait_subscriber_s=10.0)))
+        res = main(
+            ReplayConfig(
+                str(live.mcap),
+                quiet=True,
+                start_s=4.0,
+                end_s=6.0,
+                publish=PublishConfig(
+                    transport.ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",)),
+                    None,
+                    new_run_id=True,
+                    wait_subscriber_s=10.0,
+                ),
+            )
+        )
         assert done.wait(5.0)
         for sub in subs:
             sub.undeclare()
@@ -108,15 +144,20 @@ def test_new_run_id_republishes_the_recorded_values_under_a_fresh_run(live):
     runs = {v.run_id for v in got["accel"] + got["flight"]}
     assert len(runs) == 1 and runs.isdisjoint({b.run_id for b in recorded})
     assert [b.seq for b in got["accel"]] == [b.seq for b in inside]
-    assert all(np.array_equal(a.samples, b.samples) and a.t0_ns == b.t0_ns
-               for a, b in zip(got["accel"], inside))
+    assert all(
+        np.array_equal(a.samples, b.samples) and a.t0_ns == b.t0_ns
+        for a, b in zip(got["accel"], inside)
+    )
     # the recorded status (end of stream) is outside the range: the replay sends its own
     (eos,) = got["status"]
     (new_run,) = runs
     # it names the last value published on each stream (end of stream by sequence number)
-    assert eos.payload() == {"end_of_stream": True, "source": "flutterwatch replay",
-                             "streams": {"accel": {"run_id": new_run,
-                                                   "last_seq": got["accel"][-1].seq},
-                                         "flight": {"run_id": new_run,
-                                                    "last_seq": got["flight"][-1].seq}}}
+    assert eos.payload() == {
+        "end_of_stream": True,
+        "source": "flutterwatch replay",
+        "streams": {
+            "accel": {"run_id": new_run, "last_seq": got["accel"][-1].seq},
+            "flight": {"run_id": new_run, "last_seq": got["flight"][-1].seq},
+        },
+    }
     assert eos.run_id in runs

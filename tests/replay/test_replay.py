@@ -12,11 +12,11 @@ import json
 
 import numpy as np
 import pytest
+
+from flutterwatch import cli
 from flutterwatch.replay.run import ReplayConfig, main
 from flutterwatch.service import wire
 from flutterwatch.service.recording.reader import SessionReader
-
-from flutterwatch import cli
 from tests.replay.feed import SPEEDS, mode_truth, write_loci
 
 KEYS = wire.Keys("flutterwatch", "test")
@@ -42,8 +42,9 @@ def test_replay_reproduces_the_live_estimates_and_alarms_exactly(live, tmp_path)
     assert {a.kind for a in alarms} >= {"threshold"} and len(alarms) >= 2
     assert anon(res.estimates) == anon(est)  # bit for bit: every field, every float
     assert anon(res.alarms) == anon(alarms)
-    assert res.run_id != live.report["run_id"] and all(e.run_id == res.run_id
-                                                       for e in res.estimates)
+    assert res.run_id != live.report["run_id"] and all(
+        e.run_id == res.run_id for e in res.estimates
+    )
     # the report: the live monitor's test points and alarms, unchanged
     rep = json.loads((tmp_path / "r.json").read_text())
     assert rep["test_points"] == live.report["test_points"]
@@ -69,22 +70,44 @@ def test_pacing_changes_nothing_but_the_duration(live):
 
 def test_command_prints_the_table_and_writes_report_plot_and_rrd(live, tmp_path, capsys):
     report, png, rrd = tmp_path / "r.json", tmp_path / "r.png", tmp_path / "r.rrd"
-    rc = cli.main(["replay", str(live.mcap), "--quiet", "--table", "--report", str(report),
-                   "--plot", str(png), "--rrd", str(rrd)])
+    rc = cli.main(
+        [
+            "replay",
+            str(live.mcap),
+            "--quiet",
+            "--table",
+            "--report",
+            str(report),
+            "--plot",
+            str(png),
+            "--rrd",
+            str(rrd),
+        ]
+    )
     assert rc == 0
     out = capsys.readouterr().out
     rep = json.loads(report.read_text())
     # the report's fields and units
     assert rep["format"] == "flutterwatch-report" and rep["version"] == 1
-    assert rep["units"]["airspeed_eas_m_s"].startswith("m/s") and rep["units"]["frequency_hz"] \
-        == "Hz" and rep["units"]["damping_ratio"].startswith("1") \
+    assert (
+        rep["units"]["airspeed_eas_m_s"].startswith("m/s")
+        and rep["units"]["frequency_hz"] == "Hz"
+        and rep["units"]["damping_ratio"].startswith("1")
         and rep["units"]["time_ns"].startswith("ns")
+    )
     for tp in rep["test_points"]:
         assert set(tp) >= {"id", "airspeed_eas_m_s", "start_ns", "end_ns", "modes", "quality"}
         for m in tp["modes"]:
-            assert set(m) >= {"frequency_hz", "frequency_hz_std", "damping_ratio",
-                              "damping_ratio_std", "predicted_mode", "predicted_frequency_hz",
-                              "predicted_damping_ratio", "mac"}
+            assert set(m) >= {
+                "frequency_hz",
+                "frequency_hz_std",
+                "damping_ratio",
+                "damping_ratio_std",
+                "predicted_mode",
+                "predicted_frequency_hz",
+                "predicted_damping_ratio",
+                "mac",
+            }
             assert 0 < m["damping_ratio"] < 1 and m["damping_ratio_std"] > 0
     for a in rep["alarms"]:
         assert set(a) >= {"level", "kind", "mode", "airspeed_eas_m_s", "time_ns"}
@@ -105,8 +128,9 @@ def test_command_prints_the_table_and_writes_report_plot_and_rrd(live, tmp_path,
     import matplotlib.image
 
     img = matplotlib.image.imread(png)
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and img.shape[0] > 600 \
-        and img.shape[1] > 900
+    assert (
+        png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and img.shape[0] > 600 and img.shape[1] > 900
+    )
     assert float(np.std(img[..., :3])) > 0.05  # drawn on, not a blank canvas
     assert rrd.stat().st_size > 10_000
 
@@ -119,12 +143,15 @@ def test_loci_override_changes_predictions_and_raises_the_deviation_alarm(live, 
     for tp, v in zip(rep["test_points"], SPEEDS):
         (m1,) = [m for m in tp["modes"] if m["predicted_mode"] == 1]
         # the loci are linear in speed between 5 m/s grid points: interpolation is exact
-        assert m1["predicted_damping_ratio"] == pytest.approx(mode_truth(v)[0][1] + 0.05,
-                                                              abs=1e-12)
+        assert m1["predicted_damping_ratio"] == pytest.approx(mode_truth(v)[0][1] + 0.05, abs=1e-12)
+
     # measured ~2.5 % with sigma <= 0.8 % against a predicted 7-9 %: more than 3 sigma away
     def deviations(alarms):
-        return [a for a in alarms if a.kind == "deviation" and a.mode == 1
-                and a.evidence()["window"] == "test_point"]
+        return [
+            a
+            for a in alarms
+            if a.kind == "deviation" and a.mode == 1 and a.evidence()["window"] == "test_point"
+        ]
 
     dev = deviations(res.alarms)
     assert dev and all("less" in a.message for a in dev)
@@ -137,7 +164,9 @@ def test_test_point_and_time_range_replay_the_same_estimates(live):
     res = main(ReplayConfig(str(live.mcap), quiet=True, test_point="TP2"))
     assert [t["id"] for t in res.report["test_points"]] == ["TP2"]
     mine = [e for e in res.estimates if e.window == "test_point" and e.test_point_id == "TP2"]
-    assert anon(mine, seq=False) == anon(tp2, seq=False)  # its samples, its end, its identification: identical
+    assert anon(mine, seq=False) == anon(
+        tp2, seq=False
+    )  # its samples, its end, its identification: identical
     # a data-time range: the windows inside it are the live windows (same data, same schedule)
     first = min(e.window_start_ns for e in est)
     origin = SessionReader(live.mcap)
@@ -145,22 +174,27 @@ def test_test_point_and_time_range_replay_the_same_estimates(live):
     res = main(ReplayConfig(str(live.mcap), quiet=True, start_s=5.0, end_s=20.0))
     lo, hi = t0 + 5 * 10**9, t0 + 20 * 10**9
     wins = [e for e in res.estimates if e.window == "sliding"]
-    live_wins = [e for e in est if e.window == "sliding" and e.window_start_ns >= lo
-                 and e.window_end_ns <= hi]
+    live_wins = [
+        e
+        for e in est
+        if e.window == "sliding" and e.window_start_ns >= lo and e.window_end_ns <= hi
+    ]
     assert len(live_wins) >= 4 and first < lo
-    assert anon([w for w in wins if w.window_start_ns >= lo], seq=False) == \
-        anon(live_wins, seq=False)
+    assert anon([w for w in wins if w.window_start_ns >= lo], seq=False) == anon(
+        live_wins, seq=False
+    )
     assert all(w.window_end_ns <= hi for w in wins)
     assert res.report["replay"]["outside_range"]["accel"] > 0
 
 
 def test_argument_errors_are_one_line(live, tmp_path, capsys):
     for argv, words in (
-            (["--test-point", "TP9"], "TP9"),
-            (["--from", "10", "--to", "5"], "--to"),
-            (["--speedup", "0"], "--speedup"),
-            (["--aircraft", "x"], "--publish"),
-            (["--test-point", "TP1", "--from", "1"], "--test-point")):
+        (["--test-point", "TP9"], "TP9"),
+        (["--from", "10", "--to", "5"], "--to"),
+        (["--speedup", "0"], "--speedup"),
+        (["--aircraft", "x"], "--publish"),
+        (["--test-point", "TP1", "--from", "1"], "--test-point"),
+    ):
         assert cli.main(["replay", str(live.mcap), "--quiet", *argv]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0], (argv, err)
@@ -182,8 +216,10 @@ def test_pacer_releases_values_at_speed_times_the_log_rate():
             self.t += s
 
     clock = Fake()
-    rs = [Received("flight", "k", None, 5 * 10**9 + k * 250_000_000, b"", None)  # type: ignore[arg-type]
-          for k in range(9)]  # 2 s of log time
+    rs = [
+        Received("flight", "k", None, 5 * 10**9 + k * 250_000_000, b"", None)  # type: ignore[arg-type]
+        for k in range(9)
+    ]  # 2 s of log time
     released = []
     for r in Pacer(rs, 4.0, now=clock.now, sleep=clock.sleep):
         released.append(clock.t)

@@ -28,13 +28,25 @@ class Proc:
     """A child process whose stdout lines are collected by a thread."""
 
     def __init__(self, argv: list[str], tmp: Path, name: str) -> None:
-        env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1",
-               "XDG_CONFIG_HOME": str(tmp / "xdg"), "XDG_DATA_HOME": str(tmp / "xdg"),
-               "XDG_CACHE_HOME": str(tmp / "xdg")}
+        env = {
+            **os.environ,
+            "PYTHONPATH": str(ROOT),
+            "OPENBLAS_NUM_THREADS": "1",
+            "XDG_CONFIG_HOME": str(tmp / "xdg"),
+            "XDG_DATA_HOME": str(tmp / "xdg"),
+            "XDG_CACHE_HOME": str(tmp / "xdg"),
+        }
         self.name = name
         self.err = open(tmp / f"{name}.stderr", "w+")  # noqa: SIM115 - closed in wait()
-        self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self.err, text=True,
-                                  cwd=ROOT, env=env, stdin=subprocess.PIPE)
+        self.p = subprocess.Popen(
+            argv,
+            stdout=subprocess.PIPE,
+            stderr=self.err,
+            text=True,
+            cwd=ROOT,
+            env=env,
+            stdin=subprocess.PIPE,
+        )
         self.lines: list[str] = []
         self._q: queue.Queue[str] = queue.Queue()
         threading.Thread(target=self._read, daemon=True).start()
@@ -66,8 +78,10 @@ class Proc:
                 continue
             if line.startswith(prefix):
                 return line
-        pytest.fail(f"{self.name}: no line starting {prefix!r} within {timeout} s; "
-                    f"stdout: {self.lines[-10:]}; stderr: {self.stderr()[-2000:]}")
+        pytest.fail(
+            f"{self.name}: no line starting {prefix!r} within {timeout} s; "
+            f"stdout: {self.lines[-10:]}; stderr: {self.stderr()[-2000:]}"
+        )
 
     def stderr(self) -> str:
         self.err.flush()
@@ -78,8 +92,10 @@ class Proc:
             rc = self.p.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.p.kill()
-            pytest.fail(f"{self.name} did not exit within {timeout} s; stdout: "
-                        f"{self.lines[-10:]}; stderr: {self.stderr()[-2000:]}")
+            pytest.fail(
+                f"{self.name} did not exit within {timeout} s; stdout: "
+                f"{self.lines[-10:]}; stderr: {self.stderr()[-2000:]}"
+            )
         return rc
 
     def kill(self) -> None:
@@ -104,10 +120,28 @@ def bah_loci(tmp_path_factory) -> Path:
     return write_bah_loci(tmp_path_factory.mktemp("loci") / "bah_loci.json")
 
 
-def start_monitor(procs: list[Proc], tmp: Path, port: int, loci: Path, *args: str,
-                  config: dict | None = None, name: str = "monitor") -> Proc:
-    argv = [sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci", str(loci),
-            "--aircraft", "test", "--listen", f"tcp/127.0.0.1:{port}", *args]
+def start_monitor(
+    procs: list[Proc],
+    tmp: Path,
+    port: int,
+    loci: Path,
+    *args: str,
+    config: dict | None = None,
+    name: str = "monitor",
+) -> Proc:
+    argv = [
+        sys.executable,
+        "-m",
+        "flutterwatch.cli",
+        "monitor",
+        "--loci",
+        str(loci),
+        "--aircraft",
+        "test",
+        "--listen",
+        f"tcp/127.0.0.1:{port}",
+        *args,
+    ]
     if config is not None:
         path = tmp / f"{name}-config.json"
         path.write_text(json.dumps(config))
@@ -118,10 +152,18 @@ def start_monitor(procs: list[Proc], tmp: Path, port: int, loci: Path, *args: st
     return p
 
 
-def start_publisher(procs: list[Proc], tmp: Path, port: int, *args: str,
-                    name: str = "publisher") -> Proc:
-    argv = [sys.executable, str(PUBLISHER), "--endpoint", f"tcp/127.0.0.1:{port}",
-            "--aircraft", "test", *args]
+def start_publisher(
+    procs: list[Proc], tmp: Path, port: int, *args: str, name: str = "publisher"
+) -> Proc:
+    argv = [
+        sys.executable,
+        str(PUBLISHER),
+        "--endpoint",
+        f"tcp/127.0.0.1:{port}",
+        "--aircraft",
+        "test",
+        *args,
+    ]
     p = Proc(argv, tmp, name)
     procs.append(p)
     p.wait_line("ready", timeout=30)

@@ -28,12 +28,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from flutterwatch.service import transport, wire
 from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
-
 from tests.service.simfeed import flight_state, schedule_dict, simulated_messages
 
 
-def synthetic_messages(seconds: float, seed: int, run_id: str, fs: float = 512.0, n: int = 64
-                       ) -> Iterator[tuple[str, wire.WireValue]]:
+def synthetic_messages(
+    seconds: float, seed: int, run_id: str, fs: float = 512.0, n: int = 64
+) -> Iterator[tuple[str, wire.WireValue]]:
     """Two lightly damped modes driven by white noise, 4 channels, constant EAS 100 m/s."""
     from scipy.signal import lfilter
 
@@ -52,8 +52,12 @@ def synthetic_messages(seconds: float, seed: int, run_id: str, fs: float = 512.0
     for k in range(total // n):
         t = round(k * n * 1e9 / fs)
         yield "flight", flight_state(run_id, k, t, 100.0 / 0.3048, rho / 515.3788184, "TP1")
-        yield "accel", wire.AccelBlock(run_id, k, t, fs, names, ("m/s^2",) * 4,
-                                       out[k * n:(k + 1) * n].astype(np.float32))
+        yield (
+            "accel",
+            wire.AccelBlock(
+                run_id, k, t, fs, names, ("m/s^2",) * 4, out[k * n : (k + 1) * n].astype(np.float32)
+            ),
+        )
 
 
 def malformed_payloads(count: int, seed: int, good: wire.AccelBlock) -> list[bytes]:
@@ -101,11 +105,18 @@ def main() -> None:
     ap.add_argument("--malformed-at", type=int, default=-1)
     ap.add_argument("--malformed-count", type=int, default=0)
     ap.add_argument("--eos", action="store_true")
-    ap.add_argument("--eos-early", action="store_true",
-                    help="publish the end-of-stream message 0.3 s BEFORE the last accel block")
-    ap.add_argument("--forge-eos-at", type=int, default=-1,
-                    help="at this accel block, an attacker's end-of-stream notice naming the real "
-                         "run and a last sequence number 5 blocks ahead")
+    ap.add_argument(
+        "--eos-early",
+        action="store_true",
+        help="publish the end-of-stream message 0.3 s BEFORE the last accel block",
+    )
+    ap.add_argument(
+        "--forge-eos-at",
+        type=int,
+        default=-1,
+        help="at this accel block, an attacker's end-of-stream notice naming the real "
+        "run and a last sequence number 5 blocks ahead",
+    )
     ap.add_argument("--linger", action="store_true")
     a = ap.parse_args()
 
@@ -114,16 +125,19 @@ def main() -> None:
     t_base = time.time_ns()  # data times continue the wall clock (as a DAQ would stamp them)
     if a.bah:
         speeds = [float(v) for v in a.bah.split(",")]
-        sch = schedule_dict(speeds, a.dwell, stiffness_scale=a.stiffness,
-                            added_damping_ratio=a.added_damping)
+        sch = schedule_dict(
+            speeds, a.dwell, stiffness_scale=a.stiffness, added_damping_ratio=a.added_damping
+        )
         msgs: Iterator = simulated_messages(sch, seed=a.seed, t0_ns=t_base, run_id=run_id)
     else:
         msgs = ((s, _shift(v, t_base)) for s, v in synthetic_messages(a.synthetic, a.seed, run_id))
     cfg = transport.ZenohConfig(mode="peer", **{a.role: (a.endpoint,)})
     with transport.open_session(cfg) as session:
-        pubs = {"accel": transport.Publisher(session, keys.accel, wire.AccelBlock),
-                "flight": transport.Publisher(session, keys.flight, wire.FlightState),
-                "status": transport.Publisher(session, keys.status, wire.StatusMsg)}
+        pubs = {
+            "accel": transport.Publisher(session, keys.accel, wire.AccelBlock),
+            "flight": transport.Publisher(session, keys.flight, wire.FlightState),
+            "status": transport.Publisher(session, keys.status, wire.StatusMsg),
+        }
         if not pubs["accel"].wait_matching(20.0):
             print("no subscriber", flush=True)
             sys.exit(3)
@@ -136,8 +150,12 @@ def main() -> None:
         msgs = list(msgs)
         last_accel = max(i for i, (st, _) in enumerate(msgs) if st == "accel")
         # the end-of-stream notice names the last sequence number of each stream
-        eos = end_of_stream_payload({s: StreamEnd(run_id, max(v.seq for st, v in msgs if st == s))
-                                     for s in ("accel", "flight")})
+        eos = end_of_stream_payload(
+            {
+                s: StreamEnd(run_id, max(v.seq for st, v in msgs if st == s))
+                for s in ("accel", "flight")
+            }
+        )
         for i_msg, (stream, v) in enumerate(msgs):
             if a.eos_early and i_msg == last_accel:
                 pubs["status"].put(wire.StatusMsg(run_id, 0, time.time_ns(), eos))
@@ -148,8 +166,9 @@ def main() -> None:
             if lag > 0:
                 time.sleep(lag)
             if stream == "accel" and counts["accel"] == a.forge_eos_at:
-                forged = end_of_stream_payload({s: StreamEnd(run_id, v.seq + 5)
-                                                for s in ("accel", "flight")})
+                forged = end_of_stream_payload(
+                    {s: StreamEnd(run_id, v.seq + 5) for s in ("accel", "flight")}
+                )
                 pubs["status"].put(wire.StatusMsg(run_id, 0, time.time_ns(), forged))
             if stream == "accel" and counts["accel"] == a.malformed_at:
                 for payload in malformed_payloads(a.malformed_count, a.seed, v):
@@ -159,10 +178,15 @@ def main() -> None:
             counts[stream] += 1
             if t - first_t >= next_report:
                 next_report += 1e9
-                print(f"sent {counts['accel']} {counts['flight']} {counts['malformed']} "
-                      f"{time.time():.3f}", flush=True)
-        print(f"sent {counts['accel']} {counts['flight']} {counts['malformed']} "
-              f"{time.time():.3f}", flush=True)
+                print(
+                    f"sent {counts['accel']} {counts['flight']} {counts['malformed']} "
+                    f"{time.time():.3f}",
+                    flush=True,
+                )
+        print(
+            f"sent {counts['accel']} {counts['flight']} {counts['malformed']} {time.time():.3f}",
+            flush=True,
+        )
         if a.eos:
             time.sleep(0.3)
             pubs["status"].put(wire.StatusMsg(run_id, 0, time.time_ns(), eos))

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from flutterwatch.service import wire
 
 BAH = Path(__file__).resolve().parents[2] / "models" / "bah_wing.json"
@@ -40,31 +41,49 @@ def write_bah_loci(path: Path, top_ft_s: float = 1400.0) -> Path:
     return path
 
 
-def schedule_dict(speeds_ft_s: list[float], dwell_s: float, *, stiffness_scale: float = 1.0,
-                  added_damping_ratio: float = 0.0, sigma_w: float = 3.0,
-                  acceleration_s: float = 10.0) -> dict[str, Any]:
+def schedule_dict(
+    speeds_ft_s: list[float],
+    dwell_s: float,
+    *,
+    stiffness_scale: float = 1.0,
+    added_damping_ratio: float = 0.0,
+    sigma_w: float = 3.0,
+    acceleration_s: float = 10.0,
+) -> dict[str, Any]:
     """Test points at ``speeds_ft_s`` with Dryden turbulence (the only excitation)."""
-    return {"acceleration_s": acceleration_s,
-            "turbulence": {"kind": "dryden", "sigma_w": sigma_w, "scale_length": 1750.0},
-            "truth": {"stiffness_scale": stiffness_scale,
-                      "added_damping_ratio": added_damping_ratio},
-            "points": [{"airspeed": v, "dwell_s": dwell_s, "name": f"TP{k + 1}"}
-                       for k, v in enumerate(speeds_ft_s)]}
+    return {
+        "acceleration_s": acceleration_s,
+        "turbulence": {"kind": "dryden", "sigma_w": sigma_w, "scale_length": 1750.0},
+        "truth": {"stiffness_scale": stiffness_scale, "added_damping_ratio": added_damping_ratio},
+        "points": [
+            {"airspeed": v, "dwell_s": dwell_s, "name": f"TP{k + 1}"}
+            for k, v in enumerate(speeds_ft_s)
+        ],
+    }
 
 
-def flight_state(run_id: str, seq: int, time_ns: int, v_ft_s: float, rho_slug_ft3: float,
-                 test_point_id: str) -> wire.FlightState:
+def flight_state(
+    run_id: str, seq: int, time_ns: int, v_ft_s: float, rho_slug_ft3: float, test_point_id: str
+) -> wire.FlightState:
     tas = v_ft_s * FT_M
     rho = rho_slug_ft3 * SLUG_FT3
     eas = tas * math.sqrt(rho / wire.SEA_LEVEL_DENSITY_KG_M3)
-    return wire.FlightState(run_id, seq, time_ns, tas, eas, rho, tas / SPEED_OF_SOUND_M_S, 0.0,
-                            test_point_id)
+    return wire.FlightState(
+        run_id, seq, time_ns, tas, eas, rho, tas / SPEED_OF_SOUND_M_S, 0.0, test_point_id
+    )
 
 
-def simulated_messages(schedule: dict[str, Any], *, seed: int = 1, fs_hz: float = 512.0,
-                       block_size: int = 64, noise_percent: float = 5.0, t0_ns: int = 0,
-                       run_id: str | None = None, flight_every: int = 1
-                       ) -> Iterator[tuple[str, wire.AccelBlock | wire.FlightState]]:
+def simulated_messages(
+    schedule: dict[str, Any],
+    *,
+    seed: int = 1,
+    fs_hz: float = 512.0,
+    block_size: int = 64,
+    noise_percent: float = 5.0,
+    t0_ns: int = 0,
+    run_id: str | None = None,
+    flight_every: int = 1,
+) -> Iterator[tuple[str, wire.AccelBlock | wire.FlightState]]:
     """("accel" | "flight", value) in data order: a flight state every ``flight_every`` blocks,
     at the first sample of the block, labelled with the test point's name during its dwell."""
     from flutterwatch.simulator.schedule import schedule_from_dict
@@ -77,15 +96,23 @@ def simulated_messages(schedule: dict[str, Any], *, seed: int = 1, fs_hz: float 
     run = run_id or wire.new_run_id()
     units = ("m/s^2",) * len(model.labels)
     sensors = SensorConfig(fs_hz=fs_hz, noise_percent_rms=noise_percent)
-    blocks = simulate_schedule(model_system_factory(model, sch.truth), sch,
-                               channels(model.labels), sensors, seed=seed, block_size=block_size)
+    blocks = simulate_schedule(
+        model_system_factory(model, sch.truth),
+        sch,
+        channels(model.labels),
+        sensors,
+        seed=seed,
+        block_size=block_size,
+    )
     n_flight = 0
     for k, b in enumerate(blocks):
         t = t0_ns + b.start_time_ns
         if k % flight_every == 0:
             label = names[int(b.test_point[0])] if bool(b.steady[0]) else ""
-            yield "flight", flight_state(run, n_flight, t, float(b.airspeed[0]),
-                                         float(b.density[0]), label)
+            yield (
+                "flight",
+                flight_state(run, n_flight, t, float(b.airspeed[0]), float(b.density[0]), label),
+            )
             n_flight += 1
         samples = (b.samples.astype(np.float64) * FT_M).astype(np.float32)
         yield "accel", wire.AccelBlock(run, k, t, fs_hz, b.channels, units, samples)

@@ -14,6 +14,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
 from flutterwatch.service.config import config_from_dict
@@ -22,16 +23,21 @@ from flutterwatch.service.pipeline import Pipeline, run_pipeline
 from flutterwatch.service.sources.sequence import SequenceTracker
 from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
 from flutterwatch.service.stream import Received
-
 from tests.service.sim_publisher import synthetic_messages
 
 RUN = "run-a"
 SECONDS = 48.0
 BLOCK_S = 64 / 512  # one flight state per block
-CONFIG = {"identify": {"band": [10.0, 40.0], "block_duration_s": 1.0},
-          "segment": {"window_length_s": 4.0, "window_hop_s": 2.0, "min_dwell_s": 5.0,
-                      "source": "steady"},
-          "monitor": {"window_alarm_level": "off"}}
+CONFIG = {
+    "identify": {"band": [10.0, 40.0], "block_duration_s": 1.0},
+    "segment": {
+        "window_length_s": 4.0,
+        "window_hop_s": 2.0,
+        "min_dwell_s": 5.0,
+        "source": "steady",
+    },
+    "monitor": {"window_alarm_level": "off"},
+}
 
 
 def eas_profile(t_s: float) -> float:
@@ -45,8 +51,9 @@ def messages(label: bool = False) -> list[tuple[str, wire.WireValue]]:
         if stream == "flight":
             eas = eas_profile(v.time_ns * 1e-9)
             tp = ("TP1" if eas < 101 else "TP2" if eas > 129 else "") if label else ""
-            v = dataclasses.replace(v, airspeed_eas_m_s=eas, airspeed_true_m_s=eas,
-                                    test_point_id=tp)
+            v = dataclasses.replace(
+                v, airspeed_eas_m_s=eas, airspeed_true_m_s=eas, test_point_id=tp
+            )
         out.append((stream, v))
     return out
 
@@ -62,17 +69,22 @@ def received(msgs) -> list[Received]:
     out = []
     for i, (stream, v) in enumerate(msgs):
         check = trackers.setdefault(stream, SequenceTracker()).check(v.run_id, v.seq)
-        out.append(Received(stream, f"flutterwatch/test/{stream}", v, 1_000_000 * (i + 1),
-                            wire.encode(v), check))
+        out.append(
+            Received(
+                stream, f"flutterwatch/test/{stream}", v, 1_000_000 * (i + 1), wire.encode(v), check
+            )
+        )
     return out
 
 
 def ahead(msgs, leader: str, lead_s: float):
     """``leader``'s values each arrive ``lead_s`` of data time before the other stream's."""
+
     def t(item):
         s, v = item
         d = v.t0_ns if s == "accel" else v.time_ns
         return d - (lead_s * 1e9 if s == leader else 0.0)
+
     return sorted(msgs, key=t)  # stable: each stream keeps its own order
 
 
@@ -85,7 +97,7 @@ def bursts(msgs, seed: int, max_burst: int = 300):
         live = [x for x in per if idx[x] < len(per[x])]
         s = live[int(rng.integers(len(live)))]
         k = int(rng.integers(1, max_burst))
-        out += per[s][idx[s]:idx[s] + k]
+        out += per[s][idx[s] : idx[s] + k]
         idx[s] += k
     return out
 
@@ -104,12 +116,20 @@ class Collect:
 
 def outcome(arrivals) -> tuple[list[object], Pipeline]:
     sink = Collect()
-    p = Pipeline(config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(),
-                 run_id="monitor")
+    p = Pipeline(config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(), run_id="monitor")
     run_pipeline(received(arrivals), p)
     events = [e for e in sink.events if isinstance(e, (TestPointEvent, EstimateEvent, AlarmEvent))]
-    return [(type(e).__name__, e.estimate if isinstance(e, EstimateEvent) else
-             e.alarm if isinstance(e, AlarmEvent) else e.segment) for e in events], p
+    return [
+        (
+            type(e).__name__,
+            e.estimate
+            if isinstance(e, EstimateEvent)
+            else e.alarm
+            if isinstance(e, AlarmEvent)
+            else e.segment,
+        )
+        for e in events
+    ], p
 
 
 @pytest.fixture(scope="module", params=[False, True], ids=["steady", "labelled"])
@@ -131,13 +151,16 @@ def test_the_reference_run_finds_both_test_points(reference):
     assert [round(e.airspeed_eas_m_s) for e in ends] == [100, 130]
 
 
-@pytest.mark.parametrize("arrange", [
-    pytest.param(lambda m: ahead(m, "accel", 40.0), id="accel-40s-ahead"),
-    pytest.param(lambda m: ahead(m, "flight", 40.0), id="flight-40s-ahead"),
-    pytest.param(lambda m: ahead(m, "accel", 5.0), id="accel-5s-ahead"),
-    pytest.param(lambda m: bursts(m, 1), id="bursts-1"),
-    pytest.param(lambda m: bursts(m, 2), id="bursts-2"),
-])
+@pytest.mark.parametrize(
+    "arrange",
+    [
+        pytest.param(lambda m: ahead(m, "accel", 40.0), id="accel-40s-ahead"),
+        pytest.param(lambda m: ahead(m, "flight", 40.0), id="flight-40s-ahead"),
+        pytest.param(lambda m: ahead(m, "accel", 5.0), id="accel-5s-ahead"),
+        pytest.param(lambda m: bursts(m, 1), id="bursts-1"),
+        pytest.param(lambda m: bursts(m, 2), id="bursts-2"),
+    ],
+)
 def test_shuffled_arrival_gives_identical_events(reference, arrange):
     msgs, want = reference
     shuffled = arrange(msgs)
@@ -163,8 +186,9 @@ def test_run_pipeline_does_not_stop_at_a_notice_before_the_last_values(reference
 
 def test_a_notice_the_stream_contradicts_is_not_believed():
     msgs = messages()
-    eos = wire.StatusMsg(RUN, 0, 0, end_of_stream_payload({"accel": StreamEnd(RUN, 3),
-                                                          "flight": StreamEnd(RUN, 3)}))
+    eos = wire.StatusMsg(
+        RUN, 0, 0, end_of_stream_payload({"accel": StreamEnd(RUN, 3), "flight": StreamEnd(RUN, 3)})
+    )
     half = len(msgs) // 2
     sink = Collect()
     p = Pipeline(config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock())
@@ -189,19 +213,29 @@ def test_a_late_join_is_counted_and_its_first_test_point_flagged_partial():
     msgs = messages(label=True)
     late = [m for m in msgs if m[1].seq >= 30]
     sink = Collect()
-    p = Pipeline(config_from_dict({**CONFIG, "segment": {
-        **CONFIG["segment"], "source": "id"}}), sinks=[sink], clock=VirtualClock())
+    p = Pipeline(
+        config_from_dict({**CONFIG, "segment": {**CONFIG["segment"], "source": "id"}}),
+        sinks=[sink],
+        clock=VirtualClock(),
+    )
     run_pipeline(received(late), p)
     assert p.health()["missed_before_join"] == {"flight": 30, "accel": 30}
-    tps = [e.estimate for e in sink.events
-           if isinstance(e, EstimateEvent) and e.estimate.window == "test_point"]
+    tps = [
+        e.estimate
+        for e in sink.events
+        if isinstance(e, EstimateEvent) and e.estimate.window == "test_point"
+    ]
     assert [e.test_point_id for e in tps] == ["TP1", "TP2"]
     assert "partial_start" in tps[0].quality and "partial_start" not in tps[1].quality
     # joined on time: nothing missed, nothing flagged
     sink = Collect()
-    p = Pipeline(config_from_dict({**CONFIG, "segment": {
-        **CONFIG["segment"], "source": "id"}}), sinks=[sink], clock=VirtualClock())
+    p = Pipeline(
+        config_from_dict({**CONFIG, "segment": {**CONFIG["segment"], "source": "id"}}),
+        sinks=[sink],
+        clock=VirtualClock(),
+    )
     run_pipeline(received(msgs), p)
     assert p.health()["missed_before_join"] == {"flight": 0, "accel": 0}
-    assert not any("partial_start" in e.estimate.quality for e in sink.events
-                   if isinstance(e, EstimateEvent))
+    assert not any(
+        "partial_start" in e.estimate.quality for e in sink.events if isinstance(e, EstimateEvent)
+    )

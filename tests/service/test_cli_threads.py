@@ -29,15 +29,27 @@ sys.exit(cli.main([sys.argv[1]]))
 def test_reproducible_commands_pin_blas_to_one_thread(command):
     # OPENBLAS_NUM_THREADS=2: without the pin the probe would report 2 threads on this machine
     env = {"OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2", "PATH": ""}
-    r = subprocess.run([sys.executable, "-c", PROBE, command], capture_output=True, text=True,
-                       env=env, timeout=60, check=False)
+    r = subprocess.run(
+        [sys.executable, "-c", PROBE, command],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        check=False,
+    )
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "1"
 
 
 def test_the_probe_sees_more_threads_without_the_pin():
     env = {"OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2", "PATH": ""}
-    r = subprocess.run([sys.executable, "-c", PROBE, "predict"], capture_output=True, text=True,
-                       env=env, timeout=60, check=False)
+    r = subprocess.run(
+        [sys.executable, "-c", PROBE, "predict"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        check=False,
+    )
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "2"

@@ -36,30 +36,65 @@ def test_flutter_margin_alarms_before_flutter_on_an_identifiable_pair(procs, tmp
     model = load_model(MODEL)
     from flutterwatch.service.model_source import model_extra
 
-    write_loci(tmp_path / "loci.json", compute_loci(model, np.arange(2.0, 201.0, 1.0)),
-               model.units, model_extra(MODEL))  # the model embedded, as predict writes it
+    write_loci(
+        tmp_path / "loci.json",
+        compute_loci(model, np.arange(2.0, 201.0, 1.0)),
+        model.units,
+        model_extra(MODEL),
+    )  # the model embedded, as predict writes it
     v_f = read_loci(tmp_path / "loci.json").flutter[0]["speed"]  # SI at sea level: EAS
     assert v_f == pytest.approx(112.74, abs=0.05)
     speeds = [round(x * v_f, 1) for x in FRACTIONS]
-    sched = {"acceleration_s": 5.0,
-             "turbulence": {"kind": "dryden", "sigma_w": 1.0, "scale_length": 500.0},
-             "points": [{"airspeed": v, "dwell_s": 60.0, "name": f"TP{k + 1}"}
-                        for k, v in enumerate(speeds)]}
+    sched = {
+        "acceleration_s": 5.0,
+        "turbulence": {"kind": "dryden", "sigma_w": 1.0, "scale_length": 500.0},
+        "points": [
+            {"airspeed": v, "dwell_s": 60.0, "name": f"TP{k + 1}"} for k, v in enumerate(speeds)
+        ],
+    }
     (tmp_path / "schedule.json").write_text(json.dumps(sched))
     # the threshold alarm is set below this section's own pitch damping (1.3 % predicted at the
     # first point: the default 1.5 % would hold every point and say nothing about the margin)
     # no identification settings: the monitor follows the loci (sub-bands around both modes)
-    config = {"alarms": {"threshold": {"damping_ratio_min": 0.005}},
-              "segment": {"window_length_s": 30.0, "window_hop_s": 30.0},
-              "plan": {"airspeeds_eas_m_s": [*speeds, round(0.88 * v_f, 1)]}}
+    config = {
+        "alarms": {"threshold": {"damping_ratio_min": 0.005}},
+        "segment": {"window_length_s": 30.0, "window_hop_s": 30.0},
+        "plan": {"airspeeds_eas_m_s": [*speeds, round(0.88 * v_f, 1)]},
+    }
     port = free_port()
     report = tmp_path / "report.json"
-    mon = start_monitor(procs, tmp_path, port, tmp_path / "loci.json", "--report", str(report),
-                        config=config)
-    src = Proc([sys.executable, "-m", "flutterwatch.cli", "simulate", str(MODEL), "--schedule",
-                str(tmp_path / "schedule.json"), "--rate", "128", "--sensors", "all", "--noise",
-                "5", "--seed", str(SEED), "--speedup", "25", "--connect", f"tcp/127.0.0.1:{port}",
-                "--aircraft", "test", "--wait", "20"], tmp_path, "simulate")
+    mon = start_monitor(
+        procs, tmp_path, port, tmp_path / "loci.json", "--report", str(report), config=config
+    )
+    src = Proc(
+        [
+            sys.executable,
+            "-m",
+            "flutterwatch.cli",
+            "simulate",
+            str(MODEL),
+            "--schedule",
+            str(tmp_path / "schedule.json"),
+            "--rate",
+            "128",
+            "--sensors",
+            "all",
+            "--noise",
+            "5",
+            "--seed",
+            str(SEED),
+            "--speedup",
+            "25",
+            "--connect",
+            f"tcp/127.0.0.1:{port}",
+            "--aircraft",
+            "test",
+            "--wait",
+            "20",
+        ],
+        tmp_path,
+        "simulate",
+    )
     procs.append(src)
     assert src.wait(240) == 0, src.stderr()[-2000:]
     assert mon.wait(120) == 0, mon.stderr()[-3000:]
@@ -81,8 +116,10 @@ def test_flutter_margin_alarms_before_flutter_on_an_identifiable_pair(procs, tmp
     for d in r["decisions"]:
         for m in d["modes"]:
             if m["mode"] == 2 and m.get("flutter_margin") is not None:
-                pts[m["flutter_margin_dynamic_pressure_pa"]] = (m["flutter_margin"],
-                                                                m["flutter_margin_std"])
+                pts[m["flutter_margin_dynamic_pressure_pa"]] = (
+                    m["flutter_margin"],
+                    m["flutter_margin_std"],
+                )
     q = np.array(sorted(pts))
     f, s = (np.array([pts[x][i] for x in q]) for i in (0, 1))
     assert len(q) >= 3 and np.all(f > 0), pts

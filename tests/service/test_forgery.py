@@ -16,6 +16,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
 from flutterwatch.service.config import config_from_dict
@@ -23,7 +24,6 @@ from flutterwatch.service.events import EstimateEvent
 from flutterwatch.service.pipeline import Pipeline, run_pipeline
 from flutterwatch.service.steps.end_of_stream import StreamEnd, end_of_stream_payload
 from flutterwatch.service.stream import Received, StreamChecks
-
 from tests.service.test_arrival_order import CONFIG, Collect, messages
 
 RX = 125_000_000 // 2  # receive time of a real value: two (flight, accel) per 1/8 s block
@@ -45,8 +45,7 @@ def through_checks(arrivals, forged_rx: int = 1_000) -> list[Received]:
 
 def estimates(arrivals, forged_rx: int = 1_000):
     sink = Collect()
-    p = Pipeline(config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(),
-                 run_id="monitor")
+    p = Pipeline(config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(), run_id="monitor")
     run_pipeline(through_checks(arrivals, forged_rx), p)
     return [e.estimate for e in sink.events if isinstance(e, EstimateEvent)], p
 
@@ -58,23 +57,48 @@ def forged_values(real, rng):
     a, f = accel[-1], flight[-1]
     out = [
         ("accel", dataclasses.replace(a, run_id="forged-run", seq=0)),
-        ("flight", dataclasses.replace(f, run_id="forged-run", seq=0, airspeed_eas_m_s=10.0,
-                                      airspeed_true_m_s=10.0)),
+        (
+            "flight",
+            dataclasses.replace(
+                f, run_id="forged-run", seq=0, airspeed_eas_m_s=10.0, airspeed_true_m_s=10.0
+            ),
+        ),
         ("accel", dataclasses.replace(a, seq=a.seq + 10**9)),
         ("flight", dataclasses.replace(f, seq=f.seq + 10**9, test_point_id="FORGED")),
         # the next sequence number with a time a century ahead (the wire itself refuses times
         # past 2**62 ns, e.g. the 9e18 ns of issue 13: tests/service/wire/test_wire.py)
         ("accel", dataclasses.replace(a, seq=a.seq + 1, t0_ns=4 * 10**18)),
         ("flight", dataclasses.replace(f, seq=f.seq + 1, time_ns=4 * 10**18)),
-        ("status", wire.StatusMsg(a.run_id, 0, 0, end_of_stream_payload(
-            {"accel": StreamEnd(a.run_id, a.seq - 5), "flight": StreamEnd(f.run_id, f.seq - 5)}))),
-        ("status", wire.StatusMsg("nobody", 0, 0, end_of_stream_payload(
-            {"accel": StreamEnd("nobody", 3)}))),
+        (
+            "status",
+            wire.StatusMsg(
+                a.run_id,
+                0,
+                0,
+                end_of_stream_payload(
+                    {
+                        "accel": StreamEnd(a.run_id, a.seq - 5),
+                        "flight": StreamEnd(f.run_id, f.seq - 5),
+                    }
+                ),
+            ),
+        ),
+        (
+            "status",
+            wire.StatusMsg(
+                "nobody", 0, 0, end_of_stream_payload({"accel": StreamEnd("nobody", 3)})
+            ),
+        ),
     ]
     # and a forged stream of consecutive values interleaved with the real one
     k = int(rng.integers(0, 1000))
-    out += [("accel", dataclasses.replace(a, run_id="forged-stream", seq=k + j,
-                                          t0_ns=a.t0_ns + j * 1000)) for j in range(3)]
+    out += [
+        (
+            "accel",
+            dataclasses.replace(a, run_id="forged-stream", seq=k + j, t0_ns=a.t0_ns + j * 1000),
+        )
+        for j in range(3)
+    ]
     return out
 
 
@@ -87,7 +111,7 @@ def test_forged_messages_amid_a_real_session_lose_no_real_block(forged_rx):
     for i, item in enumerate(real):
         mixed.append((*item, False))
         if i > 20 and i % 37 == 0:  # a burst of forgeries every ~2.3 s of data
-            mixed += [(*f, True) for f in forged_values(real[:i + 1], rng)]
+            mixed += [(*f, True) for f in forged_values(real[: i + 1], rng)]
     attacked, p = estimates(mixed, forged_rx)
     n_real = sum(1 for s, _ in real if s == "accel")
     assert p.validator.blocks == p_clean.validator.blocks == n_real  # every real block, no other

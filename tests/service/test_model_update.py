@@ -22,6 +22,8 @@ import math
 
 import numpy as np
 import pytest
+
+from flutterwatch.demo import demo_schedule, eas_m_s, monitor_config
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.locifile import read_loci
 from flutterwatch.predictor.model import load_model
@@ -36,8 +38,6 @@ from flutterwatch.service.sources.sequence import SequenceTracker
 from flutterwatch.service.steps.alarms.types import ModePoint
 from flutterwatch.service.steps.model_update import SKIPPED_NOTE, ModelUpdater
 from flutterwatch.service.stream import Received
-
-from flutterwatch.demo import demo_schedule, eas_m_s, monitor_config
 from tests.service.simfeed import BAH, SLUG_FT3, simulated_messages, write_bah_loci
 
 RHO_KG_M3 = 0.002378 * SLUG_FT3
@@ -48,8 +48,9 @@ def _received(msgs):
     trackers: dict[str, SequenceTracker] = {}
     for i, (stream, v) in enumerate(msgs):
         check = trackers.setdefault(stream, SequenceTracker()).check(v.run_id, v.seq)
-        yield Received(stream, f"flutterwatch/test/{stream}", v, 1_000_000 * (i + 1),
-                       wire.encode(v), check)
+        yield Received(
+            stream, f"flutterwatch/test/{stream}", v, 1_000_000 * (i + 1), wire.encode(v), check
+        )
 
 
 def true_flutter_eas(stiffness_scale: float, added_damping: float) -> float:
@@ -61,8 +62,9 @@ def true_flutter_eas(stiffness_scale: float, added_damping: float) -> float:
 def schedule(speeds_ft_s, stiffness_scale=1.0, added_damping=0.0):
     sch = demo_schedule()
     point = sch["points"][0]
-    sch["points"] = [{**point, "airspeed": v, "name": f"TP{k + 1}"}
-                     for k, v in enumerate(speeds_ft_s)]
+    sch["points"] = [
+        {**point, "airspeed": v, "name": f"TP{k + 1}"} for k, v in enumerate(speeds_ft_s)
+    ]
     sch["truth"] = {"stiffness_scale": stiffness_scale, "added_damping_ratio": added_damping}
     return sch
 
@@ -83,17 +85,25 @@ def fly(loci_path, speeds_ft_s, sinks=(), model=True, **truth):
     loci = read_loci(loci_path)
     report = ReportSink(None)
     msgs = list(_received(simulated_messages(schedule(speeds_ft_s, **truth), seed=1)))
-    p = Pipeline(config_for(loci, speeds_ft_s), loci,
-                 sinks=[report, *sinks], clock=VirtualClock(), run_id="monitor",
-                 model=load_model(BAH) if model else None)
+    p = Pipeline(
+        config_for(loci, speeds_ft_s),
+        loci,
+        sinks=[report, *sinks],
+        clock=VirtualClock(),
+        run_id="monitor",
+        model=load_model(BAH) if model else None,
+    )
     run_pipeline(msgs, p)
     p.close()
     return report.report(), msgs
 
 
 def updates(report, mode=2):
-    return [f for f in report["flutter_estimates"]
-            if f["method"] == "model_update" and f["mode"] == mode]
+    return [
+        f
+        for f in report["flutter_estimates"]
+        if f["method"] == "model_update" and f["mode"] == mode
+    ]
 
 
 # --------------------------------------------------------------------------- fast: the step
@@ -108,27 +118,46 @@ def test_the_updater_recovers_a_known_truth_from_exact_measurements(loci_path):
     up = ModelUpdater(model, loci)
     speeds_ft_s = [600.0, 750.0, 870.0, 960.0]
     # the truth's modes numbered as the loci number them: tracked up from the loci's 0 ft/s
-    lo = compute_loci(truth, np.unique(np.concatenate([np.linspace(0.0, 960.0, 40),
-                                                       speeds_ft_s])), n_modes=5)
+    lo = compute_loci(
+        truth, np.unique(np.concatenate([np.linspace(0.0, 960.0, 40), speeds_ft_s])), n_modes=5
+    )
     last = None
     for j, v in enumerate(speeds_ft_s):
         k = int(np.flatnonzero(lo.speeds == v)[0])
         f_hz = lo.frequency_rad_s[:, k] / (2 * math.pi)
-        pts = [ModePoint(m, v * loci.speed_m_s, 0.0, j, f_hz[m - 1], 0.005 * f_hz[m - 1],
-                         lo.damping_ratio[m - 1, k], 0.003) for m in (2, 3, 4)]
+        pts = [
+            ModePoint(
+                m,
+                v * loci.speed_m_s,
+                0.0,
+                j,
+                f_hz[m - 1],
+                0.005 * f_hz[m - 1],
+                lo.damping_ratio[m - 1, k],
+                0.003,
+            )
+            for m in (2, 3, 4)
+        ]
         last = up.add_test_point(f"TP{j + 1}", v * loci.speed_m_s, j, pts)
     assert last is not None and not last.error and last.test_points == 4
     (f2,) = [f for f in last.flutter if f.mode == 2]
     v_true = true_flutter_eas(0.9, 0.003)
     assert abs(f2.flutter_speed_eas_m_s - v_true) <= 2 * f2.flutter_speed_std_eas_m_s
     assert f2.pretest_flutter_speed_eas_m_s == pytest.approx(PRETEST_EAS, abs=0.1)
-    assert last.parameters["stiffness_scale"] == pytest.approx(0.9, abs=2 * last.std[
-        "stiffness_scale"])
+    assert last.parameters["stiffness_scale"] == pytest.approx(
+        0.9, abs=2 * last.std["stiffness_scale"]
+    )
     # an unmatched mode or one without a usable sigma is not a measurement
     n = len(up.observations())
-    up.add_test_point("TP5", 1000 * loci.speed_m_s, 5,
-                      [ModePoint(None, 304.8, 0.0, 5, 3.0, 0.01, 0.02, 0.003),
-                       ModePoint(2, 304.8, 0.0, 5, 3.0, 0.0, 0.02, 0.003)])
+    up.add_test_point(
+        "TP5",
+        1000 * loci.speed_m_s,
+        5,
+        [
+            ModePoint(None, 304.8, 0.0, 5, 3.0, 0.01, 0.02, 0.003),
+            ModePoint(2, 304.8, 0.0, 5, 3.0, 0.0, 0.02, 0.003),
+        ],
+    )
     assert len(up.observations()) == n
 
 
@@ -150,13 +179,19 @@ def softer(loci_path, tmp_path_factory):
     d = tmp_path_factory.mktemp("softer")
     mcap = d / "session.mcap"
     speeds = [600.0, 700.0, 800.0, 880.0, 950.0]
-    cfg = MonitorConfig(loci_path=str(loci_path), keys=wire.Keys("flutterwatch", "test"),
-                        model_path=str(BAH), pipeline=config_for(read_loci(loci_path), speeds))
+    cfg = MonitorConfig(
+        loci_path=str(loci_path),
+        keys=wire.Keys("flutterwatch", "test"),
+        model_path=str(BAH),
+        pipeline=config_for(read_loci(loci_path), speeds),
+    )
     clock = VirtualClock()
-    sink = McapLogSink(open_mcap(str(mcap), cfg, "monitor", loci_path.read_bytes(),
-                                 BAH.read_bytes()), cfg.keys, clock.now_ns)
-    report, _ = fly(loci_path, speeds, sinks=[sink],
-                    stiffness_scale=0.85)
+    sink = McapLogSink(
+        open_mcap(str(mcap), cfg, "monitor", loci_path.read_bytes(), BAH.read_bytes()),
+        cfg.keys,
+        clock.now_ns,
+    )
+    report, _ = fly(loci_path, speeds, sinks=[sink], stiffness_scale=0.85)
     return report, mcap, d
 
 
@@ -197,7 +232,8 @@ def test_replay_of_the_session_gives_the_live_flutter_estimates(softer, tmp_path
     logged = [m.decode().payload() for m in r.messages(["flutterwatch/test/model_update"])]
     assert [u["test_point_id"] for u in logged] == ["TP1", "TP2", "TP3", "TP4", "TP5"]
     assert [f for u in logged for f in u["flutter_estimates"]] and all(
-        u["error"] == "" for u in logged)
+        u["error"] == "" for u in logged
+    )
 
 
 @pytest.mark.slow
@@ -206,16 +242,25 @@ def test_the_update_command_writes_the_updated_model_and_its_loci(softer, capsys
 
     report, mcap, d = softer
     out, lo = d / "updated.json", d / "updated-loci.json"
-    assert cli.main(["update", str(mcap), "--model", str(BAH), "--out", str(out),
-                     "--loci-out", str(lo)]) == 0
+    assert (
+        cli.main(
+            ["update", str(mcap), "--model", str(BAH), "--out", str(out), "--loci-out", str(lo)]
+        )
+        == 0
+    )
     doc = json.loads(out.read_text())
     last = report["model_updates"][-1]
     assert doc["model_update"]["parameters"] == last["parameters"]
     assert doc["model_update"]["covariance"] == last["covariance"]
     # the file is a model file of the same format: read back, it is the corrected model
     back = load_model(out)
-    want = corrected_model(load_model(BAH), **{"stiffness_scale": last["parameters"][
-        "stiffness_scale"], "added_damping_ratio": last["parameters"]["added_damping_ratio"]})
+    want = corrected_model(
+        load_model(BAH),
+        **{
+            "stiffness_scale": last["parameters"]["stiffness_scale"],
+            "added_damping_ratio": last["parameters"]["added_damping_ratio"],
+        },
+    )
     np.testing.assert_array_equal(back.structure.flexibility, want.structure.flexibility)
     # its loci's mode-2 flutter is the monitor's last updated flutter speed (the flutter
     # crossing is bisected to ~1e-6 of the speed on either grid: 0.01 m/s)
@@ -228,8 +273,9 @@ def test_the_update_command_writes_the_updated_model_and_its_loci(softer, capsys
     assert "exists" in capsys.readouterr().err
     # another aircraft's model is refused with one line (its flutter is not the loci's)
     goland = BAH.parent / "goland_wing.json"
-    assert cli.main(["update", str(mcap), "--model", str(goland), "--out",
-                     str(d / "other.json")]) == 2
+    assert (
+        cli.main(["update", str(mcap), "--model", str(goland), "--out", str(d / "other.json")]) == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "loci were predicted from" in err[0], err
     assert not (d / "other.json").exists()
@@ -238,12 +284,34 @@ def test_the_update_command_writes_the_updated_model_and_its_loci(softer, capsys
 def test_update_command_bad_input_is_one_line(tmp_path, capsys):
     from flutterwatch import cli
 
-    assert cli.main(["update", str(tmp_path / "none.mcap"), "--model", str(BAH), "--out",
-                     str(tmp_path / "u.json")]) == 2
+    assert (
+        cli.main(
+            [
+                "update",
+                str(tmp_path / "none.mcap"),
+                "--model",
+                str(BAH),
+                "--out",
+                str(tmp_path / "u.json"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "none.mcap" in err[0], err
-    assert cli.main(["update", str(tmp_path / "none.mcap"), "--model", str(tmp_path / "x.json"),
-                     "--out", str(tmp_path / "u.json")]) == 2
+    assert (
+        cli.main(
+            [
+                "update",
+                str(tmp_path / "none.mcap"),
+                "--model",
+                str(tmp_path / "x.json"),
+                "--out",
+                str(tmp_path / "u.json"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "x.json" in err[0], err
 
@@ -253,8 +321,9 @@ def test_added_damping_is_found_and_moves_the_flutter_speed(loci_path):
     # 0.4 % added damping; test points 600-1100 ft/s (0.49-0.90 of the true 1221.5 ft/s)
     v_true = true_flutter_eas(1.0, 0.004)
     assert v_true == pytest.approx(372.3, abs=0.1)
-    report, _ = fly(loci_path, [600.0, 750.0, 870.0, 960.0, 1020.0, 1060.0, 1100.0],
-                    added_damping=0.004)
+    report, _ = fly(
+        loci_path, [600.0, 750.0, 870.0, 960.0, 1020.0, 1060.0, 1100.0], added_damping=0.004
+    )
     upd = report["model_updates"][-1]
     z, sz = upd["parameters"]["added_damping_ratio"], upd["parameters_std"]["added_damping_ratio"]
     # found, not noise: 0.19 +- 0.08 % with the identification's sigma since issue 11 (2.3
@@ -290,20 +359,40 @@ def test_the_overlay_draws_the_updated_flutter_speed_and_loci(tmp_path):
     from flutterwatch.service.overlay.writer import RerunWriter
     from flutterwatch.service.steps.alarms.types import PredictedLocus
     from flutterwatch.service.steps.model_update import ModelUpdate, UpdatedFlutter
-
     from tests.service.sinks.test_rerun_sink import Recording
 
     v = np.array([100.0, 200.0, 300.0, 400.0])
-    loci = {2: PredictedLocus.from_arrays(2, v, 2 * np.pi * np.array([3.4, 3.3, 3.1, 3.0]),
-                                          np.array([0.03, 0.02, 0.01, -0.01]))}
-    ups = [ModelUpdate("TP1", 182.9, 10, 1, {"stiffness_scale": 0.85, "added_damping_ratio": 0.0},
-                       {"stiffness_scale": 0.002, "added_damping_ratio": 0.001},
-                       {"stiffness_scale": True, "added_damping_ratio": True}, {},
-                       flutter=(UpdatedFlutter(2, 326.9, 5.0, 3.05, 352.0),), loci=loci),
-           ModelUpdate("TP2", 213.4, 20, 2, {"stiffness_scale": 0.85, "added_damping_ratio": 0.0},
-                       {"stiffness_scale": 0.001, "added_damping_ratio": 0.001},
-                       {"stiffness_scale": True, "added_damping_ratio": True}, {},
-                       flutter=(UpdatedFlutter(2, 327.8, 3.7, 3.05, 352.0),), loci=loci)]
+    loci = {
+        2: PredictedLocus.from_arrays(
+            2, v, 2 * np.pi * np.array([3.4, 3.3, 3.1, 3.0]), np.array([0.03, 0.02, 0.01, -0.01])
+        )
+    }
+    ups = [
+        ModelUpdate(
+            "TP1",
+            182.9,
+            10,
+            1,
+            {"stiffness_scale": 0.85, "added_damping_ratio": 0.0},
+            {"stiffness_scale": 0.002, "added_damping_ratio": 0.001},
+            {"stiffness_scale": True, "added_damping_ratio": True},
+            {},
+            flutter=(UpdatedFlutter(2, 326.9, 5.0, 3.05, 352.0),),
+            loci=loci,
+        ),
+        ModelUpdate(
+            "TP2",
+            213.4,
+            20,
+            2,
+            {"stiffness_scale": 0.85, "added_damping_ratio": 0.0},
+            {"stiffness_scale": 0.001, "added_damping_ratio": 0.001},
+            {"stiffness_scale": True, "added_damping_ratio": True},
+            {},
+            flutter=(UpdatedFlutter(2, 327.8, 3.7, 3.05, 352.0),),
+            loci=loci,
+        ),
+    ]
     rrd = tmp_path / "u.rrd"
     sink = RerunWriter(rrd_path=str(rrd))
     for up in ups:
@@ -315,10 +404,17 @@ def test_the_overlay_draws_the_updated_flutter_speed_and_loci(tmp_path):
     assert list(rec.scalars("/predicted/frequency_hz/updated/flutter").ravel()) == [3.05, 3.05]
     # 326.9 -+ 2 x 5.0 = 316.9 .. 336.9 -> whole m/s 317, 337
     assert rec.column("/predicted/damping_pct/updated/TP1/band2", "airspeed") == [317, 337]
-    assert rec.column("/predicted/damping_pct/updated/TP2/mode2", "airspeed") == [100, 200, 300,
-                                                                                400]
-    np.testing.assert_allclose(rec.scalars("/predicted/damping_pct/updated/TP2/mode2").ravel(),
-                               [3.0, 2.0, 1.0, -1.0], rtol=1e-12)  # 100 x zeta, exact in float
+    assert rec.column("/predicted/damping_pct/updated/TP2/mode2", "airspeed") == [
+        100,
+        200,
+        300,
+        400,
+    ]
+    np.testing.assert_allclose(
+        rec.scalars("/predicted/damping_pct/updated/TP2/mode2").ravel(),
+        [3.0, 2.0, 1.0, -1.0],
+        rtol=1e-12,
+    )  # 100 x zeta, exact in float
     texts = rec.column("/alarms/log", "TextLog:text")
     assert len(texts) == 2 and "mode 2 327.8 ± 3.7 m/s EAS (pre-test 352.0)" in str(texts[1])
     # the earlier update's loci restyled thin once the next came
@@ -333,21 +429,31 @@ def test_the_model_update_is_published_on_its_zenoh_key():
 
     from flutterwatch.service import transport
     from flutterwatch.service.sinks.zenoh_sink import ZenohSink
-
     from tests.service.conftest import free_port
 
     keys = wire.Keys("flutterwatch", "test")
     port = free_port()
-    body = {"event": "model_update", "test_point_id": "TP1", "flutter_estimates": [
-        {"mode": 2, "method": "model_update", "flutter_speed_eas_m_s": 326.9,
-         "flutter_speed_std_eas_m_s": 3.0}]}
+    body = {
+        "event": "model_update",
+        "test_point_id": "TP1",
+        "flutter_estimates": [
+            {
+                "mode": 2,
+                "method": "model_update",
+                "flutter_speed_eas_m_s": 326.9,
+                "flutter_speed_std_eas_m_s": 3.0,
+            }
+        ],
+    }
     msg = wire.StatusMsg("run", 0, 10, json.dumps(body))
     got: queue.Queue = queue.Queue()
-    with transport.open_session(transport.ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",))) as a, \
-            transport.open_session(transport.ZenohConfig(
-                connect=(f"tcp/127.0.0.1:{port}",))) as b:
-        sub = b.declare_subscriber(keys.model_update,
-                                   lambda s: got.put((str(s.key_expr), bytes(s.payload))))
+    with (
+        transport.open_session(transport.ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",))) as a,
+        transport.open_session(transport.ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",))) as b,
+    ):
+        sub = b.declare_subscriber(
+            keys.model_update, lambda s: got.put((str(s.key_expr), bytes(s.payload)))
+        )
         sink = ZenohSink(a, keys, cache_samples=0)
         time.sleep(0.5)  # the subscription reaches the publisher's session
         sink.handle(ModelUpdateEvent("TP1", 182.9, 10, None, msg))
@@ -358,18 +464,30 @@ def test_the_model_update_is_published_on_its_zenoh_key():
     assert wire.decode_status(payload).payload() == body
 
 
-def test_monitor_and_replay_refuse_another_aircrafts_model_in_one_line(loci_path, tmp_path,
-                                                                        capsys):
+def test_monitor_and_replay_refuse_another_aircrafts_model_in_one_line(loci_path, tmp_path, capsys):
     # --model of the Goland wing with the BAH loci: refused before zenoh is opened (monitor) or
     # anything is read (replay of a file that is not there is refused for the file first)
     from flutterwatch import cli
 
     goland = str(BAH.parent / "goland_wing.json")
-    assert cli.main(["monitor", "--loci", str(loci_path), "--model", goland,
-                     "--duration", "1"]) == 2
+    assert (
+        cli.main(["monitor", "--loci", str(loci_path), "--model", goland, "--duration", "1"]) == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "loci were predicted from" in err[0], err
-    assert cli.main(["monitor", "--loci", str(loci_path), "--model",
-                     str(tmp_path / "none.json"), "--duration", "1"]) == 2
+    assert (
+        cli.main(
+            [
+                "monitor",
+                "--loci",
+                str(loci_path),
+                "--model",
+                str(tmp_path / "none.json"),
+                "--duration",
+                "1",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "none.json" in err[0], err

@@ -32,18 +32,32 @@ pytestmark = pytest.mark.slow
 
 
 def config(speeds_ft_s: list[float]) -> dict:
-    return {"identify": {"modes": [2, 3, 4, 5]},
-            "segment": {"window_length_s": 30.0, "window_hop_s": 30.0},
-            "plan": {"airspeeds_eas_m_s": [v * FT_M for v in speeds_ft_s]}}
+    return {
+        "identify": {"modes": [2, 3, 4, 5]},
+        "segment": {"window_length_s": 30.0, "window_hop_s": 30.0},
+        "plan": {"airspeeds_eas_m_s": [v * FT_M for v in speeds_ft_s]},
+    }
 
 
 def fly(procs, tmp_path, loci, speeds: list[float], *extra: str, seed: int = 1) -> dict:
     port = free_port()
     report = tmp_path / "report.json"
-    mon = start_monitor(procs, tmp_path, port, loci, "--report", str(report),
-                        config=config(speeds))
-    pub = start_publisher(procs, tmp_path, port, "--bah", ",".join(map(str, speeds)),
-                          "--dwell", "90", "--speedup", "25", "--seed", str(seed), "--eos", *extra)
+    mon = start_monitor(procs, tmp_path, port, loci, "--report", str(report), config=config(speeds))
+    pub = start_publisher(
+        procs,
+        tmp_path,
+        port,
+        "--bah",
+        ",".join(map(str, speeds)),
+        "--dwell",
+        "90",
+        "--speedup",
+        "25",
+        "--seed",
+        str(seed),
+        "--eos",
+        *extra,
+    )
     pub.wait_line("done", timeout=300)
     sent = int(next(x for x in reversed(pub.lines) if x.startswith("sent ")).split()[1])
     assert mon.wait(120) == 0, mon.stderr()[-3000:]
@@ -76,7 +90,8 @@ def test_trend_alarm_fires_at_least_one_test_point_before_flutter(procs, tmp_pat
     # the flutter margin: mode 2's predicted partner, mode 1, is too damped to identify: said
     # once, no margin computed on another pair
     assert len(r["notes"]) == 1 and r["notes"][0].startswith(
-        "not applicable: partner mode 1 of mode 2"), r["notes"]
+        "not applicable: partner mode 1 of mode 2"
+    ), r["notes"]
     assert not any(a["kind"] == "flutter_margin" for a in r["alarms"])
     # go / no-go: go after every point below 0.65 of the flutter speed (from 3 test points on,
     # a trend caution - a hold - can come from the scatter of a short linear fit: measured once at

@@ -13,36 +13,65 @@ import time
 import warnings
 
 import numpy as np
-from flutterwatch.service import transport, wire
 
+from flutterwatch.service import transport, wire
 from tests.service.conftest import free_port, start_monitor, start_publisher
 from tests.service.sim_publisher import synthetic_messages
 
 # the synthetic two-mode record: identification band and short windows (see test_pipeline.py)
-CONFIG = {"identify": {"band": [10.0, 40.0], "block_duration_s": 0.5},
-          "segment": {"window_length_s": 2.0, "window_hop_s": 1.0},
-          "monitor": {"window_alarm_level": "off", "status_interval_s": 1.0},
-          "alarms": {"threshold": {"enabled": False}, "trend": {"enabled": False},
-                     "flutter_margin": {"enabled": False}, "deviation": {"enabled": False}}}
+CONFIG = {
+    "identify": {"band": [10.0, 40.0], "block_duration_s": 0.5},
+    "segment": {"window_length_s": 2.0, "window_hop_s": 1.0},
+    "monitor": {"window_alarm_level": "off", "status_interval_s": 1.0},
+    "alarms": {
+        "threshold": {"enabled": False},
+        "trend": {"enabled": False},
+        "flutter_margin": {"enabled": False},
+        "deviation": {"enabled": False},
+    },
+}
 
 
 def test_nominal_rate_malformed_burst_and_publisher_restart(procs, tmp_path, bah_loci):
     port = free_port()
     report, session = tmp_path / "report.json", tmp_path / "session.mcap"
-    mon = start_monitor(procs, tmp_path, port, bah_loci, "--report", str(report),
-                        "--mcap", str(session), "--no-history", config=CONFIG)
+    mon = start_monitor(
+        procs,
+        tmp_path,
+        port,
+        bah_loci,
+        "--report",
+        str(report),
+        "--mcap",
+        str(session),
+        "--no-history",
+        config=CONFIG,
+    )
     # publisher 1: 3 s at the nominal rate, 40 malformed payloads before block 8, then killed
-    p1 = start_publisher(procs, tmp_path, port, "--synthetic", "3", "--seed", "1",
-                         "--malformed-at", "8", "--malformed-count", "40", "--linger", name="p1")
+    p1 = start_publisher(
+        procs,
+        tmp_path,
+        port,
+        "--synthetic",
+        "3",
+        "--seed",
+        "1",
+        "--malformed-at",
+        "8",
+        "--malformed-count",
+        "40",
+        "--linger",
+        name="p1",
+    )
     p1.wait_line("done", timeout=30)
     sent1 = [int(x) for x in p1.lines[-2].split()[1:4]]
     p1.kill()
     # publisher 2: a new run (new run id, sequence from 0), 3 s, then end of stream
-    p2 = start_publisher(procs, tmp_path, port, "--synthetic", "3", "--seed", "2", "--eos",
-                         name="p2")
+    p2 = start_publisher(
+        procs, tmp_path, port, "--synthetic", "3", "--seed", "2", "--eos", name="p2"
+    )
     p2.wait_line("sent", timeout=30)  # one second of the new run is out
-    with transport.open_session(transport.ZenohConfig(
-            connect=(f"tcp/127.0.0.1:{port}",))) as s:
+    with transport.open_session(transport.ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",))) as s:
         deadline = time.monotonic() + 10
         status: list[dict] = []
         while time.monotonic() < deadline and not status:
@@ -70,8 +99,15 @@ def test_nominal_rate_malformed_burst_and_publisher_restart(procs, tmp_path, bah
     # the burst: all 40 counted and rejected, by kind (random bytes and truncations do not
     # parse, a short sample field is a size error, schema version 99 a version error)
     assert src["malformed_total"] == 40
-    assert set(src["malformed"]["accel"]) <= {"malformed", "size", "version", "value", "empty",
-                                              "channels", "time"}
+    assert set(src["malformed"]["accel"]) <= {
+        "malformed",
+        "size",
+        "version",
+        "value",
+        "empty",
+        "channels",
+        "time",
+    }
     assert src["malformed"]["accel"].get("version", 0) >= 10
     # recovered: a test point per run, each identifying the 15 Hz mode (3 s at 2 % damping:
     # sigma_f / f ~ 0.3 %, so within 3 %; the weaker 24 Hz mode may be rejected as uncertain
@@ -90,8 +126,9 @@ def test_nominal_rate_malformed_burst_and_publisher_restart(procs, tmp_path, bah
     assert not reader.report.losses
     keys = wire.Keys("flutterwatch", "test")
     blocks = [v for _, v in reader.values([keys.accel])]
-    expected = [v for s, v in synthetic_messages(3, 1, "x") if s == "accel"] + \
-               [v for s, v in synthetic_messages(3, 2, "x") if s == "accel"]
+    expected = [v for s, v in synthetic_messages(3, 1, "x") if s == "accel"] + [
+        v for s, v in synthetic_messages(3, 2, "x") if s == "accel"
+    ]
     assert len(blocks) == 48
     assert all(np.array_equal(a.samples, b.samples) for a, b in zip(blocks, expected))
     assert [a.name for a in reader.attachments] == ["loci.json"]
@@ -105,13 +142,15 @@ def test_nominal_rate_malformed_burst_and_publisher_restart(procs, tmp_path, bah
 
 
 def test_mcap_of_a_monitor_killed_with_sigkill_is_recovered_up_to_its_last_flush(
-        procs, tmp_path, bah_loci):
+    procs, tmp_path, bah_loci
+):
     from flutterwatch.service.recording.reader import RecordingWarning, SessionReader
 
     port = free_port()
     session = tmp_path / "killed.mcap"
-    mon = start_monitor(procs, tmp_path, port, bah_loci, "--mcap", str(session), "--no-history",
-                        config=CONFIG)
+    mon = start_monitor(
+        procs, tmp_path, port, bah_loci, "--mcap", str(session), "--no-history", config=CONFIG
+    )
     pub = start_publisher(procs, tmp_path, port, "--synthetic", "8", "--seed", "4", "--linger")
     sent_at: list[tuple[int, float]] = []
     for _ in range(4):  # four seconds of data
@@ -146,8 +185,18 @@ def test_end_of_stream_overtaking_the_last_block_loses_nothing(procs, tmp_path, 
 
     port = free_port()
     report, session = tmp_path / "report.json", tmp_path / "session.mcap"
-    mon = start_monitor(procs, tmp_path, port, bah_loci, "--report", str(report), "--no-history",
-                        "--mcap", str(session), config=CONFIG)
+    mon = start_monitor(
+        procs,
+        tmp_path,
+        port,
+        bah_loci,
+        "--report",
+        str(report),
+        "--no-history",
+        "--mcap",
+        str(session),
+        config=CONFIG,
+    )
     pub = start_publisher(procs, tmp_path, port, "--synthetic", "2", "--seed", "5", "--eos-early")
     pub.wait_line("done", timeout=30)
     sent = [int(x) for x in pub.lines[-2].split()[1:3]]
@@ -157,13 +206,14 @@ def test_end_of_stream_overtaking_the_last_block_loses_nothing(procs, tmp_path, 
     assert live["ingest"]["accel_blocks"] == sent[0]  # every block processed, not only received
     assert live["ingest"]["end_of_stream"]["pending"] == {}
     # in the file the notice precedes the last block, in file order and in log time
-    order = [(m.topic.rsplit("/", 1)[-1], m.log_time_ns)
-             for m in SessionReader(session).messages(order="file")]
+    order = [
+        (m.topic.rsplit("/", 1)[-1], m.log_time_ns)
+        for m in SessionReader(session).messages(order="file")
+    ]
     i_eos = next(k for k, (t, _) in enumerate(order) if t == "status")
     i_last = max(k for k, (t, _) in enumerate(order) if t == "accel")
     assert i_eos < i_last and order[i_eos][1] < order[i_last][1]
-    res = replay_main(ReplayConfig(str(session), quiet=True), out=io.StringIO(),
-                      err=io.StringIO())
+    res = replay_main(ReplayConfig(str(session), quiet=True), out=io.StringIO(), err=io.StringIO())
     assert res.report["ingest"]["accel_blocks"] == sent[0]
     assert live["test_points"] and res.report["test_points"] == live["test_points"]
 
@@ -174,12 +224,16 @@ def test_a_forged_end_of_stream_does_not_stop_the_monitor(procs, tmp_path, bah_l
     # next real values contradict it, and the monitor goes on to the real end of the stream
     port = free_port()
     report = tmp_path / "report.json"
-    mon = start_monitor(procs, tmp_path, port, bah_loci, "--report", str(report), "--no-history",
-                        config=CONFIG)
-    pub = start_publisher(procs, tmp_path, port, "--synthetic", "4", "--seed", "6",
-                          "--forge-eos-at", "16", "--eos")
+    mon = start_monitor(
+        procs, tmp_path, port, bah_loci, "--report", str(report), "--no-history", config=CONFIG
+    )
+    pub = start_publisher(
+        procs, tmp_path, port, "--synthetic", "4", "--seed", "6", "--forge-eos-at", "16", "--eos"
+    )
     pub.wait_line("done", timeout=60)
-    sent = [int(x) for x in next(x for x in reversed(pub.lines) if x.startswith("sent ")).split()[1:3]]
+    sent = [
+        int(x) for x in next(x for x in reversed(pub.lines) if x.startswith("sent ")).split()[1:3]
+    ]
     assert mon.wait(60) == 0, mon.stderr()[-3000:]
     r = json.loads(report.read_text())
     assert r["ingest"]["accel_blocks"] == sent[0] == 32  # every block, to the real end

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
 from flutterwatch.service.config import config_from_dict
@@ -21,17 +22,19 @@ from flutterwatch.service.pipeline import Pipeline, run_pipeline
 from flutterwatch.service.sinks.report import UNITS, ReportSink
 from flutterwatch.service.sources.sequence import SequenceTracker
 from flutterwatch.service.stream import Received
-
 from tests.service.sim_publisher import synthetic_messages
 
 RUN = "run-a"
-CONFIG = {"identify": {"band": [10.0, 40.0], "block_duration_s": 1.0},
-          "segment": {"window_length_s": 4.0, "window_hop_s": 2.0},
-          "monitor": {"window_alarm_level": "off"}}
+CONFIG = {
+    "identify": {"band": [10.0, 40.0], "block_duration_s": 1.0},
+    "segment": {"window_length_s": 4.0, "window_hop_s": 2.0},
+    "monitor": {"window_alarm_level": "off"},
+}
 
 
-def labelled(seconds: float, labels: list[tuple[float, str]], seed: int = 3,
-             run_id: str = RUN) -> list[tuple[str, wire.WireValue]]:
+def labelled(
+    seconds: float, labels: list[tuple[float, str]], seed: int = 3, run_id: str = RUN
+) -> list[tuple[str, wire.WireValue]]:
     """Synthetic messages with the flight state's test_point_id set by time: [(t_start_s, id)]."""
     out = []
     for stream, v in synthetic_messages(seconds, seed, run_id):
@@ -51,8 +54,16 @@ def received(msgs: list[tuple[str, wire.WireValue]]) -> list[Received]:
     out = []
     for i, (stream, v) in enumerate(msgs):
         check = trackers.setdefault(stream, SequenceTracker()).check(v.run_id, v.seq)
-        out.append(Received(stream, f"flutterwatch/test/{stream}", v, 1_000_000 * (i + 1),  # type: ignore[arg-type]
-                            wire.encode(v), check))
+        out.append(
+            Received(
+                stream,
+                f"flutterwatch/test/{stream}",
+                v,
+                1_000_000 * (i + 1),  # type: ignore[arg-type]
+                wire.encode(v),
+                check,
+            )
+        )
     return out
 
 
@@ -70,11 +81,17 @@ class Collect:
         return [e for e in self.events if isinstance(e, cls)]
 
 
-def run(msgs: list[Received], config: dict | None = None, loci: object = None
-        ) -> tuple[Pipeline, Collect]:
+def run(
+    msgs: list[Received], config: dict | None = None, loci: object = None
+) -> tuple[Pipeline, Collect]:
     sink = Collect()
-    p = Pipeline(config_from_dict(config or CONFIG), loci, sinks=[sink],
-                 clock=VirtualClock(), run_id="monitor")
+    p = Pipeline(
+        config_from_dict(config or CONFIG),
+        loci,
+        sinks=[sink],
+        clock=VirtualClock(),
+        run_id="monitor",
+    )
     run_pipeline(msgs, p)
     return p, sink
 
@@ -92,8 +109,10 @@ def test_test_point_holds_exactly_its_samples_and_identifies_the_modes():
         # exactly the samples with start_ns <= t <= end_ns (flight states at block starts)
         inside = int(np.count_nonzero((times >= end.start_ns) & (times <= end.end_ns)))
         assert ev.result.n_samples == inside
-        assert (ev.estimate.window_start_ns, ev.estimate.window_end_ns) == (end.start_ns,
-                                                                            end.end_ns)
+        assert (ev.estimate.window_start_ns, ev.estimate.window_end_ns) == (
+            end.start_ns,
+            end.end_ns,
+        )
         f = sorted(m.frequency_hz for m in ev.estimate.modes)
         # 8 s and 6 s of a 2 %/3 % damped response: the SSI frequency error is a few 0.1 %
         # (sigma_f/f ~ zeta/sqrt(2 pi zeta f T) <= 0.3 %); 2 % leaves a wide margin. Both modes
@@ -107,8 +126,9 @@ def test_test_point_holds_exactly_its_samples_and_identifies_the_modes():
     # sliding windows: 4 s every 2 s, starting on hop multiples of absolute data time from the
     # first data (the first block ends at 0.125 s: the first window starts at 2 s), to 16 s
     wins = [e.estimate for e in sink.of(EstimateEvent) if e.estimate.window == "sliding"]
-    assert [(w.window_start_ns, w.window_end_ns) for w in wins] == \
-        [(k * 2_000_000_000, k * 2_000_000_000 + 4_000_000_000) for k in range(1, 7)]
+    assert [(w.window_start_ns, w.window_end_ns) for w in wins] == [
+        (k * 2_000_000_000, k * 2_000_000_000 + 4_000_000_000) for k in range(1, 7)
+    ]
     assert all(w.time_ns == w.window_end_ns for w in wins)  # data times, not the clock
     assert p.counts["identification_failures"] == 0
 
@@ -138,13 +158,15 @@ def test_replaying_the_mcap_log_reproduces_every_estimate(tmp_path):
     clock = VirtualClock()
     live_sink = Collect()
     mcap = McapLogSink(SessionWriter(tmp_path / "s.mcap"), keys, clock.now_ns)
-    live = Pipeline(config_from_dict(CONFIG), sinks=[live_sink, mcap], clock=clock,
-                    run_id="monitor")
+    live = Pipeline(
+        config_from_dict(CONFIG), sinks=[live_sink, mcap], clock=clock, run_id="monitor"
+    )
     run_pipeline(msgs, live)
     live.close()
     replay_sink = Collect()
-    replay = Pipeline(config_from_dict(CONFIG), sinks=[replay_sink],
-                      clock=VirtualClock(), run_id="monitor")
+    replay = Pipeline(
+        config_from_dict(CONFIG), sinks=[replay_sink], clock=VirtualClock(), run_id="monitor"
+    )
     run_pipeline(McapSource(tmp_path / "s.mcap", streams=("accel", "flight")), replay)
     live_est = [e.estimate for e in live_sink.of(EstimateEvent)]
     assert [e.estimate for e in replay_sink.of(EstimateEvent)] == live_est
@@ -170,8 +192,9 @@ def test_health_counts_gaps_channel_changes_dropouts_and_restarts():
             b = dataclasses.replace(b, samples=s)
         if k >= 56:  # another channel set from 7 s on (5 channels)
             s = np.hstack([b.samples, b.samples[:, :1]])
-            b = dataclasses.replace(b, channels=(*b.channels, "ch4"),
-                                    units=(*b.units, "m/s^2"), samples=s)
+            b = dataclasses.replace(
+                b, channels=(*b.channels, "ch4"), units=(*b.units, "m/s^2"), samples=s
+            )
         msgs += [("flight", f), ("accel", b)]
     restarted = labelled(2.0, [(0.0, "TP9")], run_id="run-b")  # publisher restarted at 11 s
     msgs += [(s, _shift(v, 11_000_000_000)) for s, v in restarted]
@@ -201,9 +224,15 @@ def _shift(v: wire.WireValue, dt: int) -> wire.WireValue:
 
 def test_alarm_messages_carry_data_time_mode_and_evidence():
     # a threshold of 0.025 lies above the 15 Hz mode's 2 % damping: every test point alarms
-    cfg = {**CONFIG, "alarms": {"threshold": {"damping_ratio_min": 0.025},
-                                "trend": {"enabled": False}, "deviation": {"enabled": False},
-                                "flutter_margin": {"enabled": False}}}
+    cfg = {
+        **CONFIG,
+        "alarms": {
+            "threshold": {"damping_ratio_min": 0.025},
+            "trend": {"enabled": False},
+            "deviation": {"enabled": False},
+            "flutter_margin": {"enabled": False},
+        },
+    }
     msgs = received(labelled(10.0, [(1.0, "TP1"), (9.5, "")]))
     _p, sink = run(msgs, cfg)
     alarms = [e for e in sink.of(AlarmEvent) if e.action == "raised"]
@@ -220,8 +249,9 @@ def test_report_format(tmp_path):
     msgs = received(labelled(10.0, [(1.0, "TP1"), (9.5, "")]))
     sink = Collect()
     rep = ReportSink(tmp_path / "r.json", run_id="monitor")
-    p = Pipeline(config_from_dict(CONFIG), sinks=[sink, rep], clock=VirtualClock(),
-                 run_id="monitor")
+    p = Pipeline(
+        config_from_dict(CONFIG), sinks=[sink, rep], clock=VirtualClock(), run_id="monitor"
+    )
     run_pipeline(msgs, p)
     p.close()
     r = json.loads((tmp_path / "r.json").read_text())
@@ -231,24 +261,32 @@ def test_report_format(tmp_path):
     assert tp["id"] == "TP1" and tp["airspeed_eas_m_s"] == pytest.approx(100.0)
     est = next(e.estimate for e in sink.of(EstimateEvent) if e.estimate.window == "test_point")
     for m, w in zip(tp["modes"], est.modes):
-        assert set(m) >= {"frequency_hz", "frequency_hz_std", "damping_ratio",
-                          "damping_ratio_std", "predicted_mode", "predicted_frequency_hz",
-                          "predicted_damping_ratio"}
+        assert set(m) >= {
+            "frequency_hz",
+            "frequency_hz_std",
+            "damping_ratio",
+            "damping_ratio_std",
+            "predicted_mode",
+            "predicted_frequency_hz",
+            "predicted_damping_ratio",
+        }
         assert m["frequency_hz"] == w.frequency_hz and m["predicted_mode"] is None
         assert math.isfinite(m["damping_ratio_std"])
     assert r["alarms"] == [] and r["ingest"]["accel_blocks"] == 80
 
 
 def test_configuration_errors_name_the_key(tmp_path):
-    for bad, key in (({"identify": {"bandd": [1, 2]}}, "identify.bandd"),
-                     ({"identify": {"band": [5, 1]}}, "identify.band"),
-                     ({"monitor": {"window_alarm_level": "loud"}}, "window_alarm_level"),
-                     ({"plan": {"airspeeds_eas_m_s": [100, "x"]}}, "plan.airspeeds_eas_m_s"),
-                     ({"alarms": {"trend": {"margin_fraction": 2}}}, "margin_fraction")):
+    for bad, key in (
+        ({"identify": {"bandd": [1, 2]}}, "identify.bandd"),
+        ({"identify": {"band": [5, 1]}}, "identify.band"),
+        ({"monitor": {"window_alarm_level": "loud"}}, "window_alarm_level"),
+        ({"plan": {"airspeeds_eas_m_s": [100, "x"]}}, "plan.airspeeds_eas_m_s"),
+        ({"alarms": {"trend": {"margin_fraction": 2}}}, "margin_fraction"),
+    ):
         with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
             config_from_dict(bad)
     f = tmp_path / "c.toml"
-    f.write_text('[identify]\nband = [2.5, 16.0]\n[plan]\nairspeeds_eas_m_s = [200.0, 100.0]\n')
+    f.write_text("[identify]\nband = [2.5, 16.0]\n[plan]\nairspeeds_eas_m_s = [200.0, 100.0]\n")
     from flutterwatch.service.config import load_config
 
     cfg = load_config(f)
@@ -266,11 +304,17 @@ def test_rerun_adapter_drives_the_sink_contract():
 
     msgs = received(labelled(8.0, [(1.0, "TP1"), (7.5, "")]))
     sink = RerunLogSink(Fake(), loci=None)
-    p = Pipeline(config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(),
-                 want_spectrum=True)
+    p = Pipeline(config_from_dict(CONFIG), sinks=[sink], clock=VirtualClock(), want_spectrum=True)
     run_pipeline(msgs, p)
     p.close()
-    for name in ("log_accel", "log_flight", "log_estimate", "log_spectrum", "log_stabilisation",
-                 "log_status", "close"):
+    for name in (
+        "log_accel",
+        "log_flight",
+        "log_estimate",
+        "log_spectrum",
+        "log_stabilisation",
+        "log_status",
+        "close",
+    ):
         assert name in calls, name
     assert calls.count("log_accel") == 64

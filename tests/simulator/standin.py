@@ -29,7 +29,12 @@ class StandIn:
 
 
 def modal_standin(
-    omega_rad_s, zeta, shapes, gust_gain=None, speed: float = 100.0, density: float = 1.0,
+    omega_rad_s,
+    zeta,
+    shapes,
+    gust_gain=None,
+    speed: float = 100.0,
+    density: float = 1.0,
     labels=None,
 ) -> StandIn:
     """Modal system: omega (n,), zeta (n,), shapes (n_cp, n), gust_gain (n, n_strips)."""
@@ -49,8 +54,19 @@ def modal_standin(
     c_vel = np.hstack([psi, np.zeros((ncp, n))])
     c_acc = psi @ a[:n]
     labels = tuple(labels) if labels is not None else tuple(f"p{i + 1}" for i in range(ncp))
-    return StandIn(a, b_gust, b_force, c_disp, c_vel, c_acc, psi @ gg, psi @ psi.T, labels,
-                   float(speed), float(density))
+    return StandIn(
+        a,
+        b_gust,
+        b_force,
+        c_disp,
+        c_vel,
+        c_acc,
+        psi @ gg,
+        psi @ psi.T,
+        labels,
+        float(speed),
+        float(density),
+    )
 
 
 def three_mode(speed: float = 100.0) -> StandIn:

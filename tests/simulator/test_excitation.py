@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.simulator.excitation import (
     BurstRandom,
@@ -93,8 +94,9 @@ def test_burst_random_rms_band_and_gating():
 def test_burst_random_is_a_pure_function_of_time():
     t = np.arange(0, 10, 1 / 128.0)
     whole = burst_random(t, 1.0, 1.0, 10.0, 2.0, 0.6, seed=3)
-    pieces = np.concatenate([burst_random(c, 1.0, 1.0, 10.0, 2.0, 0.6, seed=3)
-                             for c in np.array_split(t, 17)])
+    pieces = np.concatenate(
+        [burst_random(c, 1.0, 1.0, 10.0, 2.0, 0.6, seed=3) for c in np.array_split(t, 17)]
+    )
     assert np.array_equal(whole, pieces)
     limited = burst_random(t, 1.0, 1.0, 10.0, 2.0, 0.6, seed=3, n_bursts=2)
     assert np.all(limited[t >= 4.0] == 0) and np.array_equal(limited[t < 4], whole[t < 4])
@@ -104,8 +106,9 @@ def test_force_matrix_places_and_weights_signals():
     t = np.arange(0, 1, 0.01)
     rap = StickRap(2.0, 0.1)
     sweep = SineSweep(1.0, 5.0, 1.0, 1.0)
-    f = force_matrix((Exciter(rap, ("b", "c"), (1.0, -2.0)), Exciter(sweep, ("b",))),
-                     ("a", "b", "c"), t)
+    f = force_matrix(
+        (Exciter(rap, ("b", "c"), (1.0, -2.0)), Exciter(sweep, ("b",))), ("a", "b", "c"), t
+    )
     np.testing.assert_array_equal(f[:, 0], 0)
     np.testing.assert_allclose(f[:, 1], rap.force(t) + sweep.force(t))
     np.testing.assert_allclose(f[:, 2], -2 * rap.force(t))
@@ -124,8 +127,10 @@ def test_force_matrix_places_and_weights_signals():
         (lambda: BurstRandom(1.0, 1.0, 10.0, 1.0, seed=-1), "seed"),
         (lambda: Exciter(StickRap(1.0, 0.1), ()), "at least one"),
         (lambda: Exciter(StickRap(1.0, 0.1), ("a",), (1.0, 2.0)), "gains must match"),
-        (lambda: force_matrix((Exciter(StickRap(1.0, 0.1), ("z",)),), ("a",), [0.0]),
-         "'z' is not in the model"),
+        (
+            lambda: force_matrix((Exciter(StickRap(1.0, 0.1), ("z",)),), ("a",), [0.0]),
+            "'z' is not in the model",
+        ),
         (lambda: burst_lines(1.0, 2.0, 0.0), "on_time_s"),
     ],
 )

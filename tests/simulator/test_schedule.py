@@ -6,6 +6,7 @@ import copy
 import json
 
 import pytest
+
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.simulator.excitation import BurstRandom, SineDwell, SineSweep, StickRap
 from flutterwatch.simulator.schedule import TruthDeviation, schedule_from_dict, schedule_to_dict
@@ -17,18 +18,55 @@ GOOD = {
     "turbulence": {"kind": "von_karman", "sigma_w": 3.0, "scale_length": 2500.0},
     "truth": {"stiffness_scale": 0.95, "added_damping_ratio": 0.01},
     "points": [
-        {"airspeed": 400.0, "dwell_s": 60.0, "name": "A",
-         "excitation": {"kind": "sweep", "at": ["s5_h3"], "f0_hz": 1.0, "f1_hz": 15.0,
-                        "duration_s": 30.0, "amplitude": 200.0, "spacing": "log"}},
-        {"airspeed": 500.0, "dwell_s": 40.0,
-         "excitation": [
-             {"kind": "dwell", "at": ["s5_h1", "s5_h3"], "gains": [1, -1],
-              "frequency_hz": 3.6, "dwell_s": 10.0, "amplitude": 100.0},
-             {"kind": "stick_rap", "at": "s4_h3", "amplitude": 50.0, "width_s": 0.02,
-              "start_s": 20.0}]},
-        {"airspeed": 550.0, "dwell_s": 30.0,
-         "excitation": {"kind": "burst_random", "at": ["s5_h3"], "rms": 30.0, "f_low_hz": 1.0,
-                        "f_high_hz": 20.0, "period_s": 4.0, "on_fraction": 0.5, "seed": 7}},
+        {
+            "airspeed": 400.0,
+            "dwell_s": 60.0,
+            "name": "A",
+            "excitation": {
+                "kind": "sweep",
+                "at": ["s5_h3"],
+                "f0_hz": 1.0,
+                "f1_hz": 15.0,
+                "duration_s": 30.0,
+                "amplitude": 200.0,
+                "spacing": "log",
+            },
+        },
+        {
+            "airspeed": 500.0,
+            "dwell_s": 40.0,
+            "excitation": [
+                {
+                    "kind": "dwell",
+                    "at": ["s5_h1", "s5_h3"],
+                    "gains": [1, -1],
+                    "frequency_hz": 3.6,
+                    "dwell_s": 10.0,
+                    "amplitude": 100.0,
+                },
+                {
+                    "kind": "stick_rap",
+                    "at": "s4_h3",
+                    "amplitude": 50.0,
+                    "width_s": 0.02,
+                    "start_s": 20.0,
+                },
+            ],
+        },
+        {
+            "airspeed": 550.0,
+            "dwell_s": 30.0,
+            "excitation": {
+                "kind": "burst_random",
+                "at": ["s5_h3"],
+                "rms": 30.0,
+                "f_low_hz": 1.0,
+                "f_high_hz": 20.0,
+                "period_s": 4.0,
+                "on_fraction": 0.5,
+                "seed": 7,
+            },
+        },
         {"airspeed": 600.0, "dwell_s": 20.0, "excitation": {"kind": "none"}},
     ],
 }
@@ -39,7 +77,11 @@ def test_parse_good_schedule():
     assert s.turbulence == Turbulence("von_karman", 3.0, 2500.0)
     assert s.truth == TruthDeviation(stiffness_scale=0.95, added_damping_ratio=0.01)
     assert [type(e.signal) for p in s.points for e in p.exciters] == [
-        SineSweep, SineDwell, StickRap, BurstRandom]
+        SineSweep,
+        SineDwell,
+        StickRap,
+        BurstRandom,
+    ]
     assert s.points[1].exciters[0].weights() == (1.0, -1.0)
     assert s.points[1].exciters[1].at == ("s4_h3",)
     assert s.points[3].exciters == ()
@@ -84,14 +126,32 @@ def _with(path, value):
         ({"points": [], "speed": 3}, r"unknown key\(s\) \['speed'\]"),
         (_with(["points", 0, "airspeed"], -5.0), r"points\[0\].airspeed must be > 0, got -5.0"),
         (_with(["points", 1, "dwell_s"], "long"), r"points\[1\].dwell_s must be a finite number"),
-        (_with(["points", 0, "dwell_s"], KeyError), r"points\[0\]: missing required key\(s\) \['dwell_s'\]"),
+        (
+            _with(["points", 0, "dwell_s"], KeyError),
+            r"points\[0\]: missing required key\(s\) \['dwell_s'\]",
+        ),
         (_with(["points", 0, "density"], 0.0), r"points\[0\].density must be > 0"),
-        (_with(["points", 0, "excitation", "kind"], "chirp"), r"points\[0\].excitation.kind must be one of"),
-        (_with(["points", 0, "excitation", "f1_hz"], KeyError), r"missing required key\(s\) \['f1_hz'\]"),
-        (_with(["points", 0, "excitation", "f0"], 1.0), r"points\[0\].excitation: unknown key\(s\) \['f0'\]"),
-        (_with(["points", 0, "excitation", "spacing"], "cubic"), r"points\[0\].excitation: sweep spacing"),
+        (
+            _with(["points", 0, "excitation", "kind"], "chirp"),
+            r"points\[0\].excitation.kind must be one of",
+        ),
+        (
+            _with(["points", 0, "excitation", "f1_hz"], KeyError),
+            r"missing required key\(s\) \['f1_hz'\]",
+        ),
+        (
+            _with(["points", 0, "excitation", "f0"], 1.0),
+            r"points\[0\].excitation: unknown key\(s\) \['f0'\]",
+        ),
+        (
+            _with(["points", 0, "excitation", "spacing"], "cubic"),
+            r"points\[0\].excitation: sweep spacing",
+        ),
         (_with(["points", 0, "excitation", "at"], []), r"excitation.at must be a non-empty list"),
-        (_with(["points", 1, "excitation", 0, "gains"], [1]), r"excitation\[0\]: exciter gains must match"),
+        (
+            _with(["points", 1, "excitation", 0, "gains"], [1]),
+            r"excitation\[0\]: exciter gains must match",
+        ),
         (_with(["points", 1, "excitation", 1, "width_s"], 0), r"excitation\[1\]: width_s must be"),
         (_with(["points", 2, "excitation", "seed"], 1.5), r"excitation.seed must be an integer"),
         (_with(["points", 2, "excitation", "on_fraction"], 2), r"on_fraction must be in \(0, 1\]"),

@@ -7,13 +7,15 @@ import itertools
 import numpy as np
 import pytest
 import scipy.signal
+
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.simulator.sensors import SensorChain, SensorConfig
 
 
 def _gain_db(cfg, f_over_fs):
-    _, h = scipy.signal.sosfreqz(cfg.antialias_sos(), worN=np.asarray(f_over_fs) * cfg.fs_hz,
-                                 fs=cfg.internal_fs_hz)
+    _, h = scipy.signal.sosfreqz(
+        cfg.antialias_sos(), worN=np.asarray(f_over_fs) * cfg.fs_hz, fs=cfg.internal_fs_hz
+    )
     return 20 * np.log10(np.abs(h))
 
 
@@ -40,8 +42,9 @@ def test_chain_output_does_not_depend_on_chunking_without_noise():
 def test_point_sampling_without_filter_is_decimation():
     cfg = SensorConfig(fs_hz=10.0, oversample=4, antialias_order=0)
     x = np.arange(40.0)[:, None]
-    np.testing.assert_array_equal(SensorChain(cfg, 1, np.random.default_rng()).process(x)[:, 0],
-                                  np.arange(0, 40, 4))
+    np.testing.assert_array_equal(
+        SensorChain(cfg, 1, np.random.default_rng()).process(x)[:, 0], np.arange(0, 40, 4)
+    )
 
 
 def test_noise_is_the_requested_percentage_of_rms():

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.signal
+
 from flutterwatch.predictor.errors import ComputationError, ConfigError
 from flutterwatch.predictor.model import load_model
 from flutterwatch.predictor.poles import modal_parameters
@@ -75,8 +76,9 @@ def test_zoh_of_integrator_chain():
     np.testing.assert_allclose(gam[:, 0], [0.005, 0.1], atol=1e-15)
 
 
-@pytest.mark.parametrize("m, lift", [(1, 8), (15, 8), (16, 8), (17, 8), (100, 8), (4096, 45),
-                                     (5000, 45), (5000, 4999)])
+@pytest.mark.parametrize(
+    "m, lift", [(1, 8), (15, 8), (16, 8), (17, 8), (100, 8), (4096, 45), (5000, 45), (5000, 4999)]
+)
 def test_lifted_recursion_equals_step_by_step(m, lift):
     rng = np.random.default_rng(m)
     n = 12
@@ -122,8 +124,9 @@ def _log_decrement_damping(sys, pole, point, fs=512.0):
     dwell = SineDwell(fd, 10.0, 1000.0)
     cycles = math.ceil(1.5 / (2 * np.pi * zeta_true))  # decay to e^-1.5 ~ 0.22
     dur = dwell.cutoff_s + cycles / fd + 2 * settle_s
-    r = simulate_response(sys, [Channel(point)], fs, int(dur * fs),
-                          exciters=[Exciter(dwell, (point,))])
+    r = simulate_response(
+        sys, [Channel(point)], fs, int(dur * fs), exciters=[Exciter(dwell, (point,))]
+    )
     y = r.y[:, 0]
     sos = scipy.signal.butter(3, [0.8 * fd, 1.25 * fd], btype="band", fs=fs, output="sos")
     y = scipy.signal.sosfiltfilt(sos, y)
@@ -166,8 +169,9 @@ def _assert_psd_peaks(sys, chans, poles, fs, seconds, seed, turbulence):
     f_d: inside the half-power band, where the PSD is within 3 dB of its peak, so the estimator's
     scatter (Welch, ~70 averages: +-25 %) cannot move it further; df is the bin width.
     """
-    r = simulate_response(sys, chans, fs, int(seconds * fs), turbulence=turbulence,
-                          rng=np.random.default_rng(seed))
+    r = simulate_response(
+        sys, chans, fs, int(seconds * fs), turbulence=turbulence, rng=np.random.default_rng(seed)
+    )
     f, p = scipy.signal.welch(r.y, fs=fs, nperseg=4096, axis=0)
     p = p.sum(axis=1)
     mp = modal_parameters(poles)
@@ -182,8 +186,9 @@ def _assert_psd_peaks(sys, chans, poles, fs, seconds, seed, turbulence):
 def test_response_psd_peaks_at_eigenfrequencies_standin():
     sys = three_mode()
     _, poles = oscillatory_poles(sys.a)
-    _assert_psd_peaks(sys, channels(sys.labels), poles, 64.0, 600.0, 1,
-                      Turbulence("dryden", 3.0, 300.0))
+    _assert_psd_peaks(
+        sys, channels(sys.labels), poles, 64.0, 600.0, 1, Turbulence("dryden", 3.0, 300.0)
+    )
 
 
 def test_response_psd_peaks_at_eigenfrequencies_bah_wing(bah):
@@ -193,8 +198,9 @@ def test_response_psd_peaks_at_eigenfrequencies_bah_wing(bah):
     mp = modal_parameters(poles)
     keep = (mp.frequency_rad_s / (2 * np.pi) < 25) & (mp.damping_ratio < 0.05)
     assert keep.sum() == 6
-    _assert_psd_peaks(sys, channels(sys.labels), poles[keep], 128.0, 600.0, 2,
-                      Turbulence("dryden", 3.0, 1750.0))
+    _assert_psd_peaks(
+        sys, channels(sys.labels), poles[keep], 128.0, 600.0, 2, Turbulence("dryden", 3.0, 1750.0)
+    )
 
 
 def test_gust_inside_augmented_system_has_filter_spectrum():
@@ -202,8 +208,9 @@ def test_gust_inside_augmented_system_has_filter_spectrum():
     sys = three_mode(speed=200.0)
     turb = Turbulence("von_karman", 2.0, 100.0)
     fs, nperseg, k_avg = 8.0, 1024, 200
-    r = simulate_response(sys, [Channel("p1")], fs, nperseg * k_avg, turbulence=turb,
-                          rng=np.random.default_rng(5))
+    r = simulate_response(
+        sys, [Channel("p1")], fs, nperseg * k_avg, turbulence=turb, rng=np.random.default_rng(5)
+    )
     _welch_check(r.gust, fs, nperseg, _folded(turb.filter(200.0).psd, fs), f_max=3.0)
 
 
@@ -215,32 +222,58 @@ def _standin_factory(calls=None):
         if calls is not None:
             calls.append(v)
         return three_mode(speed=v)
+
     return system_at
 
 
 def _schedule(turbulence=True, acceleration_s=2.0):
     from flutterwatch.simulator.schedule import schedule_from_dict
-    return schedule_from_dict({
-        "acceleration_s": acceleration_s,
-        "transition_steps": 3,
-        "turbulence": {"kind": "dryden", "sigma_w": 2.0, "scale_length": 300.0}
-        if turbulence else None,
-        "points": [
-            {"airspeed": 100.0, "dwell_s": 3.0,
-             "excitation": {"kind": "burst_random", "at": ["p1", "p2"], "gains": [1, -0.5],
-                            "rms": 10.0, "f_low_hz": 1, "f_high_hz": 15, "period_s": 1.0,
-                            "on_fraction": 0.5, "seed": 4}},
-            {"airspeed": 150.0, "dwell_s": 2.5,
-             "excitation": {"kind": "dwell", "at": "p4", "frequency_hz": 5.0, "dwell_s": 1.0,
-                            "amplitude": 5.0}},
-        ],
-    })
+
+    return schedule_from_dict(
+        {
+            "acceleration_s": acceleration_s,
+            "transition_steps": 3,
+            "turbulence": {"kind": "dryden", "sigma_w": 2.0, "scale_length": 300.0}
+            if turbulence
+            else None,
+            "points": [
+                {
+                    "airspeed": 100.0,
+                    "dwell_s": 3.0,
+                    "excitation": {
+                        "kind": "burst_random",
+                        "at": ["p1", "p2"],
+                        "gains": [1, -0.5],
+                        "rms": 10.0,
+                        "f_low_hz": 1,
+                        "f_high_hz": 15,
+                        "period_s": 1.0,
+                        "on_fraction": 0.5,
+                        "seed": 4,
+                    },
+                },
+                {
+                    "airspeed": 150.0,
+                    "dwell_s": 2.5,
+                    "excitation": {
+                        "kind": "dwell",
+                        "at": "p4",
+                        "frequency_hz": 5.0,
+                        "dwell_s": 1.0,
+                        "amplitude": 5.0,
+                    },
+                },
+            ],
+        }
+    )
 
 
 def _collect(blocks):
     blocks = list(blocks)
-    cat = {k: np.concatenate([getattr(b, k) for b in blocks])
-           for k in ("samples", "airspeed", "density", "test_point", "steady")}
+    cat = {
+        k: np.concatenate([getattr(b, k) for b in blocks])
+        for k in ("samples", "airspeed", "density", "test_point", "steady")
+    }
     return blocks, cat
 
 
@@ -248,12 +281,18 @@ def test_block_size_does_not_change_samples():
     sch = _schedule()
     sensors = SensorConfig(fs_hz=64.0, oversample=4, noise_percent_rms=5.0)
     chans = channels(["p1", "p3"]) + (Channel("p2", "deflection"),)
-    ref_blocks, ref = _collect(simulate_schedule(_standin_factory(), sch, chans, sensors, seed=9,
-                                                 block_size=10**6, chunk_size=100))
+    ref_blocks, ref = _collect(
+        simulate_schedule(
+            _standin_factory(), sch, chans, sensors, seed=9, block_size=10**6, chunk_size=100
+        )
+    )
     assert len(ref_blocks) == 1
     for bs in (1, 7, 64, 333):
-        blocks, cat = _collect(simulate_schedule(_standin_factory(), sch, chans, sensors, seed=9,
-                                                 block_size=bs, chunk_size=100))
+        blocks, cat = _collect(
+            simulate_schedule(
+                _standin_factory(), sch, chans, sensors, seed=9, block_size=bs, chunk_size=100
+            )
+        )
         for k in ref:
             assert np.array_equal(cat[k], ref[k]), (bs, k)
         assert all(b.n_samples == bs for b in blocks[:-1])
@@ -282,10 +321,15 @@ def test_schedule_timeline_and_flight_state():
 
 def test_simulation_is_lazy_with_bounded_work():
     calls: list[float] = []
-    long = Schedule(tuple(TestPoint(100.0 + 10 * k, 1000.0) for k in range(5)), 5.0, 2,
-                    Turbulence("dryden", 1.0, 300.0))
-    it = simulate_schedule(_standin_factory(calls), long, channels(["p1"]),
-                           SensorConfig(fs_hz=64.0), block_size=64)
+    long = Schedule(
+        tuple(TestPoint(100.0 + 10 * k, 1000.0) for k in range(5)),
+        5.0,
+        2,
+        Turbulence("dryden", 1.0, 300.0),
+    )
+    it = simulate_schedule(
+        _standin_factory(calls), long, channels(["p1"]), SensorConfig(fs_hz=64.0), block_size=64
+    )
     first = next(it)
     assert first.n_samples == 64 and first.start_index == 0
     assert calls == [100.0]  # only the first test point was built to produce the first block
@@ -294,30 +338,44 @@ def test_simulation_is_lazy_with_bounded_work():
 def test_state_is_carried_across_a_speed_change():
     # no acceleration, point sampling: the run equals two chained single-speed responses
     dwell = SineDwell(2.0, 1.0, 3.0)
-    sch = Schedule((TestPoint(100.0, 2.0, (Exciter(dwell, ("p2",)),)), TestPoint(160.0, 2.0)),
-                   acceleration_s=0.0)
+    sch = Schedule(
+        (TestPoint(100.0, 2.0, (Exciter(dwell, ("p2",)),)), TestPoint(160.0, 2.0)),
+        acceleration_s=0.0,
+    )
 
     def system_at(v, rho):  # a different system at each speed
-        return modal_standin(2 * np.pi * np.array([2.0, 5.0]) * (v / 100.0), [0.02, 0.03],
-                             [[1.0, 0.5], [0.7, -0.8]], speed=v)
+        return modal_standin(
+            2 * np.pi * np.array([2.0, 5.0]) * (v / 100.0),
+            [0.02, 0.03],
+            [[1.0, 0.5], [0.7, -0.8]],
+            speed=v,
+        )
 
     fs = 50.0
     sensors = SensorConfig(fs_hz=fs, oversample=1, antialias_order=0)
     _, cat = _collect(simulate_schedule(system_at, sch, channels(["p1"]), sensors))
-    r1 = simulate_response(system_at(100.0, None), channels(["p1"]), fs, 100,
-                           exciters=[Exciter(dwell, ("p2",))])
+    r1 = simulate_response(
+        system_at(100.0, None), channels(["p1"]), fs, 100, exciters=[Exciter(dwell, ("p2",))]
+    )
     r2 = simulate_response(system_at(160.0, None), channels(["p1"]), fs, 100, z0=r1.z_end)
     ref = np.concatenate([r1.y[:, 0], r2.y[:, 0]])
-    np.testing.assert_allclose(cat["samples"][:, 0], ref.astype(np.float32), rtol=2e-7,
-                               atol=1e-7 * np.abs(ref).max())  # float32 output rounding
+    np.testing.assert_allclose(
+        cat["samples"][:, 0], ref.astype(np.float32), rtol=2e-7, atol=1e-7 * np.abs(ref).max()
+    )  # float32 output rounding
 
 
 def test_diverging_response_raises():
     unstable = modal_standin([2 * np.pi * 2.0], [-0.5], [[1.0]])
     sch = Schedule((TestPoint(100.0, 200.0, (Exciter(SineDwell(2.0, 1.0, 1.0), ("p1",)),)),))
     with pytest.raises(ComputationError, match="unstable"):
-        list(simulate_schedule(lambda v, rho: unstable, sch, channels(["p1"]),
-                               SensorConfig(fs_hz=20.0, oversample=1, antialias_order=0)))
+        list(
+            simulate_schedule(
+                lambda v, rho: unstable,
+                sch,
+                channels(["p1"]),
+                SensorConfig(fs_hz=20.0, oversample=1, antialias_order=0),
+            )
+        )
 
 
 def test_stationary_start_needs_a_stable_first_point():
@@ -330,13 +388,23 @@ def test_stationary_start_needs_a_stable_first_point():
 @pytest.mark.parametrize(
     "call, match",
     [
-        (lambda: list(simulate_schedule(_standin_factory(), _schedule(), channels(["tip"]))),
-         "control point 'tip' is not in the model"),
+        (
+            lambda: list(simulate_schedule(_standin_factory(), _schedule(), channels(["tip"]))),
+            "control point 'tip' is not in the model",
+        ),
         (lambda: list(simulate_schedule(_standin_factory(), _schedule(), ())), "at least one"),
-        (lambda: list(simulate_schedule(_standin_factory(), _schedule(), channels(["p1", "p1"]))),
-         "duplicate"),
-        (lambda: list(simulate_schedule(_standin_factory(), _schedule(), channels(["p1"]),
-                                        block_size=0)), "block_size"),
+        (
+            lambda: list(
+                simulate_schedule(_standin_factory(), _schedule(), channels(["p1", "p1"]))
+            ),
+            "duplicate",
+        ),
+        (
+            lambda: list(
+                simulate_schedule(_standin_factory(), _schedule(), channels(["p1"]), block_size=0)
+            ),
+            "block_size",
+        ),
         (lambda: Channel("p1", "jerk"), "quantity"),
         (lambda: parse_channel("p1.acceleration"), "suffix"),
     ],
@@ -373,17 +441,24 @@ def test_truth_in_vacuo_bah_wing_matches_published_vibration_frequencies(bah):
     # give 12.798, 22.322, 45.744, 73.504 rad/s (5 digits: 5e-5 relative)
     sch = Schedule((TestPoint(100.0, 1.0, density=1e-12),))
     (t,) = schedule_truth(model_system_factory(bah), sch)
-    np.testing.assert_allclose(t.modal.frequency_rad_s[:4], [12.798, 22.322, 45.744, 73.504],
-                               rtol=5e-5)
+    np.testing.assert_allclose(
+        t.modal.frequency_rad_s[:4], [12.798, 22.322, 45.744, 73.504], rtol=5e-5
+    )
     assert np.all(np.abs(t.modal.damping_ratio) < 1e-9)
 
 
 def test_truth_deviation_scales_the_structure(bah):
     w0 = vibration_frequencies(bah)
-    np.testing.assert_allclose(vibration_frequencies(deviate_model(bah, TruthDeviation(
-        stiffness_scale=1.21))), 1.1 * w0, rtol=1e-9)
-    np.testing.assert_allclose(vibration_frequencies(deviate_model(bah, TruthDeviation(
-        mass_scale=1.21))), w0 / 1.1, rtol=1e-9)
+    np.testing.assert_allclose(
+        vibration_frequencies(deviate_model(bah, TruthDeviation(stiffness_scale=1.21))),
+        1.1 * w0,
+        rtol=1e-9,
+    )
+    np.testing.assert_allclose(
+        vibration_frequencies(deviate_model(bah, TruthDeviation(mass_scale=1.21))),
+        w0 / 1.1,
+        rtol=1e-9,
+    )
     assert deviate_model(bah, TruthDeviation()) is bah
     # added modal damping: every in-vacuo mode gets zeta = 0.02 (classical damping)
     sys = model_system_factory(bah, TruthDeviation(added_damping_ratio=0.02))(100.0, 1e-12)
@@ -395,24 +470,34 @@ def test_truth_deviation_scales_the_structure(bah):
 
 def test_truth_deviation_of_a_modal_structure():
     from flutterwatch.predictor.model import parse_model
+
     raw = {
         "units": {"length": "ft", "mass": "slug", "force": "lbf", "time": "s"},
-        "structure": {"kind": "modal", "frequencies_rad_s": [10.0, 30.0],
-                      "generalized_mass": [2.0, 3.0], "damping_ratio": [0.02, 0.01],
-                      "shapes": [[1.0, 0.5], [0.8, -0.6], [0.3, 1.0], [0.1, 0.2]]},
-        "strips": [{"semichord": 3.0, "width": 4.0, "y": 2.0},
-                   {"semichord": 2.5, "width": 4.0, "y": 6.0}],
+        "structure": {
+            "kind": "modal",
+            "frequencies_rad_s": [10.0, 30.0],
+            "generalized_mass": [2.0, 3.0],
+            "damping_ratio": [0.02, 0.01],
+            "shapes": [[1.0, 0.5], [0.8, -0.6], [0.3, 1.0], [0.1, 0.2]],
+        },
+        "strips": [
+            {"semichord": 3.0, "width": 4.0, "y": 2.0},
+            {"semichord": 2.5, "width": 4.0, "y": 6.0},
+        ],
         "reference": {"area": 44.0, "semichord": 2.75, "density": 0.002378},
     }
     m = parse_model(raw)
-    d = deviate_model(m, TruthDeviation(stiffness_scale=1.21, mass_scale=1.44, damping_scale=2.0,
-                                        added_damping_ratio=0.005))
+    d = deviate_model(
+        m,
+        TruthDeviation(
+            stiffness_scale=1.21, mass_scale=1.44, damping_scale=2.0, added_damping_ratio=0.005
+        ),
+    )
     s = d.structure
     # omega sqrt(K/M scale) = omega * 1.1 / 1.2; physical C scaled by 2: zeta 2/sqrt(1.21 1.44)
     np.testing.assert_allclose(s.frequencies_rad_s, np.array([10.0, 30.0]) * 1.1 / 1.2)
     np.testing.assert_allclose(s.generalized_mass, [2.88, 4.32])
-    np.testing.assert_allclose(s.damping_ratio,
-                               np.array([0.02, 0.01]) * 2 / (1.1 * 1.2) + 0.005)
+    np.testing.assert_allclose(s.damping_ratio, np.array([0.02, 0.01]) * 2 / (1.1 * 1.2) + 0.005)
     # and the simulated aircraft's in-vacuo poles follow
     sys = model_system_factory(m, TruthDeviation(stiffness_scale=1.21))(50.0, 1e-12)
     _, poles = oscillatory_poles(sys.a)
@@ -421,8 +506,11 @@ def test_truth_deviation_of_a_modal_structure():
 
 def test_block_times_in_integer_nanoseconds():
     sch = Schedule((TestPoint(100.0, 3.0),))
-    blocks = list(simulate_schedule(_standin_factory(), sch, channels(["p1"]),
-                                    SensorConfig(fs_hz=300.0), block_size=256))
+    blocks = list(
+        simulate_schedule(
+            _standin_factory(), sch, channels(["p1"]), SensorConfig(fs_hz=300.0), block_size=256
+        )
+    )
     assert [b.start_time_ns for b in blocks] == [round(b.start_index * 1e9 / 300) for b in blocks]
     assert blocks[3].start_time_ns == 2_560_000_000  # 768 / 300 s exactly
 
@@ -431,12 +519,15 @@ def test_truth_to_dict_is_json_and_exact():
     import json
 
     from flutterwatch.simulator.simulate import truth_to_dict
+
     d = json.loads(json.dumps(truth_to_dict(schedule_truth(_standin_factory(), _schedule()))))
     assert [p["airspeed"] for p in d] == [100.0, 150.0]
     modes = d[0]["modes"]
-    np.testing.assert_allclose([m["frequency_hz"] for m in modes],
-                               np.array([2.0, 5.0, 11.0]) * np.sqrt(1 - np.array([1, 2, 3])**2 * 1e-4),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        [m["frequency_hz"] for m in modes],
+        np.array([2.0, 5.0, 11.0]) * np.sqrt(1 - np.array([1, 2, 3]) ** 2 * 1e-4),
+        rtol=1e-12,
+    )
     np.testing.assert_allclose([m["damping_ratio"] for m in modes], [0.01, 0.02, 0.03], rtol=1e-10)
     assert d[0]["real_poles"] == []
 

@@ -11,6 +11,7 @@ import scipy.integrate
 import scipy.linalg
 import scipy.signal
 import scipy.stats
+
 from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.simulator.turbulence import (
     VON_KARMAN_A,
@@ -90,8 +91,9 @@ def _welch_check(series, fs, nperseg, reference_one_sided_hz, f_max):
         for Hann (periodogram correlation rho^2 = 4/9 with the adjacent bin, 1/36 two bins
         away), and must lie within 4 standard deviations of 1.
     """
-    f, p = scipy.signal.welch(series, fs=fs, window="hann", nperseg=nperseg, noverlap=0,
-                              detrend=False)
+    f, p = scipy.signal.welch(
+        series, fs=fs, window="hann", nperseg=nperseg, noverlap=0, detrend=False
+    )
     k_avg = series.size // nperseg
     sel = (np.arange(f.size) >= 3) & (f <= f_max)  # bins 0-2 see the window's DC leakage
     fb, ratio = f[sel], p[sel] / reference_one_sided_hz(f[sel])
@@ -146,8 +148,10 @@ def test_gust_series_is_reproducible_and_seeded():
         (lambda: dryden_filter(SIGMA, 0.0, V), "scale_length must be"),
         (lambda: von_karman_filter(SIGMA, L, float("nan")), "airspeed must be"),
         (lambda: Turbulence("kaimal", SIGMA, L), "turbulence kind"),
-        (lambda: gust_series(dryden_filter(SIGMA, L, V), -3, 10.0, np.random.default_rng()),
-         "n_samples"),
+        (
+            lambda: gust_series(dryden_filter(SIGMA, L, V), -3, 10.0, np.random.default_rng()),
+            "n_samples",
+        ),
     ],
 )
 def test_turbulence_errors(call, match):

@@ -91,25 +91,43 @@ def flutter_estimates(assessments: Iterable[Assessment]) -> tuple[FlutterEstimat
         if a.kind == "trend" and isinstance(a.mode, int):
             v = _fin(ev.get("zero_crossing_eas_m_s"))
             if v is not None:
-                out.append(FlutterEstimate(a.mode, "damping_trend", v,
-                                           _fin(ev.get("zero_crossing_eas_std_m_s"))))
+                out.append(
+                    FlutterEstimate(
+                        a.mode, "damping_trend", v, _fin(ev.get("zero_crossing_eas_std_m_s"))
+                    )
+                )
         elif a.kind == "discrete_margin" and isinstance(a.mode, int):
             v = _fin(ev.get("flutter_eas_m_s"))
             if v is not None:
-                out.append(FlutterEstimate(a.mode, "discrete_margin", v,
-                                           _fin(ev.get("flutter_eas_std_m_s"))))
+                out.append(
+                    FlutterEstimate(
+                        a.mode, "discrete_margin", v, _fin(ev.get("flutter_eas_std_m_s"))
+                    )
+                )
         elif a.kind == "flutter_margin" and isinstance(a.mode, tuple) and ev.get("applicable"):
             v = _fin(ev.get("flutter_eas_m_s"))
             if v is not None:
-                out.append(FlutterEstimate(int(a.mode[0]), "flutter_margin", v,
-                                           _fin(ev.get("flutter_eas_std_m_s")),
-                                           (int(a.mode[0]), int(a.mode[1]))))
+                out.append(
+                    FlutterEstimate(
+                        int(a.mode[0]),
+                        "flutter_margin",
+                        v,
+                        _fin(ev.get("flutter_eas_std_m_s")),
+                        (int(a.mode[0]), int(a.mode[1])),
+                    )
+                )
     return tuple(out)
 
 
-def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessment],
-                      active: Iterable[Alarm], watched: Iterable[int], config: AlarmConfig,
-                      last_eas_m_s: float, next_eas_m_s: float | None) -> NextPointDecision:
+def decide_next_point(
+    points: Sequence[ModePoint],
+    assessments: Sequence[Assessment],
+    active: Iterable[Alarm],
+    watched: Iterable[int],
+    config: AlarmConfig,
+    last_eas_m_s: float,
+    next_eas_m_s: float | None,
+) -> NextPointDecision:
     """The go / no-go after a test point.
 
     Parameters
@@ -121,11 +139,14 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
     last_eas_m_s, next_eas_m_s : this test point's and the next planned one's EAS [m/s]
     """
     active = tuple(active)
-    modes = set(watched) | {m for a in active for m in
-                            ((a.mode,) if isinstance(a.mode, int) else
-                             a.mode if isinstance(a.mode, tuple) else ())}
-    check = (1.0 + config.trend.margin_fraction) * max(next_eas_m_s or last_eas_m_s,
-                                                       last_eas_m_s)
+    modes = set(watched) | {
+        m
+        for a in active
+        for m in (
+            (a.mode,) if isinstance(a.mode, int) else a.mode if isinstance(a.mode, tuple) else ()
+        )
+    }
+    check = (1.0 + config.trend.margin_fraction) * max(next_eas_m_s or last_eas_m_s, last_eas_m_s)
     present = {p.mode: p for p in points if p.mode is not None}
     trend = {a.mode: a for a in assessments if a.kind == "trend"}
     margins = [a for a in assessments if a.kind == "flutter_margin"]
@@ -133,10 +154,10 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
     for m in sorted(modes):
         found: list[tuple[Decision, str]] = []  # (verdict, why) of each finding
         evidence: dict[str, Any] = {}
-        for a in sorted((a for a in active if _concerns(a, m)),
-                        key=lambda a: -LEVEL_RANK[a.level]):
-            found.append(("no-go" if a.level == "warning" else "hold",
-                          f"{a.level} {a.kind}: {a.message}"))
+        for a in sorted((a for a in active if _concerns(a, m)), key=lambda a: -LEVEL_RANK[a.level]):
+            found.append(
+                ("no-go" if a.level == "warning" else "hold", f"{a.level} {a.kind}: {a.message}")
+            )
         p = present.get(m)
         if p is None:
             found.append(("hold", f"mode {m} was not identified at this test point"))
@@ -145,14 +166,18 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
             evidence["damping_ratio_std"] = p.damping_ratio_std
             z_low = p.damping_ratio - config.trend.z * p.damping_ratio_std
             if z_low <= 0:
-                why = (f"mode {m}: damping {100 * p.damping_ratio:.2f} % +- "
-                       f"{100 * p.damping_ratio_std:.2f} % is not confidently positive (its "
-                       f"{config.trend.z:g}-sigma lower bound {100 * z_low:.2f} %)")
+                why = (
+                    f"mode {m}: damping {100 * p.damping_ratio:.2f} % +- "
+                    f"{100 * p.damping_ratio_std:.2f} % is not confidently positive (its "
+                    f"{config.trend.z:g}-sigma lower bound {100 * z_low:.2f} %)"
+                )
                 found.append(("hold", why))
         t = trend.get(m)
         if t is not None:
-            z, s = _fin(t.evidence.get("damping_at_check")), \
-                _fin(t.evidence.get("damping_at_check_std"))
+            z, s = (
+                _fin(t.evidence.get("damping_at_check")),
+                _fin(t.evidence.get("damping_at_check_std")),
+            )
             evidence["damping_at_check"] = z
             evidence["damping_at_check_std"] = s
             if z is not None and s is not None:
@@ -172,10 +197,15 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
             if isinstance(zw.mode, tuple) and m in zw.mode:
                 ev = zw.evidence
                 if ev.get("applicable"):
-                    fs, ss, qs = (ev.get(k) for k in ("margins", "margin_stds",
-                                                      "dynamic_pressures_pa"))
-                    if isinstance(fs, list) and fs and isinstance(ss, list) and \
-                            isinstance(qs, list):
+                    fs, ss, qs = (
+                        ev.get(k) for k in ("margins", "margin_stds", "dynamic_pressures_pa")
+                    )
+                    if (
+                        isinstance(fs, list)
+                        and fs
+                        and isinstance(ss, list)
+                        and isinstance(qs, list)
+                    ):
                         # the latest test point at which both modes were measured
                         evidence["flutter_margin"] = fs[-1]
                         evidence["flutter_margin_std"] = ss[-1]
@@ -184,30 +214,44 @@ def decide_next_point(points: Sequence[ModePoint], assessments: Sequence[Assessm
                     evidence["flutter_margin_eas_m_s"] = _fin(ev.get("flutter_eas_m_s"))
                 else:
                     evidence["flutter_margin_note"] = ev.get("reason")
-        decision: Decision = max((d for d, _ in found), key=DECISION_RANK.__getitem__,
-                                 default="go")
+        decision: Decision = max((d for d, _ in found), key=DECISION_RANK.__getitem__, default="go")
         reasons = [why for _, why in found] or [f"mode {m}: no alarm, damping identified"]
         out.append(ModeDecision(m, decision, tuple(reasons), evidence))
-    overall: Decision = max((d.decision for d in out), key=DECISION_RANK.__getitem__,
-                            default="hold")
+    overall: Decision = max(
+        (d.decision for d in out), key=DECISION_RANK.__getitem__, default="hold"
+    )
     na = [a for a in margins if a.evidence.get("applicable") is False and a.evidence.get("reason")]
     notes = tuple(str(a.evidence["reason"]) for a in na)
-    keys = tuple(f"{a.kind}:{'-'.join(map(str, a.mode))}" if isinstance(a.mode, tuple)
-                 else f"{a.kind}:{a.mode}" for a in na)
-    return NextPointDecision(overall, next_eas_m_s, check, tuple(out),
-                             flutter_estimates(assessments), notes, keys)
+    keys = tuple(
+        f"{a.kind}:{'-'.join(map(str, a.mode))}"
+        if isinstance(a.mode, tuple)
+        else f"{a.kind}:{a.mode}"
+        for a in na
+    )
+    return NextPointDecision(
+        overall, next_eas_m_s, check, tuple(out), flutter_estimates(assessments), notes, keys
+    )
 
 
 def decision_to_dict(d: NextPointDecision) -> dict[str, Any]:
     """Plain JSON data (speeds EAS [m/s], damping ratios as fractions)."""
     return {
-        "decision": d.decision, "next_eas_m_s": d.next_eas_m_s, "check_eas_m_s": d.check_eas_m_s,
-        "modes": [{"mode": m.mode, "decision": m.decision, "reasons": list(m.reasons),
-                   **m.evidence} for m in d.modes],
-        "flutter_estimates": [{"mode": f.mode, "method": f.method,
-                               "flutter_speed_eas_m_s": f.flutter_speed_eas_m_s,
-                               "flutter_speed_std_eas_m_s": f.flutter_speed_std_eas_m_s,
-                               **({"pair": list(f.pair)} if f.pair else {})}
-                              for f in d.flutter_estimates],
+        "decision": d.decision,
+        "next_eas_m_s": d.next_eas_m_s,
+        "check_eas_m_s": d.check_eas_m_s,
+        "modes": [
+            {"mode": m.mode, "decision": m.decision, "reasons": list(m.reasons), **m.evidence}
+            for m in d.modes
+        ],
+        "flutter_estimates": [
+            {
+                "mode": f.mode,
+                "method": f.method,
+                "flutter_speed_eas_m_s": f.flutter_speed_eas_m_s,
+                "flutter_speed_std_eas_m_s": f.flutter_speed_std_eas_m_s,
+                **({"pair": list(f.pair)} if f.pair else {}),
+            }
+            for f in d.flutter_estimates
+        ],
         "notes": list(d.notes),
     }

@@ -27,8 +27,9 @@ from flutterwatch.service.steps.alarms.types import (
 )
 
 
-def check_deviation(point: ModePoint, locus: PredictedLocus | None, config: DeviationConfig,
-                    quality: QualityConfig) -> Assessment | None:
+def check_deviation(
+    point: ModePoint, locus: PredictedLocus | None, config: DeviationConfig, quality: QualityConfig
+) -> Assessment | None:
     """Assess one matched estimate against its predicted locus.
 
     None (not evaluated) for an unmatched estimate, a mode without a locus, or an EAS outside the
@@ -45,21 +46,34 @@ def check_deviation(point: ModePoint, locus: PredictedLocus | None, config: Devi
     n_sigma = abs(diff) / sigma if sigma > 0 else math.inf
     f_pred_hz = w_pred / (2.0 * math.pi)
     evidence: dict[str, object] = {
-        "damping_ratio": point.damping_ratio, "damping_ratio_std": point.damping_ratio_std,
-        "predicted_damping_ratio": z_pred, "model_damping_sigma": config.model_damping_sigma,
-        "sigma": sigma, "difference": diff, "n_sigma": fnum(n_sigma), "k_sigma": config.k_sigma,
+        "damping_ratio": point.damping_ratio,
+        "damping_ratio_std": point.damping_ratio_std,
+        "predicted_damping_ratio": z_pred,
+        "model_damping_sigma": config.model_damping_sigma,
+        "sigma": sigma,
+        "difference": diff,
+        "n_sigma": fnum(n_sigma),
+        "k_sigma": config.k_sigma,
         "direction": "below" if diff < 0 else "above",
-        "frequency_hz": point.frequency_hz, "predicted_frequency_hz": f_pred_hz,
+        "frequency_hz": point.frequency_hz,
+        "predicted_frequency_hz": f_pred_hz,
         "frequency_difference_hz": point.frequency_hz - f_pred_hz,
     }
     alarm = None
     if n_sigma > config.k_sigma:
         word = "less" if diff < 0 else "more"
         alarm = Alarm(
-            level=config.level, kind="deviation", mode=point.mode,
-            airspeed_eas_m_s=point.airspeed_eas_m_s, time_ns=point.time_ns,
-            message=(f"mode {point.mode}: measured damping {100 * point.damping_ratio:.2f} % is {word} "
-                     f"than predicted {100 * z_pred:.2f} % by {n_sigma:.1f} sigma (> {config.k_sigma:g}) at "
-                     f"{point.airspeed_eas_m_s:.1f} m/s EAS"),
-            evidence=evidence, quality=tuple(dict.fromkeys(point_quality(point, quality))))
+            level=config.level,
+            kind="deviation",
+            mode=point.mode,
+            airspeed_eas_m_s=point.airspeed_eas_m_s,
+            time_ns=point.time_ns,
+            message=(
+                f"mode {point.mode}: measured damping {100 * point.damping_ratio:.2f} % is {word} "
+                f"than predicted {100 * z_pred:.2f} % by {n_sigma:.1f} sigma (> {config.k_sigma:g}) at "
+                f"{point.airspeed_eas_m_s:.1f} m/s EAS"
+            ),
+            evidence=evidence,
+            quality=tuple(dict.fromkeys(point_quality(point, quality))),
+        )
     return Assessment("deviation", point.mode, alarm, evidence)

@@ -38,15 +38,15 @@ import math
 from collections.abc import Collection, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
+
 from flutterwatch.service.config import DiscreteMarginConfig, QualityConfig
 from flutterwatch.service.steps.alarms.margin_fit import extrapolate_margin
 from flutterwatch.service.steps.alarms.threshold import point_quality
 from flutterwatch.service.steps.alarms.types import Alarm, Assessment, ModePoint
-from numpy.typing import ArrayLike
 
 
-def discrete_poles(frequency_hz: ArrayLike, damping_ratio: ArrayLike, dt_s: float
-                   ) -> np.ndarray:
+def discrete_poles(frequency_hz: ArrayLike, damping_ratio: ArrayLike, dt_s: float) -> np.ndarray:
     """The conjugate pairs ``exp(lambda dt)`` of modes given by damped frequency [Hz] and zeta."""
     f = np.atleast_1d(np.asarray(frequency_hz, dtype=float))
     z = np.atleast_1d(np.asarray(damping_ratio, dtype=float))
@@ -86,8 +86,9 @@ def discrete_margin_of_poles(poles: ArrayLike) -> float:
     return float((num / den).real)
 
 
-def discrete_margin_of_modes(frequency_hz: ArrayLike, damping_ratio: ArrayLike,
-                             dt_s: float) -> float:
+def discrete_margin_of_modes(
+    frequency_hz: ArrayLike, damping_ratio: ArrayLike, dt_s: float
+) -> float:
     return discrete_margin_of_poles(discrete_poles(frequency_hz, damping_ratio, dt_s))
 
 
@@ -110,13 +111,17 @@ def _margin_std(points: Sequence[ModePoint], dt_s: float) -> float:
     return math.sqrt(var)
 
 
-def check_discrete_margin(history: Sequence[Sequence[ModePoint]], next_eas_m_s: float | None,
-                          config: DiscreteMarginConfig, quality: QualityConfig,
-                          watched: Collection[int] = ()) -> Assessment | None:
+def check_discrete_margin(
+    history: Sequence[Sequence[ModePoint]],
+    next_eas_m_s: float | None,
+    config: DiscreteMarginConfig,
+    quality: QualityConfig,
+    watched: Collection[int] = (),
+) -> Assessment | None:
     """Assess F_z over the test points of the fit window (None if it cannot be evaluated: fewer
     than ``min_points`` test points, or no mode identified at all of them). ``watched``: the
     modes predicted to flutter, to which the margin (its alarm, its flutter estimate) belongs."""
-    hist = list(history)[-config.window_points:] if config.window_points else list(history)
+    hist = list(history)[-config.window_points :] if config.window_points else list(history)
     if len(hist) < config.min_points:
         return None
     common = set.intersection(*({p.mode for p in tp if p.mode is not None} for tp in hist))
@@ -128,8 +133,12 @@ def check_discrete_margin(history: Sequence[Sequence[ModePoint]], next_eas_m_s: 
     q = np.array([r[0].dynamic_pressure_pa for r in rows])
     if np.unique(q).size < 2:
         return None
-    f = np.array([discrete_margin_of_modes([p.frequency_hz for p in r],
-                                           [p.damping_ratio for p in r], dt) for r in rows])
+    f = np.array(
+        [
+            discrete_margin_of_modes([p.frequency_hz for p in r], [p.damping_ratio for p in r], dt)
+            for r in rows
+        ]
+    )
     fs = np.array([_margin_std(r, dt) for r in rows])
     ex = extrapolate_margin(q, f, fs, next_eas_m_s, config, name="F_z")
     flags = [fl for r in rows for p in r for fl in point_quality(p, quality)] + list(ex.flags)
@@ -144,11 +153,19 @@ def check_discrete_margin(history: Sequence[Sequence[ModePoint]], next_eas_m_s: 
     evidence["mode"] = last.mode
     alarm = None
     if level is not None:
-        alarm = Alarm(level=level, kind="discrete_margin", mode=last.mode,
-                      airspeed_eas_m_s=last.airspeed_eas_m_s, time_ns=last.time_ns,
-                      message=(f"modes {'-'.join(map(str, modes))}: discrete-time flutter margin "
-                               f"({evidence['fit']} in q, {len(rows)} test points): "
-                               + "; ".join(ex.reasons)
-                               + f" (check speed {ex.check_eas_m_s:.1f} m/s EAS)"),
-                      evidence=evidence, quality=tuple(dict.fromkeys(flags)))
+        alarm = Alarm(
+            level=level,
+            kind="discrete_margin",
+            mode=last.mode,
+            airspeed_eas_m_s=last.airspeed_eas_m_s,
+            time_ns=last.time_ns,
+            message=(
+                f"modes {'-'.join(map(str, modes))}: discrete-time flutter margin "
+                f"({evidence['fit']} in q, {len(rows)} test points): "
+                + "; ".join(ex.reasons)
+                + f" (check speed {ex.check_eas_m_s:.1f} m/s EAS)"
+            ),
+            evidence=evidence,
+            quality=tuple(dict.fromkeys(flags)),
+        )
     return Assessment("discrete_margin", last.mode, alarm, evidence)

@@ -27,10 +27,13 @@ from flutterwatch.service.steps.alarms.zw_margin import check_flutter_margins, p
 MAX_HISTORY = 256
 
 
-def evaluate_alarms(history: Sequence[Sequence[ModePoint]], config: AlarmConfig,
-                    loci: Mapping[int, PredictedLocus] | None = None,
-                    next_eas_m_s: float | None = None,
-                    band_hz: tuple[float, float] | None = None) -> tuple[Assessment, ...]:
+def evaluate_alarms(
+    history: Sequence[Sequence[ModePoint]],
+    config: AlarmConfig,
+    loci: Mapping[int, PredictedLocus] | None = None,
+    next_eas_m_s: float | None = None,
+    band_hz: tuple[float, float] | None = None,
+) -> tuple[Assessment, ...]:
     """Every enabled check on the latest test point of ``history``.
 
     Parameters
@@ -59,8 +62,9 @@ def evaluate_alarms(history: Sequence[Sequence[ModePoint]], config: AlarmConfig,
         out += [check_threshold(p, config.threshold, q) for p in latest]
     if config.deviation.enabled and loci is not None:
         for p in latest:
-            a = check_deviation(p, loci.get(p.mode) if p.mode is not None else None,
-                                config.deviation, q)
+            a = check_deviation(
+                p, loci.get(p.mode) if p.mode is not None else None, config.deviation, q
+            )
             if a is not None:
                 out.append(a)
     if config.trend.enabled:
@@ -72,8 +76,7 @@ def evaluate_alarms(history: Sequence[Sequence[ModePoint]], config: AlarmConfig,
             if a is not None:
                 out.append(a)
     if config.flutter_margin.enabled:
-        out += check_flutter_margins(history, next_eas_m_s, config.flutter_margin, q, loci,
-                                     band_hz)
+        out += check_flutter_margins(history, next_eas_m_s, config.flutter_margin, q, loci, band_hz)
     if config.discrete_margin.enabled:
         watched = [m for m, lo in (loci or {}).items() if predicted_flutter_eas(lo) is not None]
         a = check_discrete_margin(history, next_eas_m_s, config.discrete_margin, q, watched)
@@ -101,14 +104,20 @@ class AlarmMonitor:
     loci : predicted locus per mode number, in EAS [m/s] (optional)
     """
 
-    def __init__(self, config: AlarmConfig | None = None,
-                 loci: Mapping[int, PredictedLocus] | None = None,
-                 band_hz: tuple[float, float] | None = None) -> None:
+    def __init__(
+        self,
+        config: AlarmConfig | None = None,
+        loci: Mapping[int, PredictedLocus] | None = None,
+        band_hz: tuple[float, float] | None = None,
+    ) -> None:
         self.config = config if config is not None else AlarmConfig()
         self.loci = dict(loci) if loci is not None else None
         self.band_hz = band_hz
-        windows = [self.config.trend.window_points, self.config.flutter_margin.window_points,
-                   self.config.discrete_margin.window_points]
+        windows = [
+            self.config.trend.window_points,
+            self.config.flutter_margin.window_points,
+            self.config.discrete_margin.window_points,
+        ]
         keep = MAX_HISTORY if 0 in windows else max(windows)
         self._history: deque[tuple[ModePoint, ...]] = deque(maxlen=keep)
         self.latch = AlarmLatch(self.config.clear_after)
@@ -117,24 +126,34 @@ class AlarmMonitor:
     def history(self) -> tuple[tuple[ModePoint, ...], ...]:
         return tuple(self._history)
 
-    def add_test_point(self, condition: ConditionLike, estimates: Iterable[EstimateLike],
-                       next_eas_m_s: float | None = None) -> MonitorUpdate:
+    def add_test_point(
+        self,
+        condition: ConditionLike,
+        estimates: Iterable[EstimateLike],
+        next_eas_m_s: float | None = None,
+    ) -> MonitorUpdate:
         """A test point's estimates: append to the history, evaluate every alarm, latch."""
         self._history.append(mode_points(condition, estimates))
-        assessments = evaluate_alarms(self._history, self.config, self.loci, next_eas_m_s,
-                                      self.band_hz)
+        assessments = evaluate_alarms(
+            self._history, self.config, self.loci, next_eas_m_s, self.band_hz
+        )
         return self._latch(assessments)
 
-    def add_window(self, condition: ConditionLike,
-                   estimates: Iterable[EstimateLike]) -> MonitorUpdate:
+    def add_window(
+        self, condition: ConditionLike, estimates: Iterable[EstimateLike]
+    ) -> MonitorUpdate:
         """A sliding window's estimates: threshold and deviation only (no history, no trend)."""
         points = mode_points(condition, estimates)
         cfg = self.config
-        only = AlarmConfig(threshold=cfg.threshold, deviation=cfg.deviation, quality=cfg.quality,
-                           trend=type(cfg.trend)(enabled=False),
-                           flutter_margin=type(cfg.flutter_margin)(enabled=False),
-                           discrete_margin=type(cfg.discrete_margin)(enabled=False),
-                           clear_after=cfg.clear_after)
+        only = AlarmConfig(
+            threshold=cfg.threshold,
+            deviation=cfg.deviation,
+            quality=cfg.quality,
+            trend=type(cfg.trend)(enabled=False),
+            flutter_margin=type(cfg.flutter_margin)(enabled=False),
+            discrete_margin=type(cfg.discrete_margin)(enabled=False),
+            clear_after=cfg.clear_after,
+        )
         return self._latch(evaluate_alarms([points], only, self.loci, None))
 
     def _latch(self, assessments: tuple[Assessment, ...]) -> MonitorUpdate:

@@ -19,10 +19,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from flutterwatch.service.errors import DataError
 from numpy.polynomial import polynomial as P
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
+
+from flutterwatch.service.errors import DataError
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,8 +84,11 @@ class PolyFit:
         shifted[0] -= level
         u0 = float(self._u(x_from))
         roots = P.polyroots(shifted)
-        real = sorted(float(r.real) for r in roots
-                      if abs(r.imag) <= 1e-9 * max(1.0, abs(r.real)) and r.real > u0)
+        real = sorted(
+            float(r.real)
+            for r in roots
+            if abs(r.imag) <= 1e-9 * max(1.0, abs(r.real)) and r.real > u0
+        )
         if not real:
             return None
         return float(real[0] * self.x_scale + self.x_center)
@@ -95,8 +99,9 @@ class PolyFit:
         sd = float(self.predict(x_cross)[1])
         return sd / slope if slope > 0 else math.inf
 
-    def first_band_crossing(self, level: float, z: float, x_from: float, x_to: float,
-                            n_grid: int = 256) -> float | None:
+    def first_band_crossing(
+        self, level: float, z: float, x_from: float, x_to: float, n_grid: int = 256
+    ) -> float | None:
         """Smallest ``x`` in ``[x_from, x_to]`` where ``mean - z * std <= level``, or None."""
         if x_to < x_from:
             return None
@@ -117,8 +122,9 @@ class PolyFit:
         return float(brentq(g, grid[k - 1], grid[k], xtol=1e-9 * max(1.0, abs(grid[k]))))
 
 
-def weighted_polyfit(x: ArrayLike, y: ArrayLike, sigma: ArrayLike, degree: int,
-                     scale_by_chi2: bool = True) -> PolyFit:
+def weighted_polyfit(
+    x: ArrayLike, y: ArrayLike, sigma: ArrayLike, degree: int, scale_by_chi2: bool = True
+) -> PolyFit:
     """Weighted (1/sigma^2) least-squares polynomial of ``degree`` through points ``(x, y)``.
 
     Parameters
@@ -139,8 +145,9 @@ def weighted_polyfit(x: ArrayLike, y: ArrayLike, sigma: ArrayLike, degree: int,
     if not np.all((sa > 0) & np.isfinite(sa)):
         raise DataError(f"sigma must be finite and > 0, got {sa.tolist()}")
     if np.unique(xa).size < degree + 1:
-        raise DataError(f"a degree-{degree} fit needs >= {degree + 1} distinct x, "
-                        f"got {np.unique(xa).size}")
+        raise DataError(
+            f"a degree-{degree} fit needs >= {degree + 1} distinct x, got {np.unique(xa).size}"
+        )
     xc = float(np.mean(xa))
     xs = float(np.max(np.abs(xa - xc)))
     xs = xs if xs > 0 else 1.0
@@ -165,13 +172,29 @@ def weighted_polyfit(x: ArrayLike, y: ArrayLike, sigma: ArrayLike, degree: int,
     for j in range(degree + 1):
         pj = P.polypow(base, j) if j > 0 else np.array([1.0])
         t[: pj.size, j] = pj
-    return PolyFit(degree=degree, coefficients=t @ cu, covariance=t @ cov_u @ t.T, chi2=chi2,
-                   dof=dof, scale=scale, x_center=xc, x_scale=xs, u_coefficients=cu,
-                   u_covariance=cov_u)
+    return PolyFit(
+        degree=degree,
+        coefficients=t @ cu,
+        covariance=t @ cov_u @ t.T,
+        chi2=chi2,
+        dof=dof,
+        scale=scale,
+        x_center=xc,
+        x_scale=xs,
+        u_coefficients=cu,
+        u_covariance=cov_u,
+    )
 
 
-def fit_auto(x: ArrayLike, y: ArrayLike, sigma: ArrayLike, fit: str, quadratic_min_points: int,
-             quadratic_significance: float, scale_by_chi2: bool = True) -> PolyFit:
+def fit_auto(
+    x: ArrayLike,
+    y: ArrayLike,
+    sigma: ArrayLike,
+    fit: str,
+    quadratic_min_points: int,
+    quadratic_significance: float,
+    scale_by_chi2: bool = True,
+) -> PolyFit:
     """Linear or quadratic fit as configured (``fit`` = "linear", "quadratic" or "auto").
 
     "auto": quadratic from ``quadratic_min_points`` distinct x on, kept only if its curvature is

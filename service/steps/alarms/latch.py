@@ -98,8 +98,9 @@ class AlarmLatch:
                     del self._quiet[key]
         return LatchUpdate(tuple(raised), tuple(cleared))
 
-    def clear(self, kind: AlarmKind, mode: ModeRef, unmatched_hz: float | None = None
-              ) -> Alarm | None:
+    def clear(
+        self, kind: AlarmKind, mode: ModeRef, unmatched_hz: float | None = None
+    ) -> Alarm | None:
         """Clear one alarm by hand (an engineer's acknowledgement); return it if it was active."""
         key = alarm_key(kind, mode, unmatched_hz)
         self._quiet.pop(key, None)

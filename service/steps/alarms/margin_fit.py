@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+from numpy.typing import NDArray
+
 from flutterwatch.service.config import FitKind
 from flutterwatch.service.steps.alarms.fit import PolyFit, fit_auto
 from flutterwatch.service.steps.alarms.types import AlarmLevel, fnum
@@ -25,7 +27,6 @@ from flutterwatch.service.steps.segment import (
     dynamic_pressure_pa,
     eas_from_dynamic_pressure,
 )
-from numpy.typing import NDArray
 
 
 class MarginFitConfig(Protocol):
@@ -57,17 +58,29 @@ class MarginExtrapolation:
     evidence: dict[str, object] = field(default_factory=dict)
 
 
-def extrapolate_margin(q: NDArray[np.float64], f: NDArray[np.float64],
-                       f_std: NDArray[np.float64], next_eas_m_s: float | None,
-                       config: MarginFitConfig, name: str = "F") -> MarginExtrapolation:
+def extrapolate_margin(
+    q: NDArray[np.float64],
+    f: NDArray[np.float64],
+    f_std: NDArray[np.float64],
+    next_eas_m_s: float | None,
+    config: MarginFitConfig,
+    name: str = "F",
+) -> MarginExtrapolation:
     """Fit ``f +- f_std`` at ``q`` [Pa] and extrapolate to zero (see the module docstring).
 
     A sigma of 0 (no sigmas reported) would make the fit singular: it is floored at 1e-6 of
     ``max |f|``. ``name`` names the margin in the reasons.
     """
     fs = np.maximum(f_std, 1e-6 * np.max(np.abs(f)) + 1e-300)
-    fit = fit_auto(q, f, fs, config.fit, config.quadratic_min_points,
-                   config.quadratic_significance, config.scale_by_chi2)
+    fit = fit_auto(
+        q,
+        f,
+        fs,
+        config.fit,
+        config.quadratic_min_points,
+        config.quadratic_significance,
+        config.scale_by_chi2,
+    )
     q_last = float(np.max(q))
     v_last = eas_from_dynamic_pressure(q_last)
     v_next = v_last if next_eas_m_s is None else max(float(next_eas_m_s), v_last)
@@ -88,20 +101,32 @@ def extrapolate_margin(q: NDArray[np.float64], f: NDArray[np.float64],
         reasons.append(f"extrapolated {name} reaches 0 at q = {q_f:.0f} Pa ({v_f:.1f} m/s EAS)")
     elif q_b is not None:
         level = "caution"
-        reasons.append(f"the {config.z:g}-sigma lower bound of {name} reaches 0 at "
-                       f"q = {q_b:.0f} Pa ({eas_from_dynamic_pressure(q_b):.1f} m/s EAS)")
+        reasons.append(
+            f"the {config.z:g}-sigma lower bound of {name} reaches 0 at "
+            f"q = {q_b:.0f} Pa ({eas_from_dynamic_pressure(q_b):.1f} m/s EAS)"
+        )
     flags = ("poor_fit",) if fit.dof > 0 and fit.reduced_chi2 > 4.0 else ()
     evidence: dict[str, object] = {
         "fit": "quadratic" if fit.degree == 2 else "linear",
         "coefficients": [float(c) for c in fit.coefficients],
         "coefficients_covariance": fit.covariance.tolist(),
-        "chi2": fit.chi2, "dof": fit.dof, "covariance_scale": fit.scale,
+        "chi2": fit.chi2,
+        "dof": fit.dof,
+        "covariance_scale": fit.scale,
         "n_points": int(q.size),
-        "dynamic_pressures_pa": q.tolist(), "margins": f.tolist(), "margin_stds": fs.tolist(),
-        "last_eas_m_s": v_last, "next_eas_m_s": v_next, "check_eas_m_s": v_check,
-        "check_dynamic_pressure_pa": q_check, "margin_fraction": config.margin_fraction,
-        "flutter_dynamic_pressure_pa": fnum(q_f), "flutter_dynamic_pressure_std_pa": fnum(q_f_std),
-        "flutter_eas_m_s": fnum(v_f), "flutter_eas_std_m_s": fnum(v_f_std),
-        "lower_bound_zero_dynamic_pressure_pa": fnum(q_b), "z": config.z,
+        "dynamic_pressures_pa": q.tolist(),
+        "margins": f.tolist(),
+        "margin_stds": fs.tolist(),
+        "last_eas_m_s": v_last,
+        "next_eas_m_s": v_next,
+        "check_eas_m_s": v_check,
+        "check_dynamic_pressure_pa": q_check,
+        "margin_fraction": config.margin_fraction,
+        "flutter_dynamic_pressure_pa": fnum(q_f),
+        "flutter_dynamic_pressure_std_pa": fnum(q_f_std),
+        "flutter_eas_m_s": fnum(v_f),
+        "flutter_eas_std_m_s": fnum(v_f_std),
+        "lower_bound_zero_dynamic_pressure_pa": fnum(q_b),
+        "z": config.z,
     }
     return MarginExtrapolation(fit, level, tuple(reasons), v_check, flags, evidence)

@@ -29,14 +29,23 @@ def point_quality(p: ModePoint, quality: QualityConfig) -> list[str]:
     return flags
 
 
-def check_threshold(point: ModePoint, config: ThresholdConfig,
-                    quality: QualityConfig) -> Assessment:
+def check_threshold(
+    point: ModePoint, config: ThresholdConfig, quality: QualityConfig
+) -> Assessment:
     """Assess one estimate's damping against ``config.damping_ratio_min``."""
-    z, s, zmin, k = point.damping_ratio, point.damping_ratio_std, config.damping_ratio_min, \
-        config.k_sigma
+    z, s, zmin, k = (
+        point.damping_ratio,
+        point.damping_ratio_std,
+        config.damping_ratio_min,
+        config.k_sigma,
+    )
     evidence: dict[str, object] = {
-        "damping_ratio": fnum(z), "damping_ratio_std": fnum(s), "damping_ratio_min": zmin,
-        "k_sigma": k, "upper_bound": fnum(z + k * s), "frequency_hz": fnum(point.frequency_hz),
+        "damping_ratio": fnum(z),
+        "damping_ratio_std": fnum(s),
+        "damping_ratio_min": zmin,
+        "k_sigma": k,
+        "upper_bound": fnum(z + k * s),
+        "frequency_hz": fnum(point.frequency_hz),
     }
     level: AlarmLevel | None = None
     if z + k * s < zmin:
@@ -45,16 +54,31 @@ def check_threshold(point: ModePoint, config: ThresholdConfig,
         level = "caution"
     alarm = None
     if level is not None:
-        name = f"mode {point.mode}" if point.mode is not None else \
-            f"unmatched mode at {point.frequency_hz:.2f} Hz"
+        name = (
+            f"mode {point.mode}"
+            if point.mode is not None
+            else f"unmatched mode at {point.frequency_hz:.2f} Hz"
+        )
         bound = "confidently " if level == "warning" else ""
         alarm = Alarm(
-            level=level, kind="threshold", mode=point.mode,
-            airspeed_eas_m_s=point.airspeed_eas_m_s, time_ns=point.time_ns,
-            message=(f"{name}: damping {100 * z:.2f} ± {100 * s:.2f} % is {bound}below the minimum "
-                     f"{100 * zmin:g} % "
-                     f"at {point.airspeed_eas_m_s:.1f} m/s EAS"),
-            evidence=evidence, quality=tuple(dict.fromkeys(point_quality(point, quality))),
-            unmatched_hz=point.frequency_hz if point.mode is None else None)
-    return Assessment("threshold", point.mode, alarm, evidence,
-                      unmatched_hz=point.frequency_hz if point.mode is None else None)
+            level=level,
+            kind="threshold",
+            mode=point.mode,
+            airspeed_eas_m_s=point.airspeed_eas_m_s,
+            time_ns=point.time_ns,
+            message=(
+                f"{name}: damping {100 * z:.2f} ± {100 * s:.2f} % is {bound}below the minimum "
+                f"{100 * zmin:g} % "
+                f"at {point.airspeed_eas_m_s:.1f} m/s EAS"
+            ),
+            evidence=evidence,
+            quality=tuple(dict.fromkeys(point_quality(point, quality))),
+            unmatched_hz=point.frequency_hz if point.mode is None else None,
+        )
+    return Assessment(
+        "threshold",
+        point.mode,
+        alarm,
+        evidence,
+        unmatched_hz=point.frequency_hz if point.mode is None else None,
+    )

@@ -28,6 +28,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+
 from flutterwatch.service.config import QualityConfig, ThresholdConfig, TrendConfig
 from flutterwatch.service.steps.alarms.fit import PolyFit, fit_auto
 from flutterwatch.service.steps.alarms.threshold import point_quality
@@ -39,7 +40,7 @@ def fit_damping_trend(points: Sequence[ModePoint], config: TrendConfig) -> PolyF
 
     Points at the same EAS count once each (repeated test points add weight, not degrees).
     """
-    pts = list(points)[-config.window_points:] if config.window_points else list(points)
+    pts = list(points)[-config.window_points :] if config.window_points else list(points)
     if len(pts) < config.min_points:
         return None
     v = np.array([p.airspeed_eas_m_s for p in pts])
@@ -47,11 +48,24 @@ def fit_damping_trend(points: Sequence[ModePoint], config: TrendConfig) -> PolyF
         return None
     z = np.array([p.damping_ratio for p in pts])
     s = np.array([p.damping_ratio_std for p in pts])
-    return fit_auto(v, z, s, config.fit, config.quadratic_min_points,
-                    config.quadratic_significance, config.scale_by_chi2)
+    return fit_auto(
+        v,
+        z,
+        s,
+        config.fit,
+        config.quadratic_min_points,
+        config.quadratic_significance,
+        config.scale_by_chi2,
+    )
 
-def check_trend(points: Sequence[ModePoint], next_eas_m_s: float | None, config: TrendConfig,
-                threshold: ThresholdConfig, quality: QualityConfig) -> Assessment | None:
+
+def check_trend(
+    points: Sequence[ModePoint],
+    next_eas_m_s: float | None,
+    config: TrendConfig,
+    threshold: ThresholdConfig,
+    quality: QualityConfig,
+) -> Assessment | None:
     """Assess one mode's damping trend; None when there are too few test points to fit.
 
     Parameters
@@ -64,7 +78,7 @@ def check_trend(points: Sequence[ModePoint], next_eas_m_s: float | None, config:
     fit = fit_damping_trend(points, config)
     if fit is None:
         return None
-    pts = list(points)[-config.window_points:] if config.window_points else list(points)
+    pts = list(points)[-config.window_points :] if config.window_points else list(points)
     last = pts[-1]
     mode = last.mode
     v_last = max(p.airspeed_eas_m_s for p in pts)
@@ -104,25 +118,40 @@ def check_trend(points: Sequence[ModePoint], next_eas_m_s: float | None, config:
         "fit": "quadratic" if fit.degree == 2 else "linear",
         "coefficients": [float(c) for c in fit.coefficients],
         "coefficients_covariance": fit.covariance.tolist(),
-        "chi2": fit.chi2, "dof": fit.dof, "covariance_scale": fit.scale,
+        "chi2": fit.chi2,
+        "dof": fit.dof,
+        "covariance_scale": fit.scale,
         "n_points": len(pts),
         "airspeeds_eas_m_s": [p.airspeed_eas_m_s for p in pts],
         "damping_ratios": [p.damping_ratio for p in pts],
         "damping_ratio_stds": [p.damping_ratio_std for p in pts],
-        "last_eas_m_s": v_last, "next_eas_m_s": v_next, "check_eas_m_s": v_check,
+        "last_eas_m_s": v_last,
+        "next_eas_m_s": v_next,
+        "check_eas_m_s": v_check,
         "margin_fraction": config.margin_fraction,
-        "damping_at_check": z_check, "damping_at_check_std": z_check_std,
-        "zero_crossing_eas_m_s": fnum(v0), "zero_crossing_eas_std_m_s": fnum(v0_std),
-        "threshold_crossing_eas_m_s": fnum(vt), "lower_bound_zero_crossing_eas_m_s": fnum(vb),
+        "damping_at_check": z_check,
+        "damping_at_check_std": z_check_std,
+        "zero_crossing_eas_m_s": fnum(v0),
+        "zero_crossing_eas_std_m_s": fnum(v0_std),
+        "threshold_crossing_eas_m_s": fnum(vt),
+        "lower_bound_zero_crossing_eas_m_s": fnum(vb),
         "z": config.z,
     }
     alarm = None
     if level is not None:
         alarm = Alarm(
-            level=level, kind="trend", mode=mode, airspeed_eas_m_s=last.airspeed_eas_m_s,
+            level=level,
+            kind="trend",
+            mode=mode,
+            airspeed_eas_m_s=last.airspeed_eas_m_s,
             time_ns=last.time_ns,
-            message=(f"mode {mode}: {evidence['fit']} damping trend over {len(pts)} test points: "
-                     + "; ".join(reasons) + f" (check speed {v_check:.1f} m/s EAS = "
-                     f"{1 + config.margin_fraction:g} x {v_next:.1f})"),
-            evidence=evidence, quality=tuple(dict.fromkeys(flags)))
+            message=(
+                f"mode {mode}: {evidence['fit']} damping trend over {len(pts)} test points: "
+                + "; ".join(reasons)
+                + f" (check speed {v_check:.1f} m/s EAS = "
+                f"{1 + config.margin_fraction:g} x {v_next:.1f})"
+            ),
+            evidence=evidence,
+            quality=tuple(dict.fromkeys(flags)),
+        )
     return Assessment("trend", mode, alarm, evidence)

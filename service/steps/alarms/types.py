@@ -8,10 +8,11 @@ from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from flutterwatch.service.errors import DataError
 from flutterwatch.service.wire import LEVEL_RANK as LEVEL_RANK  # re-exported: the one ranking
 from flutterwatch.service.wire import RaisedLevel as AlarmLevel
-from numpy.typing import ArrayLike, NDArray
 
 AlarmKind = Literal["threshold", "trend", "flutter_margin", "discrete_margin", "deviation"]
 ModeRef = int | tuple[int, int] | None  # a predicted mode, a mode pair (flutter margin), unmatched
@@ -152,7 +153,9 @@ def _usable_sigma(s: float) -> bool:
     return math.isfinite(s) and s > 0
 
 
-def mode_points(condition: ConditionLike, estimates: Iterable[EstimateLike]) -> tuple[ModePoint, ...]:
+def mode_points(
+    condition: ConditionLike, estimates: Iterable[EstimateLike]
+) -> tuple[ModePoint, ...]:
     """The modes of one test point, at most one per predicted mode.
 
     When several estimates match one predicted mode, the one with the highest MAC is kept (then the
@@ -170,11 +173,18 @@ def mode_points(condition: ConditionLike, estimates: Iterable[EstimateLike]) -> 
             sz, flags = SIGMA_FLOOR, (*flags, "sigma_missing")
         sz = max(sz, SIGMA_FLOOR)
         sf = float(e.frequency_hz_std) if _usable_sigma(float(e.frequency_hz_std)) else 0.0
-        p = ModePoint(mode=e.predicted_mode, airspeed_eas_m_s=float(condition.airspeed_eas_m_s),
-                      dynamic_pressure_pa=float(condition.dynamic_pressure_pa),
-                      time_ns=int(condition.end_ns), frequency_hz=float(e.frequency_hz),
-                      frequency_hz_std=sf, damping_ratio=float(e.damping_ratio),
-                      damping_ratio_std=sz, mac=e.mac, quality=flags)
+        p = ModePoint(
+            mode=e.predicted_mode,
+            airspeed_eas_m_s=float(condition.airspeed_eas_m_s),
+            dynamic_pressure_pa=float(condition.dynamic_pressure_pa),
+            time_ns=int(condition.end_ns),
+            frequency_hz=float(e.frequency_hz),
+            frequency_hz_std=sf,
+            damping_ratio=float(e.damping_ratio),
+            damping_ratio_std=sz,
+            mac=e.mac,
+            quality=flags,
+        )
         if p.mode is None:
             unmatched.append(p)
             continue
@@ -210,15 +220,22 @@ class PredictedLocus:
     damping_ratio: NDArray[np.float64] = field(repr=False)
 
     @classmethod
-    def from_arrays(cls, mode: int, airspeed_eas_m_s: ArrayLike, frequency_rad_s: ArrayLike,
-                    damping_ratio: ArrayLike) -> PredictedLocus:
+    def from_arrays(
+        cls,
+        mode: int,
+        airspeed_eas_m_s: ArrayLike,
+        frequency_rad_s: ArrayLike,
+        damping_ratio: ArrayLike,
+    ) -> PredictedLocus:
         """Validated locus; NaN entries (a lost mode) are dropped."""
         v = np.asarray(airspeed_eas_m_s, dtype=float).ravel()
         w = np.asarray(frequency_rad_s, dtype=float).ravel()
         z = np.asarray(damping_ratio, dtype=float).ravel()
         if not (v.shape == w.shape == z.shape):
-            raise DataError(f"locus of mode {mode}: speed, frequency and damping must have one "
-                            f"length, got {v.size}, {w.size}, {z.size}")
+            raise DataError(
+                f"locus of mode {mode}: speed, frequency and damping must have one "
+                f"length, got {v.size}, {w.size}, {z.size}"
+            )
         ok = np.isfinite(v) & np.isfinite(w) & np.isfinite(z)
         v, w, z = v[ok], w[ok], z[ok]
         if v.size < 2:
@@ -232,8 +249,10 @@ class PredictedLocus:
         v = self.airspeed_eas_m_s
         if not (v[0] <= airspeed_eas_m_s <= v[-1]):
             return None
-        return (float(np.interp(airspeed_eas_m_s, v, self.frequency_rad_s)),
-                float(np.interp(airspeed_eas_m_s, v, self.damping_ratio)))
+        return (
+            float(np.interp(airspeed_eas_m_s, v, self.frequency_rad_s)),
+            float(np.interp(airspeed_eas_m_s, v, self.damping_ratio)),
+        )
 
 
 def fnum(x: float | None) -> float | None:

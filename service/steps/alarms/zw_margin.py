@@ -33,6 +33,8 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from flutterwatch.predictor.poles import poles_from_modal
 from flutterwatch.service.config import FlutterMarginConfig, QualityConfig
 from flutterwatch.service.steps.alarms.margin_fit import extrapolate_margin
@@ -43,38 +45,43 @@ from flutterwatch.service.steps.alarms.types import (
     ModePoint,
     PredictedLocus,
 )
-from numpy.typing import ArrayLike, NDArray
 
 
-def flutter_margin(omega1_rad_s: ArrayLike, beta1_1_s: ArrayLike, omega2_rad_s: ArrayLike,
-                   beta2_1_s: ArrayLike) -> NDArray[np.float64]:
+def flutter_margin(
+    omega1_rad_s: ArrayLike, beta1_1_s: ArrayLike, omega2_rad_s: ArrayLike, beta2_1_s: ArrayLike
+) -> NDArray[np.float64]:
     """Zimmerman-Weissenburger F from damped frequencies [rad/s] and decay rates [1/s].
 
     NaN where ``beta1 + beta2 == 0`` (the formula's denominator). Broadcasts its arguments.
     """
-    w1, b1, w2, b2 = (np.asarray(a, dtype=float) for a in
-                      (omega1_rad_s, beta1_1_s, omega2_rad_s, beta2_1_s))
+    w1, b1, w2, b2 = (
+        np.asarray(a, dtype=float) for a in (omega1_rad_s, beta1_1_s, omega2_rad_s, beta2_1_s)
+    )
     bsum = b1 + b2
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(bsum != 0, (b2 - b1) / np.where(bsum != 0, bsum, 1.0), np.nan)
     half_sum = 0.5 * bsum
     dw = 0.5 * (w2**2 - w1**2)
-    f = ((dw + 0.5 * (b2**2 - b1**2)) ** 2
-         + 4.0 * b1 * b2 * (0.5 * (w2**2 + w1**2) + 2.0 * half_sum**2)
-         - (ratio * dw + 2.0 * half_sum**2) ** 2)
+    f = (
+        (dw + 0.5 * (b2**2 - b1**2)) ** 2
+        + 4.0 * b1 * b2 * (0.5 * (w2**2 + w1**2) + 2.0 * half_sum**2)
+        - (ratio * dw + 2.0 * half_sum**2) ** 2
+    )
     return np.asarray(f, dtype=float)
 
 
-def flutter_margin_routh(a3: ArrayLike, a2: ArrayLike, a1: ArrayLike,
-                         a0: ArrayLike) -> NDArray[np.float64]:
+def flutter_margin_routh(
+    a3: ArrayLike, a2: ArrayLike, a1: ArrayLike, a0: ArrayLike
+) -> NDArray[np.float64]:
     """``A_2 A_1/A_3 - (A_1/A_3)^2 - A_0`` of the monic quartic ``s^4 + A_3 s^3 + ... + A_0``."""
     a3_, a2_, a1_, a0_ = (np.asarray(a, dtype=float) for a in (a3, a2, a1, a0))
     r = a1_ / a3_
     return np.asarray(a2_ * r - r * r - a0_, dtype=float)
 
 
-def pole_parameters(frequency_hz: ArrayLike, damping_ratio: ArrayLike
-                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def pole_parameters(
+    frequency_hz: ArrayLike, damping_ratio: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(damped frequency omega [rad/s], decay rate beta [1/s]) of damped frequency [Hz] and zeta.
 
     ``omega_n = omega / sqrt(1 - zeta^2)``; the pole is :func:`flutterwatch.predictor.poles.poles_from_modal`'s,
@@ -96,8 +103,9 @@ def flutter_margin_of_modes(f1_hz: float, zeta1: float, f2_hz: float, zeta2: flo
 def flutter_margin_std(p1: ModePoint, p2: ModePoint) -> float:
     """First-order (central-difference) sigma of F from the two estimates' independent sigmas."""
     x = np.array([p1.frequency_hz, p1.damping_ratio, p2.frequency_hz, p2.damping_ratio])
-    s = np.array([p1.frequency_hz_std, p1.damping_ratio_std, p2.frequency_hz_std,
-                  p2.damping_ratio_std])
+    s = np.array(
+        [p1.frequency_hz_std, p1.damping_ratio_std, p2.frequency_hz_std, p2.damping_ratio_std]
+    )
     var = 0.0
     for i in range(4):
         if s[i] <= 0:
@@ -111,8 +119,9 @@ def flutter_margin_std(p1: ModePoint, p2: ModePoint) -> float:
     return math.sqrt(var)
 
 
-def _pairs_by_test_point(history: Sequence[Sequence[ModePoint]], a: int, b: int
-                         ) -> list[tuple[ModePoint, ModePoint]]:
+def _pairs_by_test_point(
+    history: Sequence[Sequence[ModePoint]], a: int, b: int
+) -> list[tuple[ModePoint, ModePoint]]:
     out = []
     for tp in history:
         pa = next((p for p in tp if p.mode == a), None)
@@ -122,8 +131,11 @@ def _pairs_by_test_point(history: Sequence[Sequence[ModePoint]], a: int, b: int
     return out
 
 
-def choose_pair(history: Sequence[Sequence[ModePoint]], min_points: int = 2,
-                loci: Mapping[int, PredictedLocus] | None = None) -> tuple[int, int] | None:
+def choose_pair(
+    history: Sequence[Sequence[ModePoint]],
+    min_points: int = 2,
+    loci: Mapping[int, PredictedLocus] | None = None,
+) -> tuple[int, int] | None:
     """The coupled pair to watch: the two modes whose frequencies approach each other.
 
     Among mode pairs measured together at >= ``min_points`` test points: with predicted loci, the
@@ -152,8 +164,13 @@ def choose_pair(history: Sequence[Sequence[ModePoint]], min_points: int = 2,
             score = float(np.min(np.abs(fb - fa) / (0.5 * (fa + fb))))
         else:
             q = np.array([pa.dynamic_pressure_pa for pa, _ in common])
-            sep = np.array([abs(pb.frequency_hz - pa.frequency_hz)
-                            / (0.5 * (pa.frequency_hz + pb.frequency_hz)) for pa, pb in common])
+            sep = np.array(
+                [
+                    abs(pb.frequency_hz - pa.frequency_hz)
+                    / (0.5 * (pa.frequency_hz + pb.frequency_hz))
+                    for pa, pb in common
+                ]
+            )
             if np.ptp(q) <= 0:
                 continue
             score = float(np.polyfit(q / np.ptp(q), sep, 1)[0])  # per range of q
@@ -174,8 +191,7 @@ def predicted_flutter_eas(locus: PredictedLocus) -> float | None:
     return float(v[k] + (v[k + 1] - v[k]) * z[k] / (z[k] - z[k + 1]))
 
 
-def flutter_partner(loci: Mapping[int, PredictedLocus], mode: int
-                    ) -> tuple[int, float] | None:
+def flutter_partner(loci: Mapping[int, PredictedLocus], mode: int) -> tuple[int, float] | None:
     """The predicted flutter partner of ``mode`` and ``mode``'s predicted flutter EAS [m/s].
 
     The partner is the mode whose predicted frequency approaches ``mode``'s toward its flutter:
@@ -209,16 +225,24 @@ def flutter_partner(loci: Mapping[int, PredictedLocus], mode: int
 
 
 def _not_applicable(mode: int, partner: int, v_f: float, reason: str) -> Assessment:
-    evidence: dict[str, object] = {"applicable": False, "pair": [mode, partner],
-                                   "pair_choice": "predicted_coalescence",
-                                   "predicted_flutter_eas_m_s": v_f, "reason": reason}
+    evidence: dict[str, object] = {
+        "applicable": False,
+        "pair": [mode, partner],
+        "pair_choice": "predicted_coalescence",
+        "predicted_flutter_eas_m_s": v_f,
+        "reason": reason,
+    }
     return Assessment("flutter_margin", (mode, partner), None, evidence)
 
 
-def check_flutter_margins(history: Sequence[Sequence[ModePoint]], next_eas_m_s: float | None,
-                          config: FlutterMarginConfig, quality: QualityConfig,
-                          loci: Mapping[int, PredictedLocus] | None = None,
-                          band_hz: tuple[float, float] | None = None) -> list[Assessment]:
+def check_flutter_margins(
+    history: Sequence[Sequence[ModePoint]],
+    next_eas_m_s: float | None,
+    config: FlutterMarginConfig,
+    quality: QualityConfig,
+    loci: Mapping[int, PredictedLocus] | None = None,
+    band_hz: tuple[float, float] | None = None,
+) -> list[Assessment]:
     """The flutter-margin assessments: of the configured pair; else, with loci, of each mode with
     a predicted flutter and its predicted partner (:func:`flutter_partner`) where the assumptions
     hold, and an assessment ``evidence["applicable"] = False`` (no alarm, with the reason) where
@@ -230,8 +254,9 @@ def check_flutter_margins(history: Sequence[Sequence[ModePoint]], next_eas_m_s: 
         return [] if a is None else [a]
     watched = []
     if loci:
-        watched = sorted((fp[1], m, fp[0]) for m in loci
-                         if (fp := flutter_partner(loci, m)) is not None)
+        watched = sorted(
+            (fp[1], m, fp[0]) for m in loci if (fp := flutter_partner(loci, m)) is not None
+        )
     if not watched:
         a = check_flutter_margin(history, None, next_eas_m_s, config, quality, loci)
         return [] if a is None else [a]
@@ -241,30 +266,60 @@ def check_flutter_margins(history: Sequence[Sequence[ModePoint]], next_eas_m_s: 
         lp = loci[partner]  # type: ignore[index]
         at = lp.at(v_last) if v_last is not None else None
         if at is not None and at[1] > config.max_partner_damping_ratio:
-            out.append(_not_applicable(mode, partner, v_f, (
-                f"not applicable: partner mode {partner} of mode {mode} is predicted at "
-                f"damping {100 * at[1]:.0f} % at {v_last:.1f} m/s EAS, more than the "
-                f"{100 * config.max_partner_damping_ratio:.0f} % the identification resolves")))
+            out.append(
+                _not_applicable(
+                    mode,
+                    partner,
+                    v_f,
+                    (
+                        f"not applicable: partner mode {partner} of mode {mode} is predicted at "
+                        f"damping {100 * at[1]:.0f} % at {v_last:.1f} m/s EAS, more than the "
+                        f"{100 * config.max_partner_damping_ratio:.0f} % the identification resolves"
+                    ),
+                )
+            )
             continue
-        if at is not None and band_hz is not None and not (
-                band_hz[0] <= at[0] / (2 * math.pi) <= band_hz[1]):
-            out.append(_not_applicable(mode, partner, v_f, (
-                f"not applicable: partner mode {partner} of mode {mode} is predicted at "
-                f"{at[0] / (2 * math.pi):.2f} Hz, outside the identification band "
-                f"{band_hz[0]:g}-{band_hz[1]:g} Hz")))
+        if (
+            at is not None
+            and band_hz is not None
+            and not (band_hz[0] <= at[0] / (2 * math.pi) <= band_hz[1])
+        ):
+            out.append(
+                _not_applicable(
+                    mode,
+                    partner,
+                    v_f,
+                    (
+                        f"not applicable: partner mode {partner} of mode {mode} is predicted at "
+                        f"{at[0] / (2 * math.pi):.2f} Hz, outside the identification band "
+                        f"{band_hz[0]:g}-{band_hz[1]:g} Hz"
+                    ),
+                )
+            )
             continue
-        a = check_flutter_margin(history, (mode, partner), next_eas_m_s, config, quality, loci,
-                                 how="predicted_coalescence")
+        a = check_flutter_margin(
+            history,
+            (mode, partner),
+            next_eas_m_s,
+            config,
+            quality,
+            loci,
+            how="predicted_coalescence",
+        )
         if a is not None:
             out.append(a)
     return out
 
 
-def check_flutter_margin(history: Sequence[Sequence[ModePoint]], pair: tuple[int, int] | None,
-                         next_eas_m_s: float | None, config: FlutterMarginConfig,
-                         quality: QualityConfig,
-                         loci: Mapping[int, PredictedLocus] | None = None,
-                         how: str = "configured") -> Assessment | None:
+def check_flutter_margin(
+    history: Sequence[Sequence[ModePoint]],
+    pair: tuple[int, int] | None,
+    next_eas_m_s: float | None,
+    config: FlutterMarginConfig,
+    quality: QualityConfig,
+    loci: Mapping[int, PredictedLocus] | None = None,
+    how: str = "configured",
+) -> Assessment | None:
     """Assess the ZW flutter margin of ``pair`` (or of :func:`choose_pair`'s pair if None).
 
     Parameters
@@ -274,7 +329,7 @@ def check_flutter_margin(history: Sequence[Sequence[ModePoint]], pair: tuple[int
 
     Returns None when no pair qualifies or it was measured together at too few test points.
     """
-    hist = list(history)[-config.window_points:] if config.window_points else list(history)
+    hist = list(history)[-config.window_points :] if config.window_points else list(history)
     if pair is None:
         pair = choose_pair(hist, config.min_points, loci)
         how = "predicted_coalescence" if loci is not None else "measured_approach"
@@ -287,11 +342,18 @@ def check_flutter_margin(history: Sequence[Sequence[ModePoint]], pair: tuple[int
     q = np.array([pa.dynamic_pressure_pa for pa, _ in common])
     if np.unique(q).size < 2:
         return None
-    f = np.array([flutter_margin_of_modes(pa.frequency_hz, pa.damping_ratio, pb.frequency_hz,
-                                          pb.damping_ratio) for pa, pb in common])
+    f = np.array(
+        [
+            flutter_margin_of_modes(
+                pa.frequency_hz, pa.damping_ratio, pb.frequency_hz, pb.damping_ratio
+            )
+            for pa, pb in common
+        ]
+    )
     fs = np.array([flutter_margin_std(pa, pb) for pa, pb in common])
-    flags: list[str] = [fl for pa, pb in common for fl in (*point_quality(pa, quality),
-                                                           *point_quality(pb, quality))]
+    flags: list[str] = [
+        fl for pa, pb in common for fl in (*point_quality(pa, quality), *point_quality(pb, quality))
+    ]
     if not np.all(np.isfinite(f)):
         flags.append("undefined_margin")
         keep = np.isfinite(f)
@@ -304,15 +366,27 @@ def check_flutter_margin(history: Sequence[Sequence[ModePoint]], pair: tuple[int
     flags += ex.flags
     if len(common) < quality.few_points:
         flags.append("few_points")
-    evidence: dict[str, object] = {"pair": [a, b], "pair_choice": how, **ex.evidence,
-                                   "applicable": True}
+    evidence: dict[str, object] = {
+        "pair": [a, b],
+        "pair_choice": how,
+        **ex.evidence,
+        "applicable": True,
+    }
     alarm = None
     if ex.level is not None:
         alarm = Alarm(
-            level=ex.level, kind="flutter_margin", mode=(a, b),
-            airspeed_eas_m_s=last_a.airspeed_eas_m_s, time_ns=max(last_a.time_ns, last_b.time_ns),
-            message=(f"modes {a}-{b}: Zimmerman-Weissenburger margin ({evidence['fit']} in q, "
-                     f"{len(common)} test points): " + "; ".join(ex.reasons)
-                     + f" (check speed {ex.check_eas_m_s:.1f} m/s EAS)"),
-            evidence=evidence, quality=tuple(dict.fromkeys(flags)))
+            level=ex.level,
+            kind="flutter_margin",
+            mode=(a, b),
+            airspeed_eas_m_s=last_a.airspeed_eas_m_s,
+            time_ns=max(last_a.time_ns, last_b.time_ns),
+            message=(
+                f"modes {a}-{b}: Zimmerman-Weissenburger margin ({evidence['fit']} in q, "
+                f"{len(common)} test points): "
+                + "; ".join(ex.reasons)
+                + f" (check speed {ex.check_eas_m_s:.1f} m/s EAS)"
+            ),
+            evidence=evidence,
+            quality=tuple(dict.fromkeys(flags)),
+        )
     return Assessment("flutter_margin", (a, b), alarm, evidence)

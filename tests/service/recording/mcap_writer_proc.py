@@ -9,6 +9,7 @@ import sys
 import time
 
 import numpy as np
+
 from flutterwatch.service import wire
 from flutterwatch.service.recording.writer import SessionWriter
 

@@ -10,15 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from google.protobuf import descriptor_pb2
+from mcap.reader import make_reader
+
+from flutterwatch import cli
 from flutterwatch.service import wire
 from flutterwatch.service.errors import ConfigError, RecordingError
 from flutterwatch.service.recording.reader import RecordingWarning, read_session
 from flutterwatch.service.recording.recover import recover
 from flutterwatch.service.recording.writer import SessionWriter
-from google.protobuf import descriptor_pb2
-from mcap.reader import make_reader
-
-from flutterwatch import cli
 
 from ..wire.test_wire import VALUES, accel
 
@@ -128,8 +128,9 @@ def test_file_order_is_the_order_written_indexed_unfinished_and_recovered(tmp_pa
     # key) may go backwards in that order: replay reads them in file order, not log-time order
     blocks = [accel(n=4, c=1, seq=i) for i in range(400)]
     times = [10**9 + ((i * 37) % 400) for i in range(400)]
-    path = write(tmp_path / "o.mcap", [(KEYS.accel, b, t) for b, t in zip(blocks, times)],
-                 chunk_size=2048)  # many chunks, each with times out of order
+    path = write(
+        tmp_path / "o.mcap", [(KEYS.accel, b, t) for b, t in zip(blocks, times)], chunk_size=2048
+    )  # many chunks, each with times out of order
     cut = tmp_path / "cut.mcap"  # no summary: read as a stream of records
     cut.write_bytes(path.read_bytes()[: chunk_offsets(path)[0][-1][0]])  # up to the last chunk
     fixed = tmp_path / "fixed.mcap"

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from flutterwatch.service import wire
 from flutterwatch.service.recording.writer import SessionWriter
 

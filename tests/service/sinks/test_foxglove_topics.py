@@ -10,6 +10,9 @@ the wire and widen to float64 exactly: compared exactly. Receive times in this f
 from __future__ import annotations
 
 import numpy as np
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
+
 from flutterwatch.service import wire
 from flutterwatch.service.clock import VirtualClock
 from flutterwatch.service.config import config_from_dict
@@ -18,9 +21,6 @@ from flutterwatch.service.pipeline import Pipeline, run_pipeline
 from flutterwatch.service.recording.writer import SessionWriter
 from flutterwatch.service.sinks.adapters import McapLogSink
 from flutterwatch.service.sinks.foxglove_topics import encode_rows, field_name, flat_schema
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from mcap.reader import make_reader
-
 from tests.service.sinks.test_rerun_sink import _loci
 from tests.service.test_pipeline import CONFIG, Collect, labelled, received
 
@@ -47,7 +47,8 @@ def _read(path):
             if cls is None and channel.topic.startswith(FOX):
                 cls = classes[channel.topic] = _decoder(schema)
             by_topic.setdefault(channel.topic, []).append(
-                (message, cls.FromString(message.data) if cls else None))
+                (message, cls.FromString(message.data) if cls else None)
+            )
             order.append(message.log_time)
     return by_topic, order
 
@@ -55,8 +56,9 @@ def _read(path):
 def test_encoded_rows_decode_with_the_generated_schema():
     fields = [field_name(c) for c in ("t_s", "s5_h3.acc", "3rd", *(f"x{k}" for k in range(20)))]
     assert fields[:3] == ["t_s", "s5_h3_acc", "c_3rd"]
-    cls = _decoder(type("S", (), {"data": flat_schema("Row", fields),
-                                  "name": "flutterwatch.foxglove.Row"}))
+    cls = _decoder(
+        type("S", (), {"data": flat_schema("Row", fields), "name": "flutterwatch.foxglove.Row"})
+    )
     v = np.random.default_rng(0).standard_normal((5, len(fields)))
     v[2, 4] = 0.0  # zeros are written too (fixed-length messages)
     for row, msg in zip(v, encode_rows(v)):
@@ -68,8 +70,9 @@ def test_session_has_waveforms_log_and_loci_and_log_time_follows_data_time(tmp_p
     msgs = received(labelled(12.0, [(1.0, "TP1"), (8.0, "")]))
     clock = VirtualClock()
     live = Collect()
-    mcap = McapLogSink(SessionWriter(tmp_path / "s.mcap"), KEYS, clock.now_ns, loci=_loci(),
-                       log_time="data")
+    mcap = McapLogSink(
+        SessionWriter(tmp_path / "s.mcap"), KEYS, clock.now_ns, loci=_loci(), log_time="data"
+    )
     p = Pipeline(config_from_dict(CONFIG), sinks=[live, mcap], clock=clock, run_id="mon")
     run_pipeline(msgs, p)
     p.close()
@@ -102,23 +105,33 @@ def test_session_has_waveforms_log_and_loci_and_log_time_follows_data_time(tmp_p
     level = {"go": 2, "hold": 3, "no-go": 4}
     got = [(m.level, m.name) for m in logs if m.name == "decision"]
     assert got == [(level[d.decision.decision], "decision") for d in decisions]
-    assert all(m.timestamp.seconds * 10**9 + m.timestamp.nanos ==
-               next(d.time_ns for d in decisions if d.test_point_id in m.message)
-               for m in logs if m.name == "decision")
+    assert all(
+        m.timestamp.seconds * 10**9 + m.timestamp.nanos
+        == next(d.time_ns for d in decisions if d.test_point_id in m.message)
+        for m in logs
+        if m.name == "decision"
+    )
 
     # the loci: one message per speed, EAS [m/s], f [Hz], damping [%]
     loci = _loci()
     lm = [m for _, m in topics[f"{FOX}/loci"]]
-    np.testing.assert_allclose([m.airspeed_eas_m_s for m in lm], loci.speeds * loci.speed_m_s,
-                               rtol=1e-15)
-    np.testing.assert_allclose([m.mode1_damping_pct for m in lm],
-                               100 * np.asarray(loci.modes[0].damping_ratio), rtol=1e-15)
-    np.testing.assert_allclose([m.mode2_frequency_hz for m in lm],
-                               np.asarray(loci.modes[1].frequency_rad_s) / (2 * np.pi), rtol=1e-15)
+    np.testing.assert_allclose(
+        [m.airspeed_eas_m_s for m in lm], loci.speeds * loci.speed_m_s, rtol=1e-15
+    )
+    np.testing.assert_allclose(
+        [m.mode1_damping_pct for m in lm], 100 * np.asarray(loci.modes[0].damping_ratio), rtol=1e-15
+    )
+    np.testing.assert_allclose(
+        [m.mode2_frequency_hz for m in lm],
+        np.asarray(loci.modes[1].frequency_rad_s) / (2 * np.pi),
+        rtol=1e-15,
+    )
 
     # under this convention the receive times are kept in publish_time (replay's arrival clock)
     wire_accel = [msg for msg, _ in topics["flutterwatch/test/accel"]]
-    assert [m.publish_time for m in wire_accel] == [r.log_time_ns for r in msgs if r.stream == "accel"]
+    assert [m.publish_time for m in wire_accel] == [
+        r.log_time_ns for r in msgs if r.stream == "accel"
+    ]
 
     # log times never decrease in file order (replay and recovery read in that order), and
     # span the data time (12 s), not the 1 ms-apart receive times (~3 s for ~3000 messages)

@@ -14,12 +14,13 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import rerun as rr
+from rerun.chunk import RrdReader
+
 from flutterwatch.predictor.locifile import LociFile, PredictedMode
 from flutterwatch.service.errors import ConfigError, DataError
 from flutterwatch.service.overlay.loci import save_loci_rrd
 from flutterwatch.service.overlay.writer import RerunWriter
 from flutterwatch.service.wire import AccelBlock, AlarmMsg, EstimateMsg, FlightState, ModeMsg
-from rerun.chunk import RrdReader
 
 T0 = 1_700_000_000_000_000_000  # ns
 ROW_ID = "rerun.controls.RowId"
@@ -73,15 +74,37 @@ def _loci() -> LociFile:
     f2 = 2 * np.pi * (7.0 + 0.001 * (speeds - 100))
     z1 = 0.03 - 0.0001 * (speeds - 100)  # reaches 1 % at 300
     z2 = np.full_like(speeds, 0.05)
-    modes = (PredictedMode(1, f1, z1, np.ones(2, complex)), PredictedMode(2, f2, z2, np.ones(2, complex)))
-    return LociFile("test", "transient", 1.225, 0.5, speeds, ("a", "b"), modes,
-                    ({"mode": 1, "speed": 280.0, "frequency_rad_s": 17.0},), (), {})
+    modes = (
+        PredictedMode(1, f1, z1, np.ones(2, complex)),
+        PredictedMode(2, f2, z2, np.ones(2, complex)),
+    )
+    return LociFile(
+        "test",
+        "transient",
+        1.225,
+        0.5,
+        speeds,
+        ("a", "b"),
+        modes,
+        ({"mode": 1, "speed": 280.0, "frequency_rad_s": 17.0},),
+        (),
+        {},
+    )
 
 
-def _block(seq: int, t0_ns: int, n: int = 64, channels: tuple[str, ...] = ("a", "b", "c")) -> AccelBlock:
+def _block(
+    seq: int, t0_ns: int, n: int = 64, channels: tuple[str, ...] = ("a", "b", "c")
+) -> AccelBlock:
     rng = np.random.default_rng(seq)
-    return AccelBlock("run", seq, t0_ns, 512.0, channels, ("m/s^2",) * len(channels),
-                      rng.standard_normal((n, len(channels))).astype(np.float32))
+    return AccelBlock(
+        "run",
+        seq,
+        t0_ns,
+        512.0,
+        channels,
+        ("m/s^2",) * len(channels),
+        rng.standard_normal((n, len(channels))).astype(np.float32),
+    )
 
 
 def _sink(tmp_path: Path, **kw) -> tuple[RerunWriter, Path]:
@@ -93,16 +116,22 @@ def _sink(tmp_path: Path, **kw) -> tuple[RerunWriter, Path]:
 # constructor
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({}, "exactly one of rrd_path and viewer_url"),
-    ({"rrd_path": "x.rrd", "viewer_url": "rerun+http://127.0.0.1:9876/proxy"}, "exactly one"),
-    ({"rrd_path": "session.mcap"}, r"'session.mcap' must end in '.rrd'"),
-    ({"rrd_path": "/nonexistent-dir/x.rrd"}, "does not exist"),
-    ({"viewer_url": "http://127.0.0.1:9876"}, r"viewer_url = 'http://127.0.0.1:9876' must start with"),
-    ({"rrd_path": "x.rrd", "app_id": ""}, "app_id must be a non-empty string"),
-    ({"rrd_path": "x.rrd", "damping_ylim_pct": (5.0, 1.0)}, "damping_ylim_pct"),
-    ({"rrd_path": "x.rrd", "frequency_ylim_hz": (0.0, float("nan"))}, "frequency_ylim_hz"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({}, "exactly one of rrd_path and viewer_url"),
+        ({"rrd_path": "x.rrd", "viewer_url": "rerun+http://127.0.0.1:9876/proxy"}, "exactly one"),
+        ({"rrd_path": "session.mcap"}, r"'session.mcap' must end in '.rrd'"),
+        ({"rrd_path": "/nonexistent-dir/x.rrd"}, "does not exist"),
+        (
+            {"viewer_url": "http://127.0.0.1:9876"},
+            r"viewer_url = 'http://127.0.0.1:9876' must start with",
+        ),
+        ({"rrd_path": "x.rrd", "app_id": ""}, "app_id must be a non-empty string"),
+        ({"rrd_path": "x.rrd", "damping_ylim_pct": (5.0, 1.0)}, "damping_ylim_pct"),
+        ({"rrd_path": "x.rrd", "frequency_ylim_hz": (0.0, float("nan"))}, "frequency_ylim_hz"),
+    ],
+)
 def test_constructor_rejects_bad_arguments(tmp_path, monkeypatch, kwargs, match):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(ConfigError, match=match):
@@ -111,8 +140,11 @@ def test_constructor_rejects_bad_arguments(tmp_path, monkeypatch, kwargs, match)
 
 def test_viewer_url_streams_with_the_blueprint_and_writes_no_file(tmp_path, monkeypatch):
     calls = []
-    monkeypatch.setattr(rr.RecordingStream, "connect_grpc",
-                        lambda self, url, default_blueprint=None: calls.append((url, default_blueprint)))
+    monkeypatch.setattr(
+        rr.RecordingStream,
+        "connect_grpc",
+        lambda self, url, default_blueprint=None: calls.append((url, default_blueprint)),
+    )
     monkeypatch.setattr(rr.RecordingStream, "save", lambda *a, **k: pytest.fail("save() called"))
     monkeypatch.setattr(rr.RecordingStream, "disconnect", lambda self: None)
     sink = RerunWriter(viewer_url="rerun+http://127.0.0.1:9/proxy", recording_id="r1")
@@ -138,7 +170,11 @@ def test_rrd_has_one_blueprint_and_the_app_id(tmp_path):
 
 def test_accel_rows_times_and_values(tmp_path):
     sink, path = _sink(tmp_path)
-    blocks = [_block(0, T0 + 10**9), _block(1, T0 + 10**9 + 125_000_000), _block(2, T0 + 2 * 10**9, n=17)]
+    blocks = [
+        _block(0, T0 + 10**9),
+        _block(1, T0 + 10**9 + 125_000_000),
+        _block(2, T0 + 2 * 10**9, n=17),
+    ]
     for b in blocks:
         sink.log_accel(b)
     sink.close()
@@ -146,9 +182,13 @@ def test_accel_rows_times_and_values(tmp_path):
     rows = rec.rows["/accel"]
     assert len(rows) == 64 + 64 + 17  # one row per sample sent
     t = np.array(rec.column("/accel", "time"))
-    np.testing.assert_array_equal(t, np.concatenate([b.times_ns() for b in blocks]) - T0)  # exact ns
+    np.testing.assert_array_equal(
+        t, np.concatenate([b.times_ns() for b in blocks]) - T0
+    )  # exact ns
     y = rec.scalars("/accel")
-    np.testing.assert_array_equal(y, np.vstack([b.samples for b in blocks]).astype(float))  # f32 -> f64 exact
+    np.testing.assert_array_equal(
+        y, np.vstack([b.samples for b in blocks]).astype(float)
+    )  # f32 -> f64 exact
     assert rec.static["/accel"]["SeriesLines:names"] == ["a [m/s^2]", "b [m/s^2]", "c [m/s^2]"]
 
 
@@ -185,8 +225,11 @@ def test_flight_state_series(tmp_path):
     sink.close()
     rec = Recording(path)
     np.testing.assert_array_equal(rec.scalars("/flight/eas_m_s").ravel(), [100.0, 150.0, 200.0])
-    np.testing.assert_allclose(rec.scalars("/flight/tas_m_s").ravel(),
-                               np.array([100.0, 150.0, 200.0]) * np.sqrt(1.225 / rho), rtol=1e-15)
+    np.testing.assert_allclose(
+        rec.scalars("/flight/tas_m_s").ravel(),
+        np.array([100.0, 150.0, 200.0]) * np.sqrt(1.225 / rho),
+        rtol=1e-15,
+    )
     assert rec.column("/flight/mach", "time") == [0, 10**8, 2 * 10**8]
 
 
@@ -203,16 +246,26 @@ def test_predictions_on_the_airspeed_timeline_in_m_s(tmp_path):
     rec = Recording(path)
     v = loci.speeds * loci.speed_m_s  # 50, 55, ..., 150 m/s: whole numbers, so the index is exact
     for m in loci.modes:
-        assert rec.column(f"/predicted/frequency_hz/mode{m.mode}", "airspeed") == list(v.astype(int))
-        np.testing.assert_allclose(rec.scalars(f"/predicted/frequency_hz/mode{m.mode}").ravel(),
-                                   m.frequency_rad_s / (2 * np.pi), rtol=1e-15)
-        np.testing.assert_allclose(rec.scalars(f"/predicted/damping_pct/mode{m.mode}").ravel(),
-                                   100 * m.damping_ratio, rtol=1e-15)
+        assert rec.column(f"/predicted/frequency_hz/mode{m.mode}", "airspeed") == list(
+            v.astype(int)
+        )
+        np.testing.assert_allclose(
+            rec.scalars(f"/predicted/frequency_hz/mode{m.mode}").ravel(),
+            m.frequency_rad_s / (2 * np.pi),
+            rtol=1e-15,
+        )
+        np.testing.assert_allclose(
+            rec.scalars(f"/predicted/damping_pct/mode{m.mode}").ravel(),
+            100 * m.damping_ratio,
+            rtol=1e-15,
+        )
         # each mode's alarm lane starts "ok" at the lowest speed and at session start
         first = rec.rows[f"/alarms/state/mode{m.mode}"][0]
         assert (first["StateChange:state"], first["airspeed"], first["time"]) == (["ok"], 50, 0)
     assert rec.column("/predicted/damping_pct/flutter", "airspeed") == [140]  # 280 * 0.5
-    np.testing.assert_array_equal(rec.scalars("/predicted/damping_pct/threshold").ravel(), [1.5, 1.5])
+    np.testing.assert_array_equal(
+        rec.scalars("/predicted/damping_pct/threshold").ravel(), [1.5, 1.5]
+    )
     assert rec.column("/predicted/damping_pct/threshold", "airspeed") == [50, 150]
 
 
@@ -237,12 +290,25 @@ def test_threshold_needs_the_loci_first(tmp_path):
 
 def test_estimate_points_and_two_sigma_bars(tmp_path):
     sink, path = _sink(tmp_path)
-    modes = (ModeMsg(3.0, 0.05, 0.02, 0.004, predicted_mode=2, mac=0.97),
-             ModeMsg(9.5, 0.25, 0.04, 0.01))  # unmatched
+    modes = (
+        ModeMsg(3.0, 0.05, 0.02, 0.004, predicted_mode=2, mac=0.97),
+        ModeMsg(9.5, 0.25, 0.04, 0.01),
+    )  # unmatched
     est = EstimateMsg("mon", 0, T0 + 10**10, "TP3", 123.4, "test_point", T0, T0 + 10**10, modes)
     sink.log_estimate(est)
-    sink.log_estimate(EstimateMsg("mon", 1, T0 + 2 * 10**10, "TP4", 130.0, "test_point", T0, T0 + 10**10,
-                                  (ModeMsg(3.1, 0.1, 0.01, 0.002, predicted_mode=2),)))
+    sink.log_estimate(
+        EstimateMsg(
+            "mon",
+            1,
+            T0 + 2 * 10**10,
+            "TP4",
+            130.0,
+            "test_point",
+            T0,
+            T0 + 10**10,
+            (ModeMsg(3.1, 0.1, 0.01, 0.002, predicted_mode=2),),
+        )
+    )
     sink.close()
     rec = Recording(path)
     assert rec.column("/measured/frequency_hz/mode2", "airspeed") == [123, 130]  # EAS, whole m/s
@@ -253,11 +319,17 @@ def test_estimate_points_and_two_sigma_bars(tmp_path):
     assert np.isnan(band_f[[2, 5]]).all()
     band_z = rec.scalars("/measured/damping_pct/mode2/band").ravel()
     np.testing.assert_allclose(band_z[[0, 1, 3, 4]], [1.2, 2.8, 0.6, 1.4], rtol=1e-14)
-    np.testing.assert_allclose(rec.scalars("/measured/damping_pct/mode2").ravel(), [2.0, 1.0], rtol=1e-15)
+    np.testing.assert_allclose(
+        rec.scalars("/measured/damping_pct/mode2").ravel(), [2.0, 1.0], rtol=1e-15
+    )
     assert rec.column("/measured/damping_pct/mode2/band", "airspeed") == [123] * 3 + [130] * 3
     np.testing.assert_array_equal(rec.scalars("/measured/frequency_hz/unmatched").ravel(), [9.5])
-    np.testing.assert_allclose(rec.scalars("/measured/frequency_hz/unmatched/band").ravel()[:2], [9.0, 10.0])
-    assert "time" not in rec.rows["/measured/frequency_hz/mode2"][0]  # on the airspeed timeline only
+    np.testing.assert_allclose(
+        rec.scalars("/measured/frequency_hz/unmatched/band").ravel()[:2], [9.0, 10.0]
+    )
+    assert (
+        "time" not in rec.rows["/measured/frequency_hz/mode2"][0]
+    )  # on the airspeed timeline only
 
 
 # ---------------------------------------------------------------------------------------------
@@ -336,9 +408,22 @@ def test_stabilisation_rejects_mismatched_lengths(tmp_path):
 
 def test_alarm_text_level_and_mode_state(tmp_path):
     sink, path = _sink(tmp_path)
-    sink.log_alarm(AlarmMsg("mon", 0, T0 + 3 * 10**9, "caution", "trend", 2, 287.6,
-                            "trend reaches 1.5 %", quality=("gap",)))
-    sink.log_alarm(AlarmMsg("mon", 1, T0 + 4 * 10**9, "warning", "zw_margin", None, 301.0, "F -> 0"))
+    sink.log_alarm(
+        AlarmMsg(
+            "mon",
+            0,
+            T0 + 3 * 10**9,
+            "caution",
+            "trend",
+            2,
+            287.6,
+            "trend reaches 1.5 %",
+            quality=("gap",),
+        )
+    )
+    sink.log_alarm(
+        AlarmMsg("mon", 1, T0 + 4 * 10**9, "warning", "zw_margin", None, 301.0, "F -> 0")
+    )
     sink.clear_alarm(T0 + 5 * 10**9, 2, eas_m_s=250.0)
     sink.close()
     rec = Recording(path)
@@ -349,9 +434,16 @@ def test_alarm_text_level_and_mode_state(tmp_path):
     assert rec.column("/alarms/log", "airspeed") == [288, 301]
     lane = rec.rows["/alarms/state/mode2"]
     assert [(r["StateChange:state"], r["time"], r["airspeed"]) for r in lane] == [
-        (["caution"], 3 * 10**9, 288), (["ok"], 5 * 10**9, 250)]
+        (["caution"], 3 * 10**9, 288),
+        (["ok"], 5 * 10**9, 250),
+    ]
     assert rec.column("/alarms/state/all", "StateChange:state") == [["warning"]]
-    assert rec.static["/alarms/state/mode2"]["StateConfiguration:values"] == ["ok", "advisory", "caution", "warning"]
+    assert rec.static["/alarms/state/mode2"]["StateConfiguration:values"] == [
+        "ok",
+        "advisory",
+        "caution",
+        "warning",
+    ]
 
 
 def test_status_counters_and_summary(tmp_path):
@@ -382,19 +474,25 @@ def test_save_loci_rrd_keeps_model_units(tmp_path):
     rec = Recording(path)
     assert rec.n_blueprints == 1
     assert rec.column("/predicted/damping_pct/mode1", "airspeed") == list(loci.speeds.astype(int))
-    np.testing.assert_allclose(rec.scalars("/predicted/damping_pct/mode1").ravel(), 100 * loci.modes[0].damping_ratio,
-                               rtol=1e-15)
+    np.testing.assert_allclose(
+        rec.scalars("/predicted/damping_pct/mode1").ravel(),
+        100 * loci.modes[0].damping_ratio,
+        rtol=1e-15,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # flutterwatch screenshot: argument checks only (taking a picture starts a viewer: not in tests)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"size": "wide"}, "size = 'wide' must be WIDTHxHEIGHT"),
-    ({"size": "100x900"}, "each >= 200"),
-    ({"scale": 2.0}, r"scale = 2.0 must be in \(0, 1\]"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"size": "wide"}, "size = 'wide' must be WIDTHxHEIGHT"),
+        ({"size": "100x900"}, "each >= 200"),
+        ({"scale": 2.0}, r"scale = 2.0 must be in \(0, 1\]"),
+    ],
+)
 def test_screenshot_rejects_bad_arguments_before_starting_a_viewer(tmp_path, kwargs, match):
     from flutterwatch.commands.screenshot import screenshot
 
@@ -413,8 +511,14 @@ def test_exciter_inputs_go_to_their_own_entity_in_the_signals_tab(tmp_path):
     sink, path = _sink(tmp_path)
     b = _block(0, T0)
     u = np.linspace(-1.0, 1.0, 64, dtype=np.float32)[:, None]
-    b = _replace(b, input_channels=("p.force",), input_units=("N",), input_points=("p",),
-                 input_kinds=("force",), inputs=u)
+    b = _replace(
+        b,
+        input_channels=("p.force",),
+        input_units=("N",),
+        input_points=("p",),
+        input_kinds=("force",),
+        inputs=u,
+    )
     sink.log_accel(b)
     sink.log_accel(_block(1, T0 + 125_000_000))  # a block without inputs: nothing there
     sink.close()

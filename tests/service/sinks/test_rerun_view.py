@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rerun.chunk import RrdReader
+
 from flutterwatch.service.overlay.loci import MODE_COLORS
 from flutterwatch.service.overlay.writer import RerunWriter
 from flutterwatch.service.sinks.adapters import RerunLogSink
 from flutterwatch.service.sinks.decision_aids import steady, trend_band, trend_curve
 from flutterwatch.service.wire import EstimateMsg, FlightState, ModeMsg
-from rerun.chunk import RrdReader
-
 from tests.service.sinks.test_rerun_sink import T0, Recording, _block, _loci
 
 S = 10**9
@@ -37,8 +37,17 @@ def _flight(t_s: float, eas: float) -> FlightState:
 
 
 def _est(seq: int, window: str, eas: float, t0_s: float, t1_s: float, tp: str = "") -> EstimateMsg:
-    return EstimateMsg("mon", seq, T0 + int(t1_s * S), tp, eas, window, T0 + int(t0_s * S),
-                       T0 + int(t1_s * S), (ModeMsg(7.1, 0.05, 0.02, 0.002, predicted_mode=2),))
+    return EstimateMsg(
+        "mon",
+        seq,
+        T0 + int(t1_s * S),
+        tp,
+        eas,
+        window,
+        T0 + int(t0_s * S),
+        T0 + int(t1_s * S),
+        (ModeMsg(7.1, 0.05, 0.02, 0.002, predicted_mode=2),),
+    )
 
 
 # linear trend of damping vs EAS [m/s]: zeta = 0.05 - 1e-4 v, with a known covariance
@@ -47,8 +56,11 @@ COV = [[4e-6, -1.5e-8], [-1.5e-8, 1e-10]]
 
 
 def _evidence(vs: list[float]) -> dict:
-    return {"trend_coefficients": COEF, "trend_coefficients_covariance": COV,
-            "trend_airspeeds_eas_m_s": vs}
+    return {
+        "trend_coefficients": COEF,
+        "trend_coefficients_covariance": COV,
+        "trend_airspeeds_eas_m_s": vs,
+    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -66,17 +78,23 @@ def test_trend_band_is_the_delta_method_interval():
 
 def test_trend_curve_spans_the_fitted_points_to_the_check_speed():
     c = trend_curve(2, _evidence([120.0, 150.0, 180.0]), 1.15 * 210.0)
-    assert c.airspeed_eas_m_s[0] == 120.0 and c.airspeed_eas_m_s[-1] == pytest.approx(241.5, abs=1e-12)
+    assert c.airspeed_eas_m_s[0] == 120.0 and c.airspeed_eas_m_s[-1] == pytest.approx(
+        241.5, abs=1e-12
+    )
     assert trend_curve(2, {"damping_at_check": 0.01}, 200.0) is None  # no fit in the evidence
 
 
-@pytest.mark.parametrize("eas, ok", [
-    ([200.0, 200.5, 199.7], True),     # within max(2 % x 200, 3 m/s) = 4 m/s
-    ([200.0, 203.9], True),
-    ([200.0, 205.0], False),           # accelerating between points
-    ([50.0, 52.9], True), ([50.0, 53.2], False),  # the 3 m/s floor at low speed
-    ([], False),                       # no air data over the window
-])
+@pytest.mark.parametrize(
+    "eas, ok",
+    [
+        ([200.0, 200.5, 199.7], True),  # within max(2 % x 200, 3 m/s) = 4 m/s
+        ([200.0, 203.9], True),
+        ([200.0, 205.0], False),  # accelerating between points
+        ([50.0, 52.9], True),
+        ([50.0, 53.2], False),  # the 3 m/s floor at low speed
+        ([], False),  # no air data over the window
+    ],
+)
 def test_steady_uses_the_test_point_tolerance(eas, ok):
     assert steady(eas) is ok
 
@@ -110,22 +128,34 @@ def test_one_colour_and_one_legend_name_per_mode_across_series(tmp_path):
     sink.log_trend(trend_curve(2, _evidence([60.0, 100.0]), 1.15 * 140.0), "TP1", 140.0, 161.0)
     log.close()
     rec = Recording(path)
-    two = [rec.static[e] for e in ("/predicted/damping_pct/mode2", "/predicted/frequency_hz/mode2",
-                                   "/measured/damping_pct/mode2", "/measured/damping_pct/mode2/band",
-                                   "/trend/damping_pct/mode2/TP1")]
+    two = [
+        rec.static[e]
+        for e in (
+            "/predicted/damping_pct/mode2",
+            "/predicted/frequency_hz/mode2",
+            "/measured/damping_pct/mode2",
+            "/measured/damping_pct/mode2/band",
+            "/trend/damping_pct/mode2/TP1",
+        )
+    ]
     for st in two:
         colors = st.get("SeriesLines:colors") or st.get("SeriesPoints:colors")
         names = st.get("SeriesLines:names") or st.get("SeriesPoints:names")
         assert colors == [_rgba(MODE_COLORS[1])] and names == ["mode 2"]
-    assert rec.static["/predicted/damping_pct/mode1"]["SeriesLines:colors"] == [_rgba(MODE_COLORS[0])]
+    assert rec.static["/predicted/damping_pct/mode1"]["SeriesLines:colors"] == [
+        _rgba(MODE_COLORS[0])
+    ]
     # the planned points at 0 % and the next point / check speed on the trend
     assert rec.column("/plan/damping_pct/points", "airspeed") == [60, 100, 140]
     np.testing.assert_array_equal(rec.scalars("/plan/damping_pct/points").ravel(), [0, 0, 0])
     assert rec.column("/trend/damping_pct/mode2/TP1/check", "airspeed") == [140, 161]
     # the check mark sits on the fitted mean, 100 x (0.05 - 1e-4 v) [%]; np.interp on the
     # 60-point curve is exact for a line up to rounding (1e-12)
-    np.testing.assert_allclose(rec.scalars("/trend/damping_pct/mode2/TP1/check").ravel(),
-                               [100 * (0.05 - 1e-4 * 140), 100 * (0.05 - 1e-4 * 161)], rtol=1e-12)
+    np.testing.assert_allclose(
+        rec.scalars("/trend/damping_pct/mode2/TP1/check").ravel(),
+        [100 * (0.05 - 1e-4 * 140), 100 * (0.05 - 1e-4 * 161)],
+        rtol=1e-12,
+    )
     # the threshold is a readable line (3 px, not 1)
     assert rec.static["/predicted/damping_pct/threshold"]["SeriesLines:widths"] == [3.0]
 
@@ -137,8 +167,8 @@ def test_test_points_and_steady_sliding_windows_are_distinct_series(tmp_path):
     for k in range(31):
         sink.log_flight(_flight(30 + k, 100.0 + k))
     sink.log_estimate(_est(0, "test_point", 100.0, 0, 30, "TP1"))
-    sink.log_estimate(_est(1, "sliding", 100.0, 0, 30))     # steady: drawn
-    sink.log_estimate(_est(2, "sliding", 115.0, 30, 60))    # accelerating: left out
+    sink.log_estimate(_est(1, "sliding", 100.0, 0, 30))  # steady: drawn
+    sink.log_estimate(_est(2, "sliding", 115.0, 30, 60))  # accelerating: left out
     sink.close()
     rec = Recording(path)
     assert rec.column("/measured/damping_pct/mode2", "airspeed") == [100]
@@ -159,8 +189,11 @@ def test_sliding_windows_all_or_none(tmp_path):
         sink.log_estimate(_est(2, "sliding", 115.0, 30, 60))
         sink.close()
         rec = Recording(path)
-        got = rec.column("/measured/damping_pct/sliding/mode2", "airspeed") \
-            if "/measured/damping_pct/sliding/mode2" in rec.rows else None
+        got = (
+            rec.column("/measured/damping_pct/sliding/mode2", "airspeed")
+            if "/measured/damping_pct/sliding/mode2" in rec.rows
+            else None
+        )
         assert got == rows
 
 
@@ -218,4 +251,3 @@ def test_rrd_is_compacted_on_close_with_the_same_data(tmp_path):
     assert counts[True] <= 20  # rerun packs them into a few chunks (measured 3, from 302)
     np.testing.assert_array_equal(np.sort(accel[True], axis=0), np.sort(accel[False], axis=0))
     assert accel[True].shape == (300 * 64, 3)
-

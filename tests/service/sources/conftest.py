@@ -33,9 +33,20 @@ def short_schedule(dwell_s: float = 4.0, acceleration_s: float = 2.0) -> dict[st
         "transition_steps": 4,
         "turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
         "points": [
-            {"airspeed": 500.0, "dwell_s": dwell_s, "name": "TP1", "density": 0.002378,
-             "excitation": {"kind": "sweep", "at": ["s5_h3"], "f0_hz": 1.0, "f1_hz": 15.0,
-                            "duration_s": dwell_s / 2, "amplitude": 200.0}},
+            {
+                "airspeed": 500.0,
+                "dwell_s": dwell_s,
+                "name": "TP1",
+                "density": 0.002378,
+                "excitation": {
+                    "kind": "sweep",
+                    "at": ["s5_h3"],
+                    "f0_hz": 1.0,
+                    "f1_hz": 15.0,
+                    "duration_s": dwell_s / 2,
+                    "amplitude": 200.0,
+                },
+            },
             {"airspeed": 650.0, "dwell_s": dwell_s, "name": "TP2", "density": 0.0015},
         ],
     }
@@ -49,21 +60,50 @@ def schedule_file(tmp_path: Path) -> Path:
 
 
 def env(tmp: Path) -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1",
-            "XDG_CONFIG_HOME": str(tmp / "xdg"), "XDG_CACHE_HOME": str(tmp / "xdg")}
+    return {
+        **os.environ,
+        "PYTHONPATH": str(ROOT),
+        "OPENBLAS_NUM_THREADS": "1",
+        "XDG_CONFIG_HOME": str(tmp / "xdg"),
+        "XDG_CACHE_HOME": str(tmp / "xdg"),
+    }
 
 
 def simulate_argv(schedule: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "flutterwatch.cli", "simulate", str(BAH), "--schedule",
-            str(schedule), "--sensors", SENSORS, *extra]
+    return [
+        sys.executable,
+        "-m",
+        "flutterwatch.cli",
+        "simulate",
+        str(BAH),
+        "--schedule",
+        str(schedule),
+        "--sensors",
+        SENSORS,
+        *extra,
+    ]
 
 
-def run_simulate(tmp: Path, schedule: Path, *extra: str, timeout: float = 120.0
-                 ) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(simulate_argv(schedule, *extra), cwd=ROOT, env=env(tmp),
-                          check=False, capture_output=True, text=True, timeout=timeout)
+def run_simulate(
+    tmp: Path, schedule: Path, *extra: str, timeout: float = 120.0
+) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        simulate_argv(schedule, *extra),
+        cwd=ROOT,
+        env=env(tmp),
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def spawn_simulate(tmp: Path, schedule: Path, *extra: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(simulate_argv(schedule, *extra), cwd=ROOT, env=env(tmp),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        simulate_argv(schedule, *extra),
+        cwd=ROOT,
+        env=env(tmp),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )

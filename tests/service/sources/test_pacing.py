@@ -13,10 +13,10 @@ import json
 
 import numpy as np
 import pytest
+
 from flutterwatch.service import wire
 from flutterwatch.service.sources.zenoh_source import ZenohSource
 from flutterwatch.service.transport import ZenohConfig, open_session
-
 from tests.service.sources.conftest import free_port, spawn_simulate
 from tests.service.sources.test_simulate_command import collect_until_end
 
@@ -28,15 +28,23 @@ FRAME_NS = BLOCK * 1_000_000_000 // FS  # one frame (accel block) = 125 ms, exac
 @pytest.mark.slow
 def test_real_time_sample_clock_drifts_less_than_one_frame_in_60_s(tmp_path):
     sch = tmp_path / "minute.json"
-    sch.write_text(json.dumps({
-        "turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
-        "points": [{"airspeed": 600.0, "dwell_s": 60.0, "name": "TP1"}]}))
+    sch.write_text(
+        json.dumps(
+            {
+                "turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
+                "points": [{"airspeed": 600.0, "dwell_s": 60.0, "name": "TP1"}],
+            }
+        )
+    )
     ep = f"tcp/127.0.0.1:{free_port()}"
     keys = wire.Keys("flutterwatch", "pace")
-    with open_session(ZenohConfig(listen=(ep,))) as s, \
-            ZenohSource(s, keys, ("accel", "status"), maxsize=10_000, on_full="block") as src:
-        proc = spawn_simulate(tmp_path, sch, "--speedup", "1", "--connect", ep,
-                              "--aircraft", "pace", "--seed", "5")
+    with (
+        open_session(ZenohConfig(listen=(ep,))) as s,
+        ZenohSource(s, keys, ("accel", "status"), maxsize=10_000, on_full="block") as src,
+    ):
+        proc = spawn_simulate(
+            tmp_path, sch, "--speedup", "1", "--connect", ep, "--aircraft", "pace", "--seed", "5"
+        )
         got = collect_until_end(src, proc, timeout_s=120.0)
         _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
@@ -48,9 +56,11 @@ def test_real_time_sample_clock_drifts_less_than_one_frame_in_60_s(tmp_path):
     assert np.array_equal(t0 - t0[0], np.arange(t0.size) * FRAME_NS)
     lag = recv - t0
     per_s = FS // BLOCK  # frames per second
-    drift = np.median(lag[-10 * per_s:]) - np.median(lag[: 10 * per_s])
-    print(f"lag min {lag.min() / 1e6:.2f} ms, median {np.median(lag) / 1e6:.2f} ms, max "
-          f"{lag.max() / 1e6:.2f} ms; drift {drift / 1e6:.3f} ms")
+    drift = np.median(lag[-10 * per_s :]) - np.median(lag[: 10 * per_s])
+    print(
+        f"lag min {lag.min() / 1e6:.2f} ms, median {np.median(lag) / 1e6:.2f} ms, max "
+        f"{lag.max() / 1e6:.2f} ms; drift {drift / 1e6:.3f} ms"
+    )
     # less than one frame between the first and the last 10 s (medians: a scheduling hiccup
     # of the shared machine delays single frames, it is not drift); measured 0.03-0.13 ms,
     # lag 125.6-126.3 ms (min-median), single frames up to 0.21-0.28 s late (machine load)

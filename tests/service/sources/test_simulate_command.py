@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+
+from flutterwatch import cli
 from flutterwatch.predictor.model import load_model
 from flutterwatch.service import wire
 from flutterwatch.service.pipeline import is_end_of_stream
@@ -33,8 +35,6 @@ from flutterwatch.simulator.simulate import (
     simulate_schedule,
     truth_to_dict,
 )
-
-from flutterwatch import cli
 from tests.service.sources.conftest import (
     BAH,
     FT_M,
@@ -72,11 +72,28 @@ def mcap_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     sch.write_text(json.dumps(short_schedule()))
     out = tmp / "run.mcap"
     truth = tmp / "truth.json"
-    r = run_simulate(tmp, sch, "--mcap", str(out), "--as-fast-as-possible", "--seed", "3",
-                     "--truth", str(truth), "--aircraft", "t1")
+    r = run_simulate(
+        tmp,
+        sch,
+        "--mcap",
+        str(out),
+        "--as-fast-as-possible",
+        "--seed",
+        "3",
+        "--truth",
+        str(truth),
+        "--aircraft",
+        "t1",
+    )
     assert r.returncode == 0, r.stderr
-    return {"path": out, "values": session_values(out), "stdout": r.stdout, "stderr": r.stderr, "truth": truth,
-            "schedule": sch}
+    return {
+        "path": out,
+        "values": session_values(out),
+        "stdout": r.stdout,
+        "stderr": r.stderr,
+        "truth": truth,
+        "schedule": sch,
+    }
 
 
 def collect_until_end(source: ZenohSource, proc: Any, timeout_s: float = 90.0) -> list[Any]:
@@ -95,20 +112,40 @@ def collect_until_end(source: ZenohSource, proc: Any, timeout_s: float = 90.0) -
         if r is None and proc.poll() is not None and end_seen is None:
             break
     out, err = proc.communicate(timeout=10)
-    pytest.fail(f"no end-of-stream status; got {len(got)} values; stdout {out[-500:]}; "
-                f"stderr {err[-2000:]}")
+    pytest.fail(
+        f"no end-of-stream status; got {len(got)} values; stdout {out[-500:]}; stderr {err[-2000:]}"
+    )
 
 
-def test_zenoh_frames_all_arrive_in_order_bit_identical_to_mcap(tmp_path, schedule_file,
-                                                                mcap_run):
+def test_zenoh_frames_all_arrive_in_order_bit_identical_to_mcap(tmp_path, schedule_file, mcap_run):
     ep = f"tcp/127.0.0.1:{free_port()}"
     keys = wire.Keys("flutterwatch", "t1")
     both = tmp_path / "both.mcap"
-    with open_session(ZenohConfig(listen=(ep,))) as s, \
-            ZenohSource(s, keys, ("accel", "flight", "status"), maxsize=100_000,
-                        on_full="block", drop_disordered=False) as source:
-        proc = spawn_simulate(tmp_path, schedule_file, "--speedup", "50", "--connect", ep,
-                              "--aircraft", "t1", "--seed", "3", "--mcap", str(both))
+    with (
+        open_session(ZenohConfig(listen=(ep,))) as s,
+        ZenohSource(
+            s,
+            keys,
+            ("accel", "flight", "status"),
+            maxsize=100_000,
+            on_full="block",
+            drop_disordered=False,
+        ) as source,
+    ):
+        proc = spawn_simulate(
+            tmp_path,
+            schedule_file,
+            "--speedup",
+            "50",
+            "--connect",
+            ep,
+            "--aircraft",
+            "t1",
+            "--seed",
+            "3",
+            "--mcap",
+            str(both),
+        )
         got = collect_until_end(source, proc)
         _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
@@ -147,8 +184,14 @@ def test_samples_are_the_simulated_response_in_si_units(mcap_run):
     model = load_model(BAH)
     sch = schedule_from_dict(short_schedule())
     labels = SENSORS.split(",")
-    blocks = simulate_schedule(model_system_factory(model, sch.truth), sch, channels(labels),
-                               SensorConfig(fs_hz=FS), seed=3, block_size=4096)
+    blocks = simulate_schedule(
+        model_system_factory(model, sch.truth),
+        sch,
+        channels(labels),
+        SensorConfig(fs_hz=FS),
+        seed=3,
+        block_size=4096,
+    )
     ft = np.concatenate([b.samples for b in blocks]).astype(np.float64)
     accel = of(mcap_run["values"], "accel")
     m = np.concatenate([a.samples for a in accel]).astype(np.float64)
@@ -159,8 +202,9 @@ def test_samples_are_the_simulated_response_in_si_units(mcap_run):
     assert accel[0].channels == tuple(f"{lab}.acc" for lab in labels)
     assert set(accel[0].units) == {"m/s^2"}
     t0 = accel[0].t0_ns
-    assert [a.t0_ns - t0 for a in accel] == [k * BLOCK * 1_000_000_000 // 512
-                                            for k in range(len(accel))]
+    assert [a.t0_ns - t0 for a in accel] == [
+        k * BLOCK * 1_000_000_000 // 512 for k in range(len(accel))
+    ]
 
 
 def test_flight_state_units_and_test_points_follow_the_schedule(mcap_run):
@@ -205,8 +249,11 @@ def test_flight_state_units_and_test_points_follow_the_schedule(mcap_run):
 def test_mcap_reads_back_complete_with_end_marker_metadata_and_truth(mcap_run):
     reader = read_session(mcap_run["path"], on_damage="raise")
     assert reader.report.complete
-    assert set(reader.topics) == {"flutterwatch/t1/accel", "flutterwatch/t1/flight",
-                                  "flutterwatch/t1/status"}
+    assert set(reader.topics) == {
+        "flutterwatch/t1/accel",
+        "flutterwatch/t1/flight",
+        "flutterwatch/t1/status",
+    }
     values = mcap_run["values"]
     stream, last, _ = values[-1]
     assert stream == "status" and is_end_of_stream(last)
@@ -231,15 +278,28 @@ def test_mcap_reads_back_complete_with_end_marker_metadata_and_truth(mcap_run):
 
 def test_truth_file_is_schedule_truth_of_the_deviated_aircraft(tmp_path, schedule_file):
     out = tmp_path / "truth.json"
-    r = run_simulate(tmp_path, schedule_file, "--mcap", str(tmp_path / "x.mcap"),
-                     "--as-fast-as-possible", "--truth", str(out), "--stiffness-scale", "0.9",
-                     "--added-damping", "0.01", "--block", "100")
+    r = run_simulate(
+        tmp_path,
+        schedule_file,
+        "--mcap",
+        str(tmp_path / "x.mcap"),
+        "--as-fast-as-possible",
+        "--truth",
+        str(out),
+        "--stiffness-scale",
+        "0.9",
+        "--added-damping",
+        "0.01",
+        "--block",
+        "100",
+    )
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
     model = load_model(BAH)
     deviation = TruthDeviation(stiffness_scale=0.9, added_damping_ratio=0.01)
-    sch = schedule_from_dict({**short_schedule(), "truth": {"stiffness_scale": 0.9,
-                                                            "added_damping_ratio": 0.01}})
+    sch = schedule_from_dict(
+        {**short_schedule(), "truth": {"stiffness_scale": 0.9, "added_damping_ratio": 0.01}}
+    )
     expected = truth_to_dict(schedule_truth(model_system_factory(model, deviation), sch))
     assert doc["truth"] == json.loads(json.dumps(expected))  # exact, through JSON
     assert doc["schedule"] == json.loads(json.dumps(schedule_to_dict(sch)))
@@ -256,8 +316,17 @@ def test_truth_file_is_schedule_truth_of_the_deviated_aircraft(tmp_path, schedul
 
 def test_block_size_does_not_change_the_samples(tmp_path, schedule_file, mcap_run):
     out = tmp_path / "b100.mcap"
-    r = run_simulate(tmp_path, schedule_file, "--mcap", str(out), "--as-fast-as-possible",
-                     "--seed", "3", "--block", "100")
+    r = run_simulate(
+        tmp_path,
+        schedule_file,
+        "--mcap",
+        str(out),
+        "--as-fast-as-possible",
+        "--seed",
+        "3",
+        "--block",
+        "100",
+    )
     assert r.returncode == 0, r.stderr
     a = np.concatenate([b.samples for b in of(session_values(out), "accel")])
     b = np.concatenate([b.samples for b in of(mcap_run["values"], "accel")])
@@ -266,9 +335,14 @@ def test_block_size_does_not_change_the_samples(tmp_path, schedule_file, mcap_ru
 
 def test_in_process_source_gives_the_same_stream(mcap_run):
     model = load_model(BAH)
-    plan = FlightPlan(model, schedule_from_dict(short_schedule()),
-                      parse_sensors(SENSORS, model), SensorConfig(fs_hz=FS), seed=3,
-                      block_size=BLOCK)
+    plan = FlightPlan(
+        model,
+        schedule_from_dict(short_schedule()),
+        parse_sensors(SENSORS, model),
+        SensorConfig(fs_hz=FS),
+        seed=3,
+        block_size=BLOCK,
+    )
     recorded = mcap_run["values"]
     t0 = of(recorded, "accel")[0].t0_ns
     got = list(SimulatorSource(plan, keys=wire.Keys("flutterwatch", "t1"), t0_ns=t0))
@@ -280,16 +354,20 @@ def test_in_process_source_gives_the_same_stream(mcap_run):
             assert r.value.samples.tobytes() == v.samples.tobytes()
             assert r.log_time_ns == m.log_time_ns and r.value.t0_ns == v.t0_ns
         elif r.stream == "flight":
-            assert (r.value.time_ns, r.value.airspeed_true_m_s, r.value.test_point_id) == \
-                (v.time_ns, v.airspeed_true_m_s, v.test_point_id)
+            assert (r.value.time_ns, r.value.airspeed_true_m_s, r.value.test_point_id) == (
+                v.time_ns,
+                v.airspeed_true_m_s,
+                v.test_point_id,
+            )
 
 
 def test_interrupt_stops_cleanly_publisher_closed_mcap_finished(tmp_path):
     sch = tmp_path / "long.json"
     sch.write_text(json.dumps(short_schedule(dwell_s=60.0)))
     out = tmp_path / "cut.mcap"
-    proc = spawn_simulate(tmp_path, sch, "--listen", f"tcp/127.0.0.1:{free_port()}",
-                          "--wait", "0", "--mcap", str(out))
+    proc = spawn_simulate(
+        tmp_path, sch, "--listen", f"tcp/127.0.0.1:{free_port()}", "--wait", "0", "--mcap", str(out)
+    )
     assert proc.stderr is not None
     deadline = time.monotonic() + 60
     for line in proc.stderr:  # the first test point has started (a log line)
@@ -327,8 +405,10 @@ def _errors(stderr: str) -> int:
 
 
 def test_unstable_point_in_turbulence_overflows_with_one_clear_error(tmp_path):
-    spec = {"turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
-            "points": [{"airspeed": 1500.0, "dwell_s": 200.0, "name": "BEYOND"}]}
+    spec = {
+        "turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
+        "points": [{"airspeed": 1500.0, "dwell_s": 200.0, "name": "BEYOND"}],
+    }
     sch = tmp_path / "beyond.json"
     sch.write_text(json.dumps(spec))
     out = tmp_path / "u.mcap"
@@ -336,8 +416,7 @@ def test_unstable_point_in_turbulence_overflows_with_one_clear_error(tmp_path):
     assert r.returncode == 2
     assert _errors(r.stderr) == 1 and "use --start-at-rest" in r.stderr, r.stderr
     assert not out.exists()
-    r = run_simulate(tmp_path, sch, "--mcap", str(out), "--as-fast-as-possible",
-                     "--start-at-rest")
+    r = run_simulate(tmp_path, sch, "--mcap", str(out), "--as-fast-as-possible", "--start-at-rest")
     assert r.returncode == 2
     assert _errors(r.stderr) == 1, r.stderr  # one error line, no numpy overflow warnings either
     assert "overflowed at t = " in r.stderr and "test point BEYOND" in r.stderr
@@ -367,9 +446,13 @@ BAD_CASES = [
 
 @pytest.mark.parametrize("extra,message", BAD_CASES)
 def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys, extra, message):
-    files = {"missing": tmp_path / "nope.json", "notjson": tmp_path / "bad.json",
-             "baddwell": tmp_path / "dwell.json", "badexciter": tmp_path / "exc.json",
-             "good": tmp_path / "good.json"}
+    files = {
+        "missing": tmp_path / "nope.json",
+        "notjson": tmp_path / "bad.json",
+        "baddwell": tmp_path / "dwell.json",
+        "badexciter": tmp_path / "exc.json",
+        "good": tmp_path / "good.json",
+    }
     files["notjson"].write_text("{points: [")
     spec = short_schedule()
     files["good"].write_text(json.dumps(spec))
@@ -379,8 +462,13 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys, extra, message)
     bad = json.loads(json.dumps(spec))
     bad["points"][0]["excitation"]["at"] = ["s9_h3"]
     files["badexciter"].write_text(json.dumps(bad))
-    argv = ["simulate", str(BAH), *(a.format(**files) for a in extra), "--mcap",
-            str(tmp_path / "never.mcap")]
+    argv = [
+        "simulate",
+        str(BAH),
+        *(a.format(**files) for a in extra),
+        "--mcap",
+        str(tmp_path / "never.mcap"),
+    ]
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("flutterwatch simulate: error: "), err
@@ -389,8 +477,9 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys, extra, message)
 
 
 def test_bad_model_in_a_child_process_has_no_traceback(tmp_path, schedule_file):
-    r = run_simulate(tmp_path, schedule_file, "--mcap", str(tmp_path / "m.mcap"),
-                     "--as-fast-as-possible")
+    r = run_simulate(
+        tmp_path, schedule_file, "--mcap", str(tmp_path / "m.mcap"), "--as-fast-as-possible"
+    )
     assert r.returncode == 0, r.stderr  # the control: the good model runs
     argv = ["--schedule", str(schedule_file), "--mcap", str(tmp_path / "n.mcap")]
     import subprocess
@@ -401,8 +490,14 @@ def test_bad_model_in_a_child_process_has_no_traceback(tmp_path, schedule_file):
     bad_model = tmp_path / "model.json"
     bad_model.write_text(json.dumps({"units": {"length": "ft"}}))
     for model in (tmp_path / "absent.json", bad_model):
-        p = subprocess.run([sys.executable, "-m", "flutterwatch.cli", "simulate", str(model), *argv],
-                           cwd=ROOT, env=env(tmp_path), capture_output=True, text=True,
-                           timeout=60, check=False)
+        p = subprocess.run(
+            [sys.executable, "-m", "flutterwatch.cli", "simulate", str(model), *argv],
+            cwd=ROOT,
+            env=env(tmp_path),
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
         assert p.returncode == 2 and "Traceback" not in p.stderr
         assert p.stderr.count("\n") == 1 and p.stderr.startswith("flutterwatch simulate: error:")

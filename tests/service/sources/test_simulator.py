@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+
 from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.model import load_model
 from flutterwatch.service.errors import ConfigError
@@ -17,7 +18,6 @@ from flutterwatch.service.sources.simulator import (
 )
 from flutterwatch.simulator.schedule import schedule_from_dict
 from flutterwatch.simulator.simulate import Channel
-
 from tests.service.sources.conftest import BAH, FT_M, short_schedule
 
 # ICAO Standard Atmosphere (Doc 7488/3, 1993; = U.S. Standard Atmosphere 1976 below 32 km),
@@ -59,8 +59,10 @@ def test_parse_sensors_suffixes_quantity_and_all():
     model = load_model(BAH)
     got = parse_sensors("s1_h1, s5_h3.vel,s2_h1.disp", model, "acceleration")
     assert [c.name for c in got] == ["s1_h1.acc", "s5_h3.vel", "s2_h1.disp"]
-    assert [c.name for c in parse_sensors(["s1_h1", "s1_h3"], model, "velocity")] == \
-        ["s1_h1.vel", "s1_h3.vel"]
+    assert [c.name for c in parse_sensors(["s1_h1", "s1_h3"], model, "velocity")] == [
+        "s1_h1.vel",
+        "s1_h3.vel",
+    ]
     assert len(parse_sensors("all", model)) == len(model.labels) == 10
 
 
@@ -79,8 +81,9 @@ def test_velocity_channels_are_published_in_m_per_s(tmp_path):
     """Units follow the quantity; the end-of-stream status closes the stream."""
     model = load_model(BAH)
     spec = short_schedule(dwell_s=1.0, acceleration_s=0.0)
-    plan = FlightPlan(model, schedule_from_dict(spec), parse_sensors("s5_h3.vel,s5_h3", model),
-                      block_size=128)
+    plan = FlightPlan(
+        model, schedule_from_dict(spec), parse_sensors("s5_h3.vel,s5_h3", model), block_size=128
+    )
     flight = SimulatedFlight(plan, "run-x", 1_000_000_000)
     values = list(flight)
     accel = [o.value for o in values if o.stream == "accel"]

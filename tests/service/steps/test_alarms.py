@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.service.config import AlarmConfig, DeviationConfig, QualityConfig, ThresholdConfig
 from flutterwatch.service.errors import DataError
@@ -27,27 +28,46 @@ Q = QualityConfig()
 
 
 def point(zeta, sigma, mode=1, v=150.0, f=5.0, mac=0.95):
-    return ModePoint(mode=mode, airspeed_eas_m_s=v, dynamic_pressure_pa=dynamic_pressure_pa(v),
-                     time_ns=7, frequency_hz=f, frequency_hz_std=0.01, damping_ratio=zeta,
-                     damping_ratio_std=sigma, mac=mac)
+    return ModePoint(
+        mode=mode,
+        airspeed_eas_m_s=v,
+        dynamic_pressure_pa=dynamic_pressure_pa(v),
+        time_ns=7,
+        frequency_hz=f,
+        frequency_hz_std=0.01,
+        damping_ratio=zeta,
+        damping_ratio_std=sigma,
+        mac=mac,
+    )
 
 
 def estimate(f, zeta, sz, mode, mac=0.95, quality=()):
-    return ModalEstimate(frequency_hz=f, frequency_hz_std=0.01, damping_ratio=zeta,
-                         damping_ratio_std=sz, shape=np.ones(2) / np.sqrt(2),
-                         channels=("a", "b"), predicted_mode=mode, mac=mac, quality=quality)
+    return ModalEstimate(
+        frequency_hz=f,
+        frequency_hz_std=0.01,
+        damping_ratio=zeta,
+        damping_ratio_std=sz,
+        shape=np.ones(2) / np.sqrt(2),
+        channels=("a", "b"),
+        predicted_mode=mode,
+        mac=mac,
+        quality=quality,
+    )
 
 
 # --------------------------------------------------------------------------- threshold
-@pytest.mark.parametrize("zeta, sigma, level", [
-    (0.020, 0.002, None),        # above the minimum
-    (0.0151, 0.010, None),       # just above: sigma does not matter
-    (0.0149, 0.002, "caution"),  # below, but 0.0149 + 2 x 0.002 = 0.0189 >= 0.015
-    (0.0100, 0.0024, "warning"),  # 0.0100 + 2 x 0.0024 = 0.0148 < 0.015: warning
-    (0.0100, 0.0026, "caution"),  # 0.0100 + 2 x 0.0026 = 0.0152 >= 0.015: caution
-    (0.0050, 0.002, "warning"),  # 0.009 < 0.015: confidently below
-    (-0.004, 0.002, "warning"),  # negative damping
-])
+@pytest.mark.parametrize(
+    "zeta, sigma, level",
+    [
+        (0.020, 0.002, None),  # above the minimum
+        (0.0151, 0.010, None),  # just above: sigma does not matter
+        (0.0149, 0.002, "caution"),  # below, but 0.0149 + 2 x 0.002 = 0.0189 >= 0.015
+        (0.0100, 0.0024, "warning"),  # 0.0100 + 2 x 0.0024 = 0.0148 < 0.015: warning
+        (0.0100, 0.0026, "caution"),  # 0.0100 + 2 x 0.0026 = 0.0152 >= 0.015: caution
+        (0.0050, 0.002, "warning"),  # 0.009 < 0.015: confidently below
+        (-0.004, 0.002, "warning"),  # negative damping
+    ],
+)
 def test_threshold_levels(zeta, sigma, level):
     a = check_threshold(point(zeta, sigma), ThresholdConfig(), Q)
     assert (a.alarm.level if a.alarm else None) == level
@@ -90,8 +110,9 @@ def test_deviation_fires_only_beyond_k_sigma():
 def test_deviation_combines_model_sigma():
     # measured 4 sigma_m below; with sigma_model = sigma_m the combined sigma is sqrt(2) sigma_m,
     # i.e. 2.83 combined sigma < 3: no alarm
-    a = check_deviation(point(0.03 - 4 * 0.002, 0.002), LOCUS,
-                        DeviationConfig(model_damping_sigma=0.002), Q)
+    a = check_deviation(
+        point(0.03 - 4 * 0.002, 0.002), LOCUS, DeviationConfig(model_damping_sigma=0.002), Q
+    )
     assert a is not None and a.alarm is None
     assert a.evidence["n_sigma"] == pytest.approx(4 / np.sqrt(2), rel=1e-12)
 
@@ -114,11 +135,16 @@ def test_locus_validation():
 # --------------------------------------------------------------------------- mode points
 def test_mode_points_keep_the_best_match_per_mode():
     cond = Condition(150.0, dynamic_pressure_pa(150.0), 42)
-    pts = mode_points(cond, [estimate(5.0, 0.03, 0.002, 1, mac=0.7),
-                             estimate(5.1, 0.02, 0.002, 1, mac=0.9),
-                             estimate(9.0, 0.03, 0.0, 2),  # sigma missing -> floored, flagged
-                             estimate(12.0, 0.03, 0.002, None, mac=None),
-                             estimate(float("nan"), 0.03, 0.002, 3)])
+    pts = mode_points(
+        cond,
+        [
+            estimate(5.0, 0.03, 0.002, 1, mac=0.7),
+            estimate(5.1, 0.02, 0.002, 1, mac=0.9),
+            estimate(9.0, 0.03, 0.0, 2),  # sigma missing -> floored, flagged
+            estimate(12.0, 0.03, 0.002, None, mac=None),
+            estimate(float("nan"), 0.03, 0.002, 3),
+        ],
+    )
     assert [p.mode for p in pts] == [1, 2, None]
     assert pts[0].mac == 0.9 and pts[0].frequency_hz == 5.1
     assert pts[1].damping_ratio_std == 1e-4 and "sigma_missing" in pts[1].quality
@@ -162,8 +188,9 @@ def _fly(mon, zeta_of_v, sigma=1e-5):
     raised = []
     for i, v in enumerate(np.arange(100.0, 180.0, 10.0)):
         cond = Condition(v, dynamic_pressure_pa(v), i)
-        up = mon.add_test_point(cond, [estimate(5.0, zeta_of_v(v), sigma, 1)],
-                                next_eas_m_s=v + 10.0)
+        up = mon.add_test_point(
+            cond, [estimate(5.0, zeta_of_v(v), sigma, 1)], next_eas_m_s=v + 10.0
+        )
         raised += [(v, a.kind, a.level) for a in up.raised]
     return raised
 
@@ -203,8 +230,9 @@ def test_monitor_deviation_when_truth_differs_from_prediction():
 
 def test_monitor_window_assesses_threshold_only():
     mon = AlarmMonitor()
-    up = mon.add_window(Condition(150.0, dynamic_pressure_pa(150.0), 1),
-                        [estimate(5.0, 0.005, 0.001, 1)])
+    up = mon.add_window(
+        Condition(150.0, dynamic_pressure_pa(150.0), 1), [estimate(5.0, 0.005, 0.001, 1)]
+    )
     assert [a.kind for a in up.assessments] == ["threshold"]
     assert up.raised[0].level == "warning"
     assert mon.history == ()
@@ -216,12 +244,14 @@ def test_unmatched_modes_latch_each_on_their_own():
     # clears, the 9 Hz one stays active; the 9 Hz mode was raised on its own at TP1
     mon = AlarmMonitor()
     c = [Condition(v, dynamic_pressure_pa(v), i) for i, v in enumerate((150.0, 160.0, 170.0))]
-    up1 = mon.add_test_point(c[0], [estimate(5.0, 0.005, 0.001, None),
-                                    estimate(9.0, 0.006, 0.001, None)])
+    up1 = mon.add_test_point(
+        c[0], [estimate(5.0, 0.005, 0.001, None), estimate(9.0, 0.006, 0.001, None)]
+    )
     assert sorted(a.unmatched_hz for a in up1.raised) == [5.0, 9.0]
     assert len({a.key for a in up1.raised}) == 2
-    up2 = mon.add_test_point(c[1], [estimate(5.15, 0.03, 0.001, None),
-                                    estimate(9.1, 0.006, 0.001, None)])
+    up2 = mon.add_test_point(
+        c[1], [estimate(5.15, 0.03, 0.001, None), estimate(9.1, 0.006, 0.001, None)]
+    )
     assert up2.raised == () and [a.unmatched_hz for a in up2.cleared] == [5.0]
     assert [a.unmatched_hz for a in mon.latch.active] == [9.0]
     # a third unmatched mode far from both is yet another key

@@ -6,6 +6,7 @@ import json
 import time
 
 import pytest
+
 from flutterwatch.service.clock import Clock, VirtualClock, WallClock
 from flutterwatch.service.config import (
     StepsConfig,
@@ -26,9 +27,14 @@ def test_defaults_and_their_sources():
 
 
 def test_json_and_toml_files_load_and_roundtrip(tmp_path):
-    data = {"segment": {"min_dwell_s": 15},
-            "alarms": {"threshold": {"damping_ratio_min": 0.02},
-                       "flutter_margin": {"pair": [2, 3]}, "clear_after": 2}}
+    data = {
+        "segment": {"min_dwell_s": 15},
+        "alarms": {
+            "threshold": {"damping_ratio_min": 0.02},
+            "flutter_margin": {"pair": [2, 3]},
+            "clear_after": 2,
+        },
+    }
     pj = tmp_path / "alarms.json"
     pj.write_text(json.dumps(data))
     c = load_config(pj)
@@ -36,27 +42,37 @@ def test_json_and_toml_files_load_and_roundtrip(tmp_path):
     assert c.alarms.flutter_margin.pair == (2, 3) and c.alarms.clear_after == 2
     assert c.alarms.trend == TrendConfig()  # untouched sections keep their defaults
     pt = tmp_path / "alarms.toml"
-    pt.write_text('[alarms.threshold]\ndamping_ratio_min = 0.02\n[segment]\nmin_dwell_s = 15\n'
-                  '[alarms.flutter_margin]\npair = [2, 3]\n[alarms]\nclear_after = 2\n')
+    pt.write_text(
+        "[alarms.threshold]\ndamping_ratio_min = 0.02\n[segment]\nmin_dwell_s = 15\n"
+        "[alarms.flutter_margin]\npair = [2, 3]\n[alarms]\nclear_after = 2\n"
+    )
     assert load_config(pt) == c
     assert config_from_dict(json.loads(json.dumps(config_to_dict(c)))) == c
 
 
-@pytest.mark.parametrize("data, message", [
-    ({"alarms": {"trend": {"margin": 0.1}}}, "unknown key alarms.trend.margin"),
-    ({"alarm": {}}, "unknown key alarm "),
-    ({"alarms": {"threshold": {"damping_ratio_min": 1.5}}},
-     r"alarms.threshold.damping_ratio_min must be in \(0, 1\), got 1.5"),
-    ({"alarms": {"deviation": {"k_sigma": -1}}}, "alarms.deviation.k_sigma must be > 0"),
-    ({"alarms": {"trend": {"min_points": 2.5}}}, "alarms.trend.min_points must be an integer"),
-    ({"alarms": {"trend": {"fit": "cubic"}}}, "alarms.trend.fit must be one of"),
-    ({"alarms": {"trend": {"enabled": "yes"}}}, "alarms.trend.enabled must be true or false"),
-    ({"alarms": {"flutter_margin": {"pair": [1]}}}, r"alarms.flutter_margin.pair must be a list"),
-    ({"segment": {"max_gap_s": float("nan")}}, "segment.max_gap_s must be finite"),
-    ({"segment": {"tolerance_fraction": 0, "tolerance_m_s": 0}}, "must not both be 0"),
-    ({"alarms": {"trend": {"window_points": 2}}}, "alarms.trend.window_points must be 0"),
-    ({"alarms": []}, "alarms must be a table"),
-])
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ({"alarms": {"trend": {"margin": 0.1}}}, "unknown key alarms.trend.margin"),
+        ({"alarm": {}}, "unknown key alarm "),
+        (
+            {"alarms": {"threshold": {"damping_ratio_min": 1.5}}},
+            r"alarms.threshold.damping_ratio_min must be in \(0, 1\), got 1.5",
+        ),
+        ({"alarms": {"deviation": {"k_sigma": -1}}}, "alarms.deviation.k_sigma must be > 0"),
+        ({"alarms": {"trend": {"min_points": 2.5}}}, "alarms.trend.min_points must be an integer"),
+        ({"alarms": {"trend": {"fit": "cubic"}}}, "alarms.trend.fit must be one of"),
+        ({"alarms": {"trend": {"enabled": "yes"}}}, "alarms.trend.enabled must be true or false"),
+        (
+            {"alarms": {"flutter_margin": {"pair": [1]}}},
+            r"alarms.flutter_margin.pair must be a list",
+        ),
+        ({"segment": {"max_gap_s": float("nan")}}, "segment.max_gap_s must be finite"),
+        ({"segment": {"tolerance_fraction": 0, "tolerance_m_s": 0}}, "must not both be 0"),
+        ({"alarms": {"trend": {"window_points": 2}}}, "alarms.trend.window_points must be 0"),
+        ({"alarms": []}, "alarms must be a table"),
+    ],
+)
 def test_bad_values_name_the_key(data, message):
     with pytest.raises(ConfigError, match=message):
         config_from_dict(data)

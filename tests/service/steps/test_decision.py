@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+
 from flutterwatch.service.config import AlarmConfig
 from flutterwatch.service.steps.alarms import AlarmMonitor, Condition, PredictedLocus
 from flutterwatch.service.steps.alarms.decision import decide_next_point, decision_to_dict
 from flutterwatch.service.steps.segment import dynamic_pressure_pa
-
 from tests.service.steps.test_alarms import estimate
 
 
@@ -27,8 +27,9 @@ def fly(speeds, zeta_of_v, sigma=1e-5, identified=lambda v: True):
         nxt = v + 10.0
         est = [estimate(5.0, zeta_of_v(v), sigma, 1)] if identified(v) else []
         up = mon.add_test_point(Condition(v, dynamic_pressure_pa(v), i), est, next_eas_m_s=nxt)
-        d = decide_next_point(mon.history[-1], up.assessments, mon.latch.active, {1},
-                              AlarmConfig(), v, nxt)
+        d = decide_next_point(
+            mon.history[-1], up.assessments, mon.latch.active, {1}, AlarmConfig(), v, nxt
+        )
         out.append((v, d))
     return out
 
@@ -79,29 +80,63 @@ def test_a_note_is_said_once_whatever_its_figures(tmp_path):
     from flutterwatch.service.clock import VirtualClock
     from flutterwatch.service.events import DecisionEvent
     from flutterwatch.service.pipeline import Pipeline
-
     from tests.service.steps.test_zw_partner import alarm_loci
 
     al, lf = alarm_loci("bah_wing.json", np.linspace(0.0, 1400.0, 141), tmp_path)
     p = Pipeline(loci=lf, clock=VirtualClock())
     seen = []
-    p.sinks.append(type("S", (), {"handle": lambda self, e: seen.append(e)
-                                  if isinstance(e, DecisionEvent) else None,
-                                  "close": lambda self: None})())
+    p.sinks.append(
+        type(
+            "S",
+            (),
+            {
+                "handle": lambda self, e: seen.append(e) if isinstance(e, DecisionEvent) else None,
+                "close": lambda self: None,
+            },
+        )()
+    )
     from flutterwatch.identify.estimate import ModalEstimate
     from flutterwatch.service.steps.segment import TestPointEnd
 
     for k, v in enumerate((182.9, 228.6, 265.2)):
         w, z = al[2].at(v)
-        est = ModalEstimate(frequency_hz=w / (2 * np.pi), frequency_hz_std=0.01, damping_ratio=z,
-                            damping_ratio_std=0.002, shape=np.ones(2), channels=("a", "b"),
-                            predicted_mode=2, mac=1.0)
+        est = ModalEstimate(
+            frequency_hz=w / (2 * np.pi),
+            frequency_hz_std=0.01,
+            damping_ratio=z,
+            damping_ratio_std=0.002,
+            shape=np.ones(2),
+            channels=("a", "b"),
+            predicted_mode=2,
+            mac=1.0,
+        )
         w4, z4 = al[4].at(v)
-        est4 = ModalEstimate(frequency_hz=w4 / (2 * np.pi), frequency_hz_std=0.01,
-                             damping_ratio=z4, damping_ratio_std=0.002, shape=np.ones(2),
-                             channels=("a", "b"), predicted_mode=4, mac=1.0)
-        ev = TestPointEnd("r", k, f"TP{k + 1}", k * 10**9, k * 10**9 + 9 * 10**8, 10, v, 0.0, v,
-                          1.225, 0.5, 0.0, dynamic_pressure_pa(v), "id_changed")
+        est4 = ModalEstimate(
+            frequency_hz=w4 / (2 * np.pi),
+            frequency_hz_std=0.01,
+            damping_ratio=z4,
+            damping_ratio_std=0.002,
+            shape=np.ones(2),
+            channels=("a", "b"),
+            predicted_mode=4,
+            mac=1.0,
+        )
+        ev = TestPointEnd(
+            "r",
+            k,
+            f"TP{k + 1}",
+            k * 10**9,
+            k * 10**9 + 9 * 10**8,
+            10,
+            v,
+            0.0,
+            v,
+            1.225,
+            0.5,
+            0.0,
+            dynamic_pressure_pa(v),
+            "id_changed",
+        )
         up = p.tp_alarms.add_test_point(ev, [est, est4])
         p._decide(ev, f"TP{k + 1}", (), up)
     assert len(p.notes) == 1 and p.notes[0].startswith("not applicable: partner mode 1 of mode 2")

@@ -21,6 +21,8 @@ sub-bands to chosen loci modes.)
 from __future__ import annotations
 
 import pytest
+
+from flutterwatch.demo import DWELL_S, SPEEDS_FT_S, demo_schedule, eas_m_s
 from flutterwatch.identify.bands import HALF_WIDTH
 from flutterwatch.identify.matching import predictions_at
 from flutterwatch.predictor.locifile import read_loci
@@ -32,8 +34,6 @@ from flutterwatch.service.pipeline import Pipeline, run_pipeline
 from flutterwatch.service.sources.sequence import SequenceTracker
 from flutterwatch.service.steps.identify_step import sub_bands
 from flutterwatch.service.stream import Received
-
-from flutterwatch.demo import DWELL_S, SPEEDS_FT_S, demo_schedule, eas_m_s
 from tests.service.simfeed import SLUG_FT3, simulated_messages, write_bah_loci
 
 FLUTTER_FT_S = 1155.0  # the loci's first flutter (mode 2), tests/identify/test_bah_wing.py
@@ -44,8 +44,9 @@ def _received(msgs):
     trackers: dict[str, SequenceTracker] = {}
     for i, (stream, v) in enumerate(msgs):
         check = trackers.setdefault(stream, SequenceTracker()).check(v.run_id, v.seq)
-        yield Received(stream, f"flutterwatch/test/{stream}", v, 1_000_000 * (i + 1),
-                       wire.encode(v), check)
+        yield Received(
+            stream, f"flutterwatch/test/{stream}", v, 1_000_000 * (i + 1), wire.encode(v), check
+        )
 
 
 class _Collect:
@@ -64,8 +65,13 @@ def session(tmp_path_factory):
     loci = read_loci(write_bah_loci(tmp_path_factory.mktemp("loci") / "loci.json"))
     plan = [round(eas_m_s(v, loci.speed_m_s, RHO_SLUG_FT3 * SLUG_FT3), 3) for v in SPEEDS_FT_S]
     sink = _Collect()
-    p = Pipeline(config_from_dict({"plan": {"airspeeds_eas_m_s": plan}}), loci,
-                 sinks=[sink], clock=VirtualClock(), run_id="monitor")
+    p = Pipeline(
+        config_from_dict({"plan": {"airspeeds_eas_m_s": plan}}),
+        loci,
+        sinks=[sink],
+        clock=VirtualClock(),
+        run_id="monitor",
+    )
     run_pipeline(list(_received(simulated_messages(demo_schedule(), seed=1))), p)
     return sink.events, loci
 
@@ -80,16 +86,24 @@ def test_modes_2_to_5_at_every_test_point(session):
         assert e.result.n_samples >= 0.9 * DWELL_S * 512
         found = {m.estimate.predicted_mode for m in e.modes}
         need = {2, 3, 4, 5} if v <= 1020.0 else {2, 4}
-        assert need <= found, (e.estimate.test_point_id, sorted(
-            (round(m.estimate.frequency_hz, 2), m.estimate.predicted_mode) for m in e.modes))
+        assert need <= found, (
+            e.estimate.test_point_id,
+            sorted((round(m.estimate.frequency_hz, 2), m.estimate.predicted_mode) for m in e.modes),
+        )
 
 
 @pytest.mark.slow
 def test_trend_alarm_before_flutter(session):
     events, loci = session
     flutter_eas = FLUTTER_FT_S * loci.speed_m_s
-    trend = [e.alarm for e in events if isinstance(e, AlarmEvent) and e.action == "raised"
-             and e.alarm.kind == "trend" and e.alarm.mode == 2]
+    trend = [
+        e.alarm
+        for e in events
+        if isinstance(e, AlarmEvent)
+        and e.action == "raised"
+        and e.alarm.kind == "trend"
+        and e.alarm.mode == 2
+    ]
     assert trend, "no trend alarm on mode 2"
     assert trend[0].airspeed_eas_m_s < flutter_eas
 
@@ -108,5 +122,6 @@ def test_sub_bands_follow_the_loci_at_the_eas(tmp_path):
     # a configured band is the hand-set one (no loci), outside the loci's speeds the octave plan
     (hand,) = sub_bands(IdentifyConfig(band=(2.5, 9.0)), loci, 512.0, 300.0)
     assert hand.band == (2.5, 9.0)
-    assert sub_bands(IdentifyConfig(), loci, 512.0, 1e4) == sub_bands(IdentifyConfig(), None,
-                                                                      512.0, None)
+    assert sub_bands(IdentifyConfig(), loci, 512.0, 1e4) == sub_bands(
+        IdentifyConfig(), None, 512.0, None
+    )

@@ -7,6 +7,7 @@ import itertools
 
 import numpy as np
 import pytest
+
 from flutterwatch.service.config import DiscreteMarginConfig, QualityConfig
 from flutterwatch.service.steps.alarms import flutter_partner
 from flutterwatch.service.steps.alarms.discrete_margin import (
@@ -16,7 +17,6 @@ from flutterwatch.service.steps.alarms.discrete_margin import (
     discrete_poles,
     jury_inner_matrices,
 )
-
 from tests.service.steps.test_zw_partner import alarm_loci, exact_history
 
 

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.service.steps.excitation_step import (
     DISAGREE_SIGMAS,
@@ -20,29 +21,30 @@ from flutterwatch.simulator.excitation import stick_rap
 from flutterwatch.simulator.schedule import schedule_from_dict
 from flutterwatch.simulator.sensors import SensorConfig
 from flutterwatch.simulator.simulate import channels, model_system_factory, simulate_schedule
-
 from tests.identify.bah_records import bah_model, truth
 
 FS = 512.0
 
 
 def est(z, sz, method, mode=2, f=3.1, sf=0.001):
-    return MatchedMode(ModalEstimate(f, sf, z, sz, np.ones(3), ("a", "b", "c"), mode, 0.9, (),
-                                     method))
+    return MatchedMode(
+        ModalEstimate(f, sf, z, sz, np.ones(3), ("a", "b", "c"), mode, 0.9, (), method)
+    )
 
 
 def test_decays_start_after_each_rap_and_after_a_sweep():
     t = np.arange(round(40 * FS)) / FS
     u = sum(stick_rap(t, 10.0, 0.05, s) for s in (1.0, 11.0, 21.0))
-    u[round(30 * FS): round(32 * FS)] = np.sin(2 * np.pi * 3 * t[:round(2 * FS)])  # a burst
+    u[round(30 * FS) : round(32 * FS)] = np.sin(2 * np.pi * 3 * t[: round(2 * FS)])  # a burst
     got = decay_starts(u[:, None], FS)
     # each rap's last non-zero sample is at start + width (to one sample); a decay runs to the
     # next activity or 20 s; the burst at 30-32 s is followed by 8 s, >= MIN_DECAY_S
-    assert [i0 for i0, _ in got] == pytest.approx([round(s * FS) + 1 for s in (1.05, 11.05,
-                                                                                21.05, 32.0)],
-                                                  abs=2)
+    assert [i0 for i0, _ in got] == pytest.approx(
+        [round(s * FS) + 1 for s in (1.05, 11.05, 21.05, 32.0)], abs=2
+    )
     assert [i1 for _, i1 in got] == pytest.approx(
-        [round(11 * FS), round(21 * FS), round(30 * FS), len(t)], abs=2)
+        [round(11 * FS), round(21 * FS), round(30 * FS), len(t)], abs=2
+    )
     assert all(i1 - i0 >= MIN_DECAY_S * FS for i0, i1 in got)
     assert decay_starts(np.zeros((100, 1)), FS) == []
 
@@ -55,16 +57,19 @@ def test_methods_disagreeing_beyond_their_sigma_are_flagged_both():
     c = est(0.0215, 0.001, "io-lscf")  # 1.1 sigma apart: consistent
     assert not any("methods_disagree" in m.estimate.quality for m in cross_check((a, c)))
     # same method, or different predicted modes: never compared
-    assert not any("methods_disagree" in m.estimate.quality
-                   for m in cross_check((a, est(0.03, 0.001, "ssi-cov"))))
-    assert not any("methods_disagree" in m.estimate.quality
-                   for m in cross_check((a, est(0.03, 0.001, "io-lscf", mode=3))))
+    assert not any(
+        "methods_disagree" in m.estimate.quality
+        for m in cross_check((a, est(0.03, 0.001, "ssi-cov")))
+    )
+    assert not any(
+        "methods_disagree" in m.estimate.quality
+        for m in cross_check((a, est(0.03, 0.001, "io-lscf", mode=3)))
+    )
     assert DISAGREE_SIGMAS == 3.0
 
 
 def test_alarms_use_the_estimate_with_the_smallest_damping_sigma():
-    a, b, c = est(0.02, 0.004, "ssi-cov"), est(0.021, 0.0005, "io-lscf"), est(0.02, math.nan,
-                                                                              "era")
+    a, b, c = est(0.02, 0.004, "ssi-cov"), est(0.021, 0.0005, "io-lscf"), est(0.02, math.nan, "era")
     u = MatchedMode(ModalEstimate(9.0, 0.1, 0.05, 0.01, np.ones(3), ("a", "b", "c")))
     chosen = preferred((a, b, c, u))
     assert [m.estimate.method for m in chosen] == ["io-lscf", "ssi-cov"]
@@ -76,11 +81,30 @@ def test_simulated_force_channel_carries_the_exciters_impulse():
     has unit gain at 0 Hz, so the sum of the decimated force samples / fs is the impulse (to
     0.1 %: the filter's tail is well inside the 2 s record)."""
     model = bah_model()
-    spec = {"points": [{"airspeed": 600.0, "dwell_s": 2.0, "excitation": {
-        "kind": "stick_rap", "at": ["s5_h3"], "amplitude": 1000.0, "width_s": 0.05,
-        "start_s": 0.5}}]}
-    blocks = list(simulate_schedule(model_system_factory(model), schedule_from_dict(spec),
-                                    channels(model.labels), SensorConfig(fs_hz=FS), seed=0))
+    spec = {
+        "points": [
+            {
+                "airspeed": 600.0,
+                "dwell_s": 2.0,
+                "excitation": {
+                    "kind": "stick_rap",
+                    "at": ["s5_h3"],
+                    "amplitude": 1000.0,
+                    "width_s": 0.05,
+                    "start_s": 0.5,
+                },
+            }
+        ]
+    }
+    blocks = list(
+        simulate_schedule(
+            model_system_factory(model),
+            schedule_from_dict(spec),
+            channels(model.labels),
+            SensorConfig(fs_hz=FS),
+            seed=0,
+        )
+    )
     assert blocks[0].input_channels == ("s5_h3.force",)
     u = np.concatenate([b.inputs for b in blocks])[:, 0].astype(float)
     assert u.sum() / FS == pytest.approx(2 * 1000.0 * 0.05 / math.pi, rel=1e-3)
@@ -102,21 +126,45 @@ def test_pipeline_identifies_with_the_input_and_the_decays_and_names_the_method(
     from flutterwatch.service.pipeline import Pipeline, run_pipeline
     from flutterwatch.service.sinks.report import report_test_point
     from flutterwatch.service.sources.simulator import FlightPlan, SimulatorSource
-
     from tests.service.simfeed import write_bah_loci
 
     loci = read_loci(write_bah_loci(tmp_path / "loci.json"))
     model = bah_model()
     f2, z2 = truth(model, 1000.0, 1)
-    sweep = {"kind": "sweep", "at": ["s5_h3"], "f0_hz": 1.0, "f1_hz": 15.0, "duration_s": 30.0,
-             "amplitude": 1000.0, "spacing": "log"}
-    raps = [{"kind": "stick_rap", "at": ["s5_h3"], "amplitude": 2000.0, "width_s": 0.05,
-             "start_s": 2.0 + 15.0 * k} for k in range(4)]
-    spec = {"acceleration_s": 10.0, "points": [
-        {"airspeed": 1000.0, "dwell_s": 90.0, "name": "TP1", "excitation": sweep},
-        {"airspeed": 1000.0, "dwell_s": 62.0, "name": "TP2", "excitation": raps}]}
-    plan = FlightPlan(model, schedule_from_dict(spec), channels(model.labels),
-                      SensorConfig(fs_hz=FS, noise_percent_rms=5.0), seed=1, block_size=256)
+    sweep = {
+        "kind": "sweep",
+        "at": ["s5_h3"],
+        "f0_hz": 1.0,
+        "f1_hz": 15.0,
+        "duration_s": 30.0,
+        "amplitude": 1000.0,
+        "spacing": "log",
+    }
+    raps = [
+        {
+            "kind": "stick_rap",
+            "at": ["s5_h3"],
+            "amplitude": 2000.0,
+            "width_s": 0.05,
+            "start_s": 2.0 + 15.0 * k,
+        }
+        for k in range(4)
+    ]
+    spec = {
+        "acceleration_s": 10.0,
+        "points": [
+            {"airspeed": 1000.0, "dwell_s": 90.0, "name": "TP1", "excitation": sweep},
+            {"airspeed": 1000.0, "dwell_s": 62.0, "name": "TP2", "excitation": raps},
+        ],
+    }
+    plan = FlightPlan(
+        model,
+        schedule_from_dict(spec),
+        channels(model.labels),
+        SensorConfig(fs_hz=FS, noise_percent_rms=5.0),
+        seed=1,
+        block_size=256,
+    )
 
     class Collect:
         def __init__(self) -> None:
@@ -129,11 +177,17 @@ def test_pipeline_identifies_with_the_input_and_the_decays_and_names_the_method(
             pass
 
     sink = Collect()
-    p = Pipeline(config_from_dict({"identify": {"modes": [2, 3, 4, 5]}}), loci,
-                 sinks=[sink], clock=VirtualClock(), run_id="m")
+    p = Pipeline(
+        config_from_dict({"identify": {"modes": [2, 3, 4, 5]}}),
+        loci,
+        sinks=[sink],
+        clock=VirtualClock(),
+        run_id="m",
+    )
     run_pipeline(SimulatorSource(plan, t0_ns=10**18), p)
-    tps = [e for e in sink.events if isinstance(e, EstimateEvent)
-           and e.estimate.window == "test_point"]
+    tps = [
+        e for e in sink.events if isinstance(e, EstimateEvent) and e.estimate.window == "test_point"
+    ]
     assert [e.estimate.test_point_id for e in tps] == ["TP1", "TP2"]
     for e, want in zip(tps, (("io-lscf", "ssi-cov"), ("era", "io-lscf", "ssi-cov"))):
         entry = report_test_point(e)
@@ -141,8 +195,11 @@ def test_pipeline_identifies_with_the_input_and_the_decays_and_names_the_method(
         assert {m["method"] for m in entry["modes"]} == set(entry["methods"])
         assert {m.method for m in e.estimate.modes} >= set(want)  # on the wire too
     for e, method in ((tps[0], "io-lscf"), (tps[1], "io-lscf"), (tps[1], "era")):
-        m2 = [m.estimate for m in e.modes
-              if m.estimate.method == method and m.estimate.predicted_mode == 2]
+        m2 = [
+            m.estimate
+            for m in e.modes
+            if m.estimate.method == method and m.estimate.predicted_mode == 2
+        ]
         assert len(m2) == 1, (method, e.estimate.test_point_id)
         x = m2[0]
         assert abs(x.damping_ratio - z2) < 3 * x.damping_ratio_std, (method, x)
@@ -156,8 +213,20 @@ def test_inputs_at_a_control_point_the_loci_do_not_know_are_refused():
     from flutterwatch.service import wire
     from flutterwatch.service.steps.excitation_step import Excitation
 
-    b = wire.AccelBlock("r", 0, 0, 512.0, ("a.acc",), ("m/s^2",), np.zeros((8, 1), np.float32),
-                        ("x.force",), ("N",), ("x",), ("force",), np.ones((8, 1), np.float32))
+    b = wire.AccelBlock(
+        "r",
+        0,
+        0,
+        512.0,
+        ("a.acc",),
+        ("m/s^2",),
+        np.zeros((8, 1), np.float32),
+        ("x.force",),
+        ("N",),
+        ("x",),
+        ("force",),
+        np.ones((8, 1), np.float32),
+    )
     ex = Excitation(10.0, SimpleNamespace(labels=("a", "b")))
     ex.append(b)
     assert ex.buffer.channels == ()  # not kept

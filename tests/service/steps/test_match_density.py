@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.predictor import atmosphere
 from flutterwatch.predictor.boundary import densities_from_altitudes, flutter_boundary
@@ -30,10 +31,18 @@ def test_matching_uses_the_loci_at_the_flight_density(tmp_path):
     # the truth at 3000 m: mode 2 of the 3000 m loci at the TAS of that EAS
     tas_ft_s = eas_m_s / 0.3048 * math.sqrt(atmosphere.RHO0_KG_M3 / rho_3000)
     f_alt = np.interp(tas_ft_s, b.loci[1].speeds, b.loci[1].frequency_rad_s[1]) / (2 * math.pi)
-    f_sea = np.interp(eas_m_s / 0.3048, b.loci[0].speeds, b.loci[0].frequency_rad_s[1]) / (2 * math.pi)
+    f_sea = np.interp(eas_m_s / 0.3048, b.loci[0].speeds, b.loci[0].frequency_rad_s[1]) / (
+        2 * math.pi
+    )
     assert abs(f_alt / f_sea - 1) > 0.005  # the density matters at this EAS (0.6 %)
-    est = ModalEstimate(frequency_hz=float(f_alt), frequency_hz_std=0.01, damping_ratio=0.02,
-                        damping_ratio_std=0.003, shape=np.ones(2, complex), channels=("x", "y"))
+    est = ModalEstimate(
+        frequency_hz=float(f_alt),
+        frequency_hz_std=0.01,
+        damping_ratio=0.02,
+        damping_ratio_std=0.003,
+        shape=np.ones(2, complex),
+        channels=("x", "y"),
+    )
     m = Matcher(lf, MatchConfig())
     (alt,), flags = m.match((est,), eas_m_s, ("x", "y"), density_kg_m3=rho_3000)
     assert flags == () and alt.estimate.predicted_mode == 2

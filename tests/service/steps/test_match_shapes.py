@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from flutterwatch.identify.matching import predictions_at
 from flutterwatch.identify.shapes import mac
 from flutterwatch.identify.ssi import SSICov
@@ -63,9 +64,14 @@ def identified(bah):
     for k, speed in enumerate((600.0, 1000.0, 1100.0)):
         sched = Schedule((TestPoint(speed, 120.0),), turbulence=Turbulence("dryden", 3.0, 1750.0))
         est = SSICov(FS_HZ, band=BAND_HZ, channels=names)
-        for block in simulate_schedule(model_system_factory(bah), sched, chans,
-                                       SensorConfig(fs_hz=FS_HZ, noise_percent_rms=5.0),
-                                       seed=10 + k, block_size=4096):
+        for block in simulate_schedule(
+            model_system_factory(bah),
+            sched,
+            chans,
+            SensorConfig(fs_hz=FS_HZ, noise_percent_rms=5.0),
+            seed=10 + k,
+            block_size=4096,
+        ):
             est.partial_fit(block.samples)
         out[speed] = (est.estimate().modes, names)
     return out
@@ -81,8 +87,11 @@ def test_every_mode_is_matched_to_its_own_prediction_by_shape(loci, identified, 
     matched, flags = Matcher(loci, MatchConfig()).match(modes, speed * FT_M, names)
     assert flags == ()
     preds = {p.mode: p for p in predictions_at(loci, speed)}
-    by_mode = {m.estimate.predicted_mode: m.estimate for m in matched
-               if m.estimate.predicted_mode is not None}
+    by_mode = {
+        m.estimate.predicted_mode: m.estimate
+        for m in matched
+        if m.estimate.predicted_mode is not None
+    }
     # mode 2 always (the flutter mode); modes 3-5 where the identifier found them
     assert 2 in by_mode and by_mode[2].mac >= 0.9, by_mode.get(2)
     for mode, e in by_mode.items():
@@ -121,12 +130,19 @@ def test_close_modes_4_and_5_are_told_apart_by_shape(loci):
     from flutterwatch.identify.estimate import ModalEstimate
 
     def est(f_hz, shape):
-        return ModalEstimate(frequency_hz=f_hz, frequency_hz_std=0.01, damping_ratio=0.04,
-                             damping_ratio_std=0.005, shape=np.asarray(shape, complex),
-                             channels=names)
+        return ModalEstimate(
+            frequency_hz=f_hz,
+            frequency_hz_std=0.01,
+            damping_ratio=0.04,
+            damping_ratio_std=0.005,
+            shape=np.asarray(shape, complex),
+            channels=names,
+        )
 
-    swapped = [est(preds[4].frequency_hz, preds[5].shape),
-               est(preds[5].frequency_hz, preds[4].shape)]
+    swapped = [
+        est(preds[4].frequency_hz, preds[5].shape),
+        est(preds[5].frequency_hz, preds[4].shape),
+    ]
     matched, _ = Matcher(loci, MatchConfig()).match(tuple(swapped), speed * FT_M, names)
     assert [m.estimate.predicted_mode for m in matched] == [5, 4]
     # and with the threshold at 0 (frequency decides when the shapes only weigh), they stay

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.steps.order import DataTimeOrder
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
+
 from flutterwatch.service.config import SegmentConfig
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.steps.segment import (
@@ -38,8 +39,17 @@ class FS:
     test_point_id: str | None = None
 
 
-def profile(plateaus, dwell_s=30.0, ramp_s=10.0, rate_hz=20.0, noise=0.5, seed=1,
-            run_id="r1", labels=False, t0_s=100.0):
+def profile(
+    plateaus,
+    dwell_s=30.0,
+    ramp_s=10.0,
+    rate_hz=20.0,
+    noise=0.5,
+    seed=1,
+    run_id="r1",
+    labels=False,
+    t0_s=100.0,
+):
     """EAS holding each plateau for dwell_s, ramping linearly between them in ramp_s.
 
     Returns the states and the true (start_s, end_s, eas) of each plateau.
@@ -61,8 +71,7 @@ def profile(plateaus, dwell_s=30.0, ramp_s=10.0, rate_hz=20.0, noise=0.5, seed=1
             tt = a + k / rate_hz
             eas = v0 + (v1 - v0) * (tt - a) / (b - a) + noise * rng.standard_normal()
             tas = eas * math.sqrt(RHO0_KG_M3 / rho)
-            states.append(FS(run_id, seq, round(tt * NS), tas, eas, rho, tas / 328.6, alt,
-                             lab))
+            states.append(FS(run_id, seq, round(tt * NS), tas, eas, rho, tas / 328.6, alt, lab))
             seq += 1
     return states, truth
 
@@ -99,8 +108,9 @@ def test_steady_detection_finds_the_plateaus_with_noise():
         # ramp samples inside the point bias the mean by < tol * 2.5 s / 30 s = 0.25 m/s, and
         # the noise mean's standard error is 0.5/sqrt(600) = 0.02 m/s
         assert e.airspeed_eas_m_s == pytest.approx(v, abs=0.3)
-        assert e.dynamic_pressure_pa == pytest.approx(0.5 * RHO0_KG_M3 * e.airspeed_eas_m_s**2,
-                                                      rel=1e-12)
+        assert e.dynamic_pressure_pa == pytest.approx(
+            0.5 * RHO0_KG_M3 * e.airspeed_eas_m_s**2, rel=1e-12
+        )
         # noise sigma 0.5 plus the ramp samples inside the point (~4 s of up to 3 m/s of 34 s:
         # variance ~ 0.25 + 4 * 3 / 34 = 0.6)
         assert 0.45 < e.airspeed_eas_std_m_s < 0.9
@@ -117,14 +127,18 @@ def test_isolated_spikes_do_not_split_a_test_point():
     states, _truth = profile([100.0], dwell_s=60.0, noise=0.3)
     # a +15 m/s spike every 10 s: smoothed (tau 0.5 s at 20 Hz, alpha = 0.095) it moves the
     # steadiness signal by 1.4 m/s < 3 m/s, so neither the start nor the end test sees it
-    spiked = [replace(s, airspeed_eas_m_s=s.airspeed_eas_m_s + 15.0) if i % 200 == 100 else s
-              for i, s in enumerate(states)]
+    spiked = [
+        replace(s, airspeed_eas_m_s=s.airspeed_eas_m_s + 15.0) if i % 200 == 100 else s
+        for i, s in enumerate(states)
+    ]
     found = ends(run(Segmenter(SegmentConfig()), spiked))
     assert len(found) == 1
     assert found[0].duration_s == pytest.approx(60.0 - 0.05, abs=0.1)
     # unsmoothed, a spike lasting 0.05 s < exit_time 1 s does not end a started point
-    late = [replace(s, airspeed_eas_m_s=s.airspeed_eas_m_s + 15.0)
-            if i % 200 == 100 and i > 300 else s for i, s in enumerate(states)]
+    late = [
+        replace(s, airspeed_eas_m_s=s.airspeed_eas_m_s + 15.0) if i % 200 == 100 and i > 300 else s
+        for i, s in enumerate(states)
+    ]
     found = ends(run(Segmenter(SegmentConfig(smoothing_s=0.0)), late))
     assert len(found) == 1
     assert found[0].duration_s == pytest.approx(60.0 - 0.05, abs=0.1)
@@ -265,10 +279,20 @@ def test_real_wire_flight_states_with_empty_labels():
     from flutterwatch.service.wire import FlightState
 
     states, _truth = profile([100.0, 130.0], noise=0.3)
-    real = [FlightState(run_id=s.run_id, seq=s.seq, time_ns=s.time_ns,
-                        airspeed_true_m_s=s.airspeed_true_m_s, airspeed_eas_m_s=s.airspeed_eas_m_s,
-                        density_kg_m3=s.density_kg_m3, mach=s.mach, altitude_m=s.altitude_m,
-                        test_point_id="") for s in states]
+    real = [
+        FlightState(
+            run_id=s.run_id,
+            seq=s.seq,
+            time_ns=s.time_ns,
+            airspeed_true_m_s=s.airspeed_true_m_s,
+            airspeed_eas_m_s=s.airspeed_eas_m_s,
+            density_kg_m3=s.density_kg_m3,
+            mach=s.mach,
+            altitude_m=s.altitude_m,
+            test_point_id="",
+        )
+        for s in states
+    ]
     found = ends(run(Segmenter(), real))
     # "" means "between points": detection by steadiness, as for the stand-in
     assert found == ends(run(Segmenter(), states))

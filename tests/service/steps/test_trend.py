@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+
 from flutterwatch.service.config import QualityConfig, ThresholdConfig, TrendConfig
 from flutterwatch.service.errors import DataError
 from flutterwatch.service.steps.alarms import ModePoint, check_trend, weighted_polyfit
@@ -20,10 +21,19 @@ def zeta_true(v):
 
 
 def series(speeds, zetas, sigma, mode=1):
-    return [ModePoint(mode=mode, airspeed_eas_m_s=float(v), dynamic_pressure_pa=dynamic_pressure_pa(v),
-                      time_ns=i * 10**9, frequency_hz=5.0, frequency_hz_std=0.01,
-                      damping_ratio=float(z), damping_ratio_std=float(s))
-            for i, (v, z, s) in enumerate(zip(speeds, zetas, np.broadcast_to(sigma, len(speeds))))]
+    return [
+        ModePoint(
+            mode=mode,
+            airspeed_eas_m_s=float(v),
+            dynamic_pressure_pa=dynamic_pressure_pa(v),
+            time_ns=i * 10**9,
+            frequency_hz=5.0,
+            frequency_hz_std=0.01,
+            damping_ratio=float(z),
+            damping_ratio_std=float(s),
+        )
+        for i, (v, z, s) in enumerate(zip(speeds, zetas, np.broadcast_to(sigma, len(speeds))))
+    ]
 
 
 def first_alarm(zetas, sigma, cfg=None, level="warning"):
@@ -32,8 +42,11 @@ def first_alarm(zetas, sigma, cfg=None, level="warning"):
     for k in range(1, len(SPEEDS)):
         pts = series(SPEEDS[: k + 1], zetas[: k + 1], sigma)
         a = check_trend(pts, SPEEDS[k] + 10.0, cfg, ThresholdConfig(), QualityConfig())
-        if a is not None and a.alarm is not None and (level == "caution"
-                                                      or a.alarm.level == "warning"):
+        if (
+            a is not None
+            and a.alarm is not None
+            and (level == "caution" or a.alarm.level == "warning")
+        ):
             return k, a
     return None, None
 
@@ -97,8 +110,9 @@ def test_trend_caution_fires_when_threshold_is_within_the_check_speed():
     # small (1e-4) so the confidence band does not reach 0 earlier.
     k, a = first_alarm(zetas, 1e-4, QUAD, level="caution")
     assert SPEEDS[k] == 130.0 and a.alarm.level == "caution"
-    assert a.evidence["threshold_crossing_eas_m_s"] == pytest.approx(200 * np.sqrt(1 - 0.375),
-                                                                     rel=1e-9)
+    assert a.evidence["threshold_crossing_eas_m_s"] == pytest.approx(
+        200 * np.sqrt(1 - 0.375), rel=1e-9
+    )
 
 
 def test_noisy_sequence_warns_near_the_exact_point():
@@ -137,8 +151,16 @@ def test_no_alarm_on_a_flat_well_damped_sequence():
 def test_linear_only_and_too_few_points():
     zetas = zeta_true(SPEEDS)
     # two points are below the default min_points (3): not evaluated
-    assert check_trend(series(SPEEDS[:2], zetas[:2], 0.002), 120.0, TrendConfig(),
-                       ThresholdConfig(), QualityConfig()) is None
+    assert (
+        check_trend(
+            series(SPEEDS[:2], zetas[:2], 0.002),
+            120.0,
+            TrendConfig(),
+            ThresholdConfig(),
+            QualityConfig(),
+        )
+        is None
+    )
     # forced linear: the secant of a concave curve overestimates damping beyond the data, so
     # the warning comes no earlier than the exact (quadratic) one
     k, a = first_alarm(zetas, 0.002, TrendConfig(fit="linear"))
@@ -149,7 +171,12 @@ def test_linear_only_and_too_few_points():
 
 def test_quality_flags_on_few_points_and_large_sigma():
     zetas = np.array([0.01, 0.006, 0.002])
-    a = check_trend(series([150.0, 160.0, 170.0], zetas, 0.02), 180.0, TrendConfig(),
-                    ThresholdConfig(), QualityConfig())
+    a = check_trend(
+        series([150.0, 160.0, 170.0], zetas, 0.02),
+        180.0,
+        TrendConfig(),
+        ThresholdConfig(),
+        QualityConfig(),
+    )
     assert a is not None and a.alarm is not None
     assert "few_points" in a.alarm.quality and "large_sigma" in a.alarm.quality

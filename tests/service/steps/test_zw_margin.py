@@ -14,6 +14,9 @@ import math
 
 import numpy as np
 import pytest
+from numpy.polynomial import polynomial as P
+from scipy.optimize import brentq
+
 from flutterwatch.predictor.poles import modal_parameters
 from flutterwatch.service.config import FlutterMarginConfig, QualityConfig
 from flutterwatch.service.steps.alarms import (
@@ -27,8 +30,6 @@ from flutterwatch.service.steps.alarms import (
     pole_parameters,
 )
 from flutterwatch.service.steps.segment import RHO0_KG_M3, eas_from_dynamic_pressure
-from numpy.polynomial import polynomial as P
-from scipy.optimize import brentq
 
 M = np.array([[1.0, 0.1], [0.1, 0.25]])
 D = np.array([[0.4, 0.0], [0.0, 0.25]])  # ~2 % structural damping in each mode
@@ -118,11 +119,18 @@ def _points(qs, sigma_f_hz=0.0, sigma_zeta=1e-4):
         tp = []
         for mode, (w, b) in zip((1, 2), mode_pair(q)):
             mp = modal_parameters([-b + 1j * w])
-            tp.append(ModePoint(mode=mode, airspeed_eas_m_s=eas_from_dynamic_pressure(q),
-                                dynamic_pressure_pa=q, time_ns=i * 10**9,
-                                frequency_hz=w / (2 * math.pi), frequency_hz_std=sigma_f_hz,
-                                damping_ratio=float(mp.damping_ratio[0]),
-                                damping_ratio_std=sigma_zeta))
+            tp.append(
+                ModePoint(
+                    mode=mode,
+                    airspeed_eas_m_s=eas_from_dynamic_pressure(q),
+                    dynamic_pressure_pa=q,
+                    time_ns=i * 10**9,
+                    frequency_hz=w / (2 * math.pi),
+                    frequency_hz_std=sigma_f_hz,
+                    damping_ratio=float(mp.damping_ratio[0]),
+                    damping_ratio_std=sigma_zeta,
+                )
+            )
         history.append(tuple(tp))
     return history
 
@@ -168,10 +176,17 @@ def test_margin_sigma_propagation_matches_monte_carlo():
     sd = flutter_margin_std(p1, p2)
     rng = np.random.default_rng(3)
     n = 20000
-    f = np.array([flutter_margin_of_modes(p1.frequency_hz + 0.01 * rng.standard_normal(),
-                                          z1 + 0.002 * rng.standard_normal(),
-                                          p2.frequency_hz + 0.02 * rng.standard_normal(),
-                                          z2 + 0.003 * rng.standard_normal()) for _ in range(n)])
+    f = np.array(
+        [
+            flutter_margin_of_modes(
+                p1.frequency_hz + 0.01 * rng.standard_normal(),
+                z1 + 0.002 * rng.standard_normal(),
+                p2.frequency_hz + 0.02 * rng.standard_normal(),
+                z2 + 0.003 * rng.standard_normal(),
+            )
+            for _ in range(n)
+        ]
+    )
     # small sigmas: first order holds; the Monte-Carlo sd has ~0.5 % sampling error at n = 2e4
     assert float(np.std(f)) == pytest.approx(sd, rel=0.03)
 
@@ -182,29 +197,62 @@ def test_choose_pair_prefers_the_approaching_pair():
     extra = []
     for i, tp in enumerate(hist):
         m2 = tp[1]
-        extra.append((*tp, ModePoint(3, m2.airspeed_eas_m_s, m2.dynamic_pressure_pa, m2.time_ns,
-                                     8.0 + 0.2 * i, 0.0, 0.03, 1e-3)))
+        extra.append(
+            (
+                *tp,
+                ModePoint(
+                    3,
+                    m2.airspeed_eas_m_s,
+                    m2.dynamic_pressure_pa,
+                    m2.time_ns,
+                    8.0 + 0.2 * i,
+                    0.0,
+                    0.03,
+                    1e-3,
+                ),
+            )
+        )
     assert choose_pair(extra) == (1, 2)
     # a single test point cannot show an approach
     assert choose_pair(extra[:1]) is None
 
 
 def test_too_few_points_is_not_evaluated():
-    assert check_flutter_margin(_points([2000.0]), (1, 2), None, FlutterMarginConfig(),
-                                QualityConfig()) is None
+    assert (
+        check_flutter_margin(
+            _points([2000.0]), (1, 2), None, FlutterMarginConfig(), QualityConfig()
+        )
+        is None
+    )
 
 
 def test_choose_pair_from_predicted_loci():
     from flutterwatch.service.steps.alarms import PredictedLocus
 
     hist = _points([2000.0, 6000.0])
-    hist = [(*tp, ModePoint(3, tp[0].airspeed_eas_m_s, tp[0].dynamic_pressure_pa, tp[0].time_ns,
-                            20.0, 0.0, 0.03, 1e-3)) for tp in hist]
+    hist = [
+        (
+            *tp,
+            ModePoint(
+                3,
+                tp[0].airspeed_eas_m_s,
+                tp[0].dynamic_pressure_pa,
+                tp[0].time_ns,
+                20.0,
+                0.0,
+                0.03,
+                1e-3,
+            ),
+        )
+        for tp in hist
+    ]
     v = np.linspace(40.0, 250.0, 50)
     # predicted: modes 2 and 3 coalesce (frequencies meet at 250 m/s), mode 1 stays apart
-    loci = {1: PredictedLocus.from_arrays(1, v, np.full(50, 10.0), np.full(50, 0.02)),
-            2: PredictedLocus.from_arrays(2, v, np.linspace(60.0, 100.0, 50), np.full(50, 0.02)),
-            3: PredictedLocus.from_arrays(3, v, np.linspace(125.0, 101.0, 50), np.full(50, 0.02))}
+    loci = {
+        1: PredictedLocus.from_arrays(1, v, np.full(50, 10.0), np.full(50, 0.02)),
+        2: PredictedLocus.from_arrays(2, v, np.linspace(60.0, 100.0, 50), np.full(50, 0.02)),
+        3: PredictedLocus.from_arrays(3, v, np.linspace(125.0, 101.0, 50), np.full(50, 0.02)),
+    }
     assert choose_pair(hist, loci=loci) == (2, 3)
     a = check_flutter_margin(hist, None, None, FlutterMarginConfig(), QualityConfig(), loci)
     assert a is not None and a.evidence["pair"] == [2, 3]

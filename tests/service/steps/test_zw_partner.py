@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from flutterwatch.predictor.loci import compute_loci
 from flutterwatch.predictor.locifile import read_loci, write_loci
 from flutterwatch.predictor.model import load_model
@@ -33,8 +34,9 @@ def exact_history(al, modes, eas_values):
         tp = []
         for mode in modes:
             w, z = al[mode].at(v)
-            tp.append(ModePoint(mode, v, dynamic_pressure_pa(v), i, w / (2 * np.pi), 0.001, z,
-                                0.0005))
+            tp.append(
+                ModePoint(mode, v, dynamic_pressure_pa(v), i, w / (2 * np.pi), 0.001, z, 0.0005)
+            )
         hist.append(tuple(tp))
     return hist
 
@@ -73,7 +75,8 @@ def test_bah_flutter_partner_is_mode_1_and_the_margin_not_applicable(tmp_path):
     assert a.alarm is None and a.mode == (2, 1) and a.evidence["applicable"] is False
     z1 = al[1].at(265.2)[1]  # at the latest test point: 0.42
     assert z1 > 0.3 and a.evidence["reason"].startswith(
-        f"not applicable: partner mode 1 of mode 2 is predicted at damping {100 * z1:.0f} %")
+        f"not applicable: partner mode 1 of mode 2 is predicted at damping {100 * z1:.0f} %"
+    )
 
 
 def test_a_partner_outside_the_band_is_not_applicable(tmp_path):
@@ -81,10 +84,17 @@ def test_a_partner_outside_the_band_is_not_applicable(tmp_path):
     _, v_f = flutter_partner(al, 2)
     hist = exact_history(al, (2,), [0.5 * v_f])
     f1 = al[1].at(0.5 * v_f)[0] / (2 * np.pi)
-    (a,) = check_flutter_margins(hist, None, FlutterMarginConfig(), QualityConfig(), al,
-                                 band_hz=(f1 + 0.5, 20.0))
-    assert a.evidence["applicable"] is False and "outside the identification band" in \
-        a.evidence["reason"]
+    (a,) = check_flutter_margins(
+        hist, None, FlutterMarginConfig(), QualityConfig(), al, band_hz=(f1 + 0.5, 20.0)
+    )
+    assert (
+        a.evidence["applicable"] is False
+        and "outside the identification band" in a.evidence["reason"]
+    )
     # inside the band and not yet measured together: nothing to assess yet
-    assert check_flutter_margins(hist, None, FlutterMarginConfig(), QualityConfig(), al,
-                                 band_hz=(1.0, 20.0)) == []
+    assert (
+        check_flutter_margins(
+            hist, None, FlutterMarginConfig(), QualityConfig(), al, band_hz=(1.0, 20.0)
+        )
+        == []
+    )

@@ -7,11 +7,11 @@ import sys
 import time
 
 import pytest
+
 from flutterwatch.service import transport, wire
 from flutterwatch.service.auth import MessageAuth
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.sources.zenoh_source import ZenohSource
-
 from tests.service.transport.test_transport import collect, endpoint, wait_for
 from tests.service.transport.zenoh_peer import block
 
@@ -53,11 +53,14 @@ def test_a_monitor_with_the_key_takes_only_signed_values():
                 plain.put(block("x", k, 8, 2))  # unsigned: a forged stream
                 wrong.put(block("y", k, 8, 2))  # signed with another aircraft's key
                 # a valid tag replayed onto another payload
-                raw.put(wire.encode(block("z", k, 8, 2)),
-                        attachment=MessageAuth(KEY_A).tag(keys.accel, wire.encode(b)))
+                raw.put(
+                    wire.encode(block("z", k, 8, 2)),
+                    attachment=MessageAuth(KEY_A).tag(keys.accel, wire.encode(b)),
+                )
             got = collect(source, 3, timeout_s=5)
-            assert wait_for(lambda: source.stats().decode_errors.get(
-                ("accel", "unauthenticated"), 0) == 9)
+            assert wait_for(
+                lambda: source.stats().decode_errors.get(("accel", "unauthenticated"), 0) == 9
+            )
             time.sleep(0.2)
             assert source.get(timeout=0.2) is None
     assert [r.value for r in got] == signed
@@ -65,8 +68,21 @@ def test_a_monitor_with_the_key_takes_only_signed_values():
 
 def test_a_bad_key_file_is_a_one_line_error(tmp_path):
     (tmp_path / "k").write_text("short\n")
-    r = subprocess.run([sys.executable, "-m", "flutterwatch.cli", "monitor", "--loci",
-                        str(tmp_path / "none.json"), "--auth-key", str(tmp_path / "k")],
-                       capture_output=True, text=True, timeout=60, check=False)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "flutterwatch.cli",
+            "monitor",
+            "--loci",
+            str(tmp_path / "none.json"),
+            "--auth-key",
+            str(tmp_path / "k"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
     assert "--auth-key" in r.stderr and "at least 16 bytes" in r.stderr, r.stderr

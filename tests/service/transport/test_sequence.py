@@ -36,7 +36,7 @@ def test_restart_and_stale_runs():
 
 
 # --------------------------------------------------------------------------- StreamGuard
-from flutterwatch.service.sources.sequence import StreamGuard
+from flutterwatch.service.sources.sequence import StreamGuard  # noqa: E402 (its section)
 
 DT = 125_000_000  # a block of 0.125 s [ns]: data time and receive time advance alike
 
@@ -51,8 +51,10 @@ def feed(guard, values):
 
 
 def real(run, n, start=0, t0=0, rx0=0, every=1):
-    return [(run, start + k, t0 + (start + k) * DT, rx0 + k * DT * every, f"{run}{start + k}")
-            for k in range(n)]
+    return [
+        (run, start + k, t0 + (start + k) * DT, rx0 + k * DT * every, f"{run}{start + k}")
+        for k in range(n)
+    ]
 
 
 def test_guard_delivers_a_normal_stream_at_once():
@@ -65,9 +67,11 @@ def test_guard_delivers_a_normal_stream_at_once():
 
 def test_one_forged_new_run_or_jump_or_time_cuts_nothing_off():
     values = real("a", 100)
-    forged = [("x", 0, 51 * DT, 50 * DT + 1, "forged-run"),  # a new run id
-              ("a", 10**9, 51 * DT, 50 * DT + 2, "forged-seq"),  # the real run, seq far ahead
-              ("a", 51, 9 * 10**18, 50 * DT + 3, "forged-time")]  # the next seq, absurd time
+    forged = [
+        ("x", 0, 51 * DT, 50 * DT + 1, "forged-run"),  # a new run id
+        ("a", 10**9, 51 * DT, 50 * DT + 2, "forged-seq"),  # the real run, seq far ahead
+        ("a", 51, 9 * 10**18, 50 * DT + 3, "forged-time"),
+    ]  # the next seq, absurd time
     g = StreamGuard()
     got = feed(g, values[:51] + forged + values[51:])
     assert [x[0] for x in got] == [f"a{k}" for k in range(100)]  # every real value, in order
@@ -118,9 +122,11 @@ def test_a_real_gap_is_believed_and_counted_and_a_late_value_closes_it():
     gap = [x for x in got if x[1] == "gap"]
     assert gap == [("a15", "gap", 5)]
     g = StreamGuard()
-    values = real("a", 10) + [real("a", 1, start=11, rx0=10 * DT)[0],
-                              real("a", 1, start=10, rx0=10 * DT + 1)[0]] + real(
-        "a", 5, start=12, rx0=11 * DT)
+    values = (
+        real("a", 10)
+        + [real("a", 1, start=11, rx0=10 * DT)[0], real("a", 1, start=10, rx0=10 * DT + 1)[0]]
+        + real("a", 5, start=12, rx0=11 * DT)
+    )
     got = feed(g, values)
     assert [x[0] for x in got] == [f"a{k}" for k in range(17)]  # a10 arrived late: no gap
     assert all(v in ("first", "ok") for _, v, _ in got)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from flutterwatch.service import transport, wire
 from flutterwatch.service.errors import ConfigError, TransportError
 from flutterwatch.service.sources.zenoh_source import ZenohSource
@@ -16,7 +17,7 @@ from flutterwatch.service.sources.zenoh_source import ZenohSource
 PEER = Path(__file__).with_name("zenoh_peer.py")
 ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(PEER.parent))
-from zenoh_peer import block
+from zenoh_peer import block  # noqa: E402 (found through the path above)
 
 
 def free_port() -> int:
@@ -234,10 +235,19 @@ def test_sequence_anomalies_and_restart_over_zenoh(session):
         def fs(run, seq):
             return wire.FlightState(run, seq, seq, 0.0, 0.0, 1.225, 0.0, 0.0)
 
-        order = [("a", 0, 0), ("a", 1, 0), ("a", 1, 0), ("a", 0, 0),  # duplicate, late
-                 ("a", 4, 0.3), ("a", 5, 0.3), ("a", 6, 0.3),  # a gap, confirmed at a6
-                 ("b", 0, 0.3), ("b", 1, 0.3), ("b", 2, 0.3),  # a restart, confirmed at b2
-                 ("a", 7, 0)]  # the retired run
+        order = [
+            ("a", 0, 0),
+            ("a", 1, 0),
+            ("a", 1, 0),
+            ("a", 0, 0),  # duplicate, late
+            ("a", 4, 0.3),
+            ("a", 5, 0.3),
+            ("a", 6, 0.3),  # a gap, confirmed at a6
+            ("b", 0, 0.3),
+            ("b", 1, 0.3),
+            ("b", 2, 0.3),  # a restart, confirmed at b2
+            ("a", 7, 0),
+        ]  # the retired run
         for run, seq, pause in order:
             pub.put(fs(run, seq))
             time.sleep(pause)
@@ -257,7 +267,13 @@ def test_sequence_anomalies_and_restart_over_zenoh(session):
     ]
     assert got[2].check.missing == 2
     assert (st.duplicates, st.late, st.stale, st.restarts, st.gaps, st.missing) == (
-        1, 1, 1, 1, 1, 2)
+        1,
+        1,
+        1,
+        1,
+        1,
+        2,
+    )
     assert (guard.confirmed_jumps, guard.confirmed_restarts) == (1, 1)
 
 

@@ -13,6 +13,7 @@ import hashlib
 import sys
 
 import numpy as np
+
 from flutterwatch.service import transport, wire
 
 

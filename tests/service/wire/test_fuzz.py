@@ -1,10 +1,11 @@
 """Fuzz: random bytes and mutated valid messages raise nothing but WireError."""
 
 import numpy as np
-from flutterwatch.service import wire
-from flutterwatch.service.errors import WireError
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+from flutterwatch.service import wire
+from flutterwatch.service.errors import WireError
 
 from .test_wire import VALUES
 

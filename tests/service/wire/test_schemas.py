@@ -1,8 +1,9 @@
 """The schema declaration, the committed .proto text and the MCAP schema data agree."""
 
 import pytest
-from flutterwatch.service import schemas
 from google.protobuf import descriptor_pb2
+
+from flutterwatch.service import schemas
 
 
 def test_committed_proto_is_rendered_from_the_declaration():

@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flutterwatch.service import errors, wire
 from flutterwatch.service.wire import (
     AccelBlock,

@@ -3,20 +3,30 @@ decoding of older sessions' blocks (no input fields) exactly as before."""
 
 import numpy as np
 import pytest
+
 from flutterwatch.service import errors, schemas, wire
 from flutterwatch.service.wire import AccelBlock, ModeMsg
 
 
 def block(n=32, c=3, r=1, **kw):
     rng = np.random.default_rng(0)
-    args = {"run_id": "run-a", "seq": 1, "t0_ns": 1_700_000_000_000_000_000, "fs_hz": 512.0,
-            "channels": tuple(f"s{i}.acc" for i in range(c)), "units": ("m/s^2",) * c,
-            "samples": rng.standard_normal((n, c)).astype(np.float32)}
+    args = {
+        "run_id": "run-a",
+        "seq": 1,
+        "t0_ns": 1_700_000_000_000_000_000,
+        "fs_hz": 512.0,
+        "channels": tuple(f"s{i}.acc" for i in range(c)),
+        "units": ("m/s^2",) * c,
+        "samples": rng.standard_normal((n, c)).astype(np.float32),
+    }
     if r:
-        args.update(input_channels=tuple(f"p{i}.force" for i in range(r)),
-                    input_units=("N",) * r, input_points=tuple(f"p{i}" for i in range(r)),
-                    input_kinds=("force",) * r,
-                    inputs=rng.standard_normal((n, r)).astype(np.float32))
+        args.update(
+            input_channels=tuple(f"p{i}.force" for i in range(r)),
+            input_units=("N",) * r,
+            input_points=tuple(f"p{i}" for i in range(r)),
+            input_kinds=("force",) * r,
+            inputs=rng.standard_normal((n, r)).astype(np.float32),
+        )
     args.update(kw)
     return AccelBlock(**args)
 
@@ -33,9 +43,16 @@ def test_inputs_round_trip_bit_for_bit():
 def test_a_block_without_inputs_encodes_as_an_older_block_and_decodes_as_before():
     # an older session's block: only the fields 1-9 of the first schema
     old = schemas.message_class("AccelBlock")(
-        schema_version=1, run_id="run-a", seq=4, t0_ns=10, fs_hz=256.0, channels=["a", "b"],
-        units=["m/s^2", "m/s^2"], n_samples=2,
-        samples_f32le=np.arange(4, dtype="<f4").tobytes())
+        schema_version=1,
+        run_id="run-a",
+        seq=4,
+        t0_ns=10,
+        fs_hz=256.0,
+        channels=["a", "b"],
+        units=["m/s^2", "m/s^2"],
+        n_samples=2,
+        samples_f32le=np.arange(4, dtype="<f4").tobytes(),
+    )
     data = old.SerializeToString(deterministic=True)
     b = wire.decode_accel(data)
     assert b.input_channels == () and b.inputs is None and not b.has_inputs
