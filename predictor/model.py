@@ -491,7 +491,7 @@ def parse_model(raw: Any) -> Model:
     n = sum(s.n_points for s in strips)
     structure = _parse_structure(raw["structure"], n)
     return Model(
-        name=str(raw.get("name", "")),
+        name=_text(raw.get("name", ""), "name"),
         units=units,
         structure=structure,
         strips=strips,
@@ -517,3 +517,12 @@ def load_model(path: str | Path) -> Model:
             raise
         # a value of an unexpected type or shape that the field checks did not foresee
         raise ModelError(f"{path}: not a valid model file ({type(exc).__name__}: {exc})") from None
+
+
+def _text(value: Any, key: str) -> str:
+    """A descriptive field (name, note): a string, or a number shown as one; never NaN or inf."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ModelError(f"{key} must be a string, got {value!r}")
+    return str(value)

@@ -30,7 +30,16 @@ def model_extra(model_path: str | Path) -> dict[str, Any]:
     from flutterwatch.predictor.errors import ModelError
     from flutterwatch.predictor.jsonfile import read_json
 
-    return {LOCI_KEY: read_json(model_path, "model file", ModelError)}
+    doc = read_json(model_path, "model file", ModelError)
+    try:  # the loci file is strict JSON: what it embeds must be too
+        json.dumps(doc, allow_nan=False)
+    except ValueError:
+        raise ModelError(
+            f"model file {model_path}: a non-finite number (NaN or Infinity) where "
+            "the model loader does not read it (a name or a note?); the loci file "
+            "embeds the model and must be strict JSON"
+        ) from None
+    return {LOCI_KEY: doc}
 
 
 def parse_model_bytes(data: bytes, where: str) -> Any:

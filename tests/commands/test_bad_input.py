@@ -33,6 +33,12 @@ def bad(tmp_path_factory: pytest.TempPathFactory) -> Path:
     model = json.loads(MODEL.read_text())
     model["structure"]["mass"][0][0] = 1e308
     (d / "mass.json").write_text(json.dumps(model))
+    named = json.loads(MODEL.read_text())
+    named["name"] = float("inf")  # found by the fuzz test: the loci embed the model as strict JSON
+    (d / "infname.json").write_text(json.dumps(named))
+    noted = json.loads(MODEL.read_text())
+    noted["units"]["note"] = float("nan")  # a descriptive field the loader does not read
+    (d / "nannote.json").write_text(json.dumps(noted))
     with open(d / "archive.npy", "wb") as f:  # an .npz archive under an .npy name
         np.savez(f, x=np.zeros((100, 2)))
     (d / "header.mcap").write_bytes(HEADER_ONLY_MCAP)
@@ -98,6 +104,14 @@ CASES = {
     "mass 1e308 (predict)": (
         ["predict", "{d}/mass.json", *SPEEDS, "--out", "{o}/l.json"],
         "structure.mass",
+    ),
+    "model name Infinity (predict)": (
+        ["predict", "{d}/infname.json", *SPEEDS, "--out", "{o}/l.json"],
+        "name must be a string",
+    ),
+    "model note NaN (predict)": (
+        ["predict", "{d}/nannote.json", *SPEEDS, "--out", "{o}/l.json"],
+        "non-finite number",
     ),
     "mass 1e308 (simulate)": (
         ["simulate", "{d}/mass.json", "--schedule", "{d}/schedule.json", "--mcap", "{o}/s.mcap"],
