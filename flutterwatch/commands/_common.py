@@ -52,6 +52,49 @@ def zenoh_config(
     return cfg
 
 
+def add_key_arguments(p: argparse.ArgumentParser, *, recorded: bool = False) -> None:
+    """``--aircraft``, ``--prefix``: the key expressions ``<prefix>/<aircraft>/<stream>``.
+
+    ``recorded``: replay's ``--publish``, whose defaults are the recorded keys.
+    """
+    g = p.add_argument_group("keys", "the zenoh key expressions <prefix>/<aircraft>/<stream>")
+    if recorded:
+        g.add_argument(
+            "--aircraft", help="--publish: aircraft key chunk (default: the recorded one)"
+        )
+        g.add_argument("--prefix", help="--publish: key prefix (default: the recorded one)")
+    else:
+        g.add_argument("--aircraft", default="default", help="aircraft key chunk")
+        g.add_argument("--prefix", default="flutterwatch", help="key prefix")
+
+
+def add_zenoh_arguments(
+    p: argparse.ArgumentParser,
+    *,
+    listen_help: str,
+    connect_help: str,
+    mode_help: str = "zenoh mode (client: through a router, needs --connect)",
+) -> None:
+    """The zenoh session: ``--listen`` or ``--connect``, ``--mode``, ``--zenoh-config``,
+    ``--auth-key`` (one group, the same in every command that talks zenoh)."""
+    g = p.add_argument_group("zenoh", "the zenoh session (peer on loopback by default)")
+    where = g.add_mutually_exclusive_group()
+    where.add_argument("--listen", metavar="ENDPOINT", help=listen_help)
+    where.add_argument("--connect", metavar="ENDPOINT", help=connect_help)
+    g.add_argument("--mode", choices=("peer", "client"), default="peer", help=mode_help)
+    add_zenoh_config_argument(g)  # type: ignore[arg-type]
+
+
+def add_rerun_arguments(p: argparse.ArgumentParser) -> None:
+    """``--rrd FILE`` or ``--viewer URL``: where the rerun overlay goes."""
+    g = p.add_argument_group("rerun", "the overlay: a recording file or a running viewer")
+    out = g.add_mutually_exclusive_group()
+    out.add_argument("--rrd", help="rerun recording to write (.rrd; compacted on close)")
+    out.add_argument(
+        "--viewer", help="stream to a running rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy"
+    )
+
+
 def add_zenoh_config_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--zenoh-config",

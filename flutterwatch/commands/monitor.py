@@ -6,8 +6,10 @@ import argparse
 from typing import TYPE_CHECKING
 
 from flutterwatch.commands._common import (
+    add_key_arguments,
     add_overwrite_argument,
-    add_zenoh_config_argument,
+    add_rerun_arguments,
+    add_zenoh_arguments,
     check_not_inputs,
     check_outputs,
     session_folder,
@@ -21,24 +23,12 @@ if TYPE_CHECKING:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loci", required=True, help="loci JSON of `flutterwatch predict`")
-    p.add_argument("--aircraft", default="default", help="aircraft key chunk (default: default)")
-    p.add_argument("--prefix", default="flutterwatch", help="key prefix (default: flutterwatch)")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument(
-        "--listen",
-        metavar="ENDPOINT",
-        help="listen on ENDPOINT, e.g. tcp/127.0.0.1:7447 (the default)",
+    add_key_arguments(p)
+    add_zenoh_arguments(
+        p,
+        listen_help="listen on ENDPOINT, e.g. tcp/127.0.0.1:7447 (the default)",
+        connect_help="connect to ENDPOINT (a peer or a router)",
     )
-    where.add_argument(
-        "--connect", metavar="ENDPOINT", help="connect to ENDPOINT (a peer or a router)"
-    )
-    p.add_argument(
-        "--mode",
-        choices=("peer", "client"),
-        default="peer",
-        help="zenoh mode (client: through a router, needs --connect)",
-    )
-    add_zenoh_config_argument(p)
     p.add_argument("--mcap", help="session log to write (MCAP)")
     p.add_argument(
         "--session-dir",
@@ -46,11 +36,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="a new folder DIR/<UTC start>-<run id> per run for the relative "
         "--mcap, --rrd and --report names (a restart never reuses a file)",
     )
-    out = p.add_mutually_exclusive_group()
-    out.add_argument("--rrd", help="rerun recording to write (.rrd)")
-    out.add_argument(
-        "--viewer", help="stream to a running rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy"
-    )
+    add_rerun_arguments(p)
     p.add_argument(
         "--model",
         help="the loci's model JSON, updated from the measurements after "

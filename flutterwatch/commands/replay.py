@@ -11,8 +11,10 @@ import signal
 from typing import TYPE_CHECKING
 
 from flutterwatch.commands._common import (
+    add_key_arguments,
     add_overwrite_argument,
-    add_zenoh_config_argument,
+    add_rerun_arguments,
+    add_zenoh_arguments,
     check_not_inputs,
     check_outputs,
     load_auth,
@@ -89,30 +91,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "without it the exit code ignores alarms",
     )
     p.add_argument("--band", help="LO:HI identification band [Hz] (overrides the configuration)")
-    out = p.add_mutually_exclusive_group()
-    out.add_argument("--rrd", help="rerun recording to write (.rrd)")
-    out.add_argument("--viewer", help="stream to a running rerun viewer")
+    add_rerun_arguments(p)
     p.add_argument(
         "--publish",
         action="store_true",
         help="republish the recorded accel/flight/status streams on zenoh",
     )
-    where = p.add_mutually_exclusive_group()
-    where.add_argument(
-        "--connect",
-        metavar="ENDPOINT",
-        help="--publish: connect to ENDPOINT (default tcp/127.0.0.1:7447)",
+    add_zenoh_arguments(
+        p,
+        listen_help="--publish: listen on ENDPOINT",
+        connect_help="--publish: connect to ENDPOINT (default tcp/127.0.0.1:7447)",
+        mode_help="--publish: zenoh mode (client: through a router, needs --connect)",
     )
-    where.add_argument("--listen", metavar="ENDPOINT", help="--publish: listen on ENDPOINT")
-    p.add_argument(
-        "--mode",
-        choices=("peer", "client"),
-        default="peer",
-        help="--publish: zenoh mode (client: through a router, needs --connect)",
-    )
-    add_zenoh_config_argument(p)
-    p.add_argument("--aircraft", help="--publish: aircraft key chunk (default: the recorded one)")
-    p.add_argument("--prefix", help="--publish: key prefix (default: the recorded one)")
+    add_key_arguments(p, recorded=True)
     p.add_argument(
         "--new-run-id",
         action="store_true",

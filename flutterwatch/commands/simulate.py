@@ -12,8 +12,9 @@ from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 from flutterwatch.commands._common import (
+    add_key_arguments,
     add_overwrite_argument,
-    add_zenoh_config_argument,
+    add_zenoh_arguments,
     check_not_inputs,
     check_outputs,
     load_auth,
@@ -81,23 +82,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NS",
         help="time of the first sample [ns since the Unix epoch] (default: now)",
     )
-    p.add_argument("--aircraft", default="default", help="aircraft key chunk (default: default)")
-    p.add_argument("--prefix", default="flutterwatch", help="key prefix (default: flutterwatch)")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument(
-        "--connect",
-        metavar="ENDPOINT",
-        help="connect to ENDPOINT (a listening monitor or a router); default "
+    add_key_arguments(p)
+    add_zenoh_arguments(
+        p,
+        listen_help="listen on ENDPOINT",
+        connect_help="connect to ENDPOINT (a listening monitor or a router); default "
         "tcp/127.0.0.1:7447 unless only --mcap is given",
     )
-    where.add_argument("--listen", metavar="ENDPOINT", help="listen on ENDPOINT")
-    p.add_argument(
-        "--mode",
-        choices=("peer", "client"),
-        default="peer",
-        help="zenoh mode (client: through a router, needs --connect)",
-    )
-    add_zenoh_config_argument(p)
     p.add_argument(
         "--wait",
         type=float,
