@@ -200,17 +200,24 @@ def summary_table(
         f"{loci.speeds[0]:g}-{loci.speeds[-1]:g} {speed_unit}, density {loci.density:g} {density_unit}".rstrip()
     ]
     lines.append(
-        "  vibration frequencies [rad/s]: "
-        + ", ".join(f"{w:.3f}" for w in loci.vibration_frequencies_rad_s[: loci.poles.shape[0]])
+        "  vibration frequencies [Hz (rad/s)]: "
+        + ", ".join(
+            f"{w / (2 * math.pi):.3f} ({w:.3f})"
+            for w in loci.vibration_frequencies_rad_s[: loci.poles.shape[0]]
+        )
     )
     lines.append(
-        f"  {'event':<22}{'mode':>5}{'speed [' + speed_unit + ']':>16}{'frequency [rad/s]':>20}"
+        f"  {'event':<22}{'mode':>5}{'speed [' + speed_unit + ']':>16}{'f [Hz]':>10}"
+        f"{'ω [rad/s]':>12}"
     )
     for f in loci.flutter:
-        lines.append(f"  {'flutter':<22}{f.mode:>5}{f.speed:>16.2f}{f.frequency_rad_s:>20.3f}")
+        lines.append(
+            f"  {'flutter':<22}{f.mode:>5}{f.speed:>16.2f}"
+            f"{f.frequency_rad_s / (2 * math.pi):>10.3f}{f.frequency_rad_s:>12.3f}"
+        )
     for d in loci.divergence:
         note = "" if d.root_crossing_confirmed else "  (root crossing not seen)"
-        lines.append(f"  {'divergence':<22}{'-':>5}{d.speed:>16.2f}{0.0:>20.3f}{note}")
+        lines.append(f"  {'divergence':<22}{'-':>5}{d.speed:>16.2f}{0.0:>10.3f}{0.0:>12.3f}{note}")
     for z in loci.zero_frequency:
         end = f"{z.end_speed:.2f}" if z.end_speed is not None else "end"
         lines.append(f"  {'frequency -> 0':<22}{z.mode:>5}{z.start_speed:>16.2f}   to {end}")
