@@ -584,7 +584,7 @@ def config_from_dict(data: Mapping[str, Any]) -> PipelineConfig:
     return PipelineConfig(**parts)
 
 
-def config_to_dict(config: PipelineConfig | StepsConfig) -> dict[str, Any]:
+def config_to_dict(config: PipelineConfig) -> dict[str, Any]:
     """Plain-data form, the file's shape (JSON-serialisable; inverse of :func:`config_from_dict`)."""
 
     def plain(v: Any) -> Any:
@@ -594,8 +594,6 @@ def config_to_dict(config: PipelineConfig | StepsConfig) -> dict[str, Any]:
             return [plain(x) for x in v]
         return v
 
-    if isinstance(config, StepsConfig):
-        return plain(config)
     out = plain(config.steps)
     for name in _SECTIONS:
         out[name] = plain(getattr(config, name))

@@ -95,6 +95,23 @@ def add_rerun_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_dask_arguments(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--scheduler ADDRESS`` or ``--workers N``: where the Dask tasks run (campaign and
+    ``predict --monte-carlo``)."""
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://dask-scheduler:8786",
+    )
+    where.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="worker processes of the local cluster (default: one per core)",
+    )
+
+
 def add_zenoh_config_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--zenoh-config",

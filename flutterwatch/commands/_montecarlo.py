@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from flutterwatch.commands._common import add_dask_arguments
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("Monte-Carlo prediction (Dask tasks, docs/campaign.md)")
@@ -38,18 +40,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="Monte-Carlo report (default: next to --out, NAME.montecarlo.json)",
     )
-    where = g.add_mutually_exclusive_group()
-    where.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="an existing Dask scheduler, e.g. tcp://dask-scheduler:8786",
-    )
-    where.add_argument(
-        "--workers",
-        type=int,
-        metavar="N",
-        help="worker processes of the local cluster (default: one per core)",
-    )
+    add_dask_arguments(g)
 
 
 def outputs(args: argparse.Namespace) -> list[str]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import signal
 
+from flutterwatch.commands._common import add_dask_arguments
 from flutterwatch.commands._options import DeprecatedAlias
 
 
@@ -26,18 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="output directory: campaign.json, campaign.png, campaign.rrd",
     )
-    where = p.add_mutually_exclusive_group()
-    where.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="an existing Dask scheduler, e.g. tcp://dask-scheduler:8786",
-    )
-    where.add_argument(
-        "--workers",
-        type=int,
-        metavar="N",
-        help="worker processes of the local cluster (default: one per core)",
-    )
+    add_dask_arguments(p)
     p.add_argument("--loci", help="loci JSON overriding every session's recorded loci")
     p.add_argument(
         "--config",

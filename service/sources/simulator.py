@@ -61,14 +61,6 @@ from flutterwatch.simulator.simulate import (
     truth_to_dict,
 )
 
-
-def isa_altitude_from_density(density_kg_m3: float) -> tuple[float, float]:
-    """``(altitude [m], temperature [K])`` of the standard atmosphere with this density
-    (:mod:`flutterwatch.predictor.atmosphere`, the one ISA; -2 km to 20 km, else ConfigError)."""
-    h = float(atmosphere.altitude_from_density(float(density_kg_m3)))
-    return h, float(atmosphere.temperature_k(h))
-
-
 # --------------------------------------------------------------------------- units
 _SI_UNIT = {"acceleration": "m/s^2", "velocity": "m/s", "deflection": "m"}
 

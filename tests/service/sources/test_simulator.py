@@ -13,7 +13,6 @@ from flutterwatch.service.sources.simulator import (
     FlightPlan,
     SimulatedFlight,
     SiUnits,
-    isa_altitude_from_density,
     parse_sensors,
 )
 from flutterwatch.simulator.schedule import schedule_from_dict
@@ -34,7 +33,8 @@ ICAO = [
 
 @pytest.mark.parametrize("h,rho,t,a", ICAO)
 def test_isa_altitude_and_speed_of_sound_match_the_icao_table(h, rho, t, a):
-    alt, temp = isa_altitude_from_density(rho)
+    alt = float(atmosphere.altitude_from_density(rho))  # the one ISA, as the simulator uses it
+    temp = float(atmosphere.temperature_k(alt))
     assert alt == pytest.approx(h, abs=1.0)  # 1 m: the 5-digit densities (see above)
     assert temp == pytest.approx(t, abs=0.01)
     assert float(atmosphere.speed_of_sound_m_s(alt)) == pytest.approx(a, abs=0.002)  # last digit
@@ -43,7 +43,7 @@ def test_isa_altitude_and_speed_of_sound_match_the_icao_table(h, rho, t, a):
 @pytest.mark.parametrize("rho", [0.05, 1.6, float("nan"), -1.0])
 def test_isa_outside_its_range_is_a_config_error(rho):
     with pytest.raises(ConfigError, match="outside the standard atmosphere"):
-        isa_altitude_from_density(rho)
+        atmosphere.altitude_from_density(rho)
 
 
 def test_si_factors_of_the_bah_wing_ft_slug():
