@@ -13,10 +13,13 @@ recorded publisher restart stays a restart), for a long-running monitor that has
 recorded runs and would otherwise count the replayed values as stale or duplicate.
 
 **End of stream.** The recorded status messages are republished too (with ``new_run_id``, the
-run ids an end-of-stream notice names are mapped like the values'); if none of them was an
-end-of-stream notice, one is published at :meth:`PublishSink.close` naming the last sequence
-number published on each stream (:mod:`flutterwatch.service.steps.end_of_stream`), so a monitor run with its
-default exit-on-end-of-stream stops once it has received everything the replay sent.
+run ids an end-of-stream notice names are mapped like the values'), except a notice naming no
+sequence numbers (an older source's): it would end the streams wherever it arrives, and it can
+arrive before the last values (another key; the stream checks may hold values back), so it is
+held. If no end-of-stream notice was published, one is published at :meth:`PublishSink.close`
+naming the last sequence number published on each stream
+(:mod:`flutterwatch.service.steps.end_of_stream`), so a monitor run with its default
+exit-on-end-of-stream stops once it has received everything the replay sent.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from flutterwatch.service.steps.end_of_stream import (
     StreamEnd,
     end_of_stream_payload,
     is_end_of_stream,
+    stream_ends,
 )
 from flutterwatch.service.stream import Received
 from flutterwatch.service.transport import Publisher
@@ -77,6 +81,7 @@ class PublishSink:
         self._run_map: dict[str, str] = {}
         self.published: dict[str, int] = {s: 0 for s in TYPES}
         self._eos_sent = False
+        self.held_notices = 0  # recorded end-of-stream notices naming no sequence numbers
         self._last_run = ""
         self._last: dict[str, StreamEnd] = {}  # stream -> (run id, seq) of the last value sent
         self._closed = False
@@ -111,6 +116,9 @@ class PublishSink:
         if not isinstance(event, Received) or event.stream not in self._pubs:
             return
         v: Any = event.value
+        if event.stream == "status" and is_end_of_stream(v) and stream_ends(v) is None:
+            self.held_notices += 1  # names no values: replaced by one naming them, at close
+            return
         self._last_run = self._run(v.run_id)
         if event.stream == "status" and is_end_of_stream(v) and self.new_run_id:
             payload = wire.encode(

@@ -271,6 +271,12 @@ def main(
                             f"the last values: {pipeline.end_of_stream_pending}"
                         )
                         break
+                    if pipeline.end_of_stream_when_quiet and now - last_value >= EOS_MAX_WAIT_S:
+                        # a notice naming no sequence numbers overtook the last values: the
+                        # streams ended when they went quiet
+                        reason = "end_of_stream"
+                        log.info(f"{run_id}: end of stream (the notice overtook the last values)")
+                        break
             if deadline is not None and now >= deadline:
                 reason = "duration"
                 break

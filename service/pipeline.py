@@ -168,7 +168,15 @@ class Pipeline:
         self._first_flight: dict[str, tuple[int, int]] = {}  # run -> (seq, time) of its first
         self._eos: dict[str, StreamEnd] = {}  # streams an end-of-stream notice names, not ended
         self._eos_named: set[str] = set()
-        self.eos_counts = {"notices": 0, "unsequenced": 0, "inconsistent": 0, "contradicted": 0}
+        self._unsequenced: set[str] = set()  # streams an unsequenced notice ended where it arrived
+        self._quiet_end: set[str] = set()  # ... and that values came on after: end when quiet
+        self.eos_counts = {
+            "notices": 0,
+            "unsequenced": 0,
+            "inconsistent": 0,
+            "contradicted": 0,
+            "overtaken": 0,
+        }
         self.matcher = Matcher(loci, self.config.match)
         alarm_loci = self.matcher.alarm_loci() or None
         band = self.config.identify.band
@@ -232,7 +240,11 @@ class Pipeline:
             self._joined.setdefault(r.stream, v.seq)
             if self.order.ended(r.stream) and r.stream not in self._eos:
                 self.order.reopen(r.stream)  # a stream that ended has started again
-                self.eos_counts["contradicted"] += 1  # ... or the notice was false
+                if r.stream in self._unsequenced:  # a notice naming no value overtook this one
+                    self._quiet_end.add(r.stream)
+                    self.eos_counts["overtaken"] += 1
+                else:
+                    self.eos_counts["contradicted"] += 1  # ... or the notice was false
             self._consume(due)
             self._check_ends()
         elif r.stream == "status" and is_end_of_stream(r.value):
@@ -247,6 +259,13 @@ class Pipeline:
             and not self._eos
             and all(self.order.ended(s) for s in self._eos_named)
         )
+
+    @property
+    def end_of_stream_when_quiet(self) -> bool:
+        """Whether a notice naming no sequence numbers (an older source's) ended streams that
+        values then came on: it overtook them, so those streams end once they go quiet (the
+        monitor's loop decides how long quiet is)."""
+        return bool(self._quiet_end) and not self._eos
 
     @property
     def end_of_stream_pending(self) -> dict[str, dict[str, Any]]:
@@ -276,6 +295,7 @@ class Pipeline:
         if ends is None:  # names no sequence numbers: ends every stream here
             self.eos_counts["unsequenced"] += 1
             ends = {s: StreamEnd(*self._arrived.get(s, ("", -1))) for s in ORDERED}
+            self._unsequenced.update(ends)
         for s, end in ends.items():
             if s not in ORDERED:
                 continue

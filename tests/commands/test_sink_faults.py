@@ -299,7 +299,7 @@ def test_a_live_monitor_whose_session_file_cannot_grow_goes_on_and_writes_its_re
     finally:
         resource.setrlimit(resource.RLIMIT_FSIZE, original)
     procs.append(mon)
-    mon.wait_line("flutterwatch monitor", timeout=30)
+    mon.wait_line(": listening on ", timeout=30, contains=True)
     pub = start_publisher(procs, tmp_path, port, "--synthetic", "6", "--seed", "4", "--eos")
     pub.wait_line("done", timeout=60)
     assert mon.wait(60) == 0, mon.stderr()[-3000:]
@@ -367,7 +367,7 @@ def test_a_sigkilled_monitor_leaves_the_report_of_every_test_point_it_finished(p
         "monitor",
     )
     procs.append(mon)
-    mon.wait_line("flutterwatch monitor", timeout=30)
+    mon.wait_line(": listening on ", timeout=30, contains=True)
     procs.append(
         Proc(
             [

@@ -49,7 +49,7 @@ def run_monitor(tmp: Path, port: int, loci: Path, config: Path, name: str, *args
         tmp,
         name,
     )
-    p.wait_line("flutterwatch monitor", timeout=30)
+    p.wait_line(": listening on ", timeout=30, contains=True)
     return p
 
 

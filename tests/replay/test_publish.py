@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -93,54 +94,75 @@ def assert_same(a, b, path="") -> None:
         assert a == b, path
 
 
-def test_new_run_id_republishes_the_recorded_values_under_a_fresh_run(live):
+def published(live, **window) -> tuple[dict[str, list], dict]:
+    """What ``replay --publish`` of the live session puts on zenoh (a subscriber on a free port),
+    and the replay's report; ``window``: start_s, end_s, new_run_id."""
     port = free_port()
     got: dict[str, list] = {"accel": [], "flight": [], "status": []}
     done = threading.Event()
+    types = {"accel": wire.AccelBlock, "flight": wire.FlightState, "status": wire.StatusMsg}
 
     def on(stream):
         def cb(sample):
-            v = wire.decode(
-                wire.schema_name(
-                    {
-                        "accel": wire.AccelBlock,
-                        "flight": wire.FlightState,
-                        "status": wire.StatusMsg,
-                    }[stream]
-                ),
-                sample.payload.to_bytes(),
+            got[stream].append(
+                wire.decode(wire.schema_name(types[stream]), sample.payload.to_bytes())
             )
-            got[stream].append(v)
             if stream == "status":
                 done.set()
 
         return cb
 
+    new_run_id = window.pop("new_run_id", False)
     with transport.open_session(transport.ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",))) as s:
         subs = [s.declare_subscriber(KEYS.key(k), on(k)) for k in got]
         res = main(
             ReplayConfig(
                 str(live.mcap),
                 quiet=True,
-                start_s=4.0,
-                end_s=6.0,
+                **window,
                 publish=PublishConfig(
                     transport.ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",)),
                     None,
-                    new_run_id=True,
+                    new_run_id=new_run_id,
                     wait_subscriber_s=10.0,
                 ),
             )
         )
         assert done.wait(5.0)
+        time.sleep(0.2)  # a second status message would be a bug: give it time to show
         for sub in subs:
             sub.undeclare()
+    return got, res.report
+
+
+def test_a_recorded_notice_naming_no_values_goes_out_naming_them(live):
+    # the live session's source (feed_publisher) ends with an older-style notice that names no
+    # sequence numbers; republished as recorded it could end a monitor's streams early (it may
+    # arrive before the last values): the replay sends one naming the last values instead
+    got, report = published(live)
+    (eos,) = got["status"]
+    recorded = live.report["ingest"]["source"]["received"]
+    assert len(got["accel"]) == recorded["accel"] and len(got["flight"]) == recorded["flight"]
+    run = got["accel"][-1].run_id
+    assert eos.payload() == {
+        "end_of_stream": True,
+        "source": "flutterwatch replay",
+        "streams": {
+            "accel": {"run_id": run, "last_seq": got["accel"][-1].seq},
+            "flight": {"run_id": run, "last_seq": got["flight"][-1].seq},
+        },
+    }
+    assert report["replay"]["published"]["status"] == 1
+
+
+def test_new_run_id_republishes_the_recorded_values_under_a_fresh_run(live):
+    got, report = published(live, start_s=4.0, end_s=6.0, new_run_id=True)
     from flutterwatch.service.recording.reader import SessionReader
 
     recorded = [v for _, v in SessionReader(live.mcap).values([KEYS.accel])]
     t0 = recorded[0].t0_ns
     inside = [b for b in recorded if b.end_ns > t0 + 4 * 10**9 and b.t0_ns < t0 + 6 * 10**9]
-    assert res.report["replay"]["published"]["accel"] == len(inside) == len(got["accel"])
+    assert report["replay"]["published"]["accel"] == len(inside) == len(got["accel"])
     runs = {v.run_id for v in got["accel"] + got["flight"]}
     assert len(runs) == 1 and runs.isdisjoint({b.run_id for b in recorded})
     assert [b.seq for b in got["accel"]] == [b.seq for b in inside]

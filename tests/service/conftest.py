@@ -57,26 +57,29 @@ class Proc:
             self.lines.append(line.rstrip("\n"))
             self._q.put(line.rstrip("\n"))
 
-    def wait_line(self, prefix: str, timeout: float = 30.0) -> str:
-        """The first line starting with ``prefix`` on stdout (the console report) or stderr (the
-        log lines: ``flutterwatch monitor RUN: listening on ...``)."""
+    def wait_line(self, prefix: str, timeout: float = 30.0, *, contains: bool = False) -> str:
+        """The first line starting with ``prefix`` (``contains``: holding it anywhere) on stdout
+        (the console report) or stderr (the log lines: ``flutterwatch monitor: RUN: listening
+        on ...``)."""
+        hit = (lambda ln: prefix in ln) if contains else (lambda ln: ln.startswith(prefix))
         deadline = time.monotonic() + timeout
         seen_err = 0
         while time.monotonic() < deadline:
-            err_lines = self.stderr().splitlines()
+            # whole lines only: a line still being written is looked at again when complete
+            err_lines = self.stderr().split("\n")[:-1]
             for line in err_lines[seen_err:]:
-                if line.startswith(prefix):
+                if hit(line):
                     return line
             seen_err = len(err_lines)
             try:
                 line = self._q.get(timeout=0.1)
             except queue.Empty:
                 if self.p.poll() is not None and self._q.empty():
-                    if any(ln.startswith(prefix) for ln in self.stderr().splitlines()[seen_err:]):
+                    if any(hit(ln) for ln in self.stderr().splitlines()[seen_err:]):
                         continue
                     break
                 continue
-            if line.startswith(prefix):
+            if hit(line):
                 return line
         pytest.fail(
             f"{self.name}: no line starting {prefix!r} within {timeout} s; "
@@ -148,7 +151,7 @@ def start_monitor(
         argv += ["--alarm-config", str(path)]
     p = Proc(argv, tmp, name)
     procs.append(p)
-    p.wait_line("flutterwatch monitor", timeout=30)
+    p.wait_line(": listening on ", timeout=30, contains=True)
     return p
 
 

@@ -17,6 +17,7 @@ with ``--linger`` it stays alive (until killed or its stdin closes) instead of e
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Iterator
@@ -111,6 +112,11 @@ def main() -> None:
         help="publish the end-of-stream message 0.3 s BEFORE the last accel block",
     )
     ap.add_argument(
+        "--eos-unsequenced",
+        action="store_true",
+        help="the end-of-stream notice names no sequence numbers (an older source's)",
+    )
+    ap.add_argument(
         "--forge-eos-at",
         type=int,
         default=-1,
@@ -156,6 +162,8 @@ def main() -> None:
                 for s in ("accel", "flight")
             }
         )
+        if a.eos_unsequenced:
+            eos = json.dumps({"end_of_stream": True})
         for i_msg, (stream, v) in enumerate(msgs):
             if a.eos_early and i_msg == last_accel:
                 pubs["status"].put(wire.StatusMsg(run_id, 0, time.time_ns(), eos))

@@ -184,6 +184,23 @@ def test_run_pipeline_does_not_stop_at_a_notice_before_the_last_values(reference
     assert p.health()["end_of_stream"]["notices"] == 1
 
 
+def test_an_unsequenced_notice_before_the_last_values_ends_the_streams_when_quiet(reference):
+    # an older source's notice (no sequence numbers) ends the streams where it arrives; 100
+    # values come after it: they reopen the streams (counted as overtaken, not as a false
+    # notice), every one is processed, the events are the in-order ones, and the run is to end
+    # when the streams go quiet (the monitor's loop)
+    msgs, want = reference
+    eos = wire.StatusMsg(RUN, 0, 0, '{"end_of_stream": true}')
+    got, p = outcome(msgs[:-100] + [("status", eos)] + msgs[-100:])
+    assert got == want
+    assert p.validator.blocks == sum(1 for s, _ in msgs if s == "accel")
+    assert not p.end_of_stream and p.end_of_stream_when_quiet
+    assert p.eos_counts["overtaken"] == 2 and p.eos_counts["contradicted"] == 0
+    # at the end of the values it ends them at once
+    got, p = outcome(msgs + [("status", eos)])
+    assert got == want and p.end_of_stream and not p.end_of_stream_when_quiet
+
+
 def test_a_notice_the_stream_contradicts_is_not_believed():
     msgs = messages()
     eos = wire.StatusMsg(

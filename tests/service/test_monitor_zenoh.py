@@ -218,6 +218,40 @@ def test_end_of_stream_overtaking_the_last_block_loses_nothing(procs, tmp_path, 
     assert live["test_points"] and res.report["test_points"] == live["test_points"]
 
 
+def test_an_unsequenced_notice_overtaking_the_last_block_still_ends_the_run(
+    procs, tmp_path, bah_loci
+):
+    # an older source's notice names no sequence numbers, so it ends the streams where it
+    # arrives; here it arrives 0.3 s before the last block, which then reopens the accel
+    # stream: the monitor must neither hang (it used to wait forever: nothing pending, the
+    # stream no longer ended) nor lose the block; it stops once the streams are quiet (10 s)
+    port = free_port()
+    report = tmp_path / "report.json"
+    mon = start_monitor(
+        procs, tmp_path, port, bah_loci, "--report", str(report), "--no-history", config=CONFIG
+    )
+    pub = start_publisher(
+        procs,
+        tmp_path,
+        port,
+        "--synthetic",
+        "2",
+        "--seed",
+        "5",
+        "--eos-early",
+        "--eos-unsequenced",
+    )
+    pub.wait_line("done", timeout=30)
+    sent = [int(x) for x in pub.lines[-2].split()[1:3]]
+    assert mon.wait(60) == 0, mon.stderr()[-3000:]
+    r = json.loads(report.read_text())
+    assert r["ingest"]["accel_blocks"] == sent[0]  # the overtaken block processed too
+    eos = r["ingest"]["end_of_stream"]
+    assert eos["notices"] == 1 and eos["unsequenced"] == 1 and eos["overtaken"] >= 1
+    assert eos["contradicted"] == 0 and eos["pending"] == {}
+    assert "overtook the last values" in mon.stderr()
+
+
 def test_a_forged_end_of_stream_does_not_stop_the_monitor(procs, tmp_path, bah_loci):
     # an attacker who reads the run id sends an end-of-stream notice naming the real run and a
     # last sequence number 5 blocks ahead, 2 s into a 4 s stream: the streams "end" there, the
