@@ -1,12 +1,16 @@
-"""``flutterwatch update SESSION.mcap --model MODEL.json --out updated-model.json``: the model
-updated from a flight's measured modes, for the next flight's prediction.
+"""``flutterwatch update SESSION.mcap``: the model updated from a flight's measured modes, for
+the next flight's prediction.
 
 The session goes through the replay's pipeline (the recorded configuration and loci, so the
-modes are matched as they were live) with ``MODEL`` as the model to update; the update after the
+modes are matched as they were live) with the pre-test model to update: ``--model``, else the
+one the session records (the monitor's ``model.json`` attachment, else the model the loci file
+embeds: ``service/model_source.py``, the order the replay uses). The update after the
 last test point (every matched measurement of the flight) is applied to ``MODEL`` and written
 in the same model-file format, the corrections, their sigmas and covariance and the updated
 flutter speeds recorded under ``model_update``. ``--loci-out`` also predicts the updated
-model's loci (on the session loci's speeds, the model embedded). See docs/replay.md.
+model's loci (on the session loci's speeds, the model embedded). The output defaults to
+``SESSION.updated-model.json`` beside the session (refused if it exists, as every output).
+See docs/replay.md.
 """
 
 from __future__ import annotations
@@ -18,8 +22,14 @@ from flutterwatch.commands._common import add_overwrite_argument, check_not_inpu
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("session", help="session file (.mcap) written by `flutterwatch monitor`")
-    p.add_argument("--model", required=True, help="the pre-test model JSON (the loci's model)")
-    p.add_argument("--out", required=True, help="updated model JSON to write")
+    p.add_argument(
+        "--model",
+        help="the pre-test model JSON (the loci's model); default: the model the session "
+        "records (the monitor's --model, else the one its loci file embeds)",
+    )
+    p.add_argument(
+        "--out", help="updated model JSON to write (default: SESSION.updated-model.json)"
+    )
     p.add_argument("--loci-out", help="loci JSON of the updated model to write")
     p.add_argument("--loci", help="loci JSON overriding the loci recorded in the session")
     p.add_argument("--alarm-config", help="configuration file overriding the recorded one")
@@ -42,12 +52,16 @@ def run(args: argparse.Namespace) -> int:
     from flutterwatch.service.errors import ConfigError
     from flutterwatch.service.model_source import LOCI_KEY, updated_model_document
 
-    outputs = [("--out", args.out), ("--loci-out", args.loci_out)]
+    out = args.out if args.out is not None else default_out(args.session)
+    outputs = [("--out", out), ("--loci-out", args.loci_out)]
     check_outputs(outputs, args.overwrite)
     check_not_inputs(outputs, [args.session, args.model, args.loci, args.alarm_config])
-    if args.loci_out is not None and args.loci_out == args.out:
+    if args.loci_out is not None and args.loci_out == out:
         raise ConfigError("--out and --loci-out must be different files")
-    raw = read_json(args.model, "model file", ModelError)
+    if args.model is not None:
+        raw, pretest = read_json(args.model, "model file", ModelError), args.model
+    else:
+        raw, pretest = recorded_model_document(args.session, args.loci)
     model = parse_model(raw)
     result = main(
         ReplayConfig(
@@ -83,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     record = {
         "session": args.session,
         "recorded_run_id": rep["replay"]["recorded_run_id"],
-        "pretest_model": args.model,
+        "pretest_model": pretest,
         "after_test_point": last["test_point_id"],
         "test_points": last["test_points"],
         "parameters": p,
@@ -98,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
         "prior": {"stiffness_scale": [1.0, 0.15], "added_damping_ratio": [0.0, 0.02]},
     }
     doc = updated_model_document(raw, updated, record)
-    _write(args.out, doc)
+    _write(out, doc)
     print(
         f"updated after {last['test_point_id']} ({last['test_points']} test points, "
         f"{last['n_observations']} measured values): stiffness x{p['stiffness_scale']:.4f} ± "
@@ -113,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
             f"  mode {f['mode']}: flutter {f['flutter_speed_eas_m_s']:.1f} ± "
             f"{f['flutter_speed_std_eas_m_s']:.1f} m/s EAS"
         )
-    print(f"  wrote {args.out}")
+    print(f"  wrote {out}")
     if args.loci_out is not None:
         from flutterwatch.replay.session import load_loci, open_recorded
 
@@ -134,6 +148,46 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def default_out(session: str) -> str:
+    """``SESSION.updated-model.json`` beside the session (``flight3.mcap`` ->
+    ``flight3.updated-model.json``)."""
+    from pathlib import Path
+
+    p = Path(session)
+    return str(p.with_name(f"{p.stem}.updated-model.json"))
+
+
+def recorded_model_document(session: str, loci_path: str | None) -> tuple[dict, str]:
+    """The pre-test model file's content the session records, and where it came from: the
+    monitor's ``model.json`` attachment, else the ``model_document`` its loci embed."""
+    import json
+
+    from flutterwatch.replay.session import load_loci, open_recorded
+    from flutterwatch.service.errors import ConfigError
+    from flutterwatch.service.model_source import LOCI_KEY, MODEL_ATTACHMENT
+
+    rec = open_recorded(session)
+    data = next((a.data for a in rec.reader.attachments if a.name == MODEL_ATTACHMENT), None)
+    if data is not None:
+        where = f"{session}:{MODEL_ATTACHMENT}"
+        try:
+            raw = json.loads(data)
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+            raise ConfigError(f"{where}: the model is not valid JSON ({exc})") from None
+        if not isinstance(raw, dict):
+            raise ConfigError(f"{where}: the model is not a JSON object")
+        return raw, where
+    loci, desc = load_loci(rec, loci_path)
+    raw = getattr(loci, "raw", None) if loci is not None else None
+    if isinstance(raw, dict) and isinstance(raw.get(LOCI_KEY), dict):
+        where = "--loci" if loci_path is not None else "the session's loci"
+        return raw[LOCI_KEY], f"{where} ({LOCI_KEY})"
+    raise ConfigError(
+        f"{session}: the session records no model (no {MODEL_ATTACHMENT} attachment, and "
+        f"{'no loci' if loci is None else 'its loci embed none'}): give --model"
+    )
+
+
 def _write(path: str, doc: dict) -> None:
     import json
     from pathlib import Path
@@ -146,4 +200,4 @@ def _write(path: str, doc: dict) -> None:
         tmp.write_text(json.dumps(doc, indent=1, allow_nan=False))
         tmp.replace(p)
     except OSError as exc:
-        raise ConfigError(f"--out {path!r}: cannot write ({exc.strerror})") from None
+        raise ConfigError(f"output {path!r}: cannot write ({exc.strerror})") from None

@@ -271,6 +271,18 @@ def test_the_update_command_writes_the_updated_model_and_its_loci(softer, capsys
     # refused the second time: the outputs exist
     assert cli.main(["update", str(mcap), "--model", str(BAH), "--out", str(out)]) == 2
     assert "exists" in capsys.readouterr().err
+    # no options: the session's recorded model (the monitor's model.json attachment), written
+    # beside the session as SESSION.updated-model.json: the same model as with --model
+    assert cli.main(["update", str(mcap)]) == 0
+    default = d / "session.updated-model.json"
+    assert f"wrote {default}" in capsys.readouterr().out
+    got = json.loads(default.read_text())
+    assert got["model_update"].pop("pretest_model") == f"{mcap}:model.json"
+    assert doc["model_update"].pop("pretest_model") == str(BAH)
+    assert got == doc
+    assert cli.main(["update", str(mcap)]) == 2  # ... and never overwritten
+    assert "exists" in capsys.readouterr().err
+    assert json.loads(default.read_text())["model_update"]["pretest_model"] == f"{mcap}:model.json"
     # another aircraft's model is refused with one line (its flutter is not the loci's)
     goland = BAH.parent / "goland_wing.json"
     assert (
