@@ -146,14 +146,26 @@ def test_two_monitors_on_two_machines_both_receive_everything(router):
     ):
         pub = transport.Publisher(src_s, keys.accel, wire.AccelBlock)
         assert pub.wait_matching(10.0)
-        time.sleep(0.3)  # both subscriptions propagated to the router
+        # matching means one subscription reached the publisher's side: warm-up values (a run
+        # of their own) until both monitors hear one, instead of sleeping for the other
+        warm, k, heard = wire.new_run_id(), 0, [False, False]
+        deadline = time.monotonic() + 20.0
+        while not all(heard) and time.monotonic() < deadline:
+            pub.put(accel(warm, k))
+            k += 1
+            for i, src in enumerate((s1, s2)):
+                heard[i] = heard[i] or src.get(timeout=0.05) is not None
+        assert all(heard), "a monitor never heard the source"
+        for src in (s1, s2):  # the rest of the warm-up run
+            while src.get(timeout=0.2) is not None:
+                pass
         run_id = wire.new_run_id()
         for s in range(count):
             pub.put(accel(run_id, s))
         got1, got2 = collect(s1, count), collect(s2, count)
         pub.close()
-    assert [r.value.seq for r in got1] == list(range(count))
-    assert [r.value.seq for r in got2] == list(range(count))
+    for got in (got1, got2):
+        assert [r.value.seq for r in got if r.value.run_id == run_id] == list(range(count))
 
 
 def test_healthcheck_reports_the_monitor_status_queryable(router):
