@@ -59,21 +59,44 @@ def _hankels_without_each(groups: CovarianceGroups, rows: int) -> NDArray[np.flo
 
 def _eigenvectors(a: NDArray, mus: NDArray) -> tuple[NDArray, NDArray]:
     """Right (columns) and left (rows, ``w_k v_k = 1``) eigenvectors of ``a`` for its known
-    eigenvalues ``mus``, by two steps of inverse iteration each (the shift is exact to rounding)."""
+    eigenvalues ``mus``, by two steps of inverse iteration each (the shift is exact to rounding),
+    all eigenvalues at once (stacked solves)."""
     n = a.shape[0]
-    eye = np.eye(n)
-    right = np.empty((n, len(mus)), complex)
-    left = np.empty((len(mus), n), complex)
-    start = np.ones(n) / np.sqrt(n)
-    for k, mu in enumerate(mus):
-        shift = a - mu * eye
-        v = np.linalg.solve(shift, start)
-        v = np.linalg.solve(shift, v / np.linalg.norm(v))
-        w = np.linalg.solve(shift.T, start)
-        w = np.linalg.solve(shift.T, w / np.linalg.norm(w))
-        right[:, k] = v
-        left[k] = w / (w @ v)
-    return right, left
+    shift = a[None] - mus[:, None, None] * np.eye(n)[None]  # (K, n, n)
+    start = np.broadcast_to(np.ones(n) / np.sqrt(n), (len(mus), n))[..., None]  # (K, n, 1)
+
+    def two_steps(m: NDArray) -> NDArray:
+        v = np.linalg.solve(m, start)
+        v = np.linalg.solve(m, v / np.linalg.norm(v, axis=1, keepdims=True))
+        return v[..., 0]  # (K, n)
+
+    v = two_steps(shift)
+    w = two_steps(np.swapaxes(shift, 1, 2))
+    w = w / np.sum(w * v, axis=1, keepdims=True)
+    return v.T.copy(), w
+
+
+def _nominal_eigenvectors(
+    op: OrderPoles, poles: Sequence[complex], s: NDArray
+) -> tuple[NDArray, NDArray] | tuple[None, None]:
+    """Right (columns) and left (rows, ``w_k v_k = 1``) eigenvectors of the nominal ``A`` in the
+    ``O = U_n`` basis for ``poles``, from the realisation's own eigenvectors (``O = U_n S^1/2``:
+    ``A_U = D A D^-1`` with ``D = S^1/2``, so ``v_U = D v`` and ``w_U = w D^-1``); (None, None)
+    when the realisation kept none."""
+    if op.eigenvectors is None or op.kept is None:
+        return None, None
+    cols = []
+    for z in poles:
+        hit = np.flatnonzero(op.poles == z)
+        if not hit.size:
+            return None, None
+        cols.append(int(op.kept[hit[0]]))
+    try:
+        inv = np.linalg.inv(op.eigenvectors)
+    except np.linalg.LinAlgError:
+        return None, None
+    d = np.sqrt(s)
+    return d[:, None] * op.eigenvectors[:, cols], inv[cols] / d[None, :]
 
 
 def first_order_deltas(
@@ -125,6 +148,7 @@ def first_order_deltas(
     for mode in modes:
         for i, kk in mode.members:
             wanted.setdefault(realised[i].order, []).append(complex(realised[i].poles[kk]))
+    by_order = {realised[i].order: realised[i] for m in modes for i, _ in m.members}
     per_order: dict[int, dict[complex, tuple[NDArray, complex]]] = {}
     for n in need:
         poles = sorted(set(wanted[n]), key=lambda z: (z.real, z.imag))
@@ -138,13 +162,13 @@ def first_order_deltas(
             )[None]
         if not np.all(np.isfinite(coup)):
             continue
-        du = g[:, :, :n] / sn + u[None, :, n:] @ coup  # (n_g, rows, n)
         x, y = u[:-p, :n], u[p:, :n]  # shift equation of the nominal subspace (O = U_n D)
         try:
             gram_inv = np.linalg.inv(x.T @ x)
             pinv = gram_inv @ x.T
-            a = pinv @ y
-            right, left = _eigenvectors(a, mus)
+            right, left = _nominal_eigenvectors(by_order[n], poles, s[:n])
+            if right is None:
+                right, left = _eigenvectors(pinv @ y, mus)
         except np.linalg.LinAlgError:
             continue
         # d(X^+ Y) = X^+ (dY - dX A) + (X^T X)^-1 dX^T (I - X X^+) Y; with A v = mu v:
@@ -152,24 +176,46 @@ def first_order_deltas(
         av = (left @ pinv).T  # (rows - p, K)
         r = y @ right - (x @ right) * mus[None]  # (rows - p, K)
         c = gram_inv @ left.T  # (n, K)
-        dxv, dyv, dxc = du[:, :-p] @ right, du[:, p:] @ right, du[:, :-p] @ c
+        # the subspace change du = g[:, :, :n] / sn + u[:, n:] @ coup (n_g, rows, n) is only
+        # needed times [right, c], and du[:, :-p] @ right == (du @ right)[:, :-p]: so
+        # du @ rc = g @ [rc / sn; 0] + u[:, n:] @ (coup @ rc), as 2-D real gemms (numpy's
+        # stacked matmul loops small matrices, and a real @ complex product copies)
+        rc = np.concatenate([right, c], axis=1)  # (n, 2K)
+        n_g_, rows_p, k_all = g.shape
+        m = rc / sn[:, None]
+        flat = g.reshape(-1, k_all)[:, :n]
+        prod = (flat @ m.real + 1j * (flat @ m.imag)).reshape(n_g_, rows_p, -1)
+        if k_all > n:
+            cr = (coup @ rc).transpose(1, 0, 2).reshape(k_all - n, -1)  # (k - n, n_g 2K)
+            ua = u[:, n:]
+            coupled = (ua @ cr.real + 1j * (ua @ cr.imag)).reshape(rows_p, n_g_, -1)
+            prod += coupled.transpose(1, 0, 2)
+        nk = right.shape[1]
+        dxv, dyv, dxc = prod[:, :-p, :nk], prod[:, p:, :nk], prod[:, :-p, nk:]
         dmu = np.sum(av[None] * (dyv - mus[None, None] * dxv), axis=1) + np.sum(
             r[None] * dxc, axis=1
         )  # (n_g, K)   [3]
         per_order[n] = {z: (mus[q] + dmu[:, q], complex(mus[q])) for q, z in enumerate(poles)}
-    for m, mode in enumerate(modes):
-        dfs, dzs = [], []
+    # every member's nominal and moved poles through the pole conversion at once
+    rows_of: list[list[int]] = []
+    nominal_poles, moved_mus = [], []
+    for mode in modes:
+        rows_of.append([])
         for i, kk in mode.members:
             full = realised[i]
             got = per_order.get(full.order, {}).get(complex(full.poles[kk]))
             if got is None:
                 continue
-            moved_mu, _ = got
-            nominal = modal_parameters(np.array([complex(full.poles[kk])]))
-            moved = modal_parameters(continuous_from_discrete(moved_mu, dt))
-            dfs.append((moved.frequency_rad_s - nominal.frequency_rad_s[0]) / (2 * np.pi))
-            dzs.append(moved.damping_ratio - nominal.damping_ratio[0])
-        if dfs and 2 * len(dfs) >= len(mode.members):
-            df[m] = np.median(np.array(dfs), axis=0)
-            dz[m] = np.median(np.array(dzs), axis=0)
+            rows_of[-1].append(len(moved_mus))
+            nominal_poles.append(complex(full.poles[kk]))
+            moved_mus.append(got[0])
+    if moved_mus:
+        nominal = modal_parameters(np.array(nominal_poles))
+        moved = modal_parameters(continuous_from_discrete(np.array(moved_mus), dt))
+        d_f = (moved.frequency_rad_s - nominal.frequency_rad_s[:, None]) / (2 * np.pi)
+        d_z = moved.damping_ratio - nominal.damping_ratio[:, None]
+        for m, (mode, rows_m) in enumerate(zip(modes, rows_of)):
+            if rows_m and 2 * len(rows_m) >= len(mode.members):
+                df[m] = np.median(d_f[rows_m], axis=0)
+                dz[m] = np.median(d_z[rows_m], axis=0)
     return df, dz

@@ -12,6 +12,7 @@ band and damping limits of the pole selection.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -59,6 +60,18 @@ def choose_decimation(rate_hz: float, band: tuple[float, float]) -> int:
     return max(1, math.floor(rate_hz / (OVERSAMPLING * band[1])))
 
 
+@functools.lru_cache(maxsize=256)
+def _butter(order: int, wn: float, btype: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A Butterworth design as second-order sections (``wn`` relative to Nyquist) and its
+    unit-step steady state (``sosfilt_zi``), cached: every sliding window's sub-bands design the
+    same few filters again (measured 5 % of a replay)."""
+    sos = signal.butter(order, wn, btype=btype, output="sos")
+    zi = signal.sosfilt_zi(sos)
+    sos.flags.writeable = False
+    zi.flags.writeable = False
+    return sos, zi
+
+
 class StreamFilter:
     """Causal low-pass + downsample by ``q`` + high-pass, with state carried between blocks.
 
@@ -76,18 +89,15 @@ class StreamFilter:
     def __init__(self, rate_hz: float, q: int, highpass_hz: float | None, n_channels: int):
         self.q = int(q)
         self.rate_out_hz = rate_hz / self.q
-        self._lp = (
-            signal.butter(LOWPASS_ORDER, LOWPASS_FRACTION / self.q, output="sos")
-            if self.q > 1
-            else None
-        )
-        self._hp = (
-            signal.butter(
-                HIGHPASS_ORDER, highpass_hz, btype="highpass", fs=self.rate_out_hz, output="sos"
-            )
+        lp = _butter(LOWPASS_ORDER, LOWPASS_FRACTION / self.q, "lowpass") if self.q > 1 else None
+        hp = (
+            _butter(HIGHPASS_ORDER, 2.0 * highpass_hz / self.rate_out_hz, "highpass")
             if highpass_hz is not None and highpass_hz > 0
             else None
         )
+        # copies: scipy's sosfilt wants writable sections, the cache keeps read-only ones
+        self._lp, self._lp_zi = (lp[0].copy(), lp[1]) if lp is not None else (None, None)
+        self._hp, self._hp_zi = (hp[0].copy(), hp[1]) if hp is not None else (None, None)
         self._zi_lp: NDArray | None = None
         self._zi_hp: NDArray | None = None
         self._n_in = 0  # samples seen at the input rate
@@ -100,14 +110,14 @@ class StreamFilter:
             return x
         if self._lp is not None:
             if self._zi_lp is None:
-                self._zi_lp = signal.sosfilt_zi(self._lp)[:, :, None] * x[0][None, None, :]
+                self._zi_lp = self._lp_zi[:, :, None] * x[0][None, None, :]
             x, self._zi_lp = signal.sosfilt(self._lp, x, axis=0, zi=self._zi_lp)
         first = (-self._n_in) % self.q  # index in this block of the next kept sample
         self._n_in += len(block)
         x = x[first :: self.q]
         if self._hp is not None and len(x):
             if self._zi_hp is None:
-                self._zi_hp = signal.sosfilt_zi(self._hp)[:, :, None] * x[0][None, None, :]
+                self._zi_hp = self._hp_zi[:, :, None] * x[0][None, None, :]
             x, self._zi_hp = signal.sosfilt(self._hp, x, axis=0, zi=self._zi_hp)
         return np.ascontiguousarray(x)
 

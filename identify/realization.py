@@ -33,6 +33,9 @@ class OrderPoles:
     damping_ratio : -Re lambda / |lambda|, shape (k,) [-]
     shapes : mode shapes ``C psi`` at the output channels, shape (p, k), unnormalised
     energy : ERA only: each mode's share of the energy of ``H(0)``, shape (k,), else None
+    eigenvectors : all right eigenvectors ``psi`` of the realised ``A`` (columns, shape (n, n)),
+        in the state basis of the realisation (SSI: ``O = U_n S_n^1/2``), or None
+    kept : the columns of ``eigenvectors`` of ``poles``, shape (k,), or None
     """
 
     order: int
@@ -41,6 +44,8 @@ class OrderPoles:
     damping_ratio: NDArray[np.float64]
     shapes: NDArray[np.complex128]
     energy: NDArray[np.float64] | None = None
+    eigenvectors: NDArray[np.complex128] | None = None
+    kept: NDArray[np.intp] | None = None
 
 
 def block_hankel(r: NDArray, rows: int, first_lag: int = 1) -> NDArray[np.float64]:
@@ -80,7 +85,8 @@ def _poles(
     obs: NDArray | None = None,
     ctrb: NDArray | None = None,
 ) -> OrderPoles:
-    mu, psi = scipy.linalg.eig(a)
+    mu, psi = np.linalg.eig(a)  # LAPACK geev as scipy's, with less overhead per call
+    mu, psi = mu.astype(complex, copy=False), psi.astype(complex, copy=False)
     keep = mu.imag > 0  # one of each conjugate pair; real poles do not oscillate
     lam = continuous_from_discrete(mu[keep], dt)
     mp = modal_parameters(lam)
@@ -97,6 +103,8 @@ def _poles(
         damping_ratio=mp.damping_ratio,
         shapes=c @ psi[:, keep],
         energy=energy,
+        eigenvectors=psi,
+        kept=np.flatnonzero(keep),
     )
 
 

@@ -13,7 +13,8 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-from collections.abc import Callable, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -70,11 +71,24 @@ REPLICATES = "first_order"
 BANDWIDTH_FLOOR = 0.005
 
 
-def blas_limits(threads: int | None) -> contextlib.AbstractContextManager:
-    """Context limiting BLAS threads (threadpoolctl), or a no-op for None."""
-    if threads is None:
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=threads, user_api="blas")
+_LIMITED = threading.local()  # the BLAS thread limit this thread's blas_limits set, if any
+
+
+@contextlib.contextmanager
+def blas_limits(threads: int | None) -> Iterator[None]:
+    """Context limiting BLAS threads (threadpoolctl), or a no-op for None and inside a context
+    that already set the same limit (threadpoolctl costs ~0.2 ms a call; the sub-bands' and the
+    pipeline's steps nest these)."""
+    if threads is None or getattr(_LIMITED, "threads", None) == threads:
+        yield
+        return
+    outer = getattr(_LIMITED, "threads", None)
+    with threadpool_limits(limits=threads, user_api="blas"):
+        _LIMITED.threads = threads
+        try:
+            yield
+        finally:
+            _LIMITED.threads = outer
 
 
 class SSICov:
