@@ -10,20 +10,26 @@ the output-only SSI-COV assumes. The method, per sub-band:
    response left at its end) is a polynomial ``T_o`` of degree below the model order over the
    common denominator ``A``, exactly at the DFT lines (Pintelon & Schoukens [8], Ch. 6); ``N``
    is the response to unmeasured inputs (turbulence) and sensor noise.
-2. **Common-denominator rational fraction in the z-domain** (the least-squares complex frequency
-   domain estimator, LSCF / pLSCF [9], here in its input-output form): per output ``o``,
-   ``A(W) Y_o - sum_i B_oi(W) U_i - T_o(W) = e_o`` with ``W = exp(-i w dt_v)``,
-   ``dt_v = 1 / (2 f_hi)`` (the band mapped onto the unit circle), real coefficients, the
-   highest coefficient of ``A`` fixed to 1. The numerators are eliminated through the reduced
-   normal equations ``M = sum_o (T_o - S_o^T R_o^-1 S_o)`` [9].
-3. **Re-weighting for the noise the residual shows** (``ITERATIONS`` times): each line weighted
-   by ``1 / sqrt(s_o |A_prev|^2 + s_w)``, ``s_o, s_w`` fitted to the residual power: with sensor
-   noise alone Steiglitz-McBride's output error ``1 / |A_prev|`` [10] (the equation error alone is
-   biased by output noise), with the response to turbulence alone (an unmeasured input through
-   the same poles: its equation error is smooth) the plain equation error.
-4. **Poles** of ``A``: roots ``W_r``, ``lambda = ln(1 / W_r) / dt_v`` through
-   ``flutterwatch.predictor.poles`` (the one conversion), at every model order 2 .. ``max_order``. Poles are
-   selected with the
+2. **Common-denominator rational fraction in the Laplace variable** (the least-squares complex
+   frequency domain estimator, LSCF / pLSCF [9], here in its input-output, continuous-time
+   form): per output ``o``, ``A(s) Y_o - sum_i B_oi(s) U_i - T_o(s) = e_o`` at ``s = i w_k``
+   scaled by the band's geometric centre (``s / w_ref`` ~ 0.5 .. 2), real coefficients, ``A``
+   monic. The structure with its aerodynamic lag states is rational in ``s``, so the model is
+   exact once its order suffices (measured without noise on the BAH wing's mode 2: |delta zeta|
+   below 1e-6 from order 8 on); the earlier z-domain form ``A(exp(-i w dt_v))`` on a virtual
+   sample rate only approximated it (at 600 ft/s its damping went from +3.1e-3 at order 2 to
+   -0.6e-3 at order 12, the same for every seed). The numerators and transient term are
+   eliminated by a QR projection (the reduced normal equations of [9] without squaring their
+   condition number).
+3. **Generalized total least squares, bootstrapped** ([8], Sec. 7.4; ``ITERATIONS`` times):
+   the plain equation error is biased by the output noise its regressors carry (measured: the
+   damping of a calm dwell's mode 2 biased by -1.3e-4 at 5 % sensor noise, 3x its jackknife
+   sigma); GTLS minimises ``a^T M a / a^T C a`` with ``C`` the white output noise's own part of
+   ``M``, consistent whatever the noise level, and the bootstrapped re-weighting by
+   ``1 / |A_prev|`` (Steiglitz-McBride's output error [10]) brings it close to maximum
+   likelihood.
+4. **Poles**: the roots of ``A`` at every model order 2 .. ``max_order``, modal parameters
+   through ``flutterwatch.predictor.poles`` (the one conversion). Poles are selected with the
    same stabilisation criteria and clustering as SSI (``stabilisation.py``); the shapes are the
    measured FRF ``Y / U`` at the driven line nearest each pole.
 5. **Uncertainty** from sub-block replicates as in the output-only path (``uncertainty.py``):
@@ -52,6 +58,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from flutterwatch.identify.bands import SubBand
@@ -66,21 +73,17 @@ from flutterwatch.identify.stabilisation import (
 )
 from flutterwatch.identify.uncertainty import mode_deltas
 from flutterwatch.predictor.errors import ConfigError, DataError
-from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
+from flutterwatch.predictor.poles import modal_parameters
 
 METHOD = "io-lscf"
 #: pole selection: SSI's tolerances, but damping stable within 25 % between orders (one record's
 #: spectra, not averaged ones: measured on the BAH wing's mode 2 under light turbulence, the
 #: damping of a 3 %-damped mode scatters by 10-20 % between orders; the scatter enters sigma)
 IO_CRITERIA = StabilityCriteria(damping_tol=0.25)
-#: noise re-weightings after the first (equation-error) fit
+#: bootstrapped re-weightings (1 / |A_prev|) after the first GTLS fit
 ITERATIONS = 3
 #: interleaved groups of frequency lines behind the standard deviations
 N_GROUPS = 16
-#: the band is mapped onto the unit circle with a virtual sample rate of this many times its top
-#: (2 puts the top at the virtual Nyquist frequency; measured on the BAH wing's mode 2, the
-#: z-domain model's damping moves by up to 0.3 % from 2 to 4 and by less beyond)
-VIRTUAL_RATE_FACTOR = 4.0
 #: a band needs at least this many frequency lines per unknown denominator coefficient
 MIN_LINES_PER_COEFFICIENT = 4
 #: input directions weaker than this fraction of the strongest are dropped (a common signal at
@@ -91,69 +94,61 @@ INPUT_RANK_TOL = 1e-6
 INPUT_LINE_FRACTION = 1e-2
 
 
-def _lscf(
-    yk: NDArray, uk: NDArray, basis: NDArray, order: int, weights: NDArray
-) -> tuple[NDArray, NDArray]:
-    """One weighted LSCF fit [9]: denominator ``a`` (order + 1,), with ``a[0] = 1``, the
-    numerators of every output (p, n_cols) and the unweighted equation error power per line.
+def _real_rows(m: NDArray) -> NDArray:
+    """A complex (n, k) matrix as the real (2 n, k) one of its real and imaginary parts."""
+    return np.concatenate([m.real, m.imag], axis=0)
 
-    yk (n_f, p), uk (n_f, r), basis = W^j at the lines (n_f, order + 1), weights (n_f,) real.
+
+def _lscf(yk: NDArray, uk: NDArray, basis: NDArray, order: int, weights: NDArray) -> NDArray:
+    """One weighted LSCF fit [9] in the Laplace variable, by generalized total least squares:
+    the denominator ``a`` (order + 1,), scaled to ``a[order] = 1``.
+
+    yk (n_f, p), uk (n_f, r), basis = s^j at the lines (n_f, order + 1), weights (n_f,) real.
+    The numerators and the transient term are eliminated by projecting each output's columns onto
+    the orthogonal complement of theirs (a QR factorisation: the reduced normal equations ``M``
+    of [9] without squaring their condition number). Plain least squares, ``min a^T M a``, is
+    biased by the output noise (the projected outputs carry it); GTLS [8, Sec. 7.4] minimises
+    ``a^T M a / a^T C a`` instead, ``C`` the noise's own contribution to ``M`` for white output
+    noise (each line's ``|b_k|^2`` less its leverage in the projection), which removes the bias.
     """
-    p = yk.shape[1]
+    n, p = yk.shape
     wb = basis * weights[:, None]
     x_in = np.concatenate(
         [wb * uk[:, i : i + 1] for i in range(uk.shape[1])] + [wb[:, :order]], axis=1
     )  # numerators, transient term [8]
-    m = np.zeros((order + 1, order + 1))
-    gram = (x_in.conj().T @ x_in).real
-    gram_inv = np.linalg.pinv(gram, rcond=1e-12, hermitian=True)
-    ss = []
+    q, _ = np.linalg.qr(_real_rows(x_in))
+    blocks = []
     for o in range(p):
-        yo = -wb * yk[:, o : o + 1]
-        s = (x_in.conj().T @ yo).real
-        m += (yo.conj().T @ yo).real - s.T @ gram_inv @ s  # reduced normal equations [9]
-        ss.append(s)
-    a = np.empty(order + 1)
-    a[0] = 1.0  # monic in W = 1/z: with a noise-dominated fit, the minimum-phase (stable) one
-    a[1:] = np.linalg.lstsq(m[1:, 1:], -m[1:, 0], rcond=None)[0]
-    nums = np.stack([-gram_inv @ s @ a for s in ss])  # numerators = -R^-1 S a, (p, n_cols)
-    resid = (x_in @ nums.T - (wb @ a)[:, None] * yk) / weights[:, None]
-    return a, nums, np.sum(np.abs(resid) ** 2, axis=1)
-
-
-def _noise_weights(power: NDArray, den: NDArray) -> NDArray:
-    """Line weights of a maximum-likelihood fit for the noise the residual shows.
-
-    The equation error is ``A n + c w``: output noise ``n`` (sensor noise: its equation error
-    grows with ``|A|``) plus the response to unmeasured inputs ``w`` through the same poles
-    (turbulence: ``c w`` with a numerator ``c`` that is smooth over the band). Its power per line
-    is modelled as ``s_o |A|^2 + s_w`` (non-negative least squares on the residual power), and
-    each line is weighted by ``1 / sqrt(s_o |A|^2 + s_w)``: Steiglitz-McBride's ``1 / |A|`` [10]
-    with output noise alone, the plain equation error with turbulence alone.
-    """
-    from scipy.optimize import nnls
-
-    a2 = den**2
-    coef, _ = nnls(np.column_stack([a2 / np.mean(a2), np.ones_like(a2)]), power / np.mean(power))
-    var = coef[0] * a2 / np.mean(a2) + coef[1]
-    if not np.all(var > 0):
-        var = a2 / np.mean(a2) + 1e-12
-    w = 1.0 / np.sqrt(var)
-    return w / np.median(w)
+        phi = _real_rows(wb * yk[:, o : o + 1])
+        blocks.append(phi - q @ (q.T @ phi))
+    big = np.concatenate(blocks, axis=0)
+    lev = 0.5 * (np.sum(q[:n] ** 2, axis=1) + np.sum(q[n:] ** 2, axis=1))
+    noise = (wb.conj().T @ (wb * (1.0 - lev)[:, None])).real
+    d = 1.0 / np.sqrt(np.diag(noise))  # column scaling of the pencil
+    mu, vec = scipy.linalg.eig(d[:, None] * (big.T @ big) * d, d[:, None] * noise * d)
+    ok = np.isfinite(mu) & (np.abs(mu.imag) <= 1e-9 * np.abs(mu)) & (mu.real > 0)
+    ok &= np.abs(vec[order]) > 0
+    if not ok.any():
+        raise DataError(f"no generalized total least squares solution at order {order}")
+    a = vec[:, np.flatnonzero(ok)[np.argmin(mu.real[ok])]].real * d
+    return a / a[order]
 
 
 def _order_poles(
-    yk: NDArray, uk: NDArray, wk: NDArray, order: int, dt_v: float, scale: NDArray, f_lines: NDArray
+    yk: NDArray,
+    uk: NDArray,
+    sk: NDArray,
+    order: int,
+    w_ref: float,
+    scale: NDArray,
+    f_lines: NDArray,
 ) -> OrderPoles:
-    weights = np.ones(len(wk))
-    basis = wk[:, None] ** np.arange(order + 1)[None, :]  # (n_f, order + 1): W^j
-    for it in range(ITERATIONS + 1):
-        a, nums, power = _lscf(yk, uk, basis, order, weights)
-        if it < ITERATIONS:
-            weights = _noise_weights(power, np.abs(basis @ a))
-    roots = np.roots(a[::-1])  # W_r: A(W_r) = 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam = continuous_from_discrete(1.0 / roots, dt_v)
+    basis = sk[:, None] ** np.arange(order + 1)[None, :]  # (n_f, order + 1): (s / w_ref)^j
+    a = _lscf(yk, uk, basis, order, np.ones(len(sk)))
+    for _ in range(ITERATIONS):  # bootstrapped TLS [8]: the output error's weights 1 / |A|
+        w = 1.0 / np.abs(basis @ a)
+        a = _lscf(yk, uk, basis, order, w / np.median(w))
+    lam = np.roots(a[::-1]) * w_ref  # A(lambda / w_ref) = 0
     keep = np.isfinite(lam) & (lam.imag > 0)
     lam = lam[keep]
     mp = modal_parameters(lam)
@@ -215,12 +210,12 @@ def _band_fit(
     scale = np.sqrt(np.mean(np.abs(yk) ** 2, axis=0))
     scale = np.where(scale > 0, scale, 1.0)
     yk = yk / scale
-    dt_v = 1.0 / (VIRTUAL_RATE_FACTOR * band.hi_hz)
-    wk = np.exp(-2j * np.pi * f[sel] * dt_v)
+    w_ref = 2 * np.pi * np.sqrt(band.lo_hz * band.hi_hz)  # s scaled to ~1 over the band
+    sk = 2j * np.pi * f[sel] / w_ref
 
     def fit(lines: NDArray, need: Sequence[int]) -> dict[int, OrderPoles]:
         return {
-            o: _order_poles(yk[lines], uk[lines], wk[lines], o, dt_v, scale, f[sel][lines])
+            o: _order_poles(yk[lines], uk[lines], sk[lines], o, w_ref, scale, f[sel][lines])
             for o in need
         }
 

@@ -100,19 +100,18 @@ def model():
     return bah_model()
 
 
-# Known limits (measured, issue 19 left open on them): at 600 ft/s, where mode 2 is 2.9 % damped,
-# the output-only SSI of the sweep's response is as accurate as the input-output fit (mean
-# |delta zeta| 0.00051 vs 0.00057 calm, 0.00048 vs 0.00136 with turbulence; the input-output
-# estimates are within 3 sigma), and a 200 lbf dwell under turbulence drives the mode too weakly
-# for a stable input-output pole. strict: these fail the day they pass.
+# Known limits (measured over the 10 seeds with the s-domain GTLS fit, issue 19 left open on
+# them): under turbulence (an unmeasured input, noise to the input-output fit but signal to the
+# output-only SSI) at 600 and 1000 ft/s the output-only SSI of a sweep's response is about as
+# accurate (mean |delta zeta| 0.00059 input-output vs 0.00048 output-only at 600 ft/s, 0.00088 vs
+# 0.00082 at 1000 ft/s; sigma smaller: 0.00068 vs 0.00133, 0.00132 vs 0.00142), and at 600 ft/s a
+# 200 lbf dwell under turbulence gives a stable input-output pole for every seed, closer to the
+# truth (0.00198 vs 0.02694), but with a larger sigma (0.00405 vs 0.00265). strict: these fail
+# the day they pass.
 _LIMITS = {
-    (600.0, "sweep", False): "output-only as accurate at 600 ft/s (calm sweep)",
-    (600.0, "sweep", True): "output-only more accurate at 600 ft/s under turbulence",
-    (600.0, "dwell", True): "200 lbf dwell too weak under turbulence at 600 ft/s",
-    # since issue 11's damping-stability floor the output-only SSI is the better one here
-    # (10 seeds: mean |delta zeta| 0.00142 output-only vs 0.00154 input-output, one
-    # input-output record off by 0.0038; measured at the merge of issues 11 and 19)
-    (1000.0, "sweep", True): "output-only as accurate at 1000 ft/s, sweep in turbulence",
+    (600.0, "sweep", True): "output-only about as accurate at 600 ft/s under turbulence",
+    (600.0, "dwell", True): "200 lbf dwell: input-output sigma larger under turbulence at 600 ft/s",
+    (1000.0, "sweep", True): "output-only about as accurate at 1000 ft/s, sweep in turbulence",
 }
 _CASES = [
     pytest.param(
