@@ -4,9 +4,16 @@ When the exciter force (or command) is measured, the structure's poles follow fr
 output to input, whatever the spectrum of the input: a sweep or a dwell is no white noise, which
 the output-only SSI-COV assumes. The method, per sub-band:
 
-1. **Spectra of the whole record** (no window): ``Y(w_k)``, ``U(w_k)`` at the DFT lines
+1. **Spectra of the excited span** (no window): per sub-band, the span of the record where the
+   input drives the band and the response's free decay after it (``excited_span``: the
+   band-limited input's power above -20 dB of its peak, extended until the band-limited
+   response falls to twice its level over the rest of the record). Outside it the data hold
+   only the response to unmeasured inputs (turbulence) and sensor noise: a 30 s sweep in a 90 s
+   test point tripled the noise for the same signal (measured on the BAH wing under light
+   turbulence: mean |delta zeta| of mode 2 0.00059 -> 0.00042 at 600 ft/s, 0.00088 -> 0.00054
+   at 1000 ft/s). ``Y(w_k)``, ``U(w_k)`` are the DFT of the span at the lines
    ``w_k = 2 pi k / T`` inside the band. For a linear system ``Y = H U + T_o / A + N``: the
-   transient term of the data's start and end (the response to inputs before the record, and the
+   transient term of the span's start and end (the response to inputs before it, and the
    response left at its end) is a polynomial ``T_o`` of degree below the model order over the
    common denominator ``A``, exactly at the DFT lines (Pintelon & Schoukens [8], Ch. 6); ``N``
    is the response to unmeasured inputs (turbulence) and sensor noise.
@@ -84,6 +91,13 @@ IO_CRITERIA = StabilityCriteria(damping_tol=0.25)
 ITERATIONS = 3
 #: interleaved groups of frequency lines behind the standard deviations
 N_GROUPS = 16
+#: the fit's span of the record (``excited_span``): where the input's power in the band is at
+#: least this fraction of its largest (-20 dB) ...
+SPAN_FRACTION = 1e-2
+#: ... extended over the response's free decay, until its band power, smoothed over this many
+#: seconds, falls to this many times its median over the rest of the record
+SPAN_SMOOTH_S = 1.0
+SPAN_QUIET_FACTOR = 2.0
 #: a band needs at least this many frequency lines per unknown denominator coefficient
 MIN_LINES_PER_COEFFICIENT = 4
 #: input directions weaker than this fraction of the strongest are dropped (a common signal at
@@ -166,6 +180,41 @@ def _order_poles(
         mp.damping_ratio[idx],
         shapes[:, idx],
     )
+
+
+def _band_envelope(x: NDArray, rate_hz: float, band: SubBand) -> NDArray:
+    """Power envelope (n,) of ``x`` (n, k) band-limited to ``band``: the analytic signal of its
+    positive lines inside the band (raised-cosine edges a quarter of the band's bottom wide, so
+    that it rings briefly; zero-padded, so that it does not wrap around), squared magnitudes
+    summed over the columns."""
+    n = len(x)
+    xf = np.fft.fft(x - x.mean(axis=0), 2 * n, axis=0)
+    f = np.fft.fftfreq(2 * n, 1.0 / rate_hz)
+    edge = 0.25 * band.lo_hz
+    g = np.clip(np.minimum(f - (band.lo_hz - edge), band.hi_hz + edge - f) / edge, 0.0, 1.0)
+    g = 0.5 - 0.5 * np.cos(np.pi * g)
+    return np.sum(np.abs(np.fft.ifft(xf * g[:, None], axis=0)[:n]) ** 2, axis=1)
+
+
+def excited_span(y: NDArray, u: NDArray, rate_hz: float, band: SubBand) -> tuple[int, int]:
+    """The samples ``[i0, i1)`` the input-output fit of ``band`` uses (module doc, step 1): from
+    the first to the last sample where the input's power in the band reaches ``SPAN_FRACTION``
+    of its largest, extended until the response's power in the band (each output scaled by its
+    RMS, smoothed over ``SPAN_SMOOTH_S``) falls to ``SPAN_QUIET_FACTOR`` times its median over
+    the rest of the record (the free decay into the response to unmeasured inputs)."""
+    n = len(u)
+    eu = _band_envelope(u, rate_hz, band)
+    if not eu.max() > 0:
+        return 0, n
+    on = np.flatnonzero(eu >= SPAN_FRACTION * eu.max())
+    i0, i1 = int(on[0]), int(on[-1]) + 1
+    m = max(1, round(SPAN_SMOOTH_S * rate_hz))
+    if n - i1 <= 2 * m:
+        return i0, n
+    ey = _band_envelope(y / np.where(y.std(axis=0) > 0, y.std(axis=0), 1.0), rate_hz, band)
+    ey = np.convolve(ey, np.ones(m) / m, mode="same")
+    below = np.flatnonzero(ey[i1:] <= SPAN_QUIET_FACTOR * np.median(ey[i1:]))
+    return i0, (i1 + int(below[0]) if below.size else n)
 
 
 def _band_fit(
@@ -302,12 +351,14 @@ def identify_io(
         raise DataError("the input channels are zero throughout: nothing to identify from")
     crit = IO_CRITERIA if criteria is None else criteria
     with blas_limits(blas_threads):
-        y_f = np.fft.rfft(y - y.mean(axis=0), axis=0)
-        u_f = np.fft.rfft(u - u.mean(axis=0), axis=0)
-        f = np.fft.rfftfreq(len(y), 1.0 / rate_hz)
         done, errors = [], []
         for b in bands:
             try:
+                i0, i1 = excited_span(y, u, rate_hz, b)
+                yw, uw = y[i0:i1], u[i0:i1]
+                y_f = np.fft.rfft(yw - yw.mean(axis=0), axis=0)
+                u_f = np.fft.rfft(uw - uw.mean(axis=0), axis=0)
+                f = np.fft.rfftfreq(len(yw), 1.0 / rate_hz)
                 done.append(
                     (
                         b,

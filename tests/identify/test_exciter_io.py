@@ -100,18 +100,13 @@ def model():
     return bah_model()
 
 
-# Known limits (measured over the 10 seeds with the s-domain GTLS fit, issue 19 left open on
-# them): under turbulence (an unmeasured input, noise to the input-output fit but signal to the
-# output-only SSI) at 600 and 1000 ft/s the output-only SSI of a sweep's response is about as
-# accurate (mean |delta zeta| 0.00059 input-output vs 0.00048 output-only at 600 ft/s, 0.00088 vs
-# 0.00082 at 1000 ft/s; sigma smaller: 0.00068 vs 0.00133, 0.00132 vs 0.00142), and at 600 ft/s a
-# 200 lbf dwell under turbulence gives a stable input-output pole for every seed, closer to the
-# truth (0.00198 vs 0.02694), but with a larger sigma (0.00405 vs 0.00265). strict: these fail
-# the day they pass.
+# Known limit (measured over the 10 seeds, issue 19 left open on it): at 600 ft/s a 200 lbf dwell
+# under turbulence gives a stable input-output pole for every seed, much closer to the truth than
+# the output-only SSI (mean |delta zeta| 0.00108 vs 0.02694), but its jackknife sigma is the larger
+# (0.00304 vs 0.00265: the dwell's information sits in a few frequency lines, whose deletion the
+# delete-one-group jackknife overweights). strict: this fails the day it passes.
 _LIMITS = {
-    (600.0, "sweep", True): "output-only about as accurate at 600 ft/s under turbulence",
     (600.0, "dwell", True): "200 lbf dwell: input-output sigma larger under turbulence at 600 ft/s",
-    (1000.0, "sweep", True): "output-only about as accurate at 1000 ft/s, sweep in turbulence",
 }
 _CASES = [
     pytest.param(
