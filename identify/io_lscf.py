@@ -284,8 +284,9 @@ def _band_fit(
     ident = assemble(realised, modes, diagram, df, dz, weights, channels, float(rate_hz), n_samples)
     out = []
     for mode, est in zip(modes, ident.modes):
-        # the model's own error: the scatter of the mode over the orders that formed it (the
-        # z-domain rational fraction only approximates the structure), added to the jackknife's
+        # the scatter of the mode over the orders that formed it (each order fits the noise its
+        # own way), added to the jackknife's: measured, without it the jackknife alone (~1e-5 in
+        # zeta on calm records) put calm sweeps' and dwells' estimates outside 3 sigma
         fm = np.array([realised[i].frequency_hz[k] for i, k in mode.members])
         zm = np.array([realised[i].damping_ratio[k] for i, k in mode.members])
         out.append(
