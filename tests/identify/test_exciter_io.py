@@ -100,19 +100,14 @@ def model():
     return bah_model()
 
 
-# Known limits (measured, issue 19 left open on them): at 600 ft/s, where mode 2 is 2.9 % damped,
-# the output-only SSI of the sweep's response is as accurate as the input-output fit (mean
-# |delta zeta| 0.00051 vs 0.00057 calm, 0.00048 vs 0.00136 with turbulence; the input-output
-# estimates are within 3 sigma), and a 200 lbf dwell under turbulence drives the mode too weakly
-# for a stable input-output pole. strict: these fail the day they pass.
+# Known limit (measured over the 10 seeds, issue 19 left open on it): at 600 ft/s a 200 lbf dwell
+# under turbulence gives a stable input-output pole for every seed, much closer to the truth than
+# the output-only SSI (mean |delta zeta| 0.00108 vs 0.02694), but its jackknife sigma is the larger
+# (0.00304 vs 0.00265; conservative there: mean |delta zeta| 0.36 sigma, likely because the dwell's
+# information sits in a few frequency lines, each a large share of a jackknife group). strict: this
+# fails the day it passes.
 _LIMITS = {
-    (600.0, "sweep", False): "output-only as accurate at 600 ft/s (calm sweep)",
-    (600.0, "sweep", True): "output-only more accurate at 600 ft/s under turbulence",
-    (600.0, "dwell", True): "200 lbf dwell too weak under turbulence at 600 ft/s",
-    # since issue 11's damping-stability floor the output-only SSI is the better one here
-    # (10 seeds: mean |delta zeta| 0.00142 output-only vs 0.00154 input-output, one
-    # input-output record off by 0.0038; measured at the merge of issues 11 and 19)
-    (1000.0, "sweep", True): "output-only as accurate at 1000 ft/s, sweep in turbulence",
+    (600.0, "dwell", True): "200 lbf dwell: input-output sigma larger under turbulence at 600 ft/s",
 }
 _CASES = [
     pytest.param(
