@@ -410,8 +410,12 @@ def cross_check(modes: tuple[MatchedMode, ...]) -> tuple[MatchedMode, ...]:
 
 def preferred(modes: tuple[MatchedMode, ...]) -> tuple[MatchedMode, ...]:
     """The estimates the alarms use: per predicted mode the one with the smallest finite damping
-    standard deviation (an estimate with none only when no other has one); unmatched output-only
-    estimates as before."""
+    standard deviation (an estimate with none only when no other has one), except where the
+    methods disagree (``methods_disagree``, :func:`cross_check`): then the input-output estimate,
+    whose input is measured, over the output-only one, which assumes the white excitation that
+    a sweep or a dwell is not (measured on the BAH wing's 600 ft/s dwell under turbulence: the
+    output-only damping 2.7 pp off with a sigma of 0.27 pp, the input-output one 0.1 pp off);
+    unmatched output-only estimates as before."""
     best: dict[int, MatchedMode] = {}
     rest = []
     for m in modes:
@@ -420,17 +424,20 @@ def preferred(modes: tuple[MatchedMode, ...]) -> tuple[MatchedMode, ...]:
             if m.estimate.method == "ssi-cov":
                 rest.append(m)
             continue
-        s = m.estimate.damping_ratio_std
-        key = s if math.isfinite(s) and s > 0 else math.inf
         old = best.get(k)
-        if old is None:
-            best[k] = m
-            continue
-        so = old.estimate.damping_ratio_std
-        if key < (so if math.isfinite(so) and so > 0 else math.inf):
+        if old is None or _rank(m) < _rank(old):
             best[k] = m
     chosen = [*best.values(), *rest]
     return tuple(m for m in modes if any(m is c for c in chosen))
+
+
+def _rank(m: MatchedMode) -> tuple[int, float]:
+    """Sort key of :func:`preferred`: a disagreeing input-output estimate first, then the
+    smaller finite damping sigma."""
+    e = m.estimate
+    s = e.damping_ratio_std
+    first = 0 if e.method == "io-lscf" and "methods_disagree" in e.quality else 1
+    return first, (s if math.isfinite(s) and s > 0 else math.inf)
 
 
 class Excitation:

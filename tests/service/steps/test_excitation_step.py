@@ -74,6 +74,15 @@ def test_alarms_use_the_estimate_with_the_smallest_damping_sigma():
     chosen = preferred((a, b, c, u))
     assert [m.estimate.method for m in chosen] == ["io-lscf", "ssi-cov"]
     assert chosen[1].estimate.predicted_mode is None  # unmatched output-only ones kept
+    # methods that disagree: the input-output estimate, although its sigma is the larger (the
+    # output-only path's white-excitation assumption is what an exciter breaks)
+    a, b = est(0.0023, 0.00027, "ssi-cov"), est(0.0295, 0.0003, "io-lscf")
+    chosen = preferred(cross_check((a, b)))
+    assert [m.estimate.method for m in chosen] == ["io-lscf"]
+    assert "methods_disagree" in chosen[0].estimate.quality
+    # ... and without a disagreement, the smaller sigma as before
+    a, b = est(0.029, 0.00027, "ssi-cov"), est(0.0295, 0.0003, "io-lscf")
+    assert [m.estimate.method for m in preferred(cross_check((a, b)))] == ["ssi-cov"]
 
 
 def test_simulated_force_channel_carries_the_exciters_impulse():
