@@ -41,7 +41,7 @@ from flutterwatch.service.steps.end_of_stream import (
     stream_ends,
 )
 from flutterwatch.service.stream import Received
-from flutterwatch.service.transport import Publisher
+from flutterwatch.service.transport import Publisher, wait_delivered
 
 TYPES: dict[str, type] = {
     "accel": wire.AccelBlock,
@@ -60,6 +60,8 @@ class PublishSink:
     new_run_id : map the recorded run ids to fresh ones (re-encoding), else send the recorded bytes
     linger_s : wait this long after the last value before the publishers close [s] (zenoh sends
         asynchronously; closing at once can cut the tail)
+    drain_s : at close, wait at most this long for the monitors answering the status query to
+        have taken in the last values (``transport.wait_delivered``; 0: do not ask) [s]
     """
 
     def __init__(
@@ -70,8 +72,10 @@ class PublishSink:
         new_run_id: bool = False,
         linger_s: float = 0.3,
         auth: Any = None,
+        drain_s: float = 120.0,
     ) -> None:
         self.keys = keys
+        self._session = session
         self.new_run_id = new_run_id
         self.linger_s = linger_s
         self._pubs = {
@@ -85,6 +89,8 @@ class PublishSink:
         self._last_run = ""
         self._last: dict[str, StreamEnd] = {}  # stream -> (run id, seq) of the last value sent
         self._closed = False
+        self.drain_s = drain_s
+        self.delivery = ""  # at close: transport.wait_delivered's outcome
 
     def wait_subscribers(self, timeout_s: float) -> None:
         """Wait until a subscriber matches the accel and flight keys.
@@ -128,8 +134,7 @@ class PublishSink:
             payload = wire.encode(dataclasses.replace(v, run_id=self._last_run))
         else:
             payload = event.payload
-        if event.stream != "status":
-            self._last[event.stream] = StreamEnd(self._last_run, v.seq)
+        self._last[event.stream] = StreamEnd(self._last_run, v.seq)
         self._pubs[event.stream].put_encoded(payload)
         self.published[event.stream] += 1
         if event.stream == "status" and is_end_of_stream(v):
@@ -153,15 +158,26 @@ class PublishSink:
         self._closed = True
         try:
             if not self._eos_sent:
+                data = {s: e for s, e in self._last.items() if s != "status"}
                 msg = wire.StatusMsg(
                     self._last_run or wire.new_run_id(),
                     0,
                     time.time_ns(),
-                    end_of_stream_payload(self._last, source="flutterwatch replay"),
+                    end_of_stream_payload(data, source="flutterwatch replay"),
                 )
                 self._pubs["status"].put(msg)
                 self.published["status"] += 1
                 self._eos_sent = True
+                self._last["status"] = StreamEnd(msg.run_id, msg.seq)
+            if self.drain_s > 0 and self._last:
+                # zenoh's queues may still hold the last values: wait until the monitors that
+                # answer the status query have them (transport.wait_delivered)
+                self.delivery = wait_delivered(
+                    self._session,
+                    self.keys.status,
+                    {s: (e.run_id, e.last_seq) for s, e in self._last.items()},
+                    self.drain_s,
+                )
             time.sleep(self.linger_s)
         finally:
             for p in self._pubs.values():

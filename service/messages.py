@@ -122,4 +122,5 @@ def source_counters(stats: SourceStats) -> dict[str, Any]:
             }
             for s, g in stats.guard.items()
         },
+        "latest": {s: {"run_id": r, "seq": q} for s, (r, q) in stats.latest.items()},
     }

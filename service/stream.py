@@ -58,6 +58,9 @@ class SourceStats:
     queue_depth: int
     guard: Mapping[str, GuardStats] = field(default_factory=dict)
     queue_bytes: int = 0
+    #: per stream, the run id and sequence number of the latest value taken into the source
+    #: (a publisher waits for its last values here before it closes: ``transport.wait_delivered``)
+    latest: Mapping[str, tuple[str, int]] = field(default_factory=dict)
 
     @property
     def decode_error_total(self) -> int:

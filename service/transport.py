@@ -333,3 +333,76 @@ def query_status(session: zenoh.Session, key: str, timeout_s: float = 2.0) -> li
             raise TransportError(f"status reply on {key!r} is not a JSON object: {text[:80]!r}")
         out.append(value)
     return out
+
+
+#: a finished source that sees no status queryable within this long waits no more [s]
+NO_MONITOR_S = 2.0
+
+
+def wait_delivered(
+    session: zenoh.Session,
+    status_key: str,
+    last: Mapping[str, tuple[str, int]],
+    timeout_s: float,
+    poll_s: float = 0.2,
+) -> str:
+    """Wait until every monitor answering ``status_key`` has taken ``last`` in: per stream, the
+    run id and sequence number of the last value published (its status
+    ``ingest.source.latest``). zenoh has no delivery receipt and its queues can still hold the
+    last values when a publisher closes (measured: a loaded monitor's source closed with 456 of
+    5520 blocks unsent), so a finished source asks before it closes. A monitor whose ingest
+    backpressures zenoh (``--on-full block``) may not answer for a while: the wait goes on as
+    long as a status queryable matches the key (zenoh's matching status), answering or not.
+
+    Returns ``"delivered"``, ``"no monitor"`` (no status queryable matched within
+    ``NO_MONITOR_S``: nothing to wait for) or ``"timeout"`` (a monitor still lacked some, or
+    did not answer, after ``timeout_s`` [s]).
+    """
+    start = time.monotonic()
+    try:
+        querier = session.declare_querier(status_key, timeout=max(poll_s, 1.0))
+    except zenoh.ZError as exc:
+        raise TransportError(f"cannot query {status_key!r}: {exc}") from None
+    try:
+        while True:
+            waited = time.monotonic() - start
+            if not querier.matching_status.matching:
+                if waited >= min(NO_MONITOR_S, timeout_s):
+                    return "no monitor"
+            else:
+                replies = [_reply_json(r) for r in querier.get()]
+                if replies and all(r is not None and _has(r, last) for r in replies):
+                    return "delivered"
+            if time.monotonic() - start >= timeout_s:
+                return "timeout"
+            time.sleep(poll_s)
+    finally:
+        try:
+            querier.undeclare()
+        except zenoh.ZError:
+            pass  # the session is already closed
+
+
+def _reply_json(reply: Any) -> dict[str, Any] | None:
+    if reply.ok is None:
+        return None
+    try:
+        value = json.loads(reply.ok.payload.to_string())
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def _has(status: dict[str, Any], last: Mapping[str, tuple[str, int]]) -> bool:
+    latest: Any = status
+    for key in ("ingest", "source", "latest"):
+        latest = latest.get(key) if isinstance(latest, dict) else None
+    if not isinstance(latest, dict):
+        return False
+    for stream, (run_id, seq) in last.items():
+        got = latest.get(stream)
+        if not (isinstance(got, dict) and got.get("run_id") == run_id):
+            return False
+        if not (isinstance(got.get("seq"), int) and got["seq"] >= seq):
+            return False
+    return True

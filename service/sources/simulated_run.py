@@ -12,6 +12,7 @@ import json
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -26,6 +27,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 LINGER_S = 0.3  # after the last value, before the session closes: lets zenoh flush its queues
+#: a finished run waits at most this long for the monitors to take in its last values [s]
+DRAIN_TIMEOUT_S = 120.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,6 +149,22 @@ class _Outputs:
             if not pub.advanced:
                 ok = pub.wait_matching(max(0.0, deadline - time.monotonic())) and ok
         return ok
+
+    def drain(self, counts: dict[str, int], eos: Any, say: Callable[[str], None]) -> None:
+        """Before the session closes: wait until the monitors answering the status query have
+        taken in the last values (``transport.wait_delivered``, at most ``DRAIN_TIMEOUT_S``),
+        then ``LINGER_S`` more. zenoh's queues may still hold them when a put returns."""
+        from flutterwatch.service.transport import wait_delivered
+
+        last = {s: (eos.run_id, n - 1) for s, n in counts.items() if s in ("accel", "flight") and n}
+        last["status"] = (eos.run_id, eos.seq)
+        got = wait_delivered(self.session, self.keys.status, last, DRAIN_TIMEOUT_S)
+        if got == "timeout":
+            say(
+                f"warning: a monitor had not received the last values {DRAIN_TIMEOUT_S:g} s "
+                "after the end (closing anyway)"
+            )
+        time.sleep(LINGER_S)
 
     def send(self, stream: Stream, value: Any, log_time_ns: int) -> None:
         from flutterwatch.service import wire
@@ -308,7 +327,7 @@ def _main(config: SourceConfig, stop: threading.Event) -> SourceResult:
                 outputs.send("status", eos, max(end_ns, t0 + last_due))
                 counts = dict(flight.counts)
                 if outputs.pubs:
-                    time.sleep(LINGER_S)
+                    outputs.drain(counts, eos, say)
         finally:
             stack.close()
             outputs.close()

@@ -108,6 +108,7 @@ class ZenohSource:
         self._drops: Counter[str] = Counter()
         self._errors: Counter[tuple[str, str]] = Counter()
         self._last_error = ""
+        self._latest: dict[str, tuple[str, int]] = {}
         self._missed = 0
         self._checks = StreamChecks(streams)
         self._ready: deque[Received] = deque()
@@ -179,9 +180,11 @@ class ZenohSource:
                     if self._reserve(size):
                         try:
                             self._q.put(item, timeout=0.1)
-                            return
                         except queue.Full:
                             self._release(size)
+                            continue
+                        self._taken(stream, value)
+                        return
                     else:
                         self._closed.wait(0.01)
                 return
@@ -195,8 +198,14 @@ class ZenohSource:
                 self._release(size)
                 with self._lock:
                     self._drops[stream] += 1
+                return
+            self._taken(stream, value)
 
         return on_sample
+
+    def _taken(self, stream: str, value: wire.WireValue) -> None:
+        with self._lock:
+            self._latest[stream] = (value.run_id, value.seq)
 
     def _reserve(self, size: int) -> bool:
         """Count ``size`` payload bytes into the queue if they fit the byte bound."""
@@ -264,6 +273,7 @@ class ZenohSource:
                 queue_depth=self._q.qsize(),
                 guard=self._checks.guard(),
                 queue_bytes=self._queued_bytes,
+                latest=dict(self._latest),
             )
 
     def close(self) -> None:

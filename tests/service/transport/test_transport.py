@@ -4,6 +4,7 @@ import hashlib
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -291,6 +292,34 @@ def test_status_queryable_round_trip(session):
     assert transport.query_status(session, "fwtest/q/status") == [{"blocks": 12}]
     q.close()
     assert transport.query_status(session, "fwtest/q/status", timeout_s=0.5) == []
+
+
+def test_a_finished_source_waits_until_the_monitor_has_its_last_values(session):
+    # the monitor's status says which values its source took in (ingest.source.latest): a
+    # finished publisher waits for its last ones there instead of closing with them queued
+    taken = {"accel": {"run_id": "r1", "seq": 10}, "flight": {"run_id": "r1", "seq": 10}}
+    status = {"ingest": {"source": {"latest": taken}}}
+    q = transport.StatusQueryable(session, "fwtest/d/status", lambda: status)
+    last = {"accel": ("r1", 12), "flight": ("r1", 12)}
+
+    def arrive():
+        time.sleep(0.5)
+        taken["accel"] = {"run_id": "r1", "seq": 12}
+        taken["flight"] = {"run_id": "r1", "seq": 13}
+
+    threading.Thread(target=arrive).start()
+    t0 = time.monotonic()
+    assert transport.wait_delivered(session, "fwtest/d/status", last, 10.0, 0.05) == "delivered"
+    assert 0.4 < time.monotonic() - t0 < 5.0
+    # another run's values are not ours; never there: timeout
+    assert transport.wait_delivered(session, "fwtest/d/status", {"accel": ("r2", 0)}, 0.6) == (
+        "timeout"
+    )
+    q.close()
+    # nobody answers: nothing to wait for (after NO_MONITOR_S)
+    t0 = time.monotonic()
+    assert transport.wait_delivered(session, "fwtest/d/status", last, 30.0) == "no monitor"
+    assert time.monotonic() - t0 < transport.NO_MONITOR_S + 3.0
 
 
 def test_status_provider_errors_are_replied(session):
