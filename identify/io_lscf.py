@@ -42,8 +42,18 @@ the output-only SSI-COV assumes. The method, per sub-band:
 5. **Uncertainty** from sub-block replicates as in the output-only path (``uncertainty.py``):
    the frequency lines are dealt into ``n_groups`` interleaved groups (line ``k`` in group
    ``k mod n_groups``; the noise at distinct DFT lines of one record is uncorrelated to first
-   order), and each mode is re-fitted with every group deleted in turn: the delete-one-group
-   jackknife [2, 3].
+   order), and each mode is re-fitted with every group deleted in turn (the delete-one-group
+   jackknife [2, 3]) and with every group's squared residuals down-weighted by ``DOWNWEIGHT``
+   in turn (the infinitesimal jackknife, its change divided by ``DOWNWEIGHT``). Per group the
+   two changes are combined by their geometric mean. Why: the numerators and the transient term
+   are re-fitted with each replicate, and a line that dominates them has a high leverage ``h``
+   in their projection (measured: a 20 s dwell's peak line carries 60-80 % of ``|U|^2`` in the
+   band and has ``h`` = 0.83-0.85; a sweep's lines 0.05-0.4). For a linear least-squares fit a
+   group's deletion changes the estimate by its residual over ``1 - h`` (the HC3 sandwich,
+   conservative by ``1 / (1 - h)`` in variance), its infinitesimal down-weighting by the residual
+   itself (HC0, too small by ``1 - h``, the residual's own shrinkage), and their geometric mean
+   is HC2's ``1 / sqrt(1 - h)``, unbiased for white noise of constant variance [11]. The
+   deletion alone made the dwells' damping sigma 2-4x the actual scatter.
 
 The result is the same :class:`~flutterwatch.identify.result.Identification` of
 :class:`~flutterwatch.identify.estimate.ModalEstimate` values as SSI's, with ``method = "io-lscf"``.
@@ -57,6 +67,9 @@ References
     395-409 (reduced normal equations, Eqs. 5-9).
 [10] K. Steiglitz, L. E. McBride, "A technique for the identification of linear systems",
     IEEE Trans. Automatic Control 10 (1965) 461-464.
+[11] J. G. MacKinnon, H. White, "Some heteroskedasticity-consistent covariance matrix
+    estimators with improved finite sample properties", J. Econometrics 29 (1985) 305-325
+    (HC2, HC3 and the jackknife).
 """
 
 from __future__ import annotations
@@ -89,8 +102,12 @@ METHOD = "io-lscf"
 IO_CRITERIA = StabilityCriteria(damping_tol=0.25)
 #: bootstrapped re-weightings (1 / |A_prev|) after the first GTLS fit
 ITERATIONS = 3
-#: interleaved groups of frequency lines behind the standard deviations
-N_GROUPS = 16
+#: interleaved groups of frequency lines behind the standard deviations (measured: with 16 the
+#: leverage-corrected jackknife's sigma itself scattered by 3x between seeds of a turbulent sweep,
+#: one seed's estimate 3.2 sigma off; with 32 at most 2.9 sigma over the must-show test's cases)
+N_GROUPS = 32
+#: the infinitesimal jackknife's down-weighting of a group's squared residuals (module doc, 5)
+DOWNWEIGHT = 0.1
 #: the fit's span of the record (``excited_span``): where the input's power in the band is at
 #: least this fraction of its largest (-20 dB) ...
 SPAN_FRACTION = 1e-2
@@ -156,11 +173,12 @@ def _order_poles(
     w_ref: float,
     scale: NDArray,
     f_lines: NDArray,
+    line_weights: NDArray,
 ) -> OrderPoles:
     basis = sk[:, None] ** np.arange(order + 1)[None, :]  # (n_f, order + 1): (s / w_ref)^j
-    a = _lscf(yk, uk, basis, order, np.ones(len(sk)))
+    a = _lscf(yk, uk, basis, order, line_weights)
     for _ in range(ITERATIONS):  # bootstrapped TLS [8]: the output error's weights 1 / |A|
-        w = 1.0 / np.abs(basis @ a)
+        w = line_weights / np.abs(basis @ a)
         a = _lscf(yk, uk, basis, order, w / np.median(w))
     lam = np.roots(a[::-1]) * w_ref  # A(lambda / w_ref) = 0
     keep = np.isfinite(lam) & (lam.imag > 0)
@@ -262,9 +280,12 @@ def _band_fit(
     w_ref = 2 * np.pi * np.sqrt(band.lo_hz * band.hi_hz)  # s scaled to ~1 over the band
     sk = 2j * np.pi * f[sel] / w_ref
 
-    def fit(lines: NDArray, need: Sequence[int]) -> dict[int, OrderPoles]:
+    def fit(
+        lines: NDArray, need: Sequence[int], lw: NDArray | None = None
+    ) -> dict[int, OrderPoles]:
+        lw = np.ones(len(lines)) if lw is None else lw
         return {
-            o: _order_poles(yk[lines], uk[lines], sk[lines], o, w_ref, scale, f[sel][lines])
+            o: _order_poles(yk[lines], uk[lines], sk[lines], o, w_ref, scale, f[sel][lines], lw)
             for o in need
         }
 
@@ -277,6 +298,17 @@ def _band_fit(
         df, dz = mode_deltas(
             realised, modes, lambda j, need: fit(all_lines[groups != j], need), n_groups
         )
+        # the same groups down-weighted by DOWNWEIGHT instead (the infinitesimal jackknife):
+        # the geometric mean of the two changes is the leverage-corrected (HC2) one (module doc)
+        down = np.sqrt(1.0 - DOWNWEIGHT)  # the line weights multiply the residuals
+        gf, gz = mode_deltas(
+            realised,
+            modes,
+            lambda j, need: fit(all_lines, need, np.where(groups == j, down, 1.0)),
+            n_groups,
+        )
+        df = np.sign(df) * np.sqrt(np.abs(df * gf) / DOWNWEIGHT)
+        dz = np.sign(dz) * np.sqrt(np.abs(dz * gz) / DOWNWEIGHT)
         weights = np.full(n_groups, 1.0 / n_groups)
     else:
         df = dz = np.full((0, n_groups), np.nan)
