@@ -100,15 +100,11 @@ def model():
     return bah_model()
 
 
-# Known limit (measured over the 10 seeds, issue 19 left open on it): at 600 ft/s a 200 lbf dwell
-# under turbulence gives a stable input-output pole for every seed, much closer to the truth than
-# the output-only SSI (mean |delta zeta| 0.00108 vs 0.02694), but its jackknife sigma is the larger
-# (0.00304 vs 0.00265; conservative there: mean |delta zeta| 0.36 sigma, likely because the dwell's
-# information sits in a few frequency lines, each a large share of a jackknife group). strict: this
-# fails the day it passes.
-_LIMITS = {
-    (600.0, "dwell", True): "200 lbf dwell: input-output sigma larger under turbulence at 600 ft/s",
-}
+# Known limits, (speed, excitation, turbulence) -> reason, each a strict xfail (it fails the day it
+# passes). None at present: the last one, the 600 ft/s dwell under turbulence, had a jackknife sigma
+# larger than the output-only one (0.00304 vs 0.00265) while conservative (mean |delta zeta| 0.36
+# sigma); the leverage-corrected jackknife (identify/io_lscf.py, step 5) gives 0.00207.
+_LIMITS: dict[tuple[float, str, bool], str] = {}
 _CASES = [
     pytest.param(
         v,
