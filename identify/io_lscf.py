@@ -53,7 +53,8 @@ the output-only SSI-COV assumes. The method, per sub-band:
    conservative by ``1 / (1 - h)`` in variance), its infinitesimal down-weighting by the residual
    itself (HC0, too small by ``1 - h``, the residual's own shrinkage), and their geometric mean
    is HC2's ``1 / sqrt(1 - h)``, unbiased for white noise of constant variance [11]. The
-   deletion alone made the dwells' damping sigma 2-4x the actual scatter.
+   deletion alone made the dwells' damping sigma 2-4x the actual scatter. Limit (docs/identify.md): a dwell's
+   information sits in a few groups, so its sigma scatters 4-6x between records.
 
 The result is the same :class:`~flutterwatch.identify.result.Identification` of
 :class:`~flutterwatch.identify.estimate.ModalEstimate` values as SSI's, with ``method = "io-lscf"``.
