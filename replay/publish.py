@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import time
 from typing import Any
 
@@ -42,6 +43,8 @@ from flutterwatch.service.steps.end_of_stream import (
 )
 from flutterwatch.service.stream import Received
 from flutterwatch.service.transport import Publisher, wait_delivered
+
+log = logging.getLogger(__name__)
 
 TYPES: dict[str, type] = {
     "accel": wire.AccelBlock,
@@ -85,12 +88,10 @@ class PublishSink:
         self._run_map: dict[str, str] = {}
         self.published: dict[str, int] = {s: 0 for s in TYPES}
         self._eos_sent = False
-        self.held_notices = 0  # recorded end-of-stream notices naming no sequence numbers
         self._last_run = ""
         self._last: dict[str, StreamEnd] = {}  # stream -> (run id, seq) of the last value sent
         self._closed = False
         self.drain_s = drain_s
-        self.delivery = ""  # at close: transport.wait_delivered's outcome
 
     def wait_subscribers(self, timeout_s: float) -> None:
         """Wait until a subscriber matches the accel and flight keys.
@@ -123,8 +124,7 @@ class PublishSink:
             return
         v: Any = event.value
         if event.stream == "status" and is_end_of_stream(v) and stream_ends(v) is None:
-            self.held_notices += 1  # names no values: replaced by one naming them, at close
-            return
+            return  # names no values: replaced by one naming them, at close
         self._last_run = self._run(v.run_id)
         if event.stream == "status" and is_end_of_stream(v) and self.new_run_id:
             payload = wire.encode(
@@ -172,12 +172,17 @@ class PublishSink:
             if self.drain_s > 0 and self._last:
                 # zenoh's queues may still hold the last values: wait until the monitors that
                 # answer the status query have them (transport.wait_delivered)
-                self.delivery = wait_delivered(
+                got = wait_delivered(
                     self._session,
                     self.keys.status,
                     {s: (e.run_id, e.last_seq) for s, e in self._last.items()},
                     self.drain_s,
                 )
+                if got == "timeout":
+                    log.warning(
+                        f"--publish: a monitor had not received the last values {self.drain_s:g} "
+                        "s after the end (closing anyway)"
+                    )
             time.sleep(self.linger_s)
         finally:
             for p in self._pubs.values():

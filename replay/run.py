@@ -430,13 +430,19 @@ def recorded_model(
         return None, None
     from flutterwatch.service.model_source import MODEL_ATTACHMENT, find_model
 
-    data = next((a.data for a in session.reader.attachments if a.name == MODEL_ATTACHMENT), None)
     return find_model(
         loci,
         model_path,
-        None if model_path is not None else data,
+        None if model_path is not None else recorded_model_bytes(session),
         f"{session.path}:{MODEL_ATTACHMENT}",
     )
+
+
+def recorded_model_bytes(session: RecordedSession) -> bytes | None:
+    """The session's ``model.json`` attachment (the monitor's ``--model`` file), if any."""
+    from flutterwatch.service.model_source import MODEL_ATTACHMENT
+
+    return next((a.data for a in session.reader.attachments if a.name == MODEL_ATTACHMENT), None)
 
 
 def write_json(path: str | Path, data: dict[str, Any]) -> None:

@@ -47,11 +47,15 @@ def parse_model_bytes(data: bytes, where: str) -> Any:
     from flutterwatch.predictor.errors import ModelError
     from flutterwatch.predictor.model import parse_model
 
+    return _parse(model_json(data, where), where, ModelError, parse_model)
+
+
+def model_json(data: bytes, where: str) -> Any:
+    """A model file's bytes (an attachment) as JSON data; ConfigError if they are not JSON."""
     try:
-        raw = json.loads(data)
+        return json.loads(data)
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ConfigError(f"{where}: the model is not valid JSON ({exc})") from None
-    return _parse(raw, where, ModelError, parse_model)
 
 
 def _parse(raw: Any, where: str, error: type, parse: Any) -> Any:

@@ -169,7 +169,6 @@ class Pipeline:
         self._eos: dict[str, StreamEnd] = {}  # streams an end-of-stream notice names, not ended
         self._eos_named: set[str] = set()
         self._unsequenced: set[str] = set()  # streams an unsequenced notice ended where it arrived
-        self._quiet_end: set[str] = set()  # ... and that values came on after: end when quiet
         self.eos_counts = {
             "notices": 0,
             "unsequenced": 0,
@@ -241,7 +240,6 @@ class Pipeline:
             if self.order.ended(r.stream) and r.stream not in self._eos:
                 self.order.reopen(r.stream)  # a stream that ended has started again
                 if r.stream in self._unsequenced:  # a notice naming no value overtook this one
-                    self._quiet_end.add(r.stream)
                     self.eos_counts["overtaken"] += 1
                 else:
                     self.eos_counts["contradicted"] += 1  # ... or the notice was false
@@ -265,7 +263,7 @@ class Pipeline:
         """Whether a notice naming no sequence numbers (an older source's) ended streams that
         values then came on: it overtook them, so those streams end once they go quiet (the
         monitor's loop decides how long quiet is)."""
-        return bool(self._quiet_end) and not self._eos
+        return not self._eos and any(not self.order.ended(s) for s in self._unsequenced)
 
     @property
     def end_of_stream_pending(self) -> dict[str, dict[str, Any]]:

@@ -319,20 +319,22 @@ def query_status(session: zenoh.Session, key: str, timeout_s: float = 2.0) -> li
     TransportError
         If a queryable replies with an error or with something that is not a JSON object.
     """
-    out: list[dict[str, Any]] = []
-    for reply in session.get(key, timeout=timeout_s):
-        if reply.ok is None:
-            err = reply.err.payload.to_string() if reply.err is not None else "?"
-            raise TransportError(f"status query on {key!r} failed: {err}")
-        text = reply.ok.payload.to_string()
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise TransportError(f"status reply on {key!r} is not JSON: {exc}") from None
-        if not isinstance(value, dict):
-            raise TransportError(f"status reply on {key!r} is not a JSON object: {text[:80]!r}")
-        out.append(value)
-    return out
+    return [_status_reply(reply, key) for reply in session.get(key, timeout=timeout_s)]
+
+
+def _status_reply(reply: Any, key: str) -> dict[str, Any]:
+    """One status reply's JSON object; TransportError for an error reply or anything else."""
+    if reply.ok is None:
+        err = reply.err.payload.to_string() if reply.err is not None else "?"
+        raise TransportError(f"status query on {key!r} failed: {err}")
+    text = reply.ok.payload.to_string()
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise TransportError(f"status reply on {key!r} is not JSON: {exc}") from None
+    if not isinstance(value, dict):
+        raise TransportError(f"status reply on {key!r} is not a JSON object: {text[:80]!r}")
+    return value
 
 
 #: a finished source that sees no status queryable within this long waits no more [s]
@@ -370,8 +372,11 @@ def wait_delivered(
                 if waited >= min(NO_MONITOR_S, timeout_s):
                     return "no monitor"
             else:
-                replies = [_reply_json(r) for r in querier.get()]
-                if replies and all(r is not None and _has(r, last) for r in replies):
+                try:
+                    replies = [_status_reply(r, status_key) for r in querier.get()]
+                except (TransportError, UnicodeDecodeError):
+                    replies = []  # a reply that is no status: not delivered (yet)
+                if replies and all(_has(r, last) for r in replies):
                     return "delivered"
             if time.monotonic() - start >= timeout_s:
                 return "timeout"
@@ -381,16 +386,6 @@ def wait_delivered(
             querier.undeclare()
         except zenoh.ZError:
             pass  # the session is already closed
-
-
-def _reply_json(reply: Any) -> dict[str, Any] | None:
-    if reply.ok is None:
-        return None
-    try:
-        value = json.loads(reply.ok.payload.to_string())
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        return None
-    return value if isinstance(value, dict) else None
 
 
 def _has(status: dict[str, Any], last: Mapping[str, tuple[str, int]]) -> bool:

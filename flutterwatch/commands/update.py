@@ -160,20 +160,16 @@ def default_out(session: str) -> str:
 def recorded_model_document(session: str, loci_path: str | None) -> tuple[dict, str]:
     """The pre-test model file's content the session records, and where it came from: the
     monitor's ``model.json`` attachment, else the ``model_document`` its loci embed."""
-    import json
-
+    from flutterwatch.replay.run import recorded_model_bytes
     from flutterwatch.replay.session import load_loci, open_recorded
     from flutterwatch.service.errors import ConfigError
-    from flutterwatch.service.model_source import LOCI_KEY, MODEL_ATTACHMENT
+    from flutterwatch.service.model_source import LOCI_KEY, MODEL_ATTACHMENT, model_json
 
     rec = open_recorded(session)
-    data = next((a.data for a in rec.reader.attachments if a.name == MODEL_ATTACHMENT), None)
+    data = recorded_model_bytes(rec)
     if data is not None:
         where = f"{session}:{MODEL_ATTACHMENT}"
-        try:
-            raw = json.loads(data)
-        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-            raise ConfigError(f"{where}: the model is not valid JSON ({exc})") from None
+        raw = model_json(data, where)
         if not isinstance(raw, dict):
             raise ConfigError(f"{where}: the model is not a JSON object")
         return raw, where
