@@ -202,7 +202,7 @@ def lag_span(quick: bool) -> None:
 
     bah = bah_model()
     seeds = range(20, 24 if quick else 30)
-    band = next(b for b in plan_bands(200.0) if b.core_lo_hz <= 3.2 < b.core_hi_hz).band
+    band = next(b for b in plan_bands(200.0) if b.in_core(3.2)).band
     print(
         f"\n5. lag span of the sizing rule: sub-band {band[0]:.2f}-{band[1]:.2f} Hz, mode 2, "
         f"white point forces, 300 s at 200 Hz, {len(seeds)} seeds"

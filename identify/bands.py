@@ -81,6 +81,10 @@ class SubBand:
     def band(self) -> tuple[float, float]:
         return (self.lo_hz, self.hi_hz)
 
+    def in_core(self, f_hz: float) -> bool:
+        """Whether a mode at ``f_hz`` belongs to this sub-band: ``core_lo <= f < core_hi``."""
+        return self.core_lo_hz <= f_hz < self.core_hi_hz
+
     def centrality(self, f_hz: float) -> float:
         """Distance of ``f_hz`` from the nearer edge, in octaves (larger: more central)."""
         if f_hz <= 0:

@@ -405,7 +405,7 @@ def identify_io(
                 errors.append(str(exc))
     if not done:
         raise DataError(f"no sub-band could be identified from the input: {errors[0]}")
-    modes, _ = merge(done)
+    modes, _ = merge(done, plan=bands)
     rows = tuple(r for _, i in done for r in i.diagram.rows)
     lo = min(b.lo_hz for b, _ in done)
     hi = max(b.hi_hz for b, _ in done)

@@ -125,7 +125,7 @@ class MultiBandSSI:
             for b, _, nom, _ in nominal
             if nom is not None
             for m in nom.modes
-            if b.core_lo_hz <= m.frequency_hz < b.core_hi_hz
+            if b.in_core(m.frequency_hz)
         ]
         results: list[tuple[SubBand, SSICov, Identification | None, str]] = []
         for b, est, nom, err in nominal:
@@ -135,19 +135,30 @@ class MultiBandSSI:
             # the uncertainty (the costly part) only for the modes the merge may keep: those in
             # this sub-band's core, and those no other sub-band found in its own core
             results.append((b, est, est.finish(nom, partial(_wanted, band=b, owned=owned)), ""))
+        # a core's mode its own sub-band then rejected (too uncertain there) is no longer owned:
+        # the sub-bands that skipped it finish again, with it (their other modes unchanged)
+        finished = {id(b): i for b, _, i, _ in results if i is not None}
+        lost = [
+            o
+            for o in owned
+            if not any(_near(o[1], o[2], m.frequency_hz) for m in finished[id(o[0])].modes)
+        ]
+        if lost:
+            still = [o for o in owned if o not in lost]
+            for k, (b, est, nom, _) in enumerate(nominal):
+                if nom is None or not any(
+                    o[0] is not b
+                    and not b.in_core(m.frequency_hz)
+                    and _near(o[1], o[2], m.frequency_hz)
+                    for o in lost
+                    for m in nom.modes
+                ):
+                    continue
+                results[k] = (b, est, est.finish(nom, partial(_wanted, band=b, owned=still)), "")
         done = [(b, e, i) for b, e, i, _ in results if i is not None]
         if not done:
             raise DataError(f"no sub-band could be identified: {results[0][3]}")
-        modes, owners = merge([(b, i) for b, _, i in done])
-        if all(b.predicted for b in self.bands):
-            # sub-bands placed around followed predictions: a mode in no core belongs to a mode
-            # not followed (bands.predicted_bands' others), picked up near a sub-band's edge
-            keep = [
-                k
-                for k, m in enumerate(modes)
-                if any(b.core_lo_hz <= m.frequency_hz < b.core_hi_hz for b in self.bands)
-            ]
-            modes, owners = tuple(modes[k] for k in keep), tuple(owners[k] for k in keep)
+        modes, owners = merge([(b, i) for b, _, i in done], plan=self.bands)
         counts = {id(b): 0 for b in self.bands}
         for b in owners:
             counts[id(b)] += 1
@@ -183,14 +194,16 @@ class MultiBandSSI:
         )
 
 
+def _near(f_hz: float, zeta: float, other_hz: float) -> bool:
+    """Whether ``other_hz`` is within the duplicate tolerance of a mode at ``f_hz``, ``zeta``."""
+    return abs(f_hz - other_hz) / max(f_hz, other_hz) < max(DUPLICATE_FREQUENCY, abs(zeta))
+
+
 def _wanted(f_hz: float, *, band: SubBand, owned: Sequence[tuple[SubBand, float, float]]) -> bool:
     """Whether the merge may keep a mode at ``f_hz`` of ``band`` (see ``MultiBandSSI.estimate``)."""
-    if band.core_lo_hz <= f_hz < band.core_hi_hz:
+    if band.in_core(f_hz):
         return True
-    return not any(
-        o is not band and abs(f - f_hz) / max(f, f_hz) < max(DUPLICATE_FREQUENCY, abs(z))
-        for o, f, z in owned
-    )
+    return not any(o is not band and _near(f, z, f_hz) for o, f, z in owned)
 
 
 def _duplicate(a: ModalEstimate, b: ModalEstimate) -> bool:
@@ -206,16 +219,24 @@ def _cut(m: ModalEstimate, band: SubBand) -> bool:
 
 def merge(
     results: Sequence[tuple[SubBand, Identification]],
+    plan: Sequence[SubBand] | None = None,
 ) -> tuple[tuple[ModalEstimate, ...], tuple[SubBand, ...]]:
     """Modes of several sub-bands merged, edge duplicates resolved (module doc).
+
+    ``plan``: every sub-band of the plan (also those that gave nothing). When all of them were
+    placed around followed predictions, a mode in none of their cores is dropped: it belongs to
+    a mode not followed (``bands.predicted_bands``' others), picked up near a sub-band's edge. The
+    output-only, the input-output and the free-decay estimators all merge through here, so a
+    mode the configuration does not follow is left out by each of them.
 
     Returns the modes sorted by frequency and, aligned, the sub-band each comes from.
     """
     cand = []
     for band, ident in results:
         for m in ident.modes:
-            in_core = band.core_lo_hz <= m.frequency_hz < band.core_hi_hz
-            cand.append((not in_core, -band.centrality(m.frequency_hz), m, band))
+            cand.append(
+                (not band.in_core(m.frequency_hz), -band.centrality(m.frequency_hz), m, band)
+            )
     cand.sort(key=lambda c: (c[0], c[1]))
     kept: list[tuple[ModalEstimate, SubBand]] = []
     for _, _, m, band in cand:
@@ -224,6 +245,8 @@ def merge(
         if _cut(m, band) and "cut_band" not in m.quality:
             m = replace(m, quality=(*m.quality, "cut_band"))
         kept.append((m, band))
+    if plan and all(b.predicted for b in plan):
+        kept = [k for k in kept if any(b.in_core(k[0].frequency_hz) for b in plan)]
     kept.sort(key=lambda k: k[0].frequency_hz)
     return tuple(k[0] for k in kept), tuple(k[1] for k in kept)
 

@@ -312,7 +312,7 @@ def identify_decays(
         done.append((b, _with_order_scatter(ident)))
     if not done:
         return None, err or "no decay"
-    modes, _ = merge(done)
+    modes, _ = merge(done, plan=bands)
     first = done[0][1]
     return replace(first, modes=modes), err
 

@@ -109,3 +109,67 @@ def test_multiband_finds_each_mode_once_within_its_sigma():
         assert abs(m.damping_ratio - zeta[k]) < 3 * m.damping_ratio_std
         assert not set(m.quality) & {"short_lags", "cut_band", "near_band_edge"}
     assert sum(b.n_modes for b in ident.bands) == len(ident.modes)
+
+
+def test_a_mode_its_owner_rejects_comes_from_the_overlapping_sub_band(monkeypatch):
+    # two overlapping sub-bands see the 4 Hz mode; it lies in the core of the upper one, whose
+    # uncertainty step is made to reject it (as a too-uncertain frequency does on a hard record):
+    # the lower sub-band, which skipped it as owned, must then give it, with its sigma
+    fn, zeta = [2.0, 4.0], [0.02, 0.015]
+    shapes = [[1.0, 0.5], [0.6, -0.8], [0.3, 1.0]]  # (channels, modes)
+    y, truth = simulate_modal(fn, zeta, shapes, 50.0, 600.0, seed=3)
+    lower = SubBand(1.0, 6.0, 1.0, 3.0)
+    upper = SubBand(1.5, 8.0, 3.0, 8.0)
+    est = MultiBandSSI(50.0, [lower, upper], channels=("a", "b", "c"))
+    est.partial_fit(y)
+    owner = est.estimators_[1]
+    assert owner.band == upper.band
+    real_finish = SSICov.finish
+
+    def reject_4hz(self, nom, wanted=None):
+        if self is not owner:
+            return real_finish(self, nom, wanted)
+        return real_finish(
+            self, nom, lambda f: abs(f - 4.0) > 0.2 and (wanted is None or wanted(f))
+        )
+
+    monkeypatch.setattr(SSICov, "finish", reject_4hz)
+    ident = est.estimate()
+    near = [m for m in ident.modes if abs(m.frequency_hz / 4.0 - 1) < 0.05]
+    assert len(near) == 1, [m.frequency_hz for m in ident.modes]
+    m = near[0]
+    assert abs(m.frequency_hz - truth.frequency_hz[1]) < 3 * m.frequency_hz_std
+    assert abs(m.damping_ratio - zeta[1]) < 3 * m.damping_ratio_std
+    # without the fallback the lower sub-band would not have computed it (owned by the upper)
+    nom_lower = est.estimators_[0].nominal()
+    assert any(abs(n.frequency_hz - 4.0) < 0.2 for n in nom_lower.modes)
+
+
+def test_merge_drops_modes_of_no_followed_core_for_every_estimator():
+    # the plan around followed predictions at 3 and 12 Hz, a mode predicted at 21 Hz not
+    # followed (its midpoint cuts the upper core at 15.9 Hz); a mode found at 21 Hz, inside the
+    # upper sub-band but outside its core, is dropped, whichever estimator found it (merge serves
+    # SSI, the input-output fit and ERA alike: ERA once gave the demo a mode-6 alarm this way)
+    from flutterwatch.identify.estimate import ModalEstimate
+    from flutterwatch.identify.multiband import merge
+    from flutterwatch.identify.result import Identification
+    from flutterwatch.identify.stabilisation import StabilisationDiagram
+
+    plan = predicted_bands([3.0, 12.0], 0.5, 80.0, [21.0])
+    assert all(b.predicted for b in plan) and plan[1].hi_hz > 21.0 > plan[1].core_hi_hz
+
+    def est(f, shape):
+        return ModalEstimate(f, 0.01, 0.02, 0.002, np.array(shape, complex), ("a", "b"))
+
+    def ident(*modes):
+        return Identification(modes, StabilisationDiagram((), (0.0, 80.0)), 100.0, 1000, 10.0, 8)
+
+    got, owners = merge([(plan[1], ident(est(12.0, [1, 0]), est(21.0, [0, 1])))], plan=plan)
+    assert [m.frequency_hz for m in got] == [12.0] and owners == (plan[1],)
+    # without the plan (or with an octave plan, which follows nothing) every mode is kept
+    got, _ = merge([(plan[1], ident(est(12.0, [1, 0]), est(21.0, [0, 1])))])
+    assert [m.frequency_hz for m in got] == [12.0, 21.0]
+    octave = octave_bands(0.5, 80.0)
+    band = next(b for b in octave if b.lo_hz < 12.0 and b.hi_hz > 21.0)
+    got, _ = merge([(band, ident(est(12.0, [1, 0]), est(21.0, [0, 1])))], plan=octave)
+    assert [m.frequency_hz for m in got] == [12.0, 21.0]
