@@ -57,6 +57,12 @@ def _hankels_without_each(groups: CovarianceGroups, rows: int) -> NDArray[np.flo
     return blocks.transpose(0, 1, 3, 2, 4).reshape(g, rows * p, rows * q)
 
 
+def _real_times(a: NDArray[np.float64], b: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """``a @ b`` for a real ``a`` and a complex ``b`` as two real products (numpy's mixed product
+    copies ``a`` to complex first: measured ~2x slower here)."""
+    return a @ b.real + 1j * (a @ b.imag)
+
+
 def _eigenvectors(a: NDArray, mus: NDArray) -> tuple[NDArray, NDArray]:
     """Right (columns) and left (rows, ``w_k v_k = 1``) eigenvectors of ``a`` for its known
     eigenvalues ``mus``, by two steps of inverse iteration each (the shift is exact to rounding),
@@ -144,6 +150,7 @@ def first_order_deltas(
     e = (_hankels_without_each(groups, block_rows) @ basis) - w0[None]  # dH V_k^T, (n_g, rows, k)
     f = np.swapaxes(u, 0, 1)[None] @ e  # U_k^T dH V_k^T (n_g, k, k)
     g = e - u[None] @ f  # outside range(U_k)
+    gram = u[:-p].T @ u[:-p]  # X^T X of every order: its leading blocks
     wanted: dict[int, list[complex]] = {}
     for mode in modes:
         for i, kk in mode.members:
@@ -162,20 +169,20 @@ def first_order_deltas(
             )[None]
         if not np.all(np.isfinite(coup)):
             continue
-        x, y = u[:-p, :n], u[p:, :n]  # shift equation of the nominal subspace (O = U_n D)
+        x = u[:-p, :n]  # shift equation of the nominal subspace (O = U_n D): X A = Y
         try:
-            gram_inv = np.linalg.inv(x.T @ x)
-            pinv = gram_inv @ x.T
+            gram_inv = np.linalg.inv(gram[:n, :n])  # (X^T X)^-1, X^T X a block of one Gram
             right, left = _nominal_eigenvectors(by_order[n], poles, s[:n])
             if right is None:
-                right, left = _eigenvectors(pinv @ y, mus)
+                right, left = _eigenvectors(gram_inv @ (x.T @ u[p:, :n]), mus)
         except np.linalg.LinAlgError:
             continue
         # d(X^+ Y) = X^+ (dY - dX A) + (X^T X)^-1 dX^T (I - X X^+) Y; with A v = mu v:
         # d mu = (w X^+)(dY v - mu dX v) + r^T dX c, r = Y v - mu X v, c = (X^T X)^-1 w^T
-        av = (left @ pinv).T  # (rows - p, K)
-        r = y @ right - (x @ right) * mus[None]  # (rows - p, K)
-        c = gram_inv @ left.T  # (n, K)
+        c = gram_inv @ left.T  # (n, K); also (w X^+)^T = X c
+        av = _real_times(x, c)  # (rows - p, K)
+        uv = _real_times(u[:, :n], right)  # U_n v: X v and Y v are its rows shifted by p
+        r = uv[p:] - uv[:-p] * mus[None]  # (rows - p, K)
         # the subspace change du = g[:, :, :n] / sn + u[:, n:] @ coup (n_g, rows, n) is only
         # needed times [right, c], and du[:, :-p] @ right == (du @ right)[:, :-p]: so
         # du @ rc = g @ [rc / sn; 0] + u[:, n:] @ (coup @ rc), as 2-D real gemms (numpy's

@@ -20,7 +20,7 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from flutterwatch.identify.covariance import CovarianceAccumulator, CovarianceGroups
 from flutterwatch.identify.linearized import first_order_deltas
@@ -72,18 +72,27 @@ BANDWIDTH_FLOOR = 0.005
 
 
 _LIMITED = threading.local()  # the BLAS thread limit this thread's blas_limits set, if any
+_CONTROLLER: list[ThreadpoolController] = []  # made once (finding the libraries costs ~1.2 ms)
+
+
+def _controller() -> ThreadpoolController:
+    if not _CONTROLLER:
+        _CONTROLLER.append(ThreadpoolController())
+    return _CONTROLLER[0]
 
 
 @contextlib.contextmanager
 def blas_limits(threads: int | None) -> Iterator[None]:
     """Context limiting BLAS threads (threadpoolctl), or a no-op for None and inside a context
-    that already set the same limit (threadpoolctl costs ~0.2 ms a call; the sub-bands' and the
-    pipeline's steps nest these)."""
+    that already set the same limit (the sub-bands' and the pipeline's steps nest these). One
+    ``ThreadpoolController`` serves every call: ``threadpool_limits`` looks the BLAS libraries
+    up again each time (1.2 ms against 0.04 ms, ~4 % of a replay with sliding windows); numpy's
+    and scipy's are loaded by then (this module imports both)."""
     if threads is None or getattr(_LIMITED, "threads", None) == threads:
         yield
         return
     outer = getattr(_LIMITED, "threads", None)
-    with threadpool_limits(limits=threads, user_api="blas"):
+    with _controller().limit(limits=threads, user_api="blas"):
         _LIMITED.threads = threads
         try:
             yield

@@ -170,11 +170,13 @@ class SampleBuffer:
         self._blocks: deque[_Stored] = deque()
         self.fs_hz: float | None = None
         self.channels: tuple[str, ...] = ()
+        self._ordered = True  # every block starts and ends at or after the one before it
 
     def reset(self) -> None:
         self._blocks.clear()
         self.fs_hz = None
         self.channels = ()
+        self._ordered = True
 
     @property
     def end_ns(self) -> int | None:
@@ -182,6 +184,10 @@ class SampleBuffer:
 
     def append(self, block: wire.AccelBlock) -> None:
         self.fs_hz, self.channels = block.fs_hz, block.channels
+        if self._blocks and (
+            block.t0_ns < self._blocks[-1].t0_ns or block.end_ns < self._blocks[-1].end_ns
+        ):
+            self._ordered = False
         self._blocks.append(_Stored(block.t0_ns, block.end_ns, block.times_ns(), block.samples))
         horizon = block.end_ns - self._keep_ns
         while self._blocks and self._blocks[0].end_ns <= horizon:
@@ -196,7 +202,7 @@ class SampleBuffer:
         """
         times, parts, gap, prev_end = [], [], False, None
         half = 0.5e9 / self.fs_hz if self.fs_hz else 0.0
-        for b in self._blocks:
+        for b in self._candidates(start_ns):
             if b.end_ns <= start_ns or b.t0_ns > end_ns:
                 continue
             hi = b.times <= end_ns if inclusive else b.times < end_ns
@@ -211,6 +217,20 @@ class SampleBuffer:
         if not parts:
             return np.zeros(0, np.int64), np.zeros((0, len(self.channels)), np.float32), False
         return np.concatenate(times), np.concatenate(parts), gap
+
+    def _candidates(self, start_ns: int) -> Sequence[_Stored] | deque[_Stored]:
+        """The blocks that may end after ``start_ns``, oldest first: with the blocks in time
+        order, only the newest ones, found from the end (the test points' feeds ask for the last
+        few blocks of a buffer of hundreds: scanning all of them was 5 % of a replay)."""
+        if not self._ordered:
+            return self._blocks
+        newest: list[_Stored] = []
+        for b in reversed(self._blocks):
+            if b.end_ns <= start_ns:
+                break
+            newest.append(b)
+        newest.reverse()
+        return newest
 
 
 def references(n_channels: int, max_references: int | None) -> tuple[int, ...] | None:
