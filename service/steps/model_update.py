@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from flutterwatch.predictor.errors import FlutterWatchError
-from flutterwatch.service.steps.alarms.types import ModePoint, PredictedLocus
+from flutterwatch.service.steps.alarms.types import ModePoint, PredictedLocus, sigma_missing
 
 #: the flutter search grid, as multiples of the lowest pre-test flutter speed (1 % steps)
 GRID_LOW, GRID_HIGH, GRID_POINTS = 0.6, 1.5, 91
@@ -150,11 +150,7 @@ class ModelUpdater:
         out = []
         for tp in self._points:
             for p in tp:
-                if (
-                    p.mode is None
-                    or not 1 <= p.mode <= self.n_model_modes
-                    or "sigma_missing" in p.quality
-                ):
+                if p.mode is None or not 1 <= p.mode <= self.n_model_modes or sigma_missing(p):
                     continue
                 w, sw = 2 * math.pi * p.frequency_hz, 2 * math.pi * p.frequency_hz_std
                 z, sz = p.damping_ratio, p.damping_ratio_std

@@ -32,7 +32,13 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from flutterwatch.service.config import AlarmConfig
-from flutterwatch.service.steps.alarms.types import LEVEL_RANK, Alarm, Assessment, ModePoint
+from flutterwatch.service.steps.alarms.types import (
+    LEVEL_RANK,
+    Alarm,
+    Assessment,
+    ModePoint,
+    sigma_missing,
+)
 
 Decision = Literal["go", "hold", "no-go"]
 DECISION_RANK: Mapping[str, int] = {"go": 0, "hold": 1, "no-go": 2}
@@ -161,6 +167,17 @@ def decide_next_point(
         p = present.get(m)
         if p is None:
             found.append(("hold", f"mode {m} was not identified at this test point"))
+        elif sigma_missing(p):  # e.g. ERA from one decay: how sure is unknown
+            evidence["damping_ratio"] = p.damping_ratio
+            evidence["damping_ratio_std"] = None
+            found.append(
+                (
+                    "hold",
+                    f"mode {m}: damping {100 * p.damping_ratio:.2f} % has no standard deviation "
+                    f"(its only estimate, {', '.join(p.quality) or 'no flags'}): not confidently "
+                    "positive",
+                )
+            )
         else:
             evidence["damping_ratio"] = p.damping_ratio
             evidence["damping_ratio_std"] = p.damping_ratio_std

@@ -24,6 +24,7 @@ from flutterwatch.service.steps.alarms.types import (
     ModePoint,
     PredictedLocus,
     fnum,
+    sigma_missing,
 )
 
 
@@ -32,11 +33,12 @@ def check_deviation(
 ) -> Assessment | None:
     """Assess one matched estimate against its predicted locus.
 
-    None (not evaluated) for an unmatched estimate, a mode without a locus, or an EAS outside the
-    locus's range (no extrapolation of the prediction).
+    None (not evaluated) for an unmatched estimate, a mode without a locus, an estimate without a
+    sigma (``sigma_missing``), or an EAS outside the locus's range (no extrapolation of the
+    prediction).
     """
-    if point.mode is None or locus is None:
-        return None
+    if point.mode is None or locus is None or sigma_missing(point):
+        return None  # (without the estimate's sigma, no difference in sigmas)
     pred = locus.at(point.airspeed_eas_m_s)
     if pred is None:
         return None

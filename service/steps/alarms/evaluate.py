@@ -20,6 +20,7 @@ from flutterwatch.service.steps.alarms.types import (
     ModePoint,
     PredictedLocus,
     mode_points,
+    sigma_missing,
 )
 from flutterwatch.service.steps.alarms.zw_margin import check_flutter_margins, predicted_flutter_eas
 
@@ -67,19 +68,24 @@ def evaluate_alarms(
             )
             if a is not None:
                 out.append(a)
+    # the fits weigh each point by its sigma: an estimate without one (its floor sigma would take
+    # nearly all the weight) is left out of them (``types.sigma_missing``)
+    measured = [tuple(m for m in tp if not sigma_missing(m)) for tp in history]
     if config.trend.enabled:
-        for p in latest:
+        for p in measured[-1]:
             if p.mode is None:
                 continue
-            series = [m for tp in history for m in tp if m.mode == p.mode]
+            series = [m for tp in measured for m in tp if m.mode == p.mode]
             a = check_trend(series, next_eas_m_s, config.trend, config.threshold, q)
             if a is not None:
                 out.append(a)
     if config.flutter_margin.enabled:
-        out += check_flutter_margins(history, next_eas_m_s, config.flutter_margin, q, loci, band_hz)
+        out += check_flutter_margins(
+            measured, next_eas_m_s, config.flutter_margin, q, loci, band_hz
+        )
     if config.discrete_margin.enabled:
         watched = [m for m, lo in (loci or {}).items() if predicted_flutter_eas(lo) is not None]
-        a = check_discrete_margin(history, next_eas_m_s, config.discrete_margin, q, watched)
+        a = check_discrete_margin(measured, next_eas_m_s, config.discrete_margin, q, watched)
         if a is not None:
             out.append(a)
     return tuple(out)

@@ -14,7 +14,14 @@ threshold is ``zeta_min = 0.015``. With the estimate's sigma:
 from __future__ import annotations
 
 from flutterwatch.service.config import QualityConfig, ThresholdConfig
-from flutterwatch.service.steps.alarms.types import Alarm, AlarmLevel, Assessment, ModePoint, fnum
+from flutterwatch.service.steps.alarms.types import (
+    Alarm,
+    AlarmLevel,
+    Assessment,
+    ModePoint,
+    fnum,
+    sigma_missing,
+)
 
 
 def point_quality(p: ModePoint, quality: QualityConfig) -> list[str]:
@@ -47,8 +54,12 @@ def check_threshold(
         "upper_bound": fnum(z + k * s),
         "frequency_hz": fnum(point.frequency_hz),
     }
+    unknown = sigma_missing(point)  # no sigma: below the minimum, but not "confidently"
+    if unknown:
+        evidence["damping_ratio_std"] = None
+        evidence["upper_bound"] = None
     level: AlarmLevel | None = None
-    if z + k * s < zmin:
+    if not unknown and z + k * s < zmin:
         level = "warning"
     elif z < zmin:
         level = "caution"
@@ -67,8 +78,13 @@ def check_threshold(
             airspeed_eas_m_s=point.airspeed_eas_m_s,
             time_ns=point.time_ns,
             message=(
-                f"{name}: damping {100 * z:.2f} ± {100 * s:.2f} % is {bound}below the minimum "
-                f"{100 * zmin:g} % "
+                f"{name}: damping "
+                + (
+                    f"{100 * z:.2f} % (sigma unknown)"
+                    if unknown
+                    else f"{100 * z:.2f} ± {100 * s:.2f} %"
+                )
+                + f" is {bound}below the minimum {100 * zmin:g} % "
                 f"at {point.airspeed_eas_m_s:.1f} m/s EAS"
             ),
             evidence=evidence,

@@ -153,6 +153,13 @@ def _usable_sigma(s: float) -> bool:
     return math.isfinite(s) and s > 0
 
 
+def sigma_missing(p: ModePoint) -> bool:
+    """Whether the estimate came without a usable damping sigma (its ``SIGMA_FLOOR`` is a
+    placeholder, not a measurement): such a point raises at most a threshold caution and takes
+    no part in the fits and sigma tests (``evaluate.evaluate_alarms``)."""
+    return "sigma_missing" in p.quality
+
+
 def mode_points(
     condition: ConditionLike, estimates: Iterable[EstimateLike]
 ) -> tuple[ModePoint, ...]:
