@@ -340,6 +340,9 @@ def main(
             want_spectrum=want_spectrum,
             flag_late_join=start_ns is None,  # a range starts where chosen
             model=model,
+            # windows on a second core, each applied one hop after its end: reproducible
+            window_thread=True,
+            window_lag_s=pcfg.steps.segment.window_hop_s,
         )
         try:
             run_pipeline(paced, pipeline)

@@ -234,6 +234,7 @@ def main(
             source_stats=source.stats,
             want_spectrum=want_spectrum,
             model=model,
+            window_thread=True,  # ingest goes on while a window is identified
         )
         status = StatusService(session, config.keys, pipeline.status)
         log.info(
@@ -250,6 +251,8 @@ def main(
             if r is not None:
                 pipeline.process(r)
                 last_value = now
+            else:
+                pipeline.poll()  # a window identified meanwhile
             if config.exit_on_end_of_stream:
                 # the notice names each stream's last sequence number: stop once those arrived
                 # (it may overtake them: it travels on another key) and the streams stayed

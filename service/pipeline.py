@@ -31,11 +31,12 @@ from collections import deque
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from flutterwatch.service import wire
 from flutterwatch.service.clock import Clock, WallClock
-from flutterwatch.service.config import (
-    PipelineConfig,
-)
+from flutterwatch.service.config import IdentifyConfig, PipelineConfig
 from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.events import (
     AlarmEvent,
@@ -75,6 +76,7 @@ from flutterwatch.service.steps.excitation_step import Excitation, cross_check, 
 from flutterwatch.service.steps.identify_step import (
     IdentResult,
     SampleBuffer,
+    Spectrum,
     TestPointAccumulator,
     _band,
     identify_window,
@@ -96,6 +98,7 @@ from flutterwatch.service.steps.segment import (
     WindowSchedule,
     dynamic_pressure_pa,
 )
+from flutterwatch.service.steps.window_jobs import WindowJobs
 from flutterwatch.service.stream import Received, SourceStats
 
 if TYPE_CHECKING:
@@ -123,6 +126,10 @@ class Pipeline:
         state received is not its first (a late join); off for a replay of a chosen range
     model : the pre-test :class:`flutterwatch.predictor.model.Model` the loci were predicted from: updated
         after every test point (:mod:`flutterwatch.service.steps.model_update`); None: skipped, with a note
+    window_thread : identify sliding windows on a background thread
+        (:mod:`flutterwatch.service.steps.window_jobs`; the estimates and alarms are the same)
+    window_lag_s : with ``window_thread``, apply a window's result once the data reach its end
+        plus this [s] (replay: reproducible event times); None: as soon as it is ready (live)
     """
 
     def __init__(
@@ -137,6 +144,8 @@ class Pipeline:
         want_spectrum: bool = False,
         flag_late_join: bool = True,
         model: object | None = None,
+        window_thread: bool = False,
+        window_lag_s: float | None = None,
     ) -> None:
         self.config = config if config is not None else PipelineConfig()
         self.loci = loci
@@ -197,6 +206,9 @@ class Pipeline:
         self._open: list[tuple[TestPointStart, TestPointAccumulator]] = []
         self._ending: list[tuple[TestPointEnd, TestPointAccumulator]] = []
         self._windows: deque[Window] = deque()
+        self.window_jobs: WindowJobs[tuple[IdentResult, Spectrum | None]] = WindowJobs(
+            window_thread, None if window_lag_s is None else round(window_lag_s * 1e9)
+        )
         self._flight: deque[tuple[int, float, str]] = deque()
         self._accel_end: int | None = None
         self._flight_t: int | None = None
@@ -314,6 +326,12 @@ class Pipeline:
                 del self._eos[s]
                 self._consume(self.order.end(s))
 
+    def poll(self) -> None:
+        """Apply the sliding windows identified on the window thread since the last value (the
+        live loop calls this while no value comes)."""
+        if self.window_jobs.pending:
+            self._take_windows()
+
     def finish(self) -> None:
         """End of the data: everything held, close the open test point, identify everything
         pending."""
@@ -327,6 +345,7 @@ class Pipeline:
     def close(self) -> None:
         """Close every sink, a disabled one too (it may still finish its file); a failure is
         counted and reported (``health()["sinks"]``) like any sink failure, never raised."""
+        self.window_jobs.close()
         for s in self.sinks:
             try:
                 s.close()
@@ -474,6 +493,7 @@ class Pipeline:
 
     def _drain(self, force: bool = False) -> None:
         self._catch_up()
+        self._take_windows(force)
         todo: list[tuple[int, int, object]] = []
         for tp in self._ending:
             if force or tp[1].ready(self._accel_end):
@@ -486,11 +506,13 @@ class Pipeline:
         todo.sort(key=lambda x: (x[0], x[1]))  # data-time order, test point first on a tie
         for _, kind, item in todo:
             if kind == 0:
+                self._take_windows(all_=True)  # the windows before it come first
                 self._ending.remove(item)  # type: ignore[arg-type]
                 self._finish_test_point(*item)  # type: ignore[misc]
             else:
                 self._windows.remove(item)  # type: ignore[arg-type]
-                self._finish_window(item)  # type: ignore[arg-type]
+                self._start_window(item)  # type: ignore[arg-type]
+        self._take_windows(force)
 
     def _finish_test_point(self, ev: TestPointEnd, acc: TestPointAccumulator) -> None:
         res = acc.result()
@@ -624,7 +646,8 @@ class Pipeline:
         )
         self._emit(ModelUpdateEvent(label, ev.airspeed_eas_m_s, ev.end_ns, up, msg, notes))
 
-    def _finish_window(self, w: Window) -> None:
+    def _start_window(self, w: Window) -> None:
+        """Cut a due window's samples and identify them (inline or on the window thread)."""
         fs = self.buffer.fs_hz
         if fs is None:
             return
@@ -632,16 +655,42 @@ class Pipeline:
         if len(t) == 0:
             return
         eas = self._mean_eas(w.start_ns, w.end_ns)
-        res = identify_window(
-            t, x, fs, self.buffer.channels, self.config.identify, self.loci, gap=gap, eas_m_s=eas
-        )  # sub-bands follow the loci at this EAS
+        label = self._window_label(w.start_ns, w.end_ns)
+        self.window_jobs.submit(
+            (w, eas, label),
+            w.end_ns,
+            _identify_window,
+            t,
+            x,
+            fs,
+            self.buffer.channels,
+            self.config.identify,
+            self.loci,
+            gap,
+            eas,
+            self.want_spectrum,
+            w.end_ns,
+        )
+
+    def _take_windows(self, all_: bool = False) -> None:
+        """Apply the results of the windows due (all of them with ``all_``), in order."""
+        for (w, eas, label), (res, spectrum) in self.window_jobs.take(self._accel_end, all_):
+            self._apply_window(w, eas, label, res, spectrum)
+
+    def _apply_window(
+        self,
+        w: Window,
+        eas: float | None,
+        label: str,
+        res: IdentResult,
+        spectrum: Spectrum | None,
+    ) -> None:
         flags: tuple[str, ...] = ()
         if eas is None:
             modes = tuple(MatchedMode(e) for e in res.modes)
             flags = ("no_air_data",)
         else:
             modes, flags = self.matcher.match(res.modes, eas, res.channels)
-        label = self._window_label(w.start_ns, w.end_ns)
         msg = self._estimate_msg(
             w.end_ns,
             label,
@@ -652,15 +701,6 @@ class Pipeline:
             modes,
             (*res.quality, *flags),
         )
-        spectrum = None
-        if self.want_spectrum:
-            try:
-                band = _band(self.config.identify, self.loci, fs)
-            except ConfigError:
-                band = None
-            spectrum = window_spectrum(
-                w.end_ns, x, fs, self.buffer.channels, self.config.identify, band
-            )
         self._note_failure(res)
         self._emit(EstimateEvent(msg, modes, res, spectrum, None))
         level = self.config.monitor.window_alarm_level
@@ -827,6 +867,30 @@ class Pipeline:
         self.last_error = f"{name}: {health.last_error}"
         if health.disabled:
             self.last_error += " (disabled)"
+
+
+def _identify_window(
+    t: NDArray[np.int64],
+    x: NDArray[np.float32],
+    fs: float,
+    channels: tuple[str, ...],
+    config: IdentifyConfig,
+    loci: LociFile | None,
+    gap: bool,
+    eas: float | None,
+    want_spectrum: bool,
+    end_ns: int,
+) -> tuple[IdentResult, Spectrum | None]:
+    """A window's identification and spectrum: pure, run on the window thread."""
+    res = identify_window(t, x, fs, channels, config, loci, gap=gap, eas_m_s=eas)
+    spectrum = None
+    if want_spectrum:
+        try:
+            band = _band(config, loci, fs)
+        except ConfigError:
+            band = None
+        spectrum = window_spectrum(end_ns, x, fs, channels, config, band)
+    return res, spectrum
 
 
 def _label(ev: TestPointStart | TestPointEnd) -> str:
