@@ -281,20 +281,32 @@ def timings(quick: bool, loci_path: str) -> None:
         sched["points"] = sched["points"][:2]
     msgs = list(_received(simulated_messages(sched, seed=1)))
     data_s = sum(m.value.samples.shape[0] / m.value.fs_hz for m in msgs if m.stream == "accel")
-    for label, cfg in (
-        ("test points + sliding windows", {}),
-        ("test points only", {"monitor": {"sliding": False}}),
+    p_hop = config_from_dict({}).steps.segment.window_hop_s
+    # CPU time of the inline pipeline, and the wall time with the windows in their worker (as
+    # monitor and replay run them; replay's lag: one hop)
+    for label, cfg, thread in (
+        ("test points + sliding windows", {}, False),
+        ("test points + sliding windows, window worker", {}, True),
+        ("test points only", {"monitor": {"sliding": False}}, False),
     ):
         sink = _Collect()
         p = Pipeline(
-            config_from_dict(cfg), loci, sinks=[sink], clock=VirtualClock(), run_id="bench"
+            config_from_dict(cfg),
+            loci,
+            sinks=[sink],
+            clock=VirtualClock(),
+            run_id="bench",
+            window_worker=thread,
+            window_lag_s=p_hop if thread else None,
         )
-        t0 = time.process_time()
+        t0, w0 = time.process_time(), time.perf_counter()
         run_pipeline(msgs, p)
-        dt = time.process_time() - t0
+        p.close()
+        dt, wall = time.process_time() - t0, time.perf_counter() - w0
         print(
             f"   demo session, {data_s:.0f} s at 512 Hz, 10 channels, loci, {label}: "
-            f"{dt:.1f} s CPU, {data_s / dt:.1f}x real time"
+            f"{dt:.1f} s CPU, {wall:.1f} s wall: {data_s / dt:.1f}x real time (CPU), "
+            f"{data_s / wall:.1f}x (wall)"
         )
 
 

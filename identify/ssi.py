@@ -16,7 +16,7 @@ import math
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -73,8 +73,6 @@ BANDWIDTH_FLOOR = 0.005
 
 _LIMITED = threading.local()  # the BLAS thread limit this thread's blas_limits set, if any
 _CONTROLLER: list[ThreadpoolController] = []  # made once (finding the libraries costs ~1.2 ms)
-_SHARED_LOCK = threading.Lock()
-_SHARED: dict[str, Any] = {"threads": None, "users": 0, "limiter": None}  # the process-wide hold
 
 
 def _controller() -> ThreadpoolController:
@@ -86,49 +84,20 @@ def _controller() -> ThreadpoolController:
 @contextlib.contextmanager
 def blas_limits(threads: int | None) -> Iterator[None]:
     """Context limiting BLAS threads (threadpoolctl), or a no-op for None and inside a context
-    that already set the same limit (the sub-bands' and the pipeline's steps nest these).
-
-    The limit is process-wide (a BLAS library has one thread count), so threads that ask for the
-    same limit share one hold, restored when the last of them leaves: the pipeline's thread and
-    its window thread (:mod:`flutterwatch.service.steps.window_jobs`) both run inside it, and
-    one leaving never lifts the limit under the other (an estimate computed with a different
-    BLAS thread count differs in its last bits). One ``ThreadpoolController`` serves every call:
-    ``threadpool_limits`` looks the BLAS libraries up again each time (1.2 ms against 0.04 ms,
-    ~4 % of a replay with sliding windows); numpy's and scipy's are loaded by then (this module
-    imports both)."""
+    that already set the same limit (the sub-bands' and the pipeline's steps nest these). One
+    ``ThreadpoolController`` serves every call: ``threadpool_limits`` looks the BLAS libraries
+    up again each time (1.2 ms against 0.04 ms, ~4 % of a replay with sliding windows); numpy's
+    and scipy's are loaded by then (this module imports both)."""
     if threads is None or getattr(_LIMITED, "threads", None) == threads:
         yield
         return
     outer = getattr(_LIMITED, "threads", None)
-    with _SHARED_LOCK:
-        shared = _SHARED["users"] > 0 and _SHARED["threads"] == threads
-        if shared:
-            _SHARED["users"] += 1
-        elif _SHARED["users"] == 0:
-            _SHARED.update(
-                threads=threads,
-                users=1,
-                limiter=_controller().limit(limits=threads, user_api="blas"),
-            )
-            shared = True
-    if not shared:  # another limit is held by another thread: this one's own, as before
-        with _controller().limit(limits=threads, user_api="blas"):
-            _LIMITED.threads = threads
-            try:
-                yield
-            finally:
-                _LIMITED.threads = outer
-        return
-    _LIMITED.threads = threads
-    try:
-        yield
-    finally:
-        _LIMITED.threads = outer
-        with _SHARED_LOCK:
-            _SHARED["users"] -= 1
-            if _SHARED["users"] == 0:
-                _SHARED["limiter"].restore_original_limits()
-                _SHARED.update(threads=None, limiter=None)
+    with _controller().limit(limits=threads, user_api="blas"):
+        _LIMITED.threads = threads
+        try:
+            yield
+        finally:
+            _LIMITED.threads = outer
 
 
 class SSICov:

@@ -340,9 +340,11 @@ def main(
             want_spectrum=want_spectrum,
             flag_late_join=start_ns is None,  # a range starts where chosen
             model=model,
-            # windows on a second core, each applied one hop after its end: reproducible
-            window_thread=True,
-            window_lag_s=pcfg.steps.segment.window_hop_s,
+            # windows on a second core; as fast as possible, each applied once a window length
+            # of data has followed its end: reproducible event positions, and the worker has
+            # the next windows queued meanwhile; paced (to be watched), as soon as ready, live
+            window_worker=True,
+            window_lag_s=None if config.speed is not None else pcfg.steps.segment.window_length_s,
         )
         try:
             run_pipeline(paced, pipeline)

@@ -167,7 +167,9 @@ def main(
         },
     )
     console = ConsoleSink(out, sliding=config.print_windows)
-    sinks: list[Any] = [console]
+    # the console is the last sink: what it says is done (an estimate, an alarm) is already in
+    # the session file, the report and on zenoh, even if the process is killed the next instant
+    sinks: list[Any] = []
     closers: list[Any] = []
     session = open_session(config.zenoh)
     source = None
@@ -225,6 +227,7 @@ def main(
             want_spectrum = True
         sinks.append(ZenohSink(session, config.keys, auth=config.auth))
         sinks.append(report)
+        sinks.append(console)
         pipeline = Pipeline(
             config.pipeline,
             loci,
@@ -234,7 +237,7 @@ def main(
             source_stats=source.stats,
             want_spectrum=want_spectrum,
             model=model,
-            window_thread=True,  # ingest goes on while a window is identified
+            window_worker=True,  # ingest goes on while a window is identified
         )
         status = StatusService(session, config.keys, pipeline.status)
         log.info(

@@ -1,6 +1,8 @@
 """The monitoring pipeline: received values in, estimates, alarms and health out to sinks.
 
-One chain of small steps, run on one thread (the caller's)::
+One chain of small steps, run on the caller's thread (a sliding window's identification may run
+in a worker process: :mod:`flutterwatch.service.steps.window_jobs`; its result is applied here, in
+order)::
 
     Received ──► validate (steps/decode) ──► buffer + segment (steps/segment) ──► identify
     (steps/identify_step) ──► match (steps/match) ──► alarms (steps/alarms) ──► sinks
@@ -31,13 +33,9 @@ from collections import deque
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from numpy.typing import NDArray
-
 from flutterwatch.service import wire
 from flutterwatch.service.clock import Clock, WallClock
-from flutterwatch.service.config import IdentifyConfig, PipelineConfig
-from flutterwatch.service.errors import ConfigError
+from flutterwatch.service.config import PipelineConfig
 from flutterwatch.service.events import (
     AlarmEvent,
     DecisionEvent,
@@ -78,9 +76,7 @@ from flutterwatch.service.steps.identify_step import (
     SampleBuffer,
     Spectrum,
     TestPointAccumulator,
-    _band,
-    identify_window,
-    window_spectrum,
+    window_job,
 )
 from flutterwatch.service.steps.match import MatchedMode, Matcher
 from flutterwatch.service.steps.model_update import (
@@ -126,9 +122,9 @@ class Pipeline:
         state received is not its first (a late join); off for a replay of a chosen range
     model : the pre-test :class:`flutterwatch.predictor.model.Model` the loci were predicted from: updated
         after every test point (:mod:`flutterwatch.service.steps.model_update`); None: skipped, with a note
-    window_thread : identify sliding windows on a background thread
+    window_worker : identify sliding windows in a worker process
         (:mod:`flutterwatch.service.steps.window_jobs`; the estimates and alarms are the same)
-    window_lag_s : with ``window_thread``, apply a window's result once the data reach its end
+    window_lag_s : with ``window_worker``, apply a window's result once the data reach its end
         plus this [s] (replay: reproducible event times); None: as soon as it is ready (live)
     """
 
@@ -144,7 +140,7 @@ class Pipeline:
         want_spectrum: bool = False,
         flag_late_join: bool = True,
         model: object | None = None,
-        window_thread: bool = False,
+        window_worker: bool = False,
         window_lag_s: float | None = None,
     ) -> None:
         self.config = config if config is not None else PipelineConfig()
@@ -207,8 +203,13 @@ class Pipeline:
         self._ending: list[tuple[TestPointEnd, TestPointAccumulator]] = []
         self._windows: deque[Window] = deque()
         self.window_jobs: WindowJobs[tuple[IdentResult, Spectrum | None]] = WindowJobs(
-            window_thread, None if window_lag_s is None else round(window_lag_s * 1e9)
+            window_worker,
+            None if window_lag_s is None else round(window_lag_s * 1e9),
+            loci,
+            preload=(window_job.__module__,),
         )
+        if window_worker and opts.sliding:
+            self.window_jobs.start()  # imports while the source opens; inline until it is ready
         self._flight: deque[tuple[int, float, str]] = deque()
         self._accel_end: int | None = None
         self._flight_t: int | None = None
@@ -379,6 +380,7 @@ class Pipeline:
         # values a late-joining monitor never saw: the first sequence number received, per stream
         out["missed_before_join"] = dict(self._joined)
         out["windows_skipped"] = self.schedule.skipped
+        out["window_worker"] = self.window_jobs.health()
         out["identification_failures"] = self.counts["identification_failures"]
         out["sink_errors"] = self.counts["sink_errors"]
         out["sinks"] = {h.name: h.as_dict() for h in self._sink_health.values()}
@@ -493,7 +495,6 @@ class Pipeline:
 
     def _drain(self, force: bool = False) -> None:
         self._catch_up()
-        self._take_windows(force)
         todo: list[tuple[int, int, object]] = []
         for tp in self._ending:
             if force or tp[1].ready(self._accel_end):
@@ -501,25 +502,35 @@ class Pipeline:
         for w in self._windows:
             if force or self._window_ready(w):
                 todo.append((w.end_ns, 1, w))
-        if not todo:
-            return
+        # windows are submitted before the due ones are taken: the worker gets the next one
+        # before the pipeline waits for the last
         todo.sort(key=lambda x: (x[0], x[1]))  # data-time order, test point first on a tie
         for _, kind, item in todo:
             if kind == 0:
-                self._take_windows(all_=True)  # the windows before it come first
                 self._ending.remove(item)  # type: ignore[arg-type]
-                self._finish_test_point(*item)  # type: ignore[misc]
+                ev, acc = item  # type: ignore[misc]
+                # its identifications first (the worker goes on with the windows meanwhile),
+                # then the windows before it, then its estimate, alarms and decision
+                res, extra = acc.result(), self.excitation.finish(acc)
+                self._take_windows(all_=True)
+                self._finish_test_point(ev, res, extra)
             else:
                 self._windows.remove(item)  # type: ignore[arg-type]
                 self._start_window(item)  # type: ignore[arg-type]
         self._take_windows(force)
 
-    def _finish_test_point(self, ev: TestPointEnd, acc: TestPointAccumulator) -> None:
-        res = acc.result()
+    def _finish_test_point(
+        self,
+        ev: TestPointEnd,
+        res: IdentResult,
+        excitation: tuple[tuple[IdentResult, ...], tuple[str, ...]],
+    ) -> None:
+        """A test point's identification (``res``) and its input-output and free-decay ones
+        (``excitation``, issue 19) matched, emitted, assessed and decided on."""
         label = _label(ev)
         eas = ev.airspeed_eas_m_s
         modes, flags = self.matcher.match(res.modes, eas, res.channels, ev.density_kg_m3)
-        extra, in_flags = self.excitation.finish(acc)  # input-output and free decays, issue 19
+        extra, in_flags = excitation
         for r in extra:
             more, f2 = self.matcher.match(r.modes, eas, r.channels, ev.density_kg_m3)
             modes, flags = (
@@ -659,13 +670,12 @@ class Pipeline:
         self.window_jobs.submit(
             (w, eas, label),
             w.end_ns,
-            _identify_window,
+            window_job,
             t,
             x,
             fs,
             self.buffer.channels,
             self.config.identify,
-            self.loci,
             gap,
             eas,
             self.want_spectrum,
@@ -867,30 +877,6 @@ class Pipeline:
         self.last_error = f"{name}: {health.last_error}"
         if health.disabled:
             self.last_error += " (disabled)"
-
-
-def _identify_window(
-    t: NDArray[np.int64],
-    x: NDArray[np.float32],
-    fs: float,
-    channels: tuple[str, ...],
-    config: IdentifyConfig,
-    loci: LociFile | None,
-    gap: bool,
-    eas: float | None,
-    want_spectrum: bool,
-    end_ns: int,
-) -> tuple[IdentResult, Spectrum | None]:
-    """A window's identification and spectrum: pure, run on the window thread."""
-    res = identify_window(t, x, fs, channels, config, loci, gap=gap, eas_m_s=eas)
-    spectrum = None
-    if want_spectrum:
-        try:
-            band = _band(config, loci, fs)
-        except ConfigError:
-            band = None
-        spectrum = window_spectrum(end_ns, x, fs, channels, config, band)
-    return res, spectrum
 
 
 def _label(ev: TestPointStart | TestPointEnd) -> str:

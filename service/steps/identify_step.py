@@ -327,6 +327,32 @@ def window_spectrum(
     return Spectrum(int(time_ns), f, p, tuple(channels))
 
 
+def window_job(
+    loci: LociFile | None,
+    times: NDArray[np.int64],
+    samples: NDArray[np.float32],
+    fs_hz: float,
+    channels: tuple[str, ...],
+    config: IdentifyConfig,
+    gap: bool,
+    eas_m_s: float | None,
+    want_spectrum: bool,
+    end_ns: int,
+) -> tuple[IdentResult, Spectrum | None]:
+    """A sliding window's identification and (for display) spectrum: pure, so that it can run
+    in the window worker (:mod:`flutterwatch.service.steps.window_jobs`; ``loci`` first: it is
+    sent to the worker once)."""
+    res = identify_window(times, samples, fs_hz, channels, config, loci, gap=gap, eas_m_s=eas_m_s)
+    spectrum = None
+    if want_spectrum:
+        try:
+            band = _band(config, loci, fs_hz)
+        except ConfigError:
+            band = None
+        spectrum = window_spectrum(end_ns, samples, fs_hz, channels, config, band)
+    return res, spectrum
+
+
 # --------------------------------------------------------------------------- test points
 class TestPointAccumulator:
     """Streaming identification of one test point's samples in ``[start_ns, end_ns]``.

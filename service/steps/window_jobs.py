@@ -1,80 +1,204 @@
-"""Sliding windows identified on a background thread, their results taken in the pipeline's order.
+"""Sliding windows identified in a worker process, their results taken in the pipeline's order.
 
 A sliding window's identification is pure numerics on a copy of its samples (~70 ms for 16
-channels at 1 kHz, several times that for 32 channels at 2 kHz), and most of it runs in LAPACK,
-BLAS and scipy's filters, which release the GIL. On a background thread it overlaps with the
-pipeline's own work (ingest, the test points' covariance sums, the sinks): the live monitor keeps
-reading while a window is identified, and a replay runs faster on a second core.
+channels at 1 kHz, several times that for 32 channels at 2 kHz), and it is most of what a
+replay with sliding windows costs. Much of it is small numpy operations that hold the GIL, so a
+thread gains little (measured: 1.06x); a worker process runs it on the second core while the
+pipeline goes on with ingest, the test points' covariance sums and the sinks, and the live
+monitor keeps reading while a window is identified.
 
 What a window's result changes (its estimate, its alarms, the counters) is applied on the
 pipeline's thread, in the order the windows were submitted, and always before a later test point
 is finished (:meth:`WindowJobs.take` with ``all_=True``), so the sequence of estimates and alarms
-is the one the inline pipeline produces. When a result is applied:
+is the one the inline pipeline produces. The worker computes the same numbers (the same code and
+libraries, one BLAS thread, the samples pickled exactly). When a result is applied:
 
 * ``lag_ns`` None (the live monitor): as soon as it is ready, checked at every value received;
 * ``lag_ns`` set (replay): once the data reach the window's end plus ``lag_ns``, waiting for it if
-  need be; where the results show up among the other events then depends on the data times only,
-  so a replay's status snapshots and log times are reproducible as well as its estimates.
+  need be; where the results land among the other events then depends on the data times only, so
+  a replay's status snapshots and log times are reproducible as well as its estimates.
 
-With ``background=False`` a window is identified when submitted and applied at once (the
-pipeline of version one, and what the unit tests of the pipeline use).
-
-**BLAS threads.** An estimate computed with another BLAS thread count differs in its last bits,
-and OpenBLAS does not reliably take a thread count set from a thread other than the one that set
-it last. So the submitting thread holds the limit (``blas_threads``, one by default, as the
-estimators' own) from the first window submitted until the last one is taken: the window
-thread's estimators then run inside that hold (:func:`flutterwatch.identify.ssi.blas_limits`
-shares it) and never set the count themselves.
+The worker is this module run as a program (``python -m``, not :mod:`multiprocessing`: no fork of
+a process holding zenoh's threads, no re-import of the caller's main script, and it can start
+from a daemonic Dask worker); jobs and results are pickles on a pipe, written and read by two
+threads of the pipeline's process so that the pipeline never blocks on the pipe. It is started
+when the pipeline is made; until it has imported the identification (~1 s) windows are
+identified inline, so nothing waits for it. Where it cannot start, or dies, windows are
+identified inline, the lost ones again: the estimates are the same either way. With
+``background=False`` a window is identified when submitted and applied at once (the pipeline's
+unit tests).
 """
 
 from __future__ import annotations
 
-import contextlib
+import importlib
+import os
+import pickle
+import queue
+import subprocess
+import sys
+import threading
 from collections import deque
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass
-from typing import Any, Generic, TypeVar
-
-from flutterwatch.identify.ssi import blas_limits
+from typing import Any, BinaryIO, Generic, TypeVar
 
 T = TypeVar("T")
 
 
-@dataclass(frozen=True, slots=True)
+class WorkerLost(RuntimeError):
+    """The worker process ended (killed, crashed) before it returned a job's result."""
+
+
+@dataclass(slots=True)
 class _Job(Generic[T]):
     key: Any  # what the pipeline needs to apply the result (the window, its label, its EAS)
     end_ns: int  # the window's end [ns, data time]
+    fn: Callable[..., T]
+    args: tuple[Any, ...]
     future: Future[T]
 
 
+class _Worker:
+    """The worker process and the two threads that feed it and read its results."""
+
+    def __init__(self, context: Any, preload: tuple[str, ...]) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", __name__],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"},
+        )
+        self.ready: Future[bool] = Future()
+        self._futures: dict[int, Future[Any]] = {}
+        self._lock = threading.Lock()
+        self._next = 0
+        self._out: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._out.put(pickle.dumps((context, preload), pickle.HIGHEST_PROTOCOL))
+        self._dead = False
+        threading.Thread(target=self._write, name="flutterwatch-window-in", daemon=True).start()
+        threading.Thread(target=self._read, name="flutterwatch-window-out", daemon=True).start()
+
+    def submit(self, fn: Callable[..., Any], args: tuple[Any, ...]) -> Future[Any]:
+        fut: Future[Any] = Future()
+        with self._lock:
+            if self._dead:
+                raise WorkerLost("the window worker has ended")
+            n = self._next
+            self._next += 1
+            self._futures[n] = fut
+        self._out.put(pickle.dumps((n, fn, args), pickle.HIGHEST_PROTOCOL))
+        return fut
+
+    def _write(self) -> None:
+        pipe = self.proc.stdin
+        assert pipe is not None
+        try:
+            while (msg := self._out.get()) is not None:
+                pipe.write(len(msg).to_bytes(8, "little") + msg)
+                pipe.flush()
+        except (OSError, ValueError):
+            pass  # the worker is gone: the reader fails what was pending
+        finally:
+            try:
+                pipe.close()
+            except OSError:
+                pass
+
+    def _read(self) -> None:
+        pipe = self.proc.stdout
+        assert pipe is not None
+        try:
+            while (msg := _read_msg(pipe)) is not None:
+                n, ok, value = pickle.loads(msg)
+                if n < 0:
+                    self.ready.set_result(True)
+                    continue
+                with self._lock:
+                    fut = self._futures.pop(n)
+                if ok:
+                    fut.set_result(value)
+                else:
+                    fut.set_exception(value)
+        except Exception as exc:  # noqa: BLE001 - a broken pipe or pickle: the worker is lost
+            lost: BaseException = exc
+        else:
+            lost = WorkerLost(f"the window worker ended (exit code {self.proc.wait()})")
+        with self._lock:
+            self._dead = True
+            pending, self._futures = list(self._futures.values()), {}
+        if not self.ready.done():
+            self.ready.set_exception(lost)
+        for fut in pending:
+            fut.set_exception(lost)
+
+    def close(self) -> None:
+        self._out.put(None)  # end of input: the worker finishes its job and exits
+        try:
+            self.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+def _read_msg(pipe: BinaryIO) -> bytes | None:
+    head = pipe.read(8)
+    if len(head) < 8:
+        return None
+    size = int.from_bytes(head, "little")
+    body = pipe.read(size)
+    if len(body) < size:
+        return None
+    return body
+
+
 class WindowJobs(Generic[T]):
-    """Window identifications, run inline or on one background thread, taken in order.
+    """Window identifications, run inline or in one worker process, taken in order.
 
     Parameters
     ----------
-    background : identify on a background thread (else at submission)
+    background : identify in a worker process (else at submission)
     lag_ns : None to take a result as soon as it is ready; else once the data reach the
         window's end plus this [ns] (deterministic), waiting for it then
-    blas_threads : the BLAS thread limit held while windows are in flight (background only)
+    context : passed first to every job (sent to the worker once: the loci)
+    preload : modules the worker imports before it says it is ready
+
+    A job is ``fn(context, *args)``: a module-level function (picklable) that must not touch
+    the pipeline's state.
     """
 
     def __init__(
-        self, background: bool = False, lag_ns: int | None = None, blas_threads: int | None = 1
+        self,
+        background: bool = False,
+        lag_ns: int | None = None,
+        context: Any = None,
+        preload: tuple[str, ...] = (),
     ) -> None:
         if lag_ns is not None and lag_ns < 0:
             raise ValueError(f"lag_ns must be None or >= 0, got {lag_ns}")
         self.lag_ns = lag_ns
-        self._pool = (
-            ThreadPoolExecutor(1, thread_name_prefix="flutterwatch-window") if background else None
-        )
+        self.context = context
+        self.preload = preload
+        self.background = background
+        self.in_worker = 0  # windows identified in the worker
+        self.fallbacks = 0  # windows identified again inline, lost with the worker
+        self.error = ""  # why the worker could not be used, "" when it could
+        self._worker: _Worker | None = None
         self._jobs: deque[_Job[T]] = deque()
-        self._blas_threads = blas_threads
-        self._hold: contextlib.ExitStack | None = None
 
-    @property
-    def background(self) -> bool:
-        return self._pool is not None
+    def start(self, wait: bool = False, timeout_s: float = 60.0) -> None:
+        """Start the worker now (it imports the identification meanwhile); ``wait``: until it
+        is ready (or could not start)."""
+        w = self._live()
+        if wait and w is not None:
+            try:
+                w.ready.result(timeout_s)
+            except Exception as exc:  # noqa: BLE001 - then inline, as when it cannot start
+                self._give_up(exc)
+
+    def health(self) -> dict[str, Any]:
+        """For the health report (data only: which window ran where depends on timing)."""
+        return {"worker": self.background, "fallbacks": self.fallbacks, "error": self.error}
 
     @property
     def pending(self) -> int:
@@ -82,24 +206,24 @@ class WindowJobs(Generic[T]):
         return len(self._jobs)
 
     def submit(self, key: Any, end_ns: int, fn: Callable[..., T], *args: Any) -> None:
-        """Identify a window: ``fn(*args)`` (pure: it must not touch the pipeline's state)."""
-        if self._pool is not None:
-            if self._hold is None:
-                self._hold = contextlib.ExitStack()
-                self._hold.enter_context(blas_limits(self._blas_threads))
-            fut = self._pool.submit(fn, *args)
-        else:
-            fut = Future()
+        """Identify a window: ``fn(context, *args)``."""
+        fut: Future[T] | None = None
+        w = self._live()
+        if w is not None and w.ready.done() and w.ready.exception() is None:
             try:
-                fut.set_result(fn(*args))
-            except BaseException as exc:  # noqa: BLE001 - re-raised by take(), like the thread's
-                fut.set_exception(exc)
-        self._jobs.append(_Job(key, end_ns, fut))
+                fut = w.submit(fn, args)
+                self.in_worker += 1
+            except WorkerLost as exc:
+                self._give_up(exc)
+        if fut is None:  # no worker (yet): here and now
+            fut = self._inline(fn, args)
+        self._jobs.append(_Job(key, end_ns, fn, args, fut))
 
     def take(self, data_end_ns: int | None, all_: bool = False) -> Iterator[tuple[Any, T]]:
         """The (key, result) of the windows due, oldest first; ``all_``: every one, waiting.
 
-        A job that raised re-raises here (a bug in the identification, as it would inline)."""
+        A job that raised re-raises here (a bug in the identification, as it would inline); a
+        job lost with the worker is identified again, inline."""
         while self._jobs:
             job = self._jobs[0]
             if not (all_ or self._due(job, data_end_ns)):
@@ -107,26 +231,92 @@ class WindowJobs(Generic[T]):
             self._jobs.popleft()
             try:
                 result = job.future.result()
-            finally:
-                self._release()
+            except (WorkerLost, OSError, EOFError, pickle.UnpicklingError) as exc:
+                self._give_up(exc)
+                self.fallbacks += 1
+                result = self._inline(job.fn, job.args).result()
             yield job.key, result
 
-    def _release(self) -> None:
-        if self._hold is not None and not self._jobs:
-            self._hold.close()  # nothing in flight: the limit as it was
-            self._hold = None
-
     def _due(self, job: _Job[T], data_end_ns: int | None) -> bool:
-        if self._pool is None:
+        if not self.background:
             return True
         if self.lag_ns is None:
             return job.future.done()
         return data_end_ns is not None and data_end_ns >= job.end_ns + self.lag_ns
 
+    def _inline(self, fn: Callable[..., T], args: tuple[Any, ...]) -> Future[T]:
+        fut: Future[T] = Future()
+        try:
+            fut.set_result(fn(self.context, *args))
+        except BaseException as exc:  # noqa: BLE001 - re-raised by take(), like the worker's
+            fut.set_exception(exc)
+        return fut
+
+    def _live(self) -> _Worker | None:
+        if not self.background or self.error:
+            return None
+        if self._worker is None:
+            try:
+                self._worker = _Worker(self.context, self.preload)
+            except Exception as exc:  # noqa: BLE001 - no process: inline
+                self._give_up(exc)
+                return None
+        if self._worker.ready.done() and self._worker.ready.exception() is not None:
+            self._give_up(self._worker.ready.exception())  # type: ignore[arg-type]
+            return None
+        return self._worker
+
+    def _give_up(self, exc: BaseException) -> None:
+        self.error = self.error or f"window worker unavailable: {type(exc).__name__}: {exc}"
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
+
     def close(self) -> None:
-        """Stop the thread; windows not taken are dropped (the pipeline takes them all in
+        """Stop the worker; windows not taken are dropped (the pipeline takes them all in
         ``finish``)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
         self._jobs.clear()
-        self._release()
+
+
+# --------------------------------------------------------------------------- the worker
+def _serve(inp: BinaryIO, out: BinaryIO) -> None:
+    """The worker's loop: the context and the modules to import, then jobs until end of input."""
+    msg = _read_msg(inp)
+    if msg is None:
+        return
+    context, preload = pickle.loads(msg)
+    for name in preload:
+        importlib.import_module(name)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")  # as the pipeline's estimators
+
+    def send(n: int, ok: bool, value: Any) -> None:
+        try:
+            data = pickle.dumps((n, ok, value), pickle.HIGHEST_PROTOCOL)
+        except Exception as exc:  # noqa: BLE001 - an unpicklable exception: say what it was
+            data = pickle.dumps((n, False, RuntimeError(f"{value!r} ({exc})")))
+        out.write(len(data).to_bytes(8, "little") + data)
+        out.flush()
+
+    send(-1, True, None)
+    while (msg := _read_msg(inp)) is not None:
+        n, fn, args = pickle.loads(msg)
+        try:
+            value, ok = fn(context, *args), True
+        except Exception as exc:  # noqa: BLE001 - re-raised in the pipeline where it is taken
+            value, ok = exc, False
+        send(n, ok, value)
+
+
+def main() -> None:
+    out = os.fdopen(os.dup(1), "wb")  # the results' pipe; what the jobs print goes to stderr
+    os.dup2(2, 1)
+    _serve(sys.stdin.buffer, out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,33 +1,30 @@
-"""Sliding windows on a background thread: the same estimates and alarms, in the same order.
+"""Sliding windows in a worker process: the same estimates and alarms, in the same order.
 
-The window thread changes when a window's result is applied, never what it is or where it sits
-among the other estimates and alarms: the inline pipeline is the reference, compared exactly.
+The worker changes where a window is identified and when its result is applied, never what it
+is or where it sits among the other estimates and alarms: the inline pipeline is the reference,
+compared exactly.
 """
 
 from __future__ import annotations
 
-import threading
+import os
+import signal
 import time
 
 import pytest
-from threadpoolctl import threadpool_info, threadpool_limits
+from threadpoolctl import threadpool_info
 
-from flutterwatch.identify.ssi import blas_limits
-from flutterwatch.service import pipeline as pipeline_module
 from flutterwatch.service.clock import VirtualClock
 from flutterwatch.service.config import config_from_dict
 from flutterwatch.service.events import AlarmEvent, EstimateEvent, StatusEvent
-from flutterwatch.service.pipeline import Pipeline, run_pipeline
+from flutterwatch.service.pipeline import Pipeline
+from flutterwatch.service.steps import window_jobs
 from flutterwatch.service.steps.window_jobs import WindowJobs
 from flutterwatch.service.stream import Received
 from tests.service.test_pipeline import CONFIG, Collect, labelled, received
 
 
-def blas_threads() -> int:
-    return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
-
-
-def run(msgs, window_thread: bool, window_lag_s: float | None = None) -> Collect:
+def run(msgs, worker: bool, lag_s: float | None = None) -> tuple[Pipeline, Collect]:
     sink = Collect()
     cfg = {**CONFIG, "monitor": {"window_alarm_level": "caution"}}
     p = Pipeline(
@@ -35,14 +32,19 @@ def run(msgs, window_thread: bool, window_lag_s: float | None = None) -> Collect
         sinks=[sink],
         clock=VirtualClock(),
         run_id="monitor",
-        window_thread=window_thread,
-        window_lag_s=window_lag_s,
+        window_worker=worker,
+        window_lag_s=lag_s,
     )
+    p.window_jobs.start(wait=True)  # else the first windows of a short run go inline
     try:
-        run_pipeline(msgs, p)
+        for r in msgs:
+            p.process(r)
+            if worker and lag_s is None:
+                time.sleep(0.002)  # a live source's pace: results come back between values
+        p.finish()
     finally:
         p.close()
-    return sink
+    return p, sink
 
 
 def outputs(sink: Collect) -> list[object]:
@@ -60,28 +62,37 @@ def msgs():
     return received(labelled(20.0, [(1.0, "TP1"), (8.0, ""), (11.0, "TP2"), (18.0, "")]))
 
 
+@pytest.fixture(scope="module")
+def inline(msgs):
+    return outputs(run(msgs, False)[1])
+
+
 @pytest.mark.parametrize("lag", [None, 0.0, 2.0, 30.0])
-def test_the_window_thread_gives_the_inline_estimates_and_alarms_in_order(msgs, lag):
-    inline = outputs(run(msgs, False))
+def test_the_worker_gives_the_inline_estimates_and_alarms_in_order(msgs, inline, lag):
     windows = [e for e in inline if getattr(e, "window", "") == "sliding"]
     assert len(windows) >= 7 and sum(getattr(e, "window", "") == "test_point" for e in inline) == 2
-    assert outputs(run(msgs, True, lag)) == inline  # bit for bit, the sequence numbers too
+    assert any(isinstance(e, tuple) for e in inline)  # alarms among them
+    p, sink = run(msgs, True, lag)
+    assert p.window_jobs.in_worker == len(windows)  # every one identified in the worker ...
+    assert outputs(sink) == inline  # ... bit for bit, the sequence numbers too
+    assert p.health()["window_worker"] == {"worker": True, "fallbacks": 0, "error": ""}
 
 
 def test_with_a_lag_the_results_come_at_data_times_reproducibly(msgs):
     # every event's position and every status snapshot the same in two runs: the lag makes
-    # where a window's estimate lands depend on the data, not on the thread's speed
+    # where a window's estimate lands depend on the data, not on the worker's speed
     def trace(sink: Collect) -> list[object]:
         return [
             (type(e).__name__, e.status["counts"] if isinstance(e, StatusEvent) else None)
             for e in sink.events
         ]
 
-    a, b = run(msgs, True, 2.0), run(msgs, True, 2.0)
+    _, a = run(msgs, True, 2.0)
+    _, b = run(msgs, True, 2.0)
     assert trace(a) == trace(b)
-    # and a sliding window's estimate comes once the data passed its end by the lag (2 s),
-    # not before, and without waiting much longer (blocks of 0.125 s, the flight state in step)
-    # (or at the end of the data, where finish() takes the rest)
+    # a sliding window's estimate comes once the data passed its end by the lag (2 s), not
+    # before and without waiting much longer (blocks of 0.125 s, the flight state in step),
+    # or at the end of the data, where finish() takes the rest
     last = max(e.value.end_ns for e in a.events if isinstance(e, Received) and e.stream == "accel")
     received_end, checked = 0, 0
     for e in a.events:
@@ -94,77 +105,89 @@ def test_with_a_lag_the_results_come_at_data_times_reproducibly(msgs):
     assert checked >= 7
 
 
-def test_jobs_are_taken_in_order_and_an_error_comes_out_where_it_is_taken():
-    jobs: WindowJobs[int] = WindowJobs(background=True)
-    gate = threading.Event()
+# ------------------------------------------------------------------ the jobs themselves
+def echo(context, v):
+    return context, v
 
-    def slow(v: int) -> int:
-        gate.wait(5)
-        return v
 
-    def fail() -> int:
-        raise RuntimeError("a bug")
+def sleepy(context, v, s):
+    time.sleep(s)
+    return v
 
-    jobs.submit("a", 10, slow, 1)
-    jobs.submit("b", 20, lambda: 2)
-    time.sleep(0.05)
+
+def fail(context):
+    raise RuntimeError("a bug in the job")
+
+
+def blas(context):
+    return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+
+def worker_pid(context):
+    return os.getpid()
+
+
+def started(context: object = "ctx", lag_ns: int | None = None) -> WindowJobs:
+    jobs: WindowJobs = WindowJobs(background=True, lag_ns=lag_ns, context=context)
+    jobs.start(wait=True)
+    assert jobs.error == "", jobs.error
+    return jobs
+
+
+def test_jobs_are_taken_in_order_with_the_context_and_an_error_comes_out_where_taken():
+    jobs = started()
+    jobs.submit("a", 10, sleepy, 1, 0.3)
+    jobs.submit("b", 20, echo, 2)
+    time.sleep(0.1)
     assert list(jobs.take(None)) == []  # the first is not done: the second waits behind it
-    gate.set()
-    assert list(jobs.take(None, all_=True)) == [("a", 1), ("b", 2)]
+    assert list(jobs.take(None, all_=True)) == [("a", 1), ("b", ("ctx", 2))]
+    assert jobs.in_worker == 2
     jobs.submit("c", 30, fail)
-    with pytest.raises(RuntimeError, match="a bug"):
+    with pytest.raises(RuntimeError, match="a bug in the job"):
         list(jobs.take(None, all_=True))
+    # the worker runs its numerics with one BLAS thread, whatever the process default
+    jobs.submit("d", 40, blas)
+    assert list(jobs.take(None, all_=True)) == [("d", 1)]
     jobs.close()
 
 
 def test_a_lag_takes_a_result_only_once_the_data_reach_it():
-    jobs: WindowJobs[int] = WindowJobs(background=True, lag_ns=5)
-    jobs.submit("a", 10, lambda: 1)
-    time.sleep(0.05)
+    jobs = started(lag_ns=5)
+    jobs.submit("a", 10, echo, 1)
+    time.sleep(0.3)
     assert list(jobs.take(14)) == [] and jobs.pending == 1
-    assert list(jobs.take(15)) == [("a", 1)] and jobs.pending == 0
-    inline: WindowJobs[int] = WindowJobs(background=False, lag_ns=5)
-    inline.submit("a", 10, lambda: 1)
-    assert list(inline.take(None)) == [("a", 1)]  # inline: applied at once
+    assert list(jobs.take(15)) == [("a", ("ctx", 1))] and jobs.pending == 0
+    jobs.close()
+    inline: WindowJobs = WindowJobs(background=False, lag_ns=5)
+    inline.submit("a", 10, echo, 1)
+    assert list(inline.take(None)) == [("a", (None, 1))]  # inline: applied at once
     with pytest.raises(ValueError, match="lag_ns"):
         WindowJobs(lag_ns=-1)
 
 
-def test_windows_run_with_one_blas_thread_and_the_limit_is_lifted_after(msgs, monkeypatch):
-    # an estimate computed with another BLAS thread count differs in its last bits: the window
-    # thread must run with the pipeline's one thread even where the process has more, while the
-    # pipeline's thread enters and leaves its own limits (the test points' estimators)
-    seen: list[int] = []
-    real = pipeline_module._identify_window
-
-    def spy(*args):
-        seen.append(blas_threads())
-        return real(*args)
-
-    monkeypatch.setattr(pipeline_module, "_identify_window", spy)
-    with threadpool_limits(limits=2, user_api="blas"):
-        if blas_threads() != 2:
-            pytest.skip("this BLAS cannot run 2 threads")
-        run(msgs, True, 2.0)
-        assert blas_threads() == 2  # the hold ended with the last window taken
-    assert len(seen) >= 7 and set(seen) == {1}
+def test_a_worker_killed_under_its_jobs_loses_none_of_them():
+    jobs = started()
+    jobs.submit("pid", 0, worker_pid)
+    ((_, pid),) = jobs.take(None, all_=True)
+    assert pid != os.getpid()
+    jobs.submit("a", 10, sleepy, 1, 2.0)
+    jobs.submit("b", 20, echo, 2)
+    time.sleep(0.3)
+    os.kill(pid, signal.SIGKILL)
+    assert list(jobs.take(None, all_=True)) == [("a", 1), ("b", ("ctx", 2))]  # again, inline
+    assert jobs.fallbacks == 2 and "WorkerLost" in jobs.error
+    jobs.submit("c", 30, echo, 3)  # and inline from then on
+    assert list(jobs.take(None)) == [("c", ("ctx", 3))] and jobs.in_worker == 3
+    jobs.close()
 
 
-def test_a_thread_joining_the_blas_limit_shares_the_hold():
-    with threadpool_limits(limits=2, user_api="blas"):
-        if blas_threads() != 2:
-            pytest.skip("this BLAS cannot run 2 threads")
-        seen: list[int] = []
+def test_where_no_process_can_start_the_windows_go_inline(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise OSError("no more processes")
 
-        def other() -> None:
-            with blas_limits(1):
-                seen.append(blas_threads())
-            seen.append(blas_threads())  # its leaving did not lift the holder's limit
-
-        with blas_limits(1):
-            t = threading.Thread(target=other)
-            t.start()
-            t.join(5)
-            seen.append(blas_threads())
-        assert seen == [1, 1, 1]
-        assert blas_threads() == 2  # the holder left last: restored
+    monkeypatch.setattr(window_jobs.subprocess, "Popen", refuse)
+    jobs: WindowJobs = WindowJobs(background=True, context="ctx")
+    jobs.start(wait=True)
+    jobs.submit("a", 10, echo, 1)
+    assert list(jobs.take(None)) == [("a", ("ctx", 1))]
+    assert "no more processes" in jobs.error and jobs.in_worker == 0
