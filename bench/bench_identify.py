@@ -281,9 +281,9 @@ def timings(quick: bool, loci_path: str) -> None:
         sched["points"] = sched["points"][:2]
     msgs = list(_received(simulated_messages(sched, seed=1)))
     data_s = sum(m.value.samples.shape[0] / m.value.fs_hz for m in msgs if m.stream == "accel")
-    p_hop = config_from_dict({}).steps.segment.window_hop_s
+    lag_s = config_from_dict({}).steps.segment.window_length_s  # as replay: one window length
     # CPU time of the inline pipeline, and the wall time with the windows in their worker (as
-    # monitor and replay run them; replay's lag: one hop)
+    # monitor and replay run them)
     for label, cfg, thread in (
         ("test points + sliding windows", {}, False),
         ("test points + sliding windows, window worker", {}, True),
@@ -297,7 +297,7 @@ def timings(quick: bool, loci_path: str) -> None:
             clock=VirtualClock(),
             run_id="bench",
             window_worker=thread,
-            window_lag_s=p_hop if thread else None,
+            window_lag_s=lag_s if thread else None,
         )
         t0, w0 = time.process_time(), time.perf_counter()
         run_pipeline(msgs, p)

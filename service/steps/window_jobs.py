@@ -1,11 +1,14 @@
 """Sliding windows identified in a worker process, their results taken in the pipeline's order.
 
 A sliding window's identification is pure numerics on a copy of its samples (~70 ms for 16
-channels at 1 kHz, several times that for 32 channels at 2 kHz), and it is most of what a
-replay with sliding windows costs. Much of it is small numpy operations that hold the GIL, so a
-thread gains little (measured: 1.06x); a worker process runs it on the second core while the
-pipeline goes on with ingest, the test points' covariance sums and the sinks, and the live
-monitor keeps reading while a window is identified.
+channels at 1 kHz, ~0.2 s for the demo's BAH session over its loci's sub-bands), and it is most
+of what a replay with sliding windows costs. Much of it is small numpy operations that hold the
+GIL, so a thread gains little (measured: 1.06x); worker processes run it on the other cores while
+the pipeline goes on with ingest, the test points' covariance sums and the sinks, and the live
+monitor keeps reading while a window is identified. One worker is started with the pipeline;
+another (up to ``max_workers``, default the CPU count) whenever every worker has a window queued
+behind the one it is identifying, so a live monitor that keeps up uses one, and a replay as
+fast as possible uses every core.
 
 What a window's result changes (its estimate, its alarms, the counters) is applied on the
 pipeline's thread, in the order the windows were submitted, and always before a later test point
@@ -133,12 +136,22 @@ class _Worker:
         for fut in pending:
             fut.set_exception(lost)
 
-    def close(self) -> None:
-        self._out.put(None)  # end of input: the worker finishes its job and exits
+    @property
+    def outstanding(self) -> int:
+        """Jobs sent whose result has not come back."""
+        with self._lock:
+            return len(self._futures)
+
+    def close(self, kill: bool = False) -> None:
+        """End of input: the worker finishes its jobs and exits (``kill``: at once)."""
+        self._out.put(None)
+        if kill:
+            self.proc.kill()
         try:
             self.proc.wait(timeout=5)
         except subprocess.TimeoutExpired:
             self.proc.kill()
+            self.proc.wait()
 
 
 def _read_msg(pipe: BinaryIO) -> bytes | None:
@@ -173,6 +186,7 @@ class WindowJobs(Generic[T]):
         lag_ns: int | None = None,
         context: Any = None,
         preload: tuple[str, ...] = (),
+        max_workers: int | None = None,
     ) -> None:
         if lag_ns is not None and lag_ns < 0:
             raise ValueError(f"lag_ns must be None or >= 0, got {lag_ns}")
@@ -180,19 +194,20 @@ class WindowJobs(Generic[T]):
         self.context = context
         self.preload = preload
         self.background = background
-        self.in_worker = 0  # windows identified in the worker
-        self.fallbacks = 0  # windows identified again inline, lost with the worker
-        self.error = ""  # why the worker could not be used, "" when it could
-        self._worker: _Worker | None = None
+        self.max_workers = max(1, max_workers if max_workers is not None else os.cpu_count() or 1)
+        self.in_worker = 0  # windows identified in a worker
+        self.fallbacks = 0  # windows identified again inline, lost with a worker
+        self.error = ""  # why the workers could not be used, "" when they could
+        self._workers: list[_Worker] = []
         self._jobs: deque[_Job[T]] = deque()
 
     def start(self, wait: bool = False, timeout_s: float = 60.0) -> None:
-        """Start the worker now (it imports the identification meanwhile); ``wait``: until it
-        is ready (or could not start)."""
-        w = self._live()
-        if wait and w is not None:
+        """Start the first worker now (it imports the identification meanwhile); ``wait``: until
+        it is ready (or could not start)."""
+        self._ready()
+        if wait and self._workers:
             try:
-                w.ready.result(timeout_s)
+                self._workers[0].ready.result(timeout_s)
             except Exception as exc:  # noqa: BLE001 - then inline, as when it cannot start
                 self._give_up(exc)
 
@@ -201,15 +216,25 @@ class WindowJobs(Generic[T]):
         return {"worker": self.background, "fallbacks": self.fallbacks, "error": self.error}
 
     @property
+    def workers(self) -> int:
+        """Worker processes started (and not given up)."""
+        return len(self._workers)
+
+    @property
     def pending(self) -> int:
         """Windows submitted whose result was not taken yet."""
         return len(self._jobs)
 
     def submit(self, key: Any, end_ns: int, fn: Callable[..., T], *args: Any) -> None:
-        """Identify a window: ``fn(context, *args)``."""
+        """Identify a window: ``fn(context, *args)``, in the ready worker with the fewest
+        windows outstanding; another worker is started (up to ``max_workers``) when every one
+        has a window queued behind the one it is identifying."""
         fut: Future[T] | None = None
-        w = self._live()
-        if w is not None and w.ready.done() and w.ready.exception() is None:
+        ready = self._ready()
+        if ready:
+            w = min(ready, key=lambda w: w.outstanding)
+            if w.outstanding >= 2 and len(ready) == len(self._workers) < self.max_workers:
+                self._start_one()  # used once it has imported
             try:
                 fut = w.submit(fn, args)
                 self.in_worker += 1
@@ -223,7 +248,7 @@ class WindowJobs(Generic[T]):
         """The (key, result) of the windows due, oldest first; ``all_``: every one, waiting.
 
         A job that raised re-raises here (a bug in the identification, as it would inline); a
-        job lost with the worker is identified again, inline."""
+        job lost with a worker is identified again, inline (and the workers are given up)."""
         while self._jobs:
             job = self._jobs[0]
             if not (all_ or self._due(job, data_end_ns)):
@@ -252,32 +277,42 @@ class WindowJobs(Generic[T]):
             fut.set_exception(exc)
         return fut
 
-    def _live(self) -> _Worker | None:
+    def _start_one(self) -> None:
+        try:
+            self._workers.append(_Worker(self.context, self.preload))
+        except Exception as exc:  # noqa: BLE001 - no process: inline
+            self._give_up(exc)
+
+    def _ready(self) -> list[_Worker]:
+        """The workers ready for a window (the first one started if none is)."""
         if not self.background or self.error:
-            return None
-        if self._worker is None:
-            try:
-                self._worker = _Worker(self.context, self.preload)
-            except Exception as exc:  # noqa: BLE001 - no process: inline
+            return []
+        if not self._workers:
+            self._start_one()
+        out = []
+        for w in self._workers:
+            if not w.ready.done():
+                continue
+            exc = w.ready.exception()
+            if exc is not None:
                 self._give_up(exc)
-                return None
-        if self._worker.ready.done() and self._worker.ready.exception() is not None:
-            self._give_up(self._worker.ready.exception())  # type: ignore[arg-type]
-            return None
-        return self._worker
+                return []
+            out.append(w)
+        return out
 
     def _give_up(self, exc: BaseException) -> None:
+        """A worker failed: every one is stopped, and windows are identified inline from now."""
         self.error = self.error or f"window worker unavailable: {type(exc).__name__}: {exc}"
-        if self._worker is not None:
-            self._worker.close()
-            self._worker = None
+        for w in self._workers:
+            w.close(kill=True)
+        self._workers = []
 
     def close(self) -> None:
-        """Stop the worker; windows not taken are dropped (the pipeline takes them all in
+        """Stop the workers; windows not taken are dropped (the pipeline takes them all in
         ``finish``)."""
-        if self._worker is not None:
-            self._worker.close()
-            self._worker = None
+        for w in self._workers:
+            w.close()
+        self._workers = []
         self._jobs.clear()
 
 

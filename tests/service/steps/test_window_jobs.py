@@ -127,8 +127,10 @@ def worker_pid(context):
     return os.getpid()
 
 
-def started(context: object = "ctx", lag_ns: int | None = None) -> WindowJobs:
-    jobs: WindowJobs = WindowJobs(background=True, lag_ns=lag_ns, context=context)
+def started(context: object = "ctx", lag_ns: int | None = None, workers: int = 1) -> WindowJobs:
+    jobs: WindowJobs = WindowJobs(
+        background=True, lag_ns=lag_ns, context=context, max_workers=workers
+    )
     jobs.start(wait=True)
     assert jobs.error == "", jobs.error
     return jobs
@@ -178,6 +180,29 @@ def test_a_worker_killed_under_its_jobs_loses_none_of_them():
     assert jobs.fallbacks == 2 and "WorkerLost" in jobs.error
     jobs.submit("c", 30, echo, 3)  # and inline from then on
     assert list(jobs.take(None)) == [("c", ("ctx", 3))] and jobs.in_worker == 3
+    jobs.close()
+
+
+def pid_after(context, s):
+    time.sleep(s)
+    return os.getpid()
+
+
+def test_a_backlog_starts_another_worker_and_both_take_windows():
+    jobs = started(workers=2)
+    for k in range(3):  # the first busy, two queued behind it: a backlog
+        jobs.submit(k, k, pid_after, 0.4)
+    assert jobs.workers == 2
+    deadline = time.monotonic() + 30
+    while len(jobs._ready()) < 2:  # the second one importing
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    for k in range(3, 9):
+        jobs.submit(k, k, pid_after, 0.2)
+    got = list(jobs.take(None, all_=True))
+    assert [k for k, _ in got] == list(range(9))  # in submission order, whoever ran them
+    assert len({pid for _, pid in got}) == 2 and os.getpid() not in {pid for _, pid in got}
+    assert jobs.workers == 2  # never more than max_workers
     jobs.close()
 
 
