@@ -120,6 +120,7 @@ def replay_session(job: SessionJob) -> SessionOutcome:
                     band=job.band,
                     test_point=job.test_point,
                     quiet=True,
+                    window_workers=0,  # the cluster's workers are the parallelism
                 ),
                 out=sink,
                 err=sink,

@@ -85,6 +85,9 @@ class ReplayConfig:
     publish : republish the streams on zenoh
     strict : a damaged file is an error instead of a warning
     quiet : no per-event console lines
+    window_workers : processes for the sliding windows' identifications (None: as many as
+        the backlog needs, up to the CPU count; 0: inline, in this process: a campaign's tasks,
+        already one per core)
     """
 
     session_path: str
@@ -106,8 +109,15 @@ class ReplayConfig:
     quiet: bool = False
     print_windows: bool = False
     model_path: str | None = None  # the model to update (default: recorded, or the loci's)
+    window_workers: int | None = None
 
     def __post_init__(self) -> None:
+        if self.window_workers is not None and not (
+            isinstance(self.window_workers, int) and self.window_workers >= 0
+        ):
+            raise ConfigError(
+                f"window_workers must be None or an integer >= 0, got {self.window_workers!r}"
+            )
         if self.rrd_path is not None and self.viewer_url is not None:
             raise ConfigError("give --rrd or --viewer, not both")
         if self.test_point is not None and (self.start_s is not None or self.end_s is not None):
@@ -343,8 +353,9 @@ def main(
             # windows on a second core; as fast as possible, each applied once a window length
             # of data has followed its end: reproducible event positions, and the worker has
             # the next windows queued meanwhile; paced (to be watched), as soon as ready, live
-            window_worker=True,
+            window_worker=config.window_workers != 0,
             window_lag_s=None if config.speed is not None else pcfg.steps.segment.window_length_s,
+            window_workers=config.window_workers,
         )
         try:
             run_pipeline(paced, pipeline)

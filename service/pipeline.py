@@ -126,6 +126,7 @@ class Pipeline:
         (:mod:`flutterwatch.service.steps.window_jobs`; the estimates and alarms are the same)
     window_lag_s : with ``window_worker``, apply a window's result once the data reach its end
         plus this [s] (replay: reproducible event times); None: as soon as it is ready (live)
+    window_workers : at most this many worker processes (None: the CPU count)
     """
 
     def __init__(
@@ -142,6 +143,7 @@ class Pipeline:
         model: object | None = None,
         window_worker: bool = False,
         window_lag_s: float | None = None,
+        window_workers: int | None = None,
     ) -> None:
         self.config = config if config is not None else PipelineConfig()
         self.loci = loci
@@ -207,6 +209,7 @@ class Pipeline:
             None if window_lag_s is None else round(window_lag_s * 1e9),
             loci,
             preload=(window_job.__module__,),
+            max_workers=window_workers or None,
         )
         if window_worker and opts.sliding:
             self.window_jobs.start()  # imports while the source opens; inline until it is ready

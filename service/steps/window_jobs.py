@@ -348,6 +348,11 @@ def _serve(inp: BinaryIO, out: BinaryIO) -> None:
 
 
 def main() -> None:
+    import signal
+
+    # Ctrl-C reaches the whole process group: the pipeline decides when its workers stop
+    # (end of input), a worker does not die with a traceback of its own
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     out = os.fdopen(os.dup(1), "wb")  # the results' pipe; what the jobs print goes to stderr
     os.dup2(2, 1)
     _serve(sys.stdin.buffer, out)

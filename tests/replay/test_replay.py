@@ -16,6 +16,7 @@ import pytest
 from flutterwatch import cli
 from flutterwatch.replay.run import ReplayConfig, main
 from flutterwatch.service import wire
+from flutterwatch.service.errors import ConfigError
 from flutterwatch.service.recording.reader import SessionReader
 from tests.replay.feed import SPEEDS, mode_truth, write_loci
 
@@ -59,6 +60,18 @@ def test_replay_reproduces_the_live_estimates_and_alarms_exactly(live, tmp_path)
         (m1,) = [m for m in tp["modes"] if m["predicted_mode"] == 1]
         assert m1["frequency_hz"] == pytest.approx(mode_truth(v)[0][0], rel=0.02)
         assert m1["predicted_frequency_hz"] == pytest.approx(mode_truth(v)[0][0], rel=1e-9)
+
+
+def test_the_window_workers_change_nothing(live):
+    # sliding windows in worker processes (the default) or inline in the replay's process (a
+    # campaign's tasks): the same estimates and alarms, bit for bit, in the same order
+    inline = main(ReplayConfig(str(live.mcap), quiet=True, window_workers=0))
+    default = main(ReplayConfig(str(live.mcap), quiet=True))
+    assert len([e for e in inline.estimates if e.window == "sliding"]) >= 10
+    assert anon(default.estimates) == anon(inline.estimates)
+    assert anon(default.alarms) == anon(inline.alarms)
+    with pytest.raises(ConfigError, match="window_workers"):
+        ReplayConfig(str(live.mcap), window_workers=-1)
 
 
 def test_pacing_changes_nothing_but_the_duration(live):
