@@ -101,6 +101,10 @@ if TYPE_CHECKING:
     from flutterwatch.predictor.locifile import LociFile
 
 ORDERED: tuple[wire.Stream, ...] = ("accel", "flight")  # the streams put in data-time order
+#: sliding windows submitted and not yet applied, at most: beyond it the pipeline waits for the
+#: oldest (memory stays bounded, and ingest is held back as inline, when the workers cannot keep
+#: up); replay's lag of one window length keeps ~5 in flight with the default schedule
+MAX_WINDOWS_IN_FLIGHT = 16
 
 
 # --------------------------------------------------------------------------- the pipeline
@@ -670,6 +674,9 @@ class Pipeline:
             return
         eas = self._mean_eas(w.start_ns, w.end_ns)
         label = self._window_label(w.start_ns, w.end_ns)
+        over = self.window_jobs.pending - (MAX_WINDOWS_IN_FLIGHT - 1)
+        if over > 0:  # windows come faster than the workers identify them: wait for the oldest
+            self._take_windows(oldest=over)  # (a count of windows: replay stays reproducible)
         self.window_jobs.submit(
             (w, eas, label),
             w.end_ns,
@@ -685,9 +692,11 @@ class Pipeline:
             w.end_ns,
         )
 
-    def _take_windows(self, all_: bool = False) -> None:
-        """Apply the results of the windows due (all of them with ``all_``), in order."""
-        for (w, eas, label), (res, spectrum) in self.window_jobs.take(self._accel_end, all_):
+    def _take_windows(self, all_: bool = False, oldest: int = 0) -> None:
+        """Apply the results of the windows due (all of them with ``all_``, at least the
+        ``oldest`` few), in order."""
+        jobs = self.window_jobs.take(self._accel_end, all_, oldest)
+        for (w, eas, label), (res, spectrum) in jobs:
             self._apply_window(w, eas, label, res, spectrum)
 
     def _apply_window(

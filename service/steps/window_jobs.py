@@ -244,15 +244,19 @@ class WindowJobs(Generic[T]):
             fut = self._inline(fn, args)
         self._jobs.append(_Job(key, end_ns, fn, args, fut))
 
-    def take(self, data_end_ns: int | None, all_: bool = False) -> Iterator[tuple[Any, T]]:
-        """The (key, result) of the windows due, oldest first; ``all_``: every one, waiting.
+    def take(
+        self, data_end_ns: int | None, all_: bool = False, oldest: int = 0
+    ) -> Iterator[tuple[Any, T]]:
+        """The (key, result) of the windows due, oldest first; ``all_``: every one, waiting;
+        ``oldest``: at least this many, waiting (a bound on what is in flight).
 
         A job that raised re-raises here (a bug in the identification, as it would inline); a
         job lost with a worker is identified again, inline (and the workers are given up)."""
         while self._jobs:
             job = self._jobs[0]
-            if not (all_ or self._due(job, data_end_ns)):
+            if not (all_ or oldest > 0 or self._due(job, data_end_ns)):
                 return
+            oldest -= 1
             self._jobs.popleft()
             try:
                 result = job.future.result()

@@ -14,6 +14,7 @@ import time
 import pytest
 from threadpoolctl import threadpool_info
 
+from flutterwatch.service import pipeline as pipeline_module
 from flutterwatch.service.clock import VirtualClock
 from flutterwatch.service.config import config_from_dict
 from flutterwatch.service.events import AlarmEvent, EstimateEvent, StatusEvent
@@ -76,6 +77,22 @@ def test_the_worker_gives_the_inline_estimates_and_alarms_in_order(msgs, inline,
     assert p.window_jobs.in_worker == len(windows)  # every one identified in the worker ...
     assert outputs(sink) == inline  # ... bit for bit, the sequence numbers too
     assert p.health()["window_worker"] == {"worker": True, "fallbacks": 0, "error": ""}
+
+
+def test_windows_in_flight_are_bounded_and_the_outputs_stay_the_same(msgs, inline, monkeypatch):
+    # a lag longer than the run would hold every window: the bound takes the oldest first
+    monkeypatch.setattr(pipeline_module, "MAX_WINDOWS_IN_FLIGHT", 3)
+    most = []
+    real = WindowJobs.submit
+
+    def submit(self, *args):
+        real(self, *args)
+        most.append(self.pending)
+
+    monkeypatch.setattr(WindowJobs, "submit", submit)
+    _, sink = run(msgs, True, 1000.0)
+    assert outputs(sink) == inline
+    assert max(most) == 3 and len(most) >= 7
 
 
 def test_with_a_lag_the_results_come_at_data_times_reproducibly(msgs):
