@@ -296,7 +296,7 @@ def timings(quick: bool, loci_path: str) -> None:
             sinks=[sink],
             clock=VirtualClock(),
             run_id="bench",
-            window_worker=thread,
+            window_workers=None if thread else 0,
             window_lag_s=lag_s if thread else None,
         )
         t0, w0 = time.process_time(), time.perf_counter()

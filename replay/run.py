@@ -353,9 +353,8 @@ def main(
             # windows on a second core; as fast as possible, each applied once a window length
             # of data has followed its end: reproducible event positions, and the worker has
             # the next windows queued meanwhile; paced (to be watched), as soon as ready, live
-            window_worker=config.window_workers != 0,
-            window_lag_s=None if config.speed is not None else pcfg.steps.segment.window_length_s,
             window_workers=config.window_workers,
+            window_lag_s=None if config.speed is not None else pcfg.steps.segment.window_length_s,
         )
         try:
             run_pipeline(paced, pipeline)

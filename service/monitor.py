@@ -237,7 +237,7 @@ def main(
             source_stats=source.stats,
             want_spectrum=want_spectrum,
             model=model,
-            window_worker=True,  # ingest goes on while a window is identified
+            window_workers=None,  # ingest goes on while a window is identified
         )
         status = StatusService(session, config.keys, pipeline.status)
         log.info(

@@ -126,11 +126,11 @@ class Pipeline:
         state received is not its first (a late join); off for a replay of a chosen range
     model : the pre-test :class:`flutterwatch.predictor.model.Model` the loci were predicted from: updated
         after every test point (:mod:`flutterwatch.service.steps.model_update`); None: skipped, with a note
-    window_worker : identify sliding windows in a worker process
-        (:mod:`flutterwatch.service.steps.window_jobs`; the estimates and alarms are the same)
-    window_lag_s : with ``window_worker``, apply a window's result once the data reach its end
-        plus this [s] (replay: reproducible event times); None: as soon as it is ready (live)
-    window_workers : at most this many worker processes (None: the CPU count)
+    window_workers : identify sliding windows in up to this many worker processes (None: the
+        CPU count; 0: inline) (:mod:`flutterwatch.service.steps.window_jobs`; the estimates and
+        alarms are the same)
+    window_lag_s : with workers, apply a window's result once the data reach its end plus this
+        [s] (replay: reproducible event times); None: as soon as it is ready (live)
     """
 
     def __init__(
@@ -145,9 +145,8 @@ class Pipeline:
         want_spectrum: bool = False,
         flag_late_join: bool = True,
         model: object | None = None,
-        window_worker: bool = False,
+        window_workers: int | None = 0,
         window_lag_s: float | None = None,
-        window_workers: int | None = None,
     ) -> None:
         self.config = config if config is not None else PipelineConfig()
         self.loci = loci
@@ -209,13 +208,12 @@ class Pipeline:
         self._ending: list[tuple[TestPointEnd, TestPointAccumulator]] = []
         self._windows: deque[Window] = deque()
         self.window_jobs: WindowJobs[tuple[IdentResult, Spectrum | None]] = WindowJobs(
-            window_worker,
+            window_workers,
             None if window_lag_s is None else round(window_lag_s * 1e9),
             loci,
             preload=(window_job.__module__,),
-            max_workers=window_workers or None,
         )
-        if window_worker and opts.sliding:
+        if self.window_jobs.background and opts.sliding:
             self.window_jobs.start()  # imports while the source opens; inline until it is ready
         self._flight: deque[tuple[int, float, str]] = deque()
         self._accel_end: int | None = None
@@ -335,8 +333,8 @@ class Pipeline:
                 self._consume(self.order.end(s))
 
     def poll(self) -> None:
-        """Apply the sliding windows identified on the window thread since the last value (the
-        live loop calls this while no value comes)."""
+        """Apply the sliding windows the workers identified since the last value (the live
+        loop calls this while no value comes)."""
         if self.window_jobs.pending:
             self._take_windows()
 
@@ -665,7 +663,7 @@ class Pipeline:
         self._emit(ModelUpdateEvent(label, ev.airspeed_eas_m_s, ev.end_ns, up, msg, notes))
 
     def _start_window(self, w: Window) -> None:
-        """Cut a due window's samples and identify them (inline or on the window thread)."""
+        """Cut a due window's samples and identify them (inline or in a worker)."""
         fs = self.buffer.fs_hz
         if fs is None:
             return

@@ -6,7 +6,7 @@ of what a replay with sliding windows costs. Much of it is small numpy operation
 GIL, so a thread gains little (measured: 1.06x); worker processes run it on the other cores while
 the pipeline goes on with ingest, the test points' covariance sums and the sinks, and the live
 monitor keeps reading while a window is identified. One worker is started with the pipeline;
-another (up to ``max_workers``, default the CPU count) whenever every worker has a window queued
+another (up to ``workers``, default the CPU count) whenever every worker has a window queued
 behind the one it is identifying, so a live monitor that keeps up uses one, and a replay as
 fast as possible uses every core.
 
@@ -28,7 +28,7 @@ threads of the pipeline's process so that the pipeline never blocks on the pipe.
 when the pipeline is made; until it has imported the identification (~1 s) windows are
 identified inline, so nothing waits for it. Where it cannot start, or dies, windows are
 identified inline, the lost ones again: the estimates are the same either way. With
-``background=False`` a window is identified when submitted and applied at once (the pipeline's
+``workers=0`` a window is identified when submitted and applied at once (the pipeline's
 unit tests).
 """
 
@@ -99,8 +99,7 @@ class _Worker:
         assert pipe is not None
         try:
             while (msg := self._out.get()) is not None:
-                pipe.write(len(msg).to_bytes(8, "little") + msg)
-                pipe.flush()
+                _write_msg(pipe, msg)
         except (OSError, ValueError):
             pass  # the worker is gone: the reader fails what was pending
         finally:
@@ -125,7 +124,7 @@ class _Worker:
                 else:
                     fut.set_exception(value)
         except Exception as exc:  # noqa: BLE001 - a broken pipe or pickle: the worker is lost
-            lost: BaseException = exc
+            lost = WorkerLost(f"the window worker's results broke off: {type(exc).__name__}: {exc}")
         else:
             lost = WorkerLost(f"the window worker ended (exit code {self.proc.wait()})")
         with self._lock:
@@ -154,6 +153,13 @@ class _Worker:
             self.proc.wait()
 
 
+def _write_msg(pipe: BinaryIO, data: bytes) -> None:
+    """One message on the pipe: its length (8 bytes, little-endian), then its bytes."""
+    pipe.write(len(data).to_bytes(8, "little"))
+    pipe.write(data)
+    pipe.flush()
+
+
 def _read_msg(pipe: BinaryIO) -> bytes | None:
     head = pipe.read(8)
     if len(head) < 8:
@@ -170,7 +176,8 @@ class WindowJobs(Generic[T]):
 
     Parameters
     ----------
-    background : identify in a worker process (else at submission)
+    workers : worker processes at most (None: the CPU count; 0: none, each window identified at
+        submission)
     lag_ns : None to take a result as soon as it is ready; else once the data reach the
         window's end plus this [ns] (deterministic), waiting for it then
     context : passed first to every job (sent to the worker once: the loci)
@@ -182,19 +189,19 @@ class WindowJobs(Generic[T]):
 
     def __init__(
         self,
-        background: bool = False,
+        workers: int | None = 0,
         lag_ns: int | None = None,
         context: Any = None,
         preload: tuple[str, ...] = (),
-        max_workers: int | None = None,
     ) -> None:
         if lag_ns is not None and lag_ns < 0:
             raise ValueError(f"lag_ns must be None or >= 0, got {lag_ns}")
         self.lag_ns = lag_ns
         self.context = context
         self.preload = preload
-        self.background = background
-        self.max_workers = max(1, max_workers if max_workers is not None else os.cpu_count() or 1)
+        if workers is not None and not (isinstance(workers, int) and workers >= 0):
+            raise ValueError(f"workers must be None or an integer >= 0, got {workers!r}")
+        self.max_workers = workers if workers is not None else os.cpu_count() or 1
         self.in_worker = 0  # windows identified in a worker
         self.fallbacks = 0  # windows identified again inline, lost with a worker
         self.error = ""  # why the workers could not be used, "" when they could
@@ -210,6 +217,11 @@ class WindowJobs(Generic[T]):
                 self._workers[0].ready.result(timeout_s)
             except Exception as exc:  # noqa: BLE001 - then inline, as when it cannot start
                 self._give_up(exc)
+
+    @property
+    def background(self) -> bool:
+        """Whether windows go to worker processes (``workers`` not 0)."""
+        return self.max_workers > 0
 
     def health(self) -> dict[str, Any]:
         """For the health report (data only: which window ran where depends on timing)."""
@@ -227,7 +239,7 @@ class WindowJobs(Generic[T]):
 
     def submit(self, key: Any, end_ns: int, fn: Callable[..., T], *args: Any) -> None:
         """Identify a window: ``fn(context, *args)``, in the ready worker with the fewest
-        windows outstanding; another worker is started (up to ``max_workers``) when every one
+        windows outstanding; another worker is started (up to ``workers``) when every one
         has a window queued behind the one it is identifying."""
         fut: Future[T] | None = None
         ready = self._ready()
@@ -260,7 +272,7 @@ class WindowJobs(Generic[T]):
             self._jobs.popleft()
             try:
                 result = job.future.result()
-            except (WorkerLost, OSError, EOFError, pickle.UnpicklingError) as exc:
+            except WorkerLost as exc:
                 self._give_up(exc)
                 self.fallbacks += 1
                 result = self._inline(job.fn, job.args).result()
@@ -338,8 +350,7 @@ def _serve(inp: BinaryIO, out: BinaryIO) -> None:
             data = pickle.dumps((n, ok, value), pickle.HIGHEST_PROTOCOL)
         except Exception as exc:  # noqa: BLE001 - an unpicklable exception: say what it was
             data = pickle.dumps((n, False, RuntimeError(f"{value!r} ({exc})")))
-        out.write(len(data).to_bytes(8, "little") + data)
-        out.flush()
+        _write_msg(out, data)
 
     send(-1, True, None)
     while (msg := _read_msg(inp)) is not None:

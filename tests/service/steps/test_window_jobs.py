@@ -33,7 +33,7 @@ def run(msgs, worker: bool, lag_s: float | None = None) -> tuple[Pipeline, Colle
         sinks=[sink],
         clock=VirtualClock(),
         run_id="monitor",
-        window_worker=worker,
+        window_workers=None if worker else 0,
         window_lag_s=lag_s,
     )
     p.window_jobs.start(wait=True)  # else the first windows of a short run go inline
@@ -145,9 +145,7 @@ def worker_pid(context):
 
 
 def started(context: object = "ctx", lag_ns: int | None = None, workers: int = 1) -> WindowJobs:
-    jobs: WindowJobs = WindowJobs(
-        background=True, lag_ns=lag_ns, context=context, max_workers=workers
-    )
+    jobs: WindowJobs = WindowJobs(workers, lag_ns=lag_ns, context=context)
     jobs.start(wait=True)
     assert jobs.error == "", jobs.error
     return jobs
@@ -177,11 +175,13 @@ def test_a_lag_takes_a_result_only_once_the_data_reach_it():
     assert list(jobs.take(14)) == [] and jobs.pending == 1
     assert list(jobs.take(15)) == [("a", ("ctx", 1))] and jobs.pending == 0
     jobs.close()
-    inline: WindowJobs = WindowJobs(background=False, lag_ns=5)
+    inline: WindowJobs = WindowJobs(0, lag_ns=5)
     inline.submit("a", 10, echo, 1)
     assert list(inline.take(None)) == [("a", (None, 1))]  # inline: applied at once
     with pytest.raises(ValueError, match="lag_ns"):
         WindowJobs(lag_ns=-1)
+    with pytest.raises(ValueError, match="workers"):
+        WindowJobs(-1)
 
 
 def test_a_worker_killed_under_its_jobs_loses_none_of_them():
@@ -219,7 +219,7 @@ def test_a_backlog_starts_another_worker_and_both_take_windows():
     got = list(jobs.take(None, all_=True))
     assert [k for k, _ in got] == list(range(9))  # in submission order, whoever ran them
     assert len({pid for _, pid in got}) == 2 and os.getpid() not in {pid for _, pid in got}
-    assert jobs.workers == 2  # never more than max_workers
+    assert jobs.workers == 2  # never more than the 2 allowed
     jobs.close()
 
 
@@ -228,7 +228,7 @@ def test_where_no_process_can_start_the_windows_go_inline(monkeypatch):
         raise OSError("no more processes")
 
     monkeypatch.setattr(window_jobs.subprocess, "Popen", refuse)
-    jobs: WindowJobs = WindowJobs(background=True, context="ctx")
+    jobs: WindowJobs = WindowJobs(None, context="ctx")
     jobs.start(wait=True)
     jobs.submit("a", 10, echo, 1)
     assert list(jobs.take(None)) == [("a", ("ctx", 1))]
