@@ -284,7 +284,7 @@ def timings(quick: bool, loci_path: str) -> None:
     lag_s = config_from_dict({}).steps.segment.window_length_s  # as replay: one window length
     # CPU time of the inline pipeline, and the wall time with the windows in their worker (as
     # monitor and replay run them)
-    for label, cfg, thread in (
+    for label, cfg, worker in (
         ("test points + sliding windows", {}, False),
         ("test points + sliding windows, window worker", {}, True),
         ("test points only", {"monitor": {"sliding": False}}, False),
@@ -296,8 +296,8 @@ def timings(quick: bool, loci_path: str) -> None:
             sinks=[sink],
             clock=VirtualClock(),
             run_id="bench",
-            window_workers=None if thread else 0,
-            window_lag_s=lag_s if thread else None,
+            window_workers=None if worker else 0,
+            window_lag_s=lag_s if worker else None,
         )
         t0, w0 = time.process_time(), time.perf_counter()
         run_pipeline(msgs, p)
