@@ -324,10 +324,11 @@ class WindowJobs(Generic[T]):
         self._workers = []
 
     def close(self) -> None:
-        """Stop the workers; windows not taken are dropped (the pipeline takes them all in
-        ``finish``)."""
+        """Stop the workers at once; windows not taken are dropped (the pipeline takes them all
+        in ``finish``). A worker holds nothing worth waiting for, and one still importing would
+        hold a stopping monitor for a second or more."""
         for w in self._workers:
-            w.close()
+            w.close(kill=True)
         self._workers = []
         self._jobs.clear()
 

@@ -205,6 +205,27 @@ def pid_after(context, s):
     return os.getpid()
 
 
+class SlowToLoad:
+    """A context whose unpickling takes 30 s in the worker: a worker still starting."""
+
+    def __reduce__(self):
+        return (time.sleep, (30.0,))
+
+
+def test_close_stops_a_worker_still_starting_at_once():
+    # a monitor stopped right after it started must not wait for its worker's imports
+    jobs: WindowJobs = WindowJobs(1, context=SlowToLoad())
+    jobs.start()
+    (worker,) = jobs._workers
+    time.sleep(0.5)
+    assert worker.proc.poll() is None and not worker.ready.done()  # still loading
+    t0 = time.monotonic()
+    jobs.close()
+    assert worker.proc.poll() is not None  # ended, not left behind
+    assert time.monotonic() - t0 < 3.0  # a kill takes milliseconds; waiting, 5 s or more
+    assert jobs.workers == 0
+
+
 def test_a_backlog_starts_another_worker_and_both_take_windows():
     jobs = started(workers=2)
     for k in range(3):  # the first busy, two queued behind it: a backlog

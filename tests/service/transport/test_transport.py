@@ -204,9 +204,12 @@ def test_malformed_payloads_are_counted_by_kind_and_good_data_flows(session):
                 raw.put(wire.encode(good[0])[:-5])  # truncated
         assert wait_for(lambda: source.stats().received.get("accel") == 5)
         got = collect(source, 5, timeout_s=5)
+        # the last bad payload follows the last good one: wait for its count too
+        want = {("accel", "malformed"): 6, ("accel", "version"): 5}
+        wait_for(lambda: source.stats().decode_errors == want)
         stats = source.stats()
     assert [r.value for r in got] == good
-    assert stats.decode_errors == {("accel", "malformed"): 6, ("accel", "version"): 5}
+    assert stats.decode_errors == want
     assert "accel:" in stats.last_decode_error
 
 
@@ -217,6 +220,8 @@ def test_full_queue_drops_are_counted_and_show_as_gaps(session):
         for s in range(50):
             pub.put(block("r1", s, 8, 2))
         assert wait_for(lambda: source.stats().received.get("accel") == 50)
+        # a value is counted received before its drop is: wait for the last drop's count
+        wait_for(lambda: source.stats().queue_drops.get("accel") == 46)
         got = collect(source, 4, timeout_s=5)
         stats = source.stats()
     assert stats.queue_drops == {"accel": 46}  # 50 received, 4 fit the queue
@@ -366,6 +371,8 @@ def test_oversize_payloads_are_refused_before_decoding_and_the_queue_is_bounded_
         for s in range(200):
             pub.put(block("r2", s, 64, 4))
         assert wait_for(lambda: source.stats().received.get("accel") == 200)
+        # a value is counted received before it is queued or dropped: wait for the last one
+        wait_for(lambda: (st := source.stats()).queue_drops.get("accel", 0) + st.queue_depth == 200)
         st = source.stats()
         assert st.queue_bytes <= 100_000 and st.queue_depth == st.queue_bytes // one
         assert st.queue_drops["accel"] == 200 - st.queue_depth > 0
