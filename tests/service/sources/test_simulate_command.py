@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from flutterwatch import cli
 from flutterwatch.predictor.model import load_model
@@ -49,6 +50,15 @@ from tests.service.sources.conftest import (
 FS = 512.0
 BLOCK = 64  # the default, rate / 8
 TOTAL = 5120  # 10 s of flight at 512 Hz (4 s + 2 s + 4 s)
+
+
+def one_blas_thread() -> Any:
+    """The BLAS thread count of the command's process (``OPENBLAS_NUM_THREADS=1``). The response
+    is the same in distribution with any count, but not bit for bit: the stationary initial
+    state is drawn through a factor of an ill-conditioned Lyapunov solution, which BLAS rounding
+    moves by ~1e-5 relative (measured on the BAH wing: 1 against 2 threads). Without this the
+    comparison depended on whether an earlier test had left this process at one thread."""
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def session_values(path: Path) -> list[tuple[str, Any, Any]]:
@@ -184,15 +194,16 @@ def test_samples_are_the_simulated_response_in_si_units(mcap_run):
     model = load_model(BAH)
     sch = schedule_from_dict(short_schedule())
     labels = SENSORS.split(",")
-    blocks = simulate_schedule(
-        model_system_factory(model, sch.truth),
-        sch,
-        channels(labels),
-        SensorConfig(fs_hz=FS),
-        seed=3,
-        block_size=4096,
-    )
-    ft = np.concatenate([b.samples for b in blocks]).astype(np.float64)
+    with one_blas_thread():  # as the command's process (conftest.env)
+        blocks = simulate_schedule(
+            model_system_factory(model, sch.truth),
+            sch,
+            channels(labels),
+            SensorConfig(fs_hz=FS),
+            seed=3,
+            block_size=4096,
+        )
+        ft = np.concatenate([b.samples for b in blocks]).astype(np.float64)
     accel = of(mcap_run["values"], "accel")
     m = np.concatenate([a.samples for a in accel]).astype(np.float64)
     assert m.shape == ft.shape == (TOTAL, len(labels))
@@ -345,7 +356,8 @@ def test_in_process_source_gives_the_same_stream(mcap_run):
     )
     recorded = mcap_run["values"]
     t0 = of(recorded, "accel")[0].t0_ns
-    got = list(SimulatorSource(plan, keys=wire.Keys("flutterwatch", "t1"), t0_ns=t0))
+    with one_blas_thread():  # as the command's process (conftest.env)
+        got = list(SimulatorSource(plan, keys=wire.Keys("flutterwatch", "t1"), t0_ns=t0))
     assert [r.stream for r in got] == [s for s, _, _ in recorded]
     assert all(r.check.verdict in ("first", "ok") for r in got)
     assert is_end_of_stream(got[-1].value)
