@@ -13,6 +13,18 @@ Two plans:
   ``2^(1/2)`` from the edges of the one whose centre is nearest -- its *core*. A range of at most
   ``SINGLE_BAND_OCTAVES`` (2.5) is one band. (Measured: one-octave sub-bands half an octave apart
   gave the same BAH accuracy at twice the cost, and lost a 24 Hz mode from a 6 s record.)
+
+  With the sample rate (``octave_bands(lo, hi, rate_hz)``, as ``plan_bands`` calls it) the
+  sub-bands below the top one end where the integer decimation lands exactly: at the tops
+  ``rate / (OVERSAMPLING q)``, each the highest such top at least an octave below the previous
+  one (or, where that is more than ``MAX_ALIGNED_STEP`` below, the lowest above it). Each
+  sub-band is then decimated to exactly ``OVERSAMPLING`` x its top, where evenly spaced
+  edges leave some at up to twice that (at 200 Hz the 10.8-43 Hz sub-band stayed at 200 Hz; now
+  the 8.3-33 Hz one runs at 100 Hz): the covariances cost ~2x less and the range needs one
+  sub-band fewer. The steps are one octave, except the first when the range's top is above
+  ``rate / 3`` (the default 0.4 x rate: 1.26 octaves, so the cores there are >= 2^0.37 from the
+  edges). Measured on the BAH records of ``bench/bench_identify.py``: the same mode-2 accuracy,
+  1.5x less compute per record.
 * ``predicted_bands(freqs, lo, hi)`` (loci): predicted frequencies within ``GROUP_RATIO`` of the
   lowest of their group share one sub-band ``[f_first / HALF_WIDTH, f_last x HALF_WIDTH]``; the
   core of a sub-band runs to the geometric midpoints between neighbouring groups. ``HALF_WIDTH``
@@ -29,6 +41,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from flutterwatch.identify.preprocess import OVERSAMPLING
 from flutterwatch.predictor.errors import ConfigError
 
 #: a range up to this many octaves is identified as one band (a hand-set 8-40 Hz band split in
@@ -36,8 +49,12 @@ from flutterwatch.predictor.errors import ConfigError
 SINGLE_BAND_OCTAVES = 2.5
 #: width of the sub-bands of the octave plan [octaves] ...
 OCTAVE_WIDTH = 2.0
-#: ... and the largest step between their lower edges [octaves]
+#: ... and the largest step between their lower edges [octaves] (evenly spaced plan) ...
 OCTAVE_STEP = 1.0
+#: ... or, with the tops where the decimation lands, the largest ratio of consecutive tops (the
+#: default range's first step, 0.4 x rate down to rate / 6: 2^1.26); a larger one is replaced by
+#: a step under an octave
+MAX_ALIGNED_STEP = 2.4
 #: a sub-band around predicted frequencies reaches this factor below the lowest and above the
 #: highest of them (two octaves, as the octave plan; measured on the demo's BAH session, one
 #: octave lost the heavily damped modes 3 and 5, zeta 6-10 %, at 3 of 7 test points more)
@@ -98,21 +115,40 @@ def _check_range(lo: float, hi: float) -> None:
         raise ConfigError(f"frequency range must satisfy 0 < lo < hi (finite), got ({lo}, {hi})")
 
 
-def octave_bands(lo: float, hi: float) -> tuple[SubBand, ...]:
-    """Overlapping one-octave sub-bands covering ``[lo, hi]`` (one band if it is narrow)."""
+def octave_bands(lo: float, hi: float, rate_hz: float | None = None) -> tuple[SubBand, ...]:
+    """Overlapping two-octave sub-bands covering ``[lo, hi]`` (one band if it is narrow);
+    with ``rate_hz``, their tops where the decimation lands (module docstring)."""
     _check_range(lo, hi)
     span = math.log2(hi / lo)
     if span <= SINGLE_BAND_OCTAVES:
         return (SubBand(lo, hi, lo, hi),)
-    n = math.ceil((span - OCTAVE_WIDTH) / OCTAVE_STEP) + 1
-    step = (span - OCTAVE_WIDTH) / (n - 1)
-    starts = [lo * 2.0 ** (k * step) for k in range(n)]
-    centres = [s * 2.0 ** (OCTAVE_WIDTH / 2) for s in starts]
+    if rate_hz is None:
+        n = math.ceil((span - OCTAVE_WIDTH) / OCTAVE_STEP) + 1
+        step = (span - OCTAVE_WIDTH) / (n - 1)
+        edges = [(lo * 2.0 ** (k * step), 0.0) for k in range(n)]
+        edges = [(s, min(hi, s * 2.0**OCTAVE_WIDTH)) for s, _ in edges]
+    else:
+        edges = _decimation_edges(lo, hi, float(rate_hz))
+    centres = [math.sqrt(a * b) for a, b in edges]
     bounds = [lo] + [math.sqrt(a * b) for a, b in zip(centres, centres[1:])] + [hi]
-    return tuple(
-        SubBand(s, min(hi, s * 2.0**OCTAVE_WIDTH), bounds[k], bounds[k + 1])
-        for k, s in enumerate(starts)
-    )
+    return tuple(SubBand(a, b, bounds[k], bounds[k + 1]) for k, (a, b) in enumerate(edges))
+
+
+def _decimation_edges(lo: float, hi: float, rate_hz: float) -> list[tuple[float, float]]:
+    """``(lo, hi)`` of the sub-bands, ascending: the top one ``[hi / 4, hi]``, then tops at
+    ``rate / (OVERSAMPLING q)``, the highest at least ``OCTAVE_STEP`` below the previous top (or,
+    if that is more than ``MAX_ALIGNED_STEP`` below, the lowest above it), until a sub-band
+    reaches within a quarter octave of ``lo`` (it then starts at ``lo``)."""
+    width = 2.0**OCTAVE_WIDTH
+    tops = [hi]
+    while tops[-1] / width > lo * 2.0**0.25:
+        q = math.ceil(2.0**OCTAVE_STEP * rate_hz / (OVERSAMPLING * tops[-1]) * (1 - 1e-12))
+        if q > 1 and tops[-1] * OVERSAMPLING * q / rate_hz > MAX_ALIGNED_STEP:
+            q -= 1  # the next top down is too far: the one above it (a step under an octave)
+        tops.append(rate_hz / (OVERSAMPLING * q))
+    edges = [(max(lo, t / width), t) for t in tops]
+    edges[-1] = (lo, tops[-1])
+    return edges[::-1]
 
 
 def predicted_bands(
@@ -173,4 +209,4 @@ def plan_bands(
         sub = predicted_bands(predicted_hz, lo, hi, others_hz)
         if sub:
             return sub
-    return octave_bands(lo, hi)
+    return octave_bands(lo, hi, rate_hz)

@@ -57,7 +57,8 @@ def check_band(rate_hz: float, band: tuple[float, float] | None) -> tuple[float,
 
 def choose_decimation(rate_hz: float, band: tuple[float, float]) -> int:
     """Largest integer factor ``q`` keeping the decimated rate >= ``OVERSAMPLING * band[1]``."""
-    return max(1, math.floor(rate_hz / (OVERSAMPLING * band[1])))
+    # (a top placed at rate / (OVERSAMPLING q) by bands.octave_bands gets q despite rounding)
+    return max(1, math.floor(rate_hz / (OVERSAMPLING * band[1]) * (1 + 1e-12)))
 
 
 @functools.lru_cache(maxsize=256)

@@ -159,8 +159,10 @@ def test_console_shows_the_sizing_flags_and_the_output_the_sub_bands(tmp_path, r
     out = tmp_path / "auto.json"
     assert main(["identify", str(npy), "--rate", "100", "--out", str(out)]) == 0
     res = json.loads(out.read_text())
-    # 6.3 octaves: ceil(6.3 - 2) + 1 = 6 sub-bands at most an octave apart
-    assert len(res["bands"]) == 6 and res["band_hz"] == [0.5, 40.0]
+    # 6.3 octaves: tops at 40 Hz, then where the decimation lands (100 / 3q Hz): 16.7 (q = 2),
+    # 8.3, 4.2, 2.1 Hz; the lowest from 0.5 Hz
+    assert [round(b["hi_hz"], 2) for b in res["bands"]] == [2.08, 4.17, 8.33, 16.67, 40.0]
+    assert res["band_hz"] == [0.5, 40.0]
     for f in truth.frequency_hz:
         near = [m for m in res["modes"] if abs(m["frequency_hz"] / f - 1) < 0.01]
         assert len(near) == 1

@@ -77,6 +77,38 @@ def test_octave_plan_cores_partition_the_range():
     assert octave_bands(2.0, 8.0) == (SubBand(2.0, 8.0, 2.0, 8.0),)  # two octaves: one band
 
 
+def test_the_default_plan_ends_its_sub_bands_where_the_decimation_lands():
+    # with the rate, every sub-band but the top one is decimated to exactly OVERSAMPLING x its
+    # top; two octaves wide (the lowest 1-2.25, from lo); consecutive tops 2^0.68..2.4 apart
+    from flutterwatch.identify.bands import MAX_ALIGNED_STEP
+    from flutterwatch.identify.preprocess import OVERSAMPLING, choose_decimation
+
+    assert [round(b.hi_hz, 3) for b in plan_bands(200.0)] == [
+        2.083,
+        4.167,
+        8.333,
+        16.667,
+        33.333,
+        80.0,
+    ]
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        rate = float(np.exp(rng.uniform(np.log(20.0), np.log(20_000.0))))
+        hi = float(rate * rng.uniform(0.01, 0.4))
+        lo = float(hi * 2.0 ** -rng.uniform(2.6, 12.0))
+        bands = plan_bands(rate, (lo, hi))
+        assert bands[0].lo_hz == lo and bands[-1].hi_hz == hi
+        for a, b in zip(bands, bands[1:]):
+            assert a.core_hi_hz == pytest.approx(b.core_lo_hz)
+            assert 2.0**0.67 < b.hi_hz / a.hi_hz <= MAX_ALIGNED_STEP * (1 + 1e-9)
+        for b in bands[:-1]:
+            q = choose_decimation(rate, b.band)
+            assert rate / q == pytest.approx(OVERSAMPLING * b.hi_hz, rel=1e-9)
+        for b in bands[1:]:
+            assert b.hi_hz / b.lo_hz == pytest.approx(4.0)
+        assert 1.98 < bands[0].hi_hz / bands[0].lo_hz <= 2.0**2.25 * (1 + 1e-9)
+
+
 def test_predicted_plan_groups_close_modes():
     bands = predicted_bands([3.0, 7.3, 11.8, 13.2, 90.0], 0.5, 80.0)
     assert [b.predicted for b in bands] == [(3.0,), (7.3,), (11.8, 13.2)]  # 90 Hz out of range
