@@ -54,7 +54,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "the BAH wing; EAS); for an MCAP --test-point the recorded EAS is used "
         "(--speed: deprecated alias)",
     )
-    p.add_argument("--out", required=True, help="output JSON file")
+    p.add_argument(
+        "--out",
+        help="output JSON file (default: DATA.modes.json beside the data, DATA.ID.modes.json "
+        "for an MCAP --test-point ID; refused if it exists, as every output)",
+    )
     add_overwrite_argument(p)
     mc = p.add_argument_group(
         "MCAP input (a gap, restart or change of rate/channels in the selection is an error)"
@@ -329,7 +333,17 @@ def _read(args: argparse.Namespace) -> tuple[np.ndarray, tuple[str, ...], float,
 MAX_RATE_HZ = 1e6  # no accelerometer record is sampled faster; larger values overflow sizes
 
 
+def default_out(data: str, test_point: str | None) -> str:
+    """``DATA.modes.json`` beside the data (``flight3.mcap`` -> ``flight3.modes.json``), with the
+    test point for an MCAP selection (``flight3.TP3.modes.json``)."""
+    p = Path(data)
+    tp = f".{test_point}" if test_point else ""
+    return str(p.with_name(f"{p.stem}{tp}.modes.json"))
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.out is None:
+        args.out = default_out(args.data, args.test_point)
     check_outputs([("--out", args.out)], args.overwrite, make_parents={"--out"})
     check_not_inputs([("--out", args.out)], [args.data, args.loci])
     if args.rate is not None and not (math.isfinite(args.rate) and 0 < args.rate <= MAX_RATE_HZ):
@@ -376,6 +390,7 @@ def run(args: argparse.Namespace) -> int:
     tmp = out.with_suffix(out.suffix + ".tmp")
     tmp.write_text(json.dumps(result, indent=1, allow_nan=False))
     tmp.replace(out)
+    print(f"flutterwatch identify: wrote {out}", file=sys.stderr)
     by_f = [m for m in result["modes"] if "matched_by_frequency_only" in m["quality"]]
     if by_f:  # the mode shapes could not be compared: a weaker match, say so
         print(

@@ -167,3 +167,28 @@ def test_console_shows_the_sizing_flags_and_the_output_the_sub_bands(tmp_path, r
         near = [m for m in res["modes"] if abs(m["frequency_hz"] / f - 1) < 0.01]
         assert len(near) == 1
         assert not set(near[0]["quality"]) & {"short_lags", "cut_band", "near_band_edge"}
+
+
+def test_with_no_out_the_modes_go_beside_the_data_and_are_never_overwritten(
+    tmp_path, record, capsys
+):
+    # the command line as a new user types it: data and rate, nothing else
+    y, truth = record
+    npy = tmp_path / "run.npy"
+    np.save(npy, y)
+    assert main(["identify", str(npy), "--rate", "100"]) == 0
+    out = tmp_path / "run.modes.json"
+    res = json.loads(out.read_text())
+    for f in truth.frequency_hz:
+        assert sum(abs(m["frequency_hz"] / f - 1) < 0.01 for m in res["modes"]) == 1
+    assert f"wrote {out}" in capsys.readouterr().err
+    first = out.read_bytes()
+    assert main(["identify", str(npy), "--rate", "100", "--band", "2:30"]) == 2  # exists
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "already exists" in err[0] and "--overwrite" in err[0]
+    assert out.read_bytes() == first  # the first result kept
+    assert main(["identify", str(npy), "--rate", "100", "--band", "2:30", "--overwrite"]) == 0
+    assert out.read_bytes() != first
+    from flutterwatch.commands.identify import default_out
+
+    assert default_out("s/flight3.mcap", "TP3") == "s/flight3.TP3.modes.json"
