@@ -418,7 +418,7 @@ class Pipeline:
         for ev in self.segmenter.advance(b.end_ns - round(self.config.monitor.flight_lag_s * 1e9)):
             self._on_segment(ev)
         if self.config.monitor.sliding:
-            self._windows.extend(self.schedule.update(b.end_ns, b.run_id))
+            self._windows.extend(self.schedule.update(b.end_ns, b.run_id, b.t0_ns))
 
     def _on_flight(self, s: wire.FlightState, verdict: str) -> None:
         self.validator.flight(s, verdict)

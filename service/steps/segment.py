@@ -494,8 +494,16 @@ class WindowSchedule:
         first_start = -(-since // self._hop) * self._hop  # ceil to a hop multiple
         return first_start + self._len
 
-    def update(self, time_ns: int, run_id: Hashable | None = None) -> list[Window]:
-        """Data time seen (e.g. the end of an accelerometer block); return the windows completed."""
+    def update(
+        self, time_ns: int, run_id: Hashable | None = None, start_ns: int | None = None
+    ) -> list[Window]:
+        """Data time seen (e.g. the end of an accelerometer block); return the windows completed.
+
+        ``start_ns``: the first sample time of the data ``time_ns`` ends (the block's ``t0``).
+        At a (re)start the first window begins at the first hop multiple at or after it, where
+        the data begin, not after the block's end: so a replay of a data range, whose first
+        block starts before the range, cuts the same windows in the range as the live run did.
+        """
         t = int(time_ns)
         if not self._has_run or run_id != self._run or self._last is None:
             restart = True
@@ -510,7 +518,7 @@ class WindowSchedule:
                 if first_open_start <= self._last:
                     self.skipped += (self._last - first_open_start) // self._hop + 1
             self._run, self._has_run = run_id, True
-            self._next_end = self._first_end(t)
+            self._next_end = self._first_end(t if start_ns is None else min(t, int(start_ns)))
         self._last = t
         out: list[Window] = []
         end = self._first_end(t) if self._next_end is None else self._next_end

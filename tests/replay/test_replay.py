@@ -198,6 +198,15 @@ def test_test_point_and_time_range_replay_the_same_estimates(live):
     )
     assert all(w.window_end_ns <= hi for w in wins)
     assert res.report["replay"]["outside_range"]["accel"] > 0
+    # a range from 1 ms before a live window's start: the range's first block begins before it
+    # and (but for a start on a block boundary) ends after it; the window is cut all the same,
+    # since the windows begin where the data begin (the block's start), not after its end. Before,
+    # this was the flake of the comparison above whenever a window started in the first block.
+    m = live_wins[1].window_start_ns
+    start_s = (m - t0) / 1e9 - 0.001
+    res = main(ReplayConfig(str(live.mcap), quiet=True, start_s=start_s, end_s=start_s + 10.0))
+    first = next(e for e in res.estimates if e.window == "sliding")
+    assert anon([first], seq=False) == anon([live_wins[1]], seq=False)
 
 
 def test_argument_errors_are_one_line(live, tmp_path, capsys):

@@ -257,6 +257,29 @@ def test_windows_are_aligned_to_hop_multiples_and_complete():
     assert [w.index for w in out] == list(range(6))
 
 
+def test_windows_begin_where_the_data_begin_so_a_range_replay_cuts_the_live_windows():
+    # blocks of 0.25 s from 0.1 s (live) and the same blocks from the one straddling 5.0 s (a
+    # replay of the range from 5.0 s: its first block starts at 4.85 s, ends at 5.1 s): the
+    # window at 5.0 s begins inside that block, and both schedules cut it
+    def blocks(first: float):
+        t = first
+        while t < 12.0:
+            yield int(round(t * NS)), int(round((t + 0.25) * NS))
+            t += 0.25
+
+    live, ranged = WindowSchedule(length_s=2.0, hop_s=1.0), WindowSchedule(length_s=2.0, hop_s=1.0)
+    lw = [w for t0, end in blocks(0.1) for w in live.update(end, "r", t0)]
+    rw = [w for t0, end in blocks(4.85) for w in ranged.update(end, "r", t0)]
+    assert [w.start_ns / NS for w in rw] == pytest.approx([5.0, 6.0, 7.0, 8.0, 9.0, 10.0])
+    assert [(w.start_ns, w.end_ns) for w in lw if w.start_ns >= 5 * NS] == [
+        (w.start_ns, w.end_ns) for w in rw
+    ]
+    assert lw[0].start_ns == 1 * NS  # the live run's first: the first hop multiple >= 0.1 s
+    # by the block ends alone the range would start at 6.0 s (the first hop multiple >= 5.1 s)
+    late = WindowSchedule(length_s=2.0, hop_s=1.0)
+    assert [w for t0, end in blocks(4.85) for w in late.update(end, "r")][0].start_ns == 6 * NS
+
+
 def test_window_schedule_skips_across_a_gap_and_a_restart():
     ws = WindowSchedule(length_s=1.0, hop_s=0.5, max_gap_s=0.2)
     out = []
