@@ -124,10 +124,10 @@ def test_test_point_holds_exactly_its_samples_and_identifies_the_modes():
             assert len(f) == 2 and f[1] == pytest.approx(24.0, rel=0.02)
         assert ev.estimate.airspeed_eas_m_s == pytest.approx(100.0, rel=1e-9)
     # sliding windows: 4 s every 2 s, starting on hop multiples of absolute data time from the
-    # first data (the first block ends at 0.125 s: the first window starts at 2 s), to 16 s
+    # first sample (the first block starts at 0 s: so does the first window), to 16 s
     wins = [e.estimate for e in sink.of(EstimateEvent) if e.estimate.window == "sliding"]
     assert [(w.window_start_ns, w.window_end_ns) for w in wins] == [
-        (k * 2_000_000_000, k * 2_000_000_000 + 4_000_000_000) for k in range(1, 7)
+        (k * 2_000_000_000, k * 2_000_000_000 + 4_000_000_000) for k in range(0, 7)
     ]
     assert all(w.time_ns == w.window_end_ns for w in wins)  # data times, not the clock
     assert p.counts["identification_failures"] == 0
@@ -145,7 +145,7 @@ def test_estimates_do_not_depend_on_the_interleaving_of_the_streams():
     eb = [e.estimate for e in b.of(EstimateEvent)]
     key = lambda e: (e.window, e.window_start_ns)
     assert sorted(ea, key=key) == sorted(eb, key=key)  # bit-identical values
-    assert len(ea) == 5  # windows ending at 6, 8, 10, 12 s and TP1
+    assert len(ea) == 6  # windows ending at 4, 6, 8, 10, 12 s and TP1
 
 
 def test_replaying_the_mcap_log_reproduces_every_estimate(tmp_path):
