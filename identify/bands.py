@@ -125,8 +125,8 @@ def octave_bands(lo: float, hi: float, rate_hz: float | None = None) -> tuple[Su
     if rate_hz is None:
         n = math.ceil((span - OCTAVE_WIDTH) / OCTAVE_STEP) + 1
         step = (span - OCTAVE_WIDTH) / (n - 1)
-        edges = [(lo * 2.0 ** (k * step), 0.0) for k in range(n)]
-        edges = [(s, min(hi, s * 2.0**OCTAVE_WIDTH)) for s, _ in edges]
+        starts = [lo * 2.0 ** (k * step) for k in range(n)]
+        edges = [(s, min(hi, s * 2.0**OCTAVE_WIDTH)) for s in starts]
     else:
         edges = _decimation_edges(lo, hi, float(rate_hz))
     centres = [math.sqrt(a * b) for a, b in edges]
@@ -146,9 +146,8 @@ def _decimation_edges(lo: float, hi: float, rate_hz: float) -> list[tuple[float,
         if q > 1 and tops[-1] * OVERSAMPLING * q / rate_hz > MAX_ALIGNED_STEP:
             q -= 1  # the next top down is too far: the one above it (a step under an octave)
         tops.append(rate_hz / (OVERSAMPLING * q))
-    edges = [(max(lo, t / width), t) for t in tops]
-    edges[-1] = (lo, tops[-1])
-    return edges[::-1]
+    # every top but the last is more than a quarter octave above lo x width (the loop's test)
+    return [(lo, tops[-1])] + [(t / width, t) for t in reversed(tops[:-1])]
 
 
 def predicted_bands(

@@ -46,6 +46,7 @@ from flutterwatch.service.recording.reader import ReadReport
 from flutterwatch.service.sinks.adapters import ConsoleSink, RerunLogSink
 from flutterwatch.service.sinks.report import ReportSink
 from flutterwatch.service.sources.mcap_source import McapSource
+from flutterwatch.service.steps.window_jobs import check_workers
 from flutterwatch.service.stream import Received
 from flutterwatch.service.transport import ZenohConfig
 
@@ -112,12 +113,7 @@ class ReplayConfig:
     window_workers: int | None = None
 
     def __post_init__(self) -> None:
-        if self.window_workers is not None and not (
-            isinstance(self.window_workers, int) and self.window_workers >= 0
-        ):
-            raise ConfigError(
-                f"window_workers must be None or an integer >= 0, got {self.window_workers!r}"
-            )
+        check_workers(self.window_workers, "window_workers")
         if self.rrd_path is not None and self.viewer_url is not None:
             raise ConfigError("give --rrd or --viewer, not both")
         if self.test_point is not None and (self.start_s is not None or self.end_s is not None):

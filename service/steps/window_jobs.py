@@ -47,6 +47,8 @@ from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any, BinaryIO, Generic, TypeVar
 
+from flutterwatch.service.errors import ConfigError
+
 T = TypeVar("T")
 
 
@@ -141,16 +143,12 @@ class _Worker:
         with self._lock:
             return len(self._futures)
 
-    def close(self, kill: bool = False) -> None:
-        """End of input: the worker finishes its jobs and exits (``kill``: at once)."""
+    def close(self) -> None:
+        """End the worker at once (it holds nothing worth waiting for) and reap it; the writer
+        thread ends at its end-of-input mark, the reader fails what was still pending."""
         self._out.put(None)
-        if kill:
-            self.proc.kill()
-        try:
-            self.proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        self.proc.kill()
+        self.proc.wait()
 
 
 def _write_msg(pipe: BinaryIO, data: bytes) -> None:
@@ -169,6 +167,13 @@ def _read_msg(pipe: BinaryIO) -> bytes | None:
     if len(body) < size:
         return None
     return body
+
+
+def check_workers(workers: object, name: str = "workers") -> None:
+    """A worker count is None (the CPU count) or an integer >= 0 (0: inline); ConfigError
+    (a ValueError) otherwise."""
+    if workers is not None and not (isinstance(workers, int) and workers >= 0):
+        raise ConfigError(f"{name} must be None or an integer >= 0, got {workers!r}")
 
 
 class WindowJobs(Generic[T]):
@@ -199,8 +204,7 @@ class WindowJobs(Generic[T]):
         self.lag_ns = lag_ns
         self.context = context
         self.preload = preload
-        if workers is not None and not (isinstance(workers, int) and workers >= 0):
-            raise ValueError(f"workers must be None or an integer >= 0, got {workers!r}")
+        check_workers(workers)
         self.max_workers = workers if workers is not None else os.cpu_count() or 1
         self.in_worker = 0  # windows identified in a worker
         self.fallbacks = 0  # windows identified again inline, lost with a worker
@@ -320,7 +324,7 @@ class WindowJobs(Generic[T]):
         """A worker failed: every one is stopped, and windows are identified inline from now."""
         self.error = self.error or f"window worker unavailable: {type(exc).__name__}: {exc}"
         for w in self._workers:
-            w.close(kill=True)
+            w.close()
         self._workers = []
 
     def close(self) -> None:
@@ -328,7 +332,7 @@ class WindowJobs(Generic[T]):
         in ``finish``). A worker holds nothing worth waiting for, and one still importing would
         hold a stopping monitor for a second or more."""
         for w in self._workers:
-            w.close(kill=True)
+            w.close()
         self._workers = []
         self._jobs.clear()
 
