@@ -126,7 +126,8 @@ def octave_bands(lo: float, hi: float, rate_hz: float | None = None) -> tuple[Su
         n = math.ceil((span - OCTAVE_WIDTH) / OCTAVE_STEP) + 1
         step = (span - OCTAVE_WIDTH) / (n - 1)
         starts = [lo * 2.0 ** (k * step) for k in range(n)]
-        edges = [(s, min(hi, s * 2.0**OCTAVE_WIDTH)) for s in starts]
+        edges = [(s, min(hi, s * 2.0**OCTAVE_WIDTH)) for s in starts[:-1]]
+        edges.append((starts[-1], hi))  # the last one ends at hi exactly, not a rounding below
     else:
         edges = _decimation_edges(lo, hi, float(rate_hz))
     centres = [math.sqrt(a * b) for a, b in edges]
@@ -143,7 +144,8 @@ def _decimation_edges(lo: float, hi: float, rate_hz: float) -> list[tuple[float,
     tops = [hi]
     while tops[-1] / width > lo * 2.0**0.25:
         q = math.ceil(2.0**OCTAVE_STEP * rate_hz / (OVERSAMPLING * tops[-1]) * (1 - 1e-12))
-        if q > 1 and tops[-1] * OVERSAMPLING * q / rate_hz > MAX_ALIGNED_STEP:
+        # (a step of exactly MAX_ALIGNED_STEP, the default range's first, may round above it)
+        if q > 1 and tops[-1] * OVERSAMPLING * q / rate_hz > MAX_ALIGNED_STEP * (1 + 1e-9):
             q -= 1  # the next top down is too far: the one above it (a step under an octave)
         tops.append(rate_hz / (OVERSAMPLING * q))
     # every top but the last is more than a quarter octave above lo x width (the loop's test)

@@ -75,6 +75,14 @@ def test_octave_plan_cores_partition_the_range():
         if b is not bands[-1]:
             assert b.hi_hz / b.core_hi_hz >= math.sqrt(2) - 1e-9
     assert octave_bands(2.0, 8.0) == (SubBand(2.0, 8.0, 2.0, 8.0),)  # two octaves: one band
+    # the last sub-band ends at hi exactly: lo 2^(k step) x 4 rounding below hi made its core
+    # end above it (a ConfigError for ~15 % of random ranges)
+    rng = np.random.default_rng(1)
+    for _ in range(2000):
+        hi = float(np.exp(rng.uniform(0.0, 8.0)))
+        lo = float(hi * 2.0 ** -rng.uniform(2.6, 12.0))
+        bands = octave_bands(lo, hi)
+        assert bands[0].lo_hz == lo and bands[-1].hi_hz == hi == bands[-1].core_hi_hz
 
 
 def test_the_default_plan_ends_its_sub_bands_where_the_decimation_lands():
@@ -91,6 +99,10 @@ def test_the_default_plan_ends_its_sub_bands_where_the_decimation_lands():
         33.333,
         80.0,
     ]
+    # the default range's first step is MAX_ALIGNED_STEP exactly (0.4 x rate to rate / 6): at
+    # 512 Hz it rounded above it, and a 42.7-171 Hz sub-band at the full rate crept in
+    assert [round(b.hi_hz, 3) for b in plan_bands(512.0)][-3:] == [42.667, 85.333, 204.8]
+    assert len(plan_bands(512.0)) == 8
     rng = np.random.default_rng(0)
     for _ in range(2000):
         rate = float(np.exp(rng.uniform(np.log(20.0), np.log(20_000.0))))
