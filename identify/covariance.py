@@ -28,6 +28,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 from numpy.typing import NDArray
 
 
@@ -154,6 +155,8 @@ class CovarianceAccumulator:
 
     def update(self, x: NDArray[np.float64]) -> None:
         """Add samples of shape (n_samples, p) (already filtered and decimated)."""
+        if not self.sliding:
+            self._regroup(self._final_length(len(x)))
         pos = 0
         while pos < len(x):
             take = min(self.block_length - self._current.n, len(x) - pos)
@@ -163,18 +166,62 @@ class CovarianceAccumulator:
             if self._current.n == self.block_length:
                 self._close()
 
+    def _final_length(self, n: int) -> int:
+        """The sub-block length after ``n`` more samples (growing policy, merges included)."""
+        k, length, filled = len(self._groups), self.block_length, self._current.n
+        while n > 0:
+            take = min(length - filled, n)
+            filled, n = filled + take, n - take
+            if filled == length:
+                k, filled = k + 1, 0
+                if k >= 2 * self.n_blocks:
+                    k, length = k // 2, length * 2
+        return length
+
+    def _regroup(self, length: int) -> None:
+        """Merge the sub-blocks so far to ``length`` (a power-of-two multiple of today's) at once.
+
+        The merges ``update`` would do one by one while it adds a long record, done before it
+        adds: the products are then taken in sub-blocks of the final length, a few long
+        matrix products instead of many short ones (the sums are the same: a sub-block's sums
+        are the sums of its halves). Growing policy only: its sub-blocks are aligned multiples
+        of the length from the first sample, and merging never leaves ``2 * n_blocks`` or more.
+        """
+        factor = length // self.block_length
+        if factor <= 1:
+            return
+        groups = list(self._groups)
+        whole = len(groups) // factor
+        merged = []
+        for j in range(whole + 1):
+            part = groups[j * factor : (j + 1) * factor]
+            if j == whole:  # the new partial sub-block: the rest and the current one
+                part.append(self._current)
+            g = part[0]
+            for other in part[1:]:
+                g = g.merged(other)
+            merged.append(g)
+        self._current = merged.pop()
+        self._groups = deque(merged)
+        self.block_length = length
+
     def _add(self, seg: NDArray[np.float64]) -> None:
         g, L, refs = self._current, self.n_lags, list(self.references)
         t = len(self._tail)
         z = np.concatenate([self._tail, seg]) if t else seg
         if t == L:
             # steady state: all lags share the leading samples z[L:]; one (p x m)(m x r) gemm per
-            # lag on views of the reference columns [1] (measured 5-12x faster than one gemm on
-            # a materialised (m, (L+1) r) lagged matrix, whose copy dominated)
+            # lag on views of the reference columns [1], the L + 1 views one strided stack for
+            # one broadcast matmul (measured 5-12x faster than one gemm on a materialised
+            # (m, (L+1) r) lagged matrix, whose copy dominated; and 1.1-3x faster than a
+            # Python loop of the same gemms, most for the short sub-blocks of slow sub-bands)
             zr = z[:, refs] if self.r < self.p or refs != list(range(self.p)) else z
             m = len(seg)
-            for lag in range(L + 1):
-                g.sums[lag] += seg.T @ zr[L - lag : L - lag + m]
+            step, col = zr.strides
+            lagged = as_strided(  # lagged[l] = zr[L - l : L - l + m], l = 0 .. L
+                zr[L:], shape=(L + 1, m, self.r), strides=(-step, step, col), writeable=False
+            )
+            g.sums += np.matmul(seg.T, lagged)
             g.pairs += m
         else:  # start of the record: fewer than L past samples
             for lag in range(L + 1):

@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike
 
 from flutterwatch.identify.bands import SubBand, plan_bands
 from flutterwatch.identify.estimate import ModalEstimate
-from flutterwatch.identify.preprocess import as_block
+from flutterwatch.identify.preprocess import DecimationCascade, as_block
 from flutterwatch.identify.result import BandOutcome, Identification
 from flutterwatch.identify.shapes import mac
 from flutterwatch.identify.ssi import Nominal, SSICov, blas_limits
@@ -86,6 +86,7 @@ class MultiBandSSI:
             for b in sorted(self.bands, key=lambda b: b.lo_hz)
         )
         self.bands = tuple(sorted(self.bands, key=lambda b: b.lo_hz))
+        self._cascade = DecimationCascade([e.decimation for e in self.estimators_])
         self.channels = self.estimators_[0].channels
         self.n_samples_seen_ = 0
 
@@ -102,9 +103,13 @@ class MultiBandSSI:
             p = len(self.channels)
         x = as_block(block, p)
         with blas_limits(self.blas_threads):
-            first.partial_fit(x)
-            for est in self.estimators_[1:]:  # validated and clip-tracked once, by the first
-                est._accumulate(x, first.clip_)
+            # every sub-band's decimation from the next finer one (preprocess.DecimationCascade)
+            if not hasattr(first, "n_channels_"):
+                first._start(x.shape[1])  # (raises before the cascade has taken the block)
+            first.clip_.update(x)  # clipping tracked once, by the first, for all
+            decimated = self._cascade(x)
+            for est in self.estimators_:
+                est._accumulate(x, first.clip_, decimated[est.decimation])
         self.n_samples_seen_ += len(x)
         return self
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -73,6 +74,54 @@ def _butter(order: int, wn: float, btype: str) -> tuple[NDArray[np.float64], NDA
     return sos, zi
 
 
+class Decimator:
+    """Causal anti-aliasing low-pass and downsampling by ``q``, with state carried between blocks.
+
+    The low-pass (order ``LOWPASS_ORDER``, corner ``LOWPASS_FRACTION`` x the new Nyquist) starts
+    at the steady state of the first sample (as ``scipy.signal.filtfilt`` does), so a DC offset
+    does not ring through the record; the kept samples are every ``q``-th counted from the first
+    sample ever seen. ``q = 1``: the identity.
+    """
+
+    def __init__(self, q: int):
+        self.q = int(q)
+        lp = _butter(LOWPASS_ORDER, LOWPASS_FRACTION / self.q, "lowpass") if self.q > 1 else None
+        # a copy: scipy's sosfilt wants writable sections, the cache keeps read-only ones
+        self._lp, self._lp_zi = (lp[0].copy(), lp[1]) if lp is not None else (None, None)
+        self._zi: NDArray | None = None
+        self._n_in = 0  # samples seen at the input rate
+
+    def __call__(self, block: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Low-pass and downsample one block (n_samples, n_channels) -> (m, n_channels)."""
+        x = block
+        if len(x) == 0 or self._lp is None:
+            return x
+        if self._zi is None:
+            self._zi = self._lp_zi[:, :, None] * x[0][None, None, :]
+        x, self._zi = signal.sosfilt(self._lp, x, axis=0, zi=self._zi)
+        first = (-self._n_in) % self.q  # index in this block of the next kept sample
+        self._n_in += len(block)
+        return x[first :: self.q]
+
+
+class Highpass:
+    """Causal Butterworth high-pass (order ``HIGHPASS_ORDER``) at ``corner_hz``, state carried;
+    it starts at the steady state of the first sample."""
+
+    def __init__(self, rate_hz: float, corner_hz: float):
+        sos, zi = _butter(HIGHPASS_ORDER, 2.0 * corner_hz / rate_hz, "highpass")
+        self._sos, self._sos_zi = sos.copy(), zi
+        self._zi: NDArray | None = None
+
+    def __call__(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        if not len(x):
+            return x
+        if self._zi is None:
+            self._zi = self._sos_zi[:, :, None] * x[0][None, None, :]
+        y, self._zi = signal.sosfilt(self._sos, x, axis=0, zi=self._zi)
+        return y
+
+
 class StreamFilter:
     """Causal low-pass + downsample by ``q`` + high-pass, with state carried between blocks.
 
@@ -84,43 +133,60 @@ class StreamFilter:
     n_channels : number of channels
 
     The filter states start at the steady state of the first sample (as ``scipy.signal.filtfilt``
-    does), so a DC offset does not ring through the record.
+    does), so a DC offset does not ring through the record. ``highpass`` alone takes samples
+    decimated elsewhere (a ``DecimationCascade``'s) instead of the raw ones.
     """
 
     def __init__(self, rate_hz: float, q: int, highpass_hz: float | None, n_channels: int):
         self.q = int(q)
         self.rate_out_hz = rate_hz / self.q
-        lp = _butter(LOWPASS_ORDER, LOWPASS_FRACTION / self.q, "lowpass") if self.q > 1 else None
-        hp = (
-            _butter(HIGHPASS_ORDER, 2.0 * highpass_hz / self.rate_out_hz, "highpass")
+        self.decimate = Decimator(self.q)
+        self._hp = (
+            Highpass(self.rate_out_hz, highpass_hz)
             if highpass_hz is not None and highpass_hz > 0
             else None
         )
-        # copies: scipy's sosfilt wants writable sections, the cache keeps read-only ones
-        self._lp, self._lp_zi = (lp[0].copy(), lp[1]) if lp is not None else (None, None)
-        self._hp, self._hp_zi = (hp[0].copy(), hp[1]) if hp is not None else (None, None)
-        self._zi_lp: NDArray | None = None
-        self._zi_hp: NDArray | None = None
-        self._n_in = 0  # samples seen at the input rate
         self.n_channels = n_channels
 
     def __call__(self, block: NDArray[np.float64]) -> NDArray[np.float64]:
         """Filter one block of shape (n_samples, n_channels); returns (m, n_channels)."""
-        x = block
-        if len(x) == 0:
-            return x
-        if self._lp is not None:
-            if self._zi_lp is None:
-                self._zi_lp = self._lp_zi[:, :, None] * x[0][None, None, :]
-            x, self._zi_lp = signal.sosfilt(self._lp, x, axis=0, zi=self._zi_lp)
-        first = (-self._n_in) % self.q  # index in this block of the next kept sample
-        self._n_in += len(block)
-        x = x[first :: self.q]
-        if self._hp is not None and len(x):
-            if self._zi_hp is None:
-                self._zi_hp = self._hp_zi[:, :, None] * x[0][None, None, :]
-            x, self._zi_hp = signal.sosfilt(self._hp, x, axis=0, zi=self._zi_hp)
+        return self.highpass(self.decimate(block))
+
+    def highpass(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The high-pass part only, of samples already decimated by ``q``."""
+        if self._hp is not None:
+            x = self._hp(x)
         return np.ascontiguousarray(x)
+
+
+class DecimationCascade:
+    """The decimations by several factors of one stream, each from the next finer one.
+
+    A factor ``q`` whose divisor ``d`` (the largest other factor dividing it) is also asked for
+    is decimated by ``q / d`` from the ``d``-decimated samples (its low-pass at that stage's
+    rate), not by ``q`` from the input: the octave sub-bands' factors 2, 4, 8, ... then cost
+    about two low-passes at the input rate in all instead of one each. The composite filter of
+    ``q`` is the cascade of its stages' low-passes: every stage's corner is at
+    ``LOWPASS_FRACTION`` x its own new Nyquist, so each stage passes what the later ones keep
+    (its corner >= 2 x theirs) and stops what would fold at its own downsampling. Same output
+    for any block sizes fed; the kept samples are every ``q``-th from the first, as ``Decimator``.
+    """
+
+    def __init__(self, factors: Sequence[int]):
+        self.factors = tuple(sorted({int(q) for q in factors}))
+        self._parent: dict[int, int] = {}
+        self._stage: dict[int, Decimator] = {}
+        for q in self.factors:
+            d = max((f for f in self.factors if f < q and q % f == 0), default=1)
+            self._parent[q] = d
+            self._stage[q] = Decimator(q // d)
+
+    def __call__(self, block: NDArray[np.float64]) -> dict[int, NDArray[np.float64]]:
+        """The block decimated by every factor: ``{q: samples}``."""
+        out = {1: block}
+        for q in self.factors:  # ascending: every parent is done before its children
+            out[q] = self._stage[q](out[self._parent[q]])
+        return out
 
 
 class ClipTracker:

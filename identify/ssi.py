@@ -276,16 +276,24 @@ class SSICov:
         self._accumulate(x)
         return self
 
-    def _accumulate(self, x: NDArray[np.float64], clip: ClipTracker | None = None) -> None:
+    def _accumulate(
+        self,
+        x: NDArray[np.float64],
+        clip: ClipTracker | None = None,
+        decimated: NDArray[np.float64] | None = None,
+    ) -> None:
         """Filter and accumulate a block ``as_block`` validated already; clipping is tracked by
-        the caller (``clip``: a tracker shared with the caller, e.g. by ``MultiBandSSI``)."""
+        the caller (``clip``: a tracker shared with the caller, e.g. by ``MultiBandSSI``).
+        ``decimated``: ``x`` already low-passed and decimated by ``self.decimation`` (by the
+        caller's ``DecimationCascade``), so only the high-pass is left to do."""
         if not hasattr(self, "n_channels_"):
             self._start(x.shape[1])
             if clip is not None:
                 self.clip_ = clip
         self.n_samples_seen_ += len(x)
         with blas_limits(self.blas_threads):
-            self.covariances_.update(self.filter_(x))
+            y = self.filter_(x) if decimated is None else self.filter_.highpass(decimated)
+            self.covariances_.update(y)
 
     # ------------------------------------------------------------------ estimation
     def _check(self) -> tuple[CovarianceGroups, tuple[str, ...]]:

@@ -64,6 +64,34 @@ def test_growing_mode_merges_and_keeps_the_total():
     np.testing.assert_allclose(snap.covariances(), direct(y, [0, 1], 5), atol=1e-13)
 
 
+def test_a_long_batch_is_taken_in_sub_blocks_of_the_final_length(monkeypatch):
+    """One update of a record needing several doublings: the merges are done first, so the
+    products run over sub-blocks of the final length, with the same boundaries and sums as
+    small blocks fed one by one (which merge as they go)."""
+    rng = np.random.default_rng(5)
+    y = rng.standard_normal((20_011, 3))
+    refs = (0, 2)
+    streamed = CovarianceAccumulator(3, 9, refs, block_length=37, n_blocks=4)
+    for idx in random_split(len(y), rng):
+        streamed.update(y[idx])
+    batch = CovarianceAccumulator(3, 9, refs, block_length=37, n_blocks=4)
+    batch.update(y[:500])  # some sub-blocks first: they are merged into the final length too
+    calls = []
+    add = CovarianceAccumulator._add
+    monkeypatch.setattr(
+        CovarianceAccumulator, "_add", lambda s, seg: (calls.append(1), add(s, seg))
+    )
+    batch.update(y[500:])
+    s1, s2 = batch.snapshot(), streamed.snapshot()
+    assert batch.block_length == streamed.block_length == 37 * 2**7  # 4736: 4 complete + partial
+    np.testing.assert_array_equal(s1.n, s2.n)
+    np.testing.assert_array_equal(s1.pairs, s2.pairs)
+    np.testing.assert_allclose(s1.sums, s2.sums, rtol=1e-12, atol=1e-12 * np.abs(s2.sums).max())
+    np.testing.assert_allclose(s1.covariances(), direct(y, list(refs), 9), atol=1e-13)
+    # one call per final sub-block (5), not one per 37-sample sub-block at the start
+    assert len(calls) <= 6
+
+
 def test_sliding_window_covers_exactly_the_last_sub_blocks():
     rng = np.random.default_rng(2)
     y = rng.standard_normal((5_050, 3))
