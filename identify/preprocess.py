@@ -27,8 +27,9 @@ LOWPASS_ORDER = 8
 #: the decimated rate is at least this many times the top of the band (Nyquist >= 1.5 x band top).
 #: Anti-alias margin: the low-pass corner (``LOWPASS_FRACTION`` x the new Nyquist) is then at
 #: >= 1.2 x the band top, so its poles (zeta >= sin(pi/16) = 0.2) sit outside the band and the
-#: band is passed within 0.01 dB; what folds into the band comes from >= 2 x the band top,
-#: where the 8th-order filter attenuates >= 35 dB (and is outside the band's poles anyway).
+#: band is passed within 0.25 dB at its top (0.01 dB below 0.8 of it); what folds into the band
+#: comes from >= 2 x the band top, where the 8th-order filter attenuates >= 35 dB (and is
+#: outside the band's poles anyway).
 OVERSAMPLING = 3.0
 #: low-pass corner as a fraction of the decimated Nyquist frequency (as scipy.signal.decimate)
 LOWPASS_FRACTION = 0.8
