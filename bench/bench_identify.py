@@ -251,29 +251,32 @@ def timings(quick: bool, loci_path: str) -> None:
     from flutterwatch.identify import ssi
 
     rule = ssi.REPLICATES
-    for label, kw, reps in (
+    cases = (
         ("default path", {}, rule),
         ("re-realised replicates", {}, "replicate"),
         ("estimate without sigma", {"uncertainty": "none"}, rule),
-    ):
-        best = {}
-        ssi.REPLICATES = reps  # the jackknife's changes: first order (default) or re-realised
-        for _ in range(1 if quick else 3):
+    )
+    best: dict[str, dict[str, float]] = {label: {} for label, _, _ in cases}
+    default_estimator(200.0, channels=names(bah)).partial_fit(x).estimate()  # warm-up
+    # the cases alternated, best of 5 each: a noisy machine's slow spells hit them alike
+    for _ in range(1 if quick else 5):
+        for label, kw, reps in cases:
+            ssi.REPLICATES = reps  # the jackknife's changes: first order (default) or re-realised
             t0 = time.process_time()
             est = default_estimator(200.0, channels=names(bah), **kw)
             est.partial_fit(x)
             t1 = time.process_time()
             est.estimate()
             t2 = time.process_time()
-            best = {
-                "fit": min(best.get("fit", 1e9), t1 - t0),
-                "est": min(best.get("est", 1e9), t2 - t1),
-            }
-        ssi.REPLICATES = rule
+            ssi.REPLICATES = rule
+            b = best[label]
+            b["fit"] = min(b.get("fit", 1e9), t1 - t0)
+            b["est"] = min(b.get("est", 1e9), t2 - t1)
+    for label, _, _ in cases:
+        b = best[label]
         print(
-            f"   {label:24s}: filtering + covariances {best['fit']:.3f} s, estimate "
-            f"{best['est']:.3f} s, total {best['fit'] + best['est']:.3f} s "
-            f"({len(est.bands)} sub-bands)"
+            f"   {label:24s}: filtering + covariances {b['fit']:.3f} s, estimate "
+            f"{b['est']:.3f} s, total {b['fit'] + b['est']:.3f} s ({len(est.bands)} sub-bands)"
         )
     loci = read_loci(loci_path)
     sched = demo_schedule()

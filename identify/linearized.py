@@ -97,12 +97,16 @@ def _nominal_eigenvectors(
         if not hit.size:
             return None, None
         cols.append(int(op.kept[hit[0]]))
+    psi = op.eigenvectors
+    # the rows ``cols`` of psi^-1 only: psi^T w^T = e_cols (one LU, K right-hand sides)
+    unit = np.zeros((psi.shape[0], len(cols)), dtype=psi.dtype)
+    unit[cols, np.arange(len(cols))] = 1.0
     try:
-        inv = np.linalg.inv(op.eigenvectors)
+        left = np.linalg.solve(psi.T, unit).T
     except np.linalg.LinAlgError:
         return None, None
     d = np.sqrt(s)
-    return d[:, None] * op.eigenvectors[:, cols], inv[cols] / d[None, :]
+    return d[:, None] * psi[:, cols], left / d[None, :]
 
 
 def first_order_deltas(
@@ -171,15 +175,15 @@ def first_order_deltas(
             continue
         x = u[:-p, :n]  # shift equation of the nominal subspace (O = U_n D): X A = Y
         try:
-            gram_inv = np.linalg.inv(gram[:n, :n])  # (X^T X)^-1, X^T X a block of one Gram
             right, left = _nominal_eigenvectors(by_order[n], poles, s[:n])
             if right is None:
-                right, left = _eigenvectors(gram_inv @ (x.T @ u[p:, :n]), mus)
+                a_n = np.linalg.solve(gram[:n, :n], x.T @ u[p:, :n])  # X^+ Y
+                right, left = _eigenvectors(a_n, mus)
+            # d(X^+ Y) = X^+ (dY - dX A) + (X^T X)^-1 dX^T (I - X X^+) Y; with A v = mu v:
+            # d mu = (w X^+)(dY v - mu dX v) + r^T dX c, r = Y v - mu X v, c = (X^T X)^-1 w^T
+            c = np.linalg.solve(gram[:n, :n], left.T)  # (n, K); also (w X^+)^T = X c
         except np.linalg.LinAlgError:
             continue
-        # d(X^+ Y) = X^+ (dY - dX A) + (X^T X)^-1 dX^T (I - X X^+) Y; with A v = mu v:
-        # d mu = (w X^+)(dY v - mu dX v) + r^T dX c, r = Y v - mu X v, c = (X^T X)^-1 w^T
-        c = gram_inv @ left.T  # (n, K); also (w X^+)^T = X c
         av = _real_times(x, c)  # (rows - p, K)
         uv = _real_times(u[:, :n], right)  # U_n v: X v and Y v are its rows shifted by p
         r = uv[p:] - uv[:-p] * mus[None]  # (rows - p, K)
@@ -199,8 +203,10 @@ def first_order_deltas(
             prod += coupled.transpose(1, 0, 2)
         nk = right.shape[1]
         dxv, dyv, dxc = prod[:, :-p, :nk], prod[:, p:, :nk], prod[:, :-p, nk:]
-        dmu = np.sum(av[None] * (dyv - mus[None, None] * dxv), axis=1) + np.sum(
-            r[None] * dxc, axis=1
+        dmu = (
+            np.einsum("iq,giq->gq", av, dyv)
+            - mus[None] * np.einsum("iq,giq->gq", av, dxv)
+            + np.einsum("iq,giq->gq", r, dxc)
         )  # (n_g, K)   [3]
         per_order[n] = {z: (mus[q] + dmu[:, q], complex(mus[q])) for q, z in enumerate(poles)}
     # every member's nominal and moved poles through the pole conversion at once
