@@ -52,8 +52,8 @@ def run(args: argparse.Namespace) -> int:
     from flutterwatch.campaign.cluster import ClusterConfig
     from flutterwatch.campaign.mc_run import MonteCarloConfig, main, summary_lines, write_json
     from flutterwatch.campaign.montecarlo import parse_vary
-    from flutterwatch.commands.predict import summary_table
-    from flutterwatch.predictor.loci import compute_loci, parse_speeds
+    from flutterwatch.commands.predict import resolve_speeds, summary_table
+    from flutterwatch.predictor.loci import compute_loci
     from flutterwatch.predictor.locifile import write_loci
     from flutterwatch.predictor.model import load_model
     from flutterwatch.service.errors import ConfigError
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{f}: cannot create directory {Path(f).parent}: {exc.strerror}"
             ) from None
     model = load_model(args.model)
-    speeds = parse_speeds(args.speeds)
+    speeds = resolve_speeds(args, model)
     varies = tuple(parse_vary(v) for v in args.vary)
     config = MonteCarloConfig(
         model=model,

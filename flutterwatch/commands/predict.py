@@ -23,9 +23,13 @@ FT_M = 0.3048
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", help="model file (JSON), see README 'Model file'")
     p.add_argument(
-        "--speeds", required=True, help="START:STOP:STEP (true airspeed) in the model's speed unit"
+        "--speeds",
+        help="START:STOP:STEP (true airspeed) in the model's speed unit; default from the model: "
+        "past its first flutter or divergence, found by a scan (docs/predictor.md)",
     )
-    p.add_argument("--out", required=True, help="loci file to write (JSON)")
+    p.add_argument(
+        "--out", help="loci file to write (JSON); default MODEL.loci.json beside the model file"
+    )
     p.add_argument(
         "--method",
         choices=("transient", "pk"),
@@ -363,7 +367,40 @@ def check_memory(model, n_speeds: int, eigen: str, method: str) -> None:
         )
 
 
+def default_out(model_path: str) -> str:
+    """``MODEL.loci.json`` beside the model file (``wing.json`` -> ``wing.loci.json``)."""
+    path = Path(model_path)
+    return str(path.with_name((path.stem if path.suffix == ".json" else path.name) + ".loci.json"))
+
+
+def resolve_speeds(args: argparse.Namespace, model, densities=None) -> np.ndarray:
+    """``--speeds`` parsed, or without it the range the model gives (predictor/speeds.py),
+    said on stdout."""
+    from flutterwatch.predictor.boundary import sea_level_density
+    from flutterwatch.predictor.loci import compute_loci, parse_speeds
+    from flutterwatch.predictor.speeds import default_speeds
+
+    if args.speeds is not None:
+        return parse_speeds(args.speeds)
+    rho = model.reference.density if args.density is None else args.density
+    envelope = parse_envelope_option(args.envelope) if args.envelope else model.flight_envelope
+    env_top = None
+    if envelope is not None:  # its highest EAS as true airspeed at the prediction's density
+        env_top = float(np.max(envelope.max_eas)) * math.sqrt(sea_level_density(model) / rho)
+    scale = 1.0 if densities is None else math.sqrt(rho / float(np.min(densities)))
+    rng = default_speeds(
+        model,
+        lambda v: compute_loci(model, v, density=rho, method=args.eigen, n_modes=args.modes),
+        envelope_top=env_top,
+        scale=scale,
+    )
+    print(f"  {rng.describe(model.units.as_dict()['speed'])}", flush=True)
+    return rng.speeds
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.out is None:
+        args.out = default_out(args.model)
     # --- Monte-Carlo prediction (campaign/, issue 18) ---
     if args.monte_carlo is not None:
         from flutterwatch.commands import _montecarlo
@@ -388,7 +425,7 @@ def _run(args: argparse.Namespace) -> int:
         sea_level_density,
     )
     from flutterwatch.predictor.errors import ConfigError
-    from flutterwatch.predictor.loci import compute_loci, parse_speeds
+    from flutterwatch.predictor.loci import compute_loci
     from flutterwatch.predictor.locifile import boundary_to_dict, write_loci
     from flutterwatch.predictor.model import load_model
 
@@ -417,7 +454,6 @@ def _run(args: argparse.Namespace) -> int:
     check_outputs(outputs, args.overwrite, make_parents={"--out", "--summary"})
     check_not_inputs(outputs, [args.model])
     model = load_model(args.model)
-    speeds = parse_speeds(args.speeds)
     envelope = parse_envelope_option(args.envelope) if args.envelope else model.flight_envelope
     unit = model.units.as_dict()["speed"]
     dunit = f"{model.units.mass}/{model.units.length}^3"
@@ -433,6 +469,7 @@ def _run(args: argparse.Namespace) -> int:
         )
     if args.density is not None and not args.density > 0:
         raise ConfigError(f"--density must be > 0, got {args.density!r}")
+    speeds = resolve_speeds(args, model, densities)
     check_memory(model, speeds.size, args.eigen, args.method)
     t0 = time.perf_counter()
     boundary = None
