@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -224,16 +225,30 @@ class ReportSink:
         """Write the report as it stands now (atomically: a temporary file renamed)."""
         if self.path is None:
             return
-        tmp = self.path.with_suffix(self.path.suffix + ".tmp")
         try:
-            tmp.write_text(json.dumps(self.report(), indent=1, allow_nan=False))
-            tmp.replace(self.path)  # atomic: the file is always a complete report
+            write_atomically(self.path, json.dumps(self.report(), indent=1, allow_nan=False))
         except OSError as exc:
             raise RecordingError(f"cannot write report {self.path}: {exc.strerror}") from None
 
     def close(self) -> None:
         if not self._final:
             self.write()
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """``path`` replaced by ``text`` in one rename: it is always the old or the new content.
+
+    The text goes to ``PATH.tmp`` first, renamed over ``path`` when complete; a write that
+    fails removes it. A monitor killed (SIGKILL) during a write leaves that ``.tmp`` beside a
+    complete ``path``; the next write replaces it.
+    """
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def read_report(path: str | Path) -> dict[str, Any]:

@@ -394,4 +394,34 @@ def test_a_sigkilled_monitor_leaves_the_report_of_every_test_point_it_finished(p
     r = json.loads(report.read_text())  # complete JSON: written by an atomic rename
     assert [t["id"] for t in r["test_points"]] == ["TP1"]
     assert r["test_points"][0]["modes"], "the test point's identified modes"
+    # (a kill that lands inside one of the writes after TP1's estimate -- its decision, its
+    # model update -- leaves that write's report.json.tmp beside the complete report: seen
+    # once in CI; the next write replaces it. A write that fails removes it: test_report_write_*)
+
+
+def test_report_write_that_fails_keeps_the_old_report_and_leaves_no_temporary(
+    tmp_path, monkeypatch
+):
+    """A report write cut by an error (disk full, say) leaves the previous report intact and
+    no ``report.json.tmp``; a complete write replaces the report in one rename."""
+    from pathlib import Path
+
+    from flutterwatch.service.sinks import report as report_mod
+
+    path = tmp_path / "report.json"
+    report_mod.write_atomically(path, '{"test_points": ["TP1"]}')
+    real = Path.write_text
+
+    def half_then_full(self, text, *a, **k):
+        real(self, text[: len(text) // 2])
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(Path, "write_text", half_then_full)
+    with pytest.raises(OSError):
+        report_mod.write_atomically(path, '{"test_points": ["TP1", "TP2"]}')
+    monkeypatch.undo()
+    assert json.loads(path.read_text()) == {"test_points": ["TP1"]}
     assert not list(tmp_path.glob("report.json.tmp"))
+    report_mod.write_atomically(path, '{"test_points": ["TP1", "TP2"]}')
+    assert json.loads(path.read_text()) == {"test_points": ["TP1", "TP2"]}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.json"]
