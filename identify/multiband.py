@@ -9,8 +9,10 @@ Usage::
 
 Every sub-band is a :class:`~flutterwatch.identify.ssi.SSICov` with ``band=(lo, hi)`` and the default
 sizing (``sizing.py``): its own anti-aliased decimation to ~3 x its top, a high-pass at lo/2 and
-block rows so that the lags span ``LAG_PERIODS`` periods of its bottom. Each sub-band sees the
-whole record; a sub-band for which the record is too short (or that fails otherwise) contributes
+block rows so that the lags span ``LAG_PERIODS`` periods of its bottom. The decimations are
+taken as a cascade, each from the next finer sub-band's (``preprocess.DecimationCascade``: the
+octave plan's factors 2, 4, .., 32 cost about two low-passes at the input rate, not five). Each
+sub-band sees the whole record; a sub-band for which the record is too short (or that fails otherwise) contributes
 nothing and says why in ``BandOutcome.error``.
 
 Merging (``merge``): the candidates are every sub-band's modes; a mode inside the core of its
