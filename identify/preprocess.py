@@ -75,42 +75,14 @@ def _butter(order: int, wn: float, btype: str) -> tuple[NDArray[np.float64], NDA
     return sos, zi
 
 
-class Decimator:
-    """Causal anti-aliasing low-pass and downsampling by ``q``, with state carried between blocks.
+class SosStream:
+    """A Butterworth design (``_butter``'s arguments) applied causally, state carried between
+    blocks; it starts at the steady state of the first sample (as ``scipy.signal.filtfilt``
+    does), so a DC offset does not ring through the record."""
 
-    The low-pass (order ``LOWPASS_ORDER``, corner ``LOWPASS_FRACTION`` x the new Nyquist) starts
-    at the steady state of the first sample (as ``scipy.signal.filtfilt`` does), so a DC offset
-    does not ring through the record; the kept samples are every ``q``-th counted from the first
-    sample ever seen. ``q = 1``: the identity.
-    """
-
-    def __init__(self, q: int):
-        self.q = int(q)
-        lp = _butter(LOWPASS_ORDER, LOWPASS_FRACTION / self.q, "lowpass") if self.q > 1 else None
+    def __init__(self, order: int, wn: float, btype: str):
+        sos, zi = _butter(order, wn, btype)
         # a copy: scipy's sosfilt wants writable sections, the cache keeps read-only ones
-        self._lp, self._lp_zi = (lp[0].copy(), lp[1]) if lp is not None else (None, None)
-        self._zi: NDArray | None = None
-        self._n_in = 0  # samples seen at the input rate
-
-    def __call__(self, block: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Low-pass and downsample one block (n_samples, n_channels) -> (m, n_channels)."""
-        x = block
-        if len(x) == 0 or self._lp is None:
-            return x
-        if self._zi is None:
-            self._zi = self._lp_zi[:, :, None] * x[0][None, None, :]
-        x, self._zi = signal.sosfilt(self._lp, x, axis=0, zi=self._zi)
-        first = (-self._n_in) % self.q  # index in this block of the next kept sample
-        self._n_in += len(block)
-        return x[first :: self.q]
-
-
-class Highpass:
-    """Causal Butterworth high-pass (order ``HIGHPASS_ORDER``) at ``corner_hz``, state carried;
-    it starts at the steady state of the first sample."""
-
-    def __init__(self, rate_hz: float, corner_hz: float):
-        sos, zi = _butter(HIGHPASS_ORDER, 2.0 * corner_hz / rate_hz, "highpass")
         self._sos, self._sos_zi = sos.copy(), zi
         self._zi: NDArray | None = None
 
@@ -121,6 +93,31 @@ class Highpass:
             self._zi = self._sos_zi[:, :, None] * x[0][None, None, :]
         y, self._zi = signal.sosfilt(self._sos, x, axis=0, zi=self._zi)
         return y
+
+
+class Decimator:
+    """Causal anti-aliasing low-pass and downsampling by ``q``, with state carried between blocks.
+
+    The low-pass (order ``LOWPASS_ORDER``, corner ``LOWPASS_FRACTION`` x the new Nyquist) is a
+    ``SosStream``; the kept samples are every ``q``-th counted from the first sample ever seen.
+    ``q = 1``: the identity.
+    """
+
+    def __init__(self, q: int):
+        self.q = int(q)
+        self._lp = (
+            SosStream(LOWPASS_ORDER, LOWPASS_FRACTION / self.q, "lowpass") if self.q > 1 else None
+        )
+        self._n_in = 0  # samples seen at the input rate
+
+    def __call__(self, block: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Low-pass and downsample one block (n_samples, n_channels) -> (m, n_channels)."""
+        if len(block) == 0 or self._lp is None:
+            return block
+        x = self._lp(block)
+        first = (-self._n_in) % self.q  # index in this block of the next kept sample
+        self._n_in += len(block)
+        return x[first :: self.q]
 
 
 class StreamFilter:
@@ -143,7 +140,7 @@ class StreamFilter:
         self.rate_out_hz = rate_hz / self.q
         self.decimate = Decimator(self.q)
         self._hp = (
-            Highpass(self.rate_out_hz, highpass_hz)
+            SosStream(HIGHPASS_ORDER, 2.0 * highpass_hz / self.rate_out_hz, "highpass")
             if highpass_hz is not None and highpass_hz > 0
             else None
         )
