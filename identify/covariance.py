@@ -208,33 +208,34 @@ class CovarianceAccumulator:
     def _add(self, seg: NDArray[np.float64]) -> None:
         g, L, refs = self._current, self.n_lags, list(self.references)
         t = len(self._tail)
-        z = np.concatenate([self._tail, seg]) if t else seg
-        if t == L:
-            # steady state: all lags share the leading samples z[L:]; one (p x m)(m x r) gemm per
-            # lag on views of the reference columns [1], the L + 1 views one strided stack for
-            # one broadcast matmul (measured 5-12x faster than one gemm on a materialised
-            # (m, (L+1) r) lagged matrix, whose copy dominated; and 1.1-3x faster than a
-            # Python loop of the same gemms, most for the short sub-blocks of slow sub-bands)
-            zr = z[:, refs] if self.r < self.p or refs != list(range(self.p)) else z
-            m = len(seg)
-            step, col = zr.strides
-            lagged = as_strided(  # lagged[l] = zr[L - l : L - l + m], l = 0 .. L
-                zr[L:], shape=(L + 1, m, self.r), strides=(-step, step, col), writeable=False
-            )
-            g.sums += np.matmul(seg.T, lagged)
+        m = len(seg)
+        if t < L:
+            # start of the record: fewer than L past samples. Zeros stand in for the samples
+            # before the first: their products add nothing, so the steady-state product below
+            # gives the sums; the pairs of lag l are those whose trailing sample exists
+            z = np.concatenate([np.zeros((L - t, self.p)), self._tail, seg])
+            g.pairs += np.clip(m + t - np.arange(L + 1), 0, m)
+        else:
+            z = np.concatenate([self._tail, seg]) if t else seg
             g.pairs += m
-        else:  # start of the record: fewer than L past samples
-            for lag in range(L + 1):
-                start = max(t, lag)
-                if start >= len(z):
-                    break
-                g.sums[lag] += z[start:].T @ z[start - lag : len(z) - lag, refs]
-                g.pairs[lag] += len(z) - start
-        g.sum_y += seg.sum(0)
-        g.sum_y2 += np.einsum("ij,ij->j", seg, seg)
-        g.n += len(seg)
-        self.n_seen += len(seg)
-        self._tail = z[max(0, len(z) - L) :].copy() if L else z[:0]
+        # all lags share the leading samples z[L:]; one (p x m)(m x r) gemm per lag on views of
+        # the reference columns [1], the L + 1 views one strided stack for one broadcast matmul
+        # (measured 5-12x faster than one gemm on a materialised (m, (L+1) r) lagged matrix,
+        # whose copy dominated; and 1.1-3x faster than a Python loop of the same gemms, most
+        # for the short sub-blocks of slow sub-bands)
+        zr = z[:, refs] if self.r < self.p or refs != list(range(self.p)) else z
+        step, col = zr.strides
+        lagged = as_strided(  # lagged[l] = zr[L - l : L - l + m], l = 0 .. L
+            zr[L:], shape=(L + 1, m, self.r), strides=(-step, step, col), writeable=False
+        )
+        g.sums += np.matmul(seg.T, lagged)
+        ones = np.ones(m)  # column sums as gemv: ~7x faster than ndarray.sum(0) on (m, p)
+        g.sum_y += ones @ seg
+        g.sum_y2 += ones @ (seg * seg)
+        g.n += m
+        self.n_seen += m
+        real = z[L - t :] if t < L else z  # (the zeros are not kept)
+        self._tail = real[max(0, len(real) - L) :].copy() if L else z[:0]
 
     def _close(self) -> None:
         self._groups.append(self._current)

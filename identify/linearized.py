@@ -89,7 +89,7 @@ def _nominal_eigenvectors(
     ``O = U_n`` basis for ``poles``, from the realisation's own eigenvectors (``O = U_n S^1/2``:
     ``A_U = D A D^-1`` with ``D = S^1/2``, so ``v_U = D v`` and ``w_U = w D^-1``); (None, None)
     when the realisation kept none."""
-    if op.eigenvectors is None or op.kept is None:
+    if op.real_eigenvectors is None or op.kept is None:
         return None, None
     cols = []
     for z in poles:
@@ -97,16 +97,21 @@ def _nominal_eigenvectors(
         if not hit.size:
             return None, None
         cols.append(int(op.kept[hit[0]]))
-    psi = op.eigenvectors
-    # the rows ``cols`` of psi^-1 only: psi^T w^T = e_cols (one LU, K right-hand sides)
-    unit = np.zeros((psi.shape[0], len(cols)), dtype=psi.dtype)
-    unit[cols, np.arange(len(cols))] = 1.0
+    j = np.array(cols)
+    vr = op.real_eigenvectors  # psi = vr T, T = [[1, 1], [i, -i]] on each pair (j, j + 1)
+    # rows j and j + 1 of vr^-1 only: vr^T x = e (one real LU, 2K right-hand sides); the row j
+    # of psi^-1 = T^-1 vr^-1 is (row j - i row j+1) / 2
+    unit = np.zeros((vr.shape[0], 2 * len(cols)))
+    unit[j, np.arange(len(cols))] = 1.0
+    unit[j + 1, len(cols) + np.arange(len(cols))] = 1.0
     try:
-        left = np.linalg.solve(psi.T, unit).T
+        inv_rows = np.linalg.solve(vr.T, unit).T
     except np.linalg.LinAlgError:
         return None, None
+    left = 0.5 * (inv_rows[: len(cols)] - 1j * inv_rows[len(cols) :])
     d = np.sqrt(s)
-    return d[:, None] * psi[:, cols], left / d[None, :]
+    right = vr[:, j] + 1j * vr[:, j + 1]
+    return d[:, None] * right, left / d[None, :]
 
 
 def first_order_deltas(

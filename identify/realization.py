@@ -33,9 +33,11 @@ class OrderPoles:
     damping_ratio : -Re lambda / |lambda|, shape (k,) [-]
     shapes : mode shapes ``C psi`` at the output channels, shape (p, k), unnormalised
     energy : ERA only: each mode's share of the energy of ``H(0)``, shape (k,), else None
-    eigenvectors : all right eigenvectors ``psi`` of the realised ``A`` (columns, shape (n, n)),
-        in the state basis of the realisation (SSI: ``O = U_n S_n^1/2``), or None
-    kept : the columns of ``eigenvectors`` of ``poles``, shape (k,), or None
+    eigenvalues : all discrete eigenvalues ``mu`` of the realised ``A``, shape (n,), or None
+    real_eigenvectors : its right eigenvectors in LAPACK's real form (``eig_real``: the pair of
+        ``Im mu_j > 0`` is ``vr[:, j] +- i vr[:, j+1]``), shape (n, n), in the state basis of the
+        realisation (SSI: ``O = U_n S_n^1/2``), or None
+    kept : the indices into ``eigenvalues`` of ``poles``, shape (k,), or None
     """
 
     order: int
@@ -44,8 +46,16 @@ class OrderPoles:
     damping_ratio: NDArray[np.float64]
     shapes: NDArray[np.complex128]
     energy: NDArray[np.float64] | None = None
-    eigenvectors: NDArray[np.complex128] | None = None
+    eigenvalues: NDArray[np.complex128] | None = None
+    real_eigenvectors: NDArray[np.float64] | None = None
     kept: NDArray[np.intp] | None = None
+
+    @property
+    def eigenvectors(self) -> NDArray[np.complex128] | None:
+        """All right eigenvectors ``psi`` as complex columns (shape (n, n)), or None."""
+        if self.real_eigenvectors is None or self.eigenvalues is None:
+            return None
+        return complex_eigenvectors(self.real_eigenvectors, self.eigenvalues)
 
 
 def block_hankel(r: NDArray, rows: int, first_lag: int = 1) -> NDArray[np.float64]:
@@ -77,6 +87,43 @@ def svd(h: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
         return scipy.linalg.svd(h, full_matrices=False, lapack_driver="gesvd")
 
 
+_GEEV, _GEEV_LWORK, _TRTRS = scipy.linalg.get_lapack_funcs(
+    ("geev", "geev_lwork", "trtrs"), dtype=np.float64
+)
+_LWORK: dict[int, int] = {}
+
+
+def eig_real(a: NDArray[np.float64]) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
+    """Eigenvalues ``mu`` of a real square matrix and LAPACK's real right eigenvectors ``vr``.
+
+    LAPACK ``geev`` called directly (``numpy.linalg.eig`` costs ~20-40 us more a call, mostly
+    checks and the complex copy of all eigenvectors): the eigenvector of a complex pair
+    ``mu_j, mu_{j+1} = conj(mu_j)`` (``Im mu_j > 0``) is ``vr[:, j] + i vr[:, j+1]`` (the
+    conjugate for ``j+1``), as numpy assembles them; a real eigenvalue's is ``vr[:, j]``.
+    Raises ``numpy.linalg.LinAlgError`` for non-finite input or when the QR algorithm fails.
+    """
+    n = a.shape[0]
+    if not np.isfinite(a).all():
+        raise np.linalg.LinAlgError("eigenvalues of a matrix with infs or NaNs")
+    lwork = _LWORK.get(n)
+    if lwork is None:
+        work, info = _GEEV_LWORK(n, compute_vl=0, compute_vr=1)
+        lwork = _LWORK[n] = max(int(work.real), 4 * n, 1) if info == 0 else max(4 * n, 1)
+    wr, wi, _, vr, info = _GEEV(a, compute_vl=0, compute_vr=1, lwork=lwork)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"eigenvalues did not converge (geev info {info})")
+    return wr + 1j * wi, vr
+
+
+def complex_eigenvectors(vr: NDArray[np.float64], mu: NDArray[np.complex128]) -> NDArray:
+    """All right eigenvectors as complex columns from ``eig_real``'s real form (as numpy's)."""
+    psi = vr.astype(complex)
+    j = np.flatnonzero(mu.imag > 0)
+    psi[:, j] = vr[:, j] + 1j * vr[:, j + 1]
+    psi[:, j + 1] = vr[:, j] - 1j * vr[:, j + 1]
+    return psi
+
+
 def _poles(
     order: int,
     a: NDArray,
@@ -85,26 +132,28 @@ def _poles(
     obs: NDArray | None = None,
     ctrb: NDArray | None = None,
 ) -> OrderPoles:
-    mu, psi = np.linalg.eig(a)  # LAPACK geev as scipy's, with less overhead per call
-    mu, psi = mu.astype(complex, copy=False), psi.astype(complex, copy=False)
-    keep = mu.imag > 0  # one of each conjugate pair; real poles do not oscillate
-    lam = continuous_from_discrete(mu[keep], dt)
+    mu, vr = eig_real(a)
+    kept = np.flatnonzero(mu.imag > 0)  # one of each conjugate pair; real poles do not oscillate
+    lam = continuous_from_discrete(mu[kept], dt)
     mp = modal_parameters(lam)
     energy = None
+    psi = None
     if obs is not None and ctrb is not None:
+        psi = complex_eigenvectors(vr, mu)
         # H(0) = O Q = sum_k (O psi_k)(psi^-1 Q)_k: the rank-one term of each mode   [4]
         amp = np.linalg.solve(psi, ctrb)
         e = np.sum(np.abs(obs @ psi) ** 2, axis=0) * np.sum(np.abs(amp) ** 2, axis=1)
-        energy = e[keep] / max(e.sum(), np.finfo(float).tiny) * 2  # a pair counts twice
+        energy = e[kept] / max(e.sum(), np.finfo(float).tiny) * 2  # a pair counts twice
     return OrderPoles(
         order=order,
         poles=lam,
         frequency_hz=mp.frequency_rad_s / (2 * np.pi),
         damping_ratio=mp.damping_ratio,
-        shapes=c @ psi[:, keep],
+        shapes=(c @ vr[:, kept]) + 1j * (c @ vr[:, kept + 1]),  # C psi, as real products
         energy=energy,
-        eigenvectors=psi,
-        kept=np.flatnonzero(keep),
+        eigenvalues=mu,
+        real_eigenvectors=vr,
+        kept=kept,
     )
 
 
@@ -142,7 +191,9 @@ def realize_ssi(
     for n in orders:
         obs = full[:, :n]
         if np.all(diag[:n] > tiny):
-            a = scipy.linalg.solve_triangular(r[:n, :n], rhs[:n, :n])  # [1, 3]
+            a, info = _TRTRS(r[:n, :n], rhs[:n, :n])  # R_n A = (Q^T O_down)_n   [1, 3]
+            if info != 0:
+                raise ComputationError(f"triangular solve failed (trtrs info {info})")
         else:  # (numerically) rank-deficient: the minimum-norm least squares
             a = scipy.linalg.lstsq(obs[:-p], obs[p:], lapack_driver="gelsy")[0]  # [1]
         out.append(_poles(n, a, obs[:p], dt))  # C = first block row   [1]

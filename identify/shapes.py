@@ -28,13 +28,19 @@ def mac_matrix(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     -------
     mac : shape (k1, k2), values in [0, 1]; ``|a^H b|^2 / ((a^H a)(b^H b))``
     """
-    a2 = np.asarray(a, dtype=complex).reshape(len(np.asarray(a)), -1)
-    b2 = np.asarray(b, dtype=complex).reshape(len(np.asarray(b)), -1)
+    a2, b2 = np.asarray(a, dtype=complex), np.asarray(b, dtype=complex)
+    a2 = a2.reshape(len(a2), -1)
+    b2 = b2.reshape(len(b2), -1)
     num = np.abs(a2.conj().T @ b2) ** 2
-    den = np.outer(np.sum(np.abs(a2) ** 2, axis=0), np.sum(np.abs(b2) ** 2, axis=0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
-    return np.clip(out, 0.0, 1.0)
+    den = np.outer(_squared_norms(a2), _squared_norms(b2))
+    # a zero column has num = 0 too (Cauchy-Schwarz: num <= den), so it gets MAC 0; num > den
+    # only by rounding
+    return np.minimum(num / np.maximum(den, np.finfo(float).tiny), 1.0)
+
+
+def _squared_norms(a: NDArray[np.complex128]) -> NDArray[np.float64]:
+    """``sum |a|^2`` over axis 0 (as real squares: no complex ``abs``)."""
+    return np.sum(a.real**2 + a.imag**2, axis=0)
 
 
 def mac(a: ArrayLike, b: ArrayLike) -> float:
@@ -55,9 +61,8 @@ def mpc(phi: ArrayLike) -> NDArray[np.float64]:
     """
     p = np.asarray(phi, dtype=complex)
     num = np.abs(np.sum(p * p, axis=0)) ** 2
-    den = np.sum(np.abs(p) ** 2, axis=0) ** 2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+    den = _squared_norms(p) ** 2
+    return num / np.maximum(den, np.finfo(float).tiny)  # a zero shape: 0 (num = 0 too)
 
 
 def mpd(phi: ArrayLike) -> float:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.cluster.hierarchy import fcluster, linkage
+from scipy.cluster.hierarchy import linkage
 from scipy.spatial.distance import squareform
 
 from flutterwatch.identify.realization import OrderPoles
@@ -246,7 +246,7 @@ def _cluster(
         d = d + (1 - mac_matrix(phi, phi))  # [7]
         np.fill_diagonal(d, 0.0)
         tree = linkage(squareform((d + d.T) / 2, checks=False), method="average")
-        labels = fcluster(tree, t=c.cluster_distance, criterion="distance")
+        labels = _flat_clusters(tree, c.cluster_distance)
     min_orders = max(3, math.ceil(c.min_orders_fraction * len(realised)))
     modes = []
     for lab in np.unique(labels):
@@ -271,6 +271,23 @@ def _cluster(
         )
     modes.sort(key=lambda m: m.frequency_hz)
     return modes
+
+
+def _flat_clusters(tree: NDArray[np.float64], height: float) -> NDArray[np.intp]:
+    """Flat clusters of a monotonic linkage cut at ``height``: the observations joined by merges
+    at most that high (``scipy.cluster.hierarchy.fcluster(tree, height, "distance")``, whose
+    checks of the linkage cost ~0.5 ms a call, as many as the rest of the selection of a
+    sub-band). Average linkage is monotonic, so a merge at most ``height`` high joins clusters
+    whose own merges are too. Labels are 0 .. k-1, in no particular order."""
+    n = len(tree) + 1
+    parent = np.arange(2 * n - 1)
+    for k, (a, b, dist, _) in enumerate(tree):
+        if dist <= height:
+            parent[int(a)] = parent[int(b)] = n + k
+    # every node's root: merges are listed bottom-up, so one pass from the top down suffices
+    for node in range(2 * n - 2, -1, -1):
+        parent[node] = parent[parent[node]]
+    return np.unique(parent[:n], return_inverse=True)[1]
 
 
 def keep_modes(
