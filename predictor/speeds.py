@@ -95,6 +95,21 @@ def first_instability(loci) -> tuple[float | None, str]:
     return min(events)
 
 
+def first_scan_top(model: Model) -> float:
+    """The first scan's top speed ``omega_1 b / SCAN_K`` (model units): the lowest flexible
+    vibration frequency at reduced frequency ``SCAN_K``. ModelError when the model has no
+    flexible frequency or no reference semichord."""
+    w = vibration_frequencies(model)
+    w = w[w > 1e-6 * max(float(w.max(initial=0.0)), 1e-300)]
+    b = model.reference.semichord
+    if not w.size or not (b > 0):
+        raise ModelError(
+            "no speed range can be derived: the model has no flexible vibration frequency "
+            "or no reference semichord; give --speeds START:STOP:STEP"
+        )
+    return float(w[0] * b / SCAN_K)
+
+
 def default_speeds(
     model: Model,
     scan: Callable[[np.ndarray], object],
@@ -110,15 +125,8 @@ def default_speeds(
     scale : factor on the final top (e.g. ``sqrt(rho_ref / rho_min)`` for a flutter boundary
         down to density ``rho_min``: the same equivalent airspeed is that much faster there)
     """
-    w = vibration_frequencies(model)
-    w = w[w > 1e-6 * max(float(w.max(initial=0.0)), 1e-300)]
-    b = model.reference.semichord
-    if not w.size or not (b > 0):
-        raise ModelError(
-            "no speed range can be derived: the model has no flexible vibration frequency "
-            "or no reference semichord; give --speeds START:STOP:STEP"
-        )
-    top, far = w[0] * b / SCAN_K, w[0] * b / FAR_K
+    top = first_scan_top(model)
+    far = top * SCAN_K / FAR_K
     while True:
         speeds = np.linspace(top / SCAN_POINTS, top, SCAN_POINTS)
         speed, kind = first_instability(scan(speeds))

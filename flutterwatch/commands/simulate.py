@@ -32,7 +32,10 @@ QUANTITIES = {"acc": "acceleration", "vel": "velocity", "disp": "deflection"}
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", help="model file (JSON), e.g. models/bah_wing.json")
     p.add_argument(
-        "--schedule", required=True, help="test-point schedule (JSON, docs/simulate.md 'Schedule')"
+        "--schedule",
+        help="test-point schedule (JSON, docs/simulate.md 'Schedule'); default: from the model, "
+        "six 60 s test points in light turbulence up to 0.95 x the predicted first instability "
+        "(or the flight envelope's top), said on stdout",
     )
     p.add_argument("--rate", type=float, default=512.0, help="sample rate [Hz] (default 512)")
     p.add_argument(
@@ -136,6 +139,43 @@ def load_schedule(path: str) -> Any:
         raise ConfigError(f"{path}: {exc}") from None
 
 
+def model_schedule(model: Any) -> Any:
+    """The schedule derived from the model (simulator/default_schedule.py), said on stdout."""
+    import math
+
+    import numpy as np
+
+    from flutterwatch.predictor.boundary import sea_level_density
+    from flutterwatch.predictor.errors import ModelError
+    from flutterwatch.predictor.loci import compute_loci
+    from flutterwatch.predictor.speeds import default_speeds, first_scan_top
+    from flutterwatch.simulator.default_schedule import default_schedule
+    from flutterwatch.simulator.schedule import schedule_from_dict
+
+    rho = model.reference.density
+    try:
+        rng = default_speeds(model, lambda v: compute_loci(model, v, density=rho))
+        first_top = first_scan_top(model)
+    except ModelError as exc:
+        raise ConfigError(f"no schedule can be derived from the model ({exc}): give --schedule")
+    env_top = None
+    if model.flight_envelope is not None:  # its highest EAS as true airspeed at rho
+        env_top = float(np.max(model.flight_envelope.max_eas)) * math.sqrt(
+            sea_level_density(model) / rho
+        )
+    raw, text = default_schedule(
+        rng.instability,
+        rng.instability_kind,
+        first_top,
+        model.units.speed_m_s,
+        model.units.length_m,
+        env_top,
+        unit=model.units.as_dict()["speed"],
+    )
+    print(f"  schedule (no --schedule): {text}", flush=True)
+    return schedule_from_dict(raw)
+
+
 def config_from_args(args: argparse.Namespace) -> SourceConfig:
     from flutterwatch.service.sources.simulated_run import SourceConfig
 
@@ -152,7 +192,10 @@ def config_from_args(args: argparse.Namespace) -> SourceConfig:
     from flutterwatch.simulator.sensors import SensorConfig
 
     model = load_model(args.model)
-    schedule = load_schedule(args.schedule)
+    if args.schedule is not None:
+        schedule = load_schedule(args.schedule)
+    else:
+        schedule = model_schedule(model)
     over = {
         k: v
         for k, v in (
@@ -197,7 +240,7 @@ def config_from_args(args: argparse.Namespace) -> SourceConfig:
         mcap_path=args.mcap,
         truth_path=args.truth,
         model_path=args.model,
-        schedule_path=args.schedule,
+        schedule_path=args.schedule or "",
         auth=load_auth(args.auth_key),
     )
 
