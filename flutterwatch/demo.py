@@ -3,8 +3,9 @@
 ``main(config)`` is everything ``flutterwatch demo`` does after parsing its arguments
 (``flutterwatch/commands/demo.py``); see ``docs/demo.md``. In order:
 
-1. **predict** the BAH wing's loci in process (transient strip method, 100..1400 ft/s every
-   10 ft/s) into ``DIR/loci.json``;
+1. **predict** the BAH wing's loci in process (transient strip method, over the speed range
+   ``flutterwatch predict`` takes without ``--speeds``: ``predictor/speeds.py``, 10..1450 ft/s
+   every 10 ft/s, past the flutter and the divergence) into ``DIR/loci.json``;
 2. write the test-point schedule (``DIR/schedule.json``, :func:`demo_schedule`) and the monitor's
    configuration (``DIR/monitor-config.json``, :func:`monitor_config`);
 3. start ``flutterwatch monitor`` as a child process, listening on ``tcp/127.0.0.1:PORT`` (zenoh
@@ -80,7 +81,6 @@ def fresh_out_dir(base: Path) -> Path:
 
 
 DEFAULT_SPEEDUP = 25.0
-LOCI_SPEEDS = "100:1400:10"  # model units (ft/s); the BAH wing's divergence is at 1419.8 ft/s
 AIRCRAFT = "demo"
 
 # The flight: seven test points toward the predicted first flutter (mode 2, 1154.8 ft/s), each
@@ -443,17 +443,21 @@ def final_table(report: dict[str, Any], flutter: tuple[int, float, float] | None
 # ----------------------------------------------------------------------------- main
 
 
-def _predict(model_path: Path, loci_path: Path) -> tuple[Any, Any]:
-    from flutterwatch.predictor.loci import compute_loci, parse_speeds
+def _predict(model_path: Path, loci_path: Path) -> tuple[Any, Any, str]:
+    """The loci over the model's own speed range (as ``predict`` without ``--speeds``), and the
+    range said as ``predict`` says it."""
+    from flutterwatch.predictor.loci import compute_loci
     from flutterwatch.predictor.locifile import write_loci
     from flutterwatch.predictor.model import load_model
+    from flutterwatch.predictor.speeds import default_speeds
 
     model = load_model(model_path)
-    loci = compute_loci(model, parse_speeds(LOCI_SPEEDS))
+    rng = default_speeds(model, lambda v: compute_loci(model, v))
+    loci = compute_loci(model, rng.speeds)
     from flutterwatch.service.model_source import model_extra
 
     write_loci(loci_path, loci, model.units, model_extra(model_path))  # model embedded: updated
-    return model, loci
+    return model, loci, rng.describe(model.units.as_dict()["speed"])
 
 
 def main(
@@ -498,8 +502,9 @@ def main(
         p.unlink(missing_ok=True)
 
     # 1. prediction
-    say(f"flutterwatch demo: predicting the loci of {config.model_path} ({LOCI_SPEEDS} ft/s)")
-    model, loci = _predict(Path(config.model_path), paths["loci"])
+    say(f"flutterwatch demo: predicting the loci of {config.model_path}")
+    model, loci, speeds_said = _predict(Path(config.model_path), paths["loci"])
+    say(f"flutterwatch demo: {speeds_said}")
     units = model.units
     rho = loci.density * units.density_kg_m3
     flutter = None
