@@ -23,9 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--out",
-        required=True,
         metavar="DIR",
-        help="output directory: campaign.json, campaign.png, campaign.rrd",
+        help="output directory: campaign.json, campaign.png, campaign.rrd (default: campaign/ "
+        "beside the first session file; existing outputs are refused unless --overwrite)",
     )
     add_dask_arguments(p)
     p.add_argument("--loci", help="loci JSON overriding every session's recorded loci")
@@ -72,14 +72,26 @@ def _expand(paths: list[str]) -> tuple[str, ...]:
     return tuple(out)
 
 
+def default_out(sessions: tuple[str, ...]) -> str:
+    """``campaign`` beside the first session file (a directory given holds its sessions)."""
+    from pathlib import Path
+
+    return str(Path(sessions[0]).parent / "campaign")
+
+
 def run(args: argparse.Namespace) -> int:
     from flutterwatch.campaign.cluster import ClusterConfig
     from flutterwatch.campaign.run import CampaignConfig, main
     from flutterwatch.commands._common import parse_band
     from flutterwatch.service.config import load_config
 
+    sessions = _expand(args.sessions)
+    if args.out is None:
+        args.out = default_out(sessions)
+        if not args.quiet:
+            print(f"  outputs (no --out): {args.out}", flush=True)
     config = CampaignConfig(
-        sessions=_expand(args.sessions),
+        sessions=sessions,
         out_dir=args.out,
         cluster=ClusterConfig(scheduler=args.scheduler, workers=args.workers),
         loci_path=args.loci,

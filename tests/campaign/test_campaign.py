@@ -316,3 +316,25 @@ def test_an_out_directory_that_cannot_be_made_is_one_line(flights, tmp_path, cap
     )
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "cannot create --out" in err[0]
+
+
+def test_without_out_the_outputs_go_beside_the_first_session_and_are_kept(
+    flights, tmp_path, capsys
+):
+    import shutil
+
+    session = tmp_path / "flights" / "flight1.mcap"
+    session.parent.mkdir()
+    shutil.copy(flights.sessions[0], session)
+    argv = ["campaign", str(session), "--loci", str(flights.loci), "--workers", "1", "--no-rrd"]
+    assert cli.main(argv) == 0
+    assert f"outputs (no --out): {tmp_path / 'flights' / 'campaign'}" in capsys.readouterr().out
+    doc = tmp_path / "flights" / "campaign" / "campaign.json"
+    before = doc.read_bytes()
+    assert json.loads(before)["format"] == "flutterwatch-campaign"
+    # a second run with the same default is refused (exit 2): the first outputs stay
+    assert cli.main(argv) == 2
+    assert doc.read_bytes() == before
+    # a directory of sessions: beside its files, i.e. inside it
+    assert cli.main([*argv[:1], str(session.parent), *argv[2:], "--overwrite"]) == 0
+    assert doc.read_bytes() != b""
