@@ -19,7 +19,9 @@ analytically, with the nominal realisation's own quantities:
    replicate pole is the nominal pole moved, never a neighbour;
 4. ``mu + d mu`` through the same pole conversion (``flutterwatch.predictor.poles``) as the estimate.
 
-All replicates are evaluated at once (stacked arrays). A mode's change per replicate is the median
+All replicates and all orders are evaluated at once: per order only its eigenvectors and two
+vectors per pole (``alpha``, ``beta`` below), padded to the largest order and stacked, so that the
+changes of every pole and sub-block are a few products. A mode's change per replicate is the median
 over its orders (as ``uncertainty.mode_deltas``). For the delete-one changes of a smooth statistic
 this is the first-order result the jackknife approximates (derivation in ``uncertainty.py``);
 measured on the BAH wing: the same standard deviations as the full replicates within a few %.
@@ -30,12 +32,17 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
 
 from flutterwatch.identify.covariance import CovarianceGroups
 from flutterwatch.identify.realization import OrderPoles, block_hankel
 from flutterwatch.identify.stabilisation import ModeMembers
 from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
+
+_TRTRS = scipy.linalg.get_lapack_funcs(
+    "trtrs", dtype=np.float64
+)  # (scipy's wrapper: ~20 us a call)
 
 
 def _hankels_without_each(groups: CovarianceGroups, rows: int) -> NDArray[np.float64]:
@@ -51,10 +58,13 @@ def _hankels_without_each(groups: CovarianceGroups, rows: int) -> NDArray[np.flo
     m = (sy_all[None] - groups.sum_y) / (n_all - groups.n)[:, None]  # (n_g, p)
     refs = list(groups.references)
     r = s / c[:, :, None, None] - (m[:, :, None] * m[:, None, refs])[:, None]  # [1]
-    idx = np.arange(rows)[:, None] + np.arange(rows)[None, :] + 1
-    blocks = r[:, idx]  # (n_g, rows, rows, p, r)
     g, p, q = r.shape[0], r.shape[2], r.shape[3]
-    return blocks.transpose(0, 1, 3, 2, 4).reshape(g, rows * p, rows * q)
+    # block (a, b) = r[:, a + b + 1]: a strided view of the lags, one copy by the reshape
+    s0, s1, s2, s3 = r.strides
+    view = np.lib.stride_tricks.as_strided(
+        r[:, 1:], shape=(g, rows, p, rows, q), strides=(s0, s1, s2, s1, s3), writeable=False
+    )
+    return view.reshape(g, rows * p, rows * q)
 
 
 def _real_times(a: NDArray[np.float64], b: NDArray[np.complex128]) -> NDArray[np.complex128]:
@@ -83,35 +93,45 @@ def _eigenvectors(a: NDArray, mus: NDArray) -> tuple[NDArray, NDArray]:
 
 
 def _nominal_eigenvectors(
-    op: OrderPoles, poles: Sequence[complex], s: NDArray
+    op: OrderPoles, poles: Sequence[int], s: NDArray
 ) -> tuple[NDArray, NDArray] | tuple[None, None]:
     """Right (columns) and left (rows, ``w_k v_k = 1``) eigenvectors of the nominal ``A`` in the
     ``O = U_n`` basis for ``poles``, from the realisation's own eigenvectors (``O = U_n S^1/2``:
-    ``A_U = D A D^-1`` with ``D = S^1/2``, so ``v_U = D v`` and ``w_U = w D^-1``); (None, None)
-    when the realisation kept none."""
+    ``A_U = D A D^-1`` with ``D = S^1/2``, so ``v_U = D v`` and ``w_U = w D^-1``); ``poles``
+    are indices into ``op.poles``. (None, None) when the realisation kept none."""
     if op.real_eigenvectors is None or op.kept is None:
         return None, None
-    cols = []
-    for z in poles:
-        hit = np.flatnonzero(op.poles == z)
-        if not hit.size:
-            return None, None
-        cols.append(int(op.kept[hit[0]]))
-    j = np.array(cols)
+    j = op.kept[np.asarray(poles, dtype=np.intp)]
     vr = op.real_eigenvectors  # psi = vr T, T = [[1, 1], [i, -i]] on each pair (j, j + 1)
     # rows j and j + 1 of vr^-1 only: vr^T x = e (one real LU, 2K right-hand sides); the row j
     # of psi^-1 = T^-1 vr^-1 is (row j - i row j+1) / 2
-    unit = np.zeros((vr.shape[0], 2 * len(cols)))
-    unit[j, np.arange(len(cols))] = 1.0
-    unit[j + 1, len(cols) + np.arange(len(cols))] = 1.0
+    nk = len(j)
+    unit = np.zeros((vr.shape[0], 2 * nk))
+    unit[j, np.arange(nk)] = 1.0
+    unit[j + 1, nk + np.arange(nk)] = 1.0
     try:
         inv_rows = np.linalg.solve(vr.T, unit).T
     except np.linalg.LinAlgError:
         return None, None
-    left = 0.5 * (inv_rows[: len(cols)] - 1j * inv_rows[len(cols) :])
+    left = 0.5 * (inv_rows[:nk] - 1j * inv_rows[nk:])
     d = np.sqrt(s)
     right = vr[:, j] + 1j * vr[:, j + 1]
     return d[:, None] * right, left / d[None, :]
+
+
+def _gram_solve(gram: NDArray, chol: NDArray | None, n: int, b: NDArray) -> NDArray:
+    """``gram[:n, :n]^-1 b`` for a complex ``b``: by the leading block of the Cholesky factor
+    ``chol`` (two triangular solves of the real and imaginary parts), else by LU."""
+    if chol is None:
+        return np.linalg.solve(gram[:n, :n], b)
+    k = b.shape[1]
+    rhs = np.concatenate([b.real, b.imag], axis=1)
+    y, info = _TRTRS(chol[:n, :n], rhs, lower=1)
+    if info == 0:
+        y, info = _TRTRS(chol[:n, :n], y, lower=1, trans=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular Gram block (trtrs info {info})")
+    return y[:, :k] + 1j * y[:, k:]
 
 
 def first_order_deltas(
@@ -160,60 +180,85 @@ def first_order_deltas(
     f = np.swapaxes(u, 0, 1)[None] @ e  # U_k^T dH V_k^T (n_g, k, k)
     g = e - u[None] @ f  # outside range(U_k)
     gram = u[:-p].T @ u[:-p]  # X^T X of every order: its leading blocks
-    wanted: dict[int, list[complex]] = {}
+    try:  # ... and their Cholesky factors: the leading blocks of gram's
+        chol = np.linalg.cholesky(gram)
+    except np.linalg.LinAlgError:
+        chol = None
+    # first-order change of the leading n left singular subspace [2, 3]: the part outside
+    # range(U_k), g[:, :, :n] / s_n, and the coupling of singular vector i < n with j in
+    # n .. k-1 (within n: a rotation, no change of the poles),
+    #   coup[j, i] = (s_i f[j, i] + s_j f[i, j]) / (s_i^2 - s_j^2),
+    # kept for all pairs; order n uses its block j >= n > i (masks below)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        coup = (s[None, None, :] * f + s[None, :, None] * np.swapaxes(f, 1, 2)) / (
+            s[None, :] ** 2 - s[:, None] ** 2
+        )[None]
+    bad = ~np.isfinite(coup).all(axis=0)  # (k, k): equal singular values (the diagonal too)
+    np.fill_diagonal(bad, False)
+    coup[:, ~np.isfinite(coup).all(axis=0)] = 0.0
+    wanted: dict[int, set[int]] = {}  # order -> indices of its wanted poles
     for mode in modes:
         for i, kk in mode.members:
-            wanted.setdefault(realised[i].order, []).append(complex(realised[i].poles[kk]))
+            wanted.setdefault(realised[i].order, set()).add(int(kk))
     by_order = {realised[i].order: realised[i] for m in modes for i, _ in m.members}
-    per_order: dict[int, dict[complex, tuple[NDArray, complex]]] = {}
+    # per order and pole: d mu = alpha^T dU_n v + beta^T dU_n c (derivation below), with the
+    # vectors of every order padded to k and stacked, so that the changes of all orders and all
+    # sub-blocks are a few products at once (one order at a time cost ~25 small numpy calls)
+    rows_p = u.shape[0]
+    a_cols, w_cols, outside, index = [], [], [], []
     for n in need:
-        poles = sorted(set(wanted[n]), key=lambda z: (z.real, z.imag))
-        mus = np.exp(np.array(poles) * dt)  # discrete eigenvalues of the nominal A
-        # first-order change of the leading n left singular subspace [2, 3]: the part outside
-        # range(U_k), and the coupling with the singular vectors n .. k-1 (within n: a rotation)
-        sn, sa = s[:n], s[n:]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            coup = (sn[None, :] * f[:, n:, :n] + sa[:, None] * np.swapaxes(f[:, :n, n:], 1, 2)) / (
-                sn[None, :] ** 2 - sa[:, None] ** 2
-            )[None]
-        if not np.all(np.isfinite(coup)):
+        if n < k and bad[n:, :n].any():
             continue
+        kks = sorted(wanted[n])
+        poles = [complex(z) for z in by_order[n].poles[kks]]
+        mus = np.exp(np.array(poles) * dt)  # discrete eigenvalues of the nominal A
         x = u[:-p, :n]  # shift equation of the nominal subspace (O = U_n D): X A = Y
         try:
-            right, left = _nominal_eigenvectors(by_order[n], poles, s[:n])
+            right, left = _nominal_eigenvectors(by_order[n], kks, s[:n])
             if right is None:
                 a_n = np.linalg.solve(gram[:n, :n], x.T @ u[p:, :n])  # X^+ Y
                 right, left = _eigenvectors(a_n, mus)
             # d(X^+ Y) = X^+ (dY - dX A) + (X^T X)^-1 dX^T (I - X X^+) Y; with A v = mu v:
             # d mu = (w X^+)(dY v - mu dX v) + r^T dX c, r = Y v - mu X v, c = (X^T X)^-1 w^T
-            c = np.linalg.solve(gram[:n, :n], left.T)  # (n, K); also (w X^+)^T = X c
+            c = _gram_solve(gram, chol, n, left.T)  # (n, K); also (w X^+)^T = X c
         except np.linalg.LinAlgError:
             continue
         av = _real_times(x, c)  # (rows - p, K)
         uv = _real_times(u[:, :n], right)  # U_n v: X v and Y v are its rows shifted by p
         r = uv[p:] - uv[:-p] * mus[None]  # (rows - p, K)
-        # the subspace change du = g[:, :, :n] / sn + u[:, n:] @ coup (n_g, rows, n) is only
-        # needed times [right, c], and du[:, :-p] @ right == (du @ right)[:, :-p]: so
-        # du @ rc = g @ [rc / sn; 0] + u[:, n:] @ (coup @ rc), as 2-D real gemms (numpy's
-        # stacked matmul loops small matrices, and a real @ complex product copies)
-        rc = np.concatenate([right, c], axis=1)  # (n, 2K)
-        n_g_, rows_p, k_all = g.shape
-        m = rc / sn[:, None]
-        flat = g.reshape(-1, k_all)[:, :n]
-        prod = (flat @ m.real + 1j * (flat @ m.imag)).reshape(n_g_, rows_p, -1)
-        if k_all > n:
-            cr = (coup @ rc).transpose(1, 0, 2).reshape(k_all - n, -1)  # (k - n, n_g 2K)
-            ua = u[:, n:]
-            coupled = (ua @ cr.real + 1j * (ua @ cr.imag)).reshape(rows_p, n_g_, -1)
-            prod += coupled.transpose(1, 0, 2)
-        nk = right.shape[1]
-        dxv, dyv, dxc = prod[:, :-p, :nk], prod[:, p:, :nk], prod[:, :-p, nk:]
-        dmu = (
-            np.einsum("iq,giq->gq", av, dyv)
-            - mus[None] * np.einsum("iq,giq->gq", av, dxv)
-            + np.einsum("iq,giq->gq", r, dxc)
-        )  # (n_g, K)   [3]
-        per_order[n] = {z: (mus[q] + dmu[:, q], complex(mus[q])) for q, z in enumerate(poles)}
+        # dX = dU[:-p], dY = dU[p:]: (w X^+) dY v - mu (w X^+) dX v = alpha^T dU v with
+        # alpha = [0; av] - mu [av; 0], and r^T dX c = beta^T dU c with beta = [r; 0]
+        nk = len(poles)
+        alpha = np.zeros((rows_p, nk), dtype=complex)
+        alpha[p:] += av
+        alpha[:-p] -= av * mus[None]
+        beta = np.zeros((rows_p, nk), dtype=complex)
+        beta[:-p] = r
+        vec = np.zeros((k, 2 * nk), dtype=complex)
+        vec[:n, :nk], vec[:n, nk:] = right, c
+        a_cols.append(np.concatenate([alpha, beta], axis=1))
+        w_cols.append(vec)
+        outside.append(np.repeat(np.arange(k) >= n, 2 * nk).reshape(k, 2 * nk))
+        index.append((n, [(z, complex(mus[q])) for q, z in enumerate(poles)]))
+    per_order: dict[int, dict[complex, tuple[NDArray, complex]]] = {}
+    if a_cols:
+        a_all = np.concatenate(a_cols, axis=1)  # (rows, 2Q): alpha and beta of each pole
+        w_all = np.concatenate(w_cols, axis=1)  # (k, 2Q): v and c, zero from their order on
+        out = np.concatenate(outside, axis=1)  # (k, 2Q): the singular vectors j >= n
+        # dU_n w = g[:, :, :n] (w / s_n) + U_{n..k} (coup w)_{n..k}; the zero padding of w
+        # keeps i < n, the mask j >= n
+        gw = _real_times(g.reshape(-1, k), w_all / s[:, None]).reshape(n_g, rows_p, -1)
+        inside = np.einsum("rq,grq->gq", a_all, gw)
+        ua = (u.T @ a_all.real + 1j * (u.T @ a_all.imag)) * out  # (k, 2Q)
+        cw = _real_times(coup.reshape(-1, k), w_all).reshape(n_g, k, -1)
+        coupled = np.einsum("jq,gjq->gq", ua, cw)
+        total = inside + coupled  # (n_g, 2Q)
+        col = 0
+        for n, poles_mus in index:
+            nk = len(poles_mus)
+            dmu = total[:, col : col + nk] + total[:, col + nk : col + 2 * nk]  # [3]
+            per_order[n] = {z: (mu + dmu[:, q], mu) for q, (z, mu) in enumerate(poles_mus)}
+            col += 2 * nk
     # every member's nominal and moved poles through the pole conversion at once
     rows_of: list[list[int]] = []
     nominal_poles, moved_mus = [], []
