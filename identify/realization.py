@@ -18,7 +18,11 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from flutterwatch.predictor.errors import ComputationError
-from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
+from flutterwatch.predictor.poles import (
+    ModalParameters,
+    continuous_from_discrete,
+    modal_parameters,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +95,7 @@ _GEEV, _GEEV_LWORK, _TRTRS = scipy.linalg.get_lapack_funcs(
     ("geev", "geev_lwork", "trtrs"), dtype=np.float64
 )
 _LWORK: dict[int, int] = {}
+_MODAL_FIELDS = tuple(ModalParameters.__dataclass_fields__)
 
 
 def eig_real(a: NDArray[np.float64]) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
@@ -135,15 +140,26 @@ def _poles(
     mu, vr = eig_real(a)
     kept = np.flatnonzero(mu.imag > 0)  # one of each conjugate pair; real poles do not oscillate
     lam = continuous_from_discrete(mu[kept], dt)
-    mp = modal_parameters(lam)
     energy = None
-    psi = None
     if obs is not None and ctrb is not None:
         psi = complex_eigenvectors(vr, mu)
         # H(0) = O Q = sum_k (O psi_k)(psi^-1 Q)_k: the rank-one term of each mode   [4]
         amp = np.linalg.solve(psi, ctrb)
         e = np.sum(np.abs(obs @ psi) ** 2, axis=0) * np.sum(np.abs(amp) ** 2, axis=1)
         energy = e[kept] / max(e.sum(), np.finfo(float).tiny) * 2  # a pair counts twice
+    return _order_poles(order, mu, vr, kept, lam, modal_parameters(lam), c, energy)
+
+
+def _order_poles(
+    order: int,
+    mu: NDArray,
+    vr: NDArray,
+    kept: NDArray,
+    lam: NDArray,
+    mp: ModalParameters,
+    c: NDArray,
+    energy: NDArray | None = None,
+) -> OrderPoles:
     return OrderPoles(
         order=order,
         poles=lam,
@@ -188,6 +204,7 @@ def realize_ssi(
     rhs = q.T @ full[p:]
     diag = np.abs(np.diag(r))
     tiny = max(full.shape) * np.finfo(float).eps * (diag.max() if diag.size else 0.0)
+    found = []
     for n in orders:
         obs = full[:, :n]
         if np.all(diag[:n] > tiny):
@@ -196,7 +213,17 @@ def realize_ssi(
                 raise ComputationError(f"triangular solve failed (trtrs info {info})")
         else:  # (numerically) rank-deficient: the minimum-norm least squares
             a = scipy.linalg.lstsq(obs[:-p], obs[p:], lapack_driver="gelsy")[0]  # [1]
-        out.append(_poles(n, a, obs[:p], dt))  # C = first block row   [1]
+        mu, vr = eig_real(a)
+        found.append((n, mu, vr, np.flatnonzero(mu.imag > 0)))  # (upper half-plane poles)
+    # every order's poles through the pole conversion at once (~30 us a call saved per order)
+    lam = continuous_from_discrete(np.concatenate([mu[kept] for _, mu, _, kept in found]), dt)
+    mp = modal_parameters(lam)
+    at = 0
+    for n, mu, vr, kept in found:
+        part = slice(at, at + len(kept))
+        at += len(kept)
+        mp_n = ModalParameters(*(getattr(mp, f)[part] for f in _MODAL_FIELDS))
+        out.append(_order_poles(n, mu, vr, kept, lam[part], mp_n, full[:p, :n]))  # C   [1]
     return out
 
 

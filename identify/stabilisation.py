@@ -28,7 +28,6 @@ from scipy.cluster.hierarchy import linkage
 from scipy.spatial.distance import squareform
 
 from flutterwatch.identify.realization import OrderPoles
-from flutterwatch.identify.shapes import mac_matrix, mpc
 from flutterwatch.predictor.errors import ConfigError
 
 #: c of the damping ratio's statistical scatter ``c sqrt(zeta / (2 pi f T))`` of one mode from a
@@ -142,15 +141,30 @@ def damping_scatter(
     return SCATTER_C * np.sqrt(np.abs(damping_ratio) / (2 * np.pi * f * duration_s))
 
 
+def _unit_shapes(shapes: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """Shapes scaled to unit norm (a zero shape stays zero): their MAC (``shapes.mac_matrix``)
+    is ``|a^H b|^2`` and their MPC (``shapes.mpc``) ``|sum a^2|^2``, without the norms again
+    for every pair of orders."""
+    norm = np.sqrt(np.sum(shapes.real**2 + shapes.imag**2, axis=0))
+    return shapes / np.where(norm > 0, norm, 1.0)
+
+
 def _stability(
-    cur: OrderPoles, prev: OrderPoles | None, c: StabilityCriteria, duration_s: float | None = None
+    cur: OrderPoles,
+    prev: OrderPoles | None,
+    c: StabilityCriteria,
+    duration_s: float | None = None,
+    units: tuple[NDArray, NDArray] | None = None,
 ) -> tuple[NDArray, NDArray, NDArray]:
+    """Stability flags of ``cur``'s poles against ``prev``'s; ``units``: both orders' shapes
+    from ``_unit_shapes`` (else computed here)."""
     k = len(cur.frequency_hz)
     if prev is None or len(prev.frequency_hz) == 0 or k == 0:
         z = np.zeros(k, dtype=bool)
         return z, z.copy(), z.copy()
     df = np.abs(cur.frequency_hz[:, None] - prev.frequency_hz[None, :]) / cur.frequency_hz[:, None]
-    m = mac_matrix(cur.shapes, prev.shapes)
+    a, b = units if units is not None else (_unit_shapes(cur.shapes), _unit_shapes(prev.shapes))
+    m = np.minimum(np.abs(a.conj().T @ b) ** 2, 1.0)  # MAC (as shapes.mac_matrix)
     best = np.argmin(df + (1 - m), axis=1)
     rows = np.arange(k)
     sf = df[rows, best] < c.frequency_tol
@@ -191,9 +205,16 @@ def select_modes(
     flags = []
     cand: list[tuple[int, int]] = []
     lo_z, hi_z = criteria.damping_range
+    units = [_unit_shapes(op.shapes) for op in realised]
     for i, op in enumerate(realised):
-        sf, sd, sm = _stability(op, realised[i - 1] if i else None, criteria, duration_s)
-        pc = mpc(op.shapes) if op.shapes.size else np.zeros(0)
+        sf, sd, sm = _stability(
+            op,
+            realised[i - 1] if i else None,
+            criteria,
+            duration_s,
+            (units[i], units[i - 1]) if i else None,
+        )
+        pc = np.abs(np.sum(units[i] ** 2, axis=0)) ** 2  # MPC of unit shapes (as shapes.mpc)
         flags.append((sf, sd, sm, pc))
         ok = (
             sf
@@ -209,7 +230,7 @@ def select_modes(
             ok &= eligible[i]
         cand.extend((i, int(j)) for j in np.flatnonzero(ok))
 
-    modes = _cluster(realised, cand, criteria)
+    modes = _cluster(realised, cand, criteria, units)
     labels = [np.full(len(op.frequency_hz), -1, dtype=np.int64) for op in realised]
     for m, mode in enumerate(modes):
         for i, j in mode.members:
@@ -232,18 +253,23 @@ def select_modes(
 
 
 def _cluster(
-    realised: list[OrderPoles], cand: list[tuple[int, int]], c: StabilityCriteria
+    realised: list[OrderPoles],
+    cand: list[tuple[int, int]],
+    c: StabilityCriteria,
+    units: list[NDArray] | None = None,
 ) -> list[ModeMembers]:
     if not cand:
         return []
     f = np.array([realised[i].frequency_hz[j] for i, j in cand])
     z = np.array([realised[i].damping_ratio[j] for i, j in cand])
-    phi = np.column_stack([realised[i].shapes[:, j] for i, j in cand])
     if len(cand) == 1:
         labels = np.array([1])
     else:
+        if units is None:
+            units = [_unit_shapes(op.shapes) for op in realised]
+        phi = np.column_stack([units[i][:, j] for i, j in cand])
         d = np.abs(f[:, None] - f[None, :]) / np.maximum(f[:, None], f[None, :])
-        d = d + (1 - mac_matrix(phi, phi))  # [7]
+        d = d + (1 - np.minimum(np.abs(phi.conj().T @ phi) ** 2, 1.0))  # 1 - MAC [7]
         np.fill_diagonal(d, 0.0)
         tree = linkage(squareform((d + d.T) / 2, checks=False), method="average")
         labels = _flat_clusters(tree, c.cluster_distance)
