@@ -277,7 +277,7 @@ def _cluster(
     modes = []
     for lab in np.unique(labels):
         idx = np.flatnonzero(labels == lab)
-        med = np.median(f[idx])
+        med = _median(f[idx])
         per_order: dict[int, int] = {}
         for k in map(int, idx):  # one pole per order: the one nearest the median frequency
             o = cand[k][0]
@@ -286,7 +286,7 @@ def _cluster(
         if len(per_order) < min_orders:
             continue
         keep = np.array(sorted(per_order.values()))
-        rep = keep[np.argmin(np.abs(f[keep] - np.median(f[keep])))]
+        rep = keep[np.argmin(np.abs(f[keep] - _median(f[keep])))]
         modes.append(
             ModeMembers(
                 members=tuple(cand[k] for k in keep),
@@ -307,13 +307,23 @@ def _flat_clusters(tree: NDArray[np.float64], height: float) -> NDArray[np.intp]
     whose own merges are too. Labels are 0 .. k-1, in no particular order."""
     n = len(tree) + 1
     parent = np.arange(2 * n - 1)
-    for k, (a, b, dist, _) in enumerate(tree):
-        if dist <= height:
-            parent[int(a)] = parent[int(b)] = n + k
-    # every node's root: merges are listed bottom-up, so one pass from the top down suffices
-    for node in range(2 * n - 2, -1, -1):
-        parent[node] = parent[parent[node]]
+    low = np.flatnonzero(tree[:, 2] <= height)
+    parent[tree[low, 0].astype(np.intp)] = n + low
+    parent[tree[low, 1].astype(np.intp)] = n + low
+    # every node's root by pointer jumping (depth halves each pass)
+    while True:
+        up = parent[parent]
+        if np.array_equal(up, parent):
+            break
+        parent = up
     return np.unique(parent[:n], return_inverse=True)[1]
+
+
+def _median(x: NDArray[np.float64]) -> float:
+    """``numpy.median`` of a short 1-D array (the same value, without its ~50 us of overhead)."""
+    s = np.sort(x)
+    k = len(s) // 2
+    return float(s[k]) if len(s) % 2 else float((s[k - 1] + s[k]) / 2)
 
 
 def keep_modes(

@@ -1,5 +1,5 @@
-"""The realisation's direct LAPACK calls and the selection's flat clusters, against the library
-functions they stand in for."""
+"""The realisation's direct LAPACK calls and the selection's flat clusters and median, against the
+library functions they stand in for."""
 
 import numpy as np
 import pytest
@@ -47,3 +47,13 @@ def test_flat_clusters_partition_as_fcluster():
         got = _flat_clusters(tree, height)
         # the same partition (the labels' numbering is free): as many pairs as labels each
         assert len(set(zip(want, got))) == len(set(want)) == len(set(got)), trial
+
+
+def test_median_is_numpys():
+    from flutterwatch.identify.stabilisation import _median
+
+    rng = np.random.default_rng(1)
+    for n in range(1, 40):
+        for _ in range(20):
+            x = rng.standard_normal(n) * 10 ** rng.uniform(-3, 3)
+            assert _median(x) == np.median(x)  # the same float, odd and even lengths
