@@ -148,20 +148,25 @@ class CovarianceAccumulator:
         self.sliding = sliding
         self._groups: deque[_Group] = deque(maxlen=n_blocks if sliding else None)
         self._current = _Group(n_lags, self.p, self.r)
-        self._tail = np.empty((0, n_channels))
+        self._tail = np.empty((n_channels, 0))  # the last n_lags samples, channel-major
         self.n_seen = 0
-        # rows per unit of work (bounded temporaries: the start-of-record products, the tail)
+        # samples per unit of work (bounded temporaries: the start-of-record products, the tail)
         self._chunk = max(64, (1 << 20) // (self.r * (n_lags + 1)))
 
     def update(self, x: NDArray[np.float64]) -> None:
         """Add samples of shape (n_samples, p) (already filtered and decimated)."""
+        self.update_channels(x.T)
+
+    def update_channels(self, x: NDArray[np.float64]) -> None:
+        """Add samples channel-major, shape (p, n_samples), as the streaming filters give them."""
+        n = x.shape[1]
         if not self.sliding:
-            self._regroup(self._final_length(len(x)))
+            self._regroup(self._final_length(n))
         pos = 0
-        while pos < len(x):
-            take = min(self.block_length - self._current.n, len(x) - pos)
+        while pos < n:
+            take = min(self.block_length - self._current.n, n - pos)
             for c in range(pos, pos + take, self._chunk):
-                self._add(x[c : min(c + self._chunk, pos + take)])
+                self._add(x[:, c : min(c + self._chunk, pos + take)])
             pos += take
             if self._current.n == self.block_length:
                 self._close()
@@ -206,36 +211,38 @@ class CovarianceAccumulator:
         self.block_length = length
 
     def _add(self, seg: NDArray[np.float64]) -> None:
+        """Add one piece of a sub-block, channel-major (p, m)."""
         g, L, refs = self._current, self.n_lags, list(self.references)
-        t = len(self._tail)
-        m = len(seg)
+        t = self._tail.shape[1]
+        m = seg.shape[1]
         if t < L:
             # start of the record: fewer than L past samples. Zeros stand in for the samples
             # before the first: their products add nothing, so the steady-state product below
             # gives the sums; the pairs of lag l are those whose trailing sample exists
-            z = np.concatenate([np.zeros((L - t, self.p)), self._tail, seg])
+            z = np.concatenate([np.zeros((self.p, L - t)), self._tail, seg], axis=1)
             g.pairs += np.clip(m + t - np.arange(L + 1), 0, m)
         else:
-            z = np.concatenate([self._tail, seg]) if t else seg
+            z = np.concatenate([self._tail, seg], axis=1) if t else np.ascontiguousarray(seg)
             g.pairs += m
-        # all lags share the leading samples z[L:]; one (p x m)(m x r) gemm per lag on views of
-        # the reference columns [1], the L + 1 views one strided stack for one broadcast matmul
+        # all lags share the leading samples z[:, L:]; one (p x m)(m x r) gemm per lag on views
+        # of the reference rows [1], the L + 1 views one strided stack for one broadcast matmul
         # (measured 5-12x faster than one gemm on a materialised (m, (L+1) r) lagged matrix,
         # whose copy dominated; and 1.1-3x faster than a Python loop of the same gemms, most
         # for the short sub-blocks of slow sub-bands)
-        zr = z[:, refs] if self.r < self.p or refs != list(range(self.p)) else z
-        step, col = zr.strides
-        lagged = as_strided(  # lagged[l] = zr[L - l : L - l + m], l = 0 .. L
-            zr[L:], shape=(L + 1, m, self.r), strides=(-step, step, col), writeable=False
+        zr = z[refs] if self.r < self.p or refs != list(range(self.p)) else z
+        row, col = zr.strides
+        lagged = as_strided(  # lagged[l] = zr[:, L - l : L - l + m].T, l = 0 .. L
+            zr[:, L:], shape=(L + 1, m, self.r), strides=(-col, col, row), writeable=False
         )
-        g.sums += np.matmul(seg.T, lagged)
-        ones = np.ones(m)  # column sums as gemv: ~7x faster than ndarray.sum(0) on (m, p)
-        g.sum_y += ones @ seg
-        g.sum_y2 += ones @ (seg * seg)
+        lead = z[:, L:]  # the samples of seg
+        g.sums += np.matmul(lead, lagged)
+        ones = np.ones(m)  # row sums as gemv
+        g.sum_y += lead @ ones
+        g.sum_y2 += (lead * lead) @ ones
         g.n += m
         self.n_seen += m
-        real = z[L - t :] if t < L else z  # (the zeros are not kept)
-        self._tail = real[max(0, len(real) - L) :].copy() if L else z[:0]
+        real = z[:, L - t :] if t < L else z  # (the zeros are not kept)
+        self._tail = real[:, max(0, real.shape[1] - L) :].copy() if L else z[:, :0]
 
     def _close(self) -> None:
         self._groups.append(self._current)

@@ -78,7 +78,12 @@ def _butter(order: int, wn: float, btype: str) -> tuple[NDArray[np.float64], NDA
 class SosStream:
     """A Butterworth design (``_butter``'s arguments) applied causally, state carried between
     blocks; it starts at the steady state of the first sample (as ``scipy.signal.filtfilt``
-    does), so a DC offset does not ring through the record."""
+    does), so a DC offset does not ring through the record.
+
+    Blocks are channel-major, shape (n_channels, n_samples), as every streaming filter here:
+    ``sosfilt`` runs along the contiguous last axis (along axis 0 of (n_samples, n_channels) it
+    copies the block to that layout and back: ~2x the time of the filter itself for 10 channels).
+    """
 
     def __init__(self, order: int, wn: float, btype: str):
         sos, zi = _butter(order, wn, btype)
@@ -87,11 +92,12 @@ class SosStream:
         self._zi: NDArray | None = None
 
     def __call__(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        if not len(x):
+        """Filter one block (n_channels, n_samples) -> the same shape."""
+        if not x.shape[-1]:
             return x
         if self._zi is None:
-            self._zi = self._sos_zi[:, :, None] * x[0][None, None, :]
-        y, self._zi = signal.sosfilt(self._sos, x, axis=0, zi=self._zi)
+            self._zi = self._sos_zi[:, None, :] * x[:, 0][None, :, None]
+        y, self._zi = signal.sosfilt(self._sos, x, axis=-1, zi=self._zi)
         return y
 
 
@@ -111,13 +117,13 @@ class Decimator:
         self._n_in = 0  # samples seen at the input rate
 
     def __call__(self, block: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Low-pass and downsample one block (n_samples, n_channels) -> (m, n_channels)."""
-        if len(block) == 0 or self._lp is None:
+        """Low-pass and downsample one block (n_channels, n_samples) -> (n_channels, m)."""
+        if block.shape[-1] == 0 or self._lp is None:
             return block
         x = self._lp(block)
         first = (-self._n_in) % self.q  # index in this block of the next kept sample
-        self._n_in += len(block)
-        return x[first :: self.q]
+        self._n_in += block.shape[-1]
+        return x[:, first :: self.q]
 
 
 class StreamFilter:
@@ -147,11 +153,11 @@ class StreamFilter:
         self.n_channels = n_channels
 
     def __call__(self, block: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Filter one block of shape (n_samples, n_channels); returns (m, n_channels)."""
+        """Filter one block (n_channels, n_samples) -> (n_channels, m), C-contiguous."""
         return self.highpass(self.decimate(block))
 
     def highpass(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The high-pass part only, of samples already decimated by ``q``."""
+        """The high-pass part only, of samples (n_channels, m) already decimated by ``q``."""
         if self._hp is not None:
             x = self._hp(x)
         return np.ascontiguousarray(x)
@@ -180,7 +186,7 @@ class DecimationCascade:
             self._stage[q] = Decimator(q // d)
 
     def __call__(self, block: NDArray[np.float64]) -> dict[int, NDArray[np.float64]]:
-        """The block decimated by every factor: ``{q: samples}``."""
+        """The block (n_channels, n_samples) decimated by every factor: ``{q: samples}``."""
         out = {1: block}
         for q in self.factors:  # ascending: every parent is done before its children
             out[q] = self._stage[q](out[self._parent[q]])

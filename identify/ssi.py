@@ -285,15 +285,17 @@ class SSICov:
         """Filter and accumulate a block ``as_block`` validated already; clipping is tracked by
         the caller (``clip``: a tracker shared with the caller, e.g. by ``MultiBandSSI``).
         ``decimated``: ``x`` already low-passed and decimated by ``self.decimation`` (by the
-        caller's ``DecimationCascade``), so only the high-pass is left to do."""
+        caller's ``DecimationCascade``, channel-major: (n_channels, m)), so only the high-pass
+        is left to do."""
         if not hasattr(self, "n_channels_"):
             self._start(x.shape[1])
             if clip is not None:
                 self.clip_ = clip
         self.n_samples_seen_ += len(x)
         with blas_limits(self.blas_threads):
-            y = self.filter_(x) if decimated is None else self.filter_.highpass(decimated)
-            self.covariances_.update(y)
+            # the filters and the covariances take the samples channel-major (n_channels, n)
+            y = self.filter_(x.T) if decimated is None else self.filter_.highpass(decimated)
+            self.covariances_.update_channels(y)
 
     # ------------------------------------------------------------------ estimation
     def _check(self) -> tuple[CovarianceGroups, tuple[str, ...]]:

@@ -7,12 +7,14 @@ from flutterwatch.identify.preprocess import LOWPASS_FRACTION, DecimationCascade
 
 
 def tone(f_hz, rate_hz, n):
-    return np.sin(2 * np.pi * f_hz * np.arange(n) / rate_hz)[:, None] * np.ones((1, 2))
+    """Two channels of a tone, channel-major (2, n) as the streaming filters take them."""
+    return np.ones((2, 1)) * np.sin(2 * np.pi * f_hz * np.arange(n) / rate_hz)[None, :]
 
 
 def gain(y, f_hz, rate_hz):
-    """Amplitude of the tone ``f_hz`` in ``y`` (its second half: the filter has settled)."""
-    y = y[len(y) // 2 :, 0]
+    """Amplitude of the tone ``f_hz`` in channel 0 of ``y`` (its second half: the filter has
+    settled)."""
+    y = y[0, y.shape[1] // 2 :]
     t = np.arange(len(y)) / rate_hz
     basis = np.column_stack([np.sin(2 * np.pi * f_hz * t), np.cos(2 * np.pi * f_hz * t)])
     coef = np.linalg.lstsq(basis, y, rcond=None)[0]
@@ -48,17 +50,17 @@ def test_cascade_passes_the_band_and_stops_what_would_fold(q):
 
 def test_cascade_gives_the_same_samples_for_any_block_sizes():
     rng = np.random.default_rng(3)
-    x = rng.standard_normal((5_003, 3)) + 2.0  # an offset: the start-up steady state matters
+    x = rng.standard_normal((3, 5_003)) + 2.0  # an offset: the start-up steady state matters
     factors = [2, 4, 6, 8, 12, 5]
     whole = DecimationCascade(factors)(x)
     parts = {q: [] for q in factors}
     c = DecimationCascade(factors)
-    cuts = np.sort(rng.choice(np.arange(1, len(x)), size=70, replace=False))
-    for idx in np.split(np.arange(len(x)), cuts):
-        for q, y in c(x[idx]).items():
+    cuts = np.sort(rng.choice(np.arange(1, x.shape[1]), size=70, replace=False))
+    for idx in np.split(np.arange(x.shape[1]), cuts):
+        for q, y in c(x[:, idx]).items():
             if q in parts:
                 parts[q].append(y)
     for q in factors:
-        got = np.concatenate(parts[q])
-        assert got.shape == whole[q].shape == (len(range(0, len(x), q)), 3)
+        got = np.concatenate(parts[q], axis=1)
+        assert got.shape == whole[q].shape == (3, len(range(0, x.shape[1], q)))
         np.testing.assert_allclose(got, whole[q], rtol=0, atol=1e-12)
