@@ -143,12 +143,16 @@ class MultiBandSSI:
             # this sub-band's core, and those no other sub-band found in its own core
             results.append((b, est, est.finish(nom, partial(_wanted, band=b, owned=owned)), ""))
         # a core's mode its own sub-band then rejected (too uncertain there) is no longer owned:
-        # the sub-bands that skipped it finish again, with it (their other modes unchanged)
+        # the sub-bands that skipped it finish again, with it (their other modes unchanged).
+        # Kept or not is asked of that very mode (the estimate keeps the nominal frequency), not
+        # of its neighbourhood: a heavily damped mode's tolerance (its zeta) would take a lighter
+        # mode inside its half-power band for it (the BAH wing's mode 5 at zeta 11 % beside mode
+        # 4, 8 % lower), and no other sub-band was then asked for it
         finished = {id(b): i for b, _, i, _ in results if i is not None}
         lost = [
             o
             for o in owned
-            if not any(_near(o[1], o[2], m.frequency_hz) for m in finished[id(o[0])].modes)
+            if not any(_same(o[1], m.frequency_hz) for m in finished[id(o[0])].modes)
         ]
         if lost:
             still = [o for o in owned if o not in lost]
@@ -204,6 +208,11 @@ class MultiBandSSI:
 def _near(f_hz: float, zeta: float, other_hz: float) -> bool:
     """Whether ``other_hz`` is within the duplicate tolerance of a mode at ``f_hz``, ``zeta``."""
     return abs(f_hz - other_hz) / max(f_hz, other_hz) < max(DUPLICATE_FREQUENCY, abs(zeta))
+
+
+def _same(f_hz: float, other_hz: float) -> bool:
+    """Whether a finished mode at ``other_hz`` is the nominal one at ``f_hz`` (to rounding)."""
+    return abs(f_hz - other_hz) <= 1e-9 * max(abs(f_hz), abs(other_hz))
 
 
 def _wanted(f_hz: float, *, band: SubBand, owned: Sequence[tuple[SubBand, float, float]]) -> bool:
