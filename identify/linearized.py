@@ -193,15 +193,16 @@ def first_order_deltas(
         coup = (s[None, None, :] * f + s[None, :, None] * np.swapaxes(f, 1, 2)) / (
             s[None, :] ** 2 - s[:, None] ** 2
         )[None]
-    bad = ~np.isfinite(coup).all(axis=0)  # (k, k): equal singular values (the diagonal too)
+    finite = np.isfinite(coup).all(axis=0)  # (k, k): not on the diagonal, nor where s_i = s_j
+    coup[:, ~finite] = 0.0
+    bad = ~finite  # an order whose block j >= n > i holds such a pair is skipped
     np.fill_diagonal(bad, False)
-    coup[:, ~np.isfinite(coup).all(axis=0)] = 0.0
     wanted: dict[int, set[int]] = {}  # order -> indices of its wanted poles
     for mode in modes:
         for i, kk in mode.members:
             wanted.setdefault(realised[i].order, set()).add(int(kk))
     by_order = {realised[i].order: realised[i] for m in modes for i, _ in m.members}
-    # per order and pole: d mu = alpha^T dU_n v + beta^T dU_n c (derivation below), with the
+    # per order and pole: d mu = alpha^T dU_n v + beta^T dU_n c (derivation in the loop), with the
     # vectors of every order padded to k and stacked, so that the changes of all orders and all
     # sub-blocks are a few products at once (one order at a time cost ~25 small numpy calls)
     rows_p = u.shape[0]
