@@ -32,17 +32,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from flutterwatch.identify.covariance import CovarianceGroups
-from flutterwatch.identify.realization import OrderPoles, block_hankel
+from flutterwatch.identify.realization import OrderPoles, block_hankel, solve_triangular
 from flutterwatch.identify.stabilisation import ModeMembers
+from flutterwatch.predictor.errors import ComputationError
 from flutterwatch.predictor.poles import continuous_from_discrete, modal_parameters
-
-_TRTRS = scipy.linalg.get_lapack_funcs(
-    "trtrs", dtype=np.float64
-)  # (scipy's wrapper: ~20 us a call)
 
 
 def _hankels_without_each(groups: CovarianceGroups, rows: int) -> NDArray[np.float64]:
@@ -126,11 +122,11 @@ def _gram_solve(gram: NDArray, chol: NDArray | None, n: int, b: NDArray) -> NDAr
         return np.linalg.solve(gram[:n, :n], b)
     k = b.shape[1]
     rhs = np.concatenate([b.real, b.imag], axis=1)
-    y, info = _TRTRS(chol[:n, :n], rhs, lower=1)
-    if info == 0:
-        y, info = _TRTRS(chol[:n, :n], y, lower=1, trans=1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"singular Gram block (trtrs info {info})")
+    try:
+        y = solve_triangular(chol[:n, :n], rhs, lower=True)
+        y = solve_triangular(chol[:n, :n], y, lower=True, trans=True)
+    except ComputationError as exc:
+        raise np.linalg.LinAlgError(f"singular Gram block ({exc})") from None
     return y[:, :k] + 1j * y[:, k:]
 
 

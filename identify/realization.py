@@ -120,6 +120,16 @@ def eig_real(a: NDArray[np.float64]) -> tuple[NDArray[np.complex128], NDArray[np
     return wr + 1j * wi, vr
 
 
+def solve_triangular(r: NDArray, b: NDArray, lower: bool = False, trans: bool = False) -> NDArray:
+    """``r^-1 b`` (``r^-T b`` with ``trans``) for a triangular ``r``: LAPACK ``trtrs`` called
+    directly (``scipy.linalg.solve_triangular``'s checks cost ~20 us a call).
+    ComputationError when ``r`` is singular."""
+    x, info = _TRTRS(r, b, lower=int(lower), trans=int(trans))
+    if info != 0:
+        raise ComputationError(f"triangular solve failed (trtrs info {info})")
+    return x
+
+
 def complex_eigenvectors(vr: NDArray[np.float64], mu: NDArray[np.complex128]) -> NDArray:
     """All right eigenvectors as complex columns from ``eig_real``'s real form (as numpy's)."""
     psi = vr.astype(complex)
@@ -208,9 +218,7 @@ def realize_ssi(
     for n in orders:
         obs = full[:, :n]
         if np.all(diag[:n] > tiny):
-            a, info = _TRTRS(r[:n, :n], rhs[:n, :n])  # R_n A = (Q^T O_down)_n   [1, 3]
-            if info != 0:
-                raise ComputationError(f"triangular solve failed (trtrs info {info})")
+            a = solve_triangular(r[:n, :n], rhs[:n, :n])  # R_n A = (Q^T O_down)_n   [1, 3]
         else:  # (numerically) rank-deficient: the minimum-norm least squares
             a = scipy.linalg.lstsq(obs[:-p], obs[p:], lapack_driver="gelsy")[0]  # [1]
         mu, vr = eig_real(a)

@@ -43,6 +43,18 @@ def _squared_norms(a: NDArray[np.complex128]) -> NDArray[np.float64]:
     return np.sum(a.real**2 + a.imag**2, axis=0)
 
 
+def unit_columns(a: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """Columns scaled to unit norm (a zero column stays zero), for ``mac_of_units``: the norms
+    once per set of shapes instead of once per pair of sets."""
+    norm = np.sqrt(_squared_norms(a))
+    return a / np.where(norm > 0, norm, 1.0)
+
+
+def mac_of_units(a: NDArray[np.complex128], b: NDArray[np.complex128]) -> NDArray[np.float64]:
+    """``mac_matrix`` of columns already scaled by ``unit_columns``: ``|a^H b|^2``. [5]"""
+    return np.minimum(np.abs(a.conj().T @ b) ** 2, 1.0)
+
+
 def mac(a: ArrayLike, b: ArrayLike) -> float:
     """MAC of two shape vectors of shape (n_points,). [5]"""
     return float(mac_matrix(a, b)[0, 0])

@@ -28,6 +28,7 @@ from scipy.cluster.hierarchy import linkage
 from scipy.spatial.distance import squareform
 
 from flutterwatch.identify.realization import OrderPoles
+from flutterwatch.identify.shapes import mac_of_units, mpc, unit_columns
 from flutterwatch.predictor.errors import ConfigError
 
 #: c of the damping ratio's statistical scatter ``c sqrt(zeta / (2 pi f T))`` of one mode from a
@@ -141,14 +142,6 @@ def damping_scatter(
     return SCATTER_C * np.sqrt(np.abs(damping_ratio) / (2 * np.pi * f * duration_s))
 
 
-def _unit_shapes(shapes: NDArray[np.complex128]) -> NDArray[np.complex128]:
-    """Shapes scaled to unit norm (a zero shape stays zero): their MAC (``shapes.mac_matrix``)
-    is ``|a^H b|^2`` and their MPC (``shapes.mpc``) ``|sum a^2|^2``, without the norms again
-    for every pair of orders."""
-    norm = np.sqrt(np.sum(shapes.real**2 + shapes.imag**2, axis=0))
-    return shapes / np.where(norm > 0, norm, 1.0)
-
-
 def _stability(
     cur: OrderPoles,
     prev: OrderPoles | None,
@@ -157,14 +150,14 @@ def _stability(
     units: tuple[NDArray, NDArray] | None = None,
 ) -> tuple[NDArray, NDArray, NDArray]:
     """Stability flags of ``cur``'s poles against ``prev``'s; ``units``: both orders' shapes
-    from ``_unit_shapes`` (else computed here)."""
+    from ``shapes.unit_columns`` (else computed here)."""
     k = len(cur.frequency_hz)
     if prev is None or len(prev.frequency_hz) == 0 or k == 0:
         z = np.zeros(k, dtype=bool)
         return z, z.copy(), z.copy()
     df = np.abs(cur.frequency_hz[:, None] - prev.frequency_hz[None, :]) / cur.frequency_hz[:, None]
-    a, b = units if units is not None else (_unit_shapes(cur.shapes), _unit_shapes(prev.shapes))
-    m = np.minimum(np.abs(a.conj().T @ b) ** 2, 1.0)  # MAC (as shapes.mac_matrix)
+    a, b = units if units is not None else (unit_columns(cur.shapes), unit_columns(prev.shapes))
+    m = mac_of_units(a, b)
     best = np.argmin(df + (1 - m), axis=1)
     rows = np.arange(k)
     sf = df[rows, best] < c.frequency_tol
@@ -205,7 +198,7 @@ def select_modes(
     flags = []
     cand: list[tuple[int, int]] = []
     lo_z, hi_z = criteria.damping_range
-    units = [_unit_shapes(op.shapes) for op in realised]
+    units = [unit_columns(op.shapes) for op in realised]  # each order's, once
     for i, op in enumerate(realised):
         sf, sd, sm = _stability(
             op,
@@ -214,7 +207,7 @@ def select_modes(
             duration_s,
             (units[i], units[i - 1]) if i else None,
         )
-        pc = np.abs(np.sum(units[i] ** 2, axis=0)) ** 2  # MPC of unit shapes (as shapes.mpc)
+        pc = mpc(units[i])
         flags.append((sf, sd, sm, pc))
         ok = (
             sf
@@ -266,10 +259,10 @@ def _cluster(
         labels = np.array([1])
     else:
         if units is None:
-            units = [_unit_shapes(op.shapes) for op in realised]
+            units = [unit_columns(op.shapes) for op in realised]
         phi = np.column_stack([units[i][:, j] for i, j in cand])
         d = np.abs(f[:, None] - f[None, :]) / np.maximum(f[:, None], f[None, :])
-        d = d + (1 - np.minimum(np.abs(phi.conj().T @ phi) ** 2, 1.0))  # 1 - MAC [7]
+        d = d + (1 - mac_of_units(phi, phi))  # [7]
         np.fill_diagonal(d, 0.0)
         tree = linkage(squareform((d + d.T) / 2, checks=False), method="average")
         labels = _flat_clusters(tree, c.cluster_distance)

@@ -97,6 +97,11 @@ def sea_level_density(model: Model) -> float:
     return atmosphere.RHO0_KG_M3 / model.units.density_kg_m3
 
 
+def envelope_top_speed(model: Model, envelope, density: float) -> float:
+    """The flight envelope's highest EAS as true airspeed at ``density`` (model units)."""
+    return float(np.max(envelope.max_eas)) * math.sqrt(sea_level_density(model) / density)
+
+
 def _altitude(model: Model, density: float) -> float:
     try:
         return float(atmosphere.altitude_from_density(density * model.units.density_kg_m3))

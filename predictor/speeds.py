@@ -105,7 +105,7 @@ def first_scan_top(model: Model) -> float:
     if not w.size or not (b > 0):
         raise ModelError(
             "no speed range can be derived: the model has no flexible vibration frequency "
-            "or no reference semichord; give --speeds START:STOP:STEP"
+            "or no reference semichord"
         )
     return float(w[0] * b / SCAN_K)
 

@@ -376,7 +376,8 @@ def default_out(model_path: str) -> str:
 def resolve_speeds(args: argparse.Namespace, model, densities=None) -> np.ndarray:
     """``--speeds`` parsed, or without it the range the model gives (predictor/speeds.py),
     said on stdout."""
-    from flutterwatch.predictor.boundary import sea_level_density
+    from flutterwatch.predictor.boundary import envelope_top_speed
+    from flutterwatch.predictor.errors import ModelError
     from flutterwatch.predictor.loci import compute_loci, parse_speeds
     from flutterwatch.predictor.speeds import default_speeds
 
@@ -384,16 +385,17 @@ def resolve_speeds(args: argparse.Namespace, model, densities=None) -> np.ndarra
         return parse_speeds(args.speeds)
     rho = model.reference.density if args.density is None else args.density
     envelope = parse_envelope_option(args.envelope) if args.envelope else model.flight_envelope
-    env_top = None
-    if envelope is not None:  # its highest EAS as true airspeed at the prediction's density
-        env_top = float(np.max(envelope.max_eas)) * math.sqrt(sea_level_density(model) / rho)
+    env_top = None if envelope is None else envelope_top_speed(model, envelope, rho)
     scale = 1.0 if densities is None else math.sqrt(rho / float(np.min(densities)))
-    rng = default_speeds(
-        model,
-        lambda v: compute_loci(model, v, density=rho, method=args.eigen, n_modes=args.modes),
-        envelope_top=env_top,
-        scale=scale,
-    )
+    try:
+        rng = default_speeds(
+            model,
+            lambda v: compute_loci(model, v, density=rho, method=args.eigen, n_modes=args.modes),
+            envelope_top=env_top,
+            scale=scale,
+        )
+    except ModelError as exc:
+        raise ModelError(f"{exc}; give --speeds START:STOP:STEP") from None
     print(f"  {rng.describe(model.units.as_dict()['speed'])}", flush=True)
     return rng.speeds
 

@@ -141,11 +141,7 @@ def load_schedule(path: str) -> Any:
 
 def model_schedule(model: Any) -> Any:
     """The schedule derived from the model (simulator/default_schedule.py), said on stdout."""
-    import math
-
-    import numpy as np
-
-    from flutterwatch.predictor.boundary import sea_level_density
+    from flutterwatch.predictor.boundary import envelope_top_speed
     from flutterwatch.predictor.errors import ModelError
     from flutterwatch.predictor.loci import compute_loci
     from flutterwatch.predictor.speeds import default_speeds, first_scan_top
@@ -157,12 +153,9 @@ def model_schedule(model: Any) -> Any:
         rng = default_speeds(model, lambda v: compute_loci(model, v, density=rho))
         first_top = first_scan_top(model)
     except ModelError as exc:
-        raise ConfigError(f"no schedule can be derived from the model ({exc}): give --schedule")
-    env_top = None
-    if model.flight_envelope is not None:  # its highest EAS as true airspeed at rho
-        env_top = float(np.max(model.flight_envelope.max_eas)) * math.sqrt(
-            sea_level_density(model) / rho
-        )
+        raise ConfigError(f"{exc}: give --schedule") from None
+    envelope = model.flight_envelope
+    env_top = None if envelope is None else envelope_top_speed(model, envelope, rho)
     raw, text = default_schedule(
         rng.instability,
         rng.instability_kind,

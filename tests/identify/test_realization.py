@@ -57,3 +57,20 @@ def test_median_is_numpys():
         for _ in range(20):
             x = rng.standard_normal(n) * 10 ** rng.uniform(-3, 3)
             assert _median(x) == np.median(x)  # the same float, odd and even lengths
+
+
+def test_solve_triangular_is_scipys_and_refuses_a_singular_factor():
+    import scipy.linalg
+
+    from flutterwatch.identify.realization import solve_triangular
+    from flutterwatch.predictor.errors import ComputationError
+
+    rng = np.random.default_rng(2)
+    r = np.triu(rng.standard_normal((6, 6))) + 3 * np.eye(6)
+    b = rng.standard_normal((6, 3))
+    for lower, trans, m in ((False, False, r), (True, False, r.T), (True, True, r.T)):
+        want = scipy.linalg.solve_triangular(m, b, lower=lower, trans=int(trans))
+        np.testing.assert_allclose(solve_triangular(m, b, lower, trans), want, rtol=1e-13)
+    r[2, 2] = 0.0
+    with pytest.raises(ComputationError):
+        solve_triangular(r, b)
