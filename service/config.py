@@ -136,6 +136,9 @@ class TrendConfig:
     quadratic_significance : the significance the curvature needs in "auto" (0: always quadratic)
     min_points : fewest test points for a fit (>= 2)
     window_points : fit only the latest this many test points (0: all)
+    linear_points : a line is fitted to the latest this many airspeeds only (0: the whole
+        window): the local slope. Damping of the flutter mode often rises, then falls (a hump);
+        a line through the hump is flatter than the fall and extrapolates too much damping
     margin_fraction : speed margin on the next planned test point (14 CFR 25.629: 1.15 V_D)
     z : width of the confidence band on the fitted damping, in standard deviations
     scale_by_chi2 : inflate the fit covariance by the reduced chi-square when it exceeds 1
@@ -148,12 +151,17 @@ class TrendConfig:
     quadratic_min_points: int = 4
     quadratic_significance: float = 2.0
     window_points: int = 8
+    linear_points: int = 4
     margin_fraction: float = 0.15
     z: float = 2.0
     scale_by_chi2: bool = True
 
     def __post_init__(self) -> None:
         _check_fit(self)
+        if self.linear_points != 0 and self.linear_points < 2:
+            raise ConfigError(
+                f"linear_points must be 0 (the whole window) or >= 2, got {self.linear_points}"
+            )
 
 
 def _check_fit(c: TrendConfig | FlutterMarginConfig | DiscreteMarginConfig) -> None:

@@ -1,9 +1,14 @@
 """Damping trend: weighted extrapolation of measured damping vs EAS beyond the next test point.
 
 For one mode, the damping ratios measured at the latest test points are fitted against EAS by
-weighted least squares (weights ``1/sigma^2``; linear, or quadratic from
-``quadratic_min_points`` points on when its curvature is significant at
-``quadratic_significance`` sigma) [1]. The fit is extrapolated to the check speed
+weighted least squares (weights ``1/sigma^2``) [1]: a quadratic over the window from
+``quadratic_min_points`` points on when its curvature is significant at ``quadratic_significance``
+sigma, else a line through the latest ``linear_points`` airspeeds (default 3) -- the local slope.
+The damping of a flutter mode often rises and then falls with speed (the BAH wing's mode 2: 2.5,
+3.0, 3.1, 2.7, 1.9 % at 500-940 ft/s, flutter at 1155 ft/s). Even on those exact values the
+curvature is only 1.6 sigma significant with the sigma of a 90 s test point; a line through all
+five then gives 2.0 % at the check speed, where the truth is 0.6 %, and no alarm, while the line
+through the latest three gives 1.2 %, a caution. The fit is extrapolated to the check speed
 
     ``V_check = (1 + margin) * V_next``
 
@@ -30,24 +35,42 @@ from collections.abc import Sequence
 import numpy as np
 
 from flutterwatch.service.config import QualityConfig, ThresholdConfig, TrendConfig
-from flutterwatch.service.steps.alarms.fit import PolyFit, fit_auto
+from flutterwatch.service.steps.alarms.fit import PolyFit, fit_auto, weighted_polyfit
 from flutterwatch.service.steps.alarms.threshold import point_quality
 from flutterwatch.service.steps.alarms.types import Alarm, AlarmLevel, Assessment, ModePoint, fnum
 
 
 def fit_damping_trend(points: Sequence[ModePoint], config: TrendConfig) -> PolyFit | None:
-    """The weighted fit of damping vs EAS over the configured window, or None if too few points.
+    """The weighted fit of damping vs EAS, or None if too few points (``trend_fit``)."""
+    found = trend_fit(points, config)
+    return None if found is None else found[1]
 
-    Points at the same EAS count once each (repeated test points add weight, not degrees).
+
+def trend_fit(
+    points: Sequence[ModePoint], config: TrendConfig
+) -> tuple[list[ModePoint], PolyFit] | None:
+    """The points fitted and the fit (module doc), or None if too few points.
+
+    Points at the same EAS count once each in the point counts (repeated test points add weight,
+    not degrees).
     """
     pts = list(points)[-config.window_points :] if config.window_points else list(points)
     if len(pts) < config.min_points:
         return None
-    v = np.array([p.airspeed_eas_m_s for p in pts])
+    fit = _fit(pts, config)
+    if fit is None:
+        return None
+    if fit.degree == 1 and config.linear_points:
+        recent = _latest_airspeeds(pts, config.linear_points)
+        if len(recent) < len(pts):
+            pts, fit = recent, weighted_polyfit(*_columns(recent), 1, config.scale_by_chi2)
+    return pts, fit
+
+
+def _fit(pts: Sequence[ModePoint], config: TrendConfig) -> PolyFit | None:
+    v, z, s = _columns(pts)
     if np.unique(v).size < 2:
         return None
-    z = np.array([p.damping_ratio for p in pts])
-    s = np.array([p.damping_ratio_std for p in pts])
     return fit_auto(
         v,
         z,
@@ -57,6 +80,25 @@ def fit_damping_trend(points: Sequence[ModePoint], config: TrendConfig) -> PolyF
         config.quadratic_significance,
         config.scale_by_chi2,
     )
+
+
+def _columns(pts: Sequence[ModePoint]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """EAS [m/s], damping ratios and their standard deviations of ``pts``."""
+    return (
+        np.array([p.airspeed_eas_m_s for p in pts]),
+        np.array([p.damping_ratio for p in pts]),
+        np.array([p.damping_ratio_std for p in pts]),
+    )
+
+
+def _latest_airspeeds(pts: Sequence[ModePoint], n: int) -> list[ModePoint]:
+    """The latest points (in test order) that cover ``n`` distinct airspeeds, repeats included."""
+    seen: set[float] = set()
+    k = len(pts)
+    while k > 0 and (pts[k - 1].airspeed_eas_m_s in seen or len(seen) < n):
+        seen.add(pts[k - 1].airspeed_eas_m_s)
+        k -= 1
+    return list(pts[k:])
 
 
 def check_trend(
@@ -75,10 +117,10 @@ def check_trend(
     """
     if not points:
         return None
-    fit = fit_damping_trend(points, config)
-    if fit is None:
+    found = trend_fit(points, config)
+    if found is None:
         return None
-    pts = list(points)[-config.window_points :] if config.window_points else list(points)
+    pts, fit = found
     last = pts[-1]
     mode = last.mode
     v_last = max(p.airspeed_eas_m_s for p in pts)

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from flutterwatch.predictor.errors import ConfigError
 from flutterwatch.service.config import QualityConfig, ThresholdConfig, TrendConfig
 from flutterwatch.service.errors import DataError
 from flutterwatch.service.steps.alarms import ModePoint, check_trend, weighted_polyfit
@@ -180,3 +181,52 @@ def test_quality_flags_on_few_points_and_large_sigma():
     )
     assert a is not None and a.alarm is not None
     assert "few_points" in a.alarm.quality and "large_sigma" in a.alarm.quality
+
+
+def test_a_line_through_a_damping_hump_follows_its_fall():
+    # zeta(V) = 0.031 sin(pi V / 200): rises to 3.1 % at 100 m/s, falls to 0 at 200 m/s (a hump,
+    # as the BAH wing's flutter mode 2: 2.5, 3.0, 3.1, 2.7, 1.9 % at 500-940 ft/s). Exact values
+    # at 0.43-0.81 Vf with sigma 0.4 % (a 90 s test point's): the curvature is not significant
+    # (linear), and the truth at the check speed 1.15 x 162 = 186.3 m/s is 0.66 %, below the
+    # 1.5 % minimum. A line through all five points (the former fit) gives 1.57 % there, no alarm;
+    # the line through the latest four gives 1.27 %: a caution.
+    v = np.array([86.0, 106.0, 124.0, 144.0, 162.0])
+    zetas = 0.031 * np.sin(np.pi * v / 200.0)
+    a = check_trend(
+        series(v, zetas, 0.004), None, TrendConfig(), ThresholdConfig(), QualityConfig()
+    )
+    assert a is not None and a.alarm is not None and a.alarm.level == "caution"
+    ev = a.evidence
+    assert ev["fit"] == "linear" and ev["n_points"] == 4
+    assert ev["airspeeds_eas_m_s"] == [106.0, 124.0, 144.0, 162.0]
+    # the line through the latest four exact points (equal sigma: unweighted), at 186.3 m/s
+    slope, icpt = np.polyfit(v[1:], zetas[1:], 1)
+    assert ev["damping_at_check"] == pytest.approx(icpt + slope * 1.15 * 162.0, rel=1e-9)
+    assert ev["damping_at_check"] == pytest.approx(0.0127, abs=5e-5)
+    assert "over 4 test points" in a.alarm.message
+    # the whole window's line (linear_points = 0) extrapolates the hump flat: no alarm
+    flat = check_trend(
+        series(v, zetas, 0.004),
+        None,
+        TrendConfig(linear_points=0),
+        ThresholdConfig(),
+        QualityConfig(),
+    )
+    assert flat is not None and flat.alarm is None
+    assert flat.evidence["damping_at_check"] == pytest.approx(0.0157, abs=5e-5)
+
+
+def test_the_latest_airspeeds_keep_their_repeats():
+    # a repeated test point (same EAS twice) counts as one airspeed: a line through the latest
+    # three airspeeds takes both repeats
+    v = [100.0, 120.0, 140.0, 140.0, 160.0]
+    a = check_trend(
+        series(v, [0.03, 0.03, 0.025, 0.026, 0.02], 0.002),
+        None,
+        TrendConfig(linear_points=3),
+        ThresholdConfig(),
+        QualityConfig(),
+    )
+    assert a is not None and a.evidence["airspeeds_eas_m_s"] == [120.0, 140.0, 140.0, 160.0]
+    with pytest.raises(ConfigError, match="linear_points must be 0"):
+        TrendConfig(linear_points=1)
