@@ -3,12 +3,12 @@
 For one mode, the damping ratios measured at the latest test points are fitted against EAS by
 weighted least squares (weights ``1/sigma^2``) [1]: a quadratic over the window from
 ``quadratic_min_points`` points on when its curvature is significant at ``quadratic_significance``
-sigma, else a line through the latest ``linear_points`` airspeeds (default 3) -- the local slope.
+sigma, else a line through the latest ``linear_points`` airspeeds (default 4) -- the local slope.
 The damping of a flutter mode often rises and then falls with speed (the BAH wing's mode 2: 2.5,
 3.0, 3.1, 2.7, 1.9 % at 500-940 ft/s, flutter at 1155 ft/s). Even on those exact values the
 curvature is only 1.6 sigma significant with the sigma of a 90 s test point; a line through all
 five then gives 2.0 % at the check speed, where the truth is 0.6 %, and no alarm, while the line
-through the latest three gives 1.2 %, a caution. The fit is extrapolated to the check speed
+through the latest four gives 1.4 %, a caution. The fit is extrapolated to the check speed
 
     ``V_check = (1 + margin) * V_next``
 
