@@ -19,13 +19,17 @@ The plan (the demo's test-point speeds) is the only configuration: it tells the 
 next test point. (Following every predicted mode also watches mode 10, 47.6 Hz at zeta 0.5 %,
 which raises threshold alarms from the first test point: ``identify.modes`` restricts the
 sub-bands to chosen loci modes.)
+
+The issue's own session (five points at 500-940 ft/s, all predicted damped below 8.3 %) with an
+empty configuration: modes 2-5 at every test point and the trend alarm before flutter
+(``test_the_issues_session_with_no_configuration_at_all``).
 """
 
 from __future__ import annotations
 
 import pytest
 
-from flutterwatch.demo import DWELL_S, SPEEDS_FT_S, demo_schedule, eas_m_s
+from flutterwatch.demo import DWELL_S, EXCITER, SPEEDS_FT_S, demo_schedule, eas_m_s
 from flutterwatch.identify.bands import HALF_WIDTH
 from flutterwatch.identify.matching import predictions_at
 from flutterwatch.predictor.locifile import read_loci
@@ -66,25 +70,57 @@ class _Collect:
 
 
 @pytest.fixture(scope="module")
-def session(tmp_path_factory):
-    loci = read_loci(write_bah_loci(tmp_path_factory.mktemp("loci") / "loci.json"))
-    plan = [round(eas_m_s(v, loci.speed_m_s, RHO_SLUG_FT3 * SLUG_FT3), 3) for v in SPEEDS_FT_S]
+def loci(tmp_path_factory):
+    return read_loci(write_bah_loci(tmp_path_factory.mktemp("loci") / "loci.json"))
+
+
+def _run(schedule, loci, config):
     sink = _Collect()
-    p = Pipeline(
-        config_from_dict({"plan": {"airspeeds_eas_m_s": plan}}),
-        loci,
-        sinks=[sink],
-        clock=VirtualClock(),
-        run_id="monitor",
-    )
-    run_pipeline(list(_received(simulated_messages(demo_schedule(), seed=1))), p)
-    return sink.events, loci
+    p = Pipeline(config_from_dict(config), loci, sinks=[sink], clock=VirtualClock(), run_id="m")
+    run_pipeline(list(_received(simulated_messages(schedule, seed=1))), p)
+    return sink.events
+
+
+@pytest.fixture(scope="module")
+def session(loci):
+    plan = [round(eas_m_s(v, loci.speed_m_s, RHO_SLUG_FT3 * SLUG_FT3), 3) for v in SPEEDS_FT_S]
+    return _run(demo_schedule(), loci, {"plan": {"airspeeds_eas_m_s": plan}}), loci
+
+
+#: the issue's session: five 90 s test points at 500-940 ft/s (0.43-0.81 of the flutter speed)
+ISSUE_SPEEDS_FT_S = (500.0, 610.0, 720.0, 830.0, 940.0)
+ALL_POINTS = [f"s{k}_h{h}" for k in range(1, 6) for h in (1, 3)]
+
+
+def _issue_schedule(at):
+    schedule = demo_schedule()
+    excitation = dict(EXCITER, at=at)
+    schedule["points"] = [
+        {"airspeed": v, "dwell_s": DWELL_S, "name": f"TP{k + 1}", "excitation": excitation}
+        for k, v in enumerate(ISSUE_SPEEDS_FT_S)
+    ]
+    return schedule
+
+
+def _test_points(events):
+    return [e for e in events if isinstance(e, EstimateEvent) and e.estimate.window == "test_point"]
+
+
+def _trend_alarms(events, mode):
+    return [
+        e.alarm
+        for e in events
+        if isinstance(e, AlarmEvent)
+        and e.action == "raised"
+        and e.alarm.kind == "trend"
+        and e.alarm.mode == mode
+    ]
 
 
 @pytest.mark.slow
 def test_modes_2_to_5_at_every_test_point(session):
     events, loci = session
-    tps = [e for e in events if isinstance(e, EstimateEvent) and e.estimate.window == "test_point"]
+    tps = _test_points(events)
     ids = [f"TP{k + 1}" for k in range(len(SPEEDS_FT_S))]
     assert [e.estimate.test_point_id for e in tps] == ids
     for e, v in zip(tps, SPEEDS_FT_S, strict=True):
@@ -102,16 +138,36 @@ def test_modes_2_to_5_at_every_test_point(session):
 def test_trend_alarm_before_flutter(session):
     events, loci = session
     flutter_eas = FLUTTER_FT_S * loci.speed_m_s
-    trend = [
-        e.alarm
-        for e in events
-        if isinstance(e, AlarmEvent)
-        and e.action == "raised"
-        and e.alarm.kind == "trend"
-        and e.alarm.mode == 2
-    ]
+    trend = _trend_alarms(events, 2)
     assert trend, "no trend alarm on mode 2"
     assert trend[0].airspeed_eas_m_s < flutter_eas
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("at", [["s5_h3"], ALL_POINTS], ids=["sweep_tip", "sweep_all_points"])
+def test_the_issues_session_with_no_configuration_at_all(loci, at):
+    """Five points at 500-940 ft/s, the demo's turbulence and 1-15 Hz sweep (at the tip's
+    trailing edge, as the demo, or at all ten control points in phase), and an empty
+    configuration: no band, no modes, no plan (the trend looks 15 % beyond the last point).
+
+    Mode 2's damping rises and then falls here (loci: 2.5, 3.0, 3.1, 2.7, 1.9 %), and the last
+    point is 0.81 of the flutter speed. The trend alarm must come before flutter, at the latest
+    after the last point (check speed 1.15 x 940 = 1081 ft/s, where the loci give 0.6 %); here
+    the quadratic warns after TP4 (tip) or TP5 (all points). With all ten points in phase the
+    sweep hardly moves mode 3 (7.3 Hz, 3.2 % at 500 ft/s): this feed finds it at TP1 (2.9 +-
+    1.0 %), but a ``flutterwatch simulate`` recording of the same schedule (another noise
+    realisation) did not -- its poles stable in frequency and damping, not in shape -- so at TP1
+    of that variant only modes 2, 4 and 5 are required."""
+    events = _run(_issue_schedule(at), loci, {})
+    tps = _test_points(events)
+    assert [e.estimate.test_point_id for e in tps] == [f"TP{k + 1}" for k in range(5)]
+    for k, e in enumerate(tps):
+        found = {m.estimate.predicted_mode for m in e.modes}
+        need = {2, 3, 4, 5} if at == ["s5_h3"] or k > 0 else {2, 4, 5}
+        assert need <= found, (e.estimate.test_point_id, sorted(found))
+    trend = _trend_alarms(events, 2)
+    assert trend, "no trend alarm on mode 2"
+    assert trend[0].airspeed_eas_m_s < FLUTTER_FT_S * loci.speed_m_s
 
 
 def test_sub_bands_follow_the_loci_at_the_eas(tmp_path):
