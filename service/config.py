@@ -115,11 +115,19 @@ class ThresholdConfig:
 
     ``zeta < damping_ratio_min`` raises a caution; ``zeta + k_sigma * sigma < damping_ratio_min``
     (confidently below) raises a warning.
+
+    as_predicted : a mode the loci predict below the minimum at this EAS, whose predicted damping
+        does not fall from here to the check speed (no approach to an instability: not a
+        critical mode), measured not less damped than predicted (by more than the deviation
+        alarm's k sigma), raises no threshold alarm but a note, and the trend applies only its
+        zero crossings to it; the deviation and trend alarms still watch it (False: the minimum
+        for every mode)
     """
 
     enabled: bool = True
     damping_ratio_min: float = 0.015
     k_sigma: float = 2.0
+    as_predicted: bool = True
 
     def __post_init__(self) -> None:
         _range("damping_ratio_min", self.damping_ratio_min, 0.0, 1.0, lo_open=True, hi_open=True)

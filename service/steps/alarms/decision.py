@@ -19,7 +19,8 @@ speed, the alarms active on it.
 The same assessments give the **flutter-speed estimates** the data alone support (each with its
 sigma, per mode and method): ``damping_trend`` (the fitted damping's zero crossing) and
 ``flutter_margin`` (the margin's extrapolation to F = 0, attributed to the pair's first mode).
-Assessments that could not apply (a flutter partner that cannot be identified) become **notes**.
+Assessments that could not apply (a flutter partner that cannot be identified, the minimum
+damping for a mode the loci predict below it and not falling) become **notes**.
 
 Pure: no I/O, no clock.
 """
@@ -237,7 +238,15 @@ def decide_next_point(
     overall: Decision = max(
         (d.decision for d in out), key=DECISION_RANK.__getitem__, default="hold"
     )
-    na = [a for a in margins if a.evidence.get("applicable") is False and a.evidence.get("reason")]
+    # what could not apply: a flutter partner that cannot be identified, a minimum damping the
+    # loci predict a non-critical mode below (threshold.py, "as_predicted")
+    na = [
+        a
+        for a in assessments
+        if a.kind in ("flutter_margin", "threshold")
+        and a.evidence.get("applicable") is False
+        and a.evidence.get("reason")
+    ]
     notes = tuple(str(a.evidence["reason"]) for a in na)
     keys = tuple(
         f"{a.kind}:{'-'.join(map(str, a.mode))}"

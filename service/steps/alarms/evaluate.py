@@ -60,7 +60,12 @@ def evaluate_alarms(
     out: list[Assessment] = []
     q = config.quality
     if config.threshold.enabled:
-        out += [check_threshold(p, config.threshold, q) for p in latest]
+        for p in latest:  # the check speed as the trend's (threshold "as_predicted")
+            v_check = (1.0 + config.trend.margin_fraction) * max(
+                p.airspeed_eas_m_s, next_eas_m_s if next_eas_m_s is not None else 0.0
+            )
+            locus = loci.get(p.mode) if loci is not None and p.mode is not None else None
+            out.append(check_threshold(p, config.threshold, q, locus, v_check, config.deviation))
     if config.deviation.enabled and loci is not None:
         for p in latest:
             a = check_deviation(
@@ -71,12 +76,18 @@ def evaluate_alarms(
     # the fits weigh each point by its sigma: an estimate without one (its floor sigma would take
     # nearly all the weight) is left out of them (``types.sigma_missing``)
     measured = [tuple(m for m in tp if not sigma_missing(m)) for tp in history]
+    # modes the minimum damping does not apply to at this test point (threshold "as_predicted")
+    exempt = {
+        a.mode for a in out if a.kind == "threshold" and a.evidence.get("applicable") is False
+    }
     if config.trend.enabled:
         for p in measured[-1]:
             if p.mode is None:
                 continue
             series = [m for tp in measured for m in tp if m.mode == p.mode]
-            a = check_trend(series, next_eas_m_s, config.trend, config.threshold, q)
+            a = check_trend(
+                series, next_eas_m_s, config.trend, config.threshold, q, p.mode not in exempt
+            )
             if a is not None:
                 out.append(a)
     if config.flutter_margin.enabled:

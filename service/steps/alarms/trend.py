@@ -107,6 +107,7 @@ def check_trend(
     config: TrendConfig,
     threshold: ThresholdConfig,
     quality: QualityConfig,
+    use_minimum: bool = True,
 ) -> Assessment | None:
     """Assess one mode's damping trend; None when there are too few test points to fit.
 
@@ -114,6 +115,8 @@ def check_trend(
     ----------
     points : the mode's estimates, one per test point, in test order (latest last)
     next_eas_m_s : EAS of the next planned test point [m/s], or None (use the latest EAS)
+    use_minimum : raise the caution "reaches zeta_min" (False: a mode the threshold does not
+        apply to, ``threshold.py`` "as_predicted": only the zero crossings)
     """
     if not points:
         return None
@@ -130,7 +133,7 @@ def check_trend(
 
     v0 = fit.first_crossing(0.0, v_last)
     v0_std = fit.crossing_std(v0) if v0 is not None else None
-    vt = fit.first_crossing(zmin, v_last)
+    vt = fit.first_crossing(zmin, v_last) if use_minimum else None
     vb = fit.first_band_crossing(0.0, config.z, v_last, v_check)
     z_check, z_check_std = (float(a) for a in fit.predict(v_check))
 
