@@ -24,6 +24,31 @@ SIZING_FLAGS = ("short_lags", "cut_band", "near_band_edge")
 #: shapes with modal phase collinearity below this are flagged (informative: flutter modes are
 #: genuinely complex)
 COMPLEX_MPC = 0.8
+#: damping ratio below which the bound of ``damping_sigma_bound`` is taken at this value (a mode
+#: near zero damping is not known better than one at 0.5 %: the bound is asymptotic in T zeta f)
+BOUND_DAMPING_FLOOR = 0.005
+
+
+def damping_sigma_bound(
+    frequency_hz: NDArray, damping_ratio: NDArray, duration_s: float
+) -> NDArray[np.float64]:
+    """Smallest standard deviation of a damping ratio identified from ``duration_s`` of response
+    to unmeasured broadband excitation: ``sqrt(zeta / (2 pi f T))``.
+
+    The asymptotic (Cramer-Rao) bound of a lightly damped mode's decay rate from T seconds of its
+    random response is ``var(zeta omega) = zeta omega / T`` (Gersch 1974 [1]; docs/identify.md
+    "Accuracy scaling": this estimator's measured scatter is 1.2-1.8 times it). A jackknife over
+    sub-blocks shorter than the mode's correlation time (a 20 s sliding window cut into 8)
+    correlates its replicates and can report much less: on a simulated BAH session, 0.12 % for
+    mode 2 at 3.2 Hz, zeta 1.2 % in 20 s, whose bound is 0.55 % and scatter ~0.8 % -- and a
+    "confidently below the minimum" warning followed. No estimate is reported surer than this.
+
+    [1] W. Gersch, "On the achievable accuracy of structural system parameter estimates", J.
+        Sound and Vibration 34(1), 63-79, 1974.
+    """
+    f = np.maximum(np.abs(np.asarray(frequency_hz, dtype=float)), np.finfo(float).tiny)
+    z = np.maximum(np.abs(np.asarray(damping_ratio, dtype=float)), BOUND_DAMPING_FLOOR)
+    return np.sqrt(z / (2 * np.pi * f * max(float(duration_s), np.finfo(float).tiny)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,12 +121,15 @@ def assemble(
     extra_mode_quality: tuple[str, ...] = (),
     notes: tuple[str, ...] = (),
     lag_span_s: float | None = None,
+    output_only: bool = False,
 ) -> Identification:
     """ModalEstimates with standard deviations and quality flags, wrapped in an Identification.
 
     ``record_quality`` flags go to the Identification and every mode; ``notes`` (e.g. how many
     candidate modes were rejected) to the Identification only. ``lag_span_s``: the Hankel
     matrix's longest lag [s]; a mode whose period it spans too few times is ``short_lags``.
+    ``output_only``: the damping's sigma is at least ``damping_sigma_bound`` (flag
+    ``sigma_floor`` where that raised it).
     """
     n_groups = df.shape[1] if df.ndim == 2 else 0
     if n_groups:
@@ -110,6 +138,15 @@ def assemble(
     else:
         f_std = z_std = np.full(len(modes), np.nan)
         f_failed = np.zeros(len(modes), dtype=int)
+    floored = np.zeros(len(modes), dtype=bool)
+    if output_only and len(modes):
+        bound = damping_sigma_bound(
+            np.array([m.frequency_hz for m in modes]),
+            np.array([m.damping_ratio for m in modes]),
+            n_samples / rate_hz,
+        )
+        floored = np.isfinite(z_std) & (z_std < bound)
+        z_std = np.where(floored, bound, z_std)
     lo, hi = diagram.band_hz
     n_orders = len(realised)
     out = []
@@ -126,6 +163,8 @@ def assemble(
             q.append("no_uncertainty")
         elif f_failed[m] > 0:
             q.append("uncertainty_partial")
+        if floored[m]:
+            q.append("sigma_floor")
         if float(mpc(shape)) < COMPLEX_MPC:
             q.append("complex_shape")
         if (lo > 0 and mode.frequency_hz < 1.05 * lo) or mode.frequency_hz > 0.95 * hi:

@@ -442,6 +442,7 @@ class SSICov:
             record_quality=quality,
             notes=notes,
             lag_span_s=self.lag_span_s_,
+            output_only=True,
         )
 
 

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from flutterwatch.identify.ssi import identify
+from flutterwatch.identify.result import damping_sigma_bound
+from flutterwatch.identify.ssi import SSICov, identify
 from flutterwatch.identify.uncertainty import jackknife_std
 from tests.identify.synthetic import simulate_modal
 
@@ -51,3 +52,59 @@ def test_two_sigma_intervals_cover_the_truth_in_90_percent_of_trials():
         assert np.mean(np.abs(z) <= 2) >= 0.90
         assert abs(np.mean(z)) < 0.5
         assert 0.7 < np.std(z) < 1.4
+
+
+def test_damping_sigma_bound_is_the_asymptotic_bound():
+    # sqrt(zeta / (2 pi f T)); zeta taken at least 0.5 % (and by magnitude)
+    b = damping_sigma_bound(np.array([3.2, 3.2, 3.2]), np.array([0.015, 0.001, -0.02]), 20.0)
+    np.testing.assert_allclose(
+        b, np.sqrt(np.array([0.015, 0.005, 0.02]) / (2 * np.pi * 3.2 * 20.0)), rtol=1e-14
+    )
+
+
+def _windows(bound_off: bool, monkeypatch):
+    """Mode 3.2 Hz, zeta 1.5 %, 4 channels, 50 Hz, 600 s, 20 s sliding windows every 5 s."""
+    import flutterwatch.identify.result as result
+
+    if bound_off:
+        monkeypatch.setattr(result, "damping_sigma_bound", lambda f, z, t: np.zeros(len(f)))
+    y, truth = simulate_modal([3.2], [0.015], [[1.0], [0.7], [-0.5], [0.3]], 50.0, 600.0, 1)
+    est = SSICov(50.0, band=(1.6, 6.4), window_s=20.0)
+    rows = []
+    for k in range(0, len(y), 250):
+        est.partial_fit(y[k : k + 250])
+        if k + 250 < 20 * 50:
+            continue
+        r = est.estimate()
+        near = [m for m in r.modes if abs(m.frequency_hz - 3.2) < 0.2]
+        if not near:  # (a 20 s window may find nothing: 7 of these 117)
+            continue
+        m = near[0]
+        rows.append((m.damping_ratio, m.damping_ratio_std, m.frequency_hz, r.duration_s, m.quality))
+    return rows, float(truth.damping_ratio[0])
+
+
+def test_a_short_window_is_never_surer_than_the_bound(monkeypatch):
+    # 20 s windows cut into >= 8 sub-blocks of <= 2.5 s, shorter than the mode's correlation
+    # time 1 / (2 pi zeta f) = 3.3 s: the jackknife's replicates are correlated and its sigma
+    # comes out small in some windows (measured, floor off: 0.14 % at the least, against a
+    # scatter of 0.62 % over the 110 windows and a bound of ~0.6 %; coverage of +-2 sigma 88 %).
+    # With the floor every sigma is at least the bound (equal where flagged) and +-2 sigma
+    # covers the truth in 95 % of the windows
+    rows, z_true = _windows(False, monkeypatch)
+    assert len(rows) >= 100
+    z, s, f, t = (np.array([r[i] for r in rows]) for i in range(4))
+    bound = np.array(
+        [damping_sigma_bound(f[k : k + 1], z[k : k + 1], t[k])[0] for k in range(len(z))]
+    )
+    assert np.all(s >= bound * (1 - 1e-12))
+    flagged = np.array(["sigma_floor" in r[4] for r in rows])
+    np.testing.assert_allclose(s[flagged], bound[flagged], rtol=1e-12)
+    assert 0.2 < flagged.mean() < 0.8  # the floor is what many of these windows report
+    # 110 windows (overlapping: ~28 independent): a calibrated sigma covers 95 %
+    assert np.mean(np.abs(z - z_true) <= 2 * s) >= 0.9
+    assert s.min() > 0.5 * z.std()
+    # the same windows without the floor: some sigma far below the scatter
+    rows0, _ = _windows(True, monkeypatch)
+    s0 = np.array([r[1] for r in rows0])
+    assert s0.min() < 0.3 * z.std()
