@@ -356,10 +356,11 @@ def test_added_damping_is_found_and_moves_the_flutter_speed(loci_path):
     # the mean of three independent flights and its sigma
     z_mean, z_std = np.mean(z), math.sqrt(np.sum(np.square(sz))) / len(sz)
     v_mean, v_std = np.mean(v), math.sqrt(np.sum(np.square(s))) / len(s)
-    # found, not noise: against a prior of 0 +- 2 % (measured 0.18 +- 0.05 %, 3.9 sigma)
+    # found, not noise: against a prior of 0 +- 2 % (measured 0.19 +- 0.05 %, 3.8 sigma; session
+    # 11 with the damping sigma's floor: 0.15 +- 0.08, 0.20 +- 0.09, 0.22 +- 0.09 %)
     assert z_mean > 2 * z_std, (z, sz)
     # moved from the pre-test prediction toward the truth by more than its 2 sigma (measured
-    # 360.7 +- 2.3 m/s: +8.7 m/s), and at least a third of the pre-test error removed (43 %).
+    # 361.1 +- 2.5 m/s: +9.1 m/s), and at least a third of the pre-test error removed (45 %).
     # The truth is NOT within 2 sigma: the identified dampings of these flights are low by
     # ~0.3 sigma on average, which the fit of ~74 values turns into about half the 0.4 %.
     assert v_mean - PRETEST_EAS > 2 * v_std, (v, s)
