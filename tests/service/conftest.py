@@ -155,6 +155,21 @@ def start_monitor(
     return p
 
 
+def start_simulate(
+    procs: list[Proc], tmp: Path, port: int, model: Path, schedule: dict, *args: str
+) -> Proc:
+    """``flutterwatch simulate MODEL --schedule`` (``schedule`` written to ``tmp``), 5 % noise,
+    seed 1 and 25x real time unless ``args`` say otherwise, connected to a monitor on ``port``."""
+    path = tmp / "schedule.json"
+    path.write_text(json.dumps(schedule))
+    argv = [sys.executable, "-m", "flutterwatch.cli", "simulate", str(model)]
+    argv += ["--schedule", str(path), "--noise", "5", "--seed", "1", "--speedup", "25"]
+    argv += ["--connect", f"tcp/127.0.0.1:{port}", "--aircraft", "test", "--wait", "20", *args]
+    p = Proc(argv, tmp, "simulate")
+    procs.append(p)
+    return p
+
+
 def start_publisher(
     procs: list[Proc], tmp: Path, port: int, *args: str, name: str = "publisher"
 ) -> Proc:

@@ -12,13 +12,12 @@ must show the margin falling with dynamic pressure and alarm before the flutter 
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.service.conftest import Proc, free_port, start_monitor
+from tests.service.conftest import free_port, start_monitor, start_simulate
 
 pytestmark = pytest.mark.slow
 
@@ -52,7 +51,6 @@ def test_flutter_margin_alarms_before_flutter_on_an_identifiable_pair(procs, tmp
             {"airspeed": v, "dwell_s": 60.0, "name": f"TP{k + 1}"} for k, v in enumerate(speeds)
         ],
     }
-    (tmp_path / "schedule.json").write_text(json.dumps(sched))
     # the threshold alarm is set below this section's own pitch damping (1.3 % predicted at the
     # first point: the default 1.5 % would hold every point and say nothing about the margin)
     # no identification settings: the monitor follows the loci (sub-bands around both modes)
@@ -66,36 +64,19 @@ def test_flutter_margin_alarms_before_flutter_on_an_identifiable_pair(procs, tmp
     mon = start_monitor(
         procs, tmp_path, port, tmp_path / "loci.json", "--report", str(report), config=config
     )
-    src = Proc(
-        [
-            sys.executable,
-            "-m",
-            "flutterwatch.cli",
-            "simulate",
-            str(MODEL),
-            "--schedule",
-            str(tmp_path / "schedule.json"),
-            "--rate",
-            "128",
-            "--sensors",
-            "all",
-            "--noise",
-            "5",
-            "--seed",
-            str(SEED),
-            "--speedup",
-            "25",
-            "--connect",
-            f"tcp/127.0.0.1:{port}",
-            "--aircraft",
-            "test",
-            "--wait",
-            "20",
-        ],
+    src = start_simulate(
+        procs,
         tmp_path,
-        "simulate",
+        port,
+        MODEL,
+        sched,
+        "--rate",
+        "128",
+        "--sensors",
+        "all",
+        "--seed",
+        str(SEED),
     )
-    procs.append(src)
     assert src.wait(240) == 0, src.stderr()[-2000:]
     assert mon.wait(120) == 0, mon.stderr()[-3000:]
     r = json.loads(report.read_text())

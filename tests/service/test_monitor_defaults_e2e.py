@@ -15,12 +15,12 @@ tests/service/steps/test_default_bands_session.py.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-from tests.service.conftest import Proc, free_port, start_monitor
+from flutterwatch.demo import EXCITER
+from tests.service.conftest import free_port, start_monitor, start_simulate
 from tests.service.simfeed import FT_M
 
 pytestmark = pytest.mark.slow
@@ -29,15 +29,6 @@ ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "models" / "bah_wing.json"
 SPEEDS_FT_S = (500.0, 610.0, 720.0, 830.0, 940.0)
 FLUTTER_FT_S = 1155.0  # the loci's first flutter (mode 2), tests/identify/test_bah_wing.py
-SWEEP = {
-    "kind": "sweep",
-    "at": ["s5_h3"],
-    "f0_hz": 1.0,
-    "f1_hz": 15.0,
-    "duration_s": 30.0,
-    "amplitude": 50.0,
-    "spacing": "log",
-}
 
 
 def test_monitor_with_only_the_loci_finds_modes_2_to_5_and_alarms(procs, tmp_path, bah_loci):
@@ -45,40 +36,14 @@ def test_monitor_with_only_the_loci_finds_modes_2_to_5_and_alarms(procs, tmp_pat
         "acceleration_s": 10.0,
         "turbulence": {"kind": "dryden", "sigma_w": 3.0, "scale_length": 1750.0},
         "points": [
-            {"airspeed": v, "dwell_s": 90.0, "name": f"TP{k + 1}", "excitation": SWEEP}
+            {"airspeed": v, "dwell_s": 90.0, "name": f"TP{k + 1}", "excitation": EXCITER}
             for k, v in enumerate(SPEEDS_FT_S)
         ],
     }
-    (tmp_path / "schedule.json").write_text(json.dumps(schedule))
     port = free_port()
     report = tmp_path / "report.json"
     mon = start_monitor(procs, tmp_path, port, bah_loci, "--report", str(report))
-    src = Proc(
-        [
-            sys.executable,
-            "-m",
-            "flutterwatch.cli",
-            "simulate",
-            str(MODEL),
-            "--schedule",
-            str(tmp_path / "schedule.json"),
-            "--noise",
-            "5",
-            "--seed",
-            "1",
-            "--speedup",
-            "25",
-            "--connect",
-            f"tcp/127.0.0.1:{port}",
-            "--aircraft",
-            "test",
-            "--wait",
-            "20",
-        ],
-        tmp_path,
-        "simulate",
-    )
-    procs.append(src)
+    src = start_simulate(procs, tmp_path, port, MODEL, schedule)
     assert src.wait(240) == 0, src.stderr()[-2000:]
     assert mon.wait(180) == 0, mon.stderr()[-3000:]
     r = json.loads(report.read_text())
