@@ -17,8 +17,8 @@ On the former defaults (band from the loci, 1.4-62 Hz, lags 0.3 s) every test po
 modes identified".
 The plan (the demo's test-point speeds) is the only configuration: it tells the trend alarm the
 next test point. (Following every predicted mode also watches mode 10, 47.6 Hz at zeta 0.5 %,
-which raises threshold alarms from the first test point: ``identify.modes`` restricts the
-sub-bands to chosen loci modes.)
+below the threshold's minimum by design, which the threshold notes (``as_predicted``);
+``identify.modes`` restricts the sub-bands to chosen loci modes.)
 
 The issue's own session (five points at 500-940 ft/s, all predicted damped below 8.3 %) with an
 empty configuration: modes 2-5 at every test point and the trend alarm before flutter
