@@ -165,5 +165,5 @@ def _as_predicted(
         f"{100 * point.damping_ratio_std:.2f} % is below the minimum {100 * zmin:g} % as the "
         f"loci predict ({100 * pred[1]:.2f} % at {v:.1f} m/s EAS, not falling up to "
         f"{v_check:.1f} m/s): lightly damped, not approaching an instability, so the minimum "
-        "does not apply; the deviation and trend alarms watch it"
+        "does not apply while it is measured as predicted"
     )
