@@ -12,7 +12,7 @@ from flutterwatch.identify.estimate import ModalEstimate
 from flutterwatch.identify.realization import OrderPoles
 from flutterwatch.identify.shapes import mpc, normalise_shape
 from flutterwatch.identify.sizing import short_lags
-from flutterwatch.identify.stabilisation import ModeMembers, StabilisationDiagram
+from flutterwatch.identify.stabilisation import ModeMembers, StabilisationDiagram, damping_scatter
 from flutterwatch.identify.uncertainty import stds
 
 #: fewer independent sub-blocks than this makes the standard deviations themselves uncertain
@@ -46,9 +46,9 @@ def damping_sigma_bound(
     [1] W. Gersch, "On the achievable accuracy of structural system parameter estimates", J.
         Sound and Vibration 34(1), 63-79, 1974.
     """
-    f = np.maximum(np.abs(np.asarray(frequency_hz, dtype=float)), np.finfo(float).tiny)
     z = np.maximum(np.abs(np.asarray(damping_ratio, dtype=float)), BOUND_DAMPING_FLOOR)
-    return np.sqrt(z / (2 * np.pi * f * max(float(duration_s), np.finfo(float).tiny)))
+    t = max(float(duration_s), np.finfo(float).tiny)
+    return damping_scatter(np.asarray(frequency_hz, dtype=float), z, t, c=1.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -135,11 +135,12 @@ class ModeMembers:
 
 
 def damping_scatter(
-    frequency_hz: NDArray, damping_ratio: NDArray, duration_s: float
+    frequency_hz: NDArray, damping_ratio: NDArray, duration_s: float, c: float = SCATTER_C
 ) -> NDArray[np.float64]:
-    """Expected statistical standard deviation of a damping ratio from ``duration_s`` of data."""
+    """Expected statistical standard deviation ``c sqrt(zeta / (2 pi f T))`` of a damping ratio
+    from ``duration_s`` of data (``c = 1``: the asymptotic bound, ``result.damping_sigma_bound``)."""
     f = np.maximum(np.abs(frequency_hz), np.finfo(float).tiny)
-    return SCATTER_C * np.sqrt(np.abs(damping_ratio) / (2 * np.pi * f * duration_s))
+    return c * np.sqrt(np.abs(damping_ratio) / (2 * np.pi * f * duration_s))
 
 
 def _stability(

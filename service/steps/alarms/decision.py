@@ -38,6 +38,7 @@ from flutterwatch.service.steps.alarms.types import (
     Alarm,
     Assessment,
     ModePoint,
+    check_speed,
     sigma_missing,
 )
 
@@ -153,7 +154,7 @@ def decide_next_point(
             (a.mode,) if isinstance(a.mode, int) else a.mode if isinstance(a.mode, tuple) else ()
         )
     }
-    check = (1.0 + config.trend.margin_fraction) * max(next_eas_m_s or last_eas_m_s, last_eas_m_s)
+    check = check_speed(config.trend.margin_fraction, last_eas_m_s, next_eas_m_s)
     present = {p.mode: p for p in points if p.mode is not None}
     trend = {a.mode: a for a in assessments if a.kind == "trend"}
     margins = [a for a in assessments if a.kind == "flutter_margin"]

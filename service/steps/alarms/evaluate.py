@@ -19,6 +19,7 @@ from flutterwatch.service.steps.alarms.types import (
     EstimateLike,
     ModePoint,
     PredictedLocus,
+    check_speed,
     mode_points,
     sigma_missing,
 )
@@ -61,9 +62,7 @@ def evaluate_alarms(
     q = config.quality
     if config.threshold.enabled:
         for p in latest:  # the check speed as the trend's (threshold "as_predicted")
-            v_check = (1.0 + config.trend.margin_fraction) * max(
-                p.airspeed_eas_m_s, next_eas_m_s if next_eas_m_s is not None else 0.0
-            )
+            v_check = check_speed(config.trend.margin_fraction, p.airspeed_eas_m_s, next_eas_m_s)
             locus = loci.get(p.mode) if loci is not None and p.mode is not None else None
             out.append(check_threshold(p, config.threshold, q, locus, v_check, config.deviation))
     if config.deviation.enabled and loci is not None:

@@ -37,7 +37,14 @@ import numpy as np
 from flutterwatch.service.config import QualityConfig, ThresholdConfig, TrendConfig
 from flutterwatch.service.steps.alarms.fit import PolyFit, fit_auto, weighted_polyfit
 from flutterwatch.service.steps.alarms.threshold import point_quality
-from flutterwatch.service.steps.alarms.types import Alarm, AlarmLevel, Assessment, ModePoint, fnum
+from flutterwatch.service.steps.alarms.types import (
+    Alarm,
+    AlarmLevel,
+    Assessment,
+    ModePoint,
+    check_speed,
+    fnum,
+)
 
 
 def fit_damping_trend(points: Sequence[ModePoint], config: TrendConfig) -> PolyFit | None:
@@ -128,7 +135,7 @@ def check_trend(
     mode = last.mode
     v_last = max(p.airspeed_eas_m_s for p in pts)
     v_next = v_last if next_eas_m_s is None else float(next_eas_m_s)
-    v_check = (1.0 + config.margin_fraction) * max(v_next, v_last)
+    v_check = check_speed(config.margin_fraction, v_last, next_eas_m_s)
     zmin = threshold.damping_ratio_min
 
     v0 = fit.first_crossing(0.0, v_last)

@@ -262,6 +262,13 @@ class PredictedLocus:
         )
 
 
+def check_speed(margin_fraction: float, last_eas_m_s: float, next_eas_m_s: float | None) -> float:
+    """The EAS a test point clears [m/s]: ``(1 + margin) x`` the next planned point's EAS (the
+    last measured EAS if none is planned, or if it is higher), 14 CFR 25.629's 15 % margin."""
+    v_next = last_eas_m_s if next_eas_m_s is None else max(float(next_eas_m_s), last_eas_m_s)
+    return (1.0 + margin_fraction) * v_next
+
+
 def fnum(x: float | None) -> float | None:
     """A JSON-safe float for evidence: None for None, NaN and infinities."""
     if x is None:
