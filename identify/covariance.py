@@ -13,6 +13,16 @@ Every pair ``(k+l, k)`` is assigned to the sub-block holding its *leading* sampl
 of one batch exactly (up to floating-point summation order), whatever the block sizes fed.
 Sub-block boundaries are fixed multiples of the sub-block length counted from the first sample.
 
+Single precision (``single=True``, the default path's choice for every high-passed sub-band):
+the lagged products of each piece (at most ~4000 samples, ``_chunk``) are taken in float32 and
+added to float64 sums. Rounding is then ~1e-7 of the sums (measured 0.6-2e-7 on white noise,
+against 4e-16 in double), while their sampling error is ~1/sqrt(N): 4e-3 for a 300 s record
+at 50 Hz, so rounding is >1e4 times smaller; on the BAH wing's records the estimates moved by
+< 4e-5 of their standard deviations. It needs zero-mean samples: a DC offset large against
+the fluctuation would leave the covariance as the difference of two nearly equal float32 sums
+(``- m m^T`` below), so a band without a high-pass keeps double precision. The products cost
+~1.3x less in single precision, ~1.7x with ``_paired_products`` (two lags per product).
+
 Two memory policies, both bounded:
 
 - growing (test point): when ``2 * n_blocks`` sub-blocks are complete, neighbours are merged pairwise
@@ -41,7 +51,6 @@ class CovarianceGroups:
     sums : shape (n_groups, n_lags + 1, p, r), ``sum y_{k+l} (y_k^ref)^T`` per sub-block
     pairs : shape (n_groups, n_lags + 1), number of pairs per lag
     sum_y : shape (n_groups, p), sum of samples
-    sum_y2 : shape (n_groups, p), sum of squared samples
     n : shape (n_groups,), samples per sub-block
     references : indices of the reference channels, length r
     """
@@ -49,7 +58,6 @@ class CovarianceGroups:
     sums: NDArray[np.float64]
     pairs: NDArray[np.int64]
     sum_y: NDArray[np.float64]
-    sum_y2: NDArray[np.float64]
     n: NDArray[np.int64]
     references: tuple[int, ...]
 
@@ -84,26 +92,18 @@ class CovarianceGroups:
             pair(self.sums),
             pair(self.pairs),
             pair(self.sum_y),
-            pair(self.sum_y2),
             pair(self.n),
             self.references,
         )
 
-    def variances(self) -> NDArray[np.float64]:
-        """Per-channel variance over all sub-blocks, shape (p,)."""
-        n = self.n.sum()
-        m = self.sum_y.sum(0) / n
-        return np.maximum(self.sum_y2.sum(0) / n - m**2, 0.0)
-
 
 class _Group:
-    __slots__ = ("n", "pairs", "sum_y", "sum_y2", "sums")
+    __slots__ = ("n", "pairs", "sum_y", "sums")
 
     def __init__(self, n_lags: int, p: int, r: int):
         self.sums = np.zeros((n_lags + 1, p, r))
         self.pairs = np.zeros(n_lags + 1, dtype=np.int64)
         self.sum_y = np.zeros(p)
-        self.sum_y2 = np.zeros(p)
         self.n = 0
 
     def merged(self, other: _Group) -> _Group:
@@ -111,9 +111,53 @@ class _Group:
         g.sums = self.sums + other.sums
         g.pairs = self.pairs + other.pairs
         g.sum_y = self.sum_y + other.sum_y
-        g.sum_y2 = self.sum_y2 + other.sum_y2
         g.n = self.n + other.n
         return g
+
+
+#: single-precision pieces of at least this many samples take the paired products
+#: (``_paired_products``) when the output of one lag, p x r, is smaller than
+#: ``PAIRED_MAX_OUTPUT``; otherwise one product per lag (the pairing's copy and corrections
+#: cost more than it saves on short pieces, and a large output keeps the BLAS kernel busy
+#: anyway: measured, 10 x 10 at 4000 samples 1.34x faster paired, 16 x 16 even, 32 x 32 0.9x)
+PAIRED_MIN_SAMPLES = 1024
+PAIRED_MAX_OUTPUT = 256
+
+
+def _paired_products(
+    z: NDArray[np.float64], zp: NDArray, zr: NDArray, past: int, n_lags: int, refs: list[int]
+) -> NDArray[np.float64]:
+    """``sum_t y_t (y_{t-l}^ref)^T`` over the samples ``z[:, past:]``, lags ``l = 0 .. n_lags``.
+
+    ``z`` (p, past + m) holds ``past = n_lags + 1`` earlier samples first; ``zp`` is ``z`` in
+    the precision of the products and ``zr`` its reference rows. Two lags share each product:
+    the leading samples stacked with the same samples one step earlier, ``[y_t; y_{t-1}]``
+    (2p x m), times the references at the even lag ``2j`` give lag ``2j`` (top half) and lag
+    ``2j - 1`` (bottom half) at once. The bottom half's pairs are those led by ``t - 1``, one
+    sample earlier than this piece's: the pair led by the sample before the piece is taken
+    out and the one led by its last sample put in (two outer products per odd lag). Half as
+    many products of twice the height: measured 1.3x faster than one product per lag in single
+    precision for 10 channels (the 10 x 10 output of one lag keeps the BLAS kernel below its
+    peak); in double precision no faster, so double keeps one product per lag.
+    """
+    p, m, r = z.shape[0], z.shape[1] - past, zr.shape[0]
+    half = (n_lags + 1) // 2  # products at the even lags 0, 2, .., 2 half <= past
+    lead = np.empty((2 * p, m), dtype=zp.dtype)
+    lead[:p] = zp[:, past:]
+    lead[p:] = zp[:, past - 1 : past - 1 + m]
+    row, col = zr.strides
+    lagged = as_strided(  # lagged[j] = zr[:, past - 2j : past - 2j + m].T
+        zr[:, past:], shape=(half + 1, m, r), strides=(-2 * col, col, row), writeable=False
+    )
+    out = np.matmul(lead, lagged)  # (half + 1, 2p, r)
+    sums = np.empty((n_lags + 1, p, r))
+    sums[0::2] = out[: n_lags // 2 + 1, :p]
+    shift = 2 * np.arange(1, half + 1)
+    rows = np.asarray(refs)[:, None]
+    before = z[rows, past - shift[None, :]].T[:, None, :] * z[:, past - 1][None, :, None]
+    last = z[rows, past + m - shift[None, :]].T[:, None, :] * z[:, past + m - 1][None, :, None]
+    sums[1::2] = out[1:, p:] - before + last  # odd lags 2j - 1, j = 1 .. half
+    return sums
 
 
 class CovarianceAccumulator:
@@ -127,6 +171,8 @@ class CovarianceAccumulator:
     block_length : initial sub-block length [samples]
     n_blocks : growing: merge when 2 * n_blocks are complete; sliding: deque length
     sliding : sliding-window policy instead of growing
+    single : take the lagged products in single precision (each piece's sums added in double):
+        for zero-mean samples only, e.g. high-passed (see "Single precision" in the module doc)
     """
 
     #: a partial sub-block shorter than this fraction is merged into the previous one on snapshot
@@ -140,7 +186,9 @@ class CovarianceAccumulator:
         block_length: int,
         n_blocks: int,
         sliding: bool = False,
+        single: bool = False,
     ):
+        self.single = bool(single)
         self.p, self.n_lags, self.references = n_channels, n_lags, tuple(references)
         self.r = len(self.references)
         self.block_length = int(block_length)
@@ -148,7 +196,7 @@ class CovarianceAccumulator:
         self.sliding = sliding
         self._groups: deque[_Group] = deque(maxlen=n_blocks if sliding else None)
         self._current = _Group(n_lags, self.p, self.r)
-        self._tail = np.empty((n_channels, 0))  # the last n_lags samples, channel-major
+        self._tail = np.empty((n_channels, 0))  # the last n_lags + 1 samples, channel-major
         self.n_seen = 0
         # samples per unit of work (bounded temporaries: the start-of-record products, the tail)
         self._chunk = max(64, (1 << 20) // (self.r * (n_lags + 1)))
@@ -213,36 +261,38 @@ class CovarianceAccumulator:
     def _add(self, seg: NDArray[np.float64]) -> None:
         """Add one piece of a sub-block, channel-major (p, m)."""
         g, L, refs = self._current, self.n_lags, list(self.references)
+        past = L + 1  # samples kept before the piece: the paired products reach lag L + 1
         t = self._tail.shape[1]
         m = seg.shape[1]
-        if t < L:
-            # start of the record: fewer than L past samples. Zeros stand in for the samples
+        if t < past:
+            # start of the record: fewer than L + 1 past samples. Zeros stand in for the samples
             # before the first: their products add nothing, so the steady-state product below
             # gives the sums; the pairs of lag l are those whose trailing sample exists
-            z = np.concatenate([np.zeros((self.p, L - t)), self._tail, seg], axis=1)
+            z = np.concatenate([np.zeros((self.p, past - t)), self._tail, seg], axis=1)
             g.pairs += np.clip(m + t - np.arange(L + 1), 0, m)
         else:
             z = np.concatenate([self._tail, seg], axis=1) if t else np.ascontiguousarray(seg)
             g.pairs += m
-        # all lags share the leading samples z[:, L:]; one (p x m)(m x r) gemm per lag on views
-        # of the reference rows [1], the L + 1 views one strided stack for one broadcast matmul
-        # (measured 5-12x faster than one gemm on a materialised (m, (L+1) r) lagged matrix,
-        # whose copy dominated; and 1.1-3x faster than a Python loop of the same gemms, most
-        # for the short sub-blocks of slow sub-bands)
-        zr = z[refs] if self.r < self.p or refs != list(range(self.p)) else z
-        row, col = zr.strides
-        lagged = as_strided(  # lagged[l] = zr[:, L - l : L - l + m].T, l = 0 .. L
-            zr[:, L:], shape=(L + 1, m, self.r), strides=(-col, col, row), writeable=False
-        )
-        lead = z[:, L:]  # the samples of seg
-        g.sums += np.matmul(lead, lagged)
-        ones = np.ones(m)  # row sums as gemv
-        g.sum_y += lead @ ones
-        g.sum_y2 += (lead * lead) @ ones
+        zp = z.astype(np.float32) if self.single else z
+        zr = zp[refs] if self.r < self.p or refs != list(range(self.p)) else zp
+        if self.single and m >= PAIRED_MIN_SAMPLES and self.p * self.r < PAIRED_MAX_OUTPUT:
+            g.sums += _paired_products(z, zp, zr, past, L, refs)
+        else:
+            # all lags share the leading samples z[:, past:]; one (p x m)(m x r) gemm per lag on
+            # views of the reference rows [1], the L + 1 views one strided stack for one
+            # broadcast matmul (measured 5-12x faster than one gemm on a materialised
+            # (m, (L+1) r) lagged matrix, whose copy dominated)
+            row, col = zr.strides
+            lagged = as_strided(  # lagged[l] = zr[:, past - l : past - l + m].T, l = 0 .. L
+                zr[:, past:], shape=(L + 1, m, self.r), strides=(-col, col, row), writeable=False
+            )
+            g.sums += np.matmul(zp[:, past:], lagged)
+        lead = z[:, past:]  # the samples of seg
+        g.sum_y += lead @ np.ones(m)  # row sums as gemv
         g.n += m
         self.n_seen += m
-        real = z[:, L - t :] if t < L else z  # (the zeros are not kept)
-        self._tail = real[:, max(0, real.shape[1] - L) :].copy() if L else z[:, :0]
+        real = z[:, past - t :] if t < past else z  # (the zeros are not kept)
+        self._tail = real[:, max(0, real.shape[1] - past) :].copy()
 
     def _close(self) -> None:
         self._groups.append(self._current)
@@ -271,10 +321,9 @@ class CovarianceAccumulator:
             sums=np.stack([g.sums for g in groups]),
             pairs=np.stack([g.pairs for g in groups]),
             sum_y=np.stack([g.sum_y for g in groups]),
-            sum_y2=np.stack([g.sum_y2 for g in groups]),
             n=np.array([g.n for g in groups], dtype=np.int64),
             references=self.references,
         )
-        for a in (out.sums, out.pairs, out.sum_y, out.sum_y2, out.n):
+        for a in (out.sums, out.pairs, out.sum_y, out.n):
             a.flags.writeable = False
         return out

@@ -67,6 +67,9 @@ MIN_REPLICATE_ORDERS = 4
 #: wing the same sigma within a few % at a fraction of the cost) or "replicate" (each replicate
 #: re-realised and its poles matched, ``uncertainty.mode_deltas``)
 REPLICATES = "first_order"
+#: lagged products in single precision when the band's high-pass makes the samples zero-mean
+#: (``covariance`` module doc, "Single precision"); False: double precision throughout
+SINGLE_PRODUCTS = True
 #: floor of the damping ratio in the half-bandwidth test of ``max_frequency_cv``
 BANDWIDTH_FLOOR = 0.005
 
@@ -255,7 +258,13 @@ class SSICov:
             self.rate_hz, self.decimation, self.band[0] / 2 if self.band[0] > 0 else None, p
         )
         self.covariances_ = CovarianceAccumulator(
-            p, n_lags, refs, block_len, n_b, sliding=self.window_s is not None
+            p,
+            n_lags,
+            refs,
+            block_len,
+            n_b,
+            sliding=self.window_s is not None,
+            single=SINGLE_PRODUCTS and self.band[0] > 0,  # high-passed: zero-mean samples
         )
         self.clip_ = ClipTracker(p)
         self.n_samples_seen_ = 0

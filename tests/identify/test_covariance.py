@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from flutterwatch.identify import ssi
 from flutterwatch.identify.covariance import CovarianceAccumulator
 from flutterwatch.identify.ssi import SSICov
 from tests.identify.synthetic import simulate_modal
@@ -49,6 +50,42 @@ def test_matches_definition_and_any_block_sizes():
         np.testing.assert_array_equal(s1.n, s2.n)  # same sub-block boundaries
         np.testing.assert_array_equal(s1.pairs, s2.pairs)
         np.testing.assert_allclose(s1.sums, s2.sums, rtol=1e-12, atol=1e-12 * np.abs(s2.sums).max())
+
+
+@pytest.mark.parametrize(
+    ("p", "refs", "n_lags"), [(10, tuple(range(10)), 25), (4, (1, 3), 14), (3, (2,), 1)]
+)
+def test_single_precision_products_match_the_definition(p, refs, n_lags):
+    """``single=True``: float32 products (paired two lags a product for pieces of >= 1024
+    samples, one product per lag for shorter ones), float64 sums. Against the definition to
+    float32 rounding, whatever the block sizes: long pieces (batch), short ones and the start
+    of the record (tail shorter than the lags); odd and even lag counts, reference subsets."""
+    rng = np.random.default_rng(7)
+    y = rng.standard_normal((12_000, p)) @ rng.standard_normal((p, p))  # correlated channels
+    want = direct(y, list(refs), n_lags)
+    scale = np.abs(want).max()
+    batch = CovarianceAccumulator(p, n_lags, refs, block_length=5_000, n_blocks=4, single=True)
+    batch.update(y)  # pieces of ~1000-5000 samples: the paired products
+    double = CovarianceAccumulator(p, n_lags, refs, block_length=5_000, n_blocks=4)
+    double.update(y)
+    streamed = CovarianceAccumulator(p, n_lags, refs, block_length=5_000, n_blocks=4, single=True)
+    head = np.cumsum(rng.integers(1, 4, size=20))  # blocks shorter than the lags first
+    for idx in np.split(np.arange(head[-1]), head[:-1]):
+        streamed.update(y[idx])
+    for idx in random_split(len(y) - head[-1], rng):
+        streamed.update(y[head[-1] + idx])
+    for acc in (batch, streamed):
+        snap = acc.snapshot()
+        np.testing.assert_array_equal(snap.pairs, double.snapshot().pairs)
+        err = np.abs(snap.covariances() - want).max() / scale
+        # float32: 2^-24 = 6e-8 per rounding; measured 1-2e-7 of the largest covariance
+        assert err < 1e-6
+        assert err > 1e-12  # (single precision was used: double gives ~1e-16)
+    # the paired and the per-lag products agree as closely (the odd lags' two corrections)
+    s1, s2 = batch.snapshot(), streamed.snapshot()
+    np.testing.assert_allclose(
+        s1.sums.sum(0), s2.sums.sum(0), rtol=0, atol=1e-6 * np.abs(s2.sums).max()
+    )
 
 
 def test_growing_mode_merges_and_keeps_the_total():
@@ -117,9 +154,14 @@ def test_leave_one_out_equals_the_record_without_that_block():
     )
 
 
-@pytest.mark.parametrize("band", [(1.0, 20.0), (0.0, 5.0)])
-def test_estimator_blocks_equal_batch(band):
-    """Decimation and high-pass carry state: any block sizes give the batch covariances and modes."""
+@pytest.mark.parametrize(
+    ("band", "single"), [((1.0, 20.0), True), ((1.0, 20.0), False), ((0.0, 5.0), False)]
+)
+def test_estimator_blocks_equal_batch(band, single, monkeypatch):
+    """Decimation and high-pass carry state: any block sizes give the batch covariances and modes
+    (to rounding: double precision ~1e-15, the high-passed default's single-precision products
+    ~1e-7 of the sums)."""
+    monkeypatch.setattr(ssi, "SINGLE_PRODUCTS", single)
     y, _ = simulate_modal(
         [3.0, 4.1], [0.02, 0.03], [[1, 0.4], [0.5, -1], [-0.7, 0.6]], 200.0, 200.0, seed=4
     )
@@ -129,13 +171,23 @@ def test_estimator_blocks_equal_batch(band):
     for idx in random_split(len(y), rng):
         streamed.partial_fit(y[idx])
     assert batch.decimation == (13 if band[1] == 5.0 else 3)  # rate >= 3 x band top
+    assert batch.covariances_.single is single  # single only where a high-pass is
     cb = batch.covariances_.snapshot().covariances()
     cs = streamed.covariances_.snapshot().covariances()
-    np.testing.assert_allclose(cs, cb, rtol=0, atol=1e-12 * np.abs(cb).max())
+    # single: float32 rounding (2^-24 = 6e-8) of sums over pieces of <= ~4000 samples
+    tol = 2e-6 if single else 1e-12
+    np.testing.assert_allclose(cs, cb, rtol=0, atol=tol * np.abs(cb).max())
     eb, es = batch.estimate(), streamed.estimate()
     assert len(eb.modes) == len(es.modes) >= 1
     for a, b in zip(eb.modes, es.modes):
-        # covariances equal to ~1e-15 propagate to the poles amplified by at most ~1e4
-        assert a.frequency_hz == pytest.approx(b.frequency_hz, rel=1e-9)
-        assert a.damping_ratio == pytest.approx(b.damping_ratio, rel=1e-7)
-        assert a.damping_ratio_std == pytest.approx(b.damping_ratio_std, rel=1e-5)
+        if single:  # moved by far less than their own uncertainty
+            assert abs(a.frequency_hz - b.frequency_hz) < 1e-3 * a.frequency_hz_std
+            assert abs(a.damping_ratio - b.damping_ratio) < 1e-3 * a.damping_ratio_std
+        else:
+            # covariances equal to ~1e-15 propagate to the poles amplified by at most ~1e4
+            assert a.frequency_hz == pytest.approx(b.frequency_hz, rel=1e-9)
+            assert a.damping_ratio == pytest.approx(b.damping_ratio, rel=1e-7)
+        # (the sigma: a ratio of the sub-blocks' differences, each ~1/sqrt(n_blocks) of the sums)
+        assert a.damping_ratio_std == pytest.approx(
+            b.damping_ratio_std, rel=1e-3 if single else 1e-5
+        )
