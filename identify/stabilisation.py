@@ -156,21 +156,79 @@ def _stability(
     if prev is None or len(prev.frequency_hz) == 0 or k == 0:
         z = np.zeros(k, dtype=bool)
         return z, z.copy(), z.copy()
-    df = np.abs(cur.frequency_hz[:, None] - prev.frequency_hz[None, :]) / cur.frequency_hz[:, None]
     a, b = units if units is not None else (unit_columns(cur.shapes), unit_columns(prev.shapes))
-    m = mac_of_units(a, b)
-    best = np.argmin(df + (1 - m), axis=1)
-    rows = np.arange(k)
-    sf = df[rows, best] < c.frequency_tol
-    dz = np.abs(cur.damping_ratio - prev.damping_ratio[best])
-    tol = np.maximum(c.damping_tol * np.abs(cur.damping_ratio), c.damping_abs_tol)
+    sf, sd, sm = _matched_flags(
+        cur.frequency_hz[None],
+        cur.damping_ratio[None],
+        a[None],
+        prev.frequency_hz[None],
+        prev.damping_ratio[None],
+        b[None],
+        c,
+        duration_s,
+    )
+    return sf[0], sd[0], sm[0]
+
+
+def _matched_flags(
+    f: NDArray,
+    z: NDArray,
+    u: NDArray,
+    f_prev: NDArray,
+    z_prev: NDArray,
+    u_prev: NDArray,
+    c: StabilityCriteria,
+    duration_s: float | None,
+) -> tuple[NDArray, NDArray, NDArray]:
+    """The stability flags of poles against the previous order's, for a stack of order pairs.
+
+    ``f``, ``z`` (b, k): frequencies and dampings, ``u`` (b, p, k) unit shapes; ``*_prev`` the
+    previous orders' (b, k'). Padding (NaN frequency and damping, zero shape) matches nothing
+    and is flagged unstable. Each pole is matched to the previous order's pole minimising
+    relative frequency change + (1 - MAC).
+    """
+    df = np.abs(f[:, :, None] - f_prev[:, None, :]) / f[:, :, None]
+    m = np.minimum(np.abs(np.swapaxes(u, 1, 2).conj() @ u_prev) ** 2, 1.0)  # mac_of_units
+    score = df + (1 - m)
+    best = np.argmin(np.where(np.isnan(score), np.inf, score), axis=2)[:, :, None]
+    sf = np.take_along_axis(df, best, 2)[:, :, 0] < c.frequency_tol
+    dz = np.abs(z - np.take_along_axis(z_prev, best[:, :, 0], 1))
+    tol = np.maximum(c.damping_tol * np.abs(z), c.damping_abs_tol)
     if duration_s is not None and duration_s > 0 and c.damping_sigmas > 0:
-        tol = np.maximum(
-            tol, c.damping_sigmas * damping_scatter(cur.frequency_hz, cur.damping_ratio, duration_s)
-        )
+        tol = np.maximum(tol, c.damping_sigmas * damping_scatter(f, z, duration_s))
     sd = dz < tol
-    sm = m[rows, best] > c.mac_min
+    sm = np.take_along_axis(m, best, 2)[:, :, 0] > c.mac_min
     return sf, sd, sm
+
+
+def _orders_flags(
+    realised: list[OrderPoles],
+    c: StabilityCriteria,
+    duration_s: float | None,
+    units: list[NDArray],
+) -> list[tuple[NDArray, NDArray, NDArray, NDArray]]:
+    """``_stability`` of every order against the one before, and the MPC of its shapes, for
+    all orders at once: the orders' poles padded to the largest count and stacked (one call
+    per order cost ~60 us in small numpy operations, a third of a sub-band's selection)."""
+    ks = [len(op.frequency_hz) for op in realised]
+    top = max(ks, default=0)
+    n_o = len(realised)
+    if top == 0 or n_o == 0:
+        return [(e, e.copy(), e.copy(), np.zeros(0)) for e in (np.zeros(k, bool) for k in ks)]
+    p = units[0].shape[0]
+    f = np.full((n_o, top), np.nan)
+    z = np.full((n_o, top), np.nan)
+    u = np.zeros((n_o, p, top), dtype=complex)
+    for i, (op, k) in enumerate(zip(realised, ks)):
+        f[i, :k], z[i, :k], u[i, :, :k] = op.frequency_hz, op.damping_ratio, units[i]
+    pc = mpc(np.moveaxis(u, 1, 0))  # (padding: 0)
+    none = np.zeros((1, top), dtype=bool)
+    if n_o > 1:
+        sf, sd, sm = _matched_flags(f[1:], z[1:], u[1:], f[:-1], z[:-1], u[:-1], c, duration_s)
+        sf, sd, sm = (np.concatenate([none, a]) for a in (sf, sd, sm))
+    else:
+        sf, sd, sm = none, none.copy(), none.copy()
+    return [(sf[i, :k], sd[i, :k], sm[i, :k], pc[i, :k]) for i, k in enumerate(ks)]
 
 
 def select_modes(
@@ -200,15 +258,9 @@ def select_modes(
     cand: list[tuple[int, int]] = []
     lo_z, hi_z = criteria.damping_range
     units = [unit_columns(op.shapes) for op in realised]  # each order's, once
-    for i, op in enumerate(realised):
-        sf, sd, sm = _stability(
-            op,
-            realised[i - 1] if i else None,
-            criteria,
-            duration_s,
-            (units[i], units[i - 1]) if i else None,
-        )
-        pc = mpc(units[i])
+    for i, (op, (sf, sd, sm, pc)) in enumerate(
+        zip(realised, _orders_flags(realised, criteria, duration_s, units))
+    ):
         flags.append((sf, sd, sm, pc))
         ok = (
             sf
