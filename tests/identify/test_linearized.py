@@ -16,9 +16,11 @@ import flutterwatch.identify.ssi as ssi
 from flutterwatch.identify.bands import predicted_bands
 from flutterwatch.identify.linearized import _eigenvectors
 from flutterwatch.identify.realization import OrderPoles
+from flutterwatch.identify.shapes import mpc, unit_columns
 from flutterwatch.identify.stabilisation import (
     SCATTER_C,
     StabilityCriteria,
+    _orders_flags,
     _stability,
     damping_scatter,
 )
@@ -48,6 +50,33 @@ def test_damping_tolerance_is_at_least_one_statistical_sigma_of_the_record():
     assert not _stability(cur, prev, crit, 3000.0)[1][0]
     # damping_sigmas = 0 turns the floor off
     assert not _stability(cur, prev, StabilityCriteria(damping_sigmas=0.0), 90.0)[1][0]
+
+
+def test_all_orders_flags_equal_the_pairwise_ones():
+    """``select_modes`` flags every order at once (padded and stacked): the same flags and MPC
+    as ``_stability`` order by order, also for orders with no pole and uneven pole counts."""
+    rng = np.random.default_rng(11)
+    base_f, base_z = np.array([2.0, 3.3, 7.1]), np.array([0.02, 0.01, 0.05])
+    base_phi = rng.standard_normal((6, 3)) + 0.1j * rng.standard_normal((6, 3))
+    realised = []
+    for order, count in enumerate([3, 0, 5, 5, 2, 7, 1, 3, 3]):
+        k = rng.integers(0, 3, size=count)  # which mode each pole is near (some spurious)
+        f = base_f[k] * (1 + rng.normal(0, 0.004, count)) + rng.uniform(0, 5) * (k == 2)
+        z = base_z[k] * (1 + rng.normal(0, 0.03, count))
+        phi = base_phi[:, k] + rng.normal(0, 0.05, (6, count))
+        realised.append(OrderPoles(2 * order + 2, f.astype(complex), f, z, phi))
+    crit = StabilityCriteria()
+    units = [unit_columns(op.shapes) for op in realised]
+    together = _orders_flags(realised, crit, 120.0, units)
+    stable = 0
+    for i, op in enumerate(realised):
+        prev = realised[i - 1] if i else None
+        one = _stability(op, prev, crit, 120.0, (units[i], units[i - 1]) if i else None)
+        for a, b in zip(one, together[i][:3]):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_allclose(together[i][3], mpc(units[i]), rtol=1e-14, atol=0)
+        stable += int(np.sum(one[0] & one[1] & one[2]))
+    assert stable >= 5  # (the comparison covers stable poles, not only unstable ones)
 
 
 def test_inverse_iteration_gives_the_eigenvectors_of_known_eigenvalues():
