@@ -108,8 +108,9 @@ class MultiBandSSI:
             # every sub-band's decimation from the next finer one (preprocess.DecimationCascade)
             if not hasattr(first, "n_channels_"):
                 first._start(x.shape[1])  # (raises before the cascade has taken the block)
-            first.clip_.update(x)  # clipping tracked once, by the first, for all
-            decimated = self._cascade(np.ascontiguousarray(x.T))  # channel-major, as filtered
+            xt = np.ascontiguousarray(x.T)  # channel-major, as filtered
+            first.clip_.update_channels(xt)  # clipping tracked once, by the first, for all
+            decimated = self._cascade(xt)
             for est in self.estimators_:
                 est._accumulate(x, first.clip_, decimated[est.decimation])
         self.n_samples_seen_ += len(x)

@@ -223,11 +223,26 @@ class ClipTracker:
         self.fraction = fraction
 
     def update(self, block: NDArray[np.float64]) -> None:
+        """Add a block (n_samples, n_channels)."""
         if len(block) == 0:
             return
-        self.n_ += len(block)
         bmax, bmin = _column_reduce(block, np.maximum), _column_reduce(block, np.minimum)
         cmax, cmin = _column_reduce(block == bmax, np.add), _column_reduce(block == bmin, np.add)
+        self._fold(len(block), bmax, bmin, cmax, cmin)
+
+    def update_channels(self, block: NDArray[np.float64]) -> None:
+        """Add a block channel-major, (n_channels, n_samples) C-ordered (reduced along its rows:
+        ~3x faster than ``update``'s columns)."""
+        if block.shape[1] == 0:
+            return
+        bmax, bmin = block.max(axis=1), block.min(axis=1)
+        cmax = np.count_nonzero(block == bmax[:, None], axis=1)
+        cmin = np.count_nonzero(block == bmin[:, None], axis=1)
+        self._fold(block.shape[1], bmax, bmin, cmax, cmin)
+
+    def _fold(self, n: int, bmax: NDArray, bmin: NDArray, cmax: NDArray, cmin: NDArray) -> None:
+        """One block's extremes and their counts folded into the running ones."""
+        self.n_ += n
         self.n_at_max_ = np.where(
             bmax > self.max_, cmax, self.n_at_max_ + np.where(bmax == self.max_, cmax, 0)
         )

@@ -15,6 +15,7 @@ import math
 import numpy as np
 import pytest
 
+from flutterwatch.identify.multiband import default_estimator
 from flutterwatch.identify.shapes import mac
 from flutterwatch.identify.ssi import SSICov, identify
 from flutterwatch.service.errors import ConfigError, DataError
@@ -113,6 +114,10 @@ def test_clipped_channel_is_flagged_not_hidden():
     ident = identify(y, rate, band=(0.5, 12.0), channels=("a", "b"))
     assert ident.quality[0] == "clipped:b"
     assert all("clipped:b" in m.quality for m in ident.modes)
+    # the default multi-band path tracks clipping once for all its sub-bands
+    multi = default_estimator(rate, channels=("a", "b")).partial_fit(y).estimate()
+    assert multi.quality[0] == "clipped:b"
+    assert multi.modes and all("clipped:b" in m.quality for m in multi.modes)
 
 
 @pytest.mark.parametrize(
