@@ -130,6 +130,117 @@ def _gram_solve(gram: NDArray, chol: NDArray | None, n: int, b: NDArray) -> NDAr
     return y[:, :k] + 1j * y[:, k:]
 
 
+def _order_vectors(
+    op: OrderPoles,
+    kks: Sequence[int],
+    u: NDArray,
+    s: NDArray,
+    gram: NDArray,
+    chol: NDArray | None,
+    p: int,
+    dt: float,
+) -> tuple[NDArray, NDArray] | None:
+    """One order's right eigenvectors ``v`` (n, K) of its wanted poles ``kks`` and the vectors
+    ``c = (X^T X)^-1 w^T`` (n, K) of their left ones ``w``, in the ``O = U_n`` basis; None when
+    a solve is singular (the order is then skipped). ``_all_order_vectors`` does every order
+    at once; this is its fallback, order by order.
+
+    With ``X A = Y`` the shift equation of the nominal subspace (``X = U_n[:-p]``,
+    ``Y = U_n[p:]``): ``d(X^+ Y) = X^+ (dY - dX A) + (X^T X)^-1 dX^T (I - X X^+) Y``, and with
+    ``A v = mu v``, ``d mu = (w X^+)(dY v - mu dX v) + r^T dX c``, ``r = Y v - mu X v``; also
+    ``(w X^+)^T = X c``.
+    """
+    n = op.order
+    mus = np.exp(op.poles[list(kks)] * dt)
+    try:
+        right, left = _nominal_eigenvectors(op, kks, s[:n])
+        if right is None:
+            x = u[:-p, :n]
+            a_n = np.linalg.solve(gram[:n, :n], x.T @ u[p:, :n])  # X^+ Y
+            right, left = _eigenvectors(a_n, mus)
+        return right, _gram_solve(gram, chol, n, left.T)
+    except np.linalg.LinAlgError:
+        return None
+
+
+def _stack_order_vectors(
+    found: Sequence[tuple[int, tuple[NDArray, NDArray]]], k: int
+) -> tuple[NDArray, NDArray, NDArray] | None:
+    """``_order_vectors``' results padded to ``k`` rows and side by side: (k, Q), (k, Q) and
+    each column's order (Q,); None when there are none."""
+    if not found:
+        return None
+    n_q = sum(v[0].shape[1] for _, v in found)
+    right, c = np.zeros((k, n_q), dtype=complex), np.zeros((k, n_q), dtype=complex)
+    order_of = np.zeros(n_q, dtype=np.int64)
+    col = 0
+    for n, (v, cv) in found:
+        nk = v.shape[1]
+        right[:n, col : col + nk], c[:n, col : col + nk] = v, cv
+        order_of[col : col + nk] = n
+        col += nk
+    return right, c, order_of
+
+
+def _all_order_vectors(
+    orders: Sequence[int],
+    by_order: dict[int, OrderPoles],
+    kks_of: dict[int, list[int]],
+    s: NDArray,
+    gram: NDArray,
+    k: int,
+) -> tuple[NDArray, NDArray, NDArray] | None:
+    """``_order_vectors`` of every order at once, as ``_stack_order_vectors`` returns them:
+    each order's two solves (the rows of ``vr^-1`` of its poles, and the leading Gram block)
+    padded to ``k`` with an identity block and stacked, one batched solve each (a block
+    diagonal matrix: the padding changes nothing; one order at a time cost ~25 small numpy
+    calls). None when there are no orders, an order has no LAPACK eigenvectors, or a solve
+    is singular (then ``_order_vectors``, order by order)."""
+    if not orders or any(by_order[n].real_eigenvectors is None for n in orders):
+        return None
+    n_k = [len(kks_of[n]) for n in orders]
+    top, n_o, n_q = max(n_k), len(orders), sum(n_k)
+    vr_t = np.broadcast_to(np.eye(k), (n_o, k, k)).copy()
+    unit = np.zeros((n_o, k, 2 * top))
+    gram_n = vr_t.copy()
+    order_of = np.repeat(np.asarray(orders, dtype=np.int64), n_k)
+    rows_j = []
+    for o, n in enumerate(orders):
+        op = by_order[n]
+        vr_t[o, :n, :n] = op.real_eigenvectors.T
+        gram_n[o, :n, :n] = gram[:n, :n]
+        j = op.kept[np.asarray(kks_of[n], dtype=np.intp)]
+        # psi = vr T, T = [[1, 1], [i, -i]] on each pair (j, j + 1): the row j of psi^-1 is
+        # (row j - i row j+1) / 2 of vr^-1, and vr^T x = e gives those rows
+        unit[o, j, np.arange(len(j))] = 1.0
+        unit[o, j + 1, top + np.arange(len(j))] = 1.0
+        rows_j.append(j)
+    try:
+        inv = np.linalg.solve(vr_t, unit)  # (n_o, k, 2 top): columns = rows of vr^-1
+    except np.linalg.LinAlgError:
+        return None
+    d = np.sqrt(s[:k])
+    flat = inv.transpose(1, 0, 2).reshape(k, -1)  # (k, n_o 2 top)
+    slot_re = np.concatenate([np.arange(nk) + o * 2 * top for o, nk in enumerate(n_k)])
+    left = 0.5 * (flat[:, slot_re] - 1j * flat[:, slot_re + top]) / d[:, None]  # (k, Q) = w^T
+    # (O = U_n S^1/2: A_U = D A D^-1 with D = S^1/2, so v_U = D v and w_U = w D^-1)
+    right = np.zeros((k, n_q), dtype=complex)
+    at = 0
+    for o, n in enumerate(orders):
+        vr, j = by_order[n].real_eigenvectors, rows_j[o]
+        right[:n, at : at + len(j)] = d[:n, None] * (vr[:, j] + 1j * vr[:, j + 1])
+        at += len(j)
+    # c = (X^T X)_n^-1 w^T, real and imaginary parts as right-hand sides of the padded blocks
+    rhs = np.zeros((k, n_o * 2 * top))
+    rhs[:, slot_re], rhs[:, slot_re + top] = left.real, left.imag
+    try:
+        cs = np.linalg.solve(gram_n, rhs.reshape(k, n_o, 2 * top).transpose(1, 0, 2))
+    except np.linalg.LinAlgError:
+        return None
+    cs_flat = cs.transpose(1, 0, 2).reshape(k, -1)
+    return right, cs_flat[:, slot_re] + 1j * cs_flat[:, slot_re + top], order_of
+
+
 def first_order_deltas(
     groups: CovarianceGroups,
     block_rows: int,
@@ -198,50 +309,40 @@ def first_order_deltas(
         for i, kk in mode.members:
             wanted.setdefault(realised[i].order, set()).add(int(kk))
     by_order = {realised[i].order: realised[i] for m in modes for i, _ in m.members}
-    # per order and pole: d mu = alpha^T dU_n v + beta^T dU_n c (derivation in the loop), with the
-    # vectors of every order padded to k and stacked, so that the changes of all orders and all
-    # sub-blocks are a few products at once (one order at a time cost ~25 small numpy calls)
-    rows_p = u.shape[0]
-    a_cols, w_cols, outside, index = [], [], [], []
-    for n in need:
-        if n < k and bad[n:, :n].any():
-            continue
-        kks = sorted(wanted[n])
-        poles = [complex(z) for z in by_order[n].poles[kks]]
-        mus = np.exp(np.array(poles) * dt)  # discrete eigenvalues of the nominal A
-        x = u[:-p, :n]  # shift equation of the nominal subspace (O = U_n D): X A = Y
-        try:
-            right, left = _nominal_eigenvectors(by_order[n], kks, s[:n])
-            if right is None:
-                a_n = np.linalg.solve(gram[:n, :n], x.T @ u[p:, :n])  # X^+ Y
-                right, left = _eigenvectors(a_n, mus)
-            # d(X^+ Y) = X^+ (dY - dX A) + (X^T X)^-1 dX^T (I - X X^+) Y; with A v = mu v:
-            # d mu = (w X^+)(dY v - mu dX v) + r^T dX c, r = Y v - mu X v, c = (X^T X)^-1 w^T
-            c = _gram_solve(gram, chol, n, left.T)  # (n, K); also (w X^+)^T = X c
-        except np.linalg.LinAlgError:
-            continue
-        av = _real_times(x, c)  # (rows - p, K)
-        uv = _real_times(u[:, :n], right)  # U_n v: X v and Y v are its rows shifted by p
-        r = uv[p:] - uv[:-p] * mus[None]  # (rows - p, K)
+    # per order and pole: d mu = alpha^T dU_n v + beta^T dU_n c (derivation in
+    # ``_order_vectors``), with the vectors of every order padded to k and stacked, so that the
+    # changes of all orders and all sub-blocks are a few products at once
+    usable = [n for n in need if not (n < k and bad[n:, :n].any())]
+    kks_of = {n: sorted(wanted[n]) for n in usable}
+    vectors = _all_order_vectors(usable, by_order, kks_of, s, gram, k)
+    if vectors is None:  # a singular eigenvector or Gram block: order by order, skipping those
+        vectors = _stack_order_vectors(
+            [
+                (n, v)
+                for n in usable
+                if (v := _order_vectors(by_order[n], kks_of[n], u, s, gram, chol, p, dt))
+                is not None
+            ],
+            k,
+        )
+    per_order: dict[int, dict[complex, tuple[NDArray, complex]]] = {}
+    if vectors is not None:
+        right, c, order_of = vectors  # (k, Q), (k, Q), (Q,)
+        used = dict.fromkeys(order_of.tolist())  # the orders, in column order
+        poles = np.concatenate([by_order[n].poles[kks_of[n]] for n in used])
+        mus = np.exp(poles * dt)  # discrete eigenvalues of the nominal A
+        rows_p, n_q = u.shape[0], len(mus)
+        av = _real_times(u[:-p], c)  # X c (rows - p, Q): X = U_n[:-p], c zero from n on
+        uv = _real_times(u, right)  # U_n v: X v and Y v are its rows shifted by p
+        r = uv[p:] - uv[:-p] * mus[None]  # (rows - p, Q)
         # dX = dU[:-p], dY = dU[p:]: (w X^+) dY v - mu (w X^+) dX v = alpha^T dU v with
         # alpha = [0; av] - mu [av; 0], and r^T dX c = beta^T dU c with beta = [r; 0]
-        nk = len(poles)
-        alpha = np.zeros((rows_p, nk), dtype=complex)
-        alpha[p:] += av
-        alpha[:-p] -= av * mus[None]
-        beta = np.zeros((rows_p, nk), dtype=complex)
-        beta[:-p] = r
-        vec = np.zeros((k, 2 * nk), dtype=complex)
-        vec[:n, :nk], vec[:n, nk:] = right, c
-        a_cols.append(np.concatenate([alpha, beta], axis=1))
-        w_cols.append(vec)
-        outside.append(np.repeat(np.arange(k) >= n, 2 * nk).reshape(k, 2 * nk))
-        index.append((n, [(z, complex(mus[q])) for q, z in enumerate(poles)]))
-    per_order: dict[int, dict[complex, tuple[NDArray, complex]]] = {}
-    if a_cols:
-        a_all = np.concatenate(a_cols, axis=1)  # (rows, 2Q): alpha and beta of each pole
-        w_all = np.concatenate(w_cols, axis=1)  # (k, 2Q): v and c, zero from their order on
-        out = np.concatenate(outside, axis=1)  # (k, 2Q): the singular vectors j >= n
+        a_all = np.zeros((rows_p, 2 * n_q), dtype=complex)  # alpha and beta of each pole
+        a_all[p:, :n_q] += av
+        a_all[:-p, :n_q] -= av * mus[None]
+        a_all[:-p, n_q:] = r
+        w_all = np.concatenate([right, c], axis=1)  # (k, 2Q): v and c, zero from their order on
+        out = np.arange(k)[:, None] >= np.tile(order_of, 2)[None, :]  # singular vectors j >= n
         # dU_n w = g[:, :, :n] (w / s_n) + U_{n..k} (coup w)_{n..k}; the zero padding of w
         # keeps i < n, the mask j >= n
         gw = _real_times(g.reshape(-1, k), w_all / s[:, None]).reshape(n_g, rows_p, -1)
@@ -250,12 +351,12 @@ def first_order_deltas(
         cw = _real_times(coup.reshape(-1, k), w_all).reshape(n_g, k, -1)
         coupled = np.einsum("jq,gjq->gq", ua, cw)
         total = inside + coupled  # (n_g, 2Q)
-        col = 0
-        for n, poles_mus in index:
-            nk = len(poles_mus)
-            dmu = total[:, col : col + nk] + total[:, col + nk : col + 2 * nk]  # [3]
-            per_order[n] = {z: (mu + dmu[:, q], mu) for q, (z, mu) in enumerate(poles_mus)}
-            col += 2 * nk
+        dmu = total[:, :n_q] + total[:, n_q:]  # [3]
+        for q in range(n_q):
+            per_order.setdefault(int(order_of[q]), {})[complex(poles[q])] = (
+                mus[q] + dmu[:, q],
+                complex(mus[q]),
+            )
     # every member's nominal and moved poles through the pole conversion at once
     rows_of: list[list[int]] = []
     nominal_poles, moved_mus = [], []

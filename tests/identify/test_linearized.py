@@ -137,6 +137,36 @@ def test_first_order_changes_equal_the_derivative_of_re_realised_replicates(seed
     np.testing.assert_allclose(stds(dz, w)[0], stds(rz / eps, w)[0], rtol=0.10)
 
 
+def test_order_by_order_fallback_gives_the_batched_changes(monkeypatch):
+    """The vectors of every order are solved at once (padded, stacked); when a solve is singular
+    the orders are taken one by one (``_order_vectors``), and without LAPACK eigenvectors by
+    inverse iteration. All three give the same changes, to rounding."""
+    import dataclasses
+
+    from flutterwatch.identify import linearized
+    from flutterwatch.identify.linearized import first_order_deltas
+
+    y, _ = simulate_modal(
+        [5.0, 12.0], [0.02, 0.01], [[1.0, 0.5], [0.7, -0.8], [-0.5, 1.0]], 50.0, 300.0, seed=3
+    )
+    est = ssi.SSICov(50.0, band=(1.0, 20.0))
+    nom = est.partial_fit(y).nominal()
+    assert len(nom.modes) >= 2
+    args = (nom.groups, est.block_rows_, nom.vt)
+    rest = (nom.modes, est.n_channels_, 1.0 / est.rate_out_hz_, max(nom.orders))
+    batched = first_order_deltas(*args, nom.realised, *rest)
+    assert np.isfinite(batched[1]).all() and np.ptp(batched[1], axis=1).min() > 0
+    monkeypatch.setattr(linearized, "_all_order_vectors", lambda *a, **k: None)
+    one_by_one = first_order_deltas(*args, nom.realised, *rest)
+    monkeypatch.undo()
+    # no LAPACK eigenvectors: the batched path declines, inverse iteration per order instead
+    bare = [dataclasses.replace(op, real_eigenvectors=None) for op in nom.realised]
+    iterated = first_order_deltas(*args, bare, *rest)
+    for other in (one_by_one, iterated):
+        for a, b in zip(batched, other):
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-8 * np.abs(a).max())
+
+
 def test_modes_not_followed_cut_the_cores_at_geometric_midpoints():
     # followed: 3.31 and 7.29 Hz (BAH modes 2, 3 at 700 ft/s); not followed: 2.07 and 11.66 Hz
     (b2, b3) = predicted_bands([3.31, 7.29], 0.5, 80.0, others_hz=[2.07, 11.66, 47.6])
