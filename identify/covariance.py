@@ -15,13 +15,15 @@ Sub-block boundaries are fixed multiples of the sub-block length counted from th
 
 Single precision (``single=True``, the default path's choice for every high-passed sub-band):
 the lagged products of each piece (at most ~4000 samples, ``_chunk``) are taken in float32 and
-added to float64 sums. Rounding is then ~1e-7 of the sums (measured 0.6-2e-7 on white noise,
+added to float64 sums. Rounding is then ~1e-7 of the sums (measured 0.4-2e-7 on white noise,
 against 4e-16 in double), while their sampling error is ~1/sqrt(N): 4e-3 for a 300 s record
 at 50 Hz, so rounding is >1e4 times smaller; on the BAH wing's records the estimates moved by
 < 4e-5 of their standard deviations. It needs zero-mean samples: a DC offset large against
 the fluctuation would leave the covariance as the difference of two nearly equal float32 sums
-(``- m m^T`` below), so a band without a high-pass keeps double precision. The products cost
-~1.3x less in single precision, ~1.7x with ``_paired_products`` (two lags per product).
+(``- m m^T`` below), so a band without a high-pass keeps double precision; so does a piece
+whose samples are in units so large or small that float32 could not hold their products
+(``SINGLE_RANGE``). The products cost ~1.3x less in single precision, ~1.7x with
+``_paired_products`` (two lags per product).
 
 Two memory policies, both bounded:
 
@@ -122,6 +124,21 @@ class _Group:
 #: anyway: measured, 10 x 10 at 4000 samples 1.34x faster paired, 16 x 16 even, 32 x 32 0.9x)
 PAIRED_MIN_SAMPLES = 1024
 PAIRED_MAX_OUTPUT = 256
+
+
+#: single precision only while every channel's largest magnitude in the piece is within
+#: 2^+-50 (~1e+-15): its products then lie within 2^+-100, and sums of a few thousand of them
+#: far inside float32's normal range (2^-126 .. 2^128); a piece outside (samples in odd units)
+#: is taken in double
+SINGLE_RANGE = 2.0**50
+
+
+def _fits_single(z: NDArray[np.float64]) -> bool:
+    """Whether the lagged products of ``z`` (p, n) can be taken in float32 (``SINGLE_RANGE``;
+    all-zero channels have zero products in any precision)."""
+    top = np.abs(z).max(axis=1)
+    top = top[top > 0]
+    return not top.size or bool(top.min() > 1 / SINGLE_RANGE and top.max() < SINGLE_RANGE)
 
 
 def _paired_products(
@@ -273,9 +290,10 @@ class CovarianceAccumulator:
         else:
             z = np.concatenate([self._tail, seg], axis=1) if t else np.ascontiguousarray(seg)
             g.pairs += m
-        zp = z.astype(np.float32) if self.single else z
+        single = self.single and _fits_single(z)
+        zp = z.astype(np.float32) if single else z
         zr = zp[refs] if self.r < self.p or refs != list(range(self.p)) else zp
-        if self.single and m >= PAIRED_MIN_SAMPLES and self.p * self.r < PAIRED_MAX_OUTPUT:
+        if single and m >= PAIRED_MIN_SAMPLES and self.p * self.r < PAIRED_MAX_OUTPUT:
             g.sums += _paired_products(z, zp, zr, past, L, refs)
         else:
             # all lags share the leading samples z[:, past:]; one (p x m)(m x r) gemm per lag on

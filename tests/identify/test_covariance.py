@@ -88,6 +88,21 @@ def test_single_precision_products_match_the_definition(p, refs, n_lags):
     )
 
 
+def test_single_precision_falls_back_for_samples_float32_cannot_hold():
+    """A channel in units whose squares underflow float32 (1e-25: squares 1e-50 < 1e-38) or
+    overflow it (1e25): that piece's products are taken in double, so every channel's
+    covariances stay exact to double rounding relative to its own scale."""
+    rng = np.random.default_rng(8)
+    y = rng.standard_normal((6_000, 3))
+    for scale in (1e-25, 1e25):
+        ys = y * np.array([1.0, scale, 1.0])
+        acc = CovarianceAccumulator(3, 9, (0, 1, 2), block_length=3_000, n_blocks=4, single=True)
+        acc.update(ys)
+        got, want = acc.snapshot().covariances(), direct(ys, [0, 1, 2], 9)
+        norm = np.sqrt(np.outer(np.diag(want[0]), np.diag(want[0])))  # per channel pair
+        assert np.abs((got - want) / norm).max() < 1e-12
+
+
 def test_growing_mode_merges_and_keeps_the_total():
     rng = np.random.default_rng(1)
     y = rng.standard_normal((10_000, 2))
