@@ -18,7 +18,8 @@ the lagged products of each piece (at most ~4000 samples, ``_chunk``) are taken 
 added to float64 sums. Rounding is then ~1e-7 of the sums (measured 0.4-2e-7 on white noise,
 against 4e-16 in double), while their sampling error is ~1/sqrt(N): 4e-3 for a 300 s record
 at 50 Hz, so rounding is >1e4 times smaller; on the BAH wing's records the estimates moved by
-< 4e-5 of their standard deviations. It needs zero-mean samples: a DC offset large against
+< 4e-5 of their standard deviations (< 3e-4 on the demo's session, where a few borderline
+poles changed the selection). It needs zero-mean samples: a DC offset large against
 the fluctuation would leave the covariance as the difference of two nearly equal float32 sums
 (``- m m^T`` below), so a band without a high-pass keeps double precision; so does a piece
 whose samples are in units so large or small that float32 could not hold their products
