@@ -221,8 +221,9 @@ def _all_order_vectors(
         return None
     d = np.sqrt(s[:k])
     flat = inv.transpose(1, 0, 2).reshape(k, -1)  # (k, n_o 2 top)
-    slot_re = np.concatenate([np.arange(nk) + o * 2 * top for o, nk in enumerate(n_k)])
-    left = 0.5 * (flat[:, slot_re] - 1j * flat[:, slot_re + top]) / d[:, None]  # (k, Q) = w^T
+    # each pole's column among the orders' blocks of 2 top (its row j's; row j+1's is top on)
+    slot = np.concatenate([np.arange(nk) + o * 2 * top for o, nk in enumerate(n_k)])
+    left = 0.5 * (flat[:, slot] - 1j * flat[:, slot + top]) / d[:, None]  # (k, Q) = w^T
     # (O = U_n S^1/2: A_U = D A D^-1 with D = S^1/2, so v_U = D v and w_U = w D^-1)
     right = np.zeros((k, n_q), dtype=complex)
     at = 0
@@ -232,13 +233,13 @@ def _all_order_vectors(
         at += len(j)
     # c = (X^T X)_n^-1 w^T, real and imaginary parts as right-hand sides of the padded blocks
     rhs = np.zeros((k, n_o * 2 * top))
-    rhs[:, slot_re], rhs[:, slot_re + top] = left.real, left.imag
+    rhs[:, slot], rhs[:, slot + top] = left.real, left.imag
     try:
         cs = np.linalg.solve(gram_n, rhs.reshape(k, n_o, 2 * top).transpose(1, 0, 2))
     except np.linalg.LinAlgError:
         return None
     cs_flat = cs.transpose(1, 0, 2).reshape(k, -1)
-    return right, cs_flat[:, slot_re] + 1j * cs_flat[:, slot_re + top], order_of
+    return right, cs_flat[:, slot] + 1j * cs_flat[:, slot + top], order_of
 
 
 def first_order_deltas(

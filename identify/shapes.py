@@ -51,8 +51,9 @@ def unit_columns(a: NDArray[np.complex128]) -> NDArray[np.complex128]:
 
 
 def mac_of_units(a: NDArray[np.complex128], b: NDArray[np.complex128]) -> NDArray[np.float64]:
-    """``mac_matrix`` of columns already scaled by ``unit_columns``: ``|a^H b|^2``. [5]"""
-    return np.minimum(np.abs(a.conj().T @ b) ** 2, 1.0)
+    """``mac_matrix`` of columns already scaled by ``unit_columns``: ``|a^H b|^2`` [5]; of
+    stacks of them too, ``a`` (..., p, k) and ``b`` (..., p, k') -> (..., k, k')."""
+    return np.minimum(np.abs(np.swapaxes(a, -1, -2).conj() @ b) ** 2, 1.0)
 
 
 def mac(a: ArrayLike, b: ArrayLike) -> float:

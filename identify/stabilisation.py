@@ -188,7 +188,7 @@ def _matched_flags(
     relative frequency change + (1 - MAC).
     """
     df = np.abs(f[:, :, None] - f_prev[:, None, :]) / f[:, :, None]
-    m = np.minimum(np.abs(np.swapaxes(u, 1, 2).conj() @ u_prev) ** 2, 1.0)  # mac_of_units
+    m = mac_of_units(u, u_prev)
     score = df + (1 - m)
     best = np.argmin(np.where(np.isnan(score), np.inf, score), axis=2)[:, :, None]
     sf = np.take_along_axis(df, best, 2)[:, :, 0] < c.frequency_tol
@@ -254,14 +254,11 @@ def select_modes(
     modes : selected modes sorted by frequency
     diagram : every pole with its flags and mode index
     """
-    flags = []
     cand: list[tuple[int, int]] = []
     lo_z, hi_z = criteria.damping_range
     units = [unit_columns(op.shapes) for op in realised]  # each order's, once
-    for i, (op, (sf, sd, sm, pc)) in enumerate(
-        zip(realised, _orders_flags(realised, criteria, duration_s, units))
-    ):
-        flags.append((sf, sd, sm, pc))
+    flags = _orders_flags(realised, criteria, duration_s, units)
+    for i, (op, (sf, sd, sm, pc)) in enumerate(zip(realised, flags)):
         ok = (
             sf
             & sd
