@@ -288,10 +288,6 @@ def first_order_deltas(
     f = np.swapaxes(u, 0, 1)[None] @ e  # U_k^T dH V_k^T (n_g, k, k)
     g = e - u[None] @ f  # outside range(U_k)
     gram = u[:-p].T @ u[:-p]  # X^T X of every order: its leading blocks
-    try:  # ... and their Cholesky factors: the leading blocks of gram's
-        chol = np.linalg.cholesky(gram)
-    except np.linalg.LinAlgError:
-        chol = None
     # first-order change of the leading n left singular subspace [2, 3]: the part outside
     # range(U_k), g[:, :, :n] / s_n, and the coupling of singular vector i < n with j in
     # n .. k-1 (within n: a rotation, no change of the poles),
@@ -317,6 +313,10 @@ def first_order_deltas(
     kks_of = {n: sorted(wanted[n]) for n in usable}
     vectors = _all_order_vectors(usable, by_order, kks_of, s, gram, k)
     if vectors is None:  # a singular eigenvector or Gram block: order by order, skipping those
+        try:  # the Gram blocks' Cholesky factors: the leading blocks of gram's
+            chol = np.linalg.cholesky(gram)
+        except np.linalg.LinAlgError:
+            chol = None
         vectors = _stack_order_vectors(
             [
                 (n, v)
