@@ -108,7 +108,7 @@ def _era(
         raise ConfigError(f"{len(names)} channel names for {p} channels")
     clip = ClipTracker(p)
     for r in recs:
-        clip.update(r)
+        clip.update_channels(np.ascontiguousarray(r.T))
     const = np.flatnonzero(clip.max_ == clip.min_)
     if const.size:
         raise DataError(f"constant channel(s): {', '.join(names[k] for k in const)}")

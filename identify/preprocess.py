@@ -193,18 +193,6 @@ class DecimationCascade:
         return out
 
 
-def _column_reduce(x: NDArray, op: np.ufunc) -> NDArray:
-    """``op.reduce(x, axis=0)`` of a C-ordered (n, p) array, p small, ~10x faster: numpy reduces
-    an axis-0 of a few columns slowly (2.4 ms for 60 000 x 10), so rows are taken k at a time
-    as rows of k p values, reduced, and the k partial results folded (same result: max, min
-    and integer sums do not depend on the order)."""
-    n, p = x.shape
-    k = max(1, min(n, 1024 // max(p, 1)))
-    m = n - n % k
-    out = op.reduce(op.reduce(x[:m].reshape(-1, k * p), axis=0).reshape(k, p), axis=0)
-    return op(out, op.reduce(x[m:], axis=0)) if m < n else out
-
-
 class ClipTracker:
     """Counts, per channel, the samples equal to the running extreme values (clipping detector).
 
@@ -222,27 +210,15 @@ class ClipTracker:
         self.min_count = min_count
         self.fraction = fraction
 
-    def update(self, block: NDArray[np.float64]) -> None:
-        """Add a block (n_samples, n_channels)."""
-        if len(block) == 0:
-            return
-        bmax, bmin = _column_reduce(block, np.maximum), _column_reduce(block, np.minimum)
-        cmax, cmin = _column_reduce(block == bmax, np.add), _column_reduce(block == bmin, np.add)
-        self._fold(len(block), bmax, bmin, cmax, cmin)
-
     def update_channels(self, block: NDArray[np.float64]) -> None:
         """Add a block channel-major, (n_channels, n_samples) C-ordered (reduced along its rows:
-        ~3x faster than ``update``'s columns)."""
+        numpy reduces axis 0 of a (n_samples, few channels) block ~10x slower)."""
         if block.shape[1] == 0:
             return
         bmax, bmin = block.max(axis=1), block.min(axis=1)
         cmax = np.count_nonzero(block == bmax[:, None], axis=1)
         cmin = np.count_nonzero(block == bmin[:, None], axis=1)
-        self._fold(block.shape[1], bmax, bmin, cmax, cmin)
-
-    def _fold(self, n: int, bmax: NDArray, bmin: NDArray, cmax: NDArray, cmin: NDArray) -> None:
-        """One block's extremes and their counts folded into the running ones."""
-        self.n_ += n
+        self.n_ += block.shape[1]
         self.n_at_max_ = np.where(
             bmax > self.max_, cmax, self.n_at_max_ + np.where(bmax == self.max_, cmax, 0)
         )

@@ -281,8 +281,9 @@ class SSICov:
         x = as_block(block, p)
         if not hasattr(self, "n_channels_"):
             self._start(x.shape[1])
-        self.clip_.update(x)
-        self._accumulate(x)
+        xt = np.ascontiguousarray(x.T)  # channel-major, as the clipping check and filters take it
+        self.clip_.update_channels(xt)
+        self._accumulate(x, channel_major=xt)
         return self
 
     def _accumulate(
@@ -290,12 +291,13 @@ class SSICov:
         x: NDArray[np.float64],
         clip: ClipTracker | None = None,
         decimated: NDArray[np.float64] | None = None,
+        channel_major: NDArray[np.float64] | None = None,
     ) -> None:
         """Filter and accumulate a block ``as_block`` validated already; clipping is tracked by
         the caller (``clip``: a tracker shared with the caller, e.g. by ``MultiBandSSI``).
         ``decimated``: ``x`` already low-passed and decimated by ``self.decimation`` (by the
         caller's ``DecimationCascade``, channel-major: (n_channels, m)), so only the high-pass
-        is left to do."""
+        is left to do; else ``channel_major``: ``x`` as (n_channels, n), C-ordered."""
         if not hasattr(self, "n_channels_"):
             self._start(x.shape[1])
             if clip is not None:
@@ -303,7 +305,10 @@ class SSICov:
         self.n_samples_seen_ += len(x)
         with blas_limits(self.blas_threads):
             # the filters and the covariances take the samples channel-major (n_channels, n)
-            y = self.filter_(x.T) if decimated is None else self.filter_.highpass(decimated)
+            if decimated is None:
+                y = self.filter_(x.T if channel_major is None else channel_major)
+            else:
+                y = self.filter_.highpass(decimated)
             self.covariances_.update_channels(y)
 
     # ------------------------------------------------------------------ estimation

@@ -71,18 +71,21 @@ def test_cascade_gives_the_same_samples_for_any_block_sizes():
         np.testing.assert_allclose(got, whole[q], rtol=0, atol=1e-12)
 
 
-def test_clip_tracker_counts_the_same_from_either_layout():
-    """``update`` (samples x channels) and ``update_channels`` (channel-major, as the multi-band
-    estimator has the block) keep the same extremes and counts; a saturated channel is
-    reported by both, an unsaturated one by neither."""
+def test_clip_tracker_counts_the_extremes_over_blocks():
+    """``update_channels`` (channel-major blocks, as the estimators have them) keeps the running
+    extremes and how many samples sit at them, whatever the block split (an extreme repeated in
+    a later block adds to the count, a new one restarts it); a saturated channel is reported,
+    an unsaturated one is not."""
     rng = np.random.default_rng(2)
     y = rng.standard_normal((5_000, 3))
     y[:, 1] = np.clip(y[:, 1], -1.0, 1.5)  # saturated: ~16 % at -1, ~7 % at 1.5
-    rows, chans = ClipTracker(3), ClipTracker(3)
+    chans = ClipTracker(3)
     for idx in np.array_split(np.arange(len(y)), [7, 1000, 1001, 3000]):
-        rows.update(y[idx])
         chans.update_channels(np.ascontiguousarray(y[idx].T))
-    for name in ("max_", "min_", "n_at_max_", "n_at_min_", "n_"):
-        np.testing.assert_array_equal(getattr(rows, name), getattr(chans, name))
+    np.testing.assert_array_equal(chans.max_, y.max(0))
+    np.testing.assert_array_equal(chans.min_, y.min(0))
+    np.testing.assert_array_equal(chans.n_at_max_, np.sum(y == y.max(0), axis=0))
+    np.testing.assert_array_equal(chans.n_at_min_, np.sum(y == y.min(0), axis=0))
+    assert chans.n_ == len(y)
     assert chans.n_at_min_[1] == np.sum(y[:, 1] == -1.0) > 500
     assert list(chans.clipped()) == [False, True, False]
